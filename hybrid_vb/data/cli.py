@@ -1,0 +1,178 @@
+"""``python -m hybrid_vb.data``: build ego-view sequences from ETH/UCY, validate files, count.
+
+Commands
+--------
+build     render one scene / split / part (or all parts) into sequence.npz files
+validate  check files against FORMAT.md; exit 0 when all are valid, 2 otherwise
+stats     print the sequences / frames / visible-pedestrians table (markdown)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import HybridVBError
+from ..sequence import load_sequence, save_sequence
+from .eth_ucy import SCENES, TRAIN_SCENES
+from .render import CONDITIONS, CameraConfig, RenderConfig, count_pieces, render_scene
+from .splits import SPLITS, available_parts
+
+
+def _camera_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("camera (defaults: DESIGN.md's 1280x720, 120 deg, 1.6 m)")
+    g.add_argument("--image-size", nargs=2, type=int, metavar=("W", "H"), default=(1280, 720),
+                   help="image width and height in pixels")
+    g.add_argument("--fov", type=float, default=120.0, metavar="DEG",
+                   help="horizontal field of view in degrees (square pixels)")
+    g.add_argument("--camera-height", type=float, default=1.6, metavar="M",
+                   help="optical centre height above the ground in metres")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m hybrid_vb.data", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    b = sub.add_parser("build", help="render sequence.npz files for one scene",
+                       description="Mount a virtual camera on each pedestrian of the scene in "
+                       "turn and write one sequence.npz per observer track piece.")
+    b.add_argument("--scene", required=True, choices=list(SCENES))
+    b.add_argument("--condition", required=True, choices=CONDITIONS,
+                   help="ideal: exact boxes, equal heights; noisy: 1 px box edges, "
+                   "heights N(1.7, 0.07) m, 5%% missed boxes")
+    b.add_argument("--split", required=True, choices=SPLITS,
+                   help="intra: 70/10/20 by time per scene; cross: whole scene is 'test', "
+                   "90/10 train/val when another scene is tested")
+    b.add_argument("--part", choices=("train", "val", "test"),
+                   help="one part, written straight into --out (default: every part, each in "
+                   "--out/<part>/)")
+    b.add_argument("--out", required=True, type=Path, help="output folder")
+    b.add_argument("--seed", type=int, default=0, help="noise seed (noisy condition)")
+    b.add_argument("--observer", type=int, action="append",
+                   help="only this observer's pedestrian id (repeatable)")
+    b.add_argument("--min-frames", type=int, default=8, help="shortest sequence written")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    _camera_args(b)
+
+    v = sub.add_parser("validate", help="check files against FORMAT.md")
+    v.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them")
+
+    s = sub.add_parser("stats", help="markdown table of sequences, frames, visible pedestrians")
+    s.add_argument("--scenes", nargs="+", default=list(TRAIN_SCENES), choices=list(SCENES))
+    s.add_argument("--split", default="intra", choices=SPLITS)
+    s.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS)
+    s.add_argument("--seed", type=int, default=0)
+    _camera_args(s)
+    return p
+
+
+def _render_config(args, condition: str) -> RenderConfig:
+    cam = CameraConfig(image_width=args.image_size[0], image_height=args.image_size[1],
+                       hfov_deg=args.fov, camera_height=args.camera_height)
+    cam.intrinsics()  # validates the camera
+    return RenderConfig(camera=cam, condition=condition,
+                        min_frames=getattr(args, "min_frames", 8))
+
+
+def _file_name(seq) -> str:
+    return (f"{seq.scene}_{seq.extras['split']}_{seq.extras['part']}_"
+            f"{seq.extras['render_condition']}_obs{seq.observer_id}_f{seq.frame_ids[0]}.npz")
+
+
+def cmd_build(args) -> int:
+    from tqdm import tqdm
+
+    cfg = _render_config(args, args.condition)
+    parts = [args.part] if args.part else list(available_parts(args.scene))
+    if args.part and args.part not in available_parts(args.scene):
+        raise HybridVBError(f"--part {args.part}: scene '{args.scene}' is held out; it has only "
+                            "a 'test' part")
+    n_seq = n_frames = n_vis = 0
+    for part in parts:
+        out = args.out if args.part else args.out / part
+        total = count_pieces(args.scene, args.split, part, cfg.min_frames)
+        bar = tqdm(total=total, desc=f"{args.scene}/{part}", unit="seq",
+                   disable=args.quiet or None, file=sys.stderr)
+        for seq in render_scene(args.scene, args.split, part, cfg, seed=args.seed):
+            bar.update(1)
+            if args.observer and seq.observer_id not in args.observer:
+                continue
+            save_sequence(seq, out / _file_name(seq))
+            n_seq += 1
+            n_frames += seq.T
+            n_vis += int(seq.observed.sum())
+        bar.close()
+    mean_vis = n_vis / n_frames if n_frames else 0.0
+    where = args.out if args.part else f"{args.out}/{{{','.join(parts)}}}"
+    print(f"wrote {n_seq} sequences, {n_frames} frames, {mean_vis:.2f} visible pedestrians per "
+          f"frame ({args.scene}, {args.split}, {args.condition}) to {where}")
+    return 0
+
+
+def _expand(paths: list[Path]) -> list[Path]:
+    out: list[Path] = []
+    for p in paths:
+        out.extend(sorted(p.glob("*.npz")) if p.is_dir() else [p])
+    return out
+
+
+def cmd_validate(args) -> int:
+    bad = 0
+    files = _expand(args.files)
+    if not files:
+        print("error: no files to validate", file=sys.stderr)
+        return 2
+    for f in files:
+        try:
+            seq = load_sequence(f)
+        except HybridVBError as exc:
+            print(f"INVALID {exc}")
+            bad += 1
+        except Exception as exc:  # never a traceback, whatever the file holds
+            print(f"INVALID {f}: unreadable ({type(exc).__name__}: {exc})")
+            bad += 1
+        else:
+            print(f"ok {f}: T={seq.T}, N={seq.N}, {int(seq.observed.sum())} boxes")
+    if bad:
+        print(f"{bad} of {len(files)} files invalid", file=sys.stderr)
+    return 2 if bad else 0
+
+
+def cmd_stats(args) -> int:
+    rows = ["| scene | split | part | condition | sequences | frames | visible peds / frame |",
+            "|---|---|---|---|---:|---:|---:|"]
+    for scene in args.scenes:
+        for part in available_parts(scene):
+            for cond in args.conditions:
+                cfg = _render_config(args, cond)
+                n = f = v = 0
+                for seq in render_scene(scene, args.split, part, cfg, seed=args.seed):
+                    n += 1
+                    f += seq.T
+                    v += int(seq.observed.sum())
+                rows.append(f"| {scene} | {args.split} | {part} | {cond} | {n} | {f} | "
+                            f"{(v / f if f else 0):.2f} |")
+                print(rows[-1] if len(rows) == 3 else rows[-1], file=sys.stderr)
+    print("\n".join(rows))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    np.seterr(all="ignore")
+    try:
+        return {"build": cmd_build, "validate": cmd_validate, "stats": cmd_stats}[args.cmd](args)
+    except HybridVBError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

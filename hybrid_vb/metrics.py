@@ -1,0 +1,149 @@
+"""The paper's metrics, as FORMAT.md defines them, in the estimator's world frame.
+
+Ground truth is first moved into the first camera's frame (``T_gt[0]^-1 * ...``). Everything is
+evaluated where a box was observed:
+
+- ``dx`` (m): mean ``|p_est - p_gt|`` over observed (t, n), all frames.
+- ``dx_rel`` (m): mean ``|T_est[t-1]^-1 p_est[t] - T_gt[t-1]^-1 p_gt[t]|`` over observed
+  (t >= 1, n); the one-step protocol uses ``T_gt[t-1]`` on both sides.
+- ``dt`` (m): mean ``|c_est[t] - c_gt[t]|`` over t >= 1 (camera position).
+- ``dr`` (rad): mean ``|wrap(dyaw_est[t] - dyaw_gt[t])|`` over t >= 1; one-step measures
+  ``dyaw_est[t]`` from the ground-truth yaw of t - 1.
+- ``nees``: ``e^T Sigma^-1 e`` per observed position; ``in95`` = share with NEES <= 5.991
+  (chi-square, 2 dof, 95 %). The camera gets the same with 3 dof (7.815).
+
+:func:`error_terms` returns the per-entry terms of one sequence; :func:`summarize` pools the
+terms of any number of sequences (means over all pooled entries, not means of means).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import geometry as geo
+from .sequence import Sequence
+
+CHI2_95_2DOF = 5.991464547107979
+CHI2_95_3DOF = 7.814727903251178
+METRIC_KEYS = ("dx", "dx_rel", "dr", "dt", "in95")
+
+
+@dataclass
+class ErrorTerms:
+    """Per-entry error terms of one sequence (1-D arrays, pooled by :func:`summarize`)."""
+
+    dx: np.ndarray
+    dx_rel: np.ndarray
+    dt: np.ndarray
+    dr: np.ndarray
+    nees: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    camera_nees: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    n_observed: int = 0  # observed (t, n) entries
+    n_missing: int = 0  # observed entries without an estimate (not in dx)
+
+
+def gt_in_first_camera(seq: Sequence) -> tuple[np.ndarray, np.ndarray]:
+    """Ground truth ``(camera (T, 3), positions (T, N, 2))`` moved into the first camera frame."""
+    if not seq.has_ground_truth:
+        raise ValueError("the sequence has no gt_camera / gt_positions")
+    T0 = seq.gt_camera[0]
+    cam = geo.pose_compose(geo.pose_inverse(T0)[None], seq.gt_camera)
+    pos = geo.transform_to(T0, seq.gt_positions)
+    return cam, pos
+
+
+def error_terms(seq: Sequence, camera: np.ndarray, positions: np.ndarray, protocol: str,
+                positions_cov: np.ndarray | None = None,
+                camera_cov: np.ndarray | None = None) -> ErrorTerms:
+    """Error terms of an estimate of ``seq``.
+
+    ``camera (T, 3)``, ``positions (T, N, 2)`` in the estimator's frame; covariances in world
+    axes ``(T, N, 2, 2)`` / ``(T, 3, 3)`` (optional; NEES needs them). ``protocol`` is
+    ``"rollout"`` or ``"one-step"``.
+    """
+    if protocol not in ("rollout", "one-step"):
+        raise ValueError(f"unknown protocol '{protocol}'")
+    cam_gt, pos_gt = gt_in_first_camera(seq)
+    obs = seq.observed
+    est_ok = np.isfinite(positions[..., 0])
+    use = obs & est_ok
+    dx = np.linalg.norm(positions - pos_gt, axis=-1)[use]
+
+    prev_est = cam_gt[:-1] if protocol == "one-step" else camera[:-1]
+    rel_est = geo.transform_to(prev_est[:, None, :], positions[1:])
+    rel_gt = geo.transform_to(cam_gt[:-1, None, :], pos_gt[1:])
+    use_rel = use[1:] & np.isfinite(prev_est[:, :1])
+    dx_rel = np.linalg.norm(rel_est - rel_gt, axis=-1)[use_rel]
+
+    cam_ok = np.isfinite(camera[1:, 0])
+    dt = np.linalg.norm(camera[1:, :2] - cam_gt[1:, :2], axis=-1)[cam_ok]
+    dyaw_est = geo.wrap_angle(camera[1:, 2] - prev_est[:, 2])
+    dyaw_gt = geo.wrap_angle(cam_gt[1:, 2] - cam_gt[:-1, 2])
+    dr = np.abs(geo.wrap_angle(dyaw_est - dyaw_gt))[cam_ok & np.isfinite(prev_est[:, 2])]
+
+    terms = ErrorTerms(dx=dx, dx_rel=dx_rel, dt=dt, dr=dr, n_observed=int(obs.sum()),
+                       n_missing=int((obs & ~est_ok).sum()))
+    if positions_cov is not None:
+        terms.nees = position_nees(positions - pos_gt, positions_cov, use)
+    if camera_cov is not None:
+        e = camera[1:] - cam_gt[1:]
+        e[:, 2] = geo.wrap_angle(e[:, 2])
+        terms.camera_nees = _nees(e, camera_cov[1:], cam_ok)
+    return terms
+
+
+def position_nees(err: np.ndarray, cov: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """NEES ``e^T Sigma^-1 e`` of ``err [..., 2]`` with ``cov [..., 2, 2]`` where ``mask``
+    (and the covariance is finite and positive definite)."""
+    return _nees(err, cov, mask)
+
+
+def _nees(err: np.ndarray, cov: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    ok = mask & np.isfinite(cov).all(axis=(-1, -2)) & np.isfinite(err).all(axis=-1)
+    e, C = err[ok], cov[ok]
+    if e.shape[0] == 0:
+        return np.zeros(0)
+    try:
+        L = np.linalg.cholesky(C)
+    except np.linalg.LinAlgError:
+        good = np.array([_is_pd(c) for c in C])
+        e, C = e[good], C[good]
+        if e.shape[0] == 0:
+            return np.zeros(0)
+        L = np.linalg.cholesky(C)
+    z = np.linalg.solve(L, e[..., None])[..., 0]
+    return np.sum(z * z, axis=-1)
+
+
+def _is_pd(c: np.ndarray) -> bool:
+    try:
+        np.linalg.cholesky(c)
+        return True
+    except np.linalg.LinAlgError:
+        return False
+
+
+def summarize(terms: list[ErrorTerms] | ErrorTerms) -> dict[str, float]:
+    """Pooled metrics over one or several sequences' terms."""
+    if isinstance(terms, ErrorTerms):
+        terms = [terms]
+
+    def pooled(name):
+        v = np.concatenate([getattr(t, name) for t in terms]) if terms else np.zeros(0)
+        return v
+
+    out: dict[str, float] = {}
+    for k in ("dx", "dx_rel", "dt", "dr"):
+        v = pooled(k)
+        out[k] = float(v.mean()) if v.size else float("nan")
+    nees = pooled("nees")
+    out["in95"] = float((nees <= CHI2_95_2DOF).mean()) if nees.size else float("nan")
+    out["nees_mean"] = float(nees.mean()) if nees.size else float("nan")
+    cn = pooled("camera_nees")
+    out["camera_in95"] = float((cn <= CHI2_95_3DOF).mean()) if cn.size else float("nan")
+    out["n_observed"] = int(sum(t.n_observed for t in terms))
+    out["n_missing"] = int(sum(t.n_missing for t in terms))
+    out["n_sequences"] = len(terms)
+    return out

@@ -1,0 +1,89 @@
+"""Safe, deterministic, atomic ``.npz`` reading and writing.
+
+- Reading never unpickles (``allow_pickle=False``) and turns every failure into a one-line
+  :class:`~hybrid_vb.errors.FormatError` naming the file and key.
+- Writing is byte-for-byte deterministic (fixed zip timestamps, sorted keys) so the same inputs
+  and seed give the same file, and atomic (a temporary file in the target folder, then
+  ``os.replace``) so an interrupted run never leaves a half-written output behind.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FormatError
+
+_FIXED_DATE = (1980, 1, 1, 0, 0, 0)
+
+
+def read_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Load every array of an ``.npz`` file without unpickling anything.
+
+    Raises :class:`FormatError` (one line) when the file is missing, is not an npz archive, or
+    holds an object (pickled) array in any key.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError(f"{path}: no such file")
+    try:
+        npz = np.load(path, allow_pickle=False)
+    except Exception as exc:  # numpy raises many kinds for garbage input
+        raise FormatError(f"{path}: not a .npz archive ({_short(exc)})") from None
+    if not isinstance(npz, np.lib.npyio.NpzFile):
+        raise FormatError(f"{path}: not a .npz archive (a single .npy array)")
+    out: dict[str, np.ndarray] = {}
+    with npz:
+        for key in npz.files:
+            try:
+                out[key] = npz[key]
+            except ValueError as exc:
+                if "pickle" in str(exc).lower():
+                    raise FormatError(
+                        f"{path}: key '{key}' holds a pickled object array "
+                        "(refused: files are read with allow_pickle=False)") from None
+                raise FormatError(f"{path}: key '{key}' cannot be read ({_short(exc)})") from None
+            except Exception as exc:
+                raise FormatError(f"{path}: key '{key}' cannot be read ({_short(exc)})") from None
+    return out
+
+
+def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray],
+              compress: bool = True) -> Path:
+    """Write ``arrays`` to ``path`` deterministically and atomically; returns the path.
+
+    Object arrays are refused (they would need pickling to read back).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", compression=method) as zf:
+            for key in sorted(arrays):
+                arr = np.asanyarray(arrays[key])
+                if arr.dtype.hasobject:
+                    raise ValueError(f"key '{key}': object arrays cannot be written")
+                buf = io.BytesIO()
+                np.lib.format.write_array(buf, arr, allow_pickle=False)
+                info = zipfile.ZipInfo(f"{key}.npy", date_time=_FIXED_DATE)
+                info.compress_type = method
+                info.external_attr = 0o644 << 16
+                zf.writestr(info, buf.getvalue())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _short(exc: BaseException) -> str:
+    msg = str(exc).strip().splitlines()
+    text = msg[0] if msg else type(exc).__name__
+    return text if len(text) <= 120 else text[:117] + "..."

@@ -1,0 +1,379 @@
+"""``sequence.npz`` (input) and ``result.npz`` (output), exactly as FORMAT.md specifies.
+
+:func:`load_sequence` / :func:`save_sequence` and :func:`load_result` / :func:`save_result`
+validate every key; a violation raises :class:`~hybrid_vb.errors.FormatError` with one line that
+names the file, the key and, where it applies, the frame and track. Files are read with
+``allow_pickle=False`` and written atomically and deterministically (:mod:`hybrid_vb.npzio`).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FormatError
+from .npzio import read_npz, write_npz
+
+SEQUENCE_FORMAT = "hybrid_vb.sequence/1"
+RESULT_FORMAT = "hybrid_vb.result/1"
+PROTOCOLS = ("rollout", "one-step")
+
+_SEQ_REQUIRED = ("format", "dt", "intrinsics", "image_size", "camera_height",
+                 "pedestrian_height", "track_ids", "boxes")
+_SEQ_OPTIONAL = ("gt_camera", "gt_positions", "frame_ids", "scene", "observer_id")
+
+
+@dataclass
+class Sequence:
+    """One ego-view sequence: T frames, N tracks (FORMAT.md ``sequence.npz``).
+
+    Attributes
+    ----------
+    dt : float
+        Seconds between frames.
+    intrinsics : ndarray (3, 3)
+        Pinhole matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``, pixels.
+    image_size : ndarray (2,) int
+        ``[width, height]``, pixels.
+    camera_height, pedestrian_height : float
+        Optical-centre height and assumed pedestrian height, metres.
+    track_ids : ndarray (N,) int
+    boxes : ndarray (T, N, 4)
+        ``[u_min, v_min, u_max, v_max]`` pixels; all NaN where track n is unobserved at t.
+    gt_camera : ndarray (T, 3) or None
+        True camera poses ``[x, y, yaw]``, world frame.
+    gt_positions : ndarray (T, N, 2) or None
+        True world xy of each track, NaN where absent from the scene.
+    frame_ids : ndarray (T,) int or None
+    scene : str or None
+    observer_id : int, str or None
+    extras : dict
+        Every other key of the file, kept verbatim (render parameters, true heights, ...).
+    """
+
+    dt: float
+    intrinsics: np.ndarray
+    image_size: np.ndarray
+    camera_height: float
+    pedestrian_height: float
+    track_ids: np.ndarray
+    boxes: np.ndarray
+    gt_camera: np.ndarray | None = None
+    gt_positions: np.ndarray | None = None
+    frame_ids: np.ndarray | None = None
+    scene: str | None = None
+    observer_id: int | str | None = None
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def T(self) -> int:  # noqa: N802 - the paper's symbol
+        return int(self.boxes.shape[0])
+
+    @property
+    def N(self) -> int:  # noqa: N802
+        return int(self.boxes.shape[1])
+
+    @property
+    def observed(self) -> np.ndarray:
+        """(T, N) bool: a box was observed for track n at frame t."""
+        return np.isfinite(self.boxes[..., 0])
+
+    @property
+    def has_ground_truth(self) -> bool:
+        return self.gt_camera is not None and self.gt_positions is not None
+
+    def without_ground_truth(self) -> Sequence:
+        """A copy with every ``gt_*`` field (and ``gt_*`` extra) removed."""
+        extras = {k: v for k, v in self.extras.items() if not k.startswith("gt_")}
+        return replace(self, gt_camera=None, gt_positions=None, extras=extras)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        out = {
+            "format": np.array(SEQUENCE_FORMAT),
+            "dt": np.array(float(self.dt)),
+            "intrinsics": np.asarray(self.intrinsics, dtype=np.float64),
+            "image_size": np.asarray(self.image_size, dtype=np.int64),
+            "camera_height": np.array(float(self.camera_height)),
+            "pedestrian_height": np.array(float(self.pedestrian_height)),
+            "track_ids": np.asarray(self.track_ids, dtype=np.int64),
+            "boxes": np.asarray(self.boxes, dtype=np.float64),
+        }
+        if self.gt_camera is not None:
+            out["gt_camera"] = np.asarray(self.gt_camera, dtype=np.float64)
+        if self.gt_positions is not None:
+            out["gt_positions"] = np.asarray(self.gt_positions, dtype=np.float64)
+        if self.frame_ids is not None:
+            out["frame_ids"] = np.asarray(self.frame_ids, dtype=np.int64)
+        if self.scene is not None:
+            out["scene"] = np.array(str(self.scene))
+        if self.observer_id is not None:
+            oid = self.observer_id
+            out["observer_id"] = np.array(oid if isinstance(oid, str) else int(oid))
+        for k, v in self.extras.items():
+            out.setdefault(k, np.asarray(v))
+        return out
+
+
+# --------------------------------------------------------------------------- checks
+
+
+class _Checker:
+    """Small helpers that raise one-line FormatErrors naming the file and key."""
+
+    def __init__(self, where: str, arrays: dict[str, np.ndarray]):
+        self.where = where
+        self.a = arrays
+
+    def fail(self, key: str, msg: str):
+        raise FormatError(f"{self.where}: key '{key}': {msg}")
+
+    def require(self, keys):
+        for k in keys:
+            if k not in self.a:
+                raise FormatError(f"{self.where}: missing required key '{k}'")
+
+    def string(self, key: str) -> str:
+        v = self.a[key]
+        if v.shape != () or v.dtype.kind not in "US":
+            self.fail(key, f"expected a string scalar, got dtype {v.dtype} shape {v.shape}")
+        s = v.item()
+        return s.decode("utf-8", "replace") if isinstance(s, bytes) else str(s)
+
+    def real(self, key: str, shape: tuple | None = None) -> np.ndarray:
+        v = self.a[key]
+        if v.dtype.kind not in "fiu":
+            self.fail(key, f"expected a real number dtype, got {v.dtype}")
+        if shape is not None and v.shape != shape:
+            self.fail(key, f"expected shape {_fmt_shape(shape)}, got {_fmt_shape(v.shape)}")
+        return v.astype(np.float64, copy=False)
+
+    def integer(self, key: str, shape: tuple | None = None) -> np.ndarray:
+        v = self.a[key]
+        if v.dtype.kind not in "iu":
+            self.fail(key, f"expected an integer dtype, got {v.dtype}")
+        if shape is not None and v.shape != shape:
+            self.fail(key, f"expected shape {_fmt_shape(shape)}, got {_fmt_shape(v.shape)}")
+        return v.astype(np.int64, copy=False)
+
+    def finite_scalar(self, key: str, positive: bool = True) -> float:
+        v = float(self.real(key, ()))
+        if not np.isfinite(v):
+            self.fail(key, f"must be finite, got {v}")
+        if positive and v <= 0:
+            self.fail(key, f"must be > 0, got {v}")
+        return v
+
+    def all_finite(self, key: str, v: np.ndarray, index_names=("frame",)):
+        bad = ~np.isfinite(v)
+        if bad.any():
+            idx = np.argwhere(bad)[0]
+            self.fail(key, f"non-finite value {v[tuple(idx)]} at {_where(idx, index_names)}")
+
+
+def _fmt_shape(shape) -> str:
+    return "(" + ", ".join(str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def _where(idx, names) -> str:
+    parts = [f"{n} {int(i)}" for n, i in zip(names, idx)]
+    return ", ".join(parts) if parts else "index " + str(tuple(int(i) for i in idx))
+
+
+def _check_nan_pattern(c: _Checker, key: str, v: np.ndarray, track_ids: np.ndarray):
+    """Each (t, n) entry is all-NaN or all-finite; no inf anywhere."""
+    isnan = np.isnan(v)
+    partial = isnan.any(-1) & ~isnan.all(-1)
+    inf = np.isinf(v).any(-1)
+    for mask, what in ((inf, "an infinite value"), (partial, "NaN in some but not all entries")):
+        if mask.any():
+            t, n = np.argwhere(mask)[0]
+            c.fail(key, f"frame {t}, track {n} (id {track_ids[n]}): {what} {v[t, n].tolist()}")
+
+
+def validate_sequence_arrays(arrays: dict[str, np.ndarray], where: str = "sequence") -> Sequence:
+    """Check raw arrays against FORMAT.md and build a :class:`Sequence`.
+
+    Raises :class:`FormatError` (one line naming ``where``, the key, frame and track).
+    """
+    c = _Checker(where, arrays)
+    c.require(_SEQ_REQUIRED)
+    fmt = c.string("format")
+    if fmt != SEQUENCE_FORMAT:
+        c.fail("format", f"expected '{SEQUENCE_FORMAT}', got '{fmt}'")
+    dt = c.finite_scalar("dt")
+    K = c.real("intrinsics", (3, 3))
+    c.all_finite("intrinsics", K, ("row", "column"))
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        c.fail("intrinsics", f"focal lengths must be > 0, got fx={K[0, 0]}, fy={K[1, 1]}")
+    if K[0, 1] != 0 or K[1, 0] != 0 or not np.array_equal(K[2], [0.0, 0.0, 1.0]):
+        c.fail("intrinsics", "expected [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] "
+                             f"(zero skew, last row 0 0 1), got {K.tolist()}")
+    size = c.integer("image_size", (2,))
+    if (size <= 0).any():
+        c.fail("image_size", f"width and height must be > 0, got {size.tolist()}")
+    cam_h = c.finite_scalar("camera_height")
+    ped_h = c.finite_scalar("pedestrian_height")
+    ids = c.integer("track_ids")
+    if ids.ndim != 1:
+        c.fail("track_ids", f"expected shape (N,), got {_fmt_shape(ids.shape)}")
+    uniq, counts = np.unique(ids, return_counts=True)
+    if (counts > 1).any():
+        c.fail("track_ids", f"ids must be unique, id {uniq[counts > 1][0]} repeats")
+    N = ids.shape[0]
+    boxes = c.real("boxes")
+    if boxes.ndim != 3 or boxes.shape[1:] != (N, 4):
+        c.fail("boxes", f"expected shape (T, N={N}, 4), got {_fmt_shape(boxes.shape)}")
+    T = boxes.shape[0]
+    if T < 2:
+        c.fail("boxes", f"a sequence needs T >= 2 frames, got T={T}")
+    _check_nan_pattern(c, "boxes", boxes, ids)
+    obs = np.isfinite(boxes[..., 0])
+    inverted = obs & ((boxes[..., 2] <= boxes[..., 0]) | (boxes[..., 3] <= boxes[..., 1]))
+    if inverted.any():
+        t, n = np.argwhere(inverted)[0]
+        b = boxes[t, n]
+        c.fail("boxes", f"frame {t}, track {n} (id {ids[n]}): inverted box "
+                        f"[u_min, v_min, u_max, v_max] = {b.tolist()} (needs u_max > u_min "
+                        "and v_max > v_min)")
+    seq = Sequence(dt=dt, intrinsics=K.copy(), image_size=size.copy(), camera_height=cam_h,
+                   pedestrian_height=ped_h, track_ids=ids.copy(), boxes=boxes.copy())
+    if "gt_camera" in arrays:
+        g = c.real("gt_camera", (T, 3))
+        c.all_finite("gt_camera", g, ("frame", "column"))
+        seq.gt_camera = g.copy()
+    if "gt_positions" in arrays:
+        g = c.real("gt_positions", (T, N, 2))
+        _check_nan_pattern(c, "gt_positions", g, ids)
+        absent = obs & np.isnan(g[..., 0])
+        if absent.any():
+            t, n = np.argwhere(absent)[0]
+            c.fail("gt_positions", f"frame {t}, track {n} (id {ids[n]}): NaN where a box is "
+                                   "observed")
+        seq.gt_positions = g.copy()
+    if "frame_ids" in arrays:
+        seq.frame_ids = c.integer("frame_ids", (T,)).copy()
+    if "scene" in arrays:
+        seq.scene = c.string("scene")
+    if "observer_id" in arrays:
+        v = arrays["observer_id"]
+        seq.observer_id = c.string("observer_id") if v.dtype.kind in "US" else int(
+            c.integer("observer_id", ()))
+    known = set(_SEQ_REQUIRED) | set(_SEQ_OPTIONAL)
+    seq.extras = {k: v for k, v in arrays.items() if k not in known}
+    return seq
+
+
+def load_sequence(path: str | os.PathLike) -> Sequence:
+    """Read and validate a ``sequence.npz`` (``allow_pickle=False``)."""
+    return validate_sequence_arrays(read_npz(path), where=str(path))
+
+
+def save_sequence(seq: Sequence, path: str | os.PathLike) -> Path:
+    """Validate ``seq`` and write it atomically; returns the path."""
+    arrays = seq.to_arrays()
+    validate_sequence_arrays(arrays, where=str(path))
+    return write_npz(path, arrays)
+
+
+# --------------------------------------------------------------------------- results
+
+
+@dataclass
+class Result:
+    """An estimate for one sequence (FORMAT.md ``result.npz``).
+
+    ``camera`` (T, 3) and ``positions`` (T, N, 2) are in the estimator's world frame (the first
+    camera's ground frame), with covariances in world axes: ``camera_cov`` (T, 3, 3),
+    ``positions_cov`` (T, N, 2, 2), NaN where not estimated. ``raw_*`` hold the network alone
+    (refine-off) run over the same sequence with the same protocol. ``extras`` holds any other
+    key (``raw_camera_cov``, ``refine_failed``, timings, ...).
+    """
+
+    track_ids: np.ndarray
+    camera: np.ndarray
+    positions: np.ndarray
+    camera_cov: np.ndarray
+    positions_cov: np.ndarray
+    raw_camera: np.ndarray
+    raw_positions: np.ndarray
+    protocol: str
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def T(self) -> int:  # noqa: N802
+        return int(self.camera.shape[0])
+
+    @property
+    def N(self) -> int:  # noqa: N802
+        return int(self.positions.shape[1])
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        out = {
+            "format": np.array(RESULT_FORMAT),
+            "track_ids": np.asarray(self.track_ids, dtype=np.int64),
+            "camera": np.asarray(self.camera, dtype=np.float64),
+            "positions": np.asarray(self.positions, dtype=np.float64),
+            "camera_cov": np.asarray(self.camera_cov, dtype=np.float64),
+            "positions_cov": np.asarray(self.positions_cov, dtype=np.float64),
+            "raw_camera": np.asarray(self.raw_camera, dtype=np.float64),
+            "raw_positions": np.asarray(self.raw_positions, dtype=np.float64),
+            "protocol": np.array(self.protocol),
+        }
+        for k, v in self.extras.items():
+            out.setdefault(k, np.asarray(v))
+        return out
+
+
+_RES_REQUIRED = ("format", "track_ids", "camera", "positions", "camera_cov", "positions_cov",
+                 "raw_camera", "raw_positions", "protocol")
+
+
+def validate_result_arrays(arrays: dict[str, np.ndarray], where: str = "result") -> Result:
+    """Check raw arrays against FORMAT.md ``result.npz`` and build a :class:`Result`."""
+    c = _Checker(where, arrays)
+    c.require(_RES_REQUIRED)
+    fmt = c.string("format")
+    if fmt != RESULT_FORMAT:
+        c.fail("format", f"expected '{RESULT_FORMAT}', got '{fmt}'")
+    protocol = c.string("protocol")
+    if protocol not in PROTOCOLS:
+        c.fail("protocol", f"expected one of {PROTOCOLS}, got '{protocol}'")
+    ids = c.integer("track_ids")
+    if ids.ndim != 1:
+        c.fail("track_ids", f"expected shape (N,), got {_fmt_shape(ids.shape)}")
+    N = ids.shape[0]
+    cam = c.real("camera")
+    if cam.ndim != 2 or cam.shape[1] != 3:
+        c.fail("camera", f"expected shape (T, 3), got {_fmt_shape(cam.shape)}")
+    T = cam.shape[0]
+    shapes = {"positions": (T, N, 2), "camera_cov": (T, 3, 3), "positions_cov": (T, N, 2, 2),
+              "raw_camera": (T, 3), "raw_positions": (T, N, 2)}
+    vals = {k: c.real(k, s) for k, s in shapes.items()}
+    for k in ("raw_camera_cov", "raw_positions_cov"):
+        if k in arrays:
+            vals[k] = c.real(k, {"raw_camera_cov": (T, 3, 3), "raw_positions_cov": (T, N, 2, 2)}[k])
+    for k in ("camera", "raw_camera"):
+        v = cam if k == "camera" else vals[k]
+        if np.isinf(v).any():
+            c.fail(k, "infinite value")
+    extras = {k: v for k, v in arrays.items() if k not in _RES_REQUIRED}
+    return Result(track_ids=ids.copy(), camera=cam.copy(), positions=vals["positions"].copy(),
+                  camera_cov=vals["camera_cov"].copy(),
+                  positions_cov=vals["positions_cov"].copy(),
+                  raw_camera=vals["raw_camera"].copy(),
+                  raw_positions=vals["raw_positions"].copy(), protocol=protocol, extras=extras)
+
+
+def load_result(path: str | os.PathLike) -> Result:
+    """Read and validate a ``result.npz`` (``allow_pickle=False``)."""
+    return validate_result_arrays(read_npz(path), where=str(path))
+
+
+def save_result(res: Result, path: str | os.PathLike) -> Path:
+    """Validate ``res`` and write it atomically; returns the path."""
+    arrays = res.to_arrays()
+    validate_result_arrays(arrays, where=str(path))
+    return write_npz(path, arrays)

@@ -1,0 +1,227 @@
+"""Renderer, splits, image states and the data CLI."""
+
+import subprocess
+import sys
+
+import gtsam
+import numpy as np
+import pytest
+
+from hybrid_vb import geometry as geo
+from hybrid_vb.data import render as R
+from hybrid_vb.data.cli import main as data_main
+from hybrid_vb.data.eth_ucy import load_scene
+from hybrid_vb.data.splits import part_interval
+from hybrid_vb.data.states import KalmanConfig, image_states
+from hybrid_vb.errors import ConfigError
+from hybrid_vb.sequence import load_sequence
+
+
+def first_sequences(scene="hotel", condition="ideal", part="test", n=5, **cam):
+    cfg = R.RenderConfig(camera=R.CameraConfig(**cam), condition=condition)
+    out = []
+    for seq in R.render_scene(scene, "intra", part, cfg, seed=3):
+        if seq.N == 0:
+            continue
+        out.append(seq)
+        if len(out) == n:
+            break
+    return out
+
+
+def independent_box_centres(seq):
+    """FORMAT.md, written out again with gtsam.Pose2: centre = projection of [x, y, h/2]."""
+    fx, fy = seq.intrinsics[0, 0], seq.intrinsics[1, 1]
+    cx, cy = seq.intrinsics[0, 2], seq.intrinsics[1, 2]
+    out = np.full((seq.T, seq.N, 2), np.nan)
+    for t in range(seq.T):
+        pose = gtsam.Pose2(*seq.gt_camera[t])
+        for n in range(seq.N):
+            if not np.isfinite(seq.gt_positions[t, n, 0]):
+                continue
+            a, b = pose.transformTo(seq.gt_positions[t, n])
+            X, Y, Z = -b, seq.camera_height - seq.pedestrian_height / 2, a
+            out[t, n] = [fx * X / Z + cx, fy * Y / Z + cy]
+    return out
+
+
+@pytest.mark.parametrize("scene", ["hotel", "students"])
+def test_ideal_boxes_match_independent_renderer(scene):
+    for seq in first_sequences(scene):
+        obs = seq.observed
+        assert obs.any()
+        c = geo.box_centre(seq.boxes)
+        np.testing.assert_allclose(c[obs], independent_box_centres(seq)[obs], atol=1e-6)
+
+
+def test_ideal_round_trip_backprojection_exact():
+    for seq in first_sequences("eth"):
+        obs = seq.observed
+        rel = geo.backproject_box_centre(geo.box_centre(seq.boxes), seq.pedestrian_height,
+                                         seq.camera_height, seq.intrinsics)
+        world = geo.transform_from(seq.gt_camera[:, None, :], rel)
+        assert np.max(np.abs(world[obs] - seq.gt_positions[obs])) < 1e-9
+        foot = geo.backproject_foot(seq.boxes, seq.camera_height, seq.intrinsics)
+        world = geo.transform_from(seq.gt_camera[:, None, :], foot)
+        assert np.max(np.abs(world[obs] - seq.gt_positions[obs])) < 1e-9
+
+
+def test_visibility_rule_and_camera():
+    for seq in first_sequences("students", n=3):
+        obs = seq.observed
+        rel = geo.transform_to(seq.gt_camera[:, None, :], seq.gt_positions)
+        c = geo.box_centre(seq.boxes)
+        W, H = seq.image_size
+        assert np.all(rel[obs][:, 0] > 0.5)
+        assert np.all((c[obs] >= 0).all(-1) & (c[obs][:, 0] < W) & (c[obs][:, 1] < H))
+        # every present-in-front-inside pedestrian is observed in ideal
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cc = geo.project_half_height(rel, seq.pedestrian_height, seq.camera_height,
+                                         seq.intrinsics)
+        vis = (np.isfinite(rel[..., 0]) & (rel[..., 0] > 0.5) & (cc[..., 0] >= 0)
+               & (cc[..., 0] < W) & (cc[..., 1] >= 0) & (cc[..., 1] < H))
+        np.testing.assert_array_equal(vis, obs)
+        np.testing.assert_allclose(seq.intrinsics[0, 0], 640 / np.tan(np.radians(60)))
+        assert seq.T >= 8 and seq.camera_height == 1.6
+
+
+def test_camera_heading_follows_walking_direction():
+    seq = first_sequences("hotel", n=1)[0]
+    traj = load_scene("hotel")
+    col = int(np.flatnonzero(traj.ped_ids == seq.observer_id)[0])
+    i0 = int(np.flatnonzero(traj.frame_ids == seq.frame_ids[0])[0])
+    pos = traj.positions[i0:i0 + seq.T, col]
+    np.testing.assert_allclose(seq.gt_camera[:, :2], pos)
+    disp = pos[-1] - pos[0]
+    assert np.cos(np.arctan2(disp[1], disp[0]) - seq.gt_camera[:, 2]).mean() > 0.7
+
+
+def test_heading_held_while_standing():
+    pos = np.array([[0, 0], [0.4, 0], [0.8, 0], [0.8, 0], [0.8, 0], [0.8, 0], [0.8, 0.4],
+                    [0.8, 0.8], [0.8, 1.2]], float)
+    yaw = R.observer_headings(pos, 0.4, 1, 0.2)
+    assert yaw[0] == pytest.approx(0) and yaw[4] == pytest.approx(0)
+    assert yaw[-1] == pytest.approx(np.pi / 2)
+
+
+def test_noisy_condition_and_parameters_stored():
+    ideal = first_sequences("students", "ideal", n=20)
+    noisy = first_sequences("students", "noisy", n=20)
+    for a, b in zip(ideal, noisy):
+        assert a.observer_id == b.observer_id
+        h = b.extras["gt_heights"]
+        assert np.all(np.abs(h - 1.7) < 0.5) and h.std() > 0
+        assert float(b.extras["render_box_noise_px"]) == 1.0
+        assert str(b.extras["render_condition"]) == "noisy"
+        assert int(b.extras["render_seed"]) == 3
+    # 5 % of boxes missed (true heights also move a few box centres across the image border)
+    ratio = 1 - sum(b.observed.sum() for b in noisy) / sum(a.observed.sum() for a in ideal)
+    assert 0.02 < ratio < 0.10
+
+
+def test_same_seed_same_bytes_other_seed_differs(tmp_path):
+    args = ["build", "--scene", "students", "--condition", "noisy", "--split", "intra",
+            "--part", "val", "--quiet"]
+    for d, seed in (("a", "1"), ("b", "1"), ("c", "2")):
+        assert data_main(args + ["--out", str(tmp_path / d), "--seed", seed]) == 0
+    fa = sorted((tmp_path / "a").glob("*.npz"))
+    assert fa
+    for f in fa:
+        assert f.read_bytes() == (tmp_path / "b" / f.name).read_bytes()
+    assert any(f.read_bytes() != (tmp_path / "c" / f.name).read_bytes() for f in fa)
+
+
+@pytest.mark.parametrize("scene", ["hotel", "eth", "students"])
+def test_intra_parts_disjoint_in_time(scene):
+    traj = load_scene(scene)
+    F = traj.positions.shape[0]
+    iv = {p: part_interval(scene, "intra", p, F) for p in ("train", "val", "test")}
+    assert iv["train"][1] == iv["val"][0] and iv["val"][1] == iv["test"][0]
+    assert iv["train"][0] == 0 and iv["test"][1] == F
+    cfg = R.RenderConfig()
+    frames = {}
+    for p in iv:
+        fids = set()
+        for seq in R.render_scene(scene, "intra", p, cfg):
+            lo, hi = iv[p]
+            assert traj.frame_ids[lo] <= seq.frame_ids[0] and seq.frame_ids[-1] <= \
+                traj.frame_ids[hi - 1]
+            fids.update(seq.frame_ids.tolist())
+        frames[p] = fids
+    assert not frames["train"] & frames["val"]
+    assert not frames["train"] & frames["test"] and not frames["val"] & frames["test"]
+
+
+def test_cross_train_val_disjoint_and_held_out_refused():
+    F = load_scene("eth").positions.shape[0]
+    tr, va = part_interval("eth", "cross", "train", F), part_interval("eth", "cross", "val", F)
+    assert tr[1] == va[0]
+    assert part_interval("hotel", "cross", "test", 100) == (0, 100)
+    for scene in ("zara1", "students001", "uni_examples"):
+        for part in ("train", "val"):
+            with pytest.raises(ConfigError, match="held out"):
+                part_interval(scene, "intra", part, 100)
+        assert part_interval(scene, "cross", "test", 50) == (0, 50)
+
+
+def test_image_states_raw_and_smoothed():
+    seq = first_sequences("students", "noisy", n=1)[0]
+    s = image_states(seq.boxes)
+    obs = seq.observed
+    np.testing.assert_allclose(s[obs][:, :2], geo.box_centre(seq.boxes)[obs])
+    both = obs[1:] & obs[:-1]
+    np.testing.assert_allclose(s[1:][both][:, 2:], (geo.box_centre(seq.boxes)[1:] -
+                                                   geo.box_centre(seq.boxes)[:-1])[both])
+    assert np.isnan(s[0, :, 2]).all()
+    sm = image_states(seq.boxes, smooth=True)
+    assert np.array_equal(np.isfinite(sm[..., 0]), obs)
+    # smoothing a noisy straight constant-velocity track reduces its centre error
+    rng = np.random.default_rng(0)
+    t = np.arange(40.0)
+    truth = np.column_stack([100 + 3 * t, 300 + 0.5 * t])
+    boxes = np.zeros((40, 1, 4))
+    boxes[:, 0, :2] = truth - 10 + rng.normal(0, 1, (40, 2))
+    boxes[:, 0, 2:] = truth + 10 + rng.normal(0, 1, (40, 2))
+    raw = image_states(boxes)[:, 0]
+    kf = image_states(boxes, smooth=True, kalman=KalmanConfig(accel_std_px=0.3))[:, 0]
+    e_raw = np.abs(raw[10:, :2] - truth[10:]).mean()
+    e_kf = np.abs(kf[10:, :2] - truth[10:]).mean()
+    assert e_kf < 0.8 * e_raw
+    assert np.abs(kf[10:, 2] - 3).mean() < np.abs(raw[10:, 2] - 3).mean()
+
+
+def test_other_camera_renders():
+    seqs = first_sequences("students", n=2, image_width=640, image_height=480, hfov_deg=90,
+                           camera_height=1.1)
+    for seq in seqs:
+        assert tuple(seq.image_size) == (640, 480) and seq.camera_height == 1.1
+        c = independent_box_centres(seq)
+        np.testing.assert_allclose(geo.box_centre(seq.boxes)[seq.observed], c[seq.observed],
+                                   atol=1e-6)
+
+
+def test_cli_build_and_validate(tmp_path, capsys):
+    out = tmp_path / "b"
+    rc = data_main(["build", "--scene", "hotel", "--condition", "ideal", "--split", "intra",
+                    "--part", "val", "--out", str(out), "--quiet"])
+    assert rc == 0
+    assert "sequences" in capsys.readouterr().out
+    files = sorted(out.glob("*.npz"))
+    assert files and all(load_sequence(f).T >= 8 for f in files)
+    assert data_main(["validate", *map(str, files[:3])]) == 0
+    (tmp_path / "junk.npz").write_bytes(b"\x00\x01 junk")
+    np.savez(tmp_path / "pickled.npz", boxes=np.array([object()], dtype=object))
+    capsys.readouterr()
+    rc = data_main(["validate", str(files[0]), str(tmp_path / "junk.npz"),
+                    str(tmp_path / "pickled.npz")])
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert rc == 2 and len(lines) == 3
+    assert lines[0].startswith("ok") and "not a .npz" in lines[1] and "pickled" in lines[2]
+    assert data_main(["build", "--scene", "zara1", "--condition", "ideal", "--split", "intra",
+                      "--part", "train", "--out", str(tmp_path / "z"), "--quiet"]) == 2
+
+
+def test_cli_module_entry_point_has_help():
+    r = subprocess.run([sys.executable, "-m", "hybrid_vb.data", "build", "--help"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and "--condition" in r.stdout and "--camera-height" in r.stdout

@@ -1,0 +1,135 @@
+"""geometry.py against gtsam.Pose2 on random values, numpy == torch, and round trips."""
+
+import gtsam
+import numpy as np
+import pytest
+import torch
+
+from hybrid_vb import geometry as geo
+
+RNG = np.random.default_rng(20261212)
+
+
+def random_poses(n):
+    return np.column_stack([RNG.uniform(-20, 20, (n, 2)), RNG.uniform(-np.pi, np.pi, n)])
+
+
+def as_pose2(p):
+    return gtsam.Pose2(*p)
+
+
+def pose_vec(P):
+    return np.array([P.x(), P.y(), P.theta()])
+
+
+def test_compose_between_inverse_match_gtsam():
+    a, b = random_poses(50), random_poses(50)
+    comp, betw, inv = geo.pose_compose(a, b), geo.pose_between(a, b), geo.pose_inverse(a)
+    for i in range(50):
+        A, B = as_pose2(a[i]), as_pose2(b[i])
+        np.testing.assert_allclose(comp[i], pose_vec(A.compose(B)), atol=1e-12)
+        np.testing.assert_allclose(betw[i], pose_vec(A.between(B)), atol=1e-12)
+        np.testing.assert_allclose(inv[i], pose_vec(A.inverse()), atol=1e-12)
+
+
+def test_transform_to_from_match_gtsam():
+    poses, pts = random_poses(50), RNG.uniform(-30, 30, (50, 2))
+    to, fr = geo.transform_to(poses, pts), geo.transform_from(poses, pts)
+    for i in range(50):
+        P = as_pose2(poses[i])
+        np.testing.assert_allclose(to[i], P.transformTo(pts[i]), atol=1e-12)
+        np.testing.assert_allclose(fr[i], P.transformFrom(pts[i]), atol=1e-12)
+    np.testing.assert_allclose(geo.transform_from(poses, to), pts, atol=1e-10)
+
+
+def test_broadcast_pose_over_points():
+    poses, pts = random_poses(4), RNG.uniform(-5, 5, (4, 7, 2))
+    out = geo.transform_to(poses[:, None, :], pts)
+    assert out.shape == (4, 7, 2)
+    np.testing.assert_allclose(out[2, 3], as_pose2(poses[2]).transformTo(pts[2, 3]), atol=1e-12)
+
+
+def test_wrap_angle_range():
+    a = RNG.uniform(-50, 50, 1000)
+    w = geo.wrap_angle(a)
+    assert np.all(w >= -np.pi) and np.all(w < np.pi)
+    np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
+
+
+def test_rotate_cov_world_matches_explicit_jacobian():
+    # Body-frame perturbation xi maps to world (x, y, yaw) perturbation blkdiag(R, 1) xi.
+    pose = random_poses(1)[0]
+    A = RNG.standard_normal((3, 3))
+    cov = A @ A.T
+    B = np.eye(3)
+    B[:2, :2] = geo.rot2(pose[2])
+    np.testing.assert_allclose(geo.rotate_cov_world(cov, pose[2]), B @ cov @ B.T, atol=1e-12)
+    # and against gtsam: world perturbation of retract(xi) to first order
+    P = as_pose2(pose)
+    eps = 1e-7
+    J = np.column_stack([(pose_vec(P.retract(eps * e)) - pose) / eps for e in np.eye(3)])
+    np.testing.assert_allclose(J, B, atol=1e-5)
+
+
+def test_projection_matches_pinhole_definition():
+    K = np.array([[400.0, 0, 320], [0, 410.0, 240], [0, 0, 1]])
+    p = np.column_stack([RNG.uniform(1, 20, 30), RNG.uniform(-10, 10, 30)])
+    h, cam_h = RNG.uniform(1.5, 1.9, 30), 1.6
+    uv = geo.project_half_height(p, h, cam_h, K)
+    X, Y, Z = -p[:, 1], cam_h - h / 2, p[:, 0]
+    np.testing.assert_allclose(uv[:, 0], 400 * X / Z + 320, atol=1e-12)
+    np.testing.assert_allclose(uv[:, 1], 410 * Y / Z + 240, atol=1e-12)
+    box = geo.box_from_ground(p, h, 0.5, cam_h, K)
+    np.testing.assert_allclose(geo.box_centre(box), uv, atol=1e-9)
+    np.testing.assert_allclose(box[:, 3] - box[:, 1], 410 * h / Z, atol=1e-9)
+
+
+def test_backprojection_round_trips():
+    K = np.array([[369.5, 0, 640], [0, 369.5, 360], [0, 0, 1]])
+    p = np.column_stack([RNG.uniform(0.6, 25, 40), RNG.uniform(-15, 15, 40)])
+    h = 1.7
+    uv = geo.project_half_height(p, h, 1.6, K)
+    np.testing.assert_allclose(geo.backproject_box_centre(uv, h, 1.6, K), p, rtol=1e-10)
+    box = geo.box_from_ground(p, RNG.uniform(1.5, 1.9, 40), 0.5, 1.6, K)
+    np.testing.assert_allclose(geo.backproject_foot(box, 1.6, K), p, rtol=1e-10)
+
+
+@pytest.mark.parametrize("name", ["pose_compose", "pose_between"])
+def test_numpy_equals_torch_pose_ops(name):
+    a, b = random_poses(20), random_poses(20)
+    f = getattr(geo, name)
+    out_t = f(torch.tensor(a), torch.tensor(b))
+    assert isinstance(out_t, torch.Tensor)
+    np.testing.assert_allclose(out_t.numpy(), f(a, b), atol=1e-12)
+
+
+def test_numpy_equals_torch_point_ops_and_grad():
+    poses, pts = random_poses(10), RNG.uniform(-10, 10, (10, 2))
+    K = np.array([[369.5, 0, 640], [0, 369.5, 360], [0, 0, 1]])
+    tp = torch.tensor(poses, requires_grad=True)
+    tq = torch.tensor(pts)
+    for f in (geo.transform_to, geo.transform_from):
+        np.testing.assert_allclose(f(tp, tq).detach().numpy(), f(poses, pts), atol=1e-12)
+    cam = np.abs(pts) + 1.0
+    out = geo.project_half_height(torch.tensor(cam, requires_grad=True), 1.7, 1.6,
+                                  torch.tensor(K))
+    np.testing.assert_allclose(out.detach().numpy(), geo.project_half_height(cam, 1.7, 1.6, K),
+                               atol=1e-10)
+    box = geo.box_from_ground(cam, 1.7, 0.5, 1.6, K)
+    np.testing.assert_allclose(geo.backproject_foot(torch.tensor(box), 1.6, torch.tensor(K))
+                               .numpy(), geo.backproject_foot(box, 1.6, K), atol=1e-10)
+    np.testing.assert_allclose(geo.pose_inverse(tp).detach().numpy(), geo.pose_inverse(poses),
+                               atol=1e-12)
+    # differentiable: gradient of transform_to w.r.t. yaw matches finite differences
+    loss = geo.transform_to(tp, tq).sum()
+    loss.backward()
+    eps = 1e-6
+    hi, lo = poses.copy(), poses.copy()
+    hi[:, 2] += eps
+    lo[:, 2] -= eps
+    fd = (geo.transform_to(hi, pts).sum(-1) - geo.transform_to(lo, pts).sum(-1)) / (2 * eps)
+    np.testing.assert_allclose(tp.grad[:, 2].numpy(), fd, rtol=1e-7, atol=1e-7)
+    ang = torch.tensor(RNG.uniform(-10, 10, 5))
+    np.testing.assert_allclose(geo.wrap_angle(ang).numpy(), geo.wrap_angle(ang.numpy()),
+                               atol=1e-12)
+    np.testing.assert_allclose(geo.rot2(ang).numpy(), geo.rot2(ang.numpy()), atol=1e-12)

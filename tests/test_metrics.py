@@ -1,0 +1,110 @@
+"""metrics.py on cases with known answers."""
+
+import numpy as np
+import pytest
+
+from hybrid_vb import geometry as geo
+from hybrid_vb.data import render as R
+from hybrid_vb.metrics import CHI2_95_2DOF, error_terms, gt_in_first_camera, summarize
+
+
+@pytest.fixture(scope="module")
+def seq():
+    for s in R.render_scene("students", "intra", "test", R.RenderConfig()):
+        if s.N > 3 and s.observed.sum() > 30:
+            return s
+
+
+def test_exact_estimate_gives_zero(seq):
+    cam, pos = gt_in_first_camera(seq)
+    np.testing.assert_allclose(cam[0], 0, atol=1e-12)
+    for protocol in ("rollout", "one-step"):
+        m = summarize(error_terms(seq, cam, pos, protocol))
+        for k in ("dx", "dx_rel", "dt", "dr"):
+            assert m[k] == pytest.approx(0, abs=1e-12), k
+        assert m["n_missing"] == 0 and m["n_observed"] == seq.observed.sum()
+
+
+def test_constant_offset_gives_that_offset(seq):
+    cam, pos = gt_in_first_camera(seq)
+    off = np.array([0.3, -0.4])
+    m = summarize(error_terms(seq, cam, pos + off, "rollout"))
+    assert m["dx"] == pytest.approx(0.5, abs=1e-12)
+    cam2 = cam.copy()
+    cam2[:, :2] += off
+    m = summarize(error_terms(seq, cam2, pos, "rollout"))
+    assert m["dt"] == pytest.approx(0.5, abs=1e-12)
+    assert m["dr"] == pytest.approx(0.0, abs=1e-12)
+    cam3 = cam.copy()
+    cam3[1:, 2] = geo.wrap_angle(cam3[1:, 2] + 0.05)  # every yaw off by 0.05 rad
+    assert summarize(error_terms(seq, cam3, pos, "one-step"))["dr"] == pytest.approx(0.05)
+    # rollout dr measures ego-motion rotation: a constant yaw offset after frame 0 shows once
+    r = error_terms(seq, cam3, pos, "rollout")
+    assert r.dr[0] == pytest.approx(0.05) and np.allclose(r.dr[1:], 0, atol=1e-12)
+
+
+def test_one_step_with_gt_pose_makes_dx_rel_equal_dx(seq):
+    rng = np.random.default_rng(1)
+    cam, pos = gt_in_first_camera(seq)
+    est = pos + rng.normal(0, 0.2, pos.shape)
+    est_cam = cam + rng.normal(0, 0.1, cam.shape)  # the estimate's own poses do not matter
+    terms = error_terms(seq, est_cam, est, "one-step")
+    obs = seq.observed
+    per_frame_dx = np.linalg.norm(est - pos, axis=-1)
+    np.testing.assert_allclose(terms.dx_rel, per_frame_dx[1:][obs[1:]], atol=1e-12)
+    # and rollout dx_rel uses the estimated poses: differs
+    assert not np.allclose(error_terms(seq, est_cam, est, "rollout").dx_rel, terms.dx_rel)
+
+
+def test_world_frame_invariance(seq):
+    """Moving the whole ground truth rigidly changes nothing (estimator frame = camera 0)."""
+    cam, pos = gt_in_first_camera(seq)
+    rng = np.random.default_rng(2)
+    est = pos + rng.normal(0, 0.1, pos.shape)
+    a = summarize(error_terms(seq, cam, est, "rollout"))
+    G = np.array([3.0, -7.0, 1.1])
+    moved = type(seq)(**{**seq.__dict__})
+    moved.gt_camera = geo.pose_compose(G[None], seq.gt_camera)
+    moved.gt_positions = geo.transform_from(G, seq.gt_positions)
+    b = summarize(error_terms(moved, cam, est, "rollout"))
+    for k in ("dx", "dx_rel", "dt", "dr"):
+        assert a[k] == pytest.approx(b[k], abs=1e-9)
+
+
+def test_nees_closed_form(seq):
+    cam, pos = gt_in_first_camera(seq)
+    sigma = 0.2
+    e = np.zeros_like(pos)
+    e[..., 0] = 0.1
+    e[..., 1] = 0.3  # |e|^2 / sigma^2 = 0.1 / 0.04 = 2.5 everywhere
+    cov = np.broadcast_to(np.eye(2) * sigma**2, pos.shape + (2,)).copy()
+    terms = error_terms(seq, cam, pos + e, "rollout", positions_cov=cov)
+    np.testing.assert_allclose(terms.nees, 2.5)
+    assert summarize(terms)["in95"] == 1.0
+    cov2 = cov.copy()
+    cov2[..., 1, 1] = 0.001  # NEES = 0.25 + 90 > 5.991
+    assert summarize(error_terms(seq, cam, pos + e, "rollout", positions_cov=cov2))["in95"] == 0
+    rng = np.random.default_rng(5)
+    L = np.array([[0.3, 0.0], [0.2, 0.1]])
+    C = L @ L.T
+    z = rng.standard_normal((20000, 2))
+    nees = np.sum((np.linalg.inv(L) @ (z @ L.T).T).T ** 2, axis=1)
+    assert np.mean(nees <= CHI2_95_2DOF) == pytest.approx(0.95, abs=0.01)
+    assert C.shape == (2, 2)
+
+
+def test_pooling_is_over_entries(seq):
+    cam, pos = gt_in_first_camera(seq)
+    t1 = error_terms(seq, cam, pos + [0.1, 0], "rollout")
+    t2 = error_terms(seq, cam, pos + [0.3, 0], "rollout")
+    assert summarize([t1, t2])["dx"] == pytest.approx(0.2)
+    assert summarize([t1, t2])["n_sequences"] == 2
+
+
+def test_missing_estimates_are_counted(seq):
+    cam, pos = gt_in_first_camera(seq)
+    est = pos.copy()
+    t, n = np.argwhere(seq.observed)[0]
+    est[t, n] = np.nan
+    m = summarize(error_terms(seq, cam, est, "rollout"))
+    assert m["n_missing"] == 1 and m["dx"] == 0

@@ -1,0 +1,235 @@
+"""sequence.npz / result.npz validation: each rule gives one line naming the key (and frame)."""
+
+import zipfile
+
+import numpy as np
+import pytest
+
+from hybrid_vb.errors import FormatError
+from hybrid_vb.npzio import read_npz, write_npz
+from hybrid_vb.sequence import (
+    Result,
+    Sequence,
+    load_result,
+    load_sequence,
+    save_result,
+    save_sequence,
+)
+
+
+def valid_arrays(T=4, N=3):
+    rng = np.random.default_rng(7)
+    boxes = np.empty((T, N, 4))
+    boxes[..., :2] = rng.uniform(100, 200, (T, N, 2))
+    boxes[..., 2:] = boxes[..., :2] + rng.uniform(5, 50, (T, N, 2))
+    if T > 1 and N > 2:
+        boxes[1, 2] = np.nan
+    gt_pos = rng.uniform(-5, 5, (T, N, 2))
+    return {
+        "format": np.array("hybrid_vb.sequence/1"),
+        "dt": np.array(0.4),
+        "intrinsics": np.array([[369.5, 0, 640], [0, 369.5, 360], [0, 0, 1.0]]),
+        "image_size": np.array([1280, 720]),
+        "camera_height": np.array(1.6),
+        "pedestrian_height": np.array(1.7),
+        "track_ids": np.arange(N) + 10,
+        "boxes": boxes,
+        "gt_camera": rng.uniform(-1, 1, (T, 3)),
+        "gt_positions": gt_pos,
+    }
+
+
+def write_raw(tmp_path, arrays, name="s.npz"):
+    path = tmp_path / name
+    np.savez(path, **arrays)
+    return path
+
+
+def test_valid_file_from_another_program_with_extra_keys(tmp_path):
+    a = valid_arrays()
+    a.update(frame_ids=np.arange(4) * 10, scene=np.array("hotel"), observer_id=np.array(3),
+             my_extra=np.ones(5), comment=np.array("written by someone else"))
+    seq = load_sequence(write_raw(tmp_path, a))
+    assert seq.T == 4 and seq.N == 3 and seq.scene == "hotel" and seq.observer_id == 3
+    assert "my_extra" in seq.extras
+    assert seq.observed.sum() == 11
+
+
+def test_save_load_round_trip_and_atomic(tmp_path):
+    seq = load_sequence(write_raw(tmp_path, valid_arrays()))
+    out = save_sequence(seq, tmp_path / "sub" / "copy.npz")
+    back = load_sequence(out)
+    np.testing.assert_array_equal(back.boxes, seq.boxes)
+    np.testing.assert_array_equal(back.gt_camera, seq.gt_camera)
+    assert not list((tmp_path / "sub").glob("*.tmp"))
+
+
+def test_write_is_deterministic(tmp_path):
+    a = valid_arrays()
+    write_npz(tmp_path / "a.npz", a)
+    write_npz(tmp_path / "b.npz", a)
+    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+
+
+def test_failed_write_keeps_previous_file(tmp_path):
+    target = tmp_path / "keep.npz"
+    write_npz(target, {"x": np.ones(3)})
+    before = target.read_bytes()
+    with pytest.raises(ValueError):
+        write_npz(target, {"x": np.array([{"a": 1}], dtype=object)})
+    assert target.read_bytes() == before
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def _expect(tmp_path, arrays, *needles):
+    with pytest.raises(FormatError) as e:
+        load_sequence(write_raw(tmp_path, arrays))
+    msg = str(e.value)
+    assert "\n" not in msg
+    for n in needles:
+        assert n in msg, msg
+    return msg
+
+
+@pytest.mark.parametrize("key", ["format", "dt", "intrinsics", "image_size", "camera_height",
+                                 "pedestrian_height", "track_ids", "boxes"])
+def test_missing_required_key(tmp_path, key):
+    a = valid_arrays()
+    del a[key]
+    _expect(tmp_path, a, f"'{key}'", "missing")
+
+
+def test_nan_intrinsics(tmp_path):
+    a = valid_arrays()
+    a["intrinsics"][0, 2] = np.nan
+    _expect(tmp_path, a, "'intrinsics'", "non-finite")
+
+
+def test_inverted_box_names_frame_and_track(tmp_path):
+    a = valid_arrays()
+    a["boxes"][2, 1, 2] = a["boxes"][2, 1, 0] - 1.0
+    _expect(tmp_path, a, "'boxes'", "frame 2", "track 1", "id 11", "inverted")
+
+
+def test_partial_nan_box(tmp_path):
+    a = valid_arrays()
+    a["boxes"][3, 0, 1] = np.nan
+    _expect(tmp_path, a, "'boxes'", "frame 3", "track 0")
+
+
+def test_infinite_box(tmp_path):
+    a = valid_arrays()
+    a["boxes"][0, 0, 3] = np.inf
+    _expect(tmp_path, a, "'boxes'", "frame 0", "infinite")
+
+
+@pytest.mark.parametrize("key,value", [
+    ("boxes", np.zeros((4, 3, 3))),
+    ("boxes", np.zeros((4, 2, 4))),
+    ("intrinsics", np.eye(4)),
+    ("gt_camera", np.zeros((3, 3))),
+    ("gt_positions", np.zeros((4, 3, 3))),
+    ("image_size", np.array([1280, 720, 3])),
+    ("dt", np.array([0.4])),
+])
+def test_wrong_shape(tmp_path, key, value):
+    a = valid_arrays()
+    a[key] = value
+    _expect(tmp_path, a, f"'{key}'", "shape")
+
+
+def test_wrong_dtype(tmp_path):
+    a = valid_arrays()
+    a["image_size"] = np.array([1280.0, 720.0])
+    _expect(tmp_path, a, "'image_size'", "integer")
+    a = valid_arrays()
+    a["boxes"] = a["boxes"].astype(str)
+    _expect(tmp_path, a, "'boxes'", "dtype")
+
+
+def test_pickled_object_array(tmp_path):
+    a = valid_arrays()
+    a["boxes"] = np.array([{"evil": 1}], dtype=object)
+    _expect(tmp_path, a, "'boxes'", "pickled")
+
+
+def test_single_frame(tmp_path):
+    a = valid_arrays(T=1)
+    a["gt_camera"] = a["gt_camera"][:1]
+    _expect(tmp_path, a, "'boxes'", "T >= 2")
+
+
+def test_not_an_npz(tmp_path):
+    p = tmp_path / "junk.npz"
+    p.write_text("this is not a zip file\n")
+    with pytest.raises(FormatError, match="not a .npz"):
+        load_sequence(p)
+    p2 = tmp_path / "arr.npz"
+    with open(p2, "wb") as fh:
+        np.save(fh, np.ones(3))
+    with pytest.raises(FormatError, match="not a .npz"):
+        load_sequence(p2)
+    p3 = tmp_path / "zip.npz"
+    with zipfile.ZipFile(p3, "w") as zf:
+        zf.writestr("boxes.npy", b"garbage")
+    with pytest.raises(FormatError):
+        load_sequence(p3)
+    with pytest.raises(FormatError, match="no such file"):
+        load_sequence(tmp_path / "absent.npz")
+
+
+def test_other_value_rules(tmp_path):
+    a = valid_arrays()
+    a["format"] = np.array("something/2")
+    _expect(tmp_path, a, "'format'")
+    a = valid_arrays()
+    a["dt"] = np.array(-0.4)
+    _expect(tmp_path, a, "'dt'", "> 0")
+    a = valid_arrays()
+    a["track_ids"] = np.array([1, 1, 2])
+    _expect(tmp_path, a, "'track_ids'", "unique")
+    a = valid_arrays()
+    a["intrinsics"][0, 1] = 3.0
+    _expect(tmp_path, a, "'intrinsics'", "skew")
+    a = valid_arrays()
+    a["gt_positions"][0, 0] = np.nan
+    _expect(tmp_path, a, "'gt_positions'", "frame 0", "track 0")
+    a = valid_arrays()
+    a["gt_camera"][1, 2] = np.nan
+    _expect(tmp_path, a, "'gt_camera'", "frame 1")
+
+
+def test_no_tracks_is_valid(tmp_path):
+    a = valid_arrays(N=0)
+    seq = load_sequence(write_raw(tmp_path, a))
+    assert seq.N == 0
+
+
+def test_without_ground_truth_drops_gt():
+    seq = Sequence(dt=0.4, intrinsics=np.eye(3), image_size=np.array([2, 2]), camera_height=1.6,
+                   pedestrian_height=1.7, track_ids=np.arange(0), boxes=np.zeros((2, 0, 4)),
+                   gt_camera=np.zeros((2, 3)), gt_positions=np.zeros((2, 0, 2)),
+                   extras={"gt_heights": np.zeros(0), "render_seed": np.array(1)})
+    bare = seq.without_ground_truth()
+    assert bare.gt_camera is None and bare.gt_positions is None
+    assert "gt_heights" not in bare.extras and "render_seed" in bare.extras
+
+
+def test_result_round_trip_and_errors(tmp_path):
+    T, N = 5, 2
+    res = Result(track_ids=np.arange(N), camera=np.zeros((T, 3)), positions=np.zeros((T, N, 2)),
+                 camera_cov=np.tile(np.eye(3), (T, 1, 1)),
+                 positions_cov=np.tile(np.eye(2), (T, N, 1, 1)), raw_camera=np.zeros((T, 3)),
+                 raw_positions=np.zeros((T, N, 2)), protocol="rollout",
+                 extras={"refine_failed": np.zeros(T, bool)})
+    path = save_result(res, tmp_path / "r.npz")
+    back = load_result(path)
+    assert back.protocol == "rollout" and back.extras["refine_failed"].shape == (T,)
+    arrays = read_npz(path)
+    arrays["positions_cov"] = arrays["positions_cov"][:, :, :1]
+    np.savez(tmp_path / "bad.npz", **arrays)
+    with pytest.raises(FormatError, match="positions_cov"):
+        load_result(tmp_path / "bad.npz")
+    bad = Result(**{**res.__dict__, "protocol": "oracle"})
+    with pytest.raises(FormatError, match="protocol"):
+        save_result(bad, tmp_path / "bad2.npz")
