@@ -1,0 +1,72 @@
+"""Checkpoints: ``{"format", "state_dict", "config", "calibration", "meta"}`` with plain Python
+values only, so ``torch.load(path, weights_only=True)`` reads them; the model is rebuilt from
+the config."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+from ..errors import ConfigError
+from .config import ModelConfig, TrainConfig
+
+CHECKPOINT_FORMAT = "hybrid_vb.checkpoint/1"
+
+
+def build_model(cfg: ModelConfig) -> torch.nn.Module:
+    if cfg.kind == "viewbirdiformer":
+        from .net import ViewBirdiformer
+
+        return ViewBirdiformer(cfg)
+    if cfg.kind == "transmotion":
+        from .transmotion import TransMotion
+
+        return TransMotion(cfg)
+    raise ConfigError(f"unknown model kind '{cfg.kind}'")
+
+
+def save_checkpoint(path, model, train_cfg: TrainConfig, calibration: dict | None = None,
+                    meta: dict | None = None) -> Path:
+    """Write atomically (temporary file + rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    blob = {"format": CHECKPOINT_FORMAT,
+            "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+            "config": train_cfg.to_dict(), "calibration": dict(calibration or {}),
+            "meta": dict(meta or {})}
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(blob, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def load_checkpoint(path) -> tuple[torch.nn.Module, TrainConfig, dict, dict]:
+    """``(model in eval mode, train config, calibration dict, meta dict)``; a bad file raises
+    :class:`ConfigError` with one line."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"--checkpoint {path}: no such file")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise ConfigError(f"--checkpoint {path}: not a readable checkpoint "
+                          f"({type(exc).__name__})") from None
+    if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
+        raise ConfigError(f"--checkpoint {path}: not a hybrid_vb checkpoint")
+    cfg = TrainConfig.from_dict(blob["config"])
+    model = build_model(cfg.model)
+    try:
+        model.load_state_dict(blob["state_dict"])
+    except RuntimeError as exc:
+        raise ConfigError(f"--checkpoint {path}: weights do not fit the config "
+                          f"({str(exc).splitlines()[0]})") from None
+    model.eval()
+    return model, cfg, dict(blob.get("calibration", {})), dict(blob.get("meta", {}))

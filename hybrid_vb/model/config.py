@@ -1,0 +1,72 @@
+"""Typed configs of the network and of its training; saved (as plain dicts) in checkpoints."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+
+
+@dataclass
+class ModelConfig:
+    """ViewBirdiformer / TransMotion architecture (paper, "Implementation Details")."""
+
+    kind: str = "viewbirdiformer"  # or "transmotion" (on-ground-only motion baseline)
+    d_model: int = 32  # embedding dimension d (paper: 32)
+    mlp_hidden: int = 16  # hidden units of the input-embedding MLPs (paper: 16)
+    n_heads: int = 8  # heads of every multi-head attention (paper: 8)
+    ffn_hidden: int = 64  # feed-forward width after each attention
+    dropout: float = 0.0  # the model is tiny; regularised by state perturbation instead
+    rel_transform: bool = True  # paper's relative position transformation (ablation: False)
+    ego_hint: bool = True  # differentiable least-squares ego-motion from the boxes as base
+    residual_heads: bool = True  # heads predict corrections to geometric / motion bases
+    position_scale: float = 10.0  # metres per unit of the position inputs
+    keep_frames: int = 5  # a track unseen for this many frames leaves the state
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class TrainConfig:
+    """Training of one model (``python -m hybrid_vb.train``)."""
+
+    scene: str = "hotel"  # intra: the scene; cross: the test scene
+    split: str = "intra"
+    condition: str = "noisy"
+    seed: int = 0
+    lr: float = 1e-3  # Adam, constant (paper)
+    batch_frames: int = 128
+    max_minutes: float = 10.0  # wall-clock budget (the issue allows 20)
+    max_steps: int = 6000
+    eval_every: int = 500  # validation and checkpoint choice every this many steps
+    lambda_ego: float = 1.0  # lambda1 (paper: 1.0)
+    lambda_proj: float = 0.3  # lambda2 (paper: 0.3 after the warm-up)
+    proj_warmup: float = 0.3  # share of the steps before lambda2 switches on (curriculum)
+    lambda_nll: float = 0.05  # Gaussian NLL of the variance heads (residuals detached)
+    ego_yaw_weight: float = 5.0  # metres per radian in the ego-motion loss
+    perturb_prob: float = 0.7  # share of frames whose t-1 state is perturbed
+    perturb_pos: float = 0.25  # m, std of the state position perturbation (scaled per frame)
+    perturb_vel: float = 0.08  # m per step
+    perturb_ego: float = 0.06  # m and rad, of the previous ego-motion
+    perturb_common: float = 0.1  # m per step, a velocity shared by camera and crowd
+    rollout_mix: float = 0.0  # after the warm-up, share of batches on the model's own rollouts
+    rollout_refresh: int = 500  # steps between regenerating rollout states
+    smooth_states: bool = False  # Kalman-smoothed image states
+    reproj_loss: bool = True  # ablation "w/o ReprojectionLoss": False
+    threads: int = 1
+    model: ModelConfig = field(default_factory=ModelConfig)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["model"] = self.model.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        names = {f.name for f in fields(cls)}
+        kw = {k: v for k, v in d.items() if k in names and k != "model"}
+        return cls(model=ModelConfig.from_dict(d.get("model", {})), **kw)

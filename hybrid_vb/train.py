@@ -1,0 +1,237 @@
+"""``python -m hybrid_vb.train``: train one ViewBirdiformer (or TransMotion) model.
+
+Teacher forcing with the ground-truth t - 1 state makes every frame an independent sample, so
+training is batched over frames. Rollout robustness comes from perturbing that state and, after
+the warm-up, from scheduled sampling: a share of the batches takes its t - 1 state from the
+model's own rollout of the training sequences (regenerated every ``rollout_refresh`` steps).
+The checkpoint kept is the one with the best validation score (one-step and rollout errors on
+the val part); it stores the weights and the whole config (``torch.load(weights_only=True)``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .data.eth_ucy import TRAIN_SCENES
+from .data.render import CONDITIONS, RenderConfig, render_scene
+from .data.splits import cross_train_scenes
+from .errors import HybridVBError
+from .metrics import error_terms, summarize
+from .model.checkpoint import build_model, save_checkpoint
+from .model.config import ModelConfig, TrainConfig
+from .model.dataset import FrameDataset, perturb_inputs
+from .model.losses import Criterion
+from .model.rollout import one_step, rollout_sequences
+
+
+class NonFiniteLoss(HybridVBError):
+    pass
+
+
+def split_sequences(scene: str, split: str, part: str, condition: str, seed: int = 0,
+                    render: RenderConfig | None = None) -> list:
+    """The sequences of one part: intra = the scene's own part; cross = the part of the two
+    other scenes (train / val) or all of ``scene`` (test)."""
+    cfg = render or RenderConfig(condition=condition)
+    if split == "intra" or part == "test":
+        scenes = [scene]
+    else:
+        scenes = list(cross_train_scenes(scene))
+    out = []
+    for s in scenes:
+        out.extend(q for q in render_scene(s, split, part, cfg, seed=seed) if q.N > 0)
+    return out
+
+
+def validation_metrics(model, val_seqs, smooth_states: bool) -> dict:
+    model.eval()
+    with torch.inference_mode():
+        os_res = one_step(model, val_seqs, smooth_states)
+        ro_res = rollout_sequences(model, val_seqs, smooth_states) \
+            if getattr(model, "predicts_camera", True) else None
+    m = summarize([error_terms(s, r["camera"], r["positions"], "one-step")
+                   for s, r in zip(val_seqs, os_res)])
+    out = {"os_dx": m["dx"], "os_dt": m["dt"], "os_dr": m["dr"]}
+    if ro_res is not None:
+        r = summarize([error_terms(s, e["camera"], e["positions"], "rollout")
+                       for s, e in zip(val_seqs, ro_res)])
+        out.update(ro_dx=r["dx"], ro_dt=r["dt"], ro_dr=r["dr"])
+        out["score"] = (out["os_dx"] + 5 * out["os_dr"] + out["os_dt"]
+                        + 0.1 * (r["dx"] + r["dt"]))
+    else:
+        out["score"] = out["os_dx"]
+    model.train()
+    return out
+
+
+def refresh_rollout_states(model, ds: FrameDataset, smooth_states: bool):
+    """Run the model over the training sequences and hand its states to the dataset."""
+    model.eval()
+    with torch.no_grad():
+        res = rollout_sequences(model, ds.sequences, smooth_states)
+    model.train()
+    pos, vel, st, hv, cams, ps, vs, es = [], [], [], [], [], [], [], []
+    for r in res:
+        ins = r["in_state"]
+        prev = np.zeros_like(ins)
+        prev[1:] = ins[:-1]
+        pos.append(np.nan_to_num(r["positions"], nan=0.0).reshape(-1, 2))
+        vel.append(np.nan_to_num(r["velocities"], nan=0.0).reshape(-1, 2))
+        st.append(ins.reshape(-1))
+        hv.append((ins & prev).reshape(-1))
+        cams.append(r["camera"])
+        ps.append(r["pos_std"].reshape(-1))
+        vs.append(r["vel_std"].reshape(-1))
+        es.append(r["ego_std"])
+    ds.set_rollout_states(np.concatenate(pos), np.concatenate(vel), np.concatenate(st),
+                          np.concatenate(hv), np.concatenate(ps), np.concatenate(vs), cams, es)
+
+
+def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val_seqs=None,
+          log=print) -> dict:
+    """Train one model; write the best checkpoint to ``out``. Returns a summary dict."""
+    from tqdm import tqdm
+
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    rng = np.random.default_rng(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    t_start = time.time()
+    if train_seqs is None:
+        train_seqs = split_sequences(cfg.scene, cfg.split, "train", cfg.condition)
+        val_seqs = split_sequences(cfg.scene, cfg.split, "val", cfg.condition)
+    ds = FrameDataset(train_seqs, cfg.model.keep_frames, cfg.smooth_states)
+    if len(ds) == 0:
+        raise HybridVBError("no training frames")
+    model = build_model(cfg.model)
+    model.train()
+    crit = Criterion(cfg)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    best = {"score": math.inf}
+    history = []
+    deadline = t_start + 60.0 * cfg.max_minutes
+    bar = tqdm(total=cfg.max_steps, desc=f"train {cfg.model.kind} {cfg.scene}/{cfg.split}/"
+               f"{cfg.condition}", disable=quiet or None, file=sys.stderr, unit="step")
+    use_rollout_mix = cfg.rollout_mix > 0 and getattr(model, "predicts_camera", True)
+    step = 0
+    for step in range(1, cfg.max_steps + 1):
+        frac = step / cfg.max_steps
+        if use_rollout_mix and frac >= cfg.proj_warmup and (
+                ds.rollout is None or step % cfg.rollout_refresh == 0):
+            refresh_rollout_states(model, ds, cfg.smooth_states)
+        frames = rng.choice(len(ds), size=min(cfg.batch_frames, len(ds)), replace=False)
+        from_rollout = ds.rollout is not None and rng.random() < cfg.rollout_mix
+        batch = ds.batch(frames, use_rollout=from_rollout)
+        if not from_rollout:
+            batch["inputs"] = perturb_inputs(batch["inputs"], cfg, gen)
+        losses = crit(model(batch["inputs"]), batch, frac)
+        if not torch.isfinite(losses["total"]):
+            bad = {k: float(v) for k, v in losses.items()}
+            raise NonFiniteLoss(f"non-finite loss at step {step}: {bad}; stopping (lower --lr "
+                                "or check the data)")
+        opt.zero_grad(set_to_none=True)
+        losses["total"].backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+        opt.step()
+        bar.update(1)
+        if step % 10 == 0:
+            bar.set_postfix({k: f"{float(v.detach()):.3f}" for k, v in losses.items()})
+        last = step == cfg.max_steps or time.time() > deadline
+        if step % cfg.eval_every == 0 or last:
+            vm = validation_metrics(model, val_seqs, cfg.smooth_states)
+            vm["step"] = step
+            history.append(vm)
+            if vm["score"] < best["score"]:
+                best = dict(vm)
+                save_checkpoint(out, model, cfg, meta={"val": vm, "step": step})
+            if not quiet:
+                bar.write(" ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}"
+                                   for k, v in vm.items()))
+        if last:
+            break
+    bar.close()
+    minutes = (time.time() - t_start) / 60.0
+    summary = {"best": best, "steps": step, "minutes": minutes, "history": history,
+               "train_frames": len(ds), "val_sequences": len(val_seqs)}
+    # store the training time in the checkpoint's meta
+    from .model.checkpoint import load_checkpoint
+
+    model_b, _, calib, meta = load_checkpoint(out)
+    meta.update(train_minutes=minutes, steps=step, train_frames=len(ds))
+    save_checkpoint(out, model_b, cfg, calibration=calib, meta=meta)
+    log(f"trained {cfg.model.kind} on {cfg.scene}/{cfg.split}/{cfg.condition}: {step} steps in "
+        f"{minutes:.1f} min; best val step {best.get('step')} score {best['score']:.4f} "
+        f"-> {out}")
+    return summary
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m hybrid_vb.train", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scene", required=True, choices=TRAIN_SCENES,
+                   help="intra: the scene trained on; cross: the test scene (train on the "
+                   "other two)")
+    p.add_argument("--split", required=True, choices=("intra", "cross"))
+    p.add_argument("--condition", default="noisy", choices=CONDITIONS)
+    p.add_argument("--model", default="viewbirdiformer", choices=("viewbirdiformer",
+                                                                  "transmotion"))
+    p.add_argument("--out", required=True, type=Path, help="checkpoint file to write (.pt)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--minutes", type=float, default=10.0, help="wall-clock budget")
+    p.add_argument("--steps", type=int, default=6000)
+    p.add_argument("--batch", type=int, default=128, help="frames per batch")
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--eval-every", type=int, default=500)
+    p.add_argument("--no-rel-transform", action="store_true",
+                   help="ablation: decoder queries in world coordinates")
+    p.add_argument("--no-reproj-loss", action="store_true", help="ablation: lambda2 = 0")
+    p.add_argument("--no-ego-hint", action="store_true",
+                   help="no least-squares ego-motion input / base")
+    p.add_argument("--no-residual", action="store_true",
+                   help="heads predict absolute values (no geometric bases)")
+    p.add_argument("--rollout-mix", type=float, default=0.0,
+                   help="share of batches whose t-1 state is the model's own rollout")
+    p.add_argument("--smooth-states", action="store_true", help="Kalman-smoothed box centres")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--quiet", action="store_true")
+    return p
+
+
+def config_from_args(a) -> TrainConfig:
+    mcfg = ModelConfig(kind=a.model, rel_transform=not a.no_rel_transform,
+                       ego_hint=not (a.no_ego_hint or a.no_rel_transform),
+                       residual_heads=not a.no_residual)
+    return TrainConfig(scene=a.scene, split=a.split, condition=a.condition, seed=a.seed,
+                       lr=a.lr, batch_frames=a.batch, max_minutes=a.minutes, max_steps=a.steps,
+                       eval_every=a.eval_every, reproj_loss=not a.no_reproj_loss,
+                       rollout_mix=a.rollout_mix, smooth_states=a.smooth_states,
+                       threads=a.threads, model=mcfg)
+
+
+def main(argv=None) -> int:
+    a = build_parser().parse_args(argv)
+    try:
+        if a.lr <= 0 or a.steps <= 0 or a.batch <= 0:
+            raise HybridVBError("--lr, --steps and --batch must be positive")
+        train(config_from_args(a), a.out, quiet=a.quiet)
+    except NonFiniteLoss as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 3
+    except HybridVBError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted; the best checkpoint so far is kept", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

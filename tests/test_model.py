@@ -1,0 +1,222 @@
+"""ViewBirdiformer / TransMotion: shapes, padding invariance, permutation equivariance,
+overfitting a tiny batch, checkpoints, rollout without ground truth, the relative transform."""
+
+import numpy as np
+import pytest
+import torch
+
+from hybrid_vb import geometry as geo
+from hybrid_vb.data import render as R
+from hybrid_vb.model import ModelConfig, TrainConfig, build_model, load_checkpoint, save_checkpoint
+from hybrid_vb.model.dataset import FrameDataset, perturb_inputs
+from hybrid_vb.model.features import FrameInputs, ego_least_squares, relative_state
+from hybrid_vb.model.losses import Criterion
+from hybrid_vb.model.rollout import Engine, one_step, rollout_sequences
+
+torch.manual_seed(0)
+
+
+@pytest.fixture(scope="module")
+def seqs():
+    cfg = R.RenderConfig(condition="noisy")
+    out = [s for s in R.render_scene("students", "intra", "val", cfg, seed=1) if s.N > 2]
+    return out[:6]
+
+
+@pytest.fixture(scope="module")
+def batch(seqs):
+    ds = FrameDataset(seqs, 5)
+    return ds, ds.batch(np.arange(min(len(ds), 24)))
+
+
+def model(kind="viewbirdiformer", **kw):
+    torch.manual_seed(0)
+    m = build_model(ModelConfig(kind=kind, **kw))
+    # non-zero heads so that every input matters
+    for p in m.parameters():
+        torch.nn.init.normal_(p, std=0.1) if p.dim() > 1 else None
+    return m.eval()
+
+
+def test_output_shapes(batch):
+    _, b = batch
+    inp = b["inputs"]
+    B, N = inp.obs.shape
+    out = model()(inp)
+    assert out["ego"].shape == (B, 3) and out["ego_cov"].shape == (B, 3, 3)
+    assert out["pos"].shape == (B, N, 2) and out["pos_cov"].shape == (B, N, 2, 2)
+    assert out["vel"].shape == (B, N, 2) and out["vel_cov"].shape == (B, N, 2, 2)
+    act = out["active"]
+    assert torch.isfinite(out["pos"][act]).all() and torch.isfinite(out["ego"]).all()
+    ev = torch.linalg.eigvalsh(out["pos_cov"][act])
+    assert (ev > 0).all()
+    tm = model("transmotion")(inp)
+    assert tm["pos_world"].shape == (B, N, 2) and tm["pos_cov"].shape == (B, N, 2, 2)
+
+
+def _pad(inp: FrameInputs, extra: int) -> FrameInputs:
+    def pad(x):
+        if x.dim() >= 2 and x.shape[1] == inp.obs.shape[1] and x.shape[0] == inp.obs.shape[0] \
+                and x is not inp.intrinsics and x is not inp.prev_ego and x is not inp.ego_std \
+                and x is not inp.prev_pose:
+            shape = list(x.shape)
+            shape[1] = extra
+            fill = torch.full(shape, 123.0, dtype=x.dtype) if x.dtype != torch.bool else \
+                torch.zeros(shape, dtype=torch.bool)
+            return torch.cat([x, fill], 1)
+        return x
+    return inp.map(pad)
+
+
+@pytest.mark.parametrize("kind", ["viewbirdiformer", "transmotion"])
+def test_padding_invariance(batch, kind):
+    _, b = batch
+    inp = b["inputs"]
+    m = model(kind)
+    a = m(inp)
+    p = m(_pad(inp, 7))
+    N = inp.obs.shape[1]
+    act = a["active"]
+    key = "pos" if kind == "viewbirdiformer" else "pos_world"
+    torch.testing.assert_close(p[key][:, :N][act], a[key][act], atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(p["pos_cov"][:, :N][act], a["pos_cov"][act], atol=1e-5, rtol=1e-5)
+    if kind == "viewbirdiformer":
+        torch.testing.assert_close(p["ego"], a["ego"], atol=1e-5, rtol=1e-5)
+
+
+def test_padding_invariance_single_sequence_vs_batch(seqs):
+    """A sequence rolled out alone equals the same sequence inside a padded batch."""
+    m = model()
+    alone = rollout_sequences(m, seqs[:1])[0]
+    together = rollout_sequences(m, seqs)[0]
+    np.testing.assert_allclose(alone["camera"], together["camera"], atol=1e-4)
+    ok = np.isfinite(alone["positions"])
+    np.testing.assert_allclose(alone["positions"][ok], together["positions"][ok], atol=1e-3)
+
+
+@pytest.mark.parametrize("kind", ["viewbirdiformer", "transmotion"])
+def test_permutation_equivariance(batch, kind):
+    _, b = batch
+    inp = b["inputs"]
+    N = inp.obs.shape[1]
+    perm = torch.randperm(N, generator=torch.Generator().manual_seed(3))
+
+    def permute(x):
+        if x.dim() >= 2 and x.shape[1] == N and x is not inp.intrinsics and x is not inp.prev_ego \
+                and x is not inp.ego_std and x is not inp.prev_pose:
+            return x[:, perm]
+        return x
+    m = model(kind)
+    a, p = m(inp), m(inp.map(permute))
+    key = "pos" if kind == "viewbirdiformer" else "pos_world"
+    act = a["active"][:, perm]
+    torch.testing.assert_close(p[key][act], a[key][:, perm][act], atol=1e-5, rtol=1e-5)
+    if kind == "viewbirdiformer":
+        torch.testing.assert_close(p["ego"], a["ego"], atol=1e-5, rtol=1e-5)
+
+
+def test_relative_transform_matches_geometry(batch):
+    _, b = batch
+    inp = b["inputs"]
+    p, v = relative_state(inp)
+    pose = inp.prev_pose.double().numpy()
+    P = inp.state_pos.double().numpy()
+    V = inp.state_vel.double().numpy()
+    hs = inp.has_state.numpy()
+    hv = (inp.has_vel & inp.has_state).numpy()
+    ref_p = geo.transform_to(pose[:, None], P)
+    ref_v = np.einsum("bji,bnj->bni", geo.rot2(pose[:, 2]), V)
+    np.testing.assert_allclose(p.numpy()[hs], ref_p[hs], atol=1e-4)
+    np.testing.assert_allclose(v.numpy()[hv], ref_v[hv], atol=1e-5)
+    assert (p.numpy()[~hs] == 0).all()
+    # and the ground-truth relative state moves the next positions by the true ego-motion
+    gt_rel_next = b["pos_gt"].numpy()
+    ok = (b["has_pos_gt"] & inp.has_state & inp.has_vel).numpy()
+    assert np.median(np.linalg.norm((p + v).numpy()[ok] - gt_rel_next[ok], axis=-1)) < 0.2
+
+
+def test_ego_least_squares_recovers_exact_motion():
+    g = torch.Generator().manual_seed(1)
+    B, N = 5, 6
+    q = torch.rand(B, N, 2, generator=g, dtype=torch.float64) * 10 + torch.tensor([1.0, -5.0],
+                                                                                 dtype=torch.float64)
+    d = torch.tensor([[0.5, 0.1, 0.2]], dtype=torch.float64).repeat(B, 1)
+    m = geo.transform_from(d[:, None], q)
+    w = torch.ones(B, N, dtype=torch.float64)
+    est, cov = ego_least_squares(q, m, w, torch.zeros(B, 3, dtype=torch.float64),
+                                 torch.full((B, 3), 1e-9, dtype=torch.float64), iters=5)
+    torch.testing.assert_close(est, d, atol=1e-7, rtol=0)
+    assert torch.isfinite(cov).all()
+
+
+def test_overfit_tiny_batch(batch):
+    ds, _ = batch
+    b = ds.batch(np.arange(8))
+    torch.manual_seed(0)
+    m = build_model(ModelConfig())
+    crit = Criterion(TrainConfig())
+    opt = torch.optim.Adam(m.parameters(), lr=3e-3)
+    first = None
+    for _ in range(300):
+        loss = crit(m(b["inputs"]), b, 1.0)
+        opt.zero_grad()
+        loss["total"].backward()
+        opt.step()
+        first = first if first is not None else {k: float(v.detach()) for k, v in loss.items()}
+    last = {k: float(v.detach()) for k, v in crit(m(b["inputs"]), b, 1.0).items()}
+    assert last["traj"] < 0.3 * first["traj"]
+    assert last["ego"] < 0.3 * first["ego"]
+    assert last["nll"] < first["nll"]
+
+
+def test_perturbation_changes_state_only(batch):
+    _, b = batch
+    cfg = TrainConfig(perturb_prob=1.0)
+    p = perturb_inputs(b["inputs"], cfg, torch.Generator().manual_seed(0))
+    assert not torch.equal(p.state_pos, b["inputs"].state_pos)
+    assert torch.equal(p.boxes, b["inputs"].boxes)
+    assert (p.pos_std >= 0).all() and (p.pos_std > 0).any()
+
+
+def test_checkpoint_round_trip_weights_only(tmp_path, batch):
+    _, b = batch
+    m = model()
+    cfg = TrainConfig(model=ModelConfig())
+    path = save_checkpoint(tmp_path / "m.pt", m, cfg, calibration={"ego": 1.5}, meta={"x": 1})
+    blob = torch.load(path, weights_only=True)
+    assert blob["config"]["model"]["d_model"] == 32
+    m2, cfg2, calib, meta = load_checkpoint(path)
+    assert calib == {"ego": 1.5} and meta == {"x": 1} and cfg2.model == cfg.model
+    torch.testing.assert_close(m2(b["inputs"])["pos"], m(b["inputs"])["pos"])
+
+
+def test_rollout_reads_no_ground_truth(seqs):
+    m = model()
+    bare = [s.without_ground_truth() for s in seqs]
+    assert all(s.gt_camera is None and s.gt_positions is None for s in bare)
+    a = rollout_sequences(m, bare)
+    b = rollout_sequences(m, seqs)
+    for x, y, s in zip(a, b, seqs):
+        np.testing.assert_array_equal(x["camera"], y["camera"])
+        assert x["positions"].shape == (s.T, s.N, 2)
+        np.testing.assert_allclose(x["camera"][0], 0)
+        assert np.isfinite(x["positions"][s.observed]).all()
+
+
+def test_one_step_frame_zero_and_camera(seqs):
+    m = model()
+    res = one_step(m, seqs)
+    for r, s in zip(res, seqs):
+        np.testing.assert_allclose(r["camera"][0], 0)
+        assert np.isfinite(r["positions"][s.observed]).all()
+        assert np.isfinite(r["camera"]).all()
+
+
+def test_engine_state_tracks_leave_after_keep_frames(seqs):
+    m = model()
+    eng = Engine(m, seqs[:1])
+    st = eng.initial_state()
+    for t in range(1, eng.T):
+        st = eng.update(t, st, eng.predict(t, st))
+        seen = eng.obs[0, max(0, t - 4):t + 1].any(0)
+        assert torch.equal(st.has_state[0], seen)
