@@ -75,6 +75,7 @@ def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray],
                 info.compress_type = method
                 info.external_attr = 0o644 << 16
                 zf.writestr(info, buf.getvalue())
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

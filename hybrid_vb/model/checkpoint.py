@@ -41,6 +41,7 @@ def save_checkpoint(path, model, train_cfg: TrainConfig, calibration: dict | Non
     os.close(fd)
     try:
         torch.save(blob, tmp)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -13,7 +13,7 @@ over all frames of all sequences.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -239,61 +239,104 @@ def rollout_sequences(model, sequences: list[Sequence], smooth_states: bool = Fa
 
 
 @torch.inference_mode()
+def one_step_predictions(model, sequences: list[Sequence], smooth_states: bool = False,
+                         batch_frames: int = 4096, dataset: FrameDataset | None = None
+                         ) -> list[dict[str, np.ndarray]]:
+    """The network's outputs for every frame t >= 1 from the ground-truth state of t - 1
+    (batched over all frames). Per sequence, arrays over frames (row 0 unused): ``ego`` (T, 3),
+    ``ego_cov`` (T, 3, 3) and, per track, ``pos`` / ``vel`` (T, N, 2) (camera frame of t - 1, or
+    world for TransMotion), ``pos_cov`` / ``vel_cov`` (T, N, 2, 2), ``active`` (T, N); plus the
+    ground-truth state used: ``prev_pose`` (T, 3) (first-camera frame)."""
+    ds = dataset or FrameDataset(sequences, model.cfg.keep_frames, smooth_states)
+    res = []
+    for seq in sequences:
+        T, N = seq.T, seq.N
+        res.append({"ego": np.full((T, 3), np.nan), "ego_cov": np.full((T, 3, 3), np.nan),
+                    "pos": np.full((T, N, 2), np.nan), "pos_cov": np.full((T, N, 2, 2), np.nan),
+                    "vel": np.full((T, N, 2), np.nan), "vel_cov": np.full((T, N, 2, 2), np.nan),
+                    "active": np.zeros((T, N), dtype=bool), "prev_pose": np.zeros((T, 3))})
+    predicts_camera = getattr(model, "predicts_camera", True)
+    for k in range(0, len(ds), batch_frames):
+        frames = np.arange(k, min(k + batch_frames, len(ds)))
+        b = ds.batch(frames)
+        out = model(b["inputs"])
+        act = out["active"].numpy() & b["valid"]
+        get = {key: out[key].double().numpy() for key in ("pos_cov", "vel_cov")}
+        get["pos"] = out["pos" if predicts_camera else "pos_world"].double().numpy()
+        get["vel"] = out["vel" if predicts_camera else "vel_world"].double().numpy()
+        ego = out["ego"].double().numpy() if predicts_camera else None
+        ego_cov = out["ego_cov"].double().numpy() if predicts_camera else None
+        prev_pose = b["inputs"].prev_pose.double().numpy()
+        for j, f in enumerate(frames):
+            i, t = ds.f_seq[f], ds.f_t[f]
+            r = res[i]
+            if predicts_camera:
+                r["ego"][t], r["ego_cov"][t] = ego[j], ego_cov[j]
+            r["prev_pose"][t] = prev_pose[j]
+            sl = b["slots"][j][act[j]]
+            n = (sl - ds.offsets[i]) % ds.n_tracks[i]
+            for key in ("pos", "vel", "pos_cov", "vel_cov"):
+                r[key][t, n] = get[key][j][act[j]]
+            r["active"][t, n] = True
+    return res
+
+
 def one_step(model, sequences: list[Sequence], smooth_states: bool = False,
              batch_frames: int = 4096, dataset: FrameDataset | None = None
              ) -> list[dict[str, np.ndarray]]:
     """The paper's protocol: frame t estimated from the ground-truth state of t - 1, batched
     over all frames. Frame 0 is the back-projection from the (true) first camera. Returns per
     sequence ``camera`` (T, 3), ``camera_cov``, ``positions`` (T, N, 2), ``positions_cov`` in the
-    first camera's frame."""
-    ds = dataset or FrameDataset(sequences, model.cfg.keep_frames, smooth_states)
-    res = []
-    for seq in sequences:
-        T, N = seq.T, seq.N
-        res.append({"camera": np.zeros((T, 3)), "camera_cov": np.zeros((T, 3, 3)),
-                    "positions": np.full((T, N, 2), np.nan),
-                    "positions_cov": np.full((T, N, 2, 2), np.nan)})
-    # frame 0: back-projection from the first camera (the origin)
-    eng0 = Engine(model, sequences, smooth_states) if sequences else None
-    if eng0 is not None:
-        st0 = eng0.initial_state()
-        for i, seq in enumerate(sequences):
-            o = seq.observed[0]
-            res[i]["positions"][0, o] = st0.pos[i, :seq.N][o].double().numpy()
-            res[i]["positions_cov"][0, o] = st0.pos_cov[i, :seq.N][o].double().numpy()
+    first camera's frame (world axes)."""
+    preds = one_step_predictions(model, sequences, smooth_states, batch_frames, dataset)
     predicts_camera = getattr(model, "predicts_camera", True)
-    for k in range(0, len(ds), batch_frames):
-        frames = np.arange(k, min(k + batch_frames, len(ds)))
-        b = ds.batch(frames)
-        inp = b["inputs"]
-        out = model(inp)
-        zero = inp.prev_pose.new_zeros(inp.prev_pose.shape[0], 3, 3)
-        if predicts_camera:
-            cam = geo.pose_compose(inp.prev_pose, out["ego"])
-            cam_cov, pos_cov = compose_covariances(inp.prev_pose, zero, out["ego"],
-                                                   out["ego_cov"], out["pos"], out["pos_cov"])
-            pos = geo.transform_from(inp.prev_pose[:, None, :], out["pos"])
-        else:
-            cam = torch.full_like(inp.prev_pose, float("nan"))
-            cam_cov = torch.full_like(zero, float("nan"))
-            pos, pos_cov = out["pos_world"], out["pos_cov"]
-        act = out["active"].numpy() & b["valid"]
-        cam, cam_cov = cam.double().numpy(), cam_cov.double().numpy()
-        pos, pos_cov = pos.double().numpy(), pos_cov.double().numpy()
-        for j, f in enumerate(frames):
-            i, t = ds.f_seq[f], ds.f_t[f]
-            res[i]["camera"][t] = cam[j]
-            res[i]["camera_cov"][t] = cam_cov[j]
-            sl = b["slots"][j][act[j]]
-            n = (sl - ds.offsets[i]) % ds.n_tracks[i]
-            res[i]["positions"][t, n] = pos[j][act[j]]
-            res[i]["positions_cov"][t, n] = pos_cov[j][act[j]]
-    return res
+    out = []
+    for seq, p in zip(sequences, preds):
+        T, N = seq.T, seq.N
+        r = {"camera": np.zeros((T, 3)), "camera_cov": np.zeros((T, 3, 3)),
+             "positions": np.full((T, N, 2), np.nan),
+             "positions_cov": np.full((T, N, 2, 2), np.nan)}
+        pos0, cov0 = frame0_backprojection(model, seq, smooth_states)
+        r["positions"][0], r["positions_cov"][0] = pos0, cov0
+        if T > 1:
+            cam = torch.from_numpy(p["prev_pose"][1:])
+            act = p["active"][1:]
+            if predicts_camera:
+                ego, ego_cov = torch.from_numpy(p["ego"][1:]), torch.from_numpy(p["ego_cov"][1:])
+                rel = torch.from_numpy(np.nan_to_num(p["pos"][1:]))
+                rel_cov = torch.from_numpy(np.nan_to_num(p["pos_cov"][1:]))
+                cc, pc = compose_covariances(cam, torch.zeros(T - 1, 3, 3, dtype=cam.dtype),
+                                             ego, ego_cov, rel, rel_cov)
+                r["camera"][1:] = geo.pose_compose(cam, ego).numpy()
+                r["camera_cov"][1:] = cc.numpy()
+                pos = geo.transform_from(cam[:, None, :], rel).numpy()
+                pc = pc.numpy()
+            else:
+                r["camera"][1:] = np.nan
+                r["camera_cov"][1:] = np.nan
+                pos, pc = p["pos"][1:], p["pos_cov"][1:]
+            r["positions"][1:][act] = pos[act]
+            r["positions_cov"][1:][act] = pc[act]
+        out.append(r)
+    return out
+
+
+def frame0_backprojection(model, seq: Sequence, smooth_states: bool = False):
+    """Frame-0 positions (N, 2) and covariances (N, 2, 2): the observed boxes back-projected
+    from their feet, camera at the origin; NaN for tracks not observed at frame 0."""
+    eng = Engine(model, [seq], smooth_states)
+    st = eng.initial_state()
+    o = seq.observed[0]
+    pos = np.full((seq.N, 2), np.nan)
+    cov = np.full((seq.N, 2, 2), np.nan)
+    pos[o] = st.pos[0, :seq.N][o].double().numpy()
+    cov[o] = st.pos_cov[0, :seq.N][o].double().numpy()
+    return pos, cov
 
 
 def strip_ground_truth(seqs: list[Sequence]) -> list[Sequence]:
     return [s.without_ground_truth() for s in seqs]
 
 
-__all__ = ["Engine", "State", "one_step", "rollout_sequences", "compose_covariances",
-           "foot_cov", "strip_ground_truth", "replace"]
+__all__ = ["Engine", "State", "one_step", "one_step_predictions", "rollout_sequences",
+           "compose_covariances", "foot_cov", "strip_ground_truth", "frame0_backprojection"]

@@ -1,0 +1,147 @@
+"""Learned priors that share a common-velocity drift variable ``V`` (Point2, world frame).
+
+Boxes only ever show motion *relative* to the camera: adding one velocity to the camera and to
+every pedestrian changes no observation. The network's absolute motions (ego-motion, relative
+position of a track in the previous camera, track velocity) therefore err together, by one
+velocity shared by camera and crowd that the boxes cannot reveal. These factors model that: each
+prediction is taken to measure the motion *plus* ``V`` (metres per frame step, world frame),
+with ``V`` a slowly varying variable of its own. Its prior then says how far the estimate may
+drift, so the marginal covariances grow with the drift instead of shrinking as if every frame's
+error were independent.
+
+- ego-motion: ``e = Local(delta, between(T1, T2 + V))`` (3, body tangent of ``delta``);
+- relative position: ``e = R1^T (P + V - t1) - p_rel`` (2, m, camera frame of T1);
+- velocity: ``e = R1^T (P_cur - P_prev + V) - v_rel`` (2, m per step, camera frame of T1);
+
+where ``T2 + V`` is ``T2`` translated by ``V`` in the world. Conventions of ``FORMAT.md``; pose
+Jacobians use gtsam's body tangent ``[v_x, v_y, omega]``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import gtsam
+import numpy as np
+
+from .learned_prior import _vec2, gaussian_noise
+
+__all__ = [
+    "ego_drift_error_with_jacobians",
+    "make_ego_motion_drift_factor",
+    "make_relative_position_drift_factor",
+    "make_velocity_drift_factor",
+    "relative_position_drift_error_with_jacobians",
+    "velocity_drift_error_with_jacobians",
+]
+
+
+def ego_drift_error_with_jacobians(delta: gtsam.Pose2, T1: gtsam.Pose2, T2: gtsam.Pose2,
+                                   V: np.ndarray, jacobians: bool = True):
+    """Ego-motion error with drift.
+
+    Returns ``e`` (3,) = ``delta.localCoordinates(T1.between(T2 + V))`` (body tangent of
+    ``delta``: m, m, rad) and, if asked, ``[d e/d T1 (3, 3), d e/d T2 (3, 3), d e/d V (3, 2)]``.
+    """
+    vx, vy = V.tolist()
+    T2v = gtsam.Pose2(T2.x() + vx, T2.y() + vy, T2.theta())
+    if not jacobians:
+        return np.asarray(delta.localCoordinates(T1.between(T2v))).reshape(3), None
+    D1 = np.zeros((3, 3), order="F")
+    D2 = np.zeros((3, 3), order="F")
+    Z = T1.between(T2v, D1, D2)
+    Hd = np.zeros((3, 3), order="F")
+    Hz = np.zeros((3, 3), order="F")
+    e = np.asarray(delta.localCoordinates(Z, Hd, Hz)).reshape(3)
+    J1 = Hz @ D1
+    J2 = Hz @ D2
+    c, s = math.cos(T2.theta()), math.sin(T2.theta())
+    JV = J2[:, :2] @ np.array([[c, s], [-s, c]])  # world dV -> body tangent of T2 + V
+    return e, [np.ascontiguousarray(J1), np.ascontiguousarray(J2), np.ascontiguousarray(JV)]
+
+
+def _ego_drift_error(delta: gtsam.Pose2, this, values, H):
+    k = this.keys()
+    T1, T2, V = values.atPose2(k[0]), values.atPose2(k[1]), values.atPoint2(k[2])
+    if H is None:
+        return ego_drift_error_with_jacobians(delta, T1, T2, V, False)[0]
+    e, J = ego_drift_error_with_jacobians(delta, T1, T2, V, True)
+    H[0], H[1], H[2] = J
+    return e
+
+
+def make_ego_motion_drift_factor(key_prev: int, key_cur: int, drift_key: int, delta_xyyaw,
+                                 cov3x3) -> gtsam.CustomFactor:
+    """Ego-motion prior ``between(T_prev, T_cur + V) ~ delta`` (3-dim, covariance ``cov3x3``
+    in the body tangent of ``delta``)."""
+    d = np.asarray(delta_xyyaw, dtype=np.float64).reshape(-1)
+    if d.shape != (3,) or not np.all(np.isfinite(d)):
+        raise ValueError(f"delta_xyyaw must be 3 finite numbers, got {delta_xyyaw!r}")
+    return gtsam.CustomFactor(gaussian_noise(cov3x3), [key_prev, key_cur, drift_key],
+                              functools.partial(_ego_drift_error, gtsam.Pose2(*d.tolist())))
+
+
+def relative_position_drift_error_with_jacobians(p_rel, pose: gtsam.Pose2, point, V,
+                                                 jacobians: bool = True):
+    """``e = R^T (P + V - t) - p_rel`` (2, m) and ``[d/d pose (2, 3), d/d P, d/d V (2, 2)]``."""
+    c, s = math.cos(pose.theta()), math.sin(pose.theta())
+    dx = point[0] + V[0] - pose.x()
+    dy = point[1] + V[1] - pose.y()
+    a, b = c * dx + s * dy, c * dy - s * dx
+    e = np.array([a - p_rel[0], b - p_rel[1]])
+    if not jacobians:
+        return e, None
+    Rt = np.array([[c, s], [-s, c]])
+    return e, [np.array([[-1.0, 0.0, b], [0.0, -1.0, -a]]), Rt, Rt.copy()]
+
+
+def _rel_drift_error(p_rel, this, values, H):
+    k = this.keys()
+    pose, P, V = values.atPose2(k[0]), values.atPoint2(k[1]), values.atPoint2(k[2])
+    if H is None:
+        return relative_position_drift_error_with_jacobians(p_rel, pose, P, V, False)[0]
+    e, J = relative_position_drift_error_with_jacobians(p_rel, pose, P, V, True)
+    H[0], H[1], H[2] = J
+    return e
+
+
+def make_relative_position_drift_factor(pose_key: int, point_key: int, drift_key: int, p_rel,
+                                        cov2x2) -> gtsam.CustomFactor:
+    """Relative-position prior ``R^T (P + V - t) ~ p_rel`` (2-dim, metres, camera frame)."""
+    return gtsam.CustomFactor(gaussian_noise(cov2x2), [pose_key, point_key, drift_key],
+                              functools.partial(_rel_drift_error, _vec2("p_rel", p_rel)))
+
+
+def velocity_drift_error_with_jacobians(v_rel, pose: gtsam.Pose2, p_prev, p_cur, V,
+                                        jacobians: bool = True):
+    """``e = R^T (P_cur - P_prev + V) - v_rel`` (2, m per step) and
+    ``[d/d pose (2, 3), d/d P_prev, d/d P_cur, d/d V (2, 2)]``."""
+    c, s = math.cos(pose.theta()), math.sin(pose.theta())
+    dx = p_cur[0] - p_prev[0] + V[0]
+    dy = p_cur[1] - p_prev[1] + V[1]
+    a, b = c * dx + s * dy, c * dy - s * dx
+    e = np.array([a - v_rel[0], b - v_rel[1]])
+    if not jacobians:
+        return e, None
+    Rt = np.array([[c, s], [-s, c]])
+    return e, [np.array([[0.0, 0.0, b], [0.0, 0.0, -a]]), -Rt, Rt.copy(), Rt.copy()]
+
+
+def _vel_drift_error(v_rel, this, values, H):
+    k = this.keys()
+    pose = values.atPose2(k[0])
+    p0, p1, V = values.atPoint2(k[1]), values.atPoint2(k[2]), values.atPoint2(k[3])
+    if H is None:
+        return velocity_drift_error_with_jacobians(v_rel, pose, p0, p1, V, False)[0]
+    e, J = velocity_drift_error_with_jacobians(v_rel, pose, p0, p1, V, True)
+    H[0], H[1], H[2], H[3] = J
+    return e
+
+
+def make_velocity_drift_factor(pose_key: int, point_prev_key: int, point_cur_key: int,
+                               drift_key: int, v_rel, cov2x2) -> gtsam.CustomFactor:
+    """Velocity prior ``R^T (P_cur - P_prev + V) ~ v_rel`` (2-dim, metres per frame step)."""
+    return gtsam.CustomFactor(gaussian_noise(cov2x2),
+                              [pose_key, point_prev_key, point_cur_key, drift_key],
+                              functools.partial(_vel_drift_error, _vec2("v_rel", v_rel)))

@@ -1,0 +1,288 @@
+"""The hybrid estimator: the network proposes, the window smoother refines, and the refined
+state of frame t is the network's t - 1 state at t + 1.
+
+:func:`run_rollout` is the online estimator (reads no ground truth); :func:`run_one_step` the
+paper's protocol (the state of t - 1 from ground truth, refined per frame with that state held
+fixed). Both return the arrays of a FORMAT.md ``result.npz`` (see :func:`to_result`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from . import geometry as geo
+from .model.rollout import Engine, State, cov_std, frame0_backprojection, one_step_predictions
+from .sequence import Result, Sequence
+from .smoother import Prediction, SmootherConfig, SmootherFailure, WindowSmoother
+
+HEIGHT_BOUNDS = (1.2, 2.2)  # m, plausible pedestrian heights
+MIN_FOOT_ROW = 2.0  # px below the horizon for a usable height estimate
+
+
+class TrackHeights:
+    """Online per-track height (m) from box extents: ``h = camera_height * (v_max - v_min) /
+    (v_max - cy)`` (the feet are on the ground), median over the boxes seen so far, clamped;
+    the file's assumed height until a usable box is seen."""
+
+    def __init__(self, seq: Sequence):
+        self.cam_h = seq.camera_height
+        self.cy = seq.intrinsics[1, 2]
+        self.default = seq.pedestrian_height
+        self.samples: dict[int, list[float]] = {}
+
+    def observe(self, n: int, box: np.ndarray) -> None:
+        below = box[3] - self.cy
+        if below > MIN_FOOT_ROW:
+            h = self.cam_h * (box[3] - box[1]) / below
+            self.samples.setdefault(n, []).append(float(np.clip(h, *HEIGHT_BOUNDS)))
+
+    def half(self, n: int) -> float:
+        s = self.samples.get(n)
+        return 0.5 * (float(np.median(s)) if s else self.default)
+
+
+@dataclass
+class Run:
+    """Per-frame outputs of one run over a sequence (world = first camera frame)."""
+
+    T: int
+    N: int
+    camera: np.ndarray = None
+    camera_cov: np.ndarray = None
+    positions: np.ndarray = None
+    positions_cov: np.ndarray = None
+    refine_failed: np.ndarray = None
+    timing: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        T, N = self.T, self.N
+        self.camera = np.full((T, 3), np.nan)
+        self.camera_cov = np.full((T, 3, 3), np.nan)
+        self.positions = np.full((T, N, 2), np.nan)
+        self.positions_cov = np.full((T, N, 2, 2), np.nan)
+        self.refine_failed = np.zeros(T, dtype=bool)
+        self.timing = {k: np.zeros(T) for k in ("network_ms", "smoother_ms", "covariance_ms")}
+        self.smoothed_camera = np.full((T, 3), np.nan)
+        self.smoothed_positions = np.full((T, N, 2), np.nan)
+
+
+def _prediction(out: dict, N: int) -> Prediction:
+    g = {k: out[k][0].double().numpy() for k in ("ego", "ego_cov")}
+    t = {k: out[k][0, :N].double().numpy() for k in ("pos", "pos_cov", "vel", "vel_cov")}
+    return Prediction(active=out["active"][0, :N].numpy(), **g, **t)
+
+
+def _boxes(seq: Sequence, t: int) -> dict[int, np.ndarray]:
+    return {int(n): seq.boxes[t, n] for n in np.flatnonzero(seq.observed[t])}
+
+
+def _record(run: Run, t: int, cam, cam_cov, pos: dict, pos_cov: dict) -> None:
+    run.camera[t], run.camera_cov[t] = cam, cam_cov
+    for n, p in pos.items():
+        run.positions[t, n] = p
+        run.positions_cov[t, n] = pos_cov[n]
+
+
+def _record_smoothed(run: Run, sm: WindowSmoother, frames) -> None:
+    for f in frames:
+        run.smoothed_camera[f] = sm.pose(f)
+        for n in sm.tracks[f]:
+            run.smoothed_positions[f, n] = sm.point(f, n)
+
+
+def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool = False,
+                progress=None, on_prediction=None) -> Run:
+    """Online hybrid estimate of ``seq`` (boxes only; no ``gt_*`` key is read).
+
+    ``progress(t)`` is called after each frame; ``on_prediction(t, Prediction)`` with each of
+    the network's predictions (calibration uses it)."""
+    N = seq.N
+    run = Run(seq.T, N)
+    heights = TrackHeights(seq)
+    eng = Engine(model, [seq], smooth_states)
+    st = eng.initial_state()
+    boxes = _boxes(seq, 0)
+    for n, b in boxes.items():
+        heights.observe(n, b)
+    sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
+    pos0 = {n: st.pos[0, n].double().numpy() for n in boxes}
+    t0 = time.perf_counter()
+    sm.add_frame(0, np.zeros(3), pos0, boxes, {n: heights.half(n) for n in boxes}, None,
+                 cam_prior_cov=np.zeros((3, 3)))
+    st = _refine(run, sm, 0, st, st, seq, t0)
+    for t in range(1, seq.T):
+        tn = time.perf_counter()
+        out = eng.predict(t, st)
+        raw = eng.update(t, st, out)
+        pred = _prediction(out, N)
+        run.timing["network_ms"][t] = 1e3 * (time.perf_counter() - tn)
+        if on_prediction is not None:
+            on_prediction(t, pred)
+        t1 = time.perf_counter()
+        boxes = _boxes(seq, t)
+        for n, b in boxes.items():
+            heights.observe(n, b)
+        active = [int(n) for n in np.flatnonzero(pred.active)]
+        cam_prev = sm.pose(t - 1)
+        cam_init = geo.pose_compose(cam_prev, pred.ego)
+        pos_init = {n: geo.transform_from(cam_prev, pred.pos[n]) for n in active}
+        try:
+            if not (np.isfinite(cam_init).all() and all(np.isfinite(p).all()
+                                                        for p in pos_init.values())):
+                raise SmootherFailure("non-finite network prediction")
+            sm.add_frame(t, cam_init, pos_init, boxes, {n: heights.half(n) for n in boxes},
+                         pred)
+            st = _refine(run, sm, t, st, raw, seq, t1)
+        except SmootherFailure:
+            run.refine_failed[t] = True
+            sm, st = _restart(run, sm, t, raw, seq, heights, cfg)
+        if progress is not None:
+            progress(t)
+    _record_smoothed(run, sm, sm.frames())
+    return run
+
+
+def _refine(run: Run, sm: WindowSmoother, t: int, prev: State, raw: State, seq: Sequence,
+            t_start: float) -> State:
+    """Optimise, read frame t, upkeep the window; returns the refined state for the network."""
+    sm.optimize()
+    t_cov = time.perf_counter()
+    est = sm.estimate(t)
+    run.timing["covariance_ms"][t] = 1e3 * (time.perf_counter() - t_cov)
+    _record(run, t, est.cam, est.cam_cov, est.pos, est.pos_cov)
+    sm.freeze(t)
+    leaving = [f for f in sm.frames() if f <= t - sm.cfg.window]
+    _record_smoothed(run, sm, leaving)
+    sm.marginalize_before(t - sm.cfg.window + 1)
+    run.timing["smoother_ms"][t] = 1e3 * (time.perf_counter() - t_start) \
+        - run.timing["covariance_ms"][t]
+    return _state_from(est, sm, t, raw)
+
+
+def _state_from(est, sm: WindowSmoother, t: int, raw: State) -> State:
+    """The refined frame t as the network's next input state (membership as the network's)."""
+    pos = raw.pos.clone()
+    pos_cov = raw.pos_cov.clone()
+    vel = raw.vel.clone()
+    pos_std = raw.pos_std.clone()
+    for n, p in est.pos.items():
+        pos[0, n] = torch.from_numpy(p)
+        pos_cov[0, n] = torch.from_numpy(est.pos_cov[n])
+        pos_std[0, n] = cov_std(torch.from_numpy(est.rel_cov[n]))
+        if sm.has_node(t - 1, n):
+            vel[0, n] = torch.from_numpy(p - sm.point(t - 1, n))
+    cam = torch.from_numpy(est.cam)[None].to(raw.cam.dtype)
+    if (t - 1) in sm.tracks:
+        ego = torch.from_numpy(geo.pose_between(sm.pose(t - 1), est.cam))[None]
+    else:
+        ego = raw.prev_ego
+    return State(cam=cam, cam_cov=torch.from_numpy(est.cam_cov)[None].to(raw.cam.dtype),
+                 prev_ego=ego.to(raw.cam.dtype), has_prev_ego=raw.has_prev_ego | (t > 0),
+                 pos=pos, pos_cov=pos_cov, vel=vel, has_state=raw.has_state,
+                 has_vel=raw.has_vel, last_obs=raw.last_obs, pos_std=pos_std,
+                 vel_std=raw.vel_std, ego_std=raw.ego_std)
+
+
+def _restart(run: Run, old: WindowSmoother, t: int, raw: State, seq: Sequence,
+             heights: TrackHeights, cfg: SmootherConfig):
+    """Frame t keeps the network's estimate; a fresh window starts there, anchored by priors
+    on that estimate and its covariances."""
+    _record_smoothed(run, old, old.frames())
+    cam = raw.cam[0].double().numpy()
+    cam_cov = raw.cam_cov[0].double().numpy()
+    active = [int(n) for n in np.flatnonzero(raw.has_state[0, :seq.N].numpy())]
+    pos = {n: raw.pos[0, n].double().numpy() for n in active}
+    cov = {n: raw.pos_cov[0, n].double().numpy() for n in active}
+    _record(run, t, cam, cam_cov, pos, cov)
+    sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
+    ok = np.isfinite(cam).all() and np.isfinite(cam_cov).all()
+    if not ok:  # nothing finite to restart from: stay at the previous refined pose
+        cam, cam_cov = old.pose(t - 1) if (t - 1) in old.tracks else np.zeros(3), np.eye(3)
+    good = {n: p for n, p in pos.items() if np.isfinite(p).all() and np.isfinite(cov[n]).all()}
+    sm.add_frame(t, cam, good, {}, {}, None, cam_prior_cov=cam_cov + 1e-6 * np.eye(3))
+    for n, p in good.items():
+        sm.add_point_prior(t, n, p, cov[n] + 1e-6 * np.eye(2))
+    try:
+        sm.optimize()
+    except SmootherFailure:
+        pass
+    return sm, raw
+
+
+def run_one_step(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool = False,
+                 preds: dict | None = None) -> Run:
+    """Refine-on under the one-step protocol: for each t, a graph holding the ground-truth
+    state of t - 1 and t - 2 fixed (tight priors) and frame t's nodes and factors."""
+    from .metrics import gt_in_first_camera
+    from .model.dataset import track_membership
+
+    p = preds or one_step_predictions(model, [seq], smooth_states)[0]
+    cam_gt, pos_gt = gt_in_first_camera(seq)
+    run = Run(seq.T, seq.N)
+    pos0, cov0 = frame0_backprojection(model, seq, smooth_states)
+    o0 = np.flatnonzero(seq.observed[0])
+    _record(run, 0, np.zeros(3), np.zeros((3, 3)), {int(n): pos0[n] for n in o0},
+            {int(n): cov0[n] for n in o0})
+    heights = TrackHeights(seq)
+    for n, b in _boxes(seq, 0).items():
+        heights.observe(n, b)
+    member = track_membership(seq.observed, model.cfg.keep_frames) & np.isfinite(pos_gt[..., 0])
+    tight = 1e-8
+    for t in range(1, seq.T):
+        t1 = time.perf_counter()
+        boxes = _boxes(seq, t)
+        for n, b in boxes.items():
+            heights.observe(n, b)
+        pred = Prediction(ego=p["ego"][t], ego_cov=p["ego_cov"][t], pos=p["pos"][t],
+                          pos_cov=p["pos_cov"][t], vel=p["vel"][t], vel_cov=p["vel_cov"][t],
+                          active=p["active"][t])
+        sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
+        for f in (t - 2, t - 1):
+            if f < 0:
+                continue
+            nodes = {int(n): pos_gt[f, n] for n in np.flatnonzero(member[f])}
+            sm.add_frame(f, cam_gt[f], nodes, {}, {}, None, cam_prior_cov=tight * np.eye(3))
+            for n, q in nodes.items():
+                sm.add_point_prior(f, n, q, tight * np.eye(2))
+        active = [int(n) for n in np.flatnonzero(pred.active)]
+        cam_init = geo.pose_compose(cam_gt[t - 1], pred.ego)
+        pos_init = {n: geo.transform_from(cam_gt[t - 1], pred.pos[n]) for n in active}
+        try:
+            sm.add_frame(t, cam_init, pos_init, boxes, {n: heights.half(n) for n in boxes},
+                         pred)
+            sm.optimize()
+            t_cov = time.perf_counter()
+            est = sm.estimate(t)
+            run.timing["covariance_ms"][t] = 1e3 * (time.perf_counter() - t_cov)
+            _record(run, t, est.cam, est.cam_cov, est.pos, est.pos_cov)
+        except SmootherFailure:
+            run.refine_failed[t] = True
+        run.timing["smoother_ms"][t] = 1e3 * (time.perf_counter() - t1) \
+            - run.timing["covariance_ms"][t]
+    return run
+
+
+def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str) -> Result:
+    """A FORMAT.md result: ``refined`` (or the raw estimate again for refine-off) and
+    ``raw`` (network alone, same protocol)."""
+    main = refined if refined is not None else None
+    cam = main.camera if main else raw["camera"]
+    extras = {"raw_camera_cov": raw["camera_cov"], "raw_positions_cov": raw["positions_cov"],
+              "estimate_kind": np.array("online"),
+              "refine": np.array("on" if main else "off")}
+    if main:
+        extras["refine_failed"] = main.refine_failed
+        extras["smoothed_camera"] = main.smoothed_camera
+        extras["smoothed_positions"] = main.smoothed_positions
+        for k, v in main.timing.items():
+            extras[f"timing_{k}"] = v
+    return Result(track_ids=seq.track_ids, camera=cam,
+                  positions=main.positions if main else raw["positions"],
+                  camera_cov=main.camera_cov if main else raw["camera_cov"],
+                  positions_cov=main.positions_cov if main else raw["positions_cov"],
+                  raw_camera=raw["camera"], raw_positions=raw["positions"], protocol=protocol,
+                  extras=extras)

@@ -1,0 +1,86 @@
+"""Plots of a result: camera and pedestrian trajectories over the ground truth, with 2-sigma
+covariance ellipses (matplotlib, headless)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .metrics import gt_in_first_camera
+from .sequence import Result, Sequence
+
+
+def ellipse_xy(mean: np.ndarray, cov: np.ndarray, k: float = 2.0, n: int = 48) -> np.ndarray:
+    """Points (n, 2) of the k-sigma ellipse of a 2x2 covariance around ``mean``."""
+    w, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    w = np.sqrt(np.clip(w, 0.0, None))
+    a = np.linspace(0, 2 * np.pi, n)
+    circle = np.stack([np.cos(a), np.sin(a)], 1)
+    return mean + k * (circle * w) @ V.T
+
+
+def plot_result(seq: Sequence, res: Result, path: Path, every: int = 5) -> Path:
+    """Write a PNG: left, the whole scene (camera and tracks); right, the camera alone."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(13, 6))
+    obs = seq.observed
+    gt = gt_in_first_camera(seq) if seq.has_ground_truth else None
+    for ax, show_peds in zip(axes, (True, False)):
+        if gt is not None:
+            ax.plot(gt[0][:, 0], gt[0][:, 1], "k-", lw=2, alpha=0.5, label="camera, truth")
+            if show_peds:
+                for n in range(seq.N):
+                    m = obs[:, n]
+                    ax.plot(gt[1][m, n, 0], gt[1][m, n, 1], ".", color="0.6", ms=3)
+        ax.plot(res.raw_camera[:, 0], res.raw_camera[:, 1], "--", color="tab:orange",
+                label="camera, network alone")
+        ax.plot(res.camera[:, 0], res.camera[:, 1], "-", color="tab:blue", label="camera, "
+                f"{'refined' if str(res.extras.get('refine', 'on')) == 'on' else 'estimate'}")
+        for t in range(0, res.T, every):
+            C = res.camera_cov[t, :2, :2]
+            if np.isfinite(C).all() and np.any(C):
+                e = ellipse_xy(res.camera[t, :2], C)
+                ax.plot(e[:, 0], e[:, 1], color="tab:blue", lw=0.8)
+        if show_peds:
+            cmap = plt.get_cmap("tab20")
+            for n in range(seq.N):
+                m = obs[:, n] & np.isfinite(res.positions[:, n, 0])
+                if not m.any():
+                    continue
+                col = cmap(n % 20)
+                ax.plot(res.positions[m, n, 0], res.positions[m, n, 1], ".-", color=col, ms=3,
+                        lw=0.8)
+                for t in np.flatnonzero(m)[::every]:
+                    C = res.positions_cov[t, n]
+                    if np.isfinite(C).all():
+                        e = ellipse_xy(res.positions[t, n], C)
+                        ax.plot(e[:, 0], e[:, 1], color=col, lw=0.6)
+        ax.set_aspect("equal", "datalim")
+        ax.set_xlabel("x [m] (first camera frame)")
+        ax.set_ylabel("y [m]")
+        ax.grid(alpha=0.3)
+    axes[0].set_title(f"{seq.scene or 'sequence'}: tracks (dots: truth where observed) and "
+                      "2-sigma ellipses")
+    axes[1].set_title("camera trajectory, 2-sigma ellipses")
+    axes[1].legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path

@@ -1,0 +1,400 @@
+"""The sliding-window GTSAM factor graph of the hybrid estimator.
+
+Variables: one ``Pose2`` camera node ``x_t`` per frame and one ``Point2`` node per track that
+the network predicts at t (observed, or in its state). Factors per frame t (``factors/``):
+
+- ``BetweenFactorPose2(x_t-1, x_t)``: the network's ego-motion, its covariance times
+  ``ego_scale``;
+- reprojection of each observed box centre through the track's half-height point (pixels,
+  Huber kernel), the height estimated from that track's boxes;
+- the network's relative position of each track in camera t - 1 (``rel_scale``) and its
+  velocity (``vel_scale``);
+- constant velocity over each track's last three nodes (C++ ``LinearContainerFactor``);
+- a gauge prior on the first camera.
+
+:meth:`WindowSmoother.optimize` runs Gauss-Newton (Levenberg-style damping when a step fails)
+in a Python loop over ``graph.linearize`` / ``graph.error``, which never copies the ``Values``
+into Python callbacks the way gtsam's own optimizers do. Factors whose newest frame is more than
+``relin_frames`` old are frozen into ``LinearContainerFactor``s at their current linearisation
+point (as ISAM2 leaves converged variables unrelinearised); ``relin_frames=None`` relinearises
+everything. Frames leaving the window are marginalised exactly: the linearised factors touching
+them are eliminated and the remainder is kept as a linear prior on the separator.
+Marginal covariances come from the joint marginal of the current frame's nodes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from factors import (
+    make_constant_velocity_factor,
+    make_ego_motion_factor,
+    make_relative_position_factor,
+    make_reprojection_factor,
+    make_velocity_factor,
+)
+from factors.drift import (
+    make_ego_motion_drift_factor,
+    make_relative_position_drift_factor,
+    make_velocity_drift_factor,
+)
+
+from . import geometry as geo
+
+SLOT = 1_000_000  # point keys: symbol('p', t * SLOT + track)
+
+
+class SmootherFailure(RuntimeError):
+    """The window could not be optimised (indeterminate system, non-finite values)."""
+
+
+@dataclass
+class SmootherConfig:
+    """Noise scales are calibrated (``hybrid_vb.calibration``) and stored in checkpoints."""
+
+    window: int = 10  # frames kept in the graph
+    pixel_sigma: float = 1.0  # px, box-centre noise of the reprojection factors
+    huber_k: float | None = 2.0  # Huber threshold in sigmas (None: Gaussian)
+    accel_sigma: float = 0.1  # m per step^2, constant-velocity factor
+    ego_scale: float = 1.0  # multiplies the network's ego-motion covariance
+    rel_scale: float = 1.0  # ... its relative-position covariance
+    vel_scale: float = 1.0  # ... its velocity covariance
+    velocity_prior: bool = True  # add the velocity factors
+    max_iters: int = 4
+    rel_tol: float = 1e-5  # stop when the error falls by less than this share
+    relin_frames: int | None = 3  # freeze factors older than this many frames (None: never)
+    gauge_sigma: float = 1e-6  # prior on the first camera (m, rad)
+    min_depth: float = 0.1  # cheirality guard of the reprojection factor, m
+    # common-velocity drift (factors/drift.py): prior std of the drift velocity V at its first
+    # frame (m per step; None: no drift variable) and its random walk per step
+    drift_sigma: float | None = None
+    drift_walk: float = 0.01
+
+    def to_dict(self) -> dict:
+        from dataclasses import asdict
+
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SmootherConfig:
+        from dataclasses import fields
+
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+@dataclass
+class Prediction:
+    """The network's outputs for frame t (numpy), in the camera frame of t - 1.
+
+    ego (3,), ego_cov (3, 3); pos / vel (N, 2), pos_cov / vel_cov (N, 2, 2); active (N,) bool.
+    """
+
+    ego: np.ndarray
+    ego_cov: np.ndarray
+    pos: np.ndarray
+    pos_cov: np.ndarray
+    vel: np.ndarray
+    vel_cov: np.ndarray
+    active: np.ndarray
+
+
+@dataclass
+class _Factor:
+    factor: object
+    frames: tuple[int, ...]  # frames of its keys
+    live: bool = True  # nonlinear (relinearised every iteration) or frozen / linear
+
+
+@dataclass
+class Estimate:
+    """The window's estimate of one frame, world frame, covariances in world axes."""
+
+    cam: np.ndarray  # (3,)
+    cam_cov: np.ndarray  # (3, 3)
+    pos: dict[int, np.ndarray] = field(default_factory=dict)  # track -> (2,)
+    pos_cov: dict[int, np.ndarray] = field(default_factory=dict)  # track -> (2, 2)
+    rel_cov: dict[int, np.ndarray] = field(default_factory=dict)  # w.r.t. the camera, its axes
+
+
+def xkey(t: int) -> int:
+    return gtsam.symbol("x", t)
+
+
+def vkey(t: int) -> int:
+    return gtsam.symbol("v", t)
+
+
+def pkey(t: int, n: int) -> int:
+    return gtsam.symbol("p", t * SLOT + n)
+
+
+class WindowSmoother:
+    """Fixed-lag smoother over the last ``cfg.window`` frames of one sequence."""
+
+    def __init__(self, cfg: SmootherConfig, intrinsics, camera_height: float):
+        self.cfg = cfg
+        self.K = np.asarray(intrinsics, dtype=np.float64)
+        self.cam_h = float(camera_height)
+        self.values = gtsam.Values()
+        self.factors: list[_Factor] = []
+        self.tracks: dict[int, list[int]] = {}  # frame -> tracks with a node
+        self._track_sets: dict[int, set] = {}
+        self.drift: set[int] = set()  # frames with a drift variable
+        self._gfg = None  # last linearisation (reused for the covariances)
+        self.iterations = 0
+
+    # ------------------------------------------------------------------ building
+    def frames(self) -> list[int]:
+        return sorted(self.tracks)
+
+    def has_node(self, t: int, n: int) -> bool:
+        return t in self.tracks and n in self._track_sets[t]
+
+    def add_frame(self, t: int, cam_init, pos_init: dict[int, np.ndarray],
+                  boxes: dict[int, np.ndarray], half_heights: dict[int, float],
+                  pred: Prediction | None, cam_prior_cov=None) -> None:
+        """Add frame t: its nodes (initial values), factors, and the first-frame gauge prior.
+
+        ``pos_init`` holds one initial world position per track to create; ``boxes`` the
+        observed boxes (pixels) of frame t; ``pred`` the network's prediction (None for the
+        first frame). ``cam_prior_cov`` (world axes) adds a prior on ``x_t`` at ``cam_init``
+        (the first frame, or a restart after a failure).
+        """
+        cfg = self.cfg
+        X = xkey(t)
+        self._gfg = None
+        self.values.insert(X, gtsam.Pose2(*np.asarray(cam_init, dtype=np.float64)))
+        self.tracks[t] = sorted(pos_init)
+        self._track_sets[t] = set(pos_init)
+        for n, p in pos_init.items():
+            self.values.insert(pkey(t, n), np.asarray(p, dtype=np.float64))
+        if cam_prior_cov is not None:
+            yaw = float(cam_init[2])
+            body = _world_to_body_cov(np.asarray(cam_prior_cov, dtype=np.float64), yaw)
+            nm = gtsam.noiseModel.Gaussian.Covariance(body + np.eye(3) * cfg.gauge_sigma**2)
+            self._add(gtsam.PriorFactorPose2(X, gtsam.Pose2(*cam_init), nm), (t,), live=False)
+        for n, box in boxes.items():
+            uv = geo.box_centre(box)
+            f = make_reprojection_factor(X, pkey(t, n), uv, self.K, self.cam_h,
+                                         half_heights[n], cfg.pixel_sigma, cfg.huber_k,
+                                         cfg.min_depth)
+            self._add(f, (t,))
+        if pred is None or (t - 1) not in self.tracks:
+            return
+        Xp = xkey(t - 1)
+        V = self._add_drift(t) if cfg.drift_sigma is not None else None
+        if V is None:
+            self._add(make_ego_motion_factor(Xp, X, pred.ego, pred.ego_cov * cfg.ego_scale),
+                      (t - 1, t), live=False)
+        else:
+            self._add(make_ego_motion_drift_factor(Xp, X, V, pred.ego,
+                                                   pred.ego_cov * cfg.ego_scale), (t - 1, t))
+        for n in pos_init:
+            if not pred.active[n]:
+                continue
+            P = pkey(t, n)
+            cov = pred.pos_cov[n] * cfg.rel_scale
+            self._add(make_relative_position_factor(Xp, P, pred.pos[n], cov) if V is None else
+                      make_relative_position_drift_factor(Xp, P, V, pred.pos[n], cov), (t - 1, t))
+            if not self.has_node(t - 1, n):
+                continue
+            if cfg.velocity_prior:
+                Pp, cov = pkey(t - 1, n), pred.vel_cov[n] * cfg.vel_scale
+                self._add(make_velocity_factor(Xp, Pp, P, pred.vel[n], cov) if V is None else
+                          make_velocity_drift_factor(Xp, Pp, P, V, pred.vel[n], cov), (t - 1, t))
+            if self.has_node(t - 2, n):
+                self._add(make_constant_velocity_factor(pkey(t - 2, n), pkey(t - 1, n), P,
+                                                        cfg.accel_sigma),
+                          (t - 2, t - 1, t), live=False)
+
+    def _add_drift(self, t: int) -> int:
+        """The drift velocity of frame t: a random walk from t - 1's, or a fresh prior."""
+        V = vkey(t)
+        if (t - 1) in self.drift:
+            self.values.insert(V, self.values.atPoint2(vkey(t - 1)))
+            nm = gtsam.noiseModel.Isotropic.Sigma(2, self.cfg.drift_walk)
+            self._add(gtsam.BetweenFactorPoint2(vkey(t - 1), V, np.zeros(2), nm), (t - 1, t),
+                      live=False)
+        else:
+            self.values.insert(V, np.zeros(2))
+            nm = gtsam.noiseModel.Isotropic.Sigma(2, self.cfg.drift_sigma)
+            self._add(gtsam.PriorFactorPoint2(V, np.zeros(2), nm), (t,), live=False)
+        self.drift.add(t)
+        return V
+
+    def add_point_prior(self, t: int, n: int, mean, cov) -> None:
+        """A Gaussian prior on a track node (restarts after a failure)."""
+        nm = gtsam.noiseModel.Gaussian.Covariance(np.asarray(cov, dtype=np.float64))
+        self._add(gtsam.PriorFactorPoint2(pkey(t, n), np.asarray(mean, dtype=np.float64), nm),
+                  (t,), live=False)
+
+    def _add(self, factor, frames, live: bool = True) -> None:
+        self.factors.append(_Factor(factor, tuple(frames), live))
+
+    def graph(self) -> gtsam.NonlinearFactorGraph:
+        g = gtsam.NonlinearFactorGraph()
+        for f in self.factors:
+            g.add(f.factor)
+        return g
+
+    # ------------------------------------------------------------------ optimisation
+    def optimize(self) -> float:
+        """Gauss-Newton with damping fallback. Returns the final graph error.
+
+        Raises :class:`SmootherFailure` on an indeterminate system or non-finite values; the
+        window is then left unchanged (the values of before the call).
+        """
+        g = self.graph()
+        v = self.values
+        try:
+            err = g.error(v)
+            self._gfg = None
+            for it in range(self.cfg.max_iters):
+                gfg = g.linearize(v)
+                new, new_err = self._step(g, gfg, v, err)
+                self._gfg = gfg
+                self.iterations = it + 1
+                if new is None:
+                    break
+                done = (err - new_err) <= self.cfg.rel_tol * max(err, 1e-12)
+                v, err = new, new_err
+                if done:
+                    break
+        except RuntimeError as exc:  # gtsam's IndeterminantLinearSystem arrives as this
+            raise SmootherFailure(_short(exc)) from None
+        if not np.isfinite(err):
+            raise SmootherFailure("non-finite graph error")
+        self.values = v
+        return err
+
+    def _step(self, g, gfg, v, err):
+        """One Gauss-Newton step; if it raises the error, up to three damped retries."""
+        delta = gfg.optimize()
+        new = v.retract(delta)
+        new_err = g.error(new)
+        lam = 1e-3
+        tries = 0
+        while not (np.isfinite(new_err) and new_err <= err) and tries < 3:
+            damped = gfg.clone()
+            for k in v.keys():
+                d = _key_dim(k)
+                damped.add(gtsam.JacobianFactor(k, np.sqrt(lam) * np.eye(d), np.zeros(d),
+                                                gtsam.noiseModel.Unit.Create(d)))
+            new = v.retract(damped.optimize())
+            new_err = g.error(new)
+            lam *= 100.0
+            tries += 1
+        if not (np.isfinite(new_err) and new_err <= err):
+            return None, err
+        return new, new_err
+
+    # ------------------------------------------------------------------ read-out
+    def estimate(self, t: int) -> Estimate:
+        """Values and joint-marginal covariances (world axes) of frame t's nodes."""
+        X = xkey(t)
+        tracks = self.tracks[t]
+        keys = [X] + [pkey(t, n) for n in tracks]
+        gfg = self._gfg if self._gfg is not None else self.graph().linearize(self.values)
+        try:
+            bn = gfg.marginalMultifrontalBayesNet(gtsam.Ordering(keys))
+            R, _ = bn.matrix()
+            cov = np.linalg.inv(R.T @ R)
+        except RuntimeError as exc:
+            raise SmootherFailure(_short(exc)) from None
+        if not np.all(np.isfinite(cov)):
+            raise SmootherFailure("non-finite marginal covariance")
+        pose = self.values.atPose2(X)
+        cam = np.array([pose.x(), pose.y(), pose.theta()])
+        est = Estimate(cam=cam, cam_cov=geo.rotate_cov_world(cov[:3, :3], cam[2]))
+        c, s = np.cos(cam[2]), np.sin(cam[2])
+        Rt = np.array([[c, s], [-s, c]])
+        for i, n in enumerate(tracks):
+            sl = slice(3 + 2 * i, 5 + 2 * i)
+            p = self.values.atPoint2(pkey(t, n))
+            est.pos[n] = np.asarray(p, dtype=np.float64)
+            est.pos_cov[n] = cov[sl, sl]
+            a, b = Rt @ (p - cam[:2])
+            J = np.zeros((2, 5))  # d(transformTo)/d(pose tangent, point)
+            J[:, :3] = [[-1.0, 0.0, b], [0.0, -1.0, -a]]
+            J[:, 3:] = Rt
+            idx = np.r_[0:3, sl]
+            est.rel_cov[n] = J @ cov[np.ix_(idx, idx)] @ J.T
+        return est
+
+    def pose(self, t: int) -> np.ndarray:
+        p = self.values.atPose2(xkey(t))
+        return np.array([p.x(), p.y(), p.theta()])
+
+    def point(self, t: int, n: int) -> np.ndarray:
+        return np.asarray(self.values.atPoint2(pkey(t, n)), dtype=np.float64)
+
+    # ------------------------------------------------------------------ window upkeep
+    def freeze(self, t: int) -> None:
+        """Linearise (once, here) the nonlinear factors whose newest frame is older than
+        ``t - relin_frames + 1``."""
+        k = self.cfg.relin_frames
+        if k is None:
+            return
+        for f in self.factors:
+            if f.live and max(f.frames) <= t - k:
+                f.factor = gtsam.LinearContainerFactor(f.factor.linearize(self.values),
+                                                       self.values)
+                f.live = False
+
+    def marginalize_before(self, t_keep: int) -> None:
+        """Marginalise every frame older than ``t_keep`` out of the window."""
+        for f0 in [f for f in self.frames() if f < t_keep]:
+            self._marginalize(f0)
+
+    def _marginalize(self, f0: int) -> None:
+        old = [xkey(f0)] + [pkey(f0, n) for n in self.tracks[f0]]
+        if f0 in self.drift:
+            old.append(vkey(f0))
+            self.drift.discard(f0)
+        touching = [f for f in self.factors if min(f.frames) == f0]
+        rest = [f for f in self.factors if min(f.frames) != f0]
+        gfg = gtsam.GaussianFactorGraph()
+        for f in touching:
+            gfg.push_back(f.factor.linearize(self.values))
+        _, remaining = gfg.eliminatePartialMultifrontal(gtsam.Ordering(old))
+        for j in range(remaining.size()):
+            gf = remaining.at(j)
+            if gf is None or len(gf.keys()) == 0:
+                continue
+            frames = tuple(sorted({_frame_of(k) for k in gf.keys()}))
+            rest.append(_Factor(gtsam.LinearContainerFactor(gf, self.values), frames, False))
+        self.factors = rest
+        for k in old:
+            self.values.erase(k)
+        del self.tracks[f0]
+        del self._track_sets[f0]
+        self._gfg = None
+
+
+def _frame_of(key: int) -> int:
+    s = gtsam.Symbol(key)
+    i = s.index()
+    return int(i // SLOT) if chr(s.chr()) == "p" else int(i)
+
+
+def _key_dim(key: int) -> int:
+    return 3 if chr(gtsam.Symbol(key).chr()) == "x" else 2
+
+
+def _is_pose_key(key: int) -> bool:
+    return chr(gtsam.Symbol(key).chr()) == "x"
+
+
+def _world_to_body_cov(cov_world: np.ndarray, yaw: float) -> np.ndarray:
+    B = np.eye(3)
+    B[:2, :2] = geo.rot2(yaw)
+    return B.T @ cov_world @ B
+
+
+def _short(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text[:160]
