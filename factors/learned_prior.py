@@ -48,10 +48,10 @@ def gaussian_noise(cov) -> gtsam.noiseModel.Base:
     C = np.array(cov, dtype=np.float64)
     if C.ndim != 2 or C.shape[0] != C.shape[1] or C.shape[0] == 0:
         raise ValueError(f"covariance must be a non-empty square matrix, got shape {C.shape}")
-    if not np.all(np.isfinite(C)):
+    if not np.isfinite(C).all():
         raise ValueError(f"covariance has non-finite entries: {C.tolist()}")
-    scale = float(np.max(np.abs(C)))
-    if not np.allclose(C, C.T, rtol=0.0, atol=1e-9 * scale):
+    # cheap checks (this runs for every factor built): symmetry to 1e-9 relative, then Cholesky
+    if np.abs(C - C.T).max() > 1e-9 * np.abs(C).max():
         raise ValueError(f"covariance is not symmetric: {C.tolist()}")
     C = 0.5 * (C + C.T)
     try:

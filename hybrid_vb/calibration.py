@@ -7,6 +7,9 @@
   on the network's predictions made inside the hybrid rollout over the val part, so that 95 %
   of their NEES fall under the chi-square 95 % quantile of their dimension. Two passes (the
   predictions depend on the refined state, which depends on the scales).
+- ``drift_sigma``: the prior of the common-velocity drift (``factors/drift.py``), found by
+  bisection so that the hybrid rollout's pedestrian positions on the val part have in95 = 0.95
+  (the drift is what makes world-frame errors grow; nothing else sets its size).
 """
 
 from __future__ import annotations
@@ -94,6 +97,8 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
     cfg.pixel_sigma = max(MIN_PIXEL_SIGMA, robust_std(r))
     cfg.accel_sigma = accel_sigma(train_seqs)
     report = {"pixel_sigma": cfg.pixel_sigma, "accel_sigma": cfg.accel_sigma, "passes": []}
+    if cfg.drift_sigma is None:
+        cfg.drift_sigma = 0.05
     for _ in range(passes):
         nees = prediction_nees(model, val_seqs, cfg, smooth_states)
         q = {k: float(np.quantile(v, 0.95)) if v.size else float("nan")
@@ -108,7 +113,40 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
                                   ("vel", "vel_scale"))})
         log(f"calibration pass: pixel {cfg.pixel_sigma:.3f} px, accel {cfg.accel_sigma:.3f} m, "
             f"scales ego {cfg.ego_scale:.3f} rel {cfg.rel_scale:.3f} vel {cfg.vel_scale:.3f}")
+    cfg.drift_sigma, report["drift"] = fit_drift(model, val_seqs, cfg, smooth_states, log=log)
     return cfg, report
+
+
+def val_in95(model, seqs: list[Sequence], cfg: SmootherConfig, smooth_states: bool) -> dict:
+    from .metrics import error_terms, summarize
+
+    terms = []
+    for seq in seqs:
+        r = run_rollout(model, seq, cfg, smooth_states)
+        terms.append(error_terms(seq, r.camera, r.positions, "rollout", r.positions_cov))
+    return summarize(terms)
+
+
+def fit_drift(model, seqs, cfg: SmootherConfig, smooth_states: bool, target: float = 0.95,
+              iters: int = 6, bounds=(0.005, 0.5), log=print):
+    """Bisection (in log space) of ``drift_sigma`` for val in95 = ``target``."""
+    lo, hi = np.log(bounds[0]), np.log(bounds[1])
+    trace = []
+    best = None
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        trial = SmootherConfig(**{**cfg.to_dict(), "drift_sigma": float(np.exp(mid))})
+        m = val_in95(model, seqs, trial, smooth_states)
+        trace.append({"drift_sigma": trial.drift_sigma, "in95": m["in95"], "dx": m["dx"],
+                      "dt": m["dt"]})
+        log(f"drift {trial.drift_sigma:.4f} m/step: val in95 {m['in95']:.3f}, dx {m['dx']:.3f}")
+        if best is None or abs(m["in95"] - target) < abs(best[1] - target):
+            best = (trial.drift_sigma, m["in95"])
+        if m["in95"] < target:
+            lo = mid
+        else:
+            hi = mid
+    return best[0], trace
 
 
 def calibrate_checkpoint(path, max_sequences: int | None = None, log=print) -> dict:
@@ -122,7 +160,7 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print) -> d
     val = split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition)
     train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
     if max_sequences:
-        val = val[:max_sequences]
+        val = val[::max(1, len(val) // max_sequences)][:max_sequences]
     cfg, report = calibrate(model, val, train, smooth_states=tcfg.smooth_states, log=log)
     calib = {"smoother": cfg.to_dict(), "report": report,
              "fitted_on": f"{tcfg.scene}/{tcfg.split}/val/{tcfg.condition}",
@@ -143,7 +181,8 @@ def main(argv=None) -> int:
                                 "(pixel and acceleration noise, learned-prior scales) and store "
                                 "it in the checkpoint.")
     p.add_argument("checkpoints", nargs="+", type=Path)
-    p.add_argument("--max-sequences", type=int, default=None)
+    p.add_argument("--max-sequences", type=int, default=40,
+                   help="val sequences used (evenly spaced), to bound the time")
     a = p.parse_args(argv)
     try:
         for ck in a.checkpoints:

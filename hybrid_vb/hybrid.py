@@ -189,28 +189,52 @@ def _state_from(est, sm: WindowSmoother, t: int, raw: State) -> State:
 
 def _restart(run: Run, old: WindowSmoother, t: int, raw: State, seq: Sequence,
              heights: TrackHeights, cfg: SmootherConfig):
-    """Frame t keeps the network's estimate; a fresh window starts there, anchored by priors
-    on that estimate and its covariances."""
+    """Frame t keeps the network's estimate (the previous refined pose where the network gave
+    nothing finite); a fresh window starts there, anchored by priors on that estimate."""
     _record_smoothed(run, old, old.frames())
     cam = raw.cam[0].double().numpy()
     cam_cov = raw.cam_cov[0].double().numpy()
+    if not (np.isfinite(cam).all() and np.isfinite(cam_cov).all()):
+        cam = old.pose(t - 1) if (t - 1) in old.tracks else np.zeros(3)
+        cam_cov = np.eye(3)
     active = [int(n) for n in np.flatnonzero(raw.has_state[0, :seq.N].numpy())]
     pos = {n: raw.pos[0, n].double().numpy() for n in active}
     cov = {n: raw.pos_cov[0, n].double().numpy() for n in active}
-    _record(run, t, cam, cam_cov, pos, cov)
-    sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
-    ok = np.isfinite(cam).all() and np.isfinite(cam_cov).all()
-    if not ok:  # nothing finite to restart from: stay at the previous refined pose
-        cam, cam_cov = old.pose(t - 1) if (t - 1) in old.tracks else np.zeros(3), np.eye(3)
     good = {n: p for n, p in pos.items() if np.isfinite(p).all() and np.isfinite(cov[n]).all()}
+    _record(run, t, cam, cam_cov, good, cov)
+    sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
     sm.add_frame(t, cam, good, {}, {}, None, cam_prior_cov=cam_cov + 1e-6 * np.eye(3))
     for n, p in good.items():
         sm.add_point_prior(t, n, p, cov[n] + 1e-6 * np.eye(2))
+    state = _sanitized(raw, cam, cam_cov, good, cov)
     try:
         sm.optimize()
     except SmootherFailure:
         pass
-    return sm, raw
+    return sm, state
+
+
+def _sanitized(raw: State, cam, cam_cov, pos: dict, cov: dict) -> State:
+    """``raw`` with its camera replaced and anything non-finite dropped from the state."""
+    has = raw.has_state.clone()
+    P, C = raw.pos.clone(), raw.pos_cov.clone()
+    has[0] = False
+    for n, p in pos.items():
+        has[0, n] = True
+        P[0, n] = torch.from_numpy(p)
+        C[0, n] = torch.from_numpy(cov[n])
+    ego_ok = bool(torch.isfinite(raw.prev_ego).all())
+    vel_ok = torch.isfinite(raw.vel).all(-1)
+    dt = raw.cam.dtype
+    return State(cam=torch.from_numpy(cam)[None].to(dt),
+                 cam_cov=torch.from_numpy(cam_cov)[None].to(dt),
+                 prev_ego=raw.prev_ego if ego_ok else torch.zeros_like(raw.prev_ego),
+                 has_prev_ego=raw.has_prev_ego & ego_ok, pos=P, pos_cov=C,
+                 vel=torch.where(vel_ok[..., None], raw.vel, torch.zeros_like(raw.vel)),
+                 has_state=has, has_vel=raw.has_vel & has & vel_ok, last_obs=raw.last_obs,
+                 pos_std=torch.nan_to_num(raw.pos_std, nan=0.5),
+                 vel_std=torch.nan_to_num(raw.vel_std, nan=0.5),
+                 ego_std=torch.nan_to_num(raw.ego_std, nan=0.5))
 
 
 def run_one_step(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool = False,

@@ -63,9 +63,9 @@ class SmootherConfig:
     rel_scale: float = 1.0  # ... its relative-position covariance
     vel_scale: float = 1.0  # ... its velocity covariance
     velocity_prior: bool = True  # add the velocity factors
-    max_iters: int = 4
-    rel_tol: float = 1e-5  # stop when the error falls by less than this share
-    relin_frames: int | None = 3  # freeze factors older than this many frames (None: never)
+    max_iters: int = 2  # Gauss-Newton iterations per frame (the start is the network's)
+    step_tol: float = 1e-3  # stop when no step entry exceeds this (m, rad)
+    relin_frames: int | None = 2  # freeze factors older than this many frames (None: never)
     gauge_sigma: float = 1e-6  # prior on the first camera (m, rad)
     min_depth: float = 0.1  # cheirality guard of the reprojection factor, m
     # common-velocity drift (factors/drift.py): prior std of the drift velocity V at its first
@@ -144,7 +144,7 @@ class WindowSmoother:
         self.tracks: dict[int, list[int]] = {}  # frame -> tracks with a node
         self._track_sets: dict[int, set] = {}
         self.drift: set[int] = set()  # frames with a drift variable
-        self._gfg = None  # last linearisation (reused for the covariances)
+        self._bt = None  # Bayes tree of the last elimination (reused for the covariances)
         self.iterations = 0
 
     # ------------------------------------------------------------------ building
@@ -166,7 +166,7 @@ class WindowSmoother:
         """
         cfg = self.cfg
         X = xkey(t)
-        self._gfg = None
+        self._bt = None
         self.values.insert(X, gtsam.Pose2(*np.asarray(cam_init, dtype=np.float64)))
         self.tracks[t] = sorted(pos_init)
         self._track_sets[t] = set(pos_init)
@@ -242,68 +242,102 @@ class WindowSmoother:
         return g
 
     # ------------------------------------------------------------------ optimisation
-    def optimize(self) -> float:
-        """Gauss-Newton with damping fallback. Returns the final graph error.
+    def newest_keys(self) -> list[int]:
+        t = max(self.tracks)
+        return [xkey(t)] + [pkey(t, n) for n in self.tracks[t]]
 
+    def optimize(self) -> float:
+        """Gauss-Newton; returns the final graph error.
+
+        Each iteration eliminates the linearised graph once, with the newest frame's nodes
+        ordered last (COLAMD otherwise, the ordering computed once per call): the same Bayes
+        tree gives the step and, in its root clique, the joint marginal of those nodes. The
+        iterations stop when the largest step entry is below ``step_tol``; as in ISAM2 no
+        error is evaluated in between, only before and after: if the error has grown, damped
+        (Levenberg-Marquardt) steps from the start replace the Gauss-Newton ones.
         Raises :class:`SmootherFailure` on an indeterminate system or non-finite values; the
-        window is then left unchanged (the values of before the call).
+        window then keeps the values of before the call.
         """
         g = self.graph()
-        v = self.values
+        v0 = v = self.values
+        keys = self.newest_keys()
+        self._bt = None
         try:
-            err = g.error(v)
-            self._gfg = None
+            err0 = g.error(v0)
+            gfg = g.linearize(v)
+            ordering = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(gfg, keys)
             for it in range(self.cfg.max_iters):
-                gfg = g.linearize(v)
-                new, new_err = self._step(g, gfg, v, err)
-                self._gfg = gfg
+                bt = gfg.eliminateMultifrontal(ordering)
+                self._bt, self._bt_keys = bt, keys
+                delta = bt.optimize()
+                v = v.retract(delta)
                 self.iterations = it + 1
-                if new is None:
+                if _max_abs(delta) < self.cfg.step_tol or it + 1 == self.cfg.max_iters:
                     break
-                done = (err - new_err) <= self.cfg.rel_tol * max(err, 1e-12)
-                v, err = new, new_err
-                if done:
-                    break
-        except RuntimeError as exc:  # gtsam's IndeterminantLinearSystem arrives as this
+                gfg = g.linearize(v)
+            err = g.error(v)
+            if not (np.isfinite(err) and err <= err0 * (1 + 1e-9)):
+                v, err = self._damped(g, v0, err0)
+                self._bt = None
+        except (RuntimeError, IndexError, ValueError) as exc:
+            # gtsam's IndeterminantLinearSystem arrives as a RuntimeError; a key missing from
+            # the linear system as an IndexError (map::at)
+            self._bt = None
             raise SmootherFailure(_short(exc)) from None
         if not np.isfinite(err):
             raise SmootherFailure("non-finite graph error")
         self.values = v
         return err
 
-    def _step(self, g, gfg, v, err):
-        """One Gauss-Newton step; if it raises the error, up to three damped retries."""
-        delta = gfg.optimize()
-        new = v.retract(delta)
-        new_err = g.error(new)
+    def _damped(self, g, v, err):
+        """Levenberg-Marquardt steps from ``v`` (the rare fallback when Gauss-Newton fails)."""
         lam = 1e-3
-        tries = 0
-        while not (np.isfinite(new_err) and new_err <= err) and tries < 3:
-            damped = gfg.clone()
+        for _ in range(3 * self.cfg.max_iters):
+            gfg = g.linearize(v)
             for k in v.keys():
                 d = _key_dim(k)
-                damped.add(gtsam.JacobianFactor(k, np.sqrt(lam) * np.eye(d), np.zeros(d),
-                                                gtsam.noiseModel.Unit.Create(d)))
-            new = v.retract(damped.optimize())
+                gfg.add(gtsam.JacobianFactor(k, np.sqrt(lam) * np.eye(d), np.zeros(d),
+                                             gtsam.noiseModel.Unit.Create(d)))
+            new = v.retract(gfg.optimize())
             new_err = g.error(new)
-            lam *= 100.0
-            tries += 1
-        if not (np.isfinite(new_err) and new_err <= err):
-            return None, err
-        return new, new_err
+            if np.isfinite(new_err) and new_err <= err:
+                converged = err - new_err <= 1e-6 * max(err, 1e-12)
+                v, err, lam = new, new_err, lam * 0.1
+                if converged:
+                    break
+            else:
+                lam *= 100.0
+        return v, err
 
     # ------------------------------------------------------------------ read-out
+    def _joint_cov(self, keys: list[int]) -> np.ndarray:
+        """Joint marginal covariance of ``keys`` (in order): from the root clique of the last
+        elimination when it holds these keys (a root clique's conditional is the joint density
+        of its variables, so their covariance is a block of its inverse information), else by
+        a dedicated elimination."""
+        bt = self._bt if getattr(self, "_bt_keys", None) == keys else None
+        if bt is not None:
+            for clique in bt.roots():
+                cond = clique.conditional()
+                ck = list(cond.keys())
+                if set(keys) <= set(ck):
+                    R = _whitened_R(cond)
+                    info = R.T @ R
+                    idx = _reorder(ck, keys)
+                    return np.linalg.inv(info)[np.ix_(idx, idx)]
+        gfg = self.graph().linearize(self.values)
+        bn = gfg.marginalMultifrontalBayesNet(gtsam.Ordering(keys))
+        R, _ = bn.matrix()
+        return np.linalg.inv(R.T @ R)
+
     def estimate(self, t: int) -> Estimate:
         """Values and joint-marginal covariances (world axes) of frame t's nodes."""
         X = xkey(t)
         tracks = self.tracks[t]
         keys = [X] + [pkey(t, n) for n in tracks]
-        gfg = self._gfg if self._gfg is not None else self.graph().linearize(self.values)
         try:
-            bn = gfg.marginalMultifrontalBayesNet(gtsam.Ordering(keys))
-            R, _ = bn.matrix()
-            cov = np.linalg.inv(R.T @ R)
-        except RuntimeError as exc:
+            cov = self._joint_cov(keys)
+        except (RuntimeError, IndexError, ValueError, np.linalg.LinAlgError) as exc:
             raise SmootherFailure(_short(exc)) from None
         if not np.all(np.isfinite(cov)):
             raise SmootherFailure("non-finite marginal covariance")
@@ -372,7 +406,35 @@ class WindowSmoother:
             self.values.erase(k)
         del self.tracks[f0]
         del self._track_sets[f0]
-        self._gfg = None
+        self._bt = None
+
+
+def _max_abs(delta: gtsam.VectorValues) -> float:
+    v = np.asarray(delta.vector())
+    return float(np.max(np.abs(v))) if v.size else 0.0
+
+
+def _whitened_R(cond) -> np.ndarray:
+    """The conditional's frontal R, whitened by its noise model when it has one."""
+    R = np.asarray(cond.R())
+    model = cond.get_model()
+    if model is not None:
+        try:
+            sig = np.asarray(model.sigmas()).ravel()
+            if sig.size == R.shape[0] and np.all(sig > 0):
+                R = R / sig[:, None]
+        except AttributeError:
+            pass
+    return R
+
+
+def _reorder(cond_keys: list[int], keys: list[int]) -> np.ndarray:
+    """Indices into the conditional's variable layout that put ``keys`` in order."""
+    offsets, off = {}, 0
+    for k in cond_keys:
+        offsets[k] = off
+        off += _key_dim(k)
+    return np.concatenate([np.arange(offsets[k], offsets[k] + _key_dim(k)) for k in keys])
 
 
 def _frame_of(key: int) -> int:

@@ -40,7 +40,11 @@ def split_sequences(scene: str, split: str, part: str, condition: str, seed: int
     """The sequences of one part: intra = the scene's own part; cross = the part of the two
     other scenes (train / val) or all of ``scene`` (test)."""
     cfg = render or RenderConfig(condition=condition)
-    if split == "intra" or part == "test":
+    if scene == "all":  # the union of the three training scenes' parts (intra split only)
+        if split != "intra":
+            raise HybridVBError("--scene all needs --split intra")
+        scenes = list(TRAIN_SCENES)
+    elif split == "intra" or part == "test":
         scenes = [scene]
     else:
         scenes = list(cross_train_scenes(scene))
@@ -175,9 +179,9 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m hybrid_vb.train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scene", required=True, choices=TRAIN_SCENES,
-                   help="intra: the scene trained on; cross: the test scene (train on the "
-                   "other two)")
+    p.add_argument("--scene", required=True, choices=TRAIN_SCENES + ("all",),
+                   help="intra: the scene trained on (all: the union of the three); cross: the "
+                   "test scene (train on the other two)")
     p.add_argument("--split", required=True, choices=("intra", "cross"))
     p.add_argument("--condition", default="noisy", choices=CONDITIONS)
     p.add_argument("--model", default="viewbirdiformer", choices=("viewbirdiformer",

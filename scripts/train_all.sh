@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Train every shipped model (the checkpoints in hybrid_vb/checkpoints/), two at a time, one
 # thread each, on this 2-core machine. Logs go to runs/logs/. Usage: scripts/train_all.sh [GROUP]
-# GROUP: main (ViewBirdiformer-I, noisy and ideal), cross, transmotion, ablation, all (default)
+# GROUP: main (ViewBirdiformer-I, noisy and ideal), default (all scenes), cross, transmotion,
+# ablation, all (default)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+[ -f .venv/bin/activate ] && . .venv/bin/activate
 CK=hybrid_vb/checkpoints
 mkdir -p runs/logs "$CK"
 group=${1:-all}
@@ -14,6 +16,9 @@ if [[ $group == main || $group == all ]]; then
     add "--scene $s --split intra --condition noisy --out $CK/vb_i_${s}_noisy.pt"
     add "--scene $s --split intra --condition ideal --out $CK/vb_i_${s}_ideal.pt"
   done
+fi
+if [[ $group == default || $group == all ]]; then
+  add "--scene all --split intra --condition noisy --minutes 15 --out $CK/vb_i_all_noisy.pt"
 fi
 if [[ $group == cross || $group == all ]]; then
   for s in hotel eth students; do

@@ -1,0 +1,189 @@
+"""``python -m hybrid_vb.bench``: latency, throughput and memory of the estimator on one core.
+
+- per-frame latency (median and p95) of the network step, the smoother update (new factors,
+  Gauss-Newton, freezing, marginalisation) and the covariance extraction, for N visible
+  pedestrians in {5, 15, 30, 60} and windows {5, 10, 20};
+- batched one-step network throughput (frames per second);
+- memory on a 1,000-frame, 80-pedestrian sequence: resident set size sampled along the run
+  (bounded by the window, not the sequence length) and its peak.
+
+The crowd is synthetic (N pedestrians kept in view of a camera walking through them), the
+network and the smoother are the real ones. Timings on a shared machine are noisy: compare
+rows of one run, not across runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import geometry as geo
+from .data.render import CameraConfig
+from .sequence import Sequence
+
+
+def synthetic_sequence(n_peds: int, T: int, seed: int = 0) -> Sequence:
+    """A camera walking forward at 1.2 m/s, slowly turning, with ``n_peds`` pedestrians that
+    walk with it (random offsets and velocities around its own) so that all stay in view."""
+    rng = np.random.default_rng(seed)
+    cam_cfg = CameraConfig()
+    K = cam_cfg.intrinsics()
+    dt = 0.4
+    t = np.arange(T)
+    yaw = 0.3 * np.sin(2 * np.pi * t / 200.0)
+    step = 0.48 * np.column_stack([np.cos(yaw), np.sin(yaw)])
+    cam_xy = np.cumsum(step, axis=0) - step[0]
+    cam = np.column_stack([cam_xy, yaw])
+    depth = rng.uniform(3.0, 14.0, n_peds)
+    lateral = rng.uniform(-0.8, 0.8, n_peds) * depth * 0.9
+    wander = rng.normal(0, 0.02, (T, n_peds, 2)).cumsum(0)
+    rel = np.stack([depth, lateral], -1)[None] + wander
+    rel[..., 0] = np.clip(rel[..., 0], 1.5, None)
+    pos = geo.transform_from(cam[:, None, :], rel)
+    boxes = geo.box_from_ground(rel, 1.7, 0.5, cam_cfg.camera_height, K)
+    boxes = boxes + rng.normal(0, 1.0, boxes.shape)
+    return Sequence(dt=dt, intrinsics=K, image_size=np.array([1280, 720]),
+                    camera_height=cam_cfg.camera_height, pedestrian_height=1.7,
+                    track_ids=np.arange(n_peds), boxes=boxes, gt_camera=cam, gt_positions=pos,
+                    scene="synthetic")
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def _peak_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def latency(est, n_peds: int, window: int, frames: int) -> dict:
+    from .hybrid import run_rollout
+    from .smoother import SmootherConfig
+
+    seq = synthetic_sequence(n_peds, frames + 1, seed=n_peds)
+    cfg = SmootherConfig(**{**est.smoother_cfg.to_dict(), "window": window})
+    run = run_rollout(est.model, seq, cfg, est.train_cfg.smooth_states)
+    warm = slice(window + 1, None)  # after the window has filled
+    out = {}
+    for k in ("network_ms", "smoother_ms", "covariance_ms"):
+        v = run.timing[k][warm]
+        out[k] = (float(np.median(v)), float(np.percentile(v, 95)))
+    tot = run.timing["smoother_ms"][warm] + run.timing["covariance_ms"][warm]
+    out["update_plus_cov_ms"] = (float(np.median(tot)), float(np.percentile(tot, 95)))
+    out["failed"] = int(run.refine_failed.sum())
+    return out
+
+
+def throughput(est, seconds: float = 5.0) -> float:
+    import torch
+
+    from .data.render import RenderConfig, render_scene
+    from .model.dataset import FrameDataset
+
+    seqs = [s for s in render_scene("students", "intra", "test", RenderConfig()) if s.N > 0]
+    ds = FrameDataset(seqs, est.model.cfg.keep_frames)
+    b = ds.batch(np.arange(min(len(ds), 2048)))
+    n = 0
+    t0 = time.perf_counter()
+    with torch.inference_mode():
+        while time.perf_counter() - t0 < seconds:
+            est.model(b["inputs"])
+            n += b["inputs"].obs.shape[0]
+    return n / (time.perf_counter() - t0)
+
+
+def memory(est, T: int = 1000, n_peds: int = 80) -> dict:
+    from .hybrid import run_rollout
+
+    seq = synthetic_sequence(n_peds, T, seed=7)
+    samples = {}
+    marks = {100, 250, 500, 750, T - 1}
+    base = _rss_mb()
+
+    def progress(t):
+        if t in marks:
+            samples[t] = round(_rss_mb(), 1)
+
+    t0 = time.perf_counter()
+    run_rollout(est.model, seq, est.smoother_cfg, est.train_cfg.smooth_states,
+                progress=progress)
+    return {"rss_before_mb": round(base, 1), "rss_by_frame_mb": samples,
+            "peak_rss_mb": round(_peak_mb(), 1), "seconds": round(time.perf_counter() - t0, 1)}
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return (f"{cpu}, {os.cpu_count()} cores (benchmark on 1 thread), Python "
+            f"{platform.python_version()}")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hybrid_vb.bench", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", type=Path, default=None)
+    p.add_argument("--peds", nargs="+", type=int, default=[5, 15, 30, 60])
+    p.add_argument("--windows", nargs="+", type=int, default=[5, 10, 20])
+    p.add_argument("--frames", type=int, default=60, help="timed frames per configuration")
+    p.add_argument("--memory-frames", type=int, default=1000)
+    p.add_argument("--out", type=Path, default=Path("results"))
+    a = p.parse_args(argv)
+    import torch
+
+    from .smooth import Estimator
+
+    torch.set_num_threads(1)
+    est = Estimator(a.checkpoint)
+    rows = []
+    lines = ["| N visible | window | network ms (med / p95) | smoother update ms | covariances ms "
+             "| update + cov ms |", "|---:|---:|---:|---:|---:|---:|"]
+    for n in a.peds:
+        for w in a.windows:
+            r = latency(est, n, w, a.frames)
+            rows.append({"n": n, "window": w, **r})
+            cells = [f"{r[k][0]:.1f} / {r[k][1]:.1f}" for k in
+                     ("network_ms", "smoother_ms", "covariance_ms", "update_plus_cov_ms")]
+            lines.append(f"| {n} | {w} | " + " | ".join(cells) + " |")
+            print(lines[-1], file=sys.stderr)
+    fps = throughput(est)
+    mem = memory(est, a.memory_frames)
+    text = "\n".join([f"Machine: {machine()}  \nCommand: `python -m hybrid_vb.bench "
+                      f"{' '.join(argv if argv is not None else sys.argv[1:])}`".rstrip(), "",
+                      *lines, "",
+                      f"Batched one-step network throughput: {fps:,.0f} frames/s "
+                      "(batches of 2,048 Students frames, 1 thread).", "",
+                      f"Memory, {a.memory_frames}-frame 80-pedestrian sequence, refine-on "
+                      f"rollout: RSS by frame {mem['rss_by_frame_mb']} MB (before the run "
+                      f"{mem['rss_before_mb']} MB), peak {mem['peak_rss_mb']} MB, "
+                      f"{mem['seconds']} s."])
+    print(text)
+    a.out.mkdir(parents=True, exist_ok=True)
+    (a.out / "bench.md").write_text(text + "\n")
+    (a.out / "bench.json").write_text(json.dumps({"machine": machine(), "latency": rows,
+                                                  "throughput_fps": fps, "memory": mem},
+                                                 indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,242 @@
+"""``python -m hybrid_vb.evaluate``: Table I of the paper, for our models, beside its numbers.
+
+``network`` table: TransMotion-I/-C, ViewBirdiformer-I/-C and the two ablations (refine-off),
+on the intra / cross test parts, for each protocol and condition. ``refine`` table: refine-off
+vs refine-on (the hybrid smoother) with ViewBirdiformer-I on the intra test parts. Every
+number is computed here from rendered test data (never a held-out scene); markdown and JSON go
+to ``--out``, with the command that made them and the time per frame on this machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .data.eth_ucy import TRAIN_SCENES
+from .data.render import RenderConfig, render_scene
+from .errors import HybridVBError
+from .metrics import error_terms, summarize
+
+CK_DIR = Path(__file__).resolve().parent / "checkpoints"
+
+# The paper's Table I and ablation table (one-step protocol, ideal boxes):
+# {row: {scene: (dx_rel, dx, dr, dt)}}; None = not reported.
+PAPER = {
+    "TransMotion-I": {"hotel": (None, 0.183, None, None), "eth": (None, 0.201, None, None),
+                      "students": (None, 0.216, None, None)},
+    "TransMotion-C": {"hotel": (None, 0.106, None, None), "eth": (None, 0.223, None, None),
+                      "students": (None, 0.211, None, None)},
+    "ViewBirdiformer-I": {"hotel": (0.123, 0.123, 0.125, 0.085),
+                          "eth": (0.170, 0.170, 0.032, 0.093),
+                          "students": (0.071, 0.071, 0.061, 0.068)},
+    "ViewBirdiformer-C": {"hotel": (0.097, 0.098, 0.063, 0.091),
+                          "eth": (0.216, 0.217, 0.101, 0.098),
+                          "students": (0.058, 0.059, 0.080, 0.069)},
+    "w/o RelTransform": {"hotel": (2.115, None, 0.055, 0.277), "eth": (2.105, None, 0.053, 0.279),
+                         "students": (1.713, None, 0.090, 0.269)},
+    "w/o ReprojectionLoss": {"hotel": (0.148, None, 0.148, 0.197),
+                             "eth": (0.180, None, 0.038, 0.179),
+                             "students": (0.081, None, 0.065, 0.111)},
+    "ViewBirdiformer-I w/ post-processing": {"hotel": (0.062, 0.081, 0.014, 0.059),
+                                             "eth": (0.087, 0.102, 0.015, 0.091),
+                                             "students": (0.010, 0.010, 0.002, 0.011)},
+    "GeoVB-SF": {"hotel": (0.048, 0.052, 0.015, 0.062), "eth": (0.070, 0.079, 0.015, 0.089),
+                 "students": (0.009, 0.010, 0.001, 0.009)},
+}
+
+# row name -> (checkpoint file pattern, split of the test data)
+NETWORK_ROWS = {
+    "TransMotion-I": ("tm_i_{scene}_noisy.pt", "intra"),
+    "TransMotion-C": ("tm_c_{scene}_noisy.pt", "cross"),
+    "ViewBirdiformer-I": ("vb_i_{scene}_noisy.pt", "intra"),
+    "ViewBirdiformer-C": ("vb_c_{scene}_noisy.pt", "cross"),
+    "w/o RelTransform": ("abl_norel_{scene}_noisy.pt", "intra"),
+    "w/o ReprojectionLoss": ("abl_noreproj_{scene}_noisy.pt", "intra"),
+    "ViewBirdiformer (default, all scenes)": ("vb_i_all_noisy.pt", "intra"),
+}
+METRICS = ("dx_rel", "dx", "dr", "dt")
+
+
+def test_sequences(scene: str, split: str, condition: str, max_sequences: int | None):
+    seqs = [s for s in render_scene(scene, split, "test", RenderConfig(condition=condition))
+            if s.N > 0]
+    if max_sequences and len(seqs) > max_sequences:
+        seqs = seqs[::len(seqs) // max_sequences][:max_sequences]
+    return seqs
+
+
+def evaluate_network(ck: Path, seqs, protocol: str) -> dict:
+    """Refine-off metrics of one checkpoint on ``seqs`` (pooled), with ms per frame."""
+    import torch
+
+    from .model.checkpoint import load_checkpoint
+    from .model.rollout import one_step, rollout_sequences
+
+    torch.set_num_threads(1)
+    model, tcfg, _, meta = load_checkpoint(ck)
+    if protocol == "rollout" and not getattr(model, "predicts_camera", True):
+        return {"note": "n/a: TransMotion never sees the boxes, so it cannot run online"}
+    t0 = time.perf_counter()
+    with torch.inference_mode():
+        res = (one_step(model, seqs, tcfg.smooth_states) if protocol == "one-step"
+               else rollout_sequences(model, seqs, tcfg.smooth_states))
+    el = time.perf_counter() - t0
+    m = summarize([error_terms(s, r["camera"], r["positions"], protocol, r["positions_cov"])
+                   for s, r in zip(seqs, res)])
+    m["ms_per_frame"] = 1e3 * el / sum(s.T for s in seqs)
+    m["train_minutes"] = meta.get("train_minutes")
+    return m
+
+
+def evaluate_refine(ck: Path, seqs, protocol: str) -> dict:
+    """Refine-off and refine-on metrics (pooled) with ms per frame, through the CLI's path."""
+    from .smooth import Estimator
+
+    est = Estimator(ck)
+    off, on = [], []
+    t_off = t_on = 0.0
+    failed = 0
+    for s in seqs:
+        res, a, b = est.run(s, protocol, refine=True)
+        t_off += a
+        t_on += a + b
+        failed += int(res.extras["refine_failed"].sum())
+        off.append(error_terms(s, res.raw_camera, res.raw_positions, protocol,
+                               res.extras["raw_positions_cov"]))
+        on.append(error_terms(s, res.camera, res.positions, protocol, res.positions_cov))
+    frames = sum(s.T for s in seqs)
+    a, b = summarize(off), summarize(on)
+    a["ms_per_frame"] = 1e3 * t_off / frames
+    b["ms_per_frame"] = 1e3 * t_on / frames
+    b["refine_failed_frames"] = failed
+    return {"refine-off": a, "refine-on": b}
+
+
+def _fmt(v) -> str:
+    return "—" if v is None or not np.isfinite(v) else f"{v:.3f}"
+
+
+def network_markdown(results: dict, protocol: str, condition: str) -> str:
+    head = ["| model |"] + [f" {s} dx_rel | dx | dr | dt |" for s in TRAIN_SCENES]
+    lines = ["".join(head) + " ms/frame |",
+             "|---|" + "---:|" * (4 * len(TRAIN_SCENES) + 1)]
+    for row in NETWORK_ROWS:
+        cells, ms = [], []
+        for scene in TRAIN_SCENES:
+            m = results.get(row, {}).get(scene)
+            if m is None or "note" in m:
+                cells += ["n/a"] * 4
+                continue
+            cells += [_fmt(m.get(k)) for k in METRICS]
+            ms.append(m["ms_per_frame"])
+        lines.append(f"| {row} | " + " | ".join(cells) + f" | {_fmt(np.mean(ms)) if ms else 'n/a'}"
+                     " |")
+        if protocol == "one-step" and condition == "ideal" and row in PAPER:
+            p = [_fmt(x) for scene in TRAIN_SCENES for x in PAPER[row][scene]]
+            lines.append(f"| *paper: {row}* | " + " | ".join(p) + " | |")
+    return "\n".join(lines)
+
+
+def refine_markdown(results: dict, protocol: str, condition: str) -> str:
+    lines = ["| estimate |" + "".join(f" {s} dx_rel | dx | dr | dt | in95 |"
+                                      for s in TRAIN_SCENES) + " ms/frame |",
+             "|---|" + "---:|" * (5 * len(TRAIN_SCENES) + 1)]
+    for kind in ("refine-off", "refine-on"):
+        cells, ms = [], []
+        for scene in TRAIN_SCENES:
+            m = results.get(scene, {}).get(kind)
+            if m is None:
+                cells += ["n/a"] * 5
+                continue
+            cells += [_fmt(m.get(k)) for k in METRICS + ("in95",)]
+            ms.append(m["ms_per_frame"])
+        lines.append(f"| ViewBirdiformer-I, {kind} | " + " | ".join(cells)
+                     + f" | {_fmt(np.mean(ms)) if ms else 'n/a'} |")
+    if protocol == "one-step" and condition == "ideal":
+        for row in ("ViewBirdiformer-I", "ViewBirdiformer-I w/ post-processing", "GeoVB-SF"):
+            p = []
+            for scene in TRAIN_SCENES:
+                p += [_fmt(x) for x in PAPER[row][scene]] + ["—"]
+            lines.append(f"| *paper: {row}* | " + " | ".join(p) + " | |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hybrid_vb.evaluate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--table", choices=("network", "refine", "both"), default="both")
+    p.add_argument("--protocols", nargs="+", default=["one-step", "rollout"],
+                   choices=("one-step", "rollout"))
+    p.add_argument("--conditions", nargs="+", default=["ideal", "noisy"],
+                   choices=("ideal", "noisy"))
+    p.add_argument("--checkpoints", type=Path, default=CK_DIR)
+    p.add_argument("--max-sequences", type=int, default=None,
+                   help="evenly spaced subset of each test part (quick looks)")
+    p.add_argument("--out", type=Path, default=Path("results"))
+    a = p.parse_args(argv)
+    command = "python -m hybrid_vb.evaluate " + " ".join(argv if argv is not None
+                                                        else sys.argv[1:])
+    np.seterr(all="ignore")
+    out = {"command": command.strip(), "machine": f"{platform.processor() or platform.machine()}"
+           f", {platform.python_implementation()} {platform.python_version()}, 1 thread",
+           "network": {}, "refine": {}}
+    md = [f"Command: `{out['command']}`  \nMachine: {out['machine']}\n"]
+    try:
+        for cond in a.conditions:
+            for proto in a.protocols:
+                key = f"{proto}/{cond}"
+                if a.table in ("network", "both"):
+                    res = {}
+                    for row, (pattern, split) in NETWORK_ROWS.items():
+                        for scene in TRAIN_SCENES:
+                            ck = a.checkpoints / pattern.format(scene=scene)
+                            if not ck.is_file():
+                                continue
+                            seqs = test_sequences(scene, split, cond, a.max_sequences)
+                            res.setdefault(row, {})[scene] = evaluate_network(ck, seqs, proto)
+                            print(f"{key} {row} {scene}: " + ", ".join(
+                                f"{k}={res[row][scene].get(k, float('nan')):.3f}"
+                                for k in METRICS if k in res[row][scene]), file=sys.stderr)
+                    out["network"][key] = res
+                    md += [f"\n### Network alone, {proto} protocol, {cond} test data\n",
+                           network_markdown(res, proto, cond)]
+                if a.table in ("refine", "both"):
+                    res = {}
+                    for scene in TRAIN_SCENES:
+                        ck = a.checkpoints / f"vb_i_{scene}_noisy.pt"
+                        if not ck.is_file():
+                            continue
+                        seqs = test_sequences(scene, "intra", cond, a.max_sequences)
+                        res[scene] = evaluate_refine(ck, seqs, proto)
+                        print(f"{key} refine {scene}: off dx {res[scene]['refine-off']['dx']:.3f}"
+                              f" on dx {res[scene]['refine-on']['dx']:.3f}", file=sys.stderr)
+                    out["refine"][key] = res
+                    md += [f"\n### Refine-off vs refine-on, {proto} protocol, {cond} test data\n",
+                           refine_markdown(res, proto, cond)]
+    except HybridVBError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    text = "\n".join(md) + "\n"
+    print(text)
+    a.out.mkdir(parents=True, exist_ok=True)
+    name = {"network": "table_network", "refine": "table_refine", "both": "table"}[a.table]
+    (a.out / f"{name}.md").write_text(text)
+    (a.out / f"{name}.json").write_text(json.dumps(out, indent=1, default=_json_default))
+    print(f"wrote {a.out / (name + '.md')} and .json", file=sys.stderr)
+    return 0
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

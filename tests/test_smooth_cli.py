@@ -1,0 +1,136 @@
+"""python -m hybrid_vb.smooth on the shipped examples: results, tables, errors."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_vb.npzio import read_npz
+from hybrid_vb.sequence import load_result, load_sequence, save_sequence
+from hybrid_vb.smooth import main as smooth_main
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+HOTEL = EXAMPLES / "hotel_ideal.npz"
+
+
+def short_copy(src, dst, T=8, strip_gt=False):
+    seq = load_sequence(src)
+    seq.boxes = seq.boxes[:T]
+    seq.gt_camera = seq.gt_camera[:T]
+    seq.gt_positions = seq.gt_positions[:T]
+    seq.frame_ids = seq.frame_ids[:T]
+    if strip_gt:
+        seq = seq.without_ground_truth()
+    return save_sequence(seq, dst)
+
+
+def test_main_job_on_an_example_prints_the_table(tmp_path, capsys):
+    src = short_copy(HOTEL, tmp_path / "hotel.npz")
+    out = tmp_path / "r.npz"
+    assert smooth_main([str(src), "--out", str(out), "--plot", str(tmp_path / "p.png")]) == 0
+    text = capsys.readouterr().out
+    assert "refine-off" in text and "refine-on" in text and "in95" in text
+    assert "fell back" in text
+    res = load_result(out)
+    seq = load_sequence(src)
+    assert res.protocol == "rollout" and res.camera.shape == (seq.T, 3)
+    np.testing.assert_allclose(res.camera[0], 0, atol=1e-6)
+    assert np.isfinite(res.positions[seq.observed]).all()
+    assert np.isfinite(res.positions_cov[seq.observed]).all()
+    assert "raw_camera_cov" in res.extras and res.extras["refine_failed"].shape == (seq.T,)
+    assert (tmp_path / "p.png").stat().st_size > 10_000
+
+
+def test_without_ground_truth_prints_no_accuracy(tmp_path, capsys):
+    src = short_copy(HOTEL, tmp_path / "bare.npz", strip_gt=True)
+    assert "gt_camera" not in read_npz(src)
+    assert smooth_main([str(src), "--out", str(tmp_path / "r.npz")]) == 0
+    text = capsys.readouterr().out
+    assert "no ground truth" in text and "refine-on |" not in text
+    assert load_result(tmp_path / "r.npz").T == 8
+    rc = smooth_main([str(src), "--protocol", "one-step", "--out", str(tmp_path / "x.npz")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "needs ground truth" in err and "Traceback" not in err
+
+
+def test_one_step_refine_off_and_folder_input(tmp_path, capsys):
+    d = tmp_path / "in"
+    short_copy(HOTEL, d / "a.npz")
+    short_copy(EXAMPLES / "students_noisy.npz", d / "b.npz")
+    assert smooth_main([str(d), "--protocol", "one-step", "--refine", "off", "--out",
+                        str(tmp_path / "res")]) == 0
+    text = capsys.readouterr().out
+    assert "pooled" in text and "refine-on |" not in text
+    for name in ("a", "b"):
+        r = load_result(tmp_path / "res" / f"{name}.result.npz")
+        assert r.protocol == "one-step"
+        np.testing.assert_array_equal(r.camera, r.raw_camera)
+
+
+def _arrays():
+    return read_npz(HOTEL)
+
+
+def _bad_files(tmp_path):
+    cases = {}
+    a = _arrays()
+    del a["boxes"]
+    cases["missing"] = (a, "'boxes'")
+    a = _arrays()
+    a["intrinsics"] = a["intrinsics"].copy()
+    a["intrinsics"][0, 0] = np.nan
+    cases["nan_K"] = (a, "'intrinsics'")
+    a = _arrays()
+    b = a["boxes"].copy()
+    t, n = np.argwhere(np.isfinite(b[..., 0]))[0]
+    b[t, n, 2] = b[t, n, 0] - 5
+    a["boxes"] = b
+    cases["inverted"] = (a, f"frame {t}")
+    a = _arrays()
+    a["gt_camera"] = a["gt_camera"][:, :2]
+    cases["shape"] = (a, "'gt_camera'")
+    a = _arrays()
+    a["boxes"] = np.array([{"x": 1}], dtype=object)
+    cases["pickle"] = (a, "pickled")
+    a = _arrays()
+    a["boxes"], a["gt_camera"], a["gt_positions"] = (a["boxes"][:1], a["gt_camera"][:1],
+                                                    a["gt_positions"][:1])
+    cases["one_frame"] = (a, "T >= 2")
+    out = {}
+    for name, (arrays, needle) in cases.items():
+        p = tmp_path / f"{name}.npz"
+        np.savez(p, **arrays)
+        out[name] = (p, needle)
+    junk = tmp_path / "junk.npz"
+    junk.write_text("not an npz")
+    out["not_npz"] = (junk, "not a .npz")
+    return out
+
+
+def test_malformed_inputs_give_one_line_errors(tmp_path, capsys):
+    for name, (path, needle) in _bad_files(tmp_path).items():
+        rc = smooth_main([str(path), "--out", str(tmp_path / "o.npz"), "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2, name
+        assert len(err.splitlines()) == 1 and needle in err and "Traceback" not in err, (name,
+                                                                                       err)
+    assert not (tmp_path / "o.npz").exists()
+
+
+def test_module_entry_point_help_and_bad_checkpoint(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "hybrid_vb.smooth", "--help"], capture_output=True,
+                       text=True)
+    assert r.returncode == 0 and "--refine" in r.stdout and "--protocol" in r.stdout
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"nope")
+    r = subprocess.run([sys.executable, "-m", "hybrid_vb.smooth", str(HOTEL), "--checkpoint",
+                        str(bad)], capture_output=True, text=True)
+    assert r.returncode == 2 and "checkpoint" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("window", ["1"])
+def test_bad_window(tmp_path, capsys, window):
+    rc = smooth_main([str(HOTEL), "--window", window, "--out", str(tmp_path / "o.npz")])
+    assert rc == 2 and "--window" in capsys.readouterr().err

@@ -1,0 +1,336 @@
+"""The window smoother: covariances against a dense closed form, window = batch, gtsam
+Marginals, cheirality, frames without boxes, failures that fall back."""
+
+import gtsam
+import numpy as np
+import pytest
+import torch
+
+from hybrid_vb import geometry as geo
+from hybrid_vb import hybrid
+from hybrid_vb.data import render as R
+from hybrid_vb.model import ModelConfig, build_model
+from hybrid_vb.smoother import (
+    Prediction,
+    SmootherConfig,
+    SmootherFailure,
+    WindowSmoother,
+    pkey,
+    xkey,
+)
+
+# ------------------------------------------------------------------ a linear-Gaussian case
+# Yaw is pinned to zero (tight gauge and ego-yaw noise), so every factor is linear in the
+# camera translations and the track positions: the smoother's marginals must equal the dense
+# inverse of the information matrix of all factors so far (fixed-lag marginalisation is exact
+# for a linear-Gaussian model).
+
+T_LIN, N_LIN = 12, 3
+S_EGO, S_REL, S_VEL, S_ACC, S_P0 = 0.05, 0.2, 0.1, 0.07, 0.3
+
+
+def linear_problem(seed=0):
+    rng = np.random.default_rng(seed)
+    ego = np.column_stack([rng.normal(0.4, 0.05, T_LIN), rng.normal(0, 0.05, T_LIN),
+                           np.zeros(T_LIN)])
+    z_rel = rng.normal(0, 3, (T_LIN, N_LIN, 2))
+    z_vel = rng.normal(0, 0.3, (T_LIN, N_LIN, 2))
+    z0 = rng.normal(0, 3, (N_LIN, 2))
+    return ego, z_rel, z_vel, z0
+
+
+def linear_smoother(window, relin=None):
+    ego, z_rel, z_vel, z0 = linear_problem()
+    cfg = SmootherConfig(window=window, accel_sigma=S_ACC, relin_frames=relin, huber_k=None,
+                         gauge_sigma=1e-7)
+    sm = WindowSmoother(cfg, np.eye(3), 1.6)
+    cov_ego = np.diag([S_EGO**2, S_EGO**2, 1e-14])
+    out = []
+    for t in range(T_LIN):
+        if t == 0:
+            sm.add_frame(0, np.zeros(3), {n: z0[n] for n in range(N_LIN)}, {}, {}, None,
+                         cam_prior_cov=np.zeros((3, 3)))
+            for n in range(N_LIN):
+                sm.add_point_prior(0, n, z0[n], S_P0**2 * np.eye(2))
+        else:
+            pred = Prediction(ego=ego[t], ego_cov=cov_ego, pos=z_rel[t],
+                              pos_cov=np.tile(S_REL**2 * np.eye(2), (N_LIN, 1, 1)),
+                              vel=z_vel[t], vel_cov=np.tile(S_VEL**2 * np.eye(2), (N_LIN, 1, 1)),
+                              active=np.ones(N_LIN, bool))
+            prev = sm.pose(t - 1)
+            sm.add_frame(t, prev + ego[t], {n: z_rel[t, n] + prev[:2] for n in range(N_LIN)},
+                         {}, {}, pred)
+        sm.optimize()
+        out.append(sm.estimate(t))
+        sm.freeze(t)
+        sm.marginalize_before(t - window + 1)
+    return out
+
+
+def dense_oracle(t_last):
+    """Mean and covariance of frame ``t_last``'s (camera xy, tracks) from all factors up to it."""
+    ego, z_rel, z_vel, z0 = linear_problem()
+    nv = 2 * (t_last + 1) * (1 + N_LIN)
+
+    def c(t):
+        return slice(2 * t * (1 + N_LIN), 2 * t * (1 + N_LIN) + 2)
+
+    def p(t, n):
+        i = 2 * t * (1 + N_LIN) + 2 + 2 * n
+        return slice(i, i + 2)
+
+    rows, rhs = [], []
+
+    def add(terms, b, sigma):
+        A = np.zeros((2, nv))
+        for sl, M in terms:
+            A[:, sl] += M
+        rows.append(A / sigma)
+        rhs.append(np.asarray(b) / sigma)
+
+    I2 = np.eye(2)
+    add([(c(0), I2)], np.zeros(2), 1e-7)
+    for n in range(N_LIN):
+        add([(p(0, n), I2)], z0[n], S_P0)
+    for t in range(1, t_last + 1):
+        add([(c(t), I2), (c(t - 1), -I2)], ego[t, :2], S_EGO)
+        for n in range(N_LIN):
+            add([(p(t, n), I2), (c(t - 1), -I2)], z_rel[t, n], S_REL)
+            add([(p(t, n), I2), (p(t - 1, n), -I2)], z_vel[t, n], S_VEL)
+            if t >= 2:
+                add([(p(t, n), I2), (p(t - 1, n), -2 * I2), (p(t - 2, n), I2)], np.zeros(2),
+                    S_ACC)
+    A, b = np.vstack(rows), np.concatenate(rhs)
+    cov = np.linalg.inv(A.T @ A)
+    mean = cov @ A.T @ b
+    return mean, cov, c(t_last), [p(t_last, n) for n in range(N_LIN)]
+
+
+@pytest.mark.parametrize("window", [4, 20])
+def test_linear_gaussian_marginals_equal_closed_form(window):
+    ests = linear_smoother(window)
+    for t in range(T_LIN):
+        mean, cov, cs, ps = dense_oracle(t)
+        est = ests[t]
+        np.testing.assert_allclose(est.cam[:2], mean[cs], atol=1e-6)
+        np.testing.assert_allclose(est.cam_cov[:2, :2], cov[cs, cs], rtol=1e-5, atol=1e-9)
+        for n, sl in enumerate(ps):
+            np.testing.assert_allclose(est.pos[n], mean[sl], atol=1e-6)
+            np.testing.assert_allclose(est.pos_cov[n], cov[sl, sl], rtol=1e-5, atol=1e-9)
+
+
+# ------------------------------------------------------------------ a rendered, nonlinear case
+
+
+@pytest.fixture(scope="module")
+def seq():
+    for s in R.render_scene("students", "intra", "test", R.RenderConfig(condition="noisy"),
+                            seed=2):
+        if s.N >= 4 and s.T >= 12 and s.observed[:12].sum() >= 40:
+            return s
+
+
+def gt_predictions(seq, rng):
+    """Noisy predictions made from the ground truth (a stand-in for the network's)."""
+    cam = seq.gt_camera
+    preds = [None]
+    for t in range(1, seq.T):
+        ego = geo.pose_between(cam[t - 1], cam[t]) + rng.normal(0, [0.05, 0.05, 0.01])
+        rel = geo.transform_to(cam[t - 1], seq.gt_positions[t]) + rng.normal(0, 0.2, (seq.N, 2))
+        vel = geo.transform_to(np.r_[0, 0, cam[t - 1, 2]],
+                               seq.gt_positions[t] - seq.gt_positions[t - 1])
+        active = seq.observed[t] & np.isfinite(rel[:, 0])
+        preds.append(Prediction(ego=ego, ego_cov=np.diag([0.05, 0.05, 0.01]) ** 2,
+                                pos=np.nan_to_num(rel), pos_cov=np.tile(0.04 * np.eye(2),
+                                                                        (seq.N, 1, 1)),
+                                vel=np.nan_to_num(vel) + rng.normal(0, 0.1, (seq.N, 2)),
+                                vel_cov=np.tile(0.01 * np.eye(2), (seq.N, 1, 1)),
+                                active=active))
+    return preds
+
+
+def run_window(seq, cfg, T=12, seed=0):
+    rng = np.random.default_rng(seed)
+    preds = gt_predictions(seq, rng)
+    cam0 = seq.gt_camera[0]
+    sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
+    inits = gtsam.Values()
+    for t in range(T):
+        boxes = {int(n): seq.boxes[t, n] for n in np.flatnonzero(seq.observed[t])}
+        heights = {n: 0.85 for n in boxes}
+        if t == 0:
+            pos = {n: geo.backproject_foot(b, seq.camera_height, seq.intrinsics)
+                   for n, b in boxes.items()}
+            sm.add_frame(0, np.zeros(3), pos, boxes, heights, None,
+                         cam_prior_cov=np.zeros((3, 3)))
+        else:
+            p = preds[t]
+            prev = sm.pose(t - 1)
+            act = [int(n) for n in np.flatnonzero(p.active)]
+            sm.add_frame(t, geo.pose_compose(prev, p.ego),
+                         {n: geo.transform_from(prev, p.pos[n]) for n in act}, boxes, heights, p)
+        for k in sm.values.keys():
+            if not inits.exists(k):
+                if gtsam.Symbol(k).chr() == ord("x"):
+                    inits.insert(k, sm.values.atPose2(k))
+                else:
+                    inits.insert(k, sm.values.atPoint2(k))
+        sm.optimize()
+        sm.freeze(t)
+        sm.marginalize_before(t - cfg.window + 1)
+    del cam0
+    return sm, inits
+
+
+def test_window_equals_batch_when_it_covers_the_sequence(seq):
+    cfg = SmootherConfig(window=50, relin_frames=None, max_iters=30, step_tol=1e-10,
+                         pixel_sigma=1.0)
+    sm, inits = run_window(seq, cfg)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-14)
+    params.setAbsoluteErrorTol(1e-14)
+    params.setMaxIterations(200)
+    batch = gtsam.LevenbergMarquardtOptimizer(sm.graph(), inits, params).optimize()
+    for t in sm.frames():
+        b = batch.atPose2(xkey(t))
+        np.testing.assert_allclose(sm.pose(t), [b.x(), b.y(), b.theta()], atol=1e-6)
+        for n in sm.tracks[t]:
+            np.testing.assert_allclose(sm.point(t, n), batch.atPoint2(pkey(t, n)), atol=1e-6)
+
+
+def test_frozen_factors_stay_close_to_full_relinearisation(seq):
+    exact, _ = run_window(seq, SmootherConfig(window=6, relin_frames=None, pixel_sigma=1.0))
+    fast, _ = run_window(seq, SmootherConfig(window=6, relin_frames=3, pixel_sigma=1.0))
+    t = exact.frames()[-1]
+    assert np.linalg.norm(exact.pose(t)[:2] - fast.pose(t)[:2]) < 0.05
+    for n in exact.tracks[t]:
+        assert np.linalg.norm(exact.point(t, n) - fast.point(t, n)) < 0.1
+
+
+def test_covariances_match_gtsam_marginals_in_world_axes(seq):
+    # a looser gauge keeps the information matrix well conditioned for Marginals' Cholesky
+    sm, _ = run_window(seq, SmootherConfig(window=6, relin_frames=None, pixel_sigma=1.0,
+                                           gauge_sigma=1e-3))
+    t = sm.frames()[-1]
+    sm._bt = None  # linearise at the final values, as Marginals does
+    est = sm.estimate(t)
+    marg = gtsam.Marginals(sm.graph(), sm.values)
+    body = marg.marginalCovariance(xkey(t))
+    np.testing.assert_allclose(est.cam_cov, geo.rotate_cov_world(body, sm.pose(t)[2]),
+                               rtol=1e-5, atol=1e-12)
+    for n in sm.tracks[t]:
+        np.testing.assert_allclose(est.pos_cov[n], marg.marginalCovariance(pkey(t, n)),
+                                   rtol=1e-5, atol=1e-12)
+        # relative covariance by first-order propagation of the joint marginal
+        keys = gtsam.KeyVector([xkey(t), pkey(t, n)])
+        J = marg.jointMarginalCovariance(keys).fullMatrix()
+        a, b = geo.transform_to(sm.pose(t), sm.point(t, n))
+        c, s = np.cos(sm.pose(t)[2]), np.sin(sm.pose(t)[2])
+        H = np.hstack([[[-1, 0, b], [0, -1, -a]], [[c, s], [-s, c]]])
+        np.testing.assert_allclose(est.rel_cov[n], H @ J @ H.T, rtol=1e-5, atol=1e-12)
+    # the root-clique read-out of the smoother's own elimination gives the same (it is made at
+    # the last Gauss-Newton linearisation point, hence the looser tolerance)
+    sm.optimize()
+    root = set(sm._bt.roots()[0].conditional().keys())
+    assert sm._bt is not None and set(sm._bt_keys) <= root
+    est2 = sm.estimate(t)
+    np.testing.assert_allclose(est2.cam_cov, est.cam_cov, rtol=2e-2, atol=1e-8)
+    for n in sm.tracks[t]:
+        np.testing.assert_allclose(est2.pos_cov[n], est.pos_cov[n], rtol=2e-2, atol=1e-8)
+
+
+def test_point_behind_the_camera_stays_finite(seq):
+    cfg = SmootherConfig(window=5, pixel_sigma=1.0)
+    sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
+    box = np.array([600.0, 300.0, 640.0, 420.0])
+    # initial value 3 m behind the camera: the guard keeps error and Jacobians finite
+    sm.add_frame(0, np.zeros(3), {0: np.array([-3.0, 0.5])}, {0: box}, {0: 0.85}, None,
+                 cam_prior_cov=np.zeros((3, 3)))
+    sm.optimize()
+    est = sm.estimate(0)
+    assert np.isfinite(est.pos[0]).all() and np.isfinite(est.pos_cov[0]).all()
+    assert est.pos[0][0] > 0  # pulled in front of the camera
+
+
+def test_indeterminate_system_raises_smoother_failure():
+    sm = WindowSmoother(SmootherConfig(), np.eye(3), 1.6)
+    # a track node with no factor at all: the linear system is singular
+    sm.add_frame(0, np.zeros(3), {0: np.array([3.0, 0.0])}, {}, {}, None,
+                 cam_prior_cov=np.zeros((3, 3)))
+    with pytest.raises(SmootherFailure):
+        sm.optimize()
+        sm.estimate(0)
+
+
+# ------------------------------------------------------------------ the hybrid loop
+
+
+@pytest.fixture(scope="module")
+def model():
+    torch.manual_seed(0)
+    return build_model(ModelConfig()).eval()
+
+
+def short(seq, T=10):
+    s = type(seq)(**{**seq.__dict__})
+    s.boxes = seq.boxes[:T].copy()
+    s.gt_camera = seq.gt_camera[:T].copy()
+    s.gt_positions = seq.gt_positions[:T].copy()
+    s.frame_ids = None
+    return s
+
+
+def test_rollout_reads_no_ground_truth_and_handles_a_frame_without_boxes(model, seq):
+    s = short(seq)
+    s.boxes[4] = np.nan  # frame 4: nobody seen
+    cfg = SmootherConfig(pixel_sigma=1.0, drift_sigma=0.05)
+    a = hybrid.run_rollout(model, s, cfg)
+    b = hybrid.run_rollout(model, s.without_ground_truth(), cfg)
+    np.testing.assert_array_equal(a.camera, b.camera)
+    assert np.isfinite(a.camera).all() and np.isfinite(a.camera_cov).all()
+    obs = s.observed
+    assert np.isfinite(a.positions[obs]).all()
+    assert not a.refine_failed.any()
+
+
+def test_forced_failure_falls_back_and_the_run_completes(model, seq, monkeypatch):
+    s = short(seq)
+    orig = WindowSmoother.optimize
+
+    def failing(self):
+        if max(self.tracks) == 5:
+            raise SmootherFailure("forced for the test")
+        return orig(self)
+
+    monkeypatch.setattr(WindowSmoother, "optimize", failing)
+    run = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0))
+    assert run.refine_failed.tolist() == [t == 5 for t in range(s.T)]
+    assert np.isfinite(run.camera).all()
+    assert np.isfinite(run.positions[s.observed]).all()
+
+
+def test_non_finite_network_output_falls_back(model, seq, monkeypatch):
+    from hybrid_vb.model.rollout import Engine
+
+    s = short(seq)
+    orig = Engine.predict
+
+    def broken(self, t, state):
+        out = orig(self, t, state)
+        if t == 3:
+            out = dict(out)
+            out["ego"] = out["ego"] * float("nan")
+        return out
+
+    monkeypatch.setattr(Engine, "predict", broken)
+    run = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0))
+    assert run.refine_failed[3] and run.refine_failed.sum() == 1
+    assert np.isfinite(run.camera[4:]).all()
+
+
+def test_one_step_refine_runs_and_keeps_frame_zero(model, seq):
+    s = short(seq)
+    run = hybrid.run_one_step(model, s, SmootherConfig(pixel_sigma=1.0))
+    np.testing.assert_allclose(run.camera[0], 0)
+    assert np.isfinite(run.camera).all()
+    assert np.isfinite(run.positions[s.observed]).all()
