@@ -87,7 +87,9 @@ def latency(est, n_peds: int, window: int, frames: int) -> dict:
     return out
 
 
-def throughput(est, seconds: float = 5.0) -> float:
+def throughput(est, repeats: int = 3) -> float:
+    """Frames per second of the batched one-step network evaluation (the model's forward over
+    all frames of the Students intra test part, sorted into batches by track count)."""
     import torch
 
     from .data.render import RenderConfig, render_scene
@@ -95,14 +97,16 @@ def throughput(est, seconds: float = 5.0) -> float:
 
     seqs = [s for s in render_scene("students", "intra", "test", RenderConfig()) if s.N > 0]
     ds = FrameDataset(seqs, est.model.cfg.keep_frames)
-    b = ds.batch(np.arange(min(len(ds), 2048)))
-    n = 0
-    t0 = time.perf_counter()
+    order = np.argsort((ds.slots >= 0).sum(1), kind="stable")
+    batches = [ds.batch(order[k:k + 1024])["inputs"] for k in range(0, len(ds), 1024)]
+    best = 0.0
     with torch.inference_mode():
-        while time.perf_counter() - t0 < seconds:
-            est.model(b["inputs"])
-            n += b["inputs"].obs.shape[0]
-    return n / (time.perf_counter() - t0)
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for inp in batches:
+                est.model(inp)
+            best = max(best, len(ds) / (time.perf_counter() - t0))
+    return best
 
 
 def memory(est, T: int = 1000, n_peds: int = 80) -> dict:
@@ -170,8 +174,9 @@ def main(argv=None) -> int:
     text = "\n".join([f"Machine: {machine()}  \nCommand: `python -m hybrid_vb.bench "
                       f"{' '.join(argv if argv is not None else sys.argv[1:])}`".rstrip(), "",
                       *lines, "",
-                      f"Batched one-step network throughput: {fps:,.0f} frames/s "
-                      "(batches of 2,048 Students frames, 1 thread).", "",
+                      f"Batched one-step network throughput: {fps:,.0f} frames/s (all frames of "
+                      "the Students intra test part, batches of 1,024 sorted by track count, "
+                      "best of 3, 1 thread).", "",
                       f"Memory, {a.memory_frames}-frame 80-pedestrian sequence, refine-on "
                       f"rollout: RSS by frame {mem['rss_by_frame_mb']} MB (before the run "
                       f"{mem['rss_before_mb']} MB), peak {mem['peak_rss_mb']} MB, "

@@ -11,14 +11,14 @@ mkdir -p runs/logs "$CK"
 group=${1:-all}
 jobs=()
 add() { jobs+=("$*"); }
+if [[ $group == default || $group == all ]]; then
+  add "--scene all --split intra --condition noisy --minutes 18 --out $CK/vb_i_all_noisy.pt"
+fi
 if [[ $group == main || $group == all ]]; then
   for s in hotel eth students; do
     add "--scene $s --split intra --condition noisy --out $CK/vb_i_${s}_noisy.pt"
     add "--scene $s --split intra --condition ideal --out $CK/vb_i_${s}_ideal.pt"
   done
-fi
-if [[ $group == default || $group == all ]]; then
-  add "--scene all --split intra --condition noisy --minutes 15 --out $CK/vb_i_all_noisy.pt"
 fi
 if [[ $group == cross || $group == all ]]; then
   for s in hotel eth students; do

@@ -104,6 +104,18 @@ def test_heading_held_while_standing():
     assert yaw[-1] == pytest.approx(np.pi / 2)
 
 
+def test_camera_turns_no_faster_than_the_yaw_rate_limit():
+    pos = np.array([[0.0, 0], [0.5, 0], [1.0, 0], [0.5, 0], [0.0, 0], [-0.5, 0], [-1.0, 0]])
+    free = R.observer_headings(pos, 0.4, 1, 0.2)
+    limited = R.observer_headings(pos, 0.4, 1, 0.2, max_yaw_rate=2.0)
+    assert np.abs(np.diff(np.unwrap(free))).max() > 3.0  # it would spin around at once
+    assert np.abs(np.diff(np.unwrap(limited))).max() <= 0.8 + 1e-12
+    for seq in first_sequences("students", n=20):
+        d = np.abs(np.angle(np.exp(1j * np.diff(seq.gt_camera[:, 2]))))
+        assert d.max() <= 2.0 * seq.dt + 1e-9
+        assert float(seq.extras["render_max_yaw_rate"]) == 2.0
+
+
 def test_noisy_condition_and_parameters_stored():
     ideal = first_sequences("students", "ideal", n=20)
     noisy = first_sequences("students", "noisy", n=20)

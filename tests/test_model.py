@@ -220,3 +220,20 @@ def test_engine_state_tracks_leave_after_keep_frames(seqs):
         st = eng.update(t, st, eng.predict(t, st))
         seen = eng.obs[0, max(0, t - 4):t + 1].any(0)
         assert torch.equal(st.has_state[0], seen)
+
+
+def test_engine_compaction_equals_padded_call(seqs):
+    """The one-sequence engine feeds only active slots; the result equals the padded call."""
+    m = model()
+    eng = Engine(m, seqs[:1])
+    st = eng.initial_state()
+    for t in range(1, 4):
+        inp = eng.inputs(t, st)
+        with torch.inference_mode():
+            full = m(inp)
+        comp = eng.predict(t, st)
+        act = inp.active
+        assert not act.all()  # some slots are inactive, so compaction happens
+        torch.testing.assert_close(comp["pos"][act], full["pos"][act], atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(comp["ego"], full["ego"], atol=1e-5, rtol=1e-5)
+        st = eng.update(t, st, comp)

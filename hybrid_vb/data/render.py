@@ -65,6 +65,7 @@ class RenderConfig:
     miss_rate: float = 0.05  # noisy: share of visible boxes dropped
     heading_smooth_frames: int = 5  # centred moving average of the observer's velocity
     standing_speed: float = 0.2  # m/s; below it the observer stands and keeps its heading
+    max_yaw_rate: float = 2.0  # rad/s; the camera turns towards the walking direction no faster
     min_frames: int = 8  # shorter sequences are not written
 
     def __post_init__(self):
@@ -84,14 +85,29 @@ class RenderConfig:
 
 
 def observer_headings(positions: np.ndarray, dt: float, smooth_frames: int,
-                      standing_speed: float) -> np.ndarray:
+                      standing_speed: float, max_yaw_rate: float | None = None) -> np.ndarray:
     """Camera yaw ``(T,)`` (rad) along the observer's smoothed walking direction.
 
     ``positions (T, 2)`` metres. Velocity by central differences, smoothed with a centred
     moving average of ``smooth_frames``; where the speed is below ``standing_speed`` (m/s) the
     last heading is held (leading standing frames take the first walking heading). An observer
-    that never walks looks along its overall displacement (or +x).
+    that never walks looks along its overall displacement (or +x). With ``max_yaw_rate``
+    (rad/s) the camera turns towards that direction no faster than this: a person stepping
+    back does not spin the camera around within one frame.
     """
+    yaw = _walking_direction(positions, dt, smooth_frames, standing_speed)
+    if max_yaw_rate is None or yaw.size < 2:
+        return yaw
+    step = max_yaw_rate * dt
+    out = np.empty_like(yaw)
+    out[0] = yaw[0]
+    for t in range(1, yaw.size):
+        d = (yaw[t] - out[t - 1] + np.pi) % (2 * np.pi) - np.pi
+        out[t] = out[t - 1] + np.clip(d, -step, step)
+    return (out + np.pi) % (2 * np.pi) - np.pi
+
+
+def _walking_direction(positions, dt, smooth_frames, standing_speed) -> np.ndarray:
     T = positions.shape[0]
     vel = np.gradient(positions, axis=0) / dt if T > 1 else np.zeros_like(positions)
     k = max(1, int(smooth_frames))
@@ -137,7 +153,8 @@ def render_piece(traj: Trajectories, observer: int, start: int, stop: int, cfg: 
     if T < cfg.min_frames:
         return None
     cam_xy = traj.positions[start:stop, observer]
-    yaw = observer_headings(cam_xy, traj.dt, cfg.heading_smooth_frames, cfg.standing_speed)
+    yaw = observer_headings(cam_xy, traj.dt, cfg.heading_smooth_frames, cfg.standing_speed,
+                            cfg.max_yaw_rate)
     cam = np.column_stack([cam_xy, yaw])
     others = np.delete(np.arange(traj.ped_ids.size), observer)
     world = traj.positions[start:stop][:, others]  # (T, P, 2)

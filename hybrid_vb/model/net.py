@@ -74,6 +74,11 @@ class Block(nn.Module):
         self.ffn = mlp(d, ffn, d)
 
     def forward(self, x, pad, memory=None, memory_pad=None):
+        # an all-False mask is no mask: leave it out so attention takes its fast path
+        if pad is not None and not bool(pad.any()):
+            pad = None
+        if memory_pad is not None and not bool(memory_pad.any()):
+            memory_pad = None
         h = self.ln_q(x)
         x = x + self.self_attn(h, h, h, key_padding_mask=pad, need_weights=False)[0]
         if self.cross:
@@ -197,8 +202,12 @@ class ViewBirdiformer(nn.Module):
 
         # ---- encoder over the observed boxes (plus an always-present null token)
         tokens = self.enc_embed(enc_feats)
+        if B == 1:  # one frame (online use): keep only the observed tokens, no padding
+            tokens = tokens[:, inp.obs[0]]
+            memory_pad = None
+        else:
+            memory_pad = torch.cat([torch.zeros(B, 1, dtype=torch.bool), ~inp.obs], 1)
         memory = torch.cat([self.null_token.expand(B, 1, -1), tokens], 1)
-        memory_pad = torch.cat([torch.zeros(B, 1, dtype=torch.bool), ~inp.obs], 1)
         memory = self.encoder(memory, memory_pad)
 
         # ---- decoder queries

@@ -23,6 +23,10 @@ from ..sequence import Sequence
 from .dataset import DTYPE, FrameDataset
 from .features import FrameInputs, image_features
 
+TRACK_INPUTS = ("boxes", "obs", "boxes_prev", "obs_prev", "state_pos", "state_vel", "has_state",
+                "has_vel", "pos_std", "vel_std")
+TRACK_OUTPUTS = ("pos", "pos_cov", "pos_chol", "vel", "vel_cov", "vel_chol", "foot",
+                 "pos_world", "vel_world", "active")
 FOOT_PIXEL_STD = 1.0  # px, frame-0 back-projection noise (first-order covariance)
 FOOT_FLOOR_STD = 0.05  # m
 
@@ -147,8 +151,29 @@ class Engine:
 
     @torch.inference_mode()
     def predict(self, t: int, state: State) -> dict:
-        """Network outputs for frame t from the state of t - 1 (see the model's forward)."""
-        return self.model(self.inputs(t, state))
+        """Network outputs for frame t from the state of t - 1 (see the model's forward).
+
+        With one sequence, only the active slots go through the network (the outputs of the
+        others are zero); padding invariance makes this the same as the padded call."""
+        inp = self.inputs(t, state)
+        if self.B != 1:
+            return self.model(inp)
+        idx = torch.nonzero(inp.active[0]).flatten()
+        if idx.numel() == self.N:
+            return self.model(inp)
+        sub = FrameInputs(**{f: (getattr(inp, f)[:, idx] if f in TRACK_INPUTS
+                                 else getattr(inp, f)) for f in inp.__dataclass_fields__})
+        out = self.model(sub)
+        full = {}
+        for k, v in out.items():
+            if k in TRACK_OUTPUTS:
+                z = torch.zeros((1, self.N) + tuple(v.shape[2:]), dtype=v.dtype)
+                z[:, idx] = v
+                full[k] = z
+            else:
+                full[k] = v
+        full["active"] = inp.active
+        return full
 
     def update(self, t: int, state: State, out: dict) -> State:
         """Compose the prediction of frame t with the state of t - 1 (refine-off)."""
@@ -256,8 +281,10 @@ def one_step_predictions(model, sequences: list[Sequence], smooth_states: bool =
                     "vel": np.full((T, N, 2), np.nan), "vel_cov": np.full((T, N, 2, 2), np.nan),
                     "active": np.zeros((T, N), dtype=bool), "prev_pose": np.zeros((T, 3))})
     predicts_camera = getattr(model, "predicts_camera", True)
+    # frames sorted by their number of tracks, so that each batch carries little padding
+    order = np.argsort((ds.slots >= 0).sum(1), kind="stable")
     for k in range(0, len(ds), batch_frames):
-        frames = np.arange(k, min(k + batch_frames, len(ds)))
+        frames = order[k:k + batch_frames]
         b = ds.batch(frames)
         out = model(b["inputs"])
         act = out["active"].numpy() & b["valid"]
