@@ -39,6 +39,7 @@ __all__ = [
     "backproject_box_centre",
     "backproject_foot",
     "rotate_cov_world",
+    "ego_cov_to_tangent",
 ]
 
 
@@ -242,6 +243,21 @@ def backproject_foot(boxes, camera_height, intrinsics):
     o = _ops(boxes)
     uv = o.stack([0.5 * (boxes[..., 0] + boxes[..., 2]), boxes[..., 3]])
     return backproject_at_height(uv, 0.0 * boxes[..., 3], camera_height, intrinsics)
+
+
+def ego_cov_to_tangent(ego, cov):
+    """Covariance of an ego-motion ``[dx, dy, dyaw]`` given as a plain vector (errors in the
+    camera frame of t - 1, as the network predicts it) -> gtsam's ``Pose2`` tangent at that
+    ego-motion (the noise of ``BetweenFactorPose2``): ``M cov M^T`` with
+    ``M = blkdiag(R(dyaw)^T, 1)``, exact to first order."""
+    ego, cov = _num(ego), _num(cov)
+    o = _ops(cov)
+    c, s = o.cos(ego[..., 2]), o.sin(ego[..., 2])
+    zero, one = 0.0 * c, 0.0 * c + 1.0
+    M = o.stack([o.stack([c, s, zero]), o.stack([-s, c, zero]), o.stack([zero, zero, one])],
+                axis=-2)
+    Mt = M.swapaxes(-1, -2) if not _is_torch(M) else M.transpose(-1, -2)
+    return M @ cov @ Mt
 
 
 def rotate_cov_world(cov_body, yaw):

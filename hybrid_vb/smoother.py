@@ -90,7 +90,8 @@ class SmootherConfig:
 class Prediction:
     """The network's outputs for frame t (numpy), in the camera frame of t - 1.
 
-    ego (3,), ego_cov (3, 3); pos / vel (N, 2), pos_cov / vel_cov (N, 2, 2); active (N,) bool.
+    ego (3,), ego_cov (3, 3) (of the plain vector ``[dx, dy, dyaw]``; converted to the Pose2
+    tangent for the factor); pos / vel (N, 2), pos_cov / vel_cov (N, 2, 2); active (N,) bool.
     """
 
     ego: np.ndarray
@@ -187,12 +188,11 @@ class WindowSmoother:
             return
         Xp = xkey(t - 1)
         V = self._add_drift(t) if cfg.drift_sigma is not None else None
+        ego_cov = geo.ego_cov_to_tangent(pred.ego, pred.ego_cov) * cfg.ego_scale
         if V is None:
-            self._add(make_ego_motion_factor(Xp, X, pred.ego, pred.ego_cov * cfg.ego_scale),
-                      (t - 1, t), live=False)
+            self._add(make_ego_motion_factor(Xp, X, pred.ego, ego_cov), (t - 1, t), live=False)
         else:
-            self._add(make_ego_motion_drift_factor(Xp, X, V, pred.ego,
-                                                   pred.ego_cov * cfg.ego_scale), (t - 1, t))
+            self._add(make_ego_motion_drift_factor(Xp, X, V, pred.ego, ego_cov), (t - 1, t))
         for n in pos_init:
             if not pred.active[n]:
                 continue

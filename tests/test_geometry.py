@@ -133,3 +133,18 @@ def test_numpy_equals_torch_point_ops_and_grad():
     np.testing.assert_allclose(geo.wrap_angle(ang).numpy(), geo.wrap_angle(ang.numpy()),
                                atol=1e-12)
     np.testing.assert_allclose(geo.rot2(ang).numpy(), geo.rot2(ang.numpy()), atol=1e-12)
+
+
+def test_ego_covariance_to_pose2_tangent_first_order():
+    """Perturbing the vector [dx, dy, dyaw] by d moves Logmap(ego^-1 (ego + d)) by M d."""
+    ego = np.array([0.5, -0.1, 0.4])
+    E = gtsam.Pose2(*ego)
+    eps = 1e-6
+    J = np.column_stack([(E.localCoordinates(gtsam.Pose2(*(ego + eps * e))) -
+                          E.localCoordinates(gtsam.Pose2(*(ego - eps * e)))) / (2 * eps)
+                         for e in np.eye(3)])
+    A = RNG.standard_normal((3, 3))
+    C = A @ A.T
+    np.testing.assert_allclose(geo.ego_cov_to_tangent(ego, C), J @ C @ J.T, atol=1e-8)
+    np.testing.assert_allclose(geo.ego_cov_to_tangent(torch.tensor(ego), torch.tensor(C)).numpy(),
+                               geo.ego_cov_to_tangent(ego, C), atol=1e-12)
