@@ -8,8 +8,10 @@
   of their NEES fall under the chi-square 95 % quantile of their dimension. Two passes (the
   predictions depend on the refined state, which depends on the scales).
 - ``drift_sigma``: the prior of the common-velocity drift (``factors/drift.py``), found by
-  bisection so that the hybrid rollout's pedestrian positions on the val part have in95 = 0.95
-  (the drift is what makes world-frame errors grow; nothing else sets its size).
+  bisection so that the hybrid rollout's pedestrian positions on the val part have in95 = 0.93
+  (the drift is what makes world-frame errors grow; nothing else sets its size). The target
+  sits inside DESIGN.md's 0.90-0.98 band, towards its lower end, because a looser drift prior
+  also loosens the estimate itself.
 """
 
 from __future__ import annotations
@@ -127,8 +129,8 @@ def val_in95(model, seqs: list[Sequence], cfg: SmootherConfig, smooth_states: bo
     return summarize(terms)
 
 
-def fit_drift(model, seqs, cfg: SmootherConfig, smooth_states: bool, target: float = 0.95,
-              iters: int = 6, bounds=(0.005, 0.5), log=print):
+def fit_drift(model, seqs, cfg: SmootherConfig, smooth_states: bool, target: float = 0.93,
+              iters: int = 5, bounds=(0.005, 0.3), log=print):
     """Bisection (in log space) of ``drift_sigma`` for val in95 = ``target``."""
     lo, hi = np.log(bounds[0]), np.log(bounds[1])
     trace = []

@@ -134,3 +134,23 @@ def test_module_entry_point_help_and_bad_checkpoint(tmp_path):
 def test_bad_window(tmp_path, capsys, window):
     rc = smooth_main([str(HOTEL), "--window", window, "--out", str(tmp_path / "o.npz")])
     assert rc == 2 and "--window" in capsys.readouterr().err
+
+
+def test_score_reads_only_the_written_files(tmp_path, capsys):
+    from hybrid_vb.score import main as score_main
+    from hybrid_vb.score import score
+
+    d = tmp_path / "seq"
+    short_copy(HOTEL, d / "a.npz")
+    short_copy(EXAMPLES / "eth_noisy.npz", d / "b.npz")
+    assert smooth_main([str(d), "--out", str(tmp_path / "res"), "--quiet",
+                        "--json", str(tmp_path / "t.json")]) == 0
+    out = score(d, tmp_path / "res")
+    import json
+    table = json.loads((tmp_path / "t.json").read_text())
+    for k in ("dx", "dt", "in95"):
+        assert out["refined"][k] == pytest.approx(table["refine-on"][k])
+        assert out["network alone (raw_*)"][k] == pytest.approx(table["refine-off"][k])
+    assert score_main([str(d), str(tmp_path / "res")]) == 0
+    assert "refined" in capsys.readouterr().out
+    assert score_main([str(d), str(tmp_path / "nothing")]) == 2

@@ -1,0 +1,80 @@
+"""``python -m hybrid_vb.score SEQ_DIR RES_DIR``: metrics from written files only.
+
+Pairs every ``<name>.npz`` of SEQ_DIR (with ground truth) with ``<name>.result.npz`` of RES_DIR
+and prints the pooled metrics of the refined estimate (``camera`` / ``positions`` /
+``positions_cov``) and of the network alone (``raw_*``), in the result's protocol. It reads
+nothing but the two files, so it scores results from any estimator that writes FORMAT.md's
+``result.npz``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import HybridVBError
+from .metrics import error_terms, summarize
+from .sequence import load_result, load_sequence
+
+
+def score(seq_dir: Path, res_dir: Path) -> dict:
+    terms = {"refined": [], "network alone (raw_*)": []}
+    protocols = set()
+    missing = 0
+    for sp in sorted(seq_dir.glob("*.npz")):
+        rp = res_dir / f"{sp.name[:-4]}.result.npz"
+        if not rp.is_file():
+            missing += 1
+            continue
+        seq, res = load_sequence(sp), load_result(rp)
+        if not seq.has_ground_truth:
+            raise HybridVBError(f"{sp}: no ground truth to score against")
+        if res.camera.shape[0] != seq.T or res.positions.shape[1] != seq.N:
+            raise HybridVBError(f"{rp}: shapes do not match {sp}")
+        protocols.add(res.protocol)
+        terms["refined"].append(error_terms(seq, res.camera, res.positions, res.protocol,
+                                            res.positions_cov, res.camera_cov))
+        raw_cov = res.extras.get("raw_positions_cov")
+        terms["network alone (raw_*)"].append(error_terms(seq, res.raw_camera,
+                                                          res.raw_positions, res.protocol,
+                                                          raw_cov))
+    if not terms["refined"]:
+        raise HybridVBError(f"no result files in {res_dir} match the sequences of {seq_dir}")
+    out = {k: summarize(v) for k, v in terms.items()}
+    out["protocol"] = ",".join(sorted(protocols))
+    out["unmatched_sequences"] = missing
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hybrid_vb.score", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("sequences", type=Path)
+    p.add_argument("results", type=Path)
+    p.add_argument("--json", type=Path, default=None)
+    a = p.parse_args(argv)
+    np.seterr(all="ignore")
+    try:
+        out = score(a.sequences, a.results)
+    except HybridVBError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{out['protocol']} protocol, {out['refined']['n_sequences']} sequences "
+          f"({out['unmatched_sequences']} without a result):")
+    print("| estimate | dx [m] | dx_rel [m] | dr [rad] | dt [m] | in95 | NEES mean |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for k in ("network alone (raw_*)", "refined"):
+        m = out[k]
+        print(f"| {k} | {m['dx']:.3f} | {m['dx_rel']:.3f} | {m['dr']:.4f} | {m['dt']:.3f} | "
+              f"{m['in95']:.3f} | {m['nees_mean']:.2f} |")
+    if a.json:
+        a.json.write_text(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
