@@ -7,11 +7,10 @@
   on the network's predictions made inside the hybrid rollout over the val part, so that 95 %
   of their NEES fall under the chi-square 95 % quantile of their dimension. Two passes (the
   predictions depend on the refined state, which depends on the scales).
-- ``drift_sigma``: the prior of the common-velocity drift (``factors/drift.py``), found by
-  bisection so that the hybrid rollout's pedestrian positions on the val part have in95 = 0.93
-  (the drift is what makes world-frame errors grow; nothing else sets its size). The target
-  sits inside DESIGN.md's 0.90-0.98 band, towards its lower end, because a looser drift prior
-  also loosens the estimate itself.
+- ``drift_sigma``: the std of the unobservable common velocity of camera and crowd, by which
+  every world-frame covariance of frame t grows ((t sigma)^2 I): found by bisection so that the
+  hybrid rollout's pedestrian positions on the val part have in95 = 0.93 (inside DESIGN.md's
+  0.90-0.98 band). The drift is what makes world-frame errors grow; nothing else sets its size.
 """
 
 from __future__ import annotations
@@ -99,8 +98,7 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
     cfg.pixel_sigma = max(MIN_PIXEL_SIGMA, robust_std(r))
     cfg.accel_sigma = accel_sigma(train_seqs)
     report = {"pixel_sigma": cfg.pixel_sigma, "accel_sigma": cfg.accel_sigma, "passes": []}
-    if cfg.drift_sigma is None:
-        cfg.drift_sigma = 0.05
+    cfg.drift_sigma, cfg.drift_mode = None, "covariance"
     for _ in range(passes):
         nees = prediction_nees(model, val_seqs, cfg, smooth_states)
         q = {k: float(np.quantile(v, 0.95)) if v.size else float("nan")
@@ -119,36 +117,51 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
     return cfg, report
 
 
-def val_in95(model, seqs: list[Sequence], cfg: SmootherConfig, smooth_states: bool) -> dict:
-    from .metrics import error_terms, summarize
-
-    terms = []
+def drift_residuals(model, seqs: list[Sequence], cfg: SmootherConfig,
+                    smooth_states: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Errors (M, 2), smoother covariances without drift (M, 2, 2) and frame indices (M,) of
+    every observed position of a hybrid rollout over ``seqs``."""
+    base = SmootherConfig(**{**cfg.to_dict(), "drift_sigma": None})
+    E, C, F = [], [], []
     for seq in seqs:
-        r = run_rollout(model, seq, cfg, smooth_states)
-        terms.append(error_terms(seq, r.camera, r.positions, "rollout", r.positions_cov))
-    return summarize(terms)
+        r = run_rollout(model, seq, base, smooth_states)
+        _, pos = gt_in_first_camera(seq)
+        ok = seq.observed & np.isfinite(r.positions[..., 0])
+        E.append((r.positions - pos)[ok])
+        C.append(r.positions_cov[ok])
+        F.append(np.nonzero(ok)[0])
+    return np.concatenate(E), np.concatenate(C), np.concatenate(F).astype(np.float64)
+
+
+def in95_with_drift(E, C, F, sigma: float) -> float:
+    """Share of NEES <= chi2_95(2) when each covariance grows by ``(t sigma)^2 I``."""
+    cov = C + ((F * sigma) ** 2)[:, None, None] * np.eye(2)
+    nees = np.einsum("ni,nij,nj->n", E, np.linalg.inv(cov), E)
+    return float(np.mean(nees <= CHI2_95[2]))
 
 
 def fit_drift(model, seqs, cfg: SmootherConfig, smooth_states: bool, target: float = 0.93,
-              iters: int = 5, bounds=(0.005, 0.3), log=print):
-    """Bisection (in log space) of ``drift_sigma`` for val in95 = ``target``."""
+              bounds=(1e-4, 1.0), log=print):
+    """``drift_sigma`` (m per step) for val in95 = ``target``. The drift leaves the estimate
+    alone (``drift_mode="covariance"``), so one hybrid run gives the residuals and the
+    bisection runs on them alone."""
+    E, C, F = drift_residuals(model, seqs, cfg, smooth_states)
     lo, hi = np.log(bounds[0]), np.log(bounds[1])
-    trace = []
-    best = None
-    for _ in range(iters):
+    if in95_with_drift(E, C, F, 0.0) >= target:
+        log(f"val in95 without drift {in95_with_drift(E, C, F, 0.0):.3f} >= {target}: none")
+        return None, {"in95_without": in95_with_drift(E, C, F, 0.0)}
+    for _ in range(40):
         mid = 0.5 * (lo + hi)
-        trial = SmootherConfig(**{**cfg.to_dict(), "drift_sigma": float(np.exp(mid))})
-        m = val_in95(model, seqs, trial, smooth_states)
-        trace.append({"drift_sigma": trial.drift_sigma, "in95": m["in95"], "dx": m["dx"],
-                      "dt": m["dt"]})
-        log(f"drift {trial.drift_sigma:.4f} m/step: val in95 {m['in95']:.3f}, dx {m['dx']:.3f}")
-        if best is None or abs(m["in95"] - target) < abs(best[1] - target):
-            best = (trial.drift_sigma, m["in95"])
-        if m["in95"] < target:
+        if in95_with_drift(E, C, F, float(np.exp(mid))) < target:
             lo = mid
         else:
             hi = mid
-    return best[0], trace
+    sigma = float(np.exp(hi))
+    rep = {"in95_without": in95_with_drift(E, C, F, 0.0),
+           "in95_with": in95_with_drift(E, C, F, sigma), "n": int(E.shape[0])}
+    log(f"drift {sigma:.4f} m/step: val in95 {rep['in95_without']:.3f} -> {rep['in95_with']:.3f}"
+        f" ({rep['n']} observed positions)")
+    return sigma, rep
 
 
 def calibrate_checkpoint(path, max_sequences: int | None = None, log=print) -> dict:

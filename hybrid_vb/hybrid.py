@@ -154,6 +154,7 @@ def _refine(run: Run, sm: WindowSmoother, t: int, prev: State, raw: State, seq: 
     est = sm.estimate(t)
     run.timing["covariance_ms"][t] = 1e3 * (time.perf_counter() - t_cov)
     _record(run, t, est.cam, est.cam_cov, est.pos, est.pos_cov)
+    add_drift_covariance(run, t, sm.cfg)
     sm.freeze(t)
     leaving = [f for f in sm.frames() if f <= t - sm.cfg.window]
     _record_smoothed(run, sm, leaving)
@@ -163,21 +164,44 @@ def _refine(run: Run, sm: WindowSmoother, t: int, prev: State, raw: State, seq: 
     return _state_from(est, sm, t, raw)
 
 
+def drift_variance(cfg: SmootherConfig, t: int) -> float:
+    """``(t sigma)^2``: the variance (m^2, per axis) that an unobservable common velocity of
+    std ``cfg.drift_sigma`` (m per step) adds to every world position of frame t."""
+    if cfg.drift_sigma is None or cfg.drift_mode != "covariance":
+        return 0.0
+    return float((t * cfg.drift_sigma) ** 2)
+
+
+def add_drift_covariance(run: Run, t: int, cfg: SmootherConfig) -> None:
+    """Add the drift variance to the recorded world-frame covariances of frame t: camera and
+    every track shift together, so each position covariance grows by ``(t sigma)^2 I``."""
+    d = drift_variance(cfg, t)
+    if d == 0.0:
+        return
+    run.camera_cov[t, :2, :2] += d * np.eye(2)
+    ok = np.isfinite(run.positions_cov[t, :, 0, 0])
+    run.positions_cov[t, ok] += d * np.eye(2)
+
+
 def _state_from(est, sm: WindowSmoother, t: int, raw: State) -> State:
     """The refined frame t as the network's next input state (membership as the network's)."""
     pos = raw.pos.clone()
     pos_cov = raw.pos_cov.clone()
     vel = raw.vel.clone()
     pos_std = raw.pos_std.clone()
+    # motions go back to the network in its own terms: plus the drift velocity that its
+    # predictions are modelled to carry (factors/drift.py), so that its frame stays consistent
+    V = sm.drift_velocity(t)
     for n, p in est.pos.items():
         pos[0, n] = torch.from_numpy(p)
         pos_cov[0, n] = torch.from_numpy(est.pos_cov[n])
         pos_std[0, n] = cov_std(torch.from_numpy(est.rel_cov[n]))
         if sm.has_node(t - 1, n):
-            vel[0, n] = torch.from_numpy(p - sm.point(t - 1, n))
+            vel[0, n] = torch.from_numpy(p - sm.point(t - 1, n) + V)
     cam = torch.from_numpy(est.cam)[None].to(raw.cam.dtype)
     if (t - 1) in sm.tracks:
-        ego = torch.from_numpy(geo.pose_between(sm.pose(t - 1), est.cam))[None]
+        moved = np.r_[est.cam[:2] + V, est.cam[2]]
+        ego = torch.from_numpy(geo.pose_between(sm.pose(t - 1), moved))[None]
     else:
         ego = raw.prev_ego
     return State(cam=cam, cam_cov=torch.from_numpy(est.cam_cov)[None].to(raw.cam.dtype),
@@ -202,6 +226,7 @@ def _restart(run: Run, old: WindowSmoother, t: int, raw: State, seq: Sequence,
     cov = {n: raw.pos_cov[0, n].double().numpy() for n in active}
     good = {n: p for n, p in pos.items() if np.isfinite(p).all() and np.isfinite(cov[n]).all()}
     _record(run, t, cam, cam_cov, good, cov)
+    add_drift_covariance(run, t, cfg)
     sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
     sm.add_frame(t, cam, good, {}, {}, None, cam_prior_cov=cam_cov + 1e-6 * np.eye(3))
     for n, p in good.items():

@@ -68,9 +68,13 @@ class SmootherConfig:
     relin_frames: int | None = 2  # freeze factors older than this many frames (None: never)
     gauge_sigma: float = 1e-6  # prior on the first camera (m, rad)
     min_depth: float = 0.1  # cheirality guard of the reprojection factor, m
-    # common-velocity drift (factors/drift.py): prior std of the drift velocity V at its first
-    # frame (m per step; None: no drift variable) and its random walk per step
+    # common-velocity drift: the std (m per step) of the one velocity by which camera and crowd
+    # may be off together, unobservable from boxes (None: not modelled). "covariance": the
+    # estimate is left alone and frame t's world-frame covariances grow by (t sigma)^2 I;
+    # "graph": a drift variable V in the learned-prior factors (factors/drift.py), random walk
+    # drift_walk per step
     drift_sigma: float | None = None
+    drift_mode: str = "covariance"
     drift_walk: float = 0.01
 
     def to_dict(self) -> dict:
@@ -187,7 +191,8 @@ class WindowSmoother:
         if pred is None or (t - 1) not in self.tracks:
             return
         Xp = xkey(t - 1)
-        V = self._add_drift(t) if cfg.drift_sigma is not None else None
+        V = (self._add_drift(t) if cfg.drift_sigma is not None and cfg.drift_mode == "graph"
+             else None)
         ego_cov = geo.ego_cov_to_tangent(pred.ego, pred.ego_cov) * cfg.ego_scale
         if V is None:
             self._add(make_ego_motion_factor(Xp, X, pred.ego, ego_cov), (t - 1, t), live=False)
@@ -358,6 +363,12 @@ class WindowSmoother:
             idx = np.r_[0:3, sl]
             est.rel_cov[n] = J @ cov[np.ix_(idx, idx)] @ J.T
         return est
+
+    def drift_velocity(self, t: int) -> np.ndarray:
+        """The drift velocity V of frame t (zero without a drift variable), world frame."""
+        if t in self.drift:
+            return np.asarray(self.values.atPoint2(vkey(t)), dtype=np.float64)
+        return np.zeros(2)
 
     def pose(self, t: int) -> np.ndarray:
         p = self.values.atPose2(xkey(t))

@@ -334,3 +334,27 @@ def test_one_step_refine_runs_and_keeps_frame_zero(model, seq):
     np.testing.assert_allclose(run.camera[0], 0)
     assert np.isfinite(run.camera).all()
     assert np.isfinite(run.positions[s.observed]).all()
+
+
+def test_drift_covariance_adds_t_sigma_squared_and_leaves_the_estimate(model, seq):
+    s = short(seq)
+    base = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0))
+    sig = 0.07
+    drift = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0, drift_sigma=sig))
+    np.testing.assert_array_equal(drift.camera, base.camera)
+    np.testing.assert_array_equal(drift.positions, base.positions)
+    for t in range(s.T):
+        add = (t * sig) ** 2 * np.eye(2)
+        np.testing.assert_allclose(drift.camera_cov[t, :2, :2], base.camera_cov[t, :2, :2] + add)
+        ok = np.isfinite(base.positions_cov[t, :, 0, 0])
+        np.testing.assert_allclose(drift.positions_cov[t, ok], base.positions_cov[t, ok] + add)
+
+
+def test_drift_variable_in_the_graph_runs_and_widens_covariances(model, seq):
+    s = short(seq)
+    base = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0))
+    g = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0, drift_sigma=0.1,
+                                                     drift_mode="graph"))
+    assert not g.refine_failed.any() and np.isfinite(g.camera).all()
+    last = s.T - 1
+    assert np.trace(g.camera_cov[last, :2, :2]) > 2 * np.trace(base.camera_cov[last, :2, :2])
