@@ -2,11 +2,12 @@
 
 - ``pixel_sigma``: robust spread of the box centres around the projections of the true
   half-height points (heights estimated from the boxes, as the smoother does), val part.
-- ``accel_sigma``: robust spread of the true second differences of the training trajectories.
+- ``accel_sigma``: RMS of the true second differences of the training trajectories.
 - ``ego_scale`` / ``rel_scale`` / ``vel_scale``: one scale per learned-prior factor kind, fitted
   on the network's predictions made inside the hybrid rollout over the val part, so that 95 %
-  of their NEES fall under the chi-square 95 % quantile of their dimension. Two passes (the
-  predictions depend on the refined state, which depends on the scales).
+  of their NEES fall under the chi-square 95 % quantile of their dimension; then a small grid
+  on val accuracy (dx + dt) chooses between those scales and 0.35 of them, and between the
+  data's acceleration noise and 4 times it.
 - ``drift_sigma``: the std of the unobservable common velocity of camera and crowd, by which
   every world-frame covariance of frame t grows ((t sigma)^2 I): found by bisection so that the
   hybrid rollout's pedestrian positions on the val part have in95 = 0.93 (inside DESIGN.md's
@@ -51,13 +52,16 @@ def pixel_residuals(seqs: list[Sequence]) -> np.ndarray:
 
 
 def accel_sigma(seqs: list[Sequence]) -> float:
-    """Robust std (m per step^2) of the true second differences of every track."""
+    """RMS (m per step^2, per axis) of the true second differences of every track. Not a
+    robust spread: accelerations are heavy-tailed (many people stand, some turn), and a
+    median-based spread would make the constant-velocity prior far too stiff."""
     d = []
     for seq in seqs:
         p = seq.gt_positions
         a = p[2:] - 2 * p[1:-1] + p[:-2]
         d.append(a[np.isfinite(a[..., 0])])
-    return robust_std(np.concatenate(d)) if d else 0.1
+    a = np.concatenate(d) if d else np.zeros((0, 2))
+    return float(np.sqrt(np.mean(a**2))) if a.size else 0.1
 
 
 def prediction_nees(model, seqs: list[Sequence], cfg: SmootherConfig,
@@ -91,30 +95,54 @@ def _nees1(e, C) -> float:
 
 def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
               base: SmootherConfig | None = None, smooth_states: bool = False,
-              passes: int = 2, log=print) -> tuple[SmootherConfig, dict]:
+              passes: int = 1, log=print) -> tuple[SmootherConfig, dict]:
     """Fit the smoother's noise on validation data. Returns the config and a report."""
+    from .metrics import error_terms, summarize
+
     cfg = SmootherConfig(**(base.to_dict() if base else {}))
     r = pixel_residuals(val_seqs)
     cfg.pixel_sigma = max(MIN_PIXEL_SIGMA, robust_std(r))
-    cfg.accel_sigma = accel_sigma(train_seqs)
-    report = {"pixel_sigma": cfg.pixel_sigma, "accel_sigma": cfg.accel_sigma, "passes": []}
+    accel = accel_sigma(train_seqs)
+    cfg.accel_sigma = accel
     cfg.drift_sigma, cfg.drift_mode = None, "covariance"
+    report = {"pixel_sigma": cfg.pixel_sigma, "accel_sigma_data": accel, "passes": [],
+              "grid": []}
+    dims = {"ego": 3, "rel": 2, "vel": 2}
+    attrs = {"ego": "ego_scale", "rel": "rel_scale", "vel": "vel_scale"}
     for _ in range(passes):
         nees = prediction_nees(model, val_seqs, cfg, smooth_states)
-        q = {k: float(np.quantile(v, 0.95)) if v.size else float("nan")
-             for k, v in nees.items()}
-        dims = {"ego": 3, "rel": 2, "vel": 2}
-        for k, attr in (("ego", "ego_scale"), ("rel", "rel_scale"), ("vel", "vel_scale")):
-            if np.isfinite(q[k]):
-                # the NEES were measured with the network's covariances (scale 1)
-                setattr(cfg, attr, max(q[k] / CHI2_95[dims[k]], 1e-3))
-        report["passes"].append({k: getattr(cfg, a) for k, a in
-                                 (("ego", "ego_scale"), ("rel", "rel_scale"),
-                                  ("vel", "vel_scale"))})
-        log(f"calibration pass: pixel {cfg.pixel_sigma:.3f} px, accel {cfg.accel_sigma:.3f} m, "
-            f"scales ego {cfg.ego_scale:.3f} rel {cfg.rel_scale:.3f} vel {cfg.vel_scale:.3f}")
+        for k, attr in attrs.items():
+            if nees[k].size:  # the NEES were measured with the network's own covariances
+                setattr(cfg, attr, max(float(np.quantile(nees[k], 0.95)) / CHI2_95[dims[k]],
+                                       1e-3))
+        report["passes"].append({k: getattr(cfg, a) for k, a in attrs.items()})
+        log(f"calibration: pixel {cfg.pixel_sigma:.3f} px, accel {accel:.3f} m, NEES scales "
+            f"ego {cfg.ego_scale:.2f} rel {cfg.rel_scale:.2f} vel {cfg.vel_scale:.2f}")
+    # the 95 % quantile guards the tails; a grid on val accuracy picks how much of it to keep,
+    # and how stiff the constant-velocity prior is (true tracks are smoother than estimates)
+    best = None
+    for mult in GRID_SCALE:
+        for am in GRID_ACCEL:
+            trial = SmootherConfig(**{**cfg.to_dict(), "accel_sigma": accel * am,
+                                      **{a: getattr(cfg, a) * mult for a in attrs.values()}})
+            terms = []
+            for seq in val_seqs:
+                run = run_rollout(model, seq, trial, smooth_states)
+                terms.append(error_terms(seq, run.camera, run.positions, "rollout"))
+            m = summarize(terms)
+            score = m["dx"] + m["dt"]
+            report["grid"].append({"scale_mult": mult, "accel_mult": am, "dx": m["dx"],
+                                   "dt": m["dt"]})
+            log(f"  scales x{mult}, accel x{am}: val dx {m['dx']:.3f} dt {m['dt']:.3f}")
+            if best is None or score < best[0]:
+                best = (score, trial)
+    cfg = best[1]
     cfg.drift_sigma, report["drift"] = fit_drift(model, val_seqs, cfg, smooth_states, log=log)
     return cfg, report
+
+
+GRID_SCALE = (0.35, 1.0)
+GRID_ACCEL = (1.0, 4.0)
 
 
 def drift_residuals(model, seqs: list[Sequence], cfg: SmootherConfig,

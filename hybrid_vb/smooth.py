@@ -21,7 +21,7 @@ import numpy as np
 from .errors import ConfigError, HybridVBError
 from .sequence import Sequence, load_sequence, save_result
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.pt"
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "vb_i_all_noisy.pt"
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,31 @@
+"""Markdown table of the shipped checkpoints: what each is, its training time, steps, chosen
+validation step and calibration. Run: python scripts/checkpoint_table.py"""
+
+import hashlib
+from pathlib import Path
+
+import torch
+
+CK = Path(__file__).resolve().parents[1] / "hybrid_vb" / "checkpoints"
+print("| checkpoint | model | trained on | steps (best val step) | train minutes | smoother "
+      "calibration | sha256 (first 12) |")
+print("|---|---|---|---:|---:|---|---|")
+for p in sorted(CK.glob("*.pt")):
+    b = torch.load(p, map_location="cpu", weights_only=True)
+    c, m, cal = b["config"], b["meta"], b.get("calibration", {})
+    mc = c["model"]
+    kind = mc["kind"]
+    if kind == "viewbirdiformer":
+        if not mc["rel_transform"]:
+            kind += " w/o RelTransform"
+        elif not c["reproj_loss"]:
+            kind += " w/o ReprojectionLoss"
+    sm = cal.get("smoother")
+    calib = "—" if not sm else (f"px {sm['pixel_sigma']:.2f}, accel {sm['accel_sigma']:.3f}, "
+                                f"scales {sm['ego_scale']:.1f}/{sm['rel_scale']:.1f}/"
+                                f"{sm['vel_scale']:.1f}, drift "
+                                + (f"{sm['drift_sigma']:.3f}" if sm.get("drift_sigma") else "—"))
+    sha = hashlib.sha256(p.read_bytes()).hexdigest()[:12]
+    print(f"| `{p.name}` | {kind} | {c['scene']} / {c['split']} / {c['condition']} | "
+          f"{m.get('steps', '?')} ({m.get('step', '?')}) | {m.get('train_minutes', 0):.1f} | "
+          f"{calib} | `{sha}` |")

@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Every number in the README: calibrate the checkpoints that drive the smoother, evaluate the
+# tables, run the held-out check and the benchmark. Writes results/. Run after
+# scripts/train_all.sh. Usage: scripts/make_results.sh [calibrate|network|refine|heldout|bench]...
+set -euo pipefail
+cd "$(dirname "$0")/.."
+[ -f .venv/bin/activate ] && . .venv/bin/activate
+CK=hybrid_vb/checkpoints
+steps=${*:-calibrate network refine heldout bench}
+for step in $steps; do
+  case $step in
+    calibrate)
+      for s in all hotel eth students; do
+        python -m hybrid_vb.calibration "$CK/vb_i_${s}_noisy.pt" --max-sequences 30
+      done ;;
+    network) python -m hybrid_vb.evaluate --table network --out results ;;
+    refine) python -m hybrid_vb.evaluate --table refine --out results ;;
+    heldout) scripts/heldout_check.sh runs/heldout | tee results/heldout.md ;;
+    bench) python -m hybrid_vb.bench --out results ;;
+  esac
+done
+python scripts/checkpoint_table.py > results/checkpoints.md
