@@ -137,7 +137,7 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
             batch["inputs"] = perturb_inputs(batch["inputs"], cfg, gen)
         losses = crit(model(batch["inputs"]), batch, frac)
         if not torch.isfinite(losses["total"]):
-            bad = {k: float(v) for k, v in losses.items()}
+            bad = {k: round(float(v.detach()), 4) for k, v in losses.items()}
             raise NonFiniteLoss(f"non-finite loss at step {step}: {bad}; stopping (lower --lr "
                                 "or check the data)")
         opt.zero_grad(set_to_none=True)

@@ -1,0 +1,54 @@
+"""Training: a short run writes a loadable checkpoint with its config and time; a non-finite
+loss stops with a clear message; the CLI refuses bad arguments in one line."""
+
+import math
+
+import pytest
+import torch
+
+from hybrid_vb import train as T
+from hybrid_vb.data.render import RenderConfig, render_scene
+from hybrid_vb.model import ModelConfig, TrainConfig, load_checkpoint
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    seqs = [s for s in render_scene("hotel", "intra", "val", RenderConfig(condition="noisy"))
+            if s.N > 1]
+    return seqs[:6], seqs[6:9]
+
+
+def test_short_training_writes_a_checkpoint(tmp_path, tiny):
+    cfg = TrainConfig(max_steps=30, eval_every=15, batch_frames=16, model=ModelConfig())
+    out = tmp_path / "m.pt"
+    summary = T.train(cfg, out, quiet=True, train_seqs=tiny[0], val_seqs=tiny[1],
+                      log=lambda m: None)
+    assert summary["steps"] == 30 and len(summary["history"]) == 2
+    model, cfg2, _, meta = load_checkpoint(out)
+    assert cfg2.max_steps == 30 and meta["steps"] == 30 and meta["train_minutes"] > 0
+    assert math.isfinite(meta["val"]["os_dx"])
+    blob = torch.load(out, weights_only=True)
+    assert set(blob) >= {"state_dict", "config", "calibration", "meta", "format"}
+
+
+def test_non_finite_loss_stops_with_a_message(tmp_path, tiny, monkeypatch):
+    orig = T.Criterion.__call__
+
+    def nan_loss(self, out, batch, frac=1.0):
+        losses = orig(self, out, batch, frac)
+        losses["total"] = losses["total"] * float("nan")
+        return losses
+
+    monkeypatch.setattr(T.Criterion, "__call__", nan_loss)
+    cfg = TrainConfig(max_steps=5, eval_every=5, batch_frames=8)
+    with pytest.raises(T.NonFiniteLoss, match="non-finite loss at step 1"):
+        T.train(cfg, tmp_path / "m.pt", quiet=True, train_seqs=tiny[0], val_seqs=tiny[1])
+
+
+def test_cli_bad_arguments(tmp_path, capsys):
+    assert T.main(["--scene", "hotel", "--split", "intra", "--out", str(tmp_path / "x.pt"),
+                   "--steps", "0"]) == 2
+    assert "--steps" in capsys.readouterr().err
+    assert T.main(["--scene", "all", "--split", "cross", "--out", str(tmp_path / "x.pt"),
+                   "--steps", "1"]) == 2
+    assert "--scene all" in capsys.readouterr().err
