@@ -185,6 +185,7 @@ def make_reprojection_factor(
     sigma_px: float,
     huber_k: float | None = None,
     min_depth: float = 0.1,
+    sigma_v_px: float | None = None,
 ) -> gtsam.CustomFactor:
     """Box-centre reprojection factor between a camera pose and a pedestrian position.
 
@@ -199,11 +200,14 @@ def make_reprojection_factor(
     camera_height, half_height : float
         Optical-centre height and pedestrian half height above ground, metres.
     sigma_px : float
-        Isotropic pixel standard deviation (> 0).
+        Pixel standard deviation (> 0), isotropic unless ``sigma_v_px`` is given.
     huber_k : float or None
         Huber threshold in whitened units; None for a plain Gaussian.
     min_depth : float
         Cheirality threshold on the forward depth, metres.
+    sigma_v_px : float or None
+        Standard deviation of the row ``v`` alone (>= ``sigma_px``), e.g. widened by the
+        uncertainty of the pedestrian's height; the column keeps ``sigma_px``.
 
     Returns
     -------
@@ -213,7 +217,12 @@ def make_reprojection_factor(
     params = reprojection_params(measured_uv, intrinsics, camera_height, half_height, min_depth)
     if not (math.isfinite(sigma_px) and sigma_px > 0.0):
         raise ValueError(f"sigma_px must be positive, got {sigma_px!r}")
-    noise = gtsam.noiseModel.Isotropic.Sigma(2, float(sigma_px))
+    if sigma_v_px is None:
+        noise = gtsam.noiseModel.Isotropic.Sigma(2, float(sigma_px))
+    else:
+        if not (math.isfinite(sigma_v_px) and sigma_v_px > 0.0):
+            raise ValueError(f"sigma_v_px must be positive, got {sigma_v_px!r}")
+        noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma_px, sigma_v_px], float))
     if huber_k is not None:
         if not (math.isfinite(huber_k) and huber_k > 0.0):
             raise ValueError(f"huber_k must be positive, got {huber_k!r}")

@@ -24,7 +24,7 @@ from .metrics import gt_in_first_camera
 from .sequence import Sequence
 from .smoother import SmootherConfig
 
-CHI2_95 = {2: 5.991464547107979, 3: 7.814727903251178}
+CHI2_95 = {1: 3.841458820694124, 2: 5.991464547107979, 3: 7.814727903251178}
 MIN_PIXEL_SIGMA = 0.2  # px; ideal boxes are exact, keep the system well conditioned
 
 
@@ -68,7 +68,7 @@ def prediction_nees(model, seqs: list[Sequence], cfg: SmootherConfig,
                     smooth_states: bool = False) -> dict[str, np.ndarray]:
     """NEES of the network's ego-motion (3 dof), relative positions and velocities (2 dof)
     as predicted inside the hybrid rollout, against the true relative quantities."""
-    nees = {"ego": [], "rel": [], "vel": []}
+    nees = {"ego": [], "rel": [], "vel": [], "ego_axes": []}
     for seq in seqs:
         recs = []
         run_rollout(model, seq, cfg, smooth_states,
@@ -78,6 +78,7 @@ def prediction_nees(model, seqs: list[Sequence], cfg: SmootherConfig,
             e = geo.pose_between(cam[t - 1], cam[t]) - out.ego
             e[2] = geo.wrap_angle(e[2])
             nees["ego"].append(_nees1(e, out.ego_cov))
+            nees["ego_axes"].append(e**2 / np.diag(out.ego_cov))
             act = out.active & np.isfinite(pos[t, :, 0])
             rel = geo.transform_to(cam[t - 1], pos[t])
             for n in np.flatnonzero(act):
@@ -86,7 +87,7 @@ def prediction_nees(model, seqs: list[Sequence], cfg: SmootherConfig,
             v = geo.transform_to(np.r_[0.0, 0.0, cam[t - 1, 2]], pos[t] - pos[t - 1])
             for n in np.flatnonzero(vok):
                 nees["vel"].append(_nees1(v[n] - out.vel[n], out.vel_cov[n]))
-    return {k: np.array(v) for k, v in nees.items()}
+    return {k: np.array(v) for k, v in nees.items()}  # ego_axes: (M, 3)
 
 
 def _nees1(e, C) -> float:
@@ -115,16 +116,20 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
             if nees[k].size:  # the NEES were measured with the network's own covariances
                 setattr(cfg, attr, max(float(np.quantile(nees[k], 0.95)) / CHI2_95[dims[k]],
                                        1e-3))
+        if nees["ego_axes"].size:  # the ego-motion per axis: its errors differ most by axis
+            q = np.quantile(nees["ego_axes"].reshape(-1, 3), 0.95, axis=0) / CHI2_95[1]
+            cfg.ego_scale = tuple(float(max(x, 1e-3)) for x in q)
         report["passes"].append({k: getattr(cfg, a) for k, a in attrs.items()})
+        ego = "/".join(f"{x:.2f}" for x in np.broadcast_to(cfg.ego_scale, (3,)))
         log(f"calibration: pixel {cfg.pixel_sigma:.3f} px, accel {accel:.3f} m, NEES scales "
-            f"ego {cfg.ego_scale:.2f} rel {cfg.rel_scale:.2f} vel {cfg.vel_scale:.2f}")
+            f"ego {ego} rel {cfg.rel_scale:.2f} vel {cfg.vel_scale:.2f}")
     # the 95 % quantile guards the tails; a grid on val accuracy picks how much of it to keep,
     # and how stiff the constant-velocity prior is (true tracks are smoother than estimates)
     best = None
     for mult in GRID_SCALE:
         for am in GRID_ACCEL:
             trial = SmootherConfig(**{**cfg.to_dict(), "accel_sigma": accel * am,
-                                      **{a: getattr(cfg, a) * mult for a in attrs.values()}})
+                                      **{a: _mul(getattr(cfg, a), mult) for a in attrs.values()}})
             terms = []
             for seq in val_seqs:
                 run = run_rollout(model, seq, trial, smooth_states)
@@ -139,6 +144,10 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
     cfg = best[1]
     cfg.drift_sigma, report["drift"] = fit_drift(model, val_seqs, cfg, smooth_states, log=log)
     return cfg, report
+
+
+def _mul(scale, m: float):
+    return tuple(float(x) * m for x in scale) if isinstance(scale, (tuple, list)) else scale * m
 
 
 GRID_SCALE = (0.35, 1.0)

@@ -21,6 +21,8 @@ from .smoother import Prediction, SmootherConfig, SmootherFailure, WindowSmoothe
 
 HEIGHT_BOUNDS = (1.2, 2.2)  # m, plausible pedestrian heights
 MIN_FOOT_ROW = 2.0  # px below the horizon for a usable height estimate
+HEIGHT_PRIOR_STD = 0.07  # m, spread of true heights around the assumed one (no box yet)
+HEIGHT_FLOOR_STD = 0.02  # m, what the boxes can never pin down better
 
 
 class TrackHeights:
@@ -43,6 +45,14 @@ class TrackHeights:
     def half(self, n: int) -> float:
         s = self.samples.get(n)
         return 0.5 * (float(np.median(s)) if s else self.default)
+
+    def half_std(self, n: int) -> float:
+        """Standard deviation (m) of :meth:`half`: the spread of the track's height samples
+        over their square-root count (floored), the population spread before three samples."""
+        s = self.samples.get(n, [])
+        if len(s) < 3:
+            return 0.5 * HEIGHT_PRIOR_STD
+        return 0.5 * max(HEIGHT_FLOOR_STD, float(np.std(s)) / np.sqrt(len(s)))
 
 
 @dataclass
@@ -112,7 +122,8 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
     pos0 = {n: st.pos[0, n].double().numpy() for n in boxes}
     t0 = time.perf_counter()
     sm.add_frame(0, np.zeros(3), pos0, boxes, {n: heights.half(n) for n in boxes}, None,
-                 cam_prior_cov=np.zeros((3, 3)))
+                 cam_prior_cov=np.zeros((3, 3)),
+                 half_height_std={n: heights.half_std(n) for n in boxes})
     st = _refine(run, sm, 0, st, st, seq, t0)
     for t in range(1, seq.T):
         tn = time.perf_counter()
@@ -135,7 +146,7 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
                                                         for p in pos_init.values())):
                 raise SmootherFailure("non-finite network prediction")
             sm.add_frame(t, cam_init, pos_init, boxes, {n: heights.half(n) for n in boxes},
-                         pred)
+                         pred, half_height_std={n: heights.half_std(n) for n in boxes})
             st = _refine(run, sm, t, st, raw, seq, t1)
         except SmootherFailure:
             run.refine_failed[t] = True
@@ -302,7 +313,7 @@ def run_one_step(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool 
         pos_init = {n: geo.transform_from(cam_gt[t - 1], pred.pos[n]) for n in active}
         try:
             sm.add_frame(t, cam_init, pos_init, boxes, {n: heights.half(n) for n in boxes},
-                         pred)
+                         pred, half_height_std={n: heights.half_std(n) for n in boxes})
             sm.optimize()
             t_cov = time.perf_counter()
             est = sm.estimate(t)

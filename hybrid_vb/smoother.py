@@ -59,7 +59,9 @@ class SmootherConfig:
     pixel_sigma: float = 1.0  # px, box-centre noise of the reprojection factors
     huber_k: float | None = 2.0  # Huber threshold in sigmas (None: Gaussian)
     accel_sigma: float = 0.1  # m per step^2, constant-velocity factor
-    ego_scale: float = 1.0  # multiplies the network's ego-motion covariance
+    # multiplies the network's ego-motion covariance, per axis [dx, dy, dyaw] (a scalar scales
+    # all three): D C D with D = diag(sqrt(scale))
+    ego_scale: float | tuple[float, float, float] = 1.0
     rel_scale: float = 1.0  # ... its relative-position covariance
     vel_scale: float = 1.0  # ... its velocity covariance
     velocity_prior: bool = True  # add the velocity factors
@@ -75,6 +77,9 @@ class SmootherConfig:
     # drift_walk per step
     drift_sigma: float | None = None
     drift_mode: str = "covariance"
+    # which point of a box the reprojection factor uses: "centre" (the half-height point at the
+    # track's estimated height) or "foot" (the bottom centre, on the ground: needs no height)
+    reproject: str = "centre"
     drift_walk: float = 0.01
 
     def to_dict(self) -> dict:
@@ -161,13 +166,16 @@ class WindowSmoother:
 
     def add_frame(self, t: int, cam_init, pos_init: dict[int, np.ndarray],
                   boxes: dict[int, np.ndarray], half_heights: dict[int, float],
-                  pred: Prediction | None, cam_prior_cov=None) -> None:
+                  pred: Prediction | None, cam_prior_cov=None,
+                  half_height_std: dict[int, float] | None = None) -> None:
         """Add frame t: its nodes (initial values), factors, and the first-frame gauge prior.
 
         ``pos_init`` holds one initial world position per track to create; ``boxes`` the
-        observed boxes (pixels) of frame t; ``pred`` the network's prediction (None for the
-        first frame). ``cam_prior_cov`` (world axes) adds a prior on ``x_t`` at ``cam_init``
-        (the first frame, or a restart after a failure).
+        observed boxes (pixels) of frame t, ``half_heights`` the height (m) of each one's
+        projected point and ``half_height_std`` its uncertainty, which widens the row noise of
+        the reprojection by ``fy * std / depth`` (depth from the initial values); ``pred`` the
+        network's prediction (None for the first frame). ``cam_prior_cov`` (world axes) adds a
+        prior on ``x_t`` at ``cam_init`` (the first frame, or a restart after a failure).
         """
         cfg = self.cfg
         X = xkey(t)
@@ -184,16 +192,26 @@ class WindowSmoother:
             self._add(gtsam.PriorFactorPose2(X, gtsam.Pose2(*cam_init), nm), (t,), live=False)
         for n, box in boxes.items():
             uv = geo.box_centre(box)
-            f = make_reprojection_factor(X, pkey(t, n), uv, self.K, self.cam_h,
-                                         half_heights[n], cfg.pixel_sigma, cfg.huber_k,
-                                         cfg.min_depth)
+            h = half_heights[n]
+            sigma_v = None
+            if cfg.reproject == "foot":
+                uv, h = np.array([uv[0], box[3]]), 0.0
+            elif half_height_std and n in pos_init:
+                depth = max(0.5, float(geo.transform_to(np.asarray(cam_init, float),
+                                                        pos_init[n])[0]))
+                sigma_v = float(np.hypot(cfg.pixel_sigma,
+                                         self.K[1, 1] * half_height_std[n] / depth))
+            f = make_reprojection_factor(X, pkey(t, n), uv, self.K, self.cam_h, h,
+                                         cfg.pixel_sigma, cfg.huber_k, cfg.min_depth,
+                                         sigma_v_px=sigma_v)
             self._add(f, (t,))
         if pred is None or (t - 1) not in self.tracks:
             return
         Xp = xkey(t - 1)
         V = (self._add_drift(t) if cfg.drift_sigma is not None and cfg.drift_mode == "graph"
              else None)
-        ego_cov = geo.ego_cov_to_tangent(pred.ego, pred.ego_cov) * cfg.ego_scale
+        D = np.diag(np.sqrt(np.broadcast_to(np.asarray(cfg.ego_scale, float), (3,))))
+        ego_cov = geo.ego_cov_to_tangent(pred.ego, D @ pred.ego_cov @ D)
         if V is None:
             self._add(make_ego_motion_factor(Xp, X, pred.ego, ego_cov), (t - 1, t), live=False)
         else:

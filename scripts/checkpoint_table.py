@@ -21,8 +21,10 @@ for p in sorted(CK.glob("*.pt")):
         elif not c["reproj_loss"]:
             kind += " w/o ReprojectionLoss"
     sm = cal.get("smoother")
+    ego = sm and "(" + ",".join(f"{x:.1f}" for x in (sm["ego_scale"] if isinstance(
+        sm["ego_scale"], (list, tuple)) else [sm["ego_scale"]] * 3)) + ")"
     calib = "—" if not sm else (f"px {sm['pixel_sigma']:.2f}, accel {sm['accel_sigma']:.3f}, "
-                                f"scales {sm['ego_scale']:.1f}/{sm['rel_scale']:.1f}/"
+                                f"scales ego {ego} rel {sm['rel_scale']:.1f} vel "
                                 f"{sm['vel_scale']:.1f}, drift "
                                 + (f"{sm['drift_sigma']:.3f}" if sm.get("drift_sigma") else "—"))
     sha = hashlib.sha256(p.read_bytes()).hexdigest()[:12]

@@ -287,3 +287,17 @@ def test_end_to_end_two_cameras_converge():
         np.testing.assert_allclose(T.localCoordinates(result.atPose2(X(k))), 0.0, atol=1e-6)
     for i, p in enumerate(peds):
         np.testing.assert_allclose(result.atPoint2(L(i)), p, atol=1e-6)
+
+
+def test_anisotropic_row_noise_whitens_each_axis():
+    K = np.array([[400.0, 0, 320], [0, 400.0, 240], [0, 0, 1]])
+    pose, point = gtsam.Pose2(0.3, -0.2, 0.4), np.array([6.0, 2.0])
+    f = make_reprojection_factor(gtsam.symbol("x", 0), gtsam.symbol("p", 0), [300.0, 260.0], K,
+                                 1.6, 0.85, 0.5, sigma_v_px=2.0)
+    v = gtsam.Values()
+    v.insert(gtsam.symbol("x", 0), pose)
+    v.insert(gtsam.symbol("p", 0), point)
+    e = f.unwhitenedError(v)
+    assert f.error(v) == pytest.approx(0.5 * ((e[0] / 0.5) ** 2 + (e[1] / 2.0) ** 2))
+    with pytest.raises(ValueError):
+        make_reprojection_factor(1, 2, [1.0, 1.0], K, 1.6, 0.85, 0.5, sigma_v_px=-1.0)
