@@ -6,8 +6,11 @@
 - ``ego_scale`` / ``rel_scale`` / ``vel_scale``: one scale per learned-prior factor kind, fitted
   on the network's predictions made inside the hybrid rollout over the val part, so that 95 %
   of their NEES fall under the chi-square 95 % quantile of their dimension; then a small grid
-  on val accuracy (dx + dt) chooses between those scales and 0.35 of them, and between the
-  data's acceleration noise and 4 times it.
+  on val accuracy (dx + dt) chooses between those scales and 0.35 of them, and the
+  acceleration noise among 1, 4 and 20 times the data's (20: the constant-velocity prior
+  barely acts). The grid and the drift fit run on the val part rendered with the default
+  camera and with two other cameras (800x600 at 100 deg, 1.0 m; 1920x1080 at 70 deg, 2.0 m),
+  so the noise does not fit one lens and mount height only.
 - ``drift_sigma``: the std of the unobservable common velocity of camera and crowd, by which
   every world-frame covariance of frame t grows ((t sigma)^2 I): found by bisection so that the
   hybrid rollout's pedestrian positions on the val part have in95 = 0.93 (inside DESIGN.md's
@@ -96,8 +99,11 @@ def _nees1(e, C) -> float:
 
 def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
               base: SmootherConfig | None = None, smooth_states: bool = False,
-              passes: int = 1, log=print) -> tuple[SmootherConfig, dict]:
-    """Fit the smoother's noise on validation data. Returns the config and a report."""
+              passes: int = 1, log=print, grid_seqs: list[Sequence] | None = None
+              ) -> tuple[SmootherConfig, dict]:
+    """Fit the smoother's noise on validation data (``grid_seqs``, default ``val_seqs``, for
+    the grid and the drift). Returns the config and a report."""
+    grid_seqs = grid_seqs or val_seqs
     from .metrics import error_terms, summarize
 
     cfg = SmootherConfig(**(base.to_dict() if base else {}))
@@ -131,7 +137,7 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
             trial = SmootherConfig(**{**cfg.to_dict(), "accel_sigma": accel * am,
                                       **{a: _mul(getattr(cfg, a), mult) for a in attrs.values()}})
             terms = []
-            for seq in val_seqs:
+            for seq in grid_seqs:
                 run = run_rollout(model, seq, trial, smooth_states)
                 terms.append(error_terms(seq, run.camera, run.positions, "rollout"))
             m = summarize(terms)
@@ -142,7 +148,7 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
             if best is None or score < best[0]:
                 best = (score, trial)
     cfg = best[1]
-    cfg.drift_sigma, report["drift"] = fit_drift(model, val_seqs, cfg, smooth_states, log=log)
+    cfg.drift_sigma, report["drift"] = fit_drift(model, grid_seqs, cfg, smooth_states, log=log)
     return cfg, report
 
 
@@ -151,7 +157,10 @@ def _mul(scale, m: float):
 
 
 GRID_SCALE = (0.35, 1.0)
-GRID_ACCEL = (1.0, 4.0)
+GRID_ACCEL = (1.0, 4.0, 20.0)
+# the val part is rendered with the default camera and, for the grid and the drift fit, also
+# with two others (never the held-out check's), so the noise suits more than one camera
+CALIBRATION_CAMERAS = ((800, 600, 100.0, 1.0), (1920, 1080, 70.0, 2.0))
 
 
 def drift_residuals(model, seqs: list[Sequence], cfg: SmootherConfig,
@@ -203,17 +212,27 @@ def fit_drift(model, seqs, cfg: SmootherConfig, smooth_states: bool, target: flo
 
 def calibrate_checkpoint(path, max_sequences: int | None = None, log=print) -> dict:
     """Calibrate a ViewBirdiformer checkpoint on its own val part and store the result in it."""
+    from .data.render import CameraConfig, RenderConfig
     from .model.checkpoint import load_checkpoint, save_checkpoint
     from .train import split_sequences
 
     model, tcfg, calib, meta = load_checkpoint(path)
     if not getattr(model, "predicts_camera", True):
         raise ValueError("only ViewBirdiformer checkpoints drive the smoother")
-    val = split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition)
+
+    def subset(seqs, k):
+        return seqs[::max(1, len(seqs) // k)][:k] if k else seqs
+
+    val = subset(split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition), max_sequences)
+    k_other = (max_sequences // 2) if max_sequences else None
+    val_cams = list(val)
+    for w, h, fov, ch in CALIBRATION_CAMERAS:
+        rc = RenderConfig(camera=CameraConfig(w, h, fov, ch), condition=tcfg.condition)
+        val_cams += subset(split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition,
+                                           render=rc), k_other)
     train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
-    if max_sequences:
-        val = val[::max(1, len(val) // max_sequences)][:max_sequences]
-    cfg, report = calibrate(model, val, train, smooth_states=tcfg.smooth_states, log=log)
+    cfg, report = calibrate(model, val, train, smooth_states=tcfg.smooth_states, log=log,
+                            grid_seqs=val_cams)
     calib = {"smoother": cfg.to_dict(), "report": report,
              "fitted_on": f"{tcfg.scene}/{tcfg.split}/val/{tcfg.condition}",
              "val_sequences": len(val)}
