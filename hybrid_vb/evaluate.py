@@ -55,6 +55,7 @@ NETWORK_ROWS = {
     "TransMotion-I": ("tm_i_{scene}_noisy.pt", "intra"),
     "TransMotion-C": ("tm_c_{scene}_noisy.pt", "cross"),
     "ViewBirdiformer-I": ("vb_i_{scene}_noisy.pt", "intra"),
+    "ViewBirdiformer-I, trained on ideal": ("vb_i_{scene}_ideal.pt", "intra"),
     "ViewBirdiformer-C": ("vb_c_{scene}_noisy.pt", "cross"),
     "w/o RelTransform": ("abl_norel_{scene}_noisy.pt", "intra"),
     "w/o ReprojectionLoss": ("abl_noreproj_{scene}_noisy.pt", "intra"),
