@@ -15,6 +15,10 @@
   every world-frame covariance of frame t grows ((t sigma)^2 I): found by bisection so that the
   hybrid rollout's pedestrian positions on the val part have in95 = 0.93 (inside DESIGN.md's
   0.90-0.98 band). The drift is what makes world-frame errors grow; nothing else sets its size.
+- ``feedback``: whether the network reads the refined state or its own rollout state at the
+  next frame, whichever gives the lower val ``dx + dt`` (same cameras as the grid).
+
+``--only feedback`` re-runs the last two steps on a calibrated checkpoint, keeping its scales.
 """
 
 from __future__ import annotations
@@ -148,8 +152,34 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
             if best is None or score < best[0]:
                 best = (score, trial)
     cfg = best[1]
+    cfg.feedback, report["feedback"] = choose_feedback(model, grid_seqs, cfg, smooth_states,
+                                                       log=log)
     cfg.drift_sigma, report["drift"] = fit_drift(model, grid_seqs, cfg, smooth_states, log=log)
     return cfg, report
+
+
+FEEDBACK_MODES = ("refined", "network")
+
+
+def choose_feedback(model, seqs: list[Sequence], cfg: SmootherConfig, smooth_states: bool,
+                    log=print) -> tuple[str, dict]:
+    """The feedback mode (``SmootherConfig.feedback``) with the lower val ``dx + dt`` of the
+    hybrid rollout (drift off: it leaves the estimate alone). Returns it and each mode's
+    metrics."""
+    from .metrics import error_terms, summarize
+
+    scores = {}
+    for mode in FEEDBACK_MODES:
+        trial = SmootherConfig(**{**cfg.to_dict(), "feedback": mode, "drift_sigma": None})
+        terms = []
+        for seq in seqs:
+            run = run_rollout(model, seq, trial, smooth_states)
+            terms.append(error_terms(seq, run.camera, run.positions, "rollout"))
+        m = summarize(terms)
+        scores[mode] = {"dx": m["dx"], "dt": m["dt"]}
+        log(f"  feedback {mode}: val dx {m['dx']:.3f} dt {m['dt']:.3f}")
+    best = min(FEEDBACK_MODES, key=lambda k: scores[k]["dx"] + scores[k]["dt"])
+    return best, scores
 
 
 def _mul(scale, m: float):
@@ -210,8 +240,10 @@ def fit_drift(model, seqs, cfg: SmootherConfig, smooth_states: bool, target: flo
     return sigma, rep
 
 
-def calibrate_checkpoint(path, max_sequences: int | None = None, log=print) -> dict:
-    """Calibrate a ViewBirdiformer checkpoint on its own val part and store the result in it."""
+def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
+                         only: str | None = None) -> dict:
+    """Calibrate a ViewBirdiformer checkpoint on its own val part and store the result in it
+    (``only="feedback"``: keep its scales, re-choose the feedback mode and the drift)."""
     from .data.render import CameraConfig, RenderConfig
     from .model.checkpoint import load_checkpoint, save_checkpoint
     from .train import split_sequences
@@ -230,9 +262,19 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print) -> d
         rc = RenderConfig(camera=CameraConfig(w, h, fov, ch), condition=tcfg.condition)
         val_cams += subset(split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition,
                                            render=rc), k_other)
-    train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
-    cfg, report = calibrate(model, val, train, smooth_states=tcfg.smooth_states, log=log,
-                            grid_seqs=val_cams)
+    if only == "feedback":
+        if "smoother" not in calib:
+            raise ValueError(f"{path}: no calibration to keep; calibrate it fully first")
+        cfg = SmootherConfig.from_dict(calib["smoother"])
+        report = dict(calib.get("report", {}))
+        cfg.feedback, report["feedback"] = choose_feedback(model, val_cams, cfg,
+                                                           tcfg.smooth_states, log=log)
+        cfg.drift_sigma, report["drift"] = fit_drift(model, val_cams, cfg, tcfg.smooth_states,
+                                                     log=log)
+    else:
+        train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
+        cfg, report = calibrate(model, val, train, smooth_states=tcfg.smooth_states, log=log,
+                                grid_seqs=val_cams)
     calib = {"smoother": cfg.to_dict(), "report": report,
              "fitted_on": f"{tcfg.scene}/{tcfg.split}/val/{tcfg.condition}",
              "val_sequences": len(val)}
@@ -254,10 +296,14 @@ def main(argv=None) -> int:
     p.add_argument("checkpoints", nargs="+", type=Path)
     p.add_argument("--max-sequences", type=int, default=40,
                    help="val sequences used (evenly spaced), to bound the time")
+    p.add_argument("--only", choices=("feedback",), default=None,
+                   help="feedback: keep the stored scales, re-choose the feedback mode and "
+                   "re-fit the drift")
     a = p.parse_args(argv)
     try:
         for ck in a.checkpoints:
-            calibrate_checkpoint(ck, a.max_sequences, log=lambda m, ck=ck: print(f"{ck}: {m}"))
+            calibrate_checkpoint(ck, a.max_sequences, log=lambda m, ck=ck: print(f"{ck}: {m}"),
+                                 only=a.only)
     except (HybridVBError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -2,7 +2,9 @@
 
 ``network`` table: TransMotion-I/-C, ViewBirdiformer-I/-C and the two ablations (refine-off),
 on the intra / cross test parts, for each protocol and condition. ``refine`` table: refine-off
-vs refine-on (the hybrid smoother) with ViewBirdiformer-I on the intra test parts. Every
+vs refine-on (the hybrid smoother) on the intra test parts, with the shipped default model
+(ViewBirdiformer-I trained on the three scenes' intra train parts; ``--refine-model
+per-scene`` uses each scene's own). Every
 number is computed here from rendered test data (never a held-out scene); markdown and JSON go
 to ``--out``, with the command that made them and the time per frame on this machine.
 """
@@ -144,7 +146,13 @@ def network_markdown(results: dict, protocol: str, condition: str) -> str:
     return "\n".join(lines)
 
 
-def refine_markdown(results: dict, protocol: str, condition: str) -> str:
+REFINE_DEFAULT = "vb_i_all_noisy.pt"
+REFINE_LABEL = {"default": "ViewBirdiformer-I (default, all scenes)",
+                "per-scene": "ViewBirdiformer-I"}
+
+
+def refine_markdown(results: dict, protocol: str, condition: str,
+                    label: str = "ViewBirdiformer-I") -> str:
     lines = ["| estimate |" + "".join(f" {s} dx_rel | dx | dr | dt | in95 |"
                                       for s in TRAIN_SCENES) + " ms/frame |",
              "|---|" + "---:|" * (5 * len(TRAIN_SCENES) + 1)]
@@ -157,7 +165,7 @@ def refine_markdown(results: dict, protocol: str, condition: str) -> str:
                 continue
             cells += [_fmt(m.get(k)) for k in METRICS + ("in95",)]
             ms.append(m["ms_per_frame"])
-        lines.append(f"| ViewBirdiformer-I, {kind} | " + " | ".join(cells)
+        lines.append(f"| {label}, {kind} | " + " | ".join(cells)
                      + f" | {_fmt(np.mean(ms)) if ms else 'n/a'} |")
     if protocol == "one-step" and condition == "ideal":
         for row in ("ViewBirdiformer-I", "ViewBirdiformer-I w/ post-processing", "GeoVB-SF"):
@@ -179,6 +187,10 @@ def main(argv=None) -> int:
     p.add_argument("--checkpoints", type=Path, default=CK_DIR)
     p.add_argument("--max-sequences", type=int, default=None,
                    help="evenly spaced subset of each test part (quick looks)")
+    p.add_argument("--refine-model", choices=("default", "per-scene"), default="default",
+                   help="refine table: the shipped default checkpoint (trained on the three "
+                   "scenes' intra train parts, calibrated; what `smooth` uses) or each scene's "
+                   "ViewBirdiformer-I (vb_i_<scene>_noisy.pt)")
     p.add_argument("--out", type=Path, default=Path("results"))
     a = p.parse_args(argv)
     command = "python -m hybrid_vb.evaluate " + " ".join(argv if argv is not None
@@ -210,7 +222,8 @@ def main(argv=None) -> int:
                 if a.table in ("refine", "both"):
                     res = {}
                     for scene in TRAIN_SCENES:
-                        ck = a.checkpoints / f"vb_i_{scene}_noisy.pt"
+                        ck = a.checkpoints / (REFINE_DEFAULT if a.refine_model == "default"
+                                              else f"vb_i_{scene}_noisy.pt")
                         if not ck.is_file():
                             continue
                         seqs = test_sequences(scene, "intra", cond, a.max_sequences)
@@ -219,7 +232,7 @@ def main(argv=None) -> int:
                               f" on dx {res[scene]['refine-on']['dx']:.3f}", file=sys.stderr)
                     out["refine"][key] = res
                     md += [f"\n### Refine-off vs refine-on, {proto} protocol, {cond} test data\n",
-                           refine_markdown(res, proto, cond)]
+                           refine_markdown(res, proto, cond, REFINE_LABEL[a.refine_model])]
     except HybridVBError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

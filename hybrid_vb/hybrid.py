@@ -195,7 +195,10 @@ def add_drift_covariance(run: Run, t: int, cfg: SmootherConfig) -> None:
 
 
 def _state_from(est, sm: WindowSmoother, t: int, raw: State) -> State:
-    """The refined frame t as the network's next input state (membership as the network's)."""
+    """The network's next input state: the refined frame t (membership as the network's), or
+    with ``feedback="network"`` the network's own updated state ``raw``."""
+    if sm.cfg.feedback == "network":
+        return raw
     pos = raw.pos.clone()
     pos_cov = raw.pos_cov.clone()
     vel = raw.vel.clone()

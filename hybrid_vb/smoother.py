@@ -81,6 +81,11 @@ class SmootherConfig:
     # track's estimated height) or "foot" (the bottom centre, on the ground: needs no height)
     reproject: str = "centre"
     drift_walk: float = 0.01
+    # what the network reads as the t-1 state at t: "refined" (the smoother's estimate of t-1,
+    # the paper's loop) or "network" (its own rollout state: the smoother then refines beside
+    # an unchanged network rollout, and its errors never feed back). Calibration picks one on
+    # val accuracy; the network's predictions are the factors either way
+    feedback: str = "refined"
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
@@ -146,6 +151,12 @@ class WindowSmoother:
     """Fixed-lag smoother over the last ``cfg.window`` frames of one sequence."""
 
     def __init__(self, cfg: SmootherConfig, intrinsics, camera_height: float):
+        for name, allowed in (("feedback", ("refined", "network")),
+                              ("reproject", ("centre", "foot")),
+                              ("drift_mode", ("covariance", "graph"))):
+            if getattr(cfg, name) not in allowed:
+                raise ValueError(f"SmootherConfig.{name} must be one of {allowed}, "
+                                 f"got {getattr(cfg, name)!r}")
         self.cfg = cfg
         self.K = np.asarray(intrinsics, dtype=np.float64)
         self.cam_h = float(camera_height)

@@ -358,3 +358,67 @@ def test_drift_variable_in_the_graph_runs_and_widens_covariances(model, seq):
     assert not g.refine_failed.any() and np.isfinite(g.camera).all()
     last = s.T - 1
     assert np.trace(g.camera_cov[last, :2, :2]) > 2 * np.trace(base.camera_cov[last, :2, :2])
+
+
+def _network_rollout_predictions(model, s):
+    """The network's predictions in a plain rollout (its own state fed back), frame by frame."""
+    eng = hybrid.Engine(model, [s], False)
+    st = eng.initial_state()
+    preds = {}
+    with torch.no_grad():
+        for t in range(1, s.T):
+            out = eng.predict(t, st)
+            preds[t] = hybrid._prediction(out, s.N)
+            st = eng.update(t, st, out)
+    return preds
+
+
+def _spy(monkeypatch):
+    """Records the filtered camera of each frame and the camera state the network reads."""
+    filtered, read = {}, {}
+    rec, predict = hybrid._record, hybrid.Engine.predict
+
+    def record(run, t, cam, *a):
+        filtered[t] = np.array(cam, dtype=np.float64)
+        rec(run, t, cam, *a)
+
+    def spy_predict(self, t, state):
+        read[t] = state.cam[0].double().numpy().copy()
+        return predict(self, t, state)
+
+    monkeypatch.setattr(hybrid, "_record", record)
+    monkeypatch.setattr(hybrid.Engine, "predict", spy_predict)
+    return filtered, read
+
+
+def test_feedback_refined_feeds_the_smoother_estimate_to_the_network(model, seq, monkeypatch):
+    s = short(seq)
+    plain = _network_rollout_predictions(model, s)
+    filtered, read = _spy(monkeypatch)
+    preds = {}
+    hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0, feedback="refined"),
+                       on_prediction=lambda t, p: preds.__setitem__(t, p))
+    for t in range(1, s.T):  # the network read frame t-1's refined (filtered) camera
+        np.testing.assert_allclose(read[t], filtered[t - 1], atol=1e-6)
+    assert any(not np.allclose(preds[t].ego, plain[t].ego, atol=1e-6) for t in range(2, s.T))
+
+
+def test_feedback_network_leaves_the_network_rollout_unchanged(model, seq, monkeypatch):
+    s = short(seq)
+    plain = _network_rollout_predictions(model, s)
+    filtered, read = _spy(monkeypatch)
+    preds = {}
+    run = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0, feedback="network"),
+                             on_prediction=lambda t, p: preds.__setitem__(t, p))
+    for t in range(1, s.T):
+        np.testing.assert_allclose(preds[t].ego, plain[t].ego, atol=1e-6)
+        np.testing.assert_allclose(preds[t].pos[preds[t].active],
+                                   plain[t].pos[plain[t].active], atol=1e-6)
+    # the smoother still refines: its cameras are not the network's composition
+    assert any(not np.allclose(filtered[t], read[t + 1], atol=1e-6) for t in range(1, s.T - 1))
+    assert not run.refine_failed.any()
+
+
+def test_unknown_smoother_mode_is_a_clear_error():
+    with pytest.raises(ValueError, match="feedback"):
+        WindowSmoother(SmootherConfig(feedback="both"), np.eye(3), 1.6)
