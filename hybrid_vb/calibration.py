@@ -18,7 +18,12 @@
 - ``feedback``: whether the network reads the refined state or its own rollout state at the
   next frame, whichever gives the lower val ``dx + dt`` (same cameras as the grid).
 
-``--only feedback`` re-runs the last two steps on a calibrated checkpoint, keeping its scales.
+- the one-step protocol (ground-truth t-1 state) gets its own scales and grid, from the NEES
+  of the one-step predictions (``smoother_one_step`` in the checkpoint): those predictions are
+  far more accurate than the rollout's, and the rollout's inflated noise would under-use them.
+
+``--only feedback`` / ``--only one-step`` redo one part on a calibrated checkpoint, keeping the
+rest.
 """
 
 from __future__ import annotations
@@ -97,6 +102,109 @@ def prediction_nees(model, seqs: list[Sequence], cfg: SmootherConfig,
     return {k: np.array(v) for k, v in nees.items()}  # ego_axes: (M, 3)
 
 
+def one_step_prediction_nees(model, seqs: list[Sequence], smooth_states: bool = False
+                             ) -> dict[str, np.ndarray]:
+    """As :func:`prediction_nees`, for the one-step protocol's predictions (ground-truth t-1
+    state): these are far more accurate than the rollout's, so they get their own scales."""
+    from .model.rollout import one_step_predictions
+
+    nees = {"ego": [], "rel": [], "vel": [], "ego_axes": []}
+    for seq, p in zip(seqs, one_step_predictions(model, seqs, smooth_states)):
+        cam, pos = gt_in_first_camera(seq)
+        for t in range(1, seq.T):
+            e = geo.pose_between(cam[t - 1], cam[t]) - p["ego"][t]
+            e[2] = geo.wrap_angle(e[2])
+            nees["ego"].append(_nees1(e, p["ego_cov"][t]))
+            nees["ego_axes"].append(e**2 / np.diag(p["ego_cov"][t]))
+            act = p["active"][t] & np.isfinite(pos[t, :, 0])
+            rel = geo.transform_to(cam[t - 1], pos[t])
+            vok = act & np.isfinite(pos[t - 1, :, 0])
+            v = geo.transform_to(np.r_[0.0, 0.0, cam[t - 1, 2]], pos[t] - pos[t - 1])
+            for n in np.flatnonzero(act):
+                nees["rel"].append(_nees1(rel[n] - p["pos"][t, n], p["pos_cov"][t, n]))
+            for n in np.flatnonzero(vok):
+                nees["vel"].append(_nees1(v[n] - p["vel"][t, n], p["vel_cov"][t, n]))
+    return {k: np.array(v) for k, v in nees.items()}
+
+
+def scales_from_nees(cfg: SmootherConfig, nees: dict[str, np.ndarray]) -> None:
+    """Set ``cfg``'s learned-prior scales so that 95 % of each kind's NEES fall under the
+    chi-square 95 % quantile of its dimension (the ego-motion per axis)."""
+    for k, attr, dim in (("rel", "rel_scale", 2), ("vel", "vel_scale", 2)):
+        if nees[k].size:  # the NEES were measured with the network's own covariances
+            setattr(cfg, attr, max(float(np.quantile(nees[k], 0.95)) / CHI2_95[dim], 1e-3))
+    if nees["ego_axes"].size:  # the ego-motion per axis: its errors differ most by axis
+        q = np.quantile(nees["ego_axes"].reshape(-1, 3), 0.95, axis=0) / CHI2_95[1]
+        cfg.ego_scale = tuple(float(max(x, 1e-3)) for x in q)
+
+
+def calibrate_one_step(model, seqs: list[Sequence], cfg: SmootherConfig, accel_data: float,
+                       smooth_states: bool = False, log=print) -> tuple[SmootherConfig, dict]:
+    """The smoother's config for the one-step protocol: ``cfg``'s pixel noise, scales from
+    the one-step predictions' NEES, then the same grid (scales x {0.35, 1}, acceleration noise
+    ``accel_data`` (m, the trajectories' RMS) x {1, 4, 20}) on val one-step refine-on
+    ``dx + dt``, then the covariance scale (:func:`fit_cov_scale`); no drift (t-1 is ground
+    truth)."""
+    from .hybrid import run_one_step
+    from .metrics import error_terms, summarize
+
+    base = SmootherConfig(**{**cfg.to_dict(), "drift_sigma": None})
+    scales_from_nees(base, one_step_prediction_nees(model, seqs, smooth_states))
+    ego = "/".join(f"{x:.2f}" for x in np.broadcast_to(base.ego_scale, (3,)))
+    log(f"one-step: NEES scales ego {ego} rel {base.rel_scale:.2f} vel {base.vel_scale:.2f}")
+    report, best = {"grid": []}, None
+    for mult in GRID_SCALE:
+        for am in GRID_ACCEL:
+            trial = SmootherConfig(**{**base.to_dict(), "accel_sigma": accel_data * am,
+                                      **{a: _mul(getattr(base, a), mult)
+                                         for a in ("ego_scale", "rel_scale", "vel_scale")}})
+            terms = []
+            for seq in seqs:
+                run = run_one_step(model, seq, trial, smooth_states)
+                terms.append(error_terms(seq, run.camera, run.positions, "one-step",
+                                         run.positions_cov))
+            m = summarize(terms)
+            report["grid"].append({"scale_mult": mult, "accel_mult": am, "dx": m["dx"],
+                                   "dt": m["dt"], "in95": m["in95"]})
+            log(f"  one-step scales x{mult}, accel x{am}: val dx {m['dx']:.3f} "
+                f"dt {m['dt']:.3f} in95 {m['in95']:.3f}")
+            if best is None or m["dx"] + m["dt"] < best[0]:
+                best = (m["dx"] + m["dt"], trial)
+    cfg1 = best[1]
+    cfg1.cov_scale, report["cov_scale"] = fit_cov_scale(model, seqs, cfg1, smooth_states,
+                                                        log=log)
+    return cfg1, report
+
+
+def fit_cov_scale(model, seqs: list[Sequence], cfg: SmootherConfig, smooth_states: bool,
+                  target: float = 0.93, log=print) -> tuple[float, dict]:
+    """The factor on the one-step refined covariances that gives val in95 = ``target``. The
+    network reads the same boxes as the reprojection factors, so its errors and theirs are
+    not independent and the fused covariance is too small; one scale, fitted like the
+    rollout's drift, makes it honest (it leaves the estimate alone)."""
+    from .hybrid import run_one_step
+
+    trial = SmootherConfig(**{**cfg.to_dict(), "cov_scale": 1.0})
+    E, C = [], []
+    for seq in seqs:
+        run = run_one_step(model, seq, trial, smooth_states)
+        _, pos = gt_in_first_camera(seq)
+        ok = seq.observed & np.isfinite(run.positions[..., 0]) \
+            & np.isfinite(run.positions_cov[..., 0, 0])
+        ok[0] = False  # frame 0: back-projection, not the smoother
+        E.append((run.positions - pos)[ok])
+        C.append(run.positions_cov[ok])
+    E, C = np.concatenate(E), np.concatenate(C)
+    nees = np.einsum("ni,nij,nj->n", E, np.linalg.inv(C), E)
+    # in95(s) = share of nees / s <= chi2: s = the target quantile of nees over chi2
+    scale = max(1.0, float(np.quantile(nees, target)) / CHI2_95[2])
+    rep = {"in95_without": float(np.mean(nees <= CHI2_95[2])),
+           "in95_with": float(np.mean(nees / scale <= CHI2_95[2])), "n": int(E.shape[0])}
+    log(f"one-step covariance scale {scale:.2f}: val in95 {rep['in95_without']:.3f} -> "
+        f"{rep['in95_with']:.3f} ({rep['n']} observed positions)")
+    return scale, rep
+
+
 def _nees1(e, C) -> float:
     return float(e @ np.linalg.solve(C, e))
 
@@ -118,17 +226,9 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
     cfg.drift_sigma, cfg.drift_mode = None, "covariance"
     report = {"pixel_sigma": cfg.pixel_sigma, "accel_sigma_data": accel, "passes": [],
               "grid": []}
-    dims = {"ego": 3, "rel": 2, "vel": 2}
     attrs = {"ego": "ego_scale", "rel": "rel_scale", "vel": "vel_scale"}
     for _ in range(passes):
-        nees = prediction_nees(model, val_seqs, cfg, smooth_states)
-        for k, attr in attrs.items():
-            if nees[k].size:  # the NEES were measured with the network's own covariances
-                setattr(cfg, attr, max(float(np.quantile(nees[k], 0.95)) / CHI2_95[dims[k]],
-                                       1e-3))
-        if nees["ego_axes"].size:  # the ego-motion per axis: its errors differ most by axis
-            q = np.quantile(nees["ego_axes"].reshape(-1, 3), 0.95, axis=0) / CHI2_95[1]
-            cfg.ego_scale = tuple(float(max(x, 1e-3)) for x in q)
+        scales_from_nees(cfg, prediction_nees(model, val_seqs, cfg, smooth_states))
         report["passes"].append({k: getattr(cfg, a) for k, a in attrs.items()})
         ego = "/".join(f"{x:.2f}" for x in np.broadcast_to(cfg.ego_scale, (3,)))
         log(f"calibration: pixel {cfg.pixel_sigma:.3f} px, accel {accel:.3f} m, NEES scales "
@@ -243,7 +343,8 @@ def fit_drift(model, seqs, cfg: SmootherConfig, smooth_states: bool, target: flo
 def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
                          only: str | None = None) -> dict:
     """Calibrate a ViewBirdiformer checkpoint on its own val part and store the result in it
-    (``only="feedback"``: keep its scales, re-choose the feedback mode and the drift)."""
+    (``only="feedback"``: keep its scales, re-choose the feedback mode and the drift;
+    ``only="one-step"``: keep the rollout calibration, redo the one-step protocol's)."""
     from .data.render import CameraConfig, RenderConfig
     from .model.checkpoint import load_checkpoint, save_checkpoint
     from .train import split_sequences
@@ -262,20 +363,30 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
         rc = RenderConfig(camera=CameraConfig(w, h, fov, ch), condition=tcfg.condition)
         val_cams += subset(split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition,
                                            render=rc), k_other)
-    if only == "feedback":
+    if only is not None:
         if "smoother" not in calib:
             raise ValueError(f"{path}: no calibration to keep; calibrate it fully first")
         cfg = SmootherConfig.from_dict(calib["smoother"])
         report = dict(calib.get("report", {}))
+    if only == "feedback":
         cfg.feedback, report["feedback"] = choose_feedback(model, val_cams, cfg,
                                                            tcfg.smooth_states, log=log)
         cfg.drift_sigma, report["drift"] = fit_drift(model, val_cams, cfg, tcfg.smooth_states,
                                                      log=log)
-    else:
+    elif only is None:
+        calib = {}
         train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
         cfg, report = calibrate(model, val, train, smooth_states=tcfg.smooth_states, log=log,
                                 grid_seqs=val_cams)
-    calib = {"smoother": cfg.to_dict(), "report": report,
+    if only in (None, "one-step"):
+        accel = report.get("accel_sigma_data") if only else None
+        if accel is None:
+            accel = accel_sigma(split_sequences(tcfg.scene, tcfg.split, "train",
+                                                tcfg.condition))
+        cfg1, report["one_step"] = calibrate_one_step(model, val_cams, cfg, accel,
+                                                      tcfg.smooth_states, log=log)
+        calib["smoother_one_step"] = cfg1.to_dict()
+    calib = {**calib, "smoother": cfg.to_dict(), "report": report,
              "fitted_on": f"{tcfg.scene}/{tcfg.split}/val/{tcfg.condition}",
              "val_sequences": len(val)}
     save_checkpoint(path, model, tcfg, calibration=calib, meta=meta)
@@ -296,9 +407,10 @@ def main(argv=None) -> int:
     p.add_argument("checkpoints", nargs="+", type=Path)
     p.add_argument("--max-sequences", type=int, default=40,
                    help="val sequences used (evenly spaced), to bound the time")
-    p.add_argument("--only", choices=("feedback",), default=None,
-                   help="feedback: keep the stored scales, re-choose the feedback mode and "
-                   "re-fit the drift")
+    p.add_argument("--only", choices=("feedback", "one-step"), default=None,
+                   help="keep the stored rollout calibration and redo one part: feedback "
+                   "(re-choose the feedback mode, re-fit the drift) or one-step (the "
+                   "one-step protocol's own scales)")
     a = p.parse_args(argv)
     try:
         for ck in a.checkpoints:

@@ -321,7 +321,9 @@ def run_one_step(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool 
             t_cov = time.perf_counter()
             est = sm.estimate(t)
             run.timing["covariance_ms"][t] = 1e3 * (time.perf_counter() - t_cov)
-            _record(run, t, est.cam, est.cam_cov, est.pos, est.pos_cov)
+            k = cfg.cov_scale
+            _record(run, t, est.cam, k * est.cam_cov, est.pos,
+                    {n: k * c for n, c in est.pos_cov.items()})
         except SmootherFailure:
             run.refine_failed[t] = True
         run.timing["smoother_ms"][t] = 1e3 * (time.perf_counter() - t1) \

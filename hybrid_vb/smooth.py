@@ -85,10 +85,14 @@ class Estimator:
             raise ConfigError(f"--checkpoint {path}: a TransMotion model estimates no camera; "
                               "use a ViewBirdiformer checkpoint")
         self.smoother_cfg = SmootherConfig.from_dict(calib.get("smoother", {}))
+        # the one-step protocol's own calibration (far more accurate predictions), if stored
+        self.one_step_cfg = SmootherConfig.from_dict(calib.get("smoother_one_step",
+                                                               calib.get("smoother", {})))
         if window is not None:
             if window < 2:
                 raise ConfigError(f"--window must be >= 2, got {window}")
             self.smoother_cfg.window = window
+            self.one_step_cfg.window = window
         self.calibrated = "smoother" in calib
         self.path = path
 
@@ -109,7 +113,7 @@ class Estimator:
         t1 = time.perf_counter()
         if refine:
             if protocol == "one-step":
-                refined = run_one_step(self.model, seq, self.smoother_cfg, smooth, preds)
+                refined = run_one_step(self.model, seq, self.one_step_cfg, smooth, preds)
             else:
                 refined = run_rollout(self.model, seq, self.smoother_cfg, smooth,
                                       progress=progress)

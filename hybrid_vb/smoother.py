@@ -86,6 +86,9 @@ class SmootherConfig:
     # an unchanged network rollout, and its errors never feed back). Calibration picks one on
     # val accuracy; the network's predictions are the factors either way
     feedback: str = "refined"
+    # one-step protocol: factor on the reported covariances (calibrated; 1 for the rollout,
+    # whose drift term does that job)
+    cov_scale: float = 1.0
 
     def to_dict(self) -> dict:
         from dataclasses import asdict

@@ -422,3 +422,16 @@ def test_feedback_network_leaves_the_network_rollout_unchanged(model, seq, monke
 def test_unknown_smoother_mode_is_a_clear_error():
     with pytest.raises(ValueError, match="feedback"):
         WindowSmoother(SmootherConfig(feedback="both"), np.eye(3), 1.6)
+
+
+def test_one_step_covariance_scale_multiplies_covariances_and_leaves_the_estimate(model, seq):
+    s = short(seq)
+    base = hybrid.run_one_step(model, s, SmootherConfig(pixel_sigma=1.0))
+    k = 3.7
+    scaled = hybrid.run_one_step(model, s, SmootherConfig(pixel_sigma=1.0, cov_scale=k))
+    np.testing.assert_array_equal(scaled.camera, base.camera)
+    np.testing.assert_array_equal(scaled.positions, base.positions)
+    np.testing.assert_allclose(scaled.camera_cov[1:], k * base.camera_cov[1:])
+    ok = np.isfinite(base.positions_cov[1:, :, 0, 0])
+    np.testing.assert_allclose(scaled.positions_cov[1:][ok], k * base.positions_cov[1:][ok])
+    assert ok.any()
