@@ -15,6 +15,8 @@
   every world-frame covariance of frame t grows ((t sigma)^2 I): found by bisection so that the
   hybrid rollout's pedestrian positions on the val part have in95 = 0.93 (inside DESIGN.md's
   0.90-0.98 band). The drift is what makes world-frame errors grow; nothing else sets its size.
+- ``cam_accel_sigma``: the camera constant-velocity prior, a multiple of the RMS change of
+  the training observers' frame-to-frame motion (or none), chosen on val ``dx + dt``.
 - ``feedback``: whether the network reads the refined state or its own rollout state at the
   next frame, whichever gives the lower val ``dx + dt`` (same cameras as the grid).
 
@@ -22,8 +24,8 @@
   of the one-step predictions (``smoother_one_step`` in the checkpoint): those predictions are
   far more accurate than the rollout's, and the rollout's inflated noise would under-use them.
 
-``--only feedback`` / ``--only one-step`` redo one part on a calibrated checkpoint, keeping the
-rest.
+``--only feedback`` / ``camera`` / ``one-step`` redo one part on a calibrated checkpoint,
+keeping the rest.
 """
 
 from __future__ import annotations
@@ -142,7 +144,8 @@ def calibrate_one_step(model, seqs: list[Sequence], cfg: SmootherConfig, accel_d
                        smooth_states: bool = False, log=print) -> tuple[SmootherConfig, dict]:
     """The smoother's config for the one-step protocol: ``cfg``'s pixel noise, scales from
     the one-step predictions' NEES, then the same grid (scales x {0.35, 1}, acceleration noise
-    ``accel_data`` (m, the trajectories' RMS) x {1, 4, 20}) on val one-step refine-on
+    ``accel_data`` (m, the trajectories' RMS) x {1, 4, 20}, the camera prior of ``cfg`` on or
+    off) on val one-step refine-on
     ``dx + dt``, then the covariance scale (:func:`fit_cov_scale`); no drift (t-1 is ground
     truth)."""
     from .hybrid import run_one_step
@@ -153,23 +156,27 @@ def calibrate_one_step(model, seqs: list[Sequence], cfg: SmootherConfig, accel_d
     ego = "/".join(f"{x:.2f}" for x in np.broadcast_to(base.ego_scale, (3,)))
     log(f"one-step: NEES scales ego {ego} rel {base.rel_scale:.2f} vel {base.vel_scale:.2f}")
     report, best = {"grid": []}, None
-    for mult in GRID_SCALE:
-        for am in GRID_ACCEL:
-            trial = SmootherConfig(**{**base.to_dict(), "accel_sigma": accel_data * am,
-                                      **{a: _mul(getattr(base, a), mult)
-                                         for a in ("ego_scale", "rel_scale", "vel_scale")}})
-            terms = []
-            for seq in seqs:
-                run = run_one_step(model, seq, trial, smooth_states)
-                terms.append(error_terms(seq, run.camera, run.positions, "one-step",
-                                         run.positions_cov))
-            m = summarize(terms)
-            report["grid"].append({"scale_mult": mult, "accel_mult": am, "dx": m["dx"],
-                                   "dt": m["dt"], "in95": m["in95"]})
-            log(f"  one-step scales x{mult}, accel x{am}: val dx {m['dx']:.3f} "
-                f"dt {m['dt']:.3f} in95 {m['in95']:.3f}")
-            if best is None or m["dx"] + m["dt"] < best[0]:
-                best = (m["dx"] + m["dt"], trial)
+    grid = [(m, a, c) for c in dict.fromkeys((None, base.cam_accel_sigma))
+            for m in GRID_SCALE for a in GRID_ACCEL]
+    for mult, am, cam in grid:
+        trial = SmootherConfig(**{**base.to_dict(), "accel_sigma": accel_data * am,
+                                  "cam_accel_sigma": cam,
+                                  **{a: _mul(getattr(base, a), mult)
+                                     for a in ("ego_scale", "rel_scale", "vel_scale")}})
+        terms = []
+        for seq in seqs:
+            run = run_one_step(model, seq, trial, smooth_states)
+            terms.append(error_terms(seq, run.camera, run.positions, "one-step",
+                                     run.positions_cov))
+        m = summarize(terms)
+        report["grid"].append({"scale_mult": mult, "accel_mult": am,
+                               "camera_prior": cam is not None, "dx": m["dx"],
+                               "dt": m["dt"], "in95": m["in95"]})
+        log(f"  one-step scales x{mult}, accel x{am}, camera prior "
+            f"{'on' if cam else 'off'}: val dx {m['dx']:.3f} dt {m['dt']:.3f} "
+            f"in95 {m['in95']:.3f}")
+        if best is None or m["dx"] + m["dt"] < best[0]:
+            best = (m["dx"] + m["dt"], trial)
     cfg1 = best[1]
     cfg1.cov_scale, report["cov_scale"] = fit_cov_scale(model, seqs, cfg1, smooth_states,
                                                         log=log)
@@ -252,10 +259,41 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
             if best is None or score < best[0]:
                 best = (score, trial)
     cfg = best[1]
+    cfg.cam_accel_sigma, report["camera_prior"] = choose_camera_prior(
+        model, grid_seqs, cfg, camera_accel_sigma(train_seqs), smooth_states, log=log)
     cfg.feedback, report["feedback"] = choose_feedback(model, grid_seqs, cfg, smooth_states,
                                                        log=log)
     cfg.drift_sigma, report["drift"] = fit_drift(model, grid_seqs, cfg, smooth_states, log=log)
     return cfg, report
+
+
+CAMERA_PRIOR_MULTS = (None, 0.35, 0.5, 1.0)  # x the data's RMS; None: no camera prior
+
+
+def choose_camera_prior(model, seqs: list[Sequence], cfg: SmootherConfig,
+                        sigma_data: tuple[float, float, float], smooth_states: bool,
+                        log=print) -> tuple[tuple[float, float, float] | None, dict]:
+    """``cam_accel_sigma``: the multiple of the training cameras' motion-change RMS (or no
+    camera prior) with the lowest val ``dx + dt`` of the hybrid rollout. A prior tighter
+    than the data's spread wins on val because the network's ego-motion errors (about 0.17 m
+    per step forward) dwarf the walker's true changes, and the prior only smooths them."""
+    from .metrics import error_terms, summarize
+
+    scores, best = {}, None
+    for mult in CAMERA_PRIOR_MULTS:
+        sig = None if mult is None else tuple(float(x) * mult for x in sigma_data)
+        trial = SmootherConfig(**{**cfg.to_dict(), "cam_accel_sigma": sig,
+                                  "drift_sigma": None})
+        terms = []
+        for seq in seqs:
+            run = run_rollout(model, seq, trial, smooth_states)
+            terms.append(error_terms(seq, run.camera, run.positions, "rollout"))
+        m = summarize(terms)
+        scores[str(mult)] = {"dx": m["dx"], "dt": m["dt"]}
+        log(f"  camera prior x{mult}: val dx {m['dx']:.3f} dt {m['dt']:.3f}")
+        if best is None or m["dx"] + m["dt"] < best[0]:
+            best = (m["dx"] + m["dt"], sig)
+    return best[1], {"sigma_data": list(sigma_data), "scores": scores}
 
 
 FEEDBACK_MODES = ("refined", "network")
@@ -291,6 +329,23 @@ GRID_ACCEL = (1.0, 4.0, 20.0)
 # the val part is rendered with the default camera and, for the grid and the drift fit, also
 # with two others (never the held-out check's), so the noise suits more than one camera
 CALIBRATION_CAMERAS = ((800, 600, 100.0, 1.0), (1920, 1080, 70.0, 2.0))
+
+
+def camera_accel_sigma(seqs: list[Sequence]) -> tuple[float, float, float]:
+    """RMS per axis (forward m, left m, yaw rad, per step) of the step-to-step change of the
+    true camera motion, ``Local(between(T0, T1), between(T1, T2))``, over ``seqs``."""
+    import gtsam
+
+    e = []
+    for seq in seqs:
+        cam, _ = gt_in_first_camera(seq)
+        P = [gtsam.Pose2(*c) for c in cam]
+        for t in range(2, len(P)):
+            e.append(np.asarray(P[t - 2].between(P[t - 1]).localCoordinates(
+                P[t - 1].between(P[t]))).reshape(3))
+    if not e:
+        raise ValueError("no sequence of three frames to measure the camera's motion on")
+    return tuple(float(max(x, 1e-4)) for x in np.sqrt(np.mean(np.square(e), axis=0)))
 
 
 def drift_residuals(model, seqs: list[Sequence], cfg: SmootherConfig,
@@ -368,6 +423,12 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
             raise ValueError(f"{path}: no calibration to keep; calibrate it fully first")
         cfg = SmootherConfig.from_dict(calib["smoother"])
         report = dict(calib.get("report", {}))
+    if only == "camera":
+        train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
+        cfg.cam_accel_sigma, report["camera_prior"] = choose_camera_prior(
+            model, val_cams, cfg, camera_accel_sigma(train), tcfg.smooth_states, log=log)
+        cfg.drift_sigma, report["drift"] = fit_drift(model, val_cams, cfg, tcfg.smooth_states,
+                                                     log=log)
     if only == "feedback":
         cfg.feedback, report["feedback"] = choose_feedback(model, val_cams, cfg,
                                                            tcfg.smooth_states, log=log)
@@ -378,7 +439,7 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
         train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
         cfg, report = calibrate(model, val, train, smooth_states=tcfg.smooth_states, log=log,
                                 grid_seqs=val_cams)
-    if only in (None, "one-step"):
+    if only in (None, "one-step", "camera"):
         accel = report.get("accel_sigma_data") if only else None
         if accel is None:
             accel = accel_sigma(split_sequences(tcfg.scene, tcfg.split, "train",
@@ -407,10 +468,11 @@ def main(argv=None) -> int:
     p.add_argument("checkpoints", nargs="+", type=Path)
     p.add_argument("--max-sequences", type=int, default=40,
                    help="val sequences used (evenly spaced), to bound the time")
-    p.add_argument("--only", choices=("feedback", "one-step"), default=None,
+    p.add_argument("--only", choices=("feedback", "camera", "one-step"), default=None,
                    help="keep the stored rollout calibration and redo one part: feedback "
-                   "(re-choose the feedback mode, re-fit the drift) or one-step (the "
-                   "one-step protocol's own scales)")
+                   "(re-choose the feedback mode, re-fit the drift), camera (re-choose the "
+                   "camera constant-velocity prior, re-fit the drift and the one-step part) "
+                   "or one-step (the one-step protocol's own scales)")
     a = p.parse_args(argv)
     try:
         for ck in a.checkpoints:

@@ -36,6 +36,7 @@ from factors import (
     make_reprojection_factor,
     make_velocity_factor,
 )
+from factors.camera_motion import make_camera_constant_velocity_factor
 from factors.drift import (
     make_ego_motion_drift_factor,
     make_relative_position_drift_factor,
@@ -89,6 +90,10 @@ class SmootherConfig:
     # one-step protocol: factor on the reported covariances (calibrated; 1 for the rollout,
     # whose drift term does that job)
     cov_scale: float = 1.0
+    # camera constant-velocity prior (factors/camera_motion.py): std of the step-to-step change
+    # of the camera's motion [forward m, left m, yaw rad] per step (None: off); calibrated
+    # from the training observers' trajectories
+    cam_accel_sigma: tuple[float, float, float] | None = None
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
@@ -230,6 +235,9 @@ class WindowSmoother:
             self._add(make_ego_motion_factor(Xp, X, pred.ego, ego_cov), (t - 1, t), live=False)
         else:
             self._add(make_ego_motion_drift_factor(Xp, X, V, pred.ego, ego_cov), (t - 1, t))
+        if cfg.cam_accel_sigma is not None and (t - 2) in self.tracks:
+            self._add(make_camera_constant_velocity_factor(xkey(t - 2), Xp, X,
+                                                           cfg.cam_accel_sigma), (t - 2, t - 1, t))
         for n in pos_init:
             if not pred.active[n]:
                 continue

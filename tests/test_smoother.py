@@ -435,3 +435,18 @@ def test_one_step_covariance_scale_multiplies_covariances_and_leaves_the_estimat
     ok = np.isfinite(base.positions_cov[1:, :, 0, 0])
     np.testing.assert_allclose(scaled.positions_cov[1:][ok], k * base.positions_cov[1:][ok])
     assert ok.any()
+
+
+def test_camera_constant_velocity_prior_smooths_the_camera_motion(model, seq):
+    s = short(seq)
+    free = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0))
+    tight = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0,
+                                                        cam_accel_sigma=(1e-3, 1e-3, 1e-3)))
+    assert not tight.refine_failed.any() and np.isfinite(tight.camera).all()
+
+    def change(cam):  # step-to-step change of the camera's motion
+        steps = np.array([geo.pose_between(cam[t - 1], cam[t]) for t in range(1, len(cam))])
+        return np.abs(np.diff(steps, axis=0)).max()
+
+    # the window's smoothed trajectory obeys the prior (the online one is each frame's own)
+    assert change(tight.smoothed_camera) < 0.1 * change(free.smoothed_camera)
