@@ -267,21 +267,30 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
     return cfg, report
 
 
-CAMERA_PRIOR_MULTS = (None, 0.35, 0.5, 1.0)  # x the data's RMS; None: no camera prior
+# (translation, yaw) multiples of the data's RMS; a yaw multiple of None leaves the yaw free
+# (sigma YAW_FREE); None alone: no camera prior
+CAMERA_PRIOR_GRID = (None,) + tuple((mt, my) for mt in (0.35, 0.5, 1.0)
+                                    for my in (0.35, 1.0, None))
+YAW_FREE = 10.0  # rad per step: a yaw change the prior does not resist
 
 
 def choose_camera_prior(model, seqs: list[Sequence], cfg: SmootherConfig,
                         sigma_data: tuple[float, float, float], smooth_states: bool,
                         log=print) -> tuple[tuple[float, float, float] | None, dict]:
-    """``cam_accel_sigma``: the multiple of the training cameras' motion-change RMS (or no
-    camera prior) with the lowest val ``dx + dt`` of the hybrid rollout. A prior tighter
-    than the data's spread wins on val because the network's ego-motion errors (about 0.17 m
-    per step forward) dwarf the walker's true changes, and the prior only smooths them."""
+    """``cam_accel_sigma``: the multiples of the training cameras' motion-change RMS, for the
+    translation and the yaw (or no camera prior), with the lowest val ``dx + dt`` of the
+    hybrid rollout. The translation is where the prior helps: the network's forward error
+    (about 0.17 m per step) dwarfs the walker's true change (0.07 m), while its yaw error is
+    about the true yaw change, so a stiff yaw prior only lags the turns."""
     from .metrics import error_terms, summarize
 
     scores, best = {}, None
-    for mult in CAMERA_PRIOR_MULTS:
-        sig = None if mult is None else tuple(float(x) * mult for x in sigma_data)
+    for mult in CAMERA_PRIOR_GRID:
+        sig = None
+        if mult is not None:
+            mt, my = mult
+            sig = (sigma_data[0] * mt, sigma_data[1] * mt,
+                   YAW_FREE if my is None else sigma_data[2] * my)
         trial = SmootherConfig(**{**cfg.to_dict(), "cam_accel_sigma": sig,
                                   "drift_sigma": None})
         terms = []
