@@ -67,8 +67,8 @@ METRICS = ("dx_rel", "dx", "dr", "dt")
 
 
 def test_sequences(scene: str, split: str, condition: str, max_sequences: int | None):
-    seqs = [s for s in render_scene(scene, split, "test", RenderConfig(condition=condition))
-            if s.N > 0]
+    # every sequence, also those where nobody is ever in view (the camera is still estimated)
+    seqs = list(render_scene(scene, split, "test", RenderConfig(condition=condition)))
     if max_sequences and len(seqs) > max_sequences:
         seqs = seqs[::len(seqs) // max_sequences][:max_sequences]
     return seqs

@@ -27,6 +27,12 @@ for p in sorted(CK.glob("*.pt")):
                                 f"scales ego {ego} rel {sm['rel_scale']:.1f} vel "
                                 f"{sm['vel_scale']:.1f}, drift "
                                 + (f"{sm['drift_sigma']:.3f}" if sm.get("drift_sigma") else "—"))
+    if sm and sm.get("cam_accel_sigma"):
+        calib += ", camera prior (" + ",".join(f"{x:.3f}" for x in sm["cam_accel_sigma"]) + ")"
+    if sm:
+        calib += f", feedback {sm.get('feedback', 'refined')}"
+    if cal.get("smoother_one_step"):
+        calib += f"; one-step: cov x{cal['smoother_one_step'].get('cov_scale', 1.0):.2f}"
     sha = hashlib.sha256(p.read_bytes()).hexdigest()[:12]
     print(f"| `{p.name}` | {kind} | {c['scene']} / {c['split']} / {c['condition']} | "
           f"{m.get('steps', '?')} ({m.get('step', '?')}) | {m.get('train_minutes', 0):.1f} | "

@@ -89,12 +89,14 @@ class FrameDataset:
             off += T * N
 
         def cat(xs, shape):
-            return np.concatenate(xs) if xs else np.zeros(shape)
+            # one zero row at the end, never a valid slot: padded slots index 0, which must
+            # exist even when no sequence of the set has a track (N = 0: nobody ever seen)
+            return np.concatenate(xs + [np.zeros((1,) + shape[1:])])
 
         self.flat = _Flat(cat(boxes, (0, 4)), cat(obs, (0,)).astype(bool), cat(pos, (0, 2)),
                           cat(has, (0,)).astype(bool), cat(inst, (0,)).astype(bool))
-        self.f_seq = cat(f_seq, (0,)).astype(np.int64)
-        self.f_t = cat(f_t, (0,)).astype(np.int64)
+        self.f_seq = np.concatenate(f_seq).astype(np.int64) if f_seq else np.zeros(0, np.int64)
+        self.f_t = np.concatenate(f_t).astype(np.int64) if f_t else np.zeros(0, np.int64)
         self.cams = cams
         self.offsets = np.asarray(self.offsets, dtype=np.int64)
         self.n_tracks = np.array([s.N for s in sequences], dtype=np.int64)
