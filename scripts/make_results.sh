@@ -10,9 +10,9 @@ steps=${*:-calibrate network refine heldout bench}
 for step in $steps; do
   case $step in
     calibrate)
-      for s in all hotel eth students; do
-        python -m hybrid_vb.calibration "$CK/vb_i_${s}_noisy.pt" --max-sequences 30
-      done ;;
+      # the default model drives `smooth` and the refine table; the per-scene ViewBirdiformer-I
+      # models can be calibrated the same way (python -m hybrid_vb.calibration CKPT)
+      python -m hybrid_vb.calibration "$CK/vb_i_all_noisy.pt" --max-sequences 30 ;;
     network) python -m hybrid_vb.evaluate --table network --out results ;;
     refine) python -m hybrid_vb.evaluate --table refine --out results ;;
     heldout) scripts/heldout_check.sh runs/heldout | tee results/heldout.md ;;
