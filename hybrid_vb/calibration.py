@@ -212,6 +212,19 @@ def fit_cov_scale(model, seqs: list[Sequence], cfg: SmootherConfig, smooth_state
     return scale, rep
 
 
+def rollout_metrics(model, seqs: list[Sequence], cfg: SmootherConfig,
+                    smooth_states: bool = False) -> dict[str, float]:
+    """Pooled metrics (:func:`hybrid_vb.metrics.summarize`) of the hybrid rollout over
+    ``seqs`` with ``cfg``: what every val choice of the calibration compares."""
+    from .metrics import error_terms, summarize
+
+    terms = []
+    for seq in seqs:
+        run = run_rollout(model, seq, cfg, smooth_states)
+        terms.append(error_terms(seq, run.camera, run.positions, "rollout"))
+    return summarize(terms)
+
+
 def _nees1(e, C) -> float:
     return float(e @ np.linalg.solve(C, e))
 
@@ -223,7 +236,6 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
     """Fit the smoother's noise on validation data (``grid_seqs``, default ``val_seqs``, for
     the grid and the drift). Returns the config and a report."""
     grid_seqs = grid_seqs or val_seqs
-    from .metrics import error_terms, summarize
 
     cfg = SmootherConfig(**(base.to_dict() if base else {}))
     r = pixel_residuals(val_seqs)
@@ -247,11 +259,7 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
         for am in GRID_ACCEL:
             trial = SmootherConfig(**{**cfg.to_dict(), "accel_sigma": accel * am,
                                       **{a: _mul(getattr(cfg, a), mult) for a in attrs.values()}})
-            terms = []
-            for seq in grid_seqs:
-                run = run_rollout(model, seq, trial, smooth_states)
-                terms.append(error_terms(seq, run.camera, run.positions, "rollout"))
-            m = summarize(terms)
+            m = rollout_metrics(model, grid_seqs, trial, smooth_states)
             score = m["dx"] + m["dt"]
             report["grid"].append({"scale_mult": mult, "accel_mult": am, "dx": m["dx"],
                                    "dt": m["dt"]})
@@ -282,7 +290,6 @@ def choose_camera_prior(model, seqs: list[Sequence], cfg: SmootherConfig,
     hybrid rollout. The translation is where the prior helps: the network's forward error
     (about 0.17 m per step) dwarfs the walker's true change (0.07 m), while its yaw error is
     about the true yaw change, so a stiff yaw prior only lags the turns."""
-    from .metrics import error_terms, summarize
 
     scores, best = {}, None
     for mult in CAMERA_PRIOR_GRID:
@@ -293,11 +300,7 @@ def choose_camera_prior(model, seqs: list[Sequence], cfg: SmootherConfig,
                    YAW_FREE if my is None else sigma_data[2] * my)
         trial = SmootherConfig(**{**cfg.to_dict(), "cam_accel_sigma": sig,
                                   "drift_sigma": None})
-        terms = []
-        for seq in seqs:
-            run = run_rollout(model, seq, trial, smooth_states)
-            terms.append(error_terms(seq, run.camera, run.positions, "rollout"))
-        m = summarize(terms)
+        m = rollout_metrics(model, seqs, trial, smooth_states)
         scores[str(mult)] = {"dx": m["dx"], "dt": m["dt"]}
         log(f"  camera prior x{mult}: val dx {m['dx']:.3f} dt {m['dt']:.3f}")
         if best is None or m["dx"] + m["dt"] < best[0]:
@@ -313,16 +316,11 @@ def choose_feedback(model, seqs: list[Sequence], cfg: SmootherConfig, smooth_sta
     """The feedback mode (``SmootherConfig.feedback``) with the lower val ``dx + dt`` of the
     hybrid rollout (drift off: it leaves the estimate alone). Returns it and each mode's
     metrics."""
-    from .metrics import error_terms, summarize
 
     scores = {}
     for mode in FEEDBACK_MODES:
         trial = SmootherConfig(**{**cfg.to_dict(), "feedback": mode, "drift_sigma": None})
-        terms = []
-        for seq in seqs:
-            run = run_rollout(model, seq, trial, smooth_states)
-            terms.append(error_terms(seq, run.camera, run.positions, "rollout"))
-        m = summarize(terms)
+        m = rollout_metrics(model, seqs, trial, smooth_states)
         scores[mode] = {"dx": m["dx"], "dt": m["dt"]}
         log(f"  feedback {mode}: val dx {m['dx']:.3f} dt {m['dt']:.3f}")
     best = min(FEEDBACK_MODES, key=lambda k: scores[k]["dx"] + scores[k]["dt"])

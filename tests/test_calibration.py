@@ -1,0 +1,53 @@
+"""Calibration pieces with known answers: robust spread, NEES scales, drift in95, the camera's
+motion-change RMS."""
+
+import numpy as np
+import pytest
+
+from hybrid_vb import calibration as C
+from hybrid_vb import geometry as geo
+from hybrid_vb.data import render as R
+from hybrid_vb.smoother import SmootherConfig
+
+
+def test_robust_std_of_gaussian_samples_with_outliers():
+    rng = np.random.default_rng(5)
+    x = np.r_[rng.normal(0, 2.0, 20000), np.full(200, 1e3), [np.nan]]
+    assert C.robust_std(x) == pytest.approx(2.0, rel=0.03)
+
+
+def test_scales_from_nees_put_the_95_percent_quantile_on_chi_square():
+    rng = np.random.default_rng(6)
+    # errors with twice the variance the covariances claim: every NEES doubles
+    e2 = 2.0 * rng.chisquare(2, 200000)
+    e1 = 3.0 * rng.chisquare(1, (200000, 3))
+    cfg = SmootherConfig()
+    C.scales_from_nees(cfg, {"ego": np.zeros(0), "rel": e2, "vel": e2 / 2, "ego_axes": e1})
+    assert cfg.rel_scale == pytest.approx(2.0, rel=0.02)
+    assert cfg.vel_scale == pytest.approx(1.0, rel=0.02)
+    np.testing.assert_allclose(cfg.ego_scale, 3.0, rtol=0.02)
+
+
+def test_in95_with_drift_matches_the_chi_square_share():
+    rng = np.random.default_rng(7)
+    n, t, sigma = 50000, 20.0, 0.05
+    cov = np.tile(np.diag([0.04, 0.09]), (n, 1, 1))
+    # errors drawn with the covariance plus the drift (t sigma)^2 I: in95 must be 0.95
+    full = cov + (t * sigma) ** 2 * np.eye(2)
+    E = np.einsum("nij,nj->ni", np.linalg.cholesky(full), rng.standard_normal((n, 2)))
+    F = np.full(n, t)
+    assert C.in95_with_drift(E, cov, F, sigma) == pytest.approx(0.95, abs=0.005)
+    assert C.in95_with_drift(E, cov, F, 0.0) < 0.6
+
+
+def test_camera_accel_sigma_of_a_known_motion():
+    seq = next(s for s in R.render_scene("hotel", "intra", "val", R.RenderConfig()) if s.T >= 10)
+    steps = np.tile([0.5, 0.0, 0.0], (seq.T - 1, 1))
+    steps[::2, 0] += 0.1  # the forward step alternates 0.6 / 0.5 m: every change is 0.1 m
+    cam = [np.array([1.0, 2.0, 0.3])]
+    for d in steps:
+        cam.append(geo.pose_compose(cam[-1], d))
+    seq.gt_camera = np.array(cam)
+    fwd, left, yaw = C.camera_accel_sigma([seq])
+    assert fwd == pytest.approx(0.1, rel=1e-9)
+    assert left == pytest.approx(1e-4) and yaw == pytest.approx(1e-4)  # the floor
