@@ -36,7 +36,7 @@ from . import geometry as geo
 from .hybrid import TrackHeights, run_rollout
 from .metrics import gt_in_first_camera
 from .sequence import Sequence
-from .smoother import SmootherConfig
+from .smoother import Prediction, SmootherConfig
 
 CHI2_95 = {1: 3.841458820694124, 2: 5.991464547107979, 3: 7.814727903251178}
 MIN_PIXEL_SIGMA = 0.2  # px; ideal boxes are exact, keep the system well conditioned
@@ -78,6 +78,23 @@ def accel_sigma(seqs: list[Sequence]) -> float:
     return float(np.sqrt(np.mean(a**2))) if a.size else 0.1
 
 
+def _add_nees(nees: dict, cam: np.ndarray, pos: np.ndarray, t: int, out: Prediction) -> None:
+    """Append the NEES of one frame's prediction ``out`` against the truth (first-camera frame
+    ``cam`` (T, 3), ``pos`` (T, N, 2)) to ``nees``."""
+    e = geo.pose_between(cam[t - 1], cam[t]) - out.ego
+    e[2] = geo.wrap_angle(e[2])
+    nees["ego"].append(_nees1(e, out.ego_cov))
+    nees["ego_axes"].append(e**2 / np.diag(out.ego_cov))
+    act = out.active & np.isfinite(pos[t, :, 0])
+    rel = geo.transform_to(cam[t - 1], pos[t])
+    for n in np.flatnonzero(act):
+        nees["rel"].append(_nees1(rel[n] - out.pos[n], out.pos_cov[n]))
+    vok = act & np.isfinite(pos[t - 1, :, 0])
+    v = geo.transform_to(np.r_[0.0, 0.0, cam[t - 1, 2]], pos[t] - pos[t - 1])
+    for n in np.flatnonzero(vok):
+        nees["vel"].append(_nees1(v[n] - out.vel[n], out.vel_cov[n]))
+
+
 def prediction_nees(model, seqs: list[Sequence], cfg: SmootherConfig,
                     smooth_states: bool = False) -> dict[str, np.ndarray]:
     """NEES of the network's ego-motion (3 dof), relative positions and velocities (2 dof)
@@ -89,18 +106,7 @@ def prediction_nees(model, seqs: list[Sequence], cfg: SmootherConfig,
                     on_prediction=lambda t, out, recs=recs: recs.append((t, out)))
         cam, pos = gt_in_first_camera(seq)
         for t, out in recs:
-            e = geo.pose_between(cam[t - 1], cam[t]) - out.ego
-            e[2] = geo.wrap_angle(e[2])
-            nees["ego"].append(_nees1(e, out.ego_cov))
-            nees["ego_axes"].append(e**2 / np.diag(out.ego_cov))
-            act = out.active & np.isfinite(pos[t, :, 0])
-            rel = geo.transform_to(cam[t - 1], pos[t])
-            for n in np.flatnonzero(act):
-                nees["rel"].append(_nees1(rel[n] - out.pos[n], out.pos_cov[n]))
-            vok = act & np.isfinite(pos[t - 1, :, 0])
-            v = geo.transform_to(np.r_[0.0, 0.0, cam[t - 1, 2]], pos[t] - pos[t - 1])
-            for n in np.flatnonzero(vok):
-                nees["vel"].append(_nees1(v[n] - out.vel[n], out.vel_cov[n]))
+            _add_nees(nees, cam, pos, t, out)
     return {k: np.array(v) for k, v in nees.items()}  # ego_axes: (M, 3)
 
 
@@ -114,18 +120,10 @@ def one_step_prediction_nees(model, seqs: list[Sequence], smooth_states: bool = 
     for seq, p in zip(seqs, one_step_predictions(model, seqs, smooth_states)):
         cam, pos = gt_in_first_camera(seq)
         for t in range(1, seq.T):
-            e = geo.pose_between(cam[t - 1], cam[t]) - p["ego"][t]
-            e[2] = geo.wrap_angle(e[2])
-            nees["ego"].append(_nees1(e, p["ego_cov"][t]))
-            nees["ego_axes"].append(e**2 / np.diag(p["ego_cov"][t]))
-            act = p["active"][t] & np.isfinite(pos[t, :, 0])
-            rel = geo.transform_to(cam[t - 1], pos[t])
-            vok = act & np.isfinite(pos[t - 1, :, 0])
-            v = geo.transform_to(np.r_[0.0, 0.0, cam[t - 1, 2]], pos[t] - pos[t - 1])
-            for n in np.flatnonzero(act):
-                nees["rel"].append(_nees1(rel[n] - p["pos"][t, n], p["pos_cov"][t, n]))
-            for n in np.flatnonzero(vok):
-                nees["vel"].append(_nees1(v[n] - p["vel"][t, n], p["vel_cov"][t, n]))
+            _add_nees(nees, cam, pos, t, Prediction(
+                ego=p["ego"][t], ego_cov=p["ego_cov"][t], pos=p["pos"][t],
+                pos_cov=p["pos_cov"][t], vel=p["vel"][t], vel_cov=p["vel_cov"][t],
+                active=p["active"][t]))
     return {k: np.array(v) for k, v in nees.items()}
 
 
