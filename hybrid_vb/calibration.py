@@ -13,18 +13,22 @@
   so the noise does not fit one lens and mount height only.
 - ``drift_sigma``: the std of the unobservable common velocity of camera and crowd, by which
   every world-frame covariance of frame t grows ((t sigma)^2 I): found by bisection so that the
-  hybrid rollout's pedestrian positions on the val part have in95 = 0.93 (inside DESIGN.md's
-  0.90-0.98 band). The drift is what makes world-frame errors grow; nothing else sets its size.
-- ``cam_accel_sigma``: the camera constant-velocity prior, a multiple of the RMS change of
-  the training observers' frame-to-frame motion (or none), chosen on val ``dx + dt``.
-- ``feedback``: whether the network reads the refined state or its own rollout state at the
-  next frame, whichever gives the lower val ``dx + dt`` (same cameras as the grid).
+  hybrid rollout's pedestrian positions on the val part have in95 >= 0.93 with every val
+  camera (inside DESIGN.md's 0.90-0.98 band). The drift is what makes world-frame errors
+  grow; nothing else sets its size.
+- ``cam_accel_sigma`` and ``feedback``, chosen together: the camera constant-velocity prior
+  (a multiple of the RMS change of the training observers' frame-to-frame motion, or none) and
+  whether the network reads the refined state or its own rollout state at the next frame. The
+  criterion is the worst camera: the largest ratio refine-on / refine-off of val ``dx`` and
+  ``dt`` over the three val cameras (:func:`worst_ratio`), so a setting that helps one camera
+  and hurts another loses. The drift is fitted on the worst camera too (in95 >= 0.93 on
+  each).
 
 - the one-step protocol (ground-truth t-1 state) gets its own scales and grid, from the NEES
   of the one-step predictions (``smoother_one_step`` in the checkpoint): those predictions are
   far more accurate than the rollout's, and the rollout's inflated noise would under-use them.
 
-``--only feedback`` / ``camera`` / ``one-step`` redo one part on a calibrated checkpoint,
+``--only camera`` / ``one-step`` redo one part on a calibrated checkpoint,
 keeping the rest.
 """
 
@@ -229,11 +233,13 @@ def _nees1(e, C) -> float:
 
 def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
               base: SmootherConfig | None = None, smooth_states: bool = False,
-              passes: int = 1, log=print, grid_seqs: list[Sequence] | None = None
+              passes: int = 1, log=print, groups: Groups | None = None
               ) -> tuple[SmootherConfig, dict]:
-    """Fit the smoother's noise on validation data (``grid_seqs``, default ``val_seqs``, for
-    the grid and the drift). Returns the config and a report."""
-    grid_seqs = grid_seqs or val_seqs
+    """Fit the smoother's noise on validation data (``groups``: the val part per camera,
+    default ``val_seqs`` alone, for the grid, the camera prior, the feedback and the drift).
+    Returns the config and a report."""
+    groups = groups or [("default", val_seqs)]
+    grid_seqs = [s for _, seqs in groups for s in seqs]
 
     cfg = SmootherConfig(**(base.to_dict() if base else {}))
     r = pixel_residuals(val_seqs)
@@ -265,11 +271,9 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
             if best is None or score < best[0]:
                 best = (score, trial)
     cfg = best[1]
-    cfg.cam_accel_sigma, report["camera_prior"] = choose_camera_prior(
-        model, grid_seqs, cfg, camera_accel_sigma(train_seqs), smooth_states, log=log)
-    cfg.feedback, report["feedback"] = choose_feedback(model, grid_seqs, cfg, smooth_states,
-                                                       log=log)
-    cfg.drift_sigma, report["drift"] = fit_drift(model, grid_seqs, cfg, smooth_states, log=log)
+    cfg.cam_accel_sigma, cfg.feedback, report["camera_prior"] = choose_camera_and_feedback(
+        model, groups, cfg, camera_accel_sigma(train_seqs), smooth_states, log=log)
+    cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, smooth_states, log=log)
     return cfg, report
 
 
@@ -278,51 +282,78 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
 CAMERA_PRIOR_GRID = (None,) + tuple((mt, my) for mt in (0.35, 0.5, 1.0)
                                     for my in (0.35, 1.0, None))
 YAW_FREE = 10.0  # rad per step: a yaw change the prior does not resist
-
-
-def choose_camera_prior(model, seqs: list[Sequence], cfg: SmootherConfig,
-                        sigma_data: tuple[float, float, float], smooth_states: bool,
-                        log=print) -> tuple[tuple[float, float, float] | None, dict]:
-    """``cam_accel_sigma``: the multiples of the training cameras' motion-change RMS, for the
-    translation and the yaw (or no camera prior), with the lowest val ``dx + dt`` of the
-    hybrid rollout. The translation is where the prior helps: the network's forward error
-    (about 0.17 m per step) dwarfs the walker's true change (0.07 m), while its yaw error is
-    about the true yaw change, so a stiff yaw prior only lags the turns."""
-
-    scores, best = {}, None
-    for mult in CAMERA_PRIOR_GRID:
-        sig = None
-        if mult is not None:
-            mt, my = mult
-            sig = (sigma_data[0] * mt, sigma_data[1] * mt,
-                   YAW_FREE if my is None else sigma_data[2] * my)
-        trial = SmootherConfig(**{**cfg.to_dict(), "cam_accel_sigma": sig,
-                                  "drift_sigma": None})
-        m = rollout_metrics(model, seqs, trial, smooth_states)
-        scores[str(mult)] = {"dx": m["dx"], "dt": m["dt"]}
-        log(f"  camera prior x{mult}: val dx {m['dx']:.3f} dt {m['dt']:.3f}")
-        if best is None or m["dx"] + m["dt"] < best[0]:
-            best = (m["dx"] + m["dt"], sig)
-    return best[1], {"sigma_data": list(sigma_data), "scores": scores}
-
-
 FEEDBACK_MODES = ("refined", "network")
 
+Groups = list[tuple[str, list[Sequence]]]
 
-def choose_feedback(model, seqs: list[Sequence], cfg: SmootherConfig, smooth_states: bool,
-                    log=print) -> tuple[str, dict]:
-    """The feedback mode (``SmootherConfig.feedback``) with the lower val ``dx + dt`` of the
-    hybrid rollout (drift off: it leaves the estimate alone). Returns it and each mode's
-    metrics."""
 
-    scores = {}
+def refine_off_metrics(model, groups: Groups, smooth_states: bool = False) -> list[dict]:
+    """Per group, the pooled metrics of the network's own rollout (refine-off)."""
+    from .metrics import error_terms, summarize
+    from .model.rollout import rollout_sequences
+
+    out = []
+    for _, seqs in groups:
+        terms = []
+        for seq in seqs:
+            r = rollout_sequences(model, [seq], smooth_states)[0]
+            terms.append(error_terms(seq, r["camera"], r["positions"], "rollout"))
+        out.append(summarize(terms))
+    return out
+
+
+def worst_ratio(on: list[dict], off: list[dict]) -> float:
+    """``max`` over groups of ``dx_on / dx_off`` and ``dt_on / dt_off``: below 1 when
+    refine-on beats refine-off on both errors on every camera. The lower, the better."""
+    r = [m_on[k] / max(m_off[k], 1e-9) for m_on, m_off in zip(on, off) for k in ("dx", "dt")]
+    return float(max(r))
+
+
+def _camera_sigma(mult, sigma_data) -> tuple[float, float, float] | None:
+    if mult is None:
+        return None
+    mt, my = mult
+    return (sigma_data[0] * mt, sigma_data[1] * mt,
+            YAW_FREE if my is None else sigma_data[2] * my)
+
+
+def choose_camera_and_feedback(model, groups: Groups, cfg: SmootherConfig,
+                               sigma_data: tuple[float, float, float], smooth_states: bool,
+                               log=print) -> tuple[tuple | None, str, dict]:
+    """``cam_accel_sigma`` and ``feedback``, chosen together: every camera-prior multiple of
+    :data:`CAMERA_PRIOR_GRID` (multiples of the training cameras' motion-change RMS for the
+    translation and the yaw, or no prior) with each feedback mode, scored by
+    :func:`worst_ratio` of the hybrid rollout against refine-off over the val cameras (drift
+    off: it leaves the estimate alone). The worst camera decides, not the pooled error: a
+    setting that helps the default camera and hurts another is what fails on a camera the
+    network never saw. Returns the prior, the mode and every candidate's metrics."""
+    off = refine_off_metrics(model, groups, smooth_states)
+    for (name, seqs), m in zip(groups, off):
+        log(f"  refine-off on {name} ({len(seqs)} val sequences): dx {m['dx']:.3f} "
+            f"dt {m['dt']:.3f}")
+    report = {"sigma_data": list(sigma_data), "criterion": "worst_ratio",
+              "refine_off": [{"camera": n, "dx": m["dx"], "dt": m["dt"]}
+                             for (n, _), m in zip(groups, off)], "candidates": []}
+    best = None
     for mode in FEEDBACK_MODES:
-        trial = SmootherConfig(**{**cfg.to_dict(), "feedback": mode, "drift_sigma": None})
-        m = rollout_metrics(model, seqs, trial, smooth_states)
-        scores[mode] = {"dx": m["dx"], "dt": m["dt"]}
-        log(f"  feedback {mode}: val dx {m['dx']:.3f} dt {m['dt']:.3f}")
-    best = min(FEEDBACK_MODES, key=lambda k: scores[k]["dx"] + scores[k]["dt"])
-    return best, scores
+        for mult in CAMERA_PRIOR_GRID:
+            sig = _camera_sigma(mult, sigma_data)
+            trial = SmootherConfig(**{**cfg.to_dict(), "cam_accel_sigma": sig,
+                                      "feedback": mode, "drift_sigma": None})
+            on = [rollout_metrics(model, seqs, trial, smooth_states) for _, seqs in groups]
+            score = worst_ratio(on, off)
+            report["candidates"].append({
+                "feedback": mode, "camera_prior": None if mult is None else list(mult),
+                "worst_ratio": score,
+                "per_camera": [{"camera": n, "dx": m["dx"], "dt": m["dt"]}
+                               for (n, _), m in zip(groups, on)]})
+            cams = ", ".join(f"{m['dx']:.3f}/{m['dt']:.3f}" for m in on)
+            log(f"  feedback {mode}, camera prior x{mult}: worst on/off {score:.3f} "
+                f"(dx/dt per camera {cams})")
+            if best is None or score < best[0]:
+                best = (score, sig, mode)
+    report["chosen"] = {"worst_ratio": best[0], "feedback": best[2]}
+    return best[1], best[2], report
 
 
 def _mul(scale, m: float):
@@ -376,27 +407,46 @@ def in95_with_drift(E, C, F, sigma: float) -> float:
     return float(np.mean(nees <= CHI2_95[2]))
 
 
-def fit_drift(model, seqs, cfg: SmootherConfig, smooth_states: bool, target: float = 0.93,
-              bounds=(1e-4, 1.0), log=print):
-    """``drift_sigma`` (m per step) for val in95 = ``target``. The drift leaves the estimate
-    alone (``drift_mode="covariance"``), so one hybrid run gives the residuals and the
-    bisection runs on them alone."""
-    E, C, F = drift_residuals(model, seqs, cfg, smooth_states)
-    lo, hi = np.log(bounds[0]), np.log(bounds[1])
+def _bisect_drift(E, C, F, target: float, bounds) -> float | None:
     if in95_with_drift(E, C, F, 0.0) >= target:
-        log(f"val in95 without drift {in95_with_drift(E, C, F, 0.0):.3f} >= {target}: none")
-        return None, {"in95_without": in95_with_drift(E, C, F, 0.0)}
+        return None
+    lo, hi = np.log(bounds[0]), np.log(bounds[1])
     for _ in range(40):
         mid = 0.5 * (lo + hi)
         if in95_with_drift(E, C, F, float(np.exp(mid))) < target:
             lo = mid
         else:
             hi = mid
-    sigma = float(np.exp(hi))
-    rep = {"in95_without": in95_with_drift(E, C, F, 0.0),
-           "in95_with": in95_with_drift(E, C, F, sigma), "n": int(E.shape[0])}
-    log(f"drift {sigma:.4f} m/step: val in95 {rep['in95_without']:.3f} -> {rep['in95_with']:.3f}"
-        f" ({rep['n']} observed positions)")
+    return float(np.exp(hi))
+
+
+def drift_for_groups(residuals: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                     target: float = 0.93, bounds=(1e-4, 1.0)) -> float | None:
+    """The smallest ``drift_sigma`` giving in95 >= ``target`` on every group of residuals
+    ``(E, C, F)`` (:func:`drift_residuals`): the largest of the per-group bisections, or None
+    where every group reaches the target without drift."""
+    sig = [_bisect_drift(E, C, F, target, bounds) for E, C, F in residuals if E.shape[0]]
+    sig = [x for x in sig if x is not None]
+    return max(sig) if sig else None
+
+
+def fit_drift(model, groups: Groups, cfg: SmootherConfig, smooth_states: bool,
+              target: float = 0.93, bounds=(1e-4, 1.0), log=print):
+    """``drift_sigma`` (m per step) for val in95 >= ``target`` on every val camera (the worst
+    camera decides, as in :func:`choose_camera_and_feedback`). The drift leaves the estimate
+    alone (``drift_mode="covariance"``), so one hybrid run per camera gives the residuals and
+    the bisection runs on them alone."""
+    res = [drift_residuals(model, seqs, cfg, smooth_states) for _, seqs in groups]
+    sigma = drift_for_groups(res, target, bounds)
+    rep = {"target": target, "per_camera": []}
+    for (name, _), (E, C, F) in zip(groups, res):
+        rep["per_camera"].append({"camera": name, "n": int(E.shape[0]),
+                                  "in95_without": in95_with_drift(E, C, F, 0.0),
+                                  "in95_with": in95_with_drift(E, C, F, sigma or 0.0)})
+        log(f"  drift on {name}: val in95 {rep['per_camera'][-1]['in95_without']:.3f} -> "
+            f"{rep['per_camera'][-1]['in95_with']:.3f} ({E.shape[0]} observed positions)")
+    log(f"drift {sigma if sigma is None else round(sigma, 4)} m/step (worst camera in95 "
+        f">= {target})")
     return sigma, rep
 
 
@@ -418,33 +468,35 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
 
     val = subset(split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition), max_sequences)
     k_other = (max_sequences // 2) if max_sequences else None
-    val_cams = list(val)
+    groups = [("default camera", val)]
     for w, h, fov, ch in CALIBRATION_CAMERAS:
         rc = RenderConfig(camera=CameraConfig(w, h, fov, ch), condition=tcfg.condition)
-        val_cams += subset(split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition,
-                                           render=rc), k_other)
+        groups.append((f"{w}x{h} {fov:g} deg {ch:g} m",
+                       subset(split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition,
+                                              render=rc), k_other)))
+    val_cams = [s for _, seqs in groups for s in seqs]
     if only is not None:
         if "smoother" not in calib:
             raise ValueError(f"{path}: no calibration to keep; calibrate it fully first")
         cfg = SmootherConfig.from_dict(calib["smoother"])
         report = dict(calib.get("report", {}))
     if only == "camera":
+        old_prior = cfg.cam_accel_sigma
         train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
-        cfg.cam_accel_sigma, report["camera_prior"] = choose_camera_prior(
-            model, val_cams, cfg, camera_accel_sigma(train), tcfg.smooth_states, log=log)
-        cfg.drift_sigma, report["drift"] = fit_drift(model, val_cams, cfg, tcfg.smooth_states,
-                                                     log=log)
-    if only == "feedback":
-        cfg.feedback, report["feedback"] = choose_feedback(model, val_cams, cfg,
-                                                           tcfg.smooth_states, log=log)
-        cfg.drift_sigma, report["drift"] = fit_drift(model, val_cams, cfg, tcfg.smooth_states,
+        cfg.cam_accel_sigma, cfg.feedback, report["camera_prior"] = \
+            choose_camera_and_feedback(model, groups, cfg, camera_accel_sigma(train),
+                                       tcfg.smooth_states, log=log)
+        report.pop("feedback", None)
+        report["selection_sequences"] = [len(seqs) for _, seqs in groups]
+        cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, tcfg.smooth_states,
                                                      log=log)
     elif only is None:
         calib = {}
         train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
         cfg, report = calibrate(model, val, train, smooth_states=tcfg.smooth_states, log=log,
-                                grid_seqs=val_cams)
-    if only in (None, "one-step", "camera"):
+                                groups=groups)
+    # the one-step part reads the camera prior only (as one of its grid's candidates)
+    if only in (None, "one-step") or (only == "camera" and cfg.cam_accel_sigma != old_prior):
         accel = report.get("accel_sigma_data") if only else None
         if accel is None:
             accel = accel_sigma(split_sequences(tcfg.scene, tcfg.split, "train",
@@ -473,11 +525,11 @@ def main(argv=None) -> int:
     p.add_argument("checkpoints", nargs="+", type=Path)
     p.add_argument("--max-sequences", type=int, default=40,
                    help="val sequences used (evenly spaced), to bound the time")
-    p.add_argument("--only", choices=("feedback", "camera", "one-step"), default=None,
-                   help="keep the stored rollout calibration and redo one part: feedback "
-                   "(re-choose the feedback mode, re-fit the drift), camera (re-choose the "
-                   "camera constant-velocity prior, re-fit the drift and the one-step part) "
-                   "or one-step (the one-step protocol's own scales)")
+    p.add_argument("--only", choices=("camera", "one-step"), default=None,
+                   help="keep the stored rollout calibration and redo one part: camera "
+                   "(re-choose the camera constant-velocity prior and the feedback mode "
+                   "together, re-fit the drift and the one-step part) or one-step (the "
+                   "one-step protocol's own scales)")
     a = p.parse_args(argv)
     try:
         for ck in a.checkpoints:

@@ -40,6 +40,36 @@ def test_in95_with_drift_matches_the_chi_square_share():
     assert C.in95_with_drift(E, cov, F, 0.0) < 0.6
 
 
+def _drift_group(rng, n, t, sigma):
+    cov = np.tile(np.diag([0.04, 0.09]), (n, 1, 1))
+    full = cov + (t * sigma) ** 2 * np.eye(2)
+    E = np.einsum("nij,nj->ni", np.linalg.cholesky(full), rng.standard_normal((n, 2)))
+    return E, cov, np.full(n, t)
+
+
+def test_drift_for_groups_takes_the_worst_camera():
+    rng = np.random.default_rng(8)
+    # two cameras drifting at 0.02 and 0.06 m/step and one needing no drift at all
+    a = _drift_group(rng, 40000, 20.0, 0.02)
+    b = _drift_group(rng, 40000, 20.0, 0.06)
+    none = _drift_group(rng, 40000, 20.0, 0.0)
+    sigma = C.drift_for_groups([a, b, none], target=0.95)
+    # each group's own bisection lands on its true drift; the worst one decides
+    assert sigma == pytest.approx(0.06, rel=0.05)
+    assert C.in95_with_drift(*a, sigma) > 0.95
+    assert C.in95_with_drift(*b, sigma) == pytest.approx(0.95, abs=0.005)
+    assert C.drift_for_groups([none], target=0.9) is None
+
+
+def test_worst_ratio_is_the_largest_on_over_off_ratio():
+    off = [{"dx": 1.0, "dt": 2.0}, {"dx": 0.5, "dt": 1.0}]
+    better = [{"dx": 0.9, "dt": 1.8}, {"dx": 0.45, "dt": 0.95}]
+    assert C.worst_ratio(better, off) == pytest.approx(0.95)
+    # one camera worse on dt only: that camera's dt decides
+    mixed = [{"dx": 0.5, "dt": 1.0}, {"dx": 0.4, "dt": 1.1}]
+    assert C.worst_ratio(mixed, off) == pytest.approx(1.1)
+
+
 def test_camera_accel_sigma_of_a_known_motion():
     seq = next(s for s in R.render_scene("hotel", "intra", "val", R.RenderConfig()) if s.T >= 10)
     steps = np.tile([0.5, 0.0, 0.0], (seq.T - 1, 1))
