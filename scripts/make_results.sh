@@ -12,7 +12,7 @@ for step in $steps; do
     calibrate)
       # the default model drives `smooth` and the refine table; the per-scene ViewBirdiformer-I
       # models can be calibrated the same way (python -m hybrid_vb.calibration CKPT)
-      python -m hybrid_vb.calibration "$CK/vb_i_all_noisy.pt" --max-sequences 30 ;;
+      python -m hybrid_vb.calibration "$CK/vb_i_all_noisy.pt" --max-sequences 60 ;;
     network) python -m hybrid_vb.evaluate --table network --out results ;;
     refine) python -m hybrid_vb.evaluate --table refine --out results ;;
     heldout) scripts/heldout_check.sh runs/heldout | tee results/heldout.md ;;

@@ -237,3 +237,20 @@ def test_engine_compaction_equals_padded_call(seqs):
         torch.testing.assert_close(comp["pos"][act], full["pos"][act], atol=1e-5, rtol=1e-5)
         torch.testing.assert_close(comp["ego"], full["ego"], atol=1e-5, rtol=1e-5)
         st = eng.update(t, st, comp)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_chol_from_params_builds_the_lower_factor_entry_by_entry(dim):
+    from hybrid_vb.model.net import chol_from_params
+
+    g = torch.Generator().manual_seed(dim)
+    raw = torch.randn(5, 4, dim * (dim + 1) // 2, generator=g)
+    L = chol_from_params(raw, dim, 0.3)
+    assert L.shape == (5, 4, dim, dim)
+    diag = torch.exp(raw[..., :dim].clamp(-8.0, 4.0)) * 0.3
+    torch.testing.assert_close(torch.diagonal(L, dim1=-2, dim2=-1), diag)
+    rows, cols = torch.tril_indices(dim, dim, -1)
+    torch.testing.assert_close(L[..., rows, cols], raw[..., dim:] * 0.3)  # row by row
+    assert torch.all(torch.triu(L, 1) == 0)
+    with pytest.raises(ValueError):
+        chol_from_params(raw, 4, 1.0)
