@@ -233,7 +233,7 @@ def _nees1(e, C) -> float:
 
 def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
               base: SmootherConfig | None = None, smooth_states: bool = False,
-              passes: int = 1, log=print, groups: Groups | None = None
+              passes: int = 1, log=print, groups: Groups | None = None, jobs: int = 1
               ) -> tuple[SmootherConfig, dict]:
     """Fit the smoother's noise on validation data (``groups``: the val part per camera,
     default ``val_seqs`` alone, for the grid, the camera prior, the feedback and the drift).
@@ -272,7 +272,7 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
                 best = (score, trial)
     cfg = best[1]
     cfg.cam_accel_sigma, cfg.feedback, report["camera_prior"] = choose_camera_and_feedback(
-        model, groups, cfg, camera_accel_sigma(train_seqs), smooth_states, log=log)
+        model, groups, cfg, camera_accel_sigma(train_seqs), smooth_states, log=log, jobs=jobs)
     cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, smooth_states, log=log)
     return cfg, report
 
@@ -317,16 +317,56 @@ def _camera_sigma(mult, sigma_data) -> tuple[float, float, float] | None:
             YAW_FREE if my is None else sigma_data[2] * my)
 
 
+_POOL: dict = {}  # what forked workers read: the model, the groups, smooth_states
+
+
+def _pool_task(task: tuple[dict, int]) -> dict[str, float]:
+    import torch
+
+    torch.set_num_threads(1)
+    cfg, gi = task
+    return rollout_metrics(_POOL["model"], _POOL["groups"][gi][1], SmootherConfig.from_dict(cfg),
+                           _POOL["smooth_states"])
+
+
+def candidate_metrics(model, groups: Groups, trials: list[SmootherConfig], smooth_states: bool,
+                      jobs: int = 1):
+    """Yield, per trial config in order, its :func:`rollout_metrics` on every group.
+
+    ``jobs > 1`` spreads the (trial, group) runs over that many forked worker processes (one
+    torch thread each); the numbers are the same as with ``jobs=1``."""
+    tasks = [(t.to_dict(), gi) for t in trials for gi in range(len(groups))]
+    G = len(groups)
+    if jobs <= 1:
+        for t in trials:
+            yield [rollout_metrics(model, seqs, t, smooth_states) for _, seqs in groups]
+        return
+    import multiprocessing
+
+    _POOL.update(model=model, groups=groups, smooth_states=smooth_states)
+    try:
+        with multiprocessing.get_context("fork").Pool(jobs) as pool:
+            buf = []
+            for m in pool.imap(_pool_task, tasks, chunksize=1):
+                buf.append(m)
+                if len(buf) == G:
+                    yield buf
+                    buf = []
+    finally:
+        _POOL.clear()
+
+
 def choose_camera_and_feedback(model, groups: Groups, cfg: SmootherConfig,
                                sigma_data: tuple[float, float, float], smooth_states: bool,
-                               log=print) -> tuple[tuple | None, str, dict]:
+                               log=print, jobs: int = 1) -> tuple[tuple | None, str, dict]:
     """``cam_accel_sigma`` and ``feedback``, chosen together: every camera-prior multiple of
     :data:`CAMERA_PRIOR_GRID` (multiples of the training cameras' motion-change RMS for the
     translation and the yaw, or no prior) with each feedback mode, scored by
     :func:`worst_ratio` of the hybrid rollout against refine-off over the val cameras (drift
     off: it leaves the estimate alone). The worst camera decides, not the pooled error: a
     setting that helps the default camera and hurts another is what fails on a camera the
-    network never saw. Returns the prior, the mode and every candidate's metrics."""
+    network never saw. ``jobs``: worker processes (:func:`candidate_metrics`). Returns the
+    prior, the mode and every candidate's metrics."""
     off = refine_off_metrics(model, groups, smooth_states)
     for (name, seqs), m in zip(groups, off):
         log(f"  refine-off on {name} ({len(seqs)} val sequences): dx {m['dx']:.3f} "
@@ -334,24 +374,24 @@ def choose_camera_and_feedback(model, groups: Groups, cfg: SmootherConfig,
     report = {"sigma_data": list(sigma_data), "criterion": "worst_ratio",
               "refine_off": [{"camera": n, "dx": m["dx"], "dt": m["dt"]}
                              for (n, _), m in zip(groups, off)], "candidates": []}
+    cands = [(mode, mult, _camera_sigma(mult, sigma_data)) for mode in FEEDBACK_MODES
+             for mult in CAMERA_PRIOR_GRID]
+    trials = [SmootherConfig(**{**cfg.to_dict(), "cam_accel_sigma": sig, "feedback": mode,
+                                "drift_sigma": None}) for mode, _, sig in cands]
     best = None
-    for mode in FEEDBACK_MODES:
-        for mult in CAMERA_PRIOR_GRID:
-            sig = _camera_sigma(mult, sigma_data)
-            trial = SmootherConfig(**{**cfg.to_dict(), "cam_accel_sigma": sig,
-                                      "feedback": mode, "drift_sigma": None})
-            on = [rollout_metrics(model, seqs, trial, smooth_states) for _, seqs in groups]
-            score = worst_ratio(on, off)
-            report["candidates"].append({
-                "feedback": mode, "camera_prior": None if mult is None else list(mult),
-                "worst_ratio": score,
-                "per_camera": [{"camera": n, "dx": m["dx"], "dt": m["dt"]}
-                               for (n, _), m in zip(groups, on)]})
-            cams = ", ".join(f"{m['dx']:.3f}/{m['dt']:.3f}" for m in on)
-            log(f"  feedback {mode}, camera prior x{mult}: worst on/off {score:.3f} "
-                f"(dx/dt per camera {cams})")
-            if best is None or score < best[0]:
-                best = (score, sig, mode)
+    for (mode, mult, sig), on in zip(cands, candidate_metrics(model, groups, trials,
+                                                                smooth_states, jobs)):
+        score = worst_ratio(on, off)
+        report["candidates"].append({
+            "feedback": mode, "camera_prior": None if mult is None else list(mult),
+            "worst_ratio": score,
+            "per_camera": [{"camera": n, "dx": m["dx"], "dt": m["dt"]}
+                           for (n, _), m in zip(groups, on)]})
+        cams = ", ".join(f"{m['dx']:.3f}/{m['dt']:.3f}" for m in on)
+        log(f"  feedback {mode}, camera prior x{mult}: worst on/off {score:.3f} "
+            f"(dx/dt per camera {cams})")
+        if best is None or score < best[0]:
+            best = (score, sig, mode)
     report["chosen"] = {"worst_ratio": best[0], "feedback": best[2]}
     return best[1], best[2], report
 
@@ -365,6 +405,7 @@ GRID_ACCEL = (1.0, 4.0, 20.0)
 # the val part is rendered with the default camera and, for the grid and the drift fit, also
 # with two others (never the held-out check's), so the noise suits more than one camera
 CALIBRATION_CAMERAS = ((800, 600, 100.0, 1.0), (1920, 1080, 70.0, 2.0))
+ONE_STEP_PER_CAMERA = 40
 
 
 def camera_accel_sigma(seqs: list[Sequence]) -> tuple[float, float, float]:
@@ -451,7 +492,7 @@ def fit_drift(model, groups: Groups, cfg: SmootherConfig, smooth_states: bool,
 
 
 def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
-                         only: str | None = None) -> dict:
+                         only: str | None = None, jobs: int = 1) -> dict:
     """Calibrate a ViewBirdiformer checkpoint on its own val part and store the result in it
     (``only="feedback"``: keep its scales, re-choose the feedback mode and the drift;
     ``only="one-step"``: keep the rollout calibration, redo the one-step protocol's)."""
@@ -467,14 +508,19 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
         return seqs[::max(1, len(seqs) // k)][:k] if k else seqs
 
     val = subset(split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition), max_sequences)
-    k_other = (max_sequences // 2) if max_sequences else None
+    # every camera gets as many sequences: the worst camera decides, so each camera's
+    # figures need the same precision
+    k_other = max_sequences or None
     groups = [("default camera", val)]
     for w, h, fov, ch in CALIBRATION_CAMERAS:
         rc = RenderConfig(camera=CameraConfig(w, h, fov, ch), condition=tcfg.condition)
         groups.append((f"{w}x{h} {fov:g} deg {ch:g} m",
                        subset(split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition,
                                               render=rc), k_other)))
-    val_cams = [s for _, seqs in groups for s in seqs]
+    # the one-step part's grid runs on at most ONE_STEP_PER_CAMERA sequences per camera
+    val_cams = [s for _, seqs in groups
+                for s in subset(seqs, min(max_sequences or ONE_STEP_PER_CAMERA,
+                                          ONE_STEP_PER_CAMERA))]
     if only is not None:
         if "smoother" not in calib:
             raise ValueError(f"{path}: no calibration to keep; calibrate it fully first")
@@ -485,7 +531,7 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
         train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
         cfg.cam_accel_sigma, cfg.feedback, report["camera_prior"] = \
             choose_camera_and_feedback(model, groups, cfg, camera_accel_sigma(train),
-                                       tcfg.smooth_states, log=log)
+                                       tcfg.smooth_states, log=log, jobs=jobs)
         report.pop("feedback", None)
         report["selection_sequences"] = [len(seqs) for _, seqs in groups]
         cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, tcfg.smooth_states,
@@ -494,7 +540,7 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
         calib = {}
         train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
         cfg, report = calibrate(model, val, train, smooth_states=tcfg.smooth_states, log=log,
-                                groups=groups)
+                                groups=groups, jobs=jobs)
     # the one-step part reads the camera prior only (as one of its grid's candidates)
     if only in (None, "one-step") or (only == "camera" and cfg.cam_accel_sigma != old_prior):
         accel = report.get("accel_sigma_data") if only else None
@@ -524,7 +570,11 @@ def main(argv=None) -> int:
                                 "it in the checkpoint.")
     p.add_argument("checkpoints", nargs="+", type=Path)
     p.add_argument("--max-sequences", type=int, default=40,
-                   help="val sequences used (evenly spaced), to bound the time")
+                   help="val sequences used per camera (evenly spaced), to bound the time; "
+                   "0: all of them")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes for the camera-prior / feedback candidates (each "
+                   "runs one torch thread)")
     p.add_argument("--only", choices=("camera", "one-step"), default=None,
                    help="keep the stored rollout calibration and redo one part: camera "
                    "(re-choose the camera constant-velocity prior and the feedback mode "
@@ -534,7 +584,7 @@ def main(argv=None) -> int:
     try:
         for ck in a.checkpoints:
             calibrate_checkpoint(ck, a.max_sequences, log=lambda m, ck=ck: print(f"{ck}: {m}"),
-                                 only=a.only)
+                                 only=a.only, jobs=a.jobs)
     except (HybridVBError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -81,3 +81,38 @@ def test_camera_accel_sigma_of_a_known_motion():
     fwd, left, yaw = C.camera_accel_sigma([seq])
     assert fwd == pytest.approx(0.1, rel=1e-9)
     assert left == pytest.approx(1e-4) and yaw == pytest.approx(1e-4)  # the floor
+
+
+def _short(path, T):
+    from hybrid_vb.sequence import load_sequence
+
+    seq = load_sequence(path)
+    seq.boxes, seq.gt_camera = seq.boxes[:T], seq.gt_camera[:T]
+    seq.gt_positions, seq.frame_ids = seq.gt_positions[:T], seq.frame_ids[:T]
+    return seq
+
+
+def test_candidate_metrics_in_worker_processes_equal_the_serial_ones():
+    from pathlib import Path
+
+    from hybrid_vb.calibration import candidate_metrics
+    from hybrid_vb.model.checkpoint import load_checkpoint
+    from hybrid_vb.smoother import SmootherConfig
+
+    root = Path(__file__).resolve().parents[1]
+    model, _, calib, _ = load_checkpoint(root / "hybrid_vb/checkpoints/vb_i_all_noisy.pt")
+    ex = root / "examples"
+    groups = [("a", [_short(ex / "students_noisy.npz", 6)]),
+              ("b", [_short(ex / "eth_noisy.npz", 5), _short(ex / "hotel_ideal.npz", 5)])]
+    base = SmootherConfig.from_dict(calib["smoother"])
+    trials = [SmootherConfig(**{**base.to_dict(), "feedback": f, "drift_sigma": None})
+              for f in ("refined", "network")]
+    serial = list(candidate_metrics(model, groups, trials, False, jobs=1))
+    forked = list(candidate_metrics(model, groups, trials, False, jobs=2))
+    assert len(serial) == len(forked) == 2 and all(len(x) == 2 for x in forked)
+    for a, b in zip(serial, forked):
+        for ma, mb in zip(a, b):
+            for k in ("dx", "dt", "dr", "dx_rel"):
+                assert ma[k] == pytest.approx(mb[k], rel=1e-9, abs=1e-12)
+    # the trials differ, so the comparison is not of one number with itself
+    assert serial[0][0]["dx"] != serial[1][0]["dx"]
