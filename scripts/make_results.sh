@@ -12,7 +12,11 @@ for step in $steps; do
     calibrate)
       # the default model drives `smooth` and the refine table; the per-scene ViewBirdiformer-I
       # models can be calibrated the same way (python -m hybrid_vb.calibration CKPT)
-      python -m hybrid_vb.calibration "$CK/vb_i_all_noisy.pt" --max-sequences 60 ;;
+      # (noise scales on 60 val sequences per camera; the camera prior / feedback choice and
+      # the drift again on every val sequence, the sample the shipped choice was made on)
+      python -m hybrid_vb.calibration "$CK/vb_i_all_noisy.pt" --max-sequences 60 --jobs 2
+      python -m hybrid_vb.calibration "$CK/vb_i_all_noisy.pt" --only camera --max-sequences 0 \
+        --jobs 2 ;;
     network) python -m hybrid_vb.evaluate --table network --out results ;;
     refine) python -m hybrid_vb.evaluate --table refine --out results ;;
     heldout) scripts/heldout_check.sh runs/heldout | tee results/heldout.md ;;
