@@ -335,13 +335,14 @@ def candidate_metrics(model, groups: Groups, trials: list[SmootherConfig], smoot
 
     ``jobs > 1`` spreads the (trial, group) runs over that many forked worker processes (one
     torch thread each); the numbers are the same as with ``jobs=1``."""
-    tasks = [(t.to_dict(), gi) for t in trials for gi in range(len(groups))]
-    G = len(groups)
     if jobs <= 1:
         for t in trials:
             yield [rollout_metrics(model, seqs, t, smooth_states) for _, seqs in groups]
         return
     import multiprocessing
+
+    G = len(groups)
+    tasks = [(t.to_dict(), gi) for t in trials for gi in range(G)]
 
     _POOL.update(model=model, groups=groups, smooth_states=smooth_states)
     try:
@@ -494,8 +495,10 @@ def fit_drift(model, groups: Groups, cfg: SmootherConfig, smooth_states: bool,
 def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
                          only: str | None = None, jobs: int = 1) -> dict:
     """Calibrate a ViewBirdiformer checkpoint on its own val part and store the result in it
-    (``only="feedback"``: keep its scales, re-choose the feedback mode and the drift;
-    ``only="one-step"``: keep the rollout calibration, redo the one-step protocol's)."""
+    (``only="camera"``: keep its scales, re-choose the camera prior and the feedback mode
+    together and re-fit the drift; ``only="one-step"``: keep the rollout calibration, redo the
+    one-step protocol's). ``max_sequences`` per val camera (None or 0: all); ``jobs``: worker
+    processes for the camera-prior / feedback candidates."""
     from .data.render import CameraConfig, RenderConfig
     from .model.checkpoint import load_checkpoint, save_checkpoint
     from .train import split_sequences
