@@ -76,8 +76,13 @@ class Run:
         self.positions_cov = np.full((T, N, 2, 2), np.nan)
         self.refine_failed = np.zeros(T, dtype=bool)
         self.timing = {k: np.zeros(T) for k in ("network_ms", "smoother_ms", "covariance_ms")}
+        # fixed-lag smoothed values (frame t as it leaves the window); their covariances only
+        # when the run was asked for them (``smoothed_cov``)
         self.smoothed_camera = np.full((T, 3), np.nan)
         self.smoothed_positions = np.full((T, N, 2), np.nan)
+        self.smoothed_camera_cov = np.full((T, 3, 3), np.nan)
+        self.smoothed_positions_cov = np.full((T, N, 2, 2), np.nan)
+        self.has_smoothed_cov = False
 
 
 def _prediction(out: dict, N: int) -> Prediction:
@@ -98,20 +103,36 @@ def _record(run: Run, t: int, cam, cam_cov, pos: dict, pos_cov: dict) -> None:
 
 
 def _record_smoothed(run: Run, sm: WindowSmoother, frames) -> None:
+    """The window's current values of ``frames`` (and, with ``run.has_smoothed_cov``, their
+    joint-marginal covariances plus the drift term; NaN where the marginal fails)."""
     for f in frames:
         run.smoothed_camera[f] = sm.pose(f)
         for n in sm.tracks[f]:
             run.smoothed_positions[f, n] = sm.point(f, n)
+        if not run.has_smoothed_cov:
+            continue
+        try:
+            est = sm.estimate(f)
+        except SmootherFailure:
+            continue
+        d = drift_variance(sm.cfg, f) * np.eye(2)
+        run.smoothed_camera_cov[f] = est.cam_cov
+        run.smoothed_camera_cov[f, :2, :2] += d
+        for n, c in est.pos_cov.items():
+            run.smoothed_positions_cov[f, n] = c + d
 
 
 def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool = False,
-                progress=None, on_prediction=None) -> Run:
+                progress=None, on_prediction=None, smoothed_cov: bool = False) -> Run:
     """Online hybrid estimate of ``seq`` (boxes only; no ``gt_*`` key is read).
 
     ``progress(t)`` is called after each frame; ``on_prediction(t, Prediction)`` with each of
-    the network's predictions (calibration uses it)."""
+    the network's predictions (calibration uses it). The fixed-lag smoothed values (each frame
+    as it leaves the window, the last window's at the end) are always recorded; with
+    ``smoothed_cov`` also their marginal covariances (one more marginal per frame)."""
     N = seq.N
     run = Run(seq.T, N)
+    run.has_smoothed_cov = smoothed_cov
     heights = TrackHeights(seq)
     eng = Engine(model, [seq], smooth_states)
     st = eng.initial_state()
@@ -331,23 +352,43 @@ def run_one_step(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool 
     return run
 
 
-def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str) -> Result:
+def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
+              estimate: str = "online") -> Result:
     """A FORMAT.md result: ``refined`` (or the raw estimate again for refine-off) and
-    ``raw`` (network alone, same protocol)."""
+    ``raw`` (network alone, same protocol).
+
+    ``estimate="smoothed"`` (a rollout run made with ``smoothed_cov``) puts the fixed-lag
+    smoothed values and covariances under the main keys (``estimate_kind = "smoothed"``) and
+    the online ones under ``online_*``; ``"online"`` (default) the reverse, as
+    ``smoothed_*`` (their covariances only when the run made them)."""
+    if estimate not in ("online", "smoothed"):
+        raise ValueError(f"unknown estimate kind '{estimate}'")
     main = refined if refined is not None else None
-    cam = main.camera if main else raw["camera"]
+    if estimate == "smoothed" and not (main and main.has_smoothed_cov):
+        raise ValueError("a smoothed result needs a refined rollout run with smoothed_cov")
     extras = {"raw_camera_cov": raw["camera_cov"], "raw_positions_cov": raw["positions_cov"],
-              "estimate_kind": np.array("online"),
+              "estimate_kind": np.array(estimate),
               "refine": np.array("on" if main else "off")}
-    if main:
-        extras["refine_failed"] = main.refine_failed
-        extras["smoothed_camera"] = main.smoothed_camera
-        extras["smoothed_positions"] = main.smoothed_positions
-        for k, v in main.timing.items():
-            extras[f"timing_{k}"] = v
-    return Result(track_ids=seq.track_ids, camera=cam,
-                  positions=main.positions if main else raw["positions"],
-                  camera_cov=main.camera_cov if main else raw["camera_cov"],
-                  positions_cov=main.positions_cov if main else raw["positions_cov"],
+    if not main:
+        return Result(track_ids=seq.track_ids, camera=raw["camera"], positions=raw["positions"],
+                      camera_cov=raw["camera_cov"], positions_cov=raw["positions_cov"],
+                      raw_camera=raw["camera"], raw_positions=raw["positions"],
+                      protocol=protocol, extras=extras)
+    online = {"camera": main.camera, "positions": main.positions,
+              "camera_cov": main.camera_cov, "positions_cov": main.positions_cov}
+    smoothed = {"camera": main.smoothed_camera, "positions": main.smoothed_positions}
+    if main.has_smoothed_cov:
+        smoothed["camera_cov"] = main.smoothed_camera_cov
+        smoothed["positions_cov"] = main.smoothed_positions_cov
+    first, other, prefix = ((online, smoothed, "smoothed") if estimate == "online"
+                            else (smoothed, online, "online"))
+    if protocol == "rollout":  # one-step frames are made one at a time: nothing is smoothed
+        for k, v in other.items():
+            extras[f"{prefix}_{k}"] = v
+    extras["refine_failed"] = main.refine_failed
+    for k, v in main.timing.items():
+        extras[f"timing_{k}"] = v
+    return Result(track_ids=seq.track_ids, camera=first["camera"], positions=first["positions"],
+                  camera_cov=first["camera_cov"], positions_cov=first["positions_cov"],
                   raw_camera=raw["camera"], raw_positions=raw["positions"], protocol=protocol,
                   extras=extras)

@@ -34,6 +34,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--protocol", choices=("rollout", "one-step"), default="rollout",
                    help="rollout: online from frame 0, boxes only (default); one-step: the "
                    "state of t-1 from ground truth (needs gt_camera and gt_positions)")
+    p.add_argument("--estimate", choices=("online", "smoothed"), default="online",
+                   help="online: frame t from the boxes up to t (default, what a robot has); "
+                   "smoothed: frame t once the window has moved past it (the boxes up to "
+                   "t + window; more accurate, one more marginal per frame; rollout with "
+                   "--refine on). The other kind is written too, under online_* / smoothed_*")
     p.add_argument("--checkpoint", type=Path, default=None,
                    help=f"trained model (default: the shipped {DEFAULT_CHECKPOINT.name})")
     p.add_argument("--window", type=int, default=None,
@@ -96,8 +101,10 @@ class Estimator:
         self.calibrated = "smoother" in calib
         self.path = path
 
-    def run(self, seq: Sequence, protocol: str, refine: bool, progress=None):
-        """Returns ``(Result, raw_seconds, refined_seconds)``."""
+    def run(self, seq: Sequence, protocol: str, refine: bool, progress=None,
+            estimate: str = "online"):
+        """Returns ``(Result, raw_seconds, refined_seconds)``; ``estimate`` as
+        :func:`hybrid_vb.hybrid.to_result` (``"smoothed"``: rollout, refine on)."""
         from .hybrid import run_one_step, run_rollout, to_result
         from .model.rollout import one_step, one_step_predictions, rollout_sequences
 
@@ -116,9 +123,9 @@ class Estimator:
                 refined = run_one_step(self.model, seq, self.one_step_cfg, smooth, preds)
             else:
                 refined = run_rollout(self.model, seq, self.smoother_cfg, smooth,
-                                      progress=progress)
+                                      progress=progress, smoothed_cov=estimate == "smoothed")
         t_ref = time.perf_counter() - t1
-        return to_result(seq, refined, raw, protocol), t_raw, t_ref
+        return to_result(seq, refined, raw, protocol, estimate), t_raw, t_ref
 
 
 def _table(rows: dict[str, dict]) -> str:
@@ -156,6 +163,9 @@ def _main(args) -> int:
     files = expand_inputs(args.inputs)
     if args.out is not None and len(files) > 1 and args.out.suffix == ".npz":
         raise ConfigError(f"--out {args.out}: several inputs need an output folder")
+    if args.estimate == "smoothed" and (args.refine == "off" or args.protocol == "one-step"):
+        raise ConfigError("--estimate smoothed needs --refine on and --protocol rollout (the "
+                          "smoother's fixed-lag values)")
     est = Estimator(args.checkpoint, args.window)
     refine = args.refine == "on"
     bad = 0
@@ -180,7 +190,8 @@ def _main(args) -> int:
         fbar = tqdm(total=seq.T - 1, desc=path.name, unit="frame", leave=False,
                     disable=args.quiet or None, file=sys.stderr)
         res, t_raw, t_ref = est.run(seq, args.protocol, refine,
-                                    progress=lambda t, bar=fbar: bar.update(1))
+                                    progress=lambda t, bar=fbar: bar.update(1),
+                                    estimate=args.estimate)
         fbar.close()
         out = save_result(res, output_path(path, args.out, len(files)))
         total_frames += seq.T
@@ -215,6 +226,9 @@ def _main(args) -> int:
         print(f"\n{args.protocol} protocol, {n} sequence{'s' if n > 1 else ''} with ground "
               f"truth{' (pooled)' if n > 1 else ''}:")
         print(_table(rows))
+        if args.estimate == "smoothed":
+            print("refine-on: the fixed-lag smoothed estimate (each frame once the window has "
+                  "moved past it)")
     elif first is not None and not args.quiet:
         print("no ground truth in the input: no accuracy printed")
     if refine and not args.quiet and total_frames:

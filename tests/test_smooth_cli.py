@@ -43,6 +43,31 @@ def test_main_job_on_an_example_prints_the_table(tmp_path, capsys):
     assert (tmp_path / "p.png").stat().st_size > 10_000
 
 
+def test_smoothed_estimate_under_the_main_keys(tmp_path, capsys):
+    src = short_copy(EXAMPLES / "students_noisy.npz", tmp_path / "s.npz", T=14)
+    on, sm = tmp_path / "on.npz", tmp_path / "sm.npz"
+    assert smooth_main([str(src), "--out", str(on), "--window", "4", "--quiet"]) == 0
+    assert smooth_main([str(src), "--out", str(sm), "--window", "4", "--estimate",
+                        "smoothed"]) == 0
+    assert "fixed-lag smoothed" in capsys.readouterr().out
+    a, b = load_result(on), load_result(sm)
+    assert str(a.extras["estimate_kind"]) == "online"
+    assert str(b.extras["estimate_kind"]) == "smoothed"
+    # the same run, the two kinds swapped between the main keys and the extra ones
+    np.testing.assert_array_equal(b.camera, a.extras["smoothed_camera"])
+    np.testing.assert_array_equal(b.positions, a.extras["smoothed_positions"])
+    np.testing.assert_array_equal(b.extras["online_camera"], a.camera)
+    np.testing.assert_allclose(b.extras["online_positions_cov"], a.positions_cov)
+    obs = load_sequence(src).observed
+    assert np.isfinite(b.positions_cov[obs]).all() and np.isfinite(b.camera_cov).all()
+    assert not np.array_equal(b.camera, a.camera)
+    for bad in (["--refine", "off"], ["--protocol", "one-step"]):
+        rc = smooth_main([str(src), "--out", str(tmp_path / "x.npz"), "--estimate", "smoothed",
+                          *bad])
+        err = capsys.readouterr().err
+        assert rc == 2 and "--estimate smoothed needs" in err and "Traceback" not in err
+
+
 def test_without_ground_truth_prints_no_accuracy(tmp_path, capsys):
     src = short_copy(HOTEL, tmp_path / "bare.npz", strip_gt=True)
     assert "gt_camera" not in read_npz(src)

@@ -39,7 +39,9 @@ def linear_problem(seed=0):
     return ego, z_rel, z_vel, z0
 
 
-def linear_smoother(window, relin=None):
+def linear_smoother(window, relin=None, leaving=None):
+    """Online estimates per frame; ``leaving`` (a dict) gets ``{f: (t, estimate of f)}`` for
+    each frame f read just before it is marginalised at time t (the fixed-lag smoothed one)."""
     ego, z_rel, z_vel, z0 = linear_problem()
     cfg = SmootherConfig(window=window, accel_sigma=S_ACC, relin_frames=relin, huber_k=None,
                          gauge_sigma=1e-7)
@@ -63,12 +65,20 @@ def linear_smoother(window, relin=None):
         sm.optimize()
         out.append(sm.estimate(t))
         sm.freeze(t)
+        if leaving is not None:
+            for f in sm.frames():
+                if f < t - window + 1:
+                    leaving[f] = (t, sm.estimate(f))
         sm.marginalize_before(t - window + 1)
+    if leaving is not None:
+        for f in sm.frames():
+            leaving.setdefault(f, (T_LIN - 1, sm.estimate(f)))
     return out
 
 
-def dense_oracle(t_last):
-    """Mean and covariance of frame ``t_last``'s (camera xy, tracks) from all factors up to it."""
+def dense_oracle(t_last, frame=None):
+    """Mean and covariance of frame ``frame``'s (default ``t_last``) camera xy and tracks from
+    all factors up to ``t_last``."""
     ego, z_rel, z_vel, z0 = linear_problem()
     nv = 2 * (t_last + 1) * (1 + N_LIN)
 
@@ -103,7 +113,8 @@ def dense_oracle(t_last):
     A, b = np.vstack(rows), np.concatenate(rhs)
     cov = np.linalg.inv(A.T @ A)
     mean = cov @ A.T @ b
-    return mean, cov, c(t_last), [p(t_last, n) for n in range(N_LIN)]
+    f = t_last if frame is None else frame
+    return mean, cov, c(f), [p(f, n) for n in range(N_LIN)]
 
 
 @pytest.mark.parametrize("window", [4, 20])
@@ -117,6 +128,27 @@ def test_linear_gaussian_marginals_equal_closed_form(window):
         for n, sl in enumerate(ps):
             np.testing.assert_allclose(est.pos[n], mean[sl], atol=1e-6)
             np.testing.assert_allclose(est.pos_cov[n], cov[sl, sl], rtol=1e-5, atol=1e-9)
+
+
+@pytest.mark.parametrize("window", [3, 5])
+def test_fixed_lag_smoothed_marginals_equal_closed_form(window):
+    # frame f read as it leaves the window at t = f + window (the last window's frames at the
+    # end) equals the dense solve of every factor up to t, read at frame f
+    leaving = {}
+    linear_smoother(window, leaving=leaving)
+    assert sorted(leaving) == list(range(T_LIN))
+    for f, (t, est) in leaving.items():
+        assert t == min(f + window, T_LIN - 1)
+        mean, cov, cs, ps = dense_oracle(t, frame=f)
+        np.testing.assert_allclose(est.cam[:2], mean[cs], atol=1e-6)
+        np.testing.assert_allclose(est.cam_cov[:2, :2], cov[cs, cs], rtol=1e-5, atol=1e-9)
+        for n, sl in enumerate(ps):
+            np.testing.assert_allclose(est.pos[n], mean[sl], atol=1e-6)
+            np.testing.assert_allclose(est.pos_cov[n], cov[sl, sl], rtol=1e-5, atol=1e-9)
+    # smoothing is at least as certain as filtering, strictly where later frames add factors
+    online = linear_smoother(window)
+    for f in range(T_LIN - 1):
+        assert np.trace(leaving[f][1].cam_cov) < np.trace(online[f].cam_cov)
 
 
 # ------------------------------------------------------------------ a rendered, nonlinear case
@@ -291,6 +323,32 @@ def test_rollout_reads_no_ground_truth_and_handles_a_frame_without_boxes(model, 
     obs = s.observed
     assert np.isfinite(a.positions[obs]).all()
     assert not a.refine_failed.any()
+
+
+def test_smoothed_covariances_are_extra_and_consistent(model, seq):
+    s = short(seq)
+    cfg = SmootherConfig(pixel_sigma=1.0, drift_sigma=0.05, window=4)
+    a = hybrid.run_rollout(model, s, cfg)
+    b = hybrid.run_rollout(model, s, cfg, smoothed_cov=True)
+    # asking for the covariances changes no estimate
+    np.testing.assert_array_equal(a.camera, b.camera)
+    np.testing.assert_array_equal(a.smoothed_camera, b.smoothed_camera)
+    np.testing.assert_array_equal(a.smoothed_positions, b.smoothed_positions)
+    assert np.isnan(a.smoothed_camera_cov).all()
+    has = np.isfinite(b.smoothed_positions[..., 0])
+    assert has[s.observed].all() and np.isfinite(b.smoothed_positions_cov[has]).all()
+    assert np.isfinite(b.smoothed_camera_cov).all()
+    np.linalg.cholesky(b.smoothed_positions_cov[has])  # positive definite
+    # the newest frame is read from the same graph by both (drift term included); the online
+    # read-out is made at the last Gauss-Newton linearisation point, hence the tolerance
+    T = s.T - 1
+    np.testing.assert_allclose(b.smoothed_camera_cov[T], b.camera_cov[T], rtol=2e-2, atol=1e-6)
+    for n in np.flatnonzero(has[T]):
+        np.testing.assert_allclose(b.smoothed_positions_cov[T, n], b.positions_cov[T, n],
+                                   rtol=2e-2, atol=1e-6)
+    # earlier frames: later boxes can only add information
+    for t in range(1, T - cfg.window):
+        assert np.trace(b.smoothed_camera_cov[t]) <= np.trace(b.camera_cov[t]) * (1 + 1e-6)
 
 
 def test_forced_failure_falls_back_and_the_run_completes(model, seq, monkeypatch):
