@@ -97,28 +97,41 @@ def evaluate_network(ck: Path, seqs, protocol: str) -> dict:
     return m
 
 
+SMOOTHED_ROW = "refine-on, smoothed"
+
+
 def evaluate_refine(ck: Path, seqs, protocol: str) -> dict:
-    """Refine-off and refine-on metrics (pooled) with ms per frame, through the CLI's path."""
+    """Refine-off and refine-on metrics (pooled) with ms per frame, through the CLI's path;
+    for the rollout also the fixed-lag smoothed estimate (``smooth --estimate smoothed``, a
+    run of its own so that each row's ms per frame is its own)."""
     from .smooth import Estimator
 
     est = Estimator(ck)
-    off, on = [], []
-    t_off = t_on = 0.0
+    terms = {"refine-off": [], "refine-on": [], SMOOTHED_ROW: []}
+    secs = dict.fromkeys(terms, 0.0)
     failed = 0
     for s in seqs:
         res, a, b = est.run(s, protocol, refine=True)
-        t_off += a
-        t_on += a + b
+        secs["refine-off"] += a
+        secs["refine-on"] += a + b
         failed += int(res.extras["refine_failed"].sum())
-        off.append(error_terms(s, res.raw_camera, res.raw_positions, protocol,
-                               res.extras["raw_positions_cov"]))
-        on.append(error_terms(s, res.camera, res.positions, protocol, res.positions_cov))
+        terms["refine-off"].append(error_terms(s, res.raw_camera, res.raw_positions, protocol,
+                                               res.extras["raw_positions_cov"]))
+        terms["refine-on"].append(error_terms(s, res.camera, res.positions, protocol,
+                                              res.positions_cov))
+        if protocol == "rollout":
+            res, a, b = est.run(s, protocol, refine=True, estimate="smoothed")
+            secs[SMOOTHED_ROW] += a + b
+            terms[SMOOTHED_ROW].append(error_terms(s, res.camera, res.positions, protocol,
+                                                   res.positions_cov))
     frames = sum(s.T for s in seqs)
-    a, b = summarize(off), summarize(on)
-    a["ms_per_frame"] = 1e3 * t_off / frames
-    b["ms_per_frame"] = 1e3 * t_on / frames
-    b["refine_failed_frames"] = failed
-    return {"refine-off": a, "refine-on": b}
+    out = {}
+    for k, v in terms.items():
+        if v:
+            out[k] = summarize(v)
+            out[k]["ms_per_frame"] = 1e3 * secs[k] / frames
+    out["refine-on"]["refine_failed_frames"] = failed
+    return out
 
 
 def _fmt(v) -> str:
@@ -156,7 +169,10 @@ def refine_markdown(results: dict, protocol: str, condition: str,
     lines = ["| estimate |" + "".join(f" {s} dx_rel | dx | dr | dt | in95 |"
                                       for s in TRAIN_SCENES) + " ms/frame |",
              "|---|" + "---:|" * (5 * len(TRAIN_SCENES) + 1)]
-    for kind in ("refine-off", "refine-on"):
+    kinds = ["refine-off", "refine-on"]
+    if any(SMOOTHED_ROW in results.get(scene, {}) for scene in TRAIN_SCENES):
+        kinds.append(SMOOTHED_ROW)
+    for kind in kinds:
         cells, ms = [], []
         for scene in TRAIN_SCENES:
             m = results.get(scene, {}).get(kind)

@@ -25,4 +25,5 @@ def test_notebook_executes(tmp_path):
     assert "frames" in text and "in95" in text
     images = sum(1 for c in nb.cells if c.cell_type == "code" for o in c.outputs
                  if "image/png" in o.get("data", {}))
-    assert images == 3
+    assert images == 4
+    assert "smoothed" in text
