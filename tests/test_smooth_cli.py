@@ -181,16 +181,18 @@ def test_score_reads_only_the_written_files(tmp_path, capsys):
     assert score_main([str(d), str(tmp_path / "nothing")]) == 2
 
 
-@pytest.mark.parametrize("protocol", ["one-step", "rollout"])
-@pytest.mark.parametrize("refine", ["on", "off"])
-def test_a_sequence_where_nobody_is_ever_seen(tmp_path, capsys, protocol, refine):
+@pytest.mark.parametrize("protocol,refine,estimate", [
+    ("one-step", "on", "online"), ("one-step", "off", "online"), ("rollout", "on", "online"),
+    ("rollout", "off", "online"), ("rollout", "on", "smoothed")])
+def test_a_sequence_where_nobody_is_ever_seen(tmp_path, capsys, protocol, refine, estimate):
     seq = load_sequence(short_copy(HOTEL, tmp_path / "full.npz"))
     seq.boxes = seq.boxes[:, :0]
     seq.gt_positions = seq.gt_positions[:, :0]
     seq.track_ids = seq.track_ids[:0]
     src = save_sequence(seq, tmp_path / "empty.npz")
     out = tmp_path / "r.npz"
-    rc = smooth_main([str(src), "--protocol", protocol, "--refine", refine, "--out", str(out)])
+    rc = smooth_main([str(src), "--protocol", protocol, "--refine", refine, "--estimate",
+                      estimate, "--out", str(out)])
     assert rc == 0, capsys.readouterr().err
     res = load_result(out)
     assert res.positions.shape == (seq.T, 0, 2) and np.isfinite(res.camera).all()

@@ -361,10 +361,13 @@ def test_forced_failure_falls_back_and_the_run_completes(model, seq, monkeypatch
         return orig(self)
 
     monkeypatch.setattr(WindowSmoother, "optimize", failing)
-    run = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0))
+    run = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0), smoothed_cov=True)
     assert run.refine_failed.tolist() == [t == 5 for t in range(s.T)]
     assert np.isfinite(run.camera).all()
     assert np.isfinite(run.positions[s.observed]).all()
+    # the smoothed estimate covers every frame too, across the restart
+    assert np.isfinite(run.smoothed_camera).all() and np.isfinite(run.smoothed_camera_cov).all()
+    assert np.isfinite(run.smoothed_positions[s.observed]).all()
 
 
 def test_non_finite_network_output_falls_back(model, seq, monkeypatch):
