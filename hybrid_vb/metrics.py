@@ -147,3 +147,30 @@ def summarize(terms: list[ErrorTerms] | ErrorTerms) -> dict[str, float]:
     out["n_missing"] = int(sum(t.n_missing for t in terms))
     out["n_sequences"] = len(terms)
     return out
+
+
+def ratio_interval(a: list[ErrorTerms], b: list[ErrorTerms], key: str, resamples: int = 2000,
+                   seed: int = 0, level: float = 0.95) -> tuple[float, float, float]:
+    """Pooled ``key`` of ``a`` over that of ``b`` (paired: ``a[i]`` and ``b[i]`` are two
+    estimates of sequence i), with a percentile interval from a paired bootstrap over the
+    sequences (``resamples`` draws of as many sequences with replacement, seeded).
+
+    Returns ``(ratio, low, high)``; the pooled mean is a ratio of sums, so each sequence counts
+    by its number of entries, as in :func:`summarize`.
+    """
+    if len(a) != len(b) or not a:
+        raise ValueError("ratio_interval needs two equally long, non-empty lists of terms")
+    sa = np.array([getattr(t, key).sum() for t in a])
+    sb = np.array([getattr(t, key).sum() for t in b])
+    na = np.array([getattr(t, key).size for t in a], dtype=float)
+    nb = np.array([getattr(t, key).size for t in b], dtype=float)
+
+    def ratio(idx):
+        den = sb[idx].sum(-1) / np.maximum(nb[idx].sum(-1), 1)
+        return sa[idx].sum(-1) / np.maximum(na[idx].sum(-1), 1) / den
+
+    point = float(ratio(np.arange(len(a))))
+    rng = np.random.default_rng(seed)
+    draws = ratio(rng.integers(0, len(a), size=(resamples, len(a))))
+    q = (1 - level) / 2
+    return point, float(np.quantile(draws, q)), float(np.quantile(draws, 1 - q))

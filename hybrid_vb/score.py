@@ -2,9 +2,10 @@
 
 Pairs every ``<name>.npz`` of SEQ_DIR (with ground truth) with ``<name>.result.npz`` of RES_DIR
 and prints the pooled metrics of the refined estimate (``camera`` / ``positions`` /
-``positions_cov``) and of the network alone (``raw_*``), in the result's protocol. It reads
-nothing but the two files, so it scores results from any estimator that writes FORMAT.md's
-``result.npz``.
+``positions_cov``) and of the network alone (``raw_*``), in the result's protocol, and the ratios
+refined / network of dx and dt with 95 % intervals from a paired bootstrap over the sequences
+(is a difference more than the luck of which sequences were drawn?). It reads nothing but the
+two files, so it scores results from any estimator that writes FORMAT.md's ``result.npz``.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import HybridVBError
-from .metrics import error_terms, summarize
+from .metrics import error_terms, ratio_interval, summarize
 from .sequence import load_result, load_sequence
 
 
@@ -45,6 +46,10 @@ def score(seq_dir: Path, res_dir: Path) -> dict:
     if not terms["refined"]:
         raise HybridVBError(f"no result files in {res_dir} match the sequences of {seq_dir}")
     out = {k: summarize(v) for k, v in terms.items()}
+    out["ratio_refined_over_raw"] = {
+        k: dict(zip(("ratio", "low", "high"),
+                    ratio_interval(terms["refined"], terms["network alone (raw_*)"], k)))
+        for k in ("dx", "dt")}
     out["protocol"] = ",".join(sorted(protocols))
     out["unmatched_sequences"] = missing
     return out
@@ -71,6 +76,10 @@ def main(argv=None) -> int:
         m = out[k]
         print(f"| {k} | {m['dx']:.3f} | {m['dx_rel']:.3f} | {m['dr']:.4f} | {m['dt']:.3f} | "
               f"{m['in95']:.3f} | {m['nees_mean']:.2f} |")
+    r = out["ratio_refined_over_raw"]
+    print("refined / network alone: " + ", ".join(
+        f"{k} x{r[k]['ratio']:.3f} [{r[k]['low']:.3f}, {r[k]['high']:.3f}]" for k in r)
+        + " (95 % paired bootstrap over sequences)")
     if a.json:
         a.json.write_text(json.dumps(out, indent=1))
     return 0

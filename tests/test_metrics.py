@@ -5,7 +5,14 @@ import pytest
 
 from hybrid_vb import geometry as geo
 from hybrid_vb.data import render as R
-from hybrid_vb.metrics import CHI2_95_2DOF, error_terms, gt_in_first_camera, summarize
+from hybrid_vb.metrics import (
+    CHI2_95_2DOF,
+    ErrorTerms,
+    error_terms,
+    gt_in_first_camera,
+    ratio_interval,
+    summarize,
+)
 
 
 @pytest.fixture(scope="module")
@@ -108,3 +115,30 @@ def test_missing_estimates_are_counted(seq):
     est[t, n] = np.nan
     m = summarize(error_terms(seq, cam, est, "rollout"))
     assert m["n_missing"] == 1 and m["dx"] == 0
+
+
+def _terms(rng, scale, n):
+    v = np.abs(rng.normal(1.0, 0.5, n)) * scale
+    return ErrorTerms(dx=v, dx_rel=v, dt=v[: max(1, n // 2)], dr=v)
+
+
+def test_ratio_interval_paired_bootstrap():
+    rng = np.random.default_rng(0)
+    b = [_terms(rng, 1.0, int(n)) for n in rng.integers(3, 40, 30)]
+    # the same errors doubled: ratio 2 whichever sequences are drawn
+    a = [ErrorTerms(dx=2 * t.dx, dx_rel=t.dx_rel, dt=2 * t.dt, dr=t.dr) for t in b]
+    for key in ("dx", "dt"):
+        r, lo, hi = ratio_interval(a, b, key)
+        assert r == pytest.approx(2.0) and lo == pytest.approx(2.0) and hi == pytest.approx(2.0)
+    # sequence-dependent gains: the point is the pooled ratio and lies inside its interval,
+    # the interval is seeded and narrows with four times the sequences
+    c = [ErrorTerms(dx=t.dx * f, dx_rel=t.dx_rel, dt=t.dt * f, dr=t.dr)
+         for t, f in zip(b, rng.uniform(0.6, 1.2, len(b)))]
+    r, lo, hi = ratio_interval(c, b, "dx")
+    assert r == pytest.approx(summarize(c)["dx"] / summarize(b)["dx"])
+    assert lo < r < hi
+    assert ratio_interval(c, b, "dx") == (r, lo, hi)
+    r4, lo4, hi4 = ratio_interval(c * 4, b * 4, "dx")
+    assert r4 == pytest.approx(r) and hi4 - lo4 < 0.7 * (hi - lo)
+    with pytest.raises(ValueError):
+        ratio_interval(c[:3], b, "dx")
