@@ -16,6 +16,12 @@
   hybrid rollout's pedestrian positions on the val part have in95 >= 0.93 with every val
   camera (inside DESIGN.md's 0.90-0.98 band). The drift is what makes world-frame errors
   grow; nothing else sets its size.
+- ``rel_corr`` / ``vel_corr``: the correlation, across the tracks of one frame, of the
+  network's whitened errors of relative position and velocity, measured on the val cameras
+  (:func:`within_frame_correlation`; the errors share the network's ego-motion and state
+  errors, so N such priors do not hold N independent pieces of information); the smoother
+  widens each prior by ``1 + corr (N - 1)``. Whether it applies to none, the velocities, the
+  relative positions or both is chosen by the worst camera (below), before the camera prior.
 - ``cam_accel_sigma`` and ``feedback``, chosen together: the camera constant-velocity prior
   (a multiple of the RMS change of the training observers' frame-to-frame motion, or none) and
   whether the network reads the refined state or its own rollout state at the next frame. The
@@ -129,6 +135,83 @@ def one_step_prediction_nees(model, seqs: list[Sequence], smooth_states: bool = 
                 pos_cov=p["pos_cov"][t], vel=p["vel"][t], vel_cov=p["vel_cov"][t],
                 active=p["active"][t]))
     return {k: np.array(v) for k, v in nees.items()}
+
+
+def within_frame_correlation(model, seqs: list[Sequence], cfg: SmootherConfig,
+                             smooth_states: bool = False) -> dict[str, float]:
+    """Pairwise correlation, across the tracks of one frame, of the network's whitened errors
+    of relative position and velocity (predicted inside the hybrid rollout with ``cfg``,
+    against the truth as in :func:`prediction_nees`).
+
+    With ``z_i = L_i^-1 e_i`` per track (``L_i`` the Cholesky factor of its covariance), pooled
+    over frames with at least two tracks: ``rho = sum (|sum_i z_i|^2 - sum_i |z_i|^2) /
+    sum (N - 1) sum_i |z_i|^2`` (equicorrelated errors of any common scale give ``rho``).
+    Returns ``{"rel": rho, "vel": rho}`` (NaN where no frame had two tracks)."""
+    acc = {"rel": [0.0, 0.0], "vel": [0.0, 0.0]}
+    for seq in seqs:
+        recs = []
+        run_rollout(model, seq, cfg, smooth_states,
+                    on_prediction=lambda t, out, recs=recs: recs.append((t, out)))
+        cam, pos = gt_in_first_camera(seq)
+        for t, out in recs:
+            act = out.active & np.isfinite(pos[t, :, 0])
+            rel = geo.transform_to(cam[t - 1], pos[t])
+            vel = geo.transform_to(np.r_[0.0, 0.0, cam[t - 1, 2]], pos[t] - pos[t - 1])
+            for k, truth, pred, cov, ok in (
+                    ("rel", rel, out.pos, out.pos_cov, act),
+                    ("vel", vel, out.vel, out.vel_cov, act & np.isfinite(pos[t - 1, :, 0]))):
+                idx = np.flatnonzero(ok)
+                if idx.size >= 2:
+                    _add_correlation(acc[k], truth[idx] - pred[idx], cov[idx])
+    return {k: (a / b if b > 0 else float("nan")) for k, (a, b) in acc.items()}
+
+
+def _add_correlation(acc: list, err: np.ndarray, cov: np.ndarray) -> None:
+    """Add one frame's errors ``err (N, 2)`` with covariances ``cov (N, 2, 2)`` to the sums of
+    :func:`within_frame_correlation`."""
+    z = np.linalg.solve(np.linalg.cholesky(cov), err[..., None])[..., 0]
+    s = z.sum(0)
+    own = float((z * z).sum())
+    acc[0] += float(s @ s) - own
+    acc[1] += (len(z) - 1) * own
+
+
+# which learned-prior kinds get the measured within-frame correlation (chosen on val)
+CORRELATION_KINDS = ((), ("vel",), ("rel",), ("rel", "vel"))
+
+
+def choose_correlation(model, groups: Groups, cfg: SmootherConfig, smooth_states: bool,
+                       log=print, jobs: int = 1) -> tuple[float, float, dict]:
+    """``rel_corr`` and ``vel_corr``: the correlations measured on the val cameras' sequences
+    pooled (:func:`within_frame_correlation`, with ``cfg``), applied to no kind, velocities,
+    relative positions or both, whichever gives the best :func:`worst_ratio` of the hybrid
+    rollout against refine-off over the val cameras (drift off). Returns the two values and
+    the report."""
+    seqs = [s for _, g in groups for s in g]
+    base = SmootherConfig(**{**cfg.to_dict(), "rel_corr": 0.0, "vel_corr": 0.0})
+    rho = within_frame_correlation(model, seqs, base, smooth_states)
+    rho = {k: float(np.clip(np.nan_to_num(v), 0.0, 1.0)) for k, v in rho.items()}
+    log(f"  within-frame error correlation: rel {rho['rel']:.3f}, vel {rho['vel']:.3f}")
+    off = refine_off_metrics(model, groups, smooth_states)
+    trials = [SmootherConfig(**{**base.to_dict(), "drift_sigma": None,
+                                **{f"{k}_corr": rho[k] for k in kinds}})
+              for kinds in CORRELATION_KINDS]
+    report = {"measured": rho, "criterion": "worst_ratio", "candidates": []}
+    best = None
+    for kinds, tr, on in zip(CORRELATION_KINDS, trials,
+                             candidate_metrics(model, groups, trials, smooth_states, jobs)):
+        score = worst_ratio(on, off)
+        report["candidates"].append({"kinds": list(kinds), "worst_ratio": score,
+                                     "per_camera": [{"camera": n, "dx": m["dx"], "dt": m["dt"]}
+                                                    for (n, _), m in zip(groups, on)]})
+        cams = ", ".join(f"{m['dx']:.3f}/{m['dt']:.3f}" for m in on)
+        log(f"  correlation on {'+'.join(kinds) or 'none'}: worst on/off {score:.3f} "
+            f"(dx/dt per camera {cams})")
+        if best is None or score < best[0]:
+            best = (score, tr)
+    report["chosen"] = {"rel_corr": best[1].rel_corr, "vel_corr": best[1].vel_corr,
+                        "worst_ratio": best[0]}
+    return best[1].rel_corr, best[1].vel_corr, report
 
 
 def scales_from_nees(cfg: SmootherConfig, nees: dict[str, np.ndarray]) -> None:
@@ -271,6 +354,8 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
             if best is None or score < best[0]:
                 best = (score, trial)
     cfg = best[1]
+    cfg.rel_corr, cfg.vel_corr, report["correlation"] = choose_correlation(
+        model, groups, cfg, smooth_states, log=log, jobs=jobs)
     cfg.cam_accel_sigma, cfg.feedback, report["camera_prior"] = choose_camera_and_feedback(
         model, groups, cfg, camera_accel_sigma(train_seqs), smooth_states, log=log, jobs=jobs)
     cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, smooth_states, log=log)
@@ -495,10 +580,10 @@ def fit_drift(model, groups: Groups, cfg: SmootherConfig, smooth_states: bool,
 def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
                          only: str | None = None, jobs: int = 1) -> dict:
     """Calibrate a ViewBirdiformer checkpoint on its own val part and store the result in it
-    (``only="camera"``: keep its scales, re-choose the camera prior and the feedback mode
-    together and re-fit the drift; ``only="one-step"``: keep the rollout calibration, redo the
-    one-step protocol's). ``max_sequences`` per val camera (None or 0: all); ``jobs``: worker
-    processes for the camera-prior / feedback candidates."""
+    (``only="camera"``: keep its scales, re-choose the within-frame correlation, then the
+    camera prior and the feedback mode together, and re-fit the drift; ``only="one-step"``:
+    keep the rollout calibration, redo the one-step protocol's). ``max_sequences`` per val
+    camera (None or 0: all); ``jobs``: worker processes for the val-accuracy candidates."""
     from .data.render import CameraConfig, RenderConfig
     from .model.checkpoint import load_checkpoint, save_checkpoint
     from .train import split_sequences
@@ -532,6 +617,8 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
     if only == "camera":
         old_prior = cfg.cam_accel_sigma
         train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
+        cfg.rel_corr, cfg.vel_corr, report["correlation"] = choose_correlation(
+            model, groups, cfg, tcfg.smooth_states, log=log, jobs=jobs)
         cfg.cam_accel_sigma, cfg.feedback, report["camera_prior"] = \
             choose_camera_and_feedback(model, groups, cfg, camera_accel_sigma(train),
                                        tcfg.smooth_states, log=log, jobs=jobs)
@@ -580,7 +667,8 @@ def main(argv=None) -> int:
                    "runs one torch thread)")
     p.add_argument("--only", choices=("camera", "one-step"), default=None,
                    help="keep the stored rollout calibration and redo one part: camera "
-                   "(re-choose the camera constant-velocity prior and the feedback mode "
+                   "(re-choose the within-frame error correlation, then the camera "
+                   "constant-velocity prior and the feedback mode "
                    "together, re-fit the drift and the one-step part) or one-step (the "
                    "one-step protocol's own scales)")
     a = p.parse_args(argv)

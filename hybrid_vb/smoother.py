@@ -8,7 +8,8 @@ the network predicts at t (observed, or in its state). Factors per frame t (``fa
 - reprojection of each observed box centre through the track's half-height point (pixels,
   Huber kernel), the height estimated from that track's boxes;
 - the network's relative position of each track in camera t - 1 (``rel_scale``) and its
-  velocity (``vel_scale``);
+  velocity (``vel_scale``), widened by ``1 + corr (N - 1)`` for the within-frame correlation
+  of their errors (``rel_corr`` / ``vel_corr``);
 - constant velocity over each track's last three nodes (C++ ``LinearContainerFactor``);
 - a gauge prior on the first camera.
 
@@ -65,6 +66,12 @@ class SmootherConfig:
     ego_scale: float | tuple[float, float, float] = 1.0
     rel_scale: float = 1.0  # ... its relative-position covariance
     vel_scale: float = 1.0  # ... its velocity covariance
+    # within-frame correlation of the network's errors across tracks (calibrated, measured on
+    # val): each of a frame's N relative-position / velocity priors is widened by
+    # 1 + corr (N - 1), the variance factor of the mean of N equicorrelated errors, so that
+    # together they count for their common part once, not N times (0: independent)
+    rel_corr: float = 0.0
+    vel_corr: float = 0.0
     velocity_prior: bool = True  # add the velocity factors
     max_iters: int = 2  # Gauss-Newton iterations per frame (the start is the network's)
     step_tol: float = 1e-3  # stop when no step entry exceeds this (m, rad)
@@ -165,6 +172,10 @@ class WindowSmoother:
             if getattr(cfg, name) not in allowed:
                 raise ValueError(f"SmootherConfig.{name} must be one of {allowed}, "
                                  f"got {getattr(cfg, name)!r}")
+        for name in ("rel_corr", "vel_corr"):
+            if not 0.0 <= getattr(cfg, name) <= 1.0:
+                raise ValueError(f"SmootherConfig.{name} must lie in [0, 1], "
+                                 f"got {getattr(cfg, name)!r}")
         self.cfg = cfg
         self.K = np.asarray(intrinsics, dtype=np.float64)
         self.cam_h = float(camera_height)
@@ -238,17 +249,19 @@ class WindowSmoother:
         if cfg.cam_accel_sigma is not None and (t - 2) in self.tracks:
             self._add(make_camera_constant_velocity_factor(xkey(t - 2), Xp, X,
                                                            cfg.cam_accel_sigma), (t - 2, t - 1, t))
-        for n in pos_init:
-            if not pred.active[n]:
-                continue
+        rel_tracks = [n for n in pos_init if pred.active[n]]
+        vel_tracks = [n for n in rel_tracks if self.has_node(t - 1, n)]
+        rel_k = cfg.rel_scale * correlation_inflation(cfg.rel_corr, len(rel_tracks))
+        vel_k = cfg.vel_scale * correlation_inflation(cfg.vel_corr, len(vel_tracks))
+        for n in rel_tracks:
             P = pkey(t, n)
-            cov = pred.pos_cov[n] * cfg.rel_scale
+            cov = pred.pos_cov[n] * rel_k
             self._add(make_relative_position_factor(Xp, P, pred.pos[n], cov) if V is None else
                       make_relative_position_drift_factor(Xp, P, V, pred.pos[n], cov), (t - 1, t))
             if not self.has_node(t - 1, n):
                 continue
             if cfg.velocity_prior:
-                Pp, cov = pkey(t - 1, n), pred.vel_cov[n] * cfg.vel_scale
+                Pp, cov = pkey(t - 1, n), pred.vel_cov[n] * vel_k
                 self._add(make_velocity_factor(Xp, Pp, P, pred.vel[n], cov) if V is None else
                           make_velocity_drift_factor(Xp, Pp, P, V, pred.vel[n], cov), (t - 1, t))
             if self.has_node(t - 2, n):
@@ -458,6 +471,12 @@ class WindowSmoother:
         del self.tracks[f0]
         del self._track_sets[f0]
         self._bt = None
+
+
+def correlation_inflation(corr: float, n: int) -> float:
+    """``1 + corr (n - 1)``: the variance of the mean of ``n`` errors of equal variance and
+    pairwise correlation ``corr``, over that of ``n`` independent ones (1 for ``n <= 1``)."""
+    return 1.0 + float(corr) * max(int(n) - 1, 0)
 
 
 def _max_abs(delta: gtsam.VectorValues) -> float:

@@ -116,3 +116,41 @@ def test_candidate_metrics_in_worker_processes_equal_the_serial_ones():
                 assert ma[k] == pytest.approx(mb[k], rel=1e-9, abs=1e-12)
     # the trials differ, so the comparison is not of one number with itself
     assert serial[0][0]["dx"] != serial[1][0]["dx"]
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.4, 0.8])
+def test_within_frame_correlation_recovers_equicorrelated_errors(rho):
+    # per frame N errors e_i = L_i (sqrt(rho) c + sqrt(1 - rho) d_i): whitened, they are
+    # equicorrelated with rho whatever each track's own covariance
+    rng = np.random.default_rng(1)
+    acc = [0.0, 0.0]
+    for _ in range(3000):
+        n = int(rng.integers(2, 9))
+        A = rng.normal(0, 1, (n, 2, 2))
+        cov = A @ A.transpose(0, 2, 1) + 0.1 * np.eye(2)
+        z = np.sqrt(rho) * rng.normal(0, 1, 2) + np.sqrt(1 - rho) * rng.normal(0, 1, (n, 2))
+        err = (np.linalg.cholesky(cov) @ z[..., None])[..., 0] * 3.0  # any common scale
+        C._add_correlation(acc, err, cov * 9.0)
+    assert acc[0] / acc[1] == pytest.approx(rho, abs=0.03)
+
+
+def test_choose_correlation_measures_and_picks_by_the_worst_camera():
+    from pathlib import Path
+
+    from hybrid_vb.model.checkpoint import load_checkpoint
+
+    root = Path(__file__).resolve().parents[1]
+    model, _, calib, _ = load_checkpoint(root / "hybrid_vb/checkpoints/vb_i_all_noisy.pt")
+    ex = root / "examples"
+    groups = [("a", [_short(ex / "students_noisy.npz", 8)]),
+              ("b", [_short(ex / "eth_noisy.npz", 6)])]
+    base = SmootherConfig.from_dict(calib["smoother"])
+    rel, vel, rep = C.choose_correlation(model, groups, base, False, log=lambda m: None)
+    rho = rep["measured"]
+    assert 0.0 <= rho["rel"] <= 1.0 and 0.0 <= rho["vel"] <= 1.0
+    assert [c["kinds"] for c in rep["candidates"]] == [list(k) for k in C.CORRELATION_KINDS]
+    scores = [c["worst_ratio"] for c in rep["candidates"]]
+    best = rep["candidates"][int(np.argmin(scores))]["kinds"]
+    assert rel == (rho["rel"] if "rel" in best else 0.0)
+    assert vel == (rho["vel"] if "vel" in best else 0.0)
+    assert rep["chosen"]["worst_ratio"] == min(scores)

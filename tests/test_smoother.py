@@ -325,6 +325,39 @@ def test_rollout_reads_no_ground_truth_and_handles_a_frame_without_boxes(model, 
     assert not a.refine_failed.any()
 
 
+@pytest.mark.parametrize("corr", [0.0, 0.3, 1.0])
+def test_within_frame_correlation_widens_the_learned_priors(seq, corr):
+    # two frames, every track in both: each relative-position and velocity factor of frame 1
+    # is widened by 1 + corr (N - 1); at the same values its error shrinks by that factor
+    rng = np.random.default_rng(3)
+    preds = gt_predictions(seq, rng)
+    both = [int(n) for n in np.flatnonzero(seq.observed[0] & preds[1].active)]
+    assert len(both) >= 3
+    errs = {}
+    for c in (0.0, corr):
+        cfg = SmootherConfig(pixel_sigma=1.0, rel_corr=c, vel_corr=c)
+        sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
+        p0 = {n: geo.backproject_foot(seq.boxes[0, n], seq.camera_height, seq.intrinsics)
+              for n in both}
+        sm.add_frame(0, np.zeros(3), p0, {}, {}, None, cam_prior_cov=np.zeros((3, 3)))
+        pred = preds[1]
+        pred.active = np.isin(np.arange(seq.N), both)
+        sm.add_frame(1, pred.ego, {n: geo.transform_from(np.zeros(3), pred.pos[n]) + 0.3
+                                   for n in both}, {}, {}, pred)
+        kinds = {2: "rel", 3: "vel"}
+        errs[c] = {(kinds[len(f.factor.keys())], tuple(f.factor.keys())):
+                   f.factor.error(sm.values) for f in sm.factors
+                   if f.frames == (0, 1) and f.live and len(f.factor.keys()) in kinds}
+    k = 1.0 + corr * (len(both) - 1)
+    assert {key[0] for key in errs[0.0]} == {"rel", "vel"}
+    assert len(errs[0.0]) == 2 * len(both)
+    for key, e in errs[0.0].items():
+        assert e > 0
+        assert errs[corr][key] == pytest.approx(e / k, rel=1e-9)
+    with pytest.raises(ValueError, match="vel_corr"):
+        WindowSmoother(SmootherConfig(vel_corr=1.5), seq.intrinsics, seq.camera_height)
+
+
 def test_smoothed_covariances_are_extra_and_consistent(model, seq):
     s = short(seq)
     cfg = SmootherConfig(pixel_sigma=1.0, drift_sigma=0.05, window=4)
