@@ -236,7 +236,10 @@ def calibrate_one_step(model, seqs: list[Sequence], cfg: SmootherConfig, accel_d
     from .hybrid import run_one_step
     from .metrics import error_terms, summarize
 
-    base = SmootherConfig(**{**cfg.to_dict(), "drift_sigma": None})
+    # no drift (t - 1 is ground truth) and no within-frame correlation: it was measured on
+    # the rollout's predictions, whose errors share the network's own state errors
+    base = SmootherConfig(**{**cfg.to_dict(), "drift_sigma": None, "rel_corr": 0.0,
+                             "vel_corr": 0.0})
     scales_from_nees(base, one_step_prediction_nees(model, seqs, smooth_states))
     ego = "/".join(f"{x:.2f}" for x in np.broadcast_to(base.ego_scale, (3,)))
     log(f"one-step: NEES scales ego {ego} rel {base.rel_scale:.2f} vel {base.vel_scale:.2f}")

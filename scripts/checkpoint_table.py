@@ -29,6 +29,8 @@ for p in sorted(CK.glob("*.pt")):
                                 + (f"{sm['drift_sigma']:.3f}" if sm.get("drift_sigma") else "—"))
     if sm and sm.get("cam_accel_sigma"):
         calib += ", camera prior (" + ",".join(f"{x:.3f}" for x in sm["cam_accel_sigma"]) + ")"
+    if sm and (sm.get("rel_corr") or sm.get("vel_corr")):
+        calib += f", corr rel {sm.get('rel_corr', 0):.2f} vel {sm.get('vel_corr', 0):.2f}"
     if sm:
         calib += f", feedback {sm.get('feedback', 'refined')}"
     if cal.get("smoother_one_step"):
