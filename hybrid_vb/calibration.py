@@ -95,14 +95,33 @@ def _add_nees(nees: dict, cam: np.ndarray, pos: np.ndarray, t: int, out: Predict
     e[2] = geo.wrap_angle(e[2])
     nees["ego"].append(_nees1(e, out.ego_cov))
     nees["ego_axes"].append(e**2 / np.diag(out.ego_cov))
+    for k, truth, pred, cov, ok in _track_errors(cam, pos, t, out):
+        for n in np.flatnonzero(ok):
+            nees[k].append(_nees1(truth[n] - pred[n], cov[n]))
+
+
+def _track_errors(cam: np.ndarray, pos: np.ndarray, t: int, out: Prediction):
+    """Per learned-prior kind of the tracks, ``(kind, truth, prediction, covariance, usable)``
+    for frame t: the true relative positions (in the true camera of t - 1) and velocities
+    (m per step, in its axes), where the truth exists."""
     act = out.active & np.isfinite(pos[t, :, 0])
     rel = geo.transform_to(cam[t - 1], pos[t])
-    for n in np.flatnonzero(act):
-        nees["rel"].append(_nees1(rel[n] - out.pos[n], out.pos_cov[n]))
-    vok = act & np.isfinite(pos[t - 1, :, 0])
-    v = geo.transform_to(np.r_[0.0, 0.0, cam[t - 1, 2]], pos[t] - pos[t - 1])
-    for n in np.flatnonzero(vok):
-        nees["vel"].append(_nees1(v[n] - out.vel[n], out.vel_cov[n]))
+    vel = geo.transform_to(np.r_[0.0, 0.0, cam[t - 1, 2]], pos[t] - pos[t - 1])
+    return (("rel", rel, out.pos, out.pos_cov, act),
+            ("vel", vel, out.vel, out.vel_cov, act & np.isfinite(pos[t - 1, :, 0])))
+
+
+def _rollout_predictions(model, seqs: list[Sequence], cfg: SmootherConfig,
+                         smooth_states: bool):
+    """Yield ``(cam, pos, t, Prediction)`` for every network prediction made inside the hybrid
+    rollout of each sequence with ``cfg`` (truth moved into the first camera frame)."""
+    for seq in seqs:
+        recs = []
+        run_rollout(model, seq, cfg, smooth_states,
+                    on_prediction=lambda t, out, recs=recs: recs.append((t, out)))
+        cam, pos = gt_in_first_camera(seq)
+        for t, out in recs:
+            yield cam, pos, t, out
 
 
 def prediction_nees(model, seqs: list[Sequence], cfg: SmootherConfig,
@@ -110,13 +129,8 @@ def prediction_nees(model, seqs: list[Sequence], cfg: SmootherConfig,
     """NEES of the network's ego-motion (3 dof), relative positions and velocities (2 dof)
     as predicted inside the hybrid rollout, against the true relative quantities."""
     nees = {"ego": [], "rel": [], "vel": [], "ego_axes": []}
-    for seq in seqs:
-        recs = []
-        run_rollout(model, seq, cfg, smooth_states,
-                    on_prediction=lambda t, out, recs=recs: recs.append((t, out)))
-        cam, pos = gt_in_first_camera(seq)
-        for t, out in recs:
-            _add_nees(nees, cam, pos, t, out)
+    for cam, pos, t, out in _rollout_predictions(model, seqs, cfg, smooth_states):
+        _add_nees(nees, cam, pos, t, out)
     return {k: np.array(v) for k, v in nees.items()}  # ego_axes: (M, 3)
 
 
@@ -148,21 +162,11 @@ def within_frame_correlation(model, seqs: list[Sequence], cfg: SmootherConfig,
     sum (N - 1) sum_i |z_i|^2`` (equicorrelated errors of any common scale give ``rho``).
     Returns ``{"rel": rho, "vel": rho}`` (NaN where no frame had two tracks)."""
     acc = {"rel": [0.0, 0.0], "vel": [0.0, 0.0]}
-    for seq in seqs:
-        recs = []
-        run_rollout(model, seq, cfg, smooth_states,
-                    on_prediction=lambda t, out, recs=recs: recs.append((t, out)))
-        cam, pos = gt_in_first_camera(seq)
-        for t, out in recs:
-            act = out.active & np.isfinite(pos[t, :, 0])
-            rel = geo.transform_to(cam[t - 1], pos[t])
-            vel = geo.transform_to(np.r_[0.0, 0.0, cam[t - 1, 2]], pos[t] - pos[t - 1])
-            for k, truth, pred, cov, ok in (
-                    ("rel", rel, out.pos, out.pos_cov, act),
-                    ("vel", vel, out.vel, out.vel_cov, act & np.isfinite(pos[t - 1, :, 0]))):
-                idx = np.flatnonzero(ok)
-                if idx.size >= 2:
-                    _add_correlation(acc[k], truth[idx] - pred[idx], cov[idx])
+    for cam, pos, t, out in _rollout_predictions(model, seqs, cfg, smooth_states):
+        for k, truth, pred, cov, ok in _track_errors(cam, pos, t, out):
+            idx = np.flatnonzero(ok)
+            if idx.size >= 2:
+                _add_correlation(acc[k], truth[idx] - pred[idx], cov[idx])
     return {k: (a / b if b > 0 else float("nan")) for k, (a, b) in acc.items()}
 
 
