@@ -204,13 +204,10 @@ def choose_correlation(model, groups: Groups, cfg: SmootherConfig, smooth_states
     best = None
     for kinds, tr, on in zip(CORRELATION_KINDS, trials,
                              candidate_metrics(model, groups, trials, smooth_states, jobs)):
-        score = worst_ratio(on, off)
-        report["candidates"].append({"kinds": list(kinds), "worst_ratio": score,
-                                     "per_camera": [{"camera": n, "dx": m["dx"], "dt": m["dt"]}
-                                                    for (n, _), m in zip(groups, on)]})
-        cams = ", ".join(f"{m['dx']:.3f}/{m['dt']:.3f}" for m in on)
-        log(f"  correlation on {'+'.join(kinds) or 'none'}: worst on/off {score:.3f} "
-            f"(dx/dt per camera {cams})")
+        entry = {"kinds": list(kinds)}
+        score = _score_candidate(on, off, groups, entry,
+                                 f"correlation on {'+'.join(kinds) or 'none'}", log)
+        report["candidates"].append(entry)
         if best is None or score < best[0]:
             best = (score, tr)
     report["chosen"] = {"rel_corr": best[1].rel_corr, "vel_corr": best[1].vel_corr,
@@ -449,6 +446,19 @@ def candidate_metrics(model, groups: Groups, trials: list[SmootherConfig], smoot
         _POOL.clear()
 
 
+def _score_candidate(on: list[dict], off: list[dict], groups: Groups, entry: dict, label: str,
+                     log) -> float:
+    """:func:`worst_ratio` of one val candidate; adds it and the per-camera dx / dt to the
+    candidate's report ``entry`` and logs them."""
+    score = worst_ratio(on, off)
+    entry["worst_ratio"] = score
+    entry["per_camera"] = [{"camera": n, "dx": m["dx"], "dt": m["dt"]}
+                           for (n, _), m in zip(groups, on)]
+    cams = ", ".join(f"{m['dx']:.3f}/{m['dt']:.3f}" for m in on)
+    log(f"  {label}: worst on/off {score:.3f} (dx/dt per camera {cams})")
+    return score
+
+
 def choose_camera_and_feedback(model, groups: Groups, cfg: SmootherConfig,
                                sigma_data: tuple[float, float, float], smooth_states: bool,
                                log=print, jobs: int = 1) -> tuple[tuple | None, str, dict]:
@@ -474,15 +484,10 @@ def choose_camera_and_feedback(model, groups: Groups, cfg: SmootherConfig,
     best = None
     for (mode, mult, sig), on in zip(cands, candidate_metrics(model, groups, trials,
                                                                 smooth_states, jobs)):
-        score = worst_ratio(on, off)
-        report["candidates"].append({
-            "feedback": mode, "camera_prior": None if mult is None else list(mult),
-            "worst_ratio": score,
-            "per_camera": [{"camera": n, "dx": m["dx"], "dt": m["dt"]}
-                           for (n, _), m in zip(groups, on)]})
-        cams = ", ".join(f"{m['dx']:.3f}/{m['dt']:.3f}" for m in on)
-        log(f"  feedback {mode}, camera prior x{mult}: worst on/off {score:.3f} "
-            f"(dx/dt per camera {cams})")
+        entry = {"feedback": mode, "camera_prior": None if mult is None else list(mult)}
+        score = _score_candidate(on, off, groups, entry,
+                                 f"feedback {mode}, camera prior x{mult}", log)
+        report["candidates"].append(entry)
         if best is None or score < best[0]:
             best = (score, sig, mode)
     report["chosen"] = {"worst_ratio": best[0], "feedback": best[2]}
