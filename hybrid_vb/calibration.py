@@ -185,18 +185,19 @@ CORRELATION_KINDS = ((), ("vel",), ("rel",), ("rel", "vel"))
 
 
 def choose_correlation(model, groups: Groups, cfg: SmootherConfig, smooth_states: bool,
-                       log=print, jobs: int = 1) -> tuple[float, float, dict]:
+                       log=print, jobs: int = 1, off: list[dict] | None = None
+                       ) -> tuple[float, float, dict]:
     """``rel_corr`` and ``vel_corr``: the correlations measured on the val cameras' sequences
     pooled (:func:`within_frame_correlation`, with ``cfg``), applied to no kind, velocities,
     relative positions or both, whichever gives the best :func:`worst_ratio` of the hybrid
-    rollout against refine-off over the val cameras (drift off). Returns the two values and
-    the report."""
+    rollout against refine-off over the val cameras (drift off; ``off``: the refine-off
+    metrics per group when already computed). Returns the two values and the report."""
     seqs = [s for _, g in groups for s in g]
     base = SmootherConfig(**{**cfg.to_dict(), "rel_corr": 0.0, "vel_corr": 0.0})
     rho = within_frame_correlation(model, seqs, base, smooth_states)
     rho = {k: float(np.clip(np.nan_to_num(v), 0.0, 1.0)) for k, v in rho.items()}
     log(f"  within-frame error correlation: rel {rho['rel']:.3f}, vel {rho['vel']:.3f}")
-    off = refine_off_metrics(model, groups, smooth_states)
+    off = off or refine_off_metrics(model, groups, smooth_states)
     trials = [SmootherConfig(**{**base.to_dict(), "drift_sigma": None,
                                 **{f"{k}_corr": rho[k] for k in kinds}})
               for kinds in CORRELATION_KINDS]
@@ -358,10 +359,12 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
             if best is None or score < best[0]:
                 best = (score, trial)
     cfg = best[1]
+    off = refine_off_metrics(model, groups, smooth_states)
     cfg.rel_corr, cfg.vel_corr, report["correlation"] = choose_correlation(
-        model, groups, cfg, smooth_states, log=log, jobs=jobs)
+        model, groups, cfg, smooth_states, log=log, jobs=jobs, off=off)
     cfg.cam_accel_sigma, cfg.feedback, report["camera_prior"] = choose_camera_and_feedback(
-        model, groups, cfg, camera_accel_sigma(train_seqs), smooth_states, log=log, jobs=jobs)
+        model, groups, cfg, camera_accel_sigma(train_seqs), smooth_states, log=log, jobs=jobs,
+        off=off)
     cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, smooth_states, log=log)
     return cfg, report
 
@@ -461,16 +464,18 @@ def _score_candidate(on: list[dict], off: list[dict], groups: Groups, entry: dic
 
 def choose_camera_and_feedback(model, groups: Groups, cfg: SmootherConfig,
                                sigma_data: tuple[float, float, float], smooth_states: bool,
-                               log=print, jobs: int = 1) -> tuple[tuple | None, str, dict]:
+                               log=print, jobs: int = 1, off: list[dict] | None = None
+                               ) -> tuple[tuple | None, str, dict]:
     """``cam_accel_sigma`` and ``feedback``, chosen together: every camera-prior multiple of
     :data:`CAMERA_PRIOR_GRID` (multiples of the training cameras' motion-change RMS for the
     translation and the yaw, or no prior) with each feedback mode, scored by
     :func:`worst_ratio` of the hybrid rollout against refine-off over the val cameras (drift
     off: it leaves the estimate alone). The worst camera decides, not the pooled error: a
     setting that helps the default camera and hurts another is what fails on a camera the
-    network never saw. ``jobs``: worker processes (:func:`candidate_metrics`). Returns the
-    prior, the mode and every candidate's metrics."""
-    off = refine_off_metrics(model, groups, smooth_states)
+    network never saw. ``jobs``: worker processes (:func:`candidate_metrics`); ``off``: the
+    refine-off metrics per group when already computed. Returns the prior, the mode and every
+    candidate's metrics."""
+    off = off or refine_off_metrics(model, groups, smooth_states)
     for (name, seqs), m in zip(groups, off):
         log(f"  refine-off on {name} ({len(seqs)} val sequences): dx {m['dx']:.3f} "
             f"dt {m['dt']:.3f}")
@@ -629,11 +634,12 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
     if only == "camera":
         old_prior = cfg.cam_accel_sigma
         train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
+        off = refine_off_metrics(model, groups, tcfg.smooth_states)
         cfg.rel_corr, cfg.vel_corr, report["correlation"] = choose_correlation(
-            model, groups, cfg, tcfg.smooth_states, log=log, jobs=jobs)
+            model, groups, cfg, tcfg.smooth_states, log=log, jobs=jobs, off=off)
         cfg.cam_accel_sigma, cfg.feedback, report["camera_prior"] = \
             choose_camera_and_feedback(model, groups, cfg, camera_accel_sigma(train),
-                                       tcfg.smooth_states, log=log, jobs=jobs)
+                                       tcfg.smooth_states, log=log, jobs=jobs, off=off)
         report.pop("feedback", None)
         report["selection_sequences"] = [len(seqs) for _, seqs in groups]
         cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, tcfg.smooth_states,
@@ -675,8 +681,8 @@ def main(argv=None) -> int:
                    help="val sequences used per camera (evenly spaced), to bound the time; "
                    "0: all of them")
     p.add_argument("--jobs", type=int, default=1,
-                   help="worker processes for the camera-prior / feedback candidates (each "
-                   "runs one torch thread)")
+                   help="worker processes for the val-accuracy candidates (correlation, "
+                   "camera prior / feedback; each runs one torch thread)")
     p.add_argument("--only", choices=("camera", "one-step"), default=None,
                    help="keep the stored rollout calibration and redo one part: camera "
                    "(re-choose the within-frame error correlation, then the camera "

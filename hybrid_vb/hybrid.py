@@ -115,11 +115,10 @@ def _record_smoothed(run: Run, sm: WindowSmoother, frames) -> None:
             est = sm.estimate(f)
         except SmootherFailure:
             continue
-        d = drift_variance(sm.cfg, f) * np.eye(2)
         run.smoothed_camera_cov[f] = est.cam_cov
-        run.smoothed_camera_cov[f, :2, :2] += d
         for n, c in est.pos_cov.items():
-            run.smoothed_positions_cov[f, n] = c + d
+            run.smoothed_positions_cov[f, n] = c
+        add_drift_covariance(run, f, sm.cfg, smoothed=True)
 
 
 def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool = False,
@@ -204,15 +203,18 @@ def drift_variance(cfg: SmootherConfig, t: int) -> float:
     return float((t * cfg.drift_sigma) ** 2)
 
 
-def add_drift_covariance(run: Run, t: int, cfg: SmootherConfig) -> None:
-    """Add the drift variance to the recorded world-frame covariances of frame t: camera and
-    every track shift together, so each position covariance grows by ``(t sigma)^2 I``."""
+def add_drift_covariance(run: Run, t: int, cfg: SmootherConfig, smoothed: bool = False) -> None:
+    """Add the drift variance to the recorded world-frame covariances of frame t (the online
+    ones, or with ``smoothed`` the fixed-lag ones): camera and every track shift together, so
+    each position covariance grows by ``(t sigma)^2 I``."""
     d = drift_variance(cfg, t)
     if d == 0.0:
         return
-    run.camera_cov[t, :2, :2] += d * np.eye(2)
-    ok = np.isfinite(run.positions_cov[t, :, 0, 0])
-    run.positions_cov[t, ok] += d * np.eye(2)
+    cam_cov = run.smoothed_camera_cov if smoothed else run.camera_cov
+    pos_cov = run.smoothed_positions_cov if smoothed else run.positions_cov
+    cam_cov[t, :2, :2] += d * np.eye(2)
+    ok = np.isfinite(pos_cov[t, :, 0, 0])
+    pos_cov[t, ok] += d * np.eye(2)
 
 
 def _state_from(est, sm: WindowSmoother, t: int, raw: State) -> State:
