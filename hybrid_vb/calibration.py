@@ -426,10 +426,20 @@ def candidate_metrics(model, groups: Groups, trials: list[SmootherConfig], smoot
     """Yield, per trial config in order, its :func:`rollout_metrics` on every group.
 
     ``jobs > 1`` spreads the (trial, group) runs over that many forked worker processes (one
-    torch thread each); the numbers are the same as with ``jobs=1``."""
+    torch thread each); the numbers are the same as with ``jobs=1``, which also runs on one
+    torch thread (restored afterwards)."""
     if jobs <= 1:
-        for t in trials:
-            yield [rollout_metrics(model, seqs, t, smooth_states) for _, seqs in groups]
+        import torch
+
+        # the same single torch thread as a worker: reductions split over several threads sum
+        # in another order, and the rollouts then differ at 1e-8 from the workers'
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            for t in trials:
+                yield [rollout_metrics(model, seqs, t, smooth_states) for _, seqs in groups]
+        finally:
+            torch.set_num_threads(threads)
         return
     import multiprocessing
 

@@ -107,7 +107,15 @@ def test_candidate_metrics_in_worker_processes_equal_the_serial_ones():
     base = SmootherConfig.from_dict(calib["smoother"])
     trials = [SmootherConfig(**{**base.to_dict(), "feedback": f, "drift_sigma": None})
               for f in ("refined", "network")]
-    serial = list(candidate_metrics(model, groups, trials, False, jobs=1))
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(4)  # what a fresh machine may give the test process
+    try:
+        serial = list(candidate_metrics(model, groups, trials, False, jobs=1))
+        assert torch.get_num_threads() == 4  # restored
+    finally:
+        torch.set_num_threads(threads)
     forked = list(candidate_metrics(model, groups, trials, False, jobs=2))
     assert len(serial) == len(forked) == 2 and all(len(x) == 2 for x in forked)
     for a, b in zip(serial, forked):
