@@ -139,6 +139,40 @@ def pose_between(a, b):
     return o.stack([c * dx + s * dy, -s * dx + c * dy, wrap_angle(b[..., 2] - a[..., 2])])
 
 
+def pose_log(a) -> np.ndarray:
+    """SE(2) logarithm ``[vx, vy, w]`` of poses ``[..., 3]`` (gtsam ``Pose2.Logmap``), numpy."""
+    a = np.asarray(a, dtype=np.float64)
+    w = wrap_angle(a[..., 2])
+    small = np.abs(w) < 1e-10
+    ws = np.where(small, 1.0, w)
+    # V^-1 with V = [[sin w, -(1 - cos w)], [1 - cos w, sin w]] / w
+    half = 0.5 * ws
+    cot = np.where(small, 0.0, half / np.tan(np.where(small, 1.0, half)))
+    vx = np.where(small, a[..., 0], cot * a[..., 0] + half * a[..., 1])
+    vy = np.where(small, a[..., 1], -half * a[..., 0] + cot * a[..., 1])
+    return np.stack([vx, vy, w], axis=-1)
+
+
+def pose_exp(v) -> np.ndarray:
+    """SE(2) exponential of tangent vectors ``[..., 3]`` (gtsam ``Pose2.Expmap``), numpy."""
+    v = np.asarray(v, dtype=np.float64)
+    w = v[..., 2]
+    small = np.abs(w) < 1e-10
+    ws = np.where(small, 1.0, w)
+    sw, cw = np.sin(ws) / ws, (1.0 - np.cos(ws)) / ws
+    x = np.where(small, v[..., 0], sw * v[..., 0] - cw * v[..., 1])
+    y = np.where(small, v[..., 1], cw * v[..., 0] + sw * v[..., 1])
+    return np.stack([x, y, wrap_angle(w)], axis=-1)
+
+
+def pose_interpolate(a, b, s) -> np.ndarray:
+    """Poses ``[..., 3]`` a share ``s`` (``[...]``; 0 gives ``a``, 1 gives ``b``, beyond 1
+    extrapolates) along the SE(2) geodesic from ``a`` to ``b``: ``a * Exp(s Log(a^-1 b))``."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    s = np.asarray(s, dtype=np.float64)[..., None]
+    return pose_compose(a, pose_exp(s * pose_log(pose_between(a, b))))
+
+
 def transform_to(pose, p):
     """World points ``p [..., 2]`` into the ground frame of ``pose [..., 3]``:
     ``R^T (p - t)`` (gtsam ``Pose2.transformTo``). Broadcasts ``pose`` against ``p``."""

@@ -6,6 +6,11 @@ writes one ``result.npz`` per input with both estimates and their covariances. W
 in the input it prints a refine-off vs refine-on table (dx, dx_rel, dr, dt, in95, ms per
 frame); with several inputs, one pooled table. ``--protocol one-step`` (the paper's protocol)
 needs the ground truth of every frame; ``rollout`` (the default) never reads it.
+
+The file's ``dt`` is honoured: the network steps 0.4 s, so a sequence at another rate (25 or
+30 fps video) is estimated on the frames nearest each 0.4 s step and the result still has one
+row per input frame (the others interpolated, ``keyframe`` marks which); a rate whose frames
+miss the steps (0.3 s) or lie further apart than one step (1 s) is refused in one line.
 """
 
 from __future__ import annotations
@@ -102,9 +107,22 @@ class Estimator:
         self.path = path
 
     def run(self, seq: Sequence, protocol: str, refine: bool, progress=None,
-            estimate: str = "online"):
+            estimate: str = "online", where: str = "sequence"):
         """Returns ``(Result, raw_seconds, refined_seconds)``; ``estimate`` as
-        :func:`hybrid_vb.hybrid.to_result` (``"smoothed"``: rollout, refine on)."""
+        :func:`hybrid_vb.hybrid.to_result` (``"smoothed"``: rollout, refine on).
+
+        A sequence at another rate than the network's step is estimated on its keyframes and
+        expanded to one row per input frame (:mod:`hybrid_vb.framerate`); a rate that cannot
+        be served raises :class:`ConfigError` naming ``where``. ``progress(t)`` counts
+        keyframes."""
+        from .framerate import expand_result, keyframe_sequence, plan_keyframes
+
+        kf = plan_keyframes(seq.dt, seq.T, where=where)
+        res, t_raw, t_ref = self._run(keyframe_sequence(seq, kf), protocol, refine, progress,
+                                      estimate)
+        return expand_result(res, kf), t_raw, t_ref
+
+    def _run(self, seq: Sequence, protocol: str, refine: bool, progress, estimate: str):
         from .hybrid import run_one_step, run_rollout, to_result
         from .model.rollout import one_step, one_step_predictions, rollout_sequences
 
@@ -158,6 +176,7 @@ def main(argv=None) -> int:
 def _main(args) -> int:
     from tqdm import tqdm
 
+    from .framerate import plan_keyframes
     from .metrics import error_terms, summarize
 
     files = expand_inputs(args.inputs)
@@ -187,20 +206,30 @@ def _main(args) -> int:
                   "gt_positions); this file has none — use --protocol rollout", file=sys.stderr)
             bad += 1
             continue
-        fbar = tqdm(total=seq.T - 1, desc=path.name, unit="frame", leave=False,
+        try:
+            kf = plan_keyframes(seq.dt, seq.T, where=str(path))
+        except HybridVBError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            bad += 1
+            continue
+        if not kf.identity and not args.quiet:
+            print(f"{path.name}: dt {seq.dt:g} s -> {kf.index.size} keyframes {kf.step:g} s "
+                  f"apart of {seq.T} frames; the other rows are interpolated", file=sys.stderr)
+        fbar = tqdm(total=kf.index.size - 1, desc=path.name, unit="frame", leave=False,
                     disable=args.quiet or None, file=sys.stderr)
         res, t_raw, t_ref = est.run(seq, args.protocol, refine,
                                     progress=lambda t, bar=fbar: bar.update(1),
-                                    estimate=args.estimate)
+                                    estimate=args.estimate, where=str(path))
         fbar.close()
         out = save_result(res, output_path(path, args.out, len(files)))
-        total_frames += seq.T
+        n_key = kf.index.size
+        total_frames += n_key
         if refine:
-            failed_frames += int(res.extras["refine_failed"].sum())
+            failed_frames += int(res.extras["refine_failed"][kf.index].sum())
         times["refine-off"][0] += t_raw
-        times["refine-off"][1] += seq.T
+        times["refine-off"][1] += n_key
         times["refine-on"][0] += t_raw + t_ref
-        times["refine-on"][1] += seq.T
+        times["refine-on"][1] += n_key
         if seq.has_ground_truth:
             terms["refine-off"].append(error_terms(seq, res.raw_camera, res.raw_positions,
                                                    args.protocol,

@@ -148,3 +148,22 @@ def test_ego_covariance_to_pose2_tangent_first_order():
     np.testing.assert_allclose(geo.ego_cov_to_tangent(ego, C), J @ C @ J.T, atol=1e-8)
     np.testing.assert_allclose(geo.ego_cov_to_tangent(torch.tensor(ego), torch.tensor(C)).numpy(),
                                geo.ego_cov_to_tangent(ego, C), atol=1e-12)
+
+
+def test_pose_log_exp_interpolate_match_gtsam():
+    a, b = random_poses(40), random_poses(40)
+    a[:5, 2] = 0.0  # the small-angle branch
+    s = RNG.uniform(-0.5, 1.5, 40)
+    log, interp = geo.pose_log(a), geo.pose_interpolate(a, b, s)
+    for i in range(40):
+        A, B = as_pose2(a[i]), as_pose2(b[i])
+        np.testing.assert_allclose(log[i], gtsam.Pose2.Logmap(A), atol=1e-10)
+        np.testing.assert_allclose(geo.pose_exp(log[i]), pose_vec(gtsam.Pose2.Expmap(log[i])),
+                                   atol=1e-10)
+        ref = A.compose(gtsam.Pose2.Expmap(s[i] * gtsam.Pose2.Logmap(A.between(B))))
+        got = interp[i]
+        np.testing.assert_allclose(got[:2], pose_vec(ref)[:2], atol=1e-9)
+        assert abs(geo.wrap_angle(got[2] - ref.theta())) < 1e-10
+    np.testing.assert_allclose(geo.pose_interpolate(a, b, np.zeros(40)), a, atol=1e-10)
+    end = geo.pose_interpolate(a, b, np.ones(40))
+    np.testing.assert_allclose(end[:, :2], b[:, :2], atol=1e-9)

@@ -5,6 +5,7 @@ Commands
 build     render one scene / split / part (or all parts) into sequence.npz files
 validate  check files against FORMAT.md; exit 0 when all are valid, 2 otherwise
 stats     print the sequences / frames / visible-pedestrians table (markdown)
+upsample  render built sequences at a k-times higher frame rate (e.g. 2.5 Hz -> 25 fps)
 """
 
 from __future__ import annotations
@@ -60,6 +61,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("validate", help="check files against FORMAT.md")
     v.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them")
+
+    u = sub.add_parser("upsample", help="render built sequences at a k-times higher frame rate",
+                       description="Render FACTOR - 1 frames between each pair of frames of "
+                       "files written by 'build' (true camera pose interpolated on SE(2), "
+                       "positions linearly, boxes projected and, under noisy, noised with fresh "
+                       "seeded draws); the source frames keep their boxes exactly. --factor 10 "
+                       "turns ETH/UCY's 2.5 Hz into 25 fps.")
+    u.add_argument("inputs", nargs="+", type=Path, help="sequence.npz files or folders of them")
+    u.add_argument("--factor", type=int, required=True, help="frames per source frame (>= 2)")
+    u.add_argument("--out", required=True, type=Path, help="output folder")
+    u.add_argument("--seed", type=int, default=0, help="noise seed of the new frames")
 
     s = sub.add_parser("stats", help="markdown table of sequences, frames, visible pedestrians")
     s.add_argument("--scenes", nargs="+", default=list(TRAIN_SCENES), choices=list(SCENES))
@@ -120,6 +132,21 @@ def _expand(paths: list[Path]) -> list[Path]:
     return out
 
 
+def cmd_upsample(args) -> int:
+    from .upsample import upsample_sequence
+
+    if args.factor < 2:
+        raise HybridVBError(f"--factor must be >= 2, got {args.factor}")
+    files = _expand(args.inputs)
+    if not files:
+        raise HybridVBError("no input files")
+    for f in files:
+        seq = upsample_sequence(load_sequence(f), args.factor, args.seed, where=str(f))
+        save_sequence(seq, args.out / f.name)
+    print(f"wrote {len(files)} sequences at {args.factor}x the frame rate to {args.out}")
+    return 0
+
+
 def cmd_validate(args) -> int:
     bad = 0
     files = _expand(args.files)
@@ -165,7 +192,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     np.seterr(all="ignore")
     try:
-        return {"build": cmd_build, "validate": cmd_validate, "stats": cmd_stats}[args.cmd](args)
+        return {"build": cmd_build, "validate": cmd_validate, "stats": cmd_stats,
+                "upsample": cmd_upsample}[args.cmd](args)
     except HybridVBError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,164 @@
+"""The frame-rate rule of FORMAT.md: ``dt`` is honoured.
+
+The network was trained on ETH/UCY's 0.4 s steps (:data:`NETWORK_DT`). A sequence at another rate
+is resampled to that step: for every step time ``k * 0.4 s`` the input frame nearest to it is a
+*keyframe*, and only keyframes are estimated. The result then gets one row per **input** frame
+(:func:`expand_result`): poses interpolated on SE(2) between the keyframes around a row,
+positions and covariances linearly (a track is interpolated where both keyframes estimate it;
+rows after the last keyframe are extrapolated at the last step's velocity, with the last
+keyframe's covariance), and ``keyframe`` (T,) marks the estimated rows.
+
+A rate is served when every step time has an input frame within :data:`TIME_TOLERANCE` of a step
+(0.02 s) — any rate of 25 Hz and above, and slower ones whose frames hit every 0.4 s step (5 Hz,
+10 Hz, 2.5 Hz itself). Otherwise :func:`plan_keyframes` refuses in one line: frames further apart
+than one step (``dt`` > 0.42 s) cannot be served, nor rates whose frames fall between the steps
+(0.3 s, 0.39 s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from . import geometry as geo
+from .errors import ConfigError
+from .sequence import Result, Sequence
+
+NETWORK_DT = 0.4  # s, the step of every training sequence (ETH/UCY annotations)
+TIME_TOLERANCE = 0.05  # share of a step a keyframe may lie off its step time (0.02 s)
+
+
+@dataclass(frozen=True)
+class Keyframes:
+    """Which input frames are estimated.
+
+    ``index (K,)`` int: input frame of each network step (strictly increasing, starts at 0);
+    ``input_T``: input frames; ``input_dt``, ``step``: seconds per input frame / network step.
+    """
+
+    index: np.ndarray
+    input_T: int
+    input_dt: float
+    step: float
+
+    @property
+    def identity(self) -> bool:
+        return self.index.size == self.input_T
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(input_T,) bool: the rows that were estimated."""
+        m = np.zeros(self.input_T, dtype=bool)
+        m[self.index] = True
+        return m
+
+
+def plan_keyframes(dt: float, T: int, step: float = NETWORK_DT, where: str = "sequence",
+                   tolerance: float = TIME_TOLERANCE) -> Keyframes:
+    """Keyframes of a sequence of ``T`` frames ``dt`` seconds apart for a network of ``step``
+    seconds; raises :class:`ConfigError` (one line naming ``where`` and ``dt``) where the rate
+    cannot be served."""
+    tol = tolerance * step
+    if abs(dt - step) <= 1e-9 * step:
+        return Keyframes(np.arange(T), T, float(dt), float(step))
+    advice = (f"the network steps {step:g} s; give frames {step:g} s apart, or at 25 Hz or "
+              f"more (any rate whose frames lie within {tol:g} s of every {step:g} s step)")
+    if dt > step + tol:
+        raise ConfigError(f"{where}: key 'dt': frames {dt:g} s apart are further apart than one "
+                          f"network step; {advice}")
+    span = (T - 1) * dt
+    n_steps = int(np.floor(span / step + tolerance)) + 1
+    if n_steps < 2:
+        raise ConfigError(f"{where}: key 'dt': {T} frames of {dt:g} s span {span:g} s, less "
+                          f"than one network step ({step:g} s)")
+    target = np.arange(n_steps) * step
+    index = np.clip(np.rint(target / dt).astype(np.int64), 0, T - 1)
+    off = np.abs(index * dt - target)
+    if (off > tol).any() or (np.diff(index) <= 0).any():
+        k = int(np.argmax(off))
+        raise ConfigError(f"{where}: key 'dt': frames {dt:g} s apart miss the network's steps "
+                          f"(step {k} at {target[k]:g} s: the nearest frame is {off[k]:.3g} s "
+                          f"off); {advice}")
+    return Keyframes(index, T, float(dt), float(step))
+
+
+def keyframe_sequence(seq: Sequence, kf: Keyframes) -> Sequence:
+    """The keyframes of ``seq`` as a sequence at the network's step (boxes, ground truth and
+    frame ids of those frames; tracks never seen on a keyframe keep their all-NaN column, so
+    the track order stays the input's). Extra keys are not carried: the estimator reads none."""
+    if kf.identity:
+        return seq
+    pick = kf.index
+    return replace(
+        seq, dt=kf.step, boxes=seq.boxes[pick],
+        gt_camera=None if seq.gt_camera is None else seq.gt_camera[pick],
+        gt_positions=None if seq.gt_positions is None else seq.gt_positions[pick],
+        frame_ids=None if seq.frame_ids is None else seq.frame_ids[pick], extras={})
+
+
+def _brackets(kf: Keyframes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per input row: the keyframe slots ``(a, b)`` it lies between and its share ``s`` from
+    ``a`` to ``b`` (``s`` > 1 past the last keyframe, where ``a, b`` are the last two)."""
+    rows = np.arange(kf.input_T)
+    K = kf.index.size
+    b = np.clip(np.searchsorted(kf.index, rows, side="right"), 1, K - 1)
+    a = b - 1
+    s = (rows - kf.index[a]) / (kf.index[b] - kf.index[a])
+    return a, b, s
+
+
+def _lerp(v: np.ndarray, a, b, s) -> np.ndarray:
+    """Linear in ``s`` between rows ``a`` and ``b`` of ``v``; NaN where either is NaN, except
+    past the last keyframe (``s`` > 1), where a NaN earlier row holds the last value."""
+    sh = s.reshape((-1,) + (1,) * (v.ndim - 1))
+    out = (1.0 - sh) * v[a] + sh * v[b]
+    past = s > 1.0
+    if past.any():
+        hold = v[b[past]]
+        out[past] = np.where(np.isfinite(out[past]), out[past], hold)
+    return out
+
+
+def expand_result(res: Result, kf: Keyframes) -> Result:
+    """A result over the keyframes -> one row per input frame (module docstring), with
+    ``keyframe (T,) bool``, ``input_dt`` and ``network_dt`` added. Identity when every frame
+    is a keyframe (``keyframe`` all true)."""
+    extras = dict(res.extras)
+    extras["keyframe"] = kf.mask
+    extras["input_dt"] = np.array(kf.input_dt)
+    extras["network_dt"] = np.array(kf.step)
+    if kf.identity:
+        return replace(res, extras=extras)
+    a, b, s = _brackets(kf)
+    K = kf.index.size
+    at_key = np.full(kf.input_T, -1)
+    at_key[kf.index] = np.arange(K)
+
+    def expand(key: str, v: np.ndarray) -> np.ndarray:
+        v = np.asarray(v)
+        if v.ndim == 0 or v.shape[0] != K:
+            return v
+        if v.dtype == bool:  # e.g. refine_failed: either keyframe around the row
+            out = v[a] | v[b]
+        elif key.startswith("timing_"):  # time spent: on the keyframes only
+            out = np.zeros((kf.input_T,) + v.shape[1:], dtype=v.dtype)
+        elif v.dtype.kind != "f":
+            out = v[np.where(at_key >= 0, at_key, a)]
+        elif key.endswith("camera") and v.shape[1:] == (3,):
+            out = geo.pose_interpolate(v[a], v[b], s)
+        elif key.endswith("_cov"):
+            out = _lerp(v, a, b, np.minimum(s, 1.0))  # past the last keyframe: held
+        else:
+            out = _lerp(v, a, b, s)
+        keys = at_key >= 0
+        out[keys] = v[at_key[keys]]  # estimated rows exactly as estimated
+        return out
+
+    main = {k: expand(k, getattr(res, k)) for k in
+            ("camera", "positions", "camera_cov", "positions_cov", "raw_camera",
+             "raw_positions")}
+    for k, v in list(extras.items()):
+        if k not in ("keyframe",):
+            extras[k] = expand(k, v)
+    return replace(res, extras=extras, **main)
