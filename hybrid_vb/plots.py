@@ -22,8 +22,12 @@ def ellipse_xy(mean: np.ndarray, cov: np.ndarray, k: float = 2.0, n: int = 48) -
     return mean + k * (circle * w) @ V.T
 
 
-def plot_result(seq: Sequence, res: Result, path: Path, every: int = 5) -> Path:
-    """Write a PNG: left, the whole scene (camera and tracks); right, the camera alone."""
+def plot_result(seq: Sequence, res: Result, path: Path, camera_ellipses: int = 4) -> Path:
+    """Write a PNG: left, the whole scene (camera and tracks); right, the camera alone.
+
+    Readable at a glance: on the left each track's 2-sigma ellipse at its last estimated frame
+    only, the axes fitting the trajectories (not the ellipses); on the right the camera's at
+    ``camera_ellipses`` evenly spaced estimated frames."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -32,22 +36,32 @@ def plot_result(seq: Sequence, res: Result, path: Path, every: int = 5) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(13, 6))
     obs = seq.observed
     gt = gt_in_first_camera(seq) if seq.has_ground_truth else None
+    est_rows = np.flatnonzero(np.asarray(res.extras.get("keyframe", np.ones(res.T, bool))))
+    cam_rows = est_rows[np.unique(np.linspace(0, est_rows.size - 1, camera_ellipses + 1)
+                                  .round().astype(int))[1:]]
+    refined = str(res.extras.get("refine", "on")) == "on"
     for ax, show_peds in zip(axes, (True, False)):
+        pts = [res.camera[:, :2], res.raw_camera[:, :2]]
         if gt is not None:
             ax.plot(gt[0][:, 0], gt[0][:, 1], "k-", lw=2, alpha=0.5, label="camera, truth")
+            pts.append(gt[0][:, :2])
             if show_peds:
                 for n in range(seq.N):
                     m = obs[:, n]
-                    ax.plot(gt[1][m, n, 0], gt[1][m, n, 1], ".", color="0.6", ms=3)
+                    ax.plot(gt[1][m, n, 0], gt[1][m, n, 1], ".", color="0.6", ms=3,
+                            label="pedestrians, truth" if n == 0 else None)
         ax.plot(res.raw_camera[:, 0], res.raw_camera[:, 1], "--", color="tab:orange",
                 label="camera, network alone")
-        ax.plot(res.camera[:, 0], res.camera[:, 1], "-", color="tab:blue", label="camera, "
-                f"{'refined' if str(res.extras.get('refine', 'on')) == 'on' else 'estimate'}")
-        for t in range(0, res.T, every):
+        ax.plot(res.camera[:, 0], res.camera[:, 1], "-", color="tab:blue", lw=2,
+                label=f"camera, {'refined' if refined else 'estimate'}")
+        for t in cam_rows if not show_peds else ():
             C = res.camera_cov[t, :2, :2]
             if np.isfinite(C).all() and np.any(C):
                 e = ellipse_xy(res.camera[t, :2], C)
-                ax.plot(e[:, 0], e[:, 1], color="tab:blue", lw=0.8)
+                ax.fill(e[:, 0], e[:, 1], color="tab:blue", alpha=0.08, lw=0)
+                ax.plot(e[:, 0], e[:, 1], color="tab:blue", lw=0.8,
+                        label="camera, 2 sigma" if t == cam_rows[0] else None)
+                pts.append(e)
         if show_peds:
             cmap = plt.get_cmap("tab20")
             for n in range(seq.N):
@@ -57,18 +71,26 @@ def plot_result(seq: Sequence, res: Result, path: Path, every: int = 5) -> Path:
                 col = cmap(n % 20)
                 ax.plot(res.positions[m, n, 0], res.positions[m, n, 1], ".-", color=col, ms=3,
                         lw=0.8)
-                for t in np.flatnonzero(m)[::every]:
-                    C = res.positions_cov[t, n]
-                    if np.isfinite(C).all():
-                        e = ellipse_xy(res.positions[t, n], C)
-                        ax.plot(e[:, 0], e[:, 1], color=col, lw=0.6)
-        ax.set_aspect("equal", "datalim")
+                pts.append(res.positions[m, n])
+                t = np.flatnonzero(m)[-1]
+                C = res.positions_cov[t, n]
+                if np.isfinite(C).all():
+                    e = ellipse_xy(res.positions[t, n], C)
+                    ax.plot(e[:, 0], e[:, 1], color=col, lw=0.6, alpha=0.6)
+        xy = np.concatenate([p.reshape(-1, 2) for p in pts])
+        xy = xy[np.isfinite(xy).all(1)]
+        if xy.size:
+            lo, hi = xy.min(0), xy.max(0)
+            pad = 0.08 * max(float((hi - lo).max()), 2.0)
+            ax.set_xlim(lo[0] - pad, hi[0] + pad)
+            ax.set_ylim(lo[1] - pad, hi[1] + pad)
+        ax.set_aspect("equal", "box")
         ax.set_xlabel("x [m] (first camera frame)")
         ax.set_ylabel("y [m]")
         ax.grid(alpha=0.3)
-    axes[0].set_title(f"{seq.scene or 'sequence'}: tracks (dots: truth where observed) and "
-                      "2-sigma ellipses")
-    axes[1].set_title("camera trajectory, 2-sigma ellipses")
+    axes[0].set_title(f"{seq.scene or 'sequence'}: tracks (lines) over the truth (grey dots); "
+                      "2-sigma at each track's end", fontsize=10)
+    axes[1].set_title("camera trajectory, 2-sigma ellipses", fontsize=10)
     axes[1].legend(loc="best", fontsize=8)
     fig.tight_layout()
     path = Path(path)
