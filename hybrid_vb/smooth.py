@@ -120,7 +120,13 @@ class Estimator:
         kf = plan_keyframes(seq.dt, seq.T, where=where)
         res, t_raw, t_ref = self._run(keyframe_sequence(seq, kf), protocol, refine, progress,
                                       estimate)
-        return expand_result(res, kf), t_raw, t_ref
+        res = expand_result(res, kf)
+        # what exports need without the input file: the clock, frame numbers, camera height
+        res.extras["timestamps"] = np.arange(seq.T) * float(seq.dt)
+        res.extras["camera_height"] = np.array(float(seq.camera_height))
+        if seq.frame_ids is not None:
+            res.extras["frame_ids"] = np.asarray(seq.frame_ids, dtype=np.int64)
+        return res, t_raw, t_ref
 
     def _run(self, seq: Sequence, protocol: str, refine: bool, progress, estimate: str):
         from .hybrid import run_one_step, run_rollout, to_result

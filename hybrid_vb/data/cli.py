@@ -6,6 +6,8 @@ build     render one scene / split / part (or all parts) into sequence.npz files
 validate  check files against FORMAT.md; exit 0 when all are valid, 2 otherwise
 stats     print the sequences / frames / visible-pedestrians table (markdown)
 upsample  render built sequences at a k-times higher frame rate (e.g. 2.5 Hz -> 25 fps)
+import-mot  turn a MOTChallenge track file (your own tracker's boxes) into a sequence.npz
+export-mot  write a sequence.npz's boxes as a MOTChallenge track file
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 from ..errors import HybridVBError
 from ..sequence import load_sequence, save_sequence
 from .eth_ucy import SCENES, TRAIN_SCENES
+from .mot import camera_intrinsics, frame_gcd, import_mot, write_mot
 from .render import CONDITIONS, CameraConfig, RenderConfig, count_pieces, render_scene
 from .splits import SPLITS, available_parts
 
@@ -79,6 +82,44 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS)
     s.add_argument("--seed", type=int, default=0)
     _camera_args(s)
+
+    m = sub.add_parser(
+        "import-mot", help="a MOTChallenge track file -> sequence.npz",
+        description="Read MOTChallenge rows 'frame, id, bb_left, bb_top, bb_width, bb_height, "
+        "conf, x, y, z' (6 to 10 columns, comma or whitespace separated, frames from 1; blank "
+        "lines and '#' lines skipped) and write a sequence.npz: frame_ids = every frame from "
+        "the first to the last (frames without rows have no box), track_ids = the ids "
+        "sorted, boxes = [left, top, left + width, top + height]. State the camera: it is "
+        "not in the file.")
+    m.add_argument("tracks", type=Path, metavar="TRACKS.txt", help="MOTChallenge track file")
+    m.add_argument("--fps", type=float, required=True, metavar="F",
+                   help="frames per second of the file's frame numbers (dt = 1 / F, or "
+                   "--frame-step / F)")
+    m.add_argument("--intrinsics", type=float, nargs=4, required=True,
+                   metavar=("FX", "FY", "CX", "CY"), help="pinhole focal lengths and principal "
+                   "point in pixels")
+    m.add_argument("--image-size", type=int, nargs=2, required=True, metavar=("W", "H"),
+                   help="image width and height in pixels")
+    m.add_argument("--camera-height", type=float, required=True, metavar="M",
+                   help="optical centre height above the ground in metres (the camera is "
+                   "assumed level, its optical axis horizontal)")
+    m.add_argument("--pedestrian-height", type=float, default=1.7, metavar="M",
+                   help="assumed pedestrian height in metres (default 1.7)")
+    m.add_argument("--min-conf", type=float, default=None, metavar="C",
+                   help="drop rows with conf < C (default: keep every row)")
+    m.add_argument("--frame-step", type=int, default=1, metavar="K",
+                   help="the frame numbers advance by K per sequence frame, e.g. 10 for "
+                   "ETH/UCY annotations of 25 fps video (default 1; dt = K / F)")
+    m.add_argument("--out", type=Path, required=True, metavar="SEQ.npz",
+                   help="sequence.npz to write")
+
+    e = sub.add_parser("export-mot", help="a sequence.npz's boxes -> MOTChallenge track file",
+                       description="One row 'frame,id,left,top,width,height,1,-1,-1,-1' per "
+                       "observed box; frame = frame_ids (t + 1 without them) + --frame-offset.")
+    e.add_argument("sequence", type=Path, metavar="SEQ.npz")
+    e.add_argument("--out", type=Path, required=True, metavar="TRACKS.txt")
+    e.add_argument("--frame-offset", type=int, default=0, metavar="K",
+                   help="add K to every frame number (MOT frames start at 1)")
     return p
 
 
@@ -188,14 +229,42 @@ def cmd_stats(args) -> int:
     return 0
 
 
+def cmd_import_mot(args) -> int:
+    K = camera_intrinsics(*args.intrinsics)
+    seq, table = import_mot(args.tracks, args.out, fps=args.fps, intrinsics=K,
+                            image_size=tuple(args.image_size), camera_height=args.camera_height,
+                            pedestrian_height=args.pedestrian_height, min_conf=args.min_conf,
+                            frame_step=args.frame_step)
+    step = frame_gcd(table)
+    if args.frame_step == 1 and step > 1:
+        print(f"note: the frame numbers step by {step}; --frame-step {step} would skip the "
+              "empty frames in between", file=sys.stderr)
+    dropped = f"conf < {args.min_conf:g}" if args.min_conf is not None else "no --min-conf"
+    print(f"imported {args.tracks}: {seq.T} frames ({seq.frame_ids[0]}..{seq.frame_ids[-1]}), "
+          f"{seq.N} tracks, {int(seq.observed.sum())} boxes, {table.n_dropped} low-confidence "
+          f"rows dropped ({dropped}); wrote {args.out}")
+    return 0
+
+
+def cmd_export_mot(args) -> int:
+    seq = load_sequence(args.sequence)
+    n = write_mot(seq, args.out, frame_offset=args.frame_offset)
+    print(f"wrote {n} boxes of {seq.N} tracks over {seq.T} frames to {args.out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     np.seterr(all="ignore")
     try:
         return {"build": cmd_build, "validate": cmd_validate, "stats": cmd_stats,
-                "upsample": cmd_upsample}[args.cmd](args)
+                "upsample": cmd_upsample, "import-mot": cmd_import_mot,
+                "export-mot": cmd_export_mot}[args.cmd](args)
     except HybridVBError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an output that cannot be written
+        print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

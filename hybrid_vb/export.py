@@ -1,0 +1,235 @@
+"""``python -m hybrid_vb.export RESULT.npz``: a ``result.npz`` as plain text for other tools.
+
+- ``--csv TRACKS.csv``: one row per estimated pedestrian position (finite ``positions[t, n]``),
+  header ``frame,track_id,x,y,cov_xx,cov_xy,cov_yy``, in the estimator's world frame (the
+  first camera's ground frame, as in result.npz), metres and square metres.
+- ``--tum CAMERA.tum``: the camera trajectory in the TUM RGB-D format
+  ``timestamp x y z qx qy qz qw`` that evo (``evo_traj tum CAMERA.tum``, ``evo_ape``,
+  ``evo_rpe``) reads. The pose is the camera's **ground frame** (x forward, y left, z up; a
+  rotation by yaw about +z), not the optical frame (X right, Y down, Z forward): it is what
+  evo's planar tools (``--project_to_plane xy``) expect. z is the camera height.
+
+Every number is written at full precision (it parses back to the same float); the files are
+written atomically (a temporary file in the target folder, then ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConfigError, HybridVBError
+from .sequence import Result, _Checker, load_result, load_sequence
+
+__all__ = ["CSV_HEADER", "camera_tum", "frame_timestamps", "main",
+           "result_camera_height", "result_dt", "result_frame_ids", "tracks_csv",
+           "write_text_atomic"]
+
+CSV_HEADER = "frame,track_id,x,y,cov_xx,cov_xy,cov_yy"
+DEFAULT_DT = 0.4  # ETH/UCY annotation interval, the timestamp step when nothing says otherwise
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically; returns the path.
+
+    The text goes to a temporary file in the target folder (created if missing), which then
+    replaces ``path`` with ``os.replace``: an interrupted run never leaves half a file.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _num(v: float) -> str:
+    """Shortest text that parses back to exactly the same float (``nan`` for NaN)."""
+    return repr(float(v))
+
+
+# --------------------------------------------------------------------------- metadata
+
+
+def result_frame_ids(res: Result, where: str = "result") -> np.ndarray | None:
+    """(T,) int frame numbers from the result's ``frame_ids`` key, or None when it has none."""
+    if "frame_ids" not in res.extras:
+        return None
+    return _Checker(where, res.extras).integer("frame_ids", (res.T,)).copy()
+
+
+def result_dt(res: Result, where: str = "result") -> float | None:
+    """Seconds between the result's rows: its ``dt`` key, else its ``input_dt`` key (written
+    when the input's frame rate was resampled to the network's step, :mod:`hybrid_vb.framerate`),
+    else None."""
+    for key in ("dt", "input_dt"):
+        if key in res.extras:
+            return _Checker(where, res.extras).finite_scalar(key)
+    return None
+
+
+def result_camera_height(res: Result, where: str = "result") -> float | None:
+    """Camera height (m) from the result's ``camera_height`` key, or None."""
+    if "camera_height" not in res.extras:
+        return None
+    return _Checker(where, res.extras).finite_scalar("camera_height")
+
+
+def frame_timestamps(res: Result, frame_ids: np.ndarray | None, dt: float | None,
+                     where: str = "result") -> tuple[np.ndarray, str]:
+    """(T,) timestamps in seconds for the TUM file, and where they came from (words).
+
+    In order: the result's ``timestamps`` key; else, with ``dt`` (:func:`result_dt`),
+    ``frame_ids * dt`` when the frame numbers are consecutive (the source's own clock),
+    otherwise ``t * dt`` (sequence frames are ``dt`` apart by definition, and ETH/UCY frame
+    numbers step by 6 or 10 per frame, which ``frame_ids * dt`` would stretch); else
+    ``t * 0.4`` (the ETH/UCY step).
+    """
+    T = res.T
+    if "timestamps" in res.extras:
+        c = _Checker(where, res.extras)
+        ts = c.real("timestamps", (T,))
+        c.all_finite("timestamps", ts)
+        return ts.copy(), "the result's 'timestamps' key"
+    if dt is not None:
+        if frame_ids is not None and (T < 2 or bool(np.all(np.diff(frame_ids) == 1))):
+            return frame_ids.astype(np.float64) * dt, f"frame_ids * dt (dt = {dt:g} s)"
+        return np.arange(T, dtype=np.float64) * dt, f"t * dt (dt = {dt:g} s)"
+    return (np.arange(T, dtype=np.float64) * DEFAULT_DT,
+            f"t * {DEFAULT_DT:g} s (no 'timestamps' or 'dt' key)")
+
+
+# --------------------------------------------------------------------------- writers
+
+
+def tracks_csv(res: Result, frame_ids: np.ndarray | None = None) -> tuple[str, int]:
+    """The pedestrian positions as CSV text and its number of data rows.
+
+    One row ``frame,track_id,x,y,cov_xx,cov_xy,cov_yy`` per finite ``positions[t, n]``
+    (world frame of result.npz, metres; covariance in m^2 from ``positions_cov``, ``nan``
+    where the estimator gave none), ordered by frame then by column of ``track_ids``.
+    ``frame`` is ``frame_ids[t]`` when given ((T,) int), else ``t``.
+    """
+    frames = np.arange(res.T) if frame_ids is None else np.asarray(frame_ids)
+    lines = [CSV_HEADER]
+    P, C = res.positions, res.positions_cov
+    for t, n in np.argwhere(np.isfinite(P).all(-1)):
+        cov = C[t, n]
+        lines.append(",".join([str(int(frames[t])), str(int(res.track_ids[n])),
+                               _num(P[t, n, 0]), _num(P[t, n, 1]),
+                               _num(cov[0, 0]), _num(cov[0, 1]), _num(cov[1, 1])]))
+    return "\n".join(lines) + "\n", len(lines) - 1
+
+
+def camera_tum(res: Result, timestamps: np.ndarray, camera_height: float = 0.0) -> tuple[str, int]:
+    """The camera trajectory as TUM text and its number of poses.
+
+    One line ``timestamp x y z qx qy qz qw`` per frame with a finite ``camera[t]``
+    (``[x, y, yaw]``, world frame of result.npz): ``z = camera_height`` (m), the unit
+    quaternion of a rotation by yaw about +z (``qx = qy = 0, qz = sin(yaw/2),
+    qw = cos(yaw/2)``). The pose is the camera's ground frame (x forward, y left, z up), not
+    its optical frame. ``timestamps`` (T,) in seconds.
+    """
+    lines = ["# timestamp x y z qx qy qz qw (camera ground frame: x forward, y left, z up)"]
+    for t in np.flatnonzero(np.isfinite(res.camera).all(-1)):
+        x, y, yaw = (float(v) for v in res.camera[t])
+        lines.append(" ".join(_num(v) for v in (timestamps[t], x, y, camera_height, 0.0, 0.0,
+                                                math.sin(yaw / 2), math.cos(yaw / 2))))
+    return "\n".join(lines) + "\n", len(lines) - 1
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m hybrid_vb.export", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("result", type=Path, metavar="RESULT.npz", help="a result.npz (FORMAT.md)")
+    p.add_argument("--csv", type=Path, default=None, metavar="TRACKS.csv",
+                   help="write the pedestrian positions and covariances here; frame = the "
+                   "result's frame_ids (or --sequence's) when known, else t")
+    p.add_argument("--tum", type=Path, default=None, metavar="CAMERA.tum",
+                   help="write the camera trajectory here (TUM format, for evo). Timestamps: "
+                   "the result's 'timestamps' key; else, when the result (or --sequence) has "
+                   "dt: frame_ids * dt if its frame_ids are consecutive, t * dt otherwise; "
+                   f"else t * {DEFAULT_DT:g} s (the ETH/UCY step)")
+    p.add_argument("--camera-height", type=float, default=None, metavar="M",
+                   help="z of the TUM poses in metres (default: the result's camera_height "
+                   "key, else --sequence's, else 0 with a note)")
+    p.add_argument("--sequence", type=Path, default=None, metavar="SEQ.npz",
+                   help="the sequence.npz the result was estimated from: supplies frame_ids, "
+                   "dt and camera_height where the result has none (same T and track_ids)")
+    return p
+
+
+def _check_camera_height(v: float) -> float:
+    if not math.isfinite(v) or v < 0:
+        raise ConfigError(f"--camera-height must be a finite number >= 0, got {v}")
+    return v
+
+
+def run(args) -> int:
+    if args.csv is None and args.tum is None:
+        raise ConfigError("nothing to write: pick --csv TRACKS.csv and/or --tum CAMERA.tum")
+    where = str(args.result)
+    res = load_result(args.result)
+    frame_ids, dt = result_frame_ids(res, where), result_dt(res, where)
+    cam_h = None if args.camera_height is None else _check_camera_height(args.camera_height)
+    if cam_h is None:
+        cam_h = result_camera_height(res, where)
+    if args.sequence is not None:
+        seq = load_sequence(args.sequence)
+        if seq.T != res.T or not np.array_equal(seq.track_ids, res.track_ids):
+            raise ConfigError(f"--sequence {args.sequence}: T={seq.T} and {seq.N} track ids do "
+                              f"not match the result's T={res.T} and {res.N} track ids")
+        frame_ids = seq.frame_ids if frame_ids is None else frame_ids
+        dt = seq.dt if dt is None else dt
+        cam_h = seq.camera_height if cam_h is None else cam_h
+    if args.csv is not None:
+        text, n = tracks_csv(res, frame_ids)
+        write_text_atomic(args.csv, text)
+        print(f"wrote {n} positions of {res.N} tracks over {res.T} frames to {args.csv}")
+    if args.tum is not None:
+        if cam_h is None:
+            print("note: no camera height (--camera-height, a 'camera_height' key or "
+                  "--sequence); the TUM poses have z = 0", file=sys.stderr)
+            cam_h = 0.0
+        ts, source = frame_timestamps(res, frame_ids, dt, where)
+        text, n = camera_tum(res, ts, cam_h)
+        write_text_atomic(args.tum, text)
+        print(f"wrote {n} camera poses to {args.tum} (timestamps: {source}; z = {cam_h:g} m)")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return run(args)
+    except HybridVBError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an output folder that cannot be written, a full disk, ...
+        name = exc.filename if exc.filename is not None else ""
+        print(f"error: {name}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+
+if __name__ == "__main__":
+    sys.exit(main())

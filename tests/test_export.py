@@ -1,0 +1,194 @@
+"""python -m hybrid_vb.export: CSV tracks and TUM camera files that parse back exactly."""
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_vb.export import CSV_HEADER, main, write_text_atomic
+from hybrid_vb.geometry import wrap_angle
+from hybrid_vb.sequence import Result, load_result, load_sequence, save_result, save_sequence
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def known_result(T=5, N=3, seed=0, **extras):
+    """A hand-made result with known numbers; a few NaN positions and one NaN camera row."""
+    rng = np.random.default_rng(seed)
+    cam = rng.normal(size=(T, 3)) * [3.0, 2.0, 2.5]
+    cam[0] = 0.0
+    cam[3] = np.nan
+    pos = rng.normal(size=(T, N, 2)) * 5.0
+    pos[1, 0] = pos[4, 2] = np.nan
+    A = rng.normal(size=(T, N, 2, 2))
+    pcov = A @ np.swapaxes(A, -1, -2) + 0.01 * np.eye(2)
+    pcov[np.isnan(pos[..., 0])] = np.nan
+    B = rng.normal(size=(T, 3, 3))
+    ccov = B @ np.swapaxes(B, -1, -2)
+    return Result(track_ids=np.array([4, 9, 17]), camera=cam, positions=pos, camera_cov=ccov,
+                  positions_cov=pcov, raw_camera=cam.copy(), raw_positions=pos.copy(),
+                  protocol="rollout", extras={k: np.asarray(v) for k, v in extras.items()})
+
+
+def read_csv(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], np.array(rows[1:], dtype=np.float64).reshape(-1, 7)
+
+
+def yaw_of(q):
+    """yaw of TUM quaternions (..., [qx, qy, qz, qw]) rotating about +z."""
+    return 2 * np.arctan2(q[..., 2], q[..., 3])
+
+
+def test_csv_holds_every_finite_entry_exactly(tmp_path, capsys):
+    res = known_result(frame_ids=np.array([11, 12, 13, 14, 15]))
+    src = save_result(res, tmp_path / "r.npz")
+    out = tmp_path / "sub" / "tracks.csv"
+    assert main([str(src), "--csv", str(out)]) == 0
+    assert f"wrote 13 positions of 3 tracks over 5 frames to {out}" in capsys.readouterr().out
+    assert out.read_text().splitlines()[0] == CSV_HEADER
+    header, rows = read_csv(out)
+    assert ",".join(header) == CSV_HEADER
+    finite = np.isfinite(res.positions).all(-1)
+    assert len(rows) == int(finite.sum()) == 13
+    t, n = np.nonzero(finite)
+    np.testing.assert_array_equal(rows[:, 0], res.extras["frame_ids"][t])
+    np.testing.assert_array_equal(rows[:, 1], res.track_ids[n])
+    np.testing.assert_allclose(rows[:, 2:4], res.positions[t, n], rtol=0, atol=1e-12)
+    cov = res.positions_cov[t, n]
+    np.testing.assert_allclose(rows[:, 4:], np.stack([cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]],
+                                                     1), rtol=0, atol=1e-12)
+    # full precision: the text parses back to the very same floats
+    np.testing.assert_array_equal(rows[:, 2:4], res.positions[t, n])
+    assert not [p for p in out.parent.iterdir() if p.name != "tracks.csv"]  # no temp file left
+
+
+def test_csv_frame_is_t_without_frame_ids(tmp_path):
+    src = save_result(known_result(), tmp_path / "r.npz")
+    assert main([str(src), "--csv", str(tmp_path / "t.csv")]) == 0
+    _, rows = read_csv(tmp_path / "t.csv")
+    np.testing.assert_array_equal(np.unique(rows[:, 0]), np.arange(5))
+
+
+def test_tum_poses_timestamps_and_height(tmp_path, capsys):
+    res = known_result(timestamps=np.array([0.5, 0.9, 1.3, 1.7, 2.1]), camera_height=1.6)
+    src = save_result(res, tmp_path / "r.npz")
+    out = tmp_path / "cam.tum"
+    assert main([str(src), "--tum", str(out)]) == 0
+    assert "wrote 4 camera poses" in capsys.readouterr().out
+    m = np.loadtxt(out)
+    keep = np.isfinite(res.camera).all(-1)
+    assert m.shape == (4, 8)
+    np.testing.assert_array_equal(m[:, 0], res.extras["timestamps"][keep])
+    np.testing.assert_allclose(m[:, 1:3], res.camera[keep, :2], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(m[:, 3], 1.6)
+    np.testing.assert_array_equal(m[:, 4:6], 0.0)
+    np.testing.assert_allclose(np.linalg.norm(m[:, 4:], axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(wrap_angle(yaw_of(m[:, 4:]) - res.camera[keep, 2]), 0,
+                               atol=1e-12)
+    # --camera-height wins over the result's key
+    assert main([str(src), "--tum", str(out), "--camera-height", "2.25"]) == 0
+    np.testing.assert_array_equal(np.loadtxt(out)[:, 3], 2.25)
+
+
+@pytest.mark.parametrize("extras, expected, source", [
+    ({"dt": 0.1, "frame_ids": np.array([7, 8, 9, 10, 11])}, 0.1 * np.arange(7, 12),
+     "frame_ids * dt"),
+    ({"dt": 0.4, "frame_ids": np.array([10, 20, 30, 40, 50])}, 0.4 * np.arange(5), "t * dt"),
+    ({"dt": 0.04}, 0.04 * np.arange(5), "t * dt"),
+    ({"input_dt": 0.04}, 0.04 * np.arange(5), "t * dt"),
+    ({}, 0.4 * np.arange(5), "t * 0.4 s"),
+])
+def test_tum_timestamp_rule(tmp_path, capsys, extras, expected, source):
+    src = save_result(known_result(**extras), tmp_path / "r.npz")
+    out = tmp_path / "c.tum"
+    assert main([str(src), "--tum", str(out), "--camera-height", "1.5"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == "" and f"timestamps: {source}" in captured.out
+    keep = np.isfinite(known_result().camera).all(-1)
+    np.testing.assert_allclose(np.loadtxt(out)[:, 0], expected[keep], rtol=0, atol=1e-12)
+
+
+def test_tum_without_a_camera_height_notes_z_0(tmp_path, capsys):
+    src = save_result(known_result(), tmp_path / "r.npz")
+    assert main([str(src), "--tum", str(tmp_path / "c.tum")]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("note: no camera height") and "z = 0" in err
+    np.testing.assert_array_equal(np.loadtxt(tmp_path / "c.tum")[:, 3], 0.0)
+
+
+def test_evo_reads_the_tum_file(tmp_path):
+    from evo.tools.file_interface import read_tum_trajectory_file
+
+    res = known_result(dt=0.4, camera_height=1.6)
+    src = save_result(res, tmp_path / "r.npz")
+    out = tmp_path / "cam.tum"
+    assert main([str(src), "--tum", str(out)]) == 0
+    traj = read_tum_trajectory_file(str(out))
+    keep = np.isfinite(res.camera).all(-1)
+    np.testing.assert_allclose(traj.positions_xyz[:, :2], res.camera[keep, :2], atol=1e-12)
+    np.testing.assert_allclose(traj.positions_xyz[:, 2], 1.6)
+    np.testing.assert_allclose(traj.timestamps, 0.4 * np.flatnonzero(keep), atol=1e-12)
+    wxyz = traj.orientations_quat_wxyz
+    np.testing.assert_allclose(wrap_angle(2 * np.arctan2(wxyz[:, 3], wxyz[:, 0])
+                                          - res.camera[keep, 2]), 0, atol=1e-12)
+
+
+def test_a_real_result_exports(tmp_path):
+    from hybrid_vb.smooth import main as smooth_main
+
+    seq = load_sequence(EXAMPLES / "students_noisy.npz").without_ground_truth()
+    seq.boxes, seq.frame_ids = seq.boxes[:6], seq.frame_ids[:6]
+    seq_path = save_sequence(seq, tmp_path / "s.npz")
+    res_path = tmp_path / "r.npz"
+    assert smooth_main([str(seq_path), "--quiet", "--out", str(res_path)]) == 0
+    res = load_result(res_path)
+    csv_path, tum = tmp_path / "t.csv", tmp_path / "c.tum"
+    assert main([str(res_path), "--csv", str(csv_path), "--tum", str(tum),
+                 "--sequence", str(seq_path)]) == 0
+    _, rows = read_csv(csv_path)
+    finite = np.isfinite(res.positions).all(-1)
+    assert len(rows) == int(finite.sum()) > 0
+    t, n = np.nonzero(finite)
+    np.testing.assert_array_equal(rows[:, 0], seq.frame_ids[t])
+    np.testing.assert_array_equal(rows[:, 1], res.track_ids[n])
+    np.testing.assert_array_equal(rows[:, 2:4], res.positions[t, n])
+    np.testing.assert_array_equal(rows[:, 4], res.positions_cov[t, n, 0, 0])
+    m = np.loadtxt(tum)
+    assert m.shape == (seq.T, 8)
+    np.testing.assert_allclose(m[:, 0], seq.dt * np.arange(seq.T), atol=1e-12)  # step 10 ids
+    np.testing.assert_array_equal(m[:, 1:3], res.camera[:, :2])
+    np.testing.assert_array_equal(m[:, 3], seq.camera_height)
+    np.testing.assert_allclose(wrap_angle(yaw_of(m[:, 4:]) - res.camera[:, 2]), 0, atol=1e-12)
+
+
+def test_errors_are_one_line_exit_2(tmp_path, capsys):
+    src = save_result(known_result(), tmp_path / "r.npz")
+    assert main([str(src)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: nothing to write: pick --csv") and err.count("\n") == 1
+    bad = tmp_path / "bad.npz"
+    bad.write_text("not an npz")
+    assert main([str(bad), "--csv", str(tmp_path / "t.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {bad}") and err.count("\n") == 1
+    assert not (tmp_path / "t.csv").exists()
+    assert main([str(src), "--tum", str(tmp_path / "c.tum"), "--camera-height", "nan"]) == 2
+    assert "--camera-height" in capsys.readouterr().err
+    other = load_sequence(EXAMPLES / "students_noisy.npz")
+    save_sequence(other, tmp_path / "s.npz")
+    assert main([str(src), "--csv", str(tmp_path / "t.csv"), "--sequence",
+                 str(tmp_path / "s.npz")]) == 2
+    assert "do not match" in capsys.readouterr().err
+    save_result(known_result(dt=-1.0), tmp_path / "neg.npz")
+    assert main([str(tmp_path / "neg.npz"), "--tum", str(tmp_path / "c.tum")]) == 2
+    assert "key 'dt'" in capsys.readouterr().err
+
+
+def test_write_text_atomic_replaces_and_leaves_no_temp(tmp_path):
+    p = tmp_path / "f.txt"
+    p.write_text("old")
+    write_text_atomic(p, "new\n")
+    assert p.read_text() == "new\n" and [q.name for q in tmp_path.iterdir()] == ["f.txt"]
