@@ -61,13 +61,16 @@ def robust_std(x: np.ndarray) -> float:
 
 
 def pixel_residuals(seqs: list[Sequence]) -> np.ndarray:
-    """Box centre minus the projection of the true half-height point (online heights)."""
+    """Box centre minus the projection of the true half-height point (online heights); boxes
+    without ground truth (a tracker's false tracks) are skipped."""
     out = []
     for seq in seqs:
         heights = TrackHeights(seq)
         for t in range(seq.T):
             for n in np.flatnonzero(seq.observed[t]):
                 heights.observe(int(n), seq.boxes[t, n])
+                if not np.isfinite(seq.gt_positions[t, n, 0]):
+                    continue
                 p = geo.transform_to(seq.gt_camera[t], seq.gt_positions[t, n])
                 uv = geo.project_point(p, heights.half(int(n)), seq.camera_height,
                                        seq.intrinsics)
@@ -287,7 +290,7 @@ def fit_cov_scale(model, seqs: list[Sequence], cfg: SmootherConfig, smooth_state
         run = run_one_step(model, seq, trial, smooth_states)
         _, pos = gt_in_first_camera(seq)
         ok = seq.observed & np.isfinite(run.positions[..., 0]) \
-            & np.isfinite(run.positions_cov[..., 0, 0])
+            & np.isfinite(run.positions_cov[..., 0, 0]) & np.isfinite(pos[..., 0])
         ok[0] = False  # frame 0: back-projection, not the smoother
         E.append((run.positions - pos)[ok])
         C.append(run.positions_cov[ok])
@@ -547,7 +550,7 @@ def drift_residuals(model, seqs: list[Sequence], cfg: SmootherConfig,
     for seq in seqs:
         r = run_rollout(model, seq, base, smooth_states)
         _, pos = gt_in_first_camera(seq)
-        ok = seq.observed & np.isfinite(r.positions[..., 0])
+        ok = seq.observed & np.isfinite(r.positions[..., 0]) & np.isfinite(pos[..., 0])
         E.append((r.positions - pos)[ok])
         C.append(r.positions_cov[ok])
         F.append(np.nonzero(ok)[0])

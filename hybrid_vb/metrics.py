@@ -12,6 +12,11 @@ evaluated where a box was observed:
 - ``nees``: ``e^T Sigma^-1 e`` per observed position; ``in95`` = share with NEES <= 5.991
   (chi-square, 2 dof, 95 %). The camera gets the same with 3 dof (7.815).
 
+An observed entry whose ``gt_positions`` is NaN (a tracker's false track: a box with no person
+behind it, FORMAT.md) has no truth to compare with: it is left out of every pedestrian metric
+(``dx``, ``dx_rel``, NEES) and is not counted as a missing estimate; ``n_no_truth`` counts such
+entries (``n_observed`` still counts every observed entry).
+
 :func:`error_terms` returns the per-entry terms of one sequence; :func:`summarize` pools the
 terms of any number of sequences (means over all pooled entries, not means of means).
 """
@@ -41,7 +46,8 @@ class ErrorTerms:
     nees: np.ndarray = field(default_factory=lambda: np.zeros(0))
     camera_nees: np.ndarray = field(default_factory=lambda: np.zeros(0))
     n_observed: int = 0  # observed (t, n) entries
-    n_missing: int = 0  # observed entries without an estimate (not in dx)
+    n_missing: int = 0  # observed entries with ground truth but without an estimate (not in dx)
+    n_no_truth: int = 0  # observed entries without ground truth (false tracks; not in dx)
 
 
 def gt_in_first_camera(seq: Sequence) -> tuple[np.ndarray, np.ndarray]:
@@ -67,8 +73,9 @@ def error_terms(seq: Sequence, camera: np.ndarray, positions: np.ndarray, protoc
         raise ValueError(f"unknown protocol '{protocol}'")
     cam_gt, pos_gt = gt_in_first_camera(seq)
     obs = seq.observed
+    gt_ok = np.isfinite(pos_gt[..., 0])  # NaN where observed: a false track, no truth
     est_ok = np.isfinite(positions[..., 0])
-    use = obs & est_ok
+    use = obs & gt_ok & est_ok
     dx = np.linalg.norm(positions - pos_gt, axis=-1)[use]
 
     prev_est = cam_gt[:-1] if protocol == "one-step" else camera[:-1]
@@ -84,7 +91,8 @@ def error_terms(seq: Sequence, camera: np.ndarray, positions: np.ndarray, protoc
     dr = np.abs(geo.wrap_angle(dyaw_est - dyaw_gt))[cam_ok & np.isfinite(prev_est[:, 2])]
 
     terms = ErrorTerms(dx=dx, dx_rel=dx_rel, dt=dt, dr=dr, n_observed=int(obs.sum()),
-                       n_missing=int((obs & ~est_ok).sum()))
+                       n_missing=int((obs & gt_ok & ~est_ok).sum()),
+                       n_no_truth=int((obs & ~gt_ok).sum()))
     if positions_cov is not None:
         terms.nees = position_nees(positions - pos_gt, positions_cov, use)
     if camera_cov is not None:
@@ -145,6 +153,7 @@ def summarize(terms: list[ErrorTerms] | ErrorTerms) -> dict[str, float]:
     out["camera_in95"] = float((cn <= CHI2_95_3DOF).mean()) if cn.size else float("nan")
     out["n_observed"] = int(sum(t.n_observed for t in terms))
     out["n_missing"] = int(sum(t.n_missing for t in terms))
+    out["n_no_truth"] = int(sum(t.n_no_truth for t in terms))
     out["n_sequences"] = len(terms)
     return out
 

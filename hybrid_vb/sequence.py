@@ -46,7 +46,9 @@ class Sequence:
     gt_camera : ndarray (T, 3) or None
         True camera poses ``[x, y, yaw]``, world frame.
     gt_positions : ndarray (T, N, 2) or None
-        True world xy of each track, NaN where absent from the scene.
+        True world xy of each track, NaN where absent from the scene — also where a box is
+        observed but no person stands there (a tracker's false track); such entries are left
+        out of the metrics (:mod:`hybrid_vb.metrics`).
     frame_ids : ndarray (T,) int or None
     scene : str or None
     observer_id : int, str or None
@@ -246,12 +248,8 @@ def validate_sequence_arrays(arrays: dict[str, np.ndarray], where: str = "sequen
         seq.gt_camera = g.copy()
     if "gt_positions" in arrays:
         g = c.real("gt_positions", (T, N, 2))
+        # NaN where a box is observed is valid: a tracker's false track (no person there)
         _check_nan_pattern(c, "gt_positions", g, ids)
-        absent = obs & np.isnan(g[..., 0])
-        if absent.any():
-            t, n = np.argwhere(absent)[0]
-            c.fail("gt_positions", f"frame {t}, track {n} (id {ids[n]}): NaN where a box is "
-                                   "observed")
         seq.gt_positions = g.copy()
     if "frame_ids" in arrays:
         seq.frame_ids = c.integer("frame_ids", (T,)).copy()

@@ -162,3 +162,16 @@ def test_choose_correlation_measures_and_picks_by_the_worst_camera():
     assert rel == (rho["rel"] if "rel" in best else 0.0)
     assert vel == (rho["vel"] if "vel" in best else 0.0)
     assert rep["chosen"]["worst_ratio"] == min(scores)
+
+
+def test_pixel_residuals_and_accel_skip_false_tracks():
+    """Tracked files hold boxes without ground truth (false tracks): the residuals cover only
+    the boxes with a person behind them, and nothing turns NaN."""
+    cfg = R.RenderConfig(condition="tracked")
+    seqs = [s for _, s in zip(range(8), R.render_scene("hotel", "intra", "val", cfg))]
+    no_truth = sum(int((s.observed & np.isnan(s.gt_positions[..., 0])).sum()) for s in seqs)
+    assert no_truth > 0
+    r = C.pixel_residuals(seqs)
+    real = sum(int((s.observed & np.isfinite(s.gt_positions[..., 0])).sum()) for s in seqs)
+    assert r.shape == (real, 2) and np.isfinite(r).all()
+    assert np.isfinite(C.accel_sigma(seqs))

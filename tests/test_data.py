@@ -14,7 +14,7 @@ from hybrid_vb.data.eth_ucy import load_scene
 from hybrid_vb.data.splits import part_interval
 from hybrid_vb.data.states import KalmanConfig, image_states
 from hybrid_vb.errors import ConfigError
-from hybrid_vb.sequence import load_sequence
+from hybrid_vb.sequence import load_sequence, save_sequence
 
 
 def first_sequences(scene="hotel", condition="ideal", part="test", n=5, **cam):
@@ -237,3 +237,108 @@ def test_cli_module_entry_point_has_help():
     r = subprocess.run([sys.executable, "-m", "hybrid_vb.data", "build", "--help"],
                        capture_output=True, text=True)
     assert r.returncode == 0 and "--condition" in r.stdout and "--camera-height" in r.stdout
+
+
+# --------------------------------------------------------------------------- tracked condition
+
+
+@pytest.fixture(scope="module")
+def tracked_and_noisy():
+    """hotel val under tracked and noisy with the same seed, paired by observer piece."""
+    def render(cond):
+        cfg = R.RenderConfig(condition=cond)
+        return {(s.observer_id, int(s.frame_ids[0])): s
+                for s in R.render_scene("hotel", "intra", "val", cfg, seed=0)}
+    tr, nz = render("tracked"), render("noisy")
+    assert tr.keys() == nz.keys()
+    return [(tr[k], nz[k]) for k in sorted(tr)]
+
+
+def test_tracked_files_validate_and_round_trip(tracked_and_noisy, tmp_path):
+    for i, (s, _) in enumerate(tracked_and_noisy[:6]):
+        path = save_sequence(s, tmp_path / f"{i}.npz")
+        back = load_sequence(path)
+        np.testing.assert_array_equal(back.boxes, s.boxes)
+        np.testing.assert_array_equal(back.gt_positions, s.gt_positions)
+        np.testing.assert_array_equal(back.track_ids, s.track_ids)
+        np.testing.assert_array_equal(back.extras["gt_identity"], s.extras["gt_identity"])
+        assert str(back.extras["render_condition"]) == "tracked"
+        assert int(back.extras["tracker_min_hits"]) == 3
+        assert float(back.extras["render_false_positive_rate"]) == 0.5
+        assert int(back.extras["render_video_factor"]) == 10
+
+
+def test_tracked_has_false_tracks_fragments_and_consistent_keys(tracked_and_noisy):
+    from hybrid_vb.data.tracker import identity_stats
+
+    n_fp = persons = person_tracks = 0
+    for s, _ in tracked_and_noisy:
+        ident = s.extras["gt_identity"]
+        obs = s.observed
+        gt_ok = np.isfinite(s.gt_positions[..., 0])
+        np.testing.assert_array_equal(ident >= -1, obs)  # -2 exactly where unobserved
+        np.testing.assert_array_equal(ident >= 0, obs & gt_ok)  # NaN gt = false positive
+        assert not (gt_ok & ~obs).any()
+        h = s.extras["gt_box_heights"]
+        assert np.isfinite(h[obs]).all() and np.isnan(h[~obs]).all()
+        W, H = s.image_size
+        fp = s.boxes[ident == -1]
+        assert ((fp >= 0) & (fp <= [W, H, W, H])).all()  # clipped to the image
+        st = identity_stats(ident)
+        n_fp += st["false_positives"]
+        persons += st["persons"]
+        person_tracks += st["person_tracks"]
+    assert n_fp > 0
+    assert person_tracks > persons  # some person split over >= 2 track ids
+
+
+def test_tracked_real_boxes_are_the_noisy_boxes(tracked_and_noisy):
+    n_real = n_noisy = 0
+    for s, nz in tracked_and_noisy:
+        ident = s.extras["gt_identity"]
+        col = {int(p): j for j, p in enumerate(nz.track_ids)}
+        for t, n in np.argwhere(ident >= 0):
+            j = col[int(ident[t, n])]
+            np.testing.assert_array_equal(s.boxes[t, n], nz.boxes[t, j])  # bit-identical
+            np.testing.assert_array_equal(s.gt_positions[t, n], nz.gt_positions[t, j])
+        # one person's box is reported by at most one track per frame
+        for t in range(s.T):
+            real = ident[t][ident[t] >= 0]
+            assert np.unique(real).size == real.size
+        n_real += int((ident >= 0).sum())
+        n_noisy += int(nz.observed.sum())
+        np.testing.assert_array_equal(s.gt_camera, nz.gt_camera)
+    # the tracker misses the boxes of tracks not yet confirmed, never invents real ones
+    assert 0.7 * n_noisy < n_real <= n_noisy
+
+
+def test_tracked_deterministic_and_seeded():
+    cfg = R.RenderConfig(condition="tracked")
+    pieces = lambda seed: [s for _, s in zip(range(4), R.render_scene(  # noqa: E731
+        "hotel", "intra", "val", cfg, seed=seed))]
+    a, b, c = pieces(0), pieces(0), pieces(1)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x.boxes, y.boxes)
+        np.testing.assert_array_equal(x.extras["gt_identity"], y.extras["gt_identity"])
+    assert any(x.boxes.shape != z.boxes.shape or not np.array_equal(x.boxes, z.boxes,
+                                                                    equal_nan=True)
+               for x, z in zip(a, c))
+
+
+def test_tracked_config_checks():
+    with pytest.raises(ConfigError, match="video_factor"):
+        R.RenderConfig(condition="tracked", video_factor=0)
+    with pytest.raises(ConfigError, match="false_positive_depth"):
+        R.RenderConfig(condition="tracked", false_positive_depth=(0.1, 5.0))
+    assert "tracked" in R.CONDITIONS
+    # the tracker_* keys are written under tracked only
+    assert "tracker_max_age" not in R.RenderConfig(condition="noisy").to_extras(0)
+
+
+def test_cli_build_tracked(tmp_path, capsys):
+    out = tmp_path / "t"
+    assert data_main(["build", "--scene", "hotel", "--condition", "tracked", "--split", "intra",
+                      "--part", "val", "--out", str(out), "--quiet"]) == 0
+    files = sorted(out.glob("*.npz"))
+    assert files and all("_tracked_" in f.name for f in files)
+    assert data_main(["validate", str(out)]) == 0

@@ -117,6 +117,41 @@ def test_missing_estimates_are_counted(seq):
     assert m["n_missing"] == 1 and m["dx"] == 0
 
 
+def _with_false_track(seq, frames):
+    """``seq`` plus one column observed at ``frames`` with no ground truth (a false track)."""
+    from dataclasses import replace
+
+    T, N = seq.T, seq.N
+    boxes = np.concatenate([seq.boxes, np.full((T, 1, 4), np.nan)], axis=1)
+    boxes[frames, N] = [600.0, 300.0, 640.0, 420.0]
+    gt = np.concatenate([seq.gt_positions, np.full((T, 1, 2), np.nan)], axis=1)
+    return replace(seq, boxes=boxes, gt_positions=gt,
+                   track_ids=np.r_[seq.track_ids, seq.track_ids.max() + 1])
+
+
+@pytest.mark.parametrize("frames", [[3], [0, 1, 2, 5]])
+def test_false_track_entries_are_left_out(seq, frames):
+    rng = np.random.default_rng(4)
+    cam, pos = gt_in_first_camera(seq)
+    est = pos + rng.normal(0, 0.3, pos.shape)
+    cov = np.tile(np.eye(2) * 0.1, seq.boxes.shape[:2] + (1, 1))
+    fseq = _with_false_track(seq, frames)
+    T = seq.T
+    for false_est in (np.full((T, 1, 2), 7.0), np.full((T, 1, 2), np.nan)):
+        est2 = np.concatenate([est, false_est], axis=1)
+        cov2 = np.concatenate([cov, np.tile(np.eye(2), (T, 1, 1, 1))], axis=1)
+        for protocol in ("rollout", "one-step"):
+            a = error_terms(seq, cam, est, protocol, cov)
+            b = error_terms(fseq, cam, est2, protocol, cov2)
+            for k in ("dx", "dx_rel", "dt", "dr", "nees"):
+                np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+            assert b.n_missing == a.n_missing  # a false track's entry is not a missing one
+            assert b.n_no_truth == len(frames) and a.n_no_truth == 0
+            assert b.n_observed == a.n_observed + len(frames)
+            ma, mb = summarize(a), summarize(b)
+            assert ma["dx"] == mb["dx"] and mb["n_no_truth"] == len(frames)
+
+
 def _terms(rng, scale, n):
     v = np.abs(rng.normal(1.0, 0.5, n)) * scale
     return ErrorTerms(dx=v, dx_rel=v, dt=v[: max(1, n // 2)], dr=v)

@@ -254,3 +254,30 @@ def test_chol_from_params_builds_the_lower_factor_entry_by_entry(dim):
     assert torch.all(torch.triu(L, 1) == 0)
     with pytest.raises(ValueError):
         chol_from_params(raw, 4, 1.0)
+
+
+def test_dataset_and_one_step_on_tracked_sequences():
+    """False tracks (boxes without ground truth): no ground-truth state, no target, nothing
+    NaN; the one-step protocol estimates them as new tracks and the metrics leave them out."""
+    from hybrid_vb.metrics import error_terms, summarize
+
+    cfg = R.RenderConfig(condition="tracked")
+    seqs = [s for s in R.render_scene("hotel", "intra", "val", cfg, seed=0) if s.N > 2][:4]
+    fp = [s.observed & np.isnan(s.gt_positions[..., 0]) for s in seqs]
+    assert sum(int(f.sum()) for f in fp) > 0
+    ds = FrameDataset(seqs, 5)
+    b = ds.batch(np.arange(len(ds)))
+    for k in ("pos_gt", "vel_gt", "ego_gt"):
+        assert torch.isfinite(b[k]).all(), k
+    for k, v in b["inputs"].__dict__.items():
+        if torch.is_tensor(v) and v.is_floating_point():
+            assert torch.isfinite(v).all(), k
+    m = model()
+    res = one_step(m, seqs)
+    terms = []
+    for r, s in zip(res, seqs):
+        assert np.isfinite(r["positions"][s.observed]).all()
+        terms.append(error_terms(s, r["camera"], r["positions"], "one-step",
+                                 r["positions_cov"]))
+    out = summarize(terms)
+    assert np.isfinite(out["dx"]) and out["n_no_truth"] == sum(int(f.sum()) for f in fp)

@@ -192,11 +192,24 @@ def test_other_value_rules(tmp_path):
     a["intrinsics"][0, 1] = 3.0
     _expect(tmp_path, a, "'intrinsics'", "skew")
     a = valid_arrays()
-    a["gt_positions"][0, 0] = np.nan
-    _expect(tmp_path, a, "'gt_positions'", "frame 0", "track 0")
+    a["gt_positions"][0, 0, 1] = np.nan  # NaN in y only
+    _expect(tmp_path, a, "'gt_positions'", "frame 0", "track 0", "some but not all")
+    a = valid_arrays()
+    a["gt_positions"][2, 1, 0] = np.inf
+    _expect(tmp_path, a, "'gt_positions'", "frame 2", "track 1", "infinite")
     a = valid_arrays()
     a["gt_camera"][1, 2] = np.nan
     _expect(tmp_path, a, "'gt_camera'", "frame 1")
+
+
+def test_gt_nan_where_observed_is_a_false_track_and_valid(tmp_path):
+    a = valid_arrays()
+    a["gt_positions"][0, 0] = np.nan  # a box with no person behind it (FORMAT.md)
+    a["gt_positions"][1, 2] = np.nan  # unobserved and absent
+    seq = load_sequence(write_raw(tmp_path, a))
+    assert seq.observed[0, 0] and np.isnan(seq.gt_positions[0, 0]).all()
+    back = load_sequence(save_sequence(seq, tmp_path / "copy.npz"))
+    np.testing.assert_array_equal(back.gt_positions, seq.gt_positions)
 
 
 def test_no_tracks_is_valid(tmp_path):

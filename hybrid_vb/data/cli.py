@@ -47,7 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--scene", required=True, choices=list(SCENES))
     b.add_argument("--condition", required=True, choices=CONDITIONS,
                    help="ideal: exact boxes, equal heights; noisy: 1 px box edges, "
-                   "heights N(1.7, 0.07) m, 5%% missed boxes")
+                   "heights N(1.7, 0.07) m, 5%% missed boxes; tracked: the noisy detections "
+                   "plus false positives, identities dropped and re-linked by a SORT tracker "
+                   "run at 25 fps (ID switches, fragments, false tracks: gt_positions NaN)")
     b.add_argument("--split", required=True, choices=SPLITS,
                    help="intra: 70/10/20 by time per scene; cross: whole scene is 'test', "
                    "90/10 train/val when another scene is tested")

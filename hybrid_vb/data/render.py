@@ -3,10 +3,29 @@
 DESIGN.md: the observer's camera sits at its ground position, heading along its smoothed
 walking direction (the last heading is held while it stands), default 1280x720, horizontal FOV
 120 deg, square pixels, centred principal point, 1.6 m high; pedestrians 1.7 m tall, 0.5 m wide;
-visible = depth > 0.5 m and box centre inside the image. Conditions: ``ideal`` (exact boxes,
-equal heights, no occlusion) and ``noisy`` (1 px Gaussian noise on each box edge, true heights
-N(1.7, 0.07) m per pedestrian while the file states the assumed 1.7 m, 5 % of boxes missed).
-Every parameter is written into each sequence (``render_*`` keys, ``gt_heights``).
+visible = depth > 0.5 m and box centre inside the image. Conditions:
+
+- ``ideal``: exact boxes, equal heights, no occlusion; one column per true pedestrian.
+- ``noisy``: 1 px Gaussian noise on each box edge, true heights N(1.7, 0.07) m per pedestrian
+  while the file states the assumed 1.7 m, 5 % of boxes missed; one column per pedestrian.
+- ``tracked``: what a detector + multi-object tracker delivers. The noisy condition's visible
+  boxes (the same draws, so the same boxes), plus false positives (person-sized phantoms,
+  :func:`false_positives`), with the identities thrown away (the detections of each frame are
+  shuffled) and linked by SORT (:mod:`.tracker`). The tracker runs, as it would in practice, on
+  the video behind the annotations, ``video_factor`` = 10 frames per 0.4 s annotated frame
+  (25 fps; :func:`video_detections`): at 2.5 Hz consecutive boxes of one person often do not
+  overlap at all and IoU association breaks down. Only the annotated frames are written. One
+  column per reported track: a person may be split over several columns (fragmentation), a
+  column may pass from one person to another (ID switch), a column may be a false track.
+  ``gt_positions`` is the true position of the person behind each reported box, NaN for a
+  false positive and wherever the track is unobserved; ``gt_identity`` (T, N) int names that
+  person's id (-1 false positive, -2 unobserved) and ``gt_box_heights`` (T, N) the true height
+  behind each box (m; NaN unobserved). The tracker reports only confirmed tracks, so a box
+  whose track is younger than ``min_hits`` video frames is missed. ``video_factor = 1`` runs
+  the tracker on the annotated frames themselves.
+
+Every parameter is written into each sequence (``render_*`` keys; ``gt_heights`` (N,) under
+ideal / noisy; ``tracker_*`` keys under tracked).
 """
 
 from __future__ import annotations
@@ -23,8 +42,9 @@ from ..errors import ConfigError
 from ..sequence import Sequence
 from .eth_ucy import Trajectories, load_scene
 from .splits import part_interval
+from .tracker import TrackerConfig, track
 
-CONDITIONS = ("ideal", "noisy")
+CONDITIONS = ("ideal", "noisy", "tracked")
 
 
 @dataclass(frozen=True)
@@ -63,6 +83,16 @@ class RenderConfig:
     box_noise_px: float = 1.0  # noisy: std of each box edge, px
     height_std: float = 0.07  # noisy: std of the true heights around pedestrian_height, m
     miss_rate: float = 0.05  # noisy: share of visible boxes dropped
+    # tracked: false positives present per annotated frame (Poisson mean), their mean life
+    # (geometric, annotated frames), depth range at birth (m), random walk of their boxes (px
+    # per annotated frame)
+    false_positive_rate: float = 0.5
+    false_positive_frames: float = 3.0
+    false_positive_depth: tuple[float, float] = (2.0, 15.0)
+    false_positive_drift_px: float = 2.0
+    video_factor: int = 10  # tracked: video frames the tracker sees per annotated frame
+    # tracked: SORT; its max_age and min_hits count video frames
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
     heading_smooth_frames: int = 5  # centred moving average of the observer's velocity
     standing_speed: float = 0.2  # m/s; below it the observer stands and keeps its heading
     max_yaw_rate: float = 2.0  # rad/s; the camera turns towards the walking direction no faster
@@ -74,13 +104,30 @@ class RenderConfig:
                               f"(choose from {', '.join(CONDITIONS)})")
         if self.min_frames < 2:
             raise ConfigError("min_frames must be >= 2")
+        if not self.false_positive_rate >= 0:
+            raise ConfigError(f"false_positive_rate must be >= 0 per frame, got "
+                              f"{self.false_positive_rate}")
+        if not self.false_positive_frames >= 1:
+            raise ConfigError(f"false_positive_frames must be >= 1, got "
+                              f"{self.false_positive_frames}")
+        if self.video_factor < 1:
+            raise ConfigError(f"video_factor must be >= 1, got {self.video_factor}")
+        lo, hi = self.false_positive_depth
+        if not self.min_depth < lo <= hi:
+            raise ConfigError(f"false_positive_depth must satisfy min_depth < lo <= hi, got "
+                              f"{self.false_positive_depth}")
 
     def to_extras(self, seed: int) -> dict[str, np.ndarray]:
+        """``render_*`` keys (every field; the camera's flattened) and, under ``tracked``,
+        the ``tracker_*`` keys."""
         flat = asdict(self)
         cam = flat.pop("camera")
+        flat.pop("tracker")
         out = {f"render_{k}": np.array(v) for k, v in flat.items()}
         out.update({f"render_{k}": np.array(v) for k, v in cam.items()})
         out["render_seed"] = np.array(int(seed))
+        if self.condition == "tracked":
+            out.update(self.tracker.to_extras())
         return out
 
 
@@ -168,24 +215,195 @@ def render_piece(traj: Trajectories, observer: int, start: int, stop: int, cfg: 
         centre = geo.box_centre(boxes)
     visible = (present & (rel[..., 0] > cfg.min_depth) & (centre[..., 0] >= 0)
                & (centre[..., 0] < W) & (centre[..., 1] >= 0) & (centre[..., 1] < H))
-    if cfg.condition == "noisy":
+    if cfg.condition in ("noisy", "tracked"):  # tracked starts from the very same draws
         rng = np.random.default_rng(_seed_for(seed, traj.scene, traj.ped_ids[observer],
                                               traj.frame_ids[start], T))
         boxes = boxes + cfg.box_noise_px * rng.standard_normal(boxes.shape)
         visible &= rng.random(visible.shape) >= cfg.miss_rate
         visible &= (boxes[..., 2] > boxes[..., 0]) & (boxes[..., 3] > boxes[..., 1])
+    extras = cfg.to_extras(seed)
+    common = dict(dt=traj.dt, intrinsics=K, image_size=np.array([W, H]),
+                  camera_height=cfg.camera.camera_height,
+                  pedestrian_height=cfg.pedestrian_height, gt_camera=cam,
+                  frame_ids=traj.frame_ids[start:stop], scene=traj.scene,
+                  observer_id=int(traj.ped_ids[observer]))
+    if cfg.condition == "tracked":
+        rng_tr = np.random.default_rng(_seed_for(seed, traj.scene, traj.ped_ids[observer],
+                                                 traj.frame_ids[start], T, "tracked"))
+        video = video_detections(cam, world, h[0], boxes, visible, cfg, rng_tr)
+        ids, tboxes, gt_pos, ident, box_h = tracked_columns(
+            video, world, traj.ped_ids[others], cfg.video_factor, cfg.tracker, rng_tr)
+        extras["gt_identity"] = ident
+        extras["gt_box_heights"] = box_h
+        return Sequence(track_ids=ids, boxes=tboxes, gt_positions=gt_pos, extras=extras,
+                        **common)
     keep = visible.any(axis=0)
     cols = others[keep]
     boxes = np.where(visible[..., None], boxes, np.nan)[:, keep]
     gt_pos = world[:, keep]
-    extras = cfg.to_extras(seed)
     extras["gt_heights"] = heights[cols].astype(np.float64)
-    return Sequence(dt=traj.dt, intrinsics=K, image_size=np.array([W, H]),
-                    camera_height=cfg.camera.camera_height,
-                    pedestrian_height=cfg.pedestrian_height, track_ids=traj.ped_ids[cols],
-                    boxes=boxes, gt_camera=cam, gt_positions=gt_pos,
-                    frame_ids=traj.frame_ids[start:stop], scene=traj.scene,
-                    observer_id=int(traj.ped_ids[observer]), extras=extras)
+    return Sequence(track_ids=traj.ped_ids[cols], boxes=boxes, gt_positions=gt_pos,
+                    extras=extras, **common)
+
+
+Detections = tuple[np.ndarray, np.ndarray, np.ndarray]  # boxes (D, 4), source (D,), heights (D,)
+
+
+def video_detections(cam: np.ndarray, world: np.ndarray, heights: np.ndarray,
+                     key_boxes: np.ndarray, key_visible: np.ndarray, cfg: RenderConfig,
+                     rng: np.random.Generator) -> list[Detections]:
+    """The detector's output on the video behind one piece (``tracked`` condition).
+
+    The video runs ``k = cfg.video_factor`` frames per annotated frame (ETH/UCY's 0.4 s), as the
+    tracker would see it: video frame ``t k`` *is* annotated frame t and holds exactly the
+    noisy condition's boxes ``key_boxes (T, P, 4)`` (px) where ``key_visible (T, P)``; between
+    two annotated frames the true camera ``cam (T, 3)`` is interpolated (position linearly, yaw
+    along the shorter arc) and each pedestrian's position ``world (T, P, 2)`` (m) linearly where
+    it is present at both ends; those boxes (true heights ``heights (P,)`` m) follow the same
+    visibility rule, edge noise and miss rate as the noisy condition. The false positives of
+    :func:`false_positives` run on the video's own clock.
+
+    Returns, per video frame ((T - 1) k + 1 of them), ``(boxes (D, 4) px, source (D,),
+    heights (D,) m)``: source = pedestrian column p (0..P-1) or -1 for a false positive.
+    """
+    T, P = key_visible.shape
+    k = int(cfg.video_factor)
+    F = (T - 1) * k + 1
+    f = np.arange(F)
+    a = np.minimum(f // k, max(T - 2, 0))
+    s = ((f - a * k) / k)[:, None]
+    b = np.minimum(a + 1, T - 1)
+    key = f % k == 0
+    dyaw = (cam[b, 2] - cam[a, 2] + np.pi) % (2 * np.pi) - np.pi
+    cam_v = np.column_stack([(1 - s) * cam[a, :2] + s * cam[b, :2], cam[a, 2] + s[:, 0] * dyaw])
+    world_v = (1 - s[..., None]) * world[a] + s[..., None] * world[b]
+    cam_v[key], world_v[key] = cam[f[key] // k], world[f[key] // k]
+    present = np.isfinite(world_v[..., 0])
+    rel = geo.transform_to(cam_v[:, None, :], np.where(present[..., None], world_v, 0.0))
+    K = cfg.camera.intrinsics()
+    W, H = cfg.camera.image_width, cfg.camera.image_height
+    with np.errstate(divide="ignore", invalid="ignore"):
+        boxes = geo.box_from_ground(rel, heights[None, :], cfg.pedestrian_width,
+                                    cfg.camera.camera_height, K)
+        centre = geo.box_centre(boxes)
+    visible = (present & (rel[..., 0] > cfg.min_depth) & (centre[..., 0] >= 0)
+               & (centre[..., 0] < W) & (centre[..., 1] >= 0) & (centre[..., 1] < H))
+    boxes = boxes + cfg.box_noise_px * rng.standard_normal(boxes.shape)
+    visible &= rng.random(visible.shape) >= cfg.miss_rate
+    visible &= (boxes[..., 2] > boxes[..., 0]) & (boxes[..., 3] > boxes[..., 1])
+    boxes[key], visible[key] = key_boxes, key_visible
+    fp = false_positives(cam_v, cfg, rng, k)
+    out = []
+    for t in range(F):
+        real = np.flatnonzero(visible[t])
+        out.append((np.concatenate([boxes[t, real], fp[t][0]]),
+                    np.concatenate([real, np.full(fp[t][0].shape[0], -1)]).astype(np.int64),
+                    np.concatenate([heights[real], fp[t][1]])))
+    return out
+
+
+def false_positives(cam: np.ndarray, cfg: RenderConfig, rng: np.random.Generator,
+                    video_factor: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per frame of a clip with true camera ``cam (F, 3)``, the false-positive detections of
+    the ``tracked`` condition; the clip runs ``video_factor`` frames per annotated frame.
+
+    False positives are person-sized phantoms (vertical segments, height
+    N(``pedestrian_height``, ``height_std``) m, ``pedestrian_width`` wide) standing still in the
+    world, as a detector firing on a pillar or a poster would: each is born at a depth uniform
+    in ``false_positive_depth`` (m), its box centre at a uniform column of the image. Each
+    lives a geometric number of annotated frames (mean ``false_positive_frames``) and births
+    are Poisson, at ``false_positive_rate / false_positive_frames`` per annotated frame, with
+    ``false_positive_rate`` of them alive at the first frame: the number present per frame is
+    then Poisson with mean ``false_positive_rate`` throughout (a little less, for those that
+    leave the image early). Each frame a phantom is projected with the camera; its box drifts
+    by a random walk (``false_positive_drift_px`` px per annotated frame, both axes), each edge
+    gets ``box_noise_px`` noise, and the box is clipped to the image. A phantom dies early once
+    its depth falls to ``min_depth`` or its box centre leaves the image.
+
+    Returns a list of F pairs ``(boxes (D_t, 4) px, heights (D_t,) m)``.
+    """
+    K = cfg.camera.intrinsics()
+    W, H = cfg.camera.image_width, cfg.camera.image_height
+    fx, cx = K[0, 0], K[0, 2]
+    lo, hi = cfg.false_positive_depth
+    k = int(video_factor)
+    life_p = 1.0 / (cfg.false_positive_frames * k)  # per video frame
+    drift = cfg.false_positive_drift_px / np.sqrt(k)
+    alive: list[list] = []  # [world xy (2,), height, frames left, drift (2,)]
+    out = []
+    for t in range(cam.shape[0]):
+        mean = cfg.false_positive_rate if t == 0 else cfg.false_positive_rate * life_p
+        for _ in range(int(rng.poisson(mean))):
+            depth = rng.uniform(lo, hi)
+            u = rng.uniform(0.0, W)
+            rel = np.array([depth, -(u - cx) * depth / fx])
+            alive.append([geo.transform_from(cam[t], rel),
+                          cfg.pedestrian_height + cfg.height_std * rng.standard_normal(),
+                          int(rng.geometric(life_p)), np.zeros(2)])
+        boxes, hs, keep = [], [], []
+        for ph in alive:
+            rel = geo.transform_to(cam[t], ph[0])
+            if rel[0] <= cfg.min_depth:
+                continue
+            b = geo.box_from_ground(rel, ph[1], cfg.pedestrian_width, cfg.camera.camera_height,
+                                    K)
+            b = b + np.tile(ph[3], 2) + cfg.box_noise_px * rng.standard_normal(4)
+            ph[3] = ph[3] + drift * rng.standard_normal(2)
+            ph[2] -= 1
+            c = geo.box_centre(b)
+            if not (0 <= c[0] < W and 0 <= c[1] < H):
+                continue
+            b = np.clip(b, [0, 0, 0, 0], [W, H, W, H])
+            if b[2] - b[0] >= 1.0 and b[3] - b[1] >= 1.0:
+                boxes.append(b)
+                hs.append(ph[1])
+            if ph[2] > 0:
+                keep.append(ph)
+        alive = keep
+        out.append((np.array(boxes).reshape(-1, 4), np.array(hs, dtype=np.float64)))
+    return out
+
+
+def tracked_columns(video: list[Detections], world: np.ndarray, person_ids: np.ndarray,
+                    video_factor: int, tracker: TrackerConfig, rng: np.random.Generator):
+    """Shuffle each video frame's detections (identities dropped), track them with SORT and
+    lay out, by reported track, what it reports at the annotated frames.
+
+    ``video`` as :func:`video_detections` returns (annotated frame t = video frame
+    ``t * video_factor``); ``world (T, P, 2)`` m and ``person_ids (P,)`` of the P true
+    pedestrians.
+
+    Returns ``track_ids (N,)`` (the tracks reported at some annotated frame), ``boxes
+    (T, N, 4)`` px (the detection boxes, not the filter's), ``gt_positions (T, N, 2)`` m (NaN
+    for a false positive or unobserved), ``gt_identity (T, N)`` (person id, -1 false positive,
+    -2 unobserved) and ``gt_box_heights (T, N)`` m (NaN unobserved).
+    """
+    shuffled = []
+    for d, src, hh in video:
+        perm = rng.permutation(d.shape[0])
+        shuffled.append((d[perm], src[perm], hh[perm]))
+    assigned = track([d for d, _, _ in shuffled], tracker)
+    T = world.shape[0]
+    key = [v * int(video_factor) for v in range(T)]
+    ids = np.unique(np.concatenate([assigned[f] for f in key] + [np.zeros(0, np.int64)]))
+    ids = ids[ids >= 0]
+    N = ids.size
+    out_boxes = np.full((T, N, 4), np.nan)
+    gt_pos = np.full((T, N, 2), np.nan)
+    ident = np.full((T, N), -2, dtype=np.int64)
+    box_h = np.full((T, N), np.nan)
+    for t, f in enumerate(key):
+        d, src, hh = shuffled[f]
+        rep = assigned[f] >= 0
+        n = np.searchsorted(ids, assigned[f][rep])
+        src = src[rep]
+        out_boxes[t, n] = d[rep]
+        box_h[t, n] = hh[rep]
+        real = src >= 0
+        gt_pos[t, n[real]] = world[t, src[real]]
+        ident[t, n[real]] = person_ids[src[real]]
+        ident[t, n[~real]] = -1
+    return ids, out_boxes, gt_pos, ident, box_h
 
 
 def observer_pieces(traj: Trajectories, lo: int, hi: int) -> list[tuple[int, int, int]]:
