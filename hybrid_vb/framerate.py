@@ -94,7 +94,28 @@ def keyframe_sequence(seq: Sequence, kf: Keyframes) -> Sequence:
         seq, dt=kf.step, boxes=seq.boxes[pick],
         gt_camera=None if seq.gt_camera is None else seq.gt_camera[pick],
         gt_positions=None if seq.gt_positions is None else seq.gt_positions[pick],
-        frame_ids=None if seq.frame_ids is None else seq.frame_ids[pick], extras={})
+        frame_ids=None if seq.frame_ids is None else seq.frame_ids[pick], extras={},
+        odometry=None if seq.odometry is None else compose_odometry(seq.odometry, pick),
+        odometry_sigma=None if seq.odometry_sigma is None else
+        seq.odometry_sigma * np.sqrt(np.diff(pick).mean()))
+
+
+def compose_odometry(odometry: np.ndarray, pick: np.ndarray) -> np.ndarray:
+    """Per-frame readings (T-1, 3) -> readings between the frames ``pick`` (K,) (K-1, 3): the
+    readings of each span composed on SE(2) (yaw increments summed where only the yaw is
+    read); NaN where any reading of the span is missing. The stated sigma grows with the
+    square root of the span (:func:`keyframe_sequence`)."""
+    out = np.full((pick.size - 1, 3), np.nan)
+    for j, (a, b) in enumerate(zip(pick[:-1], pick[1:])):
+        span = odometry[a:b]
+        if np.isfinite(span).all():
+            acc = np.zeros(3)
+            for r in span:
+                acc = geo.pose_compose(acc, r)
+            out[j] = acc
+        elif np.isfinite(span[:, 2]).all():
+            out[j, 2] = geo.wrap_angle(span[:, 2].sum())
+    return out
 
 
 def _brackets(kf: Keyframes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -23,7 +23,8 @@ PROTOCOLS = ("rollout", "one-step")
 
 _SEQ_REQUIRED = ("format", "dt", "intrinsics", "image_size", "camera_height",
                  "pedestrian_height", "track_ids", "boxes")
-_SEQ_OPTIONAL = ("gt_camera", "gt_positions", "frame_ids", "scene", "observer_id")
+_SEQ_OPTIONAL = ("gt_camera", "gt_positions", "frame_ids", "scene", "observer_id", "odometry",
+                 "odometry_sigma")
 
 
 @dataclass
@@ -54,6 +55,11 @@ class Sequence:
     observer_id : int, str or None
     extras : dict
         Every other key of the file, kept verbatim (render parameters, true heights, ...).
+    odometry : ndarray (T - 1, 3) or None
+        Measured motion of camera t in the frame of camera t - 1, ``[dx, dy, dyaw]`` (m, m,
+        rad); a NaN row = no reading, NaN in ``dx, dy`` only = rotation only (a gyroscope).
+    odometry_sigma : ndarray (3,) or None
+        Per-step standard deviation of those readings as the user states it (> 0).
     """
 
     dt: float
@@ -69,6 +75,8 @@ class Sequence:
     scene: str | None = None
     observer_id: int | str | None = None
     extras: dict[str, np.ndarray] = field(default_factory=dict)
+    odometry: np.ndarray | None = None
+    odometry_sigma: np.ndarray | None = None
 
     @property
     def T(self) -> int:  # noqa: N802 - the paper's symbol
@@ -114,6 +122,10 @@ class Sequence:
         if self.observer_id is not None:
             oid = self.observer_id
             out["observer_id"] = np.array(oid if isinstance(oid, str) else int(oid))
+        if self.odometry is not None:
+            out["odometry"] = np.asarray(self.odometry, dtype=np.float64)
+        if self.odometry_sigma is not None:
+            out["odometry_sigma"] = np.asarray(self.odometry_sigma, dtype=np.float64)
         for k, v in self.extras.items():
             out.setdefault(k, np.asarray(v))
         return out
@@ -259,9 +271,34 @@ def validate_sequence_arrays(arrays: dict[str, np.ndarray], where: str = "sequen
         v = arrays["observer_id"]
         seq.observer_id = c.string("observer_id") if v.dtype.kind in "US" else int(
             c.integer("observer_id", ()))
+    if "odometry" in arrays or "odometry_sigma" in arrays:
+        seq.odometry, seq.odometry_sigma = _check_odometry(c, T)
     known = set(_SEQ_REQUIRED) | set(_SEQ_OPTIONAL)
     seq.extras = {k: v for k, v in arrays.items() if k not in known}
     return seq
+
+
+def _check_odometry(c: _Checker, T: int) -> tuple[np.ndarray, np.ndarray]:
+    """FORMAT.md's ``odometry`` (T-1, 3) and ``odometry_sigma`` (3,): both or neither; a row
+    all NaN (no reading) or NaN in ``dx, dy`` only (rotation only); sigma finite and > 0."""
+    if "odometry" not in c.a:
+        c.fail("odometry_sigma", "given without 'odometry'")
+    if "odometry_sigma" not in c.a:
+        c.fail("odometry", "needs 'odometry_sigma' (the per-step noise of [dx, dy, dyaw])")
+    odo = c.real("odometry", (T - 1, 3))
+    sig = c.real("odometry_sigma", (3,))
+    if not np.isfinite(sig).all() or (sig <= 0).any():
+        c.fail("odometry_sigma", f"must be 3 finite numbers > 0, got {sig.tolist()}")
+    if np.isinf(odo).any():
+        t = int(np.argwhere(np.isinf(odo))[0][0])
+        c.fail("odometry", f"step {t} (frame {t} -> {t + 1}): infinite value {odo[t].tolist()}")
+    nan = np.isnan(odo)
+    ok = nan.all(1) | ~nan.any(1) | (nan[:, 0] & nan[:, 1] & ~nan[:, 2])
+    if not ok.all():
+        t = int(np.flatnonzero(~ok)[0])
+        c.fail("odometry", f"step {t} (frame {t} -> {t + 1}): {odo[t].tolist()} (a row is all "
+                           "NaN, all finite, or NaN in dx, dy only)")
+    return odo.copy(), sig.copy()
 
 
 def load_sequence(path: str | os.PathLike) -> Sequence:

@@ -11,7 +11,10 @@ the network predicts at t (observed, or in its state). Factors per frame t (``fa
   velocity (``vel_scale``), widened by ``1 + corr (N - 1)`` for the within-frame correlation
   of their errors (``rel_corr`` / ``vel_corr``);
 - constant velocity over each track's last three nodes (C++ ``LinearContainerFactor``);
-- a gauge prior on the first camera.
+- a gauge prior on the first camera;
+- where the sequence has odometry (FORMAT.md), its reading of the step t - 1 -> t: gtsam's
+  ``BetweenFactorPose2`` for a full reading, a yaw-only factor for a gyroscope's
+  (``factors/odometry.py``), with the stated sigmas.
 
 :meth:`WindowSmoother.optimize` runs Gauss-Newton (Levenberg-style damping when a step fails)
 in a Python loop over ``graph.linearize`` / ``graph.error``, which never copies the ``Values``
@@ -43,6 +46,7 @@ from factors.drift import (
     make_relative_position_drift_factor,
     make_velocity_drift_factor,
 )
+from factors.odometry import make_gyro_factor, make_odometry_factor
 
 from . import geometry as geo
 
@@ -197,7 +201,8 @@ class WindowSmoother:
     def add_frame(self, t: int, cam_init, pos_init: dict[int, np.ndarray],
                   boxes: dict[int, np.ndarray], half_heights: dict[int, float],
                   pred: Prediction | None, cam_prior_cov=None,
-                  half_height_std: dict[int, float] | None = None) -> None:
+                  half_height_std: dict[int, float] | None = None,
+                  odometry: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Add frame t: its nodes (initial values), factors, and the first-frame gauge prior.
 
         ``pos_init`` holds one initial world position per track to create; ``boxes`` the
@@ -206,6 +211,8 @@ class WindowSmoother:
         the reprojection by ``fy * std / depth`` (depth from the initial values); ``pred`` the
         network's prediction (None for the first frame). ``cam_prior_cov`` (world axes) adds a
         prior on ``x_t`` at ``cam_init`` (the first frame, or a restart after a failure).
+        ``odometry = (reading (3,), sigma (3,))`` adds the step t - 1 -> t's odometry factor
+        (NaN ``dx, dy``: yaw only; all NaN: none) when frame t - 1 is in the window.
         """
         cfg = self.cfg
         X = xkey(t)
@@ -235,6 +242,8 @@ class WindowSmoother:
                                          cfg.pixel_sigma, cfg.huber_k, cfg.min_depth,
                                          sigma_v_px=sigma_v)
             self._add(f, (t,))
+        if odometry is not None and (t - 1) in self.tracks:
+            self._add_odometry(t, *odometry)
         if pred is None or (t - 1) not in self.tracks:
             return
         Xp = xkey(t - 1)
@@ -268,6 +277,15 @@ class WindowSmoother:
                 self._add(make_constant_velocity_factor(pkey(t - 2, n), pkey(t - 1, n), P,
                                                         cfg.accel_sigma),
                           (t - 2, t - 1, t), live=False)
+
+    def _add_odometry(self, t: int, reading, sigma) -> None:
+        r = np.asarray(reading, dtype=np.float64)
+        s = np.asarray(sigma, dtype=np.float64)
+        if np.isfinite(r).all():
+            self._add(make_odometry_factor(xkey(t - 1), xkey(t), r, s), (t - 1, t), live=False)
+        elif np.isfinite(r[2]):
+            self._add(make_gyro_factor(xkey(t - 1), xkey(t), float(r[2]), float(s[2])),
+                      (t - 1, t))
 
     def _add_drift(self, t: int) -> int:
         """The drift velocity of frame t: a random walk from t - 1's, or a fresh prior."""

@@ -61,6 +61,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--observer", type=int, action="append",
                    help="only this observer's pedestrian id (repeatable)")
     b.add_argument("--min-frames", type=int, default=8, help="shortest sequence written")
+    b.add_argument("--odometry", choices=("none", "wheel", "gyro"), default="none",
+                   help="add simulated odometry from the true camera (FORMAT.md 'odometry'): "
+                   "wheel = per-sequence scale error (2 %%) and yaw bias (0.003 rad/step), "
+                   "per-step noise 3 %% of the step + 0.5 cm, yaw 0.01 rad; gyro = yaw only, "
+                   "same yaw noise and bias (default: none)")
+    b.add_argument("--odometry-seed", type=int, default=None,
+                   help="seed of the odometry draws (default: --seed)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     _camera_args(b)
 
@@ -156,6 +163,12 @@ def cmd_build(args) -> int:
             bar.update(1)
             if args.observer and seq.observer_id not in args.observer:
                 continue
+            if args.odometry != "none":
+                from .odometry import OdometryConfig, with_odometry
+
+                seq = with_odometry(seq, OdometryConfig(kind=args.odometry),
+                                    args.seed if args.odometry_seed is None
+                                    else args.odometry_seed)
             save_sequence(seq, out / _file_name(seq))
             n_seq += 1
             n_frames += seq.T

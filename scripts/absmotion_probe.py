@@ -1,0 +1,148 @@
+"""Val-only probe of the rollout's camera error (issue "Absolute motion"): where it comes from
+and what a post-hoc correction of the step length could give. Network alone (refine-off).
+
+Val parts of the three training scenes, noisy, each sequence rendered with one of K random
+cameras (height 0.8-2.2 m, HFOV 60-130 deg, four image sizes). Prints dt / dx of the network,
+of oracle re-integrations (true step length, true yaw, both) and of candidate corrections.
+
+    python scripts/absmotion_probe.py --cameras 8 [--out runs/probe.npz]
+    python scripts/absmotion_probe.py --cameras 8 --part test --scenes zara1 students001
+
+Rows: ``network`` (its rollout as is); ``true length`` / ``true yaw`` / ``true both``: its
+per-step camera motions re-integrated with the step length / the yaw increment / both replaced
+by the truth (the first is the oracle of the camera speed: the common velocity's size), the
+pedestrians moved with the corrected camera (their positions relative to it kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hybrid_vb import geometry as geo
+from hybrid_vb.data.eth_ucy import TRAIN_SCENES
+from hybrid_vb.data.render import CameraConfig, RenderConfig, render_scene
+from hybrid_vb.metrics import gt_in_first_camera
+from hybrid_vb.model.checkpoint import load_checkpoint
+from hybrid_vb.model.rollout import rollout_sequences
+
+SIZES = ((640, 480), (960, 540), (1280, 720), (1920, 1080))
+
+
+def random_cameras(k: int, seed: int) -> list[CameraConfig]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(k):
+        w, h = SIZES[int(rng.integers(len(SIZES)))]
+        out.append(CameraConfig(image_width=w, image_height=h,
+                                hfov_deg=float(rng.uniform(60, 130)),
+                                camera_height=float(rng.uniform(0.8, 2.2))))
+    return out
+
+
+def val_sequences(k: int, seed: int, part: str = "val", scenes=TRAIN_SCENES):
+    cams = random_cameras(k, seed)
+    seqs, cam_of = [], []
+    for scene in scenes:
+        for c, cam in enumerate(cams):
+            cfg = RenderConfig(camera=cam, condition="noisy")
+            for i, s in enumerate(render_scene(scene, "intra", part, cfg, seed=seed)):
+                if i % k == c:
+                    seqs.append(s)
+                    cam_of.append(c)
+    return seqs, np.array(cam_of), cams
+
+
+def integrate(steps: np.ndarray) -> np.ndarray:
+    cam = np.zeros((steps.shape[0] + 1, 3))
+    for t, s in enumerate(steps):
+        cam[t + 1] = geo.pose_compose(cam[t], s)
+    return cam
+
+
+def scored(seq, cam_est, cam_new, pos_est):
+    """dt of ``cam_new``, dx of the positions moved with the camera correction."""
+    cam_gt, pos_gt = gt_in_first_camera(seq)
+    dt = np.linalg.norm(cam_new[1:, :2] - cam_gt[1:, :2], axis=-1)
+    rel = geo.transform_to(cam_est[:, None, :], pos_est)
+    pos_new = geo.transform_from(cam_new[:, None, :], rel)
+    use = seq.observed & np.isfinite(pos_new[..., 0])
+    dx = np.linalg.norm(pos_new - pos_gt, axis=-1)[use]
+    return dt, dx
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--cameras", type=int, default=8)
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--checkpoint", default="hybrid_vb/checkpoints/vb_i_all_noisy.pt")
+    p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--part", default="val")
+    p.add_argument("--scenes", nargs="+", default=list(TRAIN_SCENES))
+    a = p.parse_args()
+    torch.set_num_threads(1)
+    model, tcfg, _, _ = load_checkpoint(a.checkpoint)
+    seqs, cam_of, cams = val_sequences(a.cameras, a.seed, a.part, a.scenes)
+    print(f"{len(seqs)} {a.part} sequences of {', '.join(a.scenes)}, "
+          f"{sum(s.T for s in seqs)} frames, cameras:")
+    for c in cams:
+        print(f"  {c.image_width}x{c.image_height}, {c.hfov_deg:.0f} deg, {c.camera_height:.2f} m")
+    raw = rollout_sequences(model, seqs, tcfg.smooth_states)
+    rows = {k: ([], []) for k in ("network", "true length", "true yaw", "true both")}
+    L_e, L_g, ego_std = [], [], []
+    for seq, r in zip(seqs, raw):
+        cam = r["camera"]
+        cam_gt, _ = gt_in_first_camera(seq)
+        e = geo.pose_between(cam[:-1], cam[1:])
+        g = geo.pose_between(cam_gt[:-1], cam_gt[1:])
+        le, lg = np.linalg.norm(e[:, :2], axis=1), np.linalg.norm(g[:, :2], axis=1)
+        L_e.append(le)
+        L_g.append(lg)
+        ego_std.append(r["ego_std"][1:])
+        variants = {"network": e}
+        sl = e.copy()
+        sl[:, :2] *= (lg / np.maximum(le, 1e-9))[:, None]
+        variants["true length"] = sl
+        sy = e.copy()
+        sy[:, 2] = g[:, 2]
+        variants["true yaw"] = sy
+        sb = sl.copy()
+        sb[:, 2] = g[:, 2]
+        variants["true both"] = sb
+        for k, st in variants.items():
+            dt, dx = scored(seq, cam, integrate(st), r["positions"])
+            rows[k][0].append(dt)
+            rows[k][1].append(dx)
+    print("| re-integration | dt [m] | dx [m] | " + " | ".join(
+        f"cam {c} dt / dx" for c in range(len(cams))) + " |")
+    print("|---|---:|---:|" + "---:|" * len(cams))
+    for k, (dts, dxs) in rows.items():
+        per = []
+        for c in range(len(cams)):
+            sel = np.flatnonzero(cam_of == c)
+            per.append(f"{np.concatenate([dts[i] for i in sel]).mean():.2f} / "
+                       f"{np.concatenate([dxs[i] for i in sel]).mean():.2f}")
+        print(f"| {k} | {np.concatenate(dts).mean():.3f} | {np.concatenate(dxs).mean():.3f} | "
+              + " | ".join(per) + " |")
+    le, lg = np.concatenate(L_e), np.concatenate(L_g)
+    print(f"step length: network mean {le.mean():.3f} m, truth {lg.mean():.3f} m; "
+          f"corr {np.corrcoef(le, lg)[0, 1]:.3f}; slope truth~net "
+          f"{np.polyfit(le, lg, 1).round(3).tolist()}")
+    for lo, hi in ((0, 0.1), (0.1, 0.2), (0.2, 0.3), (0.3, 0.4), (0.4, 0.5), (0.5, 0.6),
+                   (0.6, 9)):
+        m = (le >= lo) & (le < hi)
+        if m.any():
+            print(f"  net length [{lo:.1f}, {hi:.1f}): {m.mean():.2%} of steps, truth mean "
+                  f"{lg[m].mean():.3f} sd {lg[m].std():.3f}")
+    m = lg < 0.08
+    print(f"truth standing (< 0.2 m/s): {m.mean():.2%} of steps; net length there "
+          f"{le[m].mean():.3f}")
+    if a.out:
+        np.savez(a.out, le=le, lg=lg, ego_std=np.concatenate(ego_std))
+
+
+if __name__ == "__main__":
+    main()

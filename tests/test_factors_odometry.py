@@ -1,0 +1,69 @@
+"""Odometry factors: the gyro factor's Jacobians against central differences at random points
+with a non-zero error, wrapping, whitening; the full reading is gtsam's BetweenFactorPose2."""
+
+import math
+
+import gtsam
+import numpy as np
+import pytest
+
+from factors.odometry import gyro_error, make_gyro_factor, make_odometry_factor
+
+EPS = 1e-6
+X0, X1 = gtsam.symbol("x", 0), gtsam.symbol("x", 1)
+
+
+def rpose(rng):
+    return gtsam.Pose2(*rng.uniform(-5, 5, 2).tolist(), float(rng.uniform(-math.pi, math.pi)))
+
+
+def values(T0, T1):
+    v = gtsam.Values()
+    v.insert(X0, T0)
+    v.insert(X1, T1)
+    return v
+
+
+def test_gyro_jacobians_match_central_differences():
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        T0, T1, dyaw = rpose(rng), rpose(rng), float(rng.uniform(-0.5, 0.5))
+        f = make_gyro_factor(X0, X1, dyaw, 0.01)
+        v = values(T0, T1)
+        assert abs(f.unwhitenedError(v)[0]) > 1e-3
+        J = f.linearize(v).jacobian()[0] * 0.01  # whitened -> raw
+        for key, T, cols in ((X0, T0, slice(0, 3)), (X1, T1, slice(3, 6))):
+            num = []
+            for i in range(3):
+                d = np.zeros(3)
+                d[i] = EPS
+                vp, vm = gtsam.Values(v), gtsam.Values(v)
+                vp.update(key, T.retract(d))
+                vm.update(key, T.retract(-d))
+                num.append((f.unwhitenedError(vp)[0] - f.unwhitenedError(vm)[0]) / (2 * EPS))
+            np.testing.assert_allclose(J[0, cols], num, atol=1e-7)
+
+
+def test_gyro_error_wraps_and_whitens():
+    assert gyro_error(3.1, -3.1, 0.0) == pytest.approx(2 * math.pi - 6.2)
+    f = make_gyro_factor(X0, X1, 0.1, 0.02)
+    v = values(gtsam.Pose2(0, 0, 0.0), gtsam.Pose2(1, 2, 0.15))
+    assert f.error(v) == pytest.approx(0.5 * (0.05 / 0.02) ** 2)
+
+
+def test_full_reading_is_a_between_factor_with_the_stated_sigmas():
+    f = make_odometry_factor(X0, X1, [0.5, 0.0, 0.1], [0.02, 0.02, 0.01])
+    assert isinstance(f, gtsam.BetweenFactorPose2)
+    T0 = gtsam.Pose2(1.0, 2.0, 0.3)
+    v = values(T0, T0.compose(gtsam.Pose2(0.5, 0.0, 0.1)))
+    assert f.error(v) == pytest.approx(0.0, abs=1e-12)
+    v = values(T0, T0.compose(gtsam.Pose2(0.54, 0.0, 0.1)))
+    assert f.error(v) == pytest.approx(0.5 * (0.04 / 0.02) ** 2, rel=1e-6)
+
+
+@pytest.mark.parametrize("bad", [[0.0, 0.1, 0.1], [0.1, math.nan, 0.1], [0.1, 0.1]])
+def test_bad_sigmas_are_refused(bad):
+    with pytest.raises(ValueError):
+        make_odometry_factor(X0, X1, [0.5, 0, 0], bad)
+    with pytest.raises(ValueError):
+        make_gyro_factor(X0, X1, 0.1, 0.0)

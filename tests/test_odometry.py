@@ -1,0 +1,110 @@
+"""Odometry in sequence.npz (FORMAT.md): validation, simulation, resampling."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_vb import geometry as geo
+from hybrid_vb.data.odometry import OdometryConfig, simulate, with_odometry
+from hybrid_vb.errors import FormatError
+from hybrid_vb.framerate import compose_odometry
+from hybrid_vb.sequence import load_sequence, validate_sequence_arrays
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _arrays(odo=None, sigma=None):
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
+    a = seq.to_arrays()
+    if odo is not None:
+        a["odometry"] = odo
+    if sigma is not None:
+        a["odometry_sigma"] = sigma
+    return a, seq.T
+
+
+def test_valid_odometry_loads_with_gaps_and_gyro_rows():
+    a, T = _arrays()
+    odo = np.tile([0.4, 0.0, 0.01], (T - 1, 1))
+    odo[2] = np.nan  # no reading
+    odo[3, :2] = np.nan  # gyro only
+    a["odometry"], a["odometry_sigma"] = odo, np.array([0.02, 0.02, 0.01])
+    seq = validate_sequence_arrays(a)
+    np.testing.assert_array_equal(seq.odometry, odo)
+    back = validate_sequence_arrays(seq.to_arrays())
+    np.testing.assert_array_equal(back.odometry_sigma, [0.02, 0.02, 0.01])
+
+
+@pytest.mark.parametrize("case, words", [
+    ("shape", "expected shape"), ("no_sigma", "needs 'odometry_sigma'"),
+    ("sigma_zero", "> 0"), ("sigma_nan", "> 0"), ("partial_nan", "all NaN, all finite"),
+    ("inf", "infinite"), ("sigma_alone", "without 'odometry'")])
+def test_malformed_odometry_is_refused_in_one_line(case, words):
+    a, T = _arrays()
+    odo, sig = np.zeros((T - 1, 3)), np.array([0.02, 0.02, 0.01])
+    if case == "shape":
+        odo = np.zeros((T, 3))
+    if case == "sigma_zero":
+        sig = np.array([0.0, 0.02, 0.01])
+    if case == "sigma_nan":
+        sig = np.array([np.nan, 0.02, 0.01])
+    if case == "partial_nan":
+        odo[1, 2] = np.nan
+    if case == "inf":
+        odo[1, 0] = np.inf
+    if case != "sigma_alone":
+        a["odometry"] = odo
+    if case != "no_sigma":
+        a["odometry_sigma"] = sig
+    with pytest.raises(FormatError) as e:
+        validate_sequence_arrays(a, where="f.npz")
+    msg = str(e.value)
+    assert words in msg and "f.npz" in msg and "odometry" in msg and "\n" not in msg
+
+
+def test_wheel_and_gyro_simulation_follow_their_noise_model():
+    rng = np.random.default_rng(0)
+    T = 4001
+    steps = np.column_stack([np.full(T - 1, 0.5), np.zeros(T - 1), np.full(T - 1, 0.01)])
+    cam = np.zeros((T, 3))
+    for t in range(1, T):
+        cam[t] = geo.pose_compose(cam[t - 1], steps[t - 1])
+    cfg = OdometryConfig(kind="wheel")
+    odo, drawn = simulate(cam, cfg, rng)
+    assert odo.shape == (T - 1, 3)
+    # per-sequence scale and yaw bias, per-step noise 3 % of the step + 0.5 cm, yaw 0.01
+    assert np.mean(odo[:, 0]) / 0.5 == pytest.approx(drawn["scale"], abs=2e-3)
+    assert np.std(odo[:, 0]) == pytest.approx(0.03 * 0.5 + 0.005, rel=0.08)
+    assert np.mean(odo[:, 2] - 0.01) == pytest.approx(drawn["yaw_bias"], abs=1e-3)
+    assert np.std(odo[:, 2]) == pytest.approx(0.01, rel=0.08)
+    gyro, _ = simulate(cam, OdometryConfig(kind="gyro"), np.random.default_rng(0))
+    assert np.isnan(gyro[:, :2]).all() and np.isfinite(gyro[:, 2]).all()
+
+
+def test_with_odometry_is_seeded_and_stores_its_parameters():
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
+    a = with_odometry(seq, OdometryConfig(kind="wheel"), seed=3)
+    b = with_odometry(seq, OdometryConfig(kind="wheel"), seed=3)
+    c = with_odometry(seq, OdometryConfig(kind="wheel"), seed=4)
+    np.testing.assert_array_equal(a.odometry, b.odometry)
+    assert not np.allclose(a.odometry, c.odometry)
+    assert float(a.extras["odometry_scale_std"]) == 0.02 and "odometry_drawn_scale" in a.extras
+    validate_sequence_arrays(a.to_arrays())
+
+
+def test_composed_readings_over_keyframe_spans():
+    rng = np.random.default_rng(1)
+    odo = np.column_stack([rng.uniform(0, 0.1, 20), rng.normal(0, 0.01, 20),
+                           rng.normal(0, 0.05, 20)])
+    cam = np.zeros((21, 3))
+    for t in range(20):
+        cam[t + 1] = geo.pose_compose(cam[t], odo[t])
+    pick = np.arange(0, 21, 5)
+    out = compose_odometry(odo, pick)
+    np.testing.assert_allclose(out, geo.pose_between(cam[pick[:-1]], cam[pick[1:]]), atol=1e-12)
+    odo[7, :2] = np.nan  # a gyro-only row: the span keeps its summed yaw only
+    odo[12] = np.nan  # no reading: the span has none
+    out = compose_odometry(odo, pick)
+    assert np.isnan(out[1, :2]).all() and out[1, 2] == pytest.approx(odo[5:10, 2].sum())
+    assert np.isnan(out[2]).all()
