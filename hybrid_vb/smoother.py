@@ -47,6 +47,7 @@ from factors.drift import (
     make_velocity_drift_factor,
 )
 from factors.odometry import make_gyro_factor, make_odometry_factor
+from factors.speed_prior import SpeedPrior, make_camera_speed_factor, make_point_speed_factor
 
 from . import geometry as geo
 
@@ -105,6 +106,11 @@ class SmootherConfig:
     # of the camera's motion [forward m, left m, yaw rad] per step (None: off); calibrated
     # from the training observers' trajectories
     cam_accel_sigma: tuple[float, float, float] | None = None
+    # absolute-motion prior (factors/speed_prior.py): how fast people walk, a max-mixture of
+    # standing and walking on each agent's step, ``(w_stand, sigma_stand, mu_walk,
+    # sigma_walk)`` in metres per step (None: off); ``speed_on`` = "tracks", "camera" or "both"
+    speed_prior: tuple[float, float, float, float] | None = None
+    speed_on: str = "both"
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
@@ -260,6 +266,14 @@ class WindowSmoother:
                                                            cfg.cam_accel_sigma), (t - 2, t - 1, t))
         rel_tracks = [n for n in pos_init if pred.active[n]]
         vel_tracks = [n for n in rel_tracks if self.has_node(t - 1, n)]
+        if cfg.speed_prior is not None:
+            sp = SpeedPrior(*cfg.speed_prior)
+            if cfg.speed_on in ("camera", "both"):
+                self._add(make_camera_speed_factor(Xp, X, sp), (t - 1, t))
+            if cfg.speed_on in ("tracks", "both"):
+                for n in vel_tracks:
+                    self._add(make_point_speed_factor(pkey(t - 1, n), pkey(t, n), sp),
+                              (t - 1, t))
         rel_k = cfg.rel_scale * correlation_inflation(cfg.rel_corr, len(rel_tracks))
         vel_k = cfg.vel_scale * correlation_inflation(cfg.vel_corr, len(vel_tracks))
         for n in rel_tracks:
