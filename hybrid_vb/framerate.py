@@ -134,7 +134,7 @@ def _lerp(v: np.ndarray, a, b, s) -> np.ndarray:
     past the last keyframe (``s`` > 1), where a NaN earlier row holds the last value."""
     sh = s.reshape((-1,) + (1,) * (v.ndim - 1))
     out = (1.0 - sh) * v[a] + sh * v[b]
-    past = s > 1.0
+    past = s >= 1.0
     if past.any():
         hold = v[b[past]]
         out[past] = np.where(np.isfinite(out[past]), out[past], hold)

@@ -4,6 +4,12 @@ state of frame t is the network's t - 1 state at t + 1.
 :func:`run_rollout` is the online estimator (reads no ground truth); :func:`run_one_step` the
 paper's protocol (the state of t - 1 from ground truth, refined per frame with that state held
 fixed). Both return the arrays of a FORMAT.md ``result.npz`` (see :func:`to_result`).
+
+No exception from the network, the smoother or GTSAM on one frame ends a run: the frame keeps
+the network's estimate (the prediction composed with the last state; where the network itself
+fails, the last estimate held) and is flagged in ``refine_failed``; a fresh window starts there.
+``KeyboardInterrupt`` is never caught. Every recorded covariance is symmetric positive
+definite (the first camera's gauge excepted: positive semi-definite) or NaN with its estimate.
 """
 
 from __future__ import annotations
@@ -104,16 +110,22 @@ def _record(run: Run, t: int, cam, cam_cov, pos: dict, pos_cov: dict) -> None:
 
 def _record_smoothed(run: Run, sm: WindowSmoother, frames) -> None:
     """The window's current values of ``frames`` (and, with ``run.has_smoothed_cov``, their
-    joint-marginal covariances plus the drift term; NaN where the marginal fails)."""
+    joint-marginal covariances plus the drift term; NaN where the marginal fails, and a
+    frame whose values cannot be read keeps what it had)."""
     for f in frames:
-        run.smoothed_camera[f] = sm.pose(f)
-        for n in sm.tracks[f]:
-            run.smoothed_positions[f, n] = sm.point(f, n)
+        try:
+            cam = sm.pose(f)
+            pos = {n: sm.point(f, n) for n in sm.tracks[f]}
+        except Exception:  # a window left broken by a failure: nothing to read
+            continue
+        run.smoothed_camera[f] = cam
+        for n, p in pos.items():
+            run.smoothed_positions[f, n] = p
         if not run.has_smoothed_cov:
             continue
         try:
             est = sm.estimate(f)
-        except SmootherFailure:
+        except Exception:
             continue
         run.smoothed_camera_cov[f] = est.cam_cov
         for n, c in est.pos_cov.items():
@@ -141,15 +153,26 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
     sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
     pos0 = {n: st.pos[0, n].double().numpy() for n in boxes}
     t0 = time.perf_counter()
-    sm.add_frame(0, np.zeros(3), pos0, boxes, {n: heights.half(n) for n in boxes}, None,
-                 cam_prior_cov=np.zeros((3, 3)),
-                 half_height_std={n: heights.half_std(n) for n in boxes})
-    st = _refine(run, sm, 0, st, st, seq, t0)
+    try:
+        sm.add_frame(0, np.zeros(3), pos0, boxes, {n: heights.half(n) for n in boxes}, None,
+                     cam_prior_cov=np.zeros((3, 3)),
+                     half_height_std={n: heights.half_std(n) for n in boxes})
+        st = _refine(run, sm, 0, st, st, seq, t0)
+    except Exception:  # the smoother or GTSAM: frame 0 keeps the back-projection
+        run.refine_failed[0] = True
+        sm, st = _restart(run, sm, 0, st, seq, heights, cfg)
     for t in range(1, seq.T):
         tn = time.perf_counter()
-        out = eng.predict(t, st)
-        raw = eng.update(t, st, out)
-        pred = _prediction(out, N)
+        try:
+            out = eng.predict(t, st)
+            raw = eng.update(t, st, out)
+            pred = _prediction(out, N)
+        except Exception:  # the network failed: frame t holds the last estimate
+            run.refine_failed[t] = True
+            sm = _hold(run, sm, t, seq, cfg)
+            if progress is not None:
+                progress(t)
+            continue
         run.timing["network_ms"][t] = 1e3 * (time.perf_counter() - tn)
         if on_prediction is not None:
             on_prediction(t, pred)
@@ -168,22 +191,42 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
             sm.add_frame(t, cam_init, pos_init, boxes, {n: heights.half(n) for n in boxes},
                          pred, half_height_std={n: heights.half_std(n) for n in boxes})
             st = _refine(run, sm, t, st, raw, seq, t1)
-        except SmootherFailure:
+        except Exception:  # the smoother or GTSAM (any error): the network's estimate
             run.refine_failed[t] = True
             sm, st = _restart(run, sm, t, raw, seq, heights, cfg)
         if progress is not None:
             progress(t)
     _record_smoothed(run, sm, sm.frames())
+    _fill_smoothed(run)
     return run
+
+
+def _fill_smoothed(run: Run) -> None:
+    """Where the window left no fixed-lag value (a frame lost to a failure) or no marginal
+    covariance, the online one stands in: a smoothed estimate is never less certain than the
+    online one, so its covariance is the conservative choice."""
+    gone = ~np.isfinite(run.smoothed_camera).all(-1)
+    run.smoothed_camera[gone] = run.camera[gone]
+    lost = ~np.isfinite(run.smoothed_positions).all(-1)
+    run.smoothed_positions[lost] = run.positions[lost]
+    if not run.has_smoothed_cov:
+        return
+    no_cov = ~np.isfinite(run.smoothed_camera_cov).all((-1, -2))
+    run.smoothed_camera_cov[no_cov] = run.camera_cov[no_cov]
+    no_cov = ~np.isfinite(run.smoothed_positions_cov).all((-1, -2))
+    run.smoothed_positions_cov[no_cov] = run.positions_cov[no_cov]
 
 
 def _refine(run: Run, sm: WindowSmoother, t: int, prev: State, raw: State, seq: Sequence,
             t_start: float) -> State:
-    """Optimise, read frame t, upkeep the window; returns the refined state for the network."""
+    """Optimise, read frame t, upkeep the window; returns the refined state for the network.
+    Raises (and records nothing) when the estimate of frame t is not finite with symmetric
+    positive definite covariances."""
     sm.optimize()
     t_cov = time.perf_counter()
     est = sm.estimate(t)
     run.timing["covariance_ms"][t] = 1e3 * (time.perf_counter() - t_cov)
+    _check_estimate(est, first=t == 0)
     _record(run, t, est.cam, est.cam_cov, est.pos, est.pos_cov)
     add_drift_covariance(run, t, sm.cfg)
     sm.freeze(t)
@@ -248,32 +291,107 @@ def _state_from(est, sm: WindowSmoother, t: int, raw: State) -> State:
                  vel_std=raw.vel_std, ego_std=raw.ego_std)
 
 
+def _check_estimate(est, first: bool = False) -> None:
+    """Raise :class:`SmootherFailure` unless ``est`` (an :class:`~hybrid_vb.smoother.Estimate`)
+    is finite with symmetric positive definite covariances (the first camera's, the gauge,
+    positive semi-definite). Symmetrises the covariances in place."""
+    est.cam_cov = _sym(est.cam_cov)
+    if not (np.isfinite(est.cam).all() and _is_spd(est.cam_cov, semi=first)):
+        raise SmootherFailure("camera estimate not finite or its covariance not positive "
+                              "definite")
+    for n in est.pos:
+        est.pos_cov[n] = _sym(est.pos_cov[n])
+        if not (np.isfinite(est.pos[n]).all() and _is_spd(est.pos_cov[n])):
+            raise SmootherFailure(f"track {n}: position not finite or its covariance not "
+                                  "positive definite")
+
+
+def _sym(c: np.ndarray) -> np.ndarray:
+    c = np.asarray(c, dtype=np.float64)
+    return 0.5 * (c + np.swapaxes(c, -1, -2))
+
+
+def _is_spd(c: np.ndarray, semi: bool = False) -> bool:
+    """``c`` (k, k) is finite, symmetric and positive definite (``semi``: semi-definite, to
+    rounding)."""
+    c = np.asarray(c, dtype=np.float64)
+    if not np.isfinite(c).all():
+        return False
+    scale = max(float(np.abs(c).max()), 1e-300)
+    if np.abs(c - c.T).max() > 1e-9 * scale:
+        return False
+    w = np.linalg.eigvalsh(c)
+    return bool(w.min() >= -1e-12 * scale if semi else w.min() > 0)
+
+
+def _clear(run: Run, t: int) -> None:
+    """Forget what a failed attempt recorded for frame t."""
+    run.camera[t], run.camera_cov[t] = np.nan, np.nan
+    run.positions[t], run.positions_cov[t] = np.nan, np.nan
+
+
 def _restart(run: Run, old: WindowSmoother, t: int, raw: State, seq: Sequence,
              heights: TrackHeights, cfg: SmootherConfig):
-    """Frame t keeps the network's estimate (the previous refined pose where the network gave
-    nothing finite); a fresh window starts there, anchored by priors on that estimate."""
+    """Frame t keeps the network's estimate ``raw`` (the last recorded pose where the network
+    gave nothing finite; only tracks with a finite position and a positive definite
+    covariance); a fresh window starts there, anchored by priors on that estimate. Where even
+    that window cannot be built, a bare one holds the pose alone."""
     _record_smoothed(run, old, old.frames())
+    _clear(run, t)
     cam = raw.cam[0].double().numpy()
-    cam_cov = raw.cam_cov[0].double().numpy()
-    if not (np.isfinite(cam).all() and np.isfinite(cam_cov).all()):
-        cam = old.pose(t - 1) if (t - 1) in old.tracks else np.zeros(3)
+    cam_cov = _sym(raw.cam_cov[0].double().numpy())
+    if not (np.isfinite(cam).all() and _is_spd(cam_cov, semi=True)):
+        prev = run.camera[t - 1] if t > 0 else np.zeros(3)
+        cam = prev if np.isfinite(prev).all() else np.zeros(3)
         cam_cov = np.eye(3)
     active = [int(n) for n in np.flatnonzero(raw.has_state[0, :seq.N].numpy())]
     pos = {n: raw.pos[0, n].double().numpy() for n in active}
-    cov = {n: raw.pos_cov[0, n].double().numpy() for n in active}
-    good = {n: p for n, p in pos.items() if np.isfinite(p).all() and np.isfinite(cov[n]).all()}
+    cov = {n: _sym(raw.pos_cov[0, n].double().numpy()) for n in active}
+    good = {n: p for n, p in pos.items() if np.isfinite(p).all() and _is_spd(cov[n])}
     _record(run, t, cam, cam_cov, good, cov)
     add_drift_covariance(run, t, cfg)
-    sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
-    sm.add_frame(t, cam, good, {}, {}, None, cam_prior_cov=cam_cov + 1e-6 * np.eye(3))
-    for n, p in good.items():
-        sm.add_point_prior(t, n, p, cov[n] + 1e-6 * np.eye(2))
-    state = _sanitized(raw, cam, cam_cov, good, cov)
+    sm, good = _fresh_window(cfg, seq, t, cam, cam_cov, good, cov)
+    return sm, _sanitized(raw, cam, cam_cov, good, cov)
+
+
+def _hold(run: Run, old: WindowSmoother, t: int, seq: Sequence,
+          cfg: SmootherConfig) -> WindowSmoother:
+    """The network failed on frame t: the frame keeps the last estimate (camera and positions
+    of t - 1 with their covariances) and a fresh window starts there; the network goes on
+    from its state of t - 1. Returns the new window."""
+    _record_smoothed(run, old, old.frames())
+    _clear(run, t)
+    cam, cam_cov = run.camera[t - 1].copy(), _sym(run.camera_cov[t - 1])
+    if not (np.isfinite(cam).all() and _is_spd(cam_cov, semi=True)):
+        cam = cam if np.isfinite(cam).all() else np.zeros(3)
+        cam_cov = np.eye(3)
+    good = {int(n): run.positions[t - 1, n].copy() for n in range(seq.N)
+            if np.isfinite(run.positions[t - 1, n]).all()
+            and _is_spd(run.positions_cov[t - 1, n])}
+    cov = {n: _sym(run.positions_cov[t - 1, n]) for n in good}
+    _record(run, t, cam, cam_cov, good, cov)
+    return _fresh_window(cfg, seq, t, cam, cam_cov, good, cov)[0]
+
+
+def _fresh_window(cfg: SmootherConfig, seq: Sequence, t: int, cam, cam_cov, pos: dict,
+                  cov: dict) -> tuple[WindowSmoother, dict]:
+    """A new window whose first frame t is anchored by priors on ``cam`` (3,) and ``pos``
+    (track -> (2,)) with their covariances; where that cannot be built, one holding the pose
+    alone. Returns the window and the tracks it holds."""
+    try:
+        sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
+        sm.add_frame(t, cam, pos, {}, {}, None, cam_prior_cov=cam_cov + 1e-6 * np.eye(3))
+        for n, p in pos.items():
+            sm.add_point_prior(t, n, p, cov[n] + 1e-6 * np.eye(2))
+    except Exception:
+        pos = {}
+        sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
+        sm.add_frame(t, cam, {}, {}, {}, None, cam_prior_cov=np.eye(3))
     try:
         sm.optimize()
-    except SmootherFailure:
+    except Exception:
         pass
-    return sm, state
+    return sm, pos
 
 
 def _sanitized(raw: State, cam, cam_cov, pos: dict, cov: dict) -> State:
@@ -326,32 +444,56 @@ def run_one_step(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool 
         pred = Prediction(ego=p["ego"][t], ego_cov=p["ego_cov"][t], pos=p["pos"][t],
                           pos_cov=p["pos_cov"][t], vel=p["vel"][t], vel_cov=p["vel_cov"][t],
                           active=p["active"][t])
-        sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
-        for f in (t - 2, t - 1):
-            if f < 0:
-                continue
-            nodes = {int(n): pos_gt[f, n] for n in np.flatnonzero(member[f])}
-            sm.add_frame(f, cam_gt[f], nodes, {}, {}, None, cam_prior_cov=tight * np.eye(3))
-            for n, q in nodes.items():
-                sm.add_point_prior(f, n, q, tight * np.eye(2))
         active = [int(n) for n in np.flatnonzero(pred.active)]
-        cam_init = geo.pose_compose(cam_gt[t - 1], pred.ego)
-        pos_init = {n: geo.transform_from(cam_gt[t - 1], pred.pos[n]) for n in active}
         try:
+            sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
+            for f in (t - 2, t - 1):
+                if f < 0:
+                    continue
+                nodes = {int(n): pos_gt[f, n] for n in np.flatnonzero(member[f])}
+                sm.add_frame(f, cam_gt[f], nodes, {}, {}, None, cam_prior_cov=tight * np.eye(3))
+                for n, q in nodes.items():
+                    sm.add_point_prior(f, n, q, tight * np.eye(2))
+            cam_init = geo.pose_compose(cam_gt[t - 1], pred.ego)
+            pos_init = {n: geo.transform_from(cam_gt[t - 1], pred.pos[n]) for n in active}
             sm.add_frame(t, cam_init, pos_init, boxes, {n: heights.half(n) for n in boxes},
                          pred, half_height_std={n: heights.half_std(n) for n in boxes})
             sm.optimize()
             t_cov = time.perf_counter()
             est = sm.estimate(t)
             run.timing["covariance_ms"][t] = 1e3 * (time.perf_counter() - t_cov)
+            _check_estimate(est)
             k = cfg.cov_scale
             _record(run, t, est.cam, k * est.cam_cov, est.pos,
                     {n: k * c for n, c in est.pos_cov.items()})
-        except SmootherFailure:
+        except Exception:  # the smoother or GTSAM (any error): the network's estimate
             run.refine_failed[t] = True
+            _clear(run, t)
+            _record_one_step_prediction(run, t, cam_gt[t - 1], pred, active)
         run.timing["smoother_ms"][t] = 1e3 * (time.perf_counter() - t1) \
             - run.timing["covariance_ms"][t]
     return run
+
+
+def _record_one_step_prediction(run: Run, t: int, prev: np.ndarray, pred: Prediction,
+                                active: list[int]) -> None:
+    """Frame t of a one-step run as the network alone gives it: its prediction composed with
+    the (exact) ground-truth pose ``prev`` of t - 1, covariances rotated into world axes; only
+    what is finite with a positive definite covariance (the pose held at ``prev`` where the
+    network's ego-motion is not)."""
+    G = np.eye(3)
+    G[:2, :2] = geo.rot2(float(prev[2]))
+    cam = geo.pose_compose(prev, pred.ego)
+    cam_cov = _sym(G @ pred.ego_cov @ G.T)
+    if not (np.isfinite(cam).all() and _is_spd(cam_cov)):
+        cam, cam_cov = np.asarray(prev, dtype=np.float64), np.eye(3)
+    pos, cov = {}, {}
+    for n in active:
+        p = geo.transform_from(prev, pred.pos[n])
+        c = _sym(G[:2, :2] @ pred.pos_cov[n] @ G[:2, :2].T)
+        if np.isfinite(p).all() and _is_spd(c):
+            pos[n], cov[n] = p, c
+    _record(run, t, cam, cam_cov, pos, cov)
 
 
 def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
@@ -372,10 +514,11 @@ def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
               "estimate_kind": np.array(estimate),
               "refine": np.array("on" if main else "off")}
     if not main:
-        return Result(track_ids=seq.track_ids, camera=raw["camera"], positions=raw["positions"],
-                      camera_cov=raw["camera_cov"], positions_cov=raw["positions_cov"],
-                      raw_camera=raw["camera"], raw_positions=raw["positions"],
-                      protocol=protocol, extras=extras)
+        return tidy_result(Result(
+            track_ids=seq.track_ids, camera=raw["camera"], positions=raw["positions"],
+            camera_cov=raw["camera_cov"], positions_cov=raw["positions_cov"],
+            raw_camera=raw["camera"], raw_positions=raw["positions"], protocol=protocol,
+            extras=extras))
     online = {"camera": main.camera, "positions": main.positions,
               "camera_cov": main.camera_cov, "positions_cov": main.positions_cov}
     smoothed = {"camera": main.smoothed_camera, "positions": main.smoothed_positions}
@@ -390,7 +533,44 @@ def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
     extras["refine_failed"] = main.refine_failed
     for k, v in main.timing.items():
         extras[f"timing_{k}"] = v
-    return Result(track_ids=seq.track_ids, camera=first["camera"], positions=first["positions"],
-                  camera_cov=first["camera_cov"], positions_cov=first["positions_cov"],
-                  raw_camera=raw["camera"], raw_positions=raw["positions"], protocol=protocol,
-                  extras=extras)
+    return tidy_result(Result(
+        track_ids=seq.track_ids, camera=first["camera"], positions=first["positions"],
+        camera_cov=first["camera_cov"], positions_cov=first["positions_cov"],
+        raw_camera=raw["camera"], raw_positions=raw["positions"], protocol=protocol,
+        extras=extras))
+
+
+def tidy_result(res: Result) -> Result:
+    """Every covariance of ``res`` made exactly symmetric, and each position estimate kept
+    only with a symmetric positive definite covariance: a position (T, N, 2) whose covariance
+    (T, N, 2, 2) is not finite or not positive definite becomes NaN with it, and so does a
+    covariance without a finite position (main keys, ``raw_*``, ``smoothed_*``/``online_*``).
+    Modifies and returns ``res``."""
+    res.camera_cov = _sym(res.camera_cov)
+    res.positions, res.positions_cov = _tidy_positions(res.positions, res.positions_cov)
+    ex = res.extras
+    if "raw_positions_cov" in ex:
+        res.raw_positions, ex["raw_positions_cov"] = _tidy_positions(res.raw_positions,
+                                                                     ex["raw_positions_cov"])
+    for pre in ("raw", "smoothed", "online"):
+        if f"{pre}_camera_cov" in ex:
+            ex[f"{pre}_camera_cov"] = _sym(ex[f"{pre}_camera_cov"])
+        if pre != "raw" and f"{pre}_positions_cov" in ex and f"{pre}_positions" in ex:
+            ex[f"{pre}_positions"], ex[f"{pre}_positions_cov"] = _tidy_positions(
+                ex[f"{pre}_positions"], ex[f"{pre}_positions_cov"])
+    return res
+
+
+def _tidy_positions(pos: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(pos (T, N, 2), cov (T, N, 2, 2))`` with the covariances symmetrised and both NaN
+    wherever either is not finite or the covariance is not positive definite."""
+    pos = np.array(pos, dtype=np.float64)
+    cov = _sym(np.array(cov, dtype=np.float64))
+    if pos.size == 0:
+        return pos, cov
+    ok = np.isfinite(pos).all(-1) & np.isfinite(cov).all((-1, -2))
+    if ok.any():
+        ok[ok] = np.linalg.eigvalsh(cov[ok]).min(-1) > 0
+    pos[~ok] = np.nan
+    cov[~ok] = np.nan
+    return pos, cov

@@ -11,20 +11,31 @@ The file's ``dt`` is honoured: the network steps 0.4 s, so a sequence at another
 30 fps video) is estimated on the frames nearest each 0.4 s step and the result still has one
 row per input frame (the others interpolated, ``keyframe`` marks which); a rate whose frames
 miss the steps (0.3 s) or lie further apart than one step (1 s) is refused in one line.
+
+Physically meaningless boxes (foot or centre not below the horizon, wholly outside the image,
+absurd coordinates) are dropped and counted (``dropped_boxes``); a file with nothing usable is
+refused (:mod:`hybrid_vb.inputs`). With several inputs every one is validated first (each error
+on one line), then each sequence runs on its own: one that fails is named in one line and the
+others go on; the exit status is 0 when every sequence succeeded, else 2 (``N of M sequences
+failed``). Results are written atomically, so an interrupted run leaves only complete result
+files, and ``--skip-existing`` skips the inputs whose result is already there.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .errors import ConfigError, HybridVBError
-from .sequence import Sequence, load_sequence, save_result
+from .sequence import Sequence, load_result, load_sequence, save_result
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "vb_i_all_noisy.pt"
 
@@ -53,20 +64,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
                    help="trajectories over the ground truth with 2-sigma ellipses (first input)")
     p.add_argument("--json", type=Path, default=None, help="also write the metrics table here")
+    p.add_argument("--skip-existing", action="store_true",
+                   help="skip an input whose result file is already there and loads as a "
+                   "result of the same sequence and options (resume an interrupted run)")
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
     return p
 
 
-def expand_inputs(paths: list[Path]) -> list[Path]:
-    out = []
+def expand_inputs(paths: list[Path], errors: list[str] | None = None) -> list[Path]:
+    """Input files: each path as given, each folder's ``*.npz`` (results excluded, sorted);
+    duplicates once. A folder without any ``.npz`` file raises :class:`ConfigError`, or with
+    ``errors`` given adds its one-line message there."""
+    out, seen = [], set()
     for p in paths:
         if p.is_dir():
             found = sorted(p.glob("*.npz"))
             if not found:
-                raise ConfigError(f"{p}: folder holds no .npz file")
-            out.extend(f for f in found if not f.name.endswith(".result.npz"))
+                msg = f"{p}: folder holds no .npz file"
+                if errors is None:
+                    raise ConfigError(msg)
+                errors.append(msg)
+            found = [f for f in found if not f.name.endswith(".result.npz")]
         else:
-            out.append(p)
+            found = [p]
+        for f in found:
+            key = os.path.abspath(f)
+            if key not in seen:
+                seen.add(key)
+                out.append(f)
     return out
 
 
@@ -113,14 +138,22 @@ class Estimator:
 
         A sequence at another rate than the network's step is estimated on its keyframes and
         expanded to one row per input frame (:mod:`hybrid_vb.framerate`); a rate that cannot
-        be served raises :class:`ConfigError` naming ``where``. ``progress(t)`` counts
+        be served raises :class:`ConfigError` naming ``where``. Unusable boxes are dropped
+        first (:func:`hybrid_vb.inputs.drop_unusable_boxes`; ``dropped_boxes`` (T, N) bool in
+        the result's extras), a file with none usable refused (:class:`FormatError`); an
+        estimate that is not finite raises :class:`EstimationError`. ``progress(t)`` counts
         keyframes."""
         from .framerate import expand_result, keyframe_sequence, plan_keyframes
+        from .hybrid import tidy_result
+        from .inputs import drop_unusable_boxes
 
+        usable, dropped = drop_unusable_boxes(seq, where=where)
         kf = plan_keyframes(seq.dt, seq.T, where=where)
-        res, t_raw, t_ref = self._run(keyframe_sequence(seq, kf), protocol, refine, progress,
-                                      estimate)
-        res = expand_result(res, kf)
+        res, t_raw, t_ref = self._run(keyframe_sequence(usable, kf), protocol, refine,
+                                      progress, estimate)
+        res = tidy_result(expand_result(res, kf))
+        _check_finite(res, where)
+        res.extras["dropped_boxes"] = dropped.mask
         # what exports need without the input file: the clock, frame numbers, camera height
         res.extras["timestamps"] = np.arange(seq.T) * float(seq.dt)
         res.extras["camera_height"] = np.array(float(seq.camera_height))
@@ -152,6 +185,53 @@ class Estimator:
         return to_result(seq, refined, raw, protocol, estimate), t_raw, t_ref
 
 
+class EstimationError(HybridVBError):
+    """A sequence whose estimate could not be made finite (one line naming the file)."""
+
+
+def _check_finite(res, where: str) -> None:
+    """Raise :class:`EstimationError` (one line naming ``where``) unless every camera pose of
+    ``res`` (refined and network alone) is finite; positions are NaN where not estimated."""
+    for key in ("camera", "raw_camera"):
+        v = np.asarray(getattr(res, key))
+        bad = ~np.isfinite(v).all(-1)
+        if bad.any():
+            raise EstimationError(f"{where}: the estimate diverged ({key} not finite from frame "
+                                  f"{int(np.argmax(bad))}); nothing written")
+    for key in ("positions", "raw_positions"):
+        if np.isinf(getattr(res, key)).any():
+            raise EstimationError(f"{where}: the estimate diverged (infinite {key}); nothing "
+                                  "written")
+
+
+def one_line(exc: BaseException, where: str | os.PathLike) -> str:
+    """``exc`` as one line that names ``where`` (a user-facing error says it already; anything
+    else gets its type), at most 300 characters."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    if not isinstance(exc, HybridVBError):
+        text = f"{type(exc).__name__}: {text}"
+    if str(where) not in text:
+        text = f"{where}: {text}"
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
+def write_text_atomic(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
 def _table(rows: dict[str, dict]) -> str:
     cols = ("dx", "dx_rel", "dr", "dt", "in95", "ms_per_frame")
     head = "| estimate | dx [m] | dx_rel [m] | dr [rad] | dt [m] | in95 | ms / frame |"
@@ -175,86 +255,179 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted; results already written are kept", file=sys.stderr)
+        print("interrupted; results already written are kept (rerun with --skip-existing to "
+              "go on)", file=sys.stderr)
         return 130
+
+
+@dataclass
+class _Job:
+    """A validated input: where its result goes and what the summary needs (no arrays)."""
+
+    path: Path
+    out: Path
+    T: int
+    N: int
+    track_ids: np.ndarray
+    has_gt: bool
+    n_key: int
+    rate_note: str | None
+    dropped: str | None  # what the input rule drops, or None
+
+
+def _validate(path: Path, args, n_inputs: int) -> _Job:
+    """Load and check one input as the run will use it; raises a :class:`HybridVBError`."""
+    from .framerate import plan_keyframes
+    from .inputs import drop_unusable_boxes
+
+    seq = load_sequence(path)
+    if args.protocol == "one-step" and not seq.has_ground_truth:
+        raise ConfigError(f"{path}: --protocol one-step needs ground truth (gt_camera and "
+                          "gt_positions); this file has none — use --protocol rollout")
+    kf = plan_keyframes(seq.dt, seq.T, where=str(path))
+    _, dropped = drop_unusable_boxes(seq, where=str(path))
+    note = None if kf.identity else (
+        f"{path.name}: dt {seq.dt:g} s -> {kf.index.size} keyframes {kf.step:g} s apart of "
+        f"{seq.T} frames; the other rows are interpolated")
+    return _Job(path=path, out=output_path(path, args.out, n_inputs), T=seq.T, N=seq.N,
+                track_ids=np.asarray(seq.track_ids), has_gt=seq.has_ground_truth,
+                n_key=int(kf.index.size), rate_note=note,
+                dropped=dropped.describe() if dropped.count else None)
+
+
+def _finished(job: _Job, args):
+    """The result already written for ``job`` when it loads and matches the input and the
+    options (protocol, refine, estimate kind), else None."""
+    if not job.out.is_file():
+        return None
+    try:
+        res = load_result(job.out)
+    except HybridVBError:
+        return None
+    ex = res.extras
+    same = (res.T == job.T and res.N == job.N and np.array_equal(res.track_ids, job.track_ids)
+            and res.protocol == args.protocol
+            and str(ex.get("refine", np.array(""))) == args.refine
+            and str(ex.get("estimate_kind", np.array("online"))) == args.estimate)
+    return res if same else None
 
 
 def _main(args) -> int:
     from tqdm import tqdm
 
-    from .framerate import plan_keyframes
     from .metrics import error_terms, summarize
 
-    files = expand_inputs(args.inputs)
+    empty: list[str] = []
+    files = expand_inputs(args.inputs, empty)
+    if empty and not files:
+        raise ConfigError(empty[0] if len(empty) == 1 else "; ".join(empty))
     if args.out is not None and len(files) > 1 and args.out.suffix == ".npz":
         raise ConfigError(f"--out {args.out}: several inputs need an output folder")
     if args.estimate == "smoothed" and (args.refine == "off" or args.protocol == "one-step"):
         raise ConfigError("--estimate smoothed needs --refine on and --protocol rollout (the "
                           "smoother's fixed-lag values)")
-    est = Estimator(args.checkpoint, args.window)
+    # 1. every input validated first, every error listed (one line each)
+    jobs: list[_Job] = []
+    for msg in empty:
+        print(f"error: {msg}", file=sys.stderr)
+    failed = len(empty)
+    n_inputs = len(files) + len(empty)
+    claimed: dict[str, Path] = {}
+    for path in files:
+        try:
+            job = _validate(path, args, len(files))
+        except Exception as exc:  # garbage files raise all kinds; one line each
+            print(f"error: {one_line(exc, path)}", file=sys.stderr)
+            failed += 1
+            continue
+        key = os.path.abspath(job.out)
+        if key in claimed:
+            print(f"error: {path}: its result {job.out} would overwrite that of "
+                  f"{claimed[key]} (same name); run them separately", file=sys.stderr)
+            failed += 1
+            continue
+        claimed[key] = path
+        jobs.append(job)
+    done = []  # (job, result) of the inputs finished by an earlier run
+    if args.skip_existing:
+        found = [(job, _finished(job, args)) for job in jobs]
+        done = [(job, res) for job, res in found if res is not None]
+        jobs = [job for job, res in found if res is None]
     refine = args.refine == "on"
-    bad = 0
     terms = {"refine-off": [], "refine-on": []}
     times = {"refine-off": [0.0, 0], "refine-on": [0.0, 0]}
-    failed_frames = total_frames = 0
+    failed_frames = total_frames = dropped_total = written = 0
     first = None
-    bar = tqdm(files, desc="files", unit="file", disable=args.quiet or len(files) < 2 or None,
+
+    def add_terms(seq, res):
+        if not seq.has_ground_truth:
+            return
+        off = error_terms(seq, res.raw_camera, res.raw_positions, args.protocol,
+                          res.extras.get("raw_positions_cov"))
+        on = (error_terms(seq, res.camera, res.positions, args.protocol, res.positions_cov)
+              if refine else None)
+        terms["refine-off"].append(off)
+        if on is not None:
+            terms["refine-on"].append(on)
+
+    for job, res in done:  # finished earlier: in the table, not in the timings
+        try:
+            add_terms(load_sequence(job.path), res)
+        except Exception as exc:
+            print(f"error: {one_line(exc, job.path)}", file=sys.stderr)
+            failed += 1
+    if done and not args.quiet:
+        print(f"skipped {len(done)} input{'s' if len(done) > 1 else ''} whose result is "
+              "already there (--skip-existing)", file=sys.stderr)
+    # 2. each sequence on its own: a failure is named in one line and the others go on
+    est = Estimator(args.checkpoint, args.window) if jobs else None
+    bar = tqdm(jobs, desc="files", unit="file", disable=args.quiet or len(jobs) < 2 or None,
                file=sys.stderr)
-    for path in bar:
+    for job in bar:
+        path = job.path
+        if job.rate_note and not args.quiet:
+            print(job.rate_note, file=sys.stderr)
+        fbar = tqdm(total=job.n_key - 1, desc=path.name, unit="frame", leave=False,
+                    disable=args.quiet or None, file=sys.stderr)
         try:
             seq = load_sequence(path)
-        except HybridVBError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            bad += 1
+            res, t_raw, t_ref = est.run(seq, args.protocol, refine,
+                                        progress=lambda t, bar=fbar: bar.update(1),
+                                        estimate=args.estimate, where=str(path))
+            out = save_result(res, job.out)
+            key = res.extras["keyframe"]
+            n_failed = int(res.extras["refine_failed"][key].sum()) if refine else 0
+            n_dropped = int(res.extras["dropped_boxes"].sum())
+            add_terms(seq, res)
+        except Exception as exc:  # KeyboardInterrupt is no Exception: it ends the run
+            print(f"error: {one_line(exc, path)}", file=sys.stderr)
+            failed += 1
             continue
-        if args.protocol == "one-step" and not seq.has_ground_truth:
-            print(f"error: {path}: --protocol one-step needs ground truth (gt_camera and "
-                  "gt_positions); this file has none — use --protocol rollout", file=sys.stderr)
-            bad += 1
-            continue
-        try:
-            kf = plan_keyframes(seq.dt, seq.T, where=str(path))
-        except HybridVBError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            bad += 1
-            continue
-        if not kf.identity and not args.quiet:
-            print(f"{path.name}: dt {seq.dt:g} s -> {kf.index.size} keyframes {kf.step:g} s "
-                  f"apart of {seq.T} frames; the other rows are interpolated", file=sys.stderr)
-        fbar = tqdm(total=kf.index.size - 1, desc=path.name, unit="frame", leave=False,
-                    disable=args.quiet or None, file=sys.stderr)
-        res, t_raw, t_ref = est.run(seq, args.protocol, refine,
-                                    progress=lambda t, bar=fbar: bar.update(1),
-                                    estimate=args.estimate, where=str(path))
-        fbar.close()
-        out = save_result(res, output_path(path, args.out, len(files)))
-        n_key = kf.index.size
-        total_frames += n_key
-        if refine:
-            failed_frames += int(res.extras["refine_failed"][kf.index].sum())
-        times["refine-off"][0] += t_raw
-        times["refine-off"][1] += n_key
-        times["refine-on"][0] += t_raw + t_ref
-        times["refine-on"][1] += n_key
-        if seq.has_ground_truth:
-            terms["refine-off"].append(error_terms(seq, res.raw_camera, res.raw_positions,
-                                                   args.protocol,
-                                                   res.extras["raw_positions_cov"]))
-            if refine:
-                terms["refine-on"].append(error_terms(seq, res.camera, res.positions,
-                                                      args.protocol, res.positions_cov))
+        finally:
+            fbar.close()
+        written += 1
+        total_frames += job.n_key
+        failed_frames += n_failed
+        dropped_total += n_dropped
+        if n_dropped and not args.quiet:
+            print(f"{path.name}: {job.dropped or f'{n_dropped} unusable boxes dropped'} "
+                  "(dropped_boxes in the result)", file=sys.stderr)
+        for name, secs in (("refine-off", t_raw), ("refine-on", t_raw + t_ref)):
+            times[name][0] += secs
+            times[name][1] += job.n_key
         if first is None:
             first = (seq, res)
         if not args.quiet and len(files) == 1:
             print(f"wrote {out}")
     if files and not args.quiet and len(files) > 1:
         dest = args.out or Path.cwd()
-        print(f"wrote {len(files) - bad} result files to {dest}")
+        print(f"wrote {written} result files to {dest}")
     rows = {}
     for name in ("refine-off", "refine-on"):
         if terms[name]:
             m = summarize(terms[name])
-            m["ms_per_frame"] = 1e3 * times[name][0] / max(times[name][1], 1)
+            m["ms_per_frame"] = (1e3 * times[name][0] / times[name][1] if times[name][1]
+                                 else float("nan"))
             rows[name] = m
     if rows and not args.quiet:
         n = len(terms["refine-off"])
@@ -269,18 +442,27 @@ def _main(args) -> int:
     if refine and not args.quiet and total_frames:
         print(f"refinement fell back to the network on {failed_frames} of {total_frames} "
               "frames")
-    if not est.calibrated and refine and not args.quiet:
+    if dropped_total and not args.quiet:
+        print(f"dropped {dropped_total} unusable box{'es' if dropped_total > 1 else ''} "
+              "(FORMAT.md, unusable boxes)")
+    if est is not None and not est.calibrated and refine and not args.quiet:
         print(f"note: {est.path} carries no smoother calibration; default noise used",
               file=sys.stderr)
     if args.json is not None:
-        args.json.write_text(json.dumps(rows, indent=2, default=float))
+        write_text_atomic(args.json, json.dumps(rows, indent=2, default=float))
     if args.plot is not None and first is not None:
         from .plots import plot_result
 
-        plot_result(first[0], first[1], args.plot)
+        try:
+            plot_result(first[0], first[1], args.plot)
+        except Exception as exc:  # the results are written; the plot alone is lost
+            print(f"error: {one_line(exc, args.plot)}", file=sys.stderr)
+            return 2
         if not args.quiet:
             print(f"plot: {args.plot}")
-    return 2 if bad else 0
+    if failed and n_inputs > 1:
+        print(f"{failed} of {n_inputs} sequences failed", file=sys.stderr)
+    return 2 if failed else 0
 
 
 if __name__ == "__main__":

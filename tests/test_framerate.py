@@ -139,3 +139,16 @@ def test_smooth_refuses_a_rate_it_cannot_serve_and_goes_on(tmp_path, capsys):
     assert len(line) == 1 and "'dt'" in line[0] and "Traceback" not in err
     assert (tmp_path / "out" / "a_good.result.npz").is_file()
     assert not (tmp_path / "out" / "b_bad.result.npz").exists()
+
+
+def test_rows_past_the_last_keyframe_hold_a_track_first_seen_there():
+    K, every = 4, 10
+    kf = Keyframes(np.arange(K) * every, (K - 1) * every + 5, 0.04, 0.4)
+    res = _toy_result(K)
+    res.positions[:, 1] = np.nan
+    res.positions_cov[:, 1] = np.nan
+    res.positions[K - 1, 1] = [1.0, 2.0]
+    res.positions_cov[K - 1, 1] = np.eye(2) * 0.3
+    out = expand_result(res, kf)
+    np.testing.assert_allclose(out.positions[-1, 1], [1.0, 2.0])
+    np.testing.assert_allclose(out.positions_cov[-1, 1], np.eye(2) * 0.3)

@@ -1,0 +1,382 @@
+"""Issue 15, crash-proof: bad input ends in a one-line error or a finite result, one failing
+sequence never stops a folder, an interrupted run leaves only complete result files."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_vb import hybrid, inputs
+from hybrid_vb.errors import FormatError
+from hybrid_vb.sequence import load_result, load_sequence, save_sequence
+from hybrid_vb.smooth import Estimator
+from hybrid_vb.smooth import main as smooth_main
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+HOTEL = EXAMPLES / "hotel_ideal.npz"
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def short(src=HOTEL, T=8):
+    seq = load_sequence(src)
+    return replace(seq, boxes=seq.boxes[:T].copy(), gt_camera=seq.gt_camera[:T].copy(),
+                   gt_positions=seq.gt_positions[:T].copy(), frame_ids=seq.frame_ids[:T].copy())
+
+
+def above_horizon(seq, rows=20.0, columns=None):
+    """Every box (of ``columns``) shifted up until its centre is ``rows`` px above ``cy``."""
+    b = seq.boxes.copy()
+    cols = slice(None) if columns is None else columns
+    c = 0.5 * (b[:, cols, 1] + b[:, cols, 3])
+    shift = c - seq.intrinsics[1, 2] + rows
+    b[:, cols, 1] -= shift
+    b[:, cols, 3] -= shift
+    return replace(seq, boxes=b)
+
+
+def huge_box(seq, value=1e30):
+    b = seq.boxes.copy()
+    t, n = np.argwhere(seq.observed)[3]
+    b[t, n] = [value, value, 2 * value, 2 * value]
+    return replace(seq, boxes=b), (t, n)
+
+
+@pytest.fixture(scope="module")
+def est():
+    return Estimator()
+
+
+def assert_finite_result(res, obs=None):
+    assert np.isfinite(res.camera).all() and np.isfinite(res.raw_camera).all()
+    for pos, cov in ((res.positions, res.positions_cov),
+                     (res.raw_positions, res.extras["raw_positions_cov"])):
+        est = np.isfinite(pos).all(-1)
+        assert not np.isinf(pos).any()
+        assert (est == np.isfinite(cov).all((-1, -2))).all()
+        c = cov[est]
+        np.testing.assert_allclose(c, np.swapaxes(c, -1, -2), atol=1e-9)
+        if c.size:
+            assert np.linalg.eigvalsh(c).min() > 0
+    if obs is not None:
+        assert np.isfinite(res.positions[obs]).all()
+
+
+# --------------------------------------------------------------------------- the two crashes
+
+
+def test_all_boxes_above_the_horizon_is_refused_in_one_line(tmp_path, capsys):
+    src = save_sequence(above_horizon(short()), tmp_path / "tilted.npz")
+    out = tmp_path / "r.npz"
+    rc = smooth_main([str(src), "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and not out.exists()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert str(src) in err and "none of the" in err and "horizon" in err and "cy = 360" in err
+
+
+def test_one_absurd_box_is_dropped_and_counted(tmp_path, capsys):
+    seq, (t, n) = huge_box(short())
+    src = save_sequence(seq, tmp_path / "huge.npz")
+    out = tmp_path / "r.npz"
+    assert smooth_main([str(src), "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert "dropped 1 unusable box" in cap.out and "absurd" in cap.err
+    res = load_result(out)
+    dropped = res.extras["dropped_boxes"]
+    assert dropped.shape == (seq.T, seq.N) and dropped.sum() == 1 and dropped[t, n]
+    obs = seq.observed & ~dropped
+    assert_finite_result(res, obs)
+
+
+def test_the_estimator_survives_both_crashes_without_the_rule(est):
+    """The fallback alone (no box dropped) ends both crash cases in a finite estimate."""
+    for seq in (above_horizon(short()), huge_box(short())[0]):
+        run = hybrid.run_rollout(est.model, seq, est.smoother_cfg, smoothed_cov=True)
+        assert run.refine_failed.any() and np.isfinite(run.camera).all()
+        ok = np.isfinite(run.positions).all(-1)
+        assert (ok == np.isfinite(run.positions_cov).all((-1, -2))).all()
+        one = hybrid.run_one_step(est.model, seq, est.one_step_cfg)
+        assert np.isfinite(one.camera).all()
+
+
+# --------------------------------------------------------------------------- the rule
+
+
+def test_rule_per_case():
+    seq = short(T=4)
+    W, H = seq.image_size
+    cy = seq.intrinsics[1, 2]
+    b = seq.boxes.copy()
+    obs = np.argwhere(seq.observed)
+    cases = {
+        "foot_on_horizon": [600, cy - 80, 640, cy + 0.5],  # foot 0.5 px below: no depth
+        "centre_above": [600, cy - 80, 640, cy + 40],  # foot below, centre 20 px above
+        "left_of_image": [-90, 400, -10, 500],
+        "below_image": [600, H + 5, 640, H + 90],
+        "absurd": [600, 400, 640, 2e6],
+        "partly_outside": [-20, 400, 30, 500],  # a person cut by the border: kept
+        "far_but_fine": [600, cy - 2, 602, cy + 3],  # centre 0.5 px, foot 3 px below: kept
+    }
+    where = {}
+    for (name, box), (t, n) in zip(cases.items(), obs):
+        b[t, n] = box
+        where[name] = (t, n)
+    bad = inputs.unusable_boxes(replace(seq, boxes=b))
+    for name, (t, n) in where.items():
+        reason = [r for r in inputs.REASONS if getattr(bad, r)[t, n]]
+        expect = {"foot_on_horizon": ["horizon"], "centre_above": ["horizon"],
+                  "left_of_image": ["outside"], "below_image": ["outside"],
+                  "absurd": ["absurd"]}.get(name, [])
+        assert reason == expect, name
+    assert bad.count == 5 and "5 unusable boxes dropped" in bad.describe()
+    assert not inputs.unusable_boxes(seq).mask.any()  # the shipped example: nothing dropped
+    # a camera below the half-height point sees centres above the horizon: only feet count
+    low = replace(seq, boxes=b, camera_height=0.5)
+    t, n = where["centre_above"]
+    assert not inputs.unusable_boxes(low).mask[t, n]
+    cleaned, d = inputs.drop_unusable_boxes(replace(seq, boxes=b))
+    assert not cleaned.observed[d.mask].any() and cleaned.observed.sum() == seq.observed.sum() - 5
+
+
+def test_rule_refuses_absurd_cameras_and_keeps_empty_files():
+    seq = short(T=3)
+    for field, value, key in (("camera_height", 1e4, "camera_height"),
+                              ("pedestrian_height", 40.0, "pedestrian_height"),
+                              ("image_size", np.array([10**7, 720]), "image_size")):
+        with pytest.raises(FormatError) as e:
+            inputs.drop_unusable_boxes(replace(seq, **{field: value}), where="f.npz")
+        assert f"'{key}'" in str(e.value) and "f.npz" in str(e.value)
+    K = seq.intrinsics.copy()
+    K[0, 0] = 1e30
+    with pytest.raises(FormatError, match="'intrinsics'"):
+        inputs.drop_unusable_boxes(replace(seq, intrinsics=K))
+    empty = replace(seq, boxes=np.full_like(seq.boxes, np.nan))
+    out, d = inputs.drop_unusable_boxes(empty)
+    assert out is empty and d.count == 0
+
+
+def test_some_tracks_above_the_horizon_are_dropped_not_refused(tmp_path, capsys):
+    seq = above_horizon(short(), columns=slice(0, 3))
+    src = save_sequence(seq, tmp_path / "s.npz")
+    out = tmp_path / "r.npz"
+    assert smooth_main([str(src), "--out", str(out), "--estimate", "smoothed"]) == 0
+    res = load_result(out)
+    d = res.extras["dropped_boxes"]
+    assert d[:, :3][seq.observed[:, :3]].all() and not d[:, 3:].any()
+    assert np.isnan(res.positions[:, :3]).all()  # never seen: never estimated
+    assert_finite_result(res, seq.observed & ~d)
+    assert "not below the horizon" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- per-frame errors
+
+
+def test_any_smoother_error_on_a_frame_falls_back_to_the_network(est, monkeypatch):
+    seq = short(T=10)
+    real = hybrid.WindowSmoother.optimize
+    calls = {"n": 0}
+
+    def flaky(self):
+        calls["n"] += 1
+        if calls["n"] in (4, 5):
+            raise ZeroDivisionError("a bug deep inside")
+        return real(self)
+
+    monkeypatch.setattr(hybrid.WindowSmoother, "optimize", flaky)
+    run = hybrid.run_rollout(est.model, seq, est.smoother_cfg, smoothed_cov=True)
+    assert run.refine_failed.sum() >= 1 and np.isfinite(run.camera).all()
+    f = np.flatnonzero(run.refine_failed)
+    assert np.isfinite(run.positions[f][seq.observed[f]]).all()
+    res = hybrid.to_result(seq, run, {"camera": run.camera, "camera_cov": run.camera_cov,
+                                      "positions": run.positions,
+                                      "positions_cov": run.positions_cov}, "rollout")
+    assert_finite_result(res)
+
+
+def test_a_network_error_on_a_frame_holds_the_last_state(est, monkeypatch):
+    from hybrid_vb.model import rollout
+
+    seq = short(T=8)
+    real = rollout.Engine.predict
+
+    def flaky(self, t, state):
+        if t == 3:
+            raise RuntimeError("cholesky: the factorization could not be completed")
+        return real(self, t, state)
+
+    monkeypatch.setattr(rollout.Engine, "predict", flaky)
+    run = hybrid.run_rollout(est.model, seq, est.smoother_cfg)
+    assert run.refine_failed[3] and np.isfinite(run.camera).all()
+    np.testing.assert_allclose(run.camera[3], run.camera[2])
+
+
+def test_keyboard_interrupt_is_never_swallowed(est, monkeypatch):
+    def stop(self):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(hybrid.WindowSmoother, "optimize", stop)
+    with pytest.raises(KeyboardInterrupt):
+        hybrid.run_rollout(est.model, short(T=4), est.smoother_cfg)
+
+
+def test_one_step_failure_keeps_the_network_estimate(est, monkeypatch):
+    from hybrid_vb.model.rollout import one_step
+
+    seq = short(T=6)
+    real = hybrid.WindowSmoother.estimate
+
+    def flaky(self, t):
+        if t == 2:
+            raise IndexError("map::at")
+        return real(self, t)
+
+    monkeypatch.setattr(hybrid.WindowSmoother, "estimate", flaky)
+    run = hybrid.run_one_step(est.model, seq, est.one_step_cfg)
+    raw = one_step(est.model, [seq])[0]
+    assert run.refine_failed[2] and not run.refine_failed[3]
+    np.testing.assert_allclose(run.camera[2], raw["camera"][2], atol=1e-5)
+    ok = np.isfinite(run.positions[2, :, 0])
+    np.testing.assert_allclose(run.positions[2][ok], raw["positions"][2][ok], atol=1e-4)
+
+
+# --------------------------------------------------------------------------- folders
+
+
+def _folder(tmp_path):
+    d = tmp_path / "in"
+    d.mkdir()
+    save_sequence(short(T=6), d / "a_good.npz")
+    save_sequence(above_horizon(short(T=6)), d / "b_tilted.npz")
+    (d / "c_junk.npz").write_bytes(b"PK\x03\x04 this is no zip archive" * 3)
+    save_sequence(short(EXAMPLES / "students_noisy.npz", T=6), d / "d_good.npz")
+    np.savez(d / "e_nokey.npz", boxes=np.zeros((3, 1, 4)))
+    save_sequence(huge_box(short(T=6))[0], d / "f_good_one_box_dropped.npz")
+    (d / "notes.txt").write_text("not a sequence")
+    return d
+
+
+def test_folder_with_good_and_bad_files_processes_every_good_one(tmp_path, capsys,
+                                                                 monkeypatch):
+    d = _folder(tmp_path)
+    res_dir = tmp_path / "res"
+    from hybrid_vb import smooth
+
+    real = smooth.Estimator.run
+
+    def run(self, seq, *a, where="sequence", **k):  # a crash escaping one sequence
+        if "d_good" in where:
+            raise MemoryError("out of memory")
+        return real(self, seq, *a, where=where, **k)
+
+    monkeypatch.setattr(smooth.Estimator, "run", run)
+    (tmp_path / "empty").mkdir()
+    rc = smooth_main([str(d), str(tmp_path / "empty"), str(tmp_path / "gone.npz"), "--out",
+                      str(res_dir)])
+    cap = capsys.readouterr()
+    assert rc == 2
+    lines = [ln for ln in cap.err.splitlines() if ln.startswith("error: ")]
+    assert "Traceback" not in cap.err
+    named = {name: [ln for ln in lines if name in ln] for name in
+             ("b_tilted", "c_junk", "d_good", "e_nokey", "empty", "gone.npz")}
+    assert all(len(v) == 1 for v in named.values()), lines
+    assert "not a .npz" in named["c_junk"][0] and "'format'" in named["e_nokey"][0]
+    assert "MemoryError" in named["d_good"][0] and "no such file" in named["gone.npz"][0]
+    assert "holds no .npz" in named["empty"][0]
+    assert len(lines) == 6 and "6 of 8 sequences failed" in cap.err
+    assert sorted(p.name for p in res_dir.iterdir()) == ["a_good.result.npz",
+                                                        "f_good_one_box_dropped.result.npz"]
+    assert "wrote 2 result files" in cap.out and "dropped 1 unusable box" in cap.out
+    # the bad inputs are listed before anything runs
+    first_run = cap.err.find("MemoryError")
+    assert all(cap.err.find(n) < first_run for n in ("b_tilted", "c_junk", "e_nokey"))
+
+
+def test_skip_existing_resumes_and_recomputes_a_broken_result(tmp_path, capsys, monkeypatch):
+    d = tmp_path / "in"
+    d.mkdir()
+    for name in ("a", "b", "c"):
+        save_sequence(short(T=5), d / f"{name}.npz")
+    res_dir = tmp_path / "res"
+    assert smooth_main([str(d), "--out", str(res_dir), "--quiet"]) == 0
+    (res_dir / "b.result.npz").write_bytes(b"truncated")
+    os.unlink(res_dir / "c.result.npz")
+    from hybrid_vb import smooth
+
+    seen = []
+    real = smooth.Estimator.run
+
+    def run(self, seq, *a, where="sequence", **k):
+        seen.append(Path(where).name)
+        return real(self, seq, *a, where=where, **k)
+
+    monkeypatch.setattr(smooth.Estimator, "run", run)
+    assert smooth_main([str(d), "--out", str(res_dir), "--skip-existing"]) == 0
+    cap = capsys.readouterr()
+    assert seen == ["b.npz", "c.npz"] and "skipped 1 input" in cap.err
+    assert "3 sequences with ground truth (pooled)" in cap.out
+    for name in ("a", "b", "c"):
+        load_result(res_dir / f"{name}.result.npz")
+    # other options: the result is not the one asked for, so it is computed again
+    seen.clear()
+    assert smooth_main([str(d), "--out", str(res_dir), "--skip-existing", "--refine", "off",
+                        "--quiet"]) == 0
+    assert seen == ["a.npz", "b.npz", "c.npz"]
+
+
+def _start_and_stop(cmd, res_dir, sig, after_new=1):
+    """Run ``cmd``, send ``sig`` once ``after_new`` more result files exist; returns the
+    process (finished) and its stderr."""
+    before = len(list(res_dir.glob("*.result.npz"))) if res_dir.is_dir() else 0
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if res_dir.is_dir() and len(list(res_dir.glob("*.result.npz"))) >= before + after_new:
+            break
+        time.sleep(0.02)
+    time.sleep(0.1)  # into the next file
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    return proc, err
+
+
+def _only_complete_results(res_dir):
+    written = sorted(res_dir.glob("*.result.npz"))
+    for p in written:
+        load_result(p)  # complete, valid files only
+    assert not [p.name for p in res_dir.iterdir() if p.name.endswith(".npz")
+                and p not in written]
+    return written
+
+
+def test_an_interrupted_run_leaves_only_complete_result_files(tmp_path):
+    d = tmp_path / "in"
+    d.mkdir()
+    for k in range(6):
+        save_sequence(short(T=24), d / f"s{k}.npz")
+    res_dir = tmp_path / "res"
+    cmd = [sys.executable, "-m", "hybrid_vb.smooth", str(d), "--out", str(res_dir), "--quiet"]
+    # a killed process: no handler runs, yet every result file present is complete
+    proc, _ = _start_and_stop(cmd, res_dir, signal.SIGKILL)
+    assert proc.returncode == -signal.SIGKILL, "the run ended before it was killed"
+    n_killed = len(_only_complete_results(res_dir))
+    assert 0 < n_killed < 6
+    stale = {p.name for p in res_dir.glob("*.tmp")}  # what a killed writer may leave
+    # Ctrl-C on the rerun: it goes on where the killed one stopped, and stops cleanly
+    proc, err = _start_and_stop(cmd + ["--skip-existing"], res_dir, signal.SIGINT)
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
+    n_int = len(_only_complete_results(res_dir))
+    assert n_killed < n_int < 6
+    assert {p.name for p in res_dir.glob("*.tmp")} <= stale  # an interrupted writer cleans up
+    # and a last rerun finishes the folder
+    r = subprocess.run(cmd + ["--skip-existing"], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert len(_only_complete_results(res_dir)) == 6
