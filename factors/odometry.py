@@ -7,16 +7,24 @@ them. A full reading (wheel odometry, visual-inertial odometry) is gtsam's own
 A rotation-only reading (a gyroscope: NaN in ``dx, dy``) constrains the yaw increment alone:
 ``e = wrap(theta1 - theta0 - dyaw)`` (1,), whose Jacobians in gtsam's body tangent
 ``[v_x, v_y, omega]`` are ``[0, 0, -1]`` and ``[0, 0, 1]``.
+
+With a yaw-bias variable ``b`` (a 1-vector, rad per step: the reading's yaw is the truth plus
+``b``, as a drifting gyroscope or wheel odometry reads), the ``*_biased`` factors use the
+corrected reading: a full one ``e = Local(Pose2(dx, dy, dyaw - b), between(T0, T1))`` (3,),
+a yaw-only one ``e = wrap(theta1 - theta0 - dyaw + b)`` (1,). The bias is observable from the
+boxes (bearings show rotation), unlike a scale error (the common velocity).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import gtsam
 import numpy as np
 
-__all__ = ["gyro_error", "make_gyro_factor", "make_odometry_factor"]
+__all__ = ["biased_odometry_error_with_jacobians", "gyro_error", "make_biased_gyro_factor",
+           "make_biased_odometry_factor", "make_gyro_factor", "make_odometry_factor"]
 
 
 def _sigmas(sigma, n: int) -> np.ndarray:
@@ -59,7 +67,64 @@ def make_gyro_factor(k0: int, k1: int, dyaw: float, sigma: float) -> gtsam.Custo
     if not math.isfinite(float(dyaw)):
         raise ValueError(f"dyaw must be finite, got {dyaw!r}")
     s = _sigmas([sigma], 1)
-    import functools
-
     return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(s), [k0, k1],
                               functools.partial(_gyro, float(dyaw)))
+
+
+def biased_odometry_error_with_jacobians(reading: np.ndarray, T0: gtsam.Pose2, T1: gtsam.Pose2,
+                                         b: float, jacobians: bool = True):
+    """``e = Local(Pose2(dx, dy, dyaw - b), between(T0, T1))`` (3,) and, if asked,
+    ``[d e/d T0 (3, 3), d e/d T1 (3, 3), d e/d b (3, 1)]``."""
+    meas = gtsam.Pose2(float(reading[0]), float(reading[1]), float(reading[2]) - b)
+    if not jacobians:
+        return np.asarray(meas.localCoordinates(T0.between(T1))).reshape(3), None
+    A0, A1 = np.zeros((3, 3), order="F"), np.zeros((3, 3), order="F")
+    hx = T0.between(T1, A0, A1)
+    H1, H2 = np.zeros((3, 3), order="F"), np.zeros((3, 3), order="F")
+    e = np.asarray(meas.localCoordinates(hx, H1, H2)).reshape(3)
+    # d meas / d b in meas's tangent: a pure rotation, [0, 0, -1]
+    return e, [np.ascontiguousarray(H2 @ A0), np.ascontiguousarray(H2 @ A1),
+               np.ascontiguousarray(-H1[:, 2:3])]
+
+
+def _biased_full(reading: np.ndarray, this, values, H):
+    k = this.keys()
+    T0, T1 = values.atPose2(k[0]), values.atPose2(k[1])
+    b = float(values.atVector(k[2])[0])
+    if H is None:
+        return biased_odometry_error_with_jacobians(reading, T0, T1, b, False)[0]
+    e, J = biased_odometry_error_with_jacobians(reading, T0, T1, b, True)
+    H[0], H[1], H[2] = J
+    return e
+
+
+def make_biased_odometry_factor(k0: int, k1: int, kb: int, reading, sigma) -> gtsam.CustomFactor:
+    """Full reading ``[dx, dy, dyaw]`` between ``Pose2`` keys ``k0``, ``k1``, its yaw corrected
+    by the 1-vector bias key ``kb``; ``sigma`` (3,) m, m, rad per step."""
+    r = np.asarray(reading, dtype=np.float64).reshape(-1)
+    if r.shape != (3,) or not np.isfinite(r).all():
+        raise ValueError(f"reading must be 3 finite numbers, got {reading!r}")
+    return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(_sigmas(sigma, 3)),
+                              [k0, k1, kb], functools.partial(_biased_full, r))
+
+
+_JB = np.array([[1.0]])
+
+
+def _biased_gyro(dyaw: float, this, values, H):
+    k = this.keys()
+    b = float(values.atVector(k[2])[0])
+    e = gyro_error(values.atPose2(k[0]).theta(), values.atPose2(k[1]).theta(), dyaw - b)
+    if H is not None:
+        H[0], H[1], H[2] = _J0, _J1, _JB
+    return np.array([e])
+
+
+def make_biased_gyro_factor(k0: int, k1: int, kb: int, dyaw: float,
+                            sigma: float) -> gtsam.CustomFactor:
+    """Yaw-only reading ``dyaw`` (rad) from ``k0`` to ``k1``, corrected by the bias key
+    ``kb``; ``sigma`` rad."""
+    if not math.isfinite(float(dyaw)):
+        raise ValueError(f"dyaw must be finite, got {dyaw!r}")
+    return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(_sigmas([sigma], 1)),
+                              [k0, k1, kb], functools.partial(_biased_gyro, float(dyaw)))

@@ -144,6 +144,10 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
     N = seq.N
     run = Run(seq.T, N)
     run.has_smoothed_cov = smoothed_cov
+    odo = odometry_steps(seq)
+    if odo is not None and np.isfinite(seq.odometry).all(1).any():
+        # full readings hold the scale and the common velocity in the graph
+        cfg = cfg.with_full_odometry()
     heights = TrackHeights(seq)
     eng = Engine(model, [seq], smooth_states)
     st = eng.initial_state()
@@ -182,14 +186,15 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
             heights.observe(n, b)
         active = [int(n) for n in np.flatnonzero(pred.active)]
         cam_prev = sm.pose(t - 1)
-        cam_init = geo.pose_compose(cam_prev, pred.ego)
+        cam_init = geo.pose_compose(cam_prev, _initial_step(pred.ego, odo, t))
         pos_init = {n: geo.transform_from(cam_prev, pred.pos[n]) for n in active}
         try:
             if not (np.isfinite(cam_init).all() and all(np.isfinite(p).all()
                                                         for p in pos_init.values())):
                 raise SmootherFailure("non-finite network prediction")
             sm.add_frame(t, cam_init, pos_init, boxes, {n: heights.half(n) for n in boxes},
-                         pred, half_height_std={n: heights.half_std(n) for n in boxes})
+                         pred, half_height_std={n: heights.half_std(n) for n in boxes},
+                         odometry=None if odo is None else odo[t])
             st = _refine(run, sm, t, st, raw, seq, t1)
         except Exception:  # the smoother or GTSAM (any error): the network's estimate
             run.refine_failed[t] = True
@@ -215,6 +220,27 @@ def _fill_smoothed(run: Run) -> None:
     run.smoothed_camera_cov[no_cov] = run.camera_cov[no_cov]
     no_cov = ~np.isfinite(run.smoothed_positions_cov).all((-1, -2))
     run.smoothed_positions_cov[no_cov] = run.positions_cov[no_cov]
+
+
+def odometry_steps(seq: Sequence) -> dict[int, tuple[np.ndarray, np.ndarray]] | None:
+    """Frame t -> ``(reading of the step t - 1 -> t (3,), sigma (3,))`` of the sequence's
+    odometry (FORMAT.md), None without one."""
+    if seq.odometry is None:
+        return None
+    return {t: (seq.odometry[t - 1], seq.odometry_sigma) for t in range(1, seq.T)}
+
+
+def _initial_step(ego: np.ndarray, odo, t: int) -> np.ndarray:
+    """The step that initialises camera t: the odometry's full reading, else the network's
+    ego-motion (its yaw replaced by a gyroscope's reading)."""
+    if odo is None:
+        return ego
+    r = odo[t][0]
+    if np.isfinite(r).all():
+        return r
+    if np.isfinite(r[2]):
+        return np.r_[ego[:2], r[2]]
+    return ego
 
 
 def _refine(run: Run, sm: WindowSmoother, t: int, prev: State, raw: State, seq: Sequence,

@@ -67,6 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--skip-existing", action="store_true",
                    help="skip an input whose result file is already there and loads as a "
                    "result of the same sequence and options (resume an interrupted run)")
+    p.add_argument("--odometry", choices=("on", "off"), default="on",
+                   help="on: use a file's odometry readings (FORMAT.md 'odometry') as factors "
+                   "(default); off: ignore them. With odometry and ground truth the table "
+                   "also shows dead reckoning and the hybrid without odometry (one more run)")
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
     return p
 
@@ -107,7 +111,8 @@ def output_path(src: Path, out: Path | None, n_inputs: int) -> Path:
 class Estimator:
     """A checkpoint's network and calibrated smoother, ready to run on sequences."""
 
-    def __init__(self, checkpoint: Path | None = None, window: int | None = None):
+    def __init__(self, checkpoint: Path | None = None, window: int | None = None,
+                 odometry: bool = True, compare_odometry: bool = False):
         import torch
 
         from .model.checkpoint import load_checkpoint
@@ -130,6 +135,9 @@ class Estimator:
             self.one_step_cfg.window = window
         self.calibrated = "smoother" in calib
         self.path = path
+        self.odometry = odometry  # use a sequence's odometry readings (FORMAT.md) when it has
+        # then, on a sequence with ground truth, also the hybrid without them (for the table)
+        self.compare_odometry = compare_odometry
 
     def run(self, seq: Sequence, protocol: str, refine: bool, progress=None,
             estimate: str = "online", where: str = "sequence"):
@@ -143,16 +151,34 @@ class Estimator:
         the result's extras), a file with none usable refused (:class:`FormatError`); an
         estimate that is not finite raises :class:`EstimationError`. ``progress(t)`` counts
         keyframes."""
+        from dataclasses import replace
+
         from .framerate import expand_result, keyframe_sequence, plan_keyframes
         from .hybrid import tidy_result
         from .inputs import drop_unusable_boxes
+        from .odometry import dead_reckoning, place_on
 
+        has_odo = seq.odometry is not None and self.odometry
+        if seq.odometry is not None and not self.odometry:
+            seq = replace(seq, odometry=None, odometry_sigma=None)
         usable, dropped = drop_unusable_boxes(seq, where=where)
         kf = plan_keyframes(seq.dt, seq.T, where=where)
-        res, t_raw, t_ref = self._run(keyframe_sequence(usable, kf), protocol, refine,
-                                      progress, estimate)
+        work = keyframe_sequence(usable, kf)
+        res, t_raw, t_ref = self._run(work, protocol, refine, progress, estimate)
         res = tidy_result(expand_result(res, kf))
         _check_finite(res, where)
+        if has_odo:
+            # the baselines beside the hybrid: dead reckoning (the network's pedestrians seen
+            # from it) and, when asked, the hybrid without the odometry
+            cam = dead_reckoning(seq.odometry)
+            res.extras["odometry_camera"] = cam
+            res.extras["odometry_positions"] = place_on(res.raw_camera, res.raw_positions, cam)
+            if refine and self.compare_odometry and seq.has_ground_truth:
+                bare = replace(work, odometry=None, odometry_sigma=None)
+                other = tidy_result(expand_result(self._run(bare, protocol, True, None,
+                                                            estimate)[0], kf))
+                for k in ("camera", "positions", "camera_cov", "positions_cov"):
+                    res.extras[f"no_odometry_{k}"] = getattr(other, k)
         res.extras["dropped_boxes"] = dropped.mask
         # what exports need without the input file: the clock, frame numbers, camera height
         res.extras["timestamps"] = np.arange(seq.T) * float(seq.dt)
@@ -354,7 +380,8 @@ def _main(args) -> int:
         done = [(job, res) for job, res in found if res is not None]
         jobs = [job for job, res in found if res is None]
     refine = args.refine == "on"
-    terms = {"refine-off": [], "refine-on": []}
+    terms = {"refine-off": [], "odometry alone": [], "refine-on, no odometry": [],
+             "refine-on": []}
     times = {"refine-off": [0.0, 0], "refine-on": [0.0, 0]}
     failed_frames = total_frames = dropped_total = written = 0
     first = None
@@ -369,6 +396,14 @@ def _main(args) -> int:
         terms["refine-off"].append(off)
         if on is not None:
             terms["refine-on"].append(on)
+        ex = res.extras
+        if "odometry_camera" in ex and np.isfinite(ex["odometry_camera"]).all():
+            terms["odometry alone"].append(error_terms(seq, ex["odometry_camera"],
+                                                       ex["odometry_positions"], args.protocol))
+        if "no_odometry_camera" in ex:
+            terms["refine-on, no odometry"].append(error_terms(
+                seq, ex["no_odometry_camera"], ex["no_odometry_positions"], args.protocol,
+                ex["no_odometry_positions_cov"]))
 
     for job, res in done:  # finished earlier: in the table, not in the timings
         try:
@@ -380,7 +415,8 @@ def _main(args) -> int:
         print(f"skipped {len(done)} input{'s' if len(done) > 1 else ''} whose result is "
               "already there (--skip-existing)", file=sys.stderr)
     # 2. each sequence on its own: a failure is named in one line and the others go on
-    est = Estimator(args.checkpoint, args.window) if jobs else None
+    est = (Estimator(args.checkpoint, args.window, odometry=args.odometry == "on",
+                     compare_odometry=refine) if jobs else None)
     bar = tqdm(jobs, desc="files", unit="file", disable=args.quiet or len(jobs) < 2 or None,
                file=sys.stderr)
     for job in bar:
@@ -423,11 +459,11 @@ def _main(args) -> int:
         dest = args.out or Path.cwd()
         print(f"wrote {written} result files to {dest}")
     rows = {}
-    for name in ("refine-off", "refine-on"):
+    for name in terms:
         if terms[name]:
             m = summarize(terms[name])
-            m["ms_per_frame"] = (1e3 * times[name][0] / times[name][1] if times[name][1]
-                                 else float("nan"))
+            t = times.get(name, (0.0, 0))
+            m["ms_per_frame"] = 1e3 * t[0] / t[1] if t[1] else float("nan")
             rows[name] = m
     if rows and not args.quiet:
         n = len(terms["refine-off"])

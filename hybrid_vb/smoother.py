@@ -46,7 +46,12 @@ from factors.drift import (
     make_relative_position_drift_factor,
     make_velocity_drift_factor,
 )
-from factors.odometry import make_gyro_factor, make_odometry_factor
+from factors.odometry import (
+    make_biased_gyro_factor,
+    make_biased_odometry_factor,
+    make_gyro_factor,
+    make_odometry_factor,
+)
 from factors.speed_prior import SpeedPrior, make_camera_speed_factor, make_point_speed_factor
 
 from . import geometry as geo
@@ -111,11 +116,37 @@ class SmootherConfig:
     # sigma_walk)`` in metres per step (None: off); ``speed_on`` = "tracks", "camera" or "both"
     speed_prior: tuple[float, float, float, float] | None = None
     speed_on: str = "both"
+    # with full odometry readings (FORMAT.md), which hold the scale the network's absolute
+    # motions only guess (measured on val, scripts/val_odometry.py): the network's ego-motion
+    # and velocity factors are left out unless asked (their errors are common-velocity ones,
+    # correlated over time), its relative-position factors widened by odometry_rel_mult, and
+    # the drift ramp's std in "covariance" mode is odometry_drift_sigma (m per step; None: the
+    # graph's own marginals only)
+    odometry_network_ego: bool = False
+    odometry_velocity_prior: bool = False
+    odometry_rel_mult: float = 10.0
+    odometry_drift_sigma: float | None = 0.015
+    # a yaw-bias variable in the odometry factors (rad per step, its prior std; None: none):
+    # the readings' yaw = truth + bias, the bias estimated from the boxes over the sequence
+    odometry_bias_sigma: float | None = None
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
 
         return asdict(self)
+
+    def with_full_odometry(self) -> SmootherConfig:
+        """The config for a sequence with full odometry readings (the ``odometry_*`` fields
+        applied)."""
+        from dataclasses import replace
+
+        kw = {"rel_scale": self.rel_scale * self.odometry_rel_mult,
+              "velocity_prior": self.velocity_prior and self.odometry_velocity_prior}
+        if not self.odometry_network_ego:
+            kw["ego_scale"] = (1e8, 1e8, 1e8)  # the network's ego-motion factor: no weight
+        if self.drift_mode == "covariance":
+            kw["drift_sigma"] = self.odometry_drift_sigma
+        return replace(self, **kw)
 
     @classmethod
     def from_dict(cls, d: dict) -> SmootherConfig:
@@ -170,6 +201,14 @@ def vkey(t: int) -> int:
 
 def pkey(t: int, n: int) -> int:
     return gtsam.symbol("p", t * SLOT + n)
+
+
+def bkey() -> int:
+    """The odometry's yaw bias (a 1-vector kept for the whole sequence)."""
+    return gtsam.symbol("b", 0)
+
+
+PERSISTENT = 1 << 40  # the "frame" of factors on persistent variables alone: never marginalised
 
 
 class WindowSmoother:
@@ -295,11 +334,32 @@ class WindowSmoother:
     def _add_odometry(self, t: int, reading, sigma) -> None:
         r = np.asarray(reading, dtype=np.float64)
         s = np.asarray(sigma, dtype=np.float64)
+        if not np.isfinite(r[2]):
+            return
+        kb = self._bias_key() if self.cfg.odometry_bias_sigma is not None else None
         if np.isfinite(r).all():
-            self._add(make_odometry_factor(xkey(t - 1), xkey(t), r, s), (t - 1, t), live=False)
-        elif np.isfinite(r[2]):
-            self._add(make_gyro_factor(xkey(t - 1), xkey(t), float(r[2]), float(s[2])),
-                      (t - 1, t))
+            f = (make_odometry_factor(xkey(t - 1), xkey(t), r, s) if kb is None else
+                 make_biased_odometry_factor(xkey(t - 1), xkey(t), kb, r, s))
+        else:
+            f = (make_gyro_factor(xkey(t - 1), xkey(t), float(r[2]), float(s[2])) if kb is None
+                 else make_biased_gyro_factor(xkey(t - 1), xkey(t), kb, float(r[2]),
+                                              float(s[2])))
+        self._add(f, (t - 1, t), live=kb is not None or not np.isfinite(r).all())
+
+    def _bias_key(self) -> int:
+        """The odometry's yaw-bias variable (kept for the whole sequence), created with its
+        prior on first use."""
+        kb = bkey()
+        if not self.values.exists(kb):
+            self.values.insert(kb, np.zeros(1))
+            nm = gtsam.noiseModel.Isotropic.Sigma(1, self.cfg.odometry_bias_sigma)
+            self._add(gtsam.PriorFactorVector(kb, np.zeros(1), nm), (PERSISTENT,), live=False)
+        return kb
+
+    def odometry_bias(self) -> float:
+        """The estimated yaw bias of the odometry (rad per step; 0 without the variable)."""
+        kb = bkey()
+        return float(self.values.atVector(kb)[0]) if self.values.exists(kb) else 0.0
 
     def _add_drift(self, t: int) -> int:
         """The drift velocity of frame t: a random walk from t - 1's, or a fresh prior."""
@@ -495,7 +555,8 @@ class WindowSmoother:
             gf = remaining.at(j)
             if gf is None or len(gf.keys()) == 0:
                 continue
-            frames = tuple(sorted({_frame_of(k) for k in gf.keys()}))
+            frames = tuple(sorted({_frame_of(k) for k in gf.keys()
+                                   if chr(gtsam.Symbol(k).chr()) != "b"})) or (PERSISTENT,)
             rest.append(_Factor(gtsam.LinearContainerFactor(gf, self.values), frames, False))
         self.factors = rest
         for k in old:
@@ -546,7 +607,7 @@ def _frame_of(key: int) -> int:
 
 
 def _key_dim(key: int) -> int:
-    return 3 if chr(gtsam.Symbol(key).chr()) == "x" else 2
+    return {"x": 3, "b": 1}.get(chr(gtsam.Symbol(key).chr()), 2)
 
 
 def _is_pose_key(key: int) -> bool:

@@ -67,3 +67,54 @@ def test_bad_sigmas_are_refused(bad):
         make_odometry_factor(X0, X1, [0.5, 0, 0], bad)
     with pytest.raises(ValueError):
         make_gyro_factor(X0, X1, 0.1, 0.0)
+
+
+B = gtsam.symbol("b", 0)
+
+
+def _num_all(f, v):
+    """Central differences of the unwhitened error over [T0 (3), T1 (3), b (1)]."""
+    cols = []
+    for key, dim in ((X0, 3), (X1, 3), (B, 1)):
+        for i in range(dim):
+            d = np.zeros(dim)
+            d[i] = EPS
+            vp, vm = gtsam.Values(v), gtsam.Values(v)
+            if dim == 3:
+                vp.update(key, v.atPose2(key).retract(d))
+                vm.update(key, v.atPose2(key).retract(-d))
+            else:
+                vp.update(key, v.atVector(key) + d)
+                vm.update(key, v.atVector(key) - d)
+            cols.append((f.unwhitenedError(vp) - f.unwhitenedError(vm)) / (2 * EPS))
+    return np.column_stack(cols)
+
+
+@pytest.mark.parametrize("kind", ["full", "gyro"])
+def test_biased_factors_jacobians_match_central_differences(kind):
+    from factors.odometry import make_biased_gyro_factor, make_biased_odometry_factor
+
+    rng = np.random.default_rng(9)
+    for _ in range(20):
+        v = values(rpose(rng), rpose(rng))
+        v.insert(B, np.array([rng.normal(0, 0.05)]))
+        if kind == "full":
+            f = make_biased_odometry_factor(X0, X1, B, rng.normal(0, 0.5, 3), [0.02, 0.02, 0.01])
+            s = np.array([0.02, 0.02, 0.01])
+        else:
+            f = make_biased_gyro_factor(X0, X1, B, float(rng.normal(0, 0.3)), 0.01)
+            s = np.array([0.01])
+        assert np.linalg.norm(f.unwhitenedError(v)) > 1e-3
+        A = f.linearize(v).jacobian()[0] * s[:, None]
+        np.testing.assert_allclose(A, _num_all(f, v), atol=1e-6)
+
+
+def test_a_bias_equal_to_the_readings_error_gives_zero_error():
+    from factors.odometry import make_biased_odometry_factor
+
+    T0 = gtsam.Pose2(1.0, 2.0, 0.3)
+    T1 = T0.compose(gtsam.Pose2(0.5, 0.02, 0.1))
+    v = values(T0, T1)
+    v.insert(B, np.array([0.004]))
+    f = make_biased_odometry_factor(X0, X1, B, [0.5, 0.02, 0.104], [0.02, 0.02, 0.01])
+    assert f.error(v) == pytest.approx(0.0, abs=1e-16)

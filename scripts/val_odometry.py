@@ -1,0 +1,141 @@
+"""Val-only: the hybrid with odometry (FORMAT.md 'odometry') in several smoother settings,
+against the network alone, dead reckoning and the hybrid without odometry. Val parts of the
+three training scenes, each sequence rendered with one of K random cameras
+(scripts/absmotion_probe.py), readings simulated with --odometry-seed (tune on one seed, check
+on another).
+
+    python scripts/val_odometry.py --kind wheel --cameras 8 --jobs 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from absmotion_probe import val_sequences  # noqa: E402
+
+from hybrid_vb.data.odometry import OdometryConfig, with_odometry  # noqa: E402
+from hybrid_vb.hybrid import run_rollout  # noqa: E402
+from hybrid_vb.metrics import error_terms, summarize  # noqa: E402
+from hybrid_vb.model.checkpoint import load_checkpoint  # noqa: E402
+from hybrid_vb.model.rollout import rollout_sequences  # noqa: E402
+from hybrid_vb.odometry import dead_reckoning, place_on  # noqa: E402
+from hybrid_vb.smoother import SmootherConfig  # noqa: E402
+
+G: dict = {}
+
+
+def _one(args):
+    torch.set_num_threads(1)
+    name, cfgd, i, use_odo = args
+    seq = G["seqs"][i]
+    if not use_odo:
+        seq = replace(seq, odometry=None, odometry_sigma=None)
+    run = run_rollout(G["model"], seq, SmootherConfig.from_dict(cfgd), G["smooth"])
+    return name, i, error_terms(seq, run.camera, run.positions, "rollout", run.positions_cov)
+
+
+def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig, bool]]:
+    off = dict(ego_scale=(1e8, 1e8, 1e8), velocity_prior=False)
+    # run_rollout applies SmootherConfig.with_full_odometry() to sequences with full readings:
+    # the variants below state every field themselves, so that step is made a no-op
+    shipped = base
+    base = replace(base, odometry_network_ego=True, odometry_velocity_prior=True,
+                   odometry_rel_mult=1.0, drift_mode=base.drift_mode)
+    v = {
+        "default": (shipped, True),
+        "default, ramp 0.01": (replace(shipped, odometry_drift_sigma=0.01), True),
+        "default, ramp 0.02": (replace(shipped, odometry_drift_sigma=0.02), True),
+        "default, ramp 0.03": (replace(shipped, odometry_drift_sigma=0.03), True),
+        "hybrid, no odometry": (base, False),
+        "+ odometry, no ego / vel": (replace(base, **off), True),
+        "+ odometry, no ego / vel, rel x4": (replace(base, rel_scale=4 * base.rel_scale, **off),
+                                             True),
+        "+ odometry, no ego / vel, ramp 0.03": (replace(base, odometry_drift_sigma=0.03, **off),
+                                                True),
+        "+ odometry, ramp 0.03": (replace(base, odometry_drift_sigma=0.03), True),
+        "+ odometry, no ego / vel, rel x10": (replace(base, rel_scale=10 * base.rel_scale,
+                                                      **off), True),
+        "+ odometry, no ego / vel, rel x30": (replace(base, rel_scale=30 * base.rel_scale,
+                                                      **off), True),
+        "+ odometry, no ego / vel / rel": (replace(base, rel_scale=1e8, **off), True),
+        "+ odometry, drift graph, rel x4": (replace(base, drift_mode="graph", drift_sigma=0.1,
+                                                    drift_walk=0.02, rel_scale=4 * base.rel_scale),
+                                            True),
+        "+ odometry, no ego / vel, rel x10, bias 0.01": (replace(
+            base, rel_scale=10 * base.rel_scale, odometry_bias_sigma=0.01, **off), True),
+        "+ odometry, no ego / vel, rel x4, bias 0.01": (replace(
+            base, rel_scale=4 * base.rel_scale, odometry_bias_sigma=0.01, **off), True),
+        "+ odometry, drift graph, rel x4, bias 0.01": (replace(
+            base, drift_mode="graph", drift_sigma=0.1, drift_walk=0.02,
+            rel_scale=4 * base.rel_scale, odometry_bias_sigma=0.01), True),
+        "+ odometry, no ego / vel, rel x10, accel x2": (replace(
+            base, rel_scale=10 * base.rel_scale, accel_sigma=2 * base.accel_sigma, **off), True),
+        "hybrid + odometry": (base, True),
+        "+ odometry, drift graph 0.1/0.02": (replace(base, drift_mode="graph", drift_sigma=0.1,
+                                                     drift_walk=0.02), True),
+        "+ odometry, drift graph 0.2/0.05": (replace(base, drift_mode="graph", drift_sigma=0.2,
+                                                     drift_walk=0.05), True),
+        "+ odometry, no vel prior": (replace(base, velocity_prior=False), True),
+        "+ odometry, ego x10": (replace(base, ego_scale=tuple(
+            10 * np.broadcast_to(np.asarray(base.ego_scale, float), (3,)))), True),
+    }
+    return {k: x for k, x in v.items() if names is None or k in names}
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--kind", default="wheel", choices=("wheel", "gyro"))
+    p.add_argument("--cameras", type=int, default=8)
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--odometry-seed", type=int, default=11)
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--part", default="val")
+    p.add_argument("--scenes", nargs="+", default=None)
+    p.add_argument("--variants", nargs="+", default=None)
+    a = p.parse_args()
+    torch.set_num_threads(1)
+    model, tcfg, calib, _ = load_checkpoint("hybrid_vb/checkpoints/vb_i_all_noisy.pt")
+    kw = {} if a.scenes is None else {"scenes": a.scenes}
+    seqs, cam_of, cams = val_sequences(a.cameras, a.seed, a.part, **kw)
+    ocfg = OdometryConfig(kind=a.kind)
+    seqs = [with_odometry(s, ocfg, a.odometry_seed) for s in seqs]
+    base = SmootherConfig.from_dict(calib["smoother"])
+    G.update(model=model, seqs=seqs, smooth=tcfg.smooth_states)
+    raw = rollout_sequences(model, seqs, tcfg.smooth_states)
+    res = {"network alone": [error_terms(s, r["camera"], r["positions"], "rollout")
+                             for s, r in zip(seqs, raw)]}
+    if a.kind == "wheel":
+        res["odometry alone"] = []
+        for s, r in zip(seqs, raw):
+            cam = dead_reckoning(s.odometry)
+            res["odometry alone"].append(error_terms(
+                s, cam, place_on(r["camera"], r["positions"], cam), "rollout"))
+    vs = variants(base, a.variants)
+    tasks = [(k, c.to_dict(), i, u) for k, (c, u) in vs.items() for i in range(len(seqs))]
+    out = {k: [None] * len(seqs) for k in vs}
+    with multiprocessing.get_context("fork").Pool(a.jobs) as pool:
+        for name, i, t in pool.imap_unordered(_one, tasks, chunksize=4):
+            out[name][i] = t
+    res.update(out)
+    print(f"{len(seqs)} sequences, {a.kind} odometry (seed {a.odometry_seed}); "
+          "| estimate | dx | dt | in95 | per camera dx/dt |")
+    for name, terms in res.items():
+        m = summarize(terms)
+        per = []
+        for c in range(len(cams)):
+            mc = summarize([terms[i] for i in np.flatnonzero(cam_of == c)])
+            per.append(f"{mc['dx']:.2f}/{mc['dt']:.2f}")
+        print(f"| {name} | {m['dx']:.3f} | {m['dt']:.3f} | {m.get('in95', float('nan')):.3f} | "
+              + " | ".join(per) + " |")
+
+
+if __name__ == "__main__":
+    main()
