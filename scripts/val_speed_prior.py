@@ -44,6 +44,7 @@ def main():
     p.add_argument("--part", default="val")
     p.add_argument("--scenes", nargs="+", default=None)
     p.add_argument("--variants", nargs="+", default=None)
+    p.add_argument("--grid", action="store_true", help="add a grid of speed-prior settings")
     a = p.parse_args()
     torch.set_num_threads(1)
     model, tcfg, calib, _ = load_checkpoint("hybrid_vb/checkpoints/vb_i_all_noisy.pt")
@@ -56,6 +57,12 @@ def main():
         "speed tracks": replace(base, speed_prior=(0.14, 0.03, 0.44, 0.19), speed_on="tracks"),
         "speed camera": replace(base, speed_prior=(0.14, 0.03, 0.44, 0.19), speed_on="camera"),
     }
+    if a.grid:
+        for on in ("tracks", "both"):
+            for sw in (0.12, 0.19, 0.26):
+                for ss, ws in ((0.03, 0.14), (0.06, 0.3)):
+                    variants[f"{on} walk {sw} stand {ss} w {ws}"] = replace(
+                        base, speed_prior=(ws, ss, 0.44, sw), speed_on=on)
     if a.variants:
         variants = {k: v for k, v in variants.items() if k in a.variants}
     G.update(model=model, seqs=seqs, smooth=tcfg.smooth_states)

@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Issue "Odometry fusion" acceptance check: held-out test parts, noisy, each scene rendered with
+# its own random camera (drawn from a seed never used for choosing: height 0.8-2.2 m, HFOV
+# 60-130 deg, one of four image sizes), odometry simulated with a seed never used for choosing
+# (val used 11). The main job prints network alone / odometry alone / refine-on without and
+# with odometry; --json keeps them.
+# Usage: scripts/odometry_check.sh KIND [OUT_DIR] [EVERY] [SCENES...]   (KIND: wheel | gyro)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+[ -f .venv/bin/activate ] && . .venv/bin/activate
+kind=$1
+out=${2:-runs/odometry_$kind}
+every=${3:-1}
+shift 3 || true
+scenes=${*:-zara1 zara2 zara3 students001 uni_examples}
+i=0
+for s in $scenes; do
+  i=$((i + 1))
+  read -r w h fov ch < <(python -c "
+import numpy as np
+r = np.random.default_rng([2026, $i])
+w, h = [(640, 480), (960, 540), (1280, 720), (1920, 1080)][int(r.integers(4))]
+print(w, h, round(float(r.uniform(60, 130)), 1), round(float(r.uniform(0.8, 2.2)), 2))")
+  echo "== $s: camera ${w}x${h}, ${fov} deg, ${ch} m; $kind odometry (seed 777) =="
+  python -m hybrid_vb.data build --scene "$s" --condition noisy --split intra --part test \
+    --image-size "$w" "$h" --fov "$fov" --camera-height "$ch" --odometry "$kind" \
+    --odometry-seed 777 --out "$out/$s/all" --quiet > /dev/null
+  mkdir -p "$out/$s/seq"
+  ls "$out/$s/all"/*.npz | awk "NR % $every == 0" | xargs -I{} cp {} "$out/$s/seq/"
+  python -m hybrid_vb.smooth "$out/$s/seq" --out "$out/$s/res" --json "$out/$s/table.json" \
+    2>/dev/null | grep -v "^wrote"
+done
