@@ -2,7 +2,34 @@
 
 From the pedestrian boxes seen by a moving camera, recover the ground-plane trajectories of
 the crowd and of the camera, with covariances. Importing the package is cheap: torch and gtsam
-are only imported by the modules that need them.
+are only imported by the modules that need them, and the names below load on first use
+(PEP 562).
+
+- :class:`OnlineEstimator`, :class:`FrameEstimate`: live use, one frame of boxes in, one
+  estimate out (:mod:`hybrid_vb.stream`);
+- ``python -m hybrid_vb.smooth``: whole files (:mod:`hybrid_vb.smooth`).
 """
 
+from __future__ import annotations
+
+import importlib
+
 __version__ = "0.1.0"
+
+_LAZY = {"OnlineEstimator": "stream", "FrameEstimate": "stream",
+         "StreamInputError": "stream"}
+
+__all__ = ["OnlineEstimator", "FrameEstimate", "StreamInputError", "__version__"]
+
+
+def __getattr__(name: str):
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'hybrid_vb' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{mod}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))

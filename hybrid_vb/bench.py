@@ -5,7 +5,12 @@
   pedestrians in {5, 15, 30, 60} and windows {5, 10, 20};
 - batched one-step network throughput (frames per second);
 - memory on a 1,000-frame, 80-pedestrian sequence: resident set size sampled along the run
-  (bounded by the window, not the sequence length) and its peak.
+  (bounded by the window, not the sequence length) and its peak;
+- the streaming API (:class:`hybrid_vb.stream.OnlineEstimator`, refine on): latency of one
+  ``update`` (median and p95) for N visible pedestrians in {5, 15, 30}, on a keyframe (a
+  network step: network + smoother + covariances + bookkeeping) and between keyframes (a
+  25 fps frame that is only propagated), and the memory of a 10,000-frame stream (RSS growth
+  from frame 1,000 to the end: bounded, nothing grows with the stream).
 
 The crowd is synthetic (N pedestrians kept in view of a camera walking through them), the
 network and the smoother are the real ones. Timings on a shared machine are noisy: compare
@@ -128,6 +133,63 @@ def memory(est, T: int = 1000, n_peds: int = 80) -> dict:
             "peak_rss_mb": round(_peak_mb(), 1), "seconds": round(time.perf_counter() - t0, 1)}
 
 
+def _frame_boxes(seq: Sequence, t: int) -> dict[int, np.ndarray]:
+    return {int(seq.track_ids[n]): seq.boxes[t, n] for n in np.flatnonzero(seq.observed[t])}
+
+
+def stream_latency(est, n_peds: int, frames: int, between: int = 9) -> dict:
+    """Milliseconds per ``OnlineEstimator.update`` (refine on, the checkpoint's window) on a
+    synthetic crowd of ``n_peds``: ``keyframe_ms`` over ``frames`` network steps after the
+    window has filled, ``between_ms`` over the ``between`` frames a 25 fps stream has between
+    two steps (the same boxes, propagated). Each as ``(median, p95)``."""
+    from .stream import OnlineEstimator
+
+    window = est.smoother_cfg.window
+    seq = synthetic_sequence(n_peds, frames + window + 1, seed=100 + n_peds)
+    o = OnlineEstimator(seq.intrinsics, seq.image_size, seq.camera_height,
+                        seq.pedestrian_height, estimator=est)
+    key, mid, failed = [], [], 0
+    for t in range(seq.T):
+        boxes = _frame_boxes(seq, t)
+        t0 = time.perf_counter()
+        e = o.update(boxes, 0.4 * t)
+        ms = 1e3 * (time.perf_counter() - t0)
+        failed += e.refine_failed
+        if t <= window:
+            continue
+        key.append(ms)
+        for k in range(1, between + 1):
+            t0 = time.perf_counter()
+            o.update(boxes, 0.4 * t + 0.04 * k)
+            mid.append(1e3 * (time.perf_counter() - t0))
+
+    def stats(v):
+        return (float(np.median(v)), float(np.percentile(v, 95)))
+
+    return {"keyframe_ms": stats(key), "between_ms": stats(mid), "failed": int(failed)}
+
+
+def stream_memory(est, frames: int = 10_000, n_peds: int = 5) -> dict:
+    """RSS (MB) along a ``frames``-step stream of ``n_peds`` pedestrians through
+    ``OnlineEstimator.update`` (refine on), sampled at fixed frames, and its growth from the
+    first sample (frame ``frames // 10``) to the end."""
+    from .stream import OnlineEstimator
+
+    seq = synthetic_sequence(n_peds, frames, seed=11)
+    o = OnlineEstimator(seq.intrinsics, seq.image_size, seq.camera_height,
+                        seq.pedestrian_height, estimator=est)
+    marks = sorted({frames // 10, frames // 4, frames // 2, (3 * frames) // 4, frames - 1})
+    samples = {}
+    t0 = time.perf_counter()
+    for t in range(frames):
+        o.update(_frame_boxes(seq, t), 0.4 * t)
+        if t in marks:
+            samples[t] = round(_rss_mb(), 1)
+    first, last = samples[marks[0]], samples[marks[-1]]
+    return {"frames": frames, "n_peds": n_peds, "rss_by_frame_mb": samples,
+            "growth_mb": round(last - first, 1), "seconds": round(time.perf_counter() - t0, 1)}
+
+
 def machine() -> str:
     cpu = "unknown CPU"
     try:
@@ -150,6 +212,12 @@ def main(argv=None) -> int:
     p.add_argument("--windows", nargs="+", type=int, default=[5, 10, 20])
     p.add_argument("--frames", type=int, default=60, help="timed frames per configuration")
     p.add_argument("--memory-frames", type=int, default=1000)
+    p.add_argument("--stream-peds", nargs="+", type=int, default=[5, 15, 30])
+    p.add_argument("--stream-frames", type=int, default=60,
+                   help="timed keyframe updates per N (streaming API)")
+    p.add_argument("--stream-memory-frames", type=int, default=10_000)
+    p.add_argument("--only-stream", action="store_true",
+                   help="only the streaming API's rows (latency per update, stream memory)")
     p.add_argument("--out", type=Path, default=Path("results"))
     a = p.parse_args(argv)
     import torch
@@ -159,34 +227,55 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     est = Estimator(a.checkpoint)
     rows = []
-    lines = ["| N visible | window | network ms (med / p95) | smoother update ms | covariances ms "
-             "| update + cov ms |", "|---:|---:|---:|---:|---:|---:|"]
-    for n in a.peds:
-        for w in a.windows:
-            r = latency(est, n, w, a.frames)
-            rows.append({"n": n, "window": w, **r})
-            cells = [f"{r[k][0]:.1f} / {r[k][1]:.1f}" for k in
-                     ("network_ms", "smoother_ms", "covariance_ms", "update_plus_cov_ms")]
-            lines.append(f"| {n} | {w} | " + " | ".join(cells) + " |")
-            print(lines[-1], file=sys.stderr)
-    fps = throughput(est)
-    mem = memory(est, a.memory_frames)
-    text = "\n".join([f"Machine: {machine()}  \nCommand: `python -m hybrid_vb.bench "
-                      f"{' '.join(argv if argv is not None else sys.argv[1:])}`".rstrip(), "",
-                      *lines, "",
-                      f"Batched one-step network throughput: {fps:,.0f} frames/s (all frames of "
-                      "the Students intra test part, batches of 1,024 sorted by track count, "
-                      "best of 3, 1 thread).", "",
-                      f"Memory, {a.memory_frames}-frame 80-pedestrian sequence, refine-on "
-                      f"rollout: RSS by frame {mem['rss_by_frame_mb']} MB (before the run "
-                      f"{mem['rss_before_mb']} MB), peak {mem['peak_rss_mb']} MB, "
-                      f"{mem['seconds']} s."])
+    text = [f"Machine: {machine()}  \nCommand: `python -m hybrid_vb.bench "
+            f"{' '.join(argv if argv is not None else sys.argv[1:])}`".rstrip(), ""]
+    report = {"machine": machine()}
+    if not a.only_stream:
+        lines = ["| N visible | window | network ms (med / p95) | smoother update ms | "
+                 "covariances ms | update + cov ms |", "|---:|---:|---:|---:|---:|---:|"]
+        for n in a.peds:
+            for w in a.windows:
+                r = latency(est, n, w, a.frames)
+                rows.append({"n": n, "window": w, **r})
+                cells = [f"{r[k][0]:.1f} / {r[k][1]:.1f}" for k in
+                         ("network_ms", "smoother_ms", "covariance_ms", "update_plus_cov_ms")]
+                lines.append(f"| {n} | {w} | " + " | ".join(cells) + " |")
+                print(lines[-1], file=sys.stderr)
+        fps = throughput(est)
+        mem = memory(est, a.memory_frames)
+        text += [*lines, "",
+                 f"Batched one-step network throughput: {fps:,.0f} frames/s (all frames of "
+                 "the Students intra test part, batches of 1,024 sorted by track count, "
+                 "best of 3, 1 thread).", "",
+                 f"Memory, {a.memory_frames}-frame 80-pedestrian sequence, refine-on "
+                 f"rollout: RSS by frame {mem['rss_by_frame_mb']} MB (before the run "
+                 f"{mem['rss_before_mb']} MB), peak {mem['peak_rss_mb']} MB, "
+                 f"{mem['seconds']} s.", ""]
+        report.update(latency=rows, throughput_fps=fps, memory=mem)
+    stream_rows = []
+    lines = [f"Streaming API, `OnlineEstimator.update` (refine on, window "
+             f"{est.smoother_cfg.window}):", "",
+             "| N visible | update ms, keyframe (med / p95) | update ms, between keyframes "
+             "(med / p95) |", "|---:|---:|---:|"]
+    for n in a.stream_peds:
+        r = stream_latency(est, n, a.stream_frames)
+        stream_rows.append({"n": n, **r})
+        lines.append(f"| {n} | {r['keyframe_ms'][0]:.1f} / {r['keyframe_ms'][1]:.1f} | "
+                     f"{r['between_ms'][0]:.2f} / {r['between_ms'][1]:.2f} |")
+        print(lines[-1], file=sys.stderr)
+    smem = stream_memory(est, a.stream_memory_frames)
+    text += [*lines, "",
+             f"Memory of a {smem['frames']:,}-frame stream ({smem['n_peds']} pedestrians, "
+             f"refine on): RSS by frame {smem['rss_by_frame_mb']} MB, growth "
+             f"{smem['growth_mb']} MB from frame {min(smem['rss_by_frame_mb'])} to the end, "
+             f"{smem['seconds']} s."]
+    report.update(stream_latency=stream_rows, stream_memory=smem)
+    text = "\n".join(text)
     print(text)
     a.out.mkdir(parents=True, exist_ok=True)
-    (a.out / "bench.md").write_text(text + "\n")
-    (a.out / "bench.json").write_text(json.dumps({"machine": machine(), "latency": rows,
-                                                  "throughput_fps": fps, "memory": mem},
-                                                 indent=1))
+    name = "bench_stream" if a.only_stream else "bench"
+    (a.out / f"{name}.md").write_text(text + "\n")
+    (a.out / f"{name}.json").write_text(json.dumps(report, indent=1))
     return 0
 
 

@@ -103,16 +103,23 @@ def check_camera(seq: Sequence, where: str = "sequence") -> None:
 
 def unusable_boxes(seq: Sequence) -> Unusable:
     """The boxes of ``seq`` the rule drops (module docstring), by reason."""
-    b = seq.boxes
-    obs = seq.observed
+    return unusable_box_masks(seq.boxes, seq)
+
+
+def unusable_box_masks(boxes: np.ndarray, camera) -> Unusable:
+    """The rule on boxes ``(..., 4)`` (NaN rows: not observed) of a camera with
+    ``image_size``, ``intrinsics``, ``camera_height`` and ``pedestrian_height`` (a sequence,
+    or one frame's boxes of a live stream)."""
+    b = np.asarray(boxes, dtype=np.float64)
+    obs = np.isfinite(b[..., 0])
     with np.errstate(invalid="ignore", over="ignore"):
         absurd = obs & (np.abs(b) > MAX_ABS_PX).any(-1)
-        W, H = (float(v) for v in seq.image_size)
+        W, H = (float(v) for v in camera.image_size)
         outside = obs & ~absurd & ((b[..., 2] <= 0) | (b[..., 0] >= W) | (b[..., 3] <= 0)
                                    | (b[..., 1] >= H))
-        cy = float(seq.intrinsics[1, 2])
+        cy = float(camera.intrinsics[1, 2])
         bad_row = b[..., 3] <= cy + FOOT_MARGIN_PX
-        if seq.camera_height > 0.5 * seq.pedestrian_height:
+        if camera.camera_height > 0.5 * camera.pedestrian_height:
             bad_row |= 0.5 * (b[..., 1] + b[..., 3]) <= cy
         horizon = obs & ~absurd & ~outside & bad_row
     return Unusable(absurd=absurd, outside=outside, horizon=horizon)

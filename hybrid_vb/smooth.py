@@ -10,7 +10,10 @@ needs the ground truth of every frame; ``rollout`` (the default) never reads it.
 The file's ``dt`` is honoured: the network steps 0.4 s, so a sequence at another rate (25 or
 30 fps video) is estimated on the frames nearest each 0.4 s step and the result still has one
 row per input frame (the others interpolated, ``keyframe`` marks which); a rate whose frames
-miss the steps (0.3 s) or lie further apart than one step (1 s) is refused in one line.
+miss the steps (0.3 s) or lie further apart than one step (1 s) is refused in one line. The
+rollout feeds the file's frames one by one through the live API
+(:class:`hybrid_vb.stream.OnlineEstimator`, :mod:`hybrid_vb.feed`): a file's result is what a
+stream of its frames gives.
 
 Physically meaningless boxes (foot or centre not below the horizon, wholly outside the image,
 absurd coordinates) are dropped and counted (``dropped_boxes``); a file with nothing usable is
@@ -28,16 +31,14 @@ import json
 import os
 import sys
 import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .errors import ConfigError, HybridVBError
-from .sequence import Sequence, load_result, load_sequence, save_result
-
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "vb_i_all_noisy.pt"
+from .estimator import DEFAULT_CHECKPOINT, EstimationError, Estimator  # noqa: F401 (re-exported)
+from .sequence import load_result, load_sequence, save_result
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -106,128 +107,6 @@ def output_path(src: Path, out: Path | None, n_inputs: int) -> Path:
     if n_inputs == 1 and out.suffix == ".npz":
         return out
     return out / f"{name}.result.npz"
-
-
-class Estimator:
-    """A checkpoint's network and calibrated smoother, ready to run on sequences."""
-
-    def __init__(self, checkpoint: Path | None = None, window: int | None = None,
-                 odometry: bool = True, compare_odometry: bool = False):
-        import torch
-
-        from .model.checkpoint import load_checkpoint
-        from .smoother import SmootherConfig
-
-        torch.set_num_threads(1)
-        path = checkpoint or DEFAULT_CHECKPOINT
-        self.model, self.train_cfg, calib, self.meta = load_checkpoint(path)
-        if not getattr(self.model, "predicts_camera", True):
-            raise ConfigError(f"--checkpoint {path}: a TransMotion model estimates no camera; "
-                              "use a ViewBirdiformer checkpoint")
-        self.smoother_cfg = SmootherConfig.from_dict(calib.get("smoother", {}))
-        # the one-step protocol's own calibration (far more accurate predictions), if stored
-        self.one_step_cfg = SmootherConfig.from_dict(calib.get("smoother_one_step",
-                                                               calib.get("smoother", {})))
-        if window is not None:
-            if window < 2:
-                raise ConfigError(f"--window must be >= 2, got {window}")
-            self.smoother_cfg.window = window
-            self.one_step_cfg.window = window
-        self.calibrated = "smoother" in calib
-        self.path = path
-        self.odometry = odometry  # use a sequence's odometry readings (FORMAT.md) when it has
-        # then, on a sequence with ground truth, also the hybrid without them (for the table)
-        self.compare_odometry = compare_odometry
-
-    def run(self, seq: Sequence, protocol: str, refine: bool, progress=None,
-            estimate: str = "online", where: str = "sequence"):
-        """Returns ``(Result, raw_seconds, refined_seconds)``; ``estimate`` as
-        :func:`hybrid_vb.hybrid.to_result` (``"smoothed"``: rollout, refine on).
-
-        A sequence at another rate than the network's step is estimated on its keyframes and
-        expanded to one row per input frame (:mod:`hybrid_vb.framerate`); a rate that cannot
-        be served raises :class:`ConfigError` naming ``where``. Unusable boxes are dropped
-        first (:func:`hybrid_vb.inputs.drop_unusable_boxes`; ``dropped_boxes`` (T, N) bool in
-        the result's extras), a file with none usable refused (:class:`FormatError`); an
-        estimate that is not finite raises :class:`EstimationError`. ``progress(t)`` counts
-        keyframes."""
-        from dataclasses import replace
-
-        from .framerate import expand_result, keyframe_sequence, plan_keyframes
-        from .hybrid import tidy_result
-        from .inputs import drop_unusable_boxes
-        from .odometry import dead_reckoning, place_on
-
-        has_odo = seq.odometry is not None and self.odometry
-        if seq.odometry is not None and not self.odometry:
-            seq = replace(seq, odometry=None, odometry_sigma=None)
-        usable, dropped = drop_unusable_boxes(seq, where=where)
-        kf = plan_keyframes(seq.dt, seq.T, where=where)
-        work = keyframe_sequence(usable, kf)
-        res, t_raw, t_ref = self._run(work, protocol, refine, progress, estimate)
-        res = tidy_result(expand_result(res, kf))
-        _check_finite(res, where)
-        if has_odo:
-            # the baselines beside the hybrid: dead reckoning (the network's pedestrians seen
-            # from it) and, when asked, the hybrid without the odometry
-            cam = dead_reckoning(seq.odometry)
-            res.extras["odometry_camera"] = cam
-            res.extras["odometry_positions"] = place_on(res.raw_camera, res.raw_positions, cam)
-            if refine and self.compare_odometry and seq.has_ground_truth:
-                bare = replace(work, odometry=None, odometry_sigma=None)
-                other = tidy_result(expand_result(self._run(bare, protocol, True, None,
-                                                            estimate)[0], kf))
-                for k in ("camera", "positions", "camera_cov", "positions_cov"):
-                    res.extras[f"no_odometry_{k}"] = getattr(other, k)
-        res.extras["dropped_boxes"] = dropped.mask
-        # what exports need without the input file: the clock, frame numbers, camera height
-        res.extras["timestamps"] = np.arange(seq.T) * float(seq.dt)
-        res.extras["camera_height"] = np.array(float(seq.camera_height))
-        if seq.frame_ids is not None:
-            res.extras["frame_ids"] = np.asarray(seq.frame_ids, dtype=np.int64)
-        return res, t_raw, t_ref
-
-    def _run(self, seq: Sequence, protocol: str, refine: bool, progress, estimate: str):
-        from .hybrid import run_one_step, run_rollout, to_result
-        from .model.rollout import one_step, one_step_predictions, rollout_sequences
-
-        smooth = self.train_cfg.smooth_states
-        t0 = time.perf_counter()
-        if protocol == "one-step":
-            preds = one_step_predictions(self.model, [seq], smooth)[0]
-            raw = one_step(self.model, [seq], smooth)[0]
-        else:
-            raw = rollout_sequences(self.model, [seq], smooth)[0]
-        t_raw = time.perf_counter() - t0
-        refined = None
-        t1 = time.perf_counter()
-        if refine:
-            if protocol == "one-step":
-                refined = run_one_step(self.model, seq, self.one_step_cfg, smooth, preds)
-            else:
-                refined = run_rollout(self.model, seq, self.smoother_cfg, smooth,
-                                      progress=progress, smoothed_cov=estimate == "smoothed")
-        t_ref = time.perf_counter() - t1
-        return to_result(seq, refined, raw, protocol, estimate), t_raw, t_ref
-
-
-class EstimationError(HybridVBError):
-    """A sequence whose estimate could not be made finite (one line naming the file)."""
-
-
-def _check_finite(res, where: str) -> None:
-    """Raise :class:`EstimationError` (one line naming ``where``) unless every camera pose of
-    ``res`` (refined and network alone) is finite; positions are NaN where not estimated."""
-    for key in ("camera", "raw_camera"):
-        v = np.asarray(getattr(res, key))
-        bad = ~np.isfinite(v).all(-1)
-        if bad.any():
-            raise EstimationError(f"{where}: the estimate diverged ({key} not finite from frame "
-                                  f"{int(np.argmax(bad))}); nothing written")
-    for key in ("positions", "raw_positions"):
-        if np.isinf(getattr(res, key)).any():
-            raise EstimationError(f"{where}: the estimate diverged (infinite {key}); nothing "
-                                  "written")
 
 
 def one_line(exc: BaseException, where: str | os.PathLike) -> str:

@@ -127,8 +127,8 @@ class Engine:
     def initial_state(self) -> State:
         """Frame 0: camera at the origin, observed tracks back-projected from their feet."""
         B, N = self.B, self.N
-        obs = self.obs[:, 0]
-        f = image_features(self.boxes[:, 0], obs, self.K, self.cam_h, self.ped_h)
+        boxes, obs = self.frame(0)
+        f = image_features(boxes, obs, self.K, self.cam_h, self.ped_h)
         cov = foot_cov(f["foot"], f["bearing"], self.K[:, None, 0, 0], self.K[:, None, 1, 1],
                        self.cam_h[:, None])
         z3 = torch.zeros(B, 3, dtype=DTYPE)
@@ -140,10 +140,20 @@ class Engine:
                      pos_std=cov_std(cov), vel_std=torch.full((B, N), 0.5, dtype=DTYPE),
                      ego_std=torch.full((B, 3), 0.5, dtype=DTYPE))
 
+    def frame(self, t: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(boxes [B x N x 4], obs [B x N])`` of frame t (boxes 1.0 where unobserved)."""
+        return self.boxes[:, t], self.obs[:, t]
+
+    def token_order(self, active: torch.Tensor) -> torch.Tensor:
+        """The order in which one sequence's ``active`` [N] slots go through the network:
+        slot order (:class:`~hybrid_vb.model.stream_engine.StreamEngine`: by track id)."""
+        return torch.nonzero(active).flatten()
+
     def inputs(self, t: int, state: State) -> FrameInputs:
+        (boxes, obs), (boxes_prev, obs_prev) = self.frame(t), self.frame(t - 1)
         return FrameInputs(
-            boxes=self.boxes[:, t], obs=self.obs[:, t], boxes_prev=self.boxes[:, t - 1],
-            obs_prev=self.obs[:, t - 1], intrinsics=self.K, camera_height=self.cam_h,
+            boxes=boxes, obs=obs, boxes_prev=boxes_prev,
+            obs_prev=obs_prev, intrinsics=self.K, camera_height=self.cam_h,
             pedestrian_height=self.ped_h, state_pos=state.pos, state_vel=state.vel,
             has_state=state.has_state, has_vel=state.has_vel, prev_pose=state.cam,
             prev_ego=state.prev_ego, has_prev_ego=state.has_prev_ego, pos_std=state.pos_std,
@@ -153,13 +163,14 @@ class Engine:
     def predict(self, t: int, state: State) -> dict:
         """Network outputs for frame t from the state of t - 1 (see the model's forward).
 
-        With one sequence, only the active slots go through the network (the outputs of the
-        others are zero); padding invariance makes this the same as the padded call."""
+        With one sequence, only the active slots go through the network, in
+        :meth:`token_order` (the outputs of the others are zero); padding invariance makes
+        this the same as the padded call."""
         inp = self.inputs(t, state)
         if self.B != 1:
             return self.model(inp)
-        idx = torch.nonzero(inp.active[0]).flatten()
-        if idx.numel() == self.N:
+        idx = self.token_order(inp.active[0])
+        if idx.numel() == self.N and torch.equal(idx, torch.arange(self.N)):
             return self.model(inp)
         sub = FrameInputs(**{f: (getattr(inp, f)[:, idx] if f in TRACK_INPUTS
                                  else getattr(inp, f)) for f in inp.__dataclass_fields__})
@@ -177,7 +188,7 @@ class Engine:
 
     def update(self, t: int, state: State, out: dict) -> State:
         """Compose the prediction of frame t with the state of t - 1 (refine-off)."""
-        obs = self.obs[:, t]
+        obs = self.frame(t)[1]
         active = out["active"]
         if getattr(self.model, "predicts_camera", True):
             cam = geo.pose_compose(state.cam, out["ego"])

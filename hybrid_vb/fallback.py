@@ -1,0 +1,122 @@
+"""What the online estimator does when a frame fails (FORMAT.md, "Failures on one frame").
+
+- :func:`restart`: the smoother or GTSAM failed on frame t: the frame keeps the network's
+  estimate and a fresh window starts there, anchored by priors on it;
+- :func:`hold`: the network itself failed: the frame keeps the last estimate and a fresh
+  window starts there (the network goes on from its state of t - 1);
+- :func:`check_estimate`: the test a refined estimate passes before it is kept.
+
+Every kept covariance is symmetric positive definite (the first camera's gauge: positive
+semi-definite); a track without one is left out.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .model.rollout import State
+from .records import FrameRecord, add_drift, is_spd, sym
+from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
+
+
+def check_estimate(est, first: bool = False) -> None:
+    """Raise :class:`SmootherFailure` unless ``est`` (an :class:`~hybrid_vb.smoother.Estimate`)
+    is finite with symmetric positive definite covariances (the first camera's, the gauge,
+    positive semi-definite). Symmetrises the covariances in place."""
+    est.cam_cov = sym(est.cam_cov)
+    if not (np.isfinite(est.cam).all() and is_spd(est.cam_cov, semi=first)):
+        raise SmootherFailure("camera estimate not finite or its covariance not positive "
+                              "definite")
+    for n in est.pos:
+        est.pos_cov[n] = sym(est.pos_cov[n])
+        if not (np.isfinite(est.pos[n]).all() and is_spd(est.pos_cov[n])):
+            raise SmootherFailure(f"track {n}: position not finite or its covariance not "
+                                  "positive definite")
+
+
+def restart(rec: FrameRecord, last: FrameRecord | None, raw: State, N: int,
+            cfg: SmootherConfig, window) -> tuple[WindowSmoother, State]:
+    """Frame ``rec.t`` keeps the network's estimate ``raw`` (the last recorded pose where the
+    network gave nothing finite; only tracks with a finite position and a positive definite
+    covariance); a fresh window starts there, anchored by priors on that estimate. Where even
+    that window cannot be built, a bare one holds the pose alone. ``N``: the slots of
+    ``raw``; ``window(t, cam, cam_cov, pos, cov)``: :func:`fresh_window` for these tracks,
+    returning the window and the tracks it holds. Returns the window and the network's next
+    input state."""
+    t = rec.t
+    rec.clear()
+    cam = raw.cam[0].double().numpy()
+    cam_cov = sym(raw.cam_cov[0].double().numpy())
+    if not (np.isfinite(cam).all() and is_spd(cam_cov, semi=True)):
+        prev = last.camera if t > 0 else np.zeros(3)
+        cam = prev if np.isfinite(prev).all() else np.zeros(3)
+        cam_cov = np.eye(3)
+    active = [int(n) for n in np.flatnonzero(raw.has_state[0, :N].numpy())]
+    pos = {n: raw.pos[0, n].double().numpy() for n in active}
+    cov = {n: sym(raw.pos_cov[0, n].double().numpy()) for n in active}
+    good = {n: p for n, p in pos.items() if np.isfinite(p).all() and is_spd(cov[n])}
+    rec.record(cam, cam_cov, good, cov)
+    add_drift(rec, cfg)
+    sm, good = window(t, cam, cam_cov, good, cov)
+    return sm, sanitized(raw, cam, cam_cov, good, cov)
+
+
+def hold(rec: FrameRecord, last: FrameRecord, window) -> WindowSmoother:
+    """The network failed on frame ``rec.t``: the frame keeps the last estimate ``last``
+    (camera and positions of t - 1 with their covariances) and a fresh window starts there
+    (``window`` as in :func:`restart`). Returns the new window."""
+    rec.clear()
+    cam, cam_cov = last.camera.copy(), sym(last.camera_cov)
+    if not (np.isfinite(cam).all() and is_spd(cam_cov, semi=True)):
+        cam = cam if np.isfinite(cam).all() else np.zeros(3)
+        cam_cov = np.eye(3)
+    good = {n: last.positions[n].copy() for n in sorted(last.positions)
+            if np.isfinite(last.positions[n]).all() and is_spd(last.positions_cov[n])}
+    cov = {n: sym(last.positions_cov[n]) for n in good}
+    rec.record(cam, cam_cov, good, cov)
+    return window(rec.t, cam, cam_cov, good, cov)[0]
+
+
+def fresh_window(cfg: SmootherConfig, camera, t: int, cam, cam_cov, pos: dict,
+                 cov: dict) -> tuple[WindowSmoother, dict]:
+    """A new window whose first frame t is anchored by priors on ``cam`` (3,) and ``pos``
+    (track -> (2,)) with their covariances; where that cannot be built, one holding the pose
+    alone. Returns the window and the tracks it holds."""
+    try:
+        sm = WindowSmoother(cfg, camera.intrinsics, camera.camera_height)
+        sm.add_frame(t, cam, pos, {}, {}, None, cam_prior_cov=cam_cov + 1e-6 * np.eye(3))
+        for n, p in pos.items():
+            sm.add_point_prior(t, n, p, cov[n] + 1e-6 * np.eye(2))
+    except Exception:
+        pos = {}
+        sm = WindowSmoother(cfg, camera.intrinsics, camera.camera_height)
+        sm.add_frame(t, cam, {}, {}, {}, None, cam_prior_cov=np.eye(3))
+    try:
+        sm.optimize()
+    except Exception:
+        pass
+    return sm, pos
+
+
+def sanitized(raw: State, cam, cam_cov, pos: dict, cov: dict) -> State:
+    """``raw`` with its camera replaced and anything non-finite dropped from the state."""
+    has = raw.has_state.clone()
+    P, C = raw.pos.clone(), raw.pos_cov.clone()
+    has[0] = False
+    for n, p in pos.items():
+        has[0, n] = True
+        P[0, n] = torch.from_numpy(p)
+        C[0, n] = torch.from_numpy(cov[n])
+    ego_ok = bool(torch.isfinite(raw.prev_ego).all())
+    vel_ok = torch.isfinite(raw.vel).all(-1)
+    dt = raw.cam.dtype
+    return State(cam=torch.from_numpy(cam)[None].to(dt),
+                 cam_cov=torch.from_numpy(cam_cov)[None].to(dt),
+                 prev_ego=raw.prev_ego if ego_ok else torch.zeros_like(raw.prev_ego),
+                 has_prev_ego=raw.has_prev_ego & ego_ok, pos=P, pos_cov=C,
+                 vel=torch.where(vel_ok[..., None], raw.vel, torch.zeros_like(raw.vel)),
+                 has_state=has, has_vel=raw.has_vel & has & vel_ok, last_obs=raw.last_obs,
+                 pos_std=torch.nan_to_num(raw.pos_std, nan=0.5),
+                 vel_std=torch.nan_to_num(raw.vel_std, nan=0.5),
+                 ego_std=torch.nan_to_num(raw.ego_std, nan=0.5))

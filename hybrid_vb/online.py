@@ -1,0 +1,401 @@
+"""The online hybrid estimator, one network step at a time: the stateful core of every rollout.
+
+:class:`OnlineCore` holds what the online estimator knows after each step: the network's
+state (:class:`~hybrid_vb.model.stream_engine.StreamEngine`), the per-track heights
+(:class:`TrackHeights`), the sliding window (:class:`~hybrid_vb.smoother.WindowSmoother`) and
+the last step's estimate. :meth:`OnlineCore.step` takes one keyframe's boxes (and odometry)
+and returns that frame's :class:`FrameRecord`; ``hybrid.run_rollout`` (a whole sequence) and
+``stream.OnlineEstimator`` (a live stream) are loops over it, so both give the same numbers.
+
+Per step (refine on): the network predicts frame t from the state of t - 1, the prediction
+initialises frame t's nodes, the window is optimised, frame t is read out with its marginal
+covariances (plus the drift term), and the refined frame becomes the network's next input
+state. No exception from the network, the smoother or GTSAM ends a run: the frame keeps the
+network's estimate (:mod:`hybrid_vb.fallback`) and ``refine_failed`` is set.
+``KeyboardInterrupt`` is never caught. With ``refine=False`` the core is the network alone
+(its own state fed back, covariances propagated to first order).
+
+A track has a *key* (the caller's id), a *slot* (its column in the network's state, given out
+by :meth:`OnlineCore.slot` in order of first appearance, or reserved up front with
+:meth:`OnlineCore.reserve`) and a *node* (its number in the window's graph, the key itself
+where it can be). The network reads the active tracks in ascending key order and the window
+adds nodes and factors in node order, so results depend on the keys alone: not on the order
+tracks appeared in, nor on how many slots exist.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from . import geometry as geo
+from .fallback import check_estimate, fresh_window, hold, restart
+from .model.rollout import State, cov_std
+from .model.stream_engine import StreamEngine, grow_state
+from .records import FrameRecord, SmoothedRead, add_drift
+from .smoother import SLOT, Prediction, SmootherConfig, SmootherFailure, WindowSmoother
+
+HEIGHT_BOUNDS = (1.2, 2.2)  # m, plausible pedestrian heights
+MIN_FOOT_ROW = 2.0  # px below the horizon for a usable height estimate
+HEIGHT_PRIOR_STD = 0.07  # m, spread of true heights around the assumed one (no box yet)
+HEIGHT_FLOOR_STD = 0.02  # m, what the boxes can never pin down better
+MAX_HEIGHT_SAMPLES = 500  # boxes per track the height median keeps (200 s of a 0.4 s step)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """The camera of a run: ``intrinsics`` (3, 3) px, ``image_size`` ``[width, height]`` px,
+    ``camera_height`` and ``pedestrian_height`` (m); a :class:`~hybrid_vb.sequence.Sequence`
+    has the same attributes."""
+
+    intrinsics: np.ndarray
+    image_size: np.ndarray
+    camera_height: float
+    pedestrian_height: float
+
+
+class TrackHeights:
+    """Online per-track height (m) from box extents: ``h = camera_height * (v_max - v_min) /
+    (v_max - cy)`` (the feet are on the ground), median over the track's last
+    :data:`MAX_HEIGHT_SAMPLES` usable boxes (all of them in any ETH/UCY-length sequence; the
+    cap bounds a live stream's memory), clamped; the assumed height until a usable box is
+    seen. ``camera``: a :class:`Camera` or a sequence."""
+
+    def __init__(self, camera):
+        self.cam_h = camera.camera_height
+        self.cy = camera.intrinsics[1, 2]
+        self.default = camera.pedestrian_height
+        self.samples: dict[int, deque[float]] = {}
+
+    def observe(self, n: int, box: np.ndarray) -> None:
+        below = box[3] - self.cy
+        if below > MIN_FOOT_ROW:
+            h = self.cam_h * (box[3] - box[1]) / below
+            s = self.samples.get(n)
+            if s is None:
+                s = self.samples[n] = deque(maxlen=MAX_HEIGHT_SAMPLES)
+            s.append(float(np.clip(h, *HEIGHT_BOUNDS)))
+
+    def half(self, n: int) -> float:
+        s = self.samples.get(n)
+        return 0.5 * (float(np.median(s)) if s else self.default)
+
+    def half_std(self, n: int) -> float:
+        """Standard deviation (m) of :meth:`half`: the spread of the track's height samples
+        over their square-root count (floored), the population spread before three samples."""
+        s = self.samples.get(n, [])
+        if len(s) < 3:
+            return 0.5 * HEIGHT_PRIOR_STD
+        return 0.5 * max(HEIGHT_FLOOR_STD, float(np.std(s)) / np.sqrt(len(s)))
+
+
+def prediction(out: dict, N: int) -> Prediction:
+    """The network's outputs of one frame (B = 1) as a numpy :class:`Prediction` over N
+    slots."""
+    g = {k: out[k][0].double().numpy() for k in ("ego", "ego_cov")}
+    t = {k: out[k][0, :N].double().numpy() for k in ("pos", "pos_cov", "vel", "vel_cov")}
+    return Prediction(active=out["active"][0, :N].numpy(), **g, **t)
+
+
+def initial_step(ego: np.ndarray, odometry) -> np.ndarray:
+    """The step that initialises camera t: the odometry's full reading, else the network's
+    ego-motion (its yaw replaced by a gyroscope's reading)."""
+    if odometry is None:
+        return ego
+    r = odometry[0]
+    if np.isfinite(r).all():
+        return r
+    if np.isfinite(r[2]):
+        return np.r_[ego[:2], r[2]]
+    return ego
+
+
+class OnlineCore:
+    """The online estimator of one sequence, stepped one keyframe at a time.
+
+    ``model``: a ViewBirdiformer; ``camera``: a :class:`Camera` (or a sequence); ``cfg``: the
+    smoother's config (with ``full_odometry``, :meth:`SmootherConfig.with_full_odometry` is
+    applied: the caller will give full odometry readings). ``refine=False``: the network
+    alone. ``smoothed``: which fixed-lag reads each record carries — ``"off"``, ``"values"``
+    or ``"covariances"`` (one more marginal per frame). ``on_prediction(t, Prediction)``
+    sees each of the network's predictions (over the slots).
+
+    Each track has a *key* (the caller's id), a *slot* (its column in the network's state,
+    given out in order of first appearance) and a *node* (its index in the window's graph:
+    the key itself where it lies in ``[0, SLOT)``, else a spare number). The network reads
+    the tracks in key order and the window orders its nodes and factors by node, so a
+    track's estimate depends on the keys alone, never on the order tracks appeared in."""
+
+    def __init__(self, model, camera, cfg: SmootherConfig, refine: bool = True,
+                 smoothed: str = "off", full_odometry: bool = False, on_prediction=None):
+        if smoothed not in ("off", "values", "covariances"):
+            raise ValueError(f"smoothed must be 'off', 'values' or 'covariances', got "
+                             f"{smoothed!r}")
+        self.camera = camera
+        self.cfg = cfg.with_full_odometry() if full_odometry else cfg
+        self.refine = refine
+        self.smoothed = smoothed
+        self.on_prediction = on_prediction
+        self.net = StreamEngine(model, camera.intrinsics, camera.camera_height,
+                                camera.pedestrian_height)
+        self.heights = TrackHeights(camera)  # by node
+        self.slots: dict[int, int] = {}  # key -> slot
+        self.node: list[int] = []  # slot -> node
+        self.slot_of: dict[int, int] = {}  # node -> slot
+        self._spare = SLOT - 1  # the next spare node (counting down)
+        self.t = 0  # the next step's frame
+        self.st: State | None = None  # the network's input state for the next step
+        self.sm: WindowSmoother | None = None
+        self.last: FrameRecord | None = None
+        self._pending: list[int] = []  # keys given slots since the last step
+
+    # ------------------------------------------------------------------ slots and nodes
+    def slot(self, key: int) -> int:
+        """The slot of track ``key`` (an int), given out on first use."""
+        n = self.slots.get(key)
+        if n is None:
+            n = self.slots[key] = len(self.slots)
+            node = key if 0 <= key < SLOT and key not in self.slot_of else self._spare_node()
+            self.node.append(node)
+            self.slot_of[node] = n
+            self._pending.append(key)
+        return n
+
+    def reserve(self, keys) -> None:
+        """Give slots to ``keys`` now, in this order (a file's columns: slot = column)."""
+        for k in keys:
+            self.slot(int(k))
+
+    def _spare_node(self) -> int:
+        while self._spare in self.slot_of:
+            self._spare -= 1
+        if self._spare < 0:
+            raise ValueError(f"more than {SLOT} tracks")
+        return self._spare
+
+    def _grow(self) -> None:
+        if not self._pending:
+            return
+        self.net.grow(self._pending)
+        if self.st is not None:
+            self.st = grow_state(self.st, self.net.blank(len(self._pending)))
+        self._pending = []
+
+    def _nodes(self, d: dict) -> dict:
+        """Slot-keyed ``d`` keyed by node, in node order (the order the window adds them)."""
+        return dict(sorted((self.node[n], v) for n, v in d.items()))
+
+    def _slots(self, d: dict) -> dict:
+        """Node-keyed ``d`` keyed by slot."""
+        return {self.slot_of[m]: v for m, v in d.items()}
+
+    def _node_prediction(self, pred: Prediction, active: list[int]) -> Prediction:
+        """``pred`` indexed by node, for the ``active`` slots (what the window reads)."""
+        def by_node(a):
+            return {self.node[n]: a[n] for n in active}
+
+        return Prediction(ego=pred.ego, ego_cov=pred.ego_cov, pos=by_node(pred.pos),
+                          pos_cov=by_node(pred.pos_cov), vel=by_node(pred.vel),
+                          vel_cov=by_node(pred.vel_cov), active=by_node(pred.active))
+
+    # ------------------------------------------------------------------ steps
+    def step(self, boxes: dict[int, np.ndarray], odometry=None,
+             net_boxes: dict[int, np.ndarray] | None = None) -> FrameRecord:
+        """Estimate the next keyframe from its boxes (slot -> ``[u_min, v_min, u_max,
+        v_max]``, finite, pixels) and ``odometry = (reading (3,), sigma (3,))`` of the step
+        since the last keyframe (or None). ``net_boxes``: other boxes for the network (a
+        model trained on smoothed box tracks), by default ``boxes``. Returns the frame's
+        record (slot-keyed; also kept as :attr:`last`)."""
+        t = self.t
+        rec = FrameRecord(t)
+        # the network alone runs in inference mode, as Engine.rollout; the hybrid's state is
+        # edited in place by the fallbacks, so there only the network's forward is
+        with torch.inference_mode(not self.refine):
+            self._grow()
+            self.net.set_frame(t, boxes if net_boxes is None else net_boxes)
+            if not self.refine:
+                self._network_step(rec)
+            elif t == 0:
+                self._first(rec, self._nodes(boxes))
+            else:
+                self._next(rec, self._nodes(boxes), odometry)
+        self.t += 1
+        self.last = rec
+        return rec
+
+    def finish(self) -> list[SmoothedRead]:
+        """The fixed-lag reads of every frame still in the window (the end of a sequence)."""
+        return self._reads(self.sm, self.sm.frames()) if self.sm is not None else []
+
+    def _network_step(self, rec: FrameRecord) -> None:
+        """Refine off: the network's own state, fed back; on a network error, the last
+        estimate held (flagged)."""
+        t = rec.t
+        t0 = time.perf_counter()
+        if t == 0:
+            self.st = self.net.initial_state()
+        else:
+            try:
+                out = self.net.predict(t, self.st)
+                st = self.net.update(t, self.st, out)
+            except Exception:  # the network failed: frame t holds the last estimate
+                rec.refine_failed = True
+                rec.record(self.last.camera, self.last.camera_cov, self.last.positions,
+                           self.last.positions_cov)
+                return
+            if self.on_prediction is not None:
+                self.on_prediction(t, prediction(out, self.net.N))
+            self.st = st
+        st = self.st
+        est = (st.has_state[0] | self.net.frame(t)[1][0]).numpy()
+        pos = {int(n): st.pos[0, n].double().numpy() for n in np.flatnonzero(est)}
+        cov = {n: st.pos_cov[0, n].double().numpy() for n in pos}
+        rec.record(st.cam[0].double().numpy(), st.cam_cov[0].double().numpy(), pos, cov)
+        rec.network_ms = 1e3 * (time.perf_counter() - t0)
+
+    def _first(self, rec: FrameRecord, boxes: dict) -> None:
+        """Frame 0 (``boxes`` by node): the back-projection, refined."""
+        st = self.net.initial_state()
+        h = self.heights
+        for m, b in boxes.items():
+            h.observe(m, b)
+        sm = WindowSmoother(self.cfg, self.camera.intrinsics, self.camera.camera_height)
+        pos0 = {m: st.pos[0, self.slot_of[m]].double().numpy() for m in boxes}
+        t0 = time.perf_counter()
+        try:
+            sm.add_frame(0, np.zeros(3), pos0, boxes, {m: h.half(m) for m in boxes}, None,
+                         cam_prior_cov=np.zeros((3, 3)),
+                         half_height_std={m: h.half_std(m) for m in boxes})
+            st = self._refine(rec, sm, st, st, t0)
+        except Exception:  # the smoother or GTSAM: frame 0 keeps the back-projection
+            rec.refine_failed = True
+            sm, st = self._restart(rec, sm, st)
+        self.sm, self.st = sm, st
+
+    def _next(self, rec: FrameRecord, boxes: dict, odometry) -> None:
+        """Frame t >= 1 (``boxes`` by node)."""
+        t, sm, st, N = rec.t, self.sm, self.st, self.net.N
+        tn = time.perf_counter()
+        try:
+            out = self.net.predict(t, st)
+            raw = self.net.update(t, st, out)
+            pred = prediction(out, N)
+        except Exception:  # the network failed: frame t holds the last estimate
+            rec.refine_failed = True
+            rec.smoothed += self._reads(sm, sm.frames())
+            self.sm = hold(rec, self.last, self._window)
+            return
+        rec.network_ms = 1e3 * (time.perf_counter() - tn)
+        if self.on_prediction is not None:
+            self.on_prediction(t, pred)
+        t1 = time.perf_counter()
+        h = self.heights
+        for m, b in boxes.items():
+            h.observe(m, b)
+        active = [int(n) for n in np.flatnonzero(pred.active)]
+        cam_prev = sm.pose(t - 1)
+        cam_init = geo.pose_compose(cam_prev, initial_step(pred.ego, odometry))
+        pos_init = self._nodes({n: geo.transform_from(cam_prev, pred.pos[n]) for n in active})
+        try:
+            if not (np.isfinite(cam_init).all() and all(np.isfinite(p).all()
+                                                        for p in pos_init.values())):
+                raise SmootherFailure("non-finite network prediction")
+            sm.add_frame(t, cam_init, pos_init, boxes, {m: h.half(m) for m in boxes},
+                         self._node_prediction(pred, active),
+                         half_height_std={m: h.half_std(m) for m in boxes}, odometry=odometry)
+            st = self._refine(rec, sm, st, raw, t1)
+        except Exception:  # the smoother or GTSAM (any error): the network's estimate
+            rec.refine_failed = True
+            sm, st = self._restart(rec, sm, raw)
+        self.sm, self.st = sm, st
+
+    def _restart(self, rec: FrameRecord, old: WindowSmoother, raw: State):
+        rec.smoothed += self._reads(old, old.frames())
+        return restart(rec, self.last, raw, self.net.N, self.cfg, self._window)
+
+    def _window(self, t: int, cam, cam_cov, pos: dict, cov: dict):
+        """A fresh window at frame t anchored on ``cam`` and ``pos`` (slot-keyed, with
+        ``cov``): :func:`~hybrid_vb.fallback.fresh_window` over nodes. Returns the window and
+        the tracks (slots) it holds."""
+        sm, held = fresh_window(self.cfg, self.camera, t, cam, cam_cov, self._nodes(pos),
+                                self._nodes(cov))
+        return sm, self._slots(held)
+
+    def _refine(self, rec: FrameRecord, sm: WindowSmoother, prev: State, raw: State,
+                t_start: float) -> State:
+        """Optimise, read frame t, upkeep the window; returns the refined state for the
+        network. Raises (and keeps nothing) when the estimate of frame t is not finite with
+        symmetric positive definite covariances."""
+        t = rec.t
+        sm.optimize()
+        t_cov = time.perf_counter()
+        est = sm.estimate(t)
+        rec.covariance_ms = 1e3 * (time.perf_counter() - t_cov)
+        check_estimate(est, first=t == 0)
+        rec.record(est.cam, est.cam_cov, self._slots(est.pos), self._slots(est.pos_cov))
+        add_drift(rec, sm.cfg)
+        sm.freeze(t)
+        rec.smoothed += self._reads(sm, [f for f in sm.frames() if f <= t - sm.cfg.window])
+        sm.marginalize_before(t - sm.cfg.window + 1)
+        rec.smoother_ms = 1e3 * (time.perf_counter() - t_start) - rec.covariance_ms
+        return state_from(est, sm, t, raw, self.slot_of)
+
+    def _reads(self, sm: WindowSmoother, frames) -> list[SmoothedRead]:
+        """The window's current values of ``frames`` (slot-keyed; with ``smoothed =
+        "covariances"`` also their joint-marginal covariances, none where the marginal
+        fails); a frame whose values cannot be read is left out."""
+        if self.smoothed == "off":
+            return []
+        out = []
+        for f in frames:
+            try:
+                cam = sm.pose(f)
+                pos = {self.slot_of[m]: sm.point(f, m) for m in sm.tracks[f]}
+            except Exception:  # a window left broken by a failure: nothing to read
+                continue
+            read = SmoothedRead(f, cam, pos, cfg=sm.cfg)
+            if self.smoothed == "covariances":
+                try:
+                    est = sm.estimate(f)
+                    read.camera_cov, read.positions_cov = est.cam_cov, self._slots(est.pos_cov)
+                except Exception:
+                    pass
+            out.append(read)
+        return out
+
+
+def state_from(est, sm: WindowSmoother, t: int, raw: State, slot_of: dict) -> State:
+    """The network's next input state: the refined frame t (membership as the network's), or
+    with ``feedback="network"`` the network's own updated state ``raw``. ``est`` is by node,
+    the state by slot (``slot_of``: node -> slot)."""
+    if sm.cfg.feedback == "network":
+        return raw
+    pos = raw.pos.clone()
+    pos_cov = raw.pos_cov.clone()
+    vel = raw.vel.clone()
+    pos_std = raw.pos_std.clone()
+    # motions go back to the network in its own terms: plus the drift velocity that its
+    # predictions are modelled to carry (factors/drift.py), so that its frame stays consistent
+    V = sm.drift_velocity(t)
+    for m, p in est.pos.items():
+        n = slot_of[m]
+        pos[0, n] = torch.from_numpy(p)
+        pos_cov[0, n] = torch.from_numpy(est.pos_cov[m])
+        pos_std[0, n] = cov_std(torch.from_numpy(est.rel_cov[m]))
+        if sm.has_node(t - 1, m):
+            vel[0, n] = torch.from_numpy(p - sm.point(t - 1, m) + V)
+    cam = torch.from_numpy(est.cam)[None].to(raw.cam.dtype)
+    if (t - 1) in sm.tracks:
+        moved = np.r_[est.cam[:2] + V, est.cam[2]]
+        ego = torch.from_numpy(geo.pose_between(sm.pose(t - 1), moved))[None]
+    else:
+        ego = raw.prev_ego
+    return State(cam=cam, cam_cov=torch.from_numpy(est.cam_cov)[None].to(raw.cam.dtype),
+                 prev_ego=ego.to(raw.cam.dtype), has_prev_ego=raw.has_prev_ego | (t > 0),
+                 pos=pos, pos_cov=pos_cov, vel=vel, has_state=raw.has_state,
+                 has_vel=raw.has_vel, last_obs=raw.last_obs, pos_std=pos_std,
+                 vel_std=raw.vel_std, ego_std=raw.ego_std)

@@ -1,0 +1,105 @@
+"""Per-frame records of the online estimator (:mod:`hybrid_vb.online`) and the checks on them.
+
+A :class:`FrameRecord` is what one step of the estimator keeps for its frame; a
+:class:`SmoothedRead` the window's fixed-lag values of an earlier frame. :func:`sym` and
+:func:`is_spd` are the covariance checks every estimate passes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .smoother import SmootherConfig
+
+
+@dataclass
+class SmoothedRead:
+    """The window's values of an earlier frame ``t`` read as it leaves the window (or at a
+    restart, or at the end): camera (3,), positions (slot -> (2,)) and, when covariances were
+    asked for and the marginal succeeded, ``camera_cov`` (3, 3) and ``positions_cov`` (slot ->
+    (2, 2)), world axes, without the drift term (:func:`hybrid_vb.result.apply_smoothed` adds
+    that of ``cfg``)."""
+
+    t: int
+    camera: np.ndarray
+    positions: dict[int, np.ndarray]
+    camera_cov: np.ndarray | None = None
+    positions_cov: dict[int, np.ndarray] | None = None
+    cfg: SmootherConfig | None = None
+
+
+@dataclass
+class FrameRecord:
+    """What one step records for its frame ``t`` (world = first camera frame, world axes):
+    ``camera`` (3,), ``camera_cov`` (3, 3), ``positions`` / ``positions_cov`` (slot -> (2,) /
+    (2, 2); only estimated tracks), ``refine_failed``, per-part milliseconds, and the fixed-lag
+    reads of earlier frames made during the step (in order)."""
+
+    t: int
+    camera: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    camera_cov: np.ndarray = field(default_factory=lambda: np.full((3, 3), np.nan))
+    positions: dict[int, np.ndarray] = field(default_factory=dict)
+    positions_cov: dict[int, np.ndarray] = field(default_factory=dict)
+    refine_failed: bool = False
+    network_ms: float = 0.0
+    smoother_ms: float = 0.0
+    covariance_ms: float = 0.0
+    smoothed: list[SmoothedRead] = field(default_factory=list)
+
+    def record(self, cam, cam_cov, pos: dict, pos_cov: dict) -> None:
+        """Set the estimate (copies): camera, its covariance, and each track of ``pos`` with
+        its covariance from ``pos_cov``."""
+        self.camera = np.array(cam, dtype=np.float64)
+        self.camera_cov = np.array(cam_cov, dtype=np.float64)
+        for n, p in pos.items():
+            self.positions[n] = np.array(p, dtype=np.float64)
+            self.positions_cov[n] = np.array(pos_cov[n], dtype=np.float64)
+
+    def clear(self) -> None:
+        """Forget what a failed attempt recorded."""
+        self.camera = np.full(3, np.nan)
+        self.camera_cov = np.full((3, 3), np.nan)
+        self.positions, self.positions_cov = {}, {}
+
+
+def drift_variance(cfg: SmootherConfig, t: int) -> float:
+    """``(t sigma)^2``: the variance (m^2, per axis) that an unobservable common velocity of
+    std ``cfg.drift_sigma`` (m per step) adds to every world position of frame t."""
+    if cfg.drift_sigma is None or cfg.drift_mode != "covariance":
+        return 0.0
+    return float((t * cfg.drift_sigma) ** 2)
+
+
+def add_drift(rec: FrameRecord, cfg: SmootherConfig) -> None:
+    """Add the drift variance of frame ``rec.t`` to its recorded covariances: camera and every
+    track shift together, so each position covariance grows by ``(t sigma)^2 I``."""
+    d = drift_variance(cfg, rec.t)
+    if d == 0.0:
+        return
+    rec.camera_cov[:2, :2] += d * np.eye(2)
+    for c in rec.positions_cov.values():
+        if np.isfinite(c[0, 0]):
+            c += d * np.eye(2)
+
+
+def sym(c: np.ndarray) -> np.ndarray:
+    """``c`` (..., k, k) made exactly symmetric: ``(c + c^T) / 2`` (float64)."""
+    c = np.asarray(c, dtype=np.float64)
+    return 0.5 * (c + np.swapaxes(c, -1, -2))
+
+
+def is_spd(c: np.ndarray, semi: bool = False) -> bool:
+    """``c`` (k, k) is finite, symmetric and positive definite (``semi``: semi-definite, to
+    rounding)."""
+    c = np.asarray(c, dtype=np.float64)
+    if not np.isfinite(c).all():
+        return False
+    scale = max(float(np.abs(c).max()), 1e-300)
+    if np.abs(c - c.T).max() > 1e-9 * scale:
+        return False
+    w = np.linalg.eigvalsh(c)
+    return bool(w.min() >= -1e-12 * scale if semi else w.min() > 0)

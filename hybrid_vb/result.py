@@ -1,0 +1,201 @@
+"""Result assembly: per-frame records into arrays, arrays into a FORMAT.md ``result.npz``.
+
+:class:`Run` holds one run's per-frame arrays over a whole sequence (the online estimate, the
+fixed-lag smoothed one, refine flags and timings); :func:`add_record` and
+:func:`apply_smoothed` fill it from the online core's records (:mod:`hybrid_vb.online`).
+:func:`to_result` makes the FORMAT.md result of a refined run and the network-alone
+estimate, :func:`tidy_result` its covariance rule (a position is kept only with a symmetric
+positive definite covariance).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .records import FrameRecord, SmoothedRead, drift_variance, sym
+from .sequence import Result, Sequence
+from .smoother import SmootherConfig
+
+
+@dataclass
+class Run:
+    """Per-frame outputs of one run over a sequence (world = first camera frame)."""
+
+    T: int
+    N: int
+    camera: np.ndarray = None
+    camera_cov: np.ndarray = None
+    positions: np.ndarray = None
+    positions_cov: np.ndarray = None
+    refine_failed: np.ndarray = None
+    timing: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        T, N = self.T, self.N
+        self.camera = np.full((T, 3), np.nan)
+        self.camera_cov = np.full((T, 3, 3), np.nan)
+        self.positions = np.full((T, N, 2), np.nan)
+        self.positions_cov = np.full((T, N, 2, 2), np.nan)
+        self.refine_failed = np.zeros(T, dtype=bool)
+        self.timing = {k: np.zeros(T) for k in ("network_ms", "smoother_ms", "covariance_ms")}
+        # fixed-lag smoothed values (frame t as it leaves the window); their covariances only
+        # when the run was asked for them (``smoothed_cov``)
+        self.smoothed_camera = np.full((T, 3), np.nan)
+        self.smoothed_positions = np.full((T, N, 2), np.nan)
+        self.smoothed_camera_cov = np.full((T, 3, 3), np.nan)
+        self.smoothed_positions_cov = np.full((T, N, 2, 2), np.nan)
+        self.has_smoothed_cov = False
+
+
+def record(run: Run, t: int, cam, cam_cov, pos: dict, pos_cov: dict) -> None:
+    """Row t of the online estimate: camera, its covariance, and each track (column) of
+    ``pos`` with its covariance from ``pos_cov``."""
+    run.camera[t], run.camera_cov[t] = cam, cam_cov
+    for n, p in pos.items():
+        run.positions[t, n] = p
+        run.positions_cov[t, n] = pos_cov[n]
+
+
+def add_record(run: Run, rec: FrameRecord, row: int | None = None, columns=None,
+               recorder=record) -> None:
+    """Put a core's record into ``run`` at ``row`` (default ``rec.t``): the estimate (slot
+    ``n`` into column ``columns[n]``, default ``n``), the refine flag, the timings and its
+    fixed-lag reads (:func:`apply_smoothed`)."""
+    t = rec.t if row is None else row
+    col = (lambda n: n) if columns is None else columns.__getitem__
+    recorder(run, t, rec.camera, rec.camera_cov, {col(n): p for n, p in rec.positions.items()},
+             {col(n): c for n, c in rec.positions_cov.items()})
+    run.refine_failed[t] = rec.refine_failed
+    run.timing["network_ms"][t] = rec.network_ms
+    run.timing["smoother_ms"][t] = rec.smoother_ms
+    run.timing["covariance_ms"][t] = rec.covariance_ms
+    for read in rec.smoothed:
+        apply_smoothed(run, read, columns)
+
+
+def apply_smoothed(run: Run, read: SmoothedRead, columns=None) -> None:
+    """Write a fixed-lag read into the smoothed arrays of its frame (its covariances, plus
+    the drift term of that frame, when it carries an estimate and the run keeps them)."""
+    f = read.t
+    col = (lambda n: n) if columns is None else columns.__getitem__
+    run.smoothed_camera[f] = read.camera
+    for n, p in read.positions.items():
+        run.smoothed_positions[f, col(n)] = p
+    if not run.has_smoothed_cov or read.camera_cov is None:
+        return
+    run.smoothed_camera_cov[f] = read.camera_cov
+    for n, c in read.positions_cov.items():
+        run.smoothed_positions_cov[f, col(n)] = c
+    add_drift_covariance(run, f, read.cfg, smoothed=True)
+
+
+def fill_smoothed(run: Run) -> None:
+    """Where the window left no fixed-lag value (a frame lost to a failure) or no marginal
+    covariance, the online one stands in: a smoothed estimate is never less certain than the
+    online one, so its covariance is the conservative choice."""
+    gone = ~np.isfinite(run.smoothed_camera).all(-1)
+    run.smoothed_camera[gone] = run.camera[gone]
+    lost = ~np.isfinite(run.smoothed_positions).all(-1)
+    run.smoothed_positions[lost] = run.positions[lost]
+    if not run.has_smoothed_cov:
+        return
+    no_cov = ~np.isfinite(run.smoothed_camera_cov).all((-1, -2))
+    run.smoothed_camera_cov[no_cov] = run.camera_cov[no_cov]
+    no_cov = ~np.isfinite(run.smoothed_positions_cov).all((-1, -2))
+    run.smoothed_positions_cov[no_cov] = run.positions_cov[no_cov]
+
+
+def add_drift_covariance(run: Run, t: int, cfg: SmootherConfig, smoothed: bool = False) -> None:
+    """Add the drift variance to the recorded world-frame covariances of frame t (the online
+    ones, or with ``smoothed`` the fixed-lag ones): camera and every track shift together, so
+    each position covariance grows by ``(t sigma)^2 I``."""
+    d = drift_variance(cfg, t)
+    if d == 0.0:
+        return
+    cam_cov = run.smoothed_camera_cov if smoothed else run.camera_cov
+    pos_cov = run.smoothed_positions_cov if smoothed else run.positions_cov
+    cam_cov[t, :2, :2] += d * np.eye(2)
+    ok = np.isfinite(pos_cov[t, :, 0, 0])
+    pos_cov[t, ok] += d * np.eye(2)
+
+
+def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
+              estimate: str = "online") -> Result:
+    """A FORMAT.md result: ``refined`` (or the raw estimate again for refine-off) and
+    ``raw`` (network alone, same protocol).
+
+    ``estimate="smoothed"`` (a rollout run made with ``smoothed_cov``) puts the fixed-lag
+    smoothed values and covariances under the main keys (``estimate_kind = "smoothed"``) and
+    the online ones under ``online_*``; ``"online"`` (default) the reverse, as
+    ``smoothed_*`` (their covariances only when the run made them)."""
+    if estimate not in ("online", "smoothed"):
+        raise ValueError(f"unknown estimate kind '{estimate}'")
+    main = refined if refined is not None else None
+    if estimate == "smoothed" and not (main and main.has_smoothed_cov):
+        raise ValueError("a smoothed result needs a refined rollout run with smoothed_cov")
+    extras = {"raw_camera_cov": raw["camera_cov"], "raw_positions_cov": raw["positions_cov"],
+              "estimate_kind": np.array(estimate),
+              "refine": np.array("on" if main else "off")}
+    if not main:
+        return tidy_result(Result(
+            track_ids=seq.track_ids, camera=raw["camera"], positions=raw["positions"],
+            camera_cov=raw["camera_cov"], positions_cov=raw["positions_cov"],
+            raw_camera=raw["camera"], raw_positions=raw["positions"], protocol=protocol,
+            extras=extras))
+    online = {"camera": main.camera, "positions": main.positions,
+              "camera_cov": main.camera_cov, "positions_cov": main.positions_cov}
+    smoothed = {"camera": main.smoothed_camera, "positions": main.smoothed_positions}
+    if main.has_smoothed_cov:
+        smoothed["camera_cov"] = main.smoothed_camera_cov
+        smoothed["positions_cov"] = main.smoothed_positions_cov
+    first, other, prefix = ((online, smoothed, "smoothed") if estimate == "online"
+                            else (smoothed, online, "online"))
+    if protocol == "rollout":  # one-step frames are made one at a time: nothing is smoothed
+        for k, v in other.items():
+            extras[f"{prefix}_{k}"] = v
+    extras["refine_failed"] = main.refine_failed
+    for k, v in main.timing.items():
+        extras[f"timing_{k}"] = v
+    return tidy_result(Result(
+        track_ids=seq.track_ids, camera=first["camera"], positions=first["positions"],
+        camera_cov=first["camera_cov"], positions_cov=first["positions_cov"],
+        raw_camera=raw["camera"], raw_positions=raw["positions"], protocol=protocol,
+        extras=extras))
+
+
+def tidy_result(res: Result) -> Result:
+    """Every covariance of ``res`` made exactly symmetric, and each position estimate kept
+    only with a symmetric positive definite covariance: a position (T, N, 2) whose covariance
+    (T, N, 2, 2) is not finite or not positive definite becomes NaN with it, and so does a
+    covariance without a finite position (main keys, ``raw_*``, ``smoothed_*``/``online_*``).
+    Modifies and returns ``res``."""
+    res.camera_cov = sym(res.camera_cov)
+    res.positions, res.positions_cov = _tidy_positions(res.positions, res.positions_cov)
+    ex = res.extras
+    if "raw_positions_cov" in ex:
+        res.raw_positions, ex["raw_positions_cov"] = _tidy_positions(res.raw_positions,
+                                                                     ex["raw_positions_cov"])
+    for pre in ("raw", "smoothed", "online"):
+        if f"{pre}_camera_cov" in ex:
+            ex[f"{pre}_camera_cov"] = sym(ex[f"{pre}_camera_cov"])
+        if pre != "raw" and f"{pre}_positions_cov" in ex and f"{pre}_positions" in ex:
+            ex[f"{pre}_positions"], ex[f"{pre}_positions_cov"] = _tidy_positions(
+                ex[f"{pre}_positions"], ex[f"{pre}_positions_cov"])
+    return res
+
+
+def _tidy_positions(pos: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(pos (T, N, 2), cov (T, N, 2, 2))`` with the covariances symmetrised and both NaN
+    wherever either is not finite or the covariance is not positive definite."""
+    pos = np.array(pos, dtype=np.float64)
+    cov = sym(np.array(cov, dtype=np.float64))
+    if pos.size == 0:
+        return pos, cov
+    ok = np.isfinite(pos).all(-1) & np.isfinite(cov).all((-1, -2))
+    if ok.any():
+        ok[ok] = np.linalg.eigvalsh(cov[ok]).min(-1) > 0
+    pos[~ok] = np.nan
+    cov[~ok] = np.nan
+    return pos, cov

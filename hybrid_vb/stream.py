@@ -1,0 +1,363 @@
+"""Live use: one frame of boxes in, one estimate out (:class:`OnlineEstimator`).
+
+A robot or a phone has the boxes of the frame that just arrived, not a ``sequence.npz``::
+
+    from hybrid_vb import OnlineEstimator
+
+    est = OnlineEstimator(intrinsics=K, image_size=(1280, 720), camera_height=1.6)
+    for boxes, stamp in camera_frames():  # boxes: {track id: [u_min, v_min, u_max, v_max]}
+        e = est.update(boxes, stamp)
+        e.camera, e.positions  # [x, y, yaw] and {track id: [x, y]}, first-camera frame
+
+Each call runs one step of the same online core that ``python -m hybrid_vb.smooth`` runs over a
+file (:mod:`hybrid_vb.online`; the file path feeds its frames through this class), so a
+sequence fed frame by frame gives the file's result. The frame-rate rule is the file's, made
+causal (:mod:`hybrid_vb.clock`): frames between the network's 0.4 s steps are not estimated
+but propagated (``FrameEstimate.keyframe`` says which). Memory does not grow with the
+stream's length: the window, the last two keyframes' estimates and, per track id ever seen, a
+few hundred bytes (its state entries and at most 500 height samples) are kept.
+"""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import geometry as geo
+from .clock import KeyframeClock
+from .errors import HybridVBError
+from .framerate import compose_odometry
+from .records import FrameRecord, sym
+
+
+class StreamInputError(HybridVBError, ValueError):
+    """A refused argument of :class:`OnlineEstimator` (a ``ValueError``; one line naming the
+    track id or the argument). A refused :meth:`OnlineEstimator.update` changes nothing."""
+
+
+@dataclass(frozen=True)
+class FrameEstimate:
+    """The estimate for one frame, in the first camera's frame (FORMAT.md, as ``result.npz``).
+
+    ``camera`` (3,) ``[x, y, yaw]`` (m, m, rad) with ``camera_cov`` (3, 3) in world axes;
+    ``positions``: track id -> (2,) ground position (m) of each track seen at the keyframe or
+    still in the estimator's state (seen within the last few steps), with ``positions_cov``
+    (id -> (2, 2), symmetric positive definite); ``refine_failed``: the smoother failed on the
+    keyframe and the network's estimate stands in (FORMAT.md, failures on one frame).
+
+    ``keyframe``: this frame was estimated (one of the network's 0.4 s steps); otherwise the
+    estimate is the last keyframe's propagated to ``timestamp`` at the last step's velocity
+    (camera on SE(2), positions linearly; covariances held; a track seen only at the last
+    keyframe held). ``step``: the network step the estimate comes from; ``offset`` (s): how far
+    that keyframe lay from its step's due time; ``dropped``: ids whose boxes on this frame
+    were dropped as unusable (FORMAT.md, unusable boxes: absurd, wholly outside the image, or
+    not below the horizon)."""
+
+    camera: np.ndarray
+    camera_cov: np.ndarray
+    positions: dict
+    positions_cov: dict
+    refine_failed: bool
+    keyframe: bool
+    timestamp: float
+    step: int
+    offset: float = 0.0
+    dropped: tuple = field(default_factory=tuple)
+
+
+class OnlineEstimator:
+    """The online hybrid estimator for a live stream of boxes.
+
+    ``intrinsics`` (3, 3) pinhole matrix (px), ``image_size`` ``(width, height)`` (px),
+    ``camera_height`` (m, the optical centre above the ground; the optical axis level),
+    ``pedestrian_height`` (m, assumed); ``checkpoint``: a trained model (default: the shipped
+    one); ``refine``: network + smoother (True) or the network alone; ``window``: frames in
+    the smoother's window (default: the checkpoint's). ``wheel_odometry``: you will pass full
+    ``[dx, dy, dyaw]`` odometry readings, so the smoother leans on them for scale as the file
+    path does for a file with them (a gyroscope's yaw alone, or none: False). ``estimator``: a
+    loaded :class:`hybrid_vb.smooth.Estimator` to share (then no ``checkpoint`` or
+    ``window``).
+
+    Loading a checkpoint sets torch to one thread (``torch.set_num_threads(1)``), as the file
+    path does: the network is small and the timings are those of one core.
+    """
+
+    def __init__(self, intrinsics, image_size, camera_height, pedestrian_height=1.7,
+                 checkpoint=None, refine: bool = True, window: int | None = None, *,
+                 wheel_odometry: bool = False, estimator=None):
+        from .online import Camera
+
+        self.camera = Camera(*_camera_args(intrinsics, image_size, camera_height,
+                                           pedestrian_height))
+        if estimator is None:
+            from .smooth import Estimator
+
+            estimator = Estimator(checkpoint, window)
+        elif checkpoint is not None or window is not None:
+            raise StreamInputError("give either a loaded estimator or checkpoint / window")
+        if estimator.train_cfg.smooth_states:
+            raise StreamInputError(f"{estimator.path}: this model reads Kalman-smoothed box "
+                                   "tracks, which need the whole sequence; a stream needs a "
+                                   "model trained on raw boxes")
+        self.estimator = estimator
+        self.refine = bool(refine)
+        self.wheel_odometry = bool(wheel_odometry)
+        self._smoothed = "off"  # the file path's fixed-lag reads (feed.py)
+        self.reset()
+
+    @classmethod
+    def _for_file(cls, estimator, seq, refine: bool, smoothed: str, wheel_odometry: bool):
+        """The file path's estimator for ``seq`` (its camera; the fixed-lag reads ``smoothed``
+        = "values" / "covariances" kept in the records)."""
+        est = cls(seq.intrinsics, seq.image_size, seq.camera_height, seq.pedestrian_height,
+                  refine=refine, wheel_odometry=wheel_odometry, estimator=estimator)
+        est._smoothed = smoothed
+        est.reset()
+        return est
+
+    def reset(self) -> None:
+        """Start over: the next frame is the first (camera at the origin)."""
+        from .online import OnlineCore
+
+        self._core = OnlineCore(self.estimator.model, self.camera, self.estimator.smoother_cfg,
+                                refine=self.refine, smoothed=self._smoothed,
+                                full_odometry=self.wheel_odometry)
+        self._ids: dict[int, int] = {}  # slot -> track id
+        self._clock = KeyframeClock()
+        self._odometry: list = []  # readings since the last keyframe
+        self._keys: list[tuple[float, FrameEstimate]] = []  # the last two keyframes
+        self.last_record: FrameRecord | None = None  # the core's record of the last keyframe
+
+    # ------------------------------------------------------------------ the call
+    def update(self, boxes: Mapping, timestamp: float, odometry=None) -> FrameEstimate:
+        """The estimate after the frame at ``timestamp`` (s).
+
+        ``boxes``: track id (int) -> ``[u_min, v_min, u_max, v_max]`` (px) of each track seen
+        on this frame (any ids; new ones appear, old ones vanish; a track may come back).
+        ``odometry``: ``(reading, sigma)`` of the step since the previous frame (FORMAT.md:
+        ``[dx, dy, dyaw]`` in the previous camera's ground frame, NaN ``dx, dy`` for a
+        gyroscope's yaw alone, all NaN for none; ``sigma`` (3,) > 0), or None. The readings
+        of the frames between two keyframes are composed on SE(2) (only the yaws, summed,
+        where a frame of the span reads no translation; none where a frame has no yaw) and
+        their sigmas added in quadrature (``sigma * sqrt(frames)`` for a constant one), as the
+        file path does. The reading given with the first frame is ignored.
+
+        Keyframes (:mod:`hybrid_vb.clock`): the first frame starts the clock, step k is due
+        ``0.4 k`` s later; a frame within 0.02 s of the due time is the step's keyframe unless
+        the next frame, one frame spacing later, would be nearer (then that one is); a frame
+        past the tolerance (the step's frame was dropped) is taken late and the clock starts
+        again from it. Other frames are not estimated: their estimate is the last keyframe's
+        propagated (``keyframe=False``).
+
+        Raises :class:`StreamInputError` (a ``ValueError``) naming the track id for a box that
+        is not 4 finite numbers with ``u_max > u_min`` and ``v_max > v_min``, and naming the
+        argument for a timestamp that is not after the previous one or a malformed odometry;
+        the estimator is then left exactly as it was. Boxes no camera could see (FORMAT.md,
+        unusable boxes) are not an error: they are dropped (``FrameEstimate.dropped``).
+        """
+        stamp = self._timestamp(timestamp)
+        parsed = _parse_boxes(boxes)
+        odo = _parse_odometry(odometry)
+        # everything is checked: from here on the call changes the estimator
+        dropped = _unusable(parsed, self.camera)
+        usable = {i: b for i, b in parsed.items() if i not in dropped}
+        first = self._clock.last is None
+        tick = self._clock.decide(stamp)
+        self._clock.commit(stamp, tick)
+        if not first:
+            self._odometry.append(odo)
+        if not tick.keyframe:
+            self.last_record = None
+            return self._propagated(stamp, dropped)
+        reading = _compose(self._odometry)
+        self._odometry = []
+        core = self._core
+        slots = {}
+        for i in sorted(usable):
+            n = core.slot(i)
+            self._ids[n] = i
+            slots[n] = usable[i]
+        rec = core.step(slots, reading)
+        self.last_record = rec
+        est = self._keyframe_estimate(rec, stamp, tick.offset, dropped)
+        self._keys = (self._keys + [(stamp, est)])[-2:]
+        return est
+
+    def _timestamp(self, timestamp) -> float:
+        try:
+            stamp = float(timestamp)
+        except (TypeError, ValueError):
+            raise StreamInputError(f"timestamp must be a number of seconds, got "
+                                   f"{timestamp!r}") from None
+        if not np.isfinite(stamp):
+            raise StreamInputError(f"timestamp must be finite, got {stamp}")
+        last = self._clock.last
+        if last is not None and stamp <= last:
+            raise StreamInputError(f"timestamp {stamp:g} s is not after the previous frame's "
+                                   f"{last:g} s (timestamps must increase)")
+        return stamp
+
+    def _keyframe_estimate(self, rec: FrameRecord, stamp: float, offset: float,
+                           dropped: tuple) -> FrameEstimate:
+        """The record as the file's result has it (FORMAT.md covariance rule)."""
+        pos, cov = {}, {}
+        slots = sorted(rec.positions, key=lambda n: self._ids[n])
+        if slots:
+            P = np.array([rec.positions[n] for n in slots])
+            C = sym(np.array([rec.positions_cov[n] for n in slots]))
+            ok = np.isfinite(P).all(-1) & np.isfinite(C).all((-1, -2))
+            if ok.any():
+                ok[ok] = np.linalg.eigvalsh(C[ok]).min(-1) > 0
+            for n, p, c, good in zip(slots, P, C, ok):
+                if good:
+                    pos[self._ids[n]], cov[self._ids[n]] = p, c
+        return FrameEstimate(camera=rec.camera.copy(), camera_cov=sym(rec.camera_cov),
+                             positions=pos, positions_cov=cov, refine_failed=rec.refine_failed,
+                             keyframe=True, timestamp=stamp, step=rec.t, offset=float(offset),
+                             dropped=dropped)
+
+    def _propagated(self, stamp: float, dropped: tuple) -> FrameEstimate:
+        """The last keyframe's estimate at ``stamp``, at the last step's velocity."""
+        t2, e2 = self._keys[-1]
+        cam, pos = e2.camera.copy(), {i: p.copy() for i, p in e2.positions.items()}
+        if len(self._keys) == 2:
+            t1, e1 = self._keys[0]
+            s = (stamp - t1) / (t2 - t1)
+            cam = geo.pose_interpolate(e1.camera, e2.camera, s)
+            for i, p in e2.positions.items():
+                if i in e1.positions:
+                    pos[i] = (1.0 - s) * e1.positions[i] + s * p
+        return FrameEstimate(camera=cam, camera_cov=e2.camera_cov.copy(), positions=pos,
+                             positions_cov={i: c.copy() for i, c in e2.positions_cov.items()},
+                             refine_failed=e2.refine_failed, keyframe=False, timestamp=stamp,
+                             step=e2.step, offset=e2.offset, dropped=dropped)
+
+    def _finish(self):
+        """The window's fixed-lag reads of the frames still in it (the end of a file)."""
+        return self._core.finish()
+
+    def _columns(self, track_ids) -> dict[int, int]:
+        """Slot -> column of ``track_ids`` (a file's) for every track given a slot."""
+        col = {int(i): c for c, i in enumerate(track_ids)}
+        return {n: col[i] for n, i in self._ids.items()}
+
+
+# ---------------------------------------------------------------------- argument checks
+def _track_id(i) -> int:
+    if isinstance(i, (bool, np.bool_)) or not isinstance(i, numbers.Integral):
+        raise StreamInputError(f"track id {i!r}: ids must be integers")
+    if not -(2**63) <= int(i) < 2**63:
+        raise StreamInputError(f"track id {i}: ids must fit in 64 bits")
+    return int(i)
+
+
+def _parse_boxes(boxes) -> dict[int, np.ndarray]:
+    """``boxes`` checked: id -> (4,) float64."""
+    if not isinstance(boxes, Mapping):
+        raise StreamInputError("boxes must map track id -> [u_min, v_min, u_max, v_max], got "
+                               f"{type(boxes).__name__}")
+    out = {}
+    for key, box in boxes.items():
+        i = _track_id(key)
+        try:
+            b = np.asarray(box, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise StreamInputError(f"track {i}: box {box!r} is not 4 numbers") from None
+        if b.shape != (4,):
+            raise StreamInputError(f"track {i}: box must be [u_min, v_min, u_max, v_max], got "
+                                   f"shape {b.shape}")
+        if not np.isfinite(b).all():
+            raise StreamInputError(f"track {i}: box {b.tolist()} is not finite")
+        if b[2] <= b[0] or b[3] <= b[1]:
+            raise StreamInputError(f"track {i}: box {b.tolist()} has u_max <= u_min or "
+                                   "v_max <= v_min")
+        if i in out:
+            raise StreamInputError(f"track {i}: given twice")
+        out[i] = b
+    return out
+
+
+def _parse_odometry(odometry):
+    """None or ``(reading (3,), sigma (3,))`` checked as FORMAT.md's odometry rows."""
+    if odometry is None:
+        return None
+    try:
+        reading, sigma = odometry
+        r = np.asarray(reading, dtype=np.float64)
+        s = np.asarray(sigma, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise StreamInputError("odometry must be (reading [dx, dy, dyaw], sigma [3]) or "
+                               "None") from None
+    if r.shape != (3,) or s.shape != (3,):
+        raise StreamInputError(f"odometry: reading and sigma must have 3 values, got shapes "
+                               f"{r.shape} and {s.shape}")
+    if not np.isfinite(s).all() or (s <= 0).any():
+        raise StreamInputError(f"odometry: sigma must be 3 finite numbers > 0, got "
+                               f"{s.tolist()}")
+    nan = np.isnan(r)
+    if np.isinf(r).any() or not (nan.all() or not nan.any() or (nan[:2].all() and not nan[2])):
+        raise StreamInputError(f"odometry: reading {r.tolist()} must be all finite, NaN in "
+                               "dx, dy only (yaw alone), or all NaN (none)")
+    return r, s
+
+
+def _camera_args(intrinsics, image_size, camera_height, pedestrian_height):
+    """Checked ``(intrinsics (3, 3), image_size (2,), camera_height, pedestrian_height)``."""
+    from types import SimpleNamespace
+
+    from .inputs import check_camera
+
+    try:
+        K = np.asarray(intrinsics, dtype=np.float64)
+        size = np.asarray(image_size, dtype=np.float64)
+        h, ph = float(camera_height), float(pedestrian_height)
+    except (TypeError, ValueError):
+        raise StreamInputError("intrinsics (3, 3), image_size (2,), camera_height and "
+                               "pedestrian_height must be numbers") from None
+    if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise StreamInputError("intrinsics must be a finite (3, 3) pinhole matrix with fx, fy "
+                               "> 0")
+    if size.shape != (2,) or not np.isfinite(size).all() or (size <= 0).any():
+        raise StreamInputError(f"image_size must be (width, height) > 0, got {size.tolist()}")
+    if not (np.isfinite(h) and h > 0):
+        raise StreamInputError(f"camera_height must be > 0 m, got {h}")
+    cam = SimpleNamespace(intrinsics=K, image_size=size.astype(np.int64), camera_height=h,
+                          pedestrian_height=ph)
+    try:
+        check_camera(cam, where="camera")
+    except HybridVBError as exc:
+        raise StreamInputError(str(exc)) from None
+    return K, cam.image_size, h, ph
+
+
+def _unusable(boxes: dict[int, np.ndarray], camera) -> tuple:
+    """Ids whose boxes the FORMAT.md rule drops (sorted)."""
+    from .inputs import unusable_box_masks
+
+    if not boxes:
+        return ()
+    ids = list(boxes)
+    mask = unusable_box_masks(np.stack([boxes[i] for i in ids]), camera).mask
+    return tuple(sorted(i for i, bad in zip(ids, mask) if bad))
+
+
+def _compose(readings: list):
+    """The odometry of one keyframe step from the readings of its frames (None: none given):
+    one reading as it is, several composed (:func:`~hybrid_vb.framerate.compose_odometry`);
+    sigma ``s * sqrt(k)`` for one constant ``s`` over ``k`` frames, else the root sum of
+    squares."""
+    given = [r for r in readings if r is not None]
+    if not given:
+        return None
+    k = len(readings)
+    rows = np.array([np.full(3, np.nan) if r is None else r[0] for r in readings])
+    reading = rows[0] if k == 1 else compose_odometry(rows, np.array([0, k]))[0]
+    sigmas = [s for _, s in given]
+    if len(given) == k and all(np.array_equal(s, sigmas[0]) for s in sigmas):
+        sigma = sigmas[0] * np.sqrt(np.float64(k))
+    else:
+        sigma = np.sqrt(np.sum(np.square(sigmas), axis=0))
+    return reading, sigma

@@ -1,0 +1,336 @@
+"""Issue 16, the streaming API: one frame in, one estimate out, the same numbers as the file
+path; bad arguments refused without a trace on the state; the package import stays cheap."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_vb.clock import KeyframeClock
+from hybrid_vb.data.mot import camera_intrinsics, mot_to_sequence, read_mot
+from hybrid_vb.feed import frame_boxes
+from hybrid_vb.framerate import compose_odometry, plan_keyframes
+from hybrid_vb.sequence import load_result, load_sequence, save_sequence
+from hybrid_vb.smooth import Estimator
+from hybrid_vb.smooth import main as smooth_main
+from hybrid_vb.stream import OnlineEstimator, StreamInputError, _compose
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
+MOT = EXAMPLES / "students_25fps.mot.txt"
+
+
+@pytest.fixture(scope="module")
+def est():
+    return Estimator()
+
+
+def students(T=14, permute=True):
+    """The Students example cut to T frames, its columns shuffled (so that the stream's
+    slots, given out in order of first appearance, are not the file's columns)."""
+    seq = load_sequence(EXAMPLES / "students_noisy.npz")
+    p = np.random.default_rng(3).permutation(seq.N) if permute else np.arange(seq.N)
+    return replace(seq, boxes=seq.boxes[:T, p], track_ids=seq.track_ids[p],
+                   gt_camera=seq.gt_camera[:T], gt_positions=seq.gt_positions[:T, p],
+                   frame_ids=seq.frame_ids[:T], extras={})
+
+
+def mot25(T=71, odometry=True):
+    """The shipped 25 fps MOT walk cut to T frames, with wheel-like odometry readings (some
+    missing, one yaw-only) so that the readings between keyframes are composed."""
+    seq = mot_to_sequence(read_mot(MOT), fps=25, intrinsics=camera_intrinsics(369.5, 369.5,
+                                                                            640, 360),
+                          image_size=(1280, 720), camera_height=1.6)
+    seq = replace(seq, boxes=seq.boxes[:T], frame_ids=seq.frame_ids[:T], extras={})
+    if odometry:
+        rng = np.random.default_rng(0)
+        odo = np.column_stack([np.full(T - 1, 0.048), rng.normal(0, 0.002, T - 1),
+                               rng.normal(0, 0.002, T - 1)])
+        odo[T // 3:T // 3 + 2] = np.nan
+        odo[(2 * T) // 3, :2] = np.nan
+        seq = replace(seq, odometry=odo, odometry_sigma=np.array([0.01, 0.01, 0.004]))
+    return seq
+
+
+def stream_arrays(est, seq, refine, **kw):
+    """Feed ``seq`` frame by frame; arrays (T, ...) of the estimates, columns as the file's."""
+    wheel = seq.odometry is not None and bool(np.isfinite(seq.odometry).all(1).any())
+    o = OnlineEstimator(seq.intrinsics, seq.image_size, seq.camera_height,
+                        seq.pedestrian_height, refine=refine, estimator=est,
+                        wheel_odometry=wheel, **kw)
+    col = {int(i): n for n, i in enumerate(seq.track_ids)}
+    T, N = seq.T, seq.N
+    out = {"camera": np.full((T, 3), np.nan), "camera_cov": np.full((T, 3, 3), np.nan),
+           "positions": np.full((T, N, 2), np.nan), "positions_cov": np.full((T, N, 2, 2), np.nan),
+           "keyframe": np.zeros(T, bool), "refine_failed": np.zeros(T, bool)}
+    for i in range(T):
+        odo = None if seq.odometry is None or i == 0 else (seq.odometry[i - 1],
+                                                           seq.odometry_sigma)
+        e = o.update(frame_boxes(seq, i), i * float(seq.dt), odo)
+        out["camera"][i], out["camera_cov"][i] = e.camera, e.camera_cov
+        out["keyframe"][i], out["refine_failed"][i] = e.keyframe, e.refine_failed
+        for tid, p in e.positions.items():
+            out["positions"][i, col[tid]] = p
+            out["positions_cov"][i, col[tid]] = e.positions_cov[tid]
+    return out
+
+
+def assert_same(a, b, what):
+    assert np.array_equal(np.isnan(a), np.isnan(b)), what
+    ok = np.isfinite(a)
+    np.testing.assert_allclose(a[ok], b[ok], rtol=0, atol=1e-9, err_msg=what)
+
+
+@pytest.mark.parametrize("make", [students, mot25], ids=["0.4s-shuffled", "25fps-odometry"])
+def test_frame_by_frame_equals_the_file(est, tmp_path, make):
+    seq = make()
+    src = save_sequence(seq, tmp_path / "s.npz")
+    out = tmp_path / "r.npz"
+    assert smooth_main([str(src), "--out", str(out), "--quiet"]) == 0
+    res = load_result(out)
+    for refine, pre in ((True, ""), (False, "raw_")):
+        s = stream_arrays(est, seq, refine)
+        key = res.extras["keyframe"]
+        assert np.array_equal(s["keyframe"], key)
+        assert key.sum() == (seq.T if seq.dt == 0.4 else 8)
+        file = {"camera": getattr(res, pre + "camera"),
+                "positions": getattr(res, pre + "positions"),
+                "camera_cov": res.camera_cov if refine else res.extras["raw_camera_cov"],
+                "positions_cov": res.positions_cov if refine else
+                res.extras["raw_positions_cov"]}
+        for k, v in file.items():
+            assert_same(s[k][key], v[key], f"{k}, refine={refine}")
+        if refine:
+            assert np.array_equal(s["refine_failed"][key], res.extras["refine_failed"][key])
+        assert np.isfinite(s["positions"][key]).any()
+
+
+def test_results_depend_on_the_ids_order_not_their_values_nor_the_slots(est):
+    seq = students(T=8)
+    base = stream_arrays(est, seq, True)
+    # ids moved by an increasing map: the same estimate
+    ids = seq.track_ids * 7 + 1000
+    moved = stream_arrays(est, replace(seq, track_ids=ids), True)
+    for k in ("camera", "positions", "positions_cov"):
+        np.testing.assert_array_equal(moved[k], base[k])
+    # more internal slots (tracks given slots that never appear): the same estimate
+    o = OnlineEstimator(seq.intrinsics, seq.image_size, seq.camera_height,
+                        seq.pedestrian_height, estimator=est)
+    for k in range(40):
+        o._core.slot(900_000 + k)
+    for i in range(seq.T):
+        e = o.update(frame_boxes(seq, i), 0.4 * i)
+        np.testing.assert_array_equal(e.camera, base["camera"][i])
+
+
+def test_new_ids_appear_old_ones_vanish_and_come_back(est):
+    seq = students(T=12, permute=False)
+    obs = seq.observed
+    n = int(np.flatnonzero(obs[[0, 1, 9, 10, 11]].all(0))[0])
+    tid = int(seq.track_ids[n])
+    o = OnlineEstimator(seq.intrinsics, seq.image_size, seq.camera_height,
+                        seq.pedestrian_height, estimator=est)
+    seen, ids = [], set()
+    for i in range(seq.T):
+        b = frame_boxes(seq, i)
+        if 2 <= i < 9:  # the track vanishes for longer than the network keeps it, then returns
+            b.pop(tid)
+        e = o.update(b, 0.4 * i)
+        seen.append(tid in e.positions)
+        assert set(e.positions) >= set(b) and all(np.isfinite(p).all()
+                                                  for p in e.positions.values())
+        ids |= set(b)
+    assert seen[0] and seen[-1] and not seen[8]
+    assert len(o._ids) == len(ids)  # one slot per id, also for the one that came back
+
+
+def test_a_refused_update_leaves_the_next_good_one_unaffected(est):
+    seq = mot25(T=31, odometry=True)
+    ref = stream_arrays(est, seq, True)
+    o = OnlineEstimator(seq.intrinsics, seq.image_size, seq.camera_height,
+                        seq.pedestrian_height, estimator=est, wheel_odometry=True)
+    sig = seq.odometry_sigma
+    for i in range(seq.T):
+        boxes = frame_boxes(seq, i)
+        stamp = i * float(seq.dt)
+        odo = None if i == 0 else (seq.odometry[i - 1], sig)
+        tid = next(iter(boxes))
+        good = boxes[tid]
+        bad_calls = [
+            ({**boxes, tid: [good[2], good[1], good[0], good[3]]}, stamp, odo, f"track {tid}"),
+            ({**boxes, tid: [good[0], np.nan, good[2], good[3]]}, stamp, odo, f"track {tid}"),
+            ({**boxes, tid: [good[0], np.inf, good[2], good[3]]}, stamp, odo, f"track {tid}"),
+            ({**boxes, tid: ["a", 1, 2, 3]}, stamp, odo, f"track {tid}"),
+            ({**boxes, tid: [1.0, 2.0, 3.0]}, stamp, odo, f"track {tid}"),
+            ({**boxes, 4.5: good}, stamp, odo, "track id 4.5"),
+            (list(boxes.values()), stamp, odo, "boxes must map"),
+            (boxes, stamp, ([0.1, 0.0, np.inf], sig), "odometry"),
+            (boxes, stamp, ([0.1, 0.0, 0.0], [0.1, 0.0, 0.1]), "sigma"),
+            (boxes, float("nan"), odo, "timestamp"),
+        ]
+        if i > 0:  # a timestamp that goes back, or repeats
+            bad_calls += [(boxes, stamp - 0.5 * float(seq.dt) - 1.0, odo, "not after"),
+                          (boxes, (i - 1) * float(seq.dt), odo, "not after")]
+        for b, s, od, msg in bad_calls if i % 4 in (0, 1) else bad_calls[:1]:
+            with pytest.raises(ValueError, match=msg):
+                o.update(b, s, od)
+        e = o.update(boxes, stamp, odo)
+        np.testing.assert_array_equal(e.camera, ref["camera"][i])
+        assert e.keyframe == ref["keyframe"][i]
+        for t, p in e.positions.items():
+            n = int(np.flatnonzero(seq.track_ids == t)[0])
+            np.testing.assert_array_equal(p, ref["positions"][i, n])
+
+
+def test_refusals_are_stream_input_errors_naming_the_argument(est):
+    K = camera_intrinsics(369.5, 369.5, 640, 360)
+    with pytest.raises(StreamInputError, match="camera_height"):
+        OnlineEstimator(K, (1280, 720), 1e4, estimator=est)
+    with pytest.raises(ValueError, match="intrinsics"):
+        OnlineEstimator(np.eye(2), (1280, 720), 1.6, estimator=est)
+    with pytest.raises(ValueError, match="either"):
+        OnlineEstimator(K, (1280, 720), 1.6, estimator=est, window=5)
+    o = OnlineEstimator(K, (1280, 720), 1.6, estimator=est)
+    with pytest.raises(StreamInputError, match="track 7: box .* u_max <= u_min"):
+        o.update({7: [600, 400, 590, 500]}, 0.0)
+    assert o._clock.last is None and o._core.t == 0
+
+
+def test_unusable_boxes_are_dropped_and_named(est):
+    K = camera_intrinsics(369.5, 369.5, 640, 360)
+    o = OnlineEstimator(K, (1280, 720), 1.6, estimator=est)
+    e = o.update({1: [600, 330, 640, 450], 2: [600, 100, 640, 200], 3: [-90, 400, -10, 500]},
+                 0.0)
+    assert e.dropped == (2, 3) and set(e.positions) == {1}
+    assert np.allclose(e.camera, 0) and e.keyframe
+
+
+def test_frames_between_steps_are_propagated_and_reset_starts_over(est):
+    seq = mot25(T=31, odometry=False)
+    o = OnlineEstimator(seq.intrinsics, seq.image_size, seq.camera_height,
+                        seq.pedestrian_height, estimator=est)
+    es = [o.update(frame_boxes(seq, i), i / 25) for i in range(seq.T)]
+    assert [i for i, e in enumerate(es) if e.keyframe] == [0, 10, 20, 30]
+    assert [e.step for e in es[:12]] == [0] * 10 + [1, 1]
+    np.testing.assert_array_equal(es[5].camera, es[0].camera)  # one keyframe: held
+    # past keyframe 1 the camera goes on at the step 0 -> 1's velocity
+    from hybrid_vb import geometry as geo
+
+    np.testing.assert_allclose(es[15].camera, geo.pose_interpolate(es[0].camera, es[10].camera,
+                                                                   1.5))
+    np.testing.assert_array_equal(es[15].camera_cov, es[10].camera_cov)
+    o.reset()
+    again = [o.update(frame_boxes(seq, i), 100 + i / 25) for i in range(11)]
+    for a, b in zip(again, es[:11]):
+        np.testing.assert_array_equal(a.camera, b.camera)
+
+
+def test_odometry_between_keyframes_is_composed_as_the_file_does():
+    rng = np.random.default_rng(1)
+    odo = rng.normal(0, 0.1, (10, 3))
+    s = np.array([0.01, 0.02, 0.003])
+    r, sigma = _compose([(o, s) for o in odo])
+    np.testing.assert_array_equal(r, compose_odometry(odo, np.array([0, 10]))[0])
+    np.testing.assert_array_equal(sigma, s * np.sqrt(np.diff([0, 10]).mean()))
+    yaw = odo.copy()
+    yaw[:, :2] = np.nan
+    r, _ = _compose([(o, s) for o in yaw])
+    assert np.isnan(r[:2]).all() and np.isclose(r[2], odo[:, 2].sum())
+    r, _ = _compose([(odo[0], s), None, (odo[2], s)])
+    assert np.isnan(r).all()
+    assert _compose([None, None]) is None
+    one = _compose([(odo[3], s)])
+    assert one[0] is not odo[3] and np.array_equal(one[0], odo[3]) and np.array_equal(one[1], s)
+
+
+@pytest.mark.parametrize("fps", [2.5, 5, 10, 24, 25, 29.97, 30, 50, 60, 120])
+def test_the_stream_clock_picks_the_files_keyframes(fps):
+    dt = 0.4 if fps == 2.5 else 1 / fps
+    T = int(round(12 * fps)) + 1
+    c = KeyframeClock()
+    keys = []
+    for i in range(T):
+        tick = c.decide(i * dt)
+        c.commit(i * dt, tick)
+        if tick.keyframe:
+            keys.append(i)
+    np.testing.assert_array_equal(keys, plan_keyframes(dt, T).index)
+
+
+def test_the_stream_clock_survives_jitter_and_dropped_frames():
+    c = KeyframeClock()
+    picks = []
+    for s in (0.0, 0.385, 0.79, 1.17, 1.186, 1.203, 1.5, 1.65):
+        tick = c.decide(s)
+        c.commit(s, tick)
+        picks.append((tick.keyframe, tick.step, tick.late))
+    # 0.385 and 0.79 lie within 0.02 s of their steps (0.4, 0.8); 1.17 is early for 1.2;
+    # 1.186 is within, but the next frame (one spacing later, 1.202) would be nearer: it waits
+    # and 1.203 is taken; the frame of the step at 1.6 is missing, 1.65 is late: taken, and
+    # the clock starts again from it
+    assert picks == [(True, 0, False), (True, 1, False), (True, 2, False), (False, 3, False),
+                     (False, 3, False), (True, 3, False), (False, 4, False), (True, 4, True)]
+    assert c.due(5) == pytest.approx(2.05)
+
+
+def test_importing_the_package_stays_cheap():
+    code = ("import sys, hybrid_vb\n"
+            "assert 'torch' not in sys.modules and 'gtsam' not in sys.modules\n"
+            "assert hybrid_vb.OnlineEstimator.__name__ == 'OnlineEstimator'\n"
+            "assert hybrid_vb.FrameEstimate and 'torch' not in sys.modules\n")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_the_streaming_example_runs():
+    p = subprocess.run([sys.executable, str(EXAMPLES / "stream.py"), "--frames", "40"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.strip().splitlines()
+    assert lines[0].split()[:4] == ["frame", "x", "y", "yaw"] and len(lines) == 41
+    rows = [ln.split() for ln in lines[1:]]
+    assert [r[0] for r in rows[:3]] == ["1", "2", "3"]
+    assert [r[-1] for r in rows].count("yes") == 4  # frames 1, 11, 21, 31
+    assert all(np.isfinite([float(v) for v in r[1:4]]).all() for r in rows)
+
+
+def test_fallbacks_on_a_failing_frame_are_the_files_too(est, tmp_path, monkeypatch):
+    """A smoother failure (refine on) and a network failure (refine off) on frame 3: the
+    stream flags and bridges them exactly as the file path does."""
+    from hybrid_vb.model import rollout
+    from hybrid_vb.smoother import WindowSmoother
+
+    real_opt, real_pred = WindowSmoother.optimize, rollout.Engine.predict
+
+    def flaky_opt(self):
+        if max(self.tracks) == 3:
+            raise ZeroDivisionError("a bug deep inside")
+        return real_opt(self)
+
+    def flaky_pred(self, t, state):
+        if t == 3:
+            raise RuntimeError("cholesky: the factorization could not be completed")
+        return real_pred(self, t, state)
+
+    monkeypatch.setattr(WindowSmoother, "optimize", flaky_opt)
+    seq = students(T=8)
+    src = save_sequence(seq, tmp_path / "s.npz")
+    assert smooth_main([str(src), "--out", str(tmp_path / "r.npz"), "--quiet"]) == 0
+    res = load_result(tmp_path / "r.npz")
+    s = stream_arrays(est, seq, True)
+    assert s["refine_failed"][3] and res.extras["refine_failed"][3]
+    assert np.array_equal(s["refine_failed"], res.extras["refine_failed"])
+    for k in ("camera", "positions", "positions_cov"):
+        assert_same(s[k], getattr(res, k), k)
+    # the network alone: a failed network step holds the last estimate
+    monkeypatch.setattr(rollout.Engine, "predict", flaky_pred)
+    o = OnlineEstimator(seq.intrinsics, seq.image_size, seq.camera_height,
+                        seq.pedestrian_height, refine=False, estimator=est)
+    es = [o.update(frame_boxes(seq, i), 0.4 * i) for i in range(seq.T)]
+    assert es[3].refine_failed and not es[4].refine_failed
+    np.testing.assert_array_equal(es[3].camera, es[2].camera)
+    assert np.isfinite(es[-1].camera).all()
