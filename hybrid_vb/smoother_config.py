@@ -1,0 +1,130 @@
+"""Typed configuration and data of the window smoother (:mod:`hybrid_vb.smoother`):
+:class:`SmootherConfig` (calibrated, saved in checkpoints), the network's :class:`Prediction`
+for one frame and the window's :class:`Estimate` of one frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class SmootherConfig:
+    """Noise scales are calibrated (``hybrid_vb.calibration``) and stored in checkpoints."""
+
+    window: int = 10  # frames kept in the graph
+    pixel_sigma: float = 1.0  # px, box-centre noise of the reprojection factors
+    huber_k: float | None = 2.0  # Huber threshold in sigmas (None: Gaussian)
+    accel_sigma: float = 0.1  # m per step^2, constant-velocity factor
+    # multiplies the network's ego-motion covariance, per axis [dx, dy, dyaw] (a scalar scales
+    # all three): D C D with D = diag(sqrt(scale))
+    ego_scale: float | tuple[float, float, float] = 1.0
+    rel_scale: float = 1.0  # ... its relative-position covariance
+    vel_scale: float = 1.0  # ... its velocity covariance
+    # within-frame correlation of the network's errors across tracks (calibrated, measured on
+    # val): each of a frame's N relative-position / velocity priors is widened by
+    # 1 + corr (N - 1), the variance factor of the mean of N equicorrelated errors, so that
+    # together they count for their common part once, not N times (0: independent)
+    rel_corr: float = 0.0
+    vel_corr: float = 0.0
+    velocity_prior: bool = True  # add the velocity factors
+    max_iters: int = 2  # Gauss-Newton iterations per frame (the start is the network's)
+    step_tol: float = 1e-3  # stop when no step entry exceeds this (m, rad)
+    relin_frames: int | None = 2  # freeze factors older than this many frames (None: never)
+    gauge_sigma: float = 1e-6  # prior on the first camera (m, rad)
+    min_depth: float = 0.1  # cheirality guard of the reprojection factor, m
+    # common-velocity drift: the std (m per step) of the one velocity by which camera and crowd
+    # may be off together, unobservable from boxes (None: not modelled). "covariance": the
+    # estimate is left alone and frame t's world-frame covariances grow by (t sigma)^2 I;
+    # "graph": a drift variable V in the learned-prior factors (factors/drift.py), random walk
+    # drift_walk per step
+    drift_sigma: float | None = None
+    drift_mode: str = "covariance"
+    # which point of a box the reprojection factor uses: "centre" (the half-height point at the
+    # track's estimated height) or "foot" (the bottom centre, on the ground: needs no height)
+    reproject: str = "centre"
+    drift_walk: float = 0.01
+    # what the network reads as the t-1 state at t: "refined" (the smoother's estimate of t-1,
+    # the paper's loop) or "network" (its own rollout state: the smoother then refines beside
+    # an unchanged network rollout, and its errors never feed back). Calibration picks one on
+    # val accuracy; the network's predictions are the factors either way
+    feedback: str = "refined"
+    # one-step protocol: factor on the reported covariances (calibrated; 1 for the rollout,
+    # whose drift term does that job)
+    cov_scale: float = 1.0
+    # camera constant-velocity prior (factors/camera_motion.py): std of the step-to-step change
+    # of the camera's motion [forward m, left m, yaw rad] per step (None: off); calibrated
+    # from the training observers' trajectories
+    cam_accel_sigma: tuple[float, float, float] | None = None
+    # absolute-motion prior (factors/speed_prior.py): how fast people walk, a max-mixture of
+    # standing and walking on each agent's step, ``(w_stand, sigma_stand, mu_walk,
+    # sigma_walk)`` in metres per step (None: off); ``speed_on`` = "tracks", "camera" or "both"
+    speed_prior: tuple[float, float, float, float] | None = None
+    speed_on: str = "both"
+    # with full odometry readings (FORMAT.md), which hold the scale the network's absolute
+    # motions only guess (measured on val, scripts/val_odometry.py): the network's ego-motion
+    # and velocity factors are left out unless asked (their errors are common-velocity ones,
+    # correlated over time), its relative-position factors widened by odometry_rel_mult, and
+    # the drift ramp's std in "covariance" mode is odometry_drift_sigma (m per step; None: the
+    # graph's own marginals only)
+    odometry_network_ego: bool = False
+    odometry_velocity_prior: bool = False
+    odometry_rel_mult: float = 10.0
+    odometry_drift_sigma: float | None = 0.015
+    # a yaw-bias variable in the odometry factors (rad per step, its prior std; None: none):
+    # the readings' yaw = truth + bias, the bias estimated from the boxes over the sequence
+    odometry_bias_sigma: float | None = None
+
+    def to_dict(self) -> dict:
+        from dataclasses import asdict
+
+        return asdict(self)
+
+    def with_full_odometry(self) -> SmootherConfig:
+        """The config for a sequence with full odometry readings (the ``odometry_*`` fields
+        applied)."""
+        from dataclasses import replace
+
+        kw = {"rel_scale": self.rel_scale * self.odometry_rel_mult,
+              "velocity_prior": self.velocity_prior and self.odometry_velocity_prior}
+        if not self.odometry_network_ego:
+            kw["ego_scale"] = (1e8, 1e8, 1e8)  # the network's ego-motion factor: no weight
+        if self.drift_mode == "covariance":
+            kw["drift_sigma"] = self.odometry_drift_sigma
+        return replace(self, **kw)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SmootherConfig:
+        from dataclasses import fields
+
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+@dataclass
+class Prediction:
+    """The network's outputs for frame t (numpy), in the camera frame of t - 1.
+
+    ego (3,), ego_cov (3, 3) (of the plain vector ``[dx, dy, dyaw]``; converted to the Pose2
+    tangent for the factor); pos / vel (N, 2), pos_cov / vel_cov (N, 2, 2); active (N,) bool.
+    """
+
+    ego: np.ndarray
+    ego_cov: np.ndarray
+    pos: np.ndarray
+    pos_cov: np.ndarray
+    vel: np.ndarray
+    vel_cov: np.ndarray
+    active: np.ndarray
+
+
+@dataclass
+class Estimate:
+    """The window's estimate of one frame, world frame, covariances in world axes."""
+
+    cam: np.ndarray  # (3,)
+    cam_cov: np.ndarray  # (3, 3)
+    pos: dict[int, np.ndarray] = field(default_factory=dict)  # track -> (2,)
+    pos_cov: dict[int, np.ndarray] = field(default_factory=dict)  # track -> (2, 2)
+    rel_cov: dict[int, np.ndarray] = field(default_factory=dict)  # w.r.t. the camera, its axes
