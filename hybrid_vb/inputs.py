@@ -13,11 +13,9 @@ box) and still describe something no camera can see. The rule (FORMAT.md, "Unusa
   - ``horizon``: its ground point has no positive depth: the foot (bottom edge ``v_max``) is
     not at least :data:`FOOT_MARGIN_PX` below the horizon row ``cy`` (feet stand on the ground,
     below a horizontal camera; a foot 1 px from the horizon is ``fy * camera_height`` metres
-    away), or — when the camera is above the half-height point of the tallest plausible
-    person (``camera_height > MAX_PERSON_HEIGHT / 2`` = 1.1 m) — the box centre is not below
-    ``cy`` (the centre is the half-height point's image: above the horizon it would mean a
-    person taller than twice the camera height). Lower cameras see the centres of tall people
-    above the horizon (at 0.87 m everyone over 1.74 m), so the centre rule does not apply there.
+    away), or — when the camera is above the half-height point (``camera_height >
+    pedestrian_height / 2``, every usual mount) — the box centre is not below ``cy`` (the
+    centre is the half-height point's image, so it must lie below the horizon too).
 
   The first rule that applies names the reason (absurd, then outside, then horizon).
 - **The file is refused** in one line (:class:`~hybrid_vb.errors.FormatError`) when it had
@@ -38,7 +36,6 @@ from .sequence import Sequence
 
 MAX_ABS_PX = 1e6  # px: a box coordinate beyond this is absurd
 FOOT_MARGIN_PX = 1.0  # px: how far below the horizon row a foot must lie
-MAX_PERSON_HEIGHT = 2.2  # m: the tallest plausible person (the height estimate's upper bound)
 MAX_IMAGE_PX = 100_000  # px: widest / tallest image accepted
 MAX_FOCAL_PX = 1e6  # px: longest focal length accepted
 MAX_CAMERA_HEIGHT = 100.0  # m
@@ -122,7 +119,7 @@ def unusable_box_masks(boxes: np.ndarray, camera) -> Unusable:
                                    | (b[..., 1] >= H))
         cy = float(camera.intrinsics[1, 2])
         bad_row = b[..., 3] <= cy + FOOT_MARGIN_PX
-        if camera.camera_height > 0.5 * MAX_PERSON_HEIGHT:
+        if camera.camera_height > 0.5 * camera.pedestrian_height:
             bad_row |= 0.5 * (b[..., 1] + b[..., 3]) <= cy
         horizon = obs & ~absurd & ~outside & bad_row
     return Unusable(absurd=absurd, outside=outside, horizon=horizon)

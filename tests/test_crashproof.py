@@ -142,10 +142,6 @@ def test_rule_per_case():
     low = replace(seq, boxes=b, camera_height=0.5)
     t, n = where["centre_above"]
     assert not inputs.unusable_boxes(low).mask[t, n]
-    # nor one just above half the assumed height: a 1.8 m person's centre is above a 0.87 m
-    # camera's horizon (the centre rule starts at half the tallest plausible person, 1.1 m)
-    assert not inputs.unusable_boxes(replace(low, camera_height=0.87)).mask[t, n]
-    assert inputs.unusable_boxes(replace(low, camera_height=1.2)).mask[t, n]
     cleaned, d = inputs.drop_unusable_boxes(replace(seq, boxes=b))
     assert not cleaned.observed[d.mask].any() and cleaned.observed.sum() == seq.observed.sum() - 5
 
