@@ -100,14 +100,19 @@ def evaluate_network(ck: Path, seqs, protocol: str) -> dict:
 SMOOTHED_ROW = "refine-on, smoothed"
 
 
+ODOMETRY_ROWS = ("odometry alone", "refine-on, no odometry")
+
+
 def evaluate_refine(ck: Path, seqs, protocol: str) -> dict:
     """Refine-off and refine-on metrics (pooled) with ms per frame, through the CLI's path;
     for the rollout also the fixed-lag smoothed estimate (``smooth --estimate smoothed``, a
-    run of its own so that each row's ms per frame is its own)."""
+    run of its own so that each row's ms per frame is its own). Sequences with odometry add
+    the rows of :data:`ODOMETRY_ROWS` (dead reckoning; the hybrid without the readings)."""
     from .smooth import Estimator
 
-    est = Estimator(ck)
-    terms = {"refine-off": [], "refine-on": [], SMOOTHED_ROW: []}
+    est = Estimator(ck, compare_odometry=True)
+    terms = {"refine-off": [], "refine-on": [], SMOOTHED_ROW: [], ODOMETRY_ROWS[0]: [],
+             ODOMETRY_ROWS[1]: []}
     secs = dict.fromkeys(terms, 0.0)
     failed = 0
     for s in seqs:
@@ -119,7 +124,15 @@ def evaluate_refine(ck: Path, seqs, protocol: str) -> dict:
                                                res.extras["raw_positions_cov"]))
         terms["refine-on"].append(error_terms(s, res.camera, res.positions, protocol,
                                               res.positions_cov))
-        if protocol == "rollout":
+        ex = res.extras
+        if "odometry_camera" in ex and np.isfinite(ex["odometry_camera"]).all():
+            terms[ODOMETRY_ROWS[0]].append(error_terms(s, ex["odometry_camera"],
+                                                       ex["odometry_positions"], protocol))
+        if "no_odometry_camera" in ex:
+            terms[ODOMETRY_ROWS[1]].append(error_terms(s, ex["no_odometry_camera"],
+                                                       ex["no_odometry_positions"], protocol,
+                                                       ex["no_odometry_positions_cov"]))
+        if protocol == "rollout" and s.odometry is None:
             res, a, b = est.run(s, protocol, refine=True, estimate="smoothed")
             secs[SMOOTHED_ROW] += a + b
             terms[SMOOTHED_ROW].append(error_terms(s, res.camera, res.positions, protocol,
@@ -129,7 +142,8 @@ def evaluate_refine(ck: Path, seqs, protocol: str) -> dict:
     for k, v in terms.items():
         if v:
             out[k] = summarize(v)
-            out[k]["ms_per_frame"] = 1e3 * secs[k] / frames
+            out[k]["ms_per_frame"] = (float("nan") if k in ODOMETRY_ROWS
+                                      else 1e3 * secs[k] / frames)
     out["refine-on"]["refine_failed_frames"] = failed
     return out
 
@@ -169,9 +183,9 @@ def refine_markdown(results: dict, protocol: str, condition: str,
     lines = ["| estimate |" + "".join(f" {s} dx_rel | dx | dr | dt | in95 |"
                                       for s in TRAIN_SCENES) + " ms/frame |",
              "|---|" + "---:|" * (5 * len(TRAIN_SCENES) + 1)]
-    kinds = ["refine-off", "refine-on"]
-    if any(SMOOTHED_ROW in results.get(scene, {}) for scene in TRAIN_SCENES):
-        kinds.append(SMOOTHED_ROW)
+    kinds = ["refine-off", ODOMETRY_ROWS[0], ODOMETRY_ROWS[1], "refine-on", SMOOTHED_ROW]
+    kinds = [k for k in kinds if k in ("refine-off", "refine-on")
+             or any(k in results.get(scene, {}) for scene in TRAIN_SCENES)]
     for kind in kinds:
         cells, ms = [], []
         for scene in TRAIN_SCENES:
@@ -180,7 +194,8 @@ def refine_markdown(results: dict, protocol: str, condition: str,
                 cells += ["n/a"] * 5
                 continue
             cells += [_fmt(m.get(k)) for k in METRICS + ("in95",)]
-            ms.append(m["ms_per_frame"])
+            if np.isfinite(m.get("ms_per_frame", float("nan"))):
+                ms.append(m["ms_per_frame"])
         lines.append(f"| {label}, {kind} | " + " | ".join(cells)
                      + f" | {_fmt(np.mean(ms)) if ms else 'n/a'} |")
     if protocol == "one-step" and condition == "ideal":
@@ -207,6 +222,11 @@ def main(argv=None) -> int:
                    help="refine table: the shipped default checkpoint (trained on the three "
                    "scenes' intra train parts, calibrated; what `smooth` uses) or each scene's "
                    "ViewBirdiformer-I (vb_i_<scene>_noisy.pt)")
+    p.add_argument("--odometry", choices=("none", "wheel", "gyro"), default="none",
+                   help="refine table: add simulated odometry to the test sequences (as "
+                   "'data build --odometry'); rows for dead reckoning and the hybrid without "
+                   "odometry are added, and the tables are written as table_refine_<kind>")
+    p.add_argument("--odometry-seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("results"))
     a = p.parse_args(argv)
     command = "python -m hybrid_vb.evaluate " + " ".join(argv if argv is not None
@@ -243,6 +263,11 @@ def main(argv=None) -> int:
                         if not ck.is_file():
                             continue
                         seqs = test_sequences(scene, "intra", cond, a.max_sequences)
+                        if a.odometry != "none":
+                            from .data.odometry import OdometryConfig, with_odometry
+
+                            seqs = [with_odometry(q, OdometryConfig(kind=a.odometry),
+                                                  a.odometry_seed) for q in seqs]
                         res[scene] = evaluate_refine(ck, seqs, proto)
                         print(f"{key} refine {scene}: off dx {res[scene]['refine-off']['dx']:.3f}"
                               f" on dx {res[scene]['refine-on']['dx']:.3f}", file=sys.stderr)
@@ -256,6 +281,8 @@ def main(argv=None) -> int:
     print(text)
     a.out.mkdir(parents=True, exist_ok=True)
     name = {"network": "table_network", "refine": "table_refine", "both": "table"}[a.table]
+    if a.odometry != "none":
+        name += f"_{a.odometry}"
     (a.out / f"{name}.md").write_text(text)
     (a.out / f"{name}.json").write_text(json.dumps(out, indent=1, default=_json_default))
     print(f"wrote {a.out / (name + '.md')} and .json", file=sys.stderr)

@@ -108,3 +108,31 @@ def test_composed_readings_over_keyframe_spans():
     out = compose_odometry(odo, pick)
     assert np.isnan(out[1, :2]).all() and out[1, 2] == pytest.approx(odo[5:10, 2].sum())
     assert np.isnan(out[2]).all()
+
+
+def test_smooth_uses_odometry_and_prints_the_baselines(tmp_path, capsys):
+    from dataclasses import replace
+
+    from hybrid_vb.sequence import load_result, save_sequence
+    from hybrid_vb.smooth import main as smooth_main
+
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
+    T = 8
+    seq = replace(seq, boxes=seq.boxes[:T], gt_camera=seq.gt_camera[:T],
+                  gt_positions=seq.gt_positions[:T], frame_ids=seq.frame_ids[:T])
+    odo = with_odometry(seq, OdometryConfig(kind="wheel"), seed=1)
+    save_sequence(odo, tmp_path / "odo.npz")
+    assert smooth_main([str(tmp_path / "odo.npz"), "--out", str(tmp_path / "r.npz")]) == 0
+    text = capsys.readouterr().out
+    assert "odometry alone" in text and "refine-on, no odometry" in text
+    res = load_result(tmp_path / "r.npz")
+    np.testing.assert_allclose(res.extras["odometry_camera"][1],
+                               geo.pose_compose(np.zeros(3), odo.odometry[0]), atol=1e-12)
+    # the readings pull the camera: the hybrid with them differs from the one without
+    assert not np.allclose(res.camera, res.extras["no_odometry_camera"])
+    assert smooth_main([str(tmp_path / "odo.npz"), "--odometry", "off", "--out",
+                        str(tmp_path / "r2.npz")]) == 0
+    text = capsys.readouterr().out
+    assert "odometry alone" not in text
+    np.testing.assert_allclose(load_result(tmp_path / "r2.npz").camera,
+                               res.extras["no_odometry_camera"], atol=1e-9)
