@@ -17,14 +17,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .errors import ConfigError, HybridVBError
+from .npzio import write_text_atomic
 from .sequence import Result, _Checker, load_result, load_sequence
 
 __all__ = ["CSV_HEADER", "camera_tum", "frame_timestamps", "main",
@@ -33,27 +32,6 @@ __all__ = ["CSV_HEADER", "camera_tum", "frame_timestamps", "main",
 
 CSV_HEADER = "frame,track_id,x,y,cov_xx,cov_xy,cov_yy"
 DEFAULT_DT = 0.4  # ETH/UCY annotation interval, the timestamp step when nothing says otherwise
-
-
-def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically; returns the path.
-
-    The text goes to a temporary file in the target folder (created if missing), which then
-    replaces ``path`` with ``os.replace``: an interrupted run never leaves half a file.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def _num(v: float) -> str:

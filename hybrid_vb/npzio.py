@@ -59,12 +59,10 @@ def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray],
 
     Object arrays are refused (they would need pickling to read back).
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", compression=method) as zf:
+
+    def write(fh):
+        with zipfile.ZipFile(fh, "w", compression=method) as zf:
             for key in sorted(arrays):
                 arr = np.asanyarray(arrays[key])
                 if arr.dtype.hasobject:
@@ -75,6 +73,21 @@ def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray],
                 info.compress_type = method
                 info.external_attr = 0o644 << 16
                 zf.writestr(info, buf.getvalue())
+
+    return write_atomic(path, write, binary=True)
+
+
+def write_atomic(path: str | os.PathLike, write, binary: bool = False) -> Path:
+    """Call ``write(fh)`` on a temporary file in ``path``'s folder (created if missing), then
+    put it in place with ``os.replace``: an interrupted run never leaves half a file (only a
+    hidden ``.NAME.*.tmp`` after a hard kill). Returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with (os.fdopen(fd, "wb") if binary else
+              os.fdopen(fd, "w", encoding="utf-8", newline="\n")) as fh:
+            write(fh)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
@@ -82,6 +95,11 @@ def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray],
             os.unlink(tmp)
         raise
     return path
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8, ``\\n`` line ends) to ``path`` atomically (:func:`write_atomic`)."""
+    return write_atomic(path, lambda fh: fh.write(text))
 
 
 def _short(exc: BaseException) -> str:

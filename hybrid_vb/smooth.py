@@ -30,7 +30,6 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +37,7 @@ import numpy as np
 
 from .errors import ConfigError, HybridVBError
 from .estimator import DEFAULT_CHECKPOINT, EstimationError, Estimator  # noqa: F401 (re-exported)
+from .npzio import write_text_atomic
 from .sequence import load_result, load_sequence, save_result
 
 
@@ -118,23 +118,6 @@ def one_line(exc: BaseException, where: str | os.PathLike) -> str:
     if str(where) not in text:
         text = f"{where}: {text}"
     return text if len(text) <= 300 else text[:297] + "..."
-
-
-def write_text_atomic(path: Path, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def _table(rows: dict[str, dict]) -> str:
