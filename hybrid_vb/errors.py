@@ -12,3 +12,22 @@ class FormatError(HybridVBError):
 
 class ConfigError(HybridVBError):
     """A bad argument, option or checkpoint."""
+
+
+def run_cli(command, args, interrupted: str = "interrupted") -> int:
+    """``command(args)`` for a CLI's ``main``: a :class:`HybridVBError` or an ``OSError`` (an
+    output that cannot be written, a full disk) becomes one line ``error: ...`` and exit 2,
+    Ctrl-C the line ``interrupted`` and exit 130 — never a traceback."""
+    import sys
+
+    try:
+        return command(args)
+    except HybridVBError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(interrupted, file=sys.stderr)
+        return 130

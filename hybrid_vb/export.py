@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ConfigError, HybridVBError
+from .errors import ConfigError, run_cli
 from .npzio import write_text_atomic
 from .sequence import Result, _Checker, load_result, load_sequence
 
@@ -193,20 +193,7 @@ def run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return run(args)
-    except HybridVBError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # an output folder that cannot be written, a full disk, ...
-        name = exc.filename if exc.filename is not None else ""
-        print(f"error: {name}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-
+    return run_cli(run, build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":

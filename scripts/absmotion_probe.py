@@ -56,6 +56,32 @@ def val_sequences(k: int, seed: int, part: str = "val", scenes=TRAIN_SCENES):
     return seqs, np.array(cam_of), cams
 
 
+def run_pool(fn, tasks, variants, n_seqs: int, jobs: int) -> dict:
+    """``fn(task) -> (variant, sequence index, ErrorTerms)`` over ``tasks`` in forked workers;
+    per variant, its terms in sequence order."""
+    import multiprocessing
+
+    out = {k: [None] * n_seqs for k in variants}
+    with multiprocessing.get_context("fork").Pool(jobs) as pool:
+        for name, i, t in pool.imap_unordered(fn, tasks, chunksize=4):
+            out[name][i] = t
+    return out
+
+
+def print_per_camera(res: dict, cam_of: np.ndarray, n_cams: int) -> None:
+    """One markdown row per estimate: pooled dx, dt, in95, then dx / dt per camera."""
+    from hybrid_vb.metrics import summarize
+
+    for name, terms in res.items():
+        m = summarize(terms)
+        per = []
+        for c in range(n_cams):
+            mc = summarize([terms[i] for i in np.flatnonzero(cam_of == c)])
+            per.append(f"{mc['dx']:.2f}/{mc['dt']:.2f}")
+        print(f"| {name} | {m['dx']:.3f} | {m['dt']:.3f} | {m.get('in95', float('nan')):.3f} | "
+              + " | ".join(per) + " |")
+
+
 def integrate(steps: np.ndarray) -> np.ndarray:
     cam = np.zeros((steps.shape[0] + 1, 3))
     for t, s in enumerate(steps):

@@ -10,7 +10,6 @@ on another).
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -19,11 +18,11 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from absmotion_probe import val_sequences  # noqa: E402
+from absmotion_probe import print_per_camera, run_pool, val_sequences  # noqa: E402
 
 from hybrid_vb.data.odometry import OdometryConfig, with_odometry  # noqa: E402
 from hybrid_vb.hybrid import run_rollout  # noqa: E402
-from hybrid_vb.metrics import error_terms, summarize  # noqa: E402
+from hybrid_vb.metrics import error_terms  # noqa: E402
 from hybrid_vb.model.checkpoint import load_checkpoint  # noqa: E402
 from hybrid_vb.model.rollout import rollout_sequences  # noqa: E402
 from hybrid_vb.odometry import dead_reckoning, place_on  # noqa: E402
@@ -120,21 +119,10 @@ def main():
                 s, cam, place_on(r["camera"], r["positions"], cam), "rollout"))
     vs = variants(base, a.variants)
     tasks = [(k, c.to_dict(), i, u) for k, (c, u) in vs.items() for i in range(len(seqs))]
-    out = {k: [None] * len(seqs) for k in vs}
-    with multiprocessing.get_context("fork").Pool(a.jobs) as pool:
-        for name, i, t in pool.imap_unordered(_one, tasks, chunksize=4):
-            out[name][i] = t
-    res.update(out)
+    res.update(run_pool(_one, tasks, vs, len(seqs), a.jobs))
     print(f"{len(seqs)} sequences, {a.kind} odometry (seed {a.odometry_seed}); "
           "| estimate | dx | dt | in95 | per camera dx/dt |")
-    for name, terms in res.items():
-        m = summarize(terms)
-        per = []
-        for c in range(len(cams)):
-            mc = summarize([terms[i] for i in np.flatnonzero(cam_of == c)])
-            per.append(f"{mc['dx']:.2f}/{mc['dt']:.2f}")
-        print(f"| {name} | {m['dx']:.3f} | {m['dt']:.3f} | {m.get('in95', float('nan')):.3f} | "
-              + " | ".join(per) + " |")
+    print_per_camera(res, cam_of, len(cams))
 
 
 if __name__ == "__main__":

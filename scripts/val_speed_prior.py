@@ -8,19 +8,17 @@ and refine-off, on the val parts of the three training scenes rendered with K ra
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import sys
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from absmotion_probe import val_sequences  # noqa: E402
+from absmotion_probe import print_per_camera, run_pool, val_sequences  # noqa: E402
 
 from hybrid_vb.hybrid import run_rollout  # noqa: E402
-from hybrid_vb.metrics import error_terms, summarize  # noqa: E402
+from hybrid_vb.metrics import error_terms  # noqa: E402
 from hybrid_vb.model.checkpoint import load_checkpoint  # noqa: E402
 from hybrid_vb.model.rollout import rollout_sequences  # noqa: E402
 from hybrid_vb.smoother import SmootherConfig  # noqa: E402
@@ -70,20 +68,9 @@ def main():
     res = {"refine-off": [error_terms(s, r["camera"], r["positions"], "rollout")
                           for s, r in zip(seqs, raw)]}
     tasks = [(k, v.to_dict(), i) for k, v in variants.items() for i in range(len(seqs))]
-    out = {k: [None] * len(seqs) for k in variants}
-    with multiprocessing.get_context("fork").Pool(a.jobs) as pool:
-        for name, i, t in pool.imap_unordered(_one, tasks, chunksize=4):
-            out[name][i] = t
-    res.update(out)
+    res.update(run_pool(_one, tasks, variants, len(seqs), a.jobs))
     print(f"{len(seqs)} sequences; dx / dt pooled, then per camera")
-    for name, terms in res.items():
-        m = summarize(terms)
-        per = []
-        for c in range(len(cams)):
-            mc = summarize([terms[i] for i in np.flatnonzero(cam_of == c)])
-            per.append(f"{mc['dx']:.2f}/{mc['dt']:.2f}")
-        print(f"| {name} | {m['dx']:.3f} | {m['dt']:.3f} | {m.get('in95', float('nan')):.3f} | "
-              + " | ".join(per) + " |")
+    print_per_camera(res, cam_of, len(cams))
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import HybridVBError
+from ..errors import HybridVBError, run_cli
 from ..sequence import load_sequence, save_sequence
 from .eth_ucy import SCENES, TRAIN_SCENES
 from .mot import camera_intrinsics, frame_gcd, import_mot, write_mot
@@ -271,19 +271,10 @@ def cmd_export_mot(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     np.seterr(all="ignore")
-    try:
-        return {"build": cmd_build, "validate": cmd_validate, "stats": cmd_stats,
+    commands = {"build": cmd_build, "validate": cmd_validate, "stats": cmd_stats,
                 "upsample": cmd_upsample, "import-mot": cmd_import_mot,
-                "export-mot": cmd_export_mot}[args.cmd](args)
-    except HybridVBError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # an output that cannot be written
-        print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+                "export-mot": cmd_export_mot}
+    return run_cli(commands[args.cmd], args)
 
 
 if __name__ == "__main__":
