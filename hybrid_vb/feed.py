@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from .framerate import NETWORK_DT, Keyframes, compose_odometry
+from .odometry import has_full_reading
 from .result import Run, add_record, apply_smoothed, fill_smoothed, to_result
 from .sequence import Result, Sequence
 
@@ -26,8 +27,8 @@ def full_odometry(seq: Sequence, kf: Keyframes) -> bool:
     (the smoother then leans on the readings for scale: ``wheel_odometry``)."""
     if seq.odometry is None:
         return False
-    odo = seq.odometry if kf.identity else compose_odometry(seq.odometry, kf.index)
-    return bool(np.isfinite(odo).all(1).any())
+    return has_full_reading(seq.odometry if kf.identity
+                            else compose_odometry(seq.odometry, kf.index))
 
 
 def frame_boxes(seq: Sequence, i: int) -> dict[int, np.ndarray]:

@@ -25,6 +25,7 @@ import numpy as np
 from . import geometry as geo
 from .fallback import check_estimate as _check_estimate
 from .model.rollout import Engine, frame0_backprojection, one_step_predictions
+from .odometry import has_full_reading
 from .online import (
     HEIGHT_BOUNDS,
     HEIGHT_FLOOR_STD,
@@ -74,7 +75,7 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
     run.has_smoothed_cov = smoothed_cov
     odo = odometry_steps(seq)
     # full readings hold the scale and the common velocity in the graph
-    full = odo is not None and bool(np.isfinite(seq.odometry).all(1).any())
+    full = odo is not None and has_full_reading(seq.odometry)
     core = OnlineCore(model, seq, cfg, smoothed="covariances" if smoothed_cov else "values",
                       full_odometry=full, on_prediction=on_prediction)
     core.reserve(range(seq.N))

@@ -37,3 +37,9 @@ def place_on(camera_from: np.ndarray, positions: np.ndarray, camera_to: np.ndarr
     positions relative to the camera are the same under ``camera_to`` (T, 3)."""
     rel = geo.transform_to(camera_from[:, None, :], positions)
     return geo.transform_from(camera_to[:, None, :], rel)
+
+
+def has_full_reading(odometry: np.ndarray | None) -> bool:
+    """Readings (K-1, 3) hold at least one full ``[dx, dy, dyaw]`` step: the smoother then
+    leans on them for scale (:meth:`~hybrid_vb.smoother.SmootherConfig.with_full_odometry`)."""
+    return odometry is not None and bool(np.isfinite(odometry).all(1).any())
