@@ -166,8 +166,60 @@ def main():
     m = lg < 0.08
     print(f"truth standing (< 0.2 m/s): {m.mean():.2%} of steps; net length there "
           f"{le[m].mean():.3f}")
+    _persistence_and_visibility(seqs, raw)
+    _walking_speed_variants(seqs, raw)
     if a.out:
         np.savez(a.out, le=le, lg=lg, ego_std=np.concatenate(ego_std))
+
+
+def _forward_errors(seqs, raw):
+    out = []
+    for seq, r in zip(seqs, raw):
+        cam_gt, _ = gt_in_first_camera(seq)
+        e = geo.pose_between(r["camera"][:-1], r["camera"][1:])
+        g = geo.pose_between(cam_gt[:-1], cam_gt[1:])
+        out.append((e[:, 0] - g[:, 0], seq.observed[1:].sum(1)))
+    return out
+
+
+def _persistence_and_visibility(seqs, raw):
+    """Autocorrelation of the forward-step error at lags 1, 2, 5 and its size by the number of
+    people in view."""
+    errs = _forward_errors(seqs, raw)
+    for lag in (1, 2, 5):
+        pairs = np.concatenate([np.c_[e[:-lag], e[lag:]] for e, _ in errs if len(e) > lag])
+        print(f"forward-step error autocorrelation at lag {lag}: "
+              f"{np.corrcoef(pairs.T)[0, 1]:.3f}")
+    ef = np.concatenate([e for e, _ in errs])
+    nv = np.concatenate([v for _, v in errs])
+    for lo, hi in ((0, 1), (1, 3), (3, 10), (10, 999)):
+        m = (nv >= lo) & (nv < hi)
+        if m.any():
+            share = (ef[m] ** 2).sum() / (ef ** 2).sum()
+            print(f"  {lo}-{hi - 1} in view: {m.mean():.1%} of steps, forward rms "
+                  f"{np.sqrt((ef[m] ** 2).mean()):.3f} m, {share:.1%} of the squared error")
+
+
+def _walking_speed_variants(seqs, raw):
+    """dt / dx when the network's step length is replaced by a constant walking step (where
+    the network says the camera walks, > 0.15 m) or blended with it."""
+    def run(fn):
+        dts, dxs = [], []
+        for seq, r in zip(seqs, raw):
+            e = geo.pose_between(r["camera"][:-1], r["camera"][1:])
+            le = np.linalg.norm(e[:, :2], axis=1)
+            st = e.copy()
+            st[:, :2] *= (fn(le) / np.maximum(le, 1e-9))[:, None]
+            dt, dx = scored(seq, r["camera"], integrate(st), r["positions"])
+            dts.append(dt)
+            dxs.append(dx)
+        return np.concatenate(dts).mean(), np.concatenate(dxs).mean()
+    for mu in (0.4, 0.5):
+        dt, dx = run(lambda le, mu=mu: np.where(le > 0.15, mu, le))
+        print(f"constant walking step {mu} m: dt {dt:.3f} dx {dx:.3f}")
+    for w in (0.5, 0.7):
+        dt, dx = run(lambda le, w=w: np.where(le > 0.15, w * le + (1 - w) * 0.45, le))
+        print(f"blend {w} x network + {1 - w:.1f} x 0.45 m: dt {dt:.3f} dx {dx:.3f}")
 
 
 if __name__ == "__main__":
