@@ -43,6 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import geometry as geo
+from .errors import HybridVBError
 from .hybrid import TrackHeights, run_rollout
 from .metrics import gt_in_first_camera
 from .sequence import Sequence
@@ -412,54 +413,45 @@ def _camera_sigma(mult, sigma_data) -> tuple[float, float, float] | None:
             YAW_FREE if my is None else sigma_data[2] * my)
 
 
-_POOL: dict = {}  # what forked workers read: the model, the groups, smooth_states
+def _pool_setup(model, groups: Groups, smooth_states: bool) -> dict:
+    return {"model": model, "groups": groups, "smooth_states": smooth_states}
 
 
-def _pool_task(task: tuple[dict, int]) -> dict[str, float]:
-    import torch
-
-    torch.set_num_threads(1)
+def _pool_task(state: dict, task: tuple[dict, int]) -> dict[str, float]:
     cfg, gi = task
-    return rollout_metrics(_POOL["model"], _POOL["groups"][gi][1], SmootherConfig.from_dict(cfg),
-                           _POOL["smooth_states"])
+    return rollout_metrics(state["model"], state["groups"][gi][1], SmootherConfig.from_dict(cfg),
+                           state["smooth_states"])
 
 
 def candidate_metrics(model, groups: Groups, trials: list[SmootherConfig], smooth_states: bool,
-                      jobs: int = 1):
+                      jobs=1):
     """Yield, per trial config in order, its :func:`rollout_metrics` on every group.
 
-    ``jobs > 1`` spreads the (trial, group) runs over that many forked worker processes (one
-    torch thread each); the numbers are the same as with ``jobs=1``, which also runs on one
-    torch thread (restored afterwards)."""
-    if jobs <= 1:
-        import torch
+    ``jobs``: a :class:`hybrid_vb.parallel.Backend` (worker processes or Ray) or a number of
+    worker processes; each (trial, group) run is one task on one torch thread. The numbers
+    are the same as serially (``jobs=1``), which also runs on one torch thread (restored
+    afterwards): reductions split over several threads sum in another order, and the rollouts
+    then differ at 1e-8 from the workers'."""
+    import torch
 
-        # the same single torch thread as a worker: reductions split over several threads sum
-        # in another order, and the rollouts then differ at 1e-8 from the workers'
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            for t in trials:
-                yield [rollout_metrics(model, seqs, t, smooth_states) for _, seqs in groups]
-        finally:
-            torch.set_num_threads(threads)
-        return
-    import multiprocessing
+    from . import parallel
 
     G = len(groups)
     tasks = [(t.to_dict(), gi) for t in trials for gi in range(G)]
-
-    _POOL.update(model=model, groups=groups, smooth_states=smooth_states)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
     try:
-        with multiprocessing.get_context("fork").Pool(jobs) as pool:
-            buf = []
-            for m in pool.imap(_pool_task, tasks, chunksize=1):
-                buf.append(m)
-                if len(buf) == G:
-                    yield buf
-                    buf = []
+        buf = []
+        for _, m in parallel.run(_pool_task, tasks, jobs, setup=_pool_setup,
+                                 setup_args=(model, groups, smooth_states), ordered=True):
+            if isinstance(m, parallel.TaskFailure):
+                raise HybridVBError(f"calibration candidate failed: {m.message}")
+            buf.append(m)
+            if len(buf) == G:
+                yield buf
+                buf = []
     finally:
-        _POOL.clear()
+        torch.set_num_threads(threads)
 
 
 def _score_candidate(on: list[dict], off: list[dict], groups: Groups, entry: dict, label: str,
@@ -683,6 +675,7 @@ def main(argv=None) -> int:
     import sys
     from pathlib import Path
 
+    from . import parallel
     from .errors import HybridVBError
 
     p = argparse.ArgumentParser(prog="python -m hybrid_vb.calibration",
@@ -693,9 +686,8 @@ def main(argv=None) -> int:
     p.add_argument("--max-sequences", type=int, default=40,
                    help="val sequences used per camera (evenly spaced), to bound the time; "
                    "0: all of them")
-    p.add_argument("--jobs", type=int, default=1,
-                   help="worker processes for the val-accuracy candidates (correlation, "
-                   "camera prior / feedback; each runs one torch thread)")
+    parallel.add_arguments(p, "val-accuracy candidates (correlation, camera prior / "
+                           "feedback; one task per candidate and val camera)")
     p.add_argument("--only", choices=("camera", "one-step"), default=None,
                    help="keep the stored rollout calibration and redo one part: camera "
                    "(re-choose the within-frame error correlation, then the camera "
@@ -704,9 +696,10 @@ def main(argv=None) -> int:
                    "one-step protocol's own scales)")
     a = p.parse_args(argv)
     try:
+        backend = parallel.from_args(a)
         for ck in a.checkpoints:
             calibrate_checkpoint(ck, a.max_sequences, log=lambda m, ck=ck: print(f"{ck}: {m}"),
-                                 only=a.only, jobs=a.jobs)
+                                 only=a.only, jobs=backend)
     except (HybridVBError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

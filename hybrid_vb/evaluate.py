@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import parallel
 from .data.eth_ucy import TRAIN_SCENES
 from .data.render import RenderConfig, render_scene
 from .errors import HybridVBError
@@ -103,40 +104,60 @@ SMOOTHED_ROW = "refine-on, smoothed"
 ODOMETRY_ROWS = ("odometry alone", "refine-on, no odometry")
 
 
-def evaluate_refine(ck: Path, seqs, protocol: str) -> dict:
+def _refine_setup(ck: Path):
+    from .smooth import Estimator
+
+    return Estimator(ck, compare_odometry=True)
+
+
+def _refine_task(est, task) -> dict:
+    """One test sequence through the CLI's path: its error terms per row and seconds."""
+    s, protocol = task
+    terms, secs = {}, {}
+    res, a, b = est.run(s, protocol, refine=True)
+    secs["refine-off"], secs["refine-on"] = a, a + b
+    failed = int(res.extras["refine_failed"].sum())
+    terms["refine-off"] = error_terms(s, res.raw_camera, res.raw_positions, protocol,
+                                      res.extras["raw_positions_cov"])
+    terms["refine-on"] = error_terms(s, res.camera, res.positions, protocol, res.positions_cov)
+    ex = res.extras
+    if "odometry_camera" in ex and np.isfinite(ex["odometry_camera"]).all():
+        terms[ODOMETRY_ROWS[0]] = error_terms(s, ex["odometry_camera"], ex["odometry_positions"],
+                                              protocol)
+    if "no_odometry_camera" in ex:
+        terms[ODOMETRY_ROWS[1]] = error_terms(s, ex["no_odometry_camera"],
+                                              ex["no_odometry_positions"], protocol,
+                                              ex["no_odometry_positions_cov"])
+    if protocol == "rollout" and s.odometry is None:
+        res, a, b = est.run(s, protocol, refine=True, estimate="smoothed")
+        secs[SMOOTHED_ROW] = a + b
+        terms[SMOOTHED_ROW] = error_terms(s, res.camera, res.positions, protocol,
+                                          res.positions_cov)
+    return {"terms": terms, "secs": secs, "failed": failed}
+
+
+def evaluate_refine(ck: Path, seqs, protocol: str, backend=None) -> dict:
     """Refine-off and refine-on metrics (pooled) with ms per frame, through the CLI's path;
     for the rollout also the fixed-lag smoothed estimate (``smooth --estimate smoothed``, a
     run of its own so that each row's ms per frame is its own). Sequences with odometry add
-    the rows of :data:`ODOMETRY_ROWS` (dead reckoning; the hybrid without the readings)."""
-    from .smooth import Estimator
+    the rows of :data:`ODOMETRY_ROWS` (dead reckoning; the hybrid without the readings).
+    ``backend``: where the sequences run (:mod:`hybrid_vb.parallel`; None: this process);
+    the metrics are the same whatever it is."""
+    from . import parallel
 
-    est = Estimator(ck, compare_odometry=True)
     terms = {"refine-off": [], "refine-on": [], SMOOTHED_ROW: [], ODOMETRY_ROWS[0]: [],
              ODOMETRY_ROWS[1]: []}
     secs = dict.fromkeys(terms, 0.0)
     failed = 0
-    for s in seqs:
-        res, a, b = est.run(s, protocol, refine=True)
-        secs["refine-off"] += a
-        secs["refine-on"] += a + b
-        failed += int(res.extras["refine_failed"].sum())
-        terms["refine-off"].append(error_terms(s, res.raw_camera, res.raw_positions, protocol,
-                                               res.extras["raw_positions_cov"]))
-        terms["refine-on"].append(error_terms(s, res.camera, res.positions, protocol,
-                                              res.positions_cov))
-        ex = res.extras
-        if "odometry_camera" in ex and np.isfinite(ex["odometry_camera"]).all():
-            terms[ODOMETRY_ROWS[0]].append(error_terms(s, ex["odometry_camera"],
-                                                       ex["odometry_positions"], protocol))
-        if "no_odometry_camera" in ex:
-            terms[ODOMETRY_ROWS[1]].append(error_terms(s, ex["no_odometry_camera"],
-                                                       ex["no_odometry_positions"], protocol,
-                                                       ex["no_odometry_positions_cov"]))
-        if protocol == "rollout" and s.odometry is None:
-            res, a, b = est.run(s, protocol, refine=True, estimate="smoothed")
-            secs[SMOOTHED_ROW] += a + b
-            terms[SMOOTHED_ROW].append(error_terms(s, res.camera, res.positions, protocol,
-                                                   res.positions_cov))
+    for i, r in parallel.run(_refine_task, [(s, protocol) for s in seqs], backend,
+                             setup=_refine_setup, setup_args=(ck,), ordered=True):
+        if isinstance(r, parallel.TaskFailure):
+            raise HybridVBError(f"{ck.name}: test sequence {i}: {r.message}")
+        failed += r["failed"]
+        for k, v in r["terms"].items():
+            terms[k].append(v)
+        for k, v in r["secs"].items():
+            secs[k] += v
     frames = sum(s.T for s in seqs)
     out = {}
     for k, v in terms.items():
@@ -228,6 +249,8 @@ def main(argv=None) -> int:
                    "odometry are added, and the tables are written as table_refine_<kind>")
     p.add_argument("--odometry-seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("results"))
+    parallel.add_arguments(p, "refine table's test sequences (one task per sequence; the "
+                           "network table runs here)")
     a = p.parse_args(argv)
     command = "python -m hybrid_vb.evaluate " + " ".join(argv if argv is not None
                                                         else sys.argv[1:])
@@ -237,6 +260,7 @@ def main(argv=None) -> int:
            "network": {}, "refine": {}}
     md = [f"Command: `{out['command']}`  \nMachine: {out['machine']}\n"]
     try:
+        backend = parallel.from_args(a)
         for cond in a.conditions:
             for proto in a.protocols:
                 key = f"{proto}/{cond}"
@@ -268,7 +292,7 @@ def main(argv=None) -> int:
 
                             seqs = [with_odometry(q, OdometryConfig(kind=a.odometry),
                                                   a.odometry_seed) for q in seqs]
-                        res[scene] = evaluate_refine(ck, seqs, proto)
+                        res[scene] = evaluate_refine(ck, seqs, proto, backend)
                         print(f"{key} refine {scene}: off dx {res[scene]['refine-off']['dx']:.3f}"
                               f" on dx {res[scene]['refine-on']['dx']:.3f}", file=sys.stderr)
                     out["refine"][key] = res

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import parallel
 from .errors import ConfigError, HybridVBError
 from .estimator import DEFAULT_CHECKPOINT, EstimationError, Estimator  # noqa: F401 (re-exported)
 from .npzio import write_text_atomic
@@ -72,6 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="on: use a file's odometry readings (FORMAT.md 'odometry') as factors "
                    "(default); off: ignore them. With odometry and ground truth the table "
                    "also shows dead reckoning and the hybrid without odometry (one more run)")
+    parallel.add_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
     return p
 
@@ -200,6 +202,21 @@ def _finished(job: _Job, args):
     return res if same else None
 
 
+def _make_estimator(checkpoint, window, odometry: bool, compare: bool) -> Estimator:
+    """A worker's engine (:func:`hybrid_vb.parallel.run`'s setup)."""
+    return Estimator(checkpoint, window, odometry=odometry, compare_odometry=compare)
+
+
+def _run_task(est: Estimator, task):
+    """One sequence: ``(sequence, result, raw seconds, refined seconds, calibrated)``."""
+    (i, seq, where, progress, error), (protocol, refine, estimate) = task
+    if error is not None:
+        raise HybridVBError(error)
+    res, t_raw, t_ref = est.run(seq, protocol, refine, progress=progress, estimate=estimate,
+                                where=where)
+    return seq, res, t_raw, t_ref, est.calibrated
+
+
 def _main(args) -> int:
     from tqdm import tqdm
 
@@ -276,40 +293,67 @@ def _main(args) -> int:
     if done and not args.quiet:
         print(f"skipped {len(done)} input{'s' if len(done) > 1 else ''} whose result is "
               "already there (--skip-existing)", file=sys.stderr)
-    # 2. each sequence on its own: a failure is named in one line and the others go on
-    est = (Estimator(args.checkpoint, args.window, odometry=args.odometry == "on",
-                     compare_odometry=refine) if jobs else None)
-    bar = tqdm(jobs, desc="files", unit="file", disable=args.quiet or len(jobs) < 2 or None,
-               file=sys.stderr)
-    for job in bar:
+    # 2. each sequence on its own (here, in worker processes or on Ray): a failure is named
+    # in one line and the others go on; each result is written as soon as it comes back
+    backend = parallel.from_args(args)
+    serial = backend.serial
+    bars: dict[int, object] = {}
+
+    def tasks():
+        for i, job in enumerate(jobs):
+            if job.rate_note and not args.quiet:
+                print(job.rate_note, file=sys.stderr)
+            try:
+                seq = load_sequence(job.path)
+            except Exception as exc:  # changed or removed since it was validated
+                yield (i, None, str(job.path), None, one_line(exc, job.path))
+                continue
+            progress = None
+            if serial:  # the frames of the sequence running here
+                bars[i] = tqdm(total=job.n_key - 1, desc=job.path.name, unit="frame",
+                               leave=False, disable=args.quiet or None, file=sys.stderr)
+                progress = lambda t, bar=bars[i]: bar.update(1)  # noqa: E731
+            yield (i, seq, str(job.path), progress, None)
+
+    opts = (args.protocol, refine, args.estimate)
+    setup_args = (args.checkpoint, args.window, args.odometry == "on", refine)
+    bar = tqdm(total=len(jobs), desc="sequences", unit="seq",
+               disable=args.quiet or len(jobs) < 2 or None, file=sys.stderr)
+    if jobs and not serial and not args.quiet:
+        print(f"{len(jobs)} sequences on {backend.describe()}", file=sys.stderr)
+    calibrated = True
+    # the checkpoint and options are checked here once (one error, not one per sequence);
+    # the serial run uses this engine, workers build their own
+    est = _make_estimator(*setup_args) if jobs else None
+    setup = (lambda: est) if serial else _make_estimator  # noqa: E731
+    for i, value in parallel.run(_run_task, ((t, opts) for t in tasks()), backend,
+                                 setup=setup, setup_args=() if serial else setup_args):
+        if i in bars:
+            bars.pop(i).close()
+        bar.update(1)
+        job = jobs[i]
         path = job.path
-        if job.rate_note and not args.quiet:
-            print(job.rate_note, file=sys.stderr)
-        fbar = tqdm(total=job.n_key - 1, desc=path.name, unit="frame", leave=False,
-                    disable=args.quiet or None, file=sys.stderr)
         try:
-            seq = load_sequence(path)
-            res, t_raw, t_ref = est.run(seq, args.protocol, refine,
-                                        progress=lambda t, bar=fbar: bar.update(1),
-                                        estimate=args.estimate, where=str(path))
+            if isinstance(value, parallel.TaskFailure):
+                raise HybridVBError(value.message)
+            seq, res, t_raw, t_ref, cal = value
+            calibrated = calibrated and cal
             out = save_result(res, job.out)
             key = res.extras["keyframe"]
             n_failed = int(res.extras["refine_failed"][key].sum()) if refine else 0
             n_dropped = int(res.extras["dropped_boxes"].sum())
             add_terms(seq, res)
         except Exception as exc:  # KeyboardInterrupt is no Exception: it ends the run
-            print(f"error: {one_line(exc, path)}", file=sys.stderr)
+            bar.write(f"error: {one_line(exc, path)}", file=sys.stderr)
             failed += 1
             continue
-        finally:
-            fbar.close()
         written += 1
         total_frames += job.n_key
         failed_frames += n_failed
         dropped_total += n_dropped
         if n_dropped and not args.quiet:
-            print(f"{path.name}: {job.dropped or f'{n_dropped} unusable boxes dropped'} "
-                  "(dropped_boxes in the result)", file=sys.stderr)
+            bar.write(f"{path.name}: {job.dropped or f'{n_dropped} unusable boxes dropped'} "
+                      "(dropped_boxes in the result)", file=sys.stderr)
         for name, secs in (("refine-off", t_raw), ("refine-on", t_raw + t_ref)):
             times[name][0] += secs
             times[name][1] += job.n_key
@@ -317,6 +361,7 @@ def _main(args) -> int:
             first = (seq, res)
         if not args.quiet and len(files) == 1:
             print(f"wrote {out}")
+    bar.close()
     if files and not args.quiet and len(files) > 1:
         dest = args.out or Path.cwd()
         print(f"wrote {written} result files to {dest}")
@@ -343,9 +388,9 @@ def _main(args) -> int:
     if dropped_total and not args.quiet:
         print(f"dropped {dropped_total} unusable box{'es' if dropped_total > 1 else ''} "
               "(FORMAT.md, unusable boxes)")
-    if est is not None and not est.calibrated and refine and not args.quiet:
-        print(f"note: {est.path} carries no smoother calibration; default noise used",
-              file=sys.stderr)
+    if written and not calibrated and refine and not args.quiet:
+        print(f"note: {args.checkpoint or DEFAULT_CHECKPOINT} carries no smoother calibration; "
+              "default noise used", file=sys.stderr)
     if args.json is not None:
         write_text_atomic(args.json, json.dumps(rows, indent=2, default=float))
     if args.plot is not None and first is not None:
