@@ -54,7 +54,7 @@ class Estimator:
     def run(self, seq: Sequence, protocol: str, refine: bool, progress=None,
             estimate: str = "online", where: str = "sequence"):
         """Returns ``(Result, raw_seconds, refined_seconds)``; ``estimate`` as
-        :func:`hybrid_vb.hybrid.to_result` (``"smoothed"``: rollout, refine on).
+        :func:`hybrid_vb.hybrid.to_result` (``"smoothed"``, ``"batch"``: rollout, refine on).
 
         A sequence at another rate than the network's step is estimated on its keyframes and
         expanded to one row per input frame (:mod:`hybrid_vb.framerate`); a rate that cannot
@@ -136,7 +136,8 @@ class Estimator:
                 refined = run_one_step(self.model, seq, self.one_step_cfg, smooth, preds)
             else:
                 refined = run_rollout(self.model, seq, self.smoother_cfg, smooth,
-                                      progress=progress, smoothed_cov=estimate == "smoothed")
+                                      progress=progress, smoothed_cov=estimate == "smoothed",
+                                      batch=estimate == "batch")
         t_ref = time.perf_counter() - t1
         return to_result(seq, refined, raw, protocol, estimate), t_raw, t_ref
 

@@ -49,8 +49,9 @@ def run_file(estimator, seq: Sequence, kf: Keyframes, refine: bool, estimate: st
 
     full = full_odometry(seq, kf)
     raw_est = OnlineEstimator._for_file(estimator, seq, False, "off", full)
-    ref_est = (OnlineEstimator._for_file(estimator, seq, True, "covariances" if estimate ==
-                                         "smoothed" else "values", full) if refine else None)
+    reads = {"smoothed": "covariances", "batch": "batch"}.get(estimate, "values")
+    ref_est = (OnlineEstimator._for_file(estimator, seq, True, reads, full) if refine
+               else None)
     stamps = np.arange(seq.T) * float(seq.dt)
     keys, raw_recs, ref_recs = [], [], []
     t_raw = t_ref = 0.0
@@ -82,12 +83,13 @@ def run_file(estimator, seq: Sequence, kf: Keyframes, refine: bool, estimate: st
     refined = None
     if ref_est is not None:
         refined = Run(K, N)
-        refined.has_smoothed_cov = estimate == "smoothed"
+        refined.has_smoothed_cov = estimate in ("smoothed", "batch")
         cols = ref_est._columns(seq.track_ids)
         for rec in ref_recs:
             add_record(refined, rec, columns=cols)
         for read in ref_est._finish():
             apply_smoothed(refined, read, cols)
+        refined.batch_failed = ref_est._core.batch_failed
         fill_smoothed(refined)
     took = Keyframes(np.asarray(keys, dtype=np.int64), seq.T, float(seq.dt), NETWORK_DT)
     return to_result(seq, refined, raw, "rollout", estimate), took, t_raw, t_ref

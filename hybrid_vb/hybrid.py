@@ -62,7 +62,8 @@ def _boxes(seq: Sequence, t: int) -> dict[int, np.ndarray]:
 
 
 def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool = False,
-                progress=None, on_prediction=None, smoothed_cov: bool = False) -> Run:
+                progress=None, on_prediction=None, smoothed_cov: bool = False,
+                batch: bool = False) -> Run:
     """Online hybrid estimate of ``seq`` (boxes only; no ``gt_*`` key is read), frame by frame
     through one :class:`~hybrid_vb.online.OnlineCore` whose slots are the sequence's columns.
 
@@ -70,14 +71,17 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
     the network's predictions (calibration uses it). The fixed-lag smoothed values (each frame
     as it leaves the window, the last window's at the end) are always recorded; with
     ``smoothed_cov`` also their marginal covariances (one more marginal per frame). With
-    ``smooth_states`` the network reads Kalman-smoothed box tracks (the smoother the boxes)."""
+    ``smooth_states`` the network reads Kalman-smoothed box tracks (the smoother the boxes).
+    ``batch``: the smoothed arrays hold the batch solve of the whole sequence instead, with
+    its covariances (:mod:`hybrid_vb.batch`; ``run.batch_failed`` says why it was not made)."""
     run = Run(seq.T, seq.N)
-    run.has_smoothed_cov = smoothed_cov
+    run.has_smoothed_cov = smoothed_cov or batch
     odo = odometry_steps(seq)
     # full readings hold the scale and the common velocity in the graph
     full = odo is not None and has_full_reading(seq.odometry)
-    core = OnlineCore(model, seq, cfg, smoothed="covariances" if smoothed_cov else "values",
-                      full_odometry=full, on_prediction=on_prediction)
+    kind = "batch" if batch else "covariances" if smoothed_cov else "values"
+    core = OnlineCore(model, seq, cfg, smoothed=kind, full_odometry=full,
+                      on_prediction=on_prediction)
     core.reserve(range(seq.N))
     net = None
     if smooth_states:
@@ -94,6 +98,7 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
             progress(t)
     for read in core.finish():
         apply_smoothed(run, read)
+    run.batch_failed = core.batch_failed
     fill_smoothed(run)
     return run
 

@@ -121,8 +121,10 @@ class OnlineCore:
     smoother's config (with ``full_odometry``, :meth:`SmootherConfig.with_full_odometry` is
     applied: the caller will give full odometry readings). ``refine=False``: the network
     alone. ``smoothed``: which fixed-lag reads each record carries — ``"off"``, ``"values"``
-    or ``"covariances"`` (one more marginal per frame). ``on_prediction(t, Prediction)``
-    sees each of the network's predictions (over the slots).
+    or ``"covariances"`` (one more marginal per frame) — or ``"batch"``: none, but every frame
+    also goes into one graph of the whole sequence (:class:`hybrid_vb.batch.BatchGraph`),
+    solved by :meth:`finish`, whose reads replace the fixed-lag ones.
+    ``on_prediction(t, Prediction)`` sees each of the network's predictions (over the slots).
 
     Each track has a *key* (the caller's id), a *slot* (its column in the network's state,
     given out in order of first appearance) and a *node* (its index in the window's graph:
@@ -132,13 +134,15 @@ class OnlineCore:
 
     def __init__(self, model, camera, cfg: SmootherConfig, refine: bool = True,
                  smoothed: str = "off", full_odometry: bool = False, on_prediction=None):
-        if smoothed not in ("off", "values", "covariances"):
-            raise ValueError(f"smoothed must be 'off', 'values' or 'covariances', got "
+        if smoothed not in ("off", "values", "covariances", "batch"):
+            raise ValueError(f"smoothed must be 'off', 'values', 'covariances' or 'batch', got "
                              f"{smoothed!r}")
         self.camera = camera
         self.cfg = cfg.with_full_odometry() if full_odometry else cfg
         self.refine = refine
-        self.smoothed = smoothed
+        self.batch = None  # the whole sequence's graph (smoothed="batch"), made at frame 0
+        self._want_batch = smoothed == "batch" and refine
+        self.smoothed = "off" if smoothed == "batch" else smoothed
         self.on_prediction = on_prediction
         self.net = StreamEngine(model, camera.intrinsics, camera.camera_height,
                                 camera.pedestrian_height)
@@ -228,8 +232,24 @@ class OnlineCore:
         return rec
 
     def finish(self) -> list[SmoothedRead]:
-        """The fixed-lag reads of every frame still in the window (the end of a sequence)."""
+        """The fixed-lag reads of every frame still in the window (the end of a sequence), or
+        with ``smoothed="batch"`` the batch solve's reads of every frame (none when it failed:
+        :attr:`batch_failed` says why)."""
+        if self.batch is not None:
+            try:
+                sol = self.batch.solve()
+            except Exception:
+                return []
+            return [SmoothedRead(t, e.cam, self._slots(e.pos), e.cam_cov, self._slots(e.pos_cov),
+                                 cfg=self.cfg) for t, e in sol]
         return self._reads(self.sm, self.sm.frames()) if self.sm is not None else []
+
+    @property
+    def batch_failed(self) -> str | None:
+        """Why the batch estimate was not made (None: made, or not asked for)."""
+        if self._want_batch and self.batch is None:
+            return "no frame reached the graph"
+        return self.batch.failed if self.batch is not None else None
 
     def _network_step(self, rec: FrameRecord) -> None:
         """Refine off: the network's own state, fed back; on a network error, the last
@@ -266,10 +286,16 @@ class OnlineCore:
         sm = WindowSmoother(self.cfg, self.camera.intrinsics, self.camera.camera_height)
         pos0 = {m: st.pos[0, self.slot_of[m]].double().numpy() for m in boxes}
         t0 = time.perf_counter()
+        args = (0, np.zeros(3), pos0, boxes, {m: h.half(m) for m in boxes}, None)
+        kw = dict(cam_prior_cov=np.zeros((3, 3)),
+                  half_height_std={m: h.half_std(m) for m in boxes})
+        if self._want_batch:
+            from .batch import BatchGraph
+
+            self.batch = BatchGraph(self.cfg, self.camera.intrinsics, self.camera.camera_height)
+            self.batch.add_frame(*args, **kw)
         try:
-            sm.add_frame(0, np.zeros(3), pos0, boxes, {m: h.half(m) for m in boxes}, None,
-                         cam_prior_cov=np.zeros((3, 3)),
-                         half_height_std={m: h.half_std(m) for m in boxes})
+            sm.add_frame(*args, **kw)
             st = self._refine(rec, sm, st, st, t0)
         except Exception:  # the smoother or GTSAM: frame 0 keeps the back-projection
             rec.refine_failed = True
@@ -288,6 +314,8 @@ class OnlineCore:
             rec.refine_failed = True
             rec.smoothed += self._reads(sm, sm.frames())
             self.sm = hold(rec, self.last, self._window)
+            if self.batch is not None:
+                self.batch.fail(f"frame {t}: the network failed (no prediction)")
             return
         rec.network_ms = 1e3 * (time.perf_counter() - tn)
         if self.on_prediction is not None:
@@ -304,9 +332,12 @@ class OnlineCore:
             if not (np.isfinite(cam_init).all() and all(np.isfinite(p).all()
                                                         for p in pos_init.values())):
                 raise SmootherFailure("non-finite network prediction")
-            sm.add_frame(t, cam_init, pos_init, boxes, {m: h.half(m) for m in boxes},
-                         self._node_prediction(pred, active),
-                         half_height_std={m: h.half_std(m) for m in boxes}, odometry=odometry)
+            args = (t, cam_init, pos_init, boxes, {m: h.half(m) for m in boxes},
+                    self._node_prediction(pred, active))
+            kw = dict(half_height_std={m: h.half_std(m) for m in boxes}, odometry=odometry)
+            if self.batch is not None:
+                self.batch.add_frame(*args, **kw)
+            sm.add_frame(*args, **kw)
             st = self._refine(rec, sm, st, raw, t1)
         except Exception:  # the smoother or GTSAM (any error): the network's estimate
             rec.refine_failed = True

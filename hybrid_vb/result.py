@@ -47,6 +47,9 @@ class Run:
         self.smoothed_camera_cov = np.full((T, 3, 3), np.nan)
         self.smoothed_positions_cov = np.full((T, N, 2, 2), np.nan)
         self.has_smoothed_cov = False
+        # with a batch run (smoothed="batch"): the smoothed arrays hold the batch solve, and
+        # this says why it was not made (None: made)
+        self.batch_failed: str | None = None
 
 
 def record(run: Run, t: int, cam, cam_cov, pos: dict, pos_cov: dict) -> None:
@@ -129,12 +132,17 @@ def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
     ``estimate="smoothed"`` (a rollout run made with ``smoothed_cov``) puts the fixed-lag
     smoothed values and covariances under the main keys (``estimate_kind = "smoothed"``) and
     the online ones under ``online_*``; ``"online"`` (default) the reverse, as
-    ``smoothed_*`` (their covariances only when the run made them)."""
-    if estimate not in ("online", "smoothed"):
+    ``smoothed_*`` (their covariances only when the run made them). ``"batch"`` (a rollout
+    run made with ``batch``, whose smoothed arrays hold the batch solve): the batch estimate
+    under the main keys (``estimate_kind = "batch"``), the online one under ``online_*``, and
+    ``batch_failed`` (bool, scalar): the batch solve was not made and the main keys hold the
+    online estimate (:mod:`hybrid_vb.batch`)."""
+    if estimate not in ("online", "smoothed", "batch"):
         raise ValueError(f"unknown estimate kind '{estimate}'")
     main = refined if refined is not None else None
-    if estimate == "smoothed" and not (main and main.has_smoothed_cov):
-        raise ValueError("a smoothed result needs a refined rollout run with smoothed_cov")
+    if estimate != "online" and not (main and main.has_smoothed_cov):
+        raise ValueError(f"a {estimate} result needs a refined rollout run with its "
+                         "covariances")
     extras = {"raw_camera_cov": raw["camera_cov"], "raw_positions_cov": raw["positions_cov"],
               "estimate_kind": np.array(estimate),
               "refine": np.array("on" if main else "off")}
@@ -155,6 +163,8 @@ def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
     if protocol == "rollout":  # one-step frames are made one at a time: nothing is smoothed
         for k, v in other.items():
             extras[f"{prefix}_{k}"] = v
+    if estimate == "batch":
+        extras["batch_failed"] = np.array(main.batch_failed is not None)
     extras["refine_failed"] = main.refine_failed
     for k, v in main.timing.items():
         extras[f"timing_{k}"] = v

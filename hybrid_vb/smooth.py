@@ -52,11 +52,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--protocol", choices=("rollout", "one-step"), default="rollout",
                    help="rollout: online from frame 0, boxes only (default); one-step: the "
                    "state of t-1 from ground truth (needs gt_camera and gt_positions)")
-    p.add_argument("--estimate", choices=("online", "smoothed"), default="online",
+    p.add_argument("--estimate", choices=("online", "smoothed", "batch"), default="online",
                    help="online: frame t from the boxes up to t (default, what a robot has); "
                    "smoothed: frame t once the window has moved past it (the boxes up to "
-                   "t + window; more accurate, one more marginal per frame; rollout with "
-                   "--refine on). The other kind is written too, under online_* / smoothed_*")
+                   "t + window; one more marginal per frame); batch: the whole sequence in "
+                   "one graph solved once at the end, with its marginals (offline). smoothed "
+                   "and batch need --refine on and the rollout. The online estimate is "
+                   "written too, under online_* (with online: the fixed-lag one under "
+                   "smoothed_*)")
     p.add_argument("--checkpoint", type=Path, default=None,
                    help=f"trained model (default: the shipped {DEFAULT_CHECKPOINT.name})")
     p.add_argument("--window", type=int, default=None,
@@ -228,9 +231,9 @@ def _main(args) -> int:
         raise ConfigError(empty[0] if len(empty) == 1 else "; ".join(empty))
     if args.out is not None and len(files) > 1 and args.out.suffix == ".npz":
         raise ConfigError(f"--out {args.out}: several inputs need an output folder")
-    if args.estimate == "smoothed" and (args.refine == "off" or args.protocol == "one-step"):
-        raise ConfigError("--estimate smoothed needs --refine on and --protocol rollout (the "
-                          "smoother's fixed-lag values)")
+    if args.estimate != "online" and (args.refine == "off" or args.protocol == "one-step"):
+        raise ConfigError(f"--estimate {args.estimate} needs --refine on and --protocol "
+                          "rollout (the smoother's graph over the sequence)")
     # 1. every input validated first, every error listed (one line each)
     jobs: list[_Job] = []
     for msg in empty:
@@ -351,6 +354,10 @@ def _main(args) -> int:
         total_frames += job.n_key
         failed_frames += n_failed
         dropped_total += n_dropped
+        if bool(res.extras.get("batch_failed", False)):
+            bar.write(f"{path.name}: the batch solve was not made (a frame without a network "
+                      "prediction, or the solve failed); the online estimate is written "
+                      "(batch_failed)", file=sys.stderr)
         if n_dropped and not args.quiet:
             bar.write(f"{path.name}: {job.dropped or f'{n_dropped} unusable boxes dropped'} "
                       "(dropped_boxes in the result)", file=sys.stderr)
@@ -380,6 +387,8 @@ def _main(args) -> int:
         if args.estimate == "smoothed":
             print("refine-on: the fixed-lag smoothed estimate (each frame once the window has "
                   "moved past it)")
+        elif args.estimate == "batch":
+            print("refine-on: the batch estimate (the whole sequence in one graph)")
     elif first is not None and not args.quiet:
         print("no ground truth in the input: no accuracy printed")
     if refine and not args.quiet and total_frames:

@@ -1,0 +1,144 @@
+"""``smooth --estimate batch`` (issue 11, item 4): the whole sequence in one graph, solved
+once; its marginals against a dense inverse of the information matrix; the failure path."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pytest
+
+from hybrid_vb import geometry as geo
+from hybrid_vb import hybrid
+from hybrid_vb.estimator import DEFAULT_CHECKPOINT
+from hybrid_vb.model.checkpoint import load_checkpoint
+from hybrid_vb.online import OnlineCore
+from hybrid_vb.sequence import load_result, load_sequence
+from hybrid_vb.smooth import main as smooth_main
+from hybrid_vb.smoother import SmootherConfig, pkey, xkey
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+@pytest.fixture(scope="module")
+def loaded():
+    model, _, calib, _ = load_checkpoint(DEFAULT_CHECKPOINT)
+    return model, SmootherConfig.from_dict(calib["smoother"])
+
+
+def _short(T=10):
+    seq = load_sequence(EXAMPLES / "students_noisy.npz")
+    s = type(seq)(**{**seq.__dict__})
+    for k in ("boxes", "gt_camera", "gt_positions"):
+        setattr(s, k, getattr(seq, k)[:T].copy())
+    s.frame_ids = None
+    return s
+
+
+def _core_run(model, cfg, seq):
+    core = OnlineCore(model, seq, cfg, smoothed="batch")
+    core.reserve(range(seq.N))
+    for t in range(seq.T):
+        core.step({int(n): seq.boxes[t, n] for n in np.flatnonzero(seq.observed[t])})
+    reads = core.finish()
+    return core, reads
+
+
+def _dim(key: int) -> int:
+    return {"x": 3, "b": 1}.get(chr(gtsam.Symbol(key).chr()), 2)
+
+
+def test_batch_marginals_equal_the_dense_inverse_of_the_whole_graph(loaded):
+    model, cfg = loaded
+    seq = _short()
+    core, reads = _core_run(model, cfg, seq)
+    sm = core.batch.sm
+    assert core.batch_failed is None and [r.t for r in reads] == list(range(seq.T))
+    assert sm.frames() == list(range(seq.T))  # nothing marginalised
+    # nothing frozen: the only linear factors are the (exactly linear) constant-velocity ones
+    assert all(len(f.frames) == 3 for f in sm.factors
+               if isinstance(f.factor, gtsam.LinearContainerFactor))
+    # converged: one more Gauss-Newton step from the batch values is nil
+    gfg = sm.graph().linearize(sm.values)
+    assert np.max(np.abs(gfg.optimize().vector())) < 1e-4
+    # dense information matrix of every factor at the solution, inverted by numpy
+    keys = list(sm.values.keys())
+    A, _ = gfg.jacobian(gtsam.Ordering(keys))
+    cov = np.linalg.inv(A.T @ A)
+    start = np.cumsum([0] + [_dim(k) for k in keys])
+    col = {k: slice(start[i], start[i + 1]) for i, k in enumerate(keys)}
+    slot_of = core.slot_of
+    for r in reads:
+        t = r.t
+        X = xkey(t)
+        cam_body = cov[col[X], col[X]]
+        np.testing.assert_allclose(r.camera_cov, geo.rotate_cov_world(cam_body, r.camera[2]),
+                                   rtol=1e-6, atol=1e-12)
+        for m in sm.tracks[t]:
+            P = pkey(t, m)
+            np.testing.assert_allclose(r.positions_cov[slot_of[m]], cov[col[P], col[P]],
+                                       rtol=1e-6, atol=1e-12)
+        # the joint marginal (camera with its tracks) too, not only the diagonal blocks
+        jk = [X] + [pkey(t, m) for m in sm.tracks[t]]
+        idx = np.concatenate([np.arange(start[keys.index(k)], start[keys.index(k) + 1])
+                              for k in jk])
+        np.testing.assert_allclose(sm._joint_cov(jk), cov[np.ix_(idx, idx)], rtol=1e-6,
+                                   atol=1e-12)
+
+
+def test_batch_uses_later_frames_the_online_estimate_could_not(loaded):
+    model, cfg = loaded
+    seq = _short()
+    on = hybrid.run_rollout(model, seq, cfg)
+    ba = hybrid.run_rollout(model, seq, cfg, batch=True)
+    # the same online run underneath
+    np.testing.assert_array_equal(on.camera, ba.camera)
+    np.testing.assert_array_equal(on.positions, ba.positions)
+    assert ba.batch_failed is None
+    # the last frame is read from the same factors either way, the first ones are not
+    assert np.abs(ba.smoothed_camera[1:-3] - on.camera[1:-3]).max() > 1e-4
+    # every later frame adds information: never less certain than online (both with drift);
+    # the last frame has the same factors, read at another linearisation point
+    for t in range(1, seq.T - 1):
+        assert np.trace(ba.smoothed_camera_cov[t]) <= np.trace(on.camera_cov[t]) * (1 + 1e-6)
+    np.testing.assert_allclose(ba.smoothed_camera_cov[-1], on.camera_cov[-1], rtol=1e-2,
+                               atol=1e-5)
+
+
+def test_a_frame_without_network_prediction_leaves_the_online_estimate_flagged(
+        loaded, monkeypatch):
+    from hybrid_vb.model.stream_engine import StreamEngine
+
+    model, cfg = loaded
+    seq = _short()
+    orig = StreamEngine.predict
+
+    def broken(self, t, state):
+        if t == 4:
+            raise RuntimeError("forced for the test")
+        return orig(self, t, state)
+
+    monkeypatch.setattr(StreamEngine, "predict", broken)
+    run = hybrid.run_rollout(model, seq, cfg, batch=True)
+    assert run.refine_failed[4] and "frame 4" in run.batch_failed
+    np.testing.assert_array_equal(run.smoothed_camera, run.camera)
+    np.testing.assert_array_equal(run.smoothed_camera_cov, run.camera_cov)
+
+
+def test_cli_writes_the_batch_under_the_main_keys(tmp_path, capsys):
+    src = EXAMPLES / "hotel_ideal.npz"
+    out = tmp_path / "b.result.npz"
+    assert smooth_main([str(src), "--estimate", "batch", "--out", str(out)]) == 0
+    assert "the batch estimate" in capsys.readouterr().out
+    res = load_result(out)
+    ex = res.extras
+    assert str(ex["estimate_kind"]) == "batch" and not bool(ex["batch_failed"])
+    assert "online_camera" in ex and "online_positions_cov" in ex
+    assert not np.array_equal(res.camera, ex["online_camera"])
+    ok = np.isfinite(res.positions_cov[..., 0, 0])
+    np.linalg.cholesky(res.positions_cov[ok])
+    np.linalg.cholesky(res.camera_cov)
+    assert smooth_main([str(src), "--estimate", "batch", "--refine", "off", "--out",
+                        str(tmp_path / "x.npz")]) == 2
+    assert "--estimate batch needs --refine on" in capsys.readouterr().err
