@@ -6,12 +6,29 @@ the warm-up, from scheduled sampling: a share of the batches takes its t - 1 sta
 model's own rollout of the training sequences (regenerated every ``rollout_refresh`` steps).
 The checkpoint kept is the one with the best validation score (one-step and rollout errors on
 the val part); it stores the weights and the whole config (``torch.load(weights_only=True)``).
+
+Several processes (DistributedDataParallel; gloo, the model stays on the CPU)::
+
+    OMP_NUM_THREADS=1 torchrun --standalone --nproc_per_node 4 -m hybrid_vb.train <options>
+
+(``python -m torch.distributed.run`` is the same launcher; same options, ``--batch`` stays
+the global batch, ``--threads`` is per process.)
+
+Every rank draws the same global batch (same seed) and trains on its share of the frames
+(``frames[rank::world]``, perturbed exactly as one process would perturb them); each loss term
+is weighted by the rank's share of the global count it is normalised by, so the gradients
+DDP averages are those of the global batch, up to float rounding. Rank 0 alone validates,
+writes the checkpoint (same keys as a single-process one) and prints; loop exits and
+branches follow rank 0. The single-process command runs no collective and is unchanged.
+The global batch must be a multiple of the number of processes.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -19,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from . import distributed
 from .data.eth_ucy import TRAIN_SCENES
 from .data.render import CONDITIONS, RenderConfig, render_scene
 from .data.splits import cross_train_scenes
@@ -26,7 +44,7 @@ from .errors import HybridVBError
 from .metrics import error_terms, summarize
 from .model.checkpoint import build_model, save_checkpoint
 from .model.config import ModelConfig, TrainConfig
-from .model.dataset import FrameDataset, perturb_inputs
+from .model.dataset import FrameDataset, perturb_inputs, select_rows
 from .model.losses import Criterion
 from .model.rollout import one_step, rollout_sequences
 
@@ -98,11 +116,50 @@ def refresh_rollout_states(model, ds: FrameDataset, smooth_states: bool):
                           np.concatenate(hv), np.concatenate(ps), np.concatenate(vs), cams, es)
 
 
+def every_kth(seqs: list, max_count: int | None) -> list:
+    """At most ``max_count`` of ``seqs``, evenly spaced (every k-th); all when None."""
+    if not max_count or len(seqs) <= max_count:
+        return list(seqs)
+    return list(seqs[::math.ceil(len(seqs) / max_count)])[:max_count]
+
+
+def shard_masked_mean(world: int):
+    """Under DDP, the masked mean :class:`Criterion` takes: one rank's share of the global
+    batch's mean, ``world * sum_rank / count_global`` (the counts all-reduced), so that DDP's
+    average of the rank gradients is the gradient of the single-process loss of the global
+    batch. The per-frame ``.mean()`` terms need no correction: the shards are equally large.
+    None for one process (the plain mean)."""
+    if world == 1:
+        return None
+
+    def share_of_global_mean(x, mask):
+        m = mask.to(x.dtype)
+        n_global = distributed.all_reduce_sum(m.sum().detach())
+        return world * (x * m).sum() / n_global.clamp(min=1.0)
+
+    return share_of_global_mean
+
+
+def _global_terms(losses: dict) -> dict[str, float]:
+    """The loss terms averaged over the ranks (= the global batch's terms), as floats."""
+    names = list(losses)
+    vals = distributed.all_reduce_mean(torch.stack([losses[k].detach() for k in names]))
+    return {k: float(v) for k, v in zip(names, vals)}
+
+
 def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val_seqs=None,
-          log=print) -> dict:
-    """Train one model; write the best checkpoint to ``out``. Returns a summary dict."""
+          log=print, loss_log: Path | None = None) -> dict:
+    """Train one model; write the best checkpoint to ``out``. Returns a summary dict.
+
+    Under ``torchrun`` (process group initialised, see :mod:`hybrid_vb.distributed`) the model
+    is wrapped in DDP and each rank trains on its share of every global batch; only rank 0
+    validates, writes ``out`` / ``loss_log`` and logs. ``loss_log``: a JSON line per step
+    ``{"step", <loss term>: global value}``."""
     from tqdm import tqdm
 
+    rank, world = distributed.rank(), distributed.world_size()
+    main_rank = rank == 0
+    quiet = quiet or not main_rank
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     rng = np.random.default_rng(cfg.seed)
@@ -114,56 +171,76 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
     ds = FrameDataset(train_seqs, cfg.model.keep_frames, cfg.smooth_states)
     if len(ds) == 0:
         raise HybridVBError("no training frames")
-    model = build_model(cfg.model)
-    model.train()
-    crit = Criterion(cfg)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    n_batch = min(cfg.batch_frames, len(ds))
+    if n_batch % world:
+        raise HybridVBError(f"the global batch ({n_batch} frames) must be a multiple of the "
+                            f"number of processes ({world})")
+    net = build_model(cfg.model)  # the bare model: validation, rollouts, checkpoints
+    net.train()
+    model = distributed.wrap_model(net)  # DDP under torchrun, else net itself
+    crit = Criterion(cfg, masked_mean=shard_masked_mean(world))
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    log_file = open(loss_log, "w") if (loss_log and main_rank) else None
     best = {"score": math.inf}
     history = []
     deadline = t_start + 60.0 * cfg.max_minutes
     bar = tqdm(total=cfg.max_steps, desc=f"train {cfg.model.kind} {cfg.scene}/{cfg.split}/"
                f"{cfg.condition}", disable=quiet or None, file=sys.stderr, unit="step")
-    use_rollout_mix = cfg.rollout_mix > 0 and getattr(model, "predicts_camera", True)
+    use_rollout_mix = cfg.rollout_mix > 0 and getattr(net, "predicts_camera", True)
     step = 0
     for step in range(1, cfg.max_steps + 1):
         frac = step / cfg.max_steps
-        if use_rollout_mix and frac >= cfg.proj_warmup and (
+        # every rank refreshes its own copy (identical weights); agree() makes the branches
+        # and the loop exit rank 0's on all ranks
+        if use_rollout_mix and frac >= cfg.proj_warmup and distributed.agree(
                 ds.rollout is None or step % cfg.rollout_refresh == 0):
-            refresh_rollout_states(model, ds, cfg.smooth_states)
-        frames = rng.choice(len(ds), size=min(cfg.batch_frames, len(ds)), replace=False)
-        from_rollout = ds.rollout is not None and rng.random() < cfg.rollout_mix
+            refresh_rollout_states(net, ds, cfg.smooth_states)
+        frames = rng.choice(len(ds), size=n_batch, replace=False)
+        from_rollout = distributed.agree(
+            ds.rollout is not None and rng.random() < cfg.rollout_mix)
         batch = ds.batch(frames, use_rollout=from_rollout)
         if not from_rollout:
             batch["inputs"] = perturb_inputs(batch["inputs"], cfg, gen)
+        if world > 1:  # the global batch, perturbed as by one process; this rank's share
+            batch = select_rows(batch, slice(rank, None, world))
         losses = crit(model(batch["inputs"]), batch, frac)
-        if not torch.isfinite(losses["total"]):
-            bad = {k: round(float(v.detach()), 4) for k, v in losses.items()}
+        terms = _global_terms(losses)  # the same on every rank
+        if not math.isfinite(terms["total"]):
+            bad = {k: round(v, 4) for k, v in terms.items()}
             raise NonFiniteLoss(f"non-finite loss at step {step}: {bad}; stopping (lower --lr "
                                 "or check the data)")
         opt.zero_grad(set_to_none=True)
-        losses["total"].backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+        losses["total"].backward()  # DDP: averages the gradients over the ranks
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
         opt.step()
         bar.update(1)
+        if log_file is not None:
+            log_file.write(json.dumps({"step": step, **terms}) + "\n")
+            log_file.flush()
         if step % 10 == 0:
-            bar.set_postfix({k: f"{float(v.detach()):.3f}" for k, v in losses.items()})
-        last = step == cfg.max_steps or time.time() > deadline
-        if step % cfg.eval_every == 0 or last:
-            vm = validation_metrics(model, val_seqs, cfg.smooth_states)
+            bar.set_postfix({k: f"{v:.3f}" for k, v in terms.items()})
+        last = distributed.agree(step == cfg.max_steps or time.time() > deadline)
+        if main_rank and (step % cfg.eval_every == 0 or last):
+            vm = validation_metrics(net, val_seqs, cfg.smooth_states)
             vm["step"] = step
             history.append(vm)
             if vm["score"] < best["score"]:
                 best = dict(vm)
-                save_checkpoint(out, model, cfg, meta={"val": vm, "step": step})
+                save_checkpoint(out, net, cfg, meta={"val": vm, "step": step})
             if not quiet:
                 bar.write(" ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}"
                                    for k, v in vm.items()))
         if last:
             break
     bar.close()
+    if log_file is not None:
+        log_file.close()
     minutes = (time.time() - t_start) / 60.0
     summary = {"best": best, "steps": step, "minutes": minutes, "history": history,
                "train_frames": len(ds), "val_sequences": len(val_seqs)}
+    if not main_rank:  # rank 0 rewrites the meta alone; the others wait for it to finish
+        distributed.barrier()
+        return summary
     # store the training time in the checkpoint's meta
     from .model.checkpoint import load_checkpoint
 
@@ -172,7 +249,8 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
     save_checkpoint(out, model_b, cfg, calibration=calib, meta=meta)
     log(f"trained {cfg.model.kind} on {cfg.scene}/{cfg.split}/{cfg.condition}: {step} steps in "
         f"{minutes:.1f} min; best val step {best.get('step')} score {best['score']:.4f} "
-        f"-> {out}")
+        f"-> {out}" + (f" ({world} processes)" if world > 1 else ""))
+    distributed.barrier()
     return summary
 
 
@@ -203,7 +281,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rollout-mix", type=float, default=0.0,
                    help="share of batches whose t-1 state is the model's own rollout")
     p.add_argument("--smooth-states", action="store_true", help="Kalman-smoothed box centres")
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--threads", type=int, default=1, help="torch threads per process")
+    p.add_argument("--max-sequences", type=int, default=None, metavar="K",
+                   help="use at most K of the train and K of the val sequences, evenly spaced "
+                   "(every k-th; quick runs and tests)")
+    p.add_argument("--loss-log", type=Path, default=None, metavar="FILE",
+                   help="write one JSON line per step: step and the global loss terms "
+                   "(rank 0 under torchrun)")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -219,21 +303,54 @@ def config_from_args(a) -> TrainConfig:
                        threads=a.threads, model=mcfg)
 
 
+def _collective_failure(exc: BaseException, world: int) -> str | None:
+    """One line for an error of a collective (a peer died, a timeout) under torchrun; None for
+    any other error. gloo reports them as RuntimeError("[.../gloo/...] message")."""
+    if world == 1 or not isinstance(exc, (torch.distributed.DistError, RuntimeError)):
+        return None
+    text = str(exc).strip()
+    if not isinstance(exc, torch.distributed.DistError) and "gloo" not in text:
+        return None
+    line = re.sub(r"^\[[^\]]*\]\s*", "", text.splitlines()[0] if text else type(exc).__name__)
+    return line.split(". ")[0]
+
+
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
+    where, world = "", 1  # where: "[rank r/W] " in front of errors under torchrun
     try:
         if a.lr <= 0 or a.steps <= 0 or a.batch <= 0:
             raise HybridVBError("--lr, --steps and --batch must be positive")
-        train(config_from_args(a), a.out, quiet=a.quiet)
+        if a.max_sequences is not None and a.max_sequences <= 0:
+            raise HybridVBError("--max-sequences must be positive")
+        rank, world = distributed.init_from_env()
+        where = f"[rank {rank}/{world}] " if world > 1 else ""
+        cfg = config_from_args(a)
+        train_seqs = val_seqs = None
+        if a.max_sequences:
+            train_seqs, val_seqs = (
+                every_kth(split_sequences(cfg.scene, cfg.split, part, cfg.condition),
+                          a.max_sequences) for part in ("train", "val"))
+        train(cfg, a.out, quiet=a.quiet, train_seqs=train_seqs, val_seqs=val_seqs,
+              loss_log=a.loss_log)
     except NonFiniteLoss as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"{where}error: {exc}", file=sys.stderr)
         return 3
     except HybridVBError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"{where}error: {exc}", file=sys.stderr)
         return 2
+    except (torch.distributed.DistError, RuntimeError) as exc:
+        msg = _collective_failure(exc, world)
+        if msg is None:
+            raise
+        print(f"{where}error: distributed training failed (another rank failed or timed out): "
+              f"{msg}", file=sys.stderr)
+        return 4
     except KeyboardInterrupt:
-        print("interrupted; the best checkpoint so far is kept", file=sys.stderr)
+        print(f"{where}interrupted; the best checkpoint so far is kept", file=sys.stderr)
         return 130
+    finally:
+        distributed.cleanup()
     return 0
 
 

@@ -201,6 +201,15 @@ class FrameDataset:
         return out
 
 
+def select_rows(batch: dict, rows) -> dict:
+    """The frames ``rows`` (index array or slice) of a batch of :meth:`FrameDataset.batch`:
+    every entry, the inputs included, indexed along its first (frame) axis; the track-slot
+    padding is kept as it is."""
+    out = {k: v[rows] for k, v in batch.items() if k != "inputs"}
+    out["inputs"] = FrameInputs(**{k: v[rows] for k, v in batch["inputs"].__dict__.items()})
+    return out
+
+
 def _tensor(x) -> torch.Tensor:
     x = np.asarray(x)
     if x.dtype == bool:

@@ -33,9 +33,13 @@ class Criterion:
     ``pos_world_gt`` / ``vel_world_gt`` (TransMotion); and the ``inputs`` (FrameInputs).
     """
 
-    def __init__(self, cfg: TrainConfig):
+    def __init__(self, cfg: TrainConfig, masked_mean=None):
+        """``masked_mean(x, mask) -> scalar``: how every masked mean is taken (default: over
+        this batch; distributed training passes one rank's share of the global batch's mean,
+        :func:`hybrid_vb.train.shard_masked_mean`)."""
         self.cfg = cfg
         self.kind = cfg.model.kind
+        self.masked_mean = masked_mean or _masked_mean
 
     def weights(self, step_fraction: float) -> dict[str, float]:
         c = self.cfg
@@ -56,9 +60,10 @@ class Criterion:
         if only is not None:
             mp, mv = mp & only, mv & only
         rp, rv = pos - batch[pos_key], vel - batch[vel_key]
-        traj = _masked_mean(rp.norm(dim=-1), mp) + _masked_mean(rv.norm(dim=-1), mv)
-        nll = (_masked_mean(gaussian_nll(rp.detach(), out["pos_chol"]), mp)
-               + _masked_mean(gaussian_nll(rv.detach(), out["vel_chol"]), mv))
+        mean = self.masked_mean
+        traj = mean(rp.norm(dim=-1), mp) + mean(rv.norm(dim=-1), mv)
+        nll = (mean(gaussian_nll(rp.detach(), out["pos_chol"]), mp)
+               + mean(gaussian_nll(rv.detach(), out["vel_chol"]), mv))
         return traj, nll
 
     def _vb(self, out, batch):
@@ -83,7 +88,7 @@ class Criterion:
                            inp.pedestrian_height)
         obs_xy = torch.stack([f["bearing"], f["elev"]], -1)
         err = (pred - obs_xy).norm(dim=-1) * f["foot"][..., 0].detach()
-        return _masked_mean(err, inp.obs)
+        return self.masked_mean(err, inp.obs)
 
     def _tm(self, out, batch):
         traj, nll = self._traj_nll(out["pos_world"], out["vel_world"], out, batch,
