@@ -10,7 +10,9 @@
   ``update`` (median and p95) for N visible pedestrians in {5, 15, 30}, on a keyframe (a
   network step: network + smoother + covariances + bookkeeping) and between keyframes (a
   25 fps frame that is only propagated), and the memory of a 10,000-frame stream (RSS growth
-  from frame 1,000 to the end: bounded, nothing grows with the stream).
+  from frame 1,000 to the end: bounded, nothing grows with the stream);
+- ``--only-scaleout``: ``smooth FOLDER`` serially, with ``--jobs 2`` and on Ray, sequences per
+  second side by side (:mod:`hybrid_vb.bench_scaleout`).
 
 The crowd is synthetic (N pedestrians kept in view of a camera walking through them), the
 network and the smoother are the real ones. Timings on a shared machine are noisy: compare
@@ -218,8 +220,15 @@ def main(argv=None) -> int:
     p.add_argument("--stream-memory-frames", type=int, default=10_000)
     p.add_argument("--only-stream", action="store_true",
                    help="only the streaming API's rows (latency per update, stream memory)")
+    p.add_argument("--only-scaleout", action="store_true",
+                   help="only the scale-out rows: smooth FOLDER serially, with --jobs 2 and "
+                   "on Ray, sequences per second side by side (hybrid_vb.bench_scaleout)")
+    p.add_argument("--scaleout-sequences", type=int, default=48)
+    p.add_argument("--scaleout-repeats", type=int, default=3)
     p.add_argument("--out", type=Path, default=Path("results"))
     a = p.parse_args(argv)
+    if a.only_scaleout:
+        return _scaleout_main(a, argv)
     import torch
 
     from .smooth import Estimator
@@ -276,6 +285,22 @@ def main(argv=None) -> int:
     name = "bench_stream" if a.only_stream else "bench"
     (a.out / f"{name}.md").write_text(text + "\n")
     (a.out / f"{name}.json").write_text(json.dumps(report, indent=1))
+    return 0
+
+
+def _scaleout_main(a, argv) -> int:
+    from .bench_scaleout import markdown, scaleout
+
+    r = scaleout(a.scaleout_sequences, a.scaleout_repeats,
+                 log=lambda m: print(m, file=sys.stderr))
+    text = (f"Machine: {machine().replace(' (benchmark on 1 thread)', '')}  \nCommand: "
+            f"`python -m hybrid_vb.bench {' '.join(argv if argv is not None else sys.argv[1:])}`"
+            f"\n\n{markdown(r)}")
+    print(text)
+    a.out.mkdir(parents=True, exist_ok=True)
+    (a.out / "bench_scaleout.md").write_text(text + "\n")
+    (a.out / "bench_scaleout.json").write_text(json.dumps({"machine": machine(), **r},
+                                                           indent=1))
     return 0
 
 

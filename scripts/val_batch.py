@@ -1,0 +1,103 @@
+"""Val-only: online vs fixed-lag smoothed vs batch (``smooth --estimate batch``), each with
+today's smoother and with the speed prior (factors/speed_prior.py), against refine-off, on the
+val parts of the three training scenes rendered with K random cameras (absmotion_probe's
+draw). Prints dx / dt / in95 pooled with the paired-bootstrap ratio to refine-off, and dx / dt
+per camera.
+
+    python scripts/val_batch.py --cameras 16 --jobs 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from absmotion_probe import print_per_camera, val_sequences  # noqa: E402
+
+from hybrid_vb import parallel  # noqa: E402
+from hybrid_vb.hybrid import run_rollout  # noqa: E402
+from hybrid_vb.metrics import error_terms, ratio_interval, summarize  # noqa: E402
+from hybrid_vb.model.checkpoint import load_checkpoint  # noqa: E402
+from hybrid_vb.model.rollout import rollout_sequences  # noqa: E402
+from hybrid_vb.smoother import SmootherConfig  # noqa: E402
+
+SPEED = (0.14, 0.03, 0.44, 0.26)  # the speed prior's best val setting (docs/RESULTS.md)
+
+
+def _setup(model, seqs, smooth):
+    torch.set_num_threads(1)
+    return {"model": model, "seqs": seqs, "smooth": smooth}
+
+
+def _task(state, task):
+    name, cfgd, i, batch = task
+    seq = state["seqs"][i]
+    run = run_rollout(state["model"], seq, SmootherConfig.from_dict(cfgd), state["smooth"],
+                      smoothed_cov=not batch, batch=batch)
+
+    def terms(cam, pos, cov):
+        return error_terms(seq, cam, pos, "rollout", cov)
+
+    if batch:
+        return {f"{name}, batch": terms(run.smoothed_camera, run.smoothed_positions,
+                                        run.smoothed_positions_cov)}
+    return {f"{name}, online": terms(run.camera, run.positions, run.positions_cov),
+            f"{name}, smoothed": terms(run.smoothed_camera, run.smoothed_positions,
+                                       run.smoothed_positions_cov)}
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--cameras", type=int, default=16)
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--part", default="val")
+    a = p.parse_args()
+    torch.set_num_threads(1)
+    model, tcfg, calib, _ = load_checkpoint("hybrid_vb/checkpoints/vb_i_all_noisy.pt")
+    seqs, cam_of, cams = val_sequences(a.cameras, a.seed, a.part)
+    base = SmootherConfig.from_dict(calib["smoother"])
+    variants = {"today": base,
+                "speed tracks": replace(base, speed_prior=SPEED, speed_on="tracks"),
+                "speed both": replace(base, speed_prior=SPEED, speed_on="both")}
+    raw = rollout_sequences(model, seqs, tcfg.smooth_states)
+    res = {"refine-off": [error_terms(s, r["camera"], r["positions"], "rollout",
+                                      r["positions_cov"]) for s, r in zip(seqs, raw)]}
+    tasks = [(k, v.to_dict(), i, b) for k, v in variants.items() for b in (False, True)
+             for i in range(len(seqs))]
+    got: dict[str, list] = {}
+    for j, out in parallel.run(_task, tasks, a.jobs, setup=_setup,
+                               setup_args=(model, seqs, tcfg.smooth_states)):
+        if isinstance(out, parallel.TaskFailure):
+            raise SystemExit(f"task {tasks[j][:3]}: {out.message}")
+        i = tasks[j][2]
+        for row, t in out.items():
+            got.setdefault(row, [None] * len(seqs))[i] = t
+    res.update({k: got[k] for k in sorted(got, key=lambda r: (r.split(",")[0] != "today", r))})
+    print(f"{len(seqs)} val sequences, {len(cams)} random cameras; dx / dt / in95 pooled, then "
+          "dx / dt per camera")
+    print_per_camera(res, cam_of, len(cams))
+    print("\nratio to refine-off (95 % paired bootstrap over sequences):")
+    for name, terms in res.items():
+        if name == "refine-off":
+            continue
+        cells = []
+        for key in ("dx", "dt"):
+            r, lo, hi = ratio_interval(terms, res["refine-off"], key)
+            cells.append(f"{key} {r:.3f} [{lo:.3f}, {hi:.3f}]")
+        for key in ("dx", "dt"):  # cameras on which it is below refine-off
+            below = sum(summarize([terms[i] for i in np.flatnonzero(cam_of == c)])[key]
+                        < summarize([res["refine-off"][i] for i in np.flatnonzero(cam_of == c)]
+                                    )[key] for c in range(len(cams)))
+            cells.append(f"{key} below off on {below}/{len(cams)} cameras")
+        print(f"| {name} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
