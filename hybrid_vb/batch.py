@@ -26,6 +26,12 @@ import numpy as np
 
 from .smoother import SmootherConfig, WindowSmoother
 
+#: the absolute-motion prior the batch graph holds by default (factors/speed_prior.py: walking
+#: ring at 0.44 m per 0.4 s step, std 0.26; standing std 0.03, weight 0.14; on every track's
+#: step), chosen on val with 16 random cameras (scripts/val_batch.py, docs/RESULTS.md)
+BATCH_SPEED_PRIOR = (0.14, 0.03, 0.44, 0.26)
+BATCH_SPEED_ON = "tracks"
+
 #: Gauss-Newton iterations of the one batch solve (the online window does cfg.max_iters)
 BATCH_ITERS = 30
 BATCH_STEP_TOL = 1e-6  # m, rad: the batch solve converges (the online one stops at 1e-3)
@@ -55,9 +61,13 @@ class BatchSmoother(WindowSmoother):
 class BatchGraph:
     """Every frame of an online run in one graph (:mod:`hybrid_vb.batch`). ``cfg``: the
     online window's config (the factors and noise are the same; the window is unbounded and
-    nothing is frozen)."""
+    nothing is frozen); ``speed_prior``: add the absolute-motion prior
+    (:data:`BATCH_SPEED_PRIOR`) where ``cfg`` has none."""
 
-    def __init__(self, cfg: SmootherConfig, intrinsics, camera_height: float):
+    def __init__(self, cfg: SmootherConfig, intrinsics, camera_height: float,
+                 speed_prior: bool = True):
+        if speed_prior and cfg.speed_prior is None:
+            cfg = replace(cfg, speed_prior=BATCH_SPEED_PRIOR, speed_on=BATCH_SPEED_ON)
         bcfg = replace(cfg, window=1 << 30, relin_frames=None,
                        max_iters=max(cfg.max_iters, BATCH_ITERS),
                        step_tol=min(cfg.step_tol, BATCH_STEP_TOL))

@@ -10,6 +10,7 @@ added.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,8 @@ class Estimator:
     """A checkpoint's network and calibrated smoother, ready to run on sequences."""
 
     def __init__(self, checkpoint: Path | None = None, window: int | None = None,
-                 odometry: bool = True, compare_odometry: bool = False):
+                 odometry: bool = True, compare_odometry: bool = False,
+                 speed_prior: str = "default"):
         import torch
 
         from .model.checkpoint import load_checkpoint
@@ -45,6 +47,17 @@ class Estimator:
                 raise ConfigError(f"--window must be >= 2, got {window}")
             self.smoother_cfg.window = window
             self.one_step_cfg.window = window
+        # the absolute-motion prior (factors/speed_prior.py): "default" = in the batch graph
+        # only (chosen on val), "on" = in the online window too, "off" = nowhere
+        if speed_prior not in ("default", "on", "off"):
+            raise ConfigError(f"--speed-prior must be default, on or off, got {speed_prior!r}")
+        from .batch import BATCH_SPEED_ON, BATCH_SPEED_PRIOR
+
+        if speed_prior == "on" and self.smoother_cfg.speed_prior is None:
+            self.smoother_cfg = replace(self.smoother_cfg, speed_prior=BATCH_SPEED_PRIOR,
+                                        speed_on=BATCH_SPEED_ON)
+        self.batch_speed_prior = speed_prior != "off"
+        self.speed_prior = speed_prior
         self.calibrated = "smoother" in calib
         self.path = path
         self.odometry = odometry  # use a sequence's odometry readings (FORMAT.md) when it has
@@ -95,6 +108,7 @@ class Estimator:
         # what exports need without the input file: the clock, frame numbers, camera height
         res.extras["timestamps"] = np.arange(seq.T) * float(seq.dt)
         res.extras["camera_height"] = np.array(float(seq.camera_height))
+        res.extras["speed_prior"] = np.array(self.speed_prior)
         if seq.frame_ids is not None:
             res.extras["frame_ids"] = np.asarray(seq.frame_ids, dtype=np.int64)
         return res, t_raw, t_ref
@@ -137,7 +151,8 @@ class Estimator:
             else:
                 refined = run_rollout(self.model, seq, self.smoother_cfg, smooth,
                                       progress=progress, smoothed_cov=estimate == "smoothed",
-                                      batch=estimate == "batch")
+                                      batch=estimate == "batch",
+                                      batch_speed_prior=self.batch_speed_prior)
         t_ref = time.perf_counter() - t1
         return to_result(seq, refined, raw, protocol, estimate), t_raw, t_ref
 

@@ -123,7 +123,8 @@ class OnlineCore:
     alone. ``smoothed``: which fixed-lag reads each record carries — ``"off"``, ``"values"``
     or ``"covariances"`` (one more marginal per frame) — or ``"batch"``: none, but every frame
     also goes into one graph of the whole sequence (:class:`hybrid_vb.batch.BatchGraph`),
-    solved by :meth:`finish`, whose reads replace the fixed-lag ones.
+    solved by :meth:`finish`, whose reads replace the fixed-lag ones (``batch_speed_prior``:
+    with the batch's absolute-motion prior, :data:`hybrid_vb.batch.BATCH_SPEED_PRIOR`).
     ``on_prediction(t, Prediction)`` sees each of the network's predictions (over the slots).
 
     Each track has a *key* (the caller's id), a *slot* (its column in the network's state,
@@ -133,7 +134,8 @@ class OnlineCore:
     track's estimate depends on the keys alone, never on the order tracks appeared in."""
 
     def __init__(self, model, camera, cfg: SmootherConfig, refine: bool = True,
-                 smoothed: str = "off", full_odometry: bool = False, on_prediction=None):
+                 smoothed: str = "off", full_odometry: bool = False, on_prediction=None,
+                 batch_speed_prior: bool = True):
         if smoothed not in ("off", "values", "covariances", "batch"):
             raise ValueError(f"smoothed must be 'off', 'values', 'covariances' or 'batch', got "
                              f"{smoothed!r}")
@@ -142,6 +144,7 @@ class OnlineCore:
         self.refine = refine
         self.batch = None  # the whole sequence's graph (smoothed="batch"), made at frame 0
         self._want_batch = smoothed == "batch" and refine
+        self._batch_speed_prior = batch_speed_prior
         self.smoothed = "off" if smoothed == "batch" else smoothed
         self.on_prediction = on_prediction
         self.net = StreamEngine(model, camera.intrinsics, camera.camera_height,
@@ -292,7 +295,8 @@ class OnlineCore:
         if self._want_batch:
             from .batch import BatchGraph
 
-            self.batch = BatchGraph(self.cfg, self.camera.intrinsics, self.camera.camera_height)
+            self.batch = BatchGraph(self.cfg, self.camera.intrinsics, self.camera.camera_height,
+                                    speed_prior=self._batch_speed_prior)
             self.batch.add_frame(*args, **kw)
         try:
             sm.add_frame(*args, **kw)

@@ -76,6 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="on: use a file's odometry readings (FORMAT.md 'odometry') as factors "
                    "(default); off: ignore them. With odometry and ground truth the table "
                    "also shows dead reckoning and the hybrid without odometry (one more run)")
+    p.add_argument("--speed-prior", choices=("default", "on", "off"), default="default",
+                   help="the absolute-motion prior (how fast people walk, factors/"
+                   "speed_prior.py): default = in the batch graph only (--estimate batch; "
+                   "chosen on val), on = in the online window too, off = nowhere")
     parallel.add_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
     return p
@@ -201,13 +205,16 @@ def _finished(job: _Job, args):
     same = (res.T == job.T and res.N == job.N and np.array_equal(res.track_ids, job.track_ids)
             and res.protocol == args.protocol
             and str(ex.get("refine", np.array(""))) == args.refine
-            and str(ex.get("estimate_kind", np.array("online"))) == args.estimate)
+            and str(ex.get("estimate_kind", np.array("online"))) == args.estimate
+            and str(ex.get("speed_prior", np.array("default"))) == args.speed_prior)
     return res if same else None
 
 
-def _make_estimator(checkpoint, window, odometry: bool, compare: bool) -> Estimator:
+def _make_estimator(checkpoint, window, odometry: bool, compare: bool,
+                    speed_prior: str = "default") -> Estimator:
     """A worker's engine (:func:`hybrid_vb.parallel.run`'s setup)."""
-    return Estimator(checkpoint, window, odometry=odometry, compare_odometry=compare)
+    return Estimator(checkpoint, window, odometry=odometry, compare_odometry=compare,
+                     speed_prior=speed_prior)
 
 
 def _run_task(est: Estimator, task):
@@ -319,7 +326,8 @@ def _main(args) -> int:
             yield (i, seq, str(job.path), progress, None)
 
     opts = (args.protocol, refine, args.estimate)
-    setup_args = (args.checkpoint, args.window, args.odometry == "on", refine)
+    setup_args = (args.checkpoint, args.window, args.odometry == "on", refine,
+                  args.speed_prior)
     bar = tqdm(total=len(jobs), desc="sequences", unit="seq",
                disable=args.quiet or len(jobs) < 2 or None, file=sys.stderr)
     if jobs and not serial and not args.quiet:

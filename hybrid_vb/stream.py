@@ -124,7 +124,8 @@ class OnlineEstimator:
 
         self._core = OnlineCore(self.estimator.model, self.camera, self.estimator.smoother_cfg,
                                 refine=self.refine, smoothed=self._smoothed,
-                                full_odometry=self.wheel_odometry)
+                                full_odometry=self.wheel_odometry,
+                                batch_speed_prior=self.estimator.batch_speed_prior)
         self._ids: dict[int, int] = {}  # slot -> track id
         self._clock = KeyframeClock()
         self._odometry: list = []  # readings since the last keyframe

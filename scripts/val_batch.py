@@ -58,6 +58,11 @@ def main():
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--part", default="val")
+    p.add_argument("--variants", nargs="+", default=["today", "speed tracks", "speed both"])
+    p.add_argument("--kinds", nargs="+", default=["online", "batch"],
+                   choices=("online", "batch"),
+                   help="online: one run giving the online and the fixed-lag estimates; "
+                   "batch: one run giving the batch estimate")
     a = p.parse_args()
     torch.set_num_threads(1)
     model, tcfg, calib, _ = load_checkpoint("hybrid_vb/checkpoints/vb_i_all_noisy.pt")
@@ -66,11 +71,30 @@ def main():
     variants = {"today": base,
                 "speed tracks": replace(base, speed_prior=SPEED, speed_on="tracks"),
                 "speed both": replace(base, speed_prior=SPEED, speed_on="both")}
+    for walk in (0.003, 0.01, 0.03):  # the common-velocity drift as a graph variable
+        g = replace(base, drift_mode="graph", drift_walk=walk)
+        variants[f"drift graph {walk}"] = g
+        variants[f"drift graph {walk} + speed tracks"] = replace(g, speed_prior=SPEED,
+                                                                 speed_on="tracks")
+        variants[f"drift graph {walk} + speed both"] = replace(g, speed_prior=SPEED,
+                                                               speed_on="both")
+    for mult in (0.5, 2.0):  # the camera's constant-velocity prior, tighter / looser
+        cam = tuple(mult * v for v in base.cam_accel_sigma)
+        variants[f"cam accel x{mult} + speed tracks"] = replace(
+            base, cam_accel_sigma=cam, speed_prior=SPEED, speed_on="tracks")
+    for sw in (0.19, 0.35):
+        variants[f"speed tracks walk {sw}"] = replace(
+            base, speed_prior=(SPEED[0], SPEED[1], SPEED[2], sw), speed_on="tracks")
+    if a.variants:
+        missing = [v for v in a.variants if v not in variants]
+        if missing:
+            raise SystemExit(f"unknown variants {missing}; known: {list(variants)}")
+        variants = {k: variants[k] for k in a.variants}
     raw = rollout_sequences(model, seqs, tcfg.smooth_states)
     res = {"refine-off": [error_terms(s, r["camera"], r["positions"], "rollout",
                                       r["positions_cov"]) for s, r in zip(seqs, raw)]}
-    tasks = [(k, v.to_dict(), i, b) for k, v in variants.items() for b in (False, True)
-             for i in range(len(seqs))]
+    tasks = [(k, v.to_dict(), i, b) for k, v in variants.items()
+             for b in [kind == "batch" for kind in a.kinds] for i in range(len(seqs))]
     got: dict[str, list] = {}
     for j, out in parallel.run(_task, tasks, a.jobs, setup=_setup,
                                setup_args=(model, seqs, tcfg.smooth_states)):

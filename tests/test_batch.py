@@ -91,7 +91,7 @@ def test_batch_uses_later_frames_the_online_estimate_could_not(loaded):
     model, cfg = loaded
     seq = _short()
     on = hybrid.run_rollout(model, seq, cfg)
-    ba = hybrid.run_rollout(model, seq, cfg, batch=True)
+    ba = hybrid.run_rollout(model, seq, cfg, batch=True, batch_speed_prior=False)
     # the same online run underneath
     np.testing.assert_array_equal(on.camera, ba.camera)
     np.testing.assert_array_equal(on.positions, ba.positions)
@@ -104,6 +104,12 @@ def test_batch_uses_later_frames_the_online_estimate_could_not(loaded):
         assert np.trace(ba.smoothed_camera_cov[t]) <= np.trace(on.camera_cov[t]) * (1 + 1e-6)
     np.testing.assert_allclose(ba.smoothed_camera_cov[-1], on.camera_cov[-1], rtol=1e-2,
                                atol=1e-5)
+    # the default batch also holds the speed prior (more factors: more certain still, and
+    # another estimate)
+    bs = hybrid.run_rollout(model, seq, cfg, batch=True)
+    assert np.abs(bs.smoothed_camera - ba.smoothed_camera).max() > 1e-3
+    for t in range(1, seq.T):
+        assert np.trace(bs.smoothed_camera_cov[t]) <= np.trace(ba.smoothed_camera_cov[t]) * 1.01
 
 
 def test_a_frame_without_network_prediction_leaves_the_online_estimate_flagged(
