@@ -80,7 +80,7 @@ def scaleout(n_sequences: int = 48, repeats: int = 3, log=print) -> dict:
                 for name, extra in CONFIGS.items():
                     if "auto" in extra and not ray_started:
                         continue
-                    out = root / f"out_{rep}_{len(secs[name])}_{extra[:2]}"
+                    out = root / f"out_{rep}_{list(CONFIGS).index(name)}"
                     cmd = [sys.executable, "-m", "hybrid_vb.smooth", str(folder), "--out",
                            str(out), "--quiet", *extra]
                     t0 = time.perf_counter()

@@ -270,8 +270,8 @@ def ray_init(address: str, jobs: int = 1):
     kw = dict(include_dashboard=False, log_to_driver=False, logging_level="ERROR",
               runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
     try:
-        if address == "local":
-            ray.init(num_cpus=jobs if jobs > 1 else None,
+        if address == "local":  # a new instance, even where a cluster runs already
+            ray.init(address="local", num_cpus=jobs if jobs > 1 else None,
                      object_store_memory=512 * 1024 ** 2, **kw)
         else:
             ray.init(address=address, **kw)

@@ -37,7 +37,11 @@ def _one(args):
     seq = G["seqs"][i]
     if not use_odo:
         seq = replace(seq, odometry=None, odometry_sigma=None)
-    run = run_rollout(G["model"], seq, SmootherConfig.from_dict(cfgd), G["smooth"])
+    batch = name.endswith(", batch")
+    run = run_rollout(G["model"], seq, SmootherConfig.from_dict(cfgd), G["smooth"], batch=batch)
+    if batch:  # the batch solve of the whole sequence (smooth --estimate batch)
+        return name, i, error_terms(seq, run.smoothed_camera, run.smoothed_positions,
+                                    "rollout", run.smoothed_positions_cov)
     return name, i, error_terms(seq, run.camera, run.positions, "rollout", run.positions_cov)
 
 
@@ -50,6 +54,8 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
                    odometry_rel_mult=1.0, drift_mode=base.drift_mode)
     v = {
         "default": (shipped, True),
+        "default, batch": (shipped, True),
+        "hybrid, no odometry, batch": (base, False),
         "default, ramp 0.01": (replace(shipped, odometry_drift_sigma=0.01), True),
         "default, ramp 0.02": (replace(shipped, odometry_drift_sigma=0.02), True),
         "default, ramp 0.03": (replace(shipped, odometry_drift_sigma=0.03), True),

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Issue "Absolute motion" acceptance check: held-out test parts (Zara 1/2/3, Students 001,
+# uni_examples), noisy, rollout, each scene rendered with its own random camera drawn from a
+# seed never used for anything else ([2027, i]: height 0.8-2.2 m, HFOV 60-130 deg, one of four
+# image sizes). The main job runs twice on the same files, the default (online) estimate and
+# --estimate batch; `python -m hybrid_vb.score` scores the written files per scene and pooled
+# (refined against the network alone of the same run = today's refine-off, with 95 % paired
+# bootstrap intervals).
+# Usage: scripts/batch_check.sh [OUT_DIR] [EVERY] [JOBS]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+[ -f .venv/bin/activate ] && . .venv/bin/activate
+out=${1:-runs/batch_check}
+every=${2:-1}
+jobs=${3:-2}
+scenes="zara1 zara2 zara3 students001 uni_examples"
+mkdir -p "$out/all"
+i=0
+for s in $scenes; do
+  i=$((i + 1))
+  read -r w h fov ch < <(python -c "
+import numpy as np
+r = np.random.default_rng([2027, $i])
+w, h = [(640, 480), (960, 540), (1280, 720), (1920, 1080)][int(r.integers(4))]
+print(w, h, round(float(r.uniform(60, 130)), 1), round(float(r.uniform(0.8, 2.2)), 2))")
+  echo "== $s: camera ${w}x${h}, ${fov} deg, ${ch} m ==" | tee "$out/$s.camera"
+  python -m hybrid_vb.data build --scene "$s" --condition noisy --split intra --part test \
+    --image-size "$w" "$h" --fov "$fov" --camera-height "$ch" --out "$out/$s/built" \
+    --quiet > /dev/null
+  mkdir -p "$out/$s/seq"
+  ls "$out/$s/built"/*.npz | awk "NR % $every == 0" | while read -r f; do
+    ln -sf "$(realpath "$f")" "$out/$s/seq/${s}_$(basename "$f")"
+    ln -sf "$(realpath "$f")" "$out/all/${s}_$(basename "$f")"
+  done
+done
+for kind in online batch; do
+  python -m hybrid_vb.smooth "$out/all" --out "$out/res_$kind" --estimate "$kind" \
+    --jobs "$jobs" --quiet
+  for s in $scenes all; do
+    dir="$out/$s/seq"
+    [ "$s" = all ] && dir="$out/all"
+    echo "== $kind, $s ($(ls "$dir" | wc -l) sequences) =="
+    python -m hybrid_vb.score "$dir" "$out/res_$kind" --json "$out/score_${kind}_$s.json"
+  done
+done
