@@ -24,11 +24,15 @@ point (as ISAM2 leaves converged variables unrelinearised); ``relin_frames=None`
 everything. Frames leaving the window are marginalised exactly: the linearised factors touching
 them are eliminated and the remainder is kept as a linear prior on the separator.
 Marginal covariances come from the joint marginal of the current frame's nodes.
+
+:class:`WindowSmoother` is split by job: this module builds the graph (nodes and factors per
+frame); ``smoother_solve.py`` (:class:`~hybrid_vb.smoother_solve.SolveMixin`) optimises it and
+reads the estimates out; ``smoother_window.py`` (:class:`~hybrid_vb.smoother_window.WindowMixin`)
+freezes and marginalises old frames; ``smoother_base.py`` holds the keys, the factor record and
+:class:`SmootherFailure`, all importable from here.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import gtsam
 import numpy as np
@@ -55,46 +59,24 @@ from factors.odometry import (
 from factors.speed_prior import SpeedPrior, make_camera_speed_factor, make_point_speed_factor
 
 from . import geometry as geo
+from .smoother_base import PERSISTENT, SmootherFailure, _Factor, bkey, pkey, vkey, xkey
+from .smoother_base import SLOT as SLOT
+from .smoother_base import _frame_of as _frame_of
+from .smoother_base import _is_pose_key as _is_pose_key
+from .smoother_base import _key_dim as _key_dim
 from .smoother_config import Estimate, Prediction, SmootherConfig
+from .smoother_solve import SolveMixin
+from .smoother_solve import _max_abs as _max_abs
+from .smoother_solve import _reorder as _reorder
+from .smoother_solve import _short as _short
+from .smoother_solve import _whitened_R as _whitened_R
+from .smoother_window import WindowMixin
 
 __all__ = ["Estimate", "Prediction", "SmootherConfig", "SmootherFailure", "WindowSmoother",
            "bkey", "correlation_inflation", "pkey", "vkey", "xkey"]
 
-SLOT = 1_000_000  # point keys: symbol('p', t * SLOT + track)
 
-
-class SmootherFailure(RuntimeError):
-    """The window could not be optimised (indeterminate system, non-finite values)."""
-
-
-@dataclass
-class _Factor:
-    factor: object
-    frames: tuple[int, ...]  # frames of its keys
-    live: bool = True  # nonlinear (relinearised every iteration) or frozen / linear
-
-
-def xkey(t: int) -> int:
-    return gtsam.symbol("x", t)
-
-
-def vkey(t: int) -> int:
-    return gtsam.symbol("v", t)
-
-
-def pkey(t: int, n: int) -> int:
-    return gtsam.symbol("p", t * SLOT + n)
-
-
-def bkey() -> int:
-    """The odometry's yaw bias (a 1-vector kept for the whole sequence)."""
-    return gtsam.symbol("b", 0)
-
-
-PERSISTENT = 1 << 40  # the "frame" of factors on persistent variables alone: never marginalised
-
-
-class WindowSmoother:
+class WindowSmoother(SolveMixin, WindowMixin):
     """Fixed-lag smoother over the last ``cfg.window`` frames of one sequence."""
 
     def __init__(self, cfg: SmootherConfig, intrinsics, camera_height: float):
@@ -274,180 +256,6 @@ class WindowSmoother:
             g.add(f.factor)
         return g
 
-    # ------------------------------------------------------------------ optimisation
-    def newest_keys(self) -> list[int]:
-        t = max(self.tracks)
-        return [xkey(t)] + [pkey(t, n) for n in self.tracks[t]]
-
-    def optimize(self) -> float:
-        """Gauss-Newton; returns the final graph error.
-
-        Each iteration eliminates the linearised graph once, with the newest frame's nodes
-        ordered last (COLAMD otherwise, the ordering computed once per call): the same Bayes
-        tree gives the step and, in its root clique, the joint marginal of those nodes. The
-        iterations stop when the largest step entry is below ``step_tol``; as in ISAM2 no
-        error is evaluated in between, only before and after: if the error has grown, damped
-        (Levenberg-Marquardt) steps from the start replace the Gauss-Newton ones.
-        Raises :class:`SmootherFailure` on an indeterminate system or non-finite values; the
-        window then keeps the values of before the call.
-        """
-        g = self.graph()
-        v0 = v = self.values
-        keys = self.newest_keys()
-        self._bt = None
-        try:
-            err0 = g.error(v0)
-            gfg = g.linearize(v)
-            ordering = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(gfg, keys)
-            for it in range(self.cfg.max_iters):
-                bt = gfg.eliminateMultifrontal(ordering)
-                self._bt, self._bt_keys = bt, keys
-                delta = bt.optimize()
-                v = v.retract(delta)
-                self.iterations = it + 1
-                if _max_abs(delta) < self.cfg.step_tol or it + 1 == self.cfg.max_iters:
-                    break
-                gfg = g.linearize(v)
-            err = g.error(v)
-            if not (np.isfinite(err) and err <= err0 * (1 + 1e-9)):
-                v, err = self._damped(g, v0, err0)
-                self._bt = None
-        except (RuntimeError, IndexError, ValueError) as exc:
-            # gtsam's IndeterminantLinearSystem arrives as a RuntimeError; a key missing from
-            # the linear system as an IndexError (map::at)
-            self._bt = None
-            raise SmootherFailure(_short(exc)) from None
-        if not np.isfinite(err):
-            raise SmootherFailure("non-finite graph error")
-        self.values = v
-        return err
-
-    def _damped(self, g, v, err):
-        """Levenberg-Marquardt steps from ``v`` (the rare fallback when Gauss-Newton fails)."""
-        lam = 1e-3
-        for _ in range(3 * self.cfg.max_iters):
-            gfg = g.linearize(v)
-            for k in v.keys():
-                d = _key_dim(k)
-                gfg.add(gtsam.JacobianFactor(k, np.sqrt(lam) * np.eye(d), np.zeros(d),
-                                             gtsam.noiseModel.Unit.Create(d)))
-            new = v.retract(gfg.optimize())
-            new_err = g.error(new)
-            if np.isfinite(new_err) and new_err <= err:
-                converged = err - new_err <= 1e-6 * max(err, 1e-12)
-                v, err, lam = new, new_err, lam * 0.1
-                if converged:
-                    break
-            else:
-                lam *= 100.0
-        return v, err
-
-    # ------------------------------------------------------------------ read-out
-    def _joint_cov(self, keys: list[int]) -> np.ndarray:
-        """Joint marginal covariance of ``keys`` (in order): from the root clique of the last
-        elimination when it holds these keys (a root clique's conditional is the joint density
-        of its variables, so their covariance is a block of its inverse information), else by
-        a dedicated elimination."""
-        bt = self._bt if getattr(self, "_bt_keys", None) == keys else None
-        if bt is not None:
-            for clique in bt.roots():
-                cond = clique.conditional()
-                ck = list(cond.keys())
-                if set(keys) <= set(ck):
-                    R = _whitened_R(cond)
-                    info = R.T @ R
-                    idx = _reorder(ck, keys)
-                    return np.linalg.inv(info)[np.ix_(idx, idx)]
-        gfg = self.graph().linearize(self.values)
-        bn = gfg.marginalMultifrontalBayesNet(gtsam.Ordering(keys))
-        R, _ = bn.matrix()
-        return np.linalg.inv(R.T @ R)
-
-    def estimate(self, t: int) -> Estimate:
-        """Values and joint-marginal covariances (world axes) of frame t's nodes."""
-        X = xkey(t)
-        tracks = self.tracks[t]
-        keys = [X] + [pkey(t, n) for n in tracks]
-        try:
-            cov = self._joint_cov(keys)
-        except (RuntimeError, IndexError, ValueError, np.linalg.LinAlgError) as exc:
-            raise SmootherFailure(_short(exc)) from None
-        if not np.all(np.isfinite(cov)):
-            raise SmootherFailure("non-finite marginal covariance")
-        pose = self.values.atPose2(X)
-        cam = np.array([pose.x(), pose.y(), pose.theta()])
-        est = Estimate(cam=cam, cam_cov=geo.rotate_cov_world(cov[:3, :3], cam[2]))
-        c, s = np.cos(cam[2]), np.sin(cam[2])
-        Rt = np.array([[c, s], [-s, c]])
-        for i, n in enumerate(tracks):
-            sl = slice(3 + 2 * i, 5 + 2 * i)
-            p = self.values.atPoint2(pkey(t, n))
-            est.pos[n] = np.asarray(p, dtype=np.float64)
-            est.pos_cov[n] = cov[sl, sl]
-            a, b = Rt @ (p - cam[:2])
-            J = np.zeros((2, 5))  # d(transformTo)/d(pose tangent, point)
-            J[:, :3] = [[-1.0, 0.0, b], [0.0, -1.0, -a]]
-            J[:, 3:] = Rt
-            idx = np.r_[0:3, sl]
-            est.rel_cov[n] = J @ cov[np.ix_(idx, idx)] @ J.T
-        return est
-
-    def drift_velocity(self, t: int) -> np.ndarray:
-        """The drift velocity V of frame t (zero without a drift variable), world frame."""
-        if t in self.drift:
-            return np.asarray(self.values.atPoint2(vkey(t)), dtype=np.float64)
-        return np.zeros(2)
-
-    def pose(self, t: int) -> np.ndarray:
-        p = self.values.atPose2(xkey(t))
-        return np.array([p.x(), p.y(), p.theta()])
-
-    def point(self, t: int, n: int) -> np.ndarray:
-        return np.asarray(self.values.atPoint2(pkey(t, n)), dtype=np.float64)
-
-    # ------------------------------------------------------------------ window upkeep
-    def freeze(self, t: int) -> None:
-        """Linearise (once, here) the nonlinear factors whose newest frame is older than
-        ``t - relin_frames + 1``."""
-        k = self.cfg.relin_frames
-        if k is None:
-            return
-        for f in self.factors:
-            if f.live and max(f.frames) <= t - k:
-                f.factor = gtsam.LinearContainerFactor(f.factor.linearize(self.values),
-                                                       self.values)
-                f.live = False
-
-    def marginalize_before(self, t_keep: int) -> None:
-        """Marginalise every frame older than ``t_keep`` out of the window."""
-        for f0 in [f for f in self.frames() if f < t_keep]:
-            self._marginalize(f0)
-
-    def _marginalize(self, f0: int) -> None:
-        old = [xkey(f0)] + [pkey(f0, n) for n in self.tracks[f0]]
-        if f0 in self.drift:
-            old.append(vkey(f0))
-            self.drift.discard(f0)
-        touching = [f for f in self.factors if min(f.frames) == f0]
-        rest = [f for f in self.factors if min(f.frames) != f0]
-        gfg = gtsam.GaussianFactorGraph()
-        for f in touching:
-            gfg.push_back(f.factor.linearize(self.values))
-        _, remaining = gfg.eliminatePartialMultifrontal(gtsam.Ordering(old))
-        for j in range(remaining.size()):
-            gf = remaining.at(j)
-            if gf is None or len(gf.keys()) == 0:
-                continue
-            frames = tuple(sorted({_frame_of(k) for k in gf.keys()
-                                   if chr(gtsam.Symbol(k).chr()) != "b"})) or (PERSISTENT,)
-            rest.append(_Factor(gtsam.LinearContainerFactor(gf, self.values), frames, False))
-        self.factors = rest
-        for k in old:
-            self.values.erase(k)
-        del self.tracks[f0]
-        del self._track_sets[f0]
-        self._bt = None
-
 
 def correlation_inflation(corr: float, n: int) -> float:
     """``1 + corr (n - 1)``: the variance of the mean of ``n`` errors of equal variance and
@@ -455,54 +263,7 @@ def correlation_inflation(corr: float, n: int) -> float:
     return 1.0 + float(corr) * max(int(n) - 1, 0)
 
 
-def _max_abs(delta: gtsam.VectorValues) -> float:
-    v = np.asarray(delta.vector())
-    return float(np.max(np.abs(v))) if v.size else 0.0
-
-
-def _whitened_R(cond) -> np.ndarray:
-    """The conditional's frontal R, whitened by its noise model when it has one."""
-    R = np.asarray(cond.R())
-    model = cond.get_model()
-    if model is not None:
-        try:
-            sig = np.asarray(model.sigmas()).ravel()
-            if sig.size == R.shape[0] and np.all(sig > 0):
-                R = R / sig[:, None]
-        except AttributeError:
-            pass
-    return R
-
-
-def _reorder(cond_keys: list[int], keys: list[int]) -> np.ndarray:
-    """Indices into the conditional's variable layout that put ``keys`` in order."""
-    offsets, off = {}, 0
-    for k in cond_keys:
-        offsets[k] = off
-        off += _key_dim(k)
-    return np.concatenate([np.arange(offsets[k], offsets[k] + _key_dim(k)) for k in keys])
-
-
-def _frame_of(key: int) -> int:
-    s = gtsam.Symbol(key)
-    i = s.index()
-    return int(i // SLOT) if chr(s.chr()) == "p" else int(i)
-
-
-def _key_dim(key: int) -> int:
-    return {"x": 3, "b": 1}.get(chr(gtsam.Symbol(key).chr()), 2)
-
-
-def _is_pose_key(key: int) -> bool:
-    return chr(gtsam.Symbol(key).chr()) == "x"
-
-
 def _world_to_body_cov(cov_world: np.ndarray, yaw: float) -> np.ndarray:
     B = np.eye(3)
     B[:2, :2] = geo.rot2(yaw)
     return B.T @ cov_world @ B
-
-
-def _short(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return text[:160]

@@ -1,0 +1,41 @@
+"""The command line: ``python -m hybrid_vb.calibration CHECKPOINT...`` (:func:`main`)."""
+
+from __future__ import annotations
+
+from .run import calibrate_checkpoint
+
+
+def main(argv=None) -> int:
+    import argparse
+    import sys
+    from pathlib import Path
+
+    from .. import parallel
+    from ..errors import HybridVBError
+
+    p = argparse.ArgumentParser(prog="python -m hybrid_vb.calibration",
+                                description="Fit the smoother's noise on a checkpoint's val part "
+                                "(pixel and acceleration noise, learned-prior scales) and store "
+                                "it in the checkpoint.")
+    p.add_argument("checkpoints", nargs="+", type=Path)
+    p.add_argument("--max-sequences", type=int, default=40,
+                   help="val sequences used per camera (evenly spaced), to bound the time; "
+                   "0: all of them")
+    parallel.add_arguments(p, "val-accuracy candidates (correlation, camera prior / "
+                           "feedback; one task per candidate and val camera)")
+    p.add_argument("--only", choices=("camera", "one-step"), default=None,
+                   help="keep the stored rollout calibration and redo one part: camera "
+                   "(re-choose the within-frame error correlation, then the camera "
+                   "constant-velocity prior and the feedback mode "
+                   "together, re-fit the drift and the one-step part) or one-step (the "
+                   "one-step protocol's own scales)")
+    a = p.parse_args(argv)
+    try:
+        backend = parallel.from_args(a)
+        for ck in a.checkpoints:
+            calibrate_checkpoint(ck, a.max_sequences, log=lambda m, ck=ck: print(f"{ck}: {m}"),
+                                 only=a.only, jobs=backend)
+    except (HybridVBError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0

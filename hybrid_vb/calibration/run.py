@@ -1,0 +1,158 @@
+"""The whole calibration: :func:`calibrate` (the noise, the grid, the correlation, the camera
+prior with the feedback mode, the drift) on val sequences, and :func:`calibrate_checkpoint`,
+which renders a checkpoint's val part with the calibration cameras, runs it (or one part with
+``only``) and stores the result in the checkpoint."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..sequence import Sequence
+from ..smoother import SmootherConfig
+from .candidates import (
+    GRID_ACCEL,
+    GRID_SCALE,
+    Groups,
+    _mul,
+    choose_camera_and_feedback,
+    choose_correlation,
+    refine_off_metrics,
+    rollout_metrics,
+)
+from .drift import fit_drift
+from .noise import (
+    MIN_PIXEL_SIGMA,
+    accel_sigma,
+    camera_accel_sigma,
+    pixel_residuals,
+    prediction_nees,
+    robust_std,
+    scales_from_nees,
+)
+from .one_step import calibrate_one_step
+
+# the val part is rendered with the default camera and, for the grid and the drift fit, also
+# with two others (never the held-out check's), so the noise suits more than one camera
+CALIBRATION_CAMERAS = ((800, 600, 100.0, 1.0), (1920, 1080, 70.0, 2.0))
+ONE_STEP_PER_CAMERA = 40
+
+
+def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
+              base: SmootherConfig | None = None, smooth_states: bool = False,
+              passes: int = 1, log=print, groups: Groups | None = None, jobs: int = 1
+              ) -> tuple[SmootherConfig, dict]:
+    """Fit the smoother's noise on validation data (``groups``: the val part per camera,
+    default ``val_seqs`` alone, for the grid, the camera prior, the feedback and the drift).
+    Returns the config and a report."""
+    groups = groups or [("default", val_seqs)]
+    grid_seqs = [s for _, seqs in groups for s in seqs]
+
+    cfg = SmootherConfig(**(base.to_dict() if base else {}))
+    r = pixel_residuals(val_seqs)
+    cfg.pixel_sigma = max(MIN_PIXEL_SIGMA, robust_std(r))
+    accel = accel_sigma(train_seqs)
+    cfg.accel_sigma = accel
+    cfg.drift_sigma, cfg.drift_mode = None, "covariance"
+    report = {"pixel_sigma": cfg.pixel_sigma, "accel_sigma_data": accel, "passes": [],
+              "grid": []}
+    attrs = {"ego": "ego_scale", "rel": "rel_scale", "vel": "vel_scale"}
+    for _ in range(passes):
+        scales_from_nees(cfg, prediction_nees(model, val_seqs, cfg, smooth_states))
+        report["passes"].append({k: getattr(cfg, a) for k, a in attrs.items()})
+        ego = "/".join(f"{x:.2f}" for x in np.broadcast_to(cfg.ego_scale, (3,)))
+        log(f"calibration: pixel {cfg.pixel_sigma:.3f} px, accel {accel:.3f} m, NEES scales "
+            f"ego {ego} rel {cfg.rel_scale:.2f} vel {cfg.vel_scale:.2f}")
+    # the 95 % quantile guards the tails; a grid on val accuracy picks how much of it to keep,
+    # and how stiff the constant-velocity prior is (true tracks are smoother than estimates)
+    best = None
+    for mult in GRID_SCALE:
+        for am in GRID_ACCEL:
+            trial = SmootherConfig(**{**cfg.to_dict(), "accel_sigma": accel * am,
+                                      **{a: _mul(getattr(cfg, a), mult) for a in attrs.values()}})
+            m = rollout_metrics(model, grid_seqs, trial, smooth_states)
+            score = m["dx"] + m["dt"]
+            report["grid"].append({"scale_mult": mult, "accel_mult": am, "dx": m["dx"],
+                                   "dt": m["dt"]})
+            log(f"  scales x{mult}, accel x{am}: val dx {m['dx']:.3f} dt {m['dt']:.3f}")
+            if best is None or score < best[0]:
+                best = (score, trial)
+    cfg = best[1]
+    off = refine_off_metrics(model, groups, smooth_states)
+    cfg.rel_corr, cfg.vel_corr, report["correlation"] = choose_correlation(
+        model, groups, cfg, smooth_states, log=log, jobs=jobs, off=off)
+    cfg.cam_accel_sigma, cfg.feedback, report["camera_prior"] = choose_camera_and_feedback(
+        model, groups, cfg, camera_accel_sigma(train_seqs), smooth_states, log=log, jobs=jobs,
+        off=off)
+    cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, smooth_states, log=log)
+    return cfg, report
+
+
+def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
+                         only: str | None = None, jobs: int = 1) -> dict:
+    """Calibrate a ViewBirdiformer checkpoint on its own val part and store the result in it
+    (``only="camera"``: keep its scales, re-choose the within-frame correlation, then the
+    camera prior and the feedback mode together, and re-fit the drift; ``only="one-step"``:
+    keep the rollout calibration, redo the one-step protocol's). ``max_sequences`` per val
+    camera (None or 0: all); ``jobs``: worker processes for the val-accuracy candidates."""
+    from ..data.render import CameraConfig, RenderConfig
+    from ..model.checkpoint import load_checkpoint, save_checkpoint
+    from ..train import split_sequences
+
+    model, tcfg, calib, meta = load_checkpoint(path)
+    if not getattr(model, "predicts_camera", True):
+        raise ValueError("only ViewBirdiformer checkpoints drive the smoother")
+
+    def subset(seqs, k):
+        return seqs[::max(1, len(seqs) // k)][:k] if k else seqs
+
+    val = subset(split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition), max_sequences)
+    # every camera gets as many sequences: the worst camera decides, so each camera's
+    # figures need the same precision
+    k_other = max_sequences or None
+    groups = [("default camera", val)]
+    for w, h, fov, ch in CALIBRATION_CAMERAS:
+        rc = RenderConfig(camera=CameraConfig(w, h, fov, ch), condition=tcfg.condition)
+        groups.append((f"{w}x{h} {fov:g} deg {ch:g} m",
+                       subset(split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition,
+                                              render=rc), k_other)))
+    # the one-step part's grid runs on at most ONE_STEP_PER_CAMERA sequences per camera
+    val_cams = [s for _, seqs in groups
+                for s in subset(seqs, min(max_sequences or ONE_STEP_PER_CAMERA,
+                                          ONE_STEP_PER_CAMERA))]
+    if only is not None:
+        if "smoother" not in calib:
+            raise ValueError(f"{path}: no calibration to keep; calibrate it fully first")
+        cfg = SmootherConfig.from_dict(calib["smoother"])
+        report = dict(calib.get("report", {}))
+    if only == "camera":
+        old_prior = cfg.cam_accel_sigma
+        train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
+        off = refine_off_metrics(model, groups, tcfg.smooth_states)
+        cfg.rel_corr, cfg.vel_corr, report["correlation"] = choose_correlation(
+            model, groups, cfg, tcfg.smooth_states, log=log, jobs=jobs, off=off)
+        cfg.cam_accel_sigma, cfg.feedback, report["camera_prior"] = \
+            choose_camera_and_feedback(model, groups, cfg, camera_accel_sigma(train),
+                                       tcfg.smooth_states, log=log, jobs=jobs, off=off)
+        report.pop("feedback", None)
+        report["selection_sequences"] = [len(seqs) for _, seqs in groups]
+        cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, tcfg.smooth_states,
+                                                     log=log)
+    elif only is None:
+        calib = {}
+        train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
+        cfg, report = calibrate(model, val, train, smooth_states=tcfg.smooth_states, log=log,
+                                groups=groups, jobs=jobs)
+    # the one-step part reads the camera prior only (as one of its grid's candidates)
+    if only in (None, "one-step") or (only == "camera" and cfg.cam_accel_sigma != old_prior):
+        accel = report.get("accel_sigma_data") if only else None
+        if accel is None:
+            accel = accel_sigma(split_sequences(tcfg.scene, tcfg.split, "train",
+                                                tcfg.condition))
+        cfg1, report["one_step"] = calibrate_one_step(model, val_cams, cfg, accel,
+                                                      tcfg.smooth_states, log=log)
+        calib["smoother_one_step"] = cfg1.to_dict()
+    calib = {**calib, "smoother": cfg.to_dict(), "report": report,
+             "fitted_on": f"{tcfg.scene}/{tcfg.split}/val/{tcfg.condition}",
+             "val_sequences": len(val)}
+    save_checkpoint(path, model, tcfg, calibration=calib, meta=meta)
+    return calib
