@@ -148,3 +148,20 @@ def test_cli_writes_the_batch_under_the_main_keys(tmp_path, capsys):
     assert smooth_main([str(src), "--estimate", "batch", "--refine", "off", "--out",
                         str(tmp_path / "x.npz")]) == 2
     assert "--estimate batch needs --refine on" in capsys.readouterr().err
+
+
+def test_speed_prior_option_reaches_the_graphs(tmp_path):
+    src = EXAMPLES / "hotel_ideal.npz"
+    runs = {}
+    for kind, prior in (("online", "default"), ("online", "on"), ("batch", "default"),
+                        ("batch", "off")):
+        out = tmp_path / f"{kind}_{prior}.result.npz"
+        assert smooth_main([str(src), "--estimate", kind, "--speed-prior", prior, "--out",
+                            str(out), "--quiet"]) == 0
+        runs[kind, prior] = load_result(out)
+        assert str(runs[kind, prior].extras["speed_prior"]) == prior
+    # default: the online window has no speed prior, the batch graph has one
+    assert not np.array_equal(runs["online", "on"].camera, runs["online", "default"].camera)
+    np.testing.assert_array_equal(runs["batch", "off"].extras["online_camera"],
+                                  runs["online", "default"].camera)
+    assert not np.array_equal(runs["batch", "off"].camera, runs["batch", "default"].camera)
