@@ -82,6 +82,10 @@ def main():
         cam = tuple(mult * v for v in base.cam_accel_sigma)
         variants[f"cam accel x{mult} + speed tracks"] = replace(
             base, cam_accel_sigma=cam, speed_prior=SPEED, speed_on="tracks")
+    ego = np.broadcast_to(np.asarray(base.ego_scale, float), (3,))
+    for k in (3.0, 10.0):  # the network's forward step trusted less (its error persists)
+        variants[f"ego forward x{k:g} + speed tracks"] = replace(
+            base, ego_scale=(ego[0] * k, ego[1], ego[2]), speed_prior=SPEED, speed_on="tracks")
     for sw in (0.19, 0.35):
         variants[f"speed tracks walk {sw}"] = replace(
             base, speed_prior=(SPEED[0], SPEED[1], SPEED[2], sw), speed_on="tracks")

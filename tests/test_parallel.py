@@ -203,6 +203,23 @@ def test_ray_local_with_two_workers(folder, serial_results, tmp_path, capsys):
         got = dict(parallel.run(die_on, range(5), be))
         assert isinstance(got[3], parallel.TaskFailure) and "Ray worker died" in got[3].message
         assert all(got[i] == i for i in (0, 1, 2, 4))
+        # a calibration's candidates on Ray (the model and val data through the object store)
+        from hybrid_vb.calibration import candidate_metrics
+        from hybrid_vb.estimator import DEFAULT_CHECKPOINT
+        from hybrid_vb.model.checkpoint import load_checkpoint
+        from hybrid_vb.smoother import SmootherConfig
+
+        model, _, calib, _ = load_checkpoint(DEFAULT_CHECKPOINT)
+        seqs = [load_sequence(p) for p in sorted(folder.glob("*.npz"))[:2]]
+        groups = [("a", seqs[:1]), ("b", seqs[1:])]
+        base = SmootherConfig.from_dict(calib["smoother"])
+        trials = [base, SmootherConfig(**{**base.to_dict(), "feedback": "refined"})]
+        serial = list(candidate_metrics(model, groups, trials, False, jobs=1))
+        on_ray = list(candidate_metrics(model, groups, trials, False, jobs=be))
+        for a, b in zip(serial, on_ray):
+            for ma, mb in zip(a, b):
+                for k in ("dx", "dt", "dr", "dx_rel"):
+                    assert ma[k] == pytest.approx(mb[k], rel=1e-9, abs=1e-12)
     finally:
         ray.shutdown()
     assert time.perf_counter() - t0 < 120
