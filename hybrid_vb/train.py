@@ -147,14 +147,28 @@ def _global_terms(losses: dict) -> dict[str, float]:
     return {k: float(v) for k, v in zip(names, vals)}
 
 
+def _to_device(batch: dict, dev: torch.device) -> dict:
+    """Every tensor of a :meth:`FrameDataset.batch` (the inputs' too) on ``dev``."""
+    out = {k: v.to(dev) if torch.is_tensor(v) else v for k, v in batch.items()
+           if k != "inputs"}
+    inp = batch["inputs"]
+    out["inputs"] = type(inp)(**{k: v.to(dev) if torch.is_tensor(v) else v
+                                 for k, v in inp.__dict__.items()})
+    return out
+
+
 def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val_seqs=None,
-          log=print, loss_log: Path | None = None) -> dict:
+          log=print, loss_log: Path | None = None, device: str = "cpu") -> dict:
     """Train one model; write the best checkpoint to ``out``. Returns a summary dict.
 
     Under ``torchrun`` (process group initialised, see :mod:`hybrid_vb.distributed`) the model
     is wrapped in DDP and each rank trains on its share of every global batch; only rank 0
     validates, writes ``out`` / ``loss_log`` and logs. ``loss_log``: a JSON line per step
-    ``{"step", <loss term>: global value}``."""
+    ``{"step", <loss term>: global value}``. ``device``: where the model trains ("cpu", or
+    "cuda": each rank on GPU ``LOCAL_RANK``); validation, the scheduled-sampling rollouts and
+    the checkpoint use a CPU copy of the weights, as the estimator does."""
+    import copy
+
     from tqdm import tqdm
 
     rank, world = distributed.rank(), distributed.world_size()
@@ -175,8 +189,16 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
     if n_batch % world:
         raise HybridVBError(f"the global batch ({n_batch} frames) must be a multiple of the "
                             f"number of processes ({world})")
-    net = build_model(cfg.model)  # the bare model: validation, rollouts, checkpoints
+    dev = torch.device(device)
+    if dev.type == "cuda":
+        dev = torch.device("cuda", distributed.local_rank())
+        torch.cuda.set_device(dev)
+    net = build_model(cfg.model).to(dev)  # the bare model: validation, rollouts, checkpoints
     net.train()
+
+    def on_cpu():  # the weights as the CPU code paths (rollouts, checkpoints) need them
+        return net if dev.type == "cpu" else copy.deepcopy(net).cpu()
+
     model = distributed.wrap_model(net)  # DDP under torchrun, else net itself
     crit = Criterion(cfg, masked_mean=shard_masked_mean(world))
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
@@ -194,7 +216,7 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
         # and the loop exit rank 0's on all ranks
         if use_rollout_mix and frac >= cfg.proj_warmup and distributed.agree(
                 ds.rollout is None or step % cfg.rollout_refresh == 0):
-            refresh_rollout_states(net, ds, cfg.smooth_states)
+            refresh_rollout_states(on_cpu(), ds, cfg.smooth_states)
         frames = rng.choice(len(ds), size=n_batch, replace=False)
         from_rollout = distributed.agree(
             ds.rollout is not None and rng.random() < cfg.rollout_mix)
@@ -203,6 +225,8 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
             batch["inputs"] = perturb_inputs(batch["inputs"], cfg, gen)
         if world > 1:  # the global batch, perturbed as by one process; this rank's share
             batch = select_rows(batch, slice(rank, None, world))
+        if dev.type != "cpu":
+            batch = _to_device(batch, dev)
         losses = crit(model(batch["inputs"]), batch, frac)
         terms = _global_terms(losses)  # the same on every rank
         if not math.isfinite(terms["total"]):
@@ -221,12 +245,13 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
             bar.set_postfix({k: f"{v:.3f}" for k, v in terms.items()})
         last = distributed.agree(step == cfg.max_steps or time.time() > deadline)
         if main_rank and (step % cfg.eval_every == 0 or last):
-            vm = validation_metrics(net, val_seqs, cfg.smooth_states)
+            cpu_net = on_cpu()
+            vm = validation_metrics(cpu_net, val_seqs, cfg.smooth_states)
             vm["step"] = step
             history.append(vm)
             if vm["score"] < best["score"]:
                 best = dict(vm)
-                save_checkpoint(out, net, cfg, meta={"val": vm, "step": step})
+                save_checkpoint(out, cpu_net, cfg, meta={"val": vm, "step": step})
             if not quiet:
                 bar.write(" ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}"
                                    for k, v in vm.items()))
@@ -288,6 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--loss-log", type=Path, default=None, metavar="FILE",
                    help="write one JSON line per step: step and the global loss terms "
                    "(rank 0 under torchrun)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu",
+                   help="where the model trains (cuda: one GPU per process, LOCAL_RANK under "
+                   "torchrun, nccl); validation and checkpoints always on the CPU")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -323,7 +351,9 @@ def main(argv=None) -> int:
             raise HybridVBError("--lr, --steps and --batch must be positive")
         if a.max_sequences is not None and a.max_sequences <= 0:
             raise HybridVBError("--max-sequences must be positive")
-        rank, world = distributed.init_from_env()
+        if a.device == "cuda" and not torch.cuda.is_available():
+            raise HybridVBError("--device cuda: this torch build sees no CUDA device")
+        rank, world = distributed.init_from_env(a.device)
         where = f"[rank {rank}/{world}] " if world > 1 else ""
         cfg = config_from_args(a)
         train_seqs = val_seqs = None
@@ -332,7 +362,7 @@ def main(argv=None) -> int:
                 every_kth(split_sequences(cfg.scene, cfg.split, part, cfg.condition),
                           a.max_sequences) for part in ("train", "val"))
         train(cfg, a.out, quiet=a.quiet, train_seqs=train_seqs, val_seqs=val_seqs,
-              loss_log=a.loss_log)
+              loss_log=a.loss_log, device=a.device)
     except NonFiniteLoss as exc:
         print(f"{where}error: {exc}", file=sys.stderr)
         return 3

@@ -52,3 +52,23 @@ def test_cli_bad_arguments(tmp_path, capsys):
     assert T.main(["--scene", "all", "--split", "cross", "--out", str(tmp_path / "x.pt"),
                    "--steps", "1"]) == 2
     assert "--scene all" in capsys.readouterr().err
+
+
+def test_a_batch_moves_to_a_device_whole(tiny):
+    from hybrid_vb.model.dataset import FrameDataset
+
+    ds = FrameDataset(tiny[0], ModelConfig().keep_frames, False)
+    batch = ds.batch(torch.arange(8).numpy())
+    moved = T._to_device(batch, torch.device("meta"))  # where every tensor goes, no GPU needed
+    tensors = [v for k, v in moved.items() if torch.is_tensor(v)]
+    tensors += [v for v in moved["inputs"].__dict__.values() if torch.is_tensor(v)]
+    assert tensors and all(v.device.type == "meta" for v in tensors)
+    assert set(moved) == set(batch) and type(moved["inputs"]) is type(batch["inputs"])
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the no-GPU message")
+def test_cuda_without_a_gpu_is_a_one_line_error(tmp_path, capsys):
+    rc = T.main(["--scene", "hotel", "--split", "intra", "--out", str(tmp_path / "m.pt"),
+                 "--device", "cuda", "--steps", "1"])
+    assert rc == 2 and "--device cuda: this torch build sees no CUDA device" in \
+        capsys.readouterr().err
