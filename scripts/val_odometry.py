@@ -55,6 +55,9 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
     v = {
         "default": (shipped, True),
         "default, batch": (shipped, True),
+        "default, bias 0.003, batch": (replace(shipped, odometry_bias_sigma=0.003), True),
+        "default, bias 0.01, batch": (replace(shipped, odometry_bias_sigma=0.01), True),
+        "default, ramp 0.01, batch": (replace(shipped, odometry_drift_sigma=0.01), True),
         "hybrid, no odometry, batch": (base, False),
         "default, ramp 0.01": (replace(shipped, odometry_drift_sigma=0.01), True),
         "default, ramp 0.02": (replace(shipped, odometry_drift_sigma=0.02), True),
