@@ -86,6 +86,8 @@ def main():
     for k in (3.0, 10.0):  # the network's forward step trusted less (its error persists)
         variants[f"ego forward x{k:g} + speed tracks"] = replace(
             base, ego_scale=(ego[0] * k, ego[1], ego[2]), speed_prior=SPEED, speed_on="tracks")
+    variants["speed tracks, no drift ramp"] = replace(base, speed_prior=SPEED, speed_on="tracks",
+                                                      drift_sigma=None)
     for sw in (0.19, 0.35):
         variants[f"speed tracks walk {sw}"] = replace(
             base, speed_prior=(SPEED[0], SPEED[1], SPEED[2], sw), speed_on="tracks")
