@@ -267,6 +267,8 @@ def ray_init(address: str, jobs: int = 1):
     ray = _import_ray()
     if ray.is_initialized():
         return False
+    if address not in ("auto", "local"):
+        _check_reachable(address)
     kw = dict(include_dashboard=False, log_to_driver=False, logging_level="ERROR",
               runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
     try:
@@ -279,6 +281,24 @@ def ray_init(address: str, jobs: int = 1):
         raise ConfigError(f"--ray {address}: cannot start or reach a Ray cluster: "
                           f"{_one_line(exc)}") from None
     return True
+
+
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """A one-line :class:`ConfigError` unless ``HOST:PORT`` (or ``ray://HOST:PORT``) accepts a
+    TCP connection within ``timeout`` seconds (Ray itself would retry for minutes)."""
+    import socket
+
+    hostport = address.split("://", 1)[-1]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise ConfigError(f"--ray {address}: expected auto, local, HOST:PORT or "
+                          "ray://HOST:PORT")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"--ray {address}: cannot reach {host}:{port} "
+                          f"({exc.strerror or type(exc).__name__})") from None
 
 
 def _ray(fn, tasks, backend, setup, setup_args):

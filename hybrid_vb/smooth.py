@@ -331,7 +331,8 @@ def _main(args) -> int:
     bar = tqdm(total=len(jobs), desc="sequences", unit="seq",
                disable=args.quiet or len(jobs) < 2 or None, file=sys.stderr)
     if jobs and not serial and not args.quiet:
-        print(f"{len(jobs)} sequences on {backend.describe()}", file=sys.stderr)
+        print(f"{len(jobs)} sequence{'s' if len(jobs) > 1 else ''} on {backend.describe()}",
+              file=sys.stderr)
     calibrated = True
     # the checkpoint and options are checked here once (one error, not one per sequence);
     # the serial run uses this engine, workers build their own

@@ -80,6 +80,15 @@ def test_bad_backend_arguments_are_one_line_errors(capsys):
         parallel.Backend(jobs=0)
     rc = smooth_main([str(EXAMPLES / "hotel_ideal.npz"), "--jobs", "0"])
     assert rc == 2 and "--jobs must be a positive integer" in capsys.readouterr().err
+    # an address nobody listens on: one line within seconds, not Ray's minutes of retries
+    t0 = time.perf_counter()
+    rc = smooth_main([str(EXAMPLES / "hotel_ideal.npz"), "--ray", "127.0.0.1:9", "--out",
+                      "unused.npz"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--ray 127.0.0.1:9: cannot reach 127.0.0.1:9" in err
+    assert time.perf_counter() - t0 < 30
+    with pytest.raises(ConfigError, match="expected auto, local"):
+        parallel.ray_init("nonsense")
 
 
 def _short(src, T):
