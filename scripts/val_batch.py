@@ -88,6 +88,9 @@ def main():
             base, ego_scale=(ego[0] * k, ego[1], ego[2]), speed_prior=SPEED, speed_on="tracks")
     variants["speed tracks, no drift ramp"] = replace(base, speed_prior=SPEED, speed_on="tracks",
                                                       drift_sigma=None)
+    for k in (10.0, 100.0):  # the ego-motion trusted less where nobody is in view
+        variants[f"ego empty x{k:g} + speed tracks"] = replace(
+            base, ego_scale_empty=k, speed_prior=SPEED, speed_on="tracks")
     for sw in (0.19, 0.35):
         variants[f"speed tracks walk {sw}"] = replace(
             base, speed_prior=(SPEED[0], SPEED[1], SPEED[2], sw), speed_on="tracks")

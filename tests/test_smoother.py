@@ -544,3 +544,27 @@ def test_camera_constant_velocity_prior_smooths_the_camera_motion(model, seq):
 
     # the window's smoothed trajectory obeys the prior (the online one is each frame's own)
     assert change(tight.smoothed_camera) < 0.1 * change(free.smoothed_camera)
+
+
+@pytest.mark.parametrize("boxes_seen", [False, True])
+def test_ego_scale_empty_widens_the_ego_prior_only_where_nobody_is_seen(boxes_seen):
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    pred = Prediction(ego=np.array([0.4, 0.0, 0.02]), ego_cov=np.diag([0.01, 0.004, 0.001]),
+                      pos=np.array([[5.0, 0.5]]), pos_cov=np.eye(2)[None] * 0.1,
+                      vel=np.zeros((1, 2)), vel_cov=np.eye(2)[None] * 0.1,
+                      active=np.array([boxes_seen]))
+    box = {0: np.array([300.0, 180.0, 330.0, 300.0])}
+
+    def ego_cov(scale):
+        sm = WindowSmoother(SmootherConfig(ego_scale_empty=scale), K, 1.6)
+        sm.add_frame(0, np.zeros(3), {0: np.array([5.0, 0.5])}, box, {0: 0.85}, None,
+                     cam_prior_cov=np.zeros((3, 3)))
+        pos = {0: np.array([5.4, 0.5])} if boxes_seen else {}
+        sm.add_frame(1, np.array([0.4, 0.0, 0.02]), pos, box if boxes_seen else {},
+                     {0: 0.85}, pred)
+        (f,) = [f.factor for f in sm.factors if f.frames == (0, 1)
+                and isinstance(f.factor, gtsam.BetweenFactorPose2)]
+        return f.noiseModel().covariance()
+
+    np.testing.assert_allclose(ego_cov(9.0), (1.0 if boxes_seen else 9.0) * ego_cov(1.0),
+                               rtol=1e-9, atol=1e-15)
