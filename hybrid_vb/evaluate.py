@@ -104,12 +104,6 @@ SMOOTHED_ROW = "refine-on, smoothed"
 ODOMETRY_ROWS = ("odometry alone", "refine-on, no odometry")
 
 
-def _refine_setup(ck: Path):
-    from .smooth import Estimator
-
-    return Estimator(ck, compare_odometry=True)
-
-
 def _refine_task(est, task) -> dict:
     """One test sequence through the CLI's path: its error terms per row and seconds."""
     s, protocol = task
@@ -144,13 +138,15 @@ def evaluate_refine(ck: Path, seqs, protocol: str, backend=None) -> dict:
     ``backend``: where the sequences run (:mod:`hybrid_vb.parallel`; None: this process);
     the metrics are the same whatever it is."""
     from . import parallel
+    from .smooth import Estimator
 
+    est = Estimator(ck, compare_odometry=True)  # workers get this one (forked or via Ray)
     terms = {"refine-off": [], "refine-on": [], SMOOTHED_ROW: [], ODOMETRY_ROWS[0]: [],
              ODOMETRY_ROWS[1]: []}
     secs = dict.fromkeys(terms, 0.0)
     failed = 0
     for i, r in parallel.run(_refine_task, [(s, protocol) for s in seqs], backend,
-                             setup=_refine_setup, setup_args=(ck,), ordered=True):
+                             setup=parallel.given, setup_args=(est,), ordered=True):
         if isinstance(r, parallel.TaskFailure):
             raise HybridVBError(f"{ck.name}: test sequence {i}: {r.message}")
         failed += r["failed"]

@@ -92,6 +92,12 @@ class TaskFailure:
     message: str
 
 
+def given(obj):
+    """A setup that hands every worker ``obj`` as built by the caller (forked workers inherit
+    it, Ray workers get one copy through the object store)."""
+    return obj
+
+
 def _one_line(exc: BaseException) -> str:
     from .errors import HybridVBError
 

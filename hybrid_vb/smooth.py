@@ -210,21 +210,10 @@ def _finished(job: _Job, args):
     return res if same else None
 
 
-def _make_estimator(checkpoint, window, odometry: bool, compare: bool,
-                    speed_prior: str = "default") -> Estimator:
-    """A worker's engine (:func:`hybrid_vb.parallel.run`'s setup)."""
-    return Estimator(checkpoint, window, odometry=odometry, compare_odometry=compare,
-                     speed_prior=speed_prior)
-
-
 def _run_task(est: Estimator, task):
-    """One sequence: ``(sequence, result, raw seconds, refined seconds, calibrated)``."""
-    (i, seq, where, progress, error), (protocol, refine, estimate) = task
-    if error is not None:
-        raise HybridVBError(error)
-    res, t_raw, t_ref = est.run(seq, protocol, refine, progress=progress, estimate=estimate,
-                                where=where)
-    return seq, res, t_raw, t_ref, est.calibrated
+    """One sequence on a worker: ``(result, raw seconds, refined seconds)``."""
+    (seq, where, progress), (protocol, refine, estimate) = task
+    return est.run(seq, protocol, refine, progress=progress, estimate=estimate, where=where)
 
 
 def _main(args) -> int:
@@ -309,37 +298,49 @@ def _main(args) -> int:
     serial = backend.serial
     bars: dict[int, object] = {}
 
+    pending: dict[int, object] = {}  # the sequences handed out, until their result is back
+
     def tasks():
+        nonlocal failed
         for i, job in enumerate(jobs):
             if job.rate_note and not args.quiet:
                 print(job.rate_note, file=sys.stderr)
             try:
                 seq = load_sequence(job.path)
             except Exception as exc:  # changed or removed since it was validated
-                yield (i, None, str(job.path), None, one_line(exc, job.path))
+                bar.write(f"error: {one_line(exc, job.path)}", file=sys.stderr)
+                failed += 1
+                bar.update(1)
                 continue
             progress = None
             if serial:  # the frames of the sequence running here
                 bars[i] = tqdm(total=job.n_key - 1, desc=job.path.name, unit="frame",
                                leave=False, disable=args.quiet or None, file=sys.stderr)
                 progress = lambda t, bar=bars[i]: bar.update(1)  # noqa: E731
-            yield (i, seq, str(job.path), progress, None)
+            pending[i] = seq
+            yield i, (seq, str(job.path), progress)
 
     opts = (args.protocol, refine, args.estimate)
-    setup_args = (args.checkpoint, args.window, args.odometry == "on", refine,
-                  args.speed_prior)
     bar = tqdm(total=len(jobs), desc="sequences", unit="seq",
                disable=args.quiet or len(jobs) < 2 or None, file=sys.stderr)
     if jobs and not serial and not args.quiet:
         print(f"{len(jobs)} sequence{'s' if len(jobs) > 1 else ''} on {backend.describe()}",
               file=sys.stderr)
-    calibrated = True
-    # the checkpoint and options are checked here once (one error, not one per sequence);
-    # the serial run uses this engine, workers build their own
-    est = _make_estimator(*setup_args) if jobs else None
-    setup = (lambda: est) if serial else _make_estimator  # noqa: E731
-    for i, value in parallel.run(_run_task, ((t, opts) for t in tasks()), backend,
-                                 setup=setup, setup_args=() if serial else setup_args):
+    # one engine, built (and its checkpoint and options checked) here; workers get it as it
+    # is (forked, or through Ray's object store: the nodes need no checkpoint file)
+    est = (Estimator(args.checkpoint, args.window, odometry=args.odometry == "on",
+                     compare_odometry=refine, speed_prior=args.speed_prior) if jobs else None)
+    order: list[int] = []  # task number -> job index (load failures take no task)
+
+    def numbered():
+        for i, t in tasks():
+            order.append(i)
+            yield t, opts
+
+    for k, value in parallel.run(_run_task, numbered(), backend, setup=parallel.given,
+                                 setup_args=(est,)):
+        i = order[k]
+        seq = pending.pop(i)
         if i in bars:
             bars.pop(i).close()
         bar.update(1)
@@ -348,8 +349,7 @@ def _main(args) -> int:
         try:
             if isinstance(value, parallel.TaskFailure):
                 raise HybridVBError(value.message)
-            seq, res, t_raw, t_ref, cal = value
-            calibrated = calibrated and cal
+            res, t_raw, t_ref = value
             out = save_result(res, job.out)
             key = res.extras["keyframe"]
             n_failed = int(res.extras["refine_failed"][key].sum()) if refine else 0
@@ -406,7 +406,7 @@ def _main(args) -> int:
     if dropped_total and not args.quiet:
         print(f"dropped {dropped_total} unusable box{'es' if dropped_total > 1 else ''} "
               "(FORMAT.md, unusable boxes)")
-    if written and not calibrated and refine and not args.quiet:
+    if written and not est.calibrated and refine and not args.quiet:
         print(f"note: {args.checkpoint or DEFAULT_CHECKPOINT} carries no smoother calibration; "
               "default noise used", file=sys.stderr)
     if args.json is not None:
