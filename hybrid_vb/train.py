@@ -44,7 +44,7 @@ from .errors import HybridVBError
 from .metrics import error_terms, summarize
 from .model.checkpoint import build_model, save_checkpoint
 from .model.config import ModelConfig, TrainConfig
-from .model.dataset import FrameDataset, perturb_inputs, select_rows
+from .model.dataset import FrameDataset, map_batch, perturb_inputs, select_rows
 from .model.losses import Criterion
 from .model.rollout import one_step, rollout_sequences
 
@@ -149,12 +149,7 @@ def _global_terms(losses: dict) -> dict[str, float]:
 
 def _to_device(batch: dict, dev: torch.device) -> dict:
     """Every tensor of a :meth:`FrameDataset.batch` (the inputs' too) on ``dev``."""
-    out = {k: v.to(dev) if torch.is_tensor(v) else v for k, v in batch.items()
-           if k != "inputs"}
-    inp = batch["inputs"]
-    out["inputs"] = type(inp)(**{k: v.to(dev) if torch.is_tensor(v) else v
-                                 for k, v in inp.__dict__.items()})
-    return out
+    return map_batch(batch, lambda v: v.to(dev) if torch.is_tensor(v) else v)
 
 
 def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val_seqs=None,

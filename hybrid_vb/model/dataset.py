@@ -201,13 +201,19 @@ class FrameDataset:
         return out
 
 
+def map_batch(batch: dict, fn) -> dict:
+    """A batch of :meth:`FrameDataset.batch` with ``fn`` applied to every entry, the fields of
+    its inputs included."""
+    out = {k: fn(v) for k, v in batch.items() if k != "inputs"}
+    out["inputs"] = FrameInputs(**{k: fn(v) for k, v in batch["inputs"].__dict__.items()})
+    return out
+
+
 def select_rows(batch: dict, rows) -> dict:
     """The frames ``rows`` (index array or slice) of a batch of :meth:`FrameDataset.batch`:
     every entry, the inputs included, indexed along its first (frame) axis; the track-slot
     padding is kept as it is."""
-    out = {k: v[rows] for k, v in batch.items() if k != "inputs"}
-    out["inputs"] = FrameInputs(**{k: v[rows] for k, v in batch["inputs"].__dict__.items()})
-    return out
+    return map_batch(batch, lambda v: v[rows])
 
 
 def _tensor(x) -> torch.Tensor:
