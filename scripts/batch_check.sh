@@ -18,11 +18,7 @@ mkdir -p "$out/all"
 i=0
 for s in $scenes; do
   i=$((i + 1))
-  read -r w h fov ch < <(python -c "
-import numpy as np
-r = np.random.default_rng([2027, $i])
-w, h = [(640, 480), (960, 540), (1280, 720), (1920, 1080)][int(r.integers(4))]
-print(w, h, round(float(r.uniform(60, 130)), 1), round(float(r.uniform(0.8, 2.2)), 2))")
+  read -r w h fov ch < <(python scripts/random_camera.py 2027 "$i")
   echo "== $s: camera ${w}x${h}, ${fov} deg, ${ch} m ==" | tee "$out/$s.camera"
   python -m hybrid_vb.data build --scene "$s" --condition noisy --split intra --part test \
     --image-size "$w" "$h" --fov "$fov" --camera-height "$ch" --out "$out/$s/built" \
