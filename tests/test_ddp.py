@@ -61,6 +61,9 @@ def test_two_processes_reproduce_the_single_process_losses(tmp_path):
         for k in b:
             np.testing.assert_allclose(a[k], b[k], rtol=1e-5, atol=1e-6,
                                        err_msg=f"step {b['step']} loss {k}")
+    worst = max(abs(a[k] - b[k]) / max(abs(b[k]), 1e-12) for a, b in zip(ddp, one)
+                for k in b if k not in ("step", "total"))
+    print(f"2 gloo processes vs 1: largest relative loss-term difference {worst:.1e}")
 
     model, cfg, _, meta = load_checkpoint(ddp_pt)
     assert meta["steps"] == STEPS and cfg.batch_frames == 32
