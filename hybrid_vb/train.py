@@ -31,6 +31,7 @@ import math
 import re
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -38,11 +39,12 @@ import torch
 
 from . import distributed
 from .data.eth_ucy import TRAIN_SCENES
-from .data.render import CONDITIONS, RenderConfig, render_scene
+from .data.render import CONDITIONS, CameraConfig, RenderConfig, random_cameras, render_scene
 from .data.splits import cross_train_scenes
 from .errors import HybridVBError
 from .metrics import error_terms, summarize
-from .model.checkpoint import build_model, save_checkpoint
+from .model.bptt import RolloutWindows, window_loss
+from .model.checkpoint import build_model, load_checkpoint, save_checkpoint
 from .model.config import ModelConfig, TrainConfig
 from .model.dataset import FrameDataset, map_batch, perturb_inputs, select_rows
 from .model.losses import Criterion
@@ -54,9 +56,19 @@ class NonFiniteLoss(HybridVBError):
 
 
 def split_sequences(scene: str, split: str, part: str, condition: str, seed: int = 0,
-                    render: RenderConfig | None = None) -> list:
+                    render: RenderConfig | None = None,
+                    cameras: list[CameraConfig] | None = None) -> list:
     """The sequences of one part: intra = the scene's own part; cross = the part of the two
-    other scenes (train / val) or all of ``scene`` (test)."""
+    other scenes (train / val) or all of ``scene`` (test). ``cameras``: the i-th sequence of
+    each scene is rendered with camera ``i % len(cameras)`` (same sequences, many cameras)."""
+    if cameras:
+        out = []
+        for c, cam in enumerate(cameras):
+            got = split_sequences(scene, split, part, condition, seed,
+                                  replace(render or RenderConfig(condition=condition),
+                                          camera=cam))
+            out.extend(q for i, q in enumerate(got) if i % len(cameras) == c)
+        return out
     cfg = render or RenderConfig(condition=condition)
     if scene == "all":  # the union of the three training scenes' parts (intra split only)
         if split != "intra":
@@ -72,7 +84,35 @@ def split_sequences(scene: str, split: str, part: str, condition: str, seed: int
     return out
 
 
-def validation_metrics(model, val_seqs, smooth_states: bool) -> dict:
+def part_cameras(cfg: TrainConfig, part: str) -> list[CameraConfig] | None:
+    """The random cameras a part is rendered with (``cfg.cameras`` of them; train and val
+    drawn apart), or None for the default camera."""
+    if not cfg.cameras:
+        return None
+    return random_cameras(cfg.cameras, cfg.camera_seed + (part != "train"))
+
+
+def part_sequences(cfg: TrainConfig, part: str) -> list:
+    """The train or val sequences ``cfg`` trains on (its scene, split, condition, cameras)."""
+    return split_sequences(cfg.scene, cfg.split, part, cfg.condition,
+                           cameras=part_cameras(cfg, part))
+
+
+def initial_weights(net, cfg: TrainConfig) -> None:
+    """Load ``cfg.init``'s weights into ``net`` (same architecture, or a one-line error)."""
+    if not cfg.init:
+        return
+    if not Path(cfg.init).is_file():
+        raise HybridVBError(f"--init {cfg.init}: no such file")
+    src, src_cfg, _, _ = load_checkpoint(cfg.init)
+    if src_cfg.model.to_dict() != cfg.model.to_dict():
+        diff = {k: v for k, v in src_cfg.model.to_dict().items() if cfg.model.to_dict()[k] != v}
+        raise HybridVBError(f"--init {cfg.init}: its model differs from the one asked for "
+                            f"({diff}); pass the same --model / ablation flags")
+    net.load_state_dict(src.state_dict())
+
+
+def validation_metrics(model, val_seqs, smooth_states: bool, select: str = "score") -> dict:
     model.eval()
     with torch.inference_mode():
         os_res = one_step(model, val_seqs, smooth_states)
@@ -85,8 +125,8 @@ def validation_metrics(model, val_seqs, smooth_states: bool) -> dict:
         r = summarize([error_terms(s, e["camera"], e["positions"], "rollout")
                        for s, e in zip(val_seqs, ro_res)])
         out.update(ro_dx=r["dx"], ro_dt=r["dt"], ro_dr=r["dr"])
-        out["score"] = (out["os_dx"] + 5 * out["os_dr"] + out["os_dt"]
-                        + 0.1 * (r["dx"] + r["dt"]))
+        out["score"] = (r["dx"] + r["dt"] if select == "rollout" else
+                        out["os_dx"] + 5 * out["os_dr"] + out["os_dt"] + 0.1 * (r["dx"] + r["dt"]))
     else:
         out["score"] = out["os_dx"]
     model.train()
@@ -175,8 +215,7 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
     gen = torch.Generator().manual_seed(cfg.seed)
     t_start = time.time()
     if train_seqs is None:
-        train_seqs = split_sequences(cfg.scene, cfg.split, "train", cfg.condition)
-        val_seqs = split_sequences(cfg.scene, cfg.split, "val", cfg.condition)
+        train_seqs, val_seqs = part_sequences(cfg, "train"), part_sequences(cfg, "val")
     ds = FrameDataset(train_seqs, cfg.model.keep_frames, cfg.smooth_states)
     if len(ds) == 0:
         raise HybridVBError("no training frames")
@@ -188,8 +227,16 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
     if dev.type == "cuda":
         dev = torch.device("cuda", distributed.local_rank())
         torch.cuda.set_device(dev)
-    net = build_model(cfg.model).to(dev)  # the bare model: validation, rollouts, checkpoints
+    net = build_model(cfg.model)  # the bare model: validation, rollouts, checkpoints
+    initial_weights(net, cfg)
+    net = net.to(dev)
     net.train()
+    use_bptt = cfg.bptt_frames > 0
+    if use_bptt and (world > 1 or dev.type != "cpu"):
+        raise HybridVBError("--bptt trains in one CPU process (no torchrun, no --device cuda)")
+    if use_bptt and not getattr(net, "predicts_camera", True):
+        raise HybridVBError("--bptt needs a model that predicts the camera (viewbirdiformer)")
+    windows = None
 
     def on_cpu():  # the weights as the CPU code paths (rollouts, checkpoints) need them
         return net if dev.type == "cpu" else copy.deepcopy(net).cpu()
@@ -223,6 +270,16 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
         if dev.type != "cpu":
             batch = _to_device(batch, dev)
         losses = crit(model(batch["inputs"]), batch, frac)
+        if use_bptt:  # windows rolled on the model's own states, with gradients
+            if windows is None or (step - 1) % cfg.bptt_refresh == 0:
+                pick = rng.choice(len(train_seqs), size=min(cfg.bptt_sequences,
+                                                             len(train_seqs)), replace=False)
+                windows = RolloutWindows([train_seqs[i] for i in pick], cfg.bptt_frames)
+                windows.refresh(net)
+            if len(windows):
+                wl = window_loss(net, *windows.sample(rng, cfg.bptt_batch), cfg.ego_yaw_weight)
+                losses["bptt_cam"], losses["bptt_ped"] = wl["cam"], wl["ped"]
+                losses["total"] = losses["total"] + cfg.bptt_weight * (wl["cam"] + wl["ped"])
         terms = _global_terms(losses)  # the same on every rank
         if not math.isfinite(terms["total"]):
             bad = {k: round(v, 4) for k, v in terms.items()}
@@ -241,7 +298,7 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
         last = distributed.agree(step == cfg.max_steps or time.time() > deadline)
         if main_rank and (step % cfg.eval_every == 0 or last):
             cpu_net = on_cpu()
-            vm = validation_metrics(cpu_net, val_seqs, cfg.smooth_states)
+            vm = validation_metrics(cpu_net, val_seqs, cfg.smooth_states, cfg.select)
             vm["step"] = step
             history.append(vm)
             if vm["score"] < best["score"]:
@@ -262,8 +319,6 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
         distributed.barrier()
         return summary
     # store the training time in the checkpoint's meta
-    from .model.checkpoint import load_checkpoint
-
     model_b, _, calib, meta = load_checkpoint(out)
     meta.update(train_minutes=minutes, steps=step, train_frames=len(ds))
     save_checkpoint(out, model_b, cfg, calibration=calib, meta=meta)
@@ -301,6 +356,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rollout-mix", type=float, default=0.0,
                    help="share of batches whose t-1 state is the model's own rollout")
     p.add_argument("--smooth-states", action="store_true", help="Kalman-smoothed box centres")
+    p.add_argument("--init", default="", metavar="CKPT",
+                   help="start from this checkpoint's weights (same model flags)")
+    p.add_argument("--bptt", type=int, default=0, metavar="K",
+                   help="also train on the model's own rollouts: windows of K frames started "
+                   "from its rollout state, rolled with gradients, scored on the camera's and "
+                   "the pedestrians' motion since the window start (0: off)")
+    p.add_argument("--bptt-batch", type=int, default=16, help="windows per step")
+    p.add_argument("--bptt-weight", type=float, default=1.0, help="weight of the window loss")
+    p.add_argument("--bptt-refresh", type=int, default=100,
+                   help="steps between re-rolling the sequences the windows start from")
+    p.add_argument("--cameras", type=int, default=0, metavar="K",
+                   help="render train and val with K random cameras (0: the default camera)")
+    p.add_argument("--camera-seed", type=int, default=1000, help="the draw of --cameras")
+    p.add_argument("--select", choices=("score", "rollout"), default="score",
+                   help="checkpoint choice on val: score (one-step + 0.1 rollout) or rollout "
+                   "(rollout dx + dt)")
     p.add_argument("--threads", type=int, default=1, help="torch threads per process")
     p.add_argument("--max-sequences", type=int, default=None, metavar="K",
                    help="use at most K of the train and K of the val sequences, evenly spaced "
@@ -323,7 +394,10 @@ def config_from_args(a) -> TrainConfig:
                        lr=a.lr, batch_frames=a.batch, max_minutes=a.minutes, max_steps=a.steps,
                        eval_every=a.eval_every, reproj_loss=not a.no_reproj_loss,
                        rollout_mix=a.rollout_mix, smooth_states=a.smooth_states,
-                       threads=a.threads, model=mcfg)
+                       threads=a.threads, bptt_frames=a.bptt, bptt_batch=a.bptt_batch,
+                       bptt_weight=a.bptt_weight, bptt_refresh=a.bptt_refresh,
+                       cameras=a.cameras, camera_seed=a.camera_seed, select=a.select,
+                       init=a.init, model=mcfg)
 
 
 def _collective_failure(exc: BaseException, world: int) -> str | None:
@@ -344,6 +418,11 @@ def main(argv=None) -> int:
     try:
         if a.lr <= 0 or a.steps <= 0 or a.batch <= 0:
             raise HybridVBError("--lr, --steps and --batch must be positive")
+        if a.bptt < 0 or a.bptt_batch <= 0 or a.bptt_refresh <= 0 or a.cameras < 0:
+            raise HybridVBError("--bptt and --cameras must be >= 0, --bptt-batch and "
+                                "--bptt-refresh positive")
+        if a.init and not Path(a.init).is_file():
+            raise HybridVBError(f"--init {a.init}: no such file")
         if a.max_sequences is not None and a.max_sequences <= 0:
             raise HybridVBError("--max-sequences must be positive")
         if a.device == "cuda" and not torch.cuda.is_available():
@@ -354,8 +433,8 @@ def main(argv=None) -> int:
         train_seqs = val_seqs = None
         if a.max_sequences:
             train_seqs, val_seqs = (
-                every_kth(split_sequences(cfg.scene, cfg.split, part, cfg.condition),
-                          a.max_sequences) for part in ("train", "val"))
+                every_kth(part_sequences(cfg, part), a.max_sequences)
+                for part in ("train", "val"))
         train(cfg, a.out, quiet=a.quiet, train_seqs=train_seqs, val_seqs=val_seqs,
               loss_log=a.loss_log, device=a.device)
     except NonFiniteLoss as exc:

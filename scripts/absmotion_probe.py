@@ -24,23 +24,10 @@ import torch
 
 from hybrid_vb import geometry as geo
 from hybrid_vb.data.eth_ucy import TRAIN_SCENES
-from hybrid_vb.data.render import CameraConfig, RenderConfig, render_scene
+from hybrid_vb.data.render import RenderConfig, random_cameras, render_scene
 from hybrid_vb.metrics import gt_in_first_camera
 from hybrid_vb.model.checkpoint import load_checkpoint
 from hybrid_vb.model.rollout import rollout_sequences
-
-SIZES = ((640, 480), (960, 540), (1280, 720), (1920, 1080))
-
-
-def random_cameras(k: int, seed: int) -> list[CameraConfig]:
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(k):
-        w, h = SIZES[int(rng.integers(len(SIZES)))]
-        out.append(CameraConfig(image_width=w, image_height=h,
-                                hfov_deg=float(rng.uniform(60, 130)),
-                                camera_height=float(rng.uniform(0.8, 2.2))))
-    return out
 
 
 def val_sequences(k: int, seed: int, part: str = "val", scenes=TRAIN_SCENES):

@@ -5,6 +5,10 @@ draw). Prints dx / dt / in95 pooled with the paired-bootstrap ratio to refine-of
 per camera.
 
     python scripts/val_batch.py --cameras 16 --jobs 2
+    python scripts/val_batch.py --checkpoint NEW.pt --baseline OLD.pt --variants today
+
+``--baseline``: the refine-off every ratio is taken to is that checkpoint's network alone
+(default: the ``--checkpoint`` itself); the row ``network`` is then ``--checkpoint``'s.
 """
 
 from __future__ import annotations
@@ -58,6 +62,11 @@ def main():
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--part", default="val")
+    p.add_argument("--checkpoint", default="hybrid_vb/checkpoints/vb_i_all_noisy.pt")
+    p.add_argument("--baseline", default=None, help="checkpoint of the refine-off reference")
+    p.add_argument("--calibration-from", default=None, metavar="CKPT",
+                   help="take the smoother calibration from this checkpoint (default: "
+                   "--checkpoint's own)")
     p.add_argument("--variants", nargs="+", default=["today", "speed tracks", "speed both"])
     p.add_argument("--kinds", nargs="+", default=["online", "batch"],
                    choices=("online", "batch"),
@@ -65,7 +74,12 @@ def main():
                    "batch: one run giving the batch estimate")
     a = p.parse_args()
     torch.set_num_threads(1)
-    model, tcfg, calib, _ = load_checkpoint("hybrid_vb/checkpoints/vb_i_all_noisy.pt")
+    model, tcfg, calib, _ = load_checkpoint(a.checkpoint)
+    if a.calibration_from:
+        calib = load_checkpoint(a.calibration_from)[2]
+    if "smoother" not in calib:
+        raise SystemExit(f"{a.checkpoint} carries no smoother calibration; run "
+                         "python -m hybrid_vb.calibration on it or pass --calibration-from")
     seqs, cam_of, cams = val_sequences(a.cameras, a.seed, a.part)
     base = SmootherConfig.from_dict(calib["smoother"])
     variants = {"today": base,
@@ -99,9 +113,14 @@ def main():
         if missing:
             raise SystemExit(f"unknown variants {missing}; known: {list(variants)}")
         variants = {k: variants[k] for k in a.variants}
-    raw = rollout_sequences(model, seqs, tcfg.smooth_states)
-    res = {"refine-off": [error_terms(s, r["camera"], r["positions"], "rollout",
-                                      r["positions_cov"]) for s, r in zip(seqs, raw)]}
+    def network(m, smooth):
+        return [error_terms(s, r["camera"], r["positions"], "rollout", r["positions_cov"])
+                for s, r in zip(seqs, rollout_sequences(m, seqs, smooth))]
+
+    res = {"refine-off": network(model, tcfg.smooth_states)}
+    if a.baseline:
+        bm, bcfg, _, _ = load_checkpoint(a.baseline)
+        res = {"refine-off": network(bm, bcfg.smooth_states), "network": res["refine-off"]}
     tasks = [(k, v.to_dict(), i, b) for k, v in variants.items()
              for b in [kind == "batch" for kind in a.kinds] for i in range(len(seqs))]
     got: dict[str, list] = {}
@@ -113,6 +132,8 @@ def main():
         for row, t in out.items():
             got.setdefault(row, [None] * len(seqs))[i] = t
     res.update({k: got[k] for k in sorted(got, key=lambda r: (r.split(",")[0] != "today", r))})
+    if a.baseline:
+        print(f"refine-off: {a.baseline} alone; every other row: {a.checkpoint}")
     print(f"{len(seqs)} val sequences, {len(cams)} random cameras; dx / dt / in95 pooled, then "
           "dx / dt per camera")
     print_per_camera(res, cam_of, len(cams))

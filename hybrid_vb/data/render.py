@@ -71,6 +71,23 @@ class CameraConfig:
                          [0.0, 0.0, 1.0]])
 
 
+IMAGE_SIZES = ((640, 480), (960, 540), (1280, 720), (1920, 1080))  # random_cameras' choices
+
+
+def random_cameras(k: int, seed: int) -> list[CameraConfig]:
+    """``k`` cameras drawn from ``numpy.random.default_rng(seed)``: one of four image sizes
+    (:data:`IMAGE_SIZES`), horizontal FOV uniform in 60-130 deg, height uniform in 0.8-2.2 m
+    (the "many random cameras" every setting is chosen on)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(k):
+        w, h = IMAGE_SIZES[int(rng.integers(len(IMAGE_SIZES)))]
+        out.append(CameraConfig(image_width=w, image_height=h,
+                                hfov_deg=float(rng.uniform(60, 130)),
+                                camera_height=float(rng.uniform(0.8, 2.2))))
+    return out
+
+
 @dataclass(frozen=True)
 class RenderConfig:
     """Everything that decides the pixels; stored in each file as ``render_*`` keys."""

@@ -58,6 +58,16 @@ class TrainConfig:
     smooth_states: bool = False  # Kalman-smoothed image states
     reproj_loss: bool = True  # ablation "w/o ReprojectionLoss": False
     threads: int = 1
+    # training on the model's own rollouts (hybrid_vb.model.bptt); 0 frames = off
+    bptt_frames: int = 0  # K: frames each window is rolled through with gradients
+    bptt_batch: int = 16  # windows per step (beside the teacher-forced batch)
+    bptt_weight: float = 1.0  # weight of the window loss (camera + pedestrians, metres)
+    bptt_refresh: int = 100  # steps between re-rolling the sequences windows start from
+    bptt_sequences: int = 160  # sequences re-rolled at each refresh (windows come from them)
+    cameras: int = 0  # render train / val with this many random cameras (0: the default one)
+    camera_seed: int = 1000  # their draw (data.render.random_cameras)
+    select: str = "score"  # checkpoint choice: "score" (one-step + 0.1 rollout) or "rollout"
+    init: str = ""  # checkpoint whose weights training starts from ("" : random init)
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def to_dict(self) -> dict:
