@@ -6,6 +6,10 @@ and prints the pooled metrics of the refined estimate (``camera`` / ``positions`
 refined / network of dx and dt with 95 % intervals from a paired bootstrap over the sequences
 (is a difference more than the luck of which sequences were drawn?). It reads nothing but the
 two files, so it scores results from any estimator that writes FORMAT.md's ``result.npz``.
+
+``--baseline BASE_DIR``: also the network alone of another run's result files of the same
+sequences (e.g. an older checkpoint's ``--refine off``), and the ratios of this run's refined
+estimate to it.
 """
 
 from __future__ import annotations
@@ -21,9 +25,20 @@ from .errors import HybridVBError
 from .metrics import error_terms, ratio_interval, summarize
 from .sequence import load_result, load_sequence
 
+RAW, BASE = "network alone (raw_*)", "baseline network alone (its raw_*)"
 
-def score(seq_dir: Path, res_dir: Path) -> dict:
-    terms = {"refined": [], "network alone (raw_*)": []}
+
+def _raw_terms(seq, res):
+    return error_terms(seq, res.raw_camera, res.raw_positions, res.protocol,
+                       res.extras.get("raw_positions_cov"))
+
+
+def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None) -> dict:
+    """Pooled metrics of ``res_dir``'s results against ``seq_dir``'s truth (see the module
+    docstring); with ``baseline_dir`` also its network alone and the ratios to it."""
+    terms = {"refined": [], RAW: []}
+    if baseline_dir is not None:
+        terms[BASE] = []
     protocols = set()
     missing = 0
     for sp in sorted(seq_dir.glob("*.npz")):
@@ -39,17 +54,27 @@ def score(seq_dir: Path, res_dir: Path) -> dict:
         protocols.add(res.protocol)
         terms["refined"].append(error_terms(seq, res.camera, res.positions, res.protocol,
                                             res.positions_cov, res.camera_cov))
-        raw_cov = res.extras.get("raw_positions_cov")
-        terms["network alone (raw_*)"].append(error_terms(seq, res.raw_camera,
-                                                          res.raw_positions, res.protocol,
-                                                          raw_cov))
+        terms[RAW].append(_raw_terms(seq, res))
+        if baseline_dir is not None:
+            bp = baseline_dir / rp.name
+            if not bp.is_file():
+                raise HybridVBError(f"--baseline: {bp} is missing (it must hold a result for "
+                                    "every sequence scored)")
+            base = load_result(bp)
+            if base.camera.shape[0] != seq.T or base.positions.shape[1] != seq.N:
+                raise HybridVBError(f"{bp}: shapes do not match {sp}")
+            terms[BASE].append(_raw_terms(seq, base))
     if not terms["refined"]:
         raise HybridVBError(f"no result files in {res_dir} match the sequences of {seq_dir}")
     out = {k: summarize(v) for k, v in terms.items()}
-    out["ratio_refined_over_raw"] = {
-        k: dict(zip(("ratio", "low", "high"),
-                    ratio_interval(terms["refined"], terms["network alone (raw_*)"], k)))
-        for k in ("dx", "dt")}
+    def ratios(ref):
+        return {k: dict(zip(("ratio", "low", "high"),
+                            ratio_interval(terms["refined"], terms[ref], k)))
+                for k in ("dx", "dt")}
+
+    out["ratio_refined_over_raw"] = ratios(RAW)
+    if baseline_dir is not None:
+        out["ratio_refined_over_baseline"] = ratios(BASE)
     out["protocol"] = ",".join(sorted(protocols))
     out["unmatched_sequences"] = missing
     return out
@@ -60,11 +85,14 @@ def main(argv=None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("sequences", type=Path)
     p.add_argument("results", type=Path)
+    p.add_argument("--baseline", type=Path, default=None, metavar="BASE_DIR",
+                   help="result files of another run of the same sequences: also score its "
+                   "network alone, and the ratios of this run's refined estimate to it")
     p.add_argument("--json", type=Path, default=None)
     a = p.parse_args(argv)
     np.seterr(all="ignore")
     try:
-        out = score(a.sequences, a.results)
+        out = score(a.sequences, a.results, a.baseline)
     except HybridVBError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -72,14 +100,19 @@ def main(argv=None) -> int:
           f"({out['unmatched_sequences']} without a result):")
     print("| estimate | dx [m] | dx_rel [m] | dr [rad] | dt [m] | in95 | NEES mean |")
     print("|---|---:|---:|---:|---:|---:|---:|")
-    for k in ("network alone (raw_*)", "refined"):
+    for k in (BASE, RAW, "refined"):
+        if k not in out:
+            continue
         m = out[k]
         print(f"| {k} | {m['dx']:.3f} | {m['dx_rel']:.3f} | {m['dr']:.4f} | {m['dt']:.3f} | "
               f"{m['in95']:.3f} | {m['nees_mean']:.2f} |")
-    r = out["ratio_refined_over_raw"]
-    print("refined / network alone: " + ", ".join(
-        f"{k} x{r[k]['ratio']:.3f} [{r[k]['low']:.3f}, {r[k]['high']:.3f}]" for k in r)
-        + " (95 % paired bootstrap over sequences)")
+    for key, name in (("ratio_refined_over_raw", "network alone"),
+                      ("ratio_refined_over_baseline", "baseline network alone")):
+        if key in out:
+            r = out[key]
+            print(f"refined / {name}: " + ", ".join(
+                f"{k} x{r[k]['ratio']:.3f} [{r[k]['low']:.3f}, {r[k]['high']:.3f}]" for k in r)
+                + " (95 % paired bootstrap over sequences)")
     if a.json:
         a.json.write_text(json.dumps(out, indent=1))
     return 0

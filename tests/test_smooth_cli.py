@@ -179,6 +179,20 @@ def test_score_reads_only_the_written_files(tmp_path, capsys):
     assert score_main([str(d), str(tmp_path / "res")]) == 0
     assert "refined" in capsys.readouterr().out
     assert score_main([str(d), str(tmp_path / "nothing")]) == 2
+    # --baseline: another run's network alone (here a refine-off run of the same model)
+    assert smooth_main([str(d), "--out", str(tmp_path / "off"), "--quiet", "--refine",
+                        "off"]) == 0
+    both = score(d, tmp_path / "res", tmp_path / "off")
+    base = both["baseline network alone (its raw_*)"]
+    for k in ("dx", "dt"):
+        assert base[k] == pytest.approx(table["refine-off"][k])
+        r = both["ratio_refined_over_baseline"][k]
+        assert r["ratio"] == pytest.approx(table["refine-on"][k] / table["refine-off"][k],
+                                           rel=1e-9)
+        assert r["low"] <= r["ratio"] <= r["high"]
+    (tmp_path / "off" / "b.result.npz").unlink()
+    assert score_main([str(d), str(tmp_path / "res"), "--baseline", str(tmp_path / "off")]) == 2
+    assert "--baseline" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("protocol,refine,estimate", [
