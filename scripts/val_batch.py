@@ -68,20 +68,20 @@ def main():
                    help="take the smoother calibration from this checkpoint (default: "
                    "--checkpoint's own)")
     p.add_argument("--variants", nargs="+", default=["today", "speed tracks", "speed both"])
-    p.add_argument("--kinds", nargs="+", default=["online", "batch"],
+    p.add_argument("--kinds", nargs="*", default=["online", "batch"],
                    choices=("online", "batch"),
                    help="online: one run giving the online and the fixed-lag estimates; "
-                   "batch: one run giving the batch estimate")
+                   "batch: one run giving the batch estimate; none: the networks alone")
     a = p.parse_args()
     torch.set_num_threads(1)
     model, tcfg, calib, _ = load_checkpoint(a.checkpoint)
     if a.calibration_from:
         calib = load_checkpoint(a.calibration_from)[2]
-    if "smoother" not in calib:
+    if a.kinds and "smoother" not in calib:
         raise SystemExit(f"{a.checkpoint} carries no smoother calibration; run "
                          "python -m hybrid_vb.calibration on it or pass --calibration-from")
     seqs, cam_of, cams = val_sequences(a.cameras, a.seed, a.part)
-    base = SmootherConfig.from_dict(calib["smoother"])
+    base = SmootherConfig.from_dict(calib.get("smoother", {}))
     variants = {"today": base,
                 "speed tracks": replace(base, speed_prior=SPEED, speed_on="tracks"),
                 "speed both": replace(base, speed_prior=SPEED, speed_on="both")}
@@ -92,7 +92,7 @@ def main():
                                                                  speed_on="tracks")
         variants[f"drift graph {walk} + speed both"] = replace(g, speed_prior=SPEED,
                                                                speed_on="both")
-    for mult in (0.5, 2.0):  # the camera's constant-velocity prior, tighter / looser
+    for mult in (0.5, 2.0) if base.cam_accel_sigma else ():  # the camera's CV prior
         cam = tuple(mult * v for v in base.cam_accel_sigma)
         variants[f"cam accel x{mult} + speed tracks"] = replace(
             base, cam_accel_sigma=cam, speed_prior=SPEED, speed_on="tracks")
