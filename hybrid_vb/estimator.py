@@ -18,7 +18,25 @@ import numpy as np
 from .errors import ConfigError, HybridVBError
 from .sequence import Sequence
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "vb_i_all_noisy.pt"
+CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
+# the rollout a user runs: trained on its own rollouts too (train --bptt, docs/RESULTS.md)
+DEFAULT_CHECKPOINT = CHECKPOINTS / "vb_r_all_noisy.pt"
+# the paper's one-step protocol (true t - 1 state): the teacher-forced model, more accurate there
+ONE_STEP_CHECKPOINT = CHECKPOINTS / "vb_i_all_noisy.pt"
+
+
+def default_checkpoint(protocol: str = "rollout") -> Path:
+    """The shipped checkpoint ``smooth`` uses for ``protocol`` ("rollout" or "one-step")."""
+    return ONE_STEP_CHECKPOINT if protocol == "one-step" else DEFAULT_CHECKPOINT
+
+
+def checkpoint_id(path: Path) -> str:
+    """``"<file name>:<first 12 hex of its sha256>"``: which model wrote a result (its extra
+    ``checkpoint``; ``smooth --skip-existing`` reuses a result only from the same one)."""
+    import hashlib
+
+    h = hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
+    return f"{Path(path).name}:{h}"
 
 
 class Estimator:
@@ -60,6 +78,7 @@ class Estimator:
         self.speed_prior = speed_prior
         self.calibrated = "smoother" in calib
         self.path = path
+        self.checkpoint_id = checkpoint_id(path)
         self.odometry = odometry  # use a sequence's odometry readings (FORMAT.md) when it has
         # then, on a sequence with ground truth, also the hybrid without them (for the table)
         self.compare_odometry = compare_odometry
@@ -109,6 +128,7 @@ class Estimator:
         res.extras["timestamps"] = np.arange(seq.T) * float(seq.dt)
         res.extras["camera_height"] = np.array(float(seq.camera_height))
         res.extras["speed_prior"] = np.array(self.speed_prior)
+        res.extras["checkpoint"] = np.array(self.checkpoint_id)
         if seq.frame_ids is not None:
             res.extras["frame_ids"] = np.asarray(seq.frame_ids, dtype=np.int64)
         return res, t_raw, t_ref

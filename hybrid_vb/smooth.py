@@ -37,7 +37,14 @@ import numpy as np
 
 from . import parallel
 from .errors import ConfigError, HybridVBError
-from .estimator import DEFAULT_CHECKPOINT, EstimationError, Estimator  # noqa: F401 (re-exported)
+from .estimator import (  # noqa: F401 (re-exported)
+    DEFAULT_CHECKPOINT,
+    ONE_STEP_CHECKPOINT,
+    EstimationError,
+    Estimator,
+    checkpoint_id,
+    default_checkpoint,
+)
 from .npzio import write_text_atomic
 from .sequence import load_result, load_sequence, save_result
 
@@ -61,7 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "written too, under online_* (with online: the fixed-lag one under "
                    "smoothed_*)")
     p.add_argument("--checkpoint", type=Path, default=None,
-                   help=f"trained model (default: the shipped {DEFAULT_CHECKPOINT.name})")
+                   help=f"trained model (default: the shipped {DEFAULT_CHECKPOINT.name}, "
+                   f"trained on its own rollouts; with --protocol one-step "
+                   f"{ONE_STEP_CHECKPOINT.name}, trained on the true t-1 state)")
     p.add_argument("--window", type=int, default=None,
                    help="frames in the smoother's window (default: the checkpoint's, 10)")
     p.add_argument("--out", type=Path, default=None,
@@ -206,7 +215,8 @@ def _finished(job: _Job, args):
             and res.protocol == args.protocol
             and str(ex.get("refine", np.array(""))) == args.refine
             and str(ex.get("estimate_kind", np.array("online"))) == args.estimate
-            and str(ex.get("speed_prior", np.array("default"))) == args.speed_prior)
+            and str(ex.get("speed_prior", np.array("default"))) == args.speed_prior
+            and str(ex.get("checkpoint", np.array(""))) == args.checkpoint_id)
     return res if same else None
 
 
@@ -253,7 +263,9 @@ def _main(args) -> int:
         claimed[key] = path
         jobs.append(job)
     done = []  # (job, result) of the inputs finished by an earlier run
-    if args.skip_existing:
+    if args.skip_existing:  # a result counts as done only if the same model wrote it
+        ck = Path(args.checkpoint or default_checkpoint(args.protocol))
+        args.checkpoint_id = checkpoint_id(ck) if ck.is_file() else None
         found = [(job, _finished(job, args)) for job in jobs]
         done = [(job, res) for job, res in found if res is not None]
         jobs = [job for job, res in found if res is None]
@@ -328,8 +340,9 @@ def _main(args) -> int:
               file=sys.stderr)
     # one engine, built (and its checkpoint and options checked) here; workers get it as it
     # is (forked, or through Ray's object store: the nodes need no checkpoint file)
-    est = (Estimator(args.checkpoint, args.window, odometry=args.odometry == "on",
-                     compare_odometry=refine, speed_prior=args.speed_prior) if jobs else None)
+    est = (Estimator(args.checkpoint or default_checkpoint(args.protocol), args.window,
+                     odometry=args.odometry == "on", compare_odometry=refine,
+                     speed_prior=args.speed_prior) if jobs else None)
     order: list[int] = []  # task number -> job index (load failures take no task)
 
     def numbered():
@@ -407,7 +420,7 @@ def _main(args) -> int:
         print(f"dropped {dropped_total} unusable box{'es' if dropped_total > 1 else ''} "
               "(FORMAT.md, unusable boxes)")
     if written and not est.calibrated and refine and not args.quiet:
-        print(f"note: {args.checkpoint or DEFAULT_CHECKPOINT} carries no smoother calibration; "
+        print(f"note: {est.path} carries no smoother calibration; "
               "default noise used", file=sys.stderr)
     if args.json is not None:
         write_text_atomic(args.json, json.dumps(rows, indent=2, default=float))

@@ -279,7 +279,8 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
             if len(windows):
                 wl = window_loss(net, *windows.sample(rng, cfg.bptt_batch), cfg.ego_yaw_weight)
                 losses["bptt_cam"], losses["bptt_ped"] = wl["cam"], wl["ped"]
-                losses["total"] = losses["total"] + cfg.bptt_weight * (wl["cam"] + wl["ped"])
+                losses["total"] = losses["total"] + cfg.bptt_weight * (
+                    wl["cam"] + cfg.bptt_ped_weight * wl["ped"])
         terms = _global_terms(losses)  # the same on every rank
         if not math.isfinite(terms["total"]):
             bad = {k: round(v, 4) for k, v in terms.items()}
@@ -364,6 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "the pedestrians' motion since the window start (0: off)")
     p.add_argument("--bptt-batch", type=int, default=16, help="windows per step")
     p.add_argument("--bptt-weight", type=float, default=1.0, help="weight of the window loss")
+    p.add_argument("--bptt-ped-weight", type=float, default=1.0,
+                   help="weight of the window loss's pedestrian term relative to the camera's")
     p.add_argument("--bptt-refresh", type=int, default=100,
                    help="steps between re-rolling the sequences the windows start from")
     p.add_argument("--cameras", type=int, default=0, metavar="K",
@@ -395,7 +398,8 @@ def config_from_args(a) -> TrainConfig:
                        eval_every=a.eval_every, reproj_loss=not a.no_reproj_loss,
                        rollout_mix=a.rollout_mix, smooth_states=a.smooth_states,
                        threads=a.threads, bptt_frames=a.bptt, bptt_batch=a.bptt_batch,
-                       bptt_weight=a.bptt_weight, bptt_refresh=a.bptt_refresh,
+                       bptt_weight=a.bptt_weight, bptt_ped_weight=a.bptt_ped_weight,
+                       bptt_refresh=a.bptt_refresh,
                        cameras=a.cameras, camera_seed=a.camera_seed, select=a.select,
                        init=a.init, model=mcfg)
 

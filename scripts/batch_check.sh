@@ -4,9 +4,11 @@
 # seed never used for anything else ([2027, i]: height 0.8-2.2 m, HFOV 60-130 deg, one of four
 # image sizes). The main job runs twice on the same files, the default (online) estimate and
 # --estimate batch; `python -m hybrid_vb.score` scores the written files per scene and pooled
-# (refined against the network alone of the same run = today's refine-off, with 95 % paired
-# bootstrap intervals).
-# Usage: scripts/batch_check.sh [OUT_DIR] [EVERY] [JOBS]
+# (refined against the network alone of the same run, with 95 % paired bootstrap intervals) and,
+# with BASELINE=CKPT, also against that checkpoint's network alone on the same files (`smooth
+# --refine off --checkpoint CKPT`, `score --baseline`): the issue's "today's refine-off" when
+# CKPT is the previous default, hybrid_vb/checkpoints/vb_i_all_noisy.pt.
+# Usage: [BASELINE=CKPT] scripts/batch_check.sh [OUT_DIR] [EVERY] [JOBS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -f .venv/bin/activate ] && . .venv/bin/activate
@@ -29,6 +31,13 @@ for s in $scenes; do
     ln -sf "$(realpath "$f")" "$out/all/${s}_$(basename "$f")"
   done
 done
+base=()
+if [ -n "${BASELINE:-}" ]; then
+  python -m hybrid_vb.smooth "$out/all" --out "$out/res_baseline" --refine off \
+    --checkpoint "$BASELINE" --jobs "$jobs" --quiet --skip-existing
+  base=(--baseline "$out/res_baseline")
+  echo "baseline: $BASELINE alone (refine off)"
+fi
 for kind in online batch; do
   python -m hybrid_vb.smooth "$out/all" --out "$out/res_$kind" --estimate "$kind" \
     --jobs "$jobs" --quiet
@@ -36,6 +45,7 @@ for kind in online batch; do
     dir="$out/$s/seq"
     [ "$s" = all ] && dir="$out/all"
     echo "== $kind, $s ($(ls "$dir" | wc -l) sequences) =="
-    python -m hybrid_vb.score "$dir" "$out/res_$kind" --json "$out/score_${kind}_$s.json"
+    python -m hybrid_vb.score "$dir" "$out/res_$kind" "${base[@]}" \
+      --json "$out/score_${kind}_$s.json"
   done
 done

@@ -16,7 +16,9 @@ for step in $steps; do
       # the drift again on every val sequence, the sample the shipped choice was made on)
       python -m hybrid_vb.calibration "$CK/vb_i_all_noisy.pt" --max-sequences 60 --jobs 2
       python -m hybrid_vb.calibration "$CK/vb_i_all_noisy.pt" --only camera --max-sequences 0 \
-        --jobs 2 ;;
+        --jobs 2
+      # the rollout model smooth runs by default (60 val sequences per camera, one pass)
+      python -m hybrid_vb.calibration "$CK/vb_r_all_noisy.pt" --max-sequences 60 --jobs 2 ;;
     network) python -m hybrid_vb.evaluate --table network --out results ;;
     refine) python -m hybrid_vb.evaluate --table refine --out results ;;
     heldout) scripts/heldout_check.sh runs/heldout | tee results/heldout.md ;;

@@ -329,6 +329,18 @@ def test_skip_existing_resumes_and_recomputes_a_broken_result(tmp_path, capsys, 
     assert smooth_main([str(d), "--out", str(res_dir), "--skip-existing", "--refine", "off",
                         "--quiet"]) == 0
     assert seen == ["a.npz", "b.npz", "c.npz"]
+    # another model: its results are not those of the files there, computed again
+    import shutil
+
+    from hybrid_vb.estimator import DEFAULT_CHECKPOINT
+
+    other = shutil.copy(DEFAULT_CHECKPOINT, tmp_path / "other.pt")
+    seen.clear()
+    assert smooth_main([str(d), "--out", str(res_dir), "--skip-existing", "--refine", "off",
+                        "--checkpoint", str(other), "--quiet"]) == 0
+    assert seen == ["a.npz", "b.npz", "c.npz"]
+    assert str(load_result(res_dir / "a.result.npz").extras["checkpoint"]).startswith(
+        "other.pt:")
 
 
 def _start_and_stop(cmd, res_dir, sig, after_new=1):

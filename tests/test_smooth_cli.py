@@ -210,3 +210,17 @@ def test_a_sequence_where_nobody_is_ever_seen(tmp_path, capsys, protocol, refine
     assert rc == 0, capsys.readouterr().err
     res = load_result(out)
     assert res.positions.shape == (seq.T, 0, 2) and np.isfinite(res.camera).all()
+
+
+def test_each_protocol_runs_its_own_shipped_model(tmp_path):
+    """The rollout runs the model trained on its own rollouts, the one-step protocol the
+    teacher-forced one; each result names the checkpoint that wrote it."""
+    from hybrid_vb.estimator import DEFAULT_CHECKPOINT, ONE_STEP_CHECKPOINT, checkpoint_id
+
+    assert DEFAULT_CHECKPOINT != ONE_STEP_CHECKPOINT
+    src = short_copy(HOTEL, tmp_path / "h.npz")
+    for protocol, ck in (("rollout", DEFAULT_CHECKPOINT), ("one-step", ONE_STEP_CHECKPOINT)):
+        out = tmp_path / f"{protocol}.npz"
+        assert smooth_main([str(src), "--protocol", protocol, "--out", str(out),
+                            "--quiet"]) == 0
+        assert str(load_result(out).extras["checkpoint"]) == checkpoint_id(ck)

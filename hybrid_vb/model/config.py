@@ -62,6 +62,7 @@ class TrainConfig:
     bptt_frames: int = 0  # K: frames each window is rolled through with gradients
     bptt_batch: int = 16  # windows per step (beside the teacher-forced batch)
     bptt_weight: float = 1.0  # weight of the window loss (camera + pedestrians, metres)
+    bptt_ped_weight: float = 1.0  # weight of its pedestrian term relative to the camera's
     bptt_refresh: int = 100  # steps between re-rolling the sequences windows start from
     bptt_sequences: int = 160  # sequences re-rolled at each refresh (windows come from them)
     cameras: int = 0  # render train / val with this many random cameras (0: the default one)
