@@ -9,6 +9,7 @@
 # --refine off --checkpoint CKPT`, `score --baseline`): the issue's "today's refine-off" when
 # CKPT is the previous default, hybrid_vb/checkpoints/vb_i_all_noisy.pt.
 # Usage: [BASELINE=CKPT] scripts/batch_check.sh [OUT_DIR] [EVERY] [JOBS]
+# CHECKPOINT=CKPT runs smooth with that model instead of its default.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -f .venv/bin/activate ] && . .venv/bin/activate
@@ -39,7 +40,7 @@ if [ -n "${BASELINE:-}" ]; then
   echo "baseline: $BASELINE alone (refine off)"
 fi
 for kind in online batch; do
-  python -m hybrid_vb.smooth "$out/all" --out "$out/res_$kind" --estimate "$kind" \
+  python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/all" --out "$out/res_$kind" --estimate "$kind" \
     --jobs "$jobs" --quiet
   for s in $scenes all; do
     dir="$out/$s/seq"

@@ -5,6 +5,7 @@
 # (val used 11). The main job prints network alone / odometry alone / refine-on without and
 # with odometry; --json keeps them.
 # Usage: scripts/odometry_check.sh KIND [OUT_DIR] [EVERY] [SCENES...]   (KIND: wheel | gyro)
+# CHECKPOINT=CKPT runs smooth with that model instead of its default.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -f .venv/bin/activate ] && . .venv/bin/activate
@@ -23,6 +24,6 @@ for s in $scenes; do
     --odometry-seed 777 --out "$out/$s/all" --quiet > /dev/null
   mkdir -p "$out/$s/seq"
   ls "$out/$s/all"/*.npz | awk "NR % $every == 0" | xargs -I{} cp {} "$out/$s/seq/"
-  python -m hybrid_vb.smooth "$out/$s/seq" --out "$out/$s/res" --json "$out/$s/table.json" \
+  python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/$s/seq" --out "$out/$s/res" --json "$out/$s/table.json" \
     2>/dev/null | grep -v "^wrote"
 done
