@@ -379,8 +379,11 @@ def test_an_interrupted_run_leaves_only_complete_result_files(tmp_path):
     # a killed process: no handler runs, yet every result file present is complete
     proc, _ = _start_and_stop(cmd, res_dir, signal.SIGKILL)
     assert proc.returncode == -signal.SIGKILL, "the run ended before it was killed"
+    done = sorted(_only_complete_results(res_dir))
+    assert 0 < len(done) < 6
+    for extra in done[2:]:  # at most two kept, so that the rerun has files left to stop in
+        os.unlink(extra)
     n_killed = len(_only_complete_results(res_dir))
-    assert 0 < n_killed < 6
     stale = {p.name for p in res_dir.glob("*.tmp")}  # what a killed writer may leave
     # Ctrl-C on the rerun: it goes on where the killed one stopped, and stops cleanly
     proc, err = _start_and_stop(cmd + ["--skip-existing"], res_dir, signal.SIGINT)
