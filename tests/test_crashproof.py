@@ -381,17 +381,19 @@ def test_an_interrupted_run_leaves_only_complete_result_files(tmp_path):
     assert proc.returncode == -signal.SIGKILL, "the run ended before it was killed"
     done = sorted(_only_complete_results(res_dir))
     assert 0 < len(done) < 6
-    for extra in done[2:]:  # at most two kept, so that the rerun has files left to stop in
-        os.unlink(extra)
+    for extra in done[2:]:  # at most two kept, and more inputs, so that the rerun has
+        os.unlink(extra)  # files left to stop in however fast it runs
+    for k in range(6, 12):
+        save_sequence(short(T=24), d / f"s{k}.npz")
     n_killed = len(_only_complete_results(res_dir))
     stale = {p.name for p in res_dir.glob("*.tmp")}  # what a killed writer may leave
     # Ctrl-C on the rerun: it goes on where the killed one stopped, and stops cleanly
     proc, err = _start_and_stop(cmd + ["--skip-existing"], res_dir, signal.SIGINT)
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
     n_int = len(_only_complete_results(res_dir))
-    assert n_killed < n_int < 6
+    assert n_killed < n_int < 12
     assert {p.name for p in res_dir.glob("*.tmp")} <= stale  # an interrupted writer cleans up
     # and a last rerun finishes the folder
     r = subprocess.run(cmd + ["--skip-existing"], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    assert len(_only_complete_results(res_dir)) == 6
+    assert len(_only_complete_results(res_dir)) == 12
