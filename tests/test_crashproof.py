@@ -347,8 +347,11 @@ def _start_and_stop(cmd, res_dir, sig, after_new=1):
     """Run ``cmd``, send ``sig`` once ``after_new`` more result files exist; returns the
     process (finished) and its stderr."""
     before = len(list(res_dir.glob("*.result.npz"))) if res_dir.is_dir() else 0
+    # a launcher that ignores SIGINT (a background job of a non-interactive shell, nohup)
+    # passes that on, and Python then installs no KeyboardInterrupt handler: restore it
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         if res_dir.is_dir() and len(list(res_dir.glob("*.result.npz"))) >= before + after_new:
@@ -379,21 +382,16 @@ def test_an_interrupted_run_leaves_only_complete_result_files(tmp_path):
     # a killed process: no handler runs, yet every result file present is complete
     proc, _ = _start_and_stop(cmd, res_dir, signal.SIGKILL)
     assert proc.returncode == -signal.SIGKILL, "the run ended before it was killed"
-    done = sorted(_only_complete_results(res_dir))
-    assert 0 < len(done) < 6
-    for extra in done[2:]:  # at most two kept, and more inputs, so that the rerun has
-        os.unlink(extra)  # files left to stop in however fast it runs
-    for k in range(6, 12):
-        save_sequence(short(T=24), d / f"s{k}.npz")
     n_killed = len(_only_complete_results(res_dir))
+    assert 0 < n_killed < 6
     stale = {p.name for p in res_dir.glob("*.tmp")}  # what a killed writer may leave
     # Ctrl-C on the rerun: it goes on where the killed one stopped, and stops cleanly
     proc, err = _start_and_stop(cmd + ["--skip-existing"], res_dir, signal.SIGINT)
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
     n_int = len(_only_complete_results(res_dir))
-    assert n_killed < n_int < 12
+    assert n_killed < n_int < 6
     assert {p.name for p in res_dir.glob("*.tmp")} <= stale  # an interrupted writer cleans up
     # and a last rerun finishes the folder
     r = subprocess.run(cmd + ["--skip-existing"], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    assert len(_only_complete_results(res_dir)) == 12
+    assert len(_only_complete_results(res_dir)) == 6
