@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 
-SIZES = ((640, 480), (960, 540), (1280, 720), (1920, 1080))
+from hybrid_vb.data.render import IMAGE_SIZES as SIZES
 
 if __name__ == "__main__":
     seed, i = (int(v) for v in sys.argv[1:3])

@@ -71,12 +71,7 @@ class RolloutWindows:
             idx = order[k:k + batch_size]
             group = [seqs[i] for i in idx]
             eng = Engine(model, group)
-            st = eng.initial_state()
-            hist = [st]
-            for t in range(1, eng.T):
-                st = eng.update(t, st, model(eng.inputs(t, st)))
-                hist.append(st)
-            stacked = _stack_states(hist)
+            stacked = _stack_states(eng.roll(eng.initial_state()))
             for j, i in enumerate(idx):
                 T, N = group[j].T, group[j].N
                 self.states[i] = {k: (v[j, :T] if k in _PER_SEQ else v[j, :T, :N]).clone()
@@ -117,10 +112,7 @@ def roll_windows(model, windows: list[Sequence], start: State) -> tuple[Engine, 
     """Roll ``model`` (with gradients, refine-off) over ``windows`` from ``start``: the engine
     and the states of frames 0..K (``start`` first)."""
     eng = Engine(model, windows)
-    hist = [start]
-    for t in range(1, eng.T):
-        hist.append(eng.update(t, hist[-1], model(eng.inputs(t, hist[-1]))))
-    return eng, hist
+    return eng, eng.roll(start)
 
 
 def window_loss(model, windows: list[Sequence], start: State, yaw_weight: float = 5.0

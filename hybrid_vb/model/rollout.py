@@ -218,18 +218,24 @@ class Engine:
                      ego_std=ego_std)
 
     # ------------------------------------------------------------------ rollout
+    def roll(self, start: State, predict=None, progress=None) -> list[State]:
+        """Refine-off from ``start`` (the state of frame 0): the states of frames 0..T-1.
+        ``predict(t, state) -> outputs`` (default: the model called on :meth:`inputs`, under
+        whatever grad mode the caller set, so gradients flow through every frame)."""
+        predict = predict or (lambda t, st: self.model(self.inputs(t, st)))
+        hist = [start]
+        for t in range(1, self.T):
+            hist.append(self.update(t, hist[-1], predict(t, hist[-1])))
+            if progress is not None:
+                progress(t)
+        return hist
+
     @torch.inference_mode()
     def rollout(self, progress=None) -> dict[str, np.ndarray]:
         """Autoregressive refine-off estimate. Returns numpy arrays ``camera`` [B x T x 3],
         ``camera_cov`` [B x T x 3 x 3], ``positions`` [B x T x N x 2] (NaN where not
         estimated), ``positions_cov``, ``velocities``, ``in_state`` [B x T x N]."""
-        st = self.initial_state()
-        hist = [st]
-        for t in range(1, self.T):
-            st = self.update(t, st, self.predict(t, st))
-            hist.append(st)
-            if progress is not None:
-                progress(t)
+        hist = self.roll(self.initial_state(), self.predict, progress)
         return states_to_numpy(hist, self.obs)
 
 
