@@ -108,6 +108,23 @@ def main():
     for sw in (0.19, 0.35):
         variants[f"speed tracks walk {sw}"] = replace(
             base, speed_prior=(SPEED[0], SPEED[1], SPEED[2], sw), speed_on="tracks")
+    attrs = ("ego_scale", "rel_scale", "vel_scale")
+    for m in (0.25, 0.5, 2.0, 3.0):  # the learned priors' scales, together
+        variants[f"scales x{m:g}"] = replace(base, **{k: tuple(
+            m * np.broadcast_to(np.asarray(getattr(base, k), float), (3,))) if k == "ego_scale"
+            else m * getattr(base, k) for k in attrs})
+    for m in (0.5, 2.0, 4.0):  # one kind at a time
+        variants[f"rel x{m:g}"] = replace(base, rel_scale=m * base.rel_scale)
+        variants[f"vel x{m:g}"] = replace(base, vel_scale=m * base.vel_scale)
+        variants[f"ego x{m:g}"] = replace(base, ego_scale=tuple(m * ego))
+    for m in (0.25, 0.5, 2.0):  # the pedestrians' constant-velocity prior
+        variants[f"accel x{m:g}"] = replace(base, accel_sigma=m * base.accel_sigma)
+    for m in (2.0, 4.0):  # the reprojection factors trusted less
+        variants[f"pixel x{m:g}"] = replace(base, pixel_sigma=m * base.pixel_sigma)
+    variants["no camera prior"] = replace(base, cam_accel_sigma=None)
+    variants["feedback refined"] = replace(base, feedback="refined")
+    for c in (0.2, 0.4):  # the learned priors' common error counted once
+        variants[f"corr {c:g}"] = replace(base, rel_corr=c, vel_corr=c)
     if a.variants:
         missing = [v for v in a.variants if v not in variants]
         if missing:

@@ -74,6 +74,23 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
         "+ odometry, no ego / vel, rel x30": (replace(base, rel_scale=30 * base.rel_scale,
                                                       **off), True),
         "+ odometry, no ego / vel / rel": (replace(base, rel_scale=1e8, **off), True),
+        "+ odometry, no ego / vel / rel, relin all": (replace(
+            base, rel_scale=1e8, relin_frames=None, max_iters=5, **off), True),
+        "default, no camera prior": (replace(shipped, cam_accel_sigma=None), True),
+        "default, no camera prior, batch": (replace(shipped, cam_accel_sigma=None), True),
+        "default, camera prior x3": (replace(shipped, cam_accel_sigma=None if base.cam_accel_sigma
+                                             is None else tuple(3 * np.asarray(
+                                                 base.cam_accel_sigma))), True),
+        "default, rel corr 0.43": (replace(shipped, rel_corr=0.43), True),
+        "default, rel corr 0.43, batch": (replace(shipped, rel_corr=0.43), True),
+        "default, rel corr 1": (replace(shipped, rel_corr=1.0), True),
+        "default, relin all": (replace(shipped, relin_frames=None, max_iters=5), True),
+        "default, accel x0.25": (replace(shipped, accel_sigma=0.25 * base.accel_sigma), True),
+        "default, accel x0.5": (replace(shipped, accel_sigma=0.5 * base.accel_sigma), True),
+        "+ odometry, no ego / vel, rel x100": (replace(base, rel_scale=100 * base.rel_scale,
+                                                       **off), True),
+        "+ odometry, no ego / vel, rel x40": (replace(base, rel_scale=40 * base.rel_scale,
+                                                      **off), True),
         "+ odometry, drift graph, rel x4": (replace(base, drift_mode="graph", drift_sigma=0.1,
                                                     drift_walk=0.02, rel_scale=4 * base.rel_scale),
                                             True),
@@ -108,9 +125,10 @@ def main():
     p.add_argument("--part", default="val")
     p.add_argument("--scenes", nargs="+", default=None)
     p.add_argument("--variants", nargs="+", default=None)
+    p.add_argument("--checkpoint", default="hybrid_vb/checkpoints/vb_r_all_noisy.pt")
     a = p.parse_args()
     torch.set_num_threads(1)
-    model, tcfg, calib, _ = load_checkpoint("hybrid_vb/checkpoints/vb_i_all_noisy.pt")
+    model, tcfg, calib, _ = load_checkpoint(a.checkpoint)
     kw = {} if a.scenes is None else {"scenes": a.scenes}
     seqs, cam_of, cams = val_sequences(a.cameras, a.seed, a.part, **kw)
     ocfg = OdometryConfig(kind=a.kind)
