@@ -1,7 +1,8 @@
 """What the online estimator does when a frame fails (FORMAT.md, "Failures on one frame").
 
 - :func:`restart`: the smoother or GTSAM failed on frame t: the frame keeps the network's
-  estimate and a fresh window starts there, anchored by priors on it;
+  estimate (:func:`reanchored` on the estimate of t - 1) and a fresh window starts there,
+  anchored by priors on it;
 - :func:`hold`: the network itself failed: the frame keeps the last estimate and a fresh
   window starts there (the network goes on from its state of t - 1);
 - :func:`check_estimate`: the test a refined estimate passes before it is kept.
@@ -12,9 +13,12 @@ semi-definite); a track without one is left out.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import torch
 
+from . import geometry as geo
 from .model.rollout import State
 from .records import FrameRecord, add_drift, is_spd, sym
 from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
@@ -60,6 +64,36 @@ def restart(rec: FrameRecord, last: FrameRecord | None, raw: State, N: int,
     add_drift(rec, cfg)
     sm, good = window(t, cam, cam_cov, good, cov)
     return sm, sanitized(raw, cam, cam_cov, good, cov)
+
+
+def reanchored(raw: State, prev: State, last_cam, step) -> State:
+    """The network's estimate of frame t, ``raw`` (made from its input state ``prev`` of
+    t - 1), moved rigidly so that its camera of t - 1 lies on ``last_cam`` (3,), the estimate
+    recorded for t - 1, with camera t at ``last_cam`` composed with ``step`` (3,) (the
+    odometry's reading where there is one, else the network's own step). Positions, velocities
+    and covariances move with the same rotation; ``raw`` unchanged where anything is not
+    finite. With ``feedback="network"`` the network's rollout drifts away from the refined
+    estimate (by metres over a sequence); a restart from ``raw`` as it is would drop what the
+    window had held (an odometry's scale above all)."""
+    prev_cam = prev.cam[0].double().numpy()
+    last_cam = np.asarray(last_cam, dtype=np.float64)
+    step = np.asarray(step, dtype=np.float64)
+    if not (np.isfinite(prev_cam).all() and np.isfinite(last_cam).all()):
+        return raw
+    if not np.isfinite(step).all():
+        step = geo.pose_between(prev_cam, raw.cam[0].double().numpy())
+        if not np.isfinite(step).all():
+            return raw
+    dt = raw.cam.dtype
+    R = torch.from_numpy(geo.rot2(float(last_cam[2] - prev_cam[2]))).to(dt)
+    G = torch.eye(3, dtype=dt)
+    G[:2, :2] = R
+    pos = raw.pos.clone()
+    pos[0] = torch.from_numpy(geo.transform_from(
+        last_cam, geo.transform_to(prev_cam, raw.pos[0].double().numpy()))).to(dt)
+    return replace(raw, cam=torch.from_numpy(geo.pose_compose(last_cam, step))[None].to(dt),
+                   cam_cov=G @ raw.cam_cov @ G.T, pos=pos, pos_cov=R @ raw.pos_cov @ R.T,
+                   vel=(R @ raw.vel[..., None])[..., 0])
 
 
 def hold(rec: FrameRecord, last: FrameRecord, window) -> WindowSmoother:

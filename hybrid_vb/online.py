@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from . import geometry as geo
-from .fallback import check_estimate, fresh_window, hold, restart
+from .fallback import check_estimate, fresh_window, hold, reanchored, restart
 from .model.rollout import State, cov_std
 from .model.stream_engine import StreamEngine, grow_state
 from .records import FrameRecord, SmoothedRead, add_drift
@@ -343,8 +343,11 @@ class OnlineCore:
                 self.batch.add_frame(*args, **kw)
             sm.add_frame(*args, **kw)
             st = self._refine(rec, sm, st, raw, t1)
-        except Exception:  # the smoother or GTSAM (any error): the network's estimate
-            rec.refine_failed = True
+        except Exception:  # the smoother or GTSAM (any error): the network's estimate,
+            rec.refine_failed = True  # its step taken from the estimate of t - 1
+            if self.last is not None:
+                raw = reanchored(raw, self.st, self.last.camera,
+                                 initial_step(pred.ego, odometry))
             sm, st = self._restart(rec, sm, raw)
         self.sm, self.st = sm, st
 

@@ -1,17 +1,17 @@
 """Val-only probe: does the crowd (reprojection + constant-velocity factors), without the
 network's factors, improve a camera held by wheel odometry? (docs/RESULTS.md, "The smoother's
-settings on many random cameras")
+settings on many random cameras", "A restart that threw the odometry away")
 
 One training scene's val part rendered with one of the 8 cameras of ``random_cameras(8, 7)``
 (the val_odometry draw), ``ideal`` or ``noisy`` boxes, wheel odometry simulated with seed 11.
 Rows: dead reckoning; the shipped hybrid with odometry; the graph without any network factor
 (reprojection, pedestrian constant velocity, camera prior, odometry) with the pedestrians'
-constant-velocity prior as calibrated, tighter, looser, off; the same as one batch solve.
+constant-velocity prior as calibrated, tighter, looser, off; the same as one batch solve. The
+last column counts the frames where the smoother failed (without the network's relative
+positions a track node can be unconstrained) and the batch solves that failed (the online
+estimate is then reported).
 
     python scripts/crowd_factor_probe.py --condition ideal --scene hotel --camera 3 --sequences 12
-
-``--smooth-annotations K``: render from the trajectories smoothed by a K-frame moving average
-(each track's runs of consecutive frames, ends reflected), a diagnostic of annotation jitter.
 """
 
 from __future__ import annotations
@@ -22,8 +22,6 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from hybrid_vb.data import render
-from hybrid_vb.data.eth_ucy import load_scene
 from hybrid_vb.data.odometry import OdometryConfig, with_odometry
 from hybrid_vb.data.render import RenderConfig, random_cameras, render_scene
 from hybrid_vb.hybrid import run_rollout
@@ -34,26 +32,6 @@ from hybrid_vb.odometry import dead_reckoning, place_on
 from hybrid_vb.smoother import SmootherConfig
 
 
-def smoothed_scene(k: int):
-    """A ``load_scene`` whose tracks are smoothed by a ``k``-frame moving average (odd k)."""
-    def load(scene):
-        tr = load_scene(scene)
-        P = np.asarray(tr.positions, dtype=np.float64).copy()  # (F, N, 2)
-        h = k // 2
-        for n in range(P.shape[1]):
-            idx = np.flatnonzero(np.isfinite(P[:, n, 0]))
-            for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
-                if len(run) <= k:
-                    continue
-                x = P[run, n]
-                pad = np.concatenate([2 * x[:1] - x[1:h + 1][::-1], x,
-                                      2 * x[-1:] - x[-h - 1:-1][::-1]])
-                c = np.cumsum(np.vstack([np.zeros((1, 2)), pad]), 0)
-                P[run, n] = (c[k:] - c[:-k]) / k
-        return replace(tr, positions=P)
-    return load
-
-
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--condition", default="ideal", choices=("ideal", "noisy"))
@@ -61,13 +39,7 @@ def main():
     p.add_argument("--camera", type=int, default=3, help="index into random_cameras(8, 7)")
     p.add_argument("--sequences", type=int, default=12, help="the first N val sequences")
     p.add_argument("--checkpoint", default="hybrid_vb/checkpoints/vb_r_all_noisy.pt")
-    p.add_argument("--smooth-annotations", type=int, default=0, metavar="K",
-                   help="smooth the trajectories by a K-frame moving average first (odd K)")
     a = p.parse_args()
-    if a.smooth_annotations:
-        if a.smooth_annotations < 3 or a.smooth_annotations % 2 == 0:
-            p.error("--smooth-annotations must be an odd number >= 3")
-        render.load_scene = smoothed_scene(a.smooth_annotations)
     torch.set_num_threads(1)
     cam = random_cameras(8, 7)[a.camera]
     rc = RenderConfig(camera=cam, condition=a.condition)
@@ -96,22 +68,25 @@ def main():
         error_terms(s, dead_reckoning(s.odometry),
                     place_on(r["camera"], r["positions"], dead_reckoning(s.odometry)), "rollout")
         for s, r in zip(seqs, raw)]}
+    failed = {k: "" for k in rows}
     for name, (cfg, batch) in variants.items():
         rows[name] = []
+        n_fail = n_batch = 0
         for s in seqs:
             r = run_rollout(model, s, cfg, tc.smooth_states, batch=batch)
             cam_est, pos = ((r.smoothed_camera, r.smoothed_positions) if batch
                             else (r.camera, r.positions))
             rows[name].append(error_terms(s, cam_est, pos, "rollout"))
+            n_fail += int(np.sum(r.refine_failed))
+            n_batch += int(batch and r.batch_failed is not None)
+        failed[name] = f"{n_fail}" + (f" ({n_batch} batch solves failed)" if batch else "")
     print(f"{a.scene} val, first {len(seqs)} sequences, {a.condition} boxes, camera "
           f"{cam.image_width}x{cam.image_height} {cam.hfov_deg:.0f} deg {cam.camera_height:.2f} m,"
-          " wheel odometry (seed 11)"
-          + (f", annotations smoothed over {a.smooth_annotations} frames"
-             if a.smooth_annotations else ""))
-    print("| estimate | dx [m] | dt [m] |\n|---|---:|---:|")
+          " wheel odometry (seed 11)")
+    print("| estimate | dx [m] | dt [m] | frames where the smoother failed |\n|---|---:|---:|---|")
     for name, terms in rows.items():
         m = summarize(terms)
-        print(f"| {name} | {m['dx']:.3f} | {m['dt']:.3f} |")
+        print(f"| {name} | {m['dx']:.3f} | {m['dt']:.3f} | {failed[name]} |")
 
 
 if __name__ == "__main__":

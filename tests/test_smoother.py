@@ -403,6 +403,41 @@ def test_forced_failure_falls_back_and_the_run_completes(model, seq, monkeypatch
     assert np.isfinite(run.smoothed_positions[s.observed]).all()
 
 
+@pytest.mark.parametrize("odometry", [False, True])
+def test_restart_continues_from_the_refined_estimate(model, seq, monkeypatch, odometry):
+    # feedback="network": the network's rollout drifts away from the refined estimate; a
+    # frame whose smoother fails takes the network's step (or the odometry's reading) from
+    # the refined estimate of t - 1, its tracks moved with it, not the rollout's own pose
+    from dataclasses import replace
+
+    from hybrid_vb.data.odometry import OdometryConfig, with_odometry
+    from hybrid_vb.model.rollout import rollout_sequences
+
+    s = short(seq)
+    if odometry:
+        s = with_odometry(s, OdometryConfig(kind="wheel"), 11)
+    orig = WindowSmoother.optimize
+
+    def failing(self):
+        if max(self.tracks) == 5:
+            raise SmootherFailure("forced for the test")
+        return orig(self)
+
+    monkeypatch.setattr(WindowSmoother, "optimize", failing)
+    cfg = replace(SmootherConfig(pixel_sigma=1.0), feedback="network")
+    run = hybrid.run_rollout(model, s, cfg)
+    raw = rollout_sequences(model, [s])[0]
+    assert run.refine_failed.tolist() == [t == 5 for t in range(s.T)]
+    step = s.odometry[4] if odometry else geo.pose_between(raw["camera"][4], raw["camera"][5])
+    np.testing.assert_allclose(run.camera[5], geo.pose_compose(run.camera[4], step), atol=1e-6)
+    assert np.abs(run.camera[5, :2] - raw["camera"][5, :2]).max() > 1e-3  # not the rollout's
+    for n in np.flatnonzero(np.isfinite(run.positions[5, :, 0])):
+        rel = geo.transform_to(raw["camera"][4], raw["positions"][5, n])
+        np.testing.assert_allclose(run.positions[5, n], geo.transform_from(run.camera[4], rel),
+                                   atol=1e-6)
+    assert np.isfinite(run.camera).all()
+
+
 def test_non_finite_network_output_falls_back(model, seq, monkeypatch):
     from hybrid_vb.model.rollout import Engine
 
