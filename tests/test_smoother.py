@@ -384,16 +384,21 @@ def test_smoothed_covariances_are_extra_and_consistent(model, seq):
         assert np.trace(b.smoothed_camera_cov[t]) <= np.trace(b.camera_cov[t]) * (1 + 1e-6)
 
 
-def test_forced_failure_falls_back_and_the_run_completes(model, seq, monkeypatch):
-    s = short(seq)
+def fail_window_at(monkeypatch, frame: int) -> None:
+    """Make the window's optimisation raise on the frame ``frame``."""
     orig = WindowSmoother.optimize
 
     def failing(self):
-        if max(self.tracks) == 5:
+        if max(self.tracks) == frame:
             raise SmootherFailure("forced for the test")
         return orig(self)
 
     monkeypatch.setattr(WindowSmoother, "optimize", failing)
+
+
+def test_forced_failure_falls_back_and_the_run_completes(model, seq, monkeypatch):
+    s = short(seq)
+    fail_window_at(monkeypatch, 5)
     run = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0), smoothed_cov=True)
     assert run.refine_failed.tolist() == [t == 5 for t in range(s.T)]
     assert np.isfinite(run.camera).all()
@@ -416,14 +421,7 @@ def test_restart_continues_from_the_refined_estimate(model, seq, monkeypatch, od
     s = short(seq)
     if odometry:
         s = with_odometry(s, OdometryConfig(kind="wheel"), 11)
-    orig = WindowSmoother.optimize
-
-    def failing(self):
-        if max(self.tracks) == 5:
-            raise SmootherFailure("forced for the test")
-        return orig(self)
-
-    monkeypatch.setattr(WindowSmoother, "optimize", failing)
+    fail_window_at(monkeypatch, 5)
     cfg = replace(SmootherConfig(pixel_sigma=1.0), feedback="network")
     run = hybrid.run_rollout(model, s, cfg)
     raw = rollout_sequences(model, [s])[0]
