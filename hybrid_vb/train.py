@@ -163,6 +163,15 @@ def every_kth(seqs: list, max_count: int | None) -> list:
     return list(seqs[::math.ceil(len(seqs) / max_count)])[:max_count]
 
 
+@torch.no_grad()
+def update_ema(ema: torch.nn.Module, net: torch.nn.Module, decay: float) -> None:
+    """``ema <- decay * ema + (1 - decay) * net``, parameter by parameter (buffers copied)."""
+    for pe, p in zip(ema.parameters(), net.parameters()):
+        pe.mul_(decay).add_(p.detach().to(pe.device), alpha=1.0 - decay)
+    for be, b in zip(ema.buffers(), net.buffers()):
+        be.copy_(b.to(be.device))
+
+
 def shard_masked_mean(world: int):
     """Under DDP, the masked mean :class:`Criterion` takes: one rank's share of the global
     batch's mean, ``world * sum_rank / count_global`` (the counts all-reduced), so that DDP's
@@ -238,8 +247,17 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
         raise HybridVBError("--bptt needs a model that predicts the camera (viewbirdiformer)")
     windows = None
 
+    if not 0.0 <= cfg.ema < 1.0:
+        raise HybridVBError(f"--ema must lie in [0, 1), got {cfg.ema}")
+    ema = copy.deepcopy(net).eval() if cfg.ema > 0 else None
+
     def on_cpu():  # the weights as the CPU code paths (rollouts, checkpoints) need them
         return net if dev.type == "cpu" else copy.deepcopy(net).cpu()
+
+    def for_eval():  # what is validated and saved: the averaged weights with --ema
+        if ema is None:
+            return on_cpu()
+        return ema if dev.type == "cpu" else copy.deepcopy(ema).cpu()
 
     model = distributed.wrap_model(net)  # DDP under torchrun, else net itself
     crit = Criterion(cfg, masked_mean=shard_masked_mean(world))
@@ -290,6 +308,8 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
         losses["total"].backward()  # DDP: averages the gradients over the ranks
         torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
         opt.step()
+        if ema is not None:
+            update_ema(ema, net, cfg.ema)
         bar.update(1)
         if log_file is not None:
             log_file.write(json.dumps({"step": step, **terms}) + "\n")
@@ -298,7 +318,7 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
             bar.set_postfix({k: f"{v:.3f}" for k, v in terms.items()})
         last = distributed.agree(step == cfg.max_steps or time.time() > deadline)
         if main_rank and (step % cfg.eval_every == 0 or last):
-            cpu_net = on_cpu()
+            cpu_net = for_eval()
             vm = validation_metrics(cpu_net, val_seqs, cfg.smooth_states, cfg.select)
             vm["step"] = step
             history.append(vm)
@@ -375,6 +395,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--select", choices=("score", "rollout"), default="score",
                    help="checkpoint choice on val: score (one-step + 0.1 rollout) or rollout "
                    "(rollout dx + dt)")
+    p.add_argument("--ema", type=float, default=0.0, metavar="DECAY",
+                   help="validate and save an exponential moving average of the weights "
+                   "(decay per step, e.g. 0.995; 0: off)")
     p.add_argument("--threads", type=int, default=1, help="torch threads per process")
     p.add_argument("--max-sequences", type=int, default=None, metavar="K",
                    help="use at most K of the train and K of the val sequences, evenly spaced "
@@ -401,7 +424,7 @@ def config_from_args(a) -> TrainConfig:
                        bptt_weight=a.bptt_weight, bptt_ped_weight=a.bptt_ped_weight,
                        bptt_refresh=a.bptt_refresh,
                        cameras=a.cameras, camera_seed=a.camera_seed, select=a.select,
-                       init=a.init, model=mcfg)
+                       init=a.init, ema=a.ema, model=mcfg)
 
 
 def _collective_failure(exc: BaseException, world: int) -> str | None:

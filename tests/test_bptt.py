@@ -126,3 +126,28 @@ def test_part_cameras_are_random_and_apart():
     tr, va = T.part_cameras(cfg, "train"), T.part_cameras(cfg, "val")
     assert tr == random_cameras(3, 5) and va == random_cameras(3, 6) and tr != va
     assert T.part_cameras(TrainConfig(), "train") is None
+
+
+def test_ema_checkpoint_is_the_average_of_the_weights(tmp_path, setup):
+    # one step from --init: the saved weights are decay * start + (1 - decay) * after the step,
+    # the step itself taken from the same run without --ema (same seed, same batch)
+    seqs, model, _ = setup
+    init = tmp_path / "init.pt"
+    save_checkpoint(init, model, TrainConfig())
+    kw = dict(max_steps=1, eval_every=1, batch_frames=16, init=str(init))
+    runs = {}
+    for ema in (0.0, 0.25):
+        out = tmp_path / f"m{ema}.pt"
+        T.train(TrainConfig(ema=ema, **kw), out, quiet=True, train_seqs=seqs[:3],
+                val_seqs=seqs[3:], log=lambda m: None)
+        runs[ema] = load_checkpoint(out)
+    assert runs[0.25][1].ema == 0.25
+    start = model.state_dict()
+    stepped = runs[0.0][0].state_dict()
+    for k, v in runs[0.25][0].state_dict().items():
+        if v.is_floating_point():
+            torch.testing.assert_close(v, 0.25 * start[k] + 0.75 * stepped[k], rtol=0, atol=1e-6)
+    assert any(float((stepped[k] - start[k]).abs().max()) > 1e-6 for k in start)
+    with pytest.raises(T.HybridVBError, match="--ema"):
+        T.train(TrainConfig(ema=1.0, **kw), tmp_path / "x.pt", quiet=True,
+                train_seqs=seqs[:3], val_seqs=seqs[3:])

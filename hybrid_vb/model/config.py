@@ -69,6 +69,9 @@ class TrainConfig:
     camera_seed: int = 1000  # their draw (data.render.random_cameras)
     select: str = "score"  # checkpoint choice: "score" (one-step + 0.1 rollout) or "rollout"
     init: str = ""  # checkpoint whose weights training starts from ("" : random init)
+    # exponential moving average of the weights, decay per step (0: off); validation and the
+    # checkpoint then use the averaged weights, training goes on with the live ones
+    ema: float = 0.0
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def to_dict(self) -> dict:
