@@ -175,3 +175,36 @@ def test_pixel_residuals_and_accel_skip_false_tracks():
     real = sum(int((s.observed & np.isfinite(s.gt_positions[..., 0])).sum()) for s in seqs)
     assert r.shape == (real, 2) and np.isfinite(r).all()
     assert np.isfinite(C.accel_sigma(seqs))
+
+
+def test_calibration_on_random_cameras(tmp_path, capsys):
+    # --cameras K: the val part is rendered with K cameras of a seeded draw (issue "Absolute
+    # motion", item 5), which the stored report names; 0 keeps the two fixed ones
+    import torch
+
+    from hybrid_vb.calibration import (
+        CALIBRATION_CAMERAS,
+        calibrate_checkpoint,
+        calibration_cameras,
+        main,
+    )
+    from hybrid_vb.data.render import random_cameras
+    from hybrid_vb.model import ModelConfig, TrainConfig, load_checkpoint
+    from hybrid_vb.model.checkpoint import build_model, save_checkpoint
+
+    fixed = calibration_cameras(0)
+    assert [(c.image_width, c.image_height, c.hfov_deg, c.camera_height) for c in fixed] == \
+        [tuple(float(x) if i > 1 else x for i, x in enumerate(c)) for c in CALIBRATION_CAMERAS]
+    assert calibration_cameras(2, 5) == random_cameras(2, 5) != random_cameras(2, 6)
+    torch.manual_seed(0)
+    path = tmp_path / "tiny.pt"
+    save_checkpoint(path, build_model(ModelConfig()).eval(), TrainConfig(scene="hotel"))
+    cam = calibration_cameras(1, 5)[0]
+    calib = calibrate_checkpoint(path, 1, log=lambda m: None, cameras=1, camera_seed=5)
+    assert calib["cameras"] == ["default camera", f"{cam.image_width}x{cam.image_height} "
+                                f"{cam.hfov_deg:.3g} deg {cam.camera_height:.3g} m"]
+    assert load_checkpoint(path)[2]["cameras"] == calib["cameras"]
+    assert "smoother" in load_checkpoint(path)[2]
+    with pytest.raises(SystemExit):
+        main([str(path), "--cameras", "-1"])
+    assert "--cameras must be >= 0" in capsys.readouterr().err

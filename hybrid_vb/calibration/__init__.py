@@ -94,7 +94,14 @@ from .noise import _nees1 as _nees1
 from .noise import _rollout_predictions as _rollout_predictions
 from .noise import _track_errors as _track_errors
 from .one_step import calibrate_one_step, fit_cov_scale
-from .run import CALIBRATION_CAMERAS, ONE_STEP_PER_CAMERA, calibrate, calibrate_checkpoint
+from .run import (
+    CALIBRATION_CAMERA_SEED,
+    CALIBRATION_CAMERAS,
+    ONE_STEP_PER_CAMERA,
+    calibrate,
+    calibrate_checkpoint,
+    calibration_cameras,
+)
 
 # the private helpers (``from .x import _y as _y`` above) stay reachable as before, e.g.
 # ``hybrid_vb.calibration._add_correlation``; the public names:
@@ -112,5 +119,6 @@ __all__ = [
     # one_step
     "calibrate_one_step", "fit_cov_scale",
     # run, cli
-    "CALIBRATION_CAMERAS", "ONE_STEP_PER_CAMERA", "calibrate", "calibrate_checkpoint", "main",
+    "CALIBRATION_CAMERA_SEED", "CALIBRATION_CAMERAS", "ONE_STEP_PER_CAMERA", "calibrate",
+    "calibrate_checkpoint", "calibration_cameras", "main",
 ]

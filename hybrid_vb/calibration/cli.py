@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .run import calibrate_checkpoint
+from .run import CALIBRATION_CAMERA_SEED, calibrate_checkpoint
 
 
 def main(argv=None) -> int:
@@ -29,12 +29,20 @@ def main(argv=None) -> int:
                    "constant-velocity prior and the feedback mode "
                    "together, re-fit the drift and the one-step part) or one-step (the "
                    "one-step protocol's own scales)")
+    p.add_argument("--cameras", type=int, default=0, metavar="K",
+                   help="render the val part with K random cameras beside the default one "
+                   "(0: the two fixed calibration cameras)")
+    p.add_argument("--camera-seed", type=int, default=CALIBRATION_CAMERA_SEED,
+                   help="the draw of --cameras")
     a = p.parse_args(argv)
+    if a.cameras < 0:
+        p.error("--cameras must be >= 0")
     try:
         backend = parallel.from_args(a)
         for ck in a.checkpoints:
             calibrate_checkpoint(ck, a.max_sequences, log=lambda m, ck=ck: print(f"{ck}: {m}"),
-                                 only=a.only, jobs=backend)
+                                 only=a.only, jobs=backend, cameras=a.cameras,
+                                 camera_seed=a.camera_seed)
     except (HybridVBError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -35,6 +35,23 @@ from .one_step import calibrate_one_step
 # with two others (never the held-out check's), so the noise suits more than one camera
 CALIBRATION_CAMERAS = ((800, 600, 100.0, 1.0), (1920, 1080, 70.0, 2.0))
 ONE_STEP_PER_CAMERA = 40
+#: the draw of ``--cameras K`` (data.render.random_cameras): apart from every other draw (val
+#: checks 7 and 8, training 1000 and 1001, held-out checks 2026 and 2027)
+CALIBRATION_CAMERA_SEED = 3000
+
+
+def calibration_cameras(cameras: int = 0, seed: int = CALIBRATION_CAMERA_SEED) -> list:
+    """The cameras the val part is rendered with beside the default one: the two fixed
+    :data:`CALIBRATION_CAMERAS` (``cameras=0``) or ``cameras`` random ones drawn from
+    ``seed`` (height 0.8-2.2 m, HFOV 60-130 deg, four image sizes). A list of
+    :class:`~hybrid_vb.data.render.CameraConfig`."""
+    from ..data.render import CameraConfig, random_cameras
+
+    if cameras < 0:
+        raise ValueError(f"cameras must be >= 0, got {cameras}")
+    if cameras == 0:
+        return [CameraConfig(w, h, fov, ch) for w, h, fov, ch in CALIBRATION_CAMERAS]
+    return random_cameras(cameras, seed)
 
 
 def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
@@ -88,13 +105,15 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
 
 
 def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
-                         only: str | None = None, jobs: int = 1) -> dict:
+                         only: str | None = None, jobs: int = 1, cameras: int = 0,
+                         camera_seed: int = CALIBRATION_CAMERA_SEED) -> dict:
     """Calibrate a ViewBirdiformer checkpoint on its own val part and store the result in it
     (``only="camera"``: keep its scales, re-choose the within-frame correlation, then the
     camera prior and the feedback mode together, and re-fit the drift; ``only="one-step"``:
     keep the rollout calibration, redo the one-step protocol's). ``max_sequences`` per val
-    camera (None or 0: all); ``jobs``: worker processes for the val-accuracy candidates."""
-    from ..data.render import CameraConfig, RenderConfig
+    camera (None or 0: all); ``jobs``: worker processes for the val-accuracy candidates;
+    ``cameras`` / ``camera_seed``: the other val cameras (:func:`calibration_cameras`)."""
+    from ..data.render import RenderConfig
     from ..model.checkpoint import load_checkpoint, save_checkpoint
     from ..train import split_sequences
 
@@ -110,9 +129,10 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
     # figures need the same precision
     k_other = max_sequences or None
     groups = [("default camera", val)]
-    for w, h, fov, ch in CALIBRATION_CAMERAS:
-        rc = RenderConfig(camera=CameraConfig(w, h, fov, ch), condition=tcfg.condition)
-        groups.append((f"{w}x{h} {fov:g} deg {ch:g} m",
+    for cam in calibration_cameras(cameras, camera_seed):
+        rc = RenderConfig(camera=cam, condition=tcfg.condition)
+        groups.append((f"{cam.image_width}x{cam.image_height} {cam.hfov_deg:.3g} deg "
+                       f"{cam.camera_height:.3g} m",
                        subset(split_sequences(tcfg.scene, tcfg.split, "val", tcfg.condition,
                                               render=rc), k_other)))
     # the one-step part's grid runs on at most ONE_STEP_PER_CAMERA sequences per camera
@@ -153,6 +173,6 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
         calib["smoother_one_step"] = cfg1.to_dict()
     calib = {**calib, "smoother": cfg.to_dict(), "report": report,
              "fitted_on": f"{tcfg.scene}/{tcfg.split}/val/{tcfg.condition}",
-             "val_sequences": len(val)}
+             "val_sequences": len(val), "cameras": [name for name, _ in groups]}
     save_checkpoint(path, model, tcfg, calibration=calib, meta=meta)
     return calib
