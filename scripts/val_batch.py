@@ -122,6 +122,8 @@ def main():
     for m in (2.0, 4.0):  # the reprojection factors trusted less
         variants[f"pixel x{m:g}"] = replace(base, pixel_sigma=m * base.pixel_sigma)
     variants["no camera prior"] = replace(base, cam_accel_sigma=None)
+    variants["no velocity prior"] = replace(base, velocity_prior=False)
+    variants["vel x8"] = replace(base, vel_scale=8 * base.vel_scale)
     variants["feedback refined"] = replace(base, feedback="refined")
     for c in (0.2, 0.4):  # the learned priors' common error counted once
         variants[f"corr {c:g}"] = replace(base, rel_corr=c, vel_corr=c)
@@ -168,6 +170,18 @@ def main():
                                     )[key] for c in range(len(cams)))
             cells.append(f"{key} below off on {below}/{len(cams)} cameras")
         print(f"| {name} | " + " | ".join(cells) + " |")
+    ref = [k for k in res if k.startswith("today, ")]
+    if len(res) > len(ref) + 1 + bool(a.baseline):
+        print("\nratio to today's estimate of the same kind (95 % paired bootstrap):")
+        for name, terms in res.items():
+            kind = name.rsplit(", ", 1)[-1]
+            if name in ref or f"today, {kind}" not in res or "," not in name:
+                continue
+            cells = []
+            for key in ("dx", "dt"):
+                r, lo, hi = ratio_interval(terms, res[f"today, {kind}"], key)
+                cells.append(f"{key} {r:.3f} [{lo:.3f}, {hi:.3f}]")
+            print(f"| {name} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

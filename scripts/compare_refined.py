@@ -1,0 +1,48 @@
+"""Two runs' refined estimates on the same files, paired: per held-out scene and pooled, the
+ratio NEW / OLD of dx and dt with a 95 % paired bootstrap interval (e.g. a calibration change,
+the old run's result folder kept aside before the re-run).
+
+    python scripts/compare_refined.py NEW_RESULTS OLD_RESULTS SEQUENCES
+    python scripts/compare_refined.py runs/batch_check/res_online \
+        runs/batch_check/res_online_before runs/batch_check/all
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+
+from hybrid_vb.metrics import error_terms, ratio_interval
+from hybrid_vb.sequence import load_result, load_sequence
+
+SCENES = ("zara1", "zara2", "zara3", "students001", "uni_examples")
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("new")
+    p.add_argument("old")
+    p.add_argument("sequences")
+    a = p.parse_args()
+    terms: dict[str, tuple[list, list]] = {}
+    for f in sorted(glob.glob(os.path.join(a.sequences, "*.npz"))):
+        name = os.path.basename(f)
+        res = name[:-len(".npz")] + ".result.npz"
+        seq = load_sequence(f)
+        new, old = (load_result(os.path.join(d, res)) for d in (a.new, a.old))
+        scene = next((s for s in SCENES if name.startswith(s + "_")), "other")
+        for k in (scene, "pooled"):
+            n, o = terms.setdefault(k, ([], []))
+            n.append(error_terms(seq, new.camera, new.positions, "rollout"))
+            o.append(error_terms(seq, old.camera, old.positions, "rollout"))
+    print("| scene (sequences) | dx new / old | dt new / old |\n|---|---|---|")
+    for k in [s for s in SCENES if s in terms] + ["pooled"]:
+        n, o = terms[k]
+        cells = [f"x{r:.3f} [{lo:.3f}, {hi:.3f}]"
+                 for r, lo, hi in (ratio_interval(n, o, key) for key in ("dx", "dt"))]
+        print(f"| {k} ({len(n)}) | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()

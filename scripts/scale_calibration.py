@@ -1,0 +1,46 @@
+"""Multiply one learned-prior scale of a checkpoint's stored smoother calibration (a choice
+made on val after ``python -m hybrid_vb.calibration``) and record it in the report.
+
+    python scripts/scale_calibration.py hybrid_vb/checkpoints/vb_r_all_noisy.pt vel_scale 4 \
+        --why "val, 16 random cameras, seeds 7 and 8: dt x0.974 / x0.973"
+
+The shipped rollout model's velocity factors were loosened x4 this way (docs/RESULTS.md,
+"The smoother's settings on many random cameras").
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from hybrid_vb.model.checkpoint import load_checkpoint, save_checkpoint
+
+SCALES = ("ego_scale", "rel_scale", "vel_scale")
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("checkpoint")
+    p.add_argument("field", choices=SCALES)
+    p.add_argument("factor", type=float)
+    p.add_argument("--why", required=True, help="the evidence, stored in the report")
+    a = p.parse_args()
+    if not a.factor > 0:
+        p.error("factor must be > 0")
+    model, tcfg, calib, meta = load_checkpoint(a.checkpoint)
+    if "smoother" not in calib:
+        p.error(f"{a.checkpoint} carries no smoother calibration")
+    sm = dict(calib["smoother"])
+    old = sm[a.field]
+    sm[a.field] = (tuple(a.factor * x for x in old) if isinstance(old, (tuple, list))
+                   else a.factor * old)
+    report = dict(calib.get("report", {}))
+    report.setdefault("after_calibration", []).append(
+        {"field": a.field, "factor": a.factor, "before": old, "after": sm[a.field],
+         "why": a.why})
+    save_checkpoint(a.checkpoint, model, tcfg, calibration={**calib, "smoother": sm,
+                                                             "report": report}, meta=meta)
+    print(f"{a.checkpoint}: {a.field} {old} -> {sm[a.field]}")
+
+
+if __name__ == "__main__":
+    main()
