@@ -251,13 +251,9 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
         raise HybridVBError(f"--ema must lie in [0, 1), got {cfg.ema}")
     ema = copy.deepcopy(net).eval() if cfg.ema > 0 else None
 
-    def on_cpu():  # the weights as the CPU code paths (rollouts, checkpoints) need them
-        return net if dev.type == "cpu" else copy.deepcopy(net).cpu()
-
-    def for_eval():  # what is validated and saved: the averaged weights with --ema
-        if ema is None:
-            return on_cpu()
-        return ema if dev.type == "cpu" else copy.deepcopy(ema).cpu()
+    def on_cpu(m=None):  # the weights as the CPU code paths (rollouts, checkpoints) need them
+        m = net if m is None else m
+        return m if dev.type == "cpu" else copy.deepcopy(m).cpu()
 
     model = distributed.wrap_model(net)  # DDP under torchrun, else net itself
     crit = Criterion(cfg, masked_mean=shard_masked_mean(world))
@@ -318,7 +314,7 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
             bar.set_postfix({k: f"{v:.3f}" for k, v in terms.items()})
         last = distributed.agree(step == cfg.max_steps or time.time() > deadline)
         if main_rank and (step % cfg.eval_every == 0 or last):
-            cpu_net = for_eval()
+            cpu_net = on_cpu(ema)  # with --ema the averaged weights are validated and saved
             vm = validation_metrics(cpu_net, val_seqs, cfg.smooth_states, cfg.select)
             vm["step"] = step
             history.append(vm)

@@ -108,11 +108,10 @@ def main():
     for sw in (0.19, 0.35):
         variants[f"speed tracks walk {sw}"] = replace(
             base, speed_prior=(SPEED[0], SPEED[1], SPEED[2], sw), speed_on="tracks")
-    attrs = ("ego_scale", "rel_scale", "vel_scale")
     for m in (0.25, 0.5, 2.0, 3.0):  # the learned priors' scales, together
-        variants[f"scales x{m:g}"] = replace(base, **{k: tuple(
-            m * np.broadcast_to(np.asarray(getattr(base, k), float), (3,))) if k == "ego_scale"
-            else m * getattr(base, k) for k in attrs})
+        variants[f"scales x{m:g}"] = replace(base, ego_scale=tuple(m * ego),
+                                             rel_scale=m * base.rel_scale,
+                                             vel_scale=m * base.vel_scale)
     for m in (0.5, 2.0, 4.0):  # one kind at a time
         variants[f"rel x{m:g}"] = replace(base, rel_scale=m * base.rel_scale)
         variants[f"vel x{m:g}"] = replace(base, vel_scale=m * base.vel_scale)
@@ -170,18 +169,17 @@ def main():
                                     )[key] for c in range(len(cams)))
             cells.append(f"{key} below off on {below}/{len(cams)} cameras")
         print(f"| {name} | " + " | ".join(cells) + " |")
-    ref = [k for k in res if k.startswith("today, ")]
-    if len(res) > len(ref) + 1 + bool(a.baseline):
+    # every other variant against today's estimate of the same kind ("X, online" / "today,
+    # online"), paired
+    pairs = [(n, f"today, {n.rsplit(', ', 1)[-1]}") for n in res if not n.startswith("today, ")]
+    pairs = [(n, ref) for n, ref in pairs if ref in res]
+    if pairs:
         print("\nratio to today's estimate of the same kind (95 % paired bootstrap):")
-        for name, terms in res.items():
-            kind = name.rsplit(", ", 1)[-1]
-            if name in ref or f"today, {kind}" not in res or "," not in name:
-                continue
-            cells = []
-            for key in ("dx", "dt"):
-                r, lo, hi = ratio_interval(terms, res[f"today, {kind}"], key)
-                cells.append(f"{key} {r:.3f} [{lo:.3f}, {hi:.3f}]")
-            print(f"| {name} | " + " | ".join(cells) + " |")
+    for name, ref in pairs:
+        cells = [f"{key} {r:.3f} [{lo:.3f}, {hi:.3f}]"
+                 for key in ("dx", "dt")
+                 for r, lo, hi in [ratio_interval(res[name], res[ref], key)]]
+        print(f"| {name} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
