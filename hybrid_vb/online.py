@@ -37,7 +37,8 @@ from .fallback import check_estimate, fresh_window, hold, reanchored, restart
 from .model.rollout import State, cov_std
 from .model.stream_engine import StreamEngine, grow_state
 from .records import FrameRecord, SmoothedRead, add_drift
-from .smoother import SLOT, Prediction, SmootherConfig, SmootherFailure, WindowSmoother
+from .smoother import Prediction, SmootherConfig, SmootherFailure, WindowSmoother
+from .track_slots import TrackSlots
 
 HEIGHT_BOUNDS = (1.2, 2.2)  # m, plausible pedestrian heights
 MIN_FOOT_ROW = 2.0  # px below the horizon for a usable height estimate
@@ -127,11 +128,8 @@ class OnlineCore:
     with the batch's absolute-motion prior, :data:`hybrid_vb.batch.BATCH_SPEED_PRIOR`).
     ``on_prediction(t, Prediction)`` sees each of the network's predictions (over the slots).
 
-    Each track has a *key* (the caller's id), a *slot* (its column in the network's state,
-    given out in order of first appearance) and a *node* (its index in the window's graph:
-    the key itself where it lies in ``[0, SLOT)``, else a spare number). The network reads
-    the tracks in key order and the window orders its nodes and factors by node, so a
-    track's estimate depends on the keys alone, never on the order tracks appeared in."""
+    Tracks have keys, slots and nodes (:class:`~hybrid_vb.track_slots.TrackSlots`, held as
+    :attr:`tracks`)."""
 
     def __init__(self, model, camera, cfg: SmootherConfig, refine: bool = True,
                  smoothed: str = "off", full_odometry: bool = False, on_prediction=None,
@@ -150,64 +148,34 @@ class OnlineCore:
         self.net = StreamEngine(model, camera.intrinsics, camera.camera_height,
                                 camera.pedestrian_height)
         self.heights = TrackHeights(camera)  # by node
-        self.slots: dict[int, int] = {}  # key -> slot
-        self.node: list[int] = []  # slot -> node
-        self.slot_of: dict[int, int] = {}  # node -> slot
-        self._spare = SLOT - 1  # the next spare node (counting down)
+        self.tracks = TrackSlots()
         self.t = 0  # the next step's frame
         self.st: State | None = None  # the network's input state for the next step
         self.sm: WindowSmoother | None = None
         self.last: FrameRecord | None = None
-        self._pending: list[int] = []  # keys given slots since the last step
 
     # ------------------------------------------------------------------ slots and nodes
     def slot(self, key: int) -> int:
         """The slot of track ``key`` (an int), given out on first use."""
-        n = self.slots.get(key)
-        if n is None:
-            n = self.slots[key] = len(self.slots)
-            node = key if 0 <= key < SLOT and key not in self.slot_of else self._spare_node()
-            self.node.append(node)
-            self.slot_of[node] = n
-            self._pending.append(key)
-        return n
+        return self.tracks.slot(key)
 
     def reserve(self, keys) -> None:
         """Give slots to ``keys`` now, in this order (a file's columns: slot = column)."""
         for k in keys:
-            self.slot(int(k))
+            self.tracks.slot(int(k))
 
-    def _spare_node(self) -> int:
-        while self._spare in self.slot_of:
-            self._spare -= 1
-        if self._spare < 0:
-            raise ValueError(f"more than {SLOT} tracks")
-        return self._spare
+    @property
+    def slot_of(self) -> dict[int, int]:
+        """Node -> slot."""
+        return self.tracks.slot_of
 
     def _grow(self) -> None:
-        if not self._pending:
+        pending = self.tracks.take_pending()
+        if not pending:
             return
-        self.net.grow(self._pending)
+        self.net.grow(pending)
         if self.st is not None:
-            self.st = grow_state(self.st, self.net.blank(len(self._pending)))
-        self._pending = []
-
-    def _nodes(self, d: dict) -> dict:
-        """Slot-keyed ``d`` keyed by node, in node order (the order the window adds them)."""
-        return dict(sorted((self.node[n], v) for n, v in d.items()))
-
-    def _slots(self, d: dict) -> dict:
-        """Node-keyed ``d`` keyed by slot."""
-        return {self.slot_of[m]: v for m, v in d.items()}
-
-    def _node_prediction(self, pred: Prediction, active: list[int]) -> Prediction:
-        """``pred`` indexed by node, for the ``active`` slots (what the window reads)."""
-        def by_node(a):
-            return {self.node[n]: a[n] for n in active}
-
-        return Prediction(ego=pred.ego, ego_cov=pred.ego_cov, pos=by_node(pred.pos),
-                          pos_cov=by_node(pred.pos_cov), vel=by_node(pred.vel),
-                          vel_cov=by_node(pred.vel_cov), active=by_node(pred.active))
+            self.st = grow_state(self.st, self.net.blank(len(pending)))
 
     # ------------------------------------------------------------------ steps
     def step(self, boxes: dict[int, np.ndarray], odometry=None,
@@ -227,9 +195,9 @@ class OnlineCore:
             if not self.refine:
                 self._network_step(rec)
             elif t == 0:
-                self._first(rec, self._nodes(boxes))
+                self._first(rec, self.tracks.by_node(boxes))
             else:
-                self._next(rec, self._nodes(boxes), odometry)
+                self._next(rec, self.tracks.by_node(boxes), odometry)
         self.t += 1
         self.last = rec
         return rec
@@ -243,8 +211,9 @@ class OnlineCore:
                 sol = self.batch.solve()
             except Exception:
                 return []
-            return [SmoothedRead(t, e.cam, self._slots(e.pos), e.cam_cov, self._slots(e.pos_cov),
-                                 cfg=self.cfg) for t, e in sol]
+            slot = self.tracks.by_slot
+            return [SmoothedRead(t, e.cam, slot(e.pos), e.cam_cov, slot(e.pos_cov), cfg=self.cfg)
+                    for t, e in sol]
         return self._reads(self.sm, self.sm.frames()) if self.sm is not None else []
 
     @property
@@ -331,13 +300,14 @@ class OnlineCore:
         active = [int(n) for n in np.flatnonzero(pred.active)]
         cam_prev = sm.pose(t - 1)
         cam_init = geo.pose_compose(cam_prev, initial_step(pred.ego, odometry))
-        pos_init = self._nodes({n: geo.transform_from(cam_prev, pred.pos[n]) for n in active})
+        pos_init = self.tracks.by_node({n: geo.transform_from(cam_prev, pred.pos[n])
+                                        for n in active})
         try:
             if not (np.isfinite(cam_init).all() and all(np.isfinite(p).all()
                                                         for p in pos_init.values())):
                 raise SmootherFailure("non-finite network prediction")
             args = (t, cam_init, pos_init, boxes, {m: h.half(m) for m in boxes},
-                    self._node_prediction(pred, active))
+                    self.tracks.node_prediction(pred, active))
             kw = dict(half_height_std={m: h.half_std(m) for m in boxes}, odometry=odometry)
             if self.batch is not None:
                 self.batch.add_frame(*args, **kw)
@@ -359,9 +329,9 @@ class OnlineCore:
         """A fresh window at frame t anchored on ``cam`` and ``pos`` (slot-keyed, with
         ``cov``): :func:`~hybrid_vb.fallback.fresh_window` over nodes. Returns the window and
         the tracks (slots) it holds."""
-        sm, held = fresh_window(self.cfg, self.camera, t, cam, cam_cov, self._nodes(pos),
-                                self._nodes(cov))
-        return sm, self._slots(held)
+        sm, held = fresh_window(self.cfg, self.camera, t, cam, cam_cov, self.tracks.by_node(pos),
+                                self.tracks.by_node(cov))
+        return sm, self.tracks.by_slot(held)
 
     def _refine(self, rec: FrameRecord, sm: WindowSmoother, prev: State, raw: State,
                 t_start: float) -> State:
@@ -374,7 +344,8 @@ class OnlineCore:
         est = sm.estimate(t)
         rec.covariance_ms = 1e3 * (time.perf_counter() - t_cov)
         check_estimate(est, first=t == 0)
-        rec.record(est.cam, est.cam_cov, self._slots(est.pos), self._slots(est.pos_cov))
+        slot = self.tracks.by_slot
+        rec.record(est.cam, est.cam_cov, slot(est.pos), slot(est.pos_cov))
         add_drift(rec, sm.cfg)
         sm.freeze(t)
         rec.smoothed += self._reads(sm, [f for f in sm.frames() if f <= t - sm.cfg.window])
@@ -399,7 +370,8 @@ class OnlineCore:
             if self.smoothed == "covariances":
                 try:
                     est = sm.estimate(f)
-                    read.camera_cov, read.positions_cov = est.cam_cov, self._slots(est.pos_cov)
+                    read.camera_cov = est.cam_cov
+                    read.positions_cov = self.tracks.by_slot(est.pos_cov)
                 except Exception:
                     pass
             out.append(read)

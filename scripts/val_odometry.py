@@ -22,7 +22,7 @@ from absmotion_probe import print_per_camera, run_pool, val_sequences  # noqa: E
 
 from hybrid_vb.data.odometry import OdometryConfig, with_odometry  # noqa: E402
 from hybrid_vb.hybrid import run_rollout  # noqa: E402
-from hybrid_vb.metrics import error_terms  # noqa: E402
+from hybrid_vb.metrics import error_terms, ratio_interval  # noqa: E402
 from hybrid_vb.model.checkpoint import load_checkpoint  # noqa: E402
 from hybrid_vb.model.rollout import rollout_sequences  # noqa: E402
 from hybrid_vb.odometry import dead_reckoning, place_on  # noqa: E402
@@ -35,10 +35,11 @@ def _one(args):
     torch.set_num_threads(1)
     name, cfgd, i, use_odo = args
     seq = G["seqs"][i]
+    model, smooth = G["models"][name.split(": ", 1)[0] if ": " in name else ""]
     if not use_odo:
         seq = replace(seq, odometry=None, odometry_sigma=None)
     batch = name.endswith(", batch")
-    run = run_rollout(G["model"], seq, SmootherConfig.from_dict(cfgd), G["smooth"], batch=batch)
+    run = run_rollout(model, seq, SmootherConfig.from_dict(cfgd), smooth, batch=batch)
     if batch:  # the batch solve of the whole sequence (smooth --estimate batch)
         return name, i, error_terms(seq, run.smoothed_camera, run.smoothed_positions,
                                     "rollout", run.smoothed_positions_cov)
@@ -55,6 +56,9 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
     v = {
         "default": (shipped, True),
         "default, batch": (shipped, True),
+        "default, feedback refined": (replace(shipped, feedback="refined"), True),
+        "default, feedback network": (replace(shipped, feedback="network"), True),
+        "default, feedback refined, batch": (replace(shipped, feedback="refined"), True),
         "default, bias 0.003, batch": (replace(shipped, odometry_bias_sigma=0.003), True),
         "default, bias 0.01, batch": (replace(shipped, odometry_bias_sigma=0.01), True),
         "default, ramp 0.01, batch": (replace(shipped, odometry_drift_sigma=0.01), True),
@@ -126,6 +130,9 @@ def main():
     p.add_argument("--scenes", nargs="+", default=None)
     p.add_argument("--variants", nargs="+", default=None)
     p.add_argument("--checkpoint", default="hybrid_vb/checkpoints/vb_r_all_noisy.pt")
+    p.add_argument("--other", default=None, metavar="CKPT",
+                   help="a second model: each variant also runs with it and its own "
+                        "calibration, as 'other: VARIANT', on the same sequences and readings")
     a = p.parse_args()
     torch.set_num_threads(1)
     model, tcfg, calib, _ = load_checkpoint(a.checkpoint)
@@ -134,7 +141,7 @@ def main():
     ocfg = OdometryConfig(kind=a.kind)
     seqs = [with_odometry(s, ocfg, a.odometry_seed) for s in seqs]
     base = SmootherConfig.from_dict(calib["smoother"])
-    G.update(model=model, seqs=seqs, smooth=tcfg.smooth_states)
+    G.update(models={"": (model, tcfg.smooth_states)}, seqs=seqs)
     raw = rollout_sequences(model, seqs, tcfg.smooth_states)
     res = {"network alone": [error_terms(s, r["camera"], r["positions"], "rollout")
                              for s, r in zip(seqs, raw)]}
@@ -145,11 +152,24 @@ def main():
             res["odometry alone"].append(error_terms(
                 s, cam, place_on(r["camera"], r["positions"], cam), "rollout"))
     vs = variants(base, a.variants)
+    if a.other:
+        m2, t2, c2, _ = load_checkpoint(a.other)
+        G["models"]["other"] = (m2, t2.smooth_states)
+        vs.update({f"other: {k}": x for k, x in variants(
+            SmootherConfig.from_dict(c2["smoother"]), a.variants).items()})
     tasks = [(k, c.to_dict(), i, u) for k, (c, u) in vs.items() for i in range(len(seqs))]
     res.update(run_pool(_one, tasks, vs, len(seqs), a.jobs))
     print(f"{len(seqs)} sequences, {a.kind} odometry (seed {a.odometry_seed}); "
           "| estimate | dx | dt | in95 | per camera dx/dt |")
     print_per_camera(res, cam_of, len(cams))
+    ref = "odometry alone" if a.kind == "wheel" else "network alone"
+    first = next(iter(vs))
+    print(f"\nratios (95 % paired bootstrap over sequences) to {ref} and to '{first}':")
+    for name in vs:
+        cells = [f"{key} {r:.3f} [{lo:.3f}, {hi:.3f}]" for other in (ref, first)
+                 for key in ("dx", "dt")
+                 for r, lo, hi in [ratio_interval(res[name], res[other], key)]]
+        print(f"| {name} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
