@@ -9,6 +9,10 @@ cameras (scripts/absmotion_probe.py), wheel readings simulated with --odometry-s
 2. The network's per-step yaw error in rollout (rms, autocorrelation, the rms of its mean over a
    sequence: what a bias estimate from it would carry), and the same for the online refined
    estimate, by the number of people in view.
+3. The best a bias estimate from the network's yaw could do: per sequence, the mean of reading
+   minus network over the steps, each weighted by its variance (network by people in view, as
+   measured in 2, plus the reading's), shrunk by the bias prior; the bias error left, and dead
+   reckoning with that estimate removed.
 
     python scripts/odometry_error_parts.py --cameras 8
 """
@@ -41,6 +45,14 @@ def yaw_step_errors(seq, cam: np.ndarray) -> np.ndarray:
     g = geo.pose_between(seq.gt_camera[:-1], seq.gt_camera[1:])[:, 2]
     e = geo.pose_between(cam[:-1], cam[1:])[:, 2]
     return geo.wrap_angle(e - g)
+
+
+BINS = ((0, 0), (1, 2), (3, 9), (10, 10 ** 6))  # people in view
+
+
+def in_view(seq) -> np.ndarray:
+    """(T-1,) the number of boxes seen at each frame t >= 1."""
+    return np.isfinite(seq.boxes[1:, :, 0]).sum(1)
 
 
 def main():
@@ -98,19 +110,42 @@ def main():
         run = run_rollout(model, s, cfg, tcfg.smooth_states)
         rows["network alone"].append(yaw_step_errors(s, r["camera"]))
         rows["online refined (no odometry)"].append(yaw_step_errors(s, run.camera))
-        seen.append(np.isfinite(s.boxes[1:, :, 0]).sum(1))
+        seen.append(in_view(s))
     nv = np.concatenate(seen)
-    bins = ((0, 0), (1, 2), (3, 9), (10, 10 ** 6))
     heads = []
-    for lo, hi in bins:
+    for lo, hi in BINS:
         span = f"{lo}" if lo == hi else f"{lo}+" if hi > 999 else f"{lo}-{hi}"
         heads.append(f"{span} ({((nv >= lo) & (nv <= hi)).sum()} steps)")
     print(f"\nper-step yaw error rms [rad] by people in view (every {a.refined_every}rd "
-          "sequence)\n\n| estimate | " + " | ".join(heads) + " |\n|---|" + "---:|" * len(bins))
+          "sequence)\n\n| estimate | " + " | ".join(heads) + " |\n|---|" + "---:|" * len(BINS))
     for name, v in rows.items():
         x = np.concatenate(v)
-        cells = [f"{np.sqrt(np.mean(x[(nv >= lo) & (nv <= hi)] ** 2)):.4f}" for lo, hi in bins]
+        cells = [f"{np.sqrt(np.mean(x[(nv >= lo) & (nv <= hi)] ** 2)):.4f}" for lo, hi in BINS]
         print(f"| {name} | " + " | ".join(cells) + " |")
+
+    # 3. the bias from the network's yaw, every step weighted by its variance
+    nv_all = np.concatenate([in_view(s) for s in seqs])
+    sig_net = [np.sqrt(np.mean(e[(nv_all >= lo) & (nv_all <= hi)] ** 2)) for lo, hi in BINS]
+    est_err, true_b, terms = [], [], []
+    for s, r in zip(seqs, raw):
+        so = with_odometry(s, base, a.odometry_seed)
+        net_yaw = geo.pose_between(r["camera"][:-1], r["camera"][1:])[:, 2]
+        n = in_view(s)
+        var = np.select([(n >= lo) & (n <= hi) for lo, hi in BINS],
+                        np.square(sig_net)) + base.yaw_noise ** 2
+        d = geo.wrap_angle(so.odometry[:, 2] - net_yaw)
+        b = (d / var).sum() / ((1 / var).sum() + 1 / base.yaw_bias_std ** 2)
+        b_true = float(so.extras["odometry_drawn_yaw_bias"])
+        est_err.append(b - b_true)
+        true_b.append(b_true)
+        odo = so.odometry.copy()
+        odo[:, 2] -= b
+        cam = dead_reckoning(odo)
+        terms.append(error_terms(so, cam, place_on(r["camera"], r["positions"], cam), "rollout"))
+    m = summarize(terms)
+    print(f"\nyaw bias from the network's yaw: error rms {np.sqrt(np.mean(np.square(est_err))):.4f}"
+          f" rad per step (the true biases' rms {np.sqrt(np.mean(np.square(true_b))):.4f}); "
+          f"dead reckoning with it removed: dx {m['dx']:.3f}, dt {m['dt']:.3f}")
 
 
 if __name__ == "__main__":

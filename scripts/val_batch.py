@@ -67,6 +67,9 @@ def main():
     p.add_argument("--calibration-from", default=None, metavar="CKPT",
                    help="take the smoother calibration from this checkpoint (default: "
                    "--checkpoint's own)")
+    p.add_argument("--other-calibration", default=None, metavar="CKPT",
+                   help="add the variant 'other calibration': the smoother as calibrated in "
+                   "CKPT (the same network, e.g. a re-calibrated copy), paired with 'today'")
     p.add_argument("--variants", nargs="+", default=["today", "speed tracks", "speed both"])
     p.add_argument("--kinds", nargs="*", default=["online", "batch"],
                    choices=("online", "batch"),
@@ -131,6 +134,9 @@ def main():
         if missing:
             raise SystemExit(f"unknown variants {missing}; known: {list(variants)}")
         variants = {k: variants[k] for k in a.variants}
+    if a.other_calibration:
+        variants["other calibration"] = SmootherConfig.from_dict(
+            load_checkpoint(a.other_calibration)[2]["smoother"])
     def network(m, smooth):
         return [error_terms(s, r["camera"], r["positions"], "rollout", r["positions_cov"])
                 for s, r in zip(seqs, rollout_sequences(m, seqs, smooth))]
