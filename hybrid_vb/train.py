@@ -104,9 +104,12 @@ def initial_weights(net, cfg: TrainConfig) -> None:
         return
     if not Path(cfg.init).is_file():
         raise HybridVBError(f"--init {cfg.init}: no such file")
-    src, src_cfg, _, _ = load_checkpoint(cfg.init)
-    if src_cfg.model.to_dict() != cfg.model.to_dict():
-        diff = {k: v for k, v in src_cfg.model.to_dict().items() if cfg.model.to_dict()[k] != v}
+    src, src_cfg, _, _ = load_checkpoint(cfg.init, plain=True)
+    a, b = src_cfg.model.to_dict(), cfg.model.to_dict()
+    for d in (a, b):  # an inference setting, not the architecture
+        d.pop("mirror_average")
+    if a != b:
+        diff = {k: v for k, v in a.items() if b[k] != v}
         raise HybridVBError(f"--init {cfg.init}: its model differs from the one asked for "
                             f"({diff}); pass the same --model / ablation flags")
     net.load_state_dict(src.state_dict())

@@ -30,7 +30,12 @@ def build_model(cfg: ModelConfig) -> torch.nn.Module:
 
 def save_checkpoint(path, model, train_cfg: TrainConfig, calibration: dict | None = None,
                     meta: dict | None = None) -> Path:
-    """Write atomically (temporary file + rename)."""
+    """Write atomically (temporary file + rename). A :class:`~hybrid_vb.model.mirror.
+    MirrorAveraged` model is saved as its network (the config says whether to wrap it)."""
+    from .mirror import MirrorAveraged
+
+    if isinstance(model, MirrorAveraged):
+        model = model.net
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     blob = {"format": CHECKPOINT_FORMAT,
@@ -49,9 +54,12 @@ def save_checkpoint(path, model, train_cfg: TrainConfig, calibration: dict | Non
     return path
 
 
-def load_checkpoint(path) -> tuple[torch.nn.Module, TrainConfig, dict, dict]:
+def load_checkpoint(path, plain: bool = False) -> tuple[torch.nn.Module, TrainConfig, dict,
+                                                         dict]:
     """``(model in eval mode, train config, calibration dict, meta dict)``; a bad file raises
-    :class:`ConfigError` with one line."""
+    :class:`ConfigError` with one line. With ``config.model.mirror_average`` the model is the
+    network wrapped in :class:`~hybrid_vb.model.mirror.MirrorAveraged` (inference), unless
+    ``plain`` (the bare network, e.g. to train from)."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"--checkpoint {path}: no such file")
@@ -70,4 +78,8 @@ def load_checkpoint(path) -> tuple[torch.nn.Module, TrainConfig, dict, dict]:
         raise ConfigError(f"--checkpoint {path}: weights do not fit the config "
                           f"({str(exc).splitlines()[0]})") from None
     model.eval()
+    if cfg.model.mirror_average and not plain:
+        from .mirror import MirrorAveraged
+
+        model = MirrorAveraged(model).eval()
     return model, cfg, dict(blob.get("calibration", {})), dict(blob.get("meta", {}))

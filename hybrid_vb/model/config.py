@@ -20,6 +20,9 @@ class ModelConfig:
     residual_heads: bool = True  # heads predict corrections to geometric / motion bases
     position_scale: float = 10.0  # metres per unit of the position inputs
     keep_frames: int = 5  # a track unseen for this many frames leaves the state
+    # inference only: each prediction averaged with that of the mirrored frame, mirrored back
+    # (model/mirror.py; load_checkpoint wraps the network); training is unchanged
+    mirror_average: bool = False
 
     @classmethod
     def from_dict(cls, d: dict) -> ModelConfig:
