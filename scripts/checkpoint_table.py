@@ -23,6 +23,8 @@ for p in sorted(CK.glob("*.pt")):
     if c.get("bptt_frames"):
         kind += (f", fine-tuned on its own rollouts (--bptt {c['bptt_frames']}, "
                  f"from {Path(c['init']).name}, {c['cameras']} random cameras)")
+    if mc.get("mirror_average"):
+        kind += "; mirror-averaged at inference"
     sm = cal.get("smoother")
     ego = sm and "(" + ",".join(f"{x:.1f}" for x in (sm["ego_scale"] if isinstance(
         sm["ego_scale"], (list, tuple)) else [sm["ego_scale"]] * 3)) + ")"

@@ -5,7 +5,9 @@
 # (val used 11). The main job prints network alone / odometry alone / refine-on without and
 # with odometry; --json keeps them.
 # Usage: scripts/odometry_check.sh KIND [OUT_DIR] [EVERY] [SCENES...]   (KIND: wheel | gyro)
-# CHECKPOINT=CKPT runs smooth with that model instead of its default.
+# CHECKPOINT=CKPT runs smooth with that model instead of its default. PAIRED=1 also writes the
+# estimate without the odometry (`smooth --odometry off`) to OUT/SCENE/res_off, for paired
+# intervals: python scripts/compare_refined.py OUT/SCENE/res OUT/SCENE/res_off OUT/SCENE/seq
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -f .venv/bin/activate ] && . .venv/bin/activate
@@ -26,4 +28,8 @@ for s in $scenes; do
   ls "$out/$s/all"/*.npz | awk "NR % $every == 0" | xargs -I{} cp {} "$out/$s/seq/"
   python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/$s/seq" --out "$out/$s/res" --json "$out/$s/table.json" \
     2>/dev/null | grep -v "^wrote"
+  if [ "${PAIRED:-0}" = 1 ]; then
+    python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/$s/seq" --odometry off \
+      --out "$out/$s/res_off" --quiet > /dev/null
+  fi
 done

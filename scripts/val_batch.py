@@ -34,15 +34,16 @@ from hybrid_vb.smoother import SmootherConfig  # noqa: E402
 SPEED = (0.14, 0.03, 0.44, 0.26)  # the speed prior's best val setting (docs/RESULTS.md)
 
 
-def _setup(model, seqs, smooth):
+def _setup(models, seqs):
     torch.set_num_threads(1)
-    return {"model": model, "seqs": seqs, "smooth": smooth}
+    return {"models": models, "seqs": seqs}
 
 
 def _task(state, task):
     name, cfgd, i, batch = task
     seq = state["seqs"][i]
-    run = run_rollout(state["model"], seq, SmootherConfig.from_dict(cfgd), state["smooth"],
+    model, smooth = state["models"]["compare" if name == "compare" else ""]
+    run = run_rollout(model, seq, SmootherConfig.from_dict(cfgd), smooth,
                       smoothed_cov=not batch, batch=batch)
 
     def terms(cam, pos, cov):
@@ -70,6 +71,9 @@ def main():
     p.add_argument("--other-calibration", default=None, metavar="CKPT",
                    help="add the variant 'other calibration': the smoother as calibrated in "
                    "CKPT (the same network, e.g. a re-calibrated copy), paired with 'today'")
+    p.add_argument("--compare", default=None, metavar="CKPT",
+                   help="add the variant 'compare': another checkpoint's own network and "
+                   "calibration on the same sequences, paired with 'today'")
     p.add_argument("--variants", nargs="+", default=["today", "speed tracks", "speed both"])
     p.add_argument("--kinds", nargs="*", default=["online", "batch"],
                    choices=("online", "batch"),
@@ -134,6 +138,11 @@ def main():
         if missing:
             raise SystemExit(f"unknown variants {missing}; known: {list(variants)}")
         variants = {k: variants[k] for k in a.variants}
+    models = {"": (model, tcfg.smooth_states)}
+    if a.compare:
+        cm, ccfg, ccal, _ = load_checkpoint(a.compare)
+        models["compare"] = (cm, ccfg.smooth_states)
+        variants["compare"] = SmootherConfig.from_dict(ccal["smoother"])
     if a.other_calibration:
         variants["other calibration"] = SmootherConfig.from_dict(
             load_checkpoint(a.other_calibration)[2]["smoother"])
@@ -149,7 +158,7 @@ def main():
              for b in [kind == "batch" for kind in a.kinds] for i in range(len(seqs))]
     got: dict[str, list] = {}
     for j, out in parallel.run(_task, tasks, a.jobs, setup=_setup,
-                               setup_args=(model, seqs, tcfg.smooth_states)):
+                               setup_args=(models, seqs)):
         if isinstance(out, parallel.TaskFailure):
             raise SystemExit(f"task {tasks[j][:3]}: {out.message}")
         i = tasks[j][2]
