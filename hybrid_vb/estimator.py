@@ -19,7 +19,8 @@ from .errors import ConfigError, HybridVBError
 from .sequence import Sequence
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
-# the rollout a user runs: trained on its own rollouts too (train --bptt, docs/RESULTS.md)
+# the rollout a user runs: trained on its own rollouts too (train --bptt, docs/RESULTS.md),
+# mirror-averaged at inference (ModelConfig.mirror_average, model/mirror.py)
 DEFAULT_CHECKPOINT = CHECKPOINTS / "vb_r_all_noisy.pt"
 # the paper's one-step protocol (true t - 1 state): the teacher-forced model, more accurate there
 ONE_STEP_CHECKPOINT = CHECKPOINTS / "vb_i_all_noisy.pt"

@@ -69,7 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "smoothed_*)")
     p.add_argument("--checkpoint", type=Path, default=None,
                    help=f"trained model (default: the shipped {DEFAULT_CHECKPOINT.name}, "
-                   f"trained on its own rollouts; with --protocol one-step "
+                   f"trained on its own rollouts, each prediction averaged with the mirrored "
+                   f"image's; with --protocol one-step "
                    f"{ONE_STEP_CHECKPOINT.name}, trained on the true t-1 state)")
     p.add_argument("--window", type=int, default=None,
                    help="frames in the smoother's window (default: the checkpoint's, 10)")

@@ -17,11 +17,13 @@ for step in $steps; do
       python -m hybrid_vb.calibration "$CK/vb_i_all_noisy.pt" --max-sequences 60 --jobs 2
       python -m hybrid_vb.calibration "$CK/vb_i_all_noisy.pt" --only camera --max-sequences 0 \
         --jobs 2
-      # the rollout model smooth runs by default (60 val sequences per camera, one pass)
-      python -m hybrid_vb.calibration "$CK/vb_r_all_noisy.pt" --max-sequences 60 --jobs 2
-      # then its velocity factors loosened x4, chosen on val with 16 random cameras (two draws)
-      python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" vel_scale 4 --why \
-        "val, 16 random cameras, seeds 7 and 8 (scripts/val_batch.py --variants today 'vel x4')" ;;
+      # the rollout model smooth runs by default: test-time mirror averaging on (chosen on val
+      # with 16 random cameras, two draws), then calibrated on the val part rendered with the
+      # default camera and 8 random ones (40 val sequences per camera, one pass)
+      python scripts/mirror_average.py "$CK/vb_r_all_noisy.pt" on --why \
+        "val, 16 random cameras, seeds 7 and 8 (scripts/val_batch.py --compare)"
+      python -m hybrid_vb.calibration "$CK/vb_r_all_noisy.pt" --cameras 8 --max-sequences 40 \
+        --jobs 2 ;;
     network) python -m hybrid_vb.evaluate --table network --out results ;;
     refine) python -m hybrid_vb.evaluate --table refine --out results ;;
     heldout) scripts/heldout_check.sh runs/heldout | tee results/heldout.md ;;
