@@ -78,18 +78,12 @@ class MirrorAveraged(torch.nn.Module):
     def forward(self, inp: FrameInputs) -> dict:
         a = self.net(inp)
         b = mirror_outputs(self.net(mirror_inputs(inp)))
-        out = {}
-        for k, v in a.items():
-            if k == "ego":
-                mid = 0.5 * (v + b[k])
-                mid[..., 2] = geo.wrap_angle(v[..., 2] + 0.5 * geo.wrap_angle(b[k][..., 2]
-                                                                              - v[..., 2]))
-                out[k] = mid
-            elif k in b and k != "active" and v.is_floating_point():
-                out[k] = 0.5 * (v + b[k])
-            elif not k.endswith("_chol"):
-                out[k] = v
+        # floats averaged (masks such as "active" kept), the yaw on the circle, and the
+        # Cholesky factors remade from the averaged covariances
+        out = {k: 0.5 * (v + b[k]) if v.is_floating_point() else v
+               for k, v in a.items() if not k.endswith("_chol")}
+        yaw = a["ego"][..., 2]
+        out["ego"][..., 2] = geo.wrap_angle(yaw + 0.5 * geo.wrap_angle(b["ego"][..., 2] - yaw))
         for k in [k for k in a if k.endswith("_chol")]:
-            cov = out[k[:-len("_chol")] + "_cov"]
-            out[k] = torch.linalg.cholesky(cov)
+            out[k] = torch.linalg.cholesky(out[k[:-len("_chol")] + "_cov"])
         return out
