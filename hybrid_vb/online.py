@@ -36,7 +36,7 @@ from . import geometry as geo
 from .fallback import check_estimate, fresh_window, hold, reanchored, restart
 from .model.rollout import State, cov_std
 from .model.stream_engine import StreamEngine, grow_state
-from .records import FrameRecord, SmoothedRead, add_drift
+from .records import FrameRecord, SmoothedRead, add_drift, ego_step_std
 from .smoother import Prediction, SmootherConfig, SmootherFailure, WindowSmoother
 from .track_slots import TrackSlots
 
@@ -153,6 +153,10 @@ class OnlineCore:
         self.st: State | None = None  # the network's input state for the next step
         self.sm: WindowSmoother | None = None
         self.last: FrameRecord | None = None
+        # the drift ramp's clock (records.drift_variance): the network's ego-motion std summed
+        # up to each frame, kept for the frames a read can still ask for (all with a batch)
+        self._ego_sums: dict[int, float] = {}
+        self._ego_last_std = 0.0
 
     # ------------------------------------------------------------------ slots and nodes
     def slot(self, key: int) -> int:
@@ -212,7 +216,8 @@ class OnlineCore:
             except Exception:
                 return []
             slot = self.tracks.by_slot
-            return [SmoothedRead(t, e.cam, slot(e.pos), e.cam_cov, slot(e.pos_cov), cfg=self.cfg)
+            return [SmoothedRead(t, e.cam, slot(e.pos), e.cam_cov, slot(e.pos_cov), cfg=self.cfg,
+                                 ego_std_sum=self._ego_sums.get(t))
                     for t, e in sol]
         return self._reads(self.sm, self.sm.frames()) if self.sm is not None else []
 
@@ -223,24 +228,42 @@ class OnlineCore:
             return "no frame reached the graph"
         return self.batch.failed if self.batch is not None else None
 
+    def _clock(self, rec: FrameRecord, ego_cov=None) -> None:
+        """Set ``rec.ego_std_sum``: that of frame t - 1 plus this step's planar ego-motion std
+        (:func:`~hybrid_vb.records.ego_step_std` of ``ego_cov``; the last step's where the
+        network gave none; 0 at frame 0)."""
+        t = rec.t
+        if t > 0 and ego_cov is not None and np.isfinite(ego_cov).all():
+            self._ego_last_std = ego_step_std(ego_cov)
+        prev = self._ego_sums.get(t - 1, 0.0)
+        rec.ego_std_sum = prev + (self._ego_last_std if t > 0 else 0.0)
+        self._ego_sums[t] = rec.ego_std_sum
+        if not self._want_batch:  # only the window's frames are read later
+            for f in [f for f in self._ego_sums if f < t - 2 * self.cfg.window - 2]:
+                del self._ego_sums[f]
+
     def _network_step(self, rec: FrameRecord) -> None:
         """Refine off: the network's own state, fed back; on a network error, the last
         estimate held (flagged)."""
         t = rec.t
         t0 = time.perf_counter()
         if t == 0:
+            self._clock(rec)
             self.st = self.net.initial_state()
         else:
             try:
                 out = self.net.predict(t, self.st)
                 st = self.net.update(t, self.st, out)
             except Exception:  # the network failed: frame t holds the last estimate
+                self._clock(rec)
                 rec.refine_failed = True
                 rec.record(self.last.camera, self.last.camera_cov, self.last.positions,
                            self.last.positions_cov)
                 return
+            pred = prediction(out, self.net.N)
+            self._clock(rec, pred.ego_cov)
             if self.on_prediction is not None:
-                self.on_prediction(t, prediction(out, self.net.N))
+                self.on_prediction(t, pred)
             self.st = st
         st = self.st
         est = (st.has_state[0] | self.net.frame(t)[1][0]).numpy()
@@ -251,6 +274,7 @@ class OnlineCore:
 
     def _first(self, rec: FrameRecord, boxes: dict) -> None:
         """Frame 0 (``boxes`` by node): the back-projection, refined."""
+        self._clock(rec)
         st = self.net.initial_state()
         h = self.heights
         for m, b in boxes.items():
@@ -284,6 +308,7 @@ class OnlineCore:
             raw = self.net.update(t, st, out)
             pred = prediction(out, N)
         except Exception:  # the network failed: frame t holds the last estimate
+            self._clock(rec)
             rec.refine_failed = True
             rec.smoothed += self._reads(sm, sm.frames())
             self.sm = hold(rec, self.last, self._window)
@@ -291,6 +316,7 @@ class OnlineCore:
                 self.batch.fail(f"frame {t}: the network failed (no prediction)")
             return
         rec.network_ms = 1e3 * (time.perf_counter() - tn)
+        self._clock(rec, pred.ego_cov)
         if self.on_prediction is not None:
             self.on_prediction(t, pred)
         t1 = time.perf_counter()
@@ -366,7 +392,7 @@ class OnlineCore:
                 pos = {self.slot_of[m]: sm.point(f, m) for m in sm.tracks[f]}
             except Exception:  # a window left broken by a failure: nothing to read
                 continue
-            read = SmoothedRead(f, cam, pos, cfg=sm.cfg)
+            read = SmoothedRead(f, cam, pos, cfg=sm.cfg, ego_std_sum=self._ego_sums.get(f))
             if self.smoothed == "covariances":
                 try:
                     est = sm.estimate(f)

@@ -30,14 +30,18 @@ class SmoothedRead:
     camera_cov: np.ndarray | None = None
     positions_cov: dict[int, np.ndarray] | None = None
     cfg: SmootherConfig | None = None
+    # the network's summed ego-motion std up to this frame (m; the "network" drift ramp's
+    # clock, :func:`drift_variance`); None: not known (a "covariance" ramp needs only t)
+    ego_std_sum: float | None = None
 
 
 @dataclass
 class FrameRecord:
     """What one step records for its frame ``t`` (world = first camera frame, world axes):
     ``camera`` (3,), ``camera_cov`` (3, 3), ``positions`` / ``positions_cov`` (slot -> (2,) /
-    (2, 2); only estimated tracks), ``refine_failed``, per-part milliseconds, and the fixed-lag
-    reads of earlier frames made during the step (in order)."""
+    (2, 2); only estimated tracks), ``refine_failed``, per-part milliseconds, the fixed-lag
+    reads of earlier frames made during the step (in order) and ``ego_std_sum``, the network's
+    ego-motion std summed over the steps up to t (m; :func:`ego_step_std`)."""
 
     t: int
     camera: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
@@ -49,6 +53,7 @@ class FrameRecord:
     smoother_ms: float = 0.0
     covariance_ms: float = 0.0
     smoothed: list[SmoothedRead] = field(default_factory=list)
+    ego_std_sum: float = 0.0
 
     def record(self, cam, cam_cov, pos: dict, pos_cov: dict) -> None:
         """Set the estimate (copies): camera, its covariance, and each track of ``pos`` with
@@ -66,18 +71,41 @@ class FrameRecord:
         self.positions, self.positions_cov = {}, {}
 
 
-def drift_variance(cfg: SmootherConfig, t: int) -> float:
-    """``(t sigma)^2``: the variance (m^2, per axis) that an unobservable common velocity of
-    std ``cfg.drift_sigma`` (m per step) adds to every world position of frame t."""
-    if cfg.drift_sigma is None or cfg.drift_mode != "covariance":
+def ego_step_std(ego_cov) -> float:
+    """The planar std (m) of one network ego-motion step: ``sqrt(var_x + var_y)`` of its
+    covariance (3, 3) (rotation-invariant: the same for any heading)."""
+    c = np.asarray(ego_cov, dtype=np.float64)
+    return float(np.sqrt(max(c[0, 0] + c[1, 1], 0.0)))
+
+
+def drift_variance(cfg: SmootherConfig, t: int, ego_std_sum: float | None = None) -> float:
+    """The variance (m^2, per axis) that the unobservable common velocity of camera and crowd
+    adds to every world position of frame t (0 without a ramp: ``cfg.drift_sigma`` None or
+    ``drift_mode="graph"``).
+
+    - ``drift_mode="covariance"``: ``(t sigma)^2``, a velocity error of std ``sigma`` (m per
+      step), the same on every step;
+    - ``drift_mode="network"``: ``(sigma S_t)^2`` with ``S_t = ego_std_sum`` the network's
+      planar ego-motion std summed over the steps 1..t (m; :func:`ego_step_std`), ``sigma``
+      unitless: each step's error is taken as fully correlated with the others (a common
+      velocity), scaled by the network's own uncertainty of that step, so the ramp climbs
+      where the network is unsure (few people in view, a new camera) and stays low in a
+      dense crowd. ``ego_std_sum`` is required.
+    """
+    if cfg.drift_sigma is None or cfg.drift_mode not in ("covariance", "network"):
         return 0.0
-    return float((t * cfg.drift_sigma) ** 2)
+    if cfg.drift_mode == "covariance":
+        return float((t * cfg.drift_sigma) ** 2)
+    if ego_std_sum is None or not np.isfinite(ego_std_sum):
+        raise ValueError(f"frame {t}: the network drift ramp needs the summed ego-motion std")
+    return float((ego_std_sum * cfg.drift_sigma) ** 2)
 
 
 def add_drift(rec: FrameRecord, cfg: SmootherConfig) -> None:
-    """Add the drift variance of frame ``rec.t`` to its recorded covariances: camera and every
-    track shift together, so each position covariance grows by ``(t sigma)^2 I``."""
-    d = drift_variance(cfg, rec.t)
+    """Add the drift variance of frame ``rec.t`` (:func:`drift_variance`, clocked by
+    ``rec.ego_std_sum``) to its recorded covariances: camera and every track shift together,
+    so each position covariance grows by the same multiple of I."""
+    d = drift_variance(cfg, rec.t, rec.ego_std_sum)
     if d == 0.0:
         return
     rec.camera_cov[:2, :2] += d * np.eye(2)

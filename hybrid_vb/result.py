@@ -39,6 +39,9 @@ class Run:
         self.positions = np.full((T, N, 2), np.nan)
         self.positions_cov = np.full((T, N, 2, 2), np.nan)
         self.refine_failed = np.zeros(T, dtype=bool)
+        # the network's ego-motion std summed up to each frame (m; the records'
+        # ``ego_std_sum``, the "network" drift ramp's clock); NaN where not recorded
+        self.ego_std_sum = np.full(T, np.nan)
         self.timing = {k: np.zeros(T) for k in ("network_ms", "smoother_ms", "covariance_ms")}
         # fixed-lag smoothed values (frame t as it leaves the window); their covariances only
         # when the run was asked for them (``smoothed_cov``)
@@ -71,6 +74,7 @@ def add_record(run: Run, rec: FrameRecord, row: int | None = None, columns=None,
     recorder(run, t, rec.camera, rec.camera_cov, {col(n): p for n, p in rec.positions.items()},
              {col(n): c for n, c in rec.positions_cov.items()})
     run.refine_failed[t] = rec.refine_failed
+    run.ego_std_sum[t] = rec.ego_std_sum
     run.timing["network_ms"][t] = rec.network_ms
     run.timing["smoother_ms"][t] = rec.smoother_ms
     run.timing["covariance_ms"][t] = rec.covariance_ms
@@ -91,7 +95,7 @@ def apply_smoothed(run: Run, read: SmoothedRead, columns=None) -> None:
     run.smoothed_camera_cov[f] = read.camera_cov
     for n, c in read.positions_cov.items():
         run.smoothed_positions_cov[f, col(n)] = c
-    add_drift_covariance(run, f, read.cfg, smoothed=True)
+    add_drift_covariance(run, f, read.cfg, smoothed=True, ego_std_sum=read.ego_std_sum)
 
 
 def fill_smoothed(run: Run) -> None:
@@ -110,11 +114,16 @@ def fill_smoothed(run: Run) -> None:
     run.smoothed_positions_cov[no_cov] = run.positions_cov[no_cov]
 
 
-def add_drift_covariance(run: Run, t: int, cfg: SmootherConfig, smoothed: bool = False) -> None:
+def add_drift_covariance(run: Run, t: int, cfg: SmootherConfig, smoothed: bool = False,
+                         ego_std_sum: float | None = None) -> None:
     """Add the drift variance to the recorded world-frame covariances of frame t (the online
     ones, or with ``smoothed`` the fixed-lag ones): camera and every track shift together, so
-    each position covariance grows by ``(t sigma)^2 I``."""
-    d = drift_variance(cfg, t)
+    each position covariance grows by the same :func:`~hybrid_vb.records.drift_variance`
+    times I (``ego_std_sum``: its clock in ``drift_mode="network"``, default the run's own
+    :attr:`Run.ego_std_sum` of frame t)."""
+    if ego_std_sum is None and cfg.drift_mode == "network":
+        ego_std_sum = float(run.ego_std_sum[t])
+    d = drift_variance(cfg, t, ego_std_sum)
     if d == 0.0:
         return
     cam_cov = run.smoothed_camera_cov if smoothed else run.camera_cov

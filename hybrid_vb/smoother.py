@@ -82,7 +82,7 @@ class WindowSmoother(SolveMixin, WindowMixin):
     def __init__(self, cfg: SmootherConfig, intrinsics, camera_height: float):
         for name, allowed in (("feedback", ("refined", "network")),
                               ("reproject", ("centre", "foot")),
-                              ("drift_mode", ("covariance", "graph"))):
+                              ("drift_mode", ("covariance", "network", "graph"))):
             if getattr(cfg, name) not in allowed:
                 raise ValueError(f"SmootherConfig.{name} must be one of {allowed}, "
                                  f"got {getattr(cfg, name)!r}")

@@ -34,11 +34,13 @@ class SmootherConfig:
     relin_frames: int | None = 2  # freeze factors older than this many frames (None: never)
     gauge_sigma: float = 1e-6  # prior on the first camera (m, rad)
     min_depth: float = 0.1  # cheirality guard of the reprojection factor, m
-    # common-velocity drift: the std (m per step) of the one velocity by which camera and crowd
-    # may be off together, unobservable from boxes (None: not modelled). "covariance": the
-    # estimate is left alone and frame t's world-frame covariances grow by (t sigma)^2 I;
-    # "graph": a drift variable V in the learned-prior factors (factors/drift.py), random walk
-    # drift_walk per step
+    # common-velocity drift: the one velocity by which camera and crowd may be off together,
+    # unobservable from boxes (None: not modelled). "covariance": the estimate is left alone
+    # and frame t's world-frame covariances grow by (t sigma)^2 I, sigma in m per step;
+    # "network": the same, by (sigma S_t)^2 I with S_t the network's planar ego-motion std
+    # summed over the steps up to t (sigma unitless; records.drift_variance); "graph": a
+    # drift variable V in the learned-prior factors (factors/drift.py), std sigma m per step,
+    # random walk drift_walk per step
     drift_sigma: float | None = None
     drift_mode: str = "covariance"
     # which point of a box the reprojection factor uses: "centre" (the half-height point at the
@@ -94,8 +96,8 @@ class SmootherConfig:
               "velocity_prior": self.velocity_prior and self.odometry_velocity_prior}
         if not self.odometry_network_ego:
             kw["ego_scale"] = (1e8, 1e8, 1e8)  # the network's ego-motion factor: no weight
-        if self.drift_mode == "covariance":
-            kw["drift_sigma"] = self.odometry_drift_sigma
+        if self.drift_mode in ("covariance", "network"):  # the odometry's ramp: per step
+            kw["drift_sigma"], kw["drift_mode"] = self.odometry_drift_sigma, "covariance"
         return replace(self, **kw)
 
     @classmethod

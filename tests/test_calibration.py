@@ -61,6 +61,23 @@ def test_drift_for_groups_takes_the_worst_camera():
     assert C.drift_for_groups([none], target=0.9) is None
 
 
+def test_drift_for_groups_pooled_hits_the_target_on_all_cameras_together():
+    rng = np.random.default_rng(9)
+    groups = [_drift_group(rng, 40000, 20.0, 0.06), _drift_group(rng, 40000, 20.0, 0.06)]
+    # two cameras with the same true drift: pooled, the bisection lands on it
+    sigma = C.drift_for_groups(groups, target=0.95, rule="pooled")
+    assert sigma == pytest.approx(0.06, rel=0.05)
+    # one camera drifting less: the pooled sigma lies between, below the worst camera's
+    groups[1] = _drift_group(rng, 40000, 20.0, 0.02)
+    pooled = C.drift_for_groups(groups, target=0.95, rule="pooled")
+    worst = C.drift_for_groups(groups, target=0.95, rule="worst")
+    assert 0.02 < pooled < worst
+    E, Cv, F = (np.concatenate([g[i] for g in groups]) for i in range(3))
+    assert C.in95_with_drift(E, Cv, F, pooled) == pytest.approx(0.95, abs=0.003)
+    with pytest.raises(ValueError, match="rule"):
+        C.drift_for_groups(groups, rule="best")
+
+
 def test_worst_ratio_is_the_largest_on_over_off_ratio():
     off = [{"dx": 1.0, "dt": 2.0}, {"dx": 0.5, "dt": 1.0}]
     better = [{"dx": 0.9, "dt": 1.8}, {"dx": 0.45, "dt": 0.95}]

@@ -477,6 +477,63 @@ def test_drift_covariance_adds_t_sigma_squared_and_leaves_the_estimate(model, se
         np.testing.assert_allclose(drift.positions_cov[t, ok], base.positions_cov[t, ok] + add)
 
 
+def test_network_drift_ramp_adds_the_summed_ego_std_squared(model, seq):
+    # drift_mode="network": frame t's covariances grow by (sigma S_t)^2 I, S_t the planar std
+    # sqrt(var_x + var_y) of the network's ego-motion summed over steps 1..t, computed here
+    # from the predictions the run reports; online, fixed-lag and batch, estimate untouched
+    from hybrid_vb.records import drift_variance, ego_step_std
+
+    s = short(seq)
+    sig = 0.8
+    for kind in ("smoothed", "batch"):
+        preds = {}
+        base = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0),
+                                  smoothed_cov=kind == "smoothed", batch=kind == "batch")
+        cfg = SmootherConfig(pixel_sigma=1.0, drift_sigma=sig, drift_mode="network")
+        drift = hybrid.run_rollout(model, s, cfg, smoothed_cov=kind == "smoothed",
+                                   batch=kind == "batch",
+                                   on_prediction=lambda t, p: preds.__setitem__(t, p.ego_cov))
+        assert sorted(preds) == list(range(1, s.T))
+        S = np.cumsum([0.0] + [np.sqrt(preds[t][0, 0] + preds[t][1, 1]) for t in range(1, s.T)])
+        np.testing.assert_allclose(drift.ego_std_sum, S, rtol=1e-12)
+        np.testing.assert_allclose(S[1:] - S[:-1],
+                                   [ego_step_std(preds[t]) for t in range(1, s.T)])
+        for a, b in (("camera", "positions"), ("smoothed_camera", "smoothed_positions")):
+            np.testing.assert_array_equal(getattr(drift, a), getattr(base, a))
+            np.testing.assert_array_equal(getattr(drift, b), getattr(base, b))
+        for t in range(s.T):
+            add = (sig * S[t]) ** 2 * np.eye(2)
+            assert drift_variance(cfg, t, S[t]) == pytest.approx((sig * S[t]) ** 2)
+            for c in ("camera_cov", "smoothed_camera_cov"):
+                np.testing.assert_allclose(getattr(drift, c)[t, :2, :2],
+                                           getattr(base, c)[t, :2, :2] + add, rtol=1e-10)
+            for c in ("positions_cov", "smoothed_positions_cov"):
+                ok = np.isfinite(getattr(base, c)[t, :, 0, 0])
+                assert ok.any()
+                np.testing.assert_allclose(getattr(drift, c)[t, ok],
+                                           getattr(base, c)[t, ok] + add, rtol=1e-10)
+
+
+def test_ego_step_std_is_rotation_invariant_and_the_network_ramp_needs_its_clock():
+    from hybrid_vb.records import drift_variance, ego_step_std
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(3, 3))
+    C = A @ A.T + 0.1 * np.eye(3)
+    R = np.eye(3)
+    R[:2, :2] = geo.rot2(0.7)
+    assert ego_step_std(R @ C @ R.T) == pytest.approx(ego_step_std(C))
+    assert ego_step_std(C) == pytest.approx(np.sqrt(C[0, 0] + C[1, 1]))
+    cfg = SmootherConfig(drift_sigma=0.5, drift_mode="network")
+    with pytest.raises(ValueError, match="frame 4"):
+        drift_variance(cfg, 4)
+    assert drift_variance(SmootherConfig(drift_sigma=0.5), 4) == pytest.approx(4.0)
+    assert drift_variance(SmootherConfig(drift_sigma=None, drift_mode="network"), 4, 1.0) == 0
+    # with full odometry the ramp is the odometry's own, per step, whatever the mode
+    odo = cfg.with_full_odometry()
+    assert (odo.drift_mode, odo.drift_sigma) == ("covariance", cfg.odometry_drift_sigma)
+
+
 def test_drift_variable_in_the_graph_runs_and_widens_covariances(model, seq):
     s = short(seq)
     base = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0))

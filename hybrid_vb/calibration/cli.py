@@ -23,12 +23,18 @@ def main(argv=None) -> int:
                    "0: all of them")
     parallel.add_arguments(p, "val-accuracy candidates (correlation, camera prior / "
                            "feedback; one task per candidate and val camera)")
-    p.add_argument("--only", choices=("camera", "one-step"), default=None,
+    p.add_argument("--only", choices=("camera", "drift", "one-step"), default=None,
                    help="keep the stored rollout calibration and redo one part: camera "
                    "(re-choose the within-frame error correlation, then the camera "
                    "constant-velocity prior and the feedback mode "
-                   "together, re-fit the drift and the one-step part) or one-step (the "
-                   "one-step protocol's own scales)")
+                   "together, re-fit the drift and the one-step part), drift (re-fit the "
+                   "drift ramp alone) or one-step (the one-step protocol's own scales)")
+    p.add_argument("--drift-mode", choices=("network", "covariance"), default="network",
+                   help="the drift ramp added to the rollout's covariances: network (the "
+                   "network's ego-motion std summed over the steps, times a factor fitted "
+                   "for val in95 0.95 over all val cameras pooled) or covariance (a fixed "
+                   "std per step, fitted for in95 0.93 on the worst val camera; the ramp "
+                   "before 2026-12-15)")
     p.add_argument("--cameras", type=int, default=0, metavar="K",
                    help="render the val part with K random cameras beside the default one "
                    "(0: the two fixed calibration cameras)")
@@ -42,7 +48,7 @@ def main(argv=None) -> int:
         for ck in a.checkpoints:
             calibrate_checkpoint(ck, a.max_sequences, log=lambda m, ck=ck: print(f"{ck}: {m}"),
                                  only=a.only, jobs=backend, cameras=a.cameras,
-                                 camera_seed=a.camera_seed)
+                                 camera_seed=a.camera_seed, drift_mode=a.drift_mode)
     except (HybridVBError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -1,6 +1,8 @@
 """The drift fit: the hybrid rollout's position errors and covariances on each val camera,
-in95 with the drift term added, and the bisection for the smallest ``drift_sigma`` that brings
-every camera to the target."""
+in95 with the drift term added, and the bisection for the ``drift_sigma`` that brings the val
+cameras to the target: every camera (the smallest sigma for the worst one) or all of them
+pooled. The ramp's clock is the frame index (``drift_mode="covariance"``) or the network's
+summed ego-motion std (``"network"``, :func:`hybrid_vb.records.drift_variance`)."""
 
 from __future__ import annotations
 
@@ -14,24 +16,75 @@ from .candidates import Groups
 from .noise import CHI2_95
 
 
+def _sequence_residuals(model, seq: Sequence, base: SmootherConfig, smooth_states: bool,
+                        mode: str):
+    r = run_rollout(model, seq, base, smooth_states)
+    _, pos = gt_in_first_camera(seq)
+    ok = seq.observed & np.isfinite(r.positions[..., 0]) & np.isfinite(pos[..., 0])
+    frames = np.nonzero(ok)[0]
+    clock = frames if mode == "covariance" else r.ego_std_sum[frames]
+    return (r.positions - pos)[ok], r.positions_cov[ok], clock.astype(np.float64)
+
+
+def _pool_setup(model, groups, cfg: dict, smooth_states: bool, mode: str) -> dict:
+    return {"model": model, "groups": groups, "cfg": SmootherConfig.from_dict(cfg),
+            "smooth_states": smooth_states, "mode": mode}
+
+
+def _pool_task(state: dict, task: tuple[int, int]):
+    gi, si = task
+    return _sequence_residuals(state["model"], state["groups"][gi][1][si], state["cfg"],
+                               state["smooth_states"], state["mode"])
+
+
 def drift_residuals(model, seqs: list[Sequence], cfg: SmootherConfig,
-                    smooth_states: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Errors (M, 2), smoother covariances without drift (M, 2, 2) and frame indices (M,) of
-    every observed position of a hybrid rollout over ``seqs``."""
+                    smooth_states: bool, mode: str = "covariance"
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Errors (M, 2), smoother covariances without drift (M, 2, 2) and the ramp's clock (M,)
+    of every observed position of a hybrid rollout over ``seqs``: the frame index
+    (``mode="covariance"``) or the network's summed ego-motion std at that frame, m
+    (``"network"``)."""
+    return group_residuals(model, [("", seqs)], cfg, smooth_states, mode)[0]
+
+
+def group_residuals(model, groups: Groups, cfg: SmootherConfig, smooth_states: bool,
+                    mode: str = "covariance", jobs=1) -> list[tuple[np.ndarray, ...]]:
+    """:func:`drift_residuals` of each group, one task per sequence over ``jobs`` (worker
+    processes or a :class:`hybrid_vb.parallel.Backend`; one torch thread each, as serially)."""
+    import torch
+
+    from .. import parallel
+    from ..errors import HybridVBError
+
+    if mode not in ("covariance", "network"):
+        raise ValueError(f"drift mode must be 'covariance' or 'network', got {mode!r}")
     base = SmootherConfig(**{**cfg.to_dict(), "drift_sigma": None})
-    E, C, F = [], [], []
-    for seq in seqs:
-        r = run_rollout(model, seq, base, smooth_states)
-        _, pos = gt_in_first_camera(seq)
-        ok = seq.observed & np.isfinite(r.positions[..., 0]) & np.isfinite(pos[..., 0])
-        E.append((r.positions - pos)[ok])
-        C.append(r.positions_cov[ok])
-        F.append(np.nonzero(ok)[0])
-    return np.concatenate(E), np.concatenate(C), np.concatenate(F).astype(np.float64)
+    tasks = [(gi, si) for gi, (_, seqs) in enumerate(groups) for si in range(len(seqs))]
+    parts: dict[int, list] = {gi: [] for gi in range(len(groups))}
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        for i, v in parallel.run(_pool_task, tasks, jobs, setup=_pool_setup,
+                                 setup_args=(model, groups, base.to_dict(), smooth_states, mode),
+                                 ordered=True):
+            if isinstance(v, parallel.TaskFailure):
+                raise HybridVBError(f"drift residuals failed: {v.message}")
+            parts[tasks[i][0]].append(v)
+    finally:
+        torch.set_num_threads(threads)
+    out = []
+    for gi in range(len(groups)):
+        p = parts[gi]
+        if not p:
+            out.append((np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0)))
+            continue
+        out.append(tuple(np.concatenate([x[k] for x in p]) for k in range(3)))
+    return out
 
 
 def in95_with_drift(E, C, F, sigma: float) -> float:
-    """Share of NEES <= chi2_95(2) when each covariance grows by ``(t sigma)^2 I``."""
+    """Share of NEES <= chi2_95(2) when each covariance grows by ``(F sigma)^2 I`` (``F``: the
+    ramp's clock of each entry, :func:`drift_residuals`)."""
     cov = C + ((F * sigma) ** 2)[:, None, None] * np.eye(2)
     nees = np.einsum("ni,nij,nj->n", E, np.linalg.inv(cov), E)
     return float(np.mean(nees <= CHI2_95[2]))
@@ -51,30 +104,48 @@ def _bisect_drift(E, C, F, target: float, bounds) -> float | None:
 
 
 def drift_for_groups(residuals: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
-                     target: float = 0.93, bounds=(1e-4, 1.0)) -> float | None:
+                     target: float = 0.93, bounds=(1e-4, 1.0), rule: str = "worst"
+                     ) -> float | None:
     """The smallest ``drift_sigma`` giving in95 >= ``target`` on every group of residuals
-    ``(E, C, F)`` (:func:`drift_residuals`): the largest of the per-group bisections, or None
-    where every group reaches the target without drift."""
+    ``(E, C, F)`` (:func:`drift_residuals`; ``rule="worst"``: the largest of the per-group
+    bisections) or on all of them pooled (``rule="pooled"``); None where the target is
+    reached without drift."""
+    if rule not in ("worst", "pooled"):
+        raise ValueError(f"rule must be 'worst' or 'pooled', got {rule!r}")
+    if rule == "pooled":
+        residuals = [tuple(np.concatenate([r[i] for r in residuals]) for i in range(3))]
     sig = [_bisect_drift(E, C, F, target, bounds) for E, C, F in residuals if E.shape[0]]
     sig = [x for x in sig if x is not None]
     return max(sig) if sig else None
 
 
 def fit_drift(model, groups: Groups, cfg: SmootherConfig, smooth_states: bool,
-              target: float = 0.93, bounds=(1e-4, 1.0), log=print):
-    """``drift_sigma`` (m per step) for val in95 >= ``target`` on every val camera (the worst
-    camera decides, as in :func:`choose_camera_and_feedback`). The drift leaves the estimate
-    alone (``drift_mode="covariance"``), so one hybrid run per camera gives the residuals and
-    the bisection runs on them alone."""
-    res = [drift_residuals(model, seqs, cfg, smooth_states) for _, seqs in groups]
-    sigma = drift_for_groups(res, target, bounds)
-    rep = {"target": target, "per_camera": []}
+              target: float | None = None, bounds=None, log=print,
+              mode: str = "covariance", rule: str | None = None, jobs=1):
+    """``drift_sigma`` for the drift ramp ``mode`` (:func:`drift_residuals`) on the val
+    cameras ``groups``: with ``rule="worst"`` (the default of ``mode="covariance"``, target
+    0.93) the worst camera reaches the target, as in
+    :func:`choose_camera_and_feedback`; with ``rule="pooled"`` (the default of
+    ``"network"``, target 0.95) all cameras together do. The drift leaves the estimate alone,
+    so one hybrid run per camera gives the residuals and the bisection runs on them alone.
+    ``jobs``: worker processes for the runs. Returns ``(sigma, report)``."""
+    rule = rule or ("worst" if mode == "covariance" else "pooled")
+    # m per step (covariance) or a multiple of the network's own std (network)
+    bounds = bounds or ((1e-4, 1.0) if mode == "covariance" else (1e-3, 100.0))
+    target = target if target is not None else (0.93 if rule == "worst" else 0.95)
+    res = group_residuals(model, groups, cfg, smooth_states, mode, jobs)
+    sigma = drift_for_groups(res, target, bounds, rule)
+    rep = {"target": target, "mode": mode, "rule": rule, "per_camera": []}
     for (name, _), (E, C, F) in zip(groups, res):
         rep["per_camera"].append({"camera": name, "n": int(E.shape[0]),
                                   "in95_without": in95_with_drift(E, C, F, 0.0),
                                   "in95_with": in95_with_drift(E, C, F, sigma or 0.0)})
         log(f"  drift on {name}: val in95 {rep['per_camera'][-1]['in95_without']:.3f} -> "
             f"{rep['per_camera'][-1]['in95_with']:.3f} ({E.shape[0]} observed positions)")
-    log(f"drift {sigma if sigma is None else round(sigma, 4)} m/step (worst camera in95 "
-        f">= {target})")
+    pooled = [np.concatenate([r[i] for r in res]) for i in range(3)]
+    rep["in95_pooled"] = in95_with_drift(*pooled, sigma or 0.0)
+    unit = "m/step" if mode == "covariance" else "x the summed network ego std"
+    log(f"drift ({mode}) {sigma if sigma is None else round(sigma, 4)} {unit} (in95 "
+        f"{'of the worst camera' if rule == 'worst' else 'pooled'} >= {target}; pooled "
+        f"{rep['in95_pooled']:.3f})")
     return sigma, rep

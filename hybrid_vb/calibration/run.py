@@ -56,10 +56,11 @@ def calibration_cameras(cameras: int = 0, seed: int = CALIBRATION_CAMERA_SEED) -
 
 def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
               base: SmootherConfig | None = None, smooth_states: bool = False,
-              passes: int = 1, log=print, groups: Groups | None = None, jobs: int = 1
-              ) -> tuple[SmootherConfig, dict]:
+              passes: int = 1, log=print, groups: Groups | None = None, jobs: int = 1,
+              drift_mode: str = "network") -> tuple[SmootherConfig, dict]:
     """Fit the smoother's noise on validation data (``groups``: the val part per camera,
-    default ``val_seqs`` alone, for the grid, the camera prior, the feedback and the drift).
+    default ``val_seqs`` alone, for the grid, the camera prior, the feedback and the drift;
+    ``drift_mode``: the drift ramp, :func:`~hybrid_vb.calibration.drift.fit_drift`).
     Returns the config and a report."""
     groups = groups or [("default", val_seqs)]
     grid_seqs = [s for _, seqs in groups for s in seqs]
@@ -100,17 +101,21 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
     cfg.cam_accel_sigma, cfg.feedback, report["camera_prior"] = choose_camera_and_feedback(
         model, groups, cfg, camera_accel_sigma(train_seqs), smooth_states, log=log, jobs=jobs,
         off=off)
-    cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, smooth_states, log=log)
+    cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, smooth_states, log=log,
+                                                 mode=drift_mode, jobs=jobs)
+    cfg.drift_mode = drift_mode
     return cfg, report
 
 
 def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
                          only: str | None = None, jobs: int = 1, cameras: int = 0,
-                         camera_seed: int = CALIBRATION_CAMERA_SEED) -> dict:
+                         camera_seed: int = CALIBRATION_CAMERA_SEED,
+                         drift_mode: str = "network") -> dict:
     """Calibrate a ViewBirdiformer checkpoint on its own val part and store the result in it
     (``only="camera"``: keep its scales, re-choose the within-frame correlation, then the
-    camera prior and the feedback mode together, and re-fit the drift; ``only="one-step"``:
-    keep the rollout calibration, redo the one-step protocol's). ``max_sequences`` per val
+    camera prior and the feedback mode together, and re-fit the drift; ``only="drift"``:
+    keep everything else, re-fit the drift ramp ``drift_mode``; ``only="one-step"``: keep
+    the rollout calibration, redo the one-step protocol's). ``max_sequences`` per val
     camera (None or 0: all); ``jobs``: worker processes for the val-accuracy candidates;
     ``cameras`` / ``camera_seed``: the other val cameras (:func:`calibration_cameras`)."""
     from ..data.render import RenderConfig
@@ -155,13 +160,18 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
                                        tcfg.smooth_states, log=log, jobs=jobs, off=off)
         report.pop("feedback", None)
         report["selection_sequences"] = [len(seqs) for _, seqs in groups]
+    if only in ("camera", "drift"):
+        if only == "drift" and "drift" in report:  # what it replaces, for the record
+            report["drift_previous"] = {**report["drift"], "sigma": cfg.drift_sigma,
+                                        "mode": cfg.drift_mode}
         cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, tcfg.smooth_states,
-                                                     log=log)
+                                                     log=log, mode=drift_mode, jobs=jobs)
+        cfg.drift_mode = drift_mode
     elif only is None:
         calib = {}
         train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
         cfg, report = calibrate(model, val, train, smooth_states=tcfg.smooth_states, log=log,
-                                groups=groups, jobs=jobs)
+                                groups=groups, jobs=jobs, drift_mode=drift_mode)
     # the one-step part reads the camera prior only (as one of its grid's candidates)
     if only in (None, "one-step") or (only == "camera" and cfg.cam_accel_sigma != old_prior):
         accel = report.get("accel_sigma_data") if only else None
