@@ -31,7 +31,10 @@ for p in sorted(CK.glob("*.pt")):
     calib = "—" if not sm else (f"px {sm['pixel_sigma']:.2f}, accel {sm['accel_sigma']:.3f}, "
                                 f"scales ego {ego} rel {sm['rel_scale']:.1f} vel "
                                 f"{sm['vel_scale']:.1f}, drift "
-                                + (f"{sm['drift_sigma']:.3f}" if sm.get("drift_sigma") else "—"))
+                                + ("—" if not sm.get("drift_sigma") else
+                                   f"x{sm['drift_sigma']:.3f} summed network std"
+                                   if sm.get("drift_mode") == "network" else
+                                   f"{sm['drift_sigma']:.3f} m/step"))
     if sm and sm.get("cam_accel_sigma"):
         calib += ", camera prior (" + ",".join(f"{x:.3f}" for x in sm["cam_accel_sigma"]) + ")"
     if sm and (sm.get("rel_corr") or sm.get("vel_corr")):
