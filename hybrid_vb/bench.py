@@ -250,17 +250,27 @@ def main(argv=None) -> int:
                          ("network_ms", "smoother_ms", "covariance_ms", "update_plus_cov_ms")]
                 lines.append(f"| {n} | {w} | " + " | ".join(cells) + " |")
                 print(lines[-1], file=sys.stderr)
-        fps = throughput(est)
+        # the one-step protocol runs its own model (smooth --protocol one-step); the rollout
+        # model, mirror-averaged, makes two passes per frame
+        from .estimator import default_checkpoint
+
+        one = est if a.checkpoint else Estimator(default_checkpoint("one-step"))
+        fps = throughput(one)
+        fps_model = throughput(est) if one is not est else fps
         mem = memory(est, a.memory_frames)
+        also = (f"; {fps_model:,.0f} frames/s with {est.path.name}, the rollout model"
+                + (" (mirror-averaged: two passes per frame)"
+                   if est.train_cfg.model.mirror_average else "")) if one is not est else ""
         text += [*lines, "",
-                 f"Batched one-step network throughput: {fps:,.0f} frames/s (all frames of "
-                 "the Students intra test part, batches of 1,024 sorted by track count, "
-                 "best of 3, 1 thread).", "",
+                 f"Batched one-step network throughput: {fps:,.0f} frames/s with "
+                 f"{one.path.name} (all frames of the Students intra test part, batches of "
+                 f"1,024 sorted by track count, best of 3, 1 thread){also}.", "",
                  f"Memory, {a.memory_frames}-frame 80-pedestrian sequence, refine-on "
                  f"rollout: RSS by frame {mem['rss_by_frame_mb']} MB (before the run "
                  f"{mem['rss_before_mb']} MB), peak {mem['peak_rss_mb']} MB, "
                  f"{mem['seconds']} s.", ""]
-        report.update(latency=rows, throughput_fps=fps, memory=mem)
+        report.update(latency=rows, throughput_fps=fps, throughput_model=one.path.name,
+                      throughput_rollout_model_fps=fps_model, memory=mem)
     stream_rows = []
     lines = [f"Streaming API, `OnlineEstimator.update` (refine on, window "
              f"{est.smoother_cfg.window}):", "",
