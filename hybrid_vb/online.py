@@ -36,7 +36,7 @@ from . import geometry as geo
 from .fallback import check_estimate, fresh_window, hold, reanchored, restart
 from .model.rollout import State, cov_std
 from .model.stream_engine import StreamEngine, grow_state
-from .records import FrameRecord, SmoothedRead, add_drift, ego_step_std
+from .records import DriftClock, FrameRecord, SmoothedRead, add_drift
 from .smoother import Prediction, SmootherConfig, SmootherFailure, WindowSmoother
 from .track_slots import TrackSlots
 
@@ -153,10 +153,8 @@ class OnlineCore:
         self.st: State | None = None  # the network's input state for the next step
         self.sm: WindowSmoother | None = None
         self.last: FrameRecord | None = None
-        # the drift ramp's clock (records.drift_variance): the network's ego-motion std summed
-        # up to each frame, kept for the frames a read can still ask for (all with a batch)
-        self._ego_sums: dict[int, float] = {}
-        self._ego_last_std = 0.0
+        # the drift ramp's clock, kept for the frames a read can still ask for (all with a batch)
+        self.clock = DriftClock(None if self._want_batch else 2 * self.cfg.window + 2)
 
     # ------------------------------------------------------------------ slots and nodes
     def slot(self, key: int) -> int:
@@ -217,7 +215,7 @@ class OnlineCore:
                 return []
             slot = self.tracks.by_slot
             return [SmoothedRead(t, e.cam, slot(e.pos), e.cam_cov, slot(e.pos_cov), cfg=self.cfg,
-                                 ego_std_sum=self._ego_sums.get(t))
+                                 ego_std_sum=self.clock.get(t))
                     for t, e in sol]
         return self._reads(self.sm, self.sm.frames()) if self.sm is not None else []
 
@@ -229,18 +227,9 @@ class OnlineCore:
         return self.batch.failed if self.batch is not None else None
 
     def _clock(self, rec: FrameRecord, ego_cov=None) -> None:
-        """Set ``rec.ego_std_sum``: that of frame t - 1 plus this step's planar ego-motion std
-        (:func:`~hybrid_vb.records.ego_step_std` of ``ego_cov``; the last step's where the
-        network gave none; 0 at frame 0)."""
-        t = rec.t
-        if t > 0 and ego_cov is not None and np.isfinite(ego_cov).all():
-            self._ego_last_std = ego_step_std(ego_cov)
-        prev = self._ego_sums.get(t - 1, 0.0)
-        rec.ego_std_sum = prev + (self._ego_last_std if t > 0 else 0.0)
-        self._ego_sums[t] = rec.ego_std_sum
-        if not self._want_batch:  # only the window's frames are read later
-            for f in [f for f in self._ego_sums if f < t - 2 * self.cfg.window - 2]:
-                del self._ego_sums[f]
+        """Set ``rec.ego_std_sum`` (:class:`~hybrid_vb.records.DriftClock`; ``ego_cov``: this
+        step's network ego-motion covariance, None where there is none)."""
+        rec.ego_std_sum = self.clock.tick(rec.t, ego_cov)
 
     def _network_step(self, rec: FrameRecord) -> None:
         """Refine off: the network's own state, fed back; on a network error, the last
@@ -392,7 +381,7 @@ class OnlineCore:
                 pos = {self.slot_of[m]: sm.point(f, m) for m in sm.tracks[f]}
             except Exception:  # a window left broken by a failure: nothing to read
                 continue
-            read = SmoothedRead(f, cam, pos, cfg=sm.cfg, ego_std_sum=self._ego_sums.get(f))
+            read = SmoothedRead(f, cam, pos, cfg=sm.cfg, ego_std_sum=self.clock.get(f))
             if self.smoothed == "covariances":
                 try:
                     est = sm.estimate(f)

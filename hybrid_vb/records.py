@@ -78,6 +78,35 @@ def ego_step_std(ego_cov) -> float:
     return float(np.sqrt(max(c[0, 0] + c[1, 1], 0.0)))
 
 
+class DriftClock:
+    """The "network" drift ramp's clock of one sequence (:func:`drift_variance`): per frame t,
+    the network's planar ego-motion std summed over the steps 1..t (m). A step without a
+    prediction (the network failed) counts as the last step that had one. ``keep``: how many
+    frames behind the newest stay readable (None: all, e.g. for a batch read at the end), so
+    that a live stream's memory stays bounded."""
+
+    def __init__(self, keep: int | None = None):
+        self.keep = keep
+        self._sums: dict[int, float] = {}
+        self._last_std = 0.0
+
+    def tick(self, t: int, ego_cov=None) -> float:
+        """Frame t's sum: that of t - 1 plus :func:`ego_step_std` of ``ego_cov`` (3, 3) (the
+        last step's where it is None or not finite; 0 at frame 0)."""
+        if t > 0 and ego_cov is not None and np.isfinite(ego_cov).all():
+            self._last_std = ego_step_std(ego_cov)
+        s = self._sums.get(t - 1, 0.0) + (self._last_std if t > 0 else 0.0)
+        self._sums[t] = s
+        if self.keep is not None:
+            for f in [f for f in self._sums if f < t - self.keep]:
+                del self._sums[f]
+        return s
+
+    def get(self, t: int) -> float | None:
+        """Frame t's sum, or None where it is not (or no longer) kept."""
+        return self._sums.get(t)
+
+
 def drift_variance(cfg: SmootherConfig, t: int, ego_std_sum: float | None = None) -> float:
     """The variance (m^2, per axis) that the unobservable common velocity of camera and crowd
     adds to every world position of frame t (0 without a ramp: ``cfg.drift_sigma`` None or

@@ -534,6 +534,26 @@ def test_ego_step_std_is_rotation_invariant_and_the_network_ramp_needs_its_clock
     assert (odo.drift_mode, odo.drift_sigma) == ("covariance", cfg.odometry_drift_sigma)
 
 
+def test_drift_clock_sums_step_stds_carries_the_last_and_forgets_old_frames():
+    from hybrid_vb.records import DriftClock
+
+    c = DriftClock(keep=3)
+    covs = [np.diag([0.09, 0.16, 0.01]), np.diag([0.01, 0.0, 0.5])]
+    assert c.tick(0, covs[0]) == 0.0  # frame 0 has no step
+    assert c.tick(1, covs[0]) == pytest.approx(0.5)
+    assert c.tick(2, covs[1]) == pytest.approx(0.6)
+    assert c.tick(3, None) == pytest.approx(0.7)  # no prediction: the last step's std again
+    assert c.tick(4, np.full((3, 3), np.nan)) == pytest.approx(0.8)
+    assert c.get(4) == pytest.approx(0.8) and c.get(1) == pytest.approx(0.5)
+    c.tick(5, covs[1])
+    assert c.get(1) is None and c.get(2) == pytest.approx(0.6)  # kept: 3 frames behind
+    everything = DriftClock()
+    for t in range(50):
+        everything.tick(t, covs[0])
+    assert everything.get(1) == pytest.approx(0.5)
+    assert everything.get(49) == pytest.approx(49 * 0.5)
+
+
 def test_drift_variable_in_the_graph_runs_and_widens_covariances(model, seq):
     s = short(seq)
     base = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0))
