@@ -369,28 +369,36 @@ class OnlineCore:
         return state_from(est, sm, t, raw, self.slot_of)
 
     def _reads(self, sm: WindowSmoother, frames) -> list[SmoothedRead]:
-        """The window's current values of ``frames`` (slot-keyed; with ``smoothed =
-        "covariances"`` also their joint-marginal covariances, none where the marginal
-        fails); a frame whose values cannot be read is left out."""
+        """:func:`window_reads` of ``frames`` with this run's kind of fixed-lag reads."""
         if self.smoothed == "off":
             return []
-        out = []
-        for f in frames:
+        return window_reads(sm, frames, self.tracks, self.clock,
+                            self.smoothed == "covariances")
+
+
+def window_reads(sm: WindowSmoother, frames, tracks: TrackSlots, clock: DriftClock,
+                 covariances: bool) -> list[SmoothedRead]:
+    """The window's current values of ``frames`` (slot-keyed through ``tracks``; with
+    ``covariances`` also their joint-marginal covariances, none where the marginal fails),
+    each with its drift clock from ``clock``; a frame whose values cannot be read is left
+    out."""
+    out = []
+    for f in frames:
+        try:
+            cam = sm.pose(f)
+            pos = {tracks.slot_of[m]: sm.point(f, m) for m in sm.tracks[f]}
+        except Exception:  # a window left broken by a failure: nothing to read
+            continue
+        read = SmoothedRead(f, cam, pos, cfg=sm.cfg, ego_std_sum=clock.get(f))
+        if covariances:
             try:
-                cam = sm.pose(f)
-                pos = {self.slot_of[m]: sm.point(f, m) for m in sm.tracks[f]}
-            except Exception:  # a window left broken by a failure: nothing to read
-                continue
-            read = SmoothedRead(f, cam, pos, cfg=sm.cfg, ego_std_sum=self.clock.get(f))
-            if self.smoothed == "covariances":
-                try:
-                    est = sm.estimate(f)
-                    read.camera_cov = est.cam_cov
-                    read.positions_cov = self.tracks.by_slot(est.pos_cov)
-                except Exception:
-                    pass
-            out.append(read)
-        return out
+                est = sm.estimate(f)
+                read.camera_cov = est.cam_cov
+                read.positions_cov = tracks.by_slot(est.pos_cov)
+            except Exception:
+                pass
+        out.append(read)
+    return out
 
 
 def state_from(est, sm: WindowSmoother, t: int, raw: State, slot_of: dict) -> State:
