@@ -97,9 +97,8 @@ class DriftClock:
             self._last_std = ego_step_std(ego_cov)
         s = self._sums.get(t - 1, 0.0) + (self._last_std if t > 0 else 0.0)
         self._sums[t] = s
-        if self.keep is not None:
-            for f in [f for f in self._sums if f < t - self.keep]:
-                del self._sums[f]
+        if self.keep is not None:  # frames tick in order: one falls out per frame
+            self._sums.pop(t - self.keep - 1, None)
         return s
 
     def get(self, t: int) -> float | None:

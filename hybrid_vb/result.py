@@ -119,10 +119,7 @@ def add_drift_covariance(run: Run, t: int, cfg: SmootherConfig, smoothed: bool =
     """Add the drift variance to the recorded world-frame covariances of frame t (the online
     ones, or with ``smoothed`` the fixed-lag ones): camera and every track shift together, so
     each position covariance grows by the same :func:`~hybrid_vb.records.drift_variance`
-    times I (``ego_std_sum``: its clock in ``drift_mode="network"``, default the run's own
-    :attr:`Run.ego_std_sum` of frame t)."""
-    if ego_std_sum is None and cfg.drift_mode == "network":
-        ego_std_sum = float(run.ego_std_sum[t])
+    times I (``ego_std_sum``: its clock, required in ``drift_mode="network"``)."""
     d = drift_variance(cfg, t, ego_std_sum)
     if d == 0.0:
         return

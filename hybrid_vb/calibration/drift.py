@@ -103,6 +103,11 @@ def _bisect_drift(E, C, F, target: float, bounds) -> float | None:
     return float(np.exp(hi))
 
 
+def _pooled(residuals) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The groups' residuals ``(E, C, F)`` as one group."""
+    return tuple(np.concatenate([r[i] for r in residuals]) for i in range(3))
+
+
 def drift_for_groups(residuals: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
                      target: float = 0.93, bounds=(1e-4, 1.0), rule: str = "worst"
                      ) -> float | None:
@@ -113,7 +118,7 @@ def drift_for_groups(residuals: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
     if rule not in ("worst", "pooled"):
         raise ValueError(f"rule must be 'worst' or 'pooled', got {rule!r}")
     if rule == "pooled":
-        residuals = [tuple(np.concatenate([r[i] for r in residuals]) for i in range(3))]
+        residuals = [_pooled(residuals)]
     sig = [_bisect_drift(E, C, F, target, bounds) for E, C, F in residuals if E.shape[0]]
     sig = [x for x in sig if x is not None]
     return max(sig) if sig else None
@@ -142,8 +147,7 @@ def fit_drift(model, groups: Groups, cfg: SmootherConfig, smooth_states: bool,
                                   "in95_with": in95_with_drift(E, C, F, sigma or 0.0)})
         log(f"  drift on {name}: val in95 {rep['per_camera'][-1]['in95_without']:.3f} -> "
             f"{rep['per_camera'][-1]['in95_with']:.3f} ({E.shape[0]} observed positions)")
-    pooled = [np.concatenate([r[i] for r in res]) for i in range(3)]
-    rep["in95_pooled"] = in95_with_drift(*pooled, sigma or 0.0)
+    rep["in95_pooled"] = in95_with_drift(*_pooled(res), sigma or 0.0)
     unit = "m/step" if mode == "covariance" else "x the summed network ego std"
     log(f"drift ({mode}) {sigma if sigma is None else round(sigma, 4)} {unit} (in95 "
         f"{'of the worst camera' if rule == 'worst' else 'pooled'} >= {target}; pooled "
