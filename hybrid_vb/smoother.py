@@ -160,8 +160,9 @@ class WindowSmoother(SolveMixin, WindowMixin):
         V = (self._add_drift(t) if cfg.drift_sigma is not None and cfg.drift_mode == "graph"
              else None)
         D = np.diag(np.sqrt(np.broadcast_to(np.asarray(cfg.ego_scale, float), (3,))))
-        if not boxes and cfg.ego_scale_empty != 1.0:
-            D = D * np.sqrt(cfg.ego_scale_empty)
+        empty = np.broadcast_to(np.asarray(cfg.ego_scale_empty, float), (3,))
+        if not boxes and np.any(empty != 1.0):
+            D = D @ np.diag(np.sqrt(empty))
         ego_cov = geo.ego_cov_to_tangent(pred.ego, D @ pred.ego_cov @ D)
         if V is None:
             self._add(make_ego_motion_factor(Xp, X, pred.ego, ego_cov), (t - 1, t), live=False)

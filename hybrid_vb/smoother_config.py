@@ -61,8 +61,8 @@ class SmootherConfig:
     cam_accel_sigma: tuple[float, float, float] | None = None
     # multiplies the ego-motion covariance once more on a frame where nobody is in view (the
     # network's step is then a guess from its state: val rms 0.23 m forward against 0.08 with
-    # ten people); 1: the same as any frame
-    ego_scale_empty: float = 1.0
+    # ten people); per axis [dx, dy, dyaw] like ego_scale, or a scalar; 1: the same as any frame
+    ego_scale_empty: float | tuple[float, float, float] = 1.0
     # absolute-motion prior (factors/speed_prior.py): how fast people walk, a max-mixture of
     # standing and walking on each agent's step, ``(w_stand, sigma_stand, mu_walk,
     # sigma_walk)`` in metres per step (None: off); ``speed_on`` = "tracks", "camera" or "both"

@@ -127,6 +127,10 @@ def main():
         variants[f"accel x{m:g}"] = replace(base, accel_sigma=m * base.accel_sigma)
     for m in (2.0, 4.0):  # the reprojection factors trusted less
         variants[f"pixel x{m:g}"] = replace(base, pixel_sigma=m * base.pixel_sigma)
+    for k in (10.0, 100.0, 1e4):  # the ego-motion trusted less where nobody is in view
+        variants[f"empty x{k:g}"] = replace(base, ego_scale_empty=k)
+        variants[f"empty forward x{k:g}"] = replace(base, ego_scale_empty=(k, 1.0, 1.0))
+        variants[f"empty yaw x{k:g}"] = replace(base, ego_scale_empty=(1.0, 1.0, k))
     variants["no camera prior"] = replace(base, cam_accel_sigma=None)
     variants["no velocity prior"] = replace(base, velocity_prior=False)
     variants["vel x8"] = replace(base, vel_scale=8 * base.vel_scale)

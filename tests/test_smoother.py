@@ -678,3 +678,9 @@ def test_ego_scale_empty_widens_the_ego_prior_only_where_nobody_is_seen(boxes_se
 
     np.testing.assert_allclose(ego_cov(9.0), (1.0 if boxes_seen else 9.0) * ego_cov(1.0),
                                rtol=1e-9, atol=1e-15)
+    # per axis [dx, dy, dyaw]: C -> D C D with D = diag(sqrt(scale)) on an empty frame
+    # (of the plain vector, then converted to the Pose2 tangent like every ego-motion factor)
+    D = np.diag(np.sqrt([4.0, 1.0, 9.0])) if not boxes_seen else np.eye(3)
+    np.testing.assert_allclose(ego_cov((4.0, 1.0, 9.0)),
+                               geo.ego_cov_to_tangent(pred.ego, D @ pred.ego_cov @ D),
+                               rtol=1e-9, atol=1e-15)
