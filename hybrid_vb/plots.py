@@ -23,11 +23,35 @@ def ellipse_xy(mean: np.ndarray, cov: np.ndarray, k: float = 2.0, n: int = 48) -
 
 
 def plot_result(seq: Sequence, res: Result, path: Path, camera_ellipses: int = 4) -> Path:
-    """Write a PNG: left, the whole scene (camera and tracks); right, the camera alone.
+    """Write a PNG (atomically) of :func:`draw_result`'s figure; returns ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = draw_result(seq, res, camera_ellipses)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4):
+    """A matplotlib figure: left, the whole scene (camera and tracks); right, the camera alone.
 
     Readable at a glance: on the left each track's 2-sigma ellipse at its last estimated frame
     only, the axes fitting the trajectories (not the ellipses); on the right the camera's at
-    ``camera_ellipses`` evenly spaced estimated frames."""
+    ``camera_ellipses`` evenly spaced estimated frames. With full odometry readings (the
+    result's ``odometry_camera``, dead reckoning) that trajectory is drawn too."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -40,6 +64,8 @@ def plot_result(seq: Sequence, res: Result, path: Path, camera_ellipses: int = 4
     cam_rows = est_rows[np.unique(np.linspace(0, est_rows.size - 1, camera_ellipses + 1)
                                   .round().astype(int))[1:]]
     refined = str(res.extras.get("refine", "on")) == "on"
+    odo = res.extras.get("odometry_camera")  # smooth's dead reckoning, with full readings
+    odo = np.asarray(odo, float) if odo is not None and np.isfinite(odo).all() else None
     for ax, show_peds in zip(axes, (True, False)):
         pts = [res.camera[:, :2], res.raw_camera[:, :2]]
         if gt is not None:
@@ -52,8 +78,13 @@ def plot_result(seq: Sequence, res: Result, path: Path, camera_ellipses: int = 4
                             label="pedestrians, truth" if n == 0 else None)
         ax.plot(res.raw_camera[:, 0], res.raw_camera[:, 1], "--", color="tab:orange",
                 label="camera, network alone")
+        if odo is not None:
+            ax.plot(odo[:, 0], odo[:, 1], ":", color="tab:green", lw=2,
+                    label="camera, odometry alone (dead reckoning)")
+            pts.append(odo[:, :2])
         ax.plot(res.camera[:, 0], res.camera[:, 1], "-", color="tab:blue", lw=2,
-                label=f"camera, {'refined' if refined else 'estimate'}")
+                label=f"camera, {'refined' if refined else 'estimate'}"
+                      f"{' with odometry' if odo is not None and refined else ''}")
         for t in cam_rows if not show_peds else ():
             C = res.camera_cov[t, :2, :2]
             if np.isfinite(C).all() and np.any(C):
@@ -93,16 +124,4 @@ def plot_result(seq: Sequence, res: Result, path: Path, camera_ellipses: int = 4
     axes[1].set_title("camera trajectory, 2-sigma ellipses", fontsize=10)
     axes[1].legend(loc="best", fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return fig

@@ -1,6 +1,11 @@
 """Pick the shipped examples/ sequences from the test parts (reproducible: same seed, same
-rule). Run: python scripts/make_examples.py"""
+rule). Run: python scripts/make_examples.py
 
+``python scripts/make_examples.py wheel`` writes only ``examples/students_wheel.npz``: the
+Students example with simulated wheel odometry (``hybrid_vb.data.odometry``, its default
+parameters, seed 0; every parameter and the drawn scale and yaw bias are stored in the file)."""
+
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +22,20 @@ def score(seq):
     return seq.observed.sum(1).mean() * min(path, 15.0)
 
 
+
+def wheel_example():
+    from hybrid_vb.data.odometry import OdometryConfig, with_odometry
+    from hybrid_vb.sequence import load_sequence
+
+    seq = with_odometry(load_sequence(OUT / "students_noisy.npz"), OdometryConfig("wheel"), 0)
+    path = save_sequence(seq, OUT / "students_wheel.npz")
+    print(f"{path}: scale {float(seq.extras['odometry_drawn_scale']):.4f}, yaw bias "
+          f"{float(seq.extras['odometry_drawn_yaw_bias']):+.5f} rad per step")
+
+
+if sys.argv[1:] == ["wheel"]:
+    wheel_example()
+    sys.exit(0)
 for scene, cond, min_t in PICKS:
     seqs = [s for s in render_scene(scene, "intra", "test", RenderConfig(condition=cond), seed=0)
             if s.T >= min_t and s.N >= 4]

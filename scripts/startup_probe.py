@@ -56,3 +56,10 @@ if __name__ == "__main__":
         tr, nw, rf = st[m, 2].mean(), st[m, 3].mean(), st[m, 4].mean()
         print(f"| {lo}-{hi} | {m.sum()} | {tr:.3f} | {nw:.3f} | {rf:.3f} | {nw / tr:.3f} | "
               f"{rf / tr:.3f} |")
+    print("\nby people in view at t (frames 5 on): ratios of the summed forward steps")
+    print("| people in view | steps | network / true | refined / true |")
+    print("|---|---:|---:|---:|")
+    for lo, hi in [(0, 0), (1, 2), (3, 9), (10, 999)]:
+        m = (st[:, 5] >= lo) & (st[:, 5] <= hi) & (st[:, 1] >= 5)
+        print(f"| {lo}-{hi} | {m.sum()} | {st[m, 3].sum() / st[m, 2].sum():.3f} | "
+              f"{st[m, 4].sum() / st[m, 2].sum():.3f} |")

@@ -136,3 +136,23 @@ def test_smooth_uses_odometry_and_prints_the_baselines(tmp_path, capsys):
     assert "odometry alone" not in text
     np.testing.assert_allclose(load_result(tmp_path / "r2.npz").camera,
                                res.extras["no_odometry_camera"], atol=1e-9)
+    # the plot draws the dead reckoning beside the network and the refined camera
+    from hybrid_vb.plots import draw_result
+
+    fig = draw_result(odo, res)
+    lines = {ln.get_label(): ln for ln in fig.axes[1].get_lines()}
+    dr = lines["camera, odometry alone (dead reckoning)"]
+    np.testing.assert_allclose(np.c_[dr.get_xdata(), dr.get_ydata()],
+                               res.extras["odometry_camera"][:, :2])
+    assert "camera, refined with odometry" in lines
+    fig2 = draw_result(seq, load_result(tmp_path / "r2.npz"))
+    assert not any("odometry" in ln.get_label() for ln in fig2.axes[1].get_lines())
+
+
+def test_shipped_wheel_example_is_the_students_example_with_readings():
+    plain = load_sequence(EXAMPLES / "students_noisy.npz")
+    wheel = load_sequence(EXAMPLES / "students_wheel.npz")
+    np.testing.assert_array_equal(wheel.boxes, plain.boxes)
+    assert wheel.odometry.shape == (plain.T - 1, 3) and np.isfinite(wheel.odometry).all()
+    again = with_odometry(plain, OdometryConfig(kind="wheel"), seed=0)
+    np.testing.assert_array_equal(wheel.odometry, again.odometry)
