@@ -109,6 +109,7 @@ def hold(rec: FrameRecord, last: FrameRecord, window) -> WindowSmoother:
             if np.isfinite(last.positions[n]).all() and is_spd(last.positions_cov[n])}
     cov = {n: sym(last.positions_cov[n]) for n in good}
     rec.record(cam, cam_cov, good, cov)
+    rec.drift_var = last.drift_var  # held with the covariances, not grown
     return window(rec.t, cam, cam_cov, good, cov)[0]
 
 

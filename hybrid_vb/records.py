@@ -54,6 +54,9 @@ class FrameRecord:
     covariance_ms: float = 0.0
     smoothed: list[SmoothedRead] = field(default_factory=list)
     ego_std_sum: float = 0.0
+    # the drift variance (m^2) :func:`add_drift` added to every world position covariance of
+    # this frame (camera x, y and each track): the rest is the graph's own marginal
+    drift_var: float = 0.0
 
     def record(self, cam, cam_cov, pos: dict, pos_cov: dict) -> None:
         """Set the estimate (copies): camera, its covariance, and each track of ``pos`` with
@@ -69,6 +72,7 @@ class FrameRecord:
         self.camera = np.full(3, np.nan)
         self.camera_cov = np.full((3, 3), np.nan)
         self.positions, self.positions_cov = {}, {}
+        self.drift_var = 0.0
 
 
 def ego_step_std(ego_cov) -> float:
@@ -134,6 +138,7 @@ def add_drift(rec: FrameRecord, cfg: SmootherConfig) -> None:
     ``rec.ego_std_sum``) to its recorded covariances: camera and every track shift together,
     so each position covariance grows by the same multiple of I."""
     d = drift_variance(cfg, rec.t, rec.ego_std_sum)
+    rec.drift_var += d
     if d == 0.0:
         return
     rec.camera_cov[:2, :2] += d * np.eye(2)

@@ -42,6 +42,10 @@ class Run:
         # the network's ego-motion std summed up to each frame (m; the records'
         # ``ego_std_sum``, the "network" drift ramp's clock); NaN where not recorded
         self.ego_std_sum = np.full(T, np.nan)
+        # the drift variance (m^2) in each frame's world position covariances (online /
+        # fixed-lag or batch): the covariance minus it times I is the graph's own marginal
+        self.drift_var = np.zeros(T)
+        self.smoothed_drift_var = np.zeros(T)
         self.timing = {k: np.zeros(T) for k in ("network_ms", "smoother_ms", "covariance_ms")}
         # fixed-lag smoothed values (frame t as it leaves the window); their covariances only
         # when the run was asked for them (``smoothed_cov``)
@@ -75,6 +79,7 @@ def add_record(run: Run, rec: FrameRecord, row: int | None = None, columns=None,
              {col(n): c for n, c in rec.positions_cov.items()})
     run.refine_failed[t] = rec.refine_failed
     run.ego_std_sum[t] = rec.ego_std_sum
+    run.drift_var[t] = rec.drift_var
     run.timing["network_ms"][t] = rec.network_ms
     run.timing["smoother_ms"][t] = rec.smoother_ms
     run.timing["covariance_ms"][t] = rec.covariance_ms
@@ -110,6 +115,7 @@ def fill_smoothed(run: Run) -> None:
         return
     no_cov = ~np.isfinite(run.smoothed_camera_cov).all((-1, -2))
     run.smoothed_camera_cov[no_cov] = run.camera_cov[no_cov]
+    run.smoothed_drift_var[no_cov] = run.drift_var[no_cov]
     no_cov = ~np.isfinite(run.smoothed_positions_cov).all((-1, -2))
     run.smoothed_positions_cov[no_cov] = run.positions_cov[no_cov]
 
@@ -121,6 +127,7 @@ def add_drift_covariance(run: Run, t: int, cfg: SmootherConfig, smoothed: bool =
     each position covariance grows by the same :func:`~hybrid_vb.records.drift_variance`
     times I (``ego_std_sum``: its clock, required in ``drift_mode="network"``)."""
     d = drift_variance(cfg, t, ego_std_sum)
+    (run.smoothed_drift_var if smoothed else run.drift_var)[t] = d
     if d == 0.0:
         return
     cam_cov = run.smoothed_camera_cov if smoothed else run.camera_cov
@@ -159,16 +166,19 @@ def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
             raw_camera=raw["camera"], raw_positions=raw["positions"], protocol=protocol,
             extras=extras))
     online = {"camera": main.camera, "positions": main.positions,
-              "camera_cov": main.camera_cov, "positions_cov": main.positions_cov}
+              "camera_cov": main.camera_cov, "positions_cov": main.positions_cov,
+              "drift_variance": main.drift_var}
     smoothed = {"camera": main.smoothed_camera, "positions": main.smoothed_positions}
     if main.has_smoothed_cov:
         smoothed["camera_cov"] = main.smoothed_camera_cov
         smoothed["positions_cov"] = main.smoothed_positions_cov
+        smoothed["drift_variance"] = main.smoothed_drift_var
     first, other, prefix = ((online, smoothed, "smoothed") if estimate == "online"
                             else (smoothed, online, "online"))
     if protocol == "rollout":  # one-step frames are made one at a time: nothing is smoothed
         for k, v in other.items():
             extras[f"{prefix}_{k}"] = v
+    extras["drift_variance"] = first["drift_variance"]
     if estimate == "batch":
         extras["batch_failed"] = np.array(main.batch_failed is not None)
     extras["refine_failed"] = main.refine_failed

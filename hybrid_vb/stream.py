@@ -54,7 +54,9 @@ class FrameEstimate:
     keyframe held). ``step``: the network step the estimate comes from; ``offset`` (s): how far
     that keyframe lay from its step's due time; ``dropped``: ids whose boxes on this frame
     were dropped as unusable (FORMAT.md, unusable boxes: absurd, wholly outside the image, or
-    not below the horizon)."""
+    not below the horizon). ``drift_variance`` (m^2): the common drift term inside every
+    position covariance of this frame (camera x, y and each track, times I; 0 refine-off):
+    ``positions_cov[i] - drift_variance * I`` is the graph's own marginal of track i."""
 
     camera: np.ndarray
     camera_cov: np.ndarray
@@ -66,6 +68,7 @@ class FrameEstimate:
     step: int
     offset: float = 0.0
     dropped: tuple = field(default_factory=tuple)
+    drift_variance: float = 0.0
 
 
 class OnlineEstimator:
@@ -218,7 +221,7 @@ class OnlineEstimator:
         return FrameEstimate(camera=rec.camera.copy(), camera_cov=sym(rec.camera_cov),
                              positions=pos, positions_cov=cov, refine_failed=rec.refine_failed,
                              keyframe=True, timestamp=stamp, step=rec.t, offset=float(offset),
-                             dropped=dropped)
+                             dropped=dropped, drift_variance=float(rec.drift_var))
 
     def _propagated(self, stamp: float, dropped: tuple) -> FrameEstimate:
         """The last keyframe's estimate at ``stamp``, at the last step's velocity."""
@@ -234,7 +237,8 @@ class OnlineEstimator:
         return FrameEstimate(camera=cam, camera_cov=e2.camera_cov.copy(), positions=pos,
                              positions_cov={i: c.copy() for i, c in e2.positions_cov.items()},
                              refine_failed=e2.refine_failed, keyframe=False, timestamp=stamp,
-                             step=e2.step, offset=e2.offset, dropped=dropped)
+                             step=e2.step, offset=e2.offset, dropped=dropped,
+                             drift_variance=e2.drift_variance)
 
     def _finish(self):
         """The window's fixed-lag reads of the frames still in it (the end of a file)."""

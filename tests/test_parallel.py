@@ -95,6 +95,8 @@ def _short(src, T):
     seq = load_sequence(src)
     keys = ("boxes", "gt_camera", "gt_positions", "frame_ids")
     cut = {k: getattr(seq, k)[:T].copy() for k in keys}
+    if seq.odometry is not None:  # a reading per step: T - 1 of them
+        cut["odometry"] = seq.odometry[:T - 1].copy()
     return replace(seq, **cut)
 
 

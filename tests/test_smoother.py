@@ -512,6 +512,19 @@ def test_network_drift_ramp_adds_the_summed_ego_std_squared(model, seq):
                 assert ok.any()
                 np.testing.assert_allclose(getattr(drift, c)[t, ok],
                                            getattr(base, c)[t, ok] + add, rtol=1e-10)
+        # the run reports the term it added (online, and fixed-lag or batch), and the result
+        # carries it: a covariance minus it is the graph's own marginal (the run without)
+        np.testing.assert_allclose(drift.drift_var, (sig * S) ** 2, rtol=1e-12)
+        np.testing.assert_allclose(drift.smoothed_drift_var, (sig * S) ** 2, rtol=1e-12)
+        np.testing.assert_array_equal(base.drift_var, 0.0)
+        raw = {"camera": base.camera, "positions": base.positions,
+               "camera_cov": base.camera_cov, "positions_cov": base.positions_cov}
+        res = hybrid.to_result(s, drift, raw, "rollout", kind)
+        d = res.extras["drift_variance"]
+        np.testing.assert_allclose(d, (sig * S) ** 2, rtol=1e-12)
+        np.testing.assert_allclose(res.camera_cov[:, :2, :2] - d[:, None, None] * np.eye(2),
+                                   base.smoothed_camera_cov[:, :2, :2], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(res.extras["online_drift_variance"], (sig * S) ** 2)
 
 
 def test_ego_step_std_is_rotation_invariant_and_the_network_ramp_needs_its_clock():

@@ -67,13 +67,15 @@ def stream_arrays(est, seq, refine, **kw):
     T, N = seq.T, seq.N
     out = {"camera": np.full((T, 3), np.nan), "camera_cov": np.full((T, 3, 3), np.nan),
            "positions": np.full((T, N, 2), np.nan), "positions_cov": np.full((T, N, 2, 2), np.nan),
-           "keyframe": np.zeros(T, bool), "refine_failed": np.zeros(T, bool)}
+           "keyframe": np.zeros(T, bool), "refine_failed": np.zeros(T, bool),
+           "drift_variance": np.zeros(T)}
     for i in range(T):
         odo = None if seq.odometry is None or i == 0 else (seq.odometry[i - 1],
                                                            seq.odometry_sigma)
         e = o.update(frame_boxes(seq, i), i * float(seq.dt), odo)
         out["camera"][i], out["camera_cov"][i] = e.camera, e.camera_cov
         out["keyframe"][i], out["refine_failed"][i] = e.keyframe, e.refine_failed
+        out["drift_variance"][i] = e.drift_variance
         for tid, p in e.positions.items():
             out["positions"][i, col[tid]] = p
             out["positions_cov"][i, col[tid]] = e.positions_cov[tid]
@@ -107,6 +109,12 @@ def test_frame_by_frame_equals_the_file(est, tmp_path, make):
             assert_same(s[k][key], v[key], f"{k}, refine={refine}")
         if refine:
             assert np.array_equal(s["refine_failed"][key], res.extras["refine_failed"][key])
+            # the common drift term inside the covariances, the file's and the stream's
+            d = res.extras["drift_variance"]
+            assert_same(s["drift_variance"][key], d[key], "drift_variance")
+            assert d[key][-1] > d[key][1] > 0
+        else:
+            assert not s["drift_variance"].any()
         assert np.isfinite(s["positions"][key]).any()
 
 
