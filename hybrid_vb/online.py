@@ -195,7 +195,8 @@ class OnlineCore:
             self._grow()
             self.net.set_frame(t, boxes if net_boxes is None else net_boxes)
             if not self.refine:
-                self._network_step(rec)
+                self.st = network_alone(self.net, self.st, rec, self.last, self.clock,
+                                        self.on_prediction)
             elif t == 0:
                 self._first(rec, self.tracks.by_node(boxes))
             else:
@@ -230,36 +231,6 @@ class OnlineCore:
         """Set ``rec.ego_std_sum`` (:class:`~hybrid_vb.records.DriftClock`; ``ego_cov``: this
         step's network ego-motion covariance, None where there is none)."""
         rec.ego_std_sum = self.clock.tick(rec.t, ego_cov)
-
-    def _network_step(self, rec: FrameRecord) -> None:
-        """Refine off: the network's own state, fed back; on a network error, the last
-        estimate held (flagged)."""
-        t = rec.t
-        t0 = time.perf_counter()
-        if t == 0:
-            self._clock(rec)
-            self.st = self.net.initial_state()
-        else:
-            try:
-                out = self.net.predict(t, self.st)
-                st = self.net.update(t, self.st, out)
-            except Exception:  # the network failed: frame t holds the last estimate
-                self._clock(rec)
-                rec.refine_failed = True
-                rec.record(self.last.camera, self.last.camera_cov, self.last.positions,
-                           self.last.positions_cov)
-                return
-            pred = prediction(out, self.net.N)
-            self._clock(rec, pred.ego_cov)
-            if self.on_prediction is not None:
-                self.on_prediction(t, pred)
-            self.st = st
-        st = self.st
-        est = (st.has_state[0] | self.net.frame(t)[1][0]).numpy()
-        pos = {int(n): st.pos[0, n].double().numpy() for n in np.flatnonzero(est)}
-        cov = {n: st.pos_cov[0, n].double().numpy() for n in pos}
-        rec.record(st.cam[0].double().numpy(), st.cam_cov[0].double().numpy(), pos, cov)
-        rec.network_ms = 1e3 * (time.perf_counter() - t0)
 
     def _first(self, rec: FrameRecord, boxes: dict) -> None:
         """Frame 0 (``boxes`` by node): the back-projection, refined."""
@@ -374,6 +345,38 @@ class OnlineCore:
             return []
         return window_reads(sm, frames, self.tracks, self.clock,
                             self.smoothed == "covariances")
+
+
+def network_alone(net: StreamEngine, st: State | None, rec: FrameRecord,
+                  last: FrameRecord | None, clock: DriftClock, on_prediction=None) -> State:
+    """Refine off, frame ``rec.t``: the network's own state ``st`` (of t - 1; None at frame 0)
+    fed back, the estimate recorded in ``rec`` with its drift clock ticked; on a network error
+    the last estimate ``last`` held (flagged). Returns the state for the next step."""
+    t = rec.t
+    t0 = time.perf_counter()
+    if t == 0:
+        rec.ego_std_sum = clock.tick(t)
+        st = net.initial_state()
+    else:
+        try:
+            out = net.predict(t, st)
+            new = net.update(t, st, out)
+        except Exception:  # the network failed: frame t holds the last estimate
+            rec.ego_std_sum = clock.tick(t)
+            rec.refine_failed = True
+            rec.record(last.camera, last.camera_cov, last.positions, last.positions_cov)
+            return st
+        pred = prediction(out, net.N)
+        rec.ego_std_sum = clock.tick(t, pred.ego_cov)
+        if on_prediction is not None:
+            on_prediction(t, pred)
+        st = new
+    est = (st.has_state[0] | net.frame(t)[1][0]).numpy()
+    pos = {int(n): st.pos[0, n].double().numpy() for n in np.flatnonzero(est)}
+    cov = {n: st.pos_cov[0, n].double().numpy() for n in pos}
+    rec.record(st.cam[0].double().numpy(), st.cam_cov[0].double().numpy(), pos, cov)
+    rec.network_ms = 1e3 * (time.perf_counter() - t0)
+    return st
 
 
 def window_reads(sm: WindowSmoother, frames, tracks: TrackSlots, clock: DriftClock,
