@@ -20,7 +20,7 @@ import torch
 
 from . import geometry as geo
 from .model.rollout import State
-from .records import FrameRecord, add_drift, is_spd, sym
+from .records import FrameRecord, add_drift, drift_variance, is_spd, sym
 from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
 
 
@@ -96,21 +96,35 @@ def reanchored(raw: State, prev: State, last_cam, step) -> State:
                    vel=(R @ raw.vel[..., None])[..., 0])
 
 
-def hold(rec: FrameRecord, last: FrameRecord, window) -> WindowSmoother:
+def hold(rec: FrameRecord, last: FrameRecord, window, cfg: SmootherConfig) -> WindowSmoother:
     """The network failed on frame ``rec.t``: the frame keeps the last estimate ``last``
-    (camera and positions of t - 1 with their covariances) and a fresh window starts there
-    (``window`` as in :func:`restart`). Returns the new window."""
+    (camera and positions of t - 1), their covariances grown by this frame's step of the
+    drift ramp (:func:`~hybrid_vb.records.drift_variance` of ``cfg``, clocked by
+    ``rec.ego_std_sum``), and a fresh window starts there (``window`` as in :func:`restart`),
+    anchored on the graph's own part of those covariances (without the drift term, which
+    every later frame adds again). Returns the new window."""
+    target = max(drift_variance(cfg, rec.t, rec.ego_std_sum), last.drift_var)
     rec.clear()
     cam, cam_cov = last.camera.copy(), sym(last.camera_cov)
+    d = last.drift_var  # the drift term inside the last covariances
     if not (np.isfinite(cam).all() and is_spd(cam_cov, semi=True)):
         cam = cam if np.isfinite(cam).all() else np.zeros(3)
-        cam_cov = np.eye(3)
+        cam_cov, d = np.eye(3), 0.0
     good = {n: last.positions[n].copy() for n in sorted(last.positions)
             if np.isfinite(last.positions[n]).all() and is_spd(last.positions_cov[n])}
     cov = {n: sym(last.positions_cov[n]) for n in good}
-    rec.record(cam, cam_cov, good, cov)
-    rec.drift_var = last.drift_var  # held with the covariances, not grown
-    return window(rec.t, cam, cam_cov, good, cov)[0]
+    if d > 0 and not (is_spd(cam_cov[:2, :2] - d * np.eye(2), semi=True)
+                      and all(is_spd(c - d * np.eye(2)) for c in cov.values())):
+        d = 0.0  # not the drift the record says it holds: anchor on what it holds
+    I2 = np.eye(2)
+    own_cam = cam_cov.copy()
+    own_cam[:2, :2] -= d * I2
+    own = {n: c - d * I2 for n, c in cov.items()}
+    held_cam = own_cam.copy()
+    held_cam[:2, :2] += target * I2
+    rec.record(cam, held_cam, good, {n: c + target * I2 for n, c in own.items()})
+    rec.drift_var = target
+    return window(rec.t, cam, own_cam, good, own)[0]
 
 
 def fresh_window(cfg: SmootherConfig, camera, t: int, cam, cam_cov, pos: dict,

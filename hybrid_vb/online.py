@@ -271,7 +271,7 @@ class OnlineCore:
             self._clock(rec)
             rec.refine_failed = True
             rec.smoothed += self._reads(sm, sm.frames())
-            self.sm = hold(rec, self.last, self._window)
+            self.sm = hold(rec, self.last, self._window, self.cfg)
             if self.batch is not None:
                 self.batch.fail(f"frame {t}: the network failed (no prediction)")
             return

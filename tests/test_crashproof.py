@@ -216,6 +216,25 @@ def test_a_network_error_on_a_frame_holds_the_last_state(est, monkeypatch):
     run = hybrid.run_rollout(est.model, seq, est.smoother_cfg)
     assert run.refine_failed[3] and np.isfinite(run.camera).all()
     np.testing.assert_allclose(run.camera[3], run.camera[2])
+    # the held frame's covariances grow by its step of the drift ramp (the clock carries the
+    # last step's std), and the window that starts there is anchored without the drift term,
+    # so later frames do not count it twice
+    d = run.drift_var
+    assert d[3] > d[2] > 0
+    from hybrid_vb.records import drift_variance
+
+    assert d[3] == pytest.approx(drift_variance(est.smoother_cfg, 3, run.ego_std_sum[3]))
+    I2 = np.eye(2)
+    np.testing.assert_allclose(run.camera_cov[3, :2, :2] - d[3] * I2,
+                               run.camera_cov[2, :2, :2] - d[2] * I2, rtol=1e-9, atol=1e-12)
+    both = np.isfinite(run.positions_cov[2, :, 0, 0]) & np.isfinite(run.positions_cov[3, :, 0, 0])
+    assert both.any()
+    np.testing.assert_allclose(run.positions_cov[3, both] - d[3] * I2,
+                               run.positions_cov[2, both] - d[2] * I2, rtol=1e-9, atol=1e-12)
+    # after the restart the graph's own part is as before the failure (anchored on the drift
+    # term too, the window's independent priors would each carry it: 2.3x here)
+    own = [np.trace(run.camera_cov[t, :2, :2] - d[t] * I2) for t in (2, 4)]
+    assert 0 < own[1] < 2 * own[0]
 
 
 def test_keyboard_interrupt_is_never_swallowed(est, monkeypatch):
