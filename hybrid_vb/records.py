@@ -57,6 +57,10 @@ class FrameRecord:
     # the drift variance (m^2) :func:`add_drift` added to every world position covariance of
     # this frame (camera x, y and each track): the rest is the graph's own marginal
     drift_var: float = 0.0
+    # slot -> (2, 2): the covariance of each track's position relative to this frame's camera
+    # (its ground frame, x forward, y left) from the window's joint marginal; the drift term
+    # does not enter it. Empty where the frame was not refined (a fallback, refine off)
+    rel_cov: dict[int, np.ndarray] = field(default_factory=dict)
 
     def record(self, cam, cam_cov, pos: dict, pos_cov: dict) -> None:
         """Set the estimate (copies): camera, its covariance, and each track of ``pos`` with
@@ -73,6 +77,7 @@ class FrameRecord:
         self.camera_cov = np.full((3, 3), np.nan)
         self.positions, self.positions_cov = {}, {}
         self.drift_var = 0.0
+        self.rel_cov = {}
 
 
 def ego_step_std(ego_cov) -> float:

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import geometry as geo
 from .records import FrameRecord, SmoothedRead, drift_variance, sym
 from .sequence import Result, Sequence
 from .smoother import SmootherConfig
@@ -46,6 +47,9 @@ class Run:
         # fixed-lag or batch): the covariance minus it times I is the graph's own marginal
         self.drift_var = np.zeros(T)
         self.smoothed_drift_var = np.zeros(T)
+        # the online estimate's covariance of each track relative to its frame's camera (camera
+        # ground frame; records' ``rel_cov``): NaN where not refined
+        self.rel_positions_cov = np.full((T, N, 2, 2), np.nan)
         self.timing = {k: np.zeros(T) for k in ("network_ms", "smoother_ms", "covariance_ms")}
         # fixed-lag smoothed values (frame t as it leaves the window); their covariances only
         # when the run was asked for them (``smoothed_cov``)
@@ -80,6 +84,8 @@ def add_record(run: Run, rec: FrameRecord, row: int | None = None, columns=None,
     run.refine_failed[t] = rec.refine_failed
     run.ego_std_sum[t] = rec.ego_std_sum
     run.drift_var[t] = rec.drift_var
+    for n, c in rec.rel_cov.items():
+        run.rel_positions_cov[t, col(n)] = c
     run.timing["network_ms"][t] = rec.network_ms
     run.timing["smoother_ms"][t] = rec.smoother_ms
     run.timing["covariance_ms"][t] = rec.covariance_ms
@@ -179,6 +185,8 @@ def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
         for k, v in other.items():
             extras[f"{prefix}_{k}"] = v
     extras["drift_variance"] = first["drift_variance"]
+    if protocol == "rollout" and estimate == "online":  # each track relative to its camera
+        extras["rel_positions_cov"] = main.rel_positions_cov
     if estimate == "batch":
         extras["batch_failed"] = np.array(main.batch_failed is not None)
     extras["refine_failed"] = main.refine_failed
@@ -203,6 +211,14 @@ def tidy_result(res: Result) -> Result:
     if "raw_positions_cov" in ex:
         res.raw_positions, ex["raw_positions_cov"] = _tidy_positions(res.raw_positions,
                                                                      ex["raw_positions_cov"])
+    if "rel_positions_cov" in ex:  # the main keys' tracks, seen from their frame's camera
+        _, rel_cov = _tidy_positions(res.positions, ex["rel_positions_cov"])
+        ok = np.isfinite(rel_cov).all((-1, -2))
+        ex["rel_positions_cov"] = rel_cov
+        rel = geo.transform_to(np.asarray(res.camera, dtype=np.float64)[:, None, :],
+                               res.positions)
+        rel[~ok] = np.nan
+        ex["rel_positions"] = rel
     for pre in ("raw", "smoothed", "online"):
         if f"{pre}_camera_cov" in ex:
             ex[f"{pre}_camera_cov"] = sym(ex[f"{pre}_camera_cov"])

@@ -185,13 +185,14 @@ class WindowSmoother(SolveMixin, WindowMixin):
         vel_k = cfg.vel_scale * correlation_inflation(cfg.vel_corr, len(vel_tracks))
         for n in rel_tracks:
             P = pkey(t, n)
-            cov = pred.pos_cov[n] * rel_k
+            unseen = cfg.unseen_scale if n not in boxes else 1.0
+            cov = pred.pos_cov[n] * (rel_k * unseen)
             self._add(make_relative_position_factor(Xp, P, pred.pos[n], cov) if V is None else
                       make_relative_position_drift_factor(Xp, P, V, pred.pos[n], cov), (t - 1, t))
             if not self.has_node(t - 1, n):
                 continue
             if cfg.velocity_prior:
-                Pp, cov = pkey(t - 1, n), pred.vel_cov[n] * vel_k
+                Pp, cov = pkey(t - 1, n), pred.vel_cov[n] * (vel_k * unseen)
                 self._add(make_velocity_factor(Xp, Pp, P, pred.vel[n], cov) if V is None else
                           make_velocity_drift_factor(Xp, Pp, P, V, pred.vel[n], cov), (t - 1, t))
             if self.has_node(t - 2, n):

@@ -29,6 +29,9 @@ class SmootherConfig:
     rel_corr: float = 0.0
     vel_corr: float = 0.0
     velocity_prior: bool = True  # add the velocity factors
+    # multiplies once more the relative-position and velocity covariances of a track with no
+    # box at the frame (the network's extrapolation of a track out of view); 1: as any track
+    unseen_scale: float = 1.0
     max_iters: int = 2  # Gauss-Newton iterations per frame (the start is the network's)
     step_tol: float = 1e-3  # stop when no step entry exceeds this (m, rad)
     relin_frames: int | None = 2  # freeze factors older than this many frames (None: never)

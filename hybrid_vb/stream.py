@@ -56,7 +56,11 @@ class FrameEstimate:
     were dropped as unusable (FORMAT.md, unusable boxes: absurd, wholly outside the image, or
     not below the horizon). ``drift_variance`` (m^2): the common drift term inside every
     position covariance of this frame (camera x, y and each track, times I; 0 refine-off):
-    ``positions_cov[i] - drift_variance * I`` is the graph's own marginal of track i."""
+    ``positions_cov[i] - drift_variance * I`` is the graph's own marginal of track i.
+    ``relative``: id -> (2,) each track's position relative to this frame's camera (its ground
+    frame, x forward, y left: where a robot sees it), with ``relative_cov`` (id -> (2, 2)) from
+    the window's joint marginal of camera and track (the drift term does not enter it; empty
+    where the frame was not refined: refine off, a fallback)."""
 
     camera: np.ndarray
     camera_cov: np.ndarray
@@ -69,6 +73,8 @@ class FrameEstimate:
     offset: float = 0.0
     dropped: tuple = field(default_factory=tuple)
     drift_variance: float = 0.0
+    relative: dict = field(default_factory=dict)
+    relative_cov: dict = field(default_factory=dict)
 
 
 class OnlineEstimator:
@@ -218,10 +224,17 @@ class OnlineEstimator:
             for n, p, c, good in zip(slots, P, C, ok):
                 if good:
                     pos[self._ids[n]], cov[self._ids[n]] = p, c
+        rel_cov = {}
+        for n, c in rec.rel_cov.items():
+            c = sym(np.asarray(c, dtype=np.float64))
+            if self._ids[n] in pos and np.isfinite(c).all() and np.linalg.eigvalsh(c).min() > 0:
+                rel_cov[self._ids[n]] = c
         return FrameEstimate(camera=rec.camera.copy(), camera_cov=sym(rec.camera_cov),
                              positions=pos, positions_cov=cov, refine_failed=rec.refine_failed,
                              keyframe=True, timestamp=stamp, step=rec.t, offset=float(offset),
-                             dropped=dropped, drift_variance=float(rec.drift_var))
+                             dropped=dropped, drift_variance=float(rec.drift_var),
+                             relative=_relative(rec.camera, pos, rel_cov),
+                             relative_cov=rel_cov)
 
     def _propagated(self, stamp: float, dropped: tuple) -> FrameEstimate:
         """The last keyframe's estimate at ``stamp``, at the last step's velocity."""
@@ -238,7 +251,9 @@ class OnlineEstimator:
                              positions_cov={i: c.copy() for i, c in e2.positions_cov.items()},
                              refine_failed=e2.refine_failed, keyframe=False, timestamp=stamp,
                              step=e2.step, offset=e2.offset, dropped=dropped,
-                             drift_variance=e2.drift_variance)
+                             drift_variance=e2.drift_variance,
+                             relative=_relative(cam, pos, e2.relative_cov),
+                             relative_cov={i: c.copy() for i, c in e2.relative_cov.items()})
 
     def _finish(self):
         """The window's fixed-lag reads of the frames still in it (the end of a file)."""
@@ -366,3 +381,9 @@ def _compose(readings: list):
     else:
         sigma = np.sqrt(np.sum(np.square(sigmas), axis=0))
     return reading, sigma
+
+
+def _relative(camera: np.ndarray, positions: dict, ids) -> dict:
+    """id -> (2,): the positions of ``ids`` (those in ``positions``) in the ground frame of
+    ``camera`` (3,) (FORMAT.md: x forward, y left)."""
+    return {i: geo.transform_to(camera, positions[i]) for i in ids if i in positions}

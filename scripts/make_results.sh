@@ -23,7 +23,15 @@ for step in $steps; do
       python scripts/mirror_average.py "$CK/vb_r_all_noisy.pt" on --why \
         "val, 16 random cameras, seeds 7 and 8 (scripts/val_batch.py --compare)"
       python -m hybrid_vb.calibration "$CK/vb_r_all_noisy.pt" --cameras 8 --max-sequences 40 \
-        --jobs 2 ;;
+        --jobs 2
+      # then the choices made on val with 16 random cameras (docs/RESULTS.md): the velocity
+      # factors loosened x4, the out-of-view tracks' priors x10, and the drift ramp re-fitted
+      python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" vel_scale 4 --why \
+        "val, 16 random cameras, seeds 7 and 8: dt x0.974 / x0.973 (scripts/val_batch.py)"
+      python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" unseen_scale 10 --why \
+        "val, 16 random cameras, seeds 7 and 8: out-of-view in95 0.69 -> 0.95 (scripts/rel_cov_check.py)"
+      python -m hybrid_vb.calibration "$CK/vb_r_all_noisy.pt" --only drift --cameras 8 \
+        --max-sequences 40 --jobs 2 ;;
     network) python -m hybrid_vb.evaluate --table network --out results ;;
     refine) python -m hybrid_vb.evaluate --table refine --out results ;;
     heldout) scripts/heldout_check.sh runs/heldout | tee results/heldout.md ;;

@@ -5,7 +5,8 @@ made on val after ``python -m hybrid_vb.calibration``) and record it in the repo
         --why "val, 16 random cameras, seeds 7 and 8: dt x0.974 / x0.973"
 
 The shipped rollout model's velocity factors were loosened x4 this way (docs/RESULTS.md,
-"The smoother's settings on many random cameras").
+"The smoother's settings on many random cameras"), and its out-of-view tracks' priors x10
+(``unseen_scale``, "Per-track covariances relative to the camera").
 """
 
 from __future__ import annotations
@@ -13,8 +14,9 @@ from __future__ import annotations
 import argparse
 
 from hybrid_vb.model.checkpoint import load_checkpoint, save_checkpoint
+from hybrid_vb.smoother import SmootherConfig
 
-SCALES = ("ego_scale", "rel_scale", "vel_scale")
+SCALES = ("ego_scale", "rel_scale", "vel_scale", "unseen_scale")
 
 
 def main():
@@ -30,7 +32,7 @@ def main():
     if "smoother" not in calib:
         p.error(f"{a.checkpoint} carries no smoother calibration")
     sm = dict(calib["smoother"])
-    old = sm[a.field]
+    old = sm.get(a.field, getattr(SmootherConfig(), a.field))  # a field newer than the file
     sm[a.field] = (tuple(a.factor * x for x in old) if isinstance(old, (tuple, list))
                    else a.factor * old)
     report = dict(calib.get("report", {}))

@@ -131,6 +131,8 @@ def main():
         variants[f"empty x{k:g}"] = replace(base, ego_scale_empty=k)
         variants[f"empty forward x{k:g}"] = replace(base, ego_scale_empty=(k, 1.0, 1.0))
         variants[f"empty yaw x{k:g}"] = replace(base, ego_scale_empty=(1.0, 1.0, k))
+    for k in (4.0, 10.0, 16.0):  # the network's extrapolation of tracks out of view
+        variants[f"unseen x{k:g}"] = replace(base, unseen_scale=k)
     variants["no camera prior"] = replace(base, cam_accel_sigma=None)
     variants["no velocity prior"] = replace(base, velocity_prior=False)
     variants["vel x8"] = replace(base, vel_scale=8 * base.vel_scale)

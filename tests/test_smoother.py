@@ -697,3 +697,80 @@ def test_ego_scale_empty_widens_the_ego_prior_only_where_nobody_is_seen(boxes_se
     np.testing.assert_allclose(ego_cov((4.0, 1.0, 9.0)),
                                geo.ego_cov_to_tangent(pred.ego, D @ pred.ego_cov @ D),
                                rtol=1e-9, atol=1e-15)
+
+
+def test_relative_covariances_are_the_windows_and_carry_no_drift(model, seq, monkeypatch):
+    # each track's covariance relative to its frame's camera (result key rel_positions_cov):
+    # the online estimate's est.rel_cov (tested against gtsam.Marginals above), in the file's
+    # columns; rel_positions = the track in that camera's ground frame; no drift term in it
+    s = short(seq)
+    seen = {}
+    real = WindowSmoother.estimate
+
+    def spy(self, t):
+        e = real(self, t)
+        seen[t] = e
+        return e
+
+    monkeypatch.setattr(WindowSmoother, "estimate", spy)
+    cfg = SmootherConfig(pixel_sigma=1.0, drift_sigma=0.8, drift_mode="network")
+    run = hybrid.run_rollout(model, s, cfg)
+    monkeypatch.setattr(WindowSmoother, "estimate", real)
+    bare = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0))
+    np.testing.assert_allclose(run.rel_positions_cov, bare.rel_positions_cov, rtol=1e-9,
+                               atol=1e-15, equal_nan=True)
+    for t, e in seen.items():
+        for n, c in e.rel_cov.items():
+            np.testing.assert_allclose(run.rel_positions_cov[t, n], c, rtol=1e-12)
+    raw = {"camera": run.camera, "positions": run.positions, "camera_cov": run.camera_cov,
+           "positions_cov": run.positions_cov}
+    res = hybrid.to_result(s, run, raw, "rollout")
+    rc, rp = res.extras["rel_positions_cov"], res.extras["rel_positions"]
+    ok = np.isfinite(rc[..., 0, 0])
+    assert ok.sum() > 10 and np.array_equal(ok, np.isfinite(res.positions[..., 0]))
+    assert (np.linalg.eigvalsh(rc[ok]).min(-1) > 0).all()
+    for t, n in zip(*np.nonzero(ok)):
+        np.testing.assert_allclose(rp[t, n], geo.transform_to(res.camera[t], res.positions[t, n]))
+    # far smaller than the world covariances, which carry the drift (about 1 m here)
+    assert np.median(np.trace(rc[ok], axis1=-2, axis2=-1)) < 0.1 * np.median(
+        np.trace(res.positions_cov[ok], axis1=-2, axis2=-1))
+    # only the online estimate's: a smoothed result does not carry it
+    sm = hybrid.run_rollout(model, s, cfg, smoothed_cov=True)
+    assert "rel_positions_cov" not in hybrid.to_result(s, sm, raw, "rollout", "smoothed").extras
+
+
+def test_unseen_scale_widens_only_the_priors_of_tracks_out_of_view():
+    # two tracks seen at frame 0; at frame 1 track 0 has a box, track 1 only the network's
+    # prediction: its relative-position and velocity priors are widened by unseen_scale
+    from hybrid_vb.smoother import pkey, xkey
+
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    pred = Prediction(ego=np.array([0.4, 0.0, 0.02]), ego_cov=np.diag([0.01, 0.004, 0.001]),
+                      pos=np.array([[5.0, 0.5], [6.0, -1.0]]),
+                      pos_cov=np.stack([np.diag([0.1, 0.05]), np.diag([0.2, 0.07])]),
+                      vel=np.zeros((2, 2)), vel_cov=np.stack([np.eye(2) * 0.1, np.eye(2) * 0.3]),
+                      active=np.array([True, True]))
+    boxes0 = {0: np.array([300.0, 180.0, 330.0, 300.0]),
+              1: np.array([380.0, 190.0, 405.0, 290.0])}
+
+    def covs(scale):
+        sm = WindowSmoother(SmootherConfig(unseen_scale=scale), K, 1.6)
+        sm.add_frame(0, np.zeros(3), {0: np.array([5.0, 0.5]), 1: np.array([6.0, -1.0])},
+                     boxes0, {0: 0.85, 1: 0.85}, None, cam_prior_cov=np.zeros((3, 3)))
+        sm.add_frame(1, np.array([0.4, 0.0, 0.02]),
+                     {0: np.array([5.4, 0.5]), 1: np.array([6.4, -1.0])},
+                     {0: boxes0[0]}, {0: 0.85, 1: 0.85}, pred)
+        out = {}
+        for f in sm.factors:
+            keys = set(f.factor.keys())
+            for n in (0, 1):
+                if keys == {xkey(0), pkey(1, n)}:
+                    out[("rel", n)] = f.factor.noiseModel().covariance()
+                if keys == {xkey(0), pkey(0, n), pkey(1, n)}:
+                    out[("vel", n)] = f.factor.noiseModel().covariance()
+        assert len(out) == 4
+        return out
+
+    one, four = covs(1.0), covs(4.0)
+    for k in one:
+        np.testing.assert_allclose(four[k], (4.0 if k[1] == 1 else 1.0) * one[k], rtol=1e-9)

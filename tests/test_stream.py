@@ -68,7 +68,8 @@ def stream_arrays(est, seq, refine, **kw):
     out = {"camera": np.full((T, 3), np.nan), "camera_cov": np.full((T, 3, 3), np.nan),
            "positions": np.full((T, N, 2), np.nan), "positions_cov": np.full((T, N, 2, 2), np.nan),
            "keyframe": np.zeros(T, bool), "refine_failed": np.zeros(T, bool),
-           "drift_variance": np.zeros(T)}
+           "drift_variance": np.zeros(T), "rel_positions": np.full((T, N, 2), np.nan),
+           "rel_positions_cov": np.full((T, N, 2, 2), np.nan)}
     for i in range(T):
         odo = None if seq.odometry is None or i == 0 else (seq.odometry[i - 1],
                                                            seq.odometry_sigma)
@@ -79,6 +80,9 @@ def stream_arrays(est, seq, refine, **kw):
         for tid, p in e.positions.items():
             out["positions"][i, col[tid]] = p
             out["positions_cov"][i, col[tid]] = e.positions_cov[tid]
+        for tid, p in e.relative.items():
+            out["rel_positions"][i, col[tid]] = p
+            out["rel_positions_cov"][i, col[tid]] = e.relative_cov[tid]
     return out
 
 
@@ -113,8 +117,11 @@ def test_frame_by_frame_equals_the_file(est, tmp_path, make):
             d = res.extras["drift_variance"]
             assert_same(s["drift_variance"][key], d[key], "drift_variance")
             assert d[key][-1] > d[key][1] > 0
+            for k in ("rel_positions", "rel_positions_cov"):  # each track seen from the camera
+                assert_same(s[k][key], res.extras[k][key], k)
+            assert np.isfinite(s["rel_positions"][key]).any()
         else:
-            assert not s["drift_variance"].any()
+            assert not s["drift_variance"].any() and np.isnan(s["rel_positions"]).all()
         assert np.isfinite(s["positions"][key]).any()
 
 

@@ -1,0 +1,109 @@
+"""Val-only check of the covariances of each track relative to its frame's camera (result key
+``rel_positions_cov``, the stream's ``FrameEstimate.relative_cov``): the NEES of the position
+error in the camera's ground frame, ``e = T_est^-1 p_est - T_gt^-1 p_gt`` at the same frame,
+against them. Prints in95 (share with NEES <= 5.991) pooled, per camera, by distance, by people
+in view, for tracks seen at the frame and for tracks only predicted (out of view, still in the
+state), with the median error and the median std ``sqrt(trace / 2)``.
+
+    python scripts/rel_cov_check.py --cameras 16 --seed 7 --jobs 2
+
+Val parts of the three training scenes, noisy, rollout, the shipped model's online hybrid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from absmotion_probe import val_sequences  # noqa: E402
+
+from hybrid_vb import geometry as geo  # noqa: E402
+from hybrid_vb import parallel  # noqa: E402
+from hybrid_vb.calibration.noise import CHI2_95  # noqa: E402
+from hybrid_vb.hybrid import run_rollout  # noqa: E402
+from hybrid_vb.model.checkpoint import load_checkpoint  # noqa: E402
+from hybrid_vb.smoother import SmootherConfig  # noqa: E402
+
+
+def _setup(model, cfgd, smooth):
+    import torch
+
+    torch.set_num_threads(1)
+    return {"model": model, "cfg": SmootherConfig.from_dict(cfgd), "smooth": smooth}
+
+
+def _task(state, seq):
+    """Rows (NEES, |e| m, std m, distance m, people in view, seen) of every track with a
+    relative covariance and a true position at its frame."""
+    r = run_rollout(state["model"], seq, state["cfg"], state["smooth"])
+    C = r.rel_positions_cov
+    ok = np.isfinite(C[..., 0, 0]) & np.isfinite(seq.gt_positions[..., 0])
+    t, n = np.nonzero(ok)
+    e = (geo.transform_to(r.camera[t], r.positions[t, n])
+         - geo.transform_to(seq.gt_camera[t], seq.gt_positions[t, n]))
+    q = np.einsum("ki,kij,kj->k", e, np.linalg.inv(C[t, n]), e)
+    dist = np.linalg.norm(geo.transform_to(seq.gt_camera[t], seq.gt_positions[t, n]), axis=-1)
+    vis = seq.observed.sum(1)[t]
+    return np.c_[q, np.linalg.norm(e, axis=-1), np.sqrt(np.trace(C[t, n], axis1=-2, axis2=-1) / 2),
+                 dist, vis, seq.observed[t, n]]
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--checkpoint", default="hybrid_vb/checkpoints/vb_r_all_noisy.pt")
+    p.add_argument("--cameras", type=int, default=16)
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
+                   help="override smoother config fields (a float each), e.g. unseen_scale=4")
+    a = p.parse_args()
+    model, tcfg, cal, _ = load_checkpoint(a.checkpoint)
+    cfg = SmootherConfig.from_dict(cal["smoother"])
+    for kv in a.set:
+        k, v = kv.split("=", 1)
+        if not hasattr(cfg, k):
+            raise SystemExit(f"--set: unknown smoother field {k!r}")
+        setattr(cfg, k, float(v))
+    seqs, cam_of, cams = val_sequences(a.cameras, a.seed)
+    rows = [None] * len(seqs)
+    for i, v in parallel.run(_task, seqs, a.jobs, setup=_setup,
+                             setup_args=(model, cfg.to_dict(), tcfg.smooth_states), ordered=True):
+        if isinstance(v, parallel.TaskFailure):
+            raise SystemExit(f"sequence {i}: {v.message}")
+        rows[i] = v
+    cam = np.concatenate([np.full(len(r), cam_of[i]) for i, r in enumerate(rows)])
+    R = np.concatenate(rows)
+    inside = R[:, 0] <= CHI2_95[2]
+    print(f"{len(seqs)} val sequences, {a.cameras} cameras (seed {a.seed}), noisy, rollout, "
+          f"online hybrid of {a.checkpoint}{' with ' + ', '.join(a.set) if a.set else ''}")
+    print("| group | positions | in95 | median error [m] | median std [m] |")
+    print("|---|---:|---:|---:|---:|")
+
+    def row(name, m):
+        print(f"| {name} | {m.sum()} | {inside[m].mean():.3f} | {np.median(R[m, 1]):.3f} | "
+              f"{np.median(R[m, 2]):.3f} |")
+
+    seen = R[:, 5] > 0
+    row("all", np.ones(len(R), bool))
+    row("seen at the frame", seen)
+    row("only predicted (out of view)", ~seen)
+    for lo, hi in [(0, 4), (4, 8), (8, 1e9)]:
+        row(f"seen, {lo:g}-{hi:g} m away" if hi < 1e9 else f"seen, {lo:g} m and more away",
+            seen & (R[:, 3] >= lo) & (R[:, 3] < hi))
+    for lo, hi in [(1, 2), (3, 9), (10, 10**6)]:
+        row(f"seen, {lo}-{hi} people in view" if hi < 10**6 else f"seen, {lo}+ people in view",
+            seen & (R[:, 4] >= lo) & (R[:, 4] <= hi))
+    per = np.array([inside[seen & (cam == c)].mean() for c in range(len(cams))])
+    print(f"\nseen, per camera: in95 min {per.min():.3f}, median {np.median(per):.3f}, "
+          f"max {per.max():.3f}")
+    for c, cc in enumerate(cams):
+        print(f"  camera {c}: {cc.image_width}x{cc.image_height}, {cc.hfov_deg:.0f} deg, "
+              f"{cc.camera_height:.2f} m: {per[c]:.3f}")
+
+
+if __name__ == "__main__":
+    main()
