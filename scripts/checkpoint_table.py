@@ -37,6 +37,8 @@ for p in sorted(CK.glob("*.pt")):
                                    f"{sm['drift_sigma']:.3f} m/step"))
     if sm and sm.get("cam_accel_sigma"):
         calib += ", camera prior (" + ",".join(f"{x:.3f}" for x in sm["cam_accel_sigma"]) + ")"
+    if sm and sm.get("unseen_scale", 1.0) != 1.0:
+        calib += f", out-of-view priors x{sm['unseen_scale']:g}"
     if sm and (sm.get("rel_corr") or sm.get("vel_corr")):
         calib += f", corr rel {sm.get('rel_corr', 0):.2f} vel {sm.get('vel_corr', 0):.2f}"
     if sm:
