@@ -93,17 +93,26 @@ def frame_timestamps(res: Result, frame_ids: np.ndarray | None, dt: float | None
 # --------------------------------------------------------------------------- writers
 
 
-def tracks_csv(res: Result, frame_ids: np.ndarray | None = None) -> tuple[str, int]:
+def tracks_csv(res: Result, frame_ids: np.ndarray | None = None,
+               relative: bool = False, where: str = "result") -> tuple[str, int]:
     """The pedestrian positions as CSV text and its number of data rows.
 
     One row ``frame,track_id,x,y,cov_xx,cov_xy,cov_yy`` per finite ``positions[t, n]``
     (world frame of result.npz, metres; covariance in m^2 from ``positions_cov``, ``nan``
     where the estimator gave none), ordered by frame then by column of ``track_ids``.
-    ``frame`` is ``frame_ids[t]`` when given ((T,) int), else ``t``.
+    ``frame`` is ``frame_ids[t]`` when given ((T,) int), else ``t``. ``relative``: instead
+    each track relative to its frame's camera (``rel_positions`` / ``rel_positions_cov``, the
+    camera's ground frame: x forward, y left); :class:`ConfigError` when the result has none.
     """
     frames = np.arange(res.T) if frame_ids is None else np.asarray(frame_ids)
     lines = [CSV_HEADER]
     P, C = res.positions, res.positions_cov
+    if relative:
+        if "rel_positions" not in res.extras or "rel_positions_cov" not in res.extras:
+            raise ConfigError(f"{where}: --relative: no 'rel_positions' key (only an online, "
+                              "refine-on rollout result has them; re-run smooth)")
+        P = np.asarray(res.extras["rel_positions"], dtype=np.float64)
+        C = np.asarray(res.extras["rel_positions_cov"], dtype=np.float64)
     for t, n in np.argwhere(np.isfinite(P).all(-1)):
         cov = C[t, n]
         lines.append(",".join([str(int(frames[t])), str(int(res.track_ids[n])),
@@ -139,6 +148,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", type=Path, default=None, metavar="TRACKS.csv",
                    help="write the pedestrian positions and covariances here; frame = the "
                    "result's frame_ids (or --sequence's) when known, else t")
+    p.add_argument("--relative", action="store_true",
+                   help="with --csv: each pedestrian relative to that frame's camera (its "
+                   "ground frame, x forward, y left) with that covariance (rel_positions, "
+                   "rel_positions_cov: no drift term), instead of the world positions")
     p.add_argument("--tum", type=Path, default=None, metavar="CAMERA.tum",
                    help="write the camera trajectory here (TUM format, for evo). Timestamps: "
                    "the result's 'timestamps' key; else, when the result (or --sequence) has "
@@ -162,6 +175,8 @@ def _check_camera_height(v: float) -> float:
 def run(args) -> int:
     if args.csv is None and args.tum is None:
         raise ConfigError("nothing to write: pick --csv TRACKS.csv and/or --tum CAMERA.tum")
+    if args.relative and args.csv is None:
+        raise ConfigError("--relative applies to --csv TRACKS.csv, which was not given")
     where = str(args.result)
     res = load_result(args.result)
     frame_ids, dt = result_frame_ids(res, where), result_dt(res, where)
@@ -177,9 +192,10 @@ def run(args) -> int:
         dt = seq.dt if dt is None else dt
         cam_h = seq.camera_height if cam_h is None else cam_h
     if args.csv is not None:
-        text, n = tracks_csv(res, frame_ids)
+        text, n = tracks_csv(res, frame_ids, relative=args.relative, where=where)
         write_text_atomic(args.csv, text)
-        print(f"wrote {n} positions of {res.N} tracks over {res.T} frames to {args.csv}")
+        kind = "positions relative to the camera" if args.relative else "positions"
+        print(f"wrote {n} {kind} of {res.N} tracks over {res.T} frames to {args.csv}")
     if args.tum is not None:
         if cam_h is None:
             print("note: no camera height (--camera-height, a 'camera_height' key or "

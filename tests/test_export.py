@@ -192,3 +192,34 @@ def test_write_text_atomic_replaces_and_leaves_no_temp(tmp_path):
     p.write_text("old")
     write_text_atomic(p, "new\n")
     assert p.read_text() == "new\n" and [q.name for q in tmp_path.iterdir()] == ["f.txt"]
+
+
+def test_csv_relative_writes_the_tracks_seen_from_the_camera(tmp_path, capsys):
+    from hybrid_vb.geometry import transform_to
+
+    res = known_result()
+    rel = transform_to(res.camera[:, None, :], res.positions)
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=rel.shape + (2,))
+    rel_cov = A @ np.swapaxes(A, -1, -2) + 0.01 * np.eye(2)
+    rel_cov[~np.isfinite(rel[..., 0])] = np.nan
+    res.extras.update(rel_positions=rel, rel_positions_cov=rel_cov)
+    src = save_result(res, tmp_path / "r.npz")
+    out = tmp_path / "rel.csv"
+    assert main([str(src), "--csv", str(out), "--relative"]) == 0
+    assert "positions relative to the camera" in capsys.readouterr().out
+    _, rows = read_csv(out)
+    t, n = np.nonzero(np.isfinite(rel).all(-1))  # camera row 3 is NaN: none there
+    assert len(rows) == len(t) and 3 not in rows[:, 0]
+    np.testing.assert_array_equal(rows[:, 2:4], rel[t, n])
+    c = rel_cov[t, n]
+    np.testing.assert_array_equal(rows[:, 4:], np.stack([c[:, 0, 0], c[:, 0, 1], c[:, 1, 1]], 1))
+    # a result without them (refine off, a smoothed or one-step result): one line
+    src2 = save_result(known_result(), tmp_path / "r2.npz")
+    assert main([str(src2), "--csv", str(tmp_path / "x.csv"), "--relative"]) == 2
+    err = capsys.readouterr().err
+    assert "--relative" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.csv").exists()
+    assert str(src2) in err
+    assert main([str(src), "--tum", str(tmp_path / "c.tum"), "--relative"]) == 2
+    assert "--relative applies to --csv" in capsys.readouterr().err
