@@ -116,15 +116,16 @@ def hold(rec: FrameRecord, last: FrameRecord, window, cfg: SmootherConfig) -> Wi
     if d > 0 and not (is_spd(cam_cov[:2, :2] - d * np.eye(2), semi=True)
                       and all(is_spd(c - d * np.eye(2)) for c in cov.values())):
         d = 0.0  # not the drift the record says it holds: anchor on what it holds
-    I2 = np.eye(2)
-    own_cam = cam_cov.copy()
-    own_cam[:2, :2] -= d * I2
-    own = {n: c - d * I2 for n, c in cov.items()}
-    held_cam = own_cam.copy()
-    held_cam[:2, :2] += target * I2
-    rec.record(cam, held_cam, good, {n: c + target * I2 for n, c in own.items()})
+    def shifted(c, v):  # a covariance with v m^2 more on x and y
+        out = c.copy()
+        out[:2, :2] += v * np.eye(2)
+        return out
+
+    rec.record(cam, shifted(cam_cov, target - d), good,
+               {n: shifted(c, target - d) for n, c in cov.items()})
     rec.drift_var = target
-    return window(rec.t, cam, own_cam, good, own)[0]
+    return window(rec.t, cam, shifted(cam_cov, -d), good,
+                  {n: shifted(c, -d) for n, c in cov.items()})[0]
 
 
 def fresh_window(cfg: SmootherConfig, camera, t: int, cam, cam_cov, pos: dict,

@@ -332,7 +332,7 @@ class OnlineCore:
         check_estimate(est, first=t == 0)
         slot = self.tracks.by_slot
         rec.record(est.cam, est.cam_cov, slot(est.pos), slot(est.pos_cov))
-        rec.rel_cov = {n: np.array(c, dtype=np.float64) for n, c in slot(est.rel_cov).items()}
+        rec.rel_cov = slot(est.rel_cov)
         add_drift(rec, sm.cfg)
         sm.freeze(t)
         rec.smoothed += self._reads(sm, [f for f in sm.frames() if f <= t - sm.cfg.window])

@@ -30,7 +30,7 @@ from . import geometry as geo
 from .clock import KeyframeClock
 from .errors import HybridVBError
 from .framerate import compose_odometry
-from .records import FrameRecord, sym
+from .records import FrameRecord, is_spd, sym
 
 
 class StreamInputError(HybridVBError, ValueError):
@@ -226,8 +226,8 @@ class OnlineEstimator:
                     pos[self._ids[n]], cov[self._ids[n]] = p, c
         rel_cov = {}
         for n, c in rec.rel_cov.items():
-            c = sym(np.asarray(c, dtype=np.float64))
-            if self._ids[n] in pos and np.isfinite(c).all() and np.linalg.eigvalsh(c).min() > 0:
+            c = sym(c)
+            if self._ids[n] in pos and is_spd(c):
                 rel_cov[self._ids[n]] = c
         return FrameEstimate(camera=rec.camera.copy(), camera_cov=sym(rec.camera_cov),
                              positions=pos, positions_cov=cov, refine_failed=rec.refine_failed,

@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from absmotion_probe import val_sequences  # noqa: E402
 
 from hybrid_vb import parallel  # noqa: E402
-from hybrid_vb.calibration.drift import _bisect_drift  # noqa: E402
+from hybrid_vb.calibration.drift import drift_for_groups  # noqa: E402
 from hybrid_vb.calibration.noise import CHI2_95  # noqa: E402
 from hybrid_vb.data.odometry import OdometryConfig, with_odometry  # noqa: E402
 from hybrid_vb.hybrid import run_rollout  # noqa: E402
@@ -100,7 +100,8 @@ def main():
     print(f"{a.checkpoint}: shipped odometry ramp {base.odometry_drift_sigma} m per step")
     fit = residuals(model, cfg, tcfg.smooth_states, a.cameras, 7, 11, a.jobs)
     chk = residuals(model, cfg, tcfg.smooth_states, a.cameras, 8, 12, a.jobs)
-    ks = {c: _bisect_drift(fit[0], fit[1], fit[2][c], 0.95, (1e-6, 10.0)) for c in CLOCKS}
+    ks = {c: drift_for_groups([(fit[0], fit[1], fit[2][c])], 0.95, (1e-6, 10.0), "pooled")
+          for c in CLOCKS}
     ks["t (shipped)"] = base.odometry_drift_sigma
     cams = {"fit draw": val_sequences(a.cameras, 7)[2],
             "check draw": val_sequences(a.cameras, 8)[2]}
