@@ -31,17 +31,22 @@ def build_model(cfg: ModelConfig) -> torch.nn.Module:
 def save_checkpoint(path, model, train_cfg: TrainConfig, calibration: dict | None = None,
                     meta: dict | None = None) -> Path:
     """Write atomically (temporary file + rename). A :class:`~hybrid_vb.model.mirror.
-    MirrorAveraged` model is saved as its network (the config says whether to wrap it)."""
-    from .mirror import MirrorAveraged
+    MirrorAveraged` model is saved as its network (the config says whether to wrap it); an
+    :class:`~hybrid_vb.model.ensemble.Ensemble` as its first member's weights
+    (``state_dict``) and the others' (``members``)."""
+    from .ensemble import bare
 
-    if isinstance(model, MirrorAveraged):
-        model = model.net
+    def weights(net):
+        return {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+
+    nets = bare(model)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    blob = {"format": CHECKPOINT_FORMAT,
-            "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+    blob = {"format": CHECKPOINT_FORMAT, "state_dict": weights(nets[0]),
             "config": train_cfg.to_dict(), "calibration": dict(calibration or {}),
             "meta": dict(meta or {})}
+    if len(nets) > 1:
+        blob["members"] = [weights(n) for n in nets[1:]]
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
@@ -59,7 +64,9 @@ def load_checkpoint(path, plain: bool = False) -> tuple[torch.nn.Module, TrainCo
     """``(model in eval mode, train config, calibration dict, meta dict)``; a bad file raises
     :class:`ConfigError` with one line. With ``config.model.mirror_average`` the model is the
     network wrapped in :class:`~hybrid_vb.model.mirror.MirrorAveraged` (inference), unless
-    ``plain`` (the bare network, e.g. to train from)."""
+    ``plain`` (the bare network, e.g. to train from). A checkpoint with ``members`` is an
+    :class:`~hybrid_vb.model.ensemble.Ensemble` of them (each wrapped likewise; ``plain``: an
+    ensemble of bare networks)."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"--checkpoint {path}: no such file")
@@ -71,15 +78,28 @@ def load_checkpoint(path, plain: bool = False) -> tuple[torch.nn.Module, TrainCo
     if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
         raise ConfigError(f"--checkpoint {path}: not a hybrid_vb checkpoint")
     cfg = TrainConfig.from_dict(blob["config"])
-    model = build_model(cfg.model)
-    try:
-        model.load_state_dict(blob["state_dict"])
-    except RuntimeError as exc:
-        raise ConfigError(f"--checkpoint {path}: weights do not fit the config "
-                          f"({str(exc).splitlines()[0]})") from None
-    model.eval()
-    if cfg.model.mirror_average and not plain:
-        from .mirror import MirrorAveraged
+    members = blob.get("members", [])
+    if not isinstance(members, list):
+        raise ConfigError(f"--checkpoint {path}: 'members' is not a list of weights")
+    nets = []
+    for i, sd in enumerate([blob["state_dict"]] + members):
+        net = build_model(cfg.model)
+        try:
+            net.load_state_dict(sd)
+        except (RuntimeError, TypeError, AttributeError) as exc:
+            what = "weights" if i == 0 else f"member {i}'s weights"
+            raise ConfigError(f"--checkpoint {path}: {what} do not fit the config "
+                              f"({str(exc).splitlines()[0]})") from None
+        net.eval()
+        if cfg.model.mirror_average and not plain:
+            from .mirror import MirrorAveraged
 
-        model = MirrorAveraged(model).eval()
+            net = MirrorAveraged(net).eval()
+        nets.append(net)
+    if len(nets) == 1:
+        model = nets[0]
+    else:
+        from .ensemble import Ensemble
+
+        model = Ensemble(nets).eval()
     return model, cfg, dict(blob.get("calibration", {})), dict(blob.get("meta", {}))

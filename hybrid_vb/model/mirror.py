@@ -76,14 +76,19 @@ class MirrorAveraged(torch.nn.Module):
         self.predicts_camera = getattr(net, "predicts_camera", True)
 
     def forward(self, inp: FrameInputs) -> dict:
-        a = self.net(inp)
-        b = mirror_outputs(self.net(mirror_inputs(inp)))
-        # floats averaged (masks such as "active" kept), the yaw on the circle, and the
-        # Cholesky factors remade from the averaged covariances
-        out = {k: 0.5 * (v + b[k]) if v.is_floating_point() else v
-               for k, v in a.items() if not k.endswith("_chol")}
-        yaw = a["ego"][..., 2]
-        out["ego"][..., 2] = geo.wrap_angle(yaw + 0.5 * geo.wrap_angle(b["ego"][..., 2] - yaw))
-        for k in [k for k in a if k.endswith("_chol")]:
-            out[k] = torch.linalg.cholesky(out[k[:-len("_chol")] + "_cov"])
-        return out
+        return average_outputs([self.net(inp), mirror_outputs(self.net(mirror_inputs(inp)))])
+
+
+def average_outputs(outs: list[dict]) -> dict:
+    """The average of several predictions of one frame (same keys): floats averaged (masks
+    such as ``active`` taken from the first), the ego yaw on the circle around the first's,
+    covariances averaged (``mean C_k``) and the Cholesky factors remade from them."""
+    a, k = outs[0], len(outs)
+    out = {key: sum(o[key] for o in outs) / k if v.is_floating_point() else v
+           for key, v in a.items() if not key.endswith("_chol")}
+    yaw = a["ego"][..., 2]
+    out["ego"][..., 2] = geo.wrap_angle(
+        yaw + sum(geo.wrap_angle(o["ego"][..., 2] - yaw) for o in outs[1:]) / k)
+    for key in [key for key in a if key.endswith("_chol")]:
+        out[key] = torch.linalg.cholesky(out[key[:-len("_chol")] + "_cov"])
+    return out
