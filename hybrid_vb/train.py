@@ -105,7 +105,9 @@ def initial_weights(net, cfg: TrainConfig) -> None:
     if not Path(cfg.init).is_file():
         raise HybridVBError(f"--init {cfg.init}: no such file")
     src, src_cfg, _, _ = load_checkpoint(cfg.init, plain=True)
-    if not hasattr(src, "cfg") or type(src).__name__ == "Ensemble":
+    from .model.ensemble import Ensemble
+
+    if isinstance(src, Ensemble):
         raise HybridVBError(f"--init {cfg.init}: an ensemble of networks; start from one "
                             "network's checkpoint")
     a, b = src_cfg.model.to_dict(), cfg.model.to_dict()

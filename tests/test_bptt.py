@@ -111,6 +111,13 @@ def test_train_bptt_from_init(tmp_path, setup):
     bad = TrainConfig(max_steps=1, init=str(init), model=ModelConfig(d_model=16))
     with pytest.raises(T.HybridVBError, match="--init.*differs"):
         T.train(bad, tmp_path / "x.pt", quiet=True, train_seqs=seqs[:3], val_seqs=seqs[3:])
+    from hybrid_vb.model.ensemble import Ensemble
+
+    ens = tmp_path / "ens.pt"  # an ensemble is no single network to start from
+    save_checkpoint(ens, Ensemble([model, model]), TrainConfig())
+    with pytest.raises(T.HybridVBError, match="--init.*an ensemble"):
+        T.train(TrainConfig(max_steps=1, init=str(ens)), tmp_path / "y.pt", quiet=True,
+                train_seqs=seqs[:3], val_seqs=seqs[3:])
 
 
 def test_train_cli_refuses_bad_rollout_flags(tmp_path, capsys):
