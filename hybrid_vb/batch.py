@@ -41,8 +41,9 @@ class BatchSmoother(WindowSmoother):
     """A window that holds every frame: joint marginals from one :class:`gtsam.Marginals`
     of the whole graph at its current values (cached until the values change)."""
 
-    def __init__(self, cfg: SmootherConfig, intrinsics, camera_height: float):
-        super().__init__(cfg, intrinsics, camera_height)
+    def __init__(self, cfg: SmootherConfig, intrinsics, camera_height: float,
+                 image_height: float | None = None):
+        super().__init__(cfg, intrinsics, camera_height, image_height)
         self._marginals = None
 
     def optimize(self) -> float:
@@ -65,13 +66,13 @@ class BatchGraph:
     (:data:`BATCH_SPEED_PRIOR`) where ``cfg`` has none."""
 
     def __init__(self, cfg: SmootherConfig, intrinsics, camera_height: float,
-                 speed_prior: bool = True):
+                 speed_prior: bool = True, image_height: float | None = None):
         if speed_prior and cfg.speed_prior is None:
             cfg = replace(cfg, speed_prior=BATCH_SPEED_PRIOR, speed_on=BATCH_SPEED_ON)
         bcfg = replace(cfg, window=1 << 30, relin_frames=None,
                        max_iters=max(cfg.max_iters, BATCH_ITERS),
                        step_tol=min(cfg.step_tol, BATCH_STEP_TOL))
-        self.sm = BatchSmoother(bcfg, intrinsics, camera_height)
+        self.sm = BatchSmoother(bcfg, intrinsics, camera_height, image_height)
         self.failed: str | None = None
 
     def add_frame(self, t: int, *args, **kwargs) -> None:

@@ -134,13 +134,13 @@ def fresh_window(cfg: SmootherConfig, camera, t: int, cam, cam_cov, pos: dict,
     (track -> (2,)) with their covariances; where that cannot be built, one holding the pose
     alone. Returns the window and the tracks it holds."""
     try:
-        sm = WindowSmoother(cfg, camera.intrinsics, camera.camera_height)
+        sm = WindowSmoother(cfg, camera.intrinsics, camera.camera_height, camera.image_size[1])
         sm.add_frame(t, cam, pos, {}, {}, None, cam_prior_cov=cam_cov + 1e-6 * np.eye(3))
         for n, p in pos.items():
             sm.add_point_prior(t, n, p, cov[n] + 1e-6 * np.eye(2))
     except Exception:
         pos = {}
-        sm = WindowSmoother(cfg, camera.intrinsics, camera.camera_height)
+        sm = WindowSmoother(cfg, camera.intrinsics, camera.camera_height, camera.image_size[1])
         sm.add_frame(t, cam, {}, {}, {}, None, cam_prior_cov=np.eye(3))
     try:
         sm.optimize()

@@ -141,7 +141,7 @@ def run_one_step(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool 
                           active=p["active"][t])
         active = [int(n) for n in np.flatnonzero(pred.active)]
         try:
-            sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
+            sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height, seq.image_size[1])
             for f in (t - 2, t - 1):
                 if f < 0:
                     continue

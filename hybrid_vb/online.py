@@ -37,7 +37,7 @@ from .fallback import check_estimate, fresh_window, hold, reanchored, restart
 from .model.rollout import State, cov_std
 from .model.stream_engine import StreamEngine, grow_state
 from .records import DriftClock, FrameRecord, SmoothedRead, add_drift
-from .smoother import Prediction, SmootherConfig, SmootherFailure, WindowSmoother
+from .smoother import CLIPPED_BOTTOM_PX, Prediction, SmootherConfig, SmootherFailure, WindowSmoother
 from .track_slots import TrackSlots
 
 HEIGHT_BOUNDS = (1.2, 2.2)  # m, plausible pedestrian heights
@@ -62,19 +62,22 @@ class Camera:
 class TrackHeights:
     """Online per-track height (m) from box extents: ``h = camera_height * (v_max - v_min) /
     (v_max - cy)`` (the feet are on the ground), median over the track's last
-    :data:`MAX_HEIGHT_SAMPLES` usable boxes (all of them in any ETH/UCY-length sequence; the
+    :data:`MAX_HEIGHT_SAMPLES` usable boxes (a foot below the horizon, a bottom edge off the
+    image's border; all of them in any ETH/UCY-length sequence; the
     cap bounds a live stream's memory), clamped; the assumed height until a usable box is
     seen. ``camera``: a :class:`Camera` or a sequence."""
 
     def __init__(self, camera):
         self.cam_h = camera.camera_height
         self.cy = camera.intrinsics[1, 2]
+        self.rows = float(camera.image_size[1])
         self.default = camera.pedestrian_height
         self.samples: dict[int, deque[float]] = {}
 
     def observe(self, n: int, box: np.ndarray) -> None:
         below = box[3] - self.cy
-        if below > MIN_FOOT_ROW:
+        # a bottom edge on the image's border may be the border's (smoother.CLIPPED_BOTTOM_PX)
+        if below > MIN_FOOT_ROW and box[3] < self.rows - CLIPPED_BOTTOM_PX:
             h = self.cam_h * (box[3] - box[1]) / below
             s = self.samples.get(n)
             if s is None:
@@ -239,7 +242,8 @@ class OnlineCore:
         h = self.heights
         for m, b in boxes.items():
             h.observe(m, b)
-        sm = WindowSmoother(self.cfg, self.camera.intrinsics, self.camera.camera_height)
+        sm = WindowSmoother(self.cfg, self.camera.intrinsics, self.camera.camera_height,
+                            self.camera.image_size[1])
         pos0 = {m: st.pos[0, self.slot_of[m]].double().numpy() for m in boxes}
         t0 = time.perf_counter()
         args = (0, np.zeros(3), pos0, boxes, {m: h.half(m) for m in boxes}, None)
@@ -249,7 +253,8 @@ class OnlineCore:
             from .batch import BatchGraph
 
             self.batch = BatchGraph(self.cfg, self.camera.intrinsics, self.camera.camera_height,
-                                    speed_prior=self._batch_speed_prior)
+                                    speed_prior=self._batch_speed_prior,
+                                    image_height=self.camera.image_size[1])
             self.batch.add_frame(*args, **kw)
         try:
             sm.add_frame(*args, **kw)

@@ -6,7 +6,11 @@ the network predicts at t (observed, or in its state). Factors per frame t (``fa
 - ``BetweenFactorPose2(x_t-1, x_t)``: the network's ego-motion, its covariance times
   ``ego_scale``;
 - reprojection of each observed box centre through the track's half-height point (pixels,
-  Huber kernel), the height estimated from that track's boxes;
+  Huber kernel), the height estimated from that track's boxes; or (``reproject="foot"``)
+  of the box's bottom centre through the track's ground point, which needs no height (row
+  noise ``FOOT_ROW_NOISE`` times ``pixel_sigma``: one edge, not the mean of two), except
+  for a box the image's bottom border may have cut (``image_height``), which keeps the
+  half-height point;
 - the network's relative position of each track in camera t - 1 (``rel_scale``) and its
   velocity (``vel_scale``), widened by ``1 + corr (N - 1)`` for the within-frame correlation
   of their errors (``rel_corr`` / ``vel_corr``);
@@ -75,11 +79,21 @@ from .smoother_window import WindowMixin
 __all__ = ["Estimate", "Prediction", "SmootherConfig", "SmootherFailure", "WindowSmoother",
            "bkey", "correlation_inflation", "pkey", "vkey", "xkey"]
 
+# reproject="foot": the row noise of a box's bottom edge over ``pixel_sigma`` (calibrated on
+# box centres, the mean of two edges: with independent edge noise the centre's is 1 / sqrt 2
+# of one edge's)
+FOOT_ROW_NOISE = float(np.sqrt(2.0))
+# px: a box whose bottom edge lies this close to the image's last row, or beyond it, may be cut
+# by the image border (a detector clips it there): its bottom is no foot, and the factor goes
+# through its half-height point instead
+CLIPPED_BOTTOM_PX = 1.0
+
 
 class WindowSmoother(SolveMixin, WindowMixin):
     """Fixed-lag smoother over the last ``cfg.window`` frames of one sequence."""
 
-    def __init__(self, cfg: SmootherConfig, intrinsics, camera_height: float):
+    def __init__(self, cfg: SmootherConfig, intrinsics, camera_height: float,
+                 image_height: float | None = None):
         for name, allowed in (("feedback", ("refined", "network")),
                               ("reproject", ("centre", "foot")),
                               ("drift_mode", ("covariance", "network", "graph"))):
@@ -93,6 +107,8 @@ class WindowSmoother(SolveMixin, WindowMixin):
         self.cfg = cfg
         self.K = np.asarray(intrinsics, dtype=np.float64)
         self.cam_h = float(camera_height)
+        # rows of the image (px; None: unknown, no box counts as cut at the border)
+        self.image_h = None if image_height is None else float(image_height)
         self.values = gtsam.Values()
         self.factors: list[_Factor] = []
         self.tracks: dict[int, list[int]] = {}  # frame -> tracks with a node
@@ -104,6 +120,12 @@ class WindowSmoother(SolveMixin, WindowMixin):
     # ------------------------------------------------------------------ building
     def frames(self) -> list[int]:
         return sorted(self.tracks)
+
+    def clipped_bottom(self, box) -> bool:
+        """Whether ``box``'s bottom edge may be the image border's (within
+        :data:`CLIPPED_BOTTOM_PX` of the last row or below it; False when the image height is
+        unknown)."""
+        return self.image_h is not None and float(box[3]) >= self.image_h - CLIPPED_BOTTOM_PX
 
     def has_node(self, t: int, n: int) -> bool:
         return t in self.tracks and n in self._track_sets[t]
@@ -141,8 +163,10 @@ class WindowSmoother(SolveMixin, WindowMixin):
             uv = geo.box_centre(box)
             h = half_heights[n]
             sigma_v = None
-            if cfg.reproject == "foot":
+            if cfg.reproject == "foot" and not self.clipped_bottom(box):
+                # the bottom edge alone: sqrt(2) the centre's noise
                 uv, h = np.array([uv[0], box[3]]), 0.0
+                sigma_v = FOOT_ROW_NOISE * cfg.pixel_sigma
             elif half_height_std and n in pos_init:
                 depth = max(0.5, float(geo.transform_to(np.asarray(cam_init, float),
                                                         pos_init[n])[0]))

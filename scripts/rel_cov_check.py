@@ -26,6 +26,7 @@ from hybrid_vb import parallel  # noqa: E402
 from hybrid_vb.calibration.noise import CHI2_95  # noqa: E402
 from hybrid_vb.hybrid import run_rollout  # noqa: E402
 from hybrid_vb.model.checkpoint import load_checkpoint  # noqa: E402
+from hybrid_vb.model.rollout import rollout_sequences  # noqa: E402
 from hybrid_vb.smoother import SmootherConfig  # noqa: E402
 
 
@@ -37,19 +38,22 @@ def _setup(model, cfgd, smooth):
 
 
 def _task(state, seq):
-    """Rows (NEES, |e| m, std m, distance m, people in view, seen) of every track with a
+    """Rows (NEES, |e| m, std m, distance m, people in view, seen, the network alone's |e| m)
+    of every track with a
     relative covariance and a true position at its frame."""
     r = run_rollout(state["model"], seq, state["cfg"], state["smooth"])
+    net = rollout_sequences(state["model"], [seq], state["smooth"])[0]
     C = r.rel_positions_cov
     ok = np.isfinite(C[..., 0, 0]) & np.isfinite(seq.gt_positions[..., 0])
     t, n = np.nonzero(ok)
-    e = (geo.transform_to(r.camera[t], r.positions[t, n])
-         - geo.transform_to(seq.gt_camera[t], seq.gt_positions[t, n]))
+    true = geo.transform_to(seq.gt_camera[t], seq.gt_positions[t, n])
+    e = geo.transform_to(r.camera[t], r.positions[t, n]) - true
+    e_net = geo.transform_to(net["camera"][t], net["positions"][t, n]) - true
     q = np.einsum("ki,kij,kj->k", e, np.linalg.inv(C[t, n]), e)
     dist = np.linalg.norm(geo.transform_to(seq.gt_camera[t], seq.gt_positions[t, n]), axis=-1)
     vis = seq.observed.sum(1)[t]
     return np.c_[q, np.linalg.norm(e, axis=-1), np.sqrt(np.trace(C[t, n], axis1=-2, axis2=-1) / 2),
-                 dist, vis, seq.observed[t, n]]
+                 dist, vis, seq.observed[t, n], np.linalg.norm(e_net, axis=-1)]
 
 
 def main():
@@ -67,7 +71,7 @@ def main():
         k, v = kv.split("=", 1)
         if not hasattr(cfg, k):
             raise SystemExit(f"--set: unknown smoother field {k!r}")
-        setattr(cfg, k, float(v))
+        setattr(cfg, k, v if isinstance(getattr(cfg, k), str) else float(v))
     seqs, cam_of, cams = val_sequences(a.cameras, a.seed)
     rows = [None] * len(seqs)
     for i, v in parallel.run(_task, seqs, a.jobs, setup=_setup,
@@ -80,12 +84,14 @@ def main():
     inside = R[:, 0] <= CHI2_95[2]
     print(f"{len(seqs)} val sequences, {a.cameras} cameras (seed {a.seed}), noisy, rollout, "
           f"online hybrid of {a.checkpoint}{' with ' + ', '.join(a.set) if a.set else ''}")
-    print("| group | positions | in95 | median error [m] | median std [m] |")
-    print("|---|---:|---:|---:|---:|")
+    print("| group | positions | in95 | median error [m] | median std [m] | rms error [m] | "
+          "network alone: median / rms error [m] |")
+    print("|---|---:|---:|---:|---:|---:|---|")
 
     def row(name, m):
         print(f"| {name} | {m.sum()} | {inside[m].mean():.3f} | {np.median(R[m, 1]):.3f} | "
-              f"{np.median(R[m, 2]):.3f} |")
+              f"{np.median(R[m, 2]):.3f} | {np.sqrt((R[m, 1] ** 2).mean()):.3f} | "
+              f"{np.median(R[m, 6]):.3f} / {np.sqrt((R[m, 6] ** 2).mean()):.3f} |")
 
     seen = R[:, 5] > 0
     row("all", np.ones(len(R), bool))

@@ -5,8 +5,12 @@ made on val after ``python -m hybrid_vb.calibration``) and record it in the repo
         --why "val, 16 random cameras, seeds 7 and 8: dt x0.974 / x0.973"
 
 The shipped rollout model's velocity factors were loosened x4 this way (docs/RESULTS.md,
-"The smoother's settings on many random cameras"), and its out-of-view tracks' priors x10
-(``unseen_scale``, "Per-track covariances relative to the camera").
+"The smoother's settings on many random cameras"), its out-of-view tracks' priors x10
+(``unseen_scale``, "Per-track covariances relative to the camera"), and its reprojection
+moved to the boxes' bottom centres with the pixel noise x1.2 (``--reproject foot``,
+"Reprojection through the feet"):
+
+    python scripts/scale_calibration.py CKPT pixel_sigma 1.2 --reproject foot --why "..."
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import argparse
 from hybrid_vb.model.checkpoint import load_checkpoint, save_checkpoint
 from hybrid_vb.smoother import SmootherConfig
 
-SCALES = ("ego_scale", "rel_scale", "vel_scale", "unseen_scale")
+SCALES = ("ego_scale", "rel_scale", "vel_scale", "unseen_scale", "pixel_sigma")
 
 
 def main():
@@ -24,6 +28,8 @@ def main():
     p.add_argument("checkpoint")
     p.add_argument("field", choices=SCALES)
     p.add_argument("factor", type=float)
+    p.add_argument("--reproject", choices=("centre", "foot"), default=None,
+                   help="also set the point of a box the reprojection factors use")
     p.add_argument("--why", required=True, help="the evidence, stored in the report")
     a = p.parse_args()
     if not a.factor > 0:
@@ -35,13 +41,18 @@ def main():
     old = sm.get(a.field, getattr(SmootherConfig(), a.field))  # a field newer than the file
     sm[a.field] = (tuple(a.factor * x for x in old) if isinstance(old, (tuple, list))
                    else a.factor * old)
+    entry = {"field": a.field, "factor": a.factor, "before": old, "after": sm[a.field],
+             "why": a.why}
+    if a.reproject:
+        entry["reproject"] = {"before": sm.get("reproject", "centre"), "after": a.reproject}
+        sm["reproject"] = a.reproject
     report = dict(calib.get("report", {}))
-    report.setdefault("after_calibration", []).append(
-        {"field": a.field, "factor": a.factor, "before": old, "after": sm[a.field],
-         "why": a.why})
+    report.setdefault("after_calibration", []).append(entry)
     save_checkpoint(a.checkpoint, model, tcfg, calibration={**calib, "smoother": sm,
                                                              "report": report}, meta=meta)
-    print(f"{a.checkpoint}: {a.field} {old} -> {sm[a.field]}")
+    print(f"{a.checkpoint}: {a.field} {old} -> {sm[a.field]}"
+          + (f", reproject {entry['reproject']['before']} -> {a.reproject}" if a.reproject
+             else ""))
 
 
 if __name__ == "__main__":

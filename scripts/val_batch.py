@@ -133,6 +133,12 @@ def main():
         variants[f"empty yaw x{k:g}"] = replace(base, ego_scale_empty=(1.0, 1.0, k))
     for k in (4.0, 10.0, 16.0):  # the network's extrapolation of tracks out of view
         variants[f"unseen x{k:g}"] = replace(base, unseen_scale=k)
+    # the reprojection through the box's bottom centre (on the ground: no height needed) instead
+    # of its half-height point at the track's estimated height
+    variants["foot"] = replace(base, reproject="foot")
+    for m in (1.2, 1.5, 2.0):
+        variants[f"foot pixel x{m:g}"] = replace(base, reproject="foot",
+                                                 pixel_sigma=m * base.pixel_sigma)
     variants["no camera prior"] = replace(base, cam_accel_sigma=None)
     variants["no velocity prior"] = replace(base, velocity_prior=False)
     variants["vel x8"] = replace(base, vel_scale=8 * base.vel_scale)

@@ -774,3 +774,62 @@ def test_unseen_scale_widens_only_the_priors_of_tracks_out_of_view():
     one, four = covs(1.0), covs(4.0)
     for k in one:
         np.testing.assert_allclose(four[k], (4.0 if k[1] == 1 else 1.0) * one[k], rtol=1e-9)
+
+
+# ------------------------------------------------------------------ the foot point
+K_FOOT = np.array([[600.0, 0, 640], [0, 600.0, 360], [0, 0, 1]])
+
+
+def _reprojection_error(reproject, box, half, image_height=720.0):
+    """Whitened error of the one reprojection factor of ``box`` on a camera at the origin and
+    the true point (3, 1), seen with half height ``half``."""
+    cfg = SmootherConfig(reproject=reproject, huber_k=None, pixel_sigma=0.5)
+    sm = WindowSmoother(cfg, K_FOOT, 1.6, image_height)
+    sm.add_frame(0, np.zeros(3), {0: np.array([3.0, 1.0])}, {0: box}, {0: half}, None)
+    (f,) = [x.factor for x in sm.factors]
+    return f, np.asarray(f.whitenedError(sm.values))
+
+
+def test_foot_reprojection_needs_no_height():
+    """A 1.9 m pedestrian seen exactly: through the box's bottom centre the factor is exact at
+    the truth whatever height is assumed; through its half-height point it is off by the
+    height's error. Row noise: sqrt(2) pixel_sigma (one edge), column pixel_sigma."""
+    box = geo.box_from_ground(np.array([3.0, 1.0]), 1.9, 0.5, 1.6, K_FOOT)
+    f, e = _reprojection_error("foot", box, 0.85)
+    np.testing.assert_allclose(e, 0.0, atol=1e-9)
+    assert np.abs(_reprojection_error("centre", box, 0.85)[1]).max() > 10.0
+    np.testing.assert_allclose(_reprojection_error("centre", box, 0.95)[1], 0.0, atol=1e-9)
+    box2 = box + np.array([0.0, 0.0, 0.0, 1.0])  # the bottom edge 1 px low
+    np.testing.assert_allclose(_reprojection_error("foot", box2, 0.85)[1],
+                               [0.0, -1.0 / (np.sqrt(2.0) * 0.5)], atol=1e-9)  # h(x) - z
+
+
+def test_a_box_cut_by_the_image_bottom_keeps_the_half_height_point():
+    """A box reaching the image's last row may have lost its feet to the border: the foot
+    mode then uses its half-height point (the error depends on the height again)."""
+    box = geo.box_from_ground(np.array([3.0, 1.0]), 1.9, 0.5, 1.6, K_FOOT)
+    rows = float(box[3]) + 0.5  # the bottom edge half a pixel above the last row
+    e = _reprojection_error("foot", box, 0.85, image_height=rows)[1]
+    assert np.abs(e).max() > 10.0
+    np.testing.assert_allclose(_reprojection_error("foot", box, 0.95, rows)[1], 0.0,
+                               atol=1e-9)
+    np.testing.assert_allclose(_reprojection_error("foot", box, 0.85, rows + 2.0)[1], 0.0,
+                               atol=1e-9)
+    np.testing.assert_allclose(_reprojection_error("foot", box, 0.85, None)[1], 0.0,
+                               atol=1e-9)
+
+
+def test_track_heights_skip_boxes_cut_by_the_image_bottom():
+    from hybrid_vb.online import TrackHeights
+
+    seq = next(R.render_scene("students", "intra", "val", R.RenderConfig(condition="ideal"),
+                              seed=1))
+    h = TrackHeights(seq)
+    rows = float(seq.image_size[1])
+    h.observe(0, np.array([600.0, 200.0, 640.0, rows + 40.0]))  # feet below the image
+    h.observe(0, np.array([600.0, 200.0, 640.0, rows - 0.5]))  # on the border
+    assert h.half(0) == 0.5 * seq.pedestrian_height  # still the assumed height
+    box = geo.box_from_ground(np.array([6.0, 0.5]), 1.9, 0.5, seq.camera_height,
+                              seq.intrinsics)
+    h.observe(0, box)
+    assert h.half(0) == pytest.approx(0.95)
