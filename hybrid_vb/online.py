@@ -37,7 +37,7 @@ from .fallback import check_estimate, fresh_window, hold, reanchored, restart
 from .model.rollout import State, cov_std
 from .model.stream_engine import StreamEngine, grow_state
 from .records import DriftClock, FrameRecord, SmoothedRead, add_drift
-from .smoother import CLIPPED_BOTTOM_PX, Prediction, SmootherConfig, SmootherFailure, WindowSmoother
+from .smoother import Prediction, SmootherConfig, SmootherFailure, WindowSmoother, clipped_bottom
 from .track_slots import TrackSlots
 
 HEIGHT_BOUNDS = (1.2, 2.2)  # m, plausible pedestrian heights
@@ -62,7 +62,7 @@ class Camera:
 class TrackHeights:
     """Online per-track height (m) from box extents: ``h = camera_height * (v_max - v_min) /
     (v_max - cy)`` (the feet are on the ground), median over the track's last
-    :data:`MAX_HEIGHT_SAMPLES` usable boxes (a foot below the horizon, a bottom edge off the
+    :data:`MAX_HEIGHT_SAMPLES` usable boxes (a foot below the horizon, a bottom edge not on the
     image's border; all of them in any ETH/UCY-length sequence; the
     cap bounds a live stream's memory), clamped; the assumed height until a usable box is
     seen. ``camera``: a :class:`Camera` or a sequence."""
@@ -76,8 +76,8 @@ class TrackHeights:
 
     def observe(self, n: int, box: np.ndarray) -> None:
         below = box[3] - self.cy
-        # a bottom edge on the image's border may be the border's (smoother.CLIPPED_BOTTOM_PX)
-        if below > MIN_FOOT_ROW and box[3] < self.rows - CLIPPED_BOTTOM_PX:
+        # a bottom edge on the image's border may be the border's (smoother.clipped_bottom)
+        if below > MIN_FOOT_ROW and not clipped_bottom(box, self.rows):
             h = self.cam_h * (box[3] - box[1]) / below
             s = self.samples.get(n)
             if s is None:

@@ -77,16 +77,24 @@ from .smoother_solve import _whitened_R as _whitened_R
 from .smoother_window import WindowMixin
 
 __all__ = ["Estimate", "Prediction", "SmootherConfig", "SmootherFailure", "WindowSmoother",
-           "bkey", "correlation_inflation", "pkey", "vkey", "xkey"]
+           "bkey", "clipped_bottom", "correlation_inflation", "pkey", "vkey", "xkey"]
 
 # reproject="foot": the row noise of a box's bottom edge over ``pixel_sigma`` (calibrated on
 # box centres, the mean of two edges: with independent edge noise the centre's is 1 / sqrt 2
 # of one edge's)
 FOOT_ROW_NOISE = float(np.sqrt(2.0))
-# px: a box whose bottom edge lies this close to the image's last row, or beyond it, may be cut
-# by the image border (a detector clips it there): its bottom is no foot, and the factor goes
-# through its half-height point instead
+# px: a box whose bottom edge lies this close to the image's bottom border may have been cut
+# there (a detector clips its boxes to the image): its bottom is no foot, and the factor goes
+# through its half-height point instead. A bottom edge further below the border was not cut
+# (the box reaches past the image: a renderer's or a tracker's extrapolation) and is kept
 CLIPPED_BOTTOM_PX = 1.0
+
+
+def clipped_bottom(box, image_height: float) -> bool:
+    """Whether ``box`` ``[u_min, v_min, u_max, v_max]`` (px) may have been cut by the bottom
+    border of an image ``image_height`` rows high: ``|v_max - image_height| <=``
+    :data:`CLIPPED_BOTTOM_PX`."""
+    return abs(float(box[3]) - float(image_height)) <= CLIPPED_BOTTOM_PX
 
 
 class WindowSmoother(SolveMixin, WindowMixin):
@@ -123,9 +131,8 @@ class WindowSmoother(SolveMixin, WindowMixin):
 
     def clipped_bottom(self, box) -> bool:
         """Whether ``box``'s bottom edge may be the image border's (within
-        :data:`CLIPPED_BOTTOM_PX` of the last row or below it; False when the image height is
-        unknown)."""
-        return self.image_h is not None and float(box[3]) >= self.image_h - CLIPPED_BOTTOM_PX
+        :data:`CLIPPED_BOTTOM_PX` of it; False when the image height is unknown)."""
+        return self.image_h is not None and clipped_bottom(box, self.image_h)
 
     def has_node(self, t: int, n: int) -> bool:
         return t in self.tracks and n in self._track_sets[t]

@@ -805,29 +805,31 @@ def test_foot_reprojection_needs_no_height():
 
 
 def test_a_box_cut_by_the_image_bottom_keeps_the_half_height_point():
-    """A box reaching the image's last row may have lost its feet to the border: the foot
-    mode then uses its half-height point (the error depends on the height again)."""
+    """A box ending on the image's bottom border may have lost its feet to it: the foot mode
+    then uses its half-height point (the error depends on the height again); a box ending
+    above or below the border keeps its foot."""
     box = geo.box_from_ground(np.array([3.0, 1.0]), 1.9, 0.5, 1.6, K_FOOT)
     rows = float(box[3]) + 0.5  # the bottom edge half a pixel above the last row
     e = _reprojection_error("foot", box, 0.85, image_height=rows)[1]
     assert np.abs(e).max() > 10.0
     np.testing.assert_allclose(_reprojection_error("foot", box, 0.95, rows)[1], 0.0,
                                atol=1e-9)
-    np.testing.assert_allclose(_reprojection_error("foot", box, 0.85, rows + 2.0)[1], 0.0,
-                               atol=1e-9)
+    for other in (rows + 2.0, rows - 2.0):  # cut boxes end on the border: these were not cut
+        np.testing.assert_allclose(_reprojection_error("foot", box, 0.85, other)[1], 0.0,
+                                   atol=1e-9)
     np.testing.assert_allclose(_reprojection_error("foot", box, 0.85, None)[1], 0.0,
                                atol=1e-9)
 
 
-def test_track_heights_skip_boxes_cut_by_the_image_bottom():
+def test_track_heights_skip_boxes_that_end_on_the_image_bottom():
     from hybrid_vb.online import TrackHeights
 
     seq = next(R.render_scene("students", "intra", "val", R.RenderConfig(condition="ideal"),
                               seed=1))
     h = TrackHeights(seq)
     rows = float(seq.image_size[1])
-    h.observe(0, np.array([600.0, 200.0, 640.0, rows + 40.0]))  # feet below the image
     h.observe(0, np.array([600.0, 200.0, 640.0, rows - 0.5]))  # on the border
+    h.observe(0, np.array([600.0, 200.0, 640.0, rows + 0.8]))
     assert h.half(0) == 0.5 * seq.pedestrian_height  # still the assumed height
     box = geo.box_from_ground(np.array([6.0, 0.5]), 1.9, 0.5, seq.camera_height,
                               seq.intrinsics)
