@@ -1,0 +1,72 @@
+"""Held-out (or any) result folders scored relative to each frame's camera: for the tracks seen
+at the frame, the error of ``rel_positions`` (``T_gt^-1 p_gt`` the truth, camera ground frame)
+and the share inside the 95 % ellipse of ``rel_positions_cov``, per scene and pooled, for one
+or more result folders of the same files (e.g. a change and the run before it); the last
+column is the network alone of the first folder (its ``raw_camera`` / ``raw_positions``).
+
+    python scripts/heldout_relative.py runs/batch_check/all runs/batch_check/res_online \
+        runs/batch_check/res_online_prev
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+
+import numpy as np
+
+from hybrid_vb import geometry as geo
+from hybrid_vb.calibration.noise import CHI2_95
+from hybrid_vb.sequence import load_result, load_sequence
+
+SCENES = ("zara1", "zara2", "zara3", "students001", "uni_examples")
+BANDS = ((0.0, 4.0), (4.0, 8.0), (8.0, np.inf))
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("sequences")
+    p.add_argument("results", nargs="+")
+    a = p.parse_args()
+    rows: dict[str, dict[str, list]] = {r: {} for r in a.results + ["network alone"]}
+    for f in sorted(glob.glob(os.path.join(a.sequences, "*.npz"))):
+        name = os.path.basename(f)
+        seq = load_sequence(f)
+        true = geo.transform_to(seq.gt_camera[:, None, :], seq.gt_positions)
+        dist = np.linalg.norm(true, axis=-1)
+        scene = next((s for s in SCENES if name.startswith(s + "_")), "other")
+        for r in a.results:
+            res = load_result(os.path.join(r, name[:-len(".npz")] + ".result.npz"))
+            rel, C = res.extras.get("rel_positions"), res.extras.get("rel_positions_cov")
+            if rel is None or C is None:
+                raise SystemExit(f"{r}: {name}: no rel_positions (an online refine-on result?)")
+            ok = seq.observed & np.isfinite(true[..., 0]) & np.isfinite(C[..., 0, 0])
+            e = rel[ok] - true[ok]
+            q = np.einsum("ki,kij,kj->k", e, np.linalg.inv(C[ok]), e)
+            block = np.c_[np.linalg.norm(e, axis=-1), q <= CHI2_95[2], dist[ok]]
+            for k in (scene, "pooled"):
+                rows[r].setdefault(k, []).append(block)
+            if r == a.results[0]:  # the same tracks, the network's own estimate
+                net = geo.transform_to(res.raw_camera[:, None, :], res.raw_positions)[ok]
+                nb = np.c_[np.linalg.norm(net - true[ok], axis=-1), np.zeros(len(e)), dist[ok]]
+                for k in (scene, "pooled"):
+                    rows["network alone"].setdefault(k, []).append(nb)
+    cols = a.results + ["network alone"]
+    print("| scene | " + " | ".join(f"{r}: rms / median [m], in95; rms 0-4 / 4-8 / 8+ m"
+                                    for r in cols) + " |")
+    print("|---|" + "---|" * len(cols))
+    for k in [s for s in SCENES if s in rows[a.results[0]]] + ["pooled"]:
+        cells = []
+        for r in cols:
+            x = np.concatenate(rows[r][k])
+            bands = [np.sqrt((x[(x[:, 2] >= lo) & (x[:, 2] < hi), 0] ** 2).mean())
+                     for lo, hi in BANDS]
+            in95 = f"{x[:, 1].mean():.3f}" if r != "network alone" else "-"
+            cells.append(f"{np.sqrt((x[:, 0] ** 2).mean()):.3f} / {np.median(x[:, 0]):.3f}, "
+                         f"{in95}; " + " / ".join(f"{b:.3f}" for b in bands))
+        print(f"| {k} ({len(rows[a.results[0]][k])}) | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
