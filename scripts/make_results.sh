@@ -24,11 +24,11 @@ for step in $steps; do
         "val, 16 random cameras, seeds 7 and 8 (scripts/val_batch.py --compare)"
       python -m hybrid_vb.calibration "$CK/vb_r_all_noisy.pt" --cameras 8 --max-sequences 40 \
         --jobs 2
-      # then the choices made on val with 16 random cameras (docs/RESULTS.md): the velocity
-      # factors loosened x4, the out-of-view tracks' priors x10, the reprojection through the
-      # boxes' bottom centres (pixel noise x1.2), and the drift ramp re-fitted
-      python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" vel_scale 4 --why \
-        "val, 16 random cameras, seeds 7 and 8: dt x0.974 / x0.973 (scripts/val_batch.py)"
+      # then the choices made on val with 16 random cameras (docs/RESULTS.md): the out-of-view
+      # tracks' priors x10, the reprojection through the boxes' bottom centres (pixel noise
+      # x1.2), and the drift ramp re-fitted. (The velocity factors x4 of the calibration
+      # before the mirror averaging were not carried over: RESULTS, "test-time mirror
+      # averaging", "Calibration".)
       python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" unseen_scale 10 --why \
         "val, 16 random cameras, seeds 7 and 8: out-of-view in95 0.69 -> 0.95 (scripts/rel_cov_check.py)"
       python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" pixel_sigma 1.2 --reproject foot \
