@@ -97,14 +97,20 @@ def test_one_absurd_box_is_dropped_and_counted(tmp_path, capsys):
 
 
 def test_the_estimator_survives_both_crashes_without_the_rule(est):
-    """The fallback alone (no box dropped) ends both crash cases in a finite estimate."""
-    for seq in (above_horizon(short()), huge_box(short())[0]):
-        run = hybrid.run_rollout(est.model, seq, est.smoother_cfg, smoothed_cov=True)
+    """The fallback alone (no box dropped) ends both crash cases in a finite estimate. Box
+    centres above the horizon crash the half-height reprojection (the one-step protocol's,
+    and the rollout's before it went through the feet, which these boxes' feet still allow)."""
+    centre = replace(est.smoother_cfg, reproject="centre")
+    for seq, cfg in ((above_horizon(short()), centre), (huge_box(short())[0], est.smoother_cfg)):
+        run = hybrid.run_rollout(est.model, seq, cfg, smoothed_cov=True)
         assert run.refine_failed.any() and np.isfinite(run.camera).all()
         ok = np.isfinite(run.positions).all(-1)
         assert (ok == np.isfinite(run.positions_cov).all((-1, -2))).all()
         one = hybrid.run_one_step(est.model, seq, est.one_step_cfg)
         assert np.isfinite(one.camera).all()
+    assert est.smoother_cfg.reproject == "foot"
+    run = hybrid.run_rollout(est.model, above_horizon(short()), est.smoother_cfg)
+    assert np.isfinite(run.camera).all()
 
 
 # --------------------------------------------------------------------------- the rule
