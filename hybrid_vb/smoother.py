@@ -129,11 +129,6 @@ class WindowSmoother(SolveMixin, WindowMixin):
     def frames(self) -> list[int]:
         return sorted(self.tracks)
 
-    def clipped_bottom(self, box) -> bool:
-        """Whether ``box``'s bottom edge may be the image border's (within
-        :data:`CLIPPED_BOTTOM_PX` of it; False when the image height is unknown)."""
-        return self.image_h is not None and clipped_bottom(box, self.image_h)
-
     def has_node(self, t: int, n: int) -> bool:
         return t in self.tracks and n in self._track_sets[t]
 
@@ -170,7 +165,8 @@ class WindowSmoother(SolveMixin, WindowMixin):
             uv = geo.box_centre(box)
             h = half_heights[n]
             sigma_v = None
-            if cfg.reproject == "foot" and not self.clipped_bottom(box):
+            cut = self.image_h is not None and clipped_bottom(box, self.image_h)
+            if cfg.reproject == "foot" and not cut:
                 # the bottom edge alone: sqrt(2) the centre's noise
                 uv, h = np.array([uv[0], box[3]]), 0.0
                 sigma_v = FOOT_ROW_NOISE * cfg.pixel_sigma

@@ -110,9 +110,7 @@ def initial_weights(net, cfg: TrainConfig) -> None:
     if isinstance(src, Ensemble):
         raise HybridVBError(f"--init {cfg.init}: an ensemble of networks; start from one "
                             "network's checkpoint")
-    a, b = src_cfg.model.to_dict(), cfg.model.to_dict()
-    for d in (a, b):  # an inference setting, not the architecture
-        d.pop("mirror_average")
+    a, b = src_cfg.model.architecture(), cfg.model.architecture()
     if a != b:
         diff = {k: v for k, v in a.items() if b[k] != v}
         raise HybridVBError(f"--init {cfg.init}: its model differs from the one asked for "

@@ -25,10 +25,7 @@ def main():
     nets = bare(first)
     for path in a.checkpoints[1:]:
         m, t, _, _ = load_checkpoint(path, plain=True)
-        mine, first_cfg = t.model.to_dict(), tcfg.model.to_dict()
-        for d in (mine, first_cfg):  # an inference setting: the first checkpoint's applies
-            d.pop("mirror_average")
-        if mine != first_cfg:
+        if t.model.architecture() != tcfg.model.architecture():  # mirroring: the first's
             raise SystemExit(f"{path}: another model config than {a.checkpoints[0]}'s")
         nets += bare(m)
     meta = dict(meta)

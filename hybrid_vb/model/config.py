@@ -32,6 +32,13 @@ class ModelConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def architecture(self) -> dict:
+        """:meth:`to_dict` without the inference-only settings (``mirror_average``): two
+        configs with the same architecture hold interchangeable weights."""
+        d = self.to_dict()
+        d.pop("mirror_average")
+        return d
+
 
 @dataclass
 class TrainConfig:
