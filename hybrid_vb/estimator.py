@@ -40,6 +40,27 @@ def checkpoint_id(path: Path) -> str:
     return f"{Path(path).name}:{h}"
 
 
+def centre_rule(checkpoint: Path, protocol: str) -> bool:
+    """Whether the input rule's centre clause (FORMAT.md, "Unusable boxes") applies to a run of
+    ``checkpoint`` under ``protocol``: yes unless the smoother calibration that protocol uses
+    reprojects the feet (``reproject = "foot"``: a box centre above the horizon, a person
+    taller than twice the camera height, is then no problem). Reads only the calibration; a
+    file that is not a readable checkpoint gives True (the :class:`Estimator` names it)."""
+    import torch
+
+    from .smoother import SmootherConfig
+
+    try:
+        calib = torch.load(checkpoint, map_location="cpu", weights_only=True)["calibration"]
+    except Exception:
+        return True
+    if not isinstance(calib, dict):
+        return True
+    key = "smoother_one_step" if protocol == "one-step" and "smoother_one_step" in calib \
+        else "smoother"
+    return SmootherConfig.from_dict(calib.get(key, {})).reproject != "foot"
+
+
 class Estimator:
     """A checkpoint's network and calibrated smoother, ready to run on sequences."""
 
@@ -84,6 +105,12 @@ class Estimator:
         # then, on a sequence with ground truth, also the hybrid without them (for the table)
         self.compare_odometry = compare_odometry
 
+    def centre_rule(self, protocol: str) -> bool:
+        """Whether the input rule's centre clause applies (FORMAT.md, "Unusable boxes"):
+        unless the smoother ``protocol`` uses reprojects the feet (:func:`centre_rule`)."""
+        cfg = self.one_step_cfg if protocol == "one-step" else self.smoother_cfg
+        return cfg.reproject != "foot"
+
     def run(self, seq: Sequence, protocol: str, refine: bool, progress=None,
             estimate: str = "online", where: str = "sequence"):
         """Returns ``(Result, raw_seconds, refined_seconds)``; ``estimate`` as
@@ -92,7 +119,8 @@ class Estimator:
         A sequence at another rate than the network's step is estimated on its keyframes and
         expanded to one row per input frame (:mod:`hybrid_vb.framerate`); a rate that cannot
         be served raises :class:`ConfigError` naming ``where``. Unusable boxes are dropped
-        first (:func:`hybrid_vb.inputs.drop_unusable_boxes`; ``dropped_boxes`` (T, N) bool in
+        first (:func:`hybrid_vb.inputs.drop_unusable_boxes`, the centre clause as
+        :meth:`centre_rule`; ``dropped_boxes`` (T, N) bool in
         the result's extras), a file with none usable refused (:class:`FormatError`); an
         estimate that is not finite raises :class:`EstimationError`. ``progress(t)`` counts
         keyframes."""
@@ -106,7 +134,8 @@ class Estimator:
         has_odo = seq.odometry is not None and self.odometry
         if seq.odometry is not None and not self.odometry:
             seq = replace(seq, odometry=None, odometry_sigma=None)
-        usable, dropped = drop_unusable_boxes(seq, where=where)
+        usable, dropped = drop_unusable_boxes(seq, where=where,
+                                              centre=self.centre_rule(protocol))
         kf = plan_keyframes(seq.dt, seq.T, where=where)
         res, took, t_raw, t_ref = self._estimate(usable, kf, protocol, refine, progress,
                                                  estimate)

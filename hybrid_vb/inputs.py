@@ -14,8 +14,11 @@ box) and still describe something no camera can see. The rule (FORMAT.md, "Unusa
     not at least :data:`FOOT_MARGIN_PX` below the horizon row ``cy`` (feet stand on the ground,
     below a horizontal camera; a foot 1 px from the horizon is ``fy * camera_height`` metres
     away), or — when the camera is above the half-height point (``camera_height >
-    pedestrian_height / 2``, every usual mount) — the box centre is not below ``cy`` (the
-    centre is the half-height point's image, so it must lie below the horizon too).
+    pedestrian_height / 2``, every usual mount) and the estimator reprojects the half-height
+    point (``centre=True``; :meth:`hybrid_vb.estimator.Estimator.centre_rule`) — the box
+    centre is not below ``cy`` (the centre is the half-height point's image, so it must lie
+    below the horizon too). A person taller than twice the camera height has the centre
+    above the horizon; an estimator reprojecting the feet keeps that box.
 
   The first rule that applies names the reason (absurd, then outside, then horizon).
 - **The file is refused** in one line (:class:`~hybrid_vb.errors.FormatError`) when it had
@@ -101,15 +104,16 @@ def check_camera(seq: Sequence, where: str = "sequence") -> None:
                           f"not a person's height (expected {lo:g} to {hi:g} m)")
 
 
-def unusable_boxes(seq: Sequence) -> Unusable:
+def unusable_boxes(seq: Sequence, centre: bool = True) -> Unusable:
     """The boxes of ``seq`` the rule drops (module docstring), by reason."""
-    return unusable_box_masks(seq.boxes, seq)
+    return unusable_box_masks(seq.boxes, seq, centre)
 
 
-def unusable_box_masks(boxes: np.ndarray, camera) -> Unusable:
+def unusable_box_masks(boxes: np.ndarray, camera, centre: bool = True) -> Unusable:
     """The rule on boxes ``(..., 4)`` (NaN rows: not observed) of a camera with
     ``image_size``, ``intrinsics``, ``camera_height`` and ``pedestrian_height`` (a sequence,
-    or one frame's boxes of a live stream)."""
+    or one frame's boxes of a live stream). ``centre=False`` leaves out the centre clause
+    (for an estimator that reprojects the feet, not the half-height point)."""
     b = np.asarray(boxes, dtype=np.float64)
     obs = np.isfinite(b[..., 0])
     with np.errstate(invalid="ignore", over="ignore"):
@@ -119,20 +123,21 @@ def unusable_box_masks(boxes: np.ndarray, camera) -> Unusable:
                                    | (b[..., 1] >= H))
         cy = float(camera.intrinsics[1, 2])
         bad_row = b[..., 3] <= cy + FOOT_MARGIN_PX
-        if camera.camera_height > 0.5 * camera.pedestrian_height:
+        if centre and camera.camera_height > 0.5 * camera.pedestrian_height:
             bad_row |= 0.5 * (b[..., 1] + b[..., 3]) <= cy
         horizon = obs & ~absurd & ~outside & bad_row
     return Unusable(absurd=absurd, outside=outside, horizon=horizon)
 
 
-def drop_unusable_boxes(seq: Sequence, where: str = "sequence") -> tuple[Sequence, Unusable]:
+def drop_unusable_boxes(seq: Sequence, where: str = "sequence",
+                        centre: bool = True) -> tuple[Sequence, Unusable]:
     """``seq`` with the unusable boxes set to NaN, and which they were.
 
     Checks the camera first (:func:`check_camera`); raises a one-line :class:`FormatError`
     naming ``where`` when the file had boxes and none of them is usable. Returns the input
     itself when nothing is dropped."""
     check_camera(seq, where)
-    bad = unusable_boxes(seq)
+    bad = unusable_boxes(seq, centre)
     n_obs = int(seq.observed.sum())
     if n_obs and bad.count == n_obs:
         c = bad.counts()

@@ -42,6 +42,7 @@ from .estimator import (  # noqa: F401 (re-exported)
     ONE_STEP_CHECKPOINT,
     EstimationError,
     Estimator,
+    centre_rule,
     checkpoint_id,
     default_checkpoint,
 )
@@ -192,7 +193,7 @@ def _validate(path: Path, args, n_inputs: int) -> _Job:
         raise ConfigError(f"{path}: --protocol one-step needs ground truth (gt_camera and "
                           "gt_positions); this file has none — use --protocol rollout")
     kf = plan_keyframes(seq.dt, seq.T, where=str(path))
-    _, dropped = drop_unusable_boxes(seq, where=str(path))
+    _, dropped = drop_unusable_boxes(seq, where=str(path), centre=args.centre_rule)
     note = None if kf.identity else (
         f"{path.name}: dt {seq.dt:g} s -> {kf.index.size} keyframes {kf.step:g} s apart of "
         f"{seq.T} frames; the other rows are interpolated")
@@ -241,7 +242,10 @@ def _main(args) -> int:
     if args.estimate != "online" and (args.refine == "off" or args.protocol == "one-step"):
         raise ConfigError(f"--estimate {args.estimate} needs --refine on and --protocol "
                           "rollout (the smoother's graph over the sequence)")
-    # 1. every input validated first, every error listed (one line each)
+    # 1. every input validated first, every error listed (one line each), under the input
+    # rule the model's smoother needs (FORMAT.md, "Unusable boxes")
+    args.centre_rule = centre_rule(Path(args.checkpoint or default_checkpoint(args.protocol)),
+                                   args.protocol)
     jobs: list[_Job] = []
     for msg in empty:
         print(f"error: {msg}", file=sys.stderr)

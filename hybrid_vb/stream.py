@@ -172,7 +172,7 @@ class OnlineEstimator:
         parsed = _parse_boxes(boxes)
         odo = _parse_odometry(odometry)
         # everything is checked: from here on the call changes the estimator
-        dropped = _unusable(parsed, self.camera)
+        dropped = _unusable(parsed, self.camera, self.estimator.centre_rule("rollout"))
         usable = {i: b for i, b in parsed.items() if i not in dropped}
         first = self._clock.last is None
         tick = self._clock.decide(stamp)
@@ -353,14 +353,15 @@ def _camera_args(intrinsics, image_size, camera_height, pedestrian_height):
     return K, cam.image_size, h, ph
 
 
-def _unusable(boxes: dict[int, np.ndarray], camera) -> tuple:
-    """Ids whose boxes the FORMAT.md rule drops (sorted)."""
+def _unusable(boxes: dict[int, np.ndarray], camera, centre: bool = True) -> tuple:
+    """Ids whose boxes the FORMAT.md rule drops (sorted; ``centre``: with its centre
+    clause)."""
     from .inputs import unusable_box_masks
 
     if not boxes:
         return ()
     ids = list(boxes)
-    mask = unusable_box_masks(np.stack([boxes[i] for i in ids]), camera).mask
+    mask = unusable_box_masks(np.stack([boxes[i] for i in ids]), camera, centre).mask
     return tuple(sorted(i for i, bad in zip(ids, mask) if bad))
 
 

@@ -42,6 +42,17 @@ def above_horizon(seq, rows=20.0, columns=None):
     return replace(seq, boxes=b)
 
 
+def tilted(seq, rows=20.0, columns=None):
+    """Every box (of ``columns``) shifted up until its bottom edge (the feet) is ``rows`` px
+    above ``cy``: wholly above the horizon, as from a camera tilted down or a wrong ``cy``."""
+    b = seq.boxes.copy()
+    cols = slice(None) if columns is None else columns
+    shift = b[:, cols, 3] - seq.intrinsics[1, 2] + rows
+    b[:, cols, 1] -= shift
+    b[:, cols, 3] -= shift
+    return replace(seq, boxes=b)
+
+
 def huge_box(seq, value=1e30):
     b = seq.boxes.copy()
     t, n = np.argwhere(seq.observed)[3]
@@ -73,7 +84,7 @@ def assert_finite_result(res, obs=None):
 
 
 def test_all_boxes_above_the_horizon_is_refused_in_one_line(tmp_path, capsys):
-    src = save_sequence(above_horizon(short()), tmp_path / "tilted.npz")
+    src = save_sequence(tilted(short()), tmp_path / "tilted.npz")
     out = tmp_path / "r.npz"
     rc = smooth_main([str(src), "--out", str(out)])
     err = capsys.readouterr().err.strip()
@@ -148,6 +159,10 @@ def test_rule_per_case():
     low = replace(seq, boxes=b, camera_height=0.5)
     t, n = where["centre_above"]
     assert not inputs.unusable_boxes(low).mask[t, n]
+    # without the centre clause (an estimator reprojecting the feet) only the feet count too
+    loose = inputs.unusable_boxes(replace(seq, boxes=b), centre=False)
+    assert not loose.mask[where["centre_above"]] and loose.horizon[where["foot_on_horizon"]]
+    assert loose.count == 4
     cleaned, d = inputs.drop_unusable_boxes(replace(seq, boxes=b))
     assert not cleaned.observed[d.mask].any() and cleaned.observed.sum() == seq.observed.sum() - 5
 
@@ -170,7 +185,7 @@ def test_rule_refuses_absurd_cameras_and_keeps_empty_files():
 
 
 def test_some_tracks_above_the_horizon_are_dropped_not_refused(tmp_path, capsys):
-    seq = above_horizon(short(), columns=slice(0, 3))
+    seq = tilted(short(), columns=slice(0, 3))
     src = save_sequence(seq, tmp_path / "s.npz")
     out = tmp_path / "r.npz"
     assert smooth_main([str(src), "--out", str(out), "--estimate", "smoothed"]) == 0
@@ -180,6 +195,29 @@ def test_some_tracks_above_the_horizon_are_dropped_not_refused(tmp_path, capsys)
     assert np.isnan(res.positions[:, :3]).all()  # never seen: never estimated
     assert_finite_result(res, seq.observed & ~d)
     assert "not below the horizon" in capsys.readouterr().err
+
+
+def test_centres_above_the_horizon_count_only_for_a_model_that_reprojects_them(tmp_path):
+    """A person taller than twice the camera height has the box centre above the horizon and
+    the feet below it: the shipped rollout model reprojects the feet and keeps the box; a model
+    calibrated to reproject the half-height point (vb_i_all_noisy.pt) drops it."""
+    from hybrid_vb.estimator import DEFAULT_CHECKPOINT, ONE_STEP_CHECKPOINT, centre_rule
+
+    seq = above_horizon(short(), rows=2.0, columns=slice(0, 3))
+    feet = seq.boxes[..., 3] > seq.intrinsics[1, 2] + inputs.FOOT_MARGIN_PX
+    assert feet[seq.observed].all()  # every foot still on the ground in view
+    src = save_sequence(seq, tmp_path / "s.npz")
+    assert not centre_rule(DEFAULT_CHECKPOINT, "rollout")
+    assert centre_rule(ONE_STEP_CHECKPOINT, "rollout") and centre_rule(ONE_STEP_CHECKPOINT,
+                                                                       "one-step")
+    assert centre_rule(tmp_path / "missing.pt", "rollout")  # the Estimator names that one
+    for ck, kept in ((DEFAULT_CHECKPOINT, True), (ONE_STEP_CHECKPOINT, False)):
+        out = tmp_path / f"r_{ck.stem}.npz"
+        assert smooth_main([str(src), "--out", str(out), "--checkpoint", str(ck), "--quiet"]) == 0
+        d = load_result(out).extras["dropped_boxes"]
+        assert not d[:, 3:].any()
+        assert (not d.any()) if kept else d[:, :3][seq.observed[:, :3]].all()
+        assert Estimator(ck).centre_rule("rollout") == (not kept)
 
 
 # --------------------------------------------------------------------------- per-frame errors
@@ -279,7 +317,7 @@ def _folder(tmp_path):
     d = tmp_path / "in"
     d.mkdir()
     save_sequence(short(T=6), d / "a_good.npz")
-    save_sequence(above_horizon(short(T=6)), d / "b_tilted.npz")
+    save_sequence(tilted(short(T=6)), d / "b_tilted.npz")
     (d / "c_junk.npz").write_bytes(b"PK\x03\x04 this is no zip archive" * 3)
     save_sequence(short(EXAMPLES / "students_noisy.npz", T=6), d / "d_good.npz")
     np.savez(d / "e_nokey.npz", boxes=np.zeros((3, 1, 4)))
