@@ -183,3 +183,30 @@ def ratio_interval(a: list[ErrorTerms], b: list[ErrorTerms], key: str, resamples
     draws = ratio(rng.integers(0, len(a), size=(resamples, len(a))))
     q = (1 - level) / 2
     return point, float(np.quantile(draws, q)), float(np.quantile(draws, 1 - q))
+
+
+def per_sequence(a: list[ErrorTerms], b: list[ErrorTerms], key: str) -> dict[str, float]:
+    """The per-sequence view beside the pooled means (where one long sequence that diverged
+    can decide a pooled mean): each sequence's own mean ``key`` (m), then over the sequences
+    that have entries in both ``a`` and ``b`` (paired lists, as :func:`ratio_interval`):
+    ``median_a`` / ``median_b`` the medians of those means, ``a_below`` the number of
+    sequences on which ``a``'s mean is below ``b``'s, ``n`` how many were compared, and
+    ``ratio_without_worst`` the pooled ratio ``a / b`` once the sequence contributing most to
+    ``a``'s summed error is left out (NaN with fewer than two sequences)."""
+    if len(a) != len(b):
+        raise ValueError("per_sequence needs two equally long lists of terms")
+    ok = [i for i in range(len(a)) if getattr(a[i], key).size and getattr(b[i], key).size]
+    ma = np.array([getattr(a[i], key).mean() for i in ok])
+    mb = np.array([getattr(b[i], key).mean() for i in ok])
+    out = {"n": len(ok), "median_a": float(np.median(ma)) if ok else float("nan"),
+           "median_b": float(np.median(mb)) if ok else float("nan"),
+           "a_below": int((ma < mb).sum()), "ratio_without_worst": float("nan")}
+    if len(ok) >= 2:
+        sa = np.array([getattr(a[i], key).sum() for i in ok])
+        na = np.array([getattr(a[i], key).size for i in ok], dtype=float)
+        sb = np.array([getattr(b[i], key).sum() for i in ok])
+        nb = np.array([getattr(b[i], key).size for i in ok], dtype=float)
+        keep = np.arange(len(ok)) != int(np.argmax(sa))
+        out["ratio_without_worst"] = float((sa[keep].sum() / na[keep].sum())
+                                           / (sb[keep].sum() / nb[keep].sum()))
+    return out

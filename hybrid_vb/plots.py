@@ -119,7 +119,8 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4):
         ax.set_xlabel("x [m] (first camera frame)")
         ax.set_ylabel("y [m]")
         ax.grid(alpha=0.3)
-    axes[0].set_title(f"{seq.scene or 'sequence'}: tracks (lines) over the truth (grey dots); "
+    over = " over the truth (grey dots)" if gt is not None else ""
+    axes[0].set_title(f"{seq.scene or 'sequence'}: tracks (lines){over}; "
                       "2-sigma at each track's end", fontsize=10)
     axes[1].set_title("camera trajectory, 2-sigma ellipses", fontsize=10)
     axes[1].legend(loc="best", fontsize=8)

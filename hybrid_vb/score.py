@@ -4,7 +4,10 @@ Pairs every ``<name>.npz`` of SEQ_DIR (with ground truth) with ``<name>.result.n
 and prints the pooled metrics of the refined estimate (``camera`` / ``positions`` /
 ``positions_cov``) and of the network alone (``raw_*``), in the result's protocol, and the ratios
 refined / network of dx and dt with 95 % intervals from a paired bootstrap over the sequences
-(is a difference more than the luck of which sequences were drawn?). It reads nothing but the
+(is a difference more than the luck of which sequences were drawn?), and per sequence: the
+medians of the sequences' own means, on how many sequences the refined estimate is below, and
+the ratio once the sequence with the largest summed error is left out (a long walk that
+diverged can decide a pooled mean). It reads nothing but the
 two files, so it scores results from any estimator that writes FORMAT.md's ``result.npz``.
 
 ``--baseline BASE_DIR``: also the network alone of another run's result files of the same
@@ -22,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import HybridVBError
-from .metrics import error_terms, ratio_interval, summarize
+from .metrics import error_terms, per_sequence, ratio_interval, summarize
 from .sequence import load_result, load_sequence
 
 RAW, BASE = "network alone (raw_*)", "baseline network alone (its raw_*)"
@@ -70,6 +73,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None) -> dic
     def ratios(ref):
         return {k: dict(zip(("ratio", "low", "high"),
                             ratio_interval(terms["refined"], terms[ref], k)))
+                | {"per_sequence": per_sequence(terms["refined"], terms[ref], k)}
                 for k in ("dx", "dt")}
 
     out["ratio_refined_over_raw"] = ratios(RAW)
@@ -113,6 +117,10 @@ def main(argv=None) -> int:
             print(f"refined / {name}: " + ", ".join(
                 f"{k} x{r[k]['ratio']:.3f} [{r[k]['low']:.3f}, {r[k]['high']:.3f}]" for k in r)
                 + " (95 % paired bootstrap over sequences)")
+            print("  per sequence: " + "; ".join(
+                f"{k} median {q['median_a']:.3f} against {q['median_b']:.3f}, below on "
+                f"{q['a_below']} of {q['n']}, x{q['ratio_without_worst']:.3f} without the "
+                "worst sequence" for k in r for q in [r[k]["per_sequence"]]))
     if a.json:
         a.json.write_text(json.dumps(out, indent=1))
     return 0

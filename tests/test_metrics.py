@@ -177,3 +177,26 @@ def test_ratio_interval_paired_bootstrap():
     assert r4 == pytest.approx(r) and hi4 - lo4 < 0.7 * (hi - lo)
     with pytest.raises(ValueError):
         ratio_interval(c[:3], b, "dx")
+
+
+def test_per_sequence_view_against_a_direct_count():
+    from hybrid_vb.metrics import per_sequence
+
+    rng = np.random.default_rng(3)
+    b = [_terms(rng, 1.0, int(n)) for n in rng.integers(3, 40, 21)]
+    f = rng.uniform(0.6, 1.3, len(b))
+    a = [ErrorTerms(dx=t.dx * g, dx_rel=t.dx_rel, dt=t.dt * g, dr=t.dr) for t, g in zip(b, f)]
+    a[4] = ErrorTerms(dx=a[4].dx * 50, dx_rel=a[4].dx_rel, dt=a[4].dt, dr=a[4].dr)  # diverged
+    b.append(ErrorTerms(dx=np.zeros(0), dx_rel=np.zeros(0), dt=np.ones(2), dr=np.ones(2)))
+    a.append(b[-1])  # no positions in it: not compared on dx
+    q = per_sequence(a, b, "dx")
+    assert q["n"] == 21 and q["a_below"] == int(np.sum(np.delete(f, 4) < 1))
+    assert q["median_b"] == pytest.approx(np.median([t.dx.mean() for t in b[:21]]))
+    assert q["median_a"] == pytest.approx(np.median([t.dx.mean() for t in a[:21]]))
+    keep = [i for i in range(21) if i != 4]
+    pooled = (np.concatenate([a[i].dx for i in keep]).mean()
+              / np.concatenate([b[i].dx for i in keep]).mean())
+    assert q["ratio_without_worst"] == pytest.approx(pooled)
+    assert np.isnan(per_sequence(a[:1], b[:1], "dx")["ratio_without_worst"])
+    with pytest.raises(ValueError):
+        per_sequence(a[:3], b, "dx")

@@ -177,7 +177,10 @@ def test_score_reads_only_the_written_files(tmp_path, capsys):
         assert out["refined"][k] == pytest.approx(table["refine-on"][k])
         assert out["network alone (raw_*)"][k] == pytest.approx(table["refine-off"][k])
     assert score_main([str(d), str(tmp_path / "res")]) == 0
-    assert "refined" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "refined" in printed and "per sequence: dx median" in printed
+    q = out["ratio_refined_over_raw"]["dt"]["per_sequence"]
+    assert q["n"] == 2 and 0 <= q["a_below"] <= 2
     assert score_main([str(d), str(tmp_path / "nothing")]) == 2
     # --baseline: another run's network alone (here a refine-off run of the same model)
     assert smooth_main([str(d), "--out", str(tmp_path / "off"), "--quiet", "--refine",
