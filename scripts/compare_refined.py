@@ -5,6 +5,11 @@ the old run's result folder kept aside before the re-run).
     python scripts/compare_refined.py NEW_RESULTS OLD_RESULTS SEQUENCES
     python scripts/compare_refined.py runs/batch_check/res_online \
         runs/batch_check/res_online_before runs/batch_check/all
+    python scripts/compare_refined.py --raw NEW_RESULTS OLD_RESULTS SEQUENCES
+
+``--raw``: the two runs' networks alone (``raw_*``) instead. Beside each ratio, per sequence
+(:func:`hybrid_vb.metrics.per_sequence`): on how many sequences NEW is below, and the ratio
+without the sequence with the largest summed error.
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ import argparse
 import glob
 import os
 
-from hybrid_vb.metrics import error_terms, ratio_interval
+from hybrid_vb.metrics import error_terms, per_sequence, ratio_interval
 from hybrid_vb.sequence import load_result, load_sequence
 
 SCENES = ("zara1", "zara2", "zara3", "students001", "uni_examples")
@@ -24,7 +29,9 @@ def main():
     p.add_argument("new")
     p.add_argument("old")
     p.add_argument("sequences")
+    p.add_argument("--raw", action="store_true", help="compare the networks alone (raw_*)")
     a = p.parse_args()
+    cam, pos = ("raw_camera", "raw_positions") if a.raw else ("camera", "positions")
     terms: dict[str, tuple[list, list]] = {}
     for f in sorted(glob.glob(os.path.join(a.sequences, "*.npz"))):
         name = os.path.basename(f)
@@ -34,13 +41,17 @@ def main():
         scene = next((s for s in SCENES if name.startswith(s + "_")), "other")
         for k in (scene, "pooled"):
             n, o = terms.setdefault(k, ([], []))
-            n.append(error_terms(seq, new.camera, new.positions, "rollout"))
-            o.append(error_terms(seq, old.camera, old.positions, "rollout"))
-    print("| scene (sequences) | dx new / old | dt new / old |\n|---|---|---|")
+            n.append(error_terms(seq, getattr(new, cam), getattr(new, pos), "rollout"))
+            o.append(error_terms(seq, getattr(old, cam), getattr(old, pos), "rollout"))
+    print("| scene (sequences) | dx new / old | dt new / old | per sequence: new below on, "
+          "dx; dt | without the worst sequence, dx; dt |\n|---|---|---|---|---|")
     for k in [s for s in SCENES if s in terms] + ["pooled"]:
         n, o = terms[k]
         cells = [f"x{r:.3f} [{lo:.3f}, {hi:.3f}]"
                  for r, lo, hi in (ratio_interval(n, o, key) for key in ("dx", "dt"))]
+        q = [per_sequence(n, o, key) for key in ("dx", "dt")]
+        cells.append("; ".join(f"{x['a_below']} of {x['n']}" for x in q))
+        cells.append("; ".join(f"x{x['ratio_without_worst']:.3f}" for x in q))
         print(f"| {k} ({len(n)}) | " + " | ".join(cells) + " |")
 
 
