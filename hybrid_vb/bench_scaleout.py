@@ -3,7 +3,8 @@ second) serially, with ``--jobs 2`` and on a local Ray instance, measured side b
 
 The folder holds the first ``--scaleout-sequences`` sequences of the Students intra test part
 (noisy boxes, default camera). Each configuration runs the real command line in a fresh
-process (``python -m hybrid_vb.smooth FOLDER --out ... --quiet``), so the figures include the
+process (``python -m hybrid_vb.smooth FOLDER --out ... --quiet --estimate online``: the
+online estimate, as measured before the batch became the default), so the figures include the
 interpreter and checkpoint start-up a user pays; ``--ray local`` also includes starting the
 Ray instance, and the "Ray, running instance" row connects to one started beforehand
 (``--ray auto``, what a cluster user does). Configurations are interleaved over ``repeats``
@@ -82,7 +83,7 @@ def scaleout(n_sequences: int = 48, repeats: int = 3, log=print) -> dict:
                         continue
                     out = root / f"out_{rep}_{list(CONFIGS).index(name)}"
                     cmd = [sys.executable, "-m", "hybrid_vb.smooth", str(folder), "--out",
-                           str(out), "--quiet", *extra]
+                           str(out), "--quiet", "--estimate", "online", *extra]
                     t0 = time.perf_counter()
                     r = subprocess.run(cmd, capture_output=True, text=True, env=env)
                     el = time.perf_counter() - t0

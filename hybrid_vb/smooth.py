@@ -60,14 +60,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--protocol", choices=("rollout", "one-step"), default="rollout",
                    help="rollout: online from frame 0, boxes only (default); one-step: the "
                    "state of t-1 from ground truth (needs gt_camera and gt_positions)")
-    p.add_argument("--estimate", choices=("online", "smoothed", "batch"), default="online",
-                   help="online: frame t from the boxes up to t (default, what a robot has); "
-                   "smoothed: frame t once the window has moved past it (the boxes up to "
-                   "t + window; one more marginal per frame); batch: the whole sequence in "
-                   "one graph solved once at the end, with its marginals (offline). smoothed "
-                   "and batch need --refine on and the rollout. The online estimate is "
-                   "written too, under online_* (with online: the fixed-lag one under "
-                   "smoothed_*)")
+    p.add_argument("--estimate", choices=("online", "smoothed", "batch"), default=None,
+                   help="batch: the whole sequence in one graph solved once at the end, with "
+                   "its marginals (the default with --refine on and the rollout: a file is "
+                   "offline, and every frame helps pin the motion); online: frame t from the "
+                   "boxes up to t (what a robot has at t, what the live API gives; the "
+                   "default with --refine off or --protocol one-step); smoothed: frame t once "
+                   "the window has moved past it (the boxes up to t + window; one more "
+                   "marginal per frame). smoothed and batch need --refine on and the rollout. "
+                   "The online estimate is written too, under online_* (with online: the "
+                   "fixed-lag one under smoothed_*)")
     p.add_argument("--checkpoint", type=Path, default=None,
                    help=f"trained model (default: the shipped {DEFAULT_CHECKPOINT.name}, "
                    f"trained on its own rollouts, each prediction averaged with the mirrored "
@@ -239,6 +241,9 @@ def _main(args) -> int:
         raise ConfigError(empty[0] if len(empty) == 1 else "; ".join(empty))
     if args.out is not None and len(files) > 1 and args.out.suffix == ".npz":
         raise ConfigError(f"--out {args.out}: several inputs need an output folder")
+    if args.estimate is None:  # offline by default where the graph runs over the sequence
+        args.estimate = ("batch" if args.refine == "on" and args.protocol == "rollout"
+                         else "online")
     if args.estimate != "online" and (args.refine == "off" or args.protocol == "one-step"):
         raise ConfigError(f"--estimate {args.estimate} needs --refine on and --protocol "
                           "rollout (the smoother's graph over the sequence)")

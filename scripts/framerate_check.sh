@@ -16,7 +16,7 @@ for s in $scenes; do
     --out "$out/$s/seq" --quiet
   python -m hybrid_vb.data upsample "$out/$s/seq" --factor 10 --out "$out/$s/seq25"
   for r in seq seq25; do
-    python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/$s/$r" --out "$out/$s/res_$r" --quiet
+    python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/$s/$r" --out "$out/$s/res_$r" --quiet --estimate online
     echo "== $s, $r (rollout, noisy, refine on vs network alone) =="
     python -m hybrid_vb.score "$out/$s/$r" "$out/$s/res_$r" --json "$out/$s/score_$r.json"
   done

@@ -13,6 +13,6 @@ scenes=${*:-zara1 zara2 zara3 students001}
 for s in $scenes; do
   python -m hybrid_vb.data build --scene "$s" --condition noisy --split intra --part test \
     --image-size 640 480 --fov 90 --camera-height 1.2 --out "$out/$s/seq" --quiet
-  python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/$s/seq" --out "$out/$s/res" --quiet
+  python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/$s/seq" --out "$out/$s/res" --quiet --estimate online
   python -m hybrid_vb.score "$out/$s/seq" "$out/$s/res" --json "$out/$s/score.json"
 done

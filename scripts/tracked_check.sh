@@ -19,7 +19,7 @@ for s in $scenes; do
       --out "$out/$s/all_$c" --quiet > /dev/null
     mkdir -p "$out/$s/$c"
     ls "$out/$s/all_$c"/*.npz | awk "NR % $every == 0" | xargs -I{} cp {} "$out/$s/$c/"
-    python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/$s/$c" --out "$out/$s/res_$c" --quiet || true
+    python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/$s/$c" --out "$out/$s/res_$c" --quiet --estimate online || true
     echo "== $s, $c (rollout, refine on vs network alone, default camera) =="
     python -m hybrid_vb.score "$out/$s/$c" "$out/$s/res_$c" --json "$out/$s/score_$c.json"
   done

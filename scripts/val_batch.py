@@ -196,6 +196,19 @@ def main():
                                     )[key] for c in range(len(cams)))
             cells.append(f"{key} below off on {below}/{len(cams)} cameras")
         print(f"| {name} | " + " | ".join(cells) + " |")
+    # each variant's batch against its online estimate, paired
+    both = [(f"{v}, batch", f"{v}, online") for v in variants]
+    both = [(b, o) for b, o in both if b in res and o in res]
+    if both:
+        print("\nbatch / online of the same variant (95 % paired bootstrap):")
+    for b, o in both:
+        cells = [f"{key} {r:.3f} [{lo:.3f}, {hi:.3f}]" for key in ("dx", "dt")
+                 for r, lo, hi in [ratio_interval(res[b], res[o], key)]]
+        below = [sum(summarize([res[b][i] for i in np.flatnonzero(cam_of == c)])[key]
+                     < summarize([res[o][i] for i in np.flatnonzero(cam_of == c)])[key]
+                     for c in range(len(cams))) for key in ("dx", "dt")]
+        print(f"| {b} / online | " + " | ".join(cells)
+              + f" | below on {below[0]} / {below[1]} of {len(cams)} cameras (dx / dt) |")
     # every other variant against today's estimate of the same kind ("X, online" / "today,
     # online"), paired
     pairs = [(n, f"today, {n.rsplit(', ', 1)[-1]}") for n in res if not n.startswith("today, ")]

@@ -46,7 +46,8 @@ def test_main_job_on_an_example_prints_the_table(tmp_path, capsys):
 def test_smoothed_estimate_under_the_main_keys(tmp_path, capsys):
     src = short_copy(EXAMPLES / "students_noisy.npz", tmp_path / "s.npz", T=14)
     on, sm = tmp_path / "on.npz", tmp_path / "sm.npz"
-    assert smooth_main([str(src), "--out", str(on), "--window", "4", "--quiet"]) == 0
+    assert smooth_main([str(src), "--out", str(on), "--window", "4", "--quiet",
+                        "--estimate", "online"]) == 0
     assert smooth_main([str(src), "--out", str(sm), "--window", "4", "--estimate",
                         "smoothed"]) == 0
     assert "fixed-lag smoothed" in capsys.readouterr().out
@@ -66,6 +67,24 @@ def test_smoothed_estimate_under_the_main_keys(tmp_path, capsys):
                           *bad])
         err = capsys.readouterr().err
         assert rc == 2 and "--estimate smoothed needs" in err and "Traceback" not in err
+
+
+def test_the_default_estimate_is_the_batch_where_the_graph_runs(tmp_path, capsys):
+    """A file is offline: with the smoother and the rollout the default is the batch (the
+    online estimate beside it under online_*); without them, the online estimate."""
+    src = short_copy(HOTEL, tmp_path / "h.npz")
+    cases = (([], "batch"), (["--refine", "off"], "online"),
+             (["--protocol", "one-step"], "online"))
+    for extra, kind in cases:
+        out = tmp_path / f"r_{kind}_{len(extra)}.npz"
+        assert smooth_main([str(src), "--out", str(out), *extra]) == 0
+        printed = capsys.readouterr().out
+        res = load_result(out)
+        assert str(res.extras["estimate_kind"]) == kind
+        assert ("refine-on: the batch estimate" in printed) == (kind == "batch")
+    res = load_result(tmp_path / "r_batch_0.npz")
+    assert "online_camera" in res.extras and not np.array_equal(res.camera,
+                                                                res.extras["online_camera"])
 
 
 def test_without_ground_truth_prints_no_accuracy(tmp_path, capsys):

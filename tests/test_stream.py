@@ -97,7 +97,8 @@ def test_frame_by_frame_equals_the_file(est, tmp_path, make):
     seq = make()
     src = save_sequence(seq, tmp_path / "s.npz")
     out = tmp_path / "r.npz"
-    assert smooth_main([str(src), "--out", str(out), "--quiet"]) == 0
+    assert smooth_main([str(src), "--out", str(out), "--quiet",
+                        "--estimate", "online"]) == 0
     res = load_result(out)
     for refine, pre in ((True, ""), (False, "raw_")):
         s = stream_arrays(est, seq, refine)
@@ -334,7 +335,8 @@ def test_fallbacks_on_a_failing_frame_are_the_files_too(est, tmp_path, monkeypat
     monkeypatch.setattr(WindowSmoother, "optimize", flaky_opt)
     seq = students(T=8)
     src = save_sequence(seq, tmp_path / "s.npz")
-    assert smooth_main([str(src), "--out", str(tmp_path / "r.npz"), "--quiet"]) == 0
+    assert smooth_main([str(src), "--out", str(tmp_path / "r.npz"), "--quiet",
+                        "--estimate", "online"]) == 0
     res = load_result(tmp_path / "r.npz")
     s = stream_arrays(est, seq, True)
     assert s["refine_failed"][3] and res.extras["refine_failed"][3]
