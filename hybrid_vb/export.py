@@ -109,8 +109,8 @@ def tracks_csv(res: Result, frame_ids: np.ndarray | None = None,
     P, C = res.positions, res.positions_cov
     if relative:
         if "rel_positions" not in res.extras or "rel_positions_cov" not in res.extras:
-            raise ConfigError(f"{where}: --relative: no 'rel_positions' key (only an online, "
-                              "refine-on rollout result has them; re-run smooth)")
+            raise ConfigError(f"{where}: --relative: no 'rel_positions' key (only a refine-on "
+                              "rollout result has them; re-run smooth)")
         P = np.asarray(res.extras["rel_positions"], dtype=np.float64)
         C = np.asarray(res.extras["rel_positions_cov"], dtype=np.float64)
     for t, n in np.argwhere(np.isfinite(P).all(-1)):

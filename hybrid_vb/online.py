@@ -219,7 +219,7 @@ class OnlineCore:
                 return []
             slot = self.tracks.by_slot
             return [SmoothedRead(t, e.cam, slot(e.pos), e.cam_cov, slot(e.pos_cov), cfg=self.cfg,
-                                 ego_std_sum=self.clock.get(t))
+                                 ego_std_sum=self.clock.get(t), rel_cov=slot(e.rel_cov))
                     for t, e in sol]
         return self._reads(self.sm, self.sm.frames()) if self.sm is not None else []
 
@@ -404,6 +404,7 @@ def window_reads(sm: WindowSmoother, frames, tracks: TrackSlots, clock: DriftClo
                 est = sm.estimate(f)
                 read.camera_cov = est.cam_cov
                 read.positions_cov = tracks.by_slot(est.pos_cov)
+                read.rel_cov = tracks.by_slot(est.rel_cov)
             except Exception:
                 pass
         out.append(read)

@@ -20,8 +20,9 @@ if TYPE_CHECKING:
 class SmoothedRead:
     """The window's values of an earlier frame ``t`` read as it leaves the window (or at a
     restart, or at the end): camera (3,), positions (slot -> (2,)) and, when covariances were
-    asked for and the marginal succeeded, ``camera_cov`` (3, 3) and ``positions_cov`` (slot ->
-    (2, 2)), world axes, without the drift term (:func:`hybrid_vb.result.apply_smoothed` adds
+    asked for and the marginal succeeded, ``camera_cov`` (3, 3), ``positions_cov`` (slot ->
+    (2, 2)), world axes, and ``rel_cov`` (slot -> (2, 2), relative to the frame's camera),
+    without the drift term (:func:`hybrid_vb.result.apply_smoothed` adds
     that of ``cfg``)."""
 
     t: int
@@ -33,6 +34,9 @@ class SmoothedRead:
     # the network's summed ego-motion std up to this frame (m; the "network" drift ramp's
     # clock, :func:`drift_variance`); None: not known (a "covariance" ramp needs only t)
     ego_std_sum: float | None = None
+    # with the covariances: each track's covariance relative to the frame's camera (slot ->
+    # (2, 2), that camera's ground frame; the Estimate's rel_cov, no drift term)
+    rel_cov: dict[int, np.ndarray] | None = None
 
 
 @dataclass

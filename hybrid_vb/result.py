@@ -57,6 +57,8 @@ class Run:
         self.smoothed_positions = np.full((T, N, 2), np.nan)
         self.smoothed_camera_cov = np.full((T, 3, 3), np.nan)
         self.smoothed_positions_cov = np.full((T, N, 2, 2), np.nan)
+        # and their covariances relative to the frame's camera (as rel_positions_cov)
+        self.smoothed_rel_positions_cov = np.full((T, N, 2, 2), np.nan)
         self.has_smoothed_cov = False
         # with a batch run (smoothed="batch"): the smoothed arrays hold the batch solve, and
         # this says why it was not made (None: made)
@@ -106,6 +108,8 @@ def apply_smoothed(run: Run, read: SmoothedRead, columns=None) -> None:
     run.smoothed_camera_cov[f] = read.camera_cov
     for n, c in read.positions_cov.items():
         run.smoothed_positions_cov[f, col(n)] = c
+    for n, c in (read.rel_cov or {}).items():
+        run.smoothed_rel_positions_cov[f, col(n)] = c
     add_drift_covariance(run, f, read.cfg, smoothed=True, ego_std_sum=read.ego_std_sum)
 
 
@@ -124,6 +128,10 @@ def fill_smoothed(run: Run) -> None:
     run.smoothed_drift_var[no_cov] = run.drift_var[no_cov]
     no_cov = ~np.isfinite(run.smoothed_positions_cov).all((-1, -2))
     run.smoothed_positions_cov[no_cov] = run.positions_cov[no_cov]
+    # a track whose value is the online one (lost above) is seen from the camera as online
+    online = lost & ~np.isfinite(run.smoothed_rel_positions_cov).all((-1, -2))
+    online &= np.isfinite(run.rel_positions_cov).all((-1, -2))
+    run.smoothed_rel_positions_cov[online] = run.rel_positions_cov[online]
 
 
 def add_drift_covariance(run: Run, t: int, cfg: SmootherConfig, smoothed: bool = False,
@@ -185,8 +193,9 @@ def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
         for k, v in other.items():
             extras[f"{prefix}_{k}"] = v
     extras["drift_variance"] = first["drift_variance"]
-    if protocol == "rollout" and estimate == "online":  # each track relative to its camera
-        extras["rel_positions_cov"] = main.rel_positions_cov
+    if protocol == "rollout":  # each track relative to its camera, of the main estimate
+        extras["rel_positions_cov"] = (main.rel_positions_cov if estimate == "online"
+                                       else main.smoothed_rel_positions_cov)
     if estimate == "batch":
         extras["batch_failed"] = np.array(main.batch_failed is not None)
     extras["refine_failed"] = main.refine_failed

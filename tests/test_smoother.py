@@ -734,9 +734,42 @@ def test_relative_covariances_are_the_windows_and_carry_no_drift(model, seq, mon
     # far smaller than the world covariances, which carry the drift (about 1 m here)
     assert np.median(np.trace(rc[ok], axis1=-2, axis2=-1)) < 0.1 * np.median(
         np.trace(res.positions_cov[ok], axis1=-2, axis2=-1))
-    # only the online estimate's: a smoothed result does not carry it
+    # a fixed-lag smoothed or batch result carries its own: the reads' joint marginals (the
+    # batch's from gtsam.Marginals of the whole graph, checked here against a fresh one)
+    from hybrid_vb.batch import BatchSmoother
+
+    got = {}
+    real_b = BatchSmoother.estimate
+
+    def spy_b(self, t):
+        e = real_b(self, t)
+        got[t] = (e, self)
+        return e
+
+    monkeypatch.setattr(BatchSmoother, "estimate", spy_b)
+    bt = hybrid.run_rollout(model, s, cfg, batch=True)
+    monkeypatch.setattr(BatchSmoother, "estimate", real_b)
+    rb = hybrid.to_result(s, bt, raw, "rollout", "batch")
+    assert not bool(rb.extras["batch_failed"])
+    rcb = rb.extras["rel_positions_cov"]
+    assert np.array_equal(np.isfinite(rcb[..., 0, 0]), np.isfinite(rb.positions[..., 0]))
+    e, bsm = got[max(got)]
+    marg = gtsam.Marginals(bsm.graph(), bsm.values)
+    t = max(got)
+    for n, c in e.rel_cov.items():
+        np.testing.assert_allclose(rcb[t, n], c, rtol=1e-12)
+        J = marg.jointMarginalCovariance(gtsam.KeyVector([xkey(t), pkey(t, n)])).fullMatrix()
+        a, b = geo.transform_to(bsm.pose(t), bsm.point(t, n))
+        cc, ss = np.cos(bsm.pose(t)[2]), np.sin(bsm.pose(t)[2])
+        H = np.hstack([[[-1, 0, b], [0, -1, -a]], [[cc, ss], [-ss, cc]]])
+        np.testing.assert_allclose(c, H @ J @ H.T, rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(rb.extras["rel_positions"][t, n],
+                                   geo.transform_to(rb.camera[t], rb.positions[t, n]))
     sm = hybrid.run_rollout(model, s, cfg, smoothed_cov=True)
-    assert "rel_positions_cov" not in hybrid.to_result(s, sm, raw, "rollout", "smoothed").extras
+    rs = hybrid.to_result(s, sm, raw, "rollout", "smoothed").extras["rel_positions_cov"]
+    ok = np.isfinite(rs[..., 0, 0])
+    assert ok.sum() > 10 and (np.linalg.eigvalsh(rs[ok]).min(-1) > 0).all()
+    assert not np.allclose(rs[ok], rc[ok])  # the smoothed reads' own, not the online ones
 
 
 def test_unseen_scale_widens_only_the_priors_of_tracks_out_of_view():
