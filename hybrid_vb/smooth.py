@@ -1,8 +1,10 @@
 """``python -m hybrid_vb.smooth SEQ.npz [more files or folders]``: the main job.
 
 Reads ``sequence.npz`` files (FORMAT.md), runs the ViewBirdiformer network alone (refine-off)
-and, with ``--refine on``, the hybrid estimator (network + sliding-window GTSAM smoother), and
-writes one ``result.npz`` per input with both estimates and their covariances. With ground truth
+and, with ``--refine on``, the hybrid estimator (network + sliding-window GTSAM smoother, then,
+by default for a file, the whole sequence in one graph solved once: ``--estimate batch``;
+``--estimate online`` keeps the sliding window's frame-t estimate), and writes one
+``result.npz`` per input with both estimates and their covariances. With ground truth
 in the input it prints a refine-off vs refine-on table (dx, dx_rel, dr, dt, in95, ms per
 frame); with several inputs, one pooled table. ``--protocol one-step`` (the paper's protocol)
 needs the ground truth of every frame; ``rollout`` (the default) never reads it.
@@ -12,10 +14,11 @@ The file's ``dt`` is honoured: the network steps 0.4 s, so a sequence at another
 row per input frame (the others interpolated, ``keyframe`` marks which); a rate whose frames
 miss the steps (0.3 s) or lie further apart than one step (1 s) is refused in one line. The
 rollout feeds the file's frames one by one through the live API
-(:class:`hybrid_vb.stream.OnlineEstimator`, :mod:`hybrid_vb.feed`): a file's result is what a
-stream of its frames gives.
+(:class:`hybrid_vb.stream.OnlineEstimator`, :mod:`hybrid_vb.feed`): a file's online result is
+what a stream of its frames gives.
 
-Physically meaningless boxes (foot or centre not below the horizon, wholly outside the image,
+Physically meaningless boxes (foot, or for a half-height model centre, not below the horizon,
+wholly outside the image,
 absurd coordinates) are dropped and counted (``dropped_boxes``); a file with nothing usable is
 refused (:mod:`hybrid_vb.inputs`). With several inputs every one is validated first (each error
 on one line), then each sequence runs on its own: one that fails is named in one line and the

@@ -5,7 +5,7 @@ against them. Prints in95 (share with NEES <= 5.991) pooled, per camera, by dist
 in view, for tracks seen at the frame and for tracks only predicted (out of view, still in the
 state), with the median error and the median std ``sqrt(trace / 2)``.
 
-    python scripts/rel_cov_check.py --cameras 16 --seed 7 --jobs 2
+    python scripts/rel_cov_check.py --cameras 16 --seed 7 --jobs 2 [--estimate batch]
 
 Val parts of the three training scenes, noisy, rollout, the shipped model's online hybrid.
 """
@@ -30,20 +30,26 @@ from hybrid_vb.model.rollout import rollout_sequences  # noqa: E402
 from hybrid_vb.smoother import SmootherConfig  # noqa: E402
 
 
-def _setup(model, cfgd, smooth):
+def _setup(model, cfgd, smooth, batch=False):
     import torch
 
     torch.set_num_threads(1)
-    return {"model": model, "cfg": SmootherConfig.from_dict(cfgd), "smooth": smooth}
+    return {"model": model, "cfg": SmootherConfig.from_dict(cfgd), "smooth": smooth,
+            "batch": batch}
 
 
 def _task(state, seq):
     """Rows (NEES, |e| m, std m, distance m, people in view, seen, the network alone's |e| m)
     of every track with a
     relative covariance and a true position at its frame."""
-    r = run_rollout(state["model"], seq, state["cfg"], state["smooth"])
+    r = run_rollout(state["model"], seq, state["cfg"], state["smooth"], batch=state["batch"])
     net = rollout_sequences(state["model"], [seq], state["smooth"])[0]
     C = r.rel_positions_cov
+    if state["batch"]:  # the batch solve's values and reads (smooth's default estimate)
+        if r.batch_failed is not None:
+            raise RuntimeError(f"batch not made: {r.batch_failed}")
+        C = r.smoothed_rel_positions_cov
+        r.camera, r.positions = r.smoothed_camera, r.smoothed_positions
     ok = np.isfinite(C[..., 0, 0]) & np.isfinite(seq.gt_positions[..., 0])
     t, n = np.nonzero(ok)
     true = geo.transform_to(seq.gt_camera[t], seq.gt_positions[t, n])
@@ -64,6 +70,8 @@ def main():
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
                    help="override smoother config fields (a float each), e.g. unseen_scale=4")
+    p.add_argument("--estimate", choices=("online", "batch"), default="online",
+                   help="the online hybrid (the live API's) or the batch (smooth's default)")
     a = p.parse_args()
     model, tcfg, cal, _ = load_checkpoint(a.checkpoint)
     cfg = SmootherConfig.from_dict(cal["smoother"])
@@ -75,7 +83,8 @@ def main():
     seqs, cam_of, cams = val_sequences(a.cameras, a.seed)
     rows = [None] * len(seqs)
     for i, v in parallel.run(_task, seqs, a.jobs, setup=_setup,
-                             setup_args=(model, cfg.to_dict(), tcfg.smooth_states), ordered=True):
+                             setup_args=(model, cfg.to_dict(), tcfg.smooth_states,
+                                         a.estimate == "batch"), ordered=True):
         if isinstance(v, parallel.TaskFailure):
             raise SystemExit(f"sequence {i}: {v.message}")
         rows[i] = v
@@ -83,7 +92,7 @@ def main():
     R = np.concatenate(rows)
     inside = R[:, 0] <= CHI2_95[2]
     print(f"{len(seqs)} val sequences, {a.cameras} cameras (seed {a.seed}), noisy, rollout, "
-          f"online hybrid of {a.checkpoint}{' with ' + ', '.join(a.set) if a.set else ''}")
+          f"{a.estimate} hybrid of {a.checkpoint}{' with ' + ', '.join(a.set) if a.set else ''}")
     print("| group | positions | in95 | median error [m] | median std [m] | rms error [m] | "
           "network alone: median / rms error [m] |")
     print("|---|---:|---:|---:|---:|---:|---|")
