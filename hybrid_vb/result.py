@@ -213,7 +213,14 @@ def tidy_result(res: Result) -> Result:
     only with a symmetric positive definite covariance: a position (T, N, 2) whose covariance
     (T, N, 2, 2) is not finite or not positive definite becomes NaN with it, and so does a
     covariance without a finite position (main keys, ``raw_*``, ``smoothed_*``/``online_*``).
-    Modifies and returns ``res``."""
+    Frame 0's camera is the world origin by definition (FORMAT.md): where an estimate's first
+    pose is within :data:`GAUGE_ROUND` of it (the gauge prior's rounding, ~1e-30), it is written
+    as exact zeros. Modifies and returns ``res``."""
+    res.camera = _exact_origin(res.camera)
+    res.raw_camera = _exact_origin(res.raw_camera)
+    for k in ("online_camera", "smoothed_camera"):
+        if k in res.extras:
+            res.extras[k] = _exact_origin(res.extras[k])
     res.camera_cov = sym(res.camera_cov)
     res.positions, res.positions_cov = _tidy_positions(res.positions, res.positions_cov)
     ex = res.extras
@@ -235,6 +242,20 @@ def tidy_result(res: Result) -> Result:
             ex[f"{pre}_positions"], ex[f"{pre}_positions_cov"] = _tidy_positions(
                 ex[f"{pre}_positions"], ex[f"{pre}_positions_cov"])
     return res
+
+
+GAUGE_ROUND = 1e-9  # m, rad: a first pose this close to the origin is the origin
+
+
+def _exact_origin(cam):
+    """``cam`` (T, 3) with row 0 set to exact zeros when every entry is within
+    :data:`GAUGE_ROUND` of 0 (else unchanged; None passes)."""
+    if cam is None:
+        return cam
+    cam = np.array(cam, dtype=np.float64)
+    if cam.ndim == 2 and cam.shape[0] and np.all(np.abs(cam[0]) < GAUGE_ROUND):
+        cam[0] = 0.0
+    return cam
 
 
 def _tidy_positions(pos: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -37,6 +37,8 @@ def test_main_job_on_an_example_prints_the_table(tmp_path, capsys):
     seq = load_sequence(src)
     assert res.protocol == "rollout" and res.camera.shape == (seq.T, 3)
     np.testing.assert_allclose(res.camera[0], 0, atol=1e-6)
+    for cam in (res.camera, res.raw_camera, res.extras["online_camera"]):  # the origin, exactly
+        assert (cam[0] == 0).all() and not np.signbit(cam[0]).any()
     assert np.isfinite(res.positions[seq.observed]).all()
     assert np.isfinite(res.positions_cov[seq.observed]).all()
     assert "raw_camera_cov" in res.extras and res.extras["refine_failed"].shape == (seq.T,)
