@@ -5,7 +5,8 @@
 # (val used 11). The main job prints network alone / odometry alone / refine-on without and
 # with odometry; --json keeps them.
 # Usage: scripts/odometry_check.sh KIND [OUT_DIR] [EVERY] [SCENES...]   (KIND: wheel | gyro)
-# CHECKPOINT=CKPT runs smooth with that model instead of its default. PAIRED=1 also writes the
+# CHECKPOINT=CKPT runs smooth with that model instead of its default; ESTIMATE=online (or
+# smoothed) another estimate than smooth's default batch. PAIRED=1 also writes the
 # estimate without the odometry (`smooth --odometry off`) to OUT/SCENE/res_off, for paired
 # intervals: python scripts/compare_refined.py OUT/SCENE/res OUT/SCENE/res_off OUT/SCENE/seq
 set -euo pipefail
@@ -26,10 +27,10 @@ for s in $scenes; do
     --odometry-seed 777 --out "$out/$s/all" --quiet > /dev/null
   mkdir -p "$out/$s/seq"
   ls "$out/$s/all"/*.npz | awk "NR % $every == 0" | xargs -I{} cp {} "$out/$s/seq/"
-  python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/$s/seq" --out "$out/$s/res" --json "$out/$s/table.json" \
+  python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} ${ESTIMATE:+--estimate "$ESTIMATE"} "$out/$s/seq" --out "$out/$s/res" --json "$out/$s/table.json" \
     2>/dev/null | grep -v "^wrote"
   if [ "${PAIRED:-0}" = 1 ]; then
-    python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/$s/seq" --odometry off \
+    python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} ${ESTIMATE:+--estimate "$ESTIMATE"} "$out/$s/seq" --odometry off \
       --out "$out/$s/res_off" --quiet > /dev/null
   fi
 done
