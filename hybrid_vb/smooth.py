@@ -208,6 +208,16 @@ def _validate(path: Path, args, n_inputs: int) -> _Job:
                 dropped=dropped.describe() if dropped.count else None)
 
 
+def _frame_progress(bar, last: int, batch: bool):
+    """``progress(t)`` for keyframe t of a sequence's bar; with ``batch``, after the last one
+    the bar says that the solve of the whole sequence runs (seconds on a long walk)."""
+    def progress(t):
+        bar.update(1)
+        if batch and t >= last:
+            bar.set_postfix_str("solving the whole sequence in one graph")
+    return progress
+
+
 def _finished(job: _Job, args):
     """The result already written for ``job`` when it loads and matches the input and the
     options (protocol, refine, estimate kind), else None."""
@@ -341,7 +351,8 @@ def _main(args) -> int:
             if serial:  # the frames of the sequence running here
                 bars[i] = tqdm(total=job.n_key - 1, desc=job.path.name, unit="frame",
                                leave=False, disable=args.quiet or None, file=sys.stderr)
-                progress = lambda t, bar=bars[i]: bar.update(1)  # noqa: E731
+                progress = _frame_progress(bars[i], job.n_key - 1,
+                                           refine and args.estimate == "batch")
             pending[i] = seq
             yield i, (seq, str(job.path), progress)
 

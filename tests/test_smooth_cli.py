@@ -248,3 +248,22 @@ def test_each_protocol_runs_its_own_shipped_model(tmp_path):
         assert smooth_main([str(src), "--protocol", protocol, "--out", str(out),
                             "--quiet"]) == 0
         assert str(load_result(out).extras["checkpoint"]) == checkpoint_id(ck)
+
+
+def test_the_frame_bar_says_when_the_batch_solve_runs():
+    import io
+
+    from tqdm import tqdm
+
+    from hybrid_vb.smooth import _frame_progress
+
+    for batch in (True, False):
+        buf = io.StringIO()
+        bar = tqdm(total=3, file=buf, disable=False, mininterval=0)
+        progress = _frame_progress(bar, 3, batch)
+        for t in (1, 2):
+            progress(t)
+        assert "solving" not in buf.getvalue()
+        progress(3)
+        bar.close()
+        assert bar.n == 3 and ("solving the whole sequence" in buf.getvalue()) == batch
