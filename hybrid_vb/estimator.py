@@ -56,9 +56,15 @@ def centre_rule(checkpoint: Path, protocol: str) -> bool:
         return True
     if not isinstance(calib, dict):
         return True
-    key = "smoother_one_step" if protocol == "one-step" and "smoother_one_step" in calib \
-        else "smoother"
-    return SmootherConfig.from_dict(calib.get(key, {})).reproject != "foot"
+    return SmootherConfig.from_dict(smoother_calibration(calib, protocol)).reproject != "foot"
+
+
+def smoother_calibration(calib: dict, protocol: str) -> dict:
+    """The smoother settings a checkpoint's calibration holds for ``protocol``: the one-step
+    protocol's own (far more accurate predictions) where stored, else the rollout's."""
+    if protocol == "one-step" and "smoother_one_step" in calib:
+        return calib["smoother_one_step"]
+    return calib.get("smoother", {})
 
 
 class Estimator:
@@ -78,10 +84,8 @@ class Estimator:
         if not getattr(self.model, "predicts_camera", True):
             raise ConfigError(f"--checkpoint {path}: a TransMotion model estimates no camera; "
                               "use a ViewBirdiformer checkpoint")
-        self.smoother_cfg = SmootherConfig.from_dict(calib.get("smoother", {}))
-        # the one-step protocol's own calibration (far more accurate predictions), if stored
-        self.one_step_cfg = SmootherConfig.from_dict(calib.get("smoother_one_step",
-                                                               calib.get("smoother", {})))
+        self.smoother_cfg = SmootherConfig.from_dict(smoother_calibration(calib, "rollout"))
+        self.one_step_cfg = SmootherConfig.from_dict(smoother_calibration(calib, "one-step"))
         if window is not None:
             if window < 2:
                 raise ConfigError(f"--window must be >= 2, got {window}")

@@ -57,6 +57,14 @@ def _task(state, task):
                                        run.smoothed_positions_cov)}
 
 
+def cameras_below(a: list, b: list, key: str, cam_of: np.ndarray, n_cams: int) -> int:
+    """On how many cameras the pooled ``key`` of terms ``a`` is below that of ``b`` (paired
+    lists, ``cam_of[i]`` the camera of sequence i)."""
+    return sum(summarize([a[i] for i in np.flatnonzero(cam_of == c)])[key]
+               < summarize([b[i] for i in np.flatnonzero(cam_of == c)])[key]
+               for c in range(n_cams))
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--cameras", type=int, default=16)
@@ -191,9 +199,7 @@ def main():
             r, lo, hi = ratio_interval(terms, res["refine-off"], key)
             cells.append(f"{key} {r:.3f} [{lo:.3f}, {hi:.3f}]")
         for key in ("dx", "dt"):  # cameras on which it is below refine-off
-            below = sum(summarize([terms[i] for i in np.flatnonzero(cam_of == c)])[key]
-                        < summarize([res["refine-off"][i] for i in np.flatnonzero(cam_of == c)]
-                                    )[key] for c in range(len(cams)))
+            below = cameras_below(terms, res["refine-off"], key, cam_of, len(cams))
             cells.append(f"{key} below off on {below}/{len(cams)} cameras")
         print(f"| {name} | " + " | ".join(cells) + " |")
     # each variant's batch against its online estimate, paired
@@ -204,9 +210,7 @@ def main():
     for b, o in both:
         cells = [f"{key} {r:.3f} [{lo:.3f}, {hi:.3f}]" for key in ("dx", "dt")
                  for r, lo, hi in [ratio_interval(res[b], res[o], key)]]
-        below = [sum(summarize([res[b][i] for i in np.flatnonzero(cam_of == c)])[key]
-                     < summarize([res[o][i] for i in np.flatnonzero(cam_of == c)])[key]
-                     for c in range(len(cams))) for key in ("dx", "dt")]
+        below = [cameras_below(res[b], res[o], key, cam_of, len(cams)) for key in ("dx", "dt")]
         print(f"| {b} / online | " + " | ".join(cells)
               + f" | below on {below[0]} / {below[1]} of {len(cams)} cameras (dx / dt) |")
     # every other variant against today's estimate of the same kind ("X, online" / "today,
