@@ -50,6 +50,13 @@ class BatchSmoother(WindowSmoother):
         self._marginals = None
         return super().optimize()
 
+    def set_values(self, values: gtsam.Values) -> None:
+        """Take every value of ``values`` that this graph holds too (the batch solution into
+        the covariance graph; its own drift variable stays at zero)."""
+        self._marginals = None
+        self._bt = None
+        self.values.update(values)
+
     def _joint_cov(self, keys: list[int]) -> np.ndarray:
         """Joint marginal covariance of ``keys`` (in order, tangent spaces as
         :meth:`WindowSmoother._joint_cov`)."""
@@ -74,6 +81,11 @@ class BatchGraph:
                        step_tol=min(cfg.step_tol, BATCH_STEP_TOL))
         self.sm = BatchSmoother(bcfg, intrinsics, camera_height, image_height)
         self.failed: str | None = None
+        # the covariance graph (cfg.batch_drift == "graph"): the same factors with the common
+        # drift held as one variable; its marginals, at the batch solution, are the reads'
+        self.cov = drift_graph(bcfg, intrinsics, camera_height, image_height)
+        #: whether the last solve's covariances hold the drift (no ramp is to be added)
+        self.drift_in_graph = False
 
     def add_frame(self, t: int, *args, **kwargs) -> None:
         """Frame t as the online window gets it (the arguments of
@@ -87,6 +99,15 @@ class BatchGraph:
             self.sm.add_frame(t, *args, **kwargs)
         except Exception as exc:  # the online run goes on; the batch is not made
             self.fail(f"frame {t}: {type(exc).__name__}: {exc}")
+            return
+        if self.cov is not None and kwargs.get("odometry") is not None \
+                and np.isfinite(kwargs["odometry"][0]).all():
+            self.cov = None  # full odometry readings: the ramp is the odometry's (config)
+        if self.cov is not None:
+            try:
+                self.cov.add_frame(t, *args, **kwargs)
+            except Exception:  # the covariances fall back to the ramp
+                self.cov = None
 
     def fail(self, why: str) -> None:
         if self.failed is None:
@@ -98,9 +119,56 @@ class BatchGraph:
         the batch failed)."""
         if self.failed is not None:
             raise RuntimeError(self.failed)
+        self.drift_in_graph = False
         try:
             self.sm.optimize()
+            if self.cov is not None:
+                try:
+                    self.cov.set_values(self.sm.values)
+                    out = [(t, self.cov.estimate(t)) for t in self.sm.frames()]
+                    self.drift_in_graph = True
+                    return out
+                except Exception:  # an indeterminate drift: the ramp's covariances
+                    self.cov = None
             return [(t, self.sm.estimate(t)) for t in self.sm.frames()]
         except Exception as exc:
             self.fail(f"solve: {type(exc).__name__}: {exc}")
             raise
+
+
+def drift_graph(bcfg: SmootherConfig, intrinsics, camera_height: float,
+                image_height: float | None) -> BatchSmoother | None:
+    """The batch's covariance graph (``bcfg.batch_drift == "graph"`` with a drift ramp in
+    "network" or "covariance" mode; else None): a :class:`BatchSmoother` that builds the same
+    factors as the batch graph, its learned priors sharing one drift variable of prior std
+    ``bcfg.batch_drift_sigma`` (m per step, the same on every step) or, where that is None,
+    ``bcfg.drift_sigma`` on the ramp's own clock
+    (:attr:`~hybrid_vb.smoother.WindowSmoother.common_drift`), the speed prior's stds times
+    ``bcfg.batch_drift_speed_scale``; never optimised."""
+    if bcfg.batch_drift not in ("ramp", "graph"):
+        raise ValueError(f"SmootherConfig.batch_drift must be 'ramp' or 'graph', "
+                         f"got {bcfg.batch_drift!r}")
+    if (bcfg.batch_drift != "graph" or bcfg.drift_sigma is None
+            or bcfg.drift_mode not in ("network", "covariance")):
+        return None
+    k = float(bcfg.batch_drift_speed_scale)
+    if not (np.isfinite(k) and k > 0):
+        raise ValueError(f"SmootherConfig.batch_drift_speed_scale must be > 0, got {k!r}")
+    cfg = bcfg
+    if bcfg.speed_prior is not None and k != 1.0:
+        w, s_stand, mu, s_walk = bcfg.speed_prior
+        cfg = replace(bcfg, speed_prior=(w, k * s_stand, mu, k * s_walk))
+    cov = BatchSmoother(cfg, intrinsics, camera_height, image_height)
+    if bcfg.batch_drift_frame not in ("world", "body"):
+        raise ValueError(f"SmootherConfig.batch_drift_frame must be 'world' or 'body', "
+                         f"got {bcfg.batch_drift_frame!r}")
+    if bcfg.batch_drift_sigma is not None:
+        sigma = float(bcfg.batch_drift_sigma)
+        if not (np.isfinite(sigma) and sigma > 0):
+            raise ValueError(f"SmootherConfig.batch_drift_sigma must be > 0, got {sigma!r}")
+        cov.common_drift = (sigma, "steps", bcfg.batch_drift_frame)
+    else:
+        cov.common_drift = (float(bcfg.drift_sigma),
+                            "network" if bcfg.drift_mode == "network" else "steps",
+                            bcfg.batch_drift_frame)
+    return cov

@@ -10,7 +10,9 @@ evaluated where a box was observed:
 - ``dr`` (rad): mean ``|wrap(dyaw_est[t] - dyaw_gt[t])|`` over t >= 1; one-step measures
   ``dyaw_est[t]`` from the ground-truth yaw of t - 1.
 - ``nees``: ``e^T Sigma^-1 e`` per observed position; ``in95`` = share with NEES <= 5.991
-  (chi-square, 2 dof, 95 %). The camera gets the same with 3 dof (7.815).
+  (chi-square, 2 dof, 95 %). The camera gets the same for its position over t >= 1
+  (``camera_in95``, 2 dof, the position block of its covariance) and its yaw (``yaw_in95``,
+  1 dof: ``e^2 / var <= 3.841``), not part of FORMAT.md's metrics.
 
 An observed entry whose ``gt_positions`` is NaN (a tracker's false track: a box with no person
 behind it, FORMAT.md) has no truth to compare with: it is left out of every pedestrian metric
@@ -31,7 +33,7 @@ from . import geometry as geo
 from .sequence import Sequence
 
 CHI2_95_2DOF = 5.991464547107979
-CHI2_95_3DOF = 7.814727903251178
+CHI2_95_1DOF = 3.841458820694124
 METRIC_KEYS = ("dx", "dx_rel", "dr", "dt", "in95")
 
 
@@ -44,7 +46,8 @@ class ErrorTerms:
     dt: np.ndarray
     dr: np.ndarray
     nees: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    camera_nees: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    camera_nees: np.ndarray = field(default_factory=lambda: np.zeros(0))  # position, 2 dof
+    yaw_nees: np.ndarray = field(default_factory=lambda: np.zeros(0))  # 1 dof
     n_observed: int = 0  # observed (t, n) entries
     n_missing: int = 0  # observed entries with ground truth but without an estimate (not in dx)
     n_no_truth: int = 0  # observed entries without ground truth (false tracks; not in dx)
@@ -98,7 +101,8 @@ def error_terms(seq: Sequence, camera: np.ndarray, positions: np.ndarray, protoc
     if camera_cov is not None:
         e = camera[1:] - cam_gt[1:]
         e[:, 2] = geo.wrap_angle(e[:, 2])
-        terms.camera_nees = _nees(e, camera_cov[1:], cam_ok)
+        terms.camera_nees = _nees(e[:, :2], camera_cov[1:, :2, :2], cam_ok)
+        terms.yaw_nees = _nees(e[:, 2:], camera_cov[1:, 2:, 2:], cam_ok)
     return terms
 
 
@@ -150,7 +154,9 @@ def summarize(terms: list[ErrorTerms] | ErrorTerms) -> dict[str, float]:
     out["in95"] = float((nees <= CHI2_95_2DOF).mean()) if nees.size else float("nan")
     out["nees_mean"] = float(nees.mean()) if nees.size else float("nan")
     cn = pooled("camera_nees")
-    out["camera_in95"] = float((cn <= CHI2_95_3DOF).mean()) if cn.size else float("nan")
+    out["camera_in95"] = float((cn <= CHI2_95_2DOF).mean()) if cn.size else float("nan")
+    yn = pooled("yaw_nees")
+    out["yaw_in95"] = float((yn <= CHI2_95_1DOF).mean()) if yn.size else float("nan")
     out["n_observed"] = int(sum(t.n_observed for t in terms))
     out["n_missing"] = int(sum(t.n_missing for t in terms))
     out["n_no_truth"] = int(sum(t.n_no_truth for t in terms))

@@ -2,7 +2,9 @@
 
 Pairs every ``<name>.npz`` of SEQ_DIR (with ground truth) with ``<name>.result.npz`` of RES_DIR
 and prints the pooled metrics of the refined estimate (``camera`` / ``positions`` /
-``positions_cov``) and of the network alone (``raw_*``), in the result's protocol, and the ratios
+``positions_cov``, and the share of camera positions and yaws inside their 95 % regions from
+``camera_cov``: camera in95, 2 dof; yaw in95, 1 dof) and of the network alone (``raw_*``; "-"
+where a file has no covariance), in the result's protocol, and the ratios
 refined / network of dx and dt with 95 % intervals from a paired bootstrap over the sequences
 (is a difference more than the luck of which sequences were drawn?), and per sequence: the
 medians of the sequences' own means, on how many sequences the refined estimate is below, and
@@ -31,9 +33,13 @@ from .sequence import load_result, load_sequence
 RAW, BASE = "network alone (raw_*)", "baseline network alone (its raw_*)"
 
 
+def _cell(v: float) -> str:
+    return "-" if not np.isfinite(v) else f"{v:.3f}"
+
+
 def _raw_terms(seq, res):
     return error_terms(seq, res.raw_camera, res.raw_positions, res.protocol,
-                       res.extras.get("raw_positions_cov"))
+                       res.extras.get("raw_positions_cov"), res.extras.get("raw_camera_cov"))
 
 
 def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None) -> dict:
@@ -102,14 +108,16 @@ def main(argv=None) -> int:
         return 2
     print(f"{out['protocol']} protocol, {out['refined']['n_sequences']} sequences "
           f"({out['unmatched_sequences']} without a result):")
-    print("| estimate | dx [m] | dx_rel [m] | dr [rad] | dt [m] | in95 | NEES mean |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    print("| estimate | dx [m] | dx_rel [m] | dr [rad] | dt [m] | in95 | NEES mean | "
+          "camera in95 | yaw in95 |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for k in (BASE, RAW, "refined"):
         if k not in out:
             continue
         m = out[k]
         print(f"| {k} | {m['dx']:.3f} | {m['dx_rel']:.3f} | {m['dr']:.4f} | {m['dt']:.3f} | "
-              f"{m['in95']:.3f} | {m['nees_mean']:.2f} |")
+              f"{m['in95']:.3f} | {m['nees_mean']:.2f} | {_cell(m['camera_in95'])} | "
+              f"{_cell(m['yaw_in95'])} |")
     for key, name in (("ratio_refined_over_raw", "network alone"),
                       ("ratio_refined_over_baseline", "baseline network alone")):
         if key in out:

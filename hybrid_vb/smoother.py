@@ -50,8 +50,11 @@ from factors import (
 )
 from factors.camera_motion import make_camera_constant_velocity_factor
 from factors.drift import (
+    make_ego_motion_body_drift_factor,
     make_ego_motion_drift_factor,
+    make_relative_position_body_drift_factor,
     make_relative_position_drift_factor,
+    make_velocity_body_drift_factor,
     make_velocity_drift_factor,
 )
 from factors.odometry import (
@@ -63,7 +66,8 @@ from factors.odometry import (
 from factors.speed_prior import SpeedPrior, make_camera_speed_factor, make_point_speed_factor
 
 from . import geometry as geo
-from .smoother_base import PERSISTENT, SmootherFailure, _Factor, bkey, pkey, vkey, xkey
+from .records import ego_step_std
+from .smoother_base import PERSISTENT, SmootherFailure, _Factor, bkey, pkey, vkey, wkey, xkey
 from .smoother_base import SLOT as SLOT
 from .smoother_base import _frame_of as _frame_of
 from .smoother_base import _is_pose_key as _is_pose_key
@@ -122,6 +126,10 @@ class WindowSmoother(SolveMixin, WindowMixin):
         self.tracks: dict[int, list[int]] = {}  # frame -> tracks with a node
         self._track_sets: dict[int, set] = {}
         self.drift: set[int] = set()  # frames with a drift variable
+        # one common drift variable of the whole sequence (hybrid_vb.batch's covariance
+        # graph): (its prior std, "network" | "steps": what scales it on each step, "world" |
+        # "body": its frame), or None
+        self.common_drift: tuple[float, str, str] | None = None
         self._bt = None  # Bayes tree of the last elimination (reused for the covariances)
         self.iterations = 0
 
@@ -184,17 +192,27 @@ class WindowSmoother(SolveMixin, WindowMixin):
         if pred is None or (t - 1) not in self.tracks:
             return
         Xp = xkey(t - 1)
-        V = (self._add_drift(t) if cfg.drift_sigma is not None and cfg.drift_mode == "graph"
-             else None)
+        V, vs = None, 1.0
+        if self.common_drift is not None:
+            V, vs = self._common_drift_key(), self._common_drift_scale(pred)
+        elif cfg.drift_sigma is not None and cfg.drift_mode == "graph":
+            V = self._add_drift(t)
         D = np.diag(np.sqrt(np.broadcast_to(np.asarray(cfg.ego_scale, float), (3,))))
         empty = np.broadcast_to(np.asarray(cfg.ego_scale_empty, float), (3,))
         if not boxes and np.any(empty != 1.0):
             D = D @ np.diag(np.sqrt(empty))
         ego_cov = geo.ego_cov_to_tangent(pred.ego, D @ pred.ego_cov @ D)
+        body = self.common_drift is not None and self.common_drift[2] == "body"
+        mk_ego, mk_rel, mk_vel = ((make_ego_motion_body_drift_factor,
+                                   make_relative_position_body_drift_factor,
+                                   make_velocity_body_drift_factor) if body else
+                                  (make_ego_motion_drift_factor,
+                                   make_relative_position_drift_factor,
+                                   make_velocity_drift_factor))
         if V is None:
             self._add(make_ego_motion_factor(Xp, X, pred.ego, ego_cov), (t - 1, t), live=False)
         else:
-            self._add(make_ego_motion_drift_factor(Xp, X, V, pred.ego, ego_cov), (t - 1, t))
+            self._add(mk_ego(Xp, X, V, pred.ego, ego_cov, vs), (t - 1, t))
         if cfg.cam_accel_sigma is not None and (t - 2) in self.tracks:
             self._add(make_camera_constant_velocity_factor(xkey(t - 2), Xp, X,
                                                            cfg.cam_accel_sigma), (t - 2, t - 1, t))
@@ -215,13 +233,13 @@ class WindowSmoother(SolveMixin, WindowMixin):
             unseen = cfg.unseen_scale if n not in boxes else 1.0
             cov = pred.pos_cov[n] * (rel_k * unseen)
             self._add(make_relative_position_factor(Xp, P, pred.pos[n], cov) if V is None else
-                      make_relative_position_drift_factor(Xp, P, V, pred.pos[n], cov), (t - 1, t))
+                      mk_rel(Xp, P, V, pred.pos[n], cov, vs), (t - 1, t))
             if not self.has_node(t - 1, n):
                 continue
             if cfg.velocity_prior:
                 Pp, cov = pkey(t - 1, n), pred.vel_cov[n] * (vel_k * unseen)
                 self._add(make_velocity_factor(Xp, Pp, P, pred.vel[n], cov) if V is None else
-                          make_velocity_drift_factor(Xp, Pp, P, V, pred.vel[n], cov), (t - 1, t))
+                          mk_vel(Xp, Pp, P, V, pred.vel[n], cov, vs), (t - 1, t))
             if self.has_node(t - 2, n):
                 self._add(make_constant_velocity_factor(pkey(t - 2, n), pkey(t - 1, n), P,
                                                         cfg.accel_sigma),
@@ -256,6 +274,21 @@ class WindowSmoother(SolveMixin, WindowMixin):
         """The estimated yaw bias of the odometry (rad per step; 0 without the variable)."""
         kb = bkey()
         return float(self.values.atVector(kb)[0]) if self.values.exists(kb) else 0.0
+
+    def _common_drift_key(self) -> int:
+        """The sequence's one drift variable (:attr:`common_drift`), created with its prior
+        ``N(0, sigma^2 I)`` on first use."""
+        W = wkey()
+        if not self.values.exists(W):
+            self.values.insert(W, np.zeros(2))
+            nm = gtsam.noiseModel.Isotropic.Sigma(2, float(self.common_drift[0]))
+            self._add(gtsam.PriorFactorPoint2(W, np.zeros(2), nm), (PERSISTENT,), live=False)
+        return W
+
+    def _common_drift_scale(self, pred: Prediction) -> float:
+        """How much of the common drift one step carries: its network ego-motion planar std
+        (m, :func:`~hybrid_vb.records.ego_step_std`, the "network" ramp's clock) or 1."""
+        return ego_step_std(pred.ego_cov) if self.common_drift[1] == "network" else 1.0
 
     def _add_drift(self, t: int) -> int:
         """The drift velocity of frame t: a random walk from t - 1's, or a fresh prior."""

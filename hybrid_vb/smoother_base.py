@@ -1,7 +1,7 @@
 """What every part of the window smoother shares: the variable keys (``x_t`` camera poses,
-``p`` track points with their ``SLOT`` layout, ``v_t`` drift velocities, the odometry's ``b``
-yaw bias) and their frame and dimension, the factor record of the window, and
-:class:`SmootherFailure`. Import them from :mod:`hybrid_vb.smoother`."""
+``p`` track points with their ``SLOT`` layout, ``v_t`` drift velocities, ``w`` the common
+drift, the odometry's ``b`` yaw bias) and their frame and dimension, the factor record of the
+window, and :class:`SmootherFailure`. Import them from :mod:`hybrid_vb.smoother`."""
 
 from __future__ import annotations
 
@@ -33,6 +33,12 @@ def vkey(t: int) -> int:
 
 def pkey(t: int, n: int) -> int:
     return gtsam.symbol("p", t * SLOT + n)
+
+
+def wkey() -> int:
+    """The sequence's one common drift velocity (a Point2 of the batch's covariance graph,
+    :attr:`hybrid_vb.smoother.WindowSmoother.common_drift`)."""
+    return gtsam.symbol("w", 0)
 
 
 def bkey() -> int:

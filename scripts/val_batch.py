@@ -46,15 +46,16 @@ def _task(state, task):
     run = run_rollout(model, seq, SmootherConfig.from_dict(cfgd), smooth,
                       smoothed_cov=not batch, batch=batch)
 
-    def terms(cam, pos, cov):
-        return error_terms(seq, cam, pos, "rollout", cov)
+    def terms(cam, pos, cov, cam_cov=None):
+        return error_terms(seq, cam, pos, "rollout", cov, cam_cov)
 
     if batch:
         return {f"{name}, batch": terms(run.smoothed_camera, run.smoothed_positions,
-                                        run.smoothed_positions_cov)}
-    return {f"{name}, online": terms(run.camera, run.positions, run.positions_cov),
+                                        run.smoothed_positions_cov, run.smoothed_camera_cov)}
+    return {f"{name}, online": terms(run.camera, run.positions, run.positions_cov,
+                                     run.camera_cov),
             f"{name}, smoothed": terms(run.smoothed_camera, run.smoothed_positions,
-                                       run.smoothed_positions_cov)}
+                                       run.smoothed_positions_cov, run.smoothed_camera_cov)}
 
 
 def cameras_below(a: list, b: list, key: str, cam_of: np.ndarray, n_cams: int) -> int:
@@ -117,6 +118,22 @@ def main():
             base, ego_scale=(ego[0] * k, ego[1], ego[2]), speed_prior=SPEED, speed_on="tracks")
     variants["speed tracks, no drift ramp"] = replace(base, speed_prior=SPEED, speed_on="tracks",
                                                       drift_sigma=None)
+    # the batch's covariances from a graph that holds the common drift (batch.drift_graph):
+    # its prior std times m, the speed prior's stds there times k
+    for m in (0.5, 1.0, 2.0):
+        for k in (1.0, 2.0, 4.0, 8.0):
+            variants[f"drift in graph x{m:g} speed x{k:g}"] = replace(
+                base, batch_drift="graph", drift_sigma=m * (base.drift_sigma or 0.0),
+                batch_drift_speed_scale=k)
+    for sd in (0.01, 0.02, 0.03, 0.05):  # ... its std in m per step, the same on every step
+        for k in (1.0, 2.0, 4.0):
+            variants[f"drift in graph {sd:g}/step speed x{k:g}"] = replace(
+                base, batch_drift="graph", batch_drift_sigma=sd, batch_drift_speed_scale=k)
+    for name, v in list(variants.items()):  # ... in the previous camera's frame
+        if name.startswith("drift in graph"):
+            variants[name.replace("drift in graph", "body drift")] = replace(
+                v, batch_drift_frame="body")
+    variants["drift ramp"] = replace(base, batch_drift="ramp")
     for k in (10.0, 100.0):  # the ego-motion trusted less where nobody is in view
         variants[f"ego empty x{k:g} + speed tracks"] = replace(
             base, ego_scale_empty=k, speed_prior=SPEED, speed_on="tracks")
@@ -167,7 +184,8 @@ def main():
         variants["other calibration"] = SmootherConfig.from_dict(
             load_checkpoint(a.other_calibration)[2]["smoother"])
     def network(m, smooth):
-        return [error_terms(s, r["camera"], r["positions"], "rollout", r["positions_cov"])
+        return [error_terms(s, r["camera"], r["positions"], "rollout", r["positions_cov"],
+                            r.get("camera_cov"))
                 for s, r in zip(seqs, rollout_sequences(m, seqs, smooth))]
 
     res = {"refine-off": network(model, tcfg.smooth_states)}
@@ -190,6 +208,21 @@ def main():
     print(f"{len(seqs)} val sequences, {len(cams)} random cameras; dx / dt / in95 pooled, then "
           "dx / dt per camera")
     print_per_camera(res, cam_of, len(cams))
+    print("\nin95 of the positions / the camera's position / its yaw, pooled; per camera: "
+          "lowest, highest, mean distance to 0.95")
+    for name, terms in res.items():
+        m = summarize(terms)
+        per = [summarize([terms[i] for i in np.flatnonzero(cam_of == c)])
+               for c in range(len(cams))]
+        cells = []
+        for key in ("in95", "camera_in95", "yaw_in95"):
+            v = np.array([q[key] for q in per], float)
+            v = v[np.isfinite(v)]
+            if v.size:
+                cells.append(f"{key} {m[key]:.3f} [{v.min():.3f}, {v.max():.3f}] "
+                             f"off {np.abs(v - 0.95).mean():.3f}")
+        if cells:
+            print(f"| {name} | " + " | ".join(cells) + " |")
     print("\nratio to refine-off (95 % paired bootstrap over sequences):")
     for name, terms in res.items():
         if name == "refine-off":

@@ -200,3 +200,36 @@ def test_per_sequence_view_against_a_direct_count():
     assert np.isnan(per_sequence(a[:1], b[:1], "dx")["ratio_without_worst"])
     with pytest.raises(ValueError):
         per_sequence(a[:3], b, "dx")
+
+
+def test_camera_nees_splits_position_and_yaw(seq):
+    """The camera's NEES: its position block (2 dof, from t = 1) and its yaw (1 dof), each
+    against a closed form; errors drawn with the stated covariance fall inside 95 % of the
+    time; a cross term between position and yaw does not enter either."""
+    cam, pos = gt_in_first_camera(seq)
+    T = cam.shape[0]
+    cov = np.zeros((T, 3, 3))
+    cov[:] = np.diag([0.04, 0.09, 0.01])
+    cov[:, 0, 2] = cov[:, 2, 0] = 0.015  # correlated with yaw: ignored by both blocks
+    est = cam.copy()
+    est[:, 0] += 0.2  # 0.04 / 0.04 = 1
+    est[:, 1] -= 0.6  # 0.36 / 0.09 = 4
+    est[:, 2] = geo.wrap_angle(est[:, 2] + 0.3)  # 0.09 / 0.01 = 9
+    terms = error_terms(seq, est, pos, "rollout", camera_cov=cov)
+    assert terms.camera_nees.shape == (T - 1,) and terms.yaw_nees.shape == (T - 1,)
+    np.testing.assert_allclose(terms.camera_nees, 5.0)
+    np.testing.assert_allclose(terms.yaw_nees, 9.0)
+    m = summarize(terms)
+    assert m["camera_in95"] == 1.0 and m["yaw_in95"] == 0.0
+    rng = np.random.default_rng(11)
+    C = np.array([[0.05, 0.01, 0.002], [0.01, 0.02, 0.0], [0.002, 0.0, 0.004]])
+    draws = []
+    for _ in range(60):
+        e = rng.multivariate_normal(np.zeros(3), C, size=T)
+        est = cam + e
+        est[:, 2] = geo.wrap_angle(est[:, 2])
+        draws.append(error_terms(seq, est, pos, "rollout",
+                                 camera_cov=np.broadcast_to(C, (T, 3, 3)).copy()))
+    m = summarize(draws)
+    assert m["camera_in95"] == pytest.approx(0.95, abs=0.015)
+    assert m["yaw_in95"] == pytest.approx(0.95, abs=0.015)
