@@ -20,7 +20,7 @@ import torch
 
 from . import geometry as geo
 from .model.rollout import State
-from .records import FrameRecord, add_drift, drift_variance, is_spd, sym
+from .records import FrameRecord, add_drift, drift_variance, is_spd, sym, yaw_drift_variance
 from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
 
 
@@ -100,16 +100,21 @@ def hold(rec: FrameRecord, last: FrameRecord, window, cfg: SmootherConfig) -> Wi
     """The network failed on frame ``rec.t``: the frame keeps the last estimate ``last``
     (camera and positions of t - 1), their covariances grown by this frame's step of the
     drift ramp (:func:`~hybrid_vb.records.drift_variance` of ``cfg``, clocked by
-    ``rec.ego_std_sum``), and a fresh window starts there (``window`` as in :func:`restart`),
+    ``rec.ego_std_sum``; the yaw's by :func:`~hybrid_vb.records.yaw_drift_variance`), and a
+    fresh window starts there (``window`` as in :func:`restart`),
     anchored on the graph's own part of those covariances (without the drift term, which
     every later frame adds again). Returns the new window."""
     target = max(drift_variance(cfg, rec.t, rec.ego_std_sum), last.drift_var)
+    target_yaw = max(yaw_drift_variance(cfg, rec.yaw_std_sum), last.yaw_drift_var)
     rec.clear()
     cam, cam_cov = last.camera.copy(), sym(last.camera_cov)
     d = last.drift_var  # the drift term inside the last covariances
+    dy = last.yaw_drift_var  # ... and the yaw's
     if not (np.isfinite(cam).all() and is_spd(cam_cov, semi=True)):
         cam = cam if np.isfinite(cam).all() else np.zeros(3)
-        cam_cov, d = np.eye(3), 0.0
+        cam_cov, d, dy = np.eye(3), 0.0, 0.0
+    if dy > 0 and not is_spd(cam_cov - dy * np.diag([0.0, 0.0, 1.0]), semi=True):
+        dy = 0.0
     good = {n: last.positions[n].copy() for n in sorted(last.positions)
             if np.isfinite(last.positions[n]).all() and is_spd(last.positions_cov[n])}
     cov = {n: sym(last.positions_cov[n]) for n in good}
@@ -121,10 +126,16 @@ def hold(rec: FrameRecord, last: FrameRecord, window, cfg: SmootherConfig) -> Wi
         out[:2, :2] += v * np.eye(2)
         return out
 
-    rec.record(cam, shifted(cam_cov, target - d), good,
+    def yaw_shifted(c, v):  # a camera covariance with v rad^2 more on the yaw
+        out = c.copy()
+        out[2, 2] += v
+        return out
+
+    rec.record(cam, yaw_shifted(shifted(cam_cov, target - d), target_yaw - dy), good,
                {n: shifted(c, target - d) for n, c in cov.items()})
     rec.drift_var = target
-    return window(rec.t, cam, shifted(cam_cov, -d), good,
+    rec.yaw_drift_var = target_yaw
+    return window(rec.t, cam, yaw_shifted(shifted(cam_cov, -d), -dy), good,
                   {n: shifted(c, -d) for n, c in cov.items()})[0]
 
 

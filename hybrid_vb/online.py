@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -218,8 +218,11 @@ class OnlineCore:
             except Exception:
                 return []
             slot = self.tracks.by_slot
-            return [SmoothedRead(t, e.cam, slot(e.pos), e.cam_cov, slot(e.pos_cov), cfg=self.cfg,
-                                 ego_std_sum=self.clock.get(t), rel_cov=slot(e.rel_cov))
+            # covariances of the graph that holds the drift: no ramp is added on top
+            cfg = replace(self.cfg, drift_sigma=None) if self.batch.drift_in_graph else self.cfg
+            return [SmoothedRead(t, e.cam, slot(e.pos), e.cam_cov, slot(e.pos_cov), cfg=cfg,
+                                 ego_std_sum=self.clock.get(t), rel_cov=slot(e.rel_cov),
+                                 yaw_std_sum=self.clock.yaw(t))
                     for t, e in sol]
         return self._reads(self.sm, self.sm.frames()) if self.sm is not None else []
 
@@ -234,6 +237,7 @@ class OnlineCore:
         """Set ``rec.ego_std_sum`` (:class:`~hybrid_vb.records.DriftClock`; ``ego_cov``: this
         step's network ego-motion covariance, None where there is none)."""
         rec.ego_std_sum = self.clock.tick(rec.t, ego_cov)
+        rec.yaw_std_sum = self.clock.yaw(rec.t)
 
     def _first(self, rec: FrameRecord, boxes: dict) -> None:
         """Frame 0 (``boxes`` by node): the back-projection, refined."""
@@ -362,6 +366,7 @@ def network_alone(net: StreamEngine, st: State | None, rec: FrameRecord,
     t0 = time.perf_counter()
     if t == 0:
         rec.ego_std_sum = clock.tick(t)
+        rec.yaw_std_sum = clock.yaw(t)
         st = net.initial_state()
     else:
         try:
@@ -369,11 +374,13 @@ def network_alone(net: StreamEngine, st: State | None, rec: FrameRecord,
             new = net.update(t, st, out)
         except Exception:  # the network failed: frame t holds the last estimate
             rec.ego_std_sum = clock.tick(t)
+            rec.yaw_std_sum = clock.yaw(t)
             rec.refine_failed = True
             rec.record(last.camera, last.camera_cov, last.positions, last.positions_cov)
             return st
         pred = prediction(out, net.N)
         rec.ego_std_sum = clock.tick(t, pred.ego_cov)
+        rec.yaw_std_sum = clock.yaw(t)
         if on_prediction is not None:
             on_prediction(t, pred)
         st = new
@@ -398,7 +405,8 @@ def window_reads(sm: WindowSmoother, frames, tracks: TrackSlots, clock: DriftClo
             pos = {tracks.slot_of[m]: sm.point(f, m) for m in sm.tracks[f]}
         except Exception:  # a window left broken by a failure: nothing to read
             continue
-        read = SmoothedRead(f, cam, pos, cfg=sm.cfg, ego_std_sum=clock.get(f))
+        read = SmoothedRead(f, cam, pos, cfg=sm.cfg, ego_std_sum=clock.get(f),
+                            yaw_std_sum=clock.yaw(f))
         if covariances:
             try:
                 est = sm.estimate(f)

@@ -37,6 +37,9 @@ class SmoothedRead:
     # with the covariances: each track's covariance relative to the frame's camera (slot ->
     # (2, 2), that camera's ground frame; the Estimate's rel_cov, no drift term)
     rel_cov: dict[int, np.ndarray] | None = None
+    # the network's yaw std summed up to this frame (rad; the yaw drift term's clock,
+    # :func:`yaw_drift_variance`); None: not known
+    yaw_std_sum: float | None = None
 
 
 @dataclass
@@ -58,9 +61,13 @@ class FrameRecord:
     covariance_ms: float = 0.0
     smoothed: list[SmoothedRead] = field(default_factory=list)
     ego_std_sum: float = 0.0
+    # the network's yaw std summed over the steps up to t (rad; :func:`yaw_drift_variance`)
+    yaw_std_sum: float = 0.0
     # the drift variance (m^2) :func:`add_drift` added to every world position covariance of
     # this frame (camera x, y and each track): the rest is the graph's own marginal
     drift_var: float = 0.0
+    # ... and the yaw drift variance (rad^2) it added to the camera's yaw variance
+    yaw_drift_var: float = 0.0
     # slot -> (2, 2): the covariance of each track's position relative to this frame's camera
     # (its ground frame, x forward, y left) from the window's joint marginal; the drift term
     # does not enter it. Empty where the frame was not refined (a fallback, refine off)
@@ -81,6 +88,7 @@ class FrameRecord:
         self.camera_cov = np.full((3, 3), np.nan)
         self.positions, self.positions_cov = {}, {}
         self.drift_var = 0.0
+        self.yaw_drift_var = 0.0
         self.rel_cov = {}
 
 
@@ -89,6 +97,12 @@ def ego_step_std(ego_cov) -> float:
     covariance (3, 3) (rotation-invariant: the same for any heading)."""
     c = np.asarray(ego_cov, dtype=np.float64)
     return float(np.sqrt(max(c[0, 0] + c[1, 1], 0.0)))
+
+
+def yaw_step_std(ego_cov) -> float:
+    """The yaw std (rad) of one network ego-motion step: ``sqrt(var_yaw)`` of its covariance
+    (3, 3)."""
+    return float(np.sqrt(max(float(np.asarray(ego_cov, dtype=np.float64)[2, 2]), 0.0)))
 
 
 class DriftClock:
@@ -101,22 +115,33 @@ class DriftClock:
     def __init__(self, keep: int | None = None):
         self.keep = keep
         self._sums: dict[int, float] = {}
+        self._yaw_sums: dict[int, float] = {}
         self._last_std = 0.0
+        self._last_yaw_std = 0.0
 
     def tick(self, t: int, ego_cov=None) -> float:
         """Frame t's sum: that of t - 1 plus :func:`ego_step_std` of ``ego_cov`` (3, 3) (the
-        last step's where it is None or not finite; 0 at frame 0)."""
+        last step's where it is None or not finite; 0 at frame 0). The yaw's sum
+        (:func:`yaw_step_std`, :meth:`yaw`) ticks with it."""
         if t > 0 and ego_cov is not None and np.isfinite(ego_cov).all():
             self._last_std = ego_step_std(ego_cov)
+            self._last_yaw_std = yaw_step_std(ego_cov)
         s = self._sums.get(t - 1, 0.0) + (self._last_std if t > 0 else 0.0)
         self._sums[t] = s
+        self._yaw_sums[t] = self._yaw_sums.get(t - 1, 0.0) + (self._last_yaw_std if t > 0
+                                                             else 0.0)
         if self.keep is not None:  # frames tick in order: one falls out per frame
             self._sums.pop(t - self.keep - 1, None)
+            self._yaw_sums.pop(t - self.keep - 1, None)
         return s
 
     def get(self, t: int) -> float | None:
         """Frame t's sum, or None where it is not (or no longer) kept."""
         return self._sums.get(t)
+
+    def yaw(self, t: int) -> float | None:
+        """Frame t's sum of the network's yaw stds (rad), or None where it is not kept."""
+        return self._yaw_sums.get(t)
 
 
 def drift_variance(cfg: SmootherConfig, t: int, ego_std_sum: float | None = None) -> float:
@@ -142,10 +167,29 @@ def drift_variance(cfg: SmootherConfig, t: int, ego_std_sum: float | None = None
     return float((ego_std_sum * cfg.drift_sigma) ** 2)
 
 
+def yaw_drift_variance(cfg: SmootherConfig, yaw_std_sum: float | None) -> float:
+    """The variance (rad^2) that the rollout's persistent yaw error adds to the camera's yaw of
+    a frame: ``(sigma Y_t)^2``, ``Y_t = yaw_std_sum`` the network's yaw std summed over the
+    steps 1..t (:func:`yaw_step_std`), ``sigma = cfg.yaw_drift_sigma`` (unitless; 0 where it
+    is None). The position ramp's rule for the heading: each step's yaw error taken as fully
+    correlated with the others, scaled by the network's own uncertainty of that step; the
+    graph, which counts them as independent, would be too sure of the heading (val yaw in95
+    about 0.5 without it)."""
+    if cfg.yaw_drift_sigma is None:
+        return 0.0
+    if yaw_std_sum is None or not np.isfinite(yaw_std_sum):
+        raise ValueError("the yaw drift term needs the summed network yaw std")
+    return float((yaw_std_sum * cfg.yaw_drift_sigma) ** 2)
+
+
 def add_drift(rec: FrameRecord, cfg: SmootherConfig) -> None:
     """Add the drift variance of frame ``rec.t`` (:func:`drift_variance`, clocked by
     ``rec.ego_std_sum``) to its recorded covariances: camera and every track shift together,
-    so each position covariance grows by the same multiple of I."""
+    so each position covariance grows by the same multiple of I; the camera's yaw variance
+    grows by :func:`yaw_drift_variance` (clocked by ``rec.yaw_std_sum``)."""
+    dy = yaw_drift_variance(cfg, rec.yaw_std_sum)
+    rec.yaw_drift_var += dy
+    rec.camera_cov[2, 2] += dy
     d = drift_variance(cfg, rec.t, rec.ego_std_sum)
     rec.drift_var += d
     if d == 0.0:

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import geometry as geo
-from .records import FrameRecord, SmoothedRead, drift_variance, sym
+from .records import FrameRecord, SmoothedRead, drift_variance, sym, yaw_drift_variance
 from .sequence import Result, Sequence
 from .smoother import SmootherConfig
 
@@ -47,6 +47,11 @@ class Run:
         # fixed-lag or batch): the covariance minus it times I is the graph's own marginal
         self.drift_var = np.zeros(T)
         self.smoothed_drift_var = np.zeros(T)
+        # the network's yaw std summed up to each frame (rad; the yaw drift term's clock) and
+        # the yaw drift variance (rad^2) in each frame's camera yaw variance
+        self.yaw_std_sum = np.full(T, np.nan)
+        self.yaw_drift_var = np.zeros(T)
+        self.smoothed_yaw_drift_var = np.zeros(T)
         # the online estimate's covariance of each track relative to its frame's camera (camera
         # ground frame; records' ``rel_cov``): NaN where not refined
         self.rel_positions_cov = np.full((T, N, 2, 2), np.nan)
@@ -86,6 +91,8 @@ def add_record(run: Run, rec: FrameRecord, row: int | None = None, columns=None,
     run.refine_failed[t] = rec.refine_failed
     run.ego_std_sum[t] = rec.ego_std_sum
     run.drift_var[t] = rec.drift_var
+    run.yaw_std_sum[t] = rec.yaw_std_sum
+    run.yaw_drift_var[t] = rec.yaw_drift_var
     for n, c in rec.rel_cov.items():
         run.rel_positions_cov[t, col(n)] = c
     run.timing["network_ms"][t] = rec.network_ms
@@ -110,7 +117,8 @@ def apply_smoothed(run: Run, read: SmoothedRead, columns=None) -> None:
         run.smoothed_positions_cov[f, col(n)] = c
     for n, c in (read.rel_cov or {}).items():
         run.smoothed_rel_positions_cov[f, col(n)] = c
-    add_drift_covariance(run, f, read.cfg, smoothed=True, ego_std_sum=read.ego_std_sum)
+    add_drift_covariance(run, f, read.cfg, smoothed=True, ego_std_sum=read.ego_std_sum,
+                         yaw_std_sum=read.yaw_std_sum)
 
 
 def fill_smoothed(run: Run) -> None:
@@ -126,6 +134,7 @@ def fill_smoothed(run: Run) -> None:
     no_cov = ~np.isfinite(run.smoothed_camera_cov).all((-1, -2))
     run.smoothed_camera_cov[no_cov] = run.camera_cov[no_cov]
     run.smoothed_drift_var[no_cov] = run.drift_var[no_cov]
+    run.smoothed_yaw_drift_var[no_cov] = run.yaw_drift_var[no_cov]
     no_cov = ~np.isfinite(run.smoothed_positions_cov).all((-1, -2))
     run.smoothed_positions_cov[no_cov] = run.positions_cov[no_cov]
     # a track whose value is the online one (lost above) is seen from the camera as online
@@ -135,16 +144,22 @@ def fill_smoothed(run: Run) -> None:
 
 
 def add_drift_covariance(run: Run, t: int, cfg: SmootherConfig, smoothed: bool = False,
-                         ego_std_sum: float | None = None) -> None:
+                         ego_std_sum: float | None = None,
+                         yaw_std_sum: float | None = None) -> None:
     """Add the drift variance to the recorded world-frame covariances of frame t (the online
     ones, or with ``smoothed`` the fixed-lag ones): camera and every track shift together, so
     each position covariance grows by the same :func:`~hybrid_vb.records.drift_variance`
-    times I (``ego_std_sum``: its clock, required in ``drift_mode="network"``)."""
+    times I (``ego_std_sum``: its clock, required in ``drift_mode="network"``), and the
+    camera's yaw variance by :func:`~hybrid_vb.records.yaw_drift_variance` (``yaw_std_sum``:
+    its clock, required with ``cfg.yaw_drift_sigma``)."""
+    cam_cov = run.smoothed_camera_cov if smoothed else run.camera_cov
+    dy = yaw_drift_variance(cfg, yaw_std_sum)
+    (run.smoothed_yaw_drift_var if smoothed else run.yaw_drift_var)[t] = dy
+    cam_cov[t, 2, 2] += dy
     d = drift_variance(cfg, t, ego_std_sum)
     (run.smoothed_drift_var if smoothed else run.drift_var)[t] = d
     if d == 0.0:
         return
-    cam_cov = run.smoothed_camera_cov if smoothed else run.camera_cov
     pos_cov = run.smoothed_positions_cov if smoothed else run.positions_cov
     cam_cov[t, :2, :2] += d * np.eye(2)
     ok = np.isfinite(pos_cov[t, :, 0, 0])
@@ -181,18 +196,20 @@ def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
             extras=extras))
     online = {"camera": main.camera, "positions": main.positions,
               "camera_cov": main.camera_cov, "positions_cov": main.positions_cov,
-              "drift_variance": main.drift_var}
+              "drift_variance": main.drift_var, "yaw_drift_variance": main.yaw_drift_var}
     smoothed = {"camera": main.smoothed_camera, "positions": main.smoothed_positions}
     if main.has_smoothed_cov:
         smoothed["camera_cov"] = main.smoothed_camera_cov
         smoothed["positions_cov"] = main.smoothed_positions_cov
         smoothed["drift_variance"] = main.smoothed_drift_var
+        smoothed["yaw_drift_variance"] = main.smoothed_yaw_drift_var
     first, other, prefix = ((online, smoothed, "smoothed") if estimate == "online"
                             else (smoothed, online, "online"))
     if protocol == "rollout":  # one-step frames are made one at a time: nothing is smoothed
         for k, v in other.items():
             extras[f"{prefix}_{k}"] = v
     extras["drift_variance"] = first["drift_variance"]
+    extras["yaw_drift_variance"] = first["yaw_drift_variance"]
     if protocol == "rollout":  # each track relative to its camera, of the main estimate
         extras["rel_positions_cov"] = (main.rel_positions_cov if estimate == "online"
                                        else main.smoothed_rel_positions_cov)

@@ -84,6 +84,25 @@ class SmootherConfig:
     # a yaw-bias variable in the odometry factors (rad per step, its prior std; None: none):
     # the readings' yaw = truth + bias, the bias estimated from the boxes over the sequence
     odometry_bias_sigma: float | None = None
+    # the camera yaw's drift term (records.yaw_drift_variance): frame t's yaw variance grows
+    # by (sigma Y_t)^2, Y_t the network's yaw std summed over the steps up to t (sigma
+    # unitless; None: none, the graph's own marginal)
+    yaw_drift_sigma: float | None = None
+    # the batch estimate's covariances (hybrid_vb.batch): "ramp" = its graph's marginals plus
+    # the drift ramp above; "graph" = the marginals of the same graph with the common
+    # velocity held in it as one variable V of the whole sequence (std drift_sigma; each
+    # step's learned priors carry scale * V, scale = that step's network ego-motion std in
+    # drift_mode "network", 1 in "covariance"), so that what pins it (the speed prior, the
+    # motion priors) narrows the drift and nothing is added. Files with full odometry keep
+    # the ramp (its drift is the odometry's own). batch_drift_sigma: V's std in m per step
+    # with scale 1 on every step instead (None: drift_sigma and its clock);
+    # batch_drift_speed_scale widens the speed prior's stds in that covariance graph only
+    # batch_drift_frame: V in the world ("world") or in each step's previous camera ("body":
+    # a forward-speed error stays forward when the camera turns; factors/drift.py)
+    batch_drift: str = "ramp"
+    batch_drift_frame: str = "world"
+    batch_drift_sigma: float | None = None
+    batch_drift_speed_scale: float = 1.0
 
     def to_dict(self) -> dict:
         from dataclasses import asdict

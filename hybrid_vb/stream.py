@@ -56,7 +56,8 @@ class FrameEstimate:
     were dropped as unusable (FORMAT.md, unusable boxes: absurd, wholly outside the image, or
     not below the horizon). ``drift_variance`` (m^2): the common drift term inside every
     position covariance of this frame (camera x, y and each track, times I; 0 refine-off):
-    ``positions_cov[i] - drift_variance * I`` is the graph's own marginal of track i.
+    ``positions_cov[i] - drift_variance * I`` is the graph's own marginal of track i;
+    ``yaw_drift_variance`` (rad^2) the same for the camera's yaw variance ``camera_cov[2, 2]``.
     ``relative``: id -> (2,) each track's position relative to this frame's camera (its ground
     frame, x forward, y left: where a robot sees it), with ``relative_cov`` (id -> (2, 2)) from
     the window's joint marginal of camera and track (the drift term does not enter it; empty
@@ -73,6 +74,8 @@ class FrameEstimate:
     offset: float = 0.0
     dropped: tuple = field(default_factory=tuple)
     drift_variance: float = 0.0
+    # the yaw drift term (rad^2) inside ``camera_cov[2, 2]`` (records.yaw_drift_variance)
+    yaw_drift_variance: float = 0.0
     relative: dict = field(default_factory=dict)
     relative_cov: dict = field(default_factory=dict)
 
@@ -233,6 +236,7 @@ class OnlineEstimator:
                              positions=pos, positions_cov=cov, refine_failed=rec.refine_failed,
                              keyframe=True, timestamp=stamp, step=rec.t, offset=float(offset),
                              dropped=dropped, drift_variance=float(rec.drift_var),
+                             yaw_drift_variance=float(rec.yaw_drift_var),
                              relative=_relative(rec.camera, pos, rel_cov),
                              relative_cov=rel_cov)
 
@@ -252,6 +256,7 @@ class OnlineEstimator:
                              refine_failed=e2.refine_failed, keyframe=False, timestamp=stamp,
                              step=e2.step, offset=e2.offset, dropped=dropped,
                              drift_variance=e2.drift_variance,
+                             yaw_drift_variance=e2.yaw_drift_variance,
                              relative=_relative(cam, pos, e2.relative_cov),
                              relative_cov={i: c.copy() for i, c in e2.relative_cov.items()})
 
