@@ -36,7 +36,7 @@ from . import geometry as geo
 from .fallback import check_estimate, fresh_window, hold, reanchored, restart
 from .model.rollout import State, cov_std
 from .model.stream_engine import StreamEngine, grow_state
-from .records import DriftClock, FrameRecord, SmoothedRead, add_drift
+from .records import DriftClock, FrameRecord, SmoothedRead, add_drift, odometry_yaw_step
 from .smoother import Prediction, SmootherConfig, SmootherFailure, WindowSmoother, clipped_bottom
 from .track_slots import TrackSlots
 
@@ -233,10 +233,13 @@ class OnlineCore:
             return "no frame reached the graph"
         return self.batch.failed if self.batch is not None else None
 
-    def _clock(self, rec: FrameRecord, ego_cov=None) -> None:
-        """Set ``rec.ego_std_sum`` (:class:`~hybrid_vb.records.DriftClock`; ``ego_cov``: this
-        step's network ego-motion covariance, None where there is none)."""
-        rec.ego_std_sum = self.clock.tick(rec.t, ego_cov)
+    def _clock(self, rec: FrameRecord, ego_cov=None, odometry=None) -> None:
+        """Set ``rec.ego_std_sum`` and ``rec.yaw_std_sum`` (:class:`~hybrid_vb.records.
+        DriftClock`; ``ego_cov``: this step's network ego-motion covariance, None where there
+        is none; ``odometry``: its ``(reading, sigma)``: a step with a yaw reading counts
+        :func:`~hybrid_vb.records.odometry_yaw_step` on the yaw's clock)."""
+        rec.ego_std_sum = self.clock.tick(rec.t, ego_cov,
+                                          yaw_step=odometry_yaw_step(self.cfg, odometry))
         rec.yaw_std_sum = self.clock.yaw(rec.t)
 
     def _first(self, rec: FrameRecord, boxes: dict) -> None:
@@ -285,7 +288,7 @@ class OnlineCore:
                 self.batch.fail(f"frame {t}: the network failed (no prediction)")
             return
         rec.network_ms = 1e3 * (time.perf_counter() - tn)
-        self._clock(rec, pred.ego_cov)
+        self._clock(rec, pred.ego_cov, odometry)
         if self.on_prediction is not None:
             self.on_prediction(t, pred)
         t1 = time.perf_counter()

@@ -119,17 +119,18 @@ class DriftClock:
         self._last_std = 0.0
         self._last_yaw_std = 0.0
 
-    def tick(self, t: int, ego_cov=None) -> float:
+    def tick(self, t: int, ego_cov=None, yaw_step: float | None = None) -> float:
         """Frame t's sum: that of t - 1 plus :func:`ego_step_std` of ``ego_cov`` (3, 3) (the
-        last step's where it is None or not finite; 0 at frame 0). The yaw's sum
-        (:func:`yaw_step_std`, :meth:`yaw`) ticks with it."""
+        last step's where it is None or not finite; 0 at frame 0). The yaw's sum (:meth:`yaw`)
+        ticks with it by :func:`yaw_step_std` of the same step, or by ``yaw_step`` where given
+        (a step with an odometry yaw reading: :func:`odometry_yaw_step`)."""
         if t > 0 and ego_cov is not None and np.isfinite(ego_cov).all():
             self._last_std = ego_step_std(ego_cov)
             self._last_yaw_std = yaw_step_std(ego_cov)
         s = self._sums.get(t - 1, 0.0) + (self._last_std if t > 0 else 0.0)
         self._sums[t] = s
-        self._yaw_sums[t] = self._yaw_sums.get(t - 1, 0.0) + (self._last_yaw_std if t > 0
-                                                             else 0.0)
+        dy = self._last_yaw_std if yaw_step is None else float(yaw_step)
+        self._yaw_sums[t] = self._yaw_sums.get(t - 1, 0.0) + (dy if t > 0 else 0.0)
         if self.keep is not None:  # frames tick in order: one falls out per frame
             self._sums.pop(t - self.keep - 1, None)
             self._yaw_sums.pop(t - self.keep - 1, None)
@@ -170,7 +171,8 @@ def drift_variance(cfg: SmootherConfig, t: int, ego_std_sum: float | None = None
 def yaw_drift_variance(cfg: SmootherConfig, yaw_std_sum: float | None) -> float:
     """The variance (rad^2) that the rollout's persistent yaw error adds to the camera's yaw of
     a frame: ``(sigma Y_t)^2``, ``Y_t = yaw_std_sum`` the network's yaw std summed over the
-    steps 1..t (:func:`yaw_step_std`), ``sigma = cfg.yaw_drift_sigma`` (unitless; 0 where it
+    steps 1..t (:func:`yaw_step_std`; a step with an odometry yaw reading counts
+    :func:`odometry_yaw_step` instead), ``sigma = cfg.yaw_drift_sigma`` (unitless; 0 where it
     is None). The position ramp's rule for the heading: each step's yaw error taken as fully
     correlated with the others, scaled by the network's own uncertainty of that step; the
     graph, which counts them as independent, would be too sure of the heading (val yaw in95
@@ -180,6 +182,24 @@ def yaw_drift_variance(cfg: SmootherConfig, yaw_std_sum: float | None) -> float:
     if yaw_std_sum is None or not np.isfinite(yaw_std_sum):
         raise ValueError("the yaw drift term needs the summed network yaw std")
     return float((yaw_std_sum * cfg.yaw_drift_sigma) ** 2)
+
+
+def odometry_yaw_step(cfg: SmootherConfig, odometry) -> float | None:
+    """What a step with an odometry yaw reading counts on the yaw drift's clock, in the
+    network's units (so that :func:`yaw_drift_variance`'s std grows by
+    ``cfg.odometry_yaw_drift_sigma`` rad on a step with a full reading, by
+    ``cfg.gyro_yaw_drift_sigma`` on one with a yaw-only reading: that sigma over
+    ``yaw_drift_sigma``), or None (the step counts the network's own yaw std: no reading, or
+    a sigma None). ``odometry``: the step's ``(reading (3,), sigma (3,))`` or None. A
+    reading's yaw error persists (a wheel's or a gyro's yaw bias), which the graph, counting
+    the readings as independent, does not know."""
+    if odometry is None or cfg.yaw_drift_sigma is None:
+        return None
+    r = np.asarray(odometry[0], dtype=np.float64)
+    if not np.isfinite(r[2]):
+        return None
+    sigma = cfg.odometry_yaw_drift_sigma if np.isfinite(r).all() else cfg.gyro_yaw_drift_sigma
+    return None if sigma is None else float(sigma) / float(cfg.yaw_drift_sigma)
 
 
 def add_drift(rec: FrameRecord, cfg: SmootherConfig) -> None:

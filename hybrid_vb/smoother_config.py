@@ -88,6 +88,11 @@ class SmootherConfig:
     # by (sigma Y_t)^2, Y_t the network's yaw std summed over the steps up to t (sigma
     # unitless; None: none, the graph's own marginal)
     yaw_drift_sigma: float | None = None
+    # ... on a step with a full odometry reading (wheel) / a yaw-only one (gyroscope), the yaw
+    # drift grows by this many rad instead (a reading's yaw bias persists; None: the
+    # network's clock); chosen on val (scripts/val_odometry.py, yaw in95 0.95)
+    odometry_yaw_drift_sigma: float | None = 0.0025
+    gyro_yaw_drift_sigma: float | None = 0.006
     # the batch estimate's covariances (hybrid_vb.batch): "ramp" = its graph's marginals plus
     # the drift ramp above; "graph" = the marginals of the same graph with the common
     # velocity held in it as one variable V of the whole sequence (std drift_sigma; each

@@ -34,7 +34,15 @@ for step in $steps; do
       python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" pixel_sigma 1.2 --reproject foot \
         --why "val, 16 random cameras, seeds 7 and 8: seen tracks' relative rms 0.142 -> 0.127 / 0.157 -> 0.134 m, in95 0.95 (scripts/rel_cov_check.py)"
       python -m hybrid_vb.calibration "$CK/vb_r_all_noisy.pt" --only drift --cameras 8 \
-        --max-sequences 40 --jobs 2 ;;
+        --max-sequences 40 --jobs 2
+      # the camera yaw's drift term on every val sequence, 16 random cameras, and the yaw
+      # drift per step of a wheel / gyroscope reading chosen on val (scripts/val_odometry.py)
+      python -m hybrid_vb.calibration "$CK/vb_r_all_noisy.pt" --only yaw-drift --cameras 16 \
+        --max-sequences 0 --jobs 2
+      python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" odometry_yaw_drift_sigma \
+        0.0025 --set --why "val wheel, 8 random cameras, seeds 7 / 8: yaw in95 0.958 / 0.954"
+      python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" gyro_yaw_drift_sigma \
+        0.006 --set --why "val gyro, 8 random cameras, seeds 7 / 8: yaw in95 0.959 / 0.955" ;;
     network) python -m hybrid_vb.evaluate --table network --out results ;;
     refine) python -m hybrid_vb.evaluate --table refine --out results ;;
     heldout) scripts/heldout_check.sh runs/heldout | tee results/heldout.md ;;

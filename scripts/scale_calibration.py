@@ -11,6 +11,10 @@ moved to the boxes' bottom centres with the pixel noise x1.2 (``--reproject foot
 "Reprojection through the feet"):
 
     python scripts/scale_calibration.py CKPT pixel_sigma 1.2 --reproject foot --why "..."
+
+and the yaw drift of a step with a wheel / gyroscope reading set (``--set``, rad per step):
+
+    python scripts/scale_calibration.py CKPT odometry_yaw_drift_sigma 0.0025 --set --why "..."
 """
 
 from __future__ import annotations
@@ -21,28 +25,37 @@ from hybrid_vb.model.checkpoint import load_checkpoint, save_checkpoint
 from hybrid_vb.smoother import SmootherConfig
 
 SCALES = ("ego_scale", "rel_scale", "vel_scale", "unseen_scale", "pixel_sigma")
+#: fields set to a value (``--set``) rather than multiplied: the yaw drift per step of a reading
+SETTABLE = ("odometry_yaw_drift_sigma", "gyro_yaw_drift_sigma")
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("checkpoint")
-    p.add_argument("field", choices=SCALES)
-    p.add_argument("factor", type=float)
+    p.add_argument("field", choices=SCALES + SETTABLE)
+    p.add_argument("factor", type=float, help="the factor (or with --set the new value)")
+    p.add_argument("--set", action="store_true",
+                   help=f"set the field to this value ({', '.join(SETTABLE)} only)")
     p.add_argument("--reproject", choices=("centre", "foot"), default=None,
                    help="also set the point of a box the reprojection factors use")
     p.add_argument("--why", required=True, help="the evidence, stored in the report")
     a = p.parse_args()
     if not a.factor > 0:
         p.error("factor must be > 0")
+    if a.set != (a.field in SETTABLE):
+        p.error(f"--set goes with {', '.join(SETTABLE)}, and those need it")
     model, tcfg, calib, meta = load_checkpoint(a.checkpoint)
     if "smoother" not in calib:
         p.error(f"{a.checkpoint} carries no smoother calibration")
     sm = dict(calib["smoother"])
     old = sm.get(a.field, getattr(SmootherConfig(), a.field))  # a field newer than the file
-    sm[a.field] = (tuple(a.factor * x for x in old) if isinstance(old, (tuple, list))
-                   else a.factor * old)
-    entry = {"field": a.field, "factor": a.factor, "before": old, "after": sm[a.field],
-             "why": a.why}
+    if a.set:
+        sm[a.field] = a.factor
+    else:
+        sm[a.field] = (tuple(a.factor * x for x in old) if isinstance(old, (tuple, list))
+                       else a.factor * old)
+    entry = {"field": a.field, "factor": None if a.set else a.factor, "before": old,
+             "after": sm[a.field], "why": a.why}
     if a.reproject:
         entry["reproject"] = {"before": sm.get("reproject", "centre"), "after": a.reproject}
         sm["reproject"] = a.reproject

@@ -22,7 +22,7 @@ from absmotion_probe import print_per_camera, run_pool, val_sequences  # noqa: E
 
 from hybrid_vb.data.odometry import OdometryConfig, with_odometry  # noqa: E402
 from hybrid_vb.hybrid import run_rollout  # noqa: E402
-from hybrid_vb.metrics import error_terms, ratio_interval  # noqa: E402
+from hybrid_vb.metrics import error_terms, ratio_interval, summarize  # noqa: E402
 from hybrid_vb.model.checkpoint import load_checkpoint  # noqa: E402
 from hybrid_vb.model.rollout import rollout_sequences  # noqa: E402
 from hybrid_vb.odometry import dead_reckoning, place_on  # noqa: E402
@@ -42,8 +42,10 @@ def _one(args):
     run = run_rollout(model, seq, SmootherConfig.from_dict(cfgd), smooth, batch=batch)
     if batch:  # the batch solve of the whole sequence (smooth --estimate batch)
         return name, i, error_terms(seq, run.smoothed_camera, run.smoothed_positions,
-                                    "rollout", run.smoothed_positions_cov)
-    return name, i, error_terms(seq, run.camera, run.positions, "rollout", run.positions_cov)
+                                    "rollout", run.smoothed_positions_cov,
+                                    run.smoothed_camera_cov)
+    return name, i, error_terms(seq, run.camera, run.positions, "rollout", run.positions_cov,
+                                run.camera_cov)
 
 
 def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig, bool]]:
@@ -56,6 +58,11 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
     v = {
         "default": (shipped, True),
         "default, batch": (shipped, True),
+        "default, no yaw drift": (replace(shipped, yaw_drift_sigma=None), True),
+        **{f"default, odometry yaw {y:g}{b}": (replace(shipped, odometry_yaw_drift_sigma=y,
+                                                        gyro_yaw_drift_sigma=y), True)
+           for y in (0.001, 0.002, 0.0025, 0.003, 0.005, 0.006, 0.008) for b in ("", ", batch")},
+        "default, no yaw drift, batch": (replace(shipped, yaw_drift_sigma=None), True),
         "default, feedback refined": (replace(shipped, feedback="refined"), True),
         "default, feedback network": (replace(shipped, feedback="network"), True),
         "default, feedback refined, batch": (replace(shipped, feedback="refined"), True),
@@ -162,6 +169,10 @@ def main():
     print(f"{len(seqs)} sequences, {a.kind} odometry (seed {a.odometry_seed}); "
           "| estimate | dx | dt | in95 | per camera dx/dt |")
     print_per_camera(res, cam_of, len(cams))
+    print("\ncamera position / yaw in95 (pooled):")
+    for name in vs:
+        m = summarize(res[name])
+        print(f"| {name} | {m['camera_in95']:.3f} | {m['yaw_in95']:.3f} |")
     ref = "odometry alone" if a.kind == "wheel" else "network alone"
     first = next(iter(vs))
     print(f"\nratios (95 % paired bootstrap over sequences) to {ref} and to '{first}':")

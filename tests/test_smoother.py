@@ -868,3 +868,68 @@ def test_track_heights_skip_boxes_that_end_on_the_image_bottom():
                               seq.intrinsics)
     h.observe(0, box)
     assert h.half(0) == pytest.approx(0.95)
+
+
+def test_yaw_drift_adds_the_summed_yaw_std_squared_to_the_camera_yaw(model, seq):
+    # yaw_drift_sigma: frame t's camera yaw variance grows by (sigma Y_t)^2, Y_t the network's
+    # yaw std summed over steps 1..t, computed here from the predictions the run reports;
+    # online, fixed-lag and batch; estimate, positions and the camera's position untouched
+    from hybrid_vb.records import yaw_drift_variance
+
+    s = short(seq)
+    sig = 0.7
+    for kind in ("smoothed", "batch"):
+        preds = {}
+        base = hybrid.run_rollout(model, s, SmootherConfig(pixel_sigma=1.0),
+                                  smoothed_cov=kind == "smoothed", batch=kind == "batch")
+        cfg = SmootherConfig(pixel_sigma=1.0, yaw_drift_sigma=sig)
+        drift = hybrid.run_rollout(model, s, cfg, smoothed_cov=kind == "smoothed",
+                                   batch=kind == "batch",
+                                   on_prediction=lambda t, p: preds.__setitem__(t, p.ego_cov))
+        Y = np.cumsum([0.0] + [np.sqrt(preds[t][2, 2]) for t in range(1, s.T)])
+        assert Y[-1] > 0
+        np.testing.assert_allclose(drift.yaw_std_sum, Y, rtol=1e-12)
+        add = (sig * Y) ** 2
+        assert yaw_drift_variance(cfg, Y[3]) == pytest.approx(add[3])
+        for c in ("camera_cov", "smoothed_camera_cov"):
+            got, want = getattr(drift, c), getattr(base, c)
+            np.testing.assert_allclose(got[:, 2, 2], want[:, 2, 2] + add, rtol=1e-10)
+            np.testing.assert_allclose(got[:, :2, :], want[:, :2, :], rtol=1e-10, atol=1e-15)
+        for a in ("camera", "positions", "positions_cov", "smoothed_positions_cov"):
+            np.testing.assert_array_equal(getattr(drift, a), getattr(base, a))
+        np.testing.assert_allclose(drift.yaw_drift_var, add, rtol=1e-12)
+        np.testing.assert_allclose(drift.smoothed_yaw_drift_var, add, rtol=1e-12)
+        raw = {"camera": base.camera, "positions": base.positions,
+               "camera_cov": base.camera_cov, "positions_cov": base.positions_cov}
+        res = hybrid.to_result(s, drift, raw, "rollout", kind)
+        np.testing.assert_allclose(res.extras["yaw_drift_variance"], add, rtol=1e-12)
+        np.testing.assert_allclose(res.camera_cov[:, 2, 2] - res.extras["yaw_drift_variance"],
+                                   base.smoothed_camera_cov[:, 2, 2], rtol=1e-9, atol=1e-15)
+
+
+def test_a_yaw_reading_counts_its_own_yaw_drift_on_the_clock():
+    from hybrid_vb.records import DriftClock, odometry_yaw_step, yaw_drift_variance
+
+    cfg = SmootherConfig(yaw_drift_sigma=0.5, odometry_yaw_drift_sigma=0.002,
+                         gyro_yaw_drift_sigma=0.006)
+    sigma = np.array([0.01, 0.01, 0.01])
+    wheel = (np.array([0.4, 0.0, 0.02]), sigma)
+    gyro = (np.array([np.nan, np.nan, 0.02]), sigma)
+    none = (np.full(3, np.nan), sigma)
+    assert odometry_yaw_step(cfg, wheel) == pytest.approx(0.004)
+    assert odometry_yaw_step(cfg, gyro) == pytest.approx(0.012)
+    assert odometry_yaw_step(cfg, none) is None and odometry_yaw_step(cfg, None) is None
+    assert odometry_yaw_step(SmootherConfig(odometry_yaw_drift_sigma=0.002), wheel) is None
+    c = DriftClock()
+    net = np.diag([0.01, 0.01, 0.04])  # yaw std 0.2 rad
+    c.tick(0)
+    c.tick(1, net)  # network: 0.2
+    c.tick(2, net, yaw_step=odometry_yaw_step(cfg, wheel))  # wheel: 0.004
+    c.tick(3, net, yaw_step=odometry_yaw_step(cfg, gyro))  # gyro: 0.012
+    c.tick(4, None)  # no prediction: the network's last step again
+    assert c.yaw(3) == pytest.approx(0.216) and c.yaw(4) == pytest.approx(0.416)
+    # in rad: the std grows by 0.5 x 0.2 = 0.1, then by 0.002 and 0.006 as configured
+    assert np.sqrt(yaw_drift_variance(cfg, c.yaw(3))) == pytest.approx(0.1 + 0.002 + 0.006)
+    assert yaw_drift_variance(SmootherConfig(), 3.0) == 0.0
+    with pytest.raises(ValueError, match="yaw"):
+        yaw_drift_variance(cfg, None)

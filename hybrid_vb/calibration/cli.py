@@ -23,12 +23,14 @@ def main(argv=None) -> int:
                    "0: all of them")
     parallel.add_arguments(p, "val-accuracy candidates (correlation, camera prior / "
                            "feedback; one task per candidate and val camera)")
-    p.add_argument("--only", choices=("camera", "drift", "one-step"), default=None,
+    p.add_argument("--only", choices=("camera", "drift", "yaw-drift", "one-step"),
+                   default=None,
                    help="keep the stored rollout calibration and redo one part: camera "
                    "(re-choose the within-frame error correlation, then the camera "
                    "constant-velocity prior and the feedback mode "
                    "together, re-fit the drift and the one-step part), drift (re-fit the "
-                   "drift ramp alone) or one-step (the one-step protocol's own scales)")
+                   "drift ramps of the positions and of the camera's yaw), yaw-drift (the "
+                   "yaw's alone) or one-step (the one-step protocol's own scales)")
     p.add_argument("--drift-mode", choices=("network", "covariance"), default="network",
                    help="the drift ramp added to the rollout's covariances: network (the "
                    "network's ego-motion std summed over the steps, times a factor fitted "

@@ -2,12 +2,15 @@
 in95 with the drift term added, and the bisection for the ``drift_sigma`` that brings the val
 cameras to the target: every camera (the smallest sigma for the worst one) or all of them
 pooled. The ramp's clock is the frame index (``drift_mode="covariance"``) or the network's
-summed ego-motion std (``"network"``, :func:`hybrid_vb.records.drift_variance`)."""
+summed ego-motion std (``"network"``, :func:`hybrid_vb.records.drift_variance`). The camera
+yaw's drift term (:func:`fit_yaw_drift`, :func:`hybrid_vb.records.yaw_drift_variance`) is
+fitted the same way on the camera's yaw errors (1 dof), clocked by the summed network yaw std."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from .. import geometry as geo
 from ..hybrid import run_rollout
 from ..metrics import gt_in_first_camera
 from ..sequence import Sequence
@@ -19,7 +22,12 @@ from .noise import CHI2_95
 def _sequence_residuals(model, seq: Sequence, base: SmootherConfig, smooth_states: bool,
                         mode: str):
     r = run_rollout(model, seq, base, smooth_states)
-    _, pos = gt_in_first_camera(seq)
+    cam, pos = gt_in_first_camera(seq)
+    if mode == "yaw":  # the camera's yaw from frame 1: error (rad), variance, clock (rad)
+        e = geo.wrap_angle(r.camera[1:, 2] - cam[1:, 2])
+        v, clock = r.camera_cov[1:, 2, 2], r.yaw_std_sum[1:]
+        ok = np.isfinite(e) & np.isfinite(v) & (v > 0) & np.isfinite(clock)
+        return e[ok, None], v[ok, None, None], clock[ok].astype(np.float64)
     ok = seq.observed & np.isfinite(r.positions[..., 0]) & np.isfinite(pos[..., 0])
     frames = np.nonzero(ok)[0]
     clock = frames if mode == "covariance" else r.ego_std_sum[frames]
@@ -56,9 +64,10 @@ def group_residuals(model, groups: Groups, cfg: SmootherConfig, smooth_states: b
     from .. import parallel
     from ..errors import HybridVBError
 
-    if mode not in ("covariance", "network"):
-        raise ValueError(f"drift mode must be 'covariance' or 'network', got {mode!r}")
-    base = SmootherConfig(**{**cfg.to_dict(), "drift_sigma": None})
+    if mode not in ("covariance", "network", "yaw"):
+        raise ValueError(f"drift mode must be 'covariance', 'network' or 'yaw', got {mode!r}")
+    base = SmootherConfig(**{**cfg.to_dict(), **({"yaw_drift_sigma": None} if mode == "yaw"
+                                                 else {"drift_sigma": None})})
     tasks = [(gi, si) for gi, (_, seqs) in enumerate(groups) for si in range(len(seqs))]
     parts: dict[int, list] = {gi: [] for gi in range(len(groups))}
     threads = torch.get_num_threads()
@@ -76,18 +85,21 @@ def group_residuals(model, groups: Groups, cfg: SmootherConfig, smooth_states: b
     for gi in range(len(groups)):
         p = parts[gi]
         if not p:
-            out.append((np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0)))
+            k = 1 if mode == "yaw" else 2
+            out.append((np.zeros((0, k)), np.zeros((0, k, k)), np.zeros(0)))
             continue
         out.append(tuple(np.concatenate([x[k] for x in p]) for k in range(3)))
     return out
 
 
 def in95_with_drift(E, C, F, sigma: float) -> float:
-    """Share of NEES <= chi2_95(2) when each covariance grows by ``(F sigma)^2 I`` (``F``: the
-    ramp's clock of each entry, :func:`drift_residuals`)."""
-    cov = C + ((F * sigma) ** 2)[:, None, None] * np.eye(2)
+    """Share of NEES <= chi2_95(k) when each covariance (k = 2: positions; k = 1: the yaw)
+    grows by ``(F sigma)^2 I`` (``F``: the ramp's clock of each entry,
+    :func:`drift_residuals`)."""
+    k = E.shape[1]
+    cov = C + ((F * sigma) ** 2)[:, None, None] * np.eye(k)
     nees = np.einsum("ni,nij,nj->n", E, np.linalg.inv(cov), E)
-    return float(np.mean(nees <= CHI2_95[2]))
+    return float(np.mean(nees <= CHI2_95[k]))
 
 
 def _bisect_drift(E, C, F, target: float, bounds) -> float | None:
@@ -152,4 +164,26 @@ def fit_drift(model, groups: Groups, cfg: SmootherConfig, smooth_states: bool,
     log(f"drift ({mode}) {sigma if sigma is None else round(sigma, 4)} {unit} (in95 "
         f"{'of the worst camera' if rule == 'worst' else 'pooled'} >= {target}; pooled "
         f"{rep['in95_pooled']:.3f})")
+    return sigma, rep
+
+
+def fit_yaw_drift(model, groups: Groups, cfg: SmootherConfig, smooth_states: bool,
+                  target: float = 0.95, log=print, jobs=1):
+    """``yaw_drift_sigma`` (:func:`~hybrid_vb.records.yaw_drift_variance`) for which the
+    camera yaws of one hybrid rollout per sequence of the val cameras ``groups``, all pooled,
+    fall inside their 95 % interval at ``target`` (frames t >= 1; 1 dof). Like the position
+    ramp, it leaves the estimate alone, so the bisection runs on one run's residuals. Returns
+    ``(sigma, report)``."""
+    res = group_residuals(model, groups, cfg, smooth_states, "yaw", jobs)
+    sigma = drift_for_groups(res, target, (1e-3, 100.0), "pooled")
+    rep = {"target": target, "rule": "pooled", "per_camera": []}
+    for (name, _), (E, C, F) in zip(groups, res):
+        rep["per_camera"].append({"camera": name, "n": int(E.shape[0]),
+                                  "in95_without": in95_with_drift(E, C, F, 0.0),
+                                  "in95_with": in95_with_drift(E, C, F, sigma or 0.0)})
+        log(f"  yaw drift on {name}: val yaw in95 {rep['per_camera'][-1]['in95_without']:.3f} "
+            f"-> {rep['per_camera'][-1]['in95_with']:.3f} ({E.shape[0]} frames)")
+    rep["in95_pooled"] = in95_with_drift(*_pooled(res), sigma or 0.0)
+    log(f"yaw drift {sigma if sigma is None else round(sigma, 4)} x the summed network yaw "
+        f"std (yaw in95 pooled {rep['in95_pooled']:.3f}, target {target})")
     return sigma, rep

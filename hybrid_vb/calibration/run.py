@@ -19,7 +19,7 @@ from .candidates import (
     refine_off_metrics,
     rollout_metrics,
 )
-from .drift import fit_drift
+from .drift import fit_drift, fit_yaw_drift
 from .noise import (
     MIN_PIXEL_SIGMA,
     accel_sigma,
@@ -104,6 +104,8 @@ def calibrate(model, val_seqs: list[Sequence], train_seqs: list[Sequence],
     cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, smooth_states, log=log,
                                                  mode=drift_mode, jobs=jobs)
     cfg.drift_mode = drift_mode
+    cfg.yaw_drift_sigma, report["yaw_drift"] = fit_yaw_drift(model, groups, cfg, smooth_states,
+                                                             log=log, jobs=jobs)
     return cfg, report
 
 
@@ -114,7 +116,8 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
     """Calibrate a ViewBirdiformer checkpoint on its own val part and store the result in it
     (``only="camera"``: keep its scales, re-choose the within-frame correlation, then the
     camera prior and the feedback mode together, and re-fit the drift; ``only="drift"``:
-    keep everything else, re-fit the drift ramp ``drift_mode``; ``only="one-step"``: keep
+    keep everything else, re-fit the drift ramp ``drift_mode`` (and the yaw's);
+    ``only="yaw-drift"``: the camera yaw's drift term alone; ``only="one-step"``: keep
     the rollout calibration, redo the one-step protocol's). ``max_sequences`` per val
     camera (None or 0: all); ``jobs``: worker processes for the val-accuracy candidates;
     ``cameras`` / ``camera_seed``: the other val cameras (:func:`calibration_cameras`)."""
@@ -167,6 +170,12 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
         cfg.drift_sigma, report["drift"] = fit_drift(model, groups, cfg, tcfg.smooth_states,
                                                      log=log, mode=drift_mode, jobs=jobs)
         cfg.drift_mode = drift_mode
+    if only in ("camera", "drift", "yaw-drift"):
+        if "yaw_drift" in report:
+            report["yaw_drift_previous"] = {**report["yaw_drift"],
+                                            "sigma": cfg.yaw_drift_sigma}
+        cfg.yaw_drift_sigma, report["yaw_drift"] = fit_yaw_drift(
+            model, groups, cfg, tcfg.smooth_states, log=log, jobs=jobs)
     elif only is None:
         calib = {}
         train = split_sequences(tcfg.scene, tcfg.split, "train", tcfg.condition)
@@ -181,8 +190,11 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
         cfg1, report["one_step"] = calibrate_one_step(model, val_cams, cfg, accel,
                                                       tcfg.smooth_states, log=log)
         calib["smoother_one_step"] = cfg1.to_dict()
-    calib = {**calib, "smoother": cfg.to_dict(), "report": report,
-             "fitted_on": f"{tcfg.scene}/{tcfg.split}/val/{tcfg.condition}",
+    where = {"fitted_on": f"{tcfg.scene}/{tcfg.split}/val/{tcfg.condition}",
              "val_sequences": len(val), "cameras": [name for name, _ in groups]}
+    if only is not None and "cameras" in calib:  # the main fit's record stays; this part's
+        report[f"{only}_fitted_on"] = where  # data is recorded beside it
+        where = {}
+    calib = {**calib, "smoother": cfg.to_dict(), "report": report, **where}
     save_checkpoint(path, model, tcfg, calibration=calib, meta=meta)
     return calib
