@@ -165,3 +165,36 @@ def test_speed_prior_option_reaches_the_graphs(tmp_path):
     np.testing.assert_array_equal(runs["batch", "off"].extras["online_camera"],
                                   runs["online", "default"].camera)
     assert not np.array_equal(runs["batch", "off"].camera, runs["batch", "default"].camera)
+
+
+def test_drift_held_in_a_covariance_graph_widens_the_batch_marginals_and_adds_no_ramp(loaded):
+    """``batch_drift="graph"`` (an option measured and not shipped, docs/RESULTS.md): the
+    estimate is the batch's, the reads' covariances are the marginals of a copy of the graph
+    whose learned priors share one drift variable, at the batch solution; they carry no ramp and
+    are never narrower than the graph's own (a variable with a prior only adds uncertainty),
+    and the drift variable's marginal is what the reads' covariances grow with."""
+    from dataclasses import replace
+
+    from hybrid_vb.smoother_base import wkey
+
+    model, cfg = loaded
+    seq = _short(12)
+    ramp_core, ramp = _core_run(model, cfg, seq)
+    for frame in ("world", "body"):
+        gcfg = replace(cfg, batch_drift="graph", batch_drift_frame=frame)
+        core, reads = _core_run(model, gcfg, seq)
+        assert core.batch.drift_in_graph and not ramp_core.batch.drift_in_graph
+        cov = core.batch.cov
+        assert cov.values.exists(wkey()) and cov.common_drift[1:] == ("network", frame)
+        n_w = sum(wkey() in list(f.factor.keys()) for f in cov.factors)
+        assert n_w > seq.T  # its prior and every step's learned priors
+        for a, b in zip(reads, ramp):
+            np.testing.assert_array_equal(a.camera, b.camera)
+            assert a.cfg.drift_sigma is None  # no ramp is added on top
+            # the graph's own marginal (the ramp run's reads carry it, the ramp is added later)
+            assert np.linalg.eigvalsh(a.camera_cov - b.camera_cov).min() > -1e-9
+            for n, c in a.positions_cov.items():
+                assert np.linalg.eigvalsh(c - b.positions_cov[n]).min() > -1e-9
+        assert np.trace(reads[-1].camera_cov[:2, :2]) > np.trace(ramp[-1].camera_cov[:2, :2])
+    with pytest.raises(ValueError, match="batch_drift"):
+        _core_run(model, replace(cfg, batch_drift="both"), seq)
