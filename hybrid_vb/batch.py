@@ -86,6 +86,7 @@ class BatchGraph:
         self.cov = drift_graph(bcfg, intrinsics, camera_height, image_height)
         #: whether the last solve's covariances hold the drift (no ramp is to be added)
         self.drift_in_graph = False
+        self._seen: dict[int, list[int]] = {}  # node -> frames with a box, in order
 
     def add_frame(self, t: int, *args, **kwargs) -> None:
         """Frame t as the online window gets it (the arguments of
@@ -100,6 +101,8 @@ class BatchGraph:
         except Exception as exc:  # the online run goes on; the batch is not made
             self.fail(f"frame {t}: {type(exc).__name__}: {exc}")
             return
+        for n in (args[2] if len(args) > 2 else kwargs.get("boxes", {})):
+            self._seen.setdefault(int(n), []).append(t)
         if self.cov is not None and kwargs.get("odometry") is not None \
                 and np.isfinite(kwargs["odometry"][0]).all():
             self.cov = None  # full odometry readings: the ramp is the odometry's (config)
@@ -122,18 +125,48 @@ class BatchGraph:
         self.drift_in_graph = False
         try:
             self.sm.optimize()
+            out = None
             if self.cov is not None:
                 try:
                     self.cov.set_values(self.sm.values)
                     out = [(t, self.cov.estimate(t)) for t in self.sm.frames()]
                     self.drift_in_graph = True
-                    return out
                 except Exception:  # an indeterminate drift: the ramp's covariances
                     self.cov = None
-            return [(t, self.sm.estimate(t)) for t in self.sm.frames()]
+            if out is None:
+                out = [(t, self.sm.estimate(t)) for t in self.sm.frames()]
         except Exception as exc:
             self.fail(f"solve: {type(exc).__name__}: {exc}")
             raise
+        for t, est in out:
+            widen_unseen(est, t, self._seen, self.sm.cfg.batch_unseen_sigma)
+        return out
+
+
+def unseen_gap(t: int, seen: list[int]) -> int:
+    """Frames from ``t`` to the nearest of ``seen`` (a track's frames with a box, in order; 0
+    at one of them; -1 where there is none)."""
+    if not seen:
+        return -1
+    i = int(np.searchsorted(seen, t))
+    near = [abs(seen[j] - t) for j in (i - 1, i) if 0 <= j < len(seen)]
+    return min(near)
+
+
+def widen_unseen(est, t: int, seen: dict[int, list[int]], sigma: float | None) -> None:
+    """Add ``(sigma k)^2 I`` to the world and relative covariances of every track of ``est``
+    (frame t's :class:`~hybrid_vb.smoother.Estimate`, by node) without a box at t, ``k`` its
+    :func:`unseen_gap` (``seen``: node -> frames with a box); nothing where ``sigma`` is None."""
+    if sigma is None:
+        return
+    for n in est.pos_cov:
+        k = unseen_gap(t, seen.get(n, []))
+        if k <= 0:
+            continue
+        add = (float(sigma) * k) ** 2 * np.eye(2)
+        est.pos_cov[n] = est.pos_cov[n] + add
+        if n in est.rel_cov:
+            est.rel_cov[n] = est.rel_cov[n] + add
 
 
 def drift_graph(bcfg: SmootherConfig, intrinsics, camera_height: float,

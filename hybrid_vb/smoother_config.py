@@ -104,6 +104,11 @@ class SmootherConfig:
     # batch_drift_speed_scale widens the speed prior's stds in that covariance graph only
     # batch_drift_frame: V in the world ("world") or in each step's previous camera ("body":
     # a forward-speed error stays forward when the camera turns; factors/drift.py)
+    # the batch's tracks out of view: their covariances (world and relative to the camera)
+    # grow by (sigma k)^2 I, k the frames to the track's nearest box (m per frame; None: none).
+    # The batch graph is too sure of where a track went between or after its boxes (val
+    # out-of-view in95 0.83 without; chosen on val with 16 random cameras, docs/RESULTS.md)
+    batch_unseen_sigma: float | None = 0.166
     batch_drift: str = "ramp"
     batch_drift_frame: str = "world"
     batch_drift_sigma: float | None = None

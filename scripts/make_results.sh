@@ -42,7 +42,9 @@ for step in $steps; do
       python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" odometry_yaw_drift_sigma \
         0.0025 --set --why "val wheel, 8 random cameras, seeds 7 / 8: yaw in95 0.958 / 0.954"
       python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" gyro_yaw_drift_sigma \
-        0.006 --set --why "val gyro, 8 random cameras, seeds 7 / 8: yaw in95 0.959 / 0.955" ;;
+        0.006 --set --why "val gyro, 8 random cameras, seeds 7 / 8: yaw in95 0.959 / 0.955"
+      python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" batch_unseen_sigma 0.166 \
+        --set --why "val, 16 random cameras, seeds 7 / 8: batch out-of-view relative in95 0.825 -> 0.950 / 0.826 -> 0.956 (scripts/rel_cov_check.py --estimate batch)" ;;
     network) python -m hybrid_vb.evaluate --table network --out results ;;
     refine) python -m hybrid_vb.evaluate --table refine --out results ;;
     heldout) scripts/heldout_check.sh runs/heldout | tee results/heldout.md ;;

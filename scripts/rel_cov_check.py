@@ -23,6 +23,7 @@ from absmotion_probe import val_sequences  # noqa: E402
 
 from hybrid_vb import geometry as geo  # noqa: E402
 from hybrid_vb import parallel  # noqa: E402
+from hybrid_vb.batch import unseen_gap  # noqa: E402
 from hybrid_vb.calibration.noise import CHI2_95  # noqa: E402
 from hybrid_vb.hybrid import run_rollout  # noqa: E402
 from hybrid_vb.model.checkpoint import load_checkpoint  # noqa: E402
@@ -39,9 +40,9 @@ def _setup(model, cfgd, smooth, batch=False):
 
 
 def _task(state, seq):
-    """Rows (NEES, |e| m, std m, distance m, people in view, seen, the network alone's |e| m)
-    of every track with a
-    relative covariance and a true position at its frame."""
+    """Rows (NEES, |e| m, std m, distance m, people in view, seen, the network alone's |e| m,
+    frames to the track's nearest box) of every track with a relative covariance and a true
+    position at its frame."""
     r = run_rollout(state["model"], seq, state["cfg"], state["smooth"], batch=state["batch"])
     net = rollout_sequences(state["model"], [seq], state["smooth"])[0]
     C = r.rel_positions_cov
@@ -58,8 +59,10 @@ def _task(state, seq):
     q = np.einsum("ki,kij,kj->k", e, np.linalg.inv(C[t, n]), e)
     dist = np.linalg.norm(geo.transform_to(seq.gt_camera[t], seq.gt_positions[t, n]), axis=-1)
     vis = seq.observed.sum(1)[t]
+    gap = np.array([unseen_gap(int(tt), list(np.flatnonzero(seq.observed[:, nn])))
+                    for tt, nn in zip(t, n)])
     return np.c_[q, np.linalg.norm(e, axis=-1), np.sqrt(np.trace(C[t, n], axis1=-2, axis2=-1) / 2),
-                 dist, vis, seq.observed[t, n], np.linalg.norm(e_net, axis=-1)]
+                 dist, vis, seq.observed[t, n], np.linalg.norm(e_net, axis=-1), gap]
 
 
 def main():
@@ -106,6 +109,9 @@ def main():
     row("all", np.ones(len(R), bool))
     row("seen at the frame", seen)
     row("only predicted (out of view)", ~seen)
+    for lo, hi in [(1, 1), (2, 3), (4, 10**6)]:  # frames to the track's nearest box
+        row(f"out of view, {lo}-{hi} frames from a box" if hi < 10**6 else
+            f"out of view, {lo}+ frames from a box", ~seen & (R[:, 7] >= lo) & (R[:, 7] <= hi))
     for lo, hi in [(0, 4), (4, 8), (8, 1e9)]:
         row(f"seen, {lo:g}-{hi:g} m away" if hi < 1e9 else f"seen, {lo:g} m and more away",
             seen & (R[:, 3] >= lo) & (R[:, 3] < hi))

@@ -25,8 +25,9 @@ from hybrid_vb.model.checkpoint import load_checkpoint, save_checkpoint
 from hybrid_vb.smoother import SmootherConfig
 
 SCALES = ("ego_scale", "rel_scale", "vel_scale", "unseen_scale", "pixel_sigma")
-#: fields set to a value (``--set``) rather than multiplied: the yaw drift per step of a reading
-SETTABLE = ("odometry_yaw_drift_sigma", "gyro_yaw_drift_sigma")
+#: fields set to a value (``--set``) rather than multiplied: the yaw drift per step of a reading,
+#: the batch's widening of tracks out of view per frame from their nearest box
+SETTABLE = ("odometry_yaw_drift_sigma", "gyro_yaw_drift_sigma", "batch_unseen_sigma")
 
 
 def main():

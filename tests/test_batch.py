@@ -50,7 +50,10 @@ def _dim(key: int) -> int:
 
 
 def test_batch_marginals_equal_the_dense_inverse_of_the_whole_graph(loaded):
+    from dataclasses import replace
+
     model, cfg = loaded
+    cfg = replace(cfg, batch_unseen_sigma=None)  # the graph's own marginals (widening: below)
     seq = _short()
     core, reads = _core_run(model, cfg, seq)
     sm = core.batch.sm
@@ -198,3 +201,34 @@ def test_drift_held_in_a_covariance_graph_widens_the_batch_marginals_and_adds_no
         assert np.trace(reads[-1].camera_cov[:2, :2]) > np.trace(ramp[-1].camera_cov[:2, :2])
     with pytest.raises(ValueError, match="batch_drift"):
         _core_run(model, replace(cfg, batch_drift="both"), seq)
+
+
+def test_batch_tracks_out_of_view_widen_with_the_frames_to_their_nearest_box(loaded):
+    """``batch_unseen_sigma``: a track without a box at frame t gets ``(sigma k)^2 I`` more in
+    its world and relative covariances, ``k`` the frames to its nearest box (either side); a
+    track with a box and the estimate are untouched."""
+    from dataclasses import replace
+
+    from hybrid_vb.batch import unseen_gap
+
+    assert unseen_gap(5, [1, 2, 9]) == 3 and unseen_gap(2, [1, 2, 9]) == 0
+    assert unseen_gap(0, [3]) == 3 and unseen_gap(12, [3, 8]) == 4 and unseen_gap(4, []) == -1
+    model, cfg = loaded
+    seq = _short(14)
+    sig = 0.2
+    _, plain = _core_run(model, replace(cfg, batch_unseen_sigma=None), seq)
+    core, wide = _core_run(model, replace(cfg, batch_unseen_sigma=sig), seq)
+    n_unseen = 0
+    for a, b in zip(wide, plain):
+        np.testing.assert_array_equal(a.camera, b.camera)
+        np.testing.assert_array_equal(a.camera_cov, b.camera_cov)
+        for n, c in a.positions_cov.items():
+            np.testing.assert_array_equal(a.positions[n], b.positions[n])
+            obs = np.flatnonzero(seq.observed[:, n])  # slot n is column n (reserve above)
+            k = int(np.abs(obs - a.t).min())
+            add = (sig * k) ** 2 * np.eye(2)
+            np.testing.assert_allclose(c, b.positions_cov[n] + add, rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(a.rel_cov[n], b.rel_cov[n] + add, rtol=1e-12,
+                                       atol=1e-15)
+            n_unseen += k > 0
+    assert n_unseen > 0

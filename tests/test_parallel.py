@@ -233,4 +233,7 @@ def test_ray_local_with_two_workers(folder, serial_results, tmp_path, capsys):
                     assert ma[k] == pytest.approx(mb[k], rel=1e-9, abs=1e-12)
     finally:
         ray.shutdown()
-    assert time.perf_counter() - t0 < 120
+    # a guard against a hang (a worker that never returns), not a speed target: generous,
+    # because a busy shared machine runs this test at a fraction of its quiet speed (it took
+    # 180 s beside a two-worker smooth run)
+    assert time.perf_counter() - t0 < 600

@@ -1,6 +1,8 @@
 """The window smoother: covariances against a dense closed form, window = batch, gtsam
 Marginals, cheirality, frames without boxes, failures that fall back."""
 
+from dataclasses import replace
+
 import gtsam
 import numpy as np
 import pytest
@@ -747,7 +749,8 @@ def test_relative_covariances_are_the_windows_and_carry_no_drift(model, seq, mon
         return e
 
     monkeypatch.setattr(BatchSmoother, "estimate", spy_b)
-    bt = hybrid.run_rollout(model, s, cfg, batch=True)
+    # the graph's own marginals: without the widening of tracks out of view (test_batch.py)
+    bt = hybrid.run_rollout(model, s, replace(cfg, batch_unseen_sigma=None), batch=True)
     monkeypatch.setattr(BatchSmoother, "estimate", real_b)
     rb = hybrid.to_result(s, bt, raw, "rollout", "batch")
     assert not bool(rb.extras["batch_failed"])
