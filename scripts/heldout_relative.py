@@ -2,7 +2,8 @@
 at the frame, the error of ``rel_positions`` (``T_gt^-1 p_gt`` the truth, camera ground frame)
 and the share inside the 95 % ellipse of ``rel_positions_cov``, per scene and pooled, for one
 or more result folders of the same files (e.g. a change and the run before it); the last
-column is the network alone of the first folder (its ``raw_camera`` / ``raw_positions``).
+column is the network alone of the first folder (its ``raw_camera`` / ``raw_positions``). A
+second table: the tracks out of view at the frame (no box, still estimated), error and in95.
 
     python scripts/heldout_relative.py runs/batch_check/all runs/batch_check/res_online \
         runs/batch_check/res_online_prev
@@ -30,6 +31,7 @@ def main():
     p.add_argument("results", nargs="+")
     a = p.parse_args()
     rows: dict[str, dict[str, list]] = {r: {} for r in a.results + ["network alone"]}
+    unseen: dict[str, dict[str, list]] = {r: {} for r in a.results}  # tracks out of view
     for f in sorted(glob.glob(os.path.join(a.sequences, "*.npz"))):
         name = os.path.basename(f)
         seq = load_sequence(f)
@@ -47,6 +49,12 @@ def main():
             block = np.c_[np.linalg.norm(e, axis=-1), q <= CHI2_95[2], dist[ok]]
             for k in (scene, "pooled"):
                 rows[r].setdefault(k, []).append(block)
+            out = ~seq.observed & np.isfinite(true[..., 0]) & np.isfinite(C[..., 0, 0])
+            eo = rel[out] - true[out]
+            qo = np.einsum("ki,kij,kj->k", eo, np.linalg.inv(C[out]), eo)
+            for k in (scene, "pooled"):
+                unseen[r].setdefault(k, []).append(np.c_[np.linalg.norm(eo, axis=-1),
+                                                         qo <= CHI2_95[2]])
             if r == a.results[0]:  # the same tracks, the network's own estimate
                 net = geo.transform_to(res.raw_camera[:, None, :], res.raw_positions)[ok]
                 nb = np.c_[np.linalg.norm(net - true[ok], axis=-1), np.zeros(len(e)), dist[ok]]
@@ -66,6 +74,17 @@ def main():
             cells.append(f"{np.sqrt((x[:, 0] ** 2).mean()):.3f} / {np.median(x[:, 0]):.3f}, "
                          f"{in95}; " + " / ".join(f"{b:.3f}" for b in bands))
         print(f"| {k} ({len(rows[a.results[0]][k])}) | " + " | ".join(cells) + " |")
+    print("\ntracks out of view at the frame (only predicted, still estimated):")
+    print("| scene | " + " | ".join(f"{r}: entries, rms / median [m], in95" for r in a.results)
+          + " |")
+    print("|---|" + "---|" * len(a.results))
+    for k in [s for s in SCENES if s in unseen[a.results[0]]] + ["pooled"]:
+        cells = []
+        for r in a.results:
+            x = np.concatenate(unseen[r][k])
+            cells.append(f"{len(x)}, {np.sqrt((x[:, 0] ** 2).mean()):.3f} / "
+                         f"{np.median(x[:, 0]):.3f}, {x[:, 1].mean():.3f}" if len(x) else "-")
+        print(f"| {k} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
