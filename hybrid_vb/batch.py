@@ -11,6 +11,12 @@ from the online values and reads each frame's joint marginal from one
 :class:`gtsam.Marginals`. Nothing is linearised early, so the batch optimum is the maximum a
 posteriori estimate of the whole graph, not the fixed-lag one.
 
+The reads' covariances are the graph's marginals, except for two corrections measured on val
+(docs/RESULTS.md, session 9): a track without a box at the frame is widened with the frames to
+its nearest box (:func:`widen_unseen`, ``SmootherConfig.batch_unseen_sigma``), and with
+``batch_drift="graph"`` (an option, not the default: its marginals are far too sure) they come
+from a copy of the graph that holds the common drift as a variable (:func:`drift_graph`).
+
 A frame the online run could not give the graph (a network failure holds the last estimate:
 no prediction, no factors) breaks the chain: the batch estimate is then not made
 (:attr:`BatchGraph.failed` says why) and the result carries the online estimate instead,
