@@ -69,26 +69,14 @@ def ego_drift_error_with_jacobians(delta: gtsam.Pose2, T1: gtsam.Pose2, T2: gtsa
     return e, [np.ascontiguousarray(J1), np.ascontiguousarray(J2), np.ascontiguousarray(JV)]
 
 
-def _ego_drift_error(delta: gtsam.Pose2, scale: float, this, values, H):
-    k = this.keys()
-    T1, T2, V = values.atPose2(k[0]), values.atPose2(k[1]), values.atPoint2(k[2])
-    if H is None:
-        return ego_drift_error_with_jacobians(delta, T1, T2, V, False, scale)[0]
-    e, J = ego_drift_error_with_jacobians(delta, T1, T2, V, True, scale)
-    H[0], H[1], H[2] = J
-    return e
 
 
 def make_ego_motion_drift_factor(key_prev: int, key_cur: int, drift_key: int, delta_xyyaw,
                                  cov3x3, scale: float = 1.0) -> gtsam.CustomFactor:
     """Ego-motion prior ``between(T_prev, T_cur + scale V) ~ delta`` (3-dim, covariance
     ``cov3x3`` in the body tangent of ``delta``)."""
-    d = np.asarray(delta_xyyaw, dtype=np.float64).reshape(-1)
-    if d.shape != (3,) or not np.all(np.isfinite(d)):
-        raise ValueError(f"delta_xyyaw must be 3 finite numbers, got {delta_xyyaw!r}")
-    return gtsam.CustomFactor(gaussian_noise(cov3x3), [key_prev, key_cur, drift_key],
-                              functools.partial(_ego_drift_error, gtsam.Pose2(*d.tolist()),
-                                                _scale(scale)))
+    return _drift_factor(ego_drift_error_with_jacobians, 2, gaussian_noise(cov3x3),
+                         [key_prev, key_cur, drift_key], _pose_delta(delta_xyyaw), scale)
 
 
 def relative_position_drift_error_with_jacobians(p_rel, pose: gtsam.Pose2, point, V,
@@ -106,23 +94,14 @@ def relative_position_drift_error_with_jacobians(p_rel, pose: gtsam.Pose2, point
     return e, [np.array([[-1.0, 0.0, b], [0.0, -1.0, -a]]), Rt, scale * Rt]
 
 
-def _rel_drift_error(p_rel, scale, this, values, H):
-    k = this.keys()
-    pose, P, V = values.atPose2(k[0]), values.atPoint2(k[1]), values.atPoint2(k[2])
-    if H is None:
-        return relative_position_drift_error_with_jacobians(p_rel, pose, P, V, False, scale)[0]
-    e, J = relative_position_drift_error_with_jacobians(p_rel, pose, P, V, True, scale)
-    H[0], H[1], H[2] = J
-    return e
 
 
 def make_relative_position_drift_factor(pose_key: int, point_key: int, drift_key: int, p_rel,
                                         cov2x2, scale: float = 1.0) -> gtsam.CustomFactor:
     """Relative-position prior ``R^T (P + scale V - t) ~ p_rel`` (2-dim, metres, camera
     frame)."""
-    return gtsam.CustomFactor(gaussian_noise(cov2x2), [pose_key, point_key, drift_key],
-                              functools.partial(_rel_drift_error, _vec2("p_rel", p_rel),
-                                                _scale(scale)))
+    return _drift_factor(relative_position_drift_error_with_jacobians, 1, gaussian_noise(cov2x2),
+                         [pose_key, point_key, drift_key], _vec2("p_rel", p_rel), scale)
 
 
 def velocity_drift_error_with_jacobians(v_rel, pose: gtsam.Pose2, p_prev, p_cur, V,
@@ -140,15 +119,6 @@ def velocity_drift_error_with_jacobians(v_rel, pose: gtsam.Pose2, p_prev, p_cur,
     return e, [np.array([[0.0, 0.0, b], [0.0, 0.0, -a]]), -Rt, Rt.copy(), scale * Rt]
 
 
-def _vel_drift_error(v_rel, scale, this, values, H):
-    k = this.keys()
-    pose = values.atPose2(k[0])
-    p0, p1, V = values.atPoint2(k[1]), values.atPoint2(k[2]), values.atPoint2(k[3])
-    if H is None:
-        return velocity_drift_error_with_jacobians(v_rel, pose, p0, p1, V, False, scale)[0]
-    e, J = velocity_drift_error_with_jacobians(v_rel, pose, p0, p1, V, True, scale)
-    H[0], H[1], H[2], H[3] = J
-    return e
 
 
 def make_velocity_drift_factor(pose_key: int, point_prev_key: int, point_cur_key: int,
@@ -156,10 +126,33 @@ def make_velocity_drift_factor(pose_key: int, point_prev_key: int, point_cur_key
                                scale: float = 1.0) -> gtsam.CustomFactor:
     """Velocity prior ``R^T (P_cur - P_prev + scale V) ~ v_rel`` (2-dim, metres per frame
     step)."""
-    return gtsam.CustomFactor(gaussian_noise(cov2x2),
-                              [pose_key, point_prev_key, point_cur_key, drift_key],
-                              functools.partial(_vel_drift_error, _vec2("v_rel", v_rel),
-                                                _scale(scale)))
+    return _drift_factor(velocity_drift_error_with_jacobians, 1, gaussian_noise(cov2x2),
+                         [pose_key, point_prev_key, point_cur_key, drift_key],
+                         _vec2("v_rel", v_rel), scale)
+
+
+def _drift_error(error_fn, n_poses: int, const, scale: float, this, values, H):
+    """The CustomFactor callback of every drift factor: ``error_fn(const, *values, jacobians,
+    scale)`` with the factor's first ``n_poses`` keys read as Pose2, the rest as Point2."""
+    vals = [values.atPose2(key) if i < n_poses else values.atPoint2(key)
+            for i, key in enumerate(this.keys())]
+    e, J = error_fn(const, *vals, H is not None, scale)
+    if H is not None:
+        for i, j in enumerate(J):
+            H[i] = j
+    return e
+
+
+def _drift_factor(error_fn, n_poses: int, noise, keys, const, scale) -> gtsam.CustomFactor:
+    return gtsam.CustomFactor(noise, list(keys), functools.partial(
+        _drift_error, error_fn, n_poses, const, _scale(scale)))
+
+
+def _pose_delta(delta_xyyaw) -> gtsam.Pose2:
+    d = np.asarray(delta_xyyaw, dtype=np.float64).reshape(-1)
+    if d.shape != (3,) or not np.all(np.isfinite(d)):
+        raise ValueError(f"delta_xyyaw must be 3 finite numbers, got {delta_xyyaw!r}")
+    return gtsam.Pose2(*d.tolist())
 
 
 def _scale(scale) -> float:
@@ -203,25 +196,13 @@ def ego_body_drift_error_with_jacobians(delta: gtsam.Pose2, T1: gtsam.Pose2, T2:
                np.ascontiguousarray(scale * (Hw @ HU)[:, :2])]
 
 
-def _ego_body_drift_error(delta: gtsam.Pose2, scale: float, this, values, H):
-    k = this.keys()
-    T1, T2, u = values.atPose2(k[0]), values.atPose2(k[1]), values.atPoint2(k[2])
-    if H is None:
-        return ego_body_drift_error_with_jacobians(delta, T1, T2, u, False, scale)[0]
-    e, J = ego_body_drift_error_with_jacobians(delta, T1, T2, u, True, scale)
-    H[0], H[1], H[2] = J
-    return e
 
 
 def make_ego_motion_body_drift_factor(key_prev: int, key_cur: int, drift_key: int, delta_xyyaw,
                                       cov3x3, scale: float = 1.0) -> gtsam.CustomFactor:
     """Ego-motion prior with a drift in T_prev's frame (module comment above)."""
-    d = np.asarray(delta_xyyaw, dtype=np.float64).reshape(-1)
-    if d.shape != (3,) or not np.all(np.isfinite(d)):
-        raise ValueError(f"delta_xyyaw must be 3 finite numbers, got {delta_xyyaw!r}")
-    return gtsam.CustomFactor(gaussian_noise(cov3x3), [key_prev, key_cur, drift_key],
-                              functools.partial(_ego_body_drift_error, gtsam.Pose2(*d.tolist()),
-                                                _scale(scale)))
+    return _drift_factor(ego_body_drift_error_with_jacobians, 2, gaussian_noise(cov3x3),
+                         [key_prev, key_cur, drift_key], _pose_delta(delta_xyyaw), scale)
 
 
 def relative_position_body_drift_error_with_jacobians(p_rel, pose: gtsam.Pose2, point, u,
@@ -238,23 +219,15 @@ def relative_position_body_drift_error_with_jacobians(p_rel, pose: gtsam.Pose2, 
     return e, [np.array([[-1.0, 0.0, b], [0.0, -1.0, -a]]), Rt, scale * np.eye(2)]
 
 
-def _rel_body_drift_error(p_rel, scale, this, values, H):
-    k = this.keys()
-    pose, P, u = values.atPose2(k[0]), values.atPoint2(k[1]), values.atPoint2(k[2])
-    e, J = relative_position_body_drift_error_with_jacobians(p_rel, pose, P, u, H is not None,
-                                                             scale)
-    if H is not None:
-        H[0], H[1], H[2] = J
-    return e
 
 
 def make_relative_position_body_drift_factor(pose_key: int, point_key: int, drift_key: int,
                                              p_rel, cov2x2,
                                              scale: float = 1.0) -> gtsam.CustomFactor:
     """Relative-position prior with a drift in the camera's frame (module comment above)."""
-    return gtsam.CustomFactor(gaussian_noise(cov2x2), [pose_key, point_key, drift_key],
-                              functools.partial(_rel_body_drift_error, _vec2("p_rel", p_rel),
-                                                _scale(scale)))
+    return _drift_factor(relative_position_body_drift_error_with_jacobians, 1,
+                         gaussian_noise(cov2x2), [pose_key, point_key, drift_key],
+                         _vec2("p_rel", p_rel), scale)
 
 
 def velocity_body_drift_error_with_jacobians(v_rel, pose: gtsam.Pose2, p_prev, p_cur, u,
@@ -271,21 +244,12 @@ def velocity_body_drift_error_with_jacobians(v_rel, pose: gtsam.Pose2, p_prev, p
     return e, [np.array([[0.0, 0.0, b], [0.0, 0.0, -a]]), -Rt, Rt.copy(), scale * np.eye(2)]
 
 
-def _vel_body_drift_error(v_rel, scale, this, values, H):
-    k = this.keys()
-    pose = values.atPose2(k[0])
-    p0, p1, u = values.atPoint2(k[1]), values.atPoint2(k[2]), values.atPoint2(k[3])
-    e, J = velocity_body_drift_error_with_jacobians(v_rel, pose, p0, p1, u, H is not None, scale)
-    if H is not None:
-        H[0], H[1], H[2], H[3] = J
-    return e
 
 
 def make_velocity_body_drift_factor(pose_key: int, point_prev_key: int, point_cur_key: int,
                                     drift_key: int, v_rel, cov2x2,
                                     scale: float = 1.0) -> gtsam.CustomFactor:
     """Velocity prior with a drift in the camera's frame (module comment above)."""
-    return gtsam.CustomFactor(gaussian_noise(cov2x2),
-                              [pose_key, point_prev_key, point_cur_key, drift_key],
-                              functools.partial(_vel_body_drift_error, _vec2("v_rel", v_rel),
-                                                _scale(scale)))
+    return _drift_factor(velocity_body_drift_error_with_jacobians, 1, gaussian_noise(cov2x2),
+                         [pose_key, point_prev_key, point_cur_key, drift_key],
+                         _vec2("v_rel", v_rel), scale)

@@ -121,21 +121,18 @@ def hold(rec: FrameRecord, last: FrameRecord, window, cfg: SmootherConfig) -> Wi
     if d > 0 and not (is_spd(cam_cov[:2, :2] - d * np.eye(2), semi=True)
                       and all(is_spd(c - d * np.eye(2)) for c in cov.values())):
         d = 0.0  # not the drift the record says it holds: anchor on what it holds
-    def shifted(c, v):  # a covariance with v m^2 more on x and y
+    def shifted(c, v, v_yaw=0.0):  # a covariance with v m^2 more on x and y, v_yaw on the yaw
         out = c.copy()
         out[:2, :2] += v * np.eye(2)
+        if v_yaw:
+            out[2, 2] += v_yaw
         return out
 
-    def yaw_shifted(c, v):  # a camera covariance with v rad^2 more on the yaw
-        out = c.copy()
-        out[2, 2] += v
-        return out
-
-    rec.record(cam, yaw_shifted(shifted(cam_cov, target - d), target_yaw - dy), good,
+    rec.record(cam, shifted(cam_cov, target - d, target_yaw - dy), good,
                {n: shifted(c, target - d) for n, c in cov.items()})
     rec.drift_var = target
     rec.yaw_drift_var = target_yaw
-    return window(rec.t, cam, yaw_shifted(shifted(cam_cov, -d), -dy), good,
+    return window(rec.t, cam, shifted(cam_cov, -d, -dy), good,
                   {n: shifted(c, -d) for n, c in cov.items()})[0]
 
 

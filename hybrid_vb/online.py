@@ -36,7 +36,14 @@ from . import geometry as geo
 from .fallback import check_estimate, fresh_window, hold, reanchored, restart
 from .model.rollout import State, cov_std
 from .model.stream_engine import StreamEngine, grow_state
-from .records import DriftClock, FrameRecord, SmoothedRead, add_drift, odometry_yaw_step
+from .records import (
+    DriftClock,
+    FrameRecord,
+    SmoothedRead,
+    add_drift,
+    odometry_yaw_step,
+    tick_record,
+)
 from .smoother import Prediction, SmootherConfig, SmootherFailure, WindowSmoother, clipped_bottom
 from .track_slots import TrackSlots
 
@@ -238,9 +245,7 @@ class OnlineCore:
         DriftClock`; ``ego_cov``: this step's network ego-motion covariance, None where there
         is none; ``odometry``: its ``(reading, sigma)``: a step with a yaw reading counts
         :func:`~hybrid_vb.records.odometry_yaw_step` on the yaw's clock)."""
-        rec.ego_std_sum = self.clock.tick(rec.t, ego_cov,
-                                          yaw_step=odometry_yaw_step(self.cfg, odometry))
-        rec.yaw_std_sum = self.clock.yaw(rec.t)
+        tick_record(rec, self.clock, ego_cov, odometry_yaw_step(self.cfg, odometry))
 
     def _first(self, rec: FrameRecord, boxes: dict) -> None:
         """Frame 0 (``boxes`` by node): the back-projection, refined."""
@@ -368,22 +373,19 @@ def network_alone(net: StreamEngine, st: State | None, rec: FrameRecord,
     t = rec.t
     t0 = time.perf_counter()
     if t == 0:
-        rec.ego_std_sum = clock.tick(t)
-        rec.yaw_std_sum = clock.yaw(t)
+        tick_record(rec, clock)
         st = net.initial_state()
     else:
         try:
             out = net.predict(t, st)
             new = net.update(t, st, out)
         except Exception:  # the network failed: frame t holds the last estimate
-            rec.ego_std_sum = clock.tick(t)
-            rec.yaw_std_sum = clock.yaw(t)
+            tick_record(rec, clock)
             rec.refine_failed = True
             rec.record(last.camera, last.camera_cov, last.positions, last.positions_cov)
             return st
         pred = prediction(out, net.N)
-        rec.ego_std_sum = clock.tick(t, pred.ego_cov)
-        rec.yaw_std_sum = clock.yaw(t)
+        tick_record(rec, clock, pred.ego_cov)
         if on_prediction is not None:
             on_prediction(t, pred)
         st = new

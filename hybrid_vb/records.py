@@ -184,6 +184,14 @@ def yaw_drift_variance(cfg: SmootherConfig, yaw_std_sum: float | None) -> float:
     return float((yaw_std_sum * cfg.yaw_drift_sigma) ** 2)
 
 
+def tick_record(rec: FrameRecord, clock: DriftClock, ego_cov=None,
+                yaw_step: float | None = None) -> None:
+    """Tick ``clock`` for frame ``rec.t`` (:meth:`DriftClock.tick`) and set the record's two
+    clocks, ``ego_std_sum`` and ``yaw_std_sum``."""
+    rec.ego_std_sum = clock.tick(rec.t, ego_cov, yaw_step=yaw_step)
+    rec.yaw_std_sum = clock.yaw(rec.t)
+
+
 def odometry_yaw_step(cfg: SmootherConfig, odometry) -> float | None:
     """What a step with an odometry yaw reading counts on the yaw drift's clock, in the
     network's units (so that :func:`yaw_drift_variance`'s std grows by

@@ -40,6 +40,21 @@ def test_in95_with_drift_matches_the_chi_square_share():
     assert C.in95_with_drift(E, cov, F, 0.0) < 0.6
 
 
+def test_the_yaw_drift_bisection_recovers_the_drift_of_one_dof_errors():
+    # yaw residuals (1 dof): errors drawn with variance v + (Y sigma)^2, Y a clock that differs
+    # per entry; the pooled bisection the yaw fit runs lands on sigma, at 1 dof's 95 %
+    rng = np.random.default_rng(9)
+    n, sigma = 60000, 0.8
+    v = rng.uniform(0.001, 0.01, n)
+    Y = rng.uniform(0.05, 0.5, n)
+    E = (np.sqrt(v + (Y * sigma) ** 2) * rng.standard_normal(n))[:, None]
+    Cv = v[:, None, None]
+    assert C.in95_with_drift(E, Cv, Y, sigma) == pytest.approx(0.95, abs=0.004)
+    assert C.in95_with_drift(E, Cv, Y, 0.0) < 0.7
+    got = C.drift_for_groups([(E, Cv, Y)], target=0.95, bounds=(1e-3, 100.0), rule="pooled")
+    assert got == pytest.approx(sigma, rel=0.03)
+
+
 def _drift_group(rng, n, t, sigma):
     cov = np.tile(np.diag([0.04, 0.09]), (n, 1, 1))
     full = cov + (t * sigma) ** 2 * np.eye(2)

@@ -136,6 +136,20 @@ def drift_for_groups(residuals: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
     return max(sig) if sig else None
 
 
+def _report(groups: Groups, res, sigma: float | None, log, what: str, metric: str,
+            entries: str) -> dict:
+    """Per camera, in95 of the residuals ``res`` without and with ``sigma`` (logged), and
+    pooled with it: the report of a drift fit."""
+    per = []
+    for (name, _), (E, C, F) in zip(groups, res):
+        per.append({"camera": name, "n": int(E.shape[0]),
+                    "in95_without": in95_with_drift(E, C, F, 0.0),
+                    "in95_with": in95_with_drift(E, C, F, sigma or 0.0)})
+        log(f"  {what} on {name}: val {metric} {per[-1]['in95_without']:.3f} -> "
+            f"{per[-1]['in95_with']:.3f} ({E.shape[0]} {entries})")
+    return {"per_camera": per, "in95_pooled": in95_with_drift(*_pooled(res), sigma or 0.0)}
+
+
 def fit_drift(model, groups: Groups, cfg: SmootherConfig, smooth_states: bool,
               target: float | None = None, bounds=None, log=print,
               mode: str = "covariance", rule: str | None = None, jobs=1):
@@ -152,14 +166,8 @@ def fit_drift(model, groups: Groups, cfg: SmootherConfig, smooth_states: bool,
     target = target if target is not None else (0.93 if rule == "worst" else 0.95)
     res = group_residuals(model, groups, cfg, smooth_states, mode, jobs)
     sigma = drift_for_groups(res, target, bounds, rule)
-    rep = {"target": target, "mode": mode, "rule": rule, "per_camera": []}
-    for (name, _), (E, C, F) in zip(groups, res):
-        rep["per_camera"].append({"camera": name, "n": int(E.shape[0]),
-                                  "in95_without": in95_with_drift(E, C, F, 0.0),
-                                  "in95_with": in95_with_drift(E, C, F, sigma or 0.0)})
-        log(f"  drift on {name}: val in95 {rep['per_camera'][-1]['in95_without']:.3f} -> "
-            f"{rep['per_camera'][-1]['in95_with']:.3f} ({E.shape[0]} observed positions)")
-    rep["in95_pooled"] = in95_with_drift(*_pooled(res), sigma or 0.0)
+    rep = {"target": target, "mode": mode, "rule": rule,
+           **_report(groups, res, sigma, log, "drift", "in95", "observed positions")}
     unit = "m/step" if mode == "covariance" else "x the summed network ego std"
     log(f"drift ({mode}) {sigma if sigma is None else round(sigma, 4)} {unit} (in95 "
         f"{'of the worst camera' if rule == 'worst' else 'pooled'} >= {target}; pooled "
@@ -176,14 +184,8 @@ def fit_yaw_drift(model, groups: Groups, cfg: SmootherConfig, smooth_states: boo
     ``(sigma, report)``."""
     res = group_residuals(model, groups, cfg, smooth_states, "yaw", jobs)
     sigma = drift_for_groups(res, target, (1e-3, 100.0), "pooled")
-    rep = {"target": target, "rule": "pooled", "per_camera": []}
-    for (name, _), (E, C, F) in zip(groups, res):
-        rep["per_camera"].append({"camera": name, "n": int(E.shape[0]),
-                                  "in95_without": in95_with_drift(E, C, F, 0.0),
-                                  "in95_with": in95_with_drift(E, C, F, sigma or 0.0)})
-        log(f"  yaw drift on {name}: val yaw in95 {rep['per_camera'][-1]['in95_without']:.3f} "
-            f"-> {rep['per_camera'][-1]['in95_with']:.3f} ({E.shape[0]} frames)")
-    rep["in95_pooled"] = in95_with_drift(*_pooled(res), sigma or 0.0)
+    rep = {"target": target, "rule": "pooled",
+           **_report(groups, res, sigma, log, "yaw drift", "yaw in95", "frames")}
     log(f"yaw drift {sigma if sigma is None else round(sigma, 4)} x the summed network yaw "
         f"std (yaw in95 pooled {rep['in95_pooled']:.3f}, target {target})")
     return sigma, rep
