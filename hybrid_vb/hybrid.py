@@ -63,7 +63,7 @@ def _boxes(seq: Sequence, t: int) -> dict[int, np.ndarray]:
 
 def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool = False,
                 progress=None, on_prediction=None, smoothed_cov: bool = False,
-                batch: bool = False, batch_speed_prior: bool = True) -> Run:
+                batch: bool = False, batch_speed_prior: bool = True, guide=None) -> Run:
     """Online hybrid estimate of ``seq`` (boxes only; no ``gt_*`` key is read), frame by frame
     through one :class:`~hybrid_vb.online.OnlineCore` whose slots are the sequence's columns.
 
@@ -74,7 +74,8 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
     ``smooth_states`` the network reads Kalman-smoothed box tracks (the smoother the boxes).
     ``batch``: the smoothed arrays hold the batch solve of the whole sequence instead, with
     its covariances (:mod:`hybrid_vb.batch`; ``run.batch_failed`` says why it was not made;
-    ``batch_speed_prior``: with its absolute-motion prior)."""
+    ``batch_speed_prior``: with its absolute-motion prior). ``guide``: the
+    :class:`~hybrid_vb.online.OnlineCore` hook on the network's input state (probes)."""
     run = Run(seq.T, seq.N)
     run.has_smoothed_cov = smoothed_cov or batch
     odo = odometry_steps(seq)
@@ -82,7 +83,8 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
     full = odo is not None and has_full_reading(seq.odometry)
     kind = "batch" if batch else "covariances" if smoothed_cov else "values"
     core = OnlineCore(model, seq, cfg, smoothed=kind, full_odometry=full,
-                      on_prediction=on_prediction, batch_speed_prior=batch_speed_prior)
+                      on_prediction=on_prediction, batch_speed_prior=batch_speed_prior,
+                      guide=guide)
     core.reserve(range(seq.N))
     net = None
     if smooth_states:

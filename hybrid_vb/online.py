@@ -137,13 +137,15 @@ class OnlineCore:
     solved by :meth:`finish`, whose reads replace the fixed-lag ones (``batch_speed_prior``:
     with the batch's absolute-motion prior, :data:`hybrid_vb.batch.BATCH_SPEED_PRIOR`).
     ``on_prediction(t, Prediction)`` sees each of the network's predictions (over the slots).
+    ``guide(t, State) -> State`` (refine on; for probes): replaces the network's input state
+    after each frame t (e.g. ``scripts/state_guides.py``: the camera's motion known).
 
     Tracks have keys, slots and nodes (:class:`~hybrid_vb.track_slots.TrackSlots`, held as
     :attr:`tracks`)."""
 
     def __init__(self, model, camera, cfg: SmootherConfig, refine: bool = True,
                  smoothed: str = "off", full_odometry: bool = False, on_prediction=None,
-                 batch_speed_prior: bool = True):
+                 batch_speed_prior: bool = True, guide=None):
         if smoothed not in ("off", "values", "covariances", "batch"):
             raise ValueError(f"smoothed must be 'off', 'values', 'covariances' or 'batch', got "
                              f"{smoothed!r}")
@@ -155,6 +157,7 @@ class OnlineCore:
         self._batch_speed_prior = batch_speed_prior
         self.smoothed = "off" if smoothed == "batch" else smoothed
         self.on_prediction = on_prediction
+        self.guide = guide
         self.net = StreamEngine(model, camera.intrinsics, camera.camera_height,
                                 camera.pedestrian_height)
         self.heights = TrackHeights(camera)  # by node
@@ -211,6 +214,8 @@ class OnlineCore:
                 self._first(rec, self.tracks.by_node(boxes))
             else:
                 self._next(rec, self.tracks.by_node(boxes), odometry)
+            if self.guide is not None and self.refine and self.st is not None:
+                self.st = self.guide(t, self.st)
         self.t += 1
         self.last = rec
         return rec

@@ -19,6 +19,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from absmotion_probe import print_per_camera, run_pool, val_sequences  # noqa: E402
+from state_guides import odometry_guide, truth_guide  # noqa: E402
 
 from hybrid_vb.data.odometry import OdometryConfig, with_odometry  # noqa: E402
 from hybrid_vb.hybrid import run_rollout  # noqa: E402
@@ -36,10 +37,15 @@ def _one(args):
     name, cfgd, i, use_odo = args
     seq = G["seqs"][i]
     model, smooth = G["models"][name.split(": ", 1)[0] if ": " in name else ""]
+    # ", state odometry" / ", state truth": the network's input state re-anchored on the
+    # odometry's camera / the true one every frame (scripts/state_guides.py)
+    guide = (odometry_guide(seq) if ", state odometry" in name else
+             truth_guide(seq) if ", state truth" in name else None)
     if not use_odo:
         seq = replace(seq, odometry=None, odometry_sigma=None)
     batch = name.endswith(", batch")
-    run = run_rollout(model, seq, SmootherConfig.from_dict(cfgd), smooth, batch=batch)
+    run = run_rollout(model, seq, SmootherConfig.from_dict(cfgd), smooth, batch=batch,
+                      guide=guide)
     if batch:  # the batch solve of the whole sequence (smooth --estimate batch)
         return name, i, error_terms(seq, run.smoothed_camera, run.smoothed_positions,
                                     "rollout", run.smoothed_positions_cov,
@@ -123,6 +129,10 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
         "+ odometry, ego x10": (replace(base, ego_scale=tuple(
             10 * np.broadcast_to(np.asarray(base.ego_scale, float), (3,)))), True),
     }
+    for k in ("default", "hybrid, no odometry"):  # the network given the camera's motion
+        for g in ("odometry", "truth"):
+            for b in ("", ", batch"):
+                v[f"{k}, state {g}{b}"] = v[k]
     return {k: x for k, x in v.items() if names is None or k in names}
 
 
