@@ -25,9 +25,11 @@ def _move(a_old, a_new, p):
     return geo.transform_from(a_new, geo.transform_to(a_old, p))
 
 
-def camera_guide(pose_of):
+def camera_guide(pose_of, parts=("tracks", "step")):
     """The state hook for a camera trajectory ``pose_of(t, old_cam (3,), old_step (3,)) ->
-    new pose (3,)`` (``old_step``: the network's own step into t in the frame of t - 1)."""
+    new pose (3,)`` (``old_step``: the network's own step into t in the frame of t - 1).
+    ``parts``: what the network is told, "tracks" (the pose, with every track re-anchored: its
+    displacement relative to the camera changes) and / or "step" (the camera's last step)."""
     last = {}  # t - 1: its guided camera
 
     def guide(t, st):
@@ -38,29 +40,31 @@ def camera_guide(pose_of):
         if not np.isfinite(new).all():
             return st
         p, v = st.pos.clone(), st.vel.clone()
+        c, e = st.cam.clone(), st.prev_ego.clone()
+        if prev is not None and "step" in parts:
+            e[0] = torch.as_tensor(geo.pose_between(prev, new), dtype=e.dtype)
+        last[t] = new
+        last.pop(t - 2, None)
+        if "tracks" not in parts:
+            return replace(st, prev_ego=e)
         for n in np.flatnonzero(st.has_state[0].numpy()):
             q = p[0, n].double().numpy()
             p[0, n] = torch.as_tensor(_move(old, new, q), dtype=p.dtype)
             if prev is not None and bool(st.has_vel[0, n]):
                 w = v[0, n].double().numpy()
                 v[0, n] = torch.as_tensor(_move(old, new, q) - (q - w), dtype=v.dtype)
-        c, e = st.cam.clone(), st.prev_ego.clone()
         c[0] = torch.as_tensor(new, dtype=c.dtype)
-        if prev is not None:
-            e[0] = torch.as_tensor(geo.pose_between(prev, new), dtype=e.dtype)
-        last[t] = new
-        last.pop(t - 2, None)
         return replace(st, cam=c, pos=p, vel=v, prev_ego=e)
 
     return guide
 
 
-def truth_guide(seq):
+def truth_guide(seq, parts=("tracks", "step")):
     """The state's camera is the true one (FORMAT.md's first-camera frame): the oracle."""
     from hybrid_vb.metrics import gt_in_first_camera
 
     cam = gt_in_first_camera(seq)[0]
-    return camera_guide(lambda t, old, step: cam[t])
+    return camera_guide(lambda t, old, step: cam[t], parts)
 
 
 def odometry_guide(seq):

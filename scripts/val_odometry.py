@@ -39,7 +39,11 @@ def _one(args):
     model, smooth = G["models"][name.split(": ", 1)[0] if ": " in name else ""]
     # ", state odometry" / ", state truth": the network's input state re-anchored on the
     # odometry's camera / the true one every frame (scripts/state_guides.py)
+    # (", state truth step" / ", state truth tracks": only the camera's last step / only the
+    # pose with the tracks re-anchored)
     guide = (odometry_guide(seq) if ", state odometry" in name else
+             truth_guide(seq, ("step",)) if ", state truth step" in name else
+             truth_guide(seq, ("tracks",)) if ", state truth tracks" in name else
              truth_guide(seq) if ", state truth" in name else None)
     if not use_odo:
         seq = replace(seq, odometry=None, odometry_sigma=None)
@@ -130,7 +134,7 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
             10 * np.broadcast_to(np.asarray(base.ego_scale, float), (3,)))), True),
     }
     for k in ("default", "hybrid, no odometry"):  # the network given the camera's motion
-        for g in ("odometry", "truth"):
+        for g in ("odometry", "truth", "truth step", "truth tracks"):
             for b in ("", ", batch"):
                 v[f"{k}, state {g}{b}"] = v[k]
     return {k: x for k, x in v.items() if names is None or k in names}
