@@ -168,6 +168,10 @@ def main():
     variants["no velocity prior"] = replace(base, velocity_prior=False)
     variants["vel x8"] = replace(base, vel_scale=8 * base.vel_scale)
     variants["feedback refined"] = replace(base, feedback="refined")
+    # ... with the speed prior in the online window: its pull on the common velocity reaches
+    # the network's next input state
+    variants["feedback refined + speed tracks"] = replace(base, feedback="refined",
+                                                          speed_prior=SPEED, speed_on="tracks")
     for c in (0.2, 0.4):  # the learned priors' common error counted once
         variants[f"corr {c:g}"] = replace(base, rel_corr=c, vel_corr=c)
     if a.variants:
