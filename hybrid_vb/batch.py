@@ -184,9 +184,11 @@ def drift_graph(bcfg: SmootherConfig, intrinsics, camera_height: float,
     ``bcfg.drift_sigma`` on the ramp's own clock
     (:attr:`~hybrid_vb.smoother.WindowSmoother.common_drift`), the speed prior's stds times
     ``bcfg.batch_drift_speed_scale``; never optimised."""
-    if bcfg.batch_drift not in ("ramp", "graph"):
-        raise ValueError(f"SmootherConfig.batch_drift must be 'ramp' or 'graph', "
+    if bcfg.batch_drift not in ("ramp", "graph", "walk"):
+        raise ValueError(f"SmootherConfig.batch_drift must be 'ramp', 'graph' or 'walk', "
                          f"got {bcfg.batch_drift!r}")
+    if bcfg.batch_drift == "walk" and bcfg.drift_mode in ("network", "covariance"):
+        return walk_graph(bcfg, intrinsics, camera_height, image_height)
     if (bcfg.batch_drift != "graph" or bcfg.drift_sigma is None
             or bcfg.drift_mode not in ("network", "covariance")):
         return None
@@ -210,4 +212,30 @@ def drift_graph(bcfg: SmootherConfig, intrinsics, camera_height: float,
         cov.common_drift = (float(bcfg.drift_sigma),
                             "network" if bcfg.drift_mode == "network" else "steps",
                             bcfg.batch_drift_frame)
+    return cov
+
+
+def walk_graph(bcfg: SmootherConfig, intrinsics, camera_height: float,
+               image_height: float | None) -> BatchSmoother:
+    """The batch's covariance graph with ``batch_drift == "walk"``: the same factors, the
+    learned priors of step t carrying a drift velocity V_t that walks from step to step
+    (``drift_mode="graph"``'s variables, :meth:`~hybrid_vb.smoother.WindowSmoother._add_drift`:
+    prior std ``batch_drift_sigma`` or ``drift_sigma``, walk ``batch_drift_walk``, m per
+    step); never optimised."""
+    s0 = bcfg.batch_drift_sigma if bcfg.batch_drift_sigma is not None else bcfg.drift_sigma
+    for name, v in (("batch_drift_sigma", s0), ("batch_drift_walk", bcfg.batch_drift_walk)):
+        if v is None or not (np.isfinite(v) and v > 0):
+            raise ValueError(f"SmootherConfig.{name} must be > 0 with batch_drift='walk', "
+                             f"got {v!r}")
+    cfg = replace(bcfg, drift_mode="graph", drift_sigma=float(s0),
+                  drift_walk=float(bcfg.batch_drift_walk))
+    k = float(bcfg.batch_drift_speed_scale)
+    if cfg.speed_prior is not None and k != 1.0:
+        w, s_stand, mu, s_walk = cfg.speed_prior
+        cfg = replace(cfg, speed_prior=(w, k * s_stand, mu, k * s_walk))
+    if bcfg.batch_drift_walk_clock not in ("steps", "network"):
+        raise ValueError(f"SmootherConfig.batch_drift_walk_clock must be 'steps' or 'network', "
+                         f"got {bcfg.batch_drift_walk_clock!r}")
+    cov = BatchSmoother(cfg, intrinsics, camera_height, image_height)
+    cov.walk_clock = bcfg.batch_drift_walk_clock
     return cov

@@ -130,6 +130,9 @@ class WindowSmoother(SolveMixin, WindowMixin):
         # graph): (its prior std, "network" | "steps": what scales it on each step, "world" |
         # "body": its frame), or None
         self.common_drift: tuple[float, str, str] | None = None
+        #: the clock of drift_mode="graph"'s walking drift: "steps" (each step's learned
+        #: priors carry V_t) or "network" (V_t times that step's network ego-motion std)
+        self.walk_clock = "steps"
         self._bt = None  # Bayes tree of the last elimination (reused for the covariances)
         self.iterations = 0
 
@@ -197,6 +200,8 @@ class WindowSmoother(SolveMixin, WindowMixin):
             V, vs = self._common_drift_key(), self._common_drift_scale(pred)
         elif cfg.drift_sigma is not None and cfg.drift_mode == "graph":
             V = self._add_drift(t)
+            if self.walk_clock == "network":
+                vs = ego_step_std(pred.ego_cov)
         D = np.diag(np.sqrt(np.broadcast_to(np.asarray(cfg.ego_scale, float), (3,))))
         empty = np.broadcast_to(np.asarray(cfg.ego_scale_empty, float), (3,))
         if not boxes and np.any(empty != 1.0):

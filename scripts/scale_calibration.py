@@ -15,6 +15,12 @@ moved to the boxes' bottom centres with the pixel noise x1.2 (``--reproject foot
 and the yaw drift of a step with a wheel / gyroscope reading set (``--set``, rad per step):
 
     python scripts/scale_calibration.py CKPT odometry_yaw_drift_sigma 0.0025 --set --why "..."
+
+or the batch's covariances taken from its graph with a walking drift (``--batch-drift walk``;
+docs/RESULTS.md, "The drift held in the graph as a walking velocity"), one field per call:
+
+    python scripts/scale_calibration.py COPY batch_drift_walk 0.05 --set --batch-drift walk \
+        --why "..."
 """
 
 from __future__ import annotations
@@ -26,8 +32,10 @@ from hybrid_vb.smoother import SmootherConfig
 
 SCALES = ("ego_scale", "rel_scale", "vel_scale", "unseen_scale", "pixel_sigma")
 #: fields set to a value (``--set``) rather than multiplied: the yaw drift per step of a reading,
-#: the batch's widening of tracks out of view per frame from their nearest box
-SETTABLE = ("odometry_yaw_drift_sigma", "gyro_yaw_drift_sigma", "batch_unseen_sigma")
+#: the batch's widening of tracks out of view per frame from their nearest box, the batch's
+#: walking drift in its covariance graph (with ``--batch-drift walk``)
+SETTABLE = ("odometry_yaw_drift_sigma", "gyro_yaw_drift_sigma", "batch_unseen_sigma",
+            "batch_drift_sigma", "batch_drift_walk", "batch_drift_speed_scale")
 
 
 def main():
@@ -39,6 +47,8 @@ def main():
                    help=f"set the field to this value ({', '.join(SETTABLE)} only)")
     p.add_argument("--reproject", choices=("centre", "foot"), default=None,
                    help="also set the point of a box the reprojection factors use")
+    p.add_argument("--batch-drift", choices=("ramp", "graph", "walk"), default=None,
+                   help="also set where the batch's covariances take the drift from")
     p.add_argument("--why", required=True, help="the evidence, stored in the report")
     a = p.parse_args()
     if not a.factor > 0:
@@ -60,13 +70,18 @@ def main():
     if a.reproject:
         entry["reproject"] = {"before": sm.get("reproject", "centre"), "after": a.reproject}
         sm["reproject"] = a.reproject
+    if a.batch_drift:
+        entry["batch_drift"] = {"before": sm.get("batch_drift", "ramp"), "after": a.batch_drift}
+        sm["batch_drift"] = a.batch_drift
     report = dict(calib.get("report", {}))
     report.setdefault("after_calibration", []).append(entry)
     save_checkpoint(a.checkpoint, model, tcfg, calibration={**calib, "smoother": sm,
                                                              "report": report}, meta=meta)
     print(f"{a.checkpoint}: {a.field} {old} -> {sm[a.field]}"
           + (f", reproject {entry['reproject']['before']} -> {a.reproject}" if a.reproject
-             else ""))
+             else "")
+          + (f", batch_drift {entry['batch_drift']['before']} -> {a.batch_drift}"
+             if a.batch_drift else ""))
 
 
 if __name__ == "__main__":

@@ -134,6 +134,20 @@ def main():
             variants[name.replace("drift in graph", "body drift")] = replace(
                 v, batch_drift_frame="body")
     variants["drift ramp"] = replace(base, batch_drift="ramp")
+    # ... or a drift velocity that walks from step to step (batch.walk_graph): prior std s0,
+    # walk w (m per step), the speed prior's stds there times k
+    for s0 in (0.05, 0.1, 0.2, 0.4):
+        for w in (0.01, 0.02, 0.05, 0.1, 0.2):
+            for k in (1.0, 4.0, 16.0, 1000.0):
+                variants[f"drift walk {s0:g}/{w:g} speed x{k:g}"] = replace(
+                    base, batch_drift="walk", batch_drift_sigma=s0, batch_drift_walk=w,
+                    batch_drift_speed_scale=k)
+    for s0 in (0.5, 1.0, 1.5, 2.0):  # ... in units of each step's network ego-motion std
+        for w in (0.1, 0.2, 0.5, 1.0):
+            for k in (1.0, 4.0, 16.0, 1000.0):
+                variants[f"drift walk net {s0:g}/{w:g} speed x{k:g}"] = replace(
+                    base, batch_drift="walk", batch_drift_sigma=s0, batch_drift_walk=w,
+                    batch_drift_speed_scale=k, batch_drift_walk_clock="network")
     for k in (10.0, 100.0):  # the ego-motion trusted less where nobody is in view
         variants[f"ego empty x{k:g} + speed tracks"] = replace(
             base, ego_scale_empty=k, speed_prior=SPEED, speed_on="tracks")

@@ -203,6 +203,54 @@ def test_drift_held_in_a_covariance_graph_widens_the_batch_marginals_and_adds_no
         _core_run(model, replace(cfg, batch_drift="both"), seq)
 
 
+def test_walking_drift_graph_marginals_are_its_dense_inverse_at_the_batch_solution(loaded):
+    """``batch_drift="walk"`` (an option measured on val, not shipped): the estimate is the
+    batch's; the reads' covariances are the marginals of a copy of the graph whose learned
+    priors of step t carry a drift velocity V_t walking from step to step (prior and walk
+    std from the config; times the step's network ego std with the "network" clock), taken at
+    the batch solution with V = 0: equal to the inverse of that graph's dense information
+    matrix, never narrower than the batch graph's own, and no ramp added."""
+    from dataclasses import replace
+
+    from hybrid_vb.smoother_base import vkey
+
+    model, cfg = loaded
+    cfg = replace(cfg, batch_unseen_sigma=None)
+    seq = _short(9)
+    ramp_core, ramp = _core_run(model, cfg, seq)
+    traces = {}
+    for clock in ("steps", "network"):
+        wcfg = replace(cfg, batch_drift="walk", batch_drift_sigma=0.1, batch_drift_walk=0.05,
+                       batch_drift_walk_clock=clock)
+        core, reads = _core_run(model, wcfg, seq)
+        cov = core.batch.cov
+        assert core.batch.drift_in_graph and cov.walk_clock == clock
+        assert all(cov.values.exists(vkey(t)) for t in range(1, seq.T))
+        walks = [f for f in cov.factors if isinstance(f.factor, gtsam.BetweenFactorPoint2)
+                 and vkey(1) in list(f.factor.keys())]
+        assert len(walks) == 1  # V_1 -> V_2
+        keys = list(cov.values.keys())
+        A, _ = cov.graph().linearize(cov.values).jacobian(gtsam.Ordering(keys))
+        dense = np.linalg.inv(A.T @ A)
+        start = np.cumsum([0] + [_dim(k) for k in keys])
+        col = {k: slice(start[i], start[i + 1]) for i, k in enumerate(keys)}
+        for a, b in zip(reads, ramp):
+            np.testing.assert_array_equal(a.camera, b.camera)
+            assert a.cfg.drift_sigma is None
+            X = xkey(a.t)
+            np.testing.assert_allclose(a.camera_cov,
+                                       geo.rotate_cov_world(dense[col[X], col[X]], a.camera[2]),
+                                       rtol=1e-6, atol=1e-12)
+            assert np.linalg.eigvalsh(a.camera_cov - b.camera_cov).min() > -1e-9
+            for n, c in a.positions_cov.items():
+                assert np.linalg.eigvalsh(c - b.positions_cov[n]).min() > -1e-9
+        traces[clock] = np.trace(reads[-1].camera_cov[:2, :2])
+    assert traces["steps"] != pytest.approx(traces["network"], rel=1e-3)
+    for bad in (dict(batch_drift_walk=0.0), dict(batch_drift_walk_clock="hours")):
+        with pytest.raises(ValueError, match="batch_drift_walk"):
+            _core_run(model, replace(cfg, batch_drift="walk", **bad), seq)
+
+
 def test_batch_tracks_out_of_view_widen_with_the_frames_to_their_nearest_box(loaded):
     """``batch_unseen_sigma``: a track without a box at frame t gets ``(sigma k)^2 I`` more in
     its world and relative covariances, ``k`` the frames to its nearest box (either side); a
