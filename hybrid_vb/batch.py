@@ -15,7 +15,9 @@ The reads' covariances are the graph's marginals, except for two corrections mea
 (docs/RESULTS.md, session 9): a track without a box at the frame is widened with the frames to
 its nearest box (:func:`widen_unseen`, ``SmootherConfig.batch_unseen_sigma``), and with
 ``batch_drift="graph"`` (an option, not the default: its marginals are far too sure) they come
-from a copy of the graph that holds the common drift as a variable (:func:`drift_graph`).
+from a copy of the graph that holds the common drift as a variable (:func:`drift_graph`), or
+with ``batch_drift="walk"`` (an option, measured on val: as honest as the ramp) a drift
+velocity walking from step to step (:func:`walk_graph`).
 
 A frame the online run could not give the graph (a network failure holds the last estimate:
 no prediction, no factors) breaks the chain: the batch estimate is then not made
@@ -192,14 +194,8 @@ def drift_graph(bcfg: SmootherConfig, intrinsics, camera_height: float,
     if (bcfg.batch_drift != "graph" or bcfg.drift_sigma is None
             or bcfg.drift_mode not in ("network", "covariance")):
         return None
-    k = float(bcfg.batch_drift_speed_scale)
-    if not (np.isfinite(k) and k > 0):
-        raise ValueError(f"SmootherConfig.batch_drift_speed_scale must be > 0, got {k!r}")
-    cfg = bcfg
-    if bcfg.speed_prior is not None and k != 1.0:
-        w, s_stand, mu, s_walk = bcfg.speed_prior
-        cfg = replace(bcfg, speed_prior=(w, k * s_stand, mu, k * s_walk))
-    cov = BatchSmoother(cfg, intrinsics, camera_height, image_height)
+    cov = BatchSmoother(widened_speed_prior(bcfg, bcfg.batch_drift_speed_scale), intrinsics,
+                        camera_height, image_height)
     if bcfg.batch_drift_frame not in ("world", "body"):
         raise ValueError(f"SmootherConfig.batch_drift_frame must be 'world' or 'body', "
                          f"got {bcfg.batch_drift_frame!r}")
@@ -221,7 +217,11 @@ def walk_graph(bcfg: SmootherConfig, intrinsics, camera_height: float,
     learned priors of step t carrying a drift velocity V_t that walks from step to step
     (``drift_mode="graph"``'s variables, :meth:`~hybrid_vb.smoother.WindowSmoother._add_drift`:
     prior std ``batch_drift_sigma`` or ``drift_sigma``, walk ``batch_drift_walk``, m per
-    step); never optimised."""
+    step, or times each step's network ego-motion std with ``batch_drift_walk_clock =
+    "network"``; the speed prior's stds times ``batch_drift_speed_scale``); never optimised."""
+    if bcfg.batch_drift_walk_clock not in ("steps", "network"):
+        raise ValueError(f"SmootherConfig.batch_drift_walk_clock must be 'steps' or 'network', "
+                         f"got {bcfg.batch_drift_walk_clock!r}")
     s0 = bcfg.batch_drift_sigma if bcfg.batch_drift_sigma is not None else bcfg.drift_sigma
     for name, v in (("batch_drift_sigma", s0), ("batch_drift_walk", bcfg.batch_drift_walk)):
         if v is None or not (np.isfinite(v) and v > 0):
@@ -229,13 +229,19 @@ def walk_graph(bcfg: SmootherConfig, intrinsics, camera_height: float,
                              f"got {v!r}")
     cfg = replace(bcfg, drift_mode="graph", drift_sigma=float(s0),
                   drift_walk=float(bcfg.batch_drift_walk))
-    k = float(bcfg.batch_drift_speed_scale)
-    if cfg.speed_prior is not None and k != 1.0:
-        w, s_stand, mu, s_walk = cfg.speed_prior
-        cfg = replace(cfg, speed_prior=(w, k * s_stand, mu, k * s_walk))
-    if bcfg.batch_drift_walk_clock not in ("steps", "network"):
-        raise ValueError(f"SmootherConfig.batch_drift_walk_clock must be 'steps' or 'network', "
-                         f"got {bcfg.batch_drift_walk_clock!r}")
+    cfg = widened_speed_prior(cfg, bcfg.batch_drift_speed_scale)
     cov = BatchSmoother(cfg, intrinsics, camera_height, image_height)
     cov.walk_clock = bcfg.batch_drift_walk_clock
     return cov
+
+
+def widened_speed_prior(cfg: SmootherConfig, k: float) -> SmootherConfig:
+    """``cfg`` with its speed prior's two stds times ``k`` (a covariance graph's; as is
+    without a speed prior or with ``k == 1``); ``k`` must be > 0."""
+    k = float(k)
+    if not (np.isfinite(k) and k > 0):
+        raise ValueError(f"SmootherConfig.batch_drift_speed_scale must be > 0, got {k!r}")
+    if cfg.speed_prior is None or k == 1.0:
+        return cfg
+    w, s_stand, mu, s_walk = cfg.speed_prior
+    return replace(cfg, speed_prior=(w, k * s_stand, mu, k * s_walk))
