@@ -133,6 +133,11 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
         "+ odometry, ego x10": (replace(base, ego_scale=tuple(
             10 * np.broadcast_to(np.asarray(base.ego_scale, float), (3,)))), True),
     }
+    # the batch's covariances from its graph with a walking drift (batch.walk_graph)
+    walk = dict(batch_drift="walk", batch_drift_sigma=0.1, batch_drift_walk=0.05,
+                batch_drift_speed_scale=1000.0)
+    v["default, walk, batch"] = (replace(shipped, **walk), True)
+    v["hybrid, no odometry, walk, batch"] = (replace(base, **walk), False)
     for k in ("default", "hybrid, no odometry"):  # the network given the camera's motion
         for g in ("odometry", "truth", "truth step", "truth tracks"):
             for b in ("", ", batch"):
