@@ -13,21 +13,15 @@ import pytest
 from hybrid_vb import hybrid
 from hybrid_vb.estimator import DEFAULT_CHECKPOINT
 from hybrid_vb.model.checkpoint import load_checkpoint
-from hybrid_vb.sequence import load_sequence
 from hybrid_vb.smoother import SmootherConfig
-
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 @pytest.fixture(scope="module")
 def loaded():
+    from test_batch import _short  # the README example's first frames
+
     model, tcfg, calib, _ = load_checkpoint(DEFAULT_CHECKPOINT)
-    seq = load_sequence(EXAMPLES / "students_noisy.npz")
-    s = type(seq)(**{**seq.__dict__})
-    for k in ("boxes", "gt_camera", "gt_positions"):
-        setattr(s, k, getattr(seq, k)[:8].copy())
-    s.frame_ids = None
-    return model, tcfg, SmootherConfig.from_dict(calib["smoother"]), s
+    return model, tcfg, SmootherConfig.from_dict(calib["smoother"]), _short(8)
 
 
 def _run(loaded, guide):
