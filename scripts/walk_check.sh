@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# Held-out check of batch_drift="walk" (docs/RESULTS.md, "The drift held in the graph as a
+# walking velocity"): a copy of the shipped checkpoint with the walk set as chosen on val
+# (prior 0.1, walk 0.05 m per step, the speed prior out of the covariance graph), run as
+# `smooth`'s default (the batch) on the 503 files of scripts/batch_check.sh (OUT must hold
+# them: run that first) and on the 250 gyro files of scripts/odometry_check.sh gyro
+# (GYRO_OUT, built here if missing), scored per scene by `python -m hybrid_vb.score`.
+# Estimates are the shipped batch's; only the covariances differ.
+# Usage: scripts/walk_check.sh [OUT] [GYRO_OUT] [JOBS]   (about 40 + 25 min on 2 cores)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+[ -f .venv/bin/activate ] && . .venv/bin/activate
+out=${1:-runs/batch_check}
+gyro=${2:-runs/odometry_gyro_m}
+jobs=${3:-2}
+scenes="zara1 zara2 zara3 students001 uni_examples"
+[ -d "$out/all" ] || { echo "$out/all is missing: run scripts/batch_check.sh $out 2 first" >&2; exit 2; }
+ckpt=$out/vb_r_walk.pt  # kept, so that a rerun's --skip-existing finds its results
+if [ ! -f "$ckpt" ]; then
+  cp hybrid_vb/checkpoints/vb_r_all_noisy.pt "$ckpt.tmp"
+  why="val seeds 7 and 8, 16 random cameras each (docs/RESULTS.md); held-out check"
+  python scripts/scale_calibration.py "$ckpt.tmp" batch_drift_sigma 0.1 --set --batch-drift walk --why "$why"
+  python scripts/scale_calibration.py "$ckpt.tmp" batch_drift_walk 0.05 --set --why "$why"
+  python scripts/scale_calibration.py "$ckpt.tmp" batch_drift_speed_scale 1000 --set --why "$why"
+  mv "$ckpt.tmp" "$ckpt"
+fi
+python -m hybrid_vb.smooth "$out/all" --checkpoint "$ckpt" --out "$out/res_batch_walk" \
+  --jobs "$jobs" --quiet --skip-existing
+for s in $scenes all; do
+  dir="$out/$s/seq"
+  [ "$s" = all ] && dir="$out/all"
+  echo "== walk, $s =="
+  python -m hybrid_vb.score "$dir" "$out/res_batch_walk" --json "$out/score_walk_$s.json"
+done
+i=0
+for s in $scenes; do
+  i=$((i + 1))
+  if [ ! -d "$gyro/$s/seq" ]; then
+    read -r w h fov ch < <(python scripts/random_camera.py 2026 "$i")
+    python -m hybrid_vb.data build --scene "$s" --condition noisy --split intra --part test \
+      --image-size "$w" "$h" --fov "$fov" --camera-height "$ch" --odometry gyro \
+      --odometry-seed 777 --out "$gyro/$s/all" --quiet > /dev/null
+    mkdir -p "$gyro/$s/seq"
+    ls "$gyro/$s/all"/*.npz | awk "NR % 4 == 0" | xargs -I{} cp {} "$gyro/$s/seq/"
+  fi
+  python -m hybrid_vb.smooth "$gyro/$s/seq" --checkpoint "$ckpt" --out "$gyro/$s/res_walk" \
+    --jobs "$jobs" --quiet --skip-existing
+  echo "== walk, gyro, $s =="
+  python -m hybrid_vb.score "$gyro/$s/seq" "$gyro/$s/res_walk"
+done
+mkdir -p "$gyro/all_seq" "$gyro/all_res_walk"  # the gyro files pooled: links to the scenes'
+for s in $scenes; do
+  ln -sf "$(realpath "$gyro/$s/seq")"/*.npz "$gyro/all_seq/"
+  ln -sf "$(realpath "$gyro/$s/res_walk")"/*.npz "$gyro/all_res_walk/"
+done
+echo "== walk, gyro, all =="
+python -m hybrid_vb.score "$gyro/all_seq" "$gyro/all_res_walk"
