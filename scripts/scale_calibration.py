@@ -49,6 +49,8 @@ def main():
                    help="also set the point of a box the reprojection factors use")
     p.add_argument("--batch-drift", choices=("ramp", "graph", "walk"), default=None,
                    help="also set where the batch's covariances take the drift from")
+    p.add_argument("--walk-clock", choices=("steps", "network"), default=None,
+                   help="also set the clock of the walking drift (batch_drift_walk_clock)")
     p.add_argument("--why", required=True, help="the evidence, stored in the report")
     a = p.parse_args()
     if not a.factor > 0:
@@ -73,6 +75,10 @@ def main():
     if a.batch_drift:
         entry["batch_drift"] = {"before": sm.get("batch_drift", "ramp"), "after": a.batch_drift}
         sm["batch_drift"] = a.batch_drift
+    if a.walk_clock:
+        entry["batch_drift_walk_clock"] = {"before": sm.get("batch_drift_walk_clock", "steps"),
+                                           "after": a.walk_clock}
+        sm["batch_drift_walk_clock"] = a.walk_clock
     report = dict(calib.get("report", {}))
     report.setdefault("after_calibration", []).append(entry)
     save_checkpoint(a.checkpoint, model, tcfg, calibration={**calib, "smoother": sm,
@@ -81,7 +87,8 @@ def main():
           + (f", reproject {entry['reproject']['before']} -> {a.reproject}" if a.reproject
              else "")
           + (f", batch_drift {entry['batch_drift']['before']} -> {a.batch_drift}"
-             if a.batch_drift else ""))
+             if a.batch_drift else "")
+          + (f", batch_drift_walk_clock -> {a.walk_clock}" if a.walk_clock else ""))
 
 
 if __name__ == "__main__":

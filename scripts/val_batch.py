@@ -142,8 +142,8 @@ def main():
                 variants[f"drift walk {s0:g}/{w:g} speed x{k:g}"] = replace(
                     base, batch_drift="walk", batch_drift_sigma=s0, batch_drift_walk=w,
                     batch_drift_speed_scale=k)
-    for s0 in (0.5, 1.0, 1.5, 2.0):  # ... in units of each step's network ego-motion std
-        for w in (0.1, 0.2, 0.5, 1.0):
+    for s0 in (0.5, 1.0, 1.5, 2.0, 3.0):  # ... in units of each step's network ego-motion std
+        for w in (0.1, 0.2, 0.5, 1.0, 1.5, 2.0):
             for k in (1.0, 4.0, 16.0, 1000.0):
                 variants[f"drift walk net {s0:g}/{w:g} speed x{k:g}"] = replace(
                     base, batch_drift="walk", batch_drift_sigma=s0, batch_drift_walk=w,

@@ -7,6 +7,8 @@
 # (GYRO_OUT, built here if missing), scored per scene by `python -m hybrid_vb.score`.
 # Estimates are the shipped batch's; only the covariances differ.
 # Usage: scripts/walk_check.sh [OUT] [GYRO_OUT] [JOBS]   (about 40 + 25 min on 2 cores)
+# WALK="SIGMA WALK CLOCK" sets other walk settings (default "0.1 0.05 steps", the session-10
+# choice; e.g. WALK="2 1.5 network"); each setting has its own checkpoint and result folders.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -f .venv/bin/activate ] && . .venv/bin/activate
@@ -15,22 +17,26 @@ gyro=${2:-runs/odometry_gyro_m}
 jobs=${3:-2}
 scenes="zara1 zara2 zara3 students001 uni_examples"
 [ -d "$out/all" ] || { echo "$out/all is missing: run scripts/batch_check.sh $out 2 first" >&2; exit 2; }
-ckpt=$out/vb_r_walk.pt  # kept, so that a rerun's --skip-existing finds its results
+read -r wsig wwalk wclock <<< "${WALK:-0.1 0.05 steps}"
+tag=walk
+[ "${WALK:-0.1 0.05 steps}" = "0.1 0.05 steps" ] || tag="walk_${wsig}_${wwalk}_${wclock}"
+ckpt=$out/vb_r_$tag.pt  # kept, so that a rerun's --skip-existing finds its results
 if [ ! -f "$ckpt" ]; then
   cp hybrid_vb/checkpoints/vb_r_all_noisy.pt "$ckpt.tmp"
   why="val seeds 7 and 8, 16 random cameras each (docs/RESULTS.md); held-out check"
-  python scripts/scale_calibration.py "$ckpt.tmp" batch_drift_sigma 0.1 --set --batch-drift walk --why "$why"
-  python scripts/scale_calibration.py "$ckpt.tmp" batch_drift_walk 0.05 --set --why "$why"
+  python scripts/scale_calibration.py "$ckpt.tmp" batch_drift_sigma "$wsig" --set --batch-drift walk --why "$why"
+  python scripts/scale_calibration.py "$ckpt.tmp" batch_drift_walk "$wwalk" --set \
+    --walk-clock "$wclock" --why "$why"
   python scripts/scale_calibration.py "$ckpt.tmp" batch_drift_speed_scale 1000 --set --why "$why"
   mv "$ckpt.tmp" "$ckpt"
 fi
-python -m hybrid_vb.smooth "$out/all" --checkpoint "$ckpt" --out "$out/res_batch_walk" \
+python -m hybrid_vb.smooth "$out/all" --checkpoint "$ckpt" --out "$out/res_batch_$tag" \
   --jobs "$jobs" --quiet --skip-existing
 for s in $scenes all; do
   dir="$out/$s/seq"
   [ "$s" = all ] && dir="$out/all"
-  echo "== walk, $s =="
-  python -m hybrid_vb.score "$dir" "$out/res_batch_walk" --json "$out/score_walk_$s.json"
+  echo "== $tag, $s =="
+  python -m hybrid_vb.score "$dir" "$out/res_batch_$tag" --json "$out/score_${tag}_$s.json"
 done
 i=0
 for s in $scenes; do
@@ -43,15 +49,15 @@ for s in $scenes; do
     mkdir -p "$gyro/$s/seq"
     ls "$gyro/$s/all"/*.npz | awk "NR % 4 == 0" | xargs -I{} cp {} "$gyro/$s/seq/"
   fi
-  python -m hybrid_vb.smooth "$gyro/$s/seq" --checkpoint "$ckpt" --out "$gyro/$s/res_walk" \
+  python -m hybrid_vb.smooth "$gyro/$s/seq" --checkpoint "$ckpt" --out "$gyro/$s/res_$tag" \
     --jobs "$jobs" --quiet --skip-existing
-  echo "== walk, gyro, $s =="
-  python -m hybrid_vb.score "$gyro/$s/seq" "$gyro/$s/res_walk"
+  echo "== $tag, gyro, $s =="
+  python -m hybrid_vb.score "$gyro/$s/seq" "$gyro/$s/res_$tag"
 done
-mkdir -p "$gyro/all_seq" "$gyro/all_res_walk"  # the gyro files pooled: links to the scenes'
+mkdir -p "$gyro/all_seq" "$gyro/all_res_$tag"  # the gyro files pooled: links to the scenes'
 for s in $scenes; do
   ln -sf "$(realpath "$gyro/$s/seq")"/*.npz "$gyro/all_seq/"
-  ln -sf "$(realpath "$gyro/$s/res_walk")"/*.npz "$gyro/all_res_walk/"
+  ln -sf "$(realpath "$gyro/$s/res_$tag")"/*.npz "$gyro/all_res_$tag/"
 done
-echo "== walk, gyro, all =="
-python -m hybrid_vb.score "$gyro/all_seq" "$gyro/all_res_walk"
+echo "== $tag, gyro, all =="
+python -m hybrid_vb.score "$gyro/all_seq" "$gyro/all_res_$tag"
