@@ -218,7 +218,8 @@ def walk_graph(bcfg: SmootherConfig, intrinsics, camera_height: float,
     (``drift_mode="graph"``'s variables, :meth:`~hybrid_vb.smoother.WindowSmoother._add_drift`:
     prior std ``batch_drift_sigma`` or ``drift_sigma``, walk ``batch_drift_walk``, m per
     step, or times each step's network ego-motion std with ``batch_drift_walk_clock =
-    "network"``; the speed prior's stds times ``batch_drift_speed_scale``); never optimised."""
+    "network"``, ``hypot(batch_drift_walk_floor, std)`` with a floor in m; the speed prior's
+    stds times ``batch_drift_speed_scale``); never optimised."""
     if bcfg.batch_drift_walk_clock not in ("steps", "network"):
         raise ValueError(f"SmootherConfig.batch_drift_walk_clock must be 'steps' or 'network', "
                          f"got {bcfg.batch_drift_walk_clock!r}")
@@ -232,6 +233,13 @@ def walk_graph(bcfg: SmootherConfig, intrinsics, camera_height: float,
     cfg = widened_speed_prior(cfg, bcfg.batch_drift_speed_scale)
     cov = BatchSmoother(cfg, intrinsics, camera_height, image_height)
     cov.walk_clock = bcfg.batch_drift_walk_clock
+    floor = float(bcfg.batch_drift_walk_floor)
+    if not (np.isfinite(floor) and floor >= 0):
+        raise ValueError(f"SmootherConfig.batch_drift_walk_floor must be >= 0 (m), got {floor!r}")
+    if floor > 0 and cov.walk_clock != "network":
+        raise ValueError("SmootherConfig.batch_drift_walk_floor needs batch_drift_walk_clock="
+                         f"'network', got {cov.walk_clock!r}")
+    cov.walk_floor = floor
     return cov
 
 

@@ -131,8 +131,11 @@ class WindowSmoother(SolveMixin, WindowMixin):
         # "body": its frame), or None
         self.common_drift: tuple[float, str, str] | None = None
         #: the clock of drift_mode="graph"'s walking drift: "steps" (each step's learned
-        #: priors carry V_t) or "network" (V_t times that step's network ego-motion std)
+        #: priors carry V_t) or "network" (V_t times that step's network ego-motion std, or
+        #: ``hypot(walk_floor, std)`` with a floor in m: a step the network is sure of still
+        #: carries some of the drift)
         self.walk_clock = "steps"
+        self.walk_floor = 0.0
         self._bt = None  # Bayes tree of the last elimination (reused for the covariances)
         self.iterations = 0
 
@@ -201,7 +204,7 @@ class WindowSmoother(SolveMixin, WindowMixin):
         elif cfg.drift_sigma is not None and cfg.drift_mode == "graph":
             V = self._add_drift(t)
             if self.walk_clock == "network":
-                vs = ego_step_std(pred.ego_cov)
+                vs = float(np.hypot(self.walk_floor, ego_step_std(pred.ego_cov)))
         D = np.diag(np.sqrt(np.broadcast_to(np.asarray(cfg.ego_scale, float), (3,))))
         empty = np.broadcast_to(np.asarray(cfg.ego_scale_empty, float), (3,))
         if not boxes and np.any(empty != 1.0):

@@ -107,7 +107,8 @@ class SmootherConfig:
     # "walk" = the marginals of the same graph with the drift velocity a random walk V_t
     # (drift_mode "graph"'s variables: prior std batch_drift_sigma, or drift_sigma where that
     # is None, m per step; batch_drift_walk per step; with batch_drift_walk_clock "network"
-    # both are unitless, times each step's network ego-motion std), the estimate the batch's
+    # both are unitless, times each step's network ego-motion std, or times hypot(
+    # batch_drift_walk_floor, that std) with a floor in m), the estimate the batch's
     # the batch's tracks out of view: their covariances (world and relative to the camera)
     # grow by (sigma k)^2 I, k the frames to the track's nearest box (m per frame; None: none).
     # The batch graph is too sure of where a track went between or after its boxes (val
@@ -119,6 +120,7 @@ class SmootherConfig:
     batch_drift_speed_scale: float = 1.0
     batch_drift_walk: float = 0.01
     batch_drift_walk_clock: str = "steps"
+    batch_drift_walk_floor: float = 0.0
 
     def to_dict(self) -> dict:
         from dataclasses import asdict

@@ -9,7 +9,9 @@
 # --refine off --checkpoint CKPT`, `score --baseline`): the issue's "today's refine-off" when
 # CKPT is the previous default, hybrid_vb/checkpoints/vb_i_all_noisy.pt.
 # Usage: [BASELINE=CKPT] scripts/batch_check.sh [OUT_DIR] [EVERY] [JOBS]
-# CHECKPOINT=CKPT runs smooth with that model instead of its default.
+# CHECKPOINT=CKPT runs smooth with that model instead of its default. CAMERA_SEED=S draws the
+# five cameras from [S, i] instead (a fresh draw for a question these cameras have answered);
+# KINDS="batch" runs only the default estimate.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -f .venv/bin/activate ] && . .venv/bin/activate
@@ -21,7 +23,7 @@ mkdir -p "$out/all"
 i=0
 for s in $scenes; do
   i=$((i + 1))
-  read -r w h fov ch < <(python scripts/random_camera.py 2027 "$i")
+  read -r w h fov ch < <(python scripts/random_camera.py "${CAMERA_SEED:-2027}" "$i")
   echo "== $s: camera ${w}x${h}, ${fov} deg, ${ch} m ==" | tee "$out/$s.camera"
   python -m hybrid_vb.data build --scene "$s" --condition noisy --split intra --part test \
     --image-size "$w" "$h" --fov "$fov" --camera-height "$ch" --out "$out/$s/built" \
@@ -39,7 +41,7 @@ if [ -n "${BASELINE:-}" ]; then
   base=(--baseline "$out/res_baseline")
   echo "baseline: $BASELINE alone (refine off)"
 fi
-for kind in online batch; do
+for kind in ${KINDS:-online batch}; do
   python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/all" --out "$out/res_$kind" --estimate "$kind" \
     --jobs "$jobs" --quiet
   for s in $scenes all; do

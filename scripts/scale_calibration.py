@@ -35,7 +35,8 @@ SCALES = ("ego_scale", "rel_scale", "vel_scale", "unseen_scale", "pixel_sigma")
 #: the batch's widening of tracks out of view per frame from their nearest box, the batch's
 #: walking drift in its covariance graph (with ``--batch-drift walk``)
 SETTABLE = ("odometry_yaw_drift_sigma", "gyro_yaw_drift_sigma", "batch_unseen_sigma",
-            "batch_drift_sigma", "batch_drift_walk", "batch_drift_speed_scale")
+            "batch_drift_sigma", "batch_drift_walk", "batch_drift_speed_scale",
+            "batch_drift_walk_floor")
 
 
 def main():

@@ -148,6 +148,13 @@ def main():
                 variants[f"drift walk net {s0:g}/{w:g} speed x{k:g}"] = replace(
                     base, batch_drift="walk", batch_drift_sigma=s0, batch_drift_walk=w,
                     batch_drift_speed_scale=k, batch_drift_walk_clock="network")
+    for s0 in (1.0, 1.5, 2.0):  # ... times hypot(floor, that std): a floor in m per step
+        for w in (1.0, 1.5):
+            for f in (0.01, 0.02, 0.03, 0.05):
+                variants[f"drift walk net {s0:g}/{w:g} floor {f:g} speed x1000"] = replace(
+                    base, batch_drift="walk", batch_drift_sigma=s0, batch_drift_walk=w,
+                    batch_drift_speed_scale=1000.0, batch_drift_walk_clock="network",
+                    batch_drift_walk_floor=f)
     for k in (10.0, 100.0):  # the ego-motion trusted less where nobody is in view
         variants[f"ego empty x{k:g} + speed tracks"] = replace(
             base, ego_scale_empty=k, speed_prior=SPEED, speed_on="tracks")
@@ -241,6 +248,13 @@ def main():
                              f"off {np.abs(v - 0.95).mean():.3f}")
         if cells:
             print(f"| {name} | " + " | ".join(cells) + " |")
+    scenes = sorted({str(q.scene) for q in seqs})
+    print("\nin95 of the positions per training scene (" + " / ".join(scenes) + ")")
+    for name, terms in res.items():
+        v = [summarize([t for t, q in zip(terms, seqs) if str(q.scene) == sc]).get(
+            "in95", float("nan")) for sc in scenes]
+        if np.isfinite(v).any():
+            print(f"| {name} | " + " / ".join(f"{x:.3f}" for x in v) + " |")
     print("\nratio to refine-off (95 % paired bootstrap over sequences):")
     for name, terms in res.items():
         if name == "refine-off":

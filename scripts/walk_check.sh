@@ -7,8 +7,10 @@
 # (GYRO_OUT, built here if missing), scored per scene by `python -m hybrid_vb.score`.
 # Estimates are the shipped batch's; only the covariances differ.
 # Usage: scripts/walk_check.sh [OUT] [GYRO_OUT] [JOBS]   (about 40 + 25 min on 2 cores)
-# WALK="SIGMA WALK CLOCK" sets other walk settings (default "0.1 0.05 steps", the session-10
-# choice; e.g. WALK="2 1.5 network"); each setting has its own checkpoint and result folders.
+# WALK="SIGMA WALK CLOCK [FLOOR]" sets other walk settings (default "0.1 0.05 steps", the
+# session-10 choice; e.g. WALK="2 1.5 network", or WALK="1.5 1 network 0.03": the network's
+# clock with a floor in m per step); each setting has its own checkpoint and result folders.
+# GYRO_OUT "-" skips the gyro files.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -f .venv/bin/activate ] && . .venv/bin/activate
@@ -17,9 +19,10 @@ gyro=${2:-runs/odometry_gyro_m}
 jobs=${3:-2}
 scenes="zara1 zara2 zara3 students001 uni_examples"
 [ -d "$out/all" ] || { echo "$out/all is missing: run scripts/batch_check.sh $out 2 first" >&2; exit 2; }
-read -r wsig wwalk wclock <<< "${WALK:-0.1 0.05 steps}"
+read -r wsig wwalk wclock wfloor <<< "${WALK:-0.1 0.05 steps}"
 tag=walk
 [ "${WALK:-0.1 0.05 steps}" = "0.1 0.05 steps" ] || tag="walk_${wsig}_${wwalk}_${wclock}"
+[ -z "$wfloor" ] || tag="${tag}_${wfloor}"
 ckpt=$out/vb_r_$tag.pt  # kept, so that a rerun's --skip-existing finds its results
 if [ ! -f "$ckpt" ]; then
   cp hybrid_vb/checkpoints/vb_r_all_noisy.pt "$ckpt.tmp"
@@ -28,6 +31,8 @@ if [ ! -f "$ckpt" ]; then
   python scripts/scale_calibration.py "$ckpt.tmp" batch_drift_walk "$wwalk" --set \
     --walk-clock "$wclock" --why "$why"
   python scripts/scale_calibration.py "$ckpt.tmp" batch_drift_speed_scale 1000 --set --why "$why"
+  [ -z "$wfloor" ] || python scripts/scale_calibration.py "$ckpt.tmp" batch_drift_walk_floor \
+    "$wfloor" --set --why "$why"
   mv "$ckpt.tmp" "$ckpt"
 fi
 python -m hybrid_vb.smooth "$out/all" --checkpoint "$ckpt" --out "$out/res_batch_$tag" \
@@ -38,6 +43,7 @@ for s in $scenes all; do
   echo "== $tag, $s =="
   python -m hybrid_vb.score "$dir" "$out/res_batch_$tag" --json "$out/score_${tag}_$s.json"
 done
+[ "$gyro" = - ] && exit 0
 i=0
 for s in $scenes; do
   i=$((i + 1))

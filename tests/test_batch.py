@@ -203,6 +203,27 @@ def test_drift_held_in_a_covariance_graph_widens_the_batch_marginals_and_adds_no
         _core_run(model, replace(cfg, batch_drift="both"), seq)
 
 
+def _drift_scales(cov) -> dict[int, float]:
+    """Per frame t, the scale of V_t in the covariance graph's relative-position drift factors
+    (keys pose, point, V): the ratio of the whitened Jacobian's V block to its point block."""
+    from hybrid_vb.smoother_base import vkey
+
+    out: dict[int, float] = {}
+    vkeys = {vkey(t): t for t in cov.frames()}
+    for f in cov.factors:
+        keys = list(f.factor.keys())
+        if len(keys) != 3 or keys[2] not in vkeys or chr(gtsam.Symbol(keys[1]).chr()) == "x":
+            continue
+        A, _ = f.factor.linearize(cov.values).jacobian()
+        if A.shape != (2, 7):
+            continue
+        k = np.linalg.norm(A[:, 5:7]) / np.linalg.norm(A[:, 3:5])
+        t = vkeys[keys[2]]
+        assert out.get(t, k) == pytest.approx(k, rel=1e-9)
+        out[t] = k
+    return out
+
+
 def test_walking_drift_graph_marginals_are_its_dense_inverse_at_the_batch_solution(loaded):
     """``batch_drift="walk"`` (an option measured on val, not shipped): the estimate is the
     batch's; the reads' covariances are the marginals of a copy of the graph whose learned
@@ -218,13 +239,14 @@ def test_walking_drift_graph_marginals_are_its_dense_inverse_at_the_batch_soluti
     cfg = replace(cfg, batch_unseen_sigma=None)
     seq = _short(9)
     ramp_core, ramp = _core_run(model, cfg, seq)
-    traces = {}
-    for clock in ("steps", "network"):
+    traces, scales = {}, {}
+    for clock, floor in (("steps", 0.0), ("network", 0.0), ("network", 0.05)):
         wcfg = replace(cfg, batch_drift="walk", batch_drift_sigma=0.1, batch_drift_walk=0.05,
-                       batch_drift_walk_clock=clock)
+                       batch_drift_walk_clock=clock, batch_drift_walk_floor=floor)
         core, reads = _core_run(model, wcfg, seq)
         cov = core.batch.cov
         assert core.batch.drift_in_graph and cov.walk_clock == clock
+        assert cov.walk_floor == floor
         assert all(cov.values.exists(vkey(t)) for t in range(1, seq.T))
         walks = [f for f in cov.factors if isinstance(f.factor, gtsam.BetweenFactorPoint2)
                  and vkey(1) in list(f.factor.keys())]
@@ -244,9 +266,21 @@ def test_walking_drift_graph_marginals_are_its_dense_inverse_at_the_batch_soluti
             assert np.linalg.eigvalsh(a.camera_cov - b.camera_cov).min() > -1e-9
             for n, c in a.positions_cov.items():
                 assert np.linalg.eigvalsh(c - b.positions_cov[n]).min() > -1e-9
-        traces[clock] = np.trace(reads[-1].camera_cov[:2, :2])
-    assert traces["steps"] != pytest.approx(traces["network"], rel=1e-3)
-    for bad in (dict(batch_drift_walk=0.0), dict(batch_drift_walk_clock="hours")):
+        traces[clock, floor] = np.trace(reads[-1].camera_cov[:2, :2])
+        scales[clock, floor] = _drift_scales(cov)
+    assert traces["steps", 0.0] != pytest.approx(traces["network", 0.0], rel=1e-3)
+    # what V_t weighs in step t's relative-position priors (d e / d V = scale d e / d P): 1 on
+    # the steps' clock, the network's std on its clock, hypot(floor, std) with a floor
+    net = scales["network", 0.0]
+    assert set(net) == set(range(1, seq.T)) and scales["steps", 0.0].keys() == net.keys()
+    np.testing.assert_allclose(list(scales["steps", 0.0].values()), 1.0, rtol=1e-9)
+    assert 0.0 < min(net.values()) and max(net.values()) < 1.0
+    for t, v in scales["network", 0.05].items():
+        assert v == pytest.approx(np.hypot(0.05, net[t]), rel=1e-9)
+    # a floor only adds drift to every step: wider than the network clock alone
+    assert traces["network", 0.05] > traces["network", 0.0] * (1 + 1e-3)
+    for bad in (dict(batch_drift_walk=0.0), dict(batch_drift_walk_clock="hours"),
+                dict(batch_drift_walk_floor=-0.01), dict(batch_drift_walk_floor=0.02)):
         with pytest.raises(ValueError, match="batch_drift_walk"):
             _core_run(model, replace(cfg, batch_drift="walk", **bad), seq)
 
