@@ -11,7 +11,8 @@
 # Usage: [BASELINE=CKPT] scripts/batch_check.sh [OUT_DIR] [EVERY] [JOBS]
 # CHECKPOINT=CKPT runs smooth with that model instead of its default. CAMERA_SEED=S draws the
 # five cameras from [S, i] instead (a fresh draw for a question these cameras have answered);
-# KINDS="batch" runs only the default estimate.
+# KINDS="batch" runs only the default estimate. RESUME=1 keeps the results already written by
+# an interrupted run of the same checkpoint (`smooth --skip-existing`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -f .venv/bin/activate ] && . .venv/bin/activate
@@ -43,7 +44,7 @@ if [ -n "${BASELINE:-}" ]; then
 fi
 for kind in ${KINDS:-online batch}; do
   python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} "$out/all" --out "$out/res_$kind" --estimate "$kind" \
-    --jobs "$jobs" --quiet
+    --jobs "$jobs" --quiet ${RESUME:+--skip-existing}
   for s in $scenes all; do
     dir="$out/$s/seq"
     [ "$s" = all ] && dir="$out/all"
