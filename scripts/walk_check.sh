@@ -3,8 +3,8 @@
 # walking velocity"): a copy of the shipped checkpoint with the walk set as chosen on val
 # (prior 0.1, walk 0.05 m per step, the speed prior out of the covariance graph), run as
 # `smooth`'s default (the batch) on the 503 files of scripts/batch_check.sh (OUT must hold
-# them: run that first) and on the 250 gyro files of scripts/odometry_check.sh gyro
-# (GYRO_OUT, built here if missing), scored per scene by `python -m hybrid_vb.score`.
+# them: run that first) and on the 250 gyro files of `scripts/odometry_check.sh gyro GYRO_OUT 4`
+# (GYRO_OUT must hold them: run that first), scored per scene by `python -m hybrid_vb.score`.
 # Estimates are the shipped batch's; only the covariances differ.
 # Usage: scripts/walk_check.sh [OUT] [GYRO_OUT] [JOBS]   (about 40 + 25 min on 2 cores)
 # WALK="SIGMA WALK CLOCK [FLOOR]" sets other walk settings (default "0.1 0.05 steps", the
@@ -44,17 +44,10 @@ for s in $scenes all; do
   python -m hybrid_vb.score "$dir" "$out/res_batch_$tag" --json "$out/score_${tag}_$s.json"
 done
 [ "$gyro" = - ] && exit 0
-i=0
 for s in $scenes; do
-  i=$((i + 1))
-  if [ ! -d "$gyro/$s/seq" ]; then
-    read -r w h fov ch < <(python scripts/random_camera.py 2026 "$i")
-    python -m hybrid_vb.data build --scene "$s" --condition noisy --split intra --part test \
-      --image-size "$w" "$h" --fov "$fov" --camera-height "$ch" --odometry gyro \
-      --odometry-seed 777 --out "$gyro/$s/all" --quiet > /dev/null
-    mkdir -p "$gyro/$s/seq"
-    ls "$gyro/$s/all"/*.npz | awk "NR % 4 == 0" | xargs -I{} cp {} "$gyro/$s/seq/"
-  fi
+  [ -d "$gyro/$s/seq" ] || { echo "$gyro/$s/seq is missing: run scripts/odometry_check.sh gyro $gyro 4 first" >&2; exit 2; }
+done
+for s in $scenes; do
   python -m hybrid_vb.smooth "$gyro/$s/seq" --checkpoint "$ckpt" --out "$gyro/$s/res_$tag" \
     --jobs "$jobs" --quiet --skip-existing
   echo "== $tag, gyro, $s =="
