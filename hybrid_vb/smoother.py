@@ -112,6 +112,9 @@ class WindowSmoother(SolveMixin, WindowMixin):
             if getattr(cfg, name) not in allowed:
                 raise ValueError(f"SmootherConfig.{name} must be one of {allowed}, "
                                  f"got {getattr(cfg, name)!r}")
+        if not (np.isfinite(cfg.rel_range_px) and cfg.rel_range_px >= 0.0):
+            raise ValueError(f"SmootherConfig.rel_range_px must be >= 0 (px), "
+                             f"got {cfg.rel_range_px!r}")
         for name in ("rel_corr", "vel_corr"):
             if not 0.0 <= getattr(cfg, name) <= 1.0:
                 raise ValueError(f"SmootherConfig.{name} must lie in [0, 1], "
@@ -125,6 +128,7 @@ class WindowSmoother(SolveMixin, WindowMixin):
         self.factors: list[_Factor] = []
         self.tracks: dict[int, list[int]] = {}  # frame -> tracks with a node
         self._track_sets: dict[int, set] = {}
+        self._seen: dict[int, set] = {}  # frame -> tracks with a box (a reprojection factor)
         self.drift: set[int] = set()  # frames with a drift variable
         # one common drift variable of the whole sequence (hybrid_vb.batch's covariance
         # graph): (its prior std, "network" | "steps": what scales it on each step, "world" |
@@ -168,6 +172,7 @@ class WindowSmoother(SolveMixin, WindowMixin):
         self.values.insert(X, gtsam.Pose2(*np.asarray(cam_init, dtype=np.float64)))
         self.tracks[t] = sorted(pos_init)
         self._track_sets[t] = set(pos_init)
+        self._seen[t] = set(boxes)
         for n, p in pos_init.items():
             self.values.insert(pkey(t, n), np.asarray(p, dtype=np.float64))
         if cam_prior_cov is not None:

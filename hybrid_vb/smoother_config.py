@@ -114,6 +114,14 @@ class SmootherConfig:
     # The batch graph is too sure of where a track went between or after its boxes (val
     # out-of-view in95 0.83 without; chosen on val with 16 random cameras, docs/RESULTS.md)
     batch_unseen_sigma: float | None = 0.166
+    # the tracks with a box at the frame: their reported covariances (world and relative to
+    # the camera) gain a variance along the camera's viewing ray of (a r x / (fy h))^2, r the
+    # estimated range and x its forward depth (m), fy (px), h the camera height (m): a foot
+    # point's ground distance moves by x^2 / (fy h) per pixel of its row, and far away the
+    # error grows faster than the linearised reprojection factor says (smoother_solve.
+    # range_variance). a in px, 0: none. Covariances only: no estimate changes (except where
+    # a restart after a failed frame takes a reported covariance as its prior)
+    rel_range_px: float = 0.0
     batch_drift: str = "ramp"
     batch_drift_frame: str = "world"
     batch_drift_sigma: float | None = None

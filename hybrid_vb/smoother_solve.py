@@ -135,6 +135,11 @@ class SolveMixin:
             J[:, 3:] = Rt
             idx = np.r_[0:3, sl]
             est.rel_cov[n] = J @ cov[np.ix_(idx, idx)] @ J.T
+            if self.cfg.rel_range_px > 0.0 and n in self._seen.get(t, ()):
+                add = range_variance(np.array([a, b]), self.K[1, 1], self.cam_h,
+                                     self.cfg.rel_range_px)
+                est.rel_cov[n] = est.rel_cov[n] + add
+                est.pos_cov[n] = est.pos_cov[n] + Rt.T @ add @ Rt
         return est
 
     def drift_velocity(self, t: int) -> np.ndarray:
@@ -149,6 +154,23 @@ class SolveMixin:
 
     def point(self, t: int, n: int) -> np.ndarray:
         return np.asarray(self.values.atPoint2(pkey(t, n)), dtype=np.float64)
+
+
+def range_variance(rel, fy, camera_height, px: float) -> np.ndarray:
+    """The range term of a seen track's covariance (``SmootherConfig.rel_range_px``).
+
+    ``rel`` (..., 2) m: the track relative to the camera's ground frame (x forward, y left);
+    ``fy`` px and ``camera_height`` m (scalars or (...,)); ``px``: the term's size in pixels
+    of the foot row. Returns (..., 2, 2) m^2 in that frame: ``s^2 u u^T`` along the viewing
+    ray ``u = rel / |rel|``, ``s = px |rel| max(x, 0) / (fy h)`` (a foot row moved by one pixel
+    moves the ground point by ``x^2 / (fy h)`` in depth, by ``|rel| x / (fy h)`` along the
+    ray); zero at the camera."""
+    rel = np.asarray(rel, dtype=np.float64)
+    r = np.linalg.norm(rel, axis=-1)
+    s = px * r * np.maximum(rel[..., 0], 0.0) / (np.asarray(fy, float) * np.asarray(
+        camera_height, float))
+    u = rel / np.where(r > 0, r, 1.0)[..., None]
+    return (s ** 2)[..., None, None] * u[..., :, None] * u[..., None, :]
 
 
 def _max_abs(delta: gtsam.VectorValues) -> float:

@@ -12,8 +12,8 @@ from .smoother_base import PERSISTENT, _Factor, _frame_of, pkey, vkey, xkey
 
 class WindowMixin:
     """Freezing and marginalisation of a :class:`~hybrid_vb.smoother.WindowSmoother`: it edits
-    ``factors``, ``values``, ``tracks``, ``_track_sets`` and ``drift``, and drops the cached
-    Bayes tree ``_bt``."""
+    ``factors``, ``values``, ``tracks``, ``_track_sets``, ``_seen`` and ``drift``, and drops the
+    cached Bayes tree ``_bt``."""
 
     # ------------------------------------------------------------------ window upkeep
     def freeze(self, t: int) -> None:
@@ -56,4 +56,5 @@ class WindowMixin:
             self.values.erase(k)
         del self.tracks[f0]
         del self._track_sets[f0]
+        self._seen.pop(f0, None)
         self._bt = None

@@ -41,8 +41,10 @@ def _setup(model, cfgd, smooth, batch=False):
 
 def _task(state, seq):
     """Rows (NEES, |e| m, std m, distance m, people in view, seen, the network alone's |e| m,
-    frames to the track's nearest box) of every track with a relative covariance and a true
-    position at its frame."""
+    frames to the track's nearest box, then the error e (2, m), the covariance C (4, m^2),
+    the estimated relative position (2, m), fy (px) and the camera height (m): what
+    ``--range-grid`` needs) of every track with a relative covariance and a true position at
+    its frame."""
     r = run_rollout(state["model"], seq, state["cfg"], state["smooth"], batch=state["batch"])
     net = rollout_sequences(state["model"], [seq], state["smooth"])[0]
     C = r.rel_positions_cov
@@ -61,8 +63,24 @@ def _task(state, seq):
     vis = seq.observed.sum(1)[t]
     gap = np.array([unseen_gap(int(tt), list(np.flatnonzero(seq.observed[:, nn])))
                     for tt, nn in zip(t, n)])
+    rel = geo.transform_to(r.camera[t], r.positions[t, n])
+    k = len(t)
     return np.c_[q, np.linalg.norm(e, axis=-1), np.sqrt(np.trace(C[t, n], axis1=-2, axis2=-1) / 2),
-                 dist, vis, seq.observed[t, n], np.linalg.norm(e_net, axis=-1), gap]
+                 dist, vis, seq.observed[t, n], np.linalg.norm(e_net, axis=-1), gap,
+                 e, C[t, n].reshape(k, 4), rel, np.full(k, seq.intrinsics[1, 1]),
+                 np.full(k, seq.camera_height)]
+
+
+def range_term_nees(R: np.ndarray, a: float) -> np.ndarray:
+    """NEES of the rows of :func:`_task` with ``SmootherConfig.rel_range_px = a`` added
+    after the fact to the seen tracks (the closed form of the smoother's range term,
+    :func:`hybrid_vb.smoother_solve.range_variance`)."""
+    from hybrid_vb.smoother_solve import range_variance
+
+    e, C, rel = R[:, 8:10], R[:, 10:14].reshape(-1, 2, 2).copy(), R[:, 14:16]
+    seen = R[:, 5] > 0
+    C[seen] += range_variance(rel[seen], R[seen, 16], R[seen, 17], a)
+    return np.einsum("ki,kij,kj->k", e, np.linalg.inv(C), e)
 
 
 def main():
@@ -75,6 +93,11 @@ def main():
                    help="override smoother config fields (a float each), e.g. unseen_scale=4")
     p.add_argument("--estimate", choices=("online", "batch"), default="online",
                    help="the online hybrid (the live API's) or the batch (smooth's default)")
+    p.add_argument("--range-grid", nargs="*", type=float, default=[], metavar="PX",
+                   help="also print in95 of the seen tracks by distance and per camera with "
+                        "the range term rel_range_px = PX added after the fact")
+    p.add_argument("--save", metavar="NPZ", help="also write the rows (and each row's camera "
+                   "index) to this file")
     a = p.parse_args()
     model, tcfg, cal, _ = load_checkpoint(a.checkpoint)
     cfg = SmootherConfig.from_dict(cal["smoother"])
@@ -93,6 +116,8 @@ def main():
         rows[i] = v
     cam = np.concatenate([np.full(len(r), cam_of[i]) for i, r in enumerate(rows)])
     R = np.concatenate(rows)
+    if a.save:
+        np.savez(a.save, rows=R, camera=cam)
     inside = R[:, 0] <= CHI2_95[2]
     print(f"{len(seqs)} val sequences, {a.cameras} cameras (seed {a.seed}), noisy, rollout, "
           f"{a.estimate} hybrid of {a.checkpoint}{' with ' + ', '.join(a.set) if a.set else ''}")
@@ -124,6 +149,18 @@ def main():
     for c, cc in enumerate(cams):
         print(f"  camera {c}: {cc.image_width}x{cc.image_height}, {cc.hfov_deg:.0f} deg, "
               f"{cc.camera_height:.2f} m: {per[c]:.3f}")
+    if a.range_grid:
+        print("\n| range term [px] (seen tracks) | all | seen | 0-4 m | 4-8 m | 8+ m | "
+              "per camera min / median / max | mean distance to 0.95 of the 3 distance groups |")
+        print("|---|---:|---:|---:|---:|---:|---|---:|")
+    groups = [(0, 4), (4, 8), (8, 1e9)]
+    for px in a.range_grid:
+        ins = range_term_nees(R, px) <= CHI2_95[2]
+        g = [ins[seen & (R[:, 3] >= lo) & (R[:, 3] < hi)].mean() for lo, hi in groups]
+        pc = np.array([ins[seen & (cam == c)].mean() for c in range(len(cams))])
+        print(f"| {px:g} | {ins.mean():.3f} | {ins[seen].mean():.3f} | {g[0]:.3f} | {g[1]:.3f} | "
+              f"{g[2]:.3f} | {pc.min():.3f} / {np.median(pc):.3f} / {pc.max():.3f} | "
+              f"{np.mean(np.abs(np.array(g) - 0.95)):.3f} |")
 
 
 if __name__ == "__main__":

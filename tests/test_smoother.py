@@ -183,14 +183,16 @@ def gt_predictions(seq, rng):
     return preds
 
 
-def run_window(seq, cfg, T=12, seed=0):
+def run_window(seq, cfg, T=12, seed=0, hide=None):
+    """``hide = (t, n)``: track n keeps its node at frame t but loses its box there."""
     rng = np.random.default_rng(seed)
     preds = gt_predictions(seq, rng)
     cam0 = seq.gt_camera[0]
     sm = WindowSmoother(cfg, seq.intrinsics, seq.camera_height)
     inits = gtsam.Values()
     for t in range(T):
-        boxes = {int(n): seq.boxes[t, n] for n in np.flatnonzero(seq.observed[t])}
+        boxes = {int(n): seq.boxes[t, n] for n in np.flatnonzero(seq.observed[t])
+                 if hide is None or (t, int(n)) != tuple(hide)}
         heights = {n: 0.85 for n in boxes}
         if t == 0:
             pos = {n: geo.backproject_foot(b, seq.camera_height, seq.intrinsics)
@@ -230,6 +232,53 @@ def test_window_equals_batch_when_it_covers_the_sequence(seq):
         np.testing.assert_allclose(sm.pose(t), [b.x(), b.y(), b.theta()], atol=1e-6)
         for n in sm.tracks[t]:
             np.testing.assert_allclose(sm.point(t, n), batch.atPoint2(pkey(t, n)), atol=1e-6)
+
+
+def test_range_term_widens_seen_tracks_along_the_ray_by_the_foot_row_jacobian(seq):
+    """``rel_range_px = a``: a track with a box at frame t gets ``a^2 g g^T`` more in its
+    relative covariance, ``g`` the derivative of the foot's ground back-projection by its
+    pixel row (central differences here, through geometry.project_point and
+    backproject_at_height), and the same rotated into world axes; a track without a box,
+    the camera and every estimate are untouched."""
+    from hybrid_vb.smoother_solve import range_variance
+
+    T = 10
+    t = T - 1
+    n_hid = int(np.flatnonzero(seq.observed[t])[0])
+    base = SmootherConfig(window=6, relin_frames=None, pixel_sigma=1.0)
+    a = 1.7
+    plain, _ = run_window(seq, base, T=T, hide=(t, n_hid))
+    wide, _ = run_window(seq, replace(base, rel_range_px=a), T=T, hide=(t, n_hid))
+    e0, e1 = plain.estimate(t), wide.estimate(t)
+    np.testing.assert_array_equal(e1.cam, e0.cam)
+    np.testing.assert_array_equal(e1.cam_cov, e0.cam_cov)
+    c, s = np.cos(e1.cam[2]), np.sin(e1.cam[2])
+    Rw = np.array([[c, -s], [s, c]])  # camera ground frame -> world
+    fy, h = seq.intrinsics[1, 1], seq.camera_height
+    assert n_hid in e1.pos and len(e1.pos) >= 3
+    for n in e1.pos:
+        np.testing.assert_array_equal(e1.pos[n], e0.pos[n])
+        if n == n_hid:
+            np.testing.assert_array_equal(e1.rel_cov[n], e0.rel_cov[n])
+            np.testing.assert_array_equal(e1.pos_cov[n], e0.pos_cov[n])
+            continue
+        rel = geo.transform_to(e1.cam, e1.pos[n])
+        uv = geo.project_point(rel, 0.0, h, seq.intrinsics)
+        d = 1e-3
+        g = (geo.backproject_at_height(uv + [0, d], 0.0, h, seq.intrinsics)
+             - geo.backproject_at_height(uv - [0, d], 0.0, h, seq.intrinsics)) / (2 * d)
+        add = a ** 2 * np.outer(g, g)
+        assert np.trace(add) > 1e-6  # the check is not vacuous
+        np.testing.assert_allclose(e1.rel_cov[n] - e0.rel_cov[n], add, rtol=1e-5, atol=1e-12)
+        np.testing.assert_allclose(e1.pos_cov[n] - e0.pos_cov[n], Rw @ add @ Rw.T, rtol=1e-5,
+                                   atol=1e-12)
+    # the closed form: a foot row moved by one px moves the point x^2 / (fy h) in depth
+    np.testing.assert_allclose(range_variance([[4.0, 3.0]], 500.0, 1.6, 2.0)[0],
+                               (2.0 * 5.0 * 4.0 / 800.0) ** 2 * np.outer([0.8, 0.6], [0.8, 0.6]))
+    np.testing.assert_array_equal(range_variance([[0.0, 0.0]], 500.0, 1.6, 2.0), 0.0)
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="rel_range_px"):
+            WindowSmoother(replace(base, rel_range_px=bad), seq.intrinsics, h)
 
 
 def test_frozen_factors_stay_close_to_full_relinearisation(seq):
