@@ -14,7 +14,9 @@ two files, so it scores results from any estimator that writes FORMAT.md's ``res
 
 ``--baseline BASE_DIR``: also the network alone of another run's result files of the same
 sequences (e.g. an older checkpoint's ``--refine off``), and the ratios of this run's refined
-estimate to it.
+estimate to it. With ``--common`` a sequence the baseline has no result for is left out of
+every row (counted in the header) instead of refused: e.g. an older model that cannot read
+some files.
 """
 
 from __future__ import annotations
@@ -42,18 +44,28 @@ def _raw_terms(seq, res):
                        res.extras.get("raw_positions_cov"), res.extras.get("raw_camera_cov"))
 
 
-def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None) -> dict:
+def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
+          common: bool = False) -> dict:
     """Pooled metrics of ``res_dir``'s results against ``seq_dir``'s truth (see the module
-    docstring); with ``baseline_dir`` also its network alone and the ratios to it."""
+    docstring); with ``baseline_dir`` also its network alone and the ratios to it (``common``:
+    on the sequences both have, else every scored sequence needs a baseline result)."""
     terms = {"refined": [], RAW: []}
     if baseline_dir is not None:
         terms[BASE] = []
     protocols = set()
-    missing = 0
+    missing = missing_base = 0
     for sp in sorted(seq_dir.glob("*.npz")):
         rp = res_dir / f"{sp.name[:-4]}.result.npz"
         if not rp.is_file():
             missing += 1
+            continue
+        bp = None if baseline_dir is None else baseline_dir / rp.name
+        if bp is not None and not bp.is_file():
+            if not common:
+                raise HybridVBError(f"--baseline: {bp} is missing (it must hold a result for "
+                                    "every sequence scored; --common scores the sequences "
+                                    "both have)")
+            missing_base += 1
             continue
         seq, res = load_sequence(sp), load_result(rp)
         if not seq.has_ground_truth:
@@ -64,11 +76,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None) -> dic
         terms["refined"].append(error_terms(seq, res.camera, res.positions, res.protocol,
                                             res.positions_cov, res.camera_cov))
         terms[RAW].append(_raw_terms(seq, res))
-        if baseline_dir is not None:
-            bp = baseline_dir / rp.name
-            if not bp.is_file():
-                raise HybridVBError(f"--baseline: {bp} is missing (it must hold a result for "
-                                    "every sequence scored)")
+        if bp is not None:
             base = load_result(bp)
             if base.camera.shape[0] != seq.T or base.positions.shape[1] != seq.N:
                 raise HybridVBError(f"{bp}: shapes do not match {sp}")
@@ -87,6 +95,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None) -> dic
         out["ratio_refined_over_baseline"] = ratios(BASE)
     out["protocol"] = ",".join(sorted(protocols))
     out["unmatched_sequences"] = missing
+    out["without_baseline"] = missing_base
     return out
 
 
@@ -98,16 +107,24 @@ def main(argv=None) -> int:
     p.add_argument("--baseline", type=Path, default=None, metavar="BASE_DIR",
                    help="result files of another run of the same sequences: also score its "
                    "network alone, and the ratios of this run's refined estimate to it")
+    p.add_argument("--common", action="store_true",
+                   help="with --baseline: score only the sequences both runs have a result "
+                   "for (else a missing baseline result is an error)")
     p.add_argument("--json", type=Path, default=None)
     a = p.parse_args(argv)
+    if a.common and a.baseline is None:
+        print("error: --common needs --baseline", file=sys.stderr)
+        return 2
     np.seterr(all="ignore")
     try:
-        out = score(a.sequences, a.results, a.baseline)
+        out = score(a.sequences, a.results, a.baseline, a.common)
     except HybridVBError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"{out['protocol']} protocol, {out['refined']['n_sequences']} sequences "
-          f"({out['unmatched_sequences']} without a result):")
+          f"({out['unmatched_sequences']} without a result"
+          + (f", {out['without_baseline']} left out without a baseline result"
+             if out["without_baseline"] else "") + "):")
     print("| estimate | dx [m] | dx_rel [m] | dr [rad] | dt [m] | in95 | NEES mean | "
           "camera in95 | yaw in95 |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")

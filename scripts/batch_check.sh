@@ -37,9 +37,13 @@ for s in $scenes; do
 done
 base=()
 if [ -n "${BASELINE:-}" ]; then
-  python -m hybrid_vb.smooth "$out/all" --out "$out/res_baseline" --refine off \
-    --checkpoint "$BASELINE" --jobs "$jobs" --quiet --skip-existing
-  base=(--baseline "$out/res_baseline")
+  # an older model may fail on some files (smooth says which and exits 2 after writing the
+  # others): then every table is scored on the files both runs have (score --common)
+  if ! python -m hybrid_vb.smooth "$out/all" --out "$out/res_baseline" --refine off \
+    --checkpoint "$BASELINE" --jobs "$jobs" --quiet --skip-existing; then
+    echo "baseline: $BASELINE failed on some files (above); scoring the files both have"
+  fi
+  base=(--baseline "$out/res_baseline" --common)
   echo "baseline: $BASELINE alone (refine off)"
 fi
 for kind in ${KINDS:-online batch}; do

@@ -217,6 +217,19 @@ def test_score_reads_only_the_written_files(tmp_path, capsys):
     (tmp_path / "off" / "b.result.npz").unlink()
     assert score_main([str(d), str(tmp_path / "res"), "--baseline", str(tmp_path / "off")]) == 2
     assert "--baseline" in capsys.readouterr().err
+    # --common: the sequences both runs have, every row on them (here a alone)
+    one = score(d, tmp_path / "res", tmp_path / "off", common=True)
+    assert one["without_baseline"] == 1 and one["refined"]["n_sequences"] == 1
+    (d / "b.npz").rename(tmp_path / "b.npz")
+    alone = score(d, tmp_path / "res")
+    for k in ("dx", "dt", "in95"):
+        assert one["refined"][k] == pytest.approx(alone["refined"][k], rel=1e-12)
+    (tmp_path / "b.npz").rename(d / "b.npz")
+    assert score_main([str(d), str(tmp_path / "res"), "--baseline", str(tmp_path / "off"),
+                       "--common"]) == 0
+    assert "1 left out without a baseline result" in capsys.readouterr().out
+    assert score_main([str(d), str(tmp_path / "res"), "--common"]) == 2
+    assert "--common needs --baseline" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("protocol,refine,estimate", [
