@@ -2,7 +2,8 @@
 at the frame, the error of ``rel_positions`` (``T_gt^-1 p_gt`` the truth, camera ground frame)
 and the share inside the 95 % ellipse of ``rel_positions_cov``, per scene and pooled, for one
 or more result folders of the same files (e.g. a change and the run before it); the last
-column is the network alone of the first folder (its ``raw_camera`` / ``raw_positions``). A
+column is the network alone of the first folder (its ``raw_camera`` / ``raw_positions``); rms
+and in95 also by the true distance from the camera (0-4, 4-8, 8+ m). A
 second table: the tracks out of view at the frame (no box, still estimated), error and in95.
 
     python scripts/heldout_relative.py runs/batch_check/all runs/batch_check/res_online \
@@ -62,7 +63,8 @@ def main():
                     rows["network alone"].setdefault(k, []).append(nb)
     cols = a.results + ["network alone"]
     print("| scene | " + " | ".join(f"{r}: rms / median [m], in95; rms 0-4 / 4-8 / 8+ m"
-                                    for r in cols) + " |")
+                                    + ("" if r == "network alone" else
+                                       "; in95 0-4 / 4-8 / 8+ m") for r in cols) + " |")
     print("|---|" + "---|" * len(cols))
     for k in [s for s in SCENES if s in rows[a.results[0]]] + ["pooled"]:
         cells = []
@@ -73,6 +75,9 @@ def main():
             in95 = f"{x[:, 1].mean():.3f}" if r != "network alone" else "-"
             cells.append(f"{np.sqrt((x[:, 0] ** 2).mean()):.3f} / {np.median(x[:, 0]):.3f}, "
                          f"{in95}; " + " / ".join(f"{b:.3f}" for b in bands))
+            if r != "network alone":
+                cells[-1] += "; " + " / ".join(
+                    f"{x[(x[:, 2] >= lo) & (x[:, 2] < hi), 1].mean():.3f}" for lo, hi in BANDS)
         print(f"| {k} ({len(rows[a.results[0]][k])}) | " + " | ".join(cells) + " |")
     print("\ntracks out of view at the frame (only predicted, still estimated):")
     print("| scene | " + " | ".join(f"{r}: entries, rms / median [m], in95" for r in a.results)
