@@ -115,6 +115,9 @@ class WindowSmoother(SolveMixin, WindowMixin):
         if not (np.isfinite(cfg.rel_range_px) and cfg.rel_range_px >= 0.0):
             raise ValueError(f"SmootherConfig.rel_range_px must be >= 0 (px), "
                              f"got {cfg.rel_range_px!r}")
+        if not (np.isfinite(cfg.rel_seen_scale) and cfg.rel_seen_scale > 0.0):
+            raise ValueError(f"SmootherConfig.rel_seen_scale must be > 0, "
+                             f"got {cfg.rel_seen_scale!r}")
         for name in ("rel_corr", "vel_corr"):
             if not 0.0 <= getattr(cfg, name) <= 1.0:
                 raise ValueError(f"SmootherConfig.{name} must lie in [0, 1], "

@@ -135,11 +135,14 @@ class SolveMixin:
             J[:, 3:] = Rt
             idx = np.r_[0:3, sl]
             est.rel_cov[n] = J @ cov[np.ix_(idx, idx)] @ J.T
-            if self.cfg.rel_range_px > 0.0 and n in self._seen.get(t, ()):
-                add = range_variance(np.array([a, b]), self.K[1, 1], self.cam_h,
-                                     self.cfg.rel_range_px)
-                est.rel_cov[n] = est.rel_cov[n] + add
-                est.pos_cov[n] = est.pos_cov[n] + Rt.T @ add @ Rt
+            if n in self._seen.get(t, ()):
+                if self.cfg.rel_seen_scale != 1.0:
+                    est.rel_cov[n] = self.cfg.rel_seen_scale * est.rel_cov[n]
+                if self.cfg.rel_range_px > 0.0:
+                    add = range_variance(np.array([a, b]), self.K[1, 1], self.cam_h,
+                                         self.cfg.rel_range_px)
+                    est.rel_cov[n] = est.rel_cov[n] + add
+                    est.pos_cov[n] = est.pos_cov[n] + Rt.T @ add @ Rt
         return est
 
     def drift_velocity(self, t: int) -> np.ndarray:

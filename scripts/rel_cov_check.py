@@ -71,15 +71,16 @@ def _task(state, seq):
                  np.full(k, seq.camera_height)]
 
 
-def range_term_nees(R: np.ndarray, a: float) -> np.ndarray:
-    """NEES of the rows of :func:`_task` with ``SmootherConfig.rel_range_px = a`` added
-    after the fact to the seen tracks (the closed form of the smoother's range term,
-    :func:`hybrid_vb.smoother_solve.range_variance`)."""
+def range_term_nees(R: np.ndarray, a: float, m: float = 1.0) -> np.ndarray:
+    """NEES of the rows of :func:`_task` with ``SmootherConfig.rel_seen_scale = m`` and
+    ``rel_range_px = a`` applied after the fact to the seen tracks (as the smoother does:
+    times m, plus the closed form :func:`hybrid_vb.smoother_solve.range_variance`), on rows
+    made with both at their defaults."""
     from hybrid_vb.smoother_solve import range_variance
 
     e, C, rel = R[:, 8:10], R[:, 10:14].reshape(-1, 2, 2).copy(), R[:, 14:16]
     seen = R[:, 5] > 0
-    C[seen] += range_variance(rel[seen], R[seen, 16], R[seen, 17], a)
+    C[seen] = m * C[seen] + range_variance(rel[seen], R[seen, 16], R[seen, 17], a)
     return np.einsum("ki,kij,kj->k", e, np.linalg.inv(C), e)
 
 
@@ -96,6 +97,11 @@ def main():
     p.add_argument("--range-grid", nargs="*", type=float, default=[], metavar="PX",
                    help="also print in95 of the seen tracks by distance and per camera with "
                         "the range term rel_range_px = PX added after the fact")
+    p.add_argument("--seen-scale", nargs="*", type=float, default=[1.0], metavar="M",
+                   help="with --range-grid: also multiply the seen tracks' covariances by M "
+                        "first (rel_seen_scale; one grid per M)")
+    p.add_argument("--load", metavar="NPZ", help="read the rows a --save run wrote (same "
+                   "--cameras / --seed / --estimate) instead of running the sequences")
     p.add_argument("--save", metavar="NPZ", help="also write the rows (and each row's camera "
                    "index) to this file")
     a = p.parse_args()
@@ -107,15 +113,19 @@ def main():
             raise SystemExit(f"--set: unknown smoother field {k!r}")
         setattr(cfg, k, v if isinstance(getattr(cfg, k), str) else float(v))
     seqs, cam_of, cams = val_sequences(a.cameras, a.seed)
-    rows = [None] * len(seqs)
-    for i, v in parallel.run(_task, seqs, a.jobs, setup=_setup,
-                             setup_args=(model, cfg.to_dict(), tcfg.smooth_states,
-                                         a.estimate == "batch"), ordered=True):
-        if isinstance(v, parallel.TaskFailure):
-            raise SystemExit(f"sequence {i}: {v.message}")
-        rows[i] = v
-    cam = np.concatenate([np.full(len(r), cam_of[i]) for i, r in enumerate(rows)])
-    R = np.concatenate(rows)
+    if a.load:
+        z = np.load(a.load, allow_pickle=False)
+        R, cam = z["rows"], z["camera"]
+    else:
+        rows = [None] * len(seqs)
+        for i, v in parallel.run(_task, seqs, a.jobs, setup=_setup,
+                                 setup_args=(model, cfg.to_dict(), tcfg.smooth_states,
+                                             a.estimate == "batch"), ordered=True):
+            if isinstance(v, parallel.TaskFailure):
+                raise SystemExit(f"sequence {i}: {v.message}")
+            rows[i] = v
+        cam = np.concatenate([np.full(len(r), cam_of[i]) for i, r in enumerate(rows)])
+        R = np.concatenate(rows)
     if a.save:
         np.savez(a.save, rows=R, camera=cam)
     inside = R[:, 0] <= CHI2_95[2]
@@ -150,16 +160,17 @@ def main():
         print(f"  camera {c}: {cc.image_width}x{cc.image_height}, {cc.hfov_deg:.0f} deg, "
               f"{cc.camera_height:.2f} m: {per[c]:.3f}")
     if a.range_grid:
-        print("\n| range term [px] (seen tracks) | all | seen | 0-4 m | 4-8 m | 8+ m | "
-              "per camera min / median / max | mean distance to 0.95 of the 3 distance groups |")
+        print("\n| seen scale x, range term [px] (seen tracks) | all | seen | 0-4 m | 4-8 m | "
+              "8+ m | per camera min / median / max | "
+              "mean distance to 0.95 of the 3 distance groups |")
         print("|---|---:|---:|---:|---:|---:|---|---:|")
     groups = [(0, 4), (4, 8), (8, 1e9)]
-    for px in a.range_grid:
-        ins = range_term_nees(R, px) <= CHI2_95[2]
+    for m, px in ((m, px) for m in a.seen_scale for px in a.range_grid):
+        ins = range_term_nees(R, px, m) <= CHI2_95[2]
         g = [ins[seen & (R[:, 3] >= lo) & (R[:, 3] < hi)].mean() for lo, hi in groups]
         pc = np.array([ins[seen & (cam == c)].mean() for c in range(len(cams))])
-        print(f"| {px:g} | {ins.mean():.3f} | {ins[seen].mean():.3f} | {g[0]:.3f} | {g[1]:.3f} | "
-              f"{g[2]:.3f} | {pc.min():.3f} / {np.median(pc):.3f} / {pc.max():.3f} | "
+        print(f"| {m:g} x, {px:g} | {ins.mean():.3f} | {ins[seen].mean():.3f} | {g[0]:.3f} | "
+              f"{g[1]:.3f} | {g[2]:.3f} | {pc.min():.3f} / {np.median(pc):.3f} / {pc.max():.3f} | "
               f"{np.mean(np.abs(np.array(g) - 0.95)):.3f} |")
 
 

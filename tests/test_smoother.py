@@ -235,11 +235,12 @@ def test_window_equals_batch_when_it_covers_the_sequence(seq):
 
 
 def test_range_term_widens_seen_tracks_along_the_ray_by_the_foot_row_jacobian(seq):
-    """``rel_range_px = a``: a track with a box at frame t gets ``a^2 g g^T`` more in its
-    relative covariance, ``g`` the derivative of the foot's ground back-projection by its
-    pixel row (central differences here, through geometry.project_point and
-    backproject_at_height), and the same rotated into world axes; a track without a box,
-    the camera and every estimate are untouched."""
+    """``rel_range_px = a``, ``rel_seen_scale = m``: a track with a box at frame t has its
+    relative covariance times m plus ``a^2 g g^T``, ``g`` the derivative of the foot's ground
+    back-projection by its pixel row (central differences here, through
+    geometry.project_point and backproject_at_height), and its world covariance ``a^2 g g^T``
+    rotated into world axes more (no m); a track without a box, the camera and every
+    estimate are untouched."""
     from hybrid_vb.smoother_solve import range_variance
 
     T = 10
@@ -248,13 +249,15 @@ def test_range_term_widens_seen_tracks_along_the_ray_by_the_foot_row_jacobian(se
     base = SmootherConfig(window=6, relin_frames=None, pixel_sigma=1.0)
     a = 1.7
     plain, _ = run_window(seq, base, T=T, hide=(t, n_hid))
-    wide, _ = run_window(seq, replace(base, rel_range_px=a), T=T, hide=(t, n_hid))
+    m = 0.7  # rel_seen_scale: the seen tracks' relative covariance times m, then the term
+    wide, _ = run_window(seq, replace(base, rel_range_px=a, rel_seen_scale=m), T=T,
+                         hide=(t, n_hid))
     e0, e1 = plain.estimate(t), wide.estimate(t)
     np.testing.assert_array_equal(e1.cam, e0.cam)
     np.testing.assert_array_equal(e1.cam_cov, e0.cam_cov)
     c, s = np.cos(e1.cam[2]), np.sin(e1.cam[2])
     Rw = np.array([[c, -s], [s, c]])  # camera ground frame -> world
-    fy, h = seq.intrinsics[1, 1], seq.camera_height
+    h = seq.camera_height
     assert n_hid in e1.pos and len(e1.pos) >= 3
     for n in e1.pos:
         np.testing.assert_array_equal(e1.pos[n], e0.pos[n])
@@ -269,7 +272,8 @@ def test_range_term_widens_seen_tracks_along_the_ray_by_the_foot_row_jacobian(se
              - geo.backproject_at_height(uv - [0, d], 0.0, h, seq.intrinsics)) / (2 * d)
         add = a ** 2 * np.outer(g, g)
         assert np.trace(add) > 1e-6  # the check is not vacuous
-        np.testing.assert_allclose(e1.rel_cov[n] - e0.rel_cov[n], add, rtol=1e-5, atol=1e-12)
+        np.testing.assert_allclose(e1.rel_cov[n] - m * e0.rel_cov[n], add, rtol=1e-5,
+                                   atol=1e-12)
         np.testing.assert_allclose(e1.pos_cov[n] - e0.pos_cov[n], Rw @ add @ Rw.T, rtol=1e-5,
                                    atol=1e-12)
     # the closed form: a foot row moved by one px moves the point x^2 / (fy h) in depth
@@ -279,6 +283,9 @@ def test_range_term_widens_seen_tracks_along_the_ray_by_the_foot_row_jacobian(se
     for bad in (-0.1, float("nan")):
         with pytest.raises(ValueError, match="rel_range_px"):
             WindowSmoother(replace(base, rel_range_px=bad), seq.intrinsics, h)
+    for bad in (0.0, -1.0, float("inf")):
+        with pytest.raises(ValueError, match="rel_seen_scale"):
+            WindowSmoother(replace(base, rel_seen_scale=bad), seq.intrinsics, h)
 
 
 def test_frozen_factors_stay_close_to_full_relinearisation(seq):
