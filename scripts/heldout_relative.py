@@ -5,6 +5,8 @@ or more result folders of the same files (e.g. a change and the run before it); 
 column is the network alone of the first folder (its ``raw_camera`` / ``raw_positions``); rms
 and in95 also by the true distance from the camera (0-4, 4-8, 8+ m). A
 second table: the tracks out of view at the frame (no box, still estimated), error and in95.
+``--undo M PX`` adds the first folder with the seen tracks' covariance read-out
+(``rel_seen_scale``, ``rel_range_px``) taken off again.
 
     python scripts/heldout_relative.py runs/batch_check/all runs/batch_check/res_online \
         runs/batch_check/res_online_prev
@@ -21,6 +23,7 @@ import numpy as np
 from hybrid_vb import geometry as geo
 from hybrid_vb.calibration.noise import CHI2_95
 from hybrid_vb.sequence import load_result, load_sequence
+from hybrid_vb.smoother_solve import range_variance
 
 SCENES = ("zara1", "zara2", "zara3", "students001", "uni_examples")
 BANDS = ((0.0, 4.0), (4.0, 8.0), (8.0, np.inf))
@@ -30,7 +33,17 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("sequences")
     p.add_argument("results", nargs="+")
+    p.add_argument("--undo", nargs=2, type=float, metavar=("M", "PX"), default=None,
+                   help="also score the first folder with SmootherConfig.rel_seen_scale = M "
+                   "and rel_range_px = PX taken off its seen tracks' covariances (exactly: "
+                   "minus the range term of the written rel_positions, over M): the same run "
+                   "as the code without them")
     a = p.parse_args()
+    src = {r: r for r in a.results}
+    if a.undo:
+        undone = f"{a.results[0]} without ({a.undo[0]:g} x, {a.undo[1]:g} px)"
+        src[undone] = a.results[0]
+        a.results = a.results + [undone]
     rows: dict[str, dict[str, list]] = {r: {} for r in a.results + ["network alone"]}
     unseen: dict[str, dict[str, list]] = {r: {} for r in a.results}  # tracks out of view
     for f in sorted(glob.glob(os.path.join(a.sequences, "*.npz"))):
@@ -40,10 +53,15 @@ def main():
         dist = np.linalg.norm(true, axis=-1)
         scene = next((s for s in SCENES if name.startswith(s + "_")), "other")
         for r in a.results:
-            res = load_result(os.path.join(r, name[:-len(".npz")] + ".result.npz"))
+            res = load_result(os.path.join(src[r], name[:-len(".npz")] + ".result.npz"))
             rel, C = res.extras.get("rel_positions"), res.extras.get("rel_positions_cov")
             if rel is None or C is None:
                 raise SystemExit(f"{r}: {name}: no rel_positions (an online refine-on result?)")
+            if src[r] != r:  # --undo
+                C = C.copy()
+                s_ = seq.observed & np.isfinite(C[..., 0, 0])
+                C[s_] = (C[s_] - range_variance(rel[s_], seq.intrinsics[1, 1],
+                                                seq.camera_height, a.undo[1])) / a.undo[0]
             ok = seq.observed & np.isfinite(true[..., 0]) & np.isfinite(C[..., 0, 0])
             e = rel[ok] - true[ok]
             q = np.einsum("ki,kij,kj->k", e, np.linalg.inv(C[ok]), e)
