@@ -6,7 +6,8 @@ column is the network alone of the first folder (its ``raw_camera`` / ``raw_posi
 and in95 also by the true distance from the camera (0-4, 4-8, 8+ m). A
 second table: the tracks out of view at the frame (no box, still estimated), error and in95.
 ``--undo M PX`` adds the first folder with the seen tracks' covariance read-out
-(``rel_seen_scale``, ``rel_range_px``) taken off again.
+(``rel_seen_scale``, ``rel_range_px``) taken off again, and a third table: its world positions'
+in95 with and without the term.
 
     python scripts/heldout_relative.py runs/batch_check/all runs/batch_check/res_online \
         runs/batch_check/res_online_prev
@@ -22,6 +23,7 @@ import numpy as np
 
 from hybrid_vb import geometry as geo
 from hybrid_vb.calibration.noise import CHI2_95
+from hybrid_vb.metrics import error_terms, summarize
 from hybrid_vb.sequence import load_result, load_sequence
 from hybrid_vb.smoother_solve import range_variance
 
@@ -46,6 +48,7 @@ def main():
         a.results = a.results + [undone]
     rows: dict[str, dict[str, list]] = {r: {} for r in a.results + ["network alone"]}
     unseen: dict[str, dict[str, list]] = {r: {} for r in a.results}  # tracks out of view
+    world: dict[str, dict[str, list]] = {}  # --undo: world positions' terms, with / without
     for f in sorted(glob.glob(os.path.join(a.sequences, "*.npz"))):
         name = os.path.basename(f)
         seq = load_sequence(f)
@@ -60,8 +63,19 @@ def main():
             if src[r] != r:  # --undo
                 C = C.copy()
                 s_ = seq.observed & np.isfinite(C[..., 0, 0])
-                C[s_] = (C[s_] - range_variance(rel[s_], seq.intrinsics[1, 1],
-                                                seq.camera_height, a.undo[1])) / a.undo[0]
+                add = range_variance(rel[s_], seq.intrinsics[1, 1], seq.camera_height,
+                                     a.undo[1])
+                C[s_] = (C[s_] - add) / a.undo[0]
+                # the world covariances: the term rotated into world axes (no M), taken off
+                W = res.positions_cov.copy()
+                yaw = np.broadcast_to(res.camera[:, None, 2], s_.shape)[s_]
+                c, sn = np.cos(yaw), np.sin(yaw)
+                Rw = np.stack([np.stack([c, -sn], -1), np.stack([sn, c], -1)], -2)
+                W[s_] = W[s_] - Rw @ add @ np.swapaxes(Rw, -1, -2)
+                for w_r, cov in ((src[r], res.positions_cov), (r, W)):
+                    t_ = error_terms(seq, res.camera, res.positions, res.protocol, cov)
+                    for k in (scene, "pooled"):
+                        world.setdefault(w_r, {}).setdefault(k, []).append(t_)
             ok = seq.observed & np.isfinite(true[..., 0]) & np.isfinite(C[..., 0, 0])
             e = rel[ok] - true[ok]
             q = np.einsum("ki,kij,kj->k", e, np.linalg.inv(C[ok]), e)
@@ -108,6 +122,13 @@ def main():
             cells.append(f"{len(x)}, {np.sqrt((x[:, 0] ** 2).mean()):.3f} / "
                          f"{np.median(x[:, 0]):.3f}, {x[:, 1].mean():.3f}" if len(x) else "-")
         print(f"| {k} | " + " | ".join(cells) + " |")
+    if world:
+        print("\nworld positions in95 (as `python -m hybrid_vb.score`), with / without:")
+        print("| scene | " + " | ".join(world) + " |")
+        print("|---|" + "---|" * len(world))
+        for k in [s for s in SCENES if s in rows[a.results[0]]] + ["pooled"]:
+            print(f"| {k} | " + " | ".join(f"{summarize(world[w][k])['in95']:.3f}"
+                                           for w in world) + " |")
 
 
 if __name__ == "__main__":
