@@ -119,14 +119,16 @@ class SmootherConfig:
     # estimated range and x its forward depth (m), fy (px), h the camera height (m): a foot
     # point's ground distance moves by x^2 / (fy h) per pixel of its row, and far away the
     # error grows faster than the linearised reprojection factor says (smoother_solve.
-    # range_variance). a in px, 0: none. Covariances only: no estimate changes (except where
-    # a restart after a failed frame takes a reported covariance as its prior)
+    # range_variance). a in px, 0: none. Covariances only: no estimate changes, except with
+    # feedback="refined" (the network reads the relative covariances' size) and where a
+    # restart after a failed frame takes a reported covariance as its prior
     rel_range_px: float = 0.0
     # the relative covariance of a track with a box at the frame is first multiplied by this
     # (1: none): near the camera the graph's marginal is the foot row's modelled noise
     # (FOOT_ROW_NOISE x pixel_sigma, 1.13 px for the shipped model against the boxes' 1 px),
     # wider than the errors; the range term then adds what far tracks lack. Relative
-    # covariances only (not the world ones); no estimate changes
+    # covariances only (not the world ones); no estimate changes, except with
+    # feedback="refined" (as rel_range_px)
     rel_seen_scale: float = 1.0
     batch_drift: str = "ramp"
     batch_drift_frame: str = "world"
