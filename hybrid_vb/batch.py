@@ -94,7 +94,6 @@ class BatchGraph:
         self.cov = drift_graph(bcfg, intrinsics, camera_height, image_height)
         #: whether the last solve's covariances hold the drift (no ramp is to be added)
         self.drift_in_graph = False
-        self._seen: dict[int, list[int]] = {}  # node -> frames with a box, in order
 
     def add_frame(self, t: int, *args, **kwargs) -> None:
         """Frame t as the online window gets it (the arguments of
@@ -109,8 +108,6 @@ class BatchGraph:
         except Exception as exc:  # the online run goes on; the batch is not made
             self.fail(f"frame {t}: {type(exc).__name__}: {exc}")
             return
-        for n in (args[2] if len(args) > 2 else kwargs.get("boxes", {})):
-            self._seen.setdefault(int(n), []).append(t)
         if self.cov is not None and kwargs.get("odometry") is not None \
                 and np.isfinite(kwargs["odometry"][0]).all():
             self.cov = None  # full odometry readings: the ramp is the odometry's (config)
@@ -146,8 +143,9 @@ class BatchGraph:
         except Exception as exc:
             self.fail(f"solve: {type(exc).__name__}: {exc}")
             raise
+        seen = self.sm.box_frames()
         for t, est in out:
-            widen_unseen(est, t, self._seen, self.sm.cfg.batch_unseen_sigma)
+            widen_unseen(est, t, seen, self.sm.cfg.batch_unseen_sigma)
         return out
 
 

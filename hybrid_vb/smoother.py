@@ -150,6 +150,15 @@ class WindowSmoother(SolveMixin, WindowMixin):
     def frames(self) -> list[int]:
         return sorted(self.tracks)
 
+    def box_frames(self) -> dict[int, list[int]]:
+        """Track -> the frames of the window where it has a box (a reprojection factor), in
+        order."""
+        out: dict[int, list[int]] = {}
+        for t in sorted(self._seen):
+            for n in self._seen[t]:
+                out.setdefault(int(n), []).append(t)
+        return out
+
     def has_node(self, t: int, n: int) -> bool:
         return t in self.tracks and n in self._track_sets[t]
 
