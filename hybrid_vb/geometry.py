@@ -40,6 +40,7 @@ __all__ = [
     "backproject_foot",
     "rotate_cov_world",
     "ego_cov_to_tangent",
+    "relative_to_next",
 ]
 
 
@@ -305,3 +306,15 @@ def rotate_cov_world(cov_body, yaw):
                 axis=-2)
     Bt = B.swapaxes(-1, -2) if not _is_torch(B) else B.transpose(-1, -2)
     return B @ cov_body @ Bt
+
+
+def relative_to_next(ego, p, cov):
+    """A point ``p`` (2,) with covariance ``cov`` (2, 2), both in the camera ground frame of
+    t - 1, into the frame of camera t, which is ``ego = [dx, dy, dyaw]`` (3,) in t - 1's
+    frame: ``(transform_to(ego, p), R(dyaw)^T cov R(dyaw))`` (metres, metres^2; numpy). The
+    ego-motion's own error is not added: the point is held against camera t as the network
+    placed it there."""
+    ego = np.asarray(ego, dtype=np.float64)
+    q = np.asarray(transform_to(ego, np.asarray(p, dtype=np.float64)), dtype=np.float64)
+    R = np.asarray(rot2(ego[2]), dtype=np.float64)
+    return q, R.T @ np.asarray(cov, dtype=np.float64) @ R

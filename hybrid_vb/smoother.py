@@ -108,7 +108,8 @@ class WindowSmoother(SolveMixin, WindowMixin):
                  image_height: float | None = None):
         for name, allowed in (("feedback", ("refined", "network")),
                               ("reproject", ("centre", "foot")),
-                              ("drift_mode", ("covariance", "network", "graph"))):
+                              ("drift_mode", ("covariance", "network", "graph")),
+                              ("rel_anchor", ("previous", "current"))):
             if getattr(cfg, name) not in allowed:
                 raise ValueError(f"SmootherConfig.{name} must be one of {allowed}, "
                                  f"got {getattr(cfg, name)!r}")
@@ -257,8 +258,12 @@ class WindowSmoother(SolveMixin, WindowMixin):
             P = pkey(t, n)
             unseen = cfg.unseen_scale if n not in boxes else 1.0
             cov = pred.pos_cov[n] * (rel_k * unseen)
-            self._add(make_relative_position_factor(Xp, P, pred.pos[n], cov) if V is None else
-                      mk_rel(Xp, P, V, pred.pos[n], cov, vs), (t - 1, t))
+            if cfg.rel_anchor == "current" and V is None:
+                q, qcov = geo.relative_to_next(pred.ego, pred.pos[n], cov)
+                self._add(make_relative_position_factor(X, P, q, qcov), (t,))
+            else:
+                self._add(make_relative_position_factor(Xp, P, pred.pos[n], cov) if V is None
+                          else mk_rel(Xp, P, V, pred.pos[n], cov, vs), (t - 1, t))
             if not self.has_node(t - 1, n):
                 continue
             if cfg.velocity_prior:

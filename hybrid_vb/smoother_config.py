@@ -29,6 +29,12 @@ class SmootherConfig:
     rel_corr: float = 0.0
     vel_corr: float = 0.0
     velocity_prior: bool = True  # add the velocity factors
+    # the camera the network's relative positions are held against: "previous" (its own
+    # frame, t - 1: each prior also says how far the camera moved, the network's common
+    # velocity once per track) or "current" (camera t: the prediction composed with the
+    # network's ego-motion, T^-1 p, covariance rotated; blind to the common velocity like a
+    # box, which the ego-motion factor then states once)
+    rel_anchor: str = "previous"
     # multiplies once more the relative-position and velocity covariances of a track with no
     # box at the frame (the network's extrapolation of a track out of view); 1: as any track
     unseen_scale: float = 1.0

@@ -185,6 +185,18 @@ def main():
     for m in (1.2, 1.5, 2.0):
         variants[f"foot pixel x{m:g}"] = replace(base, reproject="foot",
                                                  pixel_sigma=m * base.pixel_sigma)
+    # the network's relative positions held against camera t (T^-1 p, blind to the common
+    # velocity like a box) instead of t - 1: its common velocity stated once, by the ego-motion
+    cur = replace(base, rel_anchor="current")
+    variants["anchor current"] = cur
+    for m in (0.25, 0.5, 2.0):
+        variants[f"anchor current, rel x{m:g}"] = replace(cur, rel_scale=m * base.rel_scale)
+    for m in (4.0, 8.0, 16.0):
+        variants[f"anchor current, vel x{m:g}"] = replace(cur, vel_scale=m * base.vel_scale)
+    variants["anchor current, no velocity prior"] = replace(cur, velocity_prior=False)
+    for m in (2.0, 4.0):
+        variants[f"anchor current, ego forward x{m:g}"] = replace(
+            cur, ego_scale=(ego[0] * m, ego[1], ego[2]))
     variants["no camera prior"] = replace(base, cam_accel_sigma=None)
     variants["no velocity prior"] = replace(base, velocity_prior=False)
     variants["vel x8"] = replace(base, vel_scale=8 * base.vel_scale)

@@ -868,6 +868,61 @@ def test_unseen_scale_widens_only_the_priors_of_tracks_out_of_view():
         np.testing.assert_allclose(four[k], (4.0 if k[1] == 1 else 1.0) * one[k], rtol=1e-9)
 
 
+def test_relative_positions_held_against_the_current_camera_are_blind_to_common_motion():
+    # rel_anchor="current": the network's position of a track at frame 1 (camera 0's frame)
+    # is held against camera 1 as T^-1 p with its covariance rotated. Where camera 1 sits
+    # exactly at the network's ego-motion, it states what the t - 1 factor states (same
+    # whitened error); moving camera 1 and every frame-1 track together (a common motion, no
+    # box moves) leaves it unchanged, where the t - 1 factor's error changes
+    from hybrid_vb.smoother import pkey, xkey
+
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    ego = np.array([0.4, 0.1, 0.3])
+    pred = Prediction(ego=ego, ego_cov=np.diag([0.01, 0.004, 0.001]),
+                      pos=np.array([[5.0, 0.5], [6.0, -1.0]]),
+                      pos_cov=np.stack([np.array([[0.1, 0.03], [0.03, 0.05]]),
+                                        np.diag([0.2, 0.07])]),
+                      vel=np.zeros((2, 2)), vel_cov=np.stack([np.eye(2) * 0.1] * 2),
+                      active=np.array([True, True]))
+    boxes0 = {0: np.array([300.0, 180.0, 330.0, 300.0]),
+              1: np.array([380.0, 190.0, 405.0, 290.0])}
+
+    def rel_factors(anchor):
+        sm = WindowSmoother(SmootherConfig(rel_anchor=anchor), K, 1.6)
+        sm.add_frame(0, np.zeros(3), {0: np.array([5.0, 0.5]), 1: np.array([6.0, -1.0])},
+                     boxes0, {0: 0.85, 1: 0.85}, None, cam_prior_cov=np.zeros((3, 3)))
+        sm.add_frame(1, ego, {0: np.array([5.3, 0.6]), 1: np.array([6.1, -0.8])},
+                     {0: boxes0[0]}, {0: 0.85, 1: 0.85}, pred)
+        cam = xkey(0) if anchor == "previous" else xkey(1)
+        out = {n: f.factor for f in sm.factors for n in (0, 1)
+               if set(f.factor.keys()) == {cam, pkey(1, n)}}
+        assert len(out) == 2
+        return out
+
+    prev, cur = rel_factors("previous"), rel_factors("current")
+    rng = np.random.default_rng(3)
+    T1 = gtsam.Pose2(*ego)
+    for _ in range(5):
+        v = gtsam.Values()
+        v.insert(xkey(0), gtsam.Pose2(0.0, 0.0, 0.0))
+        v.insert(xkey(1), T1)
+        for n in (0, 1):
+            v.insert(pkey(1, n), pred.pos[n] + rng.normal(scale=0.5, size=2))
+        for n in (0, 1):  # camera 1 at the ego-motion: the same statement
+            assert cur[n].error(v) > 1e-4
+            np.testing.assert_allclose(cur[n].error(v), prev[n].error(v), rtol=1e-9)
+        moved = T1.compose(gtsam.Pose2(*rng.normal(scale=0.3, size=3)))
+        w = gtsam.Values()
+        w.insert(xkey(0), gtsam.Pose2(0.0, 0.0, 0.0))
+        w.insert(xkey(1), moved)
+        for n in (0, 1):
+            w.insert(pkey(1, n), moved.transformFrom(T1.transformTo(v.atPoint2(pkey(1, n)))))
+            np.testing.assert_allclose(cur[n].error(w), cur[n].error(v), rtol=1e-9)
+            assert abs(prev[n].error(w) - prev[n].error(v)) > 1e-3
+    with pytest.raises(ValueError, match="rel_anchor"):
+        WindowSmoother(SmootherConfig(rel_anchor="next"), K, 1.6)
+
+
 # ------------------------------------------------------------------ the foot point
 K_FOOT = np.array([[600.0, 0, 640], [0, 600.0, 360], [0, 0, 1]])
 
