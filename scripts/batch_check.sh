@@ -12,7 +12,8 @@
 # CHECKPOINT=CKPT runs smooth with that model instead of its default. CAMERA_SEED=S draws the
 # five cameras from [S, i] instead (a fresh draw for a question these cameras have answered);
 # KINDS="batch" runs only the default estimate. RESUME=1 keeps the results already written by
-# an interrupted run of the same checkpoint (`smooth --skip-existing`).
+# an interrupted run of the same checkpoint (`smooth --skip-existing`). OFFSET=K takes the
+# sequences numbered K modulo EVERY instead of 0 (OFFSET=1 with EVERY=2: the other half).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -f .venv/bin/activate ] && . .venv/bin/activate
@@ -30,7 +31,7 @@ for s in $scenes; do
     --image-size "$w" "$h" --fov "$fov" --camera-height "$ch" --out "$out/$s/built" \
     --quiet > /dev/null
   mkdir -p "$out/$s/seq"
-  ls "$out/$s/built"/*.npz | awk "NR % $every == 0" | while read -r f; do
+  ls "$out/$s/built"/*.npz | awk "NR % $every == ${OFFSET:-0}" | while read -r f; do
     ln -sf "$(realpath "$f")" "$out/$s/seq/${s}_$(basename "$f")"
     ln -sf "$(realpath "$f")" "$out/all/${s}_$(basename "$f")"
   done

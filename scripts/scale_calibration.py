@@ -16,6 +16,10 @@ and the yaw drift of a step with a wheel / gyroscope reading set (``--set``, rad
 
     python scripts/scale_calibration.py CKPT odometry_yaw_drift_sigma 0.0025 --set --why "..."
 
+or the relative-position priors held against the current camera (``--rel-anchor current``):
+
+    python scripts/scale_calibration.py COPY vel_scale 4 --rel-anchor current --why "..."
+
 or the batch's covariances taken from its graph with a walking drift (``--batch-drift walk``;
 docs/RESULTS.md, "The drift held in the graph as a walking velocity"), one field per call:
 
@@ -53,6 +57,8 @@ def main():
                    help="also set where the batch's covariances take the drift from")
     p.add_argument("--walk-clock", choices=("steps", "network"), default=None,
                    help="also set the clock of the walking drift (batch_drift_walk_clock)")
+    p.add_argument("--rel-anchor", choices=("previous", "current"), default=None,
+                   help="also set the camera the relative-position priors are held against")
     p.add_argument("--why", required=True, help="the evidence, stored in the report")
     a = p.parse_args()
     if not a.factor > 0:
@@ -81,6 +87,9 @@ def main():
         entry["batch_drift_walk_clock"] = {"before": sm.get("batch_drift_walk_clock", "steps"),
                                            "after": a.walk_clock}
         sm["batch_drift_walk_clock"] = a.walk_clock
+    if a.rel_anchor:
+        entry["rel_anchor"] = {"before": sm.get("rel_anchor", "previous"), "after": a.rel_anchor}
+        sm["rel_anchor"] = a.rel_anchor
     report = dict(calib.get("report", {}))
     report.setdefault("after_calibration", []).append(entry)
     save_checkpoint(a.checkpoint, model, tcfg, calibration={**calib, "smoother": sm,
@@ -90,7 +99,8 @@ def main():
              else "")
           + (f", batch_drift {entry['batch_drift']['before']} -> {a.batch_drift}"
              if a.batch_drift else "")
-          + (f", batch_drift_walk_clock -> {a.walk_clock}" if a.walk_clock else ""))
+          + (f", batch_drift_walk_clock -> {a.walk_clock}" if a.walk_clock else "")
+          + (f", rel_anchor -> {a.rel_anchor}" if a.rel_anchor else ""))
 
 
 if __name__ == "__main__":
