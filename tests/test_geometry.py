@@ -167,3 +167,20 @@ def test_pose_log_exp_interpolate_match_gtsam():
     np.testing.assert_allclose(geo.pose_interpolate(a, b, np.zeros(40)), a, atol=1e-10)
     end = geo.pose_interpolate(a, b, np.ones(40))
     np.testing.assert_allclose(end[:, :2], b[:, :2], atol=1e-9)
+
+
+def test_relative_to_next_matches_gtsam_and_the_numerical_jacobian():
+    # a point and its covariance in camera t - 1's frame, into camera t's (= ego in t - 1's):
+    # the point by gtsam's transformTo, the covariance J C J^T with J the central-difference
+    # Jacobian of that map
+    for _ in range(20):
+        ego = np.concatenate([RNG.uniform(-1, 1, 2), RNG.uniform(-np.pi, np.pi, 1)])
+        p = RNG.uniform(-10, 10, 2)
+        A = RNG.normal(size=(2, 2))
+        C = A @ A.T + 0.01 * np.eye(2)
+        q, qc = geo.relative_to_next(ego, p, C)
+        T = as_pose2(ego)
+        np.testing.assert_allclose(q, T.transformTo(p), atol=1e-12)
+        J = np.column_stack([(T.transformTo(p + d) - T.transformTo(p - d)) / 2e-6
+                             for d in 1e-6 * np.eye(2)])
+        np.testing.assert_allclose(qc, J @ C @ J.T, rtol=1e-6, atol=1e-9)
