@@ -109,7 +109,8 @@ class WindowSmoother(SolveMixin, WindowMixin):
         for name, allowed in (("feedback", ("refined", "network")),
                               ("reproject", ("centre", "foot")),
                               ("drift_mode", ("covariance", "network", "graph")),
-                              ("rel_anchor", ("previous", "current"))):
+                              ("rel_anchor", ("previous", "current")),
+                              ("odometry_rel_anchor", ("previous", "current"))):
             if getattr(cfg, name) not in allowed:
                 raise ValueError(f"SmootherConfig.{name} must be one of {allowed}, "
                                  f"got {getattr(cfg, name)!r}")

@@ -88,6 +88,11 @@ class SmootherConfig:
     odometry_network_ego: bool = False
     odometry_velocity_prior: bool = False
     odometry_rel_mult: float = 10.0
+    # ... and its relative-position factors held against the previous camera whatever
+    # rel_anchor says: with the network's ego-motion factor off they are the crowd's only
+    # statement of the camera's step (val, wheel: "current" made dx x1.42, dt x1.10;
+    # docs/RESULTS.md, session 14)
+    odometry_rel_anchor: str = "previous"
     odometry_drift_sigma: float | None = 0.015
     # a yaw-bias variable in the odometry factors (rad per step, its prior std; None: none):
     # the readings' yaw = truth + bias, the bias estimated from the boxes over the sequence
@@ -157,7 +162,8 @@ class SmootherConfig:
         from dataclasses import replace
 
         kw = {"rel_scale": self.rel_scale * self.odometry_rel_mult,
-              "velocity_prior": self.velocity_prior and self.odometry_velocity_prior}
+              "velocity_prior": self.velocity_prior and self.odometry_velocity_prior,
+              "rel_anchor": self.odometry_rel_anchor}
         if not self.odometry_network_ego:
             kw["ego_scale"] = (1e8, 1e8, 1e8)  # the network's ego-motion factor: no weight
         if self.drift_mode in ("covariance", "network"):  # the odometry's ramp: per step

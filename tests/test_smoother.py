@@ -921,6 +921,10 @@ def test_relative_positions_held_against_the_current_camera_are_blind_to_common_
             assert abs(prev[n].error(w) - prev[n].error(v)) > 1e-3
     with pytest.raises(ValueError, match="rel_anchor"):
         WindowSmoother(SmootherConfig(rel_anchor="next"), K, 1.6)
+    # with full odometry readings the previous camera holds them (odometry_rel_anchor)
+    assert SmootherConfig(rel_anchor="current").with_full_odometry().rel_anchor == "previous"
+    assert SmootherConfig(odometry_rel_anchor="current").with_full_odometry().rel_anchor \
+        == "current"
 
 
 # ------------------------------------------------------------------ the foot point
