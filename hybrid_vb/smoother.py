@@ -259,7 +259,7 @@ class WindowSmoother(SolveMixin, WindowMixin):
             P = pkey(t, n)
             unseen = cfg.unseen_scale if n not in boxes else 1.0
             cov = pred.pos_cov[n] * (rel_k * unseen)
-            if cfg.rel_anchor == "current" and V is None:
+            if cfg.rel_anchor == "current":  # blind to the common motion: no drift term
                 q, qcov = geo.relative_to_next(pred.ego, pred.pos[n], cov)
                 self._add(make_relative_position_factor(X, P, q, qcov), (t,))
             else:

@@ -34,8 +34,8 @@ class SmootherConfig:
     # velocity once per track) or "current" (camera t: the prediction composed with the
     # network's ego-motion, T^-1 p, covariance rotated; blind to the common velocity like a
     # box, which the ego-motion factor then states once). A graph holding the drift as a
-    # variable (drift_mode "graph", batch_drift "graph" / "walk") keeps "previous": there the
-    # drift enters through those priors
+    # variable (drift_mode "graph", batch_drift "graph" / "walk") then gives it to the
+    # ego-motion and velocity priors only: these priors do not see it
     rel_anchor: str = "previous"
     # multiplies once more the relative-position and velocity covariances of a track with no
     # box at the frame (the network's extrapolation of a track out of view); 1: as any track

@@ -236,7 +236,9 @@ def test_walking_drift_graph_marginals_are_its_dense_inverse_at_the_batch_soluti
     from hybrid_vb.smoother_base import vkey
 
     model, cfg = loaded
-    cfg = replace(cfg, batch_unseen_sigma=None)
+    # the relative-position priors held against camera t - 1, where they carry V_t (held
+    # against camera t, the shipped rel_anchor, they are blind to it and carry none)
+    cfg = replace(cfg, batch_unseen_sigma=None, rel_anchor="previous")
     seq = _short(9)
     ramp_core, ramp = _core_run(model, cfg, seq)
     traces, scales = {}, {}
