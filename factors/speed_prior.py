@@ -26,7 +26,8 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-__all__ = ["SpeedPrior", "make_camera_speed_factor", "make_point_speed_factor", "speed_error"]
+__all__ = ["SpeedPrior", "make_camera_speed_factor", "make_point_speed_factor", "mode_costs",
+           "speed_error"]
 
 
 @dataclass(frozen=True)
@@ -44,17 +45,29 @@ class SpeedPrior:
             raise ValueError(f"bad speed prior {self}")
 
 
+def mode_costs(v: np.ndarray, prior: SpeedPrior) -> tuple[float, float]:
+    """Negative log-likelihood of a step ``v`` (2,) metres per step under the standing and
+    the walking mode (``inf`` for walking at ``|v|`` = 0): ``0.5 |e|^2`` plus the mode's
+    ``-log(weight) + log(normaliser)``."""
+    rho = float(math.hypot(v[0], v[1]))
+    stand = np.asarray(v, dtype=np.float64) / prior.sigma_stand
+    cost_s = 0.5 * float(stand @ stand) - math.log(prior.w_stand) \
+        + math.log(2 * math.pi * prior.sigma_stand**2)
+    if rho <= 1e-9:
+        return cost_s, math.inf
+    z = (rho - prior.mu_walk) / prior.sigma_walk
+    return cost_s, 0.5 * z * z - math.log(1 - prior.w_stand) \
+        + math.log(2 * math.pi * rho * prior.sigma_walk * math.sqrt(2 * math.pi))
+
+
 def speed_error(v: np.ndarray, prior: SpeedPrior) -> tuple[np.ndarray, np.ndarray, str]:
     """Whitened error (2,), its Jacobian d e / d v (2, 2) and the chosen mode for a step
     ``v`` (2,) metres per step."""
     rho = float(math.hypot(v[0], v[1]))
     stand = v / prior.sigma_stand
-    cost_s = 0.5 * float(stand @ stand) - math.log(prior.w_stand) \
-        + math.log(2 * math.pi * prior.sigma_stand**2)
+    cost_s, cost_w = mode_costs(v, prior)
     if rho > 1e-9:
         z = (rho - prior.mu_walk) / prior.sigma_walk
-        cost_w = 0.5 * z * z - math.log(1 - prior.w_stand) \
-            + math.log(2 * math.pi * rho * prior.sigma_walk * math.sqrt(2 * math.pi))
         if cost_w < cost_s:
             J = np.zeros((2, 2))
             J[0] = v / (rho * prior.sigma_walk)

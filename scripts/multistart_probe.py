@@ -19,7 +19,6 @@ val parts of the three training scenes, noisy, rollout, the shipped model and ca
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
@@ -56,12 +55,8 @@ def _record(kind, make):
 
 def mode_constant(v: np.ndarray, prior: sp.SpeedPrior) -> float:
     """The chosen mode's negative log-likelihood minus ``0.5 |e|^2`` at step ``v`` (2,)."""
-    _, _, mode = sp.speed_error(v, prior)
-    if mode == "stand":
-        return -math.log(prior.w_stand) + math.log(2 * math.pi * prior.sigma_stand**2)
-    rho = max(float(np.hypot(*v)), 1e-9)
-    return -math.log(1 - prior.w_stand) + math.log(
-        2 * math.pi * rho * prior.sigma_walk * math.sqrt(2 * math.pi))
+    e = sp.speed_error(v, prior)[0]
+    return min(sp.mode_costs(v, prior)) - 0.5 * float(e @ e)
 
 
 def nll(sm) -> float:
