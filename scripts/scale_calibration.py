@@ -16,6 +16,10 @@ and the yaw drift of a step with a wheel / gyroscope reading set (``--set``, rad
 
     python scripts/scale_calibration.py CKPT odometry_yaw_drift_sigma 0.0025 --set --why "..."
 
+or the pedestrians' constant-velocity prior tightened (``accel_sigma``, m per step^2):
+
+    python scripts/scale_calibration.py COPY accel_sigma 0.5 --why "..."
+
 or the relative-position priors held against the current camera (``--rel-anchor current``):
 
     python scripts/scale_calibration.py COPY vel_scale 4 --rel-anchor current --why "..."
@@ -34,7 +38,8 @@ import argparse
 from hybrid_vb.model.checkpoint import load_checkpoint, save_checkpoint
 from hybrid_vb.smoother import SmootherConfig
 
-SCALES = ("ego_scale", "rel_scale", "vel_scale", "unseen_scale", "pixel_sigma", "rel_seen_scale")
+SCALES = ("ego_scale", "rel_scale", "vel_scale", "unseen_scale", "pixel_sigma", "rel_seen_scale",
+          "accel_sigma")
 #: fields set to a value (``--set``) rather than multiplied: the yaw drift per step of a reading,
 #: the batch's widening of tracks out of view per frame from their nearest box, the batch's
 #: walking drift in its covariance graph (with ``--batch-drift walk``), the range term of a

@@ -169,8 +169,10 @@ def main():
         variants[f"rel x{m:g}"] = replace(base, rel_scale=m * base.rel_scale)
         variants[f"vel x{m:g}"] = replace(base, vel_scale=m * base.vel_scale)
         variants[f"ego x{m:g}"] = replace(base, ego_scale=tuple(m * ego))
-    for m in (0.25, 0.5, 2.0):  # the pedestrians' constant-velocity prior
+    for m in (0.1, 0.15, 0.25, 0.35, 0.5, 0.7, 2.0):  # the pedestrians' constant-velocity prior
         variants[f"accel x{m:g}"] = replace(base, accel_sigma=m * base.accel_sigma)
+        variants[f"accel x{m:g}, ego x2"] = replace(base, accel_sigma=m * base.accel_sigma,
+                                                   ego_scale=tuple(2.0 * ego))
     for m in (2.0, 4.0):  # the reprojection factors trusted less
         variants[f"pixel x{m:g}"] = replace(base, pixel_sigma=m * base.pixel_sigma)
     for k in (10.0, 100.0, 1e4):  # the ego-motion trusted less where nobody is in view
