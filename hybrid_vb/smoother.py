@@ -120,6 +120,10 @@ class WindowSmoother(SolveMixin, WindowMixin):
         if not (np.isfinite(cfg.rel_seen_scale) and cfg.rel_seen_scale > 0.0):
             raise ValueError(f"SmootherConfig.rel_seen_scale must be > 0, "
                              f"got {cfg.rel_seen_scale!r}")
+        for name in ("accel_sigma", "odometry_accel_sigma"):
+            v = getattr(cfg, name)
+            if v is not None and not (np.isfinite(v) and v > 0.0):
+                raise ValueError(f"SmootherConfig.{name} must be > 0 (m per step^2), got {v!r}")
         for name in ("rel_corr", "vel_corr"):
             if not 0.0 <= getattr(cfg, name) <= 1.0:
                 raise ValueError(f"SmootherConfig.{name} must lie in [0, 1], "

@@ -93,6 +93,10 @@ class SmootherConfig:
     # statement of the camera's step (val, wheel: "current" made dx x1.42, dt x1.10;
     # docs/RESULTS.md, session 14)
     odometry_rel_anchor: str = "previous"
+    # ... and the pedestrians' constant-velocity prior's std (m per step^2; None: accel_sigma):
+    # the shipped calibration keeps the value the wheel path was chosen and checked with when
+    # accel_sigma was tightened for the files without odometry (docs/RESULTS.md, session 15)
+    odometry_accel_sigma: float | None = None
     odometry_drift_sigma: float | None = 0.015
     # a yaw-bias variable in the odometry factors (rad per step, its prior std; None: none):
     # the readings' yaw = truth + bias, the bias estimated from the boxes over the sequence
@@ -164,6 +168,8 @@ class SmootherConfig:
         kw = {"rel_scale": self.rel_scale * self.odometry_rel_mult,
               "velocity_prior": self.velocity_prior and self.odometry_velocity_prior,
               "rel_anchor": self.odometry_rel_anchor}
+        if self.odometry_accel_sigma is not None:
+            kw["accel_sigma"] = self.odometry_accel_sigma
         if not self.odometry_network_ego:
             kw["ego_scale"] = (1e8, 1e8, 1e8)  # the network's ego-motion factor: no weight
         if self.drift_mode in ("covariance", "network"):  # the odometry's ramp: per step

@@ -19,6 +19,7 @@ and the yaw drift of a step with a wheel / gyroscope reading set (``--set``, rad
 or the pedestrians' constant-velocity prior tightened (``accel_sigma``, m per step^2):
 
     python scripts/scale_calibration.py COPY accel_sigma 0.5 --why "..."
+    python scripts/scale_calibration.py COPY odometry_accel_sigma 0.197 --set --why "..."
 
 or the relative-position priors held against the current camera (``--rel-anchor current``):
 
@@ -43,10 +44,10 @@ SCALES = ("ego_scale", "rel_scale", "vel_scale", "unseen_scale", "pixel_sigma", 
 #: fields set to a value (``--set``) rather than multiplied: the yaw drift per step of a reading,
 #: the batch's widening of tracks out of view per frame from their nearest box, the batch's
 #: walking drift in its covariance graph (with ``--batch-drift walk``), the range term of a
-#: seen track's covariances (px)
+#: seen track's covariances (px), the constant-velocity prior's std with full odometry
 SETTABLE = ("odometry_yaw_drift_sigma", "gyro_yaw_drift_sigma", "batch_unseen_sigma",
             "batch_drift_sigma", "batch_drift_walk", "batch_drift_speed_scale",
-            "batch_drift_walk_floor", "rel_range_px")
+            "batch_drift_walk_floor", "rel_range_px", "odometry_accel_sigma")
 
 
 def main():

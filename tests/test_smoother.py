@@ -927,6 +927,33 @@ def test_relative_positions_held_against_the_current_camera_are_blind_to_common_
         == "current"
 
 
+def test_odometry_accel_sigma_replaces_the_constant_velocity_prior_with_full_readings():
+    cfg = SmootherConfig(accel_sigma=0.05, odometry_accel_sigma=0.2)
+    assert cfg.with_full_odometry().accel_sigma == 0.2
+    assert cfg.accel_sigma == 0.05  # the config itself is left alone
+    assert SmootherConfig(accel_sigma=0.05).with_full_odometry().accel_sigma == 0.05
+    # the window's constant-velocity factors carry it: a track's second difference a costs
+    # 0.5 |a|^2 / sigma^2
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    for c, sigma in ((cfg, 0.05), (cfg.with_full_odometry(), 0.2)):
+        sm = WindowSmoother(c, K, 1.6)
+        pred = Prediction(ego=np.array([0.4, 0.0, 0.0]), ego_cov=np.eye(3) * 0.01,
+                          pos=np.array([[3.0, 0.5]]), vel=np.array([[0.3, 0.0]]),
+                          pos_cov=np.eye(2)[None] * 0.04, vel_cov=np.eye(2)[None] * 0.04,
+                          active=np.array([True]))
+        for t in range(3):
+            sm.add_frame(t, [0.4 * t, 0.0, 0.0], {0: np.array([3.0 + 0.3 * t + 0.1 * t * t, 0.5])},
+                         {}, {}, None if t == 0 else pred)
+        cv = [f.factor for f in sm.factors if isinstance(f.factor, gtsam.LinearContainerFactor)]
+        assert len(cv) == 1
+        np.testing.assert_allclose(cv[0].error(sm.values), 0.5 * 0.2**2 / sigma**2, rtol=1e-9)
+    for bad in (0.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="odometry_accel_sigma"):
+            WindowSmoother(SmootherConfig(odometry_accel_sigma=bad), K, 1.6)
+    with pytest.raises(ValueError, match="accel_sigma"):
+        WindowSmoother(SmootherConfig(accel_sigma=0.0), K, 1.6)
+
+
 # ------------------------------------------------------------------ the foot point
 K_FOOT = np.array([[600.0, 0, 640], [0, 600.0, 360], [0, 0, 1]])
 
