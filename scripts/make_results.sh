@@ -44,7 +44,12 @@ for step in $steps; do
       python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" gyro_yaw_drift_sigma \
         0.006 --set --why "val gyro, 8 random cameras, seeds 7 / 8: yaw in95 0.959 / 0.955"
       python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" batch_unseen_sigma 0.166 \
-        --set --why "val, 16 random cameras, seeds 7 / 8: batch out-of-view relative in95 0.825 -> 0.950 / 0.826 -> 0.956 (scripts/rel_cov_check.py --estimate batch)" ;;
+        --set --why "val, 16 random cameras, seeds 7 / 8: batch out-of-view relative in95 0.825 -> 0.950 / 0.826 -> 0.956 (scripts/rel_cov_check.py --estimate batch)"
+      # session 14: the relative-position priors held against the current camera, the
+      # velocity factors x8 (val, then one held-out draw: RESULTS, "held against the current
+      # camera")
+      python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" vel_scale 8 --rel-anchor current \
+        --why "val, 16 random cameras, seeds 7 / 8, batch: dx x0.934 / x0.960, dt x0.958 / x0.981; held out [2033, i]: dx x0.946, dt x0.968" ;;
     network) python -m hybrid_vb.evaluate --table network --out results ;;
     refine) python -m hybrid_vb.evaluate --table refine --out results ;;
     heldout) scripts/heldout_check.sh runs/heldout | tee results/heldout.md ;;

@@ -65,7 +65,13 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
     shipped = base
     base = replace(base, odometry_network_ego=True, odometry_velocity_prior=True,
                    odometry_rel_mult=1.0, drift_mode=base.drift_mode)
-    v = {
+    # the pedestrians' constant-velocity prior times m, from the one the odometry path uses
+    # (odometry_accel_sigma where set, which with_full_odometry applies; else accel_sigma)
+    acc = shipped.odometry_accel_sigma or shipped.accel_sigma
+    v = {f"default, accel x{m:g}{b}": (replace(shipped, accel_sigma=m * acc,
+                                                odometry_accel_sigma=m * acc), True)
+         for m in (0.1, 0.25, 0.5, 2.0) for b in ("", ", batch")}
+    v |= {
         "default": (shipped, True),
         "default, batch": (shipped, True),
         "default, no yaw drift": (replace(shipped, yaw_drift_sigma=None), True),
@@ -106,8 +112,6 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
         "default, rel corr 0.43, batch": (replace(shipped, rel_corr=0.43), True),
         "default, rel corr 1": (replace(shipped, rel_corr=1.0), True),
         "default, relin all": (replace(shipped, relin_frames=None, max_iters=5), True),
-        "default, accel x0.25": (replace(shipped, accel_sigma=0.25 * base.accel_sigma), True),
-        "default, accel x0.5": (replace(shipped, accel_sigma=0.5 * base.accel_sigma), True),
         "+ odometry, no ego / vel, rel x100": (replace(base, rel_scale=100 * base.rel_scale,
                                                        **off), True),
         "+ odometry, no ego / vel, rel x40": (replace(base, rel_scale=40 * base.rel_scale,
