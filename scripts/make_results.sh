@@ -49,7 +49,14 @@ for step in $steps; do
       # velocity factors x8 (val, then one held-out draw: RESULTS, "held against the current
       # camera")
       python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" vel_scale 8 --rel-anchor current \
-        --why "val, 16 random cameras, seeds 7 / 8, batch: dx x0.934 / x0.960, dt x0.958 / x0.981; held out [2033, i]: dx x0.946, dt x0.968" ;;
+        --why "val, 16 random cameras, seeds 7 / 8, batch: dx x0.934 / x0.960, dt x0.958 / x0.981; held out [2033, i]: dx x0.946, dt x0.968"
+      # session 15: the pedestrians' constant-velocity prior x0.25, the wheel path's kept
+      # (val, then one held-out draw: RESULTS, "constant-velocity prior tightened")
+      acc=$(python -c "from hybrid_vb.model.checkpoint import load_checkpoint; print(load_checkpoint('$CK/vb_r_all_noisy.pt')[2]['smoother']['accel_sigma'])")
+      python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" accel_sigma 0.25 \
+        --why "val, 16 random cameras, seeds 7 / 8, batch: dx x0.845 / x0.864, dt x0.994 / x0.953; held out [2035, i]: dx x0.851, dt x0.897"
+      python scripts/scale_calibration.py "$CK/vb_r_all_noisy.pt" odometry_accel_sigma "$acc" \
+        --set --why "the wheel path keeps the constant-velocity prior it was chosen and checked with" ;;
     network) python -m hybrid_vb.evaluate --table network --out results ;;
     refine) python -m hybrid_vb.evaluate --table refine --out results ;;
     heldout) scripts/heldout_check.sh runs/heldout | tee results/heldout.md ;;
