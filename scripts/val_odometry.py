@@ -65,8 +65,10 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
     shipped = base
     base = replace(base, odometry_network_ego=True, odometry_velocity_prior=True,
                    odometry_rel_mult=1.0, drift_mode=base.drift_mode)
-    # the pedestrians' constant-velocity prior times m, from the one the odometry path uses
-    # (odometry_accel_sigma where set, which with_full_odometry applies; else accel_sigma)
+    # the pedestrians' constant-velocity prior times m, from the one the wheel path uses
+    # (odometry_accel_sigma where set, which with_full_odometry applies; else accel_sigma), set
+    # for both paths; a gyroscope's readings are not full ones, so its path takes accel_sigma,
+    # and m is then relative to the wheel's value too
     acc = shipped.odometry_accel_sigma or shipped.accel_sigma
     v = {f"default, accel x{m:g}{b}": (replace(shipped, accel_sigma=m * acc,
                                                 odometry_accel_sigma=m * acc), True)

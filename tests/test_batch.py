@@ -105,8 +105,10 @@ def test_batch_uses_later_frames_the_online_estimate_could_not(loaded):
     # the last frame has the same factors, read at another linearisation point
     for t in range(1, seq.T - 1):
         assert np.trace(ba.smoothed_camera_cov[t]) <= np.trace(on.camera_cov[t]) * (1 + 1e-6)
-    np.testing.assert_allclose(ba.smoothed_camera_cov[-1], on.camera_cov[-1], rtol=1e-2,
-                               atol=1e-5)
+    # (within 1 % of the matrix's size: an off-diagonal entry 1e-3 of the diagonal moves by
+    # more than 1 % of itself with the linearisation point)
+    d = ba.smoothed_camera_cov[-1] - on.camera_cov[-1]
+    assert np.linalg.norm(d) <= 1e-2 * np.linalg.norm(on.camera_cov[-1])
     # the default batch also holds the speed prior (more factors: more certain still, and
     # another estimate)
     bs = hybrid.run_rollout(model, seq, cfg, batch=True)
