@@ -72,7 +72,7 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
     acc = shipped.odometry_accel_sigma or shipped.accel_sigma
     v = {f"default, accel x{m:g}{b}": (replace(shipped, accel_sigma=m * acc,
                                                 odometry_accel_sigma=m * acc), True)
-         for m in (0.1, 0.25, 0.5, 2.0) for b in ("", ", batch")}
+         for m in (0.1, 0.25, 0.5, 1.0, 2.0) for b in ("", ", batch")}
     v |= {
         "default": (shipped, True),
         "default, batch": (shipped, True),
