@@ -9,6 +9,9 @@
 # smoothed) another estimate than smooth's default batch. PAIRED=1 also writes the
 # estimate without the odometry (`smooth --odometry off`) to OUT/SCENE/res_off, for paired
 # intervals: python scripts/compare_refined.py OUT/SCENE/res OUT/SCENE/res_off OUT/SCENE/seq
+# CAMERA_SEED=S draws the cameras from [S, i] (default 2026), ODOMETRY_SEED=K simulates the
+# readings with K (default 777): a fresh draw for a question these have answered. OFFSET=K
+# takes the files numbered K modulo EVERY (default 0); JOBS=N runs smooth with --jobs N.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -f .venv/bin/activate ] && . .venv/bin/activate
@@ -20,17 +23,17 @@ scenes=${*:-zara1 zara2 zara3 students001 uni_examples}
 i=0
 for s in $scenes; do
   i=$((i + 1))
-  read -r w h fov ch < <(python scripts/random_camera.py 2026 "$i")
-  echo "== $s: camera ${w}x${h}, ${fov} deg, ${ch} m; $kind odometry (seed 777) =="
+  read -r w h fov ch < <(python scripts/random_camera.py "${CAMERA_SEED:-2026}" "$i")
+  echo "== $s: camera ${w}x${h}, ${fov} deg, ${ch} m; $kind odometry (seed ${ODOMETRY_SEED:-777}) =="
   python -m hybrid_vb.data build --scene "$s" --condition noisy --split intra --part test \
     --image-size "$w" "$h" --fov "$fov" --camera-height "$ch" --odometry "$kind" \
-    --odometry-seed 777 --out "$out/$s/all" --quiet > /dev/null
+    --odometry-seed "${ODOMETRY_SEED:-777}" --out "$out/$s/all" --quiet > /dev/null
   mkdir -p "$out/$s/seq"
-  ls "$out/$s/all"/*.npz | awk "NR % $every == 0" | xargs -I{} cp {} "$out/$s/seq/"
-  python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} ${ESTIMATE:+--estimate "$ESTIMATE"} "$out/$s/seq" --out "$out/$s/res" --json "$out/$s/table.json" \
+  ls "$out/$s/all"/*.npz | awk "NR % $every == ${OFFSET:-0}" | xargs -I{} cp {} "$out/$s/seq/"
+  python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} ${ESTIMATE:+--estimate "$ESTIMATE"} "$out/$s/seq" --jobs "${JOBS:-1}" --out "$out/$s/res" --json "$out/$s/table.json" \
     2>/dev/null | grep -v "^wrote"
   if [ "${PAIRED:-0}" = 1 ]; then
-    python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} ${ESTIMATE:+--estimate "$ESTIMATE"} "$out/$s/seq" --odometry off \
+    python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} ${ESTIMATE:+--estimate "$ESTIMATE"} "$out/$s/seq" --jobs "${JOBS:-1}" --odometry off \
       --out "$out/$s/res_off" --quiet > /dev/null
   fi
 done
