@@ -32,7 +32,8 @@ from dataclasses import replace
 import gtsam
 import numpy as np
 
-from .smoother import SmootherConfig, WindowSmoother
+from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
+from .smoother_solve import _max_abs, _short
 
 #: the absolute-motion prior the batch graph holds by default (factors/speed_prior.py: walking
 #: ring at 0.44 m per 0.4 s step, std 0.26; standing std 0.03, weight 0.14; on every track's
@@ -55,8 +56,50 @@ class BatchSmoother(WindowSmoother):
         self._marginals = None
 
     def optimize(self) -> float:
+        """The batch's one solve (``cfg.batch_solve``): plain Gauss-Newton
+        (:meth:`WindowSmoother.optimize`) or :meth:`optimize_guarded`; returns the final graph
+        error."""
         self._marginals = None
+        if self.cfg.batch_solve == "guarded":
+            return self.optimize_guarded()
+        if self.cfg.batch_solve != "gn":
+            raise ValueError(f"SmootherConfig.batch_solve must be 'gn' or 'guarded', "
+                             f"got {self.cfg.batch_solve!r}")
         return super().optimize()
+
+    def optimize_guarded(self) -> float:
+        """Gauss-Newton with the graph error evaluated after every step: a step that lowers
+        it is kept, and the iterations stop when the error falls by less than a relative 1e-9
+        or the largest step entry is below ``step_tol``; at the first step that raises it (or
+        makes it non-finite), damped Levenberg-Marquardt steps from the best values so far
+        (:meth:`_damped`) finish the solve. Never ends above the starting error. Raises
+        :class:`~hybrid_vb.smoother.SmootherFailure` as :meth:`WindowSmoother.optimize`."""
+        g = self.graph()
+        v = self.values
+        self._bt = None
+        try:
+            err = g.error(v)
+            gfg = g.linearize(v)
+            ordering = gtsam.Ordering.ColamdGaussianFactorGraph(gfg)
+            for it in range(self.cfg.max_iters):
+                delta = gfg.eliminateMultifrontal(ordering).optimize()
+                new = v.retract(delta)
+                new_err = g.error(new)
+                self.iterations = it + 1
+                if not (np.isfinite(new_err) and new_err <= err):
+                    v, err = self._damped(g, v, err)
+                    break
+                small = err - new_err <= 1e-9 * err or _max_abs(delta) < self.cfg.step_tol
+                v, err = new, new_err
+                if small:
+                    break
+                gfg = g.linearize(v)
+        except (RuntimeError, IndexError, ValueError) as exc:
+            raise SmootherFailure(_short(exc)) from None
+        if not np.isfinite(err):
+            raise SmootherFailure("non-finite graph error")
+        self.values = v
+        return err
 
     def set_values(self, values: gtsam.Values) -> None:
         """Take every value of ``values`` that this graph holds too (the batch solution into

@@ -154,6 +154,12 @@ class SmootherConfig:
     batch_drift_walk: float = 0.01
     batch_drift_walk_clock: str = "steps"
     batch_drift_walk_floor: float = 0.0
+    # the batch's one solve: "gn" (Gauss-Newton, BATCH_ITERS steps, the error checked only at
+    # the end) or "guarded" (the error checked after every step; at the first rise, damped
+    # Levenberg-Marquardt steps from the best iterate). On a long walk whose carrier stands
+    # plain Gauss-Newton can oscillate with growing steps and stop far above the optimum
+    # (docs/RESULTS.md, session 16); "guarded" is an option until measured on val
+    batch_solve: str = "gn"
 
     def to_dict(self) -> dict:
         from dataclasses import asdict

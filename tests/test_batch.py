@@ -318,3 +318,62 @@ def test_batch_tracks_out_of_view_widen_with_the_frames_to_their_nearest_box(loa
                                        atol=1e-15)
             n_unseen += k > 0
     assert n_unseen > 0
+
+
+def test_guarded_batch_solve_reaches_gtsams_levenberg_marquardt_optimum(loaded):
+    """``batch_solve="guarded"`` (session 16): from values pushed off the solution, the solve
+    never ends above its start and ends at the optimum gtsam's own Levenberg-Marquardt
+    optimizer finds from the same start, on the real batch graph of the example."""
+    from dataclasses import replace
+
+    model, cfg = loaded
+    seq = _short(12)
+    core, _ = _core_run(model, replace(cfg, batch_solve="guarded"), seq)
+    sm = core.batch.sm
+    assert core.batch_failed is None
+    g = sm.graph()
+    rng = np.random.default_rng(16)
+    start = gtsam.Values()
+    for k in sm.values.keys():
+        if _dim(k) == 3:
+            p = sm.values.atPose2(k)
+            d = rng.normal(0.0, [0.3, 0.3, 0.05])
+            start.insert(k, gtsam.Pose2(p.x() + d[0], p.y() + d[1], p.theta() + d[2]))
+        elif _dim(k) == 2:
+            start.insert(k, sm.values.atPoint2(k) + rng.normal(0.0, 0.3, 2))
+        else:  # a 1-vector (the odometry's yaw bias; none without odometry)
+            start.insert(k, sm.values.atVector(k))
+    err0 = g.error(start)
+    sm.values = start
+    err = sm.optimize()
+    assert err <= err0 and err == pytest.approx(g.error(sm.values))
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-12)
+    params.setAbsoluteErrorTol(1e-12)
+    params.setMaxIterations(200)
+    lm = gtsam.LevenbergMarquardtOptimizer(g, start, params).optimize()
+    assert err == pytest.approx(g.error(lm), rel=1e-6)
+    # the same optimum (a weakly held track moves by a millimetre between the two solvers'
+    # stopping points, at a relative error difference below 1e-9)
+    for k in lm.keys():
+        if _dim(k) == 3:
+            a, b = sm.values.atPose2(k), lm.atPose2(k)
+            np.testing.assert_allclose([a.x(), a.y(), a.theta()], [b.x(), b.y(), b.theta()],
+                                       atol=5e-3)
+        elif _dim(k) == 2:
+            np.testing.assert_allclose(sm.values.atPoint2(k), lm.atPoint2(k), atol=5e-3)
+
+
+def test_batch_solve_mode_is_checked(loaded):
+    from dataclasses import replace
+
+    from hybrid_vb.batch import BatchSmoother
+
+    model, cfg = loaded
+    seq = _short(4)
+    core, _ = _core_run(model, cfg, seq)
+    sm = core.batch.sm
+    sm.cfg = replace(sm.cfg, batch_solve="newton")
+    with pytest.raises(ValueError, match="batch_solve"):
+        sm.optimize()
+    assert isinstance(sm, BatchSmoother)
