@@ -60,19 +60,20 @@ class BatchSmoother(WindowSmoother):
         (:meth:`WindowSmoother.optimize`) or :meth:`optimize_guarded`; returns the final graph
         error."""
         self._marginals = None
-        if self.cfg.batch_solve == "guarded":
-            return self.optimize_guarded()
+        if self.cfg.batch_solve in ("guarded", "stop"):
+            return self.optimize_guarded(damp=self.cfg.batch_solve == "guarded")
         if self.cfg.batch_solve != "gn":
-            raise ValueError(f"SmootherConfig.batch_solve must be 'gn' or 'guarded', "
+            raise ValueError(f"SmootherConfig.batch_solve must be 'gn', 'guarded' or 'stop', "
                              f"got {self.cfg.batch_solve!r}")
         return super().optimize()
 
-    def optimize_guarded(self) -> float:
+    def optimize_guarded(self, damp: bool = True) -> float:
         """Gauss-Newton with the graph error evaluated after every step: a step that lowers
-        it is kept, and the iterations stop when the error falls by less than a relative 1e-9
-        or the largest step entry is below ``step_tol``; at the first step that raises it (or
+        it is kept, and the iterations stop when the largest step entry is below ``step_tol``
+        or after ``max_iters`` steps (as plain Gauss-Newton); at the first step that raises it (or
         makes it non-finite), damped Levenberg-Marquardt steps from the best values so far
-        (:meth:`_damped`) finish the solve. Never ends above the starting error. Raises
+        (:meth:`_damped`) finish the solve, or with ``damp=False`` the best values so far are
+        kept as they are (``batch_solve="stop"``). Never ends above the starting error. Raises
         :class:`~hybrid_vb.smoother.SmootherFailure` as :meth:`WindowSmoother.optimize`."""
         g = self.graph()
         v = self.values
@@ -80,18 +81,19 @@ class BatchSmoother(WindowSmoother):
         try:
             err = g.error(v)
             gfg = g.linearize(v)
-            ordering = gtsam.Ordering.ColamdGaussianFactorGraph(gfg)
+            ordering = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(
+                gfg, self.newest_keys())  # plain Gauss-Newton's ordering
             for it in range(self.cfg.max_iters):
                 delta = gfg.eliminateMultifrontal(ordering).optimize()
                 new = v.retract(delta)
                 new_err = g.error(new)
                 self.iterations = it + 1
                 if not (np.isfinite(new_err) and new_err <= err):
-                    v, err = self._damped(g, v, err)
+                    if damp:
+                        v, err = self._damped(g, v, err)
                     break
-                small = err - new_err <= 1e-9 * err or _max_abs(delta) < self.cfg.step_tol
                 v, err = new, new_err
-                if small:
+                if _max_abs(delta) < self.cfg.step_tol:
                     break
                 gfg = g.linearize(v)
         except (RuntimeError, IndexError, ValueError) as exc:

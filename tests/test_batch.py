@@ -377,3 +377,49 @@ def test_batch_solve_mode_is_checked(loaded):
     with pytest.raises(ValueError, match="batch_solve"):
         sm.optimize()
     assert isinstance(sm, BatchSmoother)
+
+
+def test_stop_batch_solve_is_plain_gauss_newton_until_the_error_rises(loaded):
+    """``batch_solve="stop"``: the Gauss-Newton iterates of the plain solve, kept up to the
+    first step that raises the graph error; on the example (no rise) the same estimate as
+    ``"gn"``, and from values pushed far off never above its start nor above the best
+    plain iterate seen before the rise."""
+    from dataclasses import replace
+
+    model, cfg = loaded
+    seq = _short(12)
+    gn, _ = _core_run(model, cfg, seq)
+    st, _ = _core_run(model, replace(cfg, batch_solve="stop"), seq)
+    a, b = gn.batch.sm.values, st.batch.sm.values
+    for k in a.keys():
+        if _dim(k) == 3:
+            assert a.atPose2(k).equals(b.atPose2(k), 1e-9)
+        elif _dim(k) == 2:
+            np.testing.assert_allclose(a.atPoint2(k), b.atPoint2(k), atol=1e-9)
+    sm = st.batch.sm
+    g = sm.graph()
+    rng = np.random.default_rng(1)  # a start from which plain Gauss-Newton rises at step 8
+    start = gtsam.Values()
+    for k in sm.values.keys():
+        if _dim(k) == 3:
+            p = sm.values.atPose2(k)
+            d = rng.normal(0.0, [1.0, 1.0, 0.2])
+            start.insert(k, gtsam.Pose2(p.x() + d[0], p.y() + d[1], p.theta() + d[2]))
+        elif _dim(k) == 2:
+            start.insert(k, sm.values.atPoint2(k) + rng.normal(0.0, 1.0, 2))
+    # the plain iterates from the same start, by hand
+    errs, v = [g.error(start)], start
+    for _ in range(sm.cfg.max_iters):
+        v = v.retract(g.linearize(v).optimize())
+        errs.append(g.error(v))
+        if errs[-1] > errs[-2]:
+            break
+    assert errs[-1] > errs[-2] and len(errs) < sm.cfg.max_iters + 1  # it rose
+    sm.values = start
+    err = sm.optimize()
+    assert err <= errs[0]
+    assert err == pytest.approx(min(errs), rel=1e-9)
+    # "guarded" goes on from there with damped steps: lower still
+    sm.values = start
+    sm.cfg = replace(sm.cfg, batch_solve="guarded")
+    assert sm.optimize() < err - 1e-3
