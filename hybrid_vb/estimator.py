@@ -72,7 +72,7 @@ class Estimator:
 
     def __init__(self, checkpoint: Path | None = None, window: int | None = None,
                  odometry: bool = True, compare_odometry: bool = False,
-                 speed_prior: str = "default"):
+                 speed_prior: str = "default", batch_solve: str | None = None):
         import torch
 
         from .model.checkpoint import load_checkpoint
@@ -101,6 +101,12 @@ class Estimator:
             self.smoother_cfg = replace(self.smoother_cfg, speed_prior=BATCH_SPEED_PRIOR,
                                         speed_on=BATCH_SPEED_ON)
         self.batch_speed_prior = speed_prior != "off"
+        # how the batch solves its graph (SmootherConfig.batch_solve); None: the calibration's
+        if batch_solve is not None:
+            if batch_solve not in ("gn", "stop", "guarded"):
+                raise ConfigError(f"--batch-solve must be gn, stop or guarded, got "
+                                  f"{batch_solve!r}")
+            self.smoother_cfg = replace(self.smoother_cfg, batch_solve=batch_solve)
         self.speed_prior = speed_prior
         self.calibrated = "smoother" in calib
         self.path = path
@@ -162,6 +168,7 @@ class Estimator:
         res.extras["timestamps"] = np.arange(seq.T) * float(seq.dt)
         res.extras["camera_height"] = np.array(float(seq.camera_height))
         res.extras["speed_prior"] = np.array(self.speed_prior)
+        res.extras["batch_solve"] = np.array(self.smoother_cfg.batch_solve)
         res.extras["checkpoint"] = np.array(self.checkpoint_id)
         if seq.frame_ids is not None:
             res.extras["frame_ids"] = np.asarray(seq.frame_ids, dtype=np.int64)

@@ -96,6 +96,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the absolute-motion prior (how fast people walk, factors/"
                    "speed_prior.py): default = in the batch graph only (--estimate batch; "
                    "chosen on val), on = in the online window too, off = nowhere")
+    p.add_argument("--batch-solve", choices=("gn", "stop", "guarded"), default=None,
+                   help="how --estimate batch solves its graph: gn = Gauss-Newton to its "
+                   "iteration cap (the default, what the README's numbers use); stop = the "
+                   "best iterate at the error's first rise; guarded = as stop, then damped "
+                   "steps to the optimum. On a long walk whose camera stands still gn can "
+                   "oscillate and end far above the optimum; stop and guarded cannot "
+                   "(docs/RESULTS.md, 'The batch's Gauss-Newton on a long standing walk')")
     parallel.add_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
     return p
@@ -233,6 +240,7 @@ def _finished(job: _Job, args):
             and str(ex.get("refine", np.array(""))) == args.refine
             and str(ex.get("estimate_kind", np.array("online"))) == args.estimate
             and str(ex.get("speed_prior", np.array("default"))) == args.speed_prior
+            and str(ex.get("batch_solve", np.array("gn"))) == (args.batch_solve or "gn")
             and str(ex.get("checkpoint", np.array(""))) == args.checkpoint_id)
     return res if same else None
 
@@ -260,6 +268,9 @@ def _main(args) -> int:
     if args.estimate != "online" and (args.refine == "off" or args.protocol == "one-step"):
         raise ConfigError(f"--estimate {args.estimate} needs --refine on and --protocol "
                           "rollout (the smoother's graph over the sequence)")
+    if args.batch_solve is not None and args.estimate != "batch":
+        raise ConfigError(f"--batch-solve {args.batch_solve} needs --estimate batch (got "
+                          f"--estimate {args.estimate})")
     # 1. every input validated first, every error listed (one line each), under the input
     # rule the model's smoother needs (FORMAT.md, "Unusable boxes")
     args.centre_rule = centre_rule(Path(args.checkpoint or default_checkpoint(args.protocol)),
@@ -366,7 +377,8 @@ def _main(args) -> int:
     # is (forked, or through Ray's object store: the nodes need no checkpoint file)
     est = (Estimator(args.checkpoint or default_checkpoint(args.protocol), args.window,
                      odometry=args.odometry == "on", compare_odometry=refine,
-                     speed_prior=args.speed_prior) if jobs else None)
+                     speed_prior=args.speed_prior, batch_solve=args.batch_solve)
+           if jobs else None)
     order: list[int] = []  # task number -> job index (load failures take no task)
 
     def numbered():

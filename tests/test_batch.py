@@ -423,3 +423,28 @@ def test_stop_batch_solve_is_plain_gauss_newton_until_the_error_rises(loaded):
     sm.values = start
     sm.cfg = replace(sm.cfg, batch_solve="guarded")
     assert sm.optimize() < err - 1e-3
+
+
+def test_cli_batch_solve_option_reaches_the_batch_and_the_skip_check(tmp_path, capsys):
+    """``--batch-solve``: recorded in the result, taken by the batch's solve (guarded goes on
+    past plain Gauss-Newton's cap to the optimum: another estimate), part of what
+    ``--skip-existing`` compares, and refused without the batch."""
+    src = EXAMPLES / "hotel_ideal.npz"
+    runs = {}
+    for mode in ("gn", "guarded"):
+        out = tmp_path / f"{mode}.result.npz"
+        assert smooth_main([str(src), "--batch-solve", mode, "--out", str(out), "--quiet"]) == 0
+        runs[mode] = load_result(out)
+        assert str(runs[mode].extras["batch_solve"]) == mode
+    np.testing.assert_array_equal(runs["gn"].extras["online_camera"],
+                                  runs["guarded"].extras["online_camera"])
+    assert not np.array_equal(runs["gn"].camera, runs["guarded"].camera)
+    # the default is gn: a rerun without the option skips the gn result, not the guarded one
+    before = (tmp_path / "guarded.result.npz").stat().st_mtime_ns
+    assert smooth_main([str(src), "--out", str(tmp_path / "guarded.result.npz"), "--quiet",
+                        "--skip-existing"]) == 0
+    assert (tmp_path / "guarded.result.npz").stat().st_mtime_ns != before
+    assert str(load_result(tmp_path / "guarded.result.npz").extras["batch_solve"]) == "gn"
+    assert smooth_main([str(src), "--estimate", "online", "--batch-solve", "stop", "--out",
+                        str(tmp_path / "x.npz")]) == 2
+    assert "--batch-solve stop needs --estimate batch" in capsys.readouterr().err
