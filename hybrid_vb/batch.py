@@ -62,10 +62,43 @@ class BatchSmoother(WindowSmoother):
         self._marginals = None
         if self.cfg.batch_solve in ("guarded", "stop"):
             return self.optimize_guarded(damp=self.cfg.batch_solve == "guarded")
+        if self.cfg.batch_solve == "best":
+            return self.optimize_best()
         if self.cfg.batch_solve != "gn":
-            raise ValueError(f"SmootherConfig.batch_solve must be 'gn', 'guarded' or 'stop', "
-                             f"got {self.cfg.batch_solve!r}")
+            raise ValueError(f"SmootherConfig.batch_solve must be 'gn', 'best', 'guarded' or "
+                             f"'stop', got {self.cfg.batch_solve!r}")
         return super().optimize()
+
+    def optimize_best(self) -> float:
+        """Plain Gauss-Newton's iterates (the steps and the stopping rule of
+        :meth:`WindowSmoother.optimize`, through any rise of the error), with the graph error
+        evaluated at each: the iterate of lowest error is kept (the last one unless the error
+        rose after it; the start if none is lower). Raises
+        :class:`~hybrid_vb.smoother.SmootherFailure` as :meth:`WindowSmoother.optimize`."""
+        g = self.graph()
+        v = self.values
+        self._bt = None
+        try:
+            best_v, best_err = v, g.error(v)
+            gfg = g.linearize(v)
+            ordering = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(
+                gfg, self.newest_keys())  # plain Gauss-Newton's ordering
+            for it in range(self.cfg.max_iters):
+                delta = gfg.eliminateMultifrontal(ordering).optimize()
+                v = v.retract(delta)
+                self.iterations = it + 1
+                err = g.error(v)
+                if np.isfinite(err) and err <= best_err:
+                    best_v, best_err = v, err
+                if _max_abs(delta) < self.cfg.step_tol or it + 1 == self.cfg.max_iters:
+                    break
+                gfg = g.linearize(v)
+        except (RuntimeError, IndexError, ValueError) as exc:
+            raise SmootherFailure(_short(exc)) from None
+        if not np.isfinite(best_err):
+            raise SmootherFailure("non-finite graph error")
+        self.values = best_v
+        return best_err
 
     def optimize_guarded(self, damp: bool = True) -> float:
         """Gauss-Newton with the graph error evaluated after every step: a step that lowers

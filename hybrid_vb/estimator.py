@@ -103,8 +103,8 @@ class Estimator:
         self.batch_speed_prior = speed_prior != "off"
         # how the batch solves its graph (SmootherConfig.batch_solve); None: the calibration's
         if batch_solve is not None:
-            if batch_solve not in ("gn", "stop", "guarded"):
-                raise ConfigError(f"--batch-solve must be gn, stop or guarded, got "
+            if batch_solve not in ("gn", "best", "stop", "guarded"):
+                raise ConfigError(f"--batch-solve must be gn, best, stop or guarded, got "
                                   f"{batch_solve!r}")
             self.smoother_cfg = replace(self.smoother_cfg, batch_solve=batch_solve)
         self.speed_prior = speed_prior

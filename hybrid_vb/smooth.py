@@ -96,12 +96,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the absolute-motion prior (how fast people walk, factors/"
                    "speed_prior.py): default = in the batch graph only (--estimate batch; "
                    "chosen on val), on = in the online window too, off = nowhere")
-    p.add_argument("--batch-solve", choices=("gn", "stop", "guarded"), default=None,
+    p.add_argument("--batch-solve", choices=("gn", "best", "stop", "guarded"), default=None,
                    help="how --estimate batch solves its graph: gn = Gauss-Newton to its "
-                   "iteration cap (the default, what the README's numbers use); stop = the "
-                   "best iterate at the error's first rise; guarded = as stop, then damped "
-                   "steps to the optimum. On a long walk whose camera stands still gn can "
-                   "oscillate and end far above the optimum; stop and guarded cannot "
+                   "iteration cap (the default, what the README's numbers use); best = the "
+                   "same iterates, the one of lowest error kept; stop = the best iterate at "
+                   "the error's first rise; guarded = as stop, then damped steps to the "
+                   "optimum. On a long walk whose camera stands still gn can oscillate and "
+                   "end far above its best iterate; best, stop and guarded cannot "
                    "(docs/RESULTS.md, 'The batch's Gauss-Newton on a long standing walk')")
     parallel.add_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")

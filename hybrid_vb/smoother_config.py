@@ -155,10 +155,11 @@ class SmootherConfig:
     batch_drift_walk_clock: str = "steps"
     batch_drift_walk_floor: float = 0.0
     # the batch's one solve: "gn" (Gauss-Newton, BATCH_ITERS steps, the error checked only at
-    # the end), "stop" (the error checked after every step; the best iterate kept at the first
-    # rise) or "guarded" (as "stop", then damped Levenberg-Marquardt steps from the best
-    # iterate). On a long walk whose carrier stands plain Gauss-Newton can oscillate with
-    # growing steps and stop far above the optimum (docs/RESULTS.md, session 16)
+    # the end), "best" (the same iterates, the error checked at each, the lowest kept),
+    # "stop" (the error checked after every step; the best iterate kept at the first rise) or
+    # "guarded" (as "stop", then damped Levenberg-Marquardt steps from the best iterate). On
+    # a long walk whose carrier stands plain Gauss-Newton can oscillate with growing steps and
+    # stop far above the optimum (docs/RESULTS.md, sessions 16-18)
     batch_solve: str = "gn"
 
     def to_dict(self) -> dict:

@@ -204,6 +204,7 @@ def main():
     variants["vel x8"] = replace(base, vel_scale=8 * base.vel_scale)
     variants["feedback refined"] = replace(base, feedback="refined")
     variants["guarded"] = replace(base, batch_solve="guarded")  # the batch solve checked per step
+    variants["best"] = replace(base, batch_solve="best")  # plain GN, its lowest-error iterate
     variants["stop"] = replace(base, batch_solve="stop")  # ... the best iterate at the first rise
     # ... with the speed prior in the online window: its pull on the common velocity reaches
     # the network's next input state

@@ -425,6 +425,53 @@ def test_stop_batch_solve_is_plain_gauss_newton_until_the_error_rises(loaded):
     assert sm.optimize() < err - 1e-3
 
 
+def test_best_batch_solve_keeps_plain_gauss_newtons_lowest_iterate(loaded):
+    """``batch_solve="best"``: on the example (the error falls to the end) the estimate of
+    ``"gn"``; from a start where plain Gauss-Newton rises, the lowest error of all its
+    iterates up to its cap (computed here by hand, through the rise), not the last one, and
+    never above ``"stop"``'s (the lowest before the first rise)."""
+    from dataclasses import replace
+
+    model, cfg = loaded
+    seq = _short(12)
+    gn, _ = _core_run(model, cfg, seq)
+    be, _ = _core_run(model, replace(cfg, batch_solve="best"), seq)
+    a, b = gn.batch.sm.values, be.batch.sm.values
+    for k in a.keys():
+        if _dim(k) == 3:
+            assert a.atPose2(k).equals(b.atPose2(k), 1e-9)
+        elif _dim(k) == 2:
+            np.testing.assert_allclose(a.atPoint2(k), b.atPoint2(k), atol=1e-9)
+    sm = be.batch.sm
+    g = sm.graph()
+    rng = np.random.default_rng(1)  # the start from which plain Gauss-Newton rises at step 8
+    start = gtsam.Values()
+    for k in sm.values.keys():
+        if _dim(k) == 3:
+            p = sm.values.atPose2(k)
+            d = rng.normal(0.0, [1.0, 1.0, 0.2])
+            start.insert(k, gtsam.Pose2(p.x() + d[0], p.y() + d[1], p.theta() + d[2]))
+        elif _dim(k) == 2:
+            start.insert(k, sm.values.atPoint2(k) + rng.normal(0.0, 1.0, 2))
+    errs, v = [g.error(start)], start
+    for _ in range(sm.cfg.max_iters):
+        delta = g.linearize(v).optimize()
+        v = v.retract(delta)
+        errs.append(g.error(v))
+        if max(np.abs(delta.vector()).max(), 0.0) < sm.cfg.step_tol:
+            break
+    first_rise = next(i for i in range(1, len(errs)) if errs[i] > errs[i - 1])
+    assert first_rise < len(errs) - 1  # it rose before its last iterate
+    assert min(errs) < errs[-1] * (1 - 1e-6)  # (it ends in a two-cycle above its lowest)
+    sm.values = start
+    err = sm.optimize()
+    assert err == pytest.approx(min(errs), rel=1e-9) and err == pytest.approx(g.error(sm.values))
+    assert err <= min(errs[:first_rise]) * (1 + 1e-12)
+    sm.values = start
+    sm.cfg = replace(sm.cfg, batch_solve="stop")
+    assert sm.optimize() >= err * (1 - 1e-12)
+
+
 def test_cli_batch_solve_option_reaches_the_batch_and_the_skip_check(tmp_path, capsys):
     """``--batch-solve``: recorded in the result, taken by the batch's solve (guarded goes on
     past plain Gauss-Newton's cap to the optimum: another estimate), part of what
