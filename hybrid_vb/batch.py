@@ -57,23 +57,24 @@ class BatchSmoother(WindowSmoother):
 
     def optimize(self) -> float:
         """The batch's one solve (``cfg.batch_solve``): plain Gauss-Newton
-        (:meth:`WindowSmoother.optimize`) or :meth:`optimize_guarded`; returns the final graph
+        (:meth:`WindowSmoother.optimize`) or :meth:`optimize_checked`; returns the final graph
         error."""
         self._marginals = None
-        if self.cfg.batch_solve in ("guarded", "stop"):
-            return self.optimize_guarded(damp=self.cfg.batch_solve == "guarded")
-        if self.cfg.batch_solve == "best":
-            return self.optimize_best()
+        if self.cfg.batch_solve in ("best", "stop", "guarded"):
+            return self.optimize_checked(self.cfg.batch_solve)
         if self.cfg.batch_solve != "gn":
             raise ValueError(f"SmootherConfig.batch_solve must be 'gn', 'best', 'guarded' or "
                              f"'stop', got {self.cfg.batch_solve!r}")
         return super().optimize()
 
-    def optimize_best(self) -> float:
-        """Plain Gauss-Newton's iterates (the steps and the stopping rule of
-        :meth:`WindowSmoother.optimize`, through any rise of the error), with the graph error
-        evaluated at each: the iterate of lowest error is kept (the last one unless the error
-        rose after it; the start if none is lower). Raises
+    def optimize_checked(self, mode: str = "guarded") -> float:
+        """Gauss-Newton with the graph error evaluated after every step; the steps, their
+        ordering and the stopping rule (the largest step entry below ``step_tol``, or
+        ``max_iters`` steps) are plain Gauss-Newton's. ``mode``: ``"best"`` goes on through any
+        rise of the error and keeps the iterate of lowest error; ``"stop"`` ends at the first
+        step that raises it (or makes it non-finite) and keeps the best values so far;
+        ``"guarded"`` there finishes with damped Levenberg-Marquardt steps from the best values
+        (:meth:`_damped`). Never ends above the starting error. Raises
         :class:`~hybrid_vb.smoother.SmootherFailure` as :meth:`WindowSmoother.optimize`."""
         g = self.graph()
         v = self.values
@@ -86,10 +87,15 @@ class BatchSmoother(WindowSmoother):
             for it in range(self.cfg.max_iters):
                 delta = gfg.eliminateMultifrontal(ordering).optimize()
                 v = v.retract(delta)
-                self.iterations = it + 1
                 err = g.error(v)
-                if np.isfinite(err) and err <= best_err:
+                self.iterations = it + 1
+                finite = bool(np.isfinite(err))
+                if finite and err <= best_err:
                     best_v, best_err = v, err
+                elif mode != "best" or not finite:  # a rise
+                    if mode == "guarded":
+                        best_v, best_err = self._damped(g, best_v, best_err)
+                    break
                 if _max_abs(delta) < self.cfg.step_tol or it + 1 == self.cfg.max_iters:
                     break
                 gfg = g.linearize(v)
@@ -99,42 +105,6 @@ class BatchSmoother(WindowSmoother):
             raise SmootherFailure("non-finite graph error")
         self.values = best_v
         return best_err
-
-    def optimize_guarded(self, damp: bool = True) -> float:
-        """Gauss-Newton with the graph error evaluated after every step: a step that lowers
-        it is kept, and the iterations stop when the largest step entry is below ``step_tol``
-        or after ``max_iters`` steps (as plain Gauss-Newton); at the first step that raises it (or
-        makes it non-finite), damped Levenberg-Marquardt steps from the best values so far
-        (:meth:`_damped`) finish the solve, or with ``damp=False`` the best values so far are
-        kept as they are (``batch_solve="stop"``). Never ends above the starting error. Raises
-        :class:`~hybrid_vb.smoother.SmootherFailure` as :meth:`WindowSmoother.optimize`."""
-        g = self.graph()
-        v = self.values
-        self._bt = None
-        try:
-            err = g.error(v)
-            gfg = g.linearize(v)
-            ordering = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(
-                gfg, self.newest_keys())  # plain Gauss-Newton's ordering
-            for it in range(self.cfg.max_iters):
-                delta = gfg.eliminateMultifrontal(ordering).optimize()
-                new = v.retract(delta)
-                new_err = g.error(new)
-                self.iterations = it + 1
-                if not (np.isfinite(new_err) and new_err <= err):
-                    if damp:
-                        v, err = self._damped(g, v, err)
-                    break
-                v, err = new, new_err
-                if _max_abs(delta) < self.cfg.step_tol:
-                    break
-                gfg = g.linearize(v)
-        except (RuntimeError, IndexError, ValueError) as exc:
-            raise SmootherFailure(_short(exc)) from None
-        if not np.isfinite(err):
-            raise SmootherFailure("non-finite graph error")
-        self.values = v
-        return err
 
     def set_values(self, values: gtsam.Values) -> None:
         """Take every value of ``values`` that this graph holds too (the batch solution into

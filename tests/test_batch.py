@@ -205,6 +205,30 @@ def test_drift_held_in_a_covariance_graph_widens_the_batch_marginals_and_adds_no
         _core_run(model, replace(cfg, batch_drift="both"), seq)
 
 
+def _pushed_off(values, rng, sd_xy: float, sd_theta: float):
+    """A copy of ``values`` with every pose and point moved by a seeded normal draw (poses
+    ``sd_xy`` m and ``sd_theta`` rad, points ``sd_xy`` m per axis); 1-vectors kept."""
+    start = gtsam.Values()
+    for k in values.keys():
+        if _dim(k) == 3:
+            p = values.atPose2(k)
+            d = rng.normal(0.0, [sd_xy, sd_xy, sd_theta])
+            start.insert(k, gtsam.Pose2(p.x() + d[0], p.y() + d[1], p.theta() + d[2]))
+        elif _dim(k) == 2:
+            start.insert(k, values.atPoint2(k) + rng.normal(0.0, sd_xy, 2))
+        else:  # a 1-vector (the odometry's yaw bias; none without odometry)
+            start.insert(k, values.atVector(k))
+    return start
+
+
+def _assert_same_values(a, b, tol: float = 1e-9):
+    for k in a.keys():
+        if _dim(k) == 3:
+            assert a.atPose2(k).equals(b.atPose2(k), tol)
+        elif _dim(k) == 2:
+            np.testing.assert_allclose(a.atPoint2(k), b.atPoint2(k), atol=tol)
+
+
 def _drift_scales(cov) -> dict[int, float]:
     """Per frame t, the scale of V_t in the covariance graph's relative-position drift factors
     (keys pose, point, V): the ratio of the whitened Jacobian's V block to its point block."""
@@ -333,16 +357,7 @@ def test_guarded_batch_solve_reaches_gtsams_levenberg_marquardt_optimum(loaded):
     assert core.batch_failed is None
     g = sm.graph()
     rng = np.random.default_rng(16)
-    start = gtsam.Values()
-    for k in sm.values.keys():
-        if _dim(k) == 3:
-            p = sm.values.atPose2(k)
-            d = rng.normal(0.0, [0.3, 0.3, 0.05])
-            start.insert(k, gtsam.Pose2(p.x() + d[0], p.y() + d[1], p.theta() + d[2]))
-        elif _dim(k) == 2:
-            start.insert(k, sm.values.atPoint2(k) + rng.normal(0.0, 0.3, 2))
-        else:  # a 1-vector (the odometry's yaw bias; none without odometry)
-            start.insert(k, sm.values.atVector(k))
+    start = _pushed_off(sm.values, rng, 0.3, 0.05)
     err0 = g.error(start)
     sm.values = start
     err = sm.optimize()
@@ -379,6 +394,37 @@ def test_batch_solve_mode_is_checked(loaded):
     assert isinstance(sm, BatchSmoother)
 
 
+def _solved_like_gn_then_pushed_off(loaded, mode: str):
+    """The example's batch solved with ``batch_solve=mode``, checked equal to ``"gn"``'s
+    (no rise there), and ``(its smoother, its graph, a start pushed far off)``: seed 1, from
+    which plain Gauss-Newton rises at step 8 and ends in a two-cycle."""
+    from dataclasses import replace
+
+    model, cfg = loaded
+    seq = _short(12)
+    gn, _ = _core_run(model, cfg, seq)
+    other, _ = _core_run(model, replace(cfg, batch_solve=mode), seq)
+    _assert_same_values(gn.batch.sm.values, other.batch.sm.values)
+    sm = other.batch.sm
+    return sm, sm.graph(), _pushed_off(sm.values, np.random.default_rng(1), 1.0, 0.2)
+
+
+def _plain_errors(g, start, cfg, to_first_rise: bool) -> list[float]:
+    """The graph errors of plain Gauss-Newton's iterates from ``start``, by hand (gtsam's own
+    linear solve), the start's first: up to the first rise, or to ``cfg.step_tol`` /
+    ``cfg.max_iters``."""
+    errs, v = [g.error(start)], start
+    for _ in range(cfg.max_iters):
+        delta = g.linearize(v).optimize()
+        v = v.retract(delta)
+        errs.append(g.error(v))
+        if to_first_rise and errs[-1] > errs[-2]:
+            break
+        if not to_first_rise and np.abs(delta.vector()).max() < cfg.step_tol:
+            break
+    return errs
+
+
 def test_stop_batch_solve_is_plain_gauss_newton_until_the_error_rises(loaded):
     """``batch_solve="stop"``: the Gauss-Newton iterates of the plain solve, kept up to the
     first step that raises the graph error; on the example (no rise) the same estimate as
@@ -386,34 +432,8 @@ def test_stop_batch_solve_is_plain_gauss_newton_until_the_error_rises(loaded):
     plain iterate seen before the rise."""
     from dataclasses import replace
 
-    model, cfg = loaded
-    seq = _short(12)
-    gn, _ = _core_run(model, cfg, seq)
-    st, _ = _core_run(model, replace(cfg, batch_solve="stop"), seq)
-    a, b = gn.batch.sm.values, st.batch.sm.values
-    for k in a.keys():
-        if _dim(k) == 3:
-            assert a.atPose2(k).equals(b.atPose2(k), 1e-9)
-        elif _dim(k) == 2:
-            np.testing.assert_allclose(a.atPoint2(k), b.atPoint2(k), atol=1e-9)
-    sm = st.batch.sm
-    g = sm.graph()
-    rng = np.random.default_rng(1)  # a start from which plain Gauss-Newton rises at step 8
-    start = gtsam.Values()
-    for k in sm.values.keys():
-        if _dim(k) == 3:
-            p = sm.values.atPose2(k)
-            d = rng.normal(0.0, [1.0, 1.0, 0.2])
-            start.insert(k, gtsam.Pose2(p.x() + d[0], p.y() + d[1], p.theta() + d[2]))
-        elif _dim(k) == 2:
-            start.insert(k, sm.values.atPoint2(k) + rng.normal(0.0, 1.0, 2))
-    # the plain iterates from the same start, by hand
-    errs, v = [g.error(start)], start
-    for _ in range(sm.cfg.max_iters):
-        v = v.retract(g.linearize(v).optimize())
-        errs.append(g.error(v))
-        if errs[-1] > errs[-2]:
-            break
+    sm, g, start = _solved_like_gn_then_pushed_off(loaded, "stop")
+    errs = _plain_errors(g, start, sm.cfg, to_first_rise=True)
     assert errs[-1] > errs[-2] and len(errs) < sm.cfg.max_iters + 1  # it rose
     sm.values = start
     err = sm.optimize()
@@ -432,34 +452,8 @@ def test_best_batch_solve_keeps_plain_gauss_newtons_lowest_iterate(loaded):
     never above ``"stop"``'s (the lowest before the first rise)."""
     from dataclasses import replace
 
-    model, cfg = loaded
-    seq = _short(12)
-    gn, _ = _core_run(model, cfg, seq)
-    be, _ = _core_run(model, replace(cfg, batch_solve="best"), seq)
-    a, b = gn.batch.sm.values, be.batch.sm.values
-    for k in a.keys():
-        if _dim(k) == 3:
-            assert a.atPose2(k).equals(b.atPose2(k), 1e-9)
-        elif _dim(k) == 2:
-            np.testing.assert_allclose(a.atPoint2(k), b.atPoint2(k), atol=1e-9)
-    sm = be.batch.sm
-    g = sm.graph()
-    rng = np.random.default_rng(1)  # the start from which plain Gauss-Newton rises at step 8
-    start = gtsam.Values()
-    for k in sm.values.keys():
-        if _dim(k) == 3:
-            p = sm.values.atPose2(k)
-            d = rng.normal(0.0, [1.0, 1.0, 0.2])
-            start.insert(k, gtsam.Pose2(p.x() + d[0], p.y() + d[1], p.theta() + d[2]))
-        elif _dim(k) == 2:
-            start.insert(k, sm.values.atPoint2(k) + rng.normal(0.0, 1.0, 2))
-    errs, v = [g.error(start)], start
-    for _ in range(sm.cfg.max_iters):
-        delta = g.linearize(v).optimize()
-        v = v.retract(delta)
-        errs.append(g.error(v))
-        if max(np.abs(delta.vector()).max(), 0.0) < sm.cfg.step_tol:
-            break
+    sm, g, start = _solved_like_gn_then_pushed_off(loaded, "best")
+    errs = _plain_errors(g, start, sm.cfg, to_first_rise=False)
     first_rise = next(i for i in range(1, len(errs)) if errs[i] > errs[i - 1])
     assert first_rise < len(errs) - 1  # it rose before its last iterate
     assert min(errs) < errs[-1] * (1 - 1e-6)  # (it ends in a two-cycle above its lowest)
