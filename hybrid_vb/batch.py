@@ -41,6 +41,10 @@ from .smoother_solve import _max_abs, _short
 BATCH_SPEED_PRIOR = (0.14, 0.03, 0.44, 0.26)
 BATCH_SPEED_ON = "tracks"
 
+#: a last Gauss-Newton step above this (m or rad) at the iteration cap: the batch did not
+#: settle (a physical bound, not tuned; on val 95 of 136 solves reach the cap, their last
+#: steps a median 0.08, 3 above this bound: docs/RESULTS.md, session 18)
+UNSETTLED_STEP = 1.0
 #: Gauss-Newton iterations of the one batch solve (the online window does cfg.max_iters)
 BATCH_ITERS = 30
 BATCH_STEP_TOL = 1e-6  # m, rad: the batch solve converges (the online one stops at 1e-3)
@@ -89,6 +93,7 @@ class BatchSmoother(WindowSmoother):
                 v = v.retract(delta)
                 err = g.error(v)
                 self.iterations = it + 1
+                self.last_step = _max_abs(delta)
                 finite = bool(np.isfinite(err))
                 if finite and err <= best_err:
                     best_v, best_err = v, err
@@ -96,7 +101,7 @@ class BatchSmoother(WindowSmoother):
                     if mode == "guarded":
                         best_v, best_err = self._damped(g, best_v, best_err)
                     break
-                if _max_abs(delta) < self.cfg.step_tol or it + 1 == self.cfg.max_iters:
+                if self.last_step < self.cfg.step_tol or it + 1 == self.cfg.max_iters:
                     break
                 gfg = g.linearize(v)
         except (RuntimeError, IndexError, ValueError) as exc:
@@ -164,6 +169,18 @@ class BatchGraph:
                 self.cov.add_frame(t, *args, **kwargs)
             except Exception:  # the covariances fall back to the ramp
                 self.cov = None
+
+    @property
+    def unsettled(self) -> float | None:
+        """The last step's largest entry (m or rad) when the last solve was plain Gauss-Newton
+        (``batch_solve="gn"``) that ran to its iteration cap with a step above
+        :data:`UNSETTLED_STEP` (oscillating, its result possibly far above its best iterate:
+        docs/RESULTS.md, "The batch's Gauss-Newton on a long standing walk"); else None."""
+        sm = self.sm
+        if (sm.cfg.batch_solve == "gn" and sm.iterations >= sm.cfg.max_iters
+                and sm.last_step > UNSETTLED_STEP):
+            return float(sm.last_step)
+        return None
 
     def fail(self, why: str) -> None:
         if self.failed is None:

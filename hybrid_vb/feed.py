@@ -90,6 +90,7 @@ def run_file(estimator, seq: Sequence, kf: Keyframes, refine: bool, estimate: st
         for read in ref_est._finish():
             apply_smoothed(refined, read, cols)
         refined.batch_failed = ref_est._core.batch_failed
+        refined.batch_unsettled = ref_est._core.batch_unsettled
         fill_smoothed(refined)
     took = Keyframes(np.asarray(keys, dtype=np.int64), seq.T, float(seq.dt), NETWORK_DT)
     return to_result(seq, refined, raw, "rollout", estimate), took, t_raw, t_ref

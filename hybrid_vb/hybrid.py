@@ -102,6 +102,7 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
     for read in core.finish():
         apply_smoothed(run, read)
     run.batch_failed = core.batch_failed
+    run.batch_unsettled = core.batch_unsettled
     fill_smoothed(run)
     return run
 

@@ -245,6 +245,11 @@ class OnlineCore:
             return "no frame reached the graph"
         return self.batch.failed if self.batch is not None else None
 
+    @property
+    def batch_unsettled(self) -> float | None:
+        """The batch's :attr:`~hybrid_vb.batch.BatchGraph.unsettled` (None: settled, or none)."""
+        return self.batch.unsettled if self.batch is not None else None
+
     def _clock(self, rec: FrameRecord, ego_cov=None, odometry=None) -> None:
         """Set ``rec.ego_std_sum`` and ``rec.yaw_std_sum`` (:class:`~hybrid_vb.records.
         DriftClock`; ``ego_cov``: this step's network ego-motion covariance, None where there

@@ -68,6 +68,9 @@ class Run:
         # with a batch run (smoothed="batch"): the smoothed arrays hold the batch solve, and
         # this says why it was not made (None: made)
         self.batch_failed: str | None = None
+        # and, when its plain Gauss-Newton ended at its cap still taking large steps, the
+        # last step's largest entry (m or rad; None: settled)
+        self.batch_unsettled: float | None = None
 
 
 def record(run: Run, t: int, cam, cam_cov, pos: dict, pos_cov: dict) -> None:
@@ -178,7 +181,9 @@ def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
     run made with ``batch``, whose smoothed arrays hold the batch solve): the batch estimate
     under the main keys (``estimate_kind = "batch"``), the online one under ``online_*``, and
     ``batch_failed`` (bool, scalar): the batch solve was not made and the main keys hold the
-    online estimate (:mod:`hybrid_vb.batch`)."""
+    online estimate (:mod:`hybrid_vb.batch`); ``batch_unsettled`` (float, scalar): NaN, or the
+    last step's largest entry (m or rad) of a plain Gauss-Newton solve that ended at its cap
+    without settling (:attr:`hybrid_vb.batch.BatchGraph.unsettled`)."""
     if estimate not in ("online", "smoothed", "batch"):
         raise ValueError(f"unknown estimate kind '{estimate}'")
     main = refined if refined is not None else None
@@ -215,6 +220,8 @@ def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
                                        else main.smoothed_rel_positions_cov)
     if estimate == "batch":
         extras["batch_failed"] = np.array(main.batch_failed is not None)
+        last = main.batch_unsettled
+        extras["batch_unsettled"] = np.array(np.nan if last is None else float(last))
     extras["refine_failed"] = main.refine_failed
     for k, v in main.timing.items():
         extras[f"timing_{k}"] = v

@@ -417,6 +417,12 @@ def _main(args) -> int:
             bar.write(f"{path.name}: the batch solve was not made (a frame without a network "
                       "prediction, or the solve failed); the online estimate is written "
                       "(batch_failed)", file=sys.stderr)
+        last = float(res.extras.get("batch_unsettled", np.nan))
+        if np.isfinite(last):
+            bar.write(f"{path.name}: the batch's Gauss-Newton did not settle (its last step "
+                      f"at the iteration cap moved a value by {last:.2g} m or rad); compare "
+                      "--batch-solve best or guarded, which solve it otherwise "
+                      "(batch_unsettled)", file=sys.stderr)
         if n_dropped and not args.quiet:
             bar.write(f"{path.name}: {job.dropped or f'{n_dropped} unusable boxes dropped'} "
                       "(dropped_boxes in the result)", file=sys.stderr)

@@ -19,6 +19,9 @@ class SolveMixin:
     ``cfg``, ``values``, ``tracks``, ``drift`` and ``graph()`` and keeps the Bayes tree of the
     last elimination in ``_bt`` / ``_bt_keys`` (None when the window has changed since)."""
 
+    #: the largest entry of the last Gauss-Newton step of the last solve (m or rad)
+    last_step: float = 0.0
+
     # ------------------------------------------------------------------ optimisation
     def newest_keys(self) -> list[int]:
         t = max(self.tracks)
@@ -50,7 +53,8 @@ class SolveMixin:
                 delta = bt.optimize()
                 v = v.retract(delta)
                 self.iterations = it + 1
-                if _max_abs(delta) < self.cfg.step_tol or it + 1 == self.cfg.max_iters:
+                self.last_step = _max_abs(delta)
+                if self.last_step < self.cfg.step_tol or it + 1 == self.cfg.max_iters:
                     break
                 gfg = g.linearize(v)
             err = g.error(v)

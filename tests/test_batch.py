@@ -145,6 +145,7 @@ def test_cli_writes_the_batch_under_the_main_keys(tmp_path, capsys):
     res = load_result(out)
     ex = res.extras
     assert str(ex["estimate_kind"]) == "batch" and not bool(ex["batch_failed"])
+    assert np.isnan(ex["batch_unsettled"]) and str(ex["batch_solve"]) == "gn"
     assert "online_camera" in ex and "online_positions_cov" in ex
     assert not np.array_equal(res.camera, ex["online_camera"])
     ok = np.isfinite(res.positions_cov[..., 0, 0])
@@ -489,3 +490,54 @@ def test_cli_batch_solve_option_reaches_the_batch_and_the_skip_check(tmp_path, c
     assert smooth_main([str(src), "--estimate", "online", "--batch-solve", "stop", "--out",
                         str(tmp_path / "x.npz")]) == 2
     assert "--batch-solve stop needs --estimate batch" in capsys.readouterr().err
+
+
+def test_unsettled_batch_is_flagged_only_for_plain_gauss_newton_stopped_by_its_cap(loaded):
+    """``BatchGraph.unsettled``: None after the example's solve (settled: its last step below
+    a millimetre); the last step's largest entry when plain Gauss-Newton is cut at its
+    cap while still taking metre steps (two iterations from a start pushed 1 m off), and None
+    again for the same cut solve with ``batch_solve="best"``."""
+    from dataclasses import replace
+
+    from hybrid_vb.batch import UNSETTLED_STEP
+
+    model, cfg = loaded
+    core, _ = _core_run(model, cfg, _short(12))
+    graph = core.batch
+    sm = graph.sm
+    assert graph.unsettled is None and core.batch_unsettled is None
+    assert sm.last_step < 1e-3  # (at its cap of 30: 2e-5, a slow two-cycle)
+    start = _pushed_off(sm.values, np.random.default_rng(1), 1.0, 0.2)
+    sm.cfg = replace(sm.cfg, max_iters=2)
+    sm.values = start
+    sm.optimize()
+    assert sm.iterations == 2 and sm.last_step > UNSETTLED_STEP
+    assert graph.unsettled == pytest.approx(sm.last_step)
+    assert core.batch_unsettled == graph.unsettled
+    sm.cfg = replace(sm.cfg, batch_solve="best")
+    sm.values = start
+    sm.optimize()
+    assert sm.last_step > UNSETTLED_STEP and graph.unsettled is None
+
+
+def test_cli_says_when_the_batch_did_not_settle(tmp_path, capsys, monkeypatch):
+    """The warning and ``batch_unsettled`` through the whole main job: with the bound lowered
+    below the example's last step at its cap (0.25), the result holds that step and ``smooth``
+    names the file and the options; the estimate itself is unchanged."""
+    import hybrid_vb.batch as batch
+
+    src = EXAMPLES / "hotel_ideal.npz"
+    out = tmp_path / "a.result.npz"
+    assert smooth_main([str(src), "--out", str(out), "--quiet"]) == 0
+    settled = load_result(out)
+    assert np.isnan(settled.extras["batch_unsettled"])
+    assert "did not settle" not in capsys.readouterr().err
+    monkeypatch.setattr(batch, "UNSETTLED_STEP", 1e-9)
+    out2 = tmp_path / "b.result.npz"
+    assert smooth_main([str(src), "--out", str(out2), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "hotel_ideal.npz: the batch's Gauss-Newton did not settle" in err
+    assert "--batch-solve best or guarded" in err
+    res = load_result(out2)
+    assert 1e-9 < float(res.extras["batch_unsettled"]) < 1.0  # (0.25: under the real bound)
+    np.testing.assert_array_equal(res.camera, settled.camera)
