@@ -32,8 +32,10 @@ Marginal covariances come from the joint marginal of the current frame's nodes.
 :class:`WindowSmoother` is split by job: this module builds the graph (nodes and factors per
 frame); ``smoother_solve.py`` (:class:`~hybrid_vb.smoother_solve.SolveMixin`) optimises it and
 reads the estimates out; ``smoother_window.py`` (:class:`~hybrid_vb.smoother_window.WindowMixin`)
-freezes and marginalises old frames; ``smoother_base.py`` holds the keys, the factor record and
-:class:`SmootherFailure`, all importable from here.
+freezes and marginalises old frames; ``smoother_variables.py``
+(:class:`~hybrid_vb.smoother_variables.VariablesMixin`) adds the odometry's reading factors and
+the variables beyond poses and points (the yaw bias, the drift); ``smoother_base.py`` holds
+the keys, the factor record and :class:`SmootherFailure`, all importable from here.
 """
 
 from __future__ import annotations
@@ -57,18 +59,12 @@ from factors.drift import (
     make_velocity_body_drift_factor,
     make_velocity_drift_factor,
 )
-from factors.odometry import (
-    make_biased_gyro_factor,
-    make_biased_odometry_factor,
-    make_gyro_factor,
-    make_odometry_factor,
-)
 from factors.speed_prior import SpeedPrior, make_camera_speed_factor, make_point_speed_factor
 
 from . import geometry as geo
 from .records import ego_step_std
-from .smoother_base import PERSISTENT, SmootherFailure, _Factor, bkey, pkey, vkey, wkey, xkey
 from .smoother_base import SLOT as SLOT
+from .smoother_base import SmootherFailure, _Factor, bkey, pkey, vkey, xkey
 from .smoother_base import _frame_of as _frame_of
 from .smoother_base import _is_pose_key as _is_pose_key
 from .smoother_base import _key_dim as _key_dim
@@ -78,6 +74,7 @@ from .smoother_solve import _max_abs as _max_abs
 from .smoother_solve import _reorder as _reorder
 from .smoother_solve import _short as _short
 from .smoother_solve import _whitened_R as _whitened_R
+from .smoother_variables import VariablesMixin
 from .smoother_window import WindowMixin
 
 __all__ = ["Estimate", "Prediction", "SmootherConfig", "SmootherFailure", "WindowSmoother",
@@ -101,7 +98,7 @@ def clipped_bottom(box, image_height: float) -> bool:
     return abs(float(box[3]) - float(image_height)) <= CLIPPED_BOTTOM_PX
 
 
-class WindowSmoother(SolveMixin, WindowMixin):
+class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
     """Fixed-lag smoother over the last ``cfg.window`` frames of one sequence."""
 
     def __init__(self, cfg: SmootherConfig, intrinsics, camera_height: float,
@@ -279,66 +276,6 @@ class WindowSmoother(SolveMixin, WindowMixin):
                 self._add(make_constant_velocity_factor(pkey(t - 2, n), pkey(t - 1, n), P,
                                                         cfg.accel_sigma),
                           (t - 2, t - 1, t), live=False)
-
-    def _add_odometry(self, t: int, reading, sigma) -> None:
-        r = np.asarray(reading, dtype=np.float64)
-        s = np.asarray(sigma, dtype=np.float64)
-        if not np.isfinite(r[2]):
-            return
-        kb = self._bias_key() if self.cfg.odometry_bias_sigma is not None else None
-        if np.isfinite(r).all():
-            f = (make_odometry_factor(xkey(t - 1), xkey(t), r, s) if kb is None else
-                 make_biased_odometry_factor(xkey(t - 1), xkey(t), kb, r, s))
-        else:
-            f = (make_gyro_factor(xkey(t - 1), xkey(t), float(r[2]), float(s[2])) if kb is None
-                 else make_biased_gyro_factor(xkey(t - 1), xkey(t), kb, float(r[2]),
-                                              float(s[2])))
-        self._add(f, (t - 1, t), live=kb is not None or not np.isfinite(r).all())
-
-    def _bias_key(self) -> int:
-        """The odometry's yaw-bias variable (kept for the whole sequence), created with its
-        prior on first use."""
-        kb = bkey()
-        if not self.values.exists(kb):
-            self.values.insert(kb, np.zeros(1))
-            nm = gtsam.noiseModel.Isotropic.Sigma(1, self.cfg.odometry_bias_sigma)
-            self._add(gtsam.PriorFactorVector(kb, np.zeros(1), nm), (PERSISTENT,), live=False)
-        return kb
-
-    def odometry_bias(self) -> float:
-        """The estimated yaw bias of the odometry (rad per step; 0 without the variable)."""
-        kb = bkey()
-        return float(self.values.atVector(kb)[0]) if self.values.exists(kb) else 0.0
-
-    def _common_drift_key(self) -> int:
-        """The sequence's one drift variable (:attr:`common_drift`), created with its prior
-        ``N(0, sigma^2 I)`` on first use."""
-        W = wkey()
-        if not self.values.exists(W):
-            self.values.insert(W, np.zeros(2))
-            nm = gtsam.noiseModel.Isotropic.Sigma(2, float(self.common_drift[0]))
-            self._add(gtsam.PriorFactorPoint2(W, np.zeros(2), nm), (PERSISTENT,), live=False)
-        return W
-
-    def _common_drift_scale(self, pred: Prediction) -> float:
-        """How much of the common drift one step carries: its network ego-motion planar std
-        (m, :func:`~hybrid_vb.records.ego_step_std`, the "network" ramp's clock) or 1."""
-        return ego_step_std(pred.ego_cov) if self.common_drift[1] == "network" else 1.0
-
-    def _add_drift(self, t: int) -> int:
-        """The drift velocity of frame t: a random walk from t - 1's, or a fresh prior."""
-        V = vkey(t)
-        if (t - 1) in self.drift:
-            self.values.insert(V, self.values.atPoint2(vkey(t - 1)))
-            nm = gtsam.noiseModel.Isotropic.Sigma(2, self.cfg.drift_walk)
-            self._add(gtsam.BetweenFactorPoint2(vkey(t - 1), V, np.zeros(2), nm), (t - 1, t),
-                      live=False)
-        else:
-            self.values.insert(V, np.zeros(2))
-            nm = gtsam.noiseModel.Isotropic.Sigma(2, self.cfg.drift_sigma)
-            self._add(gtsam.PriorFactorPoint2(V, np.zeros(2), nm), (t,), live=False)
-        self.drift.add(t)
-        return V
 
     def add_point_prior(self, t: int, n: int, mean, cov) -> None:
         """A Gaussian prior on a track node (restarts after a failure)."""
