@@ -205,7 +205,7 @@ def main():
     variants["feedback refined"] = replace(base, feedback="refined")
     variants["guarded"] = replace(base, batch_solve="guarded")  # the batch solve checked per step
     variants["best"] = replace(base, batch_solve="best")  # plain GN, its lowest-error iterate
-    for m in (0.5, 2.0, 4.0):  # the constant-velocity prior again, with the converged solve
+    for m in (0.25, 0.5, 2.0, 4.0):  # the constant-velocity prior again, with the converged solve
         variants[f"guarded, accel x{m:g}"] = replace(base, batch_solve="guarded",
                                                      accel_sigma=m * base.accel_sigma)
     variants["stop"] = replace(base, batch_solve="stop")  # ... the best iterate at the first rise
