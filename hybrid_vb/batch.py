@@ -33,6 +33,7 @@ import gtsam
 import numpy as np
 
 from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
+from .smoother_config import BATCH_SOLVES
 from .smoother_solve import _max_abs, _short
 
 #: the absolute-motion prior the batch graph holds by default (factors/speed_prior.py: walking
@@ -42,8 +43,8 @@ BATCH_SPEED_PRIOR = (0.14, 0.03, 0.44, 0.26)
 BATCH_SPEED_ON = "tracks"
 
 #: a last Gauss-Newton step above this (m or rad) at the iteration cap: the batch did not
-#: settle (a physical bound, not tuned; on val 95 of 136 solves reach the cap, their last
-#: steps a median 0.08, 3 above this bound: docs/RESULTS.md, session 18)
+#: settle (a physical bound, not tuned; on val 95 and 102 of 136 solves reach the cap, their
+#: last steps a median 0.11, 3 and 5 above this bound: scripts/val_unsettled.py, seeds 7, 8)
 UNSETTLED_STEP = 1.0
 #: Gauss-Newton iterations of the one batch solve (the online window does cfg.max_iters)
 BATCH_ITERS = 30
@@ -64,11 +65,11 @@ class BatchSmoother(WindowSmoother):
         (:meth:`WindowSmoother.optimize`) or :meth:`optimize_checked`; returns the final graph
         error."""
         self._marginals = None
-        if self.cfg.batch_solve in ("best", "stop", "guarded"):
-            return self.optimize_checked(self.cfg.batch_solve)
+        if self.cfg.batch_solve not in BATCH_SOLVES:
+            raise ValueError(f"SmootherConfig.batch_solve must be one of {BATCH_SOLVES}, "
+                             f"got {self.cfg.batch_solve!r}")
         if self.cfg.batch_solve != "gn":
-            raise ValueError(f"SmootherConfig.batch_solve must be 'gn', 'best', 'guarded' or "
-                             f"'stop', got {self.cfg.batch_solve!r}")
+            return self.optimize_checked(self.cfg.batch_solve)
         return super().optimize()
 
     def optimize_checked(self, mode: str = "guarded") -> float:

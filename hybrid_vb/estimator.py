@@ -17,6 +17,7 @@ import numpy as np
 
 from .errors import ConfigError, HybridVBError
 from .sequence import Sequence
+from .smoother_config import BATCH_SOLVES
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 # the rollout a user runs: trained on its own rollouts too (train --bptt, docs/RESULTS.md),
@@ -103,9 +104,9 @@ class Estimator:
         self.batch_speed_prior = speed_prior != "off"
         # how the batch solves its graph (SmootherConfig.batch_solve); None: the calibration's
         if batch_solve is not None:
-            if batch_solve not in ("gn", "best", "stop", "guarded"):
-                raise ConfigError(f"--batch-solve must be gn, best, stop or guarded, got "
-                                  f"{batch_solve!r}")
+            if batch_solve not in BATCH_SOLVES:
+                raise ConfigError(f"--batch-solve must be one of {', '.join(BATCH_SOLVES)}, "
+                                  f"got {batch_solve!r}")
             self.smoother_cfg = replace(self.smoother_cfg, batch_solve=batch_solve)
         self.speed_prior = speed_prior
         self.calibrated = "smoother" in calib

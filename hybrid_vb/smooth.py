@@ -51,6 +51,7 @@ from .estimator import (  # noqa: F401 (re-exported)
 )
 from .npzio import write_text_atomic
 from .sequence import load_result, load_sequence, save_result
+from .smoother_config import BATCH_SOLVES
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -96,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the absolute-motion prior (how fast people walk, factors/"
                    "speed_prior.py): default = in the batch graph only (--estimate batch; "
                    "chosen on val), on = in the online window too, off = nowhere")
-    p.add_argument("--batch-solve", choices=("gn", "best", "stop", "guarded"), default=None,
+    p.add_argument("--batch-solve", choices=BATCH_SOLVES, default=None,
                    help="how --estimate batch solves its graph: gn = Gauss-Newton to its "
                    "iteration cap (the default, what the README's numbers use); best = the "
                    "same iterates, the one of lowest error kept; stop = the best iterate at "

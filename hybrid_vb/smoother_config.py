@@ -8,6 +8,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+#: the batch's solves (``SmootherConfig.batch_solve``, ``smooth --batch-solve``)
+BATCH_SOLVES = ("gn", "best", "stop", "guarded")
+
 
 @dataclass
 class SmootherConfig:
@@ -160,7 +163,7 @@ class SmootherConfig:
     # "guarded" (as "stop", then damped Levenberg-Marquardt steps from the best iterate). On
     # a long walk whose carrier stands plain Gauss-Newton can oscillate with growing steps and
     # stop far above the optimum (docs/RESULTS.md, sessions 16-18)
-    batch_solve: str = "gn"
+    batch_solve: str = "gn"  # one of BATCH_SOLVES
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
