@@ -21,6 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from absmotion_probe import print_per_camera, run_pool, val_sequences  # noqa: E402
 from state_guides import odometry_guide, truth_guide  # noqa: E402
 
+from hybrid_vb.batch import BATCH_SPEED_ON, BATCH_SPEED_PRIOR  # noqa: E402
 from hybrid_vb.data.odometry import OdometryConfig, with_odometry  # noqa: E402
 from hybrid_vb.hybrid import run_rollout  # noqa: E402
 from hybrid_vb.metrics import error_terms, ratio_interval, summarize  # noqa: E402
@@ -139,6 +140,13 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
         "+ odometry, ego x10": (replace(base, ego_scale=tuple(
             10 * np.broadcast_to(np.asarray(base.ego_scale, float), (3,)))), True),
     }
+    # the batch's speed prior (batch.BATCH_SPEED_PRIOR) with a tighter standing mode: a
+    # standing pedestrian held still is a landmark the wheel's yaw bias cannot move
+    # (scripts/odometry_bound.py)
+    for sd in (0.005, 0.01, 0.02):
+        sp = (BATCH_SPEED_PRIOR[0], sd, *BATCH_SPEED_PRIOR[2:])
+        v[f"default, stand {sd:g}, batch"] = (replace(shipped, speed_prior=sp,
+                                                      speed_on=BATCH_SPEED_ON), True)
     # the batch's covariances from its graph with a walking drift (batch.walk_graph)
     walk = dict(batch_drift="walk", batch_drift_sigma=0.1, batch_drift_walk=0.05,
                 batch_drift_speed_scale=1000.0)
