@@ -60,6 +60,24 @@ def centre_rule(checkpoint: Path, protocol: str) -> bool:
     return SmootherConfig.from_dict(smoother_calibration(calib, protocol)).reproject != "foot"
 
 
+def calibrated_batch_solve(checkpoint: Path, protocol: str) -> str:
+    """The batch solve a run of ``checkpoint`` under ``protocol`` takes without ``smooth
+    --batch-solve`` (``SmootherConfig.batch_solve`` of its calibration): what ``smooth
+    --skip-existing`` compares a result's recorded solve with. Reads only the calibration; a
+    file that is not a readable checkpoint gives the config's default."""
+    import torch
+
+    from .smoother import SmootherConfig
+
+    try:
+        calib = torch.load(checkpoint, map_location="cpu", weights_only=True)["calibration"]
+    except Exception:
+        return SmootherConfig.batch_solve
+    if not isinstance(calib, dict):
+        return SmootherConfig.batch_solve
+    return SmootherConfig.from_dict(smoother_calibration(calib, protocol)).batch_solve
+
+
 def smoother_calibration(calib: dict, protocol: str) -> dict:
     """The smoother settings a checkpoint's calibration holds for ``protocol``: the one-step
     protocol's own (far more accurate predictions) where stored, else the rollout's."""

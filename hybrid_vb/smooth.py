@@ -45,6 +45,7 @@ from .estimator import (  # noqa: F401 (re-exported)
     ONE_STEP_CHECKPOINT,
     EstimationError,
     Estimator,
+    calibrated_batch_solve,
     centre_rule,
     checkpoint_id,
     default_checkpoint,
@@ -242,7 +243,8 @@ def _finished(job: _Job, args):
             and str(ex.get("refine", np.array(""))) == args.refine
             and str(ex.get("estimate_kind", np.array("online"))) == args.estimate
             and str(ex.get("speed_prior", np.array("default"))) == args.speed_prior
-            and str(ex.get("batch_solve", np.array("gn"))) == (args.batch_solve or "gn")
+            and str(ex.get("batch_solve", np.array("gn"))) == (args.batch_solve
+                                                                or args.batch_solve_default)
             and str(ex.get("checkpoint", np.array(""))) == args.checkpoint_id)
     return res if same else None
 
@@ -302,6 +304,7 @@ def _main(args) -> int:
     if args.skip_existing:  # a result counts as done only if the same model wrote it
         ck = Path(args.checkpoint or default_checkpoint(args.protocol))
         args.checkpoint_id = checkpoint_id(ck) if ck.is_file() else None
+        args.batch_solve_default = calibrated_batch_solve(ck, args.protocol)
         found = [(job, _finished(job, args)) for job in jobs]
         done = [(job, res) for job, res in found if res is not None]
         jobs = [job for job, res in found if res is None]

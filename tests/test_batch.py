@@ -492,6 +492,34 @@ def test_cli_batch_solve_option_reaches_the_batch_and_the_skip_check(tmp_path, c
     assert "--batch-solve stop needs --estimate batch" in capsys.readouterr().err
 
 
+def test_skip_existing_compares_with_the_checkpoints_own_batch_solve(tmp_path):
+    """Without ``--batch-solve`` a run takes the checkpoint calibration's solve, and
+    ``--skip-existing`` compares a result with that one, not with the config's default: a
+    checkpoint calibrated with ``guarded`` keeps its result on a rerun, and a result written
+    with ``--batch-solve gn`` is recomputed."""
+    import torch
+
+    from hybrid_vb.estimator import DEFAULT_CHECKPOINT, calibrated_batch_solve
+
+    ck = torch.load(DEFAULT_CHECKPOINT, map_location="cpu", weights_only=True)
+    ck["calibration"]["smoother"]["batch_solve"] = "guarded"
+    path = tmp_path / "guarded.pt"
+    torch.save(ck, path)
+    assert calibrated_batch_solve(path, "rollout") == "guarded"
+    assert calibrated_batch_solve(DEFAULT_CHECKPOINT, "rollout") == "gn"
+    assert calibrated_batch_solve(tmp_path / "missing.pt", "rollout") == "gn"
+    src, out = EXAMPLES / "hotel_ideal.npz", tmp_path / "r.result.npz"
+    base = [str(src), "--checkpoint", str(path), "--out", str(out), "--quiet"]
+    assert smooth_main(base) == 0
+    assert str(load_result(out).extras["batch_solve"]) == "guarded"
+    before = out.stat().st_mtime_ns
+    assert smooth_main(base + ["--skip-existing"]) == 0
+    assert out.stat().st_mtime_ns == before  # the same solve: kept
+    assert smooth_main(base + ["--batch-solve", "gn", "--skip-existing"]) == 0
+    assert out.stat().st_mtime_ns != before  # another solve asked: recomputed
+    assert str(load_result(out).extras["batch_solve"]) == "gn"
+
+
 def test_unsettled_batch_is_flagged_only_for_plain_gauss_newton_stopped_by_its_cap(loaded):
     """``BatchGraph.unsettled``: None after the example's solve (settled: its last step below
     a millimetre); the last step's largest entry when plain Gauss-Newton is cut at its
