@@ -35,6 +35,7 @@ import numpy as np
 from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
 from .smoother_config import BATCH_SOLVES
 from .smoother_solve import _max_abs, _short
+from .stationary import hold_still, stationary_steps
 
 #: the absolute-motion prior the batch graph holds by default (factors/speed_prior.py: walking
 #: ring at 0.44 m per 0.4 s step, std 0.26; standing std 0.03, weight 0.14; on every track's
@@ -148,6 +149,9 @@ class BatchGraph:
         self.cov = drift_graph(bcfg, intrinsics, camera_height, image_height)
         #: whether the last solve's covariances hold the drift (no ramp is to be added)
         self.drift_in_graph = False
+        #: the steps the last solve's stationary pass held still (cfg.batch_stationary)
+        self.stationary_steps = 0
+        self._held = False
 
     def add_frame(self, t: int, *args, **kwargs) -> None:
         """Frame t as the online window gets it (the arguments of
@@ -196,6 +200,16 @@ class BatchGraph:
         self.drift_in_graph = False
         try:
             self.sm.optimize()
+            st = self.sm.cfg.batch_stationary
+            if st is not None and not self._held:  # standing people held still, solved again
+                self._held = True
+                steps = stationary_steps(self.sm, int(st[0]), float(st[1]))
+                self.stationary_steps = len(steps)
+                if steps:
+                    hold_still(self.sm, steps, float(st[2]))
+                    if self.cov is not None:
+                        hold_still(self.cov, steps, float(st[2]))
+                    self.sm.optimize()
             out = None
             if self.cov is not None:
                 try:

@@ -164,6 +164,11 @@ class SmootherConfig:
     # a long walk whose carrier stands plain Gauss-Newton can oscillate with growing steps and
     # stop far above the optimum (docs/RESULTS.md, sessions 16-18)
     batch_solve: str = "gn"  # one of BATCH_SOLVES
+    # the batch's stationary pass (hybrid_vb/stationary.py): after its solve, a track's step
+    # whose straight line over its box frames within w frames is slower than `speed` m per step
+    # gets a zero-velocity factor of std `sigma` m per step, and the graph is solved again;
+    # (w, speed, sigma), None: off
+    batch_stationary: tuple[int, float, float] | None = None
 
     def to_dict(self) -> dict:
         from dataclasses import asdict

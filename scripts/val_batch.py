@@ -209,6 +209,9 @@ def main():
         variants[f"guarded, accel x{m:g}"] = replace(base, batch_solve="guarded",
                                                      accel_sigma=m * base.accel_sigma)
     variants["stop"] = replace(base, batch_solve="stop")  # ... the best iterate at the first rise
+    # the batch's stationary pass (hybrid_vb/stationary.py): "still W/SPEED/SIGMA"
+    for st in ((4, 0.02, 0.02), (4, 0.04, 0.03), (8, 0.02, 0.01), (4, 0.02, 0.05)):
+        variants["still " + "/".join(f"{x:g}" for x in st)] = replace(base, batch_stationary=st)
     # ... with the speed prior in the online window: its pull on the common velocity reaches
     # the network's next input state
     variants["feedback refined + speed tracks"] = replace(base, feedback="refined",
