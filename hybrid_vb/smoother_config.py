@@ -10,6 +10,9 @@ import numpy as np
 
 #: the batch's solves (``SmootherConfig.batch_solve``, ``smooth --batch-solve``)
 BATCH_SOLVES = ("gn", "best", "stop", "guarded")
+#: the batch's stationary pass with full odometry readings, ``(w, speed, sigma)``
+#: (``SmootherConfig.odometry_batch_stationary``; chosen on val, docs/RESULTS.md, session 19)
+STATIONARY_DEFAULT = (8, 0.02, 0.01)
 
 
 @dataclass
@@ -169,6 +172,10 @@ class SmootherConfig:
     # gets a zero-velocity factor of std `sigma` m per step, and the graph is solved again;
     # (w, speed, sigma), None: off
     batch_stationary: tuple[int, float, float] | None = None
+    # ... with full odometry readings (with_full_odometry applies it; None: batch_stationary
+    # as it is): the camera then holds still well enough for the window line to tell who
+    # stands (val, wheel: dx x0.92, docs/RESULTS.md, session 19)
+    odometry_batch_stationary: tuple[int, float, float] | None = STATIONARY_DEFAULT
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
@@ -185,6 +192,8 @@ class SmootherConfig:
               "rel_anchor": self.odometry_rel_anchor}
         if self.odometry_accel_sigma is not None:
             kw["accel_sigma"] = self.odometry_accel_sigma
+        if self.odometry_batch_stationary is not None:
+            kw["batch_stationary"] = tuple(self.odometry_batch_stationary)
         if not self.odometry_network_ego:
             kw["ego_scale"] = (1e8, 1e8, 1e8)  # the network's ego-motion factor: no weight
         if self.drift_mode in ("covariance", "network"):  # the odometry's ramp: per step

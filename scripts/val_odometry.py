@@ -150,9 +150,11 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
     # the batch's stationary pass (hybrid_vb/stationary.py): "still W/SPEED/SIGMA"
     for st in ((4, 0.02, 0.02), (4, 0.04, 0.03), (8, 0.02, 0.01), (4, 0.02, 0.05)):
         tag = "/".join(f"{x:g}" for x in st)
-        v[f"default, still {tag}, batch"] = (replace(shipped, batch_stationary=st), True)
+        v[f"default, still {tag}, batch"] = (replace(shipped, odometry_batch_stationary=st),
+                                             True)
         v[f"hybrid, no odometry, still {tag}, batch"] = (replace(base, batch_stationary=st),
                                                          False)
+    v["default, no still, batch"] = (replace(shipped, odometry_batch_stationary=None), True)
     # the batch's covariances from its graph with a walking drift (batch.walk_graph)
     walk = dict(batch_drift="walk", batch_drift_sigma=0.1, batch_drift_walk=0.05,
                 batch_drift_speed_scale=1000.0)
