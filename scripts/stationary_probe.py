@@ -30,6 +30,7 @@ from hybrid_vb.hybrid import run_rollout  # noqa: E402
 from hybrid_vb.metrics import gt_in_first_camera  # noqa: E402
 from hybrid_vb.model.checkpoint import load_checkpoint  # noqa: E402
 from hybrid_vb.smoother import SmootherConfig  # noqa: E402
+from hybrid_vb.stationary import window_speed as line_speed  # noqa: E402
 
 G: dict = {}
 STAND_TRUE = 0.01  # m per step: the truth's standing step (odometry_bound.py's oracle)
@@ -53,9 +54,7 @@ def window_speed(pos: np.ndarray, seen: np.ndarray, w: int) -> np.ndarray:
             f = f[seen[f, n] & np.isfinite(pos[f, n, 0])]
             if len(f) < 3:
                 continue
-            A = np.stack([np.ones(len(f)), f - f.mean()], 1)
-            coef, *_ = np.linalg.lstsq(A, pos[f, n], rcond=None)
-            out[t, n] = np.linalg.norm(coef[1])
+            out[t, n] = line_speed(f, pos[f, n])
     return out
 
 
