@@ -10,9 +10,6 @@ import numpy as np
 
 #: the batch's solves (``SmootherConfig.batch_solve``, ``smooth --batch-solve``)
 BATCH_SOLVES = ("gn", "best", "stop", "guarded")
-#: the batch's stationary pass with full odometry readings, ``(w, speed, sigma)``
-#: (``SmootherConfig.odometry_batch_stationary``; chosen on val, docs/RESULTS.md, session 19)
-STATIONARY_DEFAULT = (8, 0.02, 0.01)
 
 
 @dataclass
@@ -173,9 +170,10 @@ class SmootherConfig:
     # (w, speed, sigma), None: off
     batch_stationary: tuple[int, float, float] | None = None
     # ... with full odometry readings (with_full_odometry applies it; None: batch_stationary
-    # as it is): the camera then holds still well enough for the window line to tell who
-    # stands (val, wheel: dx x0.92, docs/RESULTS.md, session 19)
-    odometry_batch_stationary: tuple[int, float, float] | None = STATIONARY_DEFAULT
+    # as it is). Off: (8, 0.02, 0.01) was chosen on val (wheel: dx x0.92 / x0.96, dt x0.98)
+    # and failed its held-out rule (above 1 on three scenes of five, by at most 0.7 %;
+    # docs/RESULTS.md, "The batch's stationary pass", session 19)
+    odometry_batch_stationary: tuple[int, float, float] | None = None
 
     def to_dict(self) -> dict:
         from dataclasses import asdict

@@ -99,3 +99,12 @@ def test_stationary_pass_holds_exactly_the_slow_window_steps_of_the_first_solve(
     held.solve()  # a second solve adds nothing more
     assert sum(isinstance(f.factor, gtsam.BetweenFactorPoint2) for f in held.sm.factors) == len(
         want)
+
+
+def test_full_odometry_takes_its_own_stationary_pass():
+    cfg = SmootherConfig()
+    assert cfg.odometry_batch_stationary is None  # off by default (docs/RESULTS.md)
+    assert cfg.with_full_odometry().batch_stationary is None
+    on = replace(cfg, odometry_batch_stationary=[8, 0.02, 0.01])  # as a checkpoint stores it
+    assert on.batch_stationary is None
+    assert on.with_full_odometry().batch_stationary == (8, 0.02, 0.01)
