@@ -27,9 +27,9 @@ def window_speed(frames: np.ndarray, positions: np.ndarray) -> float:
     """Speed (m per step) of the least-squares straight line through ``positions`` (K, 2)
     at ``frames`` (K,); needs K >= 3 distinct frames."""
     f = np.asarray(frames, dtype=np.float64)
-    A = np.stack([np.ones(len(f)), f - f.mean()], 1)
-    coef, *_ = np.linalg.lstsq(A, np.asarray(positions, dtype=np.float64), rcond=None)
-    return float(np.linalg.norm(coef[1]))
+    f = f - f.mean()
+    slope = f @ np.asarray(positions, dtype=np.float64) / (f @ f)  # (2,), the mean drops out
+    return float(np.linalg.norm(slope))
 
 
 def stationary_steps(sm, w: int, speed: float) -> list[tuple[int, int]]:

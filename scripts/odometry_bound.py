@@ -29,25 +29,18 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from absmotion_probe import val_sequences  # noqa: E402
+from absmotion_probe import integrate, val_sequences  # noqa: E402
 
 from hybrid_vb import geometry as geo  # noqa: E402
 from hybrid_vb.data.odometry import OdometryConfig  # noqa: E402
 from hybrid_vb.metrics import gt_in_first_camera  # noqa: E402
 
-CAM_ACCEL = (0.0242, 0.0221, 0.0684)  # the shipped checkpoint's cam_accel_sigma
+CHECKPOINT = "hybrid_vb/checkpoints/vb_r_all_noisy.pt"  # its calibration's cam_accel_sigma
 STAND_STEP = 0.01  # m per step: a true step shorter than this is "standing" (the oracle's)
 STAND_SIGMA = 0.005  # m per step: the zero-velocity factor an oracle puts on such a step
-
-
-def integrate(steps: np.ndarray) -> np.ndarray:
-    """Poses (K + 1, 3) from the first camera's frame by composing steps (K, 3)."""
-    cam = np.zeros((steps.shape[0] + 1, 3))
-    for t, s in enumerate(steps):
-        cam[t + 1] = geo.pose_compose(cam[t], s)
-    return cam
 
 
 class Sequence1:
@@ -221,12 +214,13 @@ def main():
           f"{np.mean([q.T for q in seqs]):.1f} frames, "
           f"{np.mean([q.observed.sum(1).mean() for q in seqs]):.1f} people in view on average; "
           "the seen pedestrians' true second differences per axis (m per step^2):")
+    one = [Sequence1(q, cfg) for q in seqs]
     rms = {}
     for sc in scenes + ["all"]:
         group = [q for q in seqs if sc in ("all", q.scene)]
         x = accel_samples(group)
         rms[sc] = float(np.sqrt(np.mean(x ** 2)))
-        one_sc = [Sequence1(q, cfg) for q in group]
+        one_sc = [o for o, q in zip(one, seqs) if sc in ("all", q.scene)]
         st = sum(int(o.stand.sum()) for o in one_sc) / sum(
             int((o.seen[:-1] & o.seen[1:]).sum()) for o in one_sc)
         flat = np.mean(np.abs(x) < 0.002)
@@ -239,14 +233,15 @@ def main():
           f"information of a Gaussian of std {info ** -0.5:.4f}: the UCY files' "
           "piecewise-straight splines (students: |a| < 2 mm while moving), an annotation "
           "artefact, not a walk\n")
-    one = [Sequence1(q, cfg) for q in seqs]
+    cam_accel = tuple(torch.load(CHECKPOINT, map_location="cpu", weights_only=True)[
+        "calibration"]["smoother"]["cam_accel_sigma"])
     px = (np.sqrt(0.5), 1.0)  # the noisy condition: 1 px per box edge; u of the foot = mean
     # (boxes, 1 / sigma_a^2 by scene or None: the mixture, the camera's CV, the standing oracle)
     variants = {
         "dead reckoning (the prior)": None,
         "exact boxes, Gaussian CV at the scene's rms": ("exact", "rms", None, False),
         "noisy boxes, Gaussian CV at the scene's rms": ("noisy", "rms", None, False),
-        "... and the camera's CV": ("noisy", "rms", CAM_ACCEL, False),
+        "... and the camera's CV": ("noisy", "rms", cam_accel, False),
         "exact boxes, rms, + standing people held still (oracle)": ("exact", "rms", None, True),
         "noisy boxes, rms, + standing people held still (oracle)": ("noisy", "rms", None, True),
         "exact boxes, the mixture's information (the artefact)": ("exact", "mix", None, False),
