@@ -15,6 +15,9 @@ optionally the camera's own constant-velocity prior (``cam_accel_sigma`` on the 
 step, as the smoother's ``factors/camera_motion.py``) is added to ``A``. Camera errors are
 drawn from ``P`` (and, for dead reckoning, from ``P0``), integrated, and scored as ``dt``.
 
+A variant weights each track's second differences by their measured autocovariance (lags 0-3 or
+0-6; the walks are not white): the best linear estimator with their second-order statistics.
+
 The bound is optimistic: exact relative positions, the model's own Gaussian white acceleration,
 the wheel's noise model known exactly. Each sequence is rendered with one of K random cameras
 (scripts/absmotion_probe.py), which decides who is seen when.
@@ -99,6 +102,33 @@ class Sequence1:
         info = A.T @ A + np.diag(self.prior_std ** -2.0)
         return np.linalg.inv(info)
 
+    def posterior_corr(self, acov: np.ndarray, h: float = 1e-6) -> np.ndarray:
+        """Exact boxes, the walk's second differences a stationary Gaussian series per track and
+        axis with autocovariance ``acov[d]`` at lag d (m^2 per step^4; 0 beyond its length):
+        each track's run of consecutive second differences weighted by the inverse of its
+        Toeplitz covariance. ``acov = [sigma_a^2]`` is ``posterior(sigma_a)``. (n, n)."""
+        n = len(self.prior_std)
+        dP = np.empty((n,) + self.rel.shape)
+        for j in range(n):
+            e = np.zeros(n)
+            e[j] = h
+            dP[j] = (geo.transform_from(integrate(self.steps(e))[:, None, :], self.rel)
+                     - geo.transform_from(integrate(self.steps(-e))[:, None, :], self.rel)
+                     ) / (2 * h)
+        dA = dP[:, 2:] - 2 * dP[:, 1:-1] + dP[:, :-2]  # (n, T - 2, N, 2)
+        info = np.diag(self.prior_std ** -2.0)
+        for i in range(self.triple.shape[1]):
+            for run in _runs(self.triple[:, i]):
+                m = len(run)
+                S = np.zeros((m, m))
+                for d, c in enumerate(acov[:m]):
+                    S += c * (np.eye(m, k=d) + (np.eye(m, k=-d) if d else 0))
+                Si = np.linalg.inv(S)
+                for ax in (0, 1):
+                    J = dA[:, run, i, ax].T  # (m, n)
+                    info += J.T @ Si @ J
+        return np.linalg.inv(info)
+
     def posterior_boxes(self, accel_info: float, box_px: tuple[float, float], intrinsics,
                         camera_height: float, cam_accel=None, stand: bool = False,
                         h: float = 1e-6) -> np.ndarray:
@@ -170,6 +200,30 @@ class Sequence1:
             cam = integrate(self.steps(L @ rng.standard_normal(len(cov))))
             out.append(np.linalg.norm(cam[1:, :2] - self.cam_gt[1:, :2], axis=1))
         return np.concatenate(out)
+
+
+def _runs(mask: np.ndarray) -> list[np.ndarray]:
+    """Index arrays of the runs of consecutive True in a 1-d mask."""
+    idx = np.flatnonzero(mask)
+    if not len(idx):
+        return []
+    return np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+
+
+def accel_autocov(seqs, lags: int) -> np.ndarray:
+    """(lags + 1,) the seen pedestrians' true second differences' autocovariance at lags
+    0..lags along each track (both axes pooled; m^2 per step^4)."""
+    num, den = np.zeros(lags + 1), np.zeros(lags + 1)
+    for s in seqs:
+        _, pos = gt_in_first_camera(s)
+        seen = s.observed & np.isfinite(pos[..., 0])
+        tr = seen[:-2] & seen[1:-1] & seen[2:]
+        a = np.where(tr[..., None], pos[2:] - 2 * pos[1:-1] + pos[:-2], 0.0)
+        for d in range(lags + 1):
+            m = tr[d:] & tr[:len(tr) - d]
+            num[d] += np.sum((a[d:] * a[:len(a) - d])[m])
+            den[d] += 2 * m.sum()
+    return num / den
 
 
 def accel_samples(seqs) -> np.ndarray:
@@ -245,7 +299,17 @@ def main():
         "exact boxes, rms, + standing people held still (oracle)": ("exact", "rms", None, True),
         "noisy boxes, rms, + standing people held still (oracle)": ("noisy", "rms", None, True),
         "exact boxes, the mixture's information (the artefact)": ("exact", "mix", None, False),
+        "exact boxes, Gaussian walk with the measured autocovariance, lags <= 3":
+            ("exact", 3, None, False),
+        "exact boxes, the same, lags <= 6": ("exact", 6, None, False),
     }
+    acov = {sc: accel_autocov([q for q in seqs if q.scene == sc], 6) for sc in scenes}
+    r0 = rms[seqs[0].scene]  # self-check: lag 0 alone is the white bound
+    P_w, P_c = one[0].posterior(r0), one[0].posterior_corr(np.array([r0 ** 2]))
+    assert np.abs(P_w - P_c).max() <= 1e-8 * np.abs(P_w).max(), "posterior_corr != posterior"
+    for sc in scenes:
+        print(f"  {sc}: autocorrelation of the second differences at lags 1-6 "
+              + " / ".join(f"{x:+.2f}" for x in acov[sc][1:] / acov[sc][0]))
     rng_seed = 20261223
     base = None
     rows = []
@@ -257,7 +321,9 @@ def main():
                 P = np.diag(s1.prior_std ** 2)
             else:
                 ai = info if v[1] == "mix" else rms[q.scene] ** -2
-                if v[0] == "exact":
+                if isinstance(v[1], int):
+                    P = s1.posterior_corr(acov[q.scene][:v[1] + 1])
+                elif v[0] == "exact":
                     P = s1.posterior(ai ** -0.5, v[2], v[3])
                 else:
                     P = s1.posterior_boxes(ai, px, q.intrinsics, q.camera_height, v[2], v[3])
