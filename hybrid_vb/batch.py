@@ -32,6 +32,7 @@ from dataclasses import replace
 import gtsam
 import numpy as np
 
+from .robust_cv import reweight_cv
 from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
 from .smoother_config import BATCH_SOLVES
 from .smoother_solve import _max_abs, _short
@@ -152,6 +153,9 @@ class BatchGraph:
         #: the steps the last solve's stationary pass held still (cfg.batch_stationary)
         self.stationary_steps = 0
         self._held = False
+        #: the constant-velocity factors the last Huber pass widened (cfg.batch_accel_huber)
+        self.huber_wide = 0
+        self._reweighted = False
 
     def add_frame(self, t: int, *args, **kwargs) -> None:
         """Frame t as the online window gets it (the arguments of
@@ -209,6 +213,14 @@ class BatchGraph:
                     hold_still(self.sm, steps, float(st[2]))
                     if self.cov is not None:
                         hold_still(self.cov, steps, float(st[2]))
+                    self.sm.optimize()
+            hub = self.sm.cfg.batch_accel_huber
+            if hub is not None and not self._reweighted:  # Huber's kernel on the CV factors
+                self._reweighted = True
+                for _ in range(int(hub[2])):
+                    self.huber_wide = reweight_cv(self.sm, self.sm.values, hub[0], hub[1])
+                    if self.cov is not None:
+                        reweight_cv(self.cov, self.sm.values, hub[0], hub[1])
                     self.sm.optimize()
             out = None
             if self.cov is not None:

@@ -273,9 +273,9 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
                 self._add(make_velocity_factor(Xp, Pp, P, pred.vel[n], cov) if V is None else
                           mk_vel(Xp, Pp, P, V, pred.vel[n], cov, vs), (t - 1, t))
             if self.has_node(t - 2, n):
-                self._add(make_constant_velocity_factor(pkey(t - 2, n), pkey(t - 1, n), P,
-                                                        cfg.accel_sigma),
-                          (t - 2, t - 1, t), live=False)
+                cv = (pkey(t - 2, n), pkey(t - 1, n), P)
+                self._add(make_constant_velocity_factor(*cv, cfg.accel_sigma),
+                          (t - 2, t - 1, t), live=False, cv=cv)
 
     def add_point_prior(self, t: int, n: int, mean, cov) -> None:
         """A Gaussian prior on a track node (restarts after a failure)."""
@@ -283,8 +283,8 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
         self._add(gtsam.PriorFactorPoint2(pkey(t, n), np.asarray(mean, dtype=np.float64), nm),
                   (t,), live=False)
 
-    def _add(self, factor, frames, live: bool = True) -> None:
-        self.factors.append(_Factor(factor, tuple(frames), live))
+    def _add(self, factor, frames, live: bool = True, cv=None) -> None:
+        self.factors.append(_Factor(factor, tuple(frames), live, cv))
 
     def graph(self) -> gtsam.NonlinearFactorGraph:
         g = gtsam.NonlinearFactorGraph()

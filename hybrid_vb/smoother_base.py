@@ -21,6 +21,7 @@ class _Factor:
     factor: object
     frames: tuple[int, ...]  # frames of its keys
     live: bool = True  # nonlinear (relinearised every iteration) or frozen / linear
+    cv: tuple[int, int, int] | None = None  # a constant-velocity factor's three point keys
 
 
 def xkey(t: int) -> int:

@@ -174,6 +174,15 @@ class SmootherConfig:
     # and failed its held-out rule (above 1 on three scenes of five, by at most 0.7 %;
     # docs/RESULTS.md, "The batch's stationary pass", session 19)
     odometry_batch_stationary: tuple[int, float, float] | None = None
+    # the batch's constant-velocity factors made robust (hybrid_vb/robust_cv.py): after the
+    # solve, each factor's std set to Huber's iteratively reweighted one at the solution, base
+    # std `sigma` (m per step^2) and threshold `k` sigmas, and the graph solved again, `passes`
+    # times; (sigma, k, passes), None: off
+    batch_accel_huber: tuple[float, float, int] | None = None
+    # ... with full odometry readings (with_full_odometry applies it; None: batch_accel_huber as
+    # it is). (0.05, 1.5, 2) chosen on val, wheel (docs/RESULTS.md, "The batch's constant-velocity
+    # factors under Huber's kernel", session 20)
+    odometry_batch_accel_huber: tuple[float, float, int] | None = None
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
@@ -192,6 +201,8 @@ class SmootherConfig:
             kw["accel_sigma"] = self.odometry_accel_sigma
         if self.odometry_batch_stationary is not None:
             kw["batch_stationary"] = tuple(self.odometry_batch_stationary)
+        if self.odometry_batch_accel_huber is not None:
+            kw["batch_accel_huber"] = tuple(self.odometry_batch_accel_huber)
         if not self.odometry_network_ego:
             kw["ego_scale"] = (1e8, 1e8, 1e8)  # the network's ego-motion factor: no weight
         if self.drift_mode in ("covariance", "network"):  # the odometry's ramp: per step

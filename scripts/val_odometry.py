@@ -155,6 +155,16 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
         v[f"hybrid, no odometry, still {tag}, batch"] = (replace(base, batch_stationary=st),
                                                          False)
     v["default, no still, batch"] = (replace(shipped, odometry_batch_stationary=None), True)
+    # the batch's constant-velocity factors under Huber's kernel (hybrid_vb/robust_cv.py):
+    # "huber SIGMA/K/PASSES"; the default with a wheel since session 20 is 0.05/1.5/2, and
+    # "default, no huber, batch" is the batch before it
+    v["default, no huber, batch"] = (replace(shipped, odometry_batch_accel_huber=None), True)
+    for hb in ((0.05, 1.5, 2), (0.1, 1.0, 2), (0.03, 2.0, 2), (0.05, 1.5, 1), (0.02, 1.5, 3)):
+        tag = "/".join(f"{x:g}" for x in hb)
+        v[f"default, huber {tag}, batch"] = (replace(shipped, batch_accel_huber=hb,
+                                                     odometry_batch_accel_huber=hb), True)
+        v[f"hybrid, no odometry, huber {tag}, batch"] = (replace(base, batch_accel_huber=hb),
+                                                         False)
     # the batch's covariances from its graph with a walking drift (batch.walk_graph)
     walk = dict(batch_drift="walk", batch_drift_sigma=0.1, batch_drift_walk=0.05,
                 batch_drift_speed_scale=1000.0)

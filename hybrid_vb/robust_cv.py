@@ -1,0 +1,44 @@
+"""The batch's constant-velocity factors made robust: Huber's kernel by iterative reweighting.
+
+People mostly walk straight and sometimes turn or stop: their second differences
+``p(t + 1) - 2 p(t) + p(t - 1)`` are heavy-tailed (docs/RESULTS.md, "The wheel clause's
+ceiling": rms 0.067, 1.4826 MAD 0.015 m per step^2 on val), which a Gaussian factor of one
+width fits badly both ways. The batch's factors are linear (``factors.motion``), so the kernel is
+applied by reweighting: at the current solution each factor's residual ``r`` (m per step^2, its
+norm) gives Huber's weight ``w = min(1, k sigma / r)``, the factor is rebuilt with std
+``sigma / sqrt(w)``, and the graph is solved again (``SmootherConfig.batch_accel_huber =
+(sigma, k, passes)``). Repeated to convergence this is the Huber M-estimate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from factors import make_constant_velocity_factor
+
+__all__ = ["huber_sigma", "reweight_cv"]
+
+
+def huber_sigma(r: float, sigma: float, k: float) -> float:
+    """The std (m per step^2) of a factor of base std ``sigma`` whose residual norm is ``r``
+    under Huber's kernel with threshold ``k`` sigmas: ``sigma`` inside, ``sqrt(sigma r / k)``
+    beyond (``sigma / sqrt(w)`` with ``w = k sigma / r``)."""
+    if not (np.isfinite(sigma) and sigma > 0 and np.isfinite(k) and k > 0):
+        raise ValueError(f"batch_accel_huber needs a positive sigma and k, got {sigma!r}, {k!r}")
+    r = float(r)
+    return float(sigma) if r <= k * sigma else float(np.sqrt(sigma * r / k))
+
+
+def reweight_cv(sm, values, sigma: float, k: float) -> int:
+    """Rebuild every constant-velocity factor of ``sm`` (a window or batch smoother) with its
+    Huber std at ``values`` (a gtsam.Values holding its points); returns how many were
+    widened beyond ``sigma``."""
+    wide = 0
+    for f in sm.factors:
+        if f.cv is None:
+            continue
+        p0, p1, p2 = (np.asarray(values.atPoint2(key)) for key in f.cv)
+        s = huber_sigma(np.linalg.norm(p2 - 2 * p1 + p0), sigma, k)
+        wide += s > sigma
+        f.factor = make_constant_velocity_factor(*f.cv, s)
+    return int(wide)

@@ -1,0 +1,154 @@
+"""hybrid_vb.robust_cv: Huber's kernel on the constant-velocity factors by reweighting, against
+gtsam's own robust noise model (``noiseModel.Robust`` with ``mEstimator.Huber``)."""
+
+import gtsam
+import numpy as np
+import pytest
+from gtsam.symbol_shorthand import L
+
+from factors.motion import constant_velocity_factor_error
+from hybrid_vb.robust_cv import huber_sigma, reweight_cv
+from hybrid_vb.smoother_base import _Factor
+
+SIGMA, K = 0.05, 1.5
+
+
+def test_huber_sigma_closed_form():
+    assert huber_sigma(0.0, SIGMA, K) == SIGMA
+    assert huber_sigma(K * SIGMA, SIGMA, K) == SIGMA
+    r = 0.4
+    w = K * SIGMA / r  # Huber's weight beyond the threshold
+    assert huber_sigma(r, SIGMA, K) == pytest.approx(SIGMA / np.sqrt(w), rel=1e-12)
+    with pytest.raises(ValueError, match="batch_accel_huber"):
+        huber_sigma(0.1, 0.0, K)
+
+
+class _Graph:
+    """The part of a smoother :func:`reweight_cv` reads: its factor records."""
+
+    def __init__(self, factors):
+        self.factors = factors
+
+
+def _walk(rng, T=12):
+    """A walk that turns at frame 6, measured with 3 cm noise per axis."""
+    v0, v1 = np.array([0.5, 0.0]), np.array([0.2, 0.4])
+    p = [np.zeros(2)]
+    for t in range(1, T):
+        p.append(p[-1] + (v0 if t < 6 else v1))
+    return np.array(p) + rng.normal(0, 0.03, (T, 2))
+
+
+def test_reweighting_converges_to_gtsams_huber_estimate():
+    from factors import make_constant_velocity_factor
+
+    rng = np.random.default_rng(2020)
+    z = _walk(rng)
+    T = len(z)
+    meas = gtsam.noiseModel.Isotropic.Sigma(2, 0.03)
+    priors = [gtsam.PriorFactorPoint2(L(t), z[t], meas) for t in range(T)]
+    keys = [(L(t - 2), L(t - 1), L(t)) for t in range(2, T)]
+    init = gtsam.Values()
+    for t in range(T):
+        init.insert(L(t), z[t])
+
+    # gtsam's own: the CV factor with a robust Huber noise model, Levenberg-Marquardt
+    robust = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(K),
+                                            gtsam.noiseModel.Isotropic.Sigma(2, SIGMA))
+    g = gtsam.NonlinearFactorGraph()
+    for f in priors:
+        g.add(f)
+    for k in keys:
+        g.add(gtsam.CustomFactor(robust, list(k), constant_velocity_factor_error))
+    prm = gtsam.LevenbergMarquardtParams()
+    prm.setRelativeErrorTol(1e-14)
+    prm.setAbsoluteErrorTol(1e-14)
+    prm.setMaxIterations(500)
+    ref = gtsam.LevenbergMarquardtOptimizer(g, init, prm).optimize()
+
+    # ours: linear CV factors, reweighted at each solution and solved again
+    sm = _Graph([_Factor(make_constant_velocity_factor(*k, SIGMA), (0, 1, 2), False, k)
+                 for k in keys])
+    v = init
+    for _ in range(200):
+        wide = reweight_cv(sm, v, SIGMA, K)
+        g2 = gtsam.NonlinearFactorGraph()
+        for f in priors:
+            g2.add(f)
+        for f in sm.factors:
+            g2.add(f.factor)
+        v = gtsam.GaussNewtonOptimizer(g2, v).optimize()
+    assert wide >= 1  # the turn is beyond the threshold: the check is not the Gaussian one
+    got = np.array([v.atPoint2(L(t)) for t in range(T)])
+    want = np.array([ref.atPoint2(L(t)) for t in range(T)])
+    gauss = gtsam.NonlinearFactorGraph()  # the Gaussian estimate differs: the test can fail
+    for f in priors:
+        gauss.add(f)
+    for k in keys:
+        gauss.add(make_constant_velocity_factor(*k, SIGMA))
+    vg = gtsam.GaussNewtonOptimizer(gauss, init).optimize()
+    plain = np.array([vg.atPoint2(L(t)) for t in range(T)])
+    assert np.abs(plain - want).max() > 1e-3
+    np.testing.assert_allclose(got, want, atol=1e-7)
+
+
+def _batch(cfg, T=20):
+    """The shipped model's batch over the first T frames of the Students example."""
+    from pathlib import Path
+
+    from hybrid_vb.estimator import DEFAULT_CHECKPOINT
+    from hybrid_vb.model.checkpoint import load_checkpoint
+    from hybrid_vb.online import OnlineCore
+    from hybrid_vb.sequence import load_sequence
+
+    model, _, _, _ = load_checkpoint(DEFAULT_CHECKPOINT)
+    seq = load_sequence(Path(__file__).resolve().parents[1] / "examples" / "students_noisy.npz")
+    core = OnlineCore(model, seq, cfg, smoothed="batch")
+    core.reserve(range(seq.N))
+    for t in range(T):
+        core.step({int(n): seq.boxes[t, n] for n in np.flatnonzero(seq.observed[t])})
+    core.finish()
+    return core.batch
+
+
+def test_a_real_batch_is_reweighted_at_its_own_solution():
+    """After the pass, every constant-velocity factor's std is Huber's at the first solve's
+    values (recomputed here from those values), some are widened, and the solution moves."""
+    from dataclasses import replace
+
+    from hybrid_vb.estimator import DEFAULT_CHECKPOINT
+    from hybrid_vb.model.checkpoint import load_checkpoint
+    from hybrid_vb.smoother import SmootherConfig
+
+    cfg = SmootherConfig.from_dict(load_checkpoint(DEFAULT_CHECKPOINT)[2]["smoother"])
+    plain = _batch(replace(cfg, batch_accel_huber=None))
+    hub = _batch(replace(cfg, batch_accel_huber=(SIGMA, K, 1)))
+    cvs = [f for f in hub.sm.factors if f.cv is not None]
+    assert len(cvs) > 20 and hub.huber_wide > 0
+    v0 = plain.sm.values  # the first solve of the Huber run is this one
+    for f in cvs:
+        p0, p1, p2 = (np.asarray(v0.atPoint2(k)) for k in f.cv)
+        r = np.linalg.norm(p2 - 2 * p1 + p0)
+        want = SIGMA if r <= K * SIGMA else np.sqrt(SIGMA * r / K)
+        e = np.array([0.3, -0.2])  # a test residual: the factor's error is (e / std)^2 / 2
+        v = gtsam.Values()
+        for k, p in zip(f.cv, (np.zeros(2), np.zeros(2), e)):
+            v.insert(k, p)
+        assert f.factor.error(v) == pytest.approx(0.5 * (e @ e) / want ** 2, rel=1e-9)
+    moved = max(np.linalg.norm(hub.sm.values.atPoint2(k) - v0.atPoint2(k))
+                for f in cvs for k in f.cv)
+    assert moved > 1e-3
+
+
+def test_full_odometry_takes_its_own_huber_pass():
+    from dataclasses import replace
+
+    from hybrid_vb.smoother import SmootherConfig
+
+    cfg = SmootherConfig()
+    assert cfg.batch_accel_huber is None  # without odometry: off
+    assert cfg.with_full_odometry().batch_accel_huber is None  # pending its held-out rule
+    off = replace(cfg, odometry_batch_accel_huber=None)
+    assert off.with_full_odometry().batch_accel_huber is None
+    on = replace(cfg, odometry_batch_accel_huber=[0.1, 1.0, 1])  # as a checkpoint stores it
+    assert on.with_full_odometry().batch_accel_huber == (0.1, 1.0, 1)
