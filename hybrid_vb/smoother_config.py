@@ -182,7 +182,7 @@ class SmootherConfig:
     # ... with full odometry readings (with_full_odometry applies it; None: batch_accel_huber as
     # it is). (0.05, 1.5, 2) chosen on val, wheel (docs/RESULTS.md, "The batch's constant-velocity
     # factors under Huber's kernel", session 20)
-    odometry_batch_accel_huber: tuple[float, float, int] | None = None
+    odometry_batch_accel_huber: tuple[float, float, int] | None = (0.05, 1.5, 2)
 
     def to_dict(self) -> dict:
         from dataclasses import asdict

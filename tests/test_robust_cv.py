@@ -4,6 +4,7 @@ gtsam's own robust noise model (``noiseModel.Robust`` with ``mEstimator.Huber``)
 import gtsam
 import numpy as np
 import pytest
+from batch_runs import example_batch
 from gtsam.symbol_shorthand import L
 
 from factors.motion import constant_velocity_factor_error
@@ -92,25 +93,6 @@ def test_reweighting_converges_to_gtsams_huber_estimate():
     np.testing.assert_allclose(got, want, atol=1e-7)
 
 
-def _batch(cfg, T=20):
-    """The shipped model's batch over the first T frames of the Students example."""
-    from pathlib import Path
-
-    from hybrid_vb.estimator import DEFAULT_CHECKPOINT
-    from hybrid_vb.model.checkpoint import load_checkpoint
-    from hybrid_vb.online import OnlineCore
-    from hybrid_vb.sequence import load_sequence
-
-    model, _, _, _ = load_checkpoint(DEFAULT_CHECKPOINT)
-    seq = load_sequence(Path(__file__).resolve().parents[1] / "examples" / "students_noisy.npz")
-    core = OnlineCore(model, seq, cfg, smoothed="batch")
-    core.reserve(range(seq.N))
-    for t in range(T):
-        core.step({int(n): seq.boxes[t, n] for n in np.flatnonzero(seq.observed[t])})
-    core.finish()
-    return core.batch
-
-
 def test_a_real_batch_is_reweighted_at_its_own_solution():
     """After the pass, every constant-velocity factor's std is Huber's at the first solve's
     values (recomputed here from those values), some are widened, and the solution moves."""
@@ -121,8 +103,8 @@ def test_a_real_batch_is_reweighted_at_its_own_solution():
     from hybrid_vb.smoother import SmootherConfig
 
     cfg = SmootherConfig.from_dict(load_checkpoint(DEFAULT_CHECKPOINT)[2]["smoother"])
-    plain = _batch(replace(cfg, batch_accel_huber=None))
-    hub = _batch(replace(cfg, batch_accel_huber=(SIGMA, K, 1)))
+    plain = example_batch(replace(cfg, batch_accel_huber=None))
+    hub = example_batch(replace(cfg, batch_accel_huber=(SIGMA, K, 1)))
     cvs = [f for f in hub.sm.factors if f.cv is not None]
     assert len(cvs) > 20 and hub.huber_wide > 0
     v0 = plain.sm.values  # the first solve of the Huber run is this one
@@ -147,7 +129,7 @@ def test_full_odometry_takes_its_own_huber_pass():
 
     cfg = SmootherConfig()
     assert cfg.batch_accel_huber is None  # without odometry: off
-    assert cfg.with_full_odometry().batch_accel_huber is None  # pending its held-out rule
+    assert cfg.with_full_odometry().batch_accel_huber == (0.05, 1.5, 2)  # docs/RESULTS.md
     off = replace(cfg, odometry_batch_accel_huber=None)
     assert off.with_full_odometry().batch_accel_huber is None
     on = replace(cfg, odometry_batch_accel_huber=[0.1, 1.0, 1])  # as a checkpoint stores it

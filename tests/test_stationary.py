@@ -4,20 +4,16 @@ zero-velocity factor, and which steps a real batch solve holds still."""
 from __future__ import annotations
 
 from dataclasses import replace
-from pathlib import Path
 
 import gtsam
 import numpy as np
 import pytest
+from batch_runs import example_batch  # tests/batch_runs.py
 
 from hybrid_vb.estimator import DEFAULT_CHECKPOINT
 from hybrid_vb.model.checkpoint import load_checkpoint
-from hybrid_vb.online import OnlineCore
-from hybrid_vb.sequence import load_sequence
 from hybrid_vb.smoother import SmootherConfig, pkey
 from hybrid_vb.stationary import hold_still, window_speed
-
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 def test_window_speed_is_the_least_squares_slope_norm():
@@ -52,15 +48,7 @@ def test_hold_still_adds_a_zero_velocity_factor_of_the_given_std():
         hold_still(h, [(3, 1)], 0.0)
 
 
-def _run(cfg, T=20):
-    model, _, _, _ = load_checkpoint(DEFAULT_CHECKPOINT)
-    seq = load_sequence(EXAMPLES / "students_noisy.npz")
-    core = OnlineCore(model, seq, cfg, smoothed="batch")
-    core.reserve(range(seq.N))
-    for t in range(T):
-        core.step({int(n): seq.boxes[t, n] for n in np.flatnonzero(seq.observed[t])})
-    core.finish()
-    return core.batch
+_run = example_batch
 
 
 def test_stationary_pass_holds_exactly_the_slow_window_steps_of_the_first_solve():
