@@ -213,7 +213,8 @@ def main():
     for st in ((4, 0.02, 0.02), (4, 0.04, 0.03), (8, 0.02, 0.01), (4, 0.02, 0.05)):
         variants["still " + "/".join(f"{x:g}" for x in st)] = replace(base, batch_stationary=st)
     # the batch's constant-velocity factors under Huber's kernel (hybrid_vb/robust_cv.py)
-    for hb in ((0.05, 1.5, 2), (0.025, 1.5, 2), (0.05, 1.5, 1), (0.035, 1.5, 2)):
+    for hb in ((0.05, 1.5, 2), (0.025, 1.5, 2), (0.05, 1.5, 1), (0.035, 1.5, 2), (0.025, 1.0, 2),
+               (0.025, 2.0, 2)):
         variants["huber " + "/".join(f"{x:g}" for x in hb)] = replace(base,
                                                                      batch_accel_huber=hb)
     # ... with the speed prior in the online window: its pull on the common velocity reaches
