@@ -47,17 +47,8 @@ def centre_rule(checkpoint: Path, protocol: str) -> bool:
     reprojects the feet (``reproject = "foot"``: a box centre above the horizon, a person
     taller than twice the camera height, is then no problem). Reads only the calibration; a
     file that is not a readable checkpoint gives True (the :class:`Estimator` names it)."""
-    import torch
-
-    from .smoother import SmootherConfig
-
-    try:
-        calib = torch.load(checkpoint, map_location="cpu", weights_only=True)["calibration"]
-    except Exception:
-        return True
-    if not isinstance(calib, dict):
-        return True
-    return SmootherConfig.from_dict(smoother_calibration(calib, protocol)).reproject != "foot"
+    cfg = _calibrated_config(checkpoint, protocol)
+    return True if cfg is None else cfg.reproject != "foot"
 
 
 def calibrated_batch_solve(checkpoint: Path, protocol: str) -> str:
@@ -65,6 +56,16 @@ def calibrated_batch_solve(checkpoint: Path, protocol: str) -> str:
     --batch-solve`` (``SmootherConfig.batch_solve`` of its calibration): what ``smooth
     --skip-existing`` compares a result's recorded solve with. Reads only the calibration; a
     file that is not a readable checkpoint gives the config's default."""
+    from .smoother import SmootherConfig
+
+    cfg = _calibrated_config(checkpoint, protocol)
+    return SmootherConfig.batch_solve if cfg is None else cfg.batch_solve
+
+
+def _calibrated_config(checkpoint: Path, protocol: str):
+    """The :class:`~hybrid_vb.smoother.SmootherConfig` of ``checkpoint``'s calibration for
+    ``protocol``, read without building the model; None for a file that is not a readable
+    checkpoint with a calibration."""
     import torch
 
     from .smoother import SmootherConfig
@@ -72,10 +73,10 @@ def calibrated_batch_solve(checkpoint: Path, protocol: str) -> str:
     try:
         calib = torch.load(checkpoint, map_location="cpu", weights_only=True)["calibration"]
     except Exception:
-        return SmootherConfig.batch_solve
+        return None
     if not isinstance(calib, dict):
-        return SmootherConfig.batch_solve
-    return SmootherConfig.from_dict(smoother_calibration(calib, protocol)).batch_solve
+        return None
+    return SmootherConfig.from_dict(smoother_calibration(calib, protocol))
 
 
 def smoother_calibration(calib: dict, protocol: str) -> dict:

@@ -48,17 +48,14 @@ def test_hold_still_adds_a_zero_velocity_factor_of_the_given_std():
         hold_still(h, [(3, 1)], 0.0)
 
 
-_run = example_batch
-
-
 def test_stationary_pass_holds_exactly_the_slow_window_steps_of_the_first_solve():
     """The steps flagged are those an independent recomputation (numpy polyfit over each
     track's box frames within w of the step) finds slower than the threshold at the
     first solve's values; each gets one BetweenFactorPoint2; the second solve shortens them."""
     cfg = SmootherConfig.from_dict(load_checkpoint(DEFAULT_CHECKPOINT)[2]["smoother"])
     w, speed = 4, 0.08
-    first = _run(cfg)
-    held = _run(replace(cfg, batch_stationary=(w, speed, 0.01)))
+    first = example_batch(cfg)
+    held = example_batch(replace(cfg, batch_stationary=(w, speed, 0.01)))
     sm0 = first.sm
     want = []
     for n, seen in sm0.box_frames().items():
