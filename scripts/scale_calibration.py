@@ -30,6 +30,12 @@ docs/RESULTS.md, "The drift held in the graph as a walking velocity"), one field
 
     python scripts/scale_calibration.py COPY batch_drift_walk 0.05 --set --batch-drift walk \
         --why "..."
+
+or Huber's kernel put on the batch's constant-velocity factors (``batch_accel_huber``, the
+value ``SIGMA,K,PASSES``: base std in m per step^2, threshold in sigmas, reweighting passes;
+``hybrid_vb/robust_cv.py``):
+
+    python scripts/scale_calibration.py COPY batch_accel_huber 0.025,1.5,2 --set --why "..."
 """
 
 from __future__ import annotations
@@ -47,14 +53,30 @@ SCALES = ("ego_scale", "rel_scale", "vel_scale", "unseen_scale", "pixel_sigma", 
 #: seen track's covariances (px), the constant-velocity prior's std with full odometry
 SETTABLE = ("odometry_yaw_drift_sigma", "gyro_yaw_drift_sigma", "batch_unseen_sigma",
             "batch_drift_sigma", "batch_drift_walk", "batch_drift_speed_scale",
-            "batch_drift_walk_floor", "rel_range_px", "odometry_accel_sigma")
+            "batch_drift_walk_floor", "rel_range_px", "odometry_accel_sigma",
+            "batch_accel_huber")
+
+
+def parse_value(field: str, text: str):
+    """The value of ``field`` given on the command line: ``SIGMA,K,PASSES`` for
+    ``batch_accel_huber`` (each > 0, PASSES a whole number), else one number."""
+    if field != "batch_accel_huber":
+        return float(text)
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise ValueError("batch_accel_huber takes SIGMA,K,PASSES, e.g. 0.025,1.5,2")
+    sigma, k, passes = float(parts[0]), float(parts[1]), float(parts[2])
+    if not (sigma > 0 and k > 0 and passes >= 1 and passes == int(passes)):
+        raise ValueError(f"batch_accel_huber needs SIGMA, K > 0 and whole PASSES >= 1, got {text}")
+    return (sigma, k, int(passes))
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("checkpoint")
     p.add_argument("field", choices=SCALES + SETTABLE)
-    p.add_argument("factor", type=float, help="the factor (or with --set the new value)")
+    p.add_argument("factor", help="the factor (or with --set the new value; "
+                   "batch_accel_huber: SIGMA,K,PASSES)")
     p.add_argument("--set", action="store_true",
                    help=f"set the field to this value ({', '.join(SETTABLE)} only)")
     p.add_argument("--reproject", choices=("centre", "foot"), default=None,
@@ -67,7 +89,11 @@ def main():
                    help="also set the camera the relative-position priors are held against")
     p.add_argument("--why", required=True, help="the evidence, stored in the report")
     a = p.parse_args()
-    if not a.factor > 0:
+    try:
+        a.factor = parse_value(a.field, a.factor)
+    except ValueError as exc:
+        p.error(str(exc) if a.field == "batch_accel_huber" else f"factor: not a number: {a.factor}")
+    if not (isinstance(a.factor, tuple) or a.factor > 0):
         p.error("factor must be > 0")
     if a.set != (a.field in SETTABLE):
         p.error(f"--set goes with {', '.join(SETTABLE)}, and those need it")
