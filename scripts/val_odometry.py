@@ -159,7 +159,8 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
     # "huber SIGMA/K/PASSES"; the default with a wheel since session 20 is 0.05/1.5/2, and
     # "default, no huber, batch" is the batch before it
     v["default, no huber, batch"] = (replace(shipped, odometry_batch_accel_huber=None), True)
-    for hb in ((0.05, 1.5, 2), (0.1, 1.0, 2), (0.03, 2.0, 2), (0.05, 1.5, 1), (0.02, 1.5, 3)):
+    for hb in ((0.05, 1.5, 2), (0.1, 1.0, 2), (0.03, 2.0, 2), (0.05, 1.5, 1), (0.02, 1.5, 3),
+               (0.025, 1.5, 2)):
         tag = "/".join(f"{x:g}" for x in hb)
         v[f"default, huber {tag}, batch"] = (replace(shipped, batch_accel_huber=hb,
                                                      odometry_batch_accel_huber=hb), True)
