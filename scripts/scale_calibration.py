@@ -65,7 +65,11 @@ def parse_value(field: str, text: str):
     parts = text.split(",")
     if len(parts) != 3:
         raise ValueError("batch_accel_huber takes SIGMA,K,PASSES, e.g. 0.025,1.5,2")
-    sigma, k, passes = float(parts[0]), float(parts[1]), float(parts[2])
+    try:
+        sigma, k, passes = (float(x) for x in parts)
+    except ValueError:
+        raise ValueError(
+            f"batch_accel_huber takes three numbers SIGMA,K,PASSES, got {text}") from None
     if not (sigma > 0 and k > 0 and passes >= 1 and passes == int(passes)):
         raise ValueError(f"batch_accel_huber needs SIGMA, K > 0 and whole PASSES >= 1, got {text}")
     return (sigma, k, int(passes))
