@@ -92,7 +92,8 @@ class Estimator:
 
     def __init__(self, checkpoint: Path | None = None, window: int | None = None,
                  odometry: bool = True, compare_odometry: bool = False,
-                 speed_prior: str = "default", batch_solve: str | None = None):
+                 speed_prior: str = "default", batch_solve: str | None = None,
+                 robust_motion: str = "default"):
         import torch
 
         from .model.checkpoint import load_checkpoint
@@ -128,6 +129,12 @@ class Estimator:
                                   f"got {batch_solve!r}")
             self.smoother_cfg = replace(self.smoother_cfg, batch_solve=batch_solve)
         self.speed_prior = speed_prior
+        # Huber's kernel on the batch's constant-velocity factors (smooth --robust-motion)
+        from .robust_cv import robust_motion_config
+
+        self.smoother_cfg = robust_motion_config(self.smoother_cfg, robust_motion)
+        self.one_step_cfg = robust_motion_config(self.one_step_cfg, robust_motion)
+        self.robust_motion = robust_motion
         self.calibrated = "smoother" in calib
         self.path = path
         self.checkpoint_id = checkpoint_id(path)
@@ -189,6 +196,7 @@ class Estimator:
         res.extras["camera_height"] = np.array(float(seq.camera_height))
         res.extras["speed_prior"] = np.array(self.speed_prior)
         res.extras["batch_solve"] = np.array(self.smoother_cfg.batch_solve)
+        res.extras["robust_motion"] = np.array(self.robust_motion)
         res.extras["checkpoint"] = np.array(self.checkpoint_id)
         if seq.frame_ids is not None:
             res.extras["frame_ids"] = np.asarray(seq.frame_ids, dtype=np.int64)

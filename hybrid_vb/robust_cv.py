@@ -16,7 +16,14 @@ import numpy as np
 
 from factors import make_constant_velocity_factor
 
-__all__ = ["huber_sigma", "reweight_cv"]
+__all__ = ["ROBUST_MOTION", "huber_sigma", "reweight_cv",
+           "robust_motion_config"]
+
+#: ``smooth --robust-motion on`` for a file without full odometry readings: (sigma, k, passes),
+#: val's best (dx x0.89-0.93 on three draws of 16 cameras); on a fresh held-out draw dx x0.940
+#: [0.914, 0.959], dt x0.968 pooled, but Zara 2's in95 0.992, so not the default
+#: (docs/RESULTS.md, "Huber's kernel on the batch without odometry", session 21)
+ROBUST_MOTION = (0.025, 1.5, 2)
 
 
 def huber_sigma(r: float, sigma: float, k: float) -> float:
@@ -27,6 +34,26 @@ def huber_sigma(r: float, sigma: float, k: float) -> float:
         raise ValueError(f"batch_accel_huber needs a positive sigma and k, got {sigma!r}, {k!r}")
     r = float(r)
     return float(sigma) if r <= k * sigma else float(np.sqrt(sigma * r / k))
+
+
+def robust_motion_config(cfg, choice: str):
+    """``cfg`` (a SmootherConfig) under ``smooth --robust-motion choice``: "default" keeps the
+    calibration's; "on" gives a file without full odometry readings :data:`ROBUST_MOTION`
+    where its calibration has none (a wheel's own ``odometry_batch_accel_huber`` stays);
+    "off" takes the pass away everywhere, with a wheel too. Only the batch runs the pass."""
+    from dataclasses import replace
+
+    from .errors import ConfigError
+    from .smoother_config import ROBUST_MOTIONS
+
+    if choice not in ROBUST_MOTIONS:
+        raise ConfigError(f"--robust-motion must be one of {', '.join(ROBUST_MOTIONS)}, "
+                          f"got {choice!r}")
+    if choice == "on" and cfg.batch_accel_huber is None:
+        return replace(cfg, batch_accel_huber=ROBUST_MOTION)
+    if choice == "off":
+        return replace(cfg, batch_accel_huber=None, odometry_batch_accel_huber=None)
+    return cfg
 
 
 def reweight_cv(sm, values, sigma: float, k: float) -> int:

@@ -52,7 +52,7 @@ from .estimator import (  # noqa: F401 (re-exported)
 )
 from .npzio import write_text_atomic
 from .sequence import load_result, load_sequence, save_result
-from .smoother_config import BATCH_SOLVES
+from .smoother_config import BATCH_SOLVES, ROBUST_MOTIONS
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -106,6 +106,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "optimum. On a long walk whose camera stands still gn can oscillate and "
                    "end far above its best iterate; best, stop and guarded cannot "
                    "(docs/RESULTS.md, 'The batch's Gauss-Newton on a long standing walk')")
+    p.add_argument("--robust-motion", choices=ROBUST_MOTIONS, default="default",
+                   help="Huber's kernel on the pedestrians' constant-velocity factors in "
+                   "--estimate batch (people mostly walk straight, sometimes turn or stop): "
+                   "default = the calibration's (off without odometry, on with a wheel's "
+                   "full readings); on = also without them (pedestrians' error x0.94 on a "
+                   "held-out draw, camera x0.97, its covariances a little wide on a dense "
+                   "scene: docs/RESULTS.md, session 21); off = nowhere")
     parallel.add_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
     return p
@@ -245,6 +252,7 @@ def _finished(job: _Job, args):
             and str(ex.get("speed_prior", np.array("default"))) == args.speed_prior
             and str(ex.get("batch_solve", np.array("gn"))) == (args.batch_solve
                                                                 or args.batch_solve_default)
+            and str(ex.get("robust_motion", np.array("default"))) == args.robust_motion
             and str(ex.get("checkpoint", np.array(""))) == args.checkpoint_id)
     return res if same else None
 
@@ -274,6 +282,9 @@ def _main(args) -> int:
                           "rollout (the smoother's graph over the sequence)")
     if args.batch_solve is not None and args.estimate != "batch":
         raise ConfigError(f"--batch-solve {args.batch_solve} needs --estimate batch (got "
+                          f"--estimate {args.estimate})")
+    if args.robust_motion != "default" and args.estimate != "batch":
+        raise ConfigError(f"--robust-motion {args.robust_motion} needs --estimate batch (got "
                           f"--estimate {args.estimate})")
     # 1. every input validated first, every error listed (one line each), under the input
     # rule the model's smoother needs (FORMAT.md, "Unusable boxes")
@@ -382,7 +393,8 @@ def _main(args) -> int:
     # is (forked, or through Ray's object store: the nodes need no checkpoint file)
     est = (Estimator(args.checkpoint or default_checkpoint(args.protocol), args.window,
                      odometry=args.odometry == "on", compare_odometry=refine,
-                     speed_prior=args.speed_prior, batch_solve=args.batch_solve)
+                     speed_prior=args.speed_prior, batch_solve=args.batch_solve,
+                     robust_motion=args.robust_motion)
            if jobs else None)
     order: list[int] = []  # task number -> job index (load failures take no task)
 

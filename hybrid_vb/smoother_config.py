@@ -10,6 +10,8 @@ import numpy as np
 
 #: the batch's solves (``SmootherConfig.batch_solve``, ``smooth --batch-solve``)
 BATCH_SOLVES = ("gn", "best", "stop", "guarded")
+#: the choices of ``smooth --robust-motion`` (:func:`hybrid_vb.robust_cv.robust_motion_config`)
+ROBUST_MOTIONS = ("default", "on", "off")
 
 
 @dataclass

@@ -134,3 +134,50 @@ def test_full_odometry_takes_its_own_huber_pass():
     assert off.with_full_odometry().batch_accel_huber is None
     on = replace(cfg, odometry_batch_accel_huber=[0.1, 1.0, 1])  # as a checkpoint stores it
     assert on.with_full_odometry().batch_accel_huber == (0.1, 1.0, 1)
+
+
+def test_robust_motion_choices_on_the_shipped_calibration():
+    from hybrid_vb.errors import ConfigError
+    from hybrid_vb.estimator import DEFAULT_CHECKPOINT, _calibrated_config
+    from hybrid_vb.robust_cv import ROBUST_MOTION, robust_motion_config
+
+    cfg = _calibrated_config(DEFAULT_CHECKPOINT, "rollout")
+    assert cfg.batch_accel_huber is None  # without odometry the shipped batch has no pass
+    assert robust_motion_config(cfg, "default") == cfg
+    on = robust_motion_config(cfg, "on")
+    assert on.batch_accel_huber == ROBUST_MOTION
+    # a wheel keeps the pass it was chosen with
+    assert on.with_full_odometry().batch_accel_huber == cfg.with_full_odometry().batch_accel_huber
+    off = robust_motion_config(cfg, "off")
+    assert off.batch_accel_huber is None and off.with_full_odometry().batch_accel_huber is None
+    with pytest.raises(ConfigError, match="--robust-motion must be one of"):
+        robust_motion_config(cfg, "maybe")
+
+
+def test_robust_motion_option_reaches_the_batch(tmp_path, capsys):
+    """``smooth --robust-motion on`` moves the batch's pedestrians (the pass runs), records the
+    choice, and is refused without the batch."""
+    from pathlib import Path
+
+    from hybrid_vb.sequence import load_result
+    from hybrid_vb.smooth import main as smooth_main
+
+    src = Path(__file__).resolve().parents[1] / "examples" / "hotel_ideal.npz"
+    runs = {}
+    for choice in ("default", "on"):
+        out = tmp_path / f"{choice}.result.npz"
+        assert smooth_main([str(src), "--robust-motion", choice, "--out", str(out),
+                            "--quiet"]) == 0
+        runs[choice] = load_result(out)
+        assert str(runs[choice].extras["robust_motion"]) == choice
+    np.testing.assert_array_equal(runs["on"].extras["online_camera"],
+                                  runs["default"].extras["online_camera"])
+    assert np.nanmax(np.abs(runs["on"].positions - runs["default"].positions)) > 1e-4
+    # --skip-existing reuses a result only if it was written with the same choice
+    out = tmp_path / "default.result.npz"
+    assert smooth_main([str(src), "--robust-motion", "on", "--out", str(out), "--quiet",
+                        "--skip-existing"]) == 0
+    np.testing.assert_array_equal(load_result(out).positions, runs["on"].positions)
+    assert smooth_main([str(src), "--estimate", "online", "--robust-motion", "on", "--out",
+                        str(tmp_path / "x.npz")]) == 2
+    assert "--robust-motion on needs --estimate batch" in capsys.readouterr().err
