@@ -23,6 +23,10 @@ the wheel's noise model known exactly. Each sequence is rendered with one of K r
 (scripts/absmotion_probe.py), which decides who is seen when.
 
     python scripts/odometry_bound.py --cameras 16
+
+``--files DIR ...`` takes written sequence files instead (each DIR one scene's ``*.npz`` with
+ground truth, rendered with one camera: e.g. ``scripts/odometry_check.sh``'s OUT/SCENE/seq),
+grouped by folder: a bound on files already scored, which chooses nothing.
 """
 
 from __future__ import annotations
@@ -255,16 +259,44 @@ def mixture_fisher(a: np.ndarray, k: int = 3, iters: int = 300) -> tuple[float, 
     return info, w, s
 
 
+def files_by_folder(dirs):
+    """``(sequences, camera index per sequence, description)`` from folders of sequence files
+    with ground truth, one scene and camera per folder (the folder's name is the scene)."""
+    from dataclasses import replace
+
+    from hybrid_vb.sequence import load_sequence
+
+    seqs, cam_of = [], []
+    for c, d in enumerate(dirs):
+        files = sorted(Path(d).glob("*.npz"))
+        if not files:
+            sys.exit(f"error: --files {d}: no .npz files there")
+        name = Path(d).name if Path(d).name != "seq" else Path(d).parent.name
+        for f in files:
+            q = load_sequence(f)
+            if not q.has_ground_truth:
+                sys.exit(f"error: --files {f}: no ground truth (gt_camera, gt_positions)")
+            seqs.append(replace(q, scene=name))
+            cam_of.append(c)
+    return seqs, np.array(cam_of), f"files in {len(dirs)} folders, one camera each"
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--cameras", type=int, default=16)
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--draws", type=int, default=40, help="error draws per sequence")
+    p.add_argument("--files", nargs="+", type=Path, default=None, metavar="DIR",
+                   help="sequence files instead of val, one folder per scene (its camera)")
     a = p.parse_args()
     cfg = OdometryConfig(kind="wheel")
-    seqs, cam_of, _ = val_sequences(a.cameras, a.seed)
+    if a.files is None:
+        seqs, cam_of, _ = val_sequences(a.cameras, a.seed)
+        what = f"val sequences, {a.cameras} random cameras (seed {a.seed})"
+    else:
+        seqs, cam_of, what = files_by_folder(a.files)
     scenes = sorted({q.scene for q in seqs})
-    print(f"{len(seqs)} val sequences, {a.cameras} random cameras (seed {a.seed}), mean length "
+    print(f"{len(seqs)} {what}, mean length "
           f"{np.mean([q.T for q in seqs]):.1f} frames, "
           f"{np.mean([q.observed.sum(1).mean() for q in seqs]):.1f} people in view on average; "
           "the seen pedestrians' true second differences per axis (m per step^2):")
@@ -341,7 +373,8 @@ def main():
         rows.append((name, dt, dt / base[0], pc / base[1], ps / base[2],
                      np.sqrt(np.mean(var_b)), np.sqrt(np.mean(var_s))))
         print(f"  {name}: dt {dt:.3f}", flush=True)
-    print(f"\n| best estimate (val) | dt | / dead reckoning | per camera, min - max | per scene "
+    src = "val" if a.files is None else "files"
+    print(f"\n| best estimate ({src}) | dt | / dead reckoning | per camera, min - max | per scene "
           f"({', '.join(scenes)}) | yaw bias std left [rad/step] | scale std left |\n"
           "|---|---:|---:|---|---|---:|---:|")
     for name, dt, r, pc, ps, sb, ss in rows:
