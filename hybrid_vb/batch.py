@@ -32,7 +32,7 @@ from dataclasses import replace
 import gtsam
 import numpy as np
 
-from .robust_cv import reweight_cv
+from .robust_cv import cv_residual_scale, reweight_cv
 from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
 from .smoother_config import BATCH_SOLVES
 from .smoother_solve import _max_abs, _short
@@ -155,6 +155,8 @@ class BatchGraph:
         self._held = False
         #: the constant-velocity factors the last Huber pass widened (cfg.batch_accel_huber)
         self.huber_wide = 0
+        #: the base std of the last Huber pass (cfg.batch_accel_huber, or from the residuals)
+        self.huber_sigma = None
         self._reweighted = False
 
     def add_frame(self, t: int, *args, **kwargs) -> None:
@@ -217,10 +219,17 @@ class BatchGraph:
             hub = self.sm.cfg.batch_accel_huber
             if hub is not None and not self._reweighted:  # Huber's kernel on the CV factors
                 self._reweighted = True
+                floor = self.sm.cfg.batch_accel_huber_floor
                 for _ in range(int(hub[2])):
-                    self.huber_wide = reweight_cv(self.sm, self.sm.values, hub[0], hub[1])
+                    sigma = hub[0]
+                    if floor is not None:  # the base std from this sequence's own residuals
+                        s_hat = cv_residual_scale(self.sm, self.sm.values)
+                        if np.isfinite(s_hat):
+                            sigma = min(hub[0], max(floor, s_hat))
+                    self.huber_sigma = sigma
+                    self.huber_wide = reweight_cv(self.sm, self.sm.values, sigma, hub[1])
                     if self.cov is not None:
-                        reweight_cv(self.cov, self.sm.values, hub[0], hub[1])
+                        reweight_cv(self.cov, self.sm.values, sigma, hub[1])
                     self.sm.optimize()
             out = None
             if self.cov is not None:

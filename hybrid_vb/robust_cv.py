@@ -16,7 +16,7 @@ import numpy as np
 
 from factors import make_constant_velocity_factor
 
-__all__ = ["ROBUST_MOTION", "huber_sigma", "reweight_cv",
+__all__ = ["ROBUST_MOTION", "cv_residual_scale", "huber_sigma", "reweight_cv",
            "robust_motion_config"]
 
 #: ``smooth --robust-motion on`` for a file without full odometry readings: (sigma, k, passes),
@@ -54,6 +54,16 @@ def robust_motion_config(cfg, choice: str):
     if choice == "off":
         return replace(cfg, batch_accel_huber=None, odometry_batch_accel_huber=None)
     return cfg
+
+
+def cv_residual_scale(sm, values) -> float:
+    """The per-axis std (m per step^2) that the constant-velocity factors of ``sm`` show at
+    ``values``: the median of their residual norms over the median of a Rayleigh norm of unit
+    per-axis std, ``sqrt(2 ln 2)``, robust to the turns and stops; NaN without such factors."""
+    r = [np.linalg.norm(p2 - 2 * p1 + p0)
+         for p0, p1, p2 in ((np.asarray(values.atPoint2(k)) for k in f.cv)
+                            for f in sm.factors if f.cv is not None)]
+    return float(np.median(r) / np.sqrt(2 * np.log(2))) if r else float("nan")
 
 
 def reweight_cv(sm, values, sigma: float, k: float) -> int:

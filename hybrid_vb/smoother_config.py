@@ -185,6 +185,10 @@ class SmootherConfig:
     # it is). (0.05, 1.5, 2) chosen on val, wheel (docs/RESULTS.md, "The batch's constant-velocity
     # factors under Huber's kernel", session 20)
     odometry_batch_accel_huber: tuple[float, float, int] | None = (0.05, 1.5, 2)
+    # the Huber pass's base std taken from the sequence itself (robust_cv.cv_residual_scale:
+    # the CV residuals' median at the current solution, as a per-axis std), kept between this
+    # floor and the pass's sigma, re-estimated before every pass; None: the pass's sigma as set
+    batch_accel_huber_floor: float | None = None
 
     def to_dict(self) -> dict:
         from dataclasses import asdict

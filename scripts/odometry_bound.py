@@ -50,6 +50,10 @@ STAND_STEP = 0.01  # m per step: a true step shorter than this is "standing" (th
 STAND_SIGMA = 0.005  # m per step: the zero-velocity factor an oracle puts on such a step
 
 
+class NotPositive(ValueError):
+    """A measured autocovariance that is not positive definite over some track's run."""
+
+
 class Sequence1:
     """One sequence's truth, seen pedestrians and the wheel's error model."""
 
@@ -127,6 +131,9 @@ class Sequence1:
                 S = np.zeros((m, m))
                 for d, c in enumerate(acov[:m]):
                     S += c * (np.eye(m, k=d) + (np.eye(m, k=-d) if d else 0))
+                if np.linalg.eigvalsh(S).min() <= 0:  # a short sample's estimate can be
+                    raise NotPositive(f"the measured autocovariance ({len(acov) - 1} lags) is "
+                                      f"not a covariance over a run of {m} steps")
                 Si = np.linalg.inv(S)
                 for ax in (0, 1):
                     J = dA[:, run, i, ax].T  # (m, n)
@@ -348,23 +355,28 @@ def main():
     for name, v in variants.items():
         rng = np.random.default_rng(rng_seed)  # the same draws for every variant
         dts, var_b, var_s, per_cam, per_sc = [], [], [], {}, {}
-        for q, s1, c in zip(seqs, one, cam_of):
-            if v is None:
-                P = np.diag(s1.prior_std ** 2)
-            else:
-                ai = info if v[1] == "mix" else rms[q.scene] ** -2
-                if isinstance(v[1], int):
-                    P = s1.posterior_corr(acov[q.scene][:v[1] + 1])
-                elif v[0] == "exact":
-                    P = s1.posterior(ai ** -0.5, v[2], v[3])
+        try:
+            for q, s1, c in zip(seqs, one, cam_of):
+                if v is None:
+                    P = np.diag(s1.prior_std ** 2)
                 else:
-                    P = s1.posterior_boxes(ai, px, q.intrinsics, q.camera_height, v[2], v[3])
-            d = s1.dt_draws(P, rng, a.draws)
-            dts.append(d)
-            per_cam.setdefault(int(c), []).append(d)
-            per_sc.setdefault(q.scene, []).append(d)
-            var_b.append(P[0, 0])
-            var_s.append(P[1, 1])
+                    ai = info if v[1] == "mix" else rms[q.scene] ** -2
+                    if isinstance(v[1], int):
+                        P = s1.posterior_corr(acov[q.scene][:v[1] + 1])
+                    elif v[0] == "exact":
+                        P = s1.posterior(ai ** -0.5, v[2], v[3])
+                    else:
+                        P = s1.posterior_boxes(ai, px, q.intrinsics, q.camera_height, v[2],
+                                               v[3])
+                d = s1.dt_draws(P, rng, a.draws)
+                dts.append(d)
+                per_cam.setdefault(int(c), []).append(d)
+                per_sc.setdefault(q.scene, []).append(d)
+                var_b.append(P[0, 0])
+                var_s.append(P[1, 1])
+        except NotPositive as exc:
+            print(f"  {name}: skipped on {q.scene}, {exc}", flush=True)
+            continue
         dt = float(np.concatenate(dts).mean())
         pc = np.array([np.concatenate(per_cam[c]).mean() for c in sorted(per_cam)])
         ps = np.array([np.concatenate(per_sc[sc]).mean() for sc in scenes])

@@ -166,6 +166,13 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
                                                      odometry_batch_accel_huber=hb), True)
         v[f"hybrid, no odometry, huber {tag}, batch"] = (replace(base, batch_accel_huber=hb),
                                                          False)
+    # ... with its base std from each sequence's own residuals, between FLOOR and the sigma
+    # (SmootherConfig.batch_accel_huber_floor): "huber adapt FLOOR"
+    for fl in (0.005, 0.01, 0.02):
+        v[f"default, huber adapt {fl:g}, batch"] = (replace(shipped, batch_accel_huber_floor=fl),
+                                                    True)
+        v[f"hybrid, no odometry, huber 0.05/1.5/2 adapt {fl:g}, batch"] = (replace(
+            base, batch_accel_huber=(0.05, 1.5, 2), batch_accel_huber_floor=fl), False)
     # the batch's covariances from its graph with a walking drift (batch.walk_graph)
     walk = dict(batch_drift="walk", batch_drift_sigma=0.1, batch_drift_walk=0.05,
                 batch_drift_speed_scale=1000.0)

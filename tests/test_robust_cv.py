@@ -181,3 +181,43 @@ def test_robust_motion_option_reaches_the_batch(tmp_path, capsys):
     assert smooth_main([str(src), "--estimate", "online", "--robust-motion", "on", "--out",
                         str(tmp_path / "x.npz")]) == 2
     assert "--robust-motion on needs --estimate batch" in capsys.readouterr().err
+
+
+def test_residual_scale_is_the_per_axis_std_of_gaussian_second_differences():
+    """cv_residual_scale on points whose second differences are Gaussian with per-axis std s
+    (a closed form: the median of a 2-d norm is s sqrt(2 ln 2)) recovers s, and a few large
+    turns barely move it."""
+    from factors import make_constant_velocity_factor
+    from hybrid_vb.robust_cv import cv_residual_scale
+
+    rng = np.random.default_rng(2121)
+    s, T = 0.02, 4001
+    acc = s * rng.standard_normal((T - 2, 2))
+    acc[::50] += 1.0  # turns: 2 % of the steps far out
+    vel = np.vstack([[1.0, 0.0], [1.0, 0.0] + np.cumsum(acc, axis=0)])
+    pts = np.vstack([[0.0, 0.0], np.cumsum(vel, axis=0)])
+    v = gtsam.Values()
+    for t in range(T):
+        v.insert(L(t), pts[t])
+    keys = [(L(t - 2), L(t - 1), L(t)) for t in range(2, T)]
+    sm = _Graph([_Factor(make_constant_velocity_factor(*k, 0.05), (0, 1, 2), False, k)
+                 for k in keys])
+    got = cv_residual_scale(sm, v)
+    assert got == pytest.approx(s, rel=0.06)
+    assert np.sqrt(np.mean(np.sum(acc ** 2, 1)) / 2) > 5 * s  # the rms would not be
+    assert np.isnan(cv_residual_scale(_Graph([]), v))
+
+
+def test_the_pass_takes_its_base_std_from_the_residuals_within_floor_and_sigma():
+    from dataclasses import replace
+
+    from hybrid_vb.estimator import DEFAULT_CHECKPOINT, _calibrated_config
+
+    cfg = replace(_calibrated_config(DEFAULT_CHECKPOINT, "rollout"),
+                  batch_accel_huber=(0.05, 1.5, 1))
+    fixed = example_batch(cfg)
+    assert fixed.huber_sigma == 0.05
+    adapt = example_batch(replace(cfg, batch_accel_huber_floor=0.001))
+    assert 0.001 < adapt.huber_sigma < 0.05  # from the residuals, inside the bounds
+    floored = example_batch(replace(cfg, batch_accel_huber_floor=0.04))
+    assert 0.04 <= floored.huber_sigma <= 0.05
