@@ -56,13 +56,20 @@ def robust_motion_config(cfg, choice: str):
     return cfg
 
 
+def _cv_residuals(sm, values):
+    """``(factor record, residual norm)`` of every constant-velocity factor of ``sm`` at
+    ``values``: ``|p(t + 1) - 2 p(t) + p(t - 1)|``, m per step^2."""
+    for f in sm.factors:
+        if f.cv is not None:
+            p0, p1, p2 = (np.asarray(values.atPoint2(key)) for key in f.cv)
+            yield f, float(np.linalg.norm(p2 - 2 * p1 + p0))
+
+
 def cv_residual_scale(sm, values) -> float:
     """The per-axis std (m per step^2) that the constant-velocity factors of ``sm`` show at
     ``values``: the median of their residual norms over the median of a Rayleigh norm of unit
     per-axis std, ``sqrt(2 ln 2)``, robust to the turns and stops; NaN without such factors."""
-    r = [np.linalg.norm(p2 - 2 * p1 + p0)
-         for p0, p1, p2 in ((np.asarray(values.atPoint2(k)) for k in f.cv)
-                            for f in sm.factors if f.cv is not None)]
+    r = [r for _, r in _cv_residuals(sm, values)]
     return float(np.median(r) / np.sqrt(2 * np.log(2))) if r else float("nan")
 
 
@@ -71,11 +78,8 @@ def reweight_cv(sm, values, sigma: float, k: float) -> int:
     Huber std at ``values`` (a gtsam.Values holding its points); returns how many were
     widened beyond ``sigma``."""
     wide = 0
-    for f in sm.factors:
-        if f.cv is None:
-            continue
-        p0, p1, p2 = (np.asarray(values.atPoint2(key)) for key in f.cv)
-        s = huber_sigma(np.linalg.norm(p2 - 2 * p1 + p0), sigma, k)
+    for f, r in _cv_residuals(sm, values):
+        s = huber_sigma(r, sigma, k)
         wide += s > sigma
         f.factor = make_constant_velocity_factor(*f.cv, s)
     return int(wide)

@@ -4,7 +4,7 @@ gtsam's own robust noise model (``noiseModel.Robust`` with ``mEstimator.Huber``)
 import gtsam
 import numpy as np
 import pytest
-from batch_runs import example_batch
+from batch_runs import EXAMPLES, example_batch
 from gtsam.symbol_shorthand import L
 
 from factors.motion import constant_velocity_factor_error
@@ -157,12 +157,10 @@ def test_robust_motion_choices_on_the_shipped_calibration():
 def test_robust_motion_option_reaches_the_batch(tmp_path, capsys):
     """``smooth --robust-motion on`` moves the batch's pedestrians (the pass runs), records the
     choice, and is refused without the batch."""
-    from pathlib import Path
-
     from hybrid_vb.sequence import load_result
     from hybrid_vb.smooth import main as smooth_main
 
-    src = Path(__file__).resolve().parents[1] / "examples" / "hotel_ideal.npz"
+    src = EXAMPLES / "hotel_ideal.npz"
     runs = {}
     for choice in ("default", "on"):
         out = tmp_path / f"{choice}.result.npz"
