@@ -22,7 +22,7 @@ from absmotion_probe import print_per_camera, run_pool, val_sequences  # noqa: E
 from state_guides import odometry_guide, truth_guide  # noqa: E402
 
 from hybrid_vb.batch import BATCH_SPEED_ON, BATCH_SPEED_PRIOR  # noqa: E402
-from hybrid_vb.data.odometry import OdometryConfig, with_odometry  # noqa: E402
+from hybrid_vb.data.odometry import parse_params, with_odometry  # noqa: E402
 from hybrid_vb.hybrid import run_rollout  # noqa: E402
 from hybrid_vb.metrics import error_terms, ratio_interval, summarize  # noqa: E402
 from hybrid_vb.model.checkpoint import load_checkpoint  # noqa: E402
@@ -191,6 +191,8 @@ def main():
     p.add_argument("--cameras", type=int, default=8)
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--odometry-seed", type=int, default=11)
+    p.add_argument("--odometry-params", default=None, metavar="NAME=VALUE,...",
+                   help="another sensor's simulator parameters (data build --odometry-params)")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--part", default="val")
     p.add_argument("--scenes", nargs="+", default=None)
@@ -204,7 +206,7 @@ def main():
     model, tcfg, calib, _ = load_checkpoint(a.checkpoint)
     kw = {} if a.scenes is None else {"scenes": a.scenes}
     seqs, cam_of, cams = val_sequences(a.cameras, a.seed, a.part, **kw)
-    ocfg = OdometryConfig(kind=a.kind)
+    ocfg = parse_params(a.odometry_params, a.kind)
     seqs = [with_odometry(s, ocfg, a.odometry_seed) for s in seqs]
     base = SmootherConfig.from_dict(calib["smoother"])
     G.update(models={"": (model, tcfg.smooth_states)}, seqs=seqs)
@@ -225,7 +227,7 @@ def main():
             SmootherConfig.from_dict(c2["smoother"]), a.variants).items()})
     tasks = [(k, c.to_dict(), i, u) for k, (c, u) in vs.items() for i in range(len(seqs))]
     res.update(run_pool(_one, tasks, vs, len(seqs), a.jobs))
-    print(f"{len(seqs)} sequences, {a.kind} odometry (seed {a.odometry_seed}); "
+    print(f"{len(seqs)} sequences, {a.kind} odometry (seed {a.odometry_seed}, {ocfg}); "
           "| estimate | dx | dt | in95 | per camera dx/dt |")
     print_per_camera(res, cam_of, len(cams))
     print("\ncamera position / yaw in95 (pooled):")

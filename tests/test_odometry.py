@@ -1,13 +1,15 @@
 """Odometry in sequence.npz (FORMAT.md): validation, simulation, resampling."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hybrid_vb import geometry as geo
-from hybrid_vb.data.odometry import OdometryConfig, simulate, with_odometry
-from hybrid_vb.errors import FormatError
+from hybrid_vb.data.cli import main as data_main
+from hybrid_vb.data.odometry import OdometryConfig, parse_params, simulate, with_odometry
+from hybrid_vb.errors import ConfigError, FormatError
 from hybrid_vb.framerate import compose_odometry
 from hybrid_vb.sequence import load_sequence, validate_sequence_arrays
 
@@ -156,3 +158,47 @@ def test_shipped_wheel_example_is_the_students_example_with_readings():
     assert wheel.odometry.shape == (plain.T - 1, 3) and np.isfinite(wheel.odometry).all()
     again = with_odometry(plain, OdometryConfig(kind="wheel"), seed=0)
     np.testing.assert_array_equal(wheel.odometry, again.odometry)
+
+
+def test_odometry_params_set_another_sensor_and_refuse_bad_pairs():
+    cfg = parse_params("scale_std=0.04, yaw_bias_std=0.006", "wheel")
+    assert cfg.scale_std == 0.04 and cfg.yaw_bias_std == 0.006 and cfg.noise_frac == 0.03
+    assert parse_params(None, "gyro") == OdometryConfig(kind="gyro")
+    # the stated sigma follows the parameters: hypot(noise at a 0.45 m step, scale error)
+    s = parse_params("noise_frac=0.06,noise_floor=0.01,scale_std=0,yaw_noise=0.02,"
+                     "yaw_bias_std=0", "wheel").stated_sigma()
+    np.testing.assert_allclose(s, [0.06 * 0.45 + 0.01, 0.06 * 0.45 + 0.01, 0.02], rtol=1e-12)
+    for text, words in (("scale=0.1", "NAME one of"), ("scale_std", "NAME=VALUE"),
+                        ("yaw_noise=abc", "not a number"), ("yaw_noise=-1", ">= 0"),
+                        ("noise_frac=nan", "finite"),
+                        ("scale_std=0,noise_frac=0,noise_floor=0,yaw_noise=0,yaw_bias_std=0",
+                         "stated sigma would be 0")):
+        with pytest.raises(ConfigError) as e:
+            parse_params(text, "wheel")
+        assert words in str(e.value) and "--odometry-params" in str(e.value)
+        assert "\n" not in str(e.value)
+
+
+def test_data_build_writes_the_odometry_params_into_each_file(tmp_path, capsys):
+    out = tmp_path / "w"
+    args = ["build", "--scene", "hotel", "--condition", "ideal", "--split", "intra", "--part",
+            "val", "--out", str(out), "--quiet", "--observer", "288", "--observer", "292",
+            "--odometry", "wheel", "--odometry-seed", "5"]
+    assert data_main([*args, "--odometry-params", "yaw_bias_std=0.006,noise_frac=0.05"]) == 0
+    files = sorted(out.glob("*.npz"))
+    assert files
+    seq = load_sequence(files[0])
+    assert float(seq.extras["odometry_yaw_bias_std"]) == 0.006
+    assert float(seq.extras["odometry_noise_frac"]) == 0.05
+    ref = parse_params("yaw_bias_std=0.006,noise_frac=0.05", "wheel")
+    np.testing.assert_array_equal(seq.odometry_sigma, ref.stated_sigma())
+    np.testing.assert_array_equal(
+        seq.odometry, with_odometry(replace(seq, odometry=None, odometry_sigma=None), ref,
+                                    5).odometry)
+    capsys.readouterr()
+    assert data_main([*args, "--odometry-params", "yaw_bias=1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--odometry-params" in err and "\n" not in err
+    no_odo = [a for a in args if a not in ("--odometry", "wheel")]
+    assert data_main([*no_odo, "--odometry-params", "yaw_bias_std=0.006"]) == 2
+    assert "needs --odometry" in capsys.readouterr().err

@@ -68,6 +68,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "same yaw noise and bias (default: none)")
     b.add_argument("--odometry-seed", type=int, default=None,
                    help="seed of the odometry draws (default: --seed)")
+    b.add_argument("--odometry-params", default=None, metavar="NAME=VALUE,...",
+                   help="another sensor's simulator parameters, e.g. 'scale_std=0.04,"
+                   "yaw_bias_std=0.006' (names: scale_std, noise_frac, noise_floor, "
+                   "yaw_noise, yaw_bias_std; fractions, m, rad per step); each file stores "
+                   "them and its stated odometry_sigma follows them")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     _camera_args(b)
 
@@ -153,6 +158,12 @@ def cmd_build(args) -> int:
     if args.part and args.part not in available_parts(args.scene):
         raise HybridVBError(f"--part {args.part}: scene '{args.scene}' is held out; it has only "
                             "a 'test' part")
+    if args.odometry != "none":
+        from .odometry import parse_params, with_odometry
+
+        ocfg = parse_params(args.odometry_params, args.odometry)
+    elif args.odometry_params:
+        raise HybridVBError("--odometry-params needs --odometry wheel or gyro")
     n_seq = n_frames = n_vis = 0
     for part in parts:
         out = args.out if args.part else args.out / part
@@ -164,9 +175,7 @@ def cmd_build(args) -> int:
             if args.observer and seq.observer_id not in args.observer:
                 continue
             if args.odometry != "none":
-                from .odometry import OdometryConfig, with_odometry
-
-                seq = with_odometry(seq, OdometryConfig(kind=args.odometry),
+                seq = with_odometry(seq, ocfg,
                                     args.seed if args.odometry_seed is None
                                     else args.odometry_seed)
             save_sequence(seq, out / _file_name(seq))

@@ -51,6 +51,41 @@ class OdometryConfig:
         return np.array([s_xy, s_xy, s_yaw])
 
 
+PARAMS = ("scale_std", "noise_frac", "noise_floor", "yaw_noise", "yaw_bias_std")
+
+
+def parse_params(text: str | None, kind: str) -> OdometryConfig:
+    """An :class:`OdometryConfig` of ``kind`` with the simulator's parameters overridden by
+    ``text``, comma-separated ``NAME=VALUE`` pairs of :data:`PARAMS` (units as in the class:
+    scale_std and noise_frac fractions, noise_floor m, yaw_noise and yaw_bias_std rad per
+    step), e.g. ``"scale_std=0.04,yaw_bias_std=0.006"``; None or "" keeps every default.
+    A malformed pair, an unknown name, a value not finite or below 0 is a one-line
+    :class:`ConfigError` naming ``--odometry-params``."""
+    cfg = OdometryConfig(kind=kind)
+    if not text:
+        return cfg
+    kw: dict[str, float] = {}
+    for pair in text.split(","):
+        name, eq, value = pair.partition("=")
+        name = name.strip()
+        if not eq or name not in PARAMS:
+            raise ConfigError(f"--odometry-params: '{pair.strip()}' is not NAME=VALUE with "
+                              f"NAME one of {', '.join(PARAMS)}")
+        try:
+            x = float(value)
+        except ValueError:
+            raise ConfigError(f"--odometry-params: {name}='{value.strip()}' is not a "
+                              "number") from None
+        if not np.isfinite(x) or x < 0:
+            raise ConfigError(f"--odometry-params: {name} must be finite and >= 0, got {x:g}")
+        kw[name] = x
+    cfg = replace(cfg, **kw)
+    if not (cfg.stated_sigma() > 0).all():
+        raise ConfigError("--odometry-params: every noise is 0, so the stated sigma would be 0 "
+                          "(FORMAT.md needs odometry_sigma > 0)")
+    return cfg
+
+
 def simulate(gt_camera: np.ndarray, cfg: OdometryConfig, rng: np.random.Generator
              ) -> tuple[np.ndarray, dict[str, float]]:
     """Readings (T-1, 3) from true poses (T, 3) and the drawn ``{"scale", "yaw_bias"}``."""
