@@ -130,7 +130,9 @@ class OnlineCore:
 
     ``model``: a ViewBirdiformer; ``camera``: a :class:`Camera` (or a sequence); ``cfg``: the
     smoother's config (with ``full_odometry``, :meth:`SmootherConfig.with_full_odometry` is
-    applied: the caller will give full odometry readings). ``refine=False``: the network
+    applied: the caller will give full odometry readings; the odometry's drift ramps scale
+    with the readings' stated sigma, the position's by the first full reading's, the yaw's
+    by each step's: :meth:`SmootherConfig.odometry_ramp_ratio`). ``refine=False``: the network
     alone. ``smoothed``: which fixed-lag reads each record carries — ``"off"``, ``"values"``
     or ``"covariances"`` (one more marginal per frame) — or ``"batch"``: none, but every frame
     also goes into one graph of the whole sequence (:class:`hybrid_vb.batch.BatchGraph`),
@@ -151,6 +153,10 @@ class OnlineCore:
                              f"{smoothed!r}")
         self.camera = camera
         self.cfg = cfg.with_full_odometry() if full_odometry else cfg
+        # the odometry's position ramp (with_full_odometry's drift_sigma) waits for the first
+        # full reading's stated sigma to scale it (SmootherConfig.odometry_ramp_ratio)
+        self._ramp_pending = (full_odometry and cfg.drift_mode in ("covariance", "network")
+                              and cfg.odometry_drift_sigma is not None)
         self.refine = refine
         self.batch = None  # the whole sequence's graph (smoothed="batch"), made at frame 0
         self._want_batch = smoothed == "batch" and refine
@@ -202,6 +208,9 @@ class OnlineCore:
         record (slot-keyed; also kept as :attr:`last`)."""
         t = self.t
         rec = FrameRecord(t)
+        if (self._ramp_pending and odometry is not None
+                and np.isfinite(np.asarray(odometry[0], dtype=np.float64)).all()):
+            self._scale_ramp(odometry[1])
         # the network alone runs in inference mode, as Engine.rollout; the hybrid's state is
         # edited in place by the fallbacks, so there only the network's forward is
         with torch.inference_mode(not self.refine):
@@ -219,6 +228,20 @@ class OnlineCore:
         self.t += 1
         self.last = rec
         return rec
+
+    def _scale_ramp(self, sigma) -> None:
+        """Scale the odometry's position ramp (``drift_sigma`` = ``odometry_drift_sigma`` per
+        step) by the first full reading's stated ``sigma`` (3,) over the one it was chosen at
+        (:meth:`~hybrid_vb.smoother.SmootherConfig.odometry_ramp_ratio`); the window, made at
+        frame 0, reads the same config. Frame 0's ramp is 0, so every frame gets the scaled
+        one; later readings' sigmas do not change it (the yaw's ramp follows each step's)."""
+        self._ramp_pending = False
+        r = self.cfg.odometry_ramp_ratio(sigma)[0]
+        if r == 1.0:
+            return
+        self.cfg = replace(self.cfg, drift_sigma=float(self.cfg.odometry_drift_sigma) * r)
+        if self.sm is not None:
+            self.sm.cfg = self.cfg
 
     def finish(self) -> list[SmoothedRead]:
         """The fixed-lag reads of every frame still in the window (the end of a sequence), or

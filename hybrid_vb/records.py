@@ -198,7 +198,9 @@ def odometry_yaw_step(cfg: SmootherConfig, odometry) -> float | None:
     ``cfg.odometry_yaw_drift_sigma`` rad on a step with a full reading, by
     ``cfg.gyro_yaw_drift_sigma`` on one with a yaw-only reading: that sigma over
     ``yaw_drift_sigma``), or None (the step counts the network's own yaw std: no reading, or
-    a sigma None). ``odometry``: the step's ``(reading (3,), sigma (3,))`` or None. A
+    a sigma None). ``odometry``: the step's ``(reading (3,), sigma (3,))`` or None; the
+    sigma above is scaled by the reading's stated yaw sigma over the one it was chosen at
+    (:meth:`~hybrid_vb.smoother.SmootherConfig.odometry_ramp_ratio`). A
     reading's yaw error persists (a wheel's or a gyro's yaw bias), which the graph, counting
     the readings as independent, does not know."""
     if odometry is None or cfg.yaw_drift_sigma is None:
@@ -207,7 +209,10 @@ def odometry_yaw_step(cfg: SmootherConfig, odometry) -> float | None:
     if not np.isfinite(r[2]):
         return None
     sigma = cfg.odometry_yaw_drift_sigma if np.isfinite(r).all() else cfg.gyro_yaw_drift_sigma
-    return None if sigma is None else float(sigma) / float(cfg.yaw_drift_sigma)
+    if sigma is None:
+        return None
+    # scaled by the reading's stated yaw sigma over the one the ramp was chosen at
+    return float(sigma) * cfg.odometry_ramp_ratio(odometry[1])[1] / float(cfg.yaw_drift_sigma)
 
 
 def add_drift(rec: FrameRecord, cfg: SmootherConfig) -> None:

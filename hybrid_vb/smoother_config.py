@@ -115,6 +115,13 @@ class SmootherConfig:
     # network's clock); chosen on val (scripts/val_odometry.py, yaw in95 0.95)
     odometry_yaw_drift_sigma: float | None = 0.0025
     gyro_yaw_drift_sigma: float | None = 0.006
+    # the stated odometry_sigma [m, rad] per 0.4 s step at which the three ramps above
+    # (odometry_drift_sigma, odometry_yaw_drift_sigma, gyro_yaw_drift_sigma) were chosen: the
+    # default simulated wheel's (data/odometry.py, OdometryConfig().stated_sigma()[[0, 2]]).
+    # A sequence's ramps scale by its own stated sigma over these (odometry_ramp_ratio): a
+    # sensor that states twice the noise drifts twice as fast (session 22, val). None: not
+    # scaled
+    odometry_ramp_ref: tuple[float, float] | None = (0.020573040611440982, 0.01044030650891055)
     # the batch estimate's covariances (hybrid_vb.batch): "ramp" = its graph's marginals plus
     # the drift ramp above; "graph" = the marginals of the same graph with the common
     # velocity held in it as one variable V of the whole sequence (std drift_sigma; each
@@ -214,6 +221,24 @@ class SmootherConfig:
         if self.drift_mode in ("covariance", "network"):  # the odometry's ramp: per step
             kw["drift_sigma"], kw["drift_mode"] = self.odometry_drift_sigma, "covariance"
         return replace(self, **kw)
+
+    def odometry_ramp_ratio(self, sigma) -> tuple[float, float]:
+        """``(position, yaw)`` factors on the odometry's drift ramps for a reading of stated
+        ``sigma`` (3,) ``[m, m, rad]`` per step. With ``r_xy = sigma[0] / ref[0]`` and
+        ``r_yaw = sigma[2] / ref[1]`` (``ref`` = :attr:`odometry_ramp_ref`; a ratio whose
+        sigma is not finite and positive counts 1), the yaw's factor is ``r_yaw`` and the
+        position's ``sqrt((r_xy^2 + r_yaw^2) / 2)``: a camera's position drifts by its
+        translation errors and by its heading's, in about equal parts on the wheel the ramps
+        were chosen on (val, scripts/ramp_probe.py). (1, 1) without a reference."""
+        if self.odometry_ramp_ref is None or sigma is None:
+            return 1.0, 1.0
+        s = np.asarray(sigma, dtype=np.float64).reshape(-1)
+        r = []
+        for x, ref in ((s[0], self.odometry_ramp_ref[0]), (s[-1], self.odometry_ramp_ref[1])):
+            ok = np.isfinite(x) and x > 0 and np.isfinite(ref) and ref > 0
+            r.append(float(x) / float(ref) if ok else 1.0)
+        pos = r[0] if r[0] == r[1] else float(np.sqrt(0.5 * (r[0] ** 2 + r[1] ** 2)))
+        return pos, r[1]
 
     @classmethod
     def from_dict(cls, d: dict) -> SmootherConfig:

@@ -12,6 +12,7 @@
 # CAMERA_SEED=S draws the cameras from [S, i] (default 2026), ODOMETRY_SEED=K simulates the
 # readings with K (default 777): a fresh draw for a question these have answered. OFFSET=K
 # takes the files numbered K modulo EVERY (default 0); JOBS=N runs smooth with --jobs N.
+# ODOMETRY_PARAMS=NAME=VALUE,... simulates another sensor (data build --odometry-params).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -f .venv/bin/activate ] && . .venv/bin/activate
@@ -27,7 +28,8 @@ for s in $scenes; do
   echo "== $s: camera ${w}x${h}, ${fov} deg, ${ch} m; $kind odometry (seed ${ODOMETRY_SEED:-777}) =="
   python -m hybrid_vb.data build --scene "$s" --condition noisy --split intra --part test \
     --image-size "$w" "$h" --fov "$fov" --camera-height "$ch" --odometry "$kind" \
-    --odometry-seed "${ODOMETRY_SEED:-777}" --out "$out/$s/all" --quiet > /dev/null
+    --odometry-seed "${ODOMETRY_SEED:-777}" ${ODOMETRY_PARAMS:+--odometry-params "$ODOMETRY_PARAMS"} \
+    --out "$out/$s/all" --quiet > /dev/null
   mkdir -p "$out/$s/seq"
   ls "$out/$s/all"/*.npz | awk "NR % $every == ${OFFSET:-0}" | xargs -I{} cp {} "$out/$s/seq/"
   python -m hybrid_vb.smooth ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} ${ESTIMATE:+--estimate "$ESTIMATE"} "$out/$s/seq" --jobs "${JOBS:-1}" --out "$out/$s/res" --json "$out/$s/table.json" \

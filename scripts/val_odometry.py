@@ -22,7 +22,7 @@ from absmotion_probe import print_per_camera, run_pool, val_sequences  # noqa: E
 from state_guides import odometry_guide, truth_guide  # noqa: E402
 
 from hybrid_vb.batch import BATCH_SPEED_ON, BATCH_SPEED_PRIOR  # noqa: E402
-from hybrid_vb.data.odometry import OdometryConfig, parse_params, with_odometry  # noqa: E402
+from hybrid_vb.data.odometry import parse_params, with_odometry  # noqa: E402
 from hybrid_vb.hybrid import run_rollout  # noqa: E402
 from hybrid_vb.metrics import error_terms, ratio_interval, summarize  # noqa: E402
 from hybrid_vb.model.checkpoint import load_checkpoint  # noqa: E402
@@ -220,16 +220,11 @@ def main():
             res["odometry alone"].append(error_terms(
                 s, cam, place_on(r["camera"], r["positions"], cam), "rollout"))
     vs = variants(base, a.variants)
-    # the odometry's drift ramps scaled by this sensor's stated sigma over the default one's
-    # (translation, yaw), as a file's own odometry_sigma would scale them
-    ref = OdometryConfig(kind=a.kind).stated_sigma()
-    r_xy, r_yaw = ocfg.stated_sigma()[[0, 2]] / ref[[0, 2]]
-    scaled = replace(base, odometry_drift_sigma=base.odometry_drift_sigma * r_xy,
-                     odometry_yaw_drift_sigma=base.odometry_yaw_drift_sigma * r_yaw,
-                     gyro_yaw_drift_sigma=base.gyro_yaw_drift_sigma * r_yaw)
-    for k in ("default, ramp scaled", "default, ramp scaled, batch"):
+    # the odometry's drift ramps as configured, not scaled by the sensor's stated sigma over
+    # the default wheel's (SmootherConfig.odometry_ramp_ref; before session 22)
+    for k in ("default, ramp unscaled", "default, ramp unscaled, batch"):
         if a.variants is not None and k in a.variants:
-            vs[k] = (scaled, True)
+            vs[k] = (replace(base, odometry_ramp_ref=None), True)
     if a.other:
         m2, t2, c2, _ = load_checkpoint(a.other)
         G["models"]["other"] = (m2, t2.smooth_states)

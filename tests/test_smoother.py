@@ -1057,7 +1057,8 @@ def test_a_yaw_reading_counts_its_own_yaw_drift_on_the_clock():
 
     cfg = SmootherConfig(yaw_drift_sigma=0.5, odometry_yaw_drift_sigma=0.002,
                          gyro_yaw_drift_sigma=0.006)
-    sigma = np.array([0.01, 0.01, 0.01])
+    # a reading that states the sigma the ramps were chosen at: the ramps as configured
+    sigma = np.array([0.01, 0.01, cfg.odometry_ramp_ref[1]])
     wheel = (np.array([0.4, 0.0, 0.02]), sigma)
     gyro = (np.array([np.nan, np.nan, 0.02]), sigma)
     none = (np.full(3, np.nan), sigma)
@@ -1065,6 +1066,10 @@ def test_a_yaw_reading_counts_its_own_yaw_drift_on_the_clock():
     assert odometry_yaw_step(cfg, gyro) == pytest.approx(0.012)
     assert odometry_yaw_step(cfg, none) is None and odometry_yaw_step(cfg, None) is None
     assert odometry_yaw_step(SmootherConfig(odometry_yaw_drift_sigma=0.002), wheel) is None
+    # a sensor that states 3x the yaw noise drifts 3x as fast; without a reference, as set
+    loud = (wheel[0], sigma * [1.0, 1.0, 3.0])
+    assert odometry_yaw_step(cfg, loud) == pytest.approx(3 * 0.004, rel=1e-12)
+    assert odometry_yaw_step(replace(cfg, odometry_ramp_ref=None), loud) == pytest.approx(0.004)
     c = DriftClock()
     net = np.diag([0.01, 0.01, 0.04])  # yaw std 0.2 rad
     c.tick(0)
