@@ -93,7 +93,7 @@ class Estimator:
     def __init__(self, checkpoint: Path | None = None, window: int | None = None,
                  odometry: bool = True, compare_odometry: bool = False,
                  speed_prior: str = "default", batch_solve: str | None = None,
-                 robust_motion: str = "default"):
+                 robust_motion: str = "default", odometry_ramps: str = "fixed"):
         import torch
 
         from .model.checkpoint import load_checkpoint
@@ -135,6 +135,10 @@ class Estimator:
         self.smoother_cfg = robust_motion_config(self.smoother_cfg, robust_motion)
         self.one_step_cfg = robust_motion_config(self.one_step_cfg, robust_motion)
         self.robust_motion = robust_motion
+        # the odometry's drift ramps fixed or scaled by the file's stated sigma
+        self.smoother_cfg = self.smoother_cfg.with_odometry_ramps(odometry_ramps)
+        self.one_step_cfg = self.one_step_cfg.with_odometry_ramps(odometry_ramps)
+        self.odometry_ramps = odometry_ramps
         self.calibrated = "smoother" in calib
         self.path = path
         self.checkpoint_id = checkpoint_id(path)
@@ -197,6 +201,7 @@ class Estimator:
         res.extras["speed_prior"] = np.array(self.speed_prior)
         res.extras["batch_solve"] = np.array(self.smoother_cfg.batch_solve)
         res.extras["robust_motion"] = np.array(self.robust_motion)
+        res.extras["odometry_ramps"] = np.array(self.odometry_ramps)
         res.extras["checkpoint"] = np.array(self.checkpoint_id)
         if seq.frame_ids is not None:
             res.extras["frame_ids"] = np.asarray(seq.frame_ids, dtype=np.int64)

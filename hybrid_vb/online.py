@@ -130,11 +130,12 @@ class OnlineCore:
 
     ``model``: a ViewBirdiformer; ``camera``: a :class:`Camera` (or a sequence); ``cfg``: the
     smoother's config (with ``full_odometry``, :meth:`SmootherConfig.with_full_odometry` is
-    applied: the caller will give full odometry readings; the odometry's drift ramps scale
-    with the readings' stated sigma, the position's by the first full reading's, the yaw's
-    by each step's: :meth:`SmootherConfig.odometry_ramp_ratio`). ``refine=False``: the network
-    alone. ``smoothed``: which fixed-lag reads each record carries — ``"off"``, ``"values"``
-    or ``"covariances"`` (one more marginal per frame) — or ``"batch"``: none, but every frame
+    applied: the caller will give full odometry readings; with ``cfg.odometry_ramp_ref`` set
+    the odometry's drift ramps scale with the readings' stated sigma, the position's by the
+    first full reading's, the yaw's by each step's: :meth:`SmootherConfig.
+    odometry_ramp_ratio`). ``refine=False``: the network alone. ``smoothed``: which
+    fixed-lag reads each record carries — ``"off"``, ``"values"`` or ``"covariances"`` (one
+    more marginal per frame) — or ``"batch"``: none, but every frame
     also goes into one graph of the whole sequence (:class:`hybrid_vb.batch.BatchGraph`),
     solved by :meth:`finish`, whose reads replace the fixed-lag ones (``batch_speed_prior``:
     with the batch's absolute-motion prior, :data:`hybrid_vb.batch.BATCH_SPEED_PRIOR`).
@@ -154,7 +155,8 @@ class OnlineCore:
         self.camera = camera
         self.cfg = cfg.with_full_odometry() if full_odometry else cfg
         # the odometry's position ramp (with_full_odometry's drift_sigma) waits for the first
-        # full reading's stated sigma to scale it (SmootherConfig.odometry_ramp_ratio)
+        # full reading's stated sigma to scale it (SmootherConfig.odometry_ramp_ratio; 1
+        # without odometry_ramp_ref)
         self._ramp_pending = (full_odometry and cfg.drift_mode in ("covariance", "network")
                               and cfg.odometry_drift_sigma is not None)
         self.refine = refine

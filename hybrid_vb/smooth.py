@@ -52,7 +52,7 @@ from .estimator import (  # noqa: F401 (re-exported)
 )
 from .npzio import write_text_atomic
 from .sequence import load_result, load_sequence, save_result
-from .smoother_config import BATCH_SOLVES, ROBUST_MOTIONS
+from .smoother_config import BATCH_SOLVES, ODOMETRY_RAMPS, ROBUST_MOTIONS
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -113,6 +113,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "full readings); on = also without them (pedestrians' error x0.94 on a "
                    "held-out draw, camera x0.97, its covariances a little wide on a dense "
                    "scene: docs/RESULTS.md, session 21); off = nowhere")
+    p.add_argument("--odometry-ramps", choices=ODOMETRY_RAMPS, default="fixed",
+                   help="with odometry, how fast the reported covariances widen for the "
+                   "readings' slow errors (a scale error, a yaw bias): fixed = the ramps "
+                   "chosen on the shipped example's simulated wheel, whatever the file's "
+                   "odometry_sigma; scaled = times the file's stated sigma over that wheel's "
+                   "(held out: a wheel twice as noisy, positions in95 0.96 against 0.87 "
+                   "fixed; one half as noisy 0.90 against 0.97; docs/RESULTS.md, session 22)")
     parallel.add_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
     return p
@@ -253,6 +260,7 @@ def _finished(job: _Job, args):
             and str(ex.get("batch_solve", np.array("gn"))) == (args.batch_solve
                                                                 or args.batch_solve_default)
             and str(ex.get("robust_motion", np.array("default"))) == args.robust_motion
+            and str(ex.get("odometry_ramps", np.array("fixed"))) == args.odometry_ramps
             and str(ex.get("checkpoint", np.array(""))) == args.checkpoint_id)
     return res if same else None
 
@@ -394,7 +402,7 @@ def _main(args) -> int:
     est = (Estimator(args.checkpoint or default_checkpoint(args.protocol), args.window,
                      odometry=args.odometry == "on", compare_odometry=refine,
                      speed_prior=args.speed_prior, batch_solve=args.batch_solve,
-                     robust_motion=args.robust_motion)
+                     robust_motion=args.robust_motion, odometry_ramps=args.odometry_ramps)
            if jobs else None)
     order: list[int] = []  # task number -> job index (load failures take no task)
 

@@ -12,6 +12,12 @@ import numpy as np
 BATCH_SOLVES = ("gn", "best", "stop", "guarded")
 #: the choices of ``smooth --robust-motion`` (:func:`hybrid_vb.robust_cv.robust_motion_config`)
 ROBUST_MOTIONS = ("default", "on", "off")
+#: the stated odometry_sigma [m, rad] per 0.4 s step at which the odometry's drift ramps
+#: (odometry_drift_sigma, odometry_yaw_drift_sigma, gyro_yaw_drift_sigma) were chosen: the
+#: default simulated wheel's (data/odometry.py, ``OdometryConfig().stated_sigma()[[0, 2]]``)
+ODOMETRY_RAMP_REF = (0.020573040611440982, 0.01044030650891055)
+#: the choices of ``smooth --odometry-ramps`` (:meth:`SmootherConfig.with_odometry_ramps`)
+ODOMETRY_RAMPS = ("fixed", "scaled")
 
 
 @dataclass
@@ -115,13 +121,12 @@ class SmootherConfig:
     # network's clock); chosen on val (scripts/val_odometry.py, yaw in95 0.95)
     odometry_yaw_drift_sigma: float | None = 0.0025
     gyro_yaw_drift_sigma: float | None = 0.006
-    # the stated odometry_sigma [m, rad] per 0.4 s step at which the three ramps above
-    # (odometry_drift_sigma, odometry_yaw_drift_sigma, gyro_yaw_drift_sigma) were chosen: the
-    # default simulated wheel's (data/odometry.py, OdometryConfig().stated_sigma()[[0, 2]]).
-    # A sequence's ramps scale by its own stated sigma over these (odometry_ramp_ratio): a
-    # sensor that states twice the noise drifts twice as fast (session 22, val). None: not
-    # scaled
-    odometry_ramp_ref: tuple[float, float] | None = (0.020573040611440982, 0.01044030650891055)
+    # where set (ODOMETRY_RAMP_REF: the stated sigma [m, rad] per step the three ramps above
+    # were chosen at), a sequence's ramps scale by its own stated sigma over it
+    # (odometry_ramp_ratio): a sensor that states twice the noise drifts twice as fast. An
+    # option (smooth --odometry-ramps scaled; session 22: chosen on val, its held-out rule
+    # failed on one scene by 0.003, docs/RESULTS.md). None: the ramps as set
+    odometry_ramp_ref: tuple[float, float] | None = None
     # the batch estimate's covariances (hybrid_vb.batch): "ramp" = its graph's marginals plus
     # the drift ramp above; "graph" = the marginals of the same graph with the common
     # velocity held in it as one variable V of the whole sequence (std drift_sigma; each
@@ -239,6 +244,20 @@ class SmootherConfig:
             r.append(float(x) / float(ref) if ok else 1.0)
         pos = r[0] if r[0] == r[1] else float(np.sqrt(0.5 * (r[0] ** 2 + r[1] ** 2)))
         return pos, r[1]
+
+    def with_odometry_ramps(self, choice: str) -> SmootherConfig:
+        """``smooth --odometry-ramps``: "fixed" = the ramps as set (``odometry_ramp_ref``
+        None), "scaled" = scaled by each sequence's stated sigma over
+        :data:`ODOMETRY_RAMP_REF`. Another choice is a one-line :class:`ConfigError`."""
+        from dataclasses import replace
+
+        from .errors import ConfigError
+
+        if choice not in ODOMETRY_RAMPS:
+            raise ConfigError(f"--odometry-ramps must be one of {', '.join(ODOMETRY_RAMPS)}, "
+                              f"got {choice!r}")
+        return replace(self, odometry_ramp_ref=ODOMETRY_RAMP_REF if choice == "scaled"
+                       else None)
 
     @classmethod
     def from_dict(cls, d: dict) -> SmootherConfig:

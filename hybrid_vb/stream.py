@@ -156,10 +156,11 @@ class OnlineEstimator:
         of the frames between two keyframes are composed on SE(2) (only the yaws, summed,
         where a frame of the span reads no translation; none where a frame has no yaw) and
         their sigmas added in quadrature (``sigma * sqrt(frames)`` for a constant one), as the
-        file path does. The reading given with the first frame is ignored. The sigma also
-        scales the covariances' odometry drift ramps (the position's by the first full
-        reading's, the yaw's by each keyframe step's: ``SmootherConfig.odometry_ramp_ratio``),
-        so state it as your sensor's data sheet does.
+        file path does. The reading given with the first frame is ignored. Given an
+        ``estimator=Estimator(odometry_ramps="scaled")`` (as ``smooth --odometry-ramps
+        scaled``) the sigma also scales the covariances' odometry drift ramps (the
+        position's by the first full reading's, the yaw's by each keyframe step's:
+        ``SmootherConfig.odometry_ramp_ratio``).
 
         Keyframes (:mod:`hybrid_vb.clock`): the first frame starts the clock, step k is due
         ``0.4 k`` s later; a frame within 0.02 s of the due time is the step's keyframe unless

@@ -6,10 +6,10 @@ to the covariances, never move the estimate. So each sequence is solved once (th
 batch, or with --estimate online the online estimate; the ramps as configured, not scaled by
 the sensor: ``odometry_ramp_ref=None``), the ramp it added is taken off and put back times F
 (positions) or G (yaw) for every F, G of a grid, and the in95 of each is scored: which factor
-a sensor needs, and what the rule of SmootherConfig.odometry_ramp_ratio gives it. Val parts of
-the three training scenes, each sequence with one of K random cameras
-(scripts/absmotion_probe.py), noisy, rollout. With a gyroscope only G means anything (the
-positions keep the network's ramp).
+a sensor needs, and what the rule of SmootherConfig.odometry_ramp_ratio (smooth
+--odometry-ramps scaled) gives it. Val parts of the three training scenes, each sequence with
+one of K random cameras (scripts/absmotion_probe.py), noisy, rollout. With a gyroscope only G
+means anything (the positions keep the network's ramp).
 
     python scripts/ramp_probe.py --kind wheel --odometry-params yaw_noise=0.02 --jobs 2
 """
@@ -77,7 +77,7 @@ def main():
     ocfg = parse_params(a.odometry_params, a.kind)
     seqs = [with_odometry(s, ocfg, a.odometry_seed) for s in seqs]
     cfg = SmootherConfig.from_dict(calib["smoother"])
-    rule = cfg.odometry_ramp_ratio(ocfg.stated_sigma())
+    rule = cfg.with_odometry_ramps("scaled").odometry_ramp_ratio(ocfg.stated_sigma())
     G.update(model=model, smooth=tcfg.smooth_states, seqs=seqs, estimate=a.estimate,
              cfg=replace(cfg, odometry_ramp_ref=None))
     import multiprocessing

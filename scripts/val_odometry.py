@@ -220,11 +220,11 @@ def main():
             res["odometry alone"].append(error_terms(
                 s, cam, place_on(r["camera"], r["positions"], cam), "rollout"))
     vs = variants(base, a.variants)
-    # the odometry's drift ramps as configured, not scaled by the sensor's stated sigma over
-    # the default wheel's (SmootherConfig.odometry_ramp_ref; before session 22)
-    for k in ("default, ramp unscaled", "default, ramp unscaled, batch"):
+    # the odometry's drift ramps scaled by the sensor's stated sigma over the default wheel's
+    # (smooth --odometry-ramps scaled, SmootherConfig.odometry_ramp_ratio)
+    for k in ("default, ramp scaled", "default, ramp scaled, batch"):
         if a.variants is not None and k in a.variants:
-            vs[k] = (replace(base, odometry_ramp_ref=None), True)
+            vs[k] = (base.with_odometry_ramps("scaled"), True)
     if a.other:
         m2, t2, c2, _ = load_checkpoint(a.other)
         G["models"]["other"] = (m2, t2.smooth_states)

@@ -1056,7 +1056,7 @@ def test_a_yaw_reading_counts_its_own_yaw_drift_on_the_clock():
     from hybrid_vb.records import DriftClock, odometry_yaw_step, yaw_drift_variance
 
     cfg = SmootherConfig(yaw_drift_sigma=0.5, odometry_yaw_drift_sigma=0.002,
-                         gyro_yaw_drift_sigma=0.006)
+                         gyro_yaw_drift_sigma=0.006).with_odometry_ramps("scaled")
     # a reading that states the sigma the ramps were chosen at: the ramps as configured
     sigma = np.array([0.01, 0.01, cfg.odometry_ramp_ref[1]])
     wheel = (np.array([0.4, 0.0, 0.02]), sigma)
