@@ -119,7 +119,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "chosen on the shipped example's simulated wheel, whatever the file's "
                    "odometry_sigma; scaled = times the file's stated sigma over that wheel's "
                    "(held out: a wheel twice as noisy, positions in95 0.96 against 0.87 "
-                   "fixed; one half as noisy 0.90 against 0.97; docs/RESULTS.md, session 22)")
+                   "fixed; one half as noisy 0.90 against 0.97; docs/RESULTS.md, session 22); "
+                   "yaw = only the heading's ramp scaled, the positions' fixed")
     parallel.add_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
     return p

@@ -17,7 +17,7 @@ ROBUST_MOTIONS = ("default", "on", "off")
 #: default simulated wheel's (data/odometry.py, ``OdometryConfig().stated_sigma()[[0, 2]]``)
 ODOMETRY_RAMP_REF = (0.020573040611440982, 0.01044030650891055)
 #: the choices of ``smooth --odometry-ramps`` (:meth:`SmootherConfig.with_odometry_ramps`)
-ODOMETRY_RAMPS = ("fixed", "scaled")
+ODOMETRY_RAMPS = ("fixed", "yaw", "scaled")
 
 
 @dataclass
@@ -124,9 +124,11 @@ class SmootherConfig:
     # where set (ODOMETRY_RAMP_REF: the stated sigma [m, rad] per step the three ramps above
     # were chosen at), a sequence's ramps scale by its own stated sigma over it
     # (odometry_ramp_ratio): a sensor that states twice the noise drifts twice as fast. An
-    # option (smooth --odometry-ramps scaled; session 22: chosen on val, its held-out rule
-    # failed on one scene by 0.003, docs/RESULTS.md). None: the ramps as set
+    # option (smooth --odometry-ramps scaled / yaw; session 22: chosen on val, each held-out
+    # rule failed on one scene by 0.003, docs/RESULTS.md). None: the ramps as set
     odometry_ramp_ref: tuple[float, float] | None = None
+    # ... the position's ramp too (False: only the yaw's is scaled; smooth --odometry-ramps yaw)
+    odometry_ramp_position: bool = True
     # the batch estimate's covariances (hybrid_vb.batch): "ramp" = its graph's marginals plus
     # the drift ramp above; "graph" = the marginals of the same graph with the common
     # velocity held in it as one variable V of the whole sequence (std drift_sigma; each
@@ -234,7 +236,8 @@ class SmootherConfig:
         sigma is not finite and positive counts 1), the yaw's factor is ``r_yaw`` and the
         position's ``sqrt((r_xy^2 + r_yaw^2) / 2)``: a camera's position drifts by its
         translation errors and by its heading's, in about equal parts on the wheel the ramps
-        were chosen on (val, scripts/ramp_probe.py). (1, 1) without a reference."""
+        were chosen on (val, scripts/ramp_probe.py); 1 with ``odometry_ramp_position``
+        False. (1, 1) without a reference."""
         if self.odometry_ramp_ref is None or sigma is None:
             return 1.0, 1.0
         s = np.asarray(sigma, dtype=np.float64).reshape(-1)
@@ -242,13 +245,16 @@ class SmootherConfig:
         for x, ref in ((s[0], self.odometry_ramp_ref[0]), (s[-1], self.odometry_ramp_ref[1])):
             ok = np.isfinite(x) and x > 0 and np.isfinite(ref) and ref > 0
             r.append(float(x) / float(ref) if ok else 1.0)
+        if not self.odometry_ramp_position:
+            return 1.0, r[1]
         pos = r[0] if r[0] == r[1] else float(np.sqrt(0.5 * (r[0] ** 2 + r[1] ** 2)))
         return pos, r[1]
 
     def with_odometry_ramps(self, choice: str) -> SmootherConfig:
         """``smooth --odometry-ramps``: "fixed" = the ramps as set (``odometry_ramp_ref``
         None), "scaled" = scaled by each sequence's stated sigma over
-        :data:`ODOMETRY_RAMP_REF`. Another choice is a one-line :class:`ConfigError`."""
+        :data:`ODOMETRY_RAMP_REF`, "yaw" = only the yaw's ramp scaled. Another choice is a
+        one-line :class:`ConfigError`."""
         from dataclasses import replace
 
         from .errors import ConfigError
@@ -256,8 +262,8 @@ class SmootherConfig:
         if choice not in ODOMETRY_RAMPS:
             raise ConfigError(f"--odometry-ramps must be one of {', '.join(ODOMETRY_RAMPS)}, "
                               f"got {choice!r}")
-        return replace(self, odometry_ramp_ref=ODOMETRY_RAMP_REF if choice == "scaled"
-                       else None)
+        return replace(self, odometry_ramp_ref=None if choice == "fixed" else ODOMETRY_RAMP_REF,
+                       odometry_ramp_position=choice != "yaw")
 
     @classmethod
     def from_dict(cls, d: dict) -> SmootherConfig:

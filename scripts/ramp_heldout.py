@@ -1,8 +1,9 @@
-"""``smooth --odometry-ramps`` fixed against scaled on written results: per held-out scene and
-pooled, the in95 of the positions, of the camera's position and of its yaw with the odometry's
-drift ramps scaled by each file's stated sigma (SmootherConfig.odometry_ramp_ratio) and fixed,
-one of them as written and the other from it (each result's ``drift_variance`` /
-``yaw_drift_variance``, what its covariances carry, times or over the factor squared).
+"""``smooth --odometry-ramps`` fixed, yaw and scaled on written results: per held-out scene
+and pooled, the in95 of the positions, of the camera's position and of its yaw with the
+odometry's drift ramps scaled by each file's stated sigma (SmootherConfig.odometry_ramp_ratio),
+fixed, and only the yaw's scaled, one of them as written and the others from it (each
+result's ``drift_variance`` / ``yaw_drift_variance``, what its covariances carry, times or
+over the factor squared).
 Nothing is re-estimated: the ramps only widen covariances. Each result says how it was written
 (its ``odometry_ramps``); ``--written`` for results older than that key (session 22's
 held-out runs were written scaled).
@@ -31,13 +32,15 @@ def factors(seq) -> tuple[float, float]:
 
 
 def terms(seq, res, written: str, want: str):
-    """Error terms of ``res`` with its ramps as ``want`` ("fixed" / "scaled"), written as
-    ``written``."""
+    """Error terms of ``res`` with its ramps as ``want`` ("fixed" / "yaw" / "scaled"), written
+    as ``written``."""
     pcov, ccov = res.positions_cov.copy(), res.camera_cov.copy()
     if want != written:
-        f, g = factors(seq)
-        if want == "fixed":
-            f, g = 1.0 / f, 1.0 / g
+        fs, gs = factors(seq)
+        # each choice's factors over fixed: (position, yaw)
+        over = {"fixed": (1.0, 1.0), "yaw": (1.0, gs), "scaled": (fs, gs)}
+        f = over[want][0] / over[written][0]
+        g = over[want][1] / over[written][1]
         d = np.asarray(res.extras["drift_variance"], dtype=np.float64)
         dy = np.asarray(res.extras["yaw_drift_variance"], dtype=np.float64)
         add = (f ** 2 - 1.0) * d
@@ -50,7 +53,7 @@ def terms(seq, res, written: str, want: str):
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("out", help="scripts/odometry_check.sh's folder (SCENE/seq, SCENE/res)")
-    p.add_argument("--written", choices=("fixed", "scaled"), default=None,
+    p.add_argument("--written", choices=("fixed", "yaw", "scaled"), default=None,
                    help="how results without an 'odometry_ramps' key were written")
     a = p.parse_args()
     rows: dict[str, dict[str, list]] = {}
@@ -58,32 +61,34 @@ def main():
         files = sorted(glob.glob(os.path.join(a.out, s, "seq", "*.npz")))
         if not files:
             continue
-        rows[s] = {"scaled": [], "fixed": []}
+        rows[s] = {"scaled": [], "fixed": [], "yaw": []}
         for f in files:
             seq = load_sequence(f)
             res = load_result(os.path.join(a.out, s, "res",
                                            os.path.basename(f)[:-4] + ".result.npz"))
             written = str(res.extras.get("odometry_ramps", a.written))
-            if written not in ("fixed", "scaled"):
+            if written not in ("fixed", "yaw", "scaled"):
                 p.error(f"{f}: its result does not say how its ramps were written; "
                         "give --written")
             for want in rows[s]:
                 rows[s][want].append(terms(seq, res, written, want))
     f, g = factors(seq)
     print(f"factors (position, yaw) on the last file: {f:.3f}, {g:.3f}")
-    print("| scene (files) | in95 scaled / fixed | camera in95 | yaw in95 | dx | dt |")
+    print("| scene (files) | in95 scaled / fixed | camera in95 | yaw in95 scaled / fixed / "
+          "yaw-only | dx | dt |")
     print("|---|---|---|---|---:|---:|")
-    pooled = {"scaled": [], "fixed": []}
+    pooled = {"scaled": [], "fixed": [], "yaw": []}
     for s, r in [*rows.items(), ("pooled", None)]:
         if r is None:
             r = pooled
         else:
             for u in r:
                 pooled[u] += r[u]
-        m, o = summarize(r["scaled"]), summarize(r["fixed"])
+        m, o, y = summarize(r["scaled"]), summarize(r["fixed"]), summarize(r["yaw"])
         print(f"| {s} ({len(r['scaled'])}) | {m['in95']:.3f} / {o['in95']:.3f} | "
               f"{m['camera_in95']:.3f} / {o['camera_in95']:.3f} | "
-              f"{m['yaw_in95']:.3f} / {o['yaw_in95']:.3f} | {m['dx']:.3f} | {m['dt']:.3f} |")
+              f"{m['yaw_in95']:.3f} / {o['yaw_in95']:.3f} / {y['yaw_in95']:.3f} | "
+              f"{m['dx']:.3f} | {m['dt']:.3f} |")
 
 
 if __name__ == "__main__":

@@ -35,7 +35,10 @@ def test_the_reference_is_the_default_wheel_and_the_ratio_is_sigma_over_it():
     assert replace(cfg, odometry_ramp_ref=None).odometry_ramp_ratio(loud) == (1.0, 1.0)
     assert SmootherConfig().odometry_ramp_ratio(loud) == (1.0, 1.0)  # the default: fixed
     assert cfg.with_odometry_ramps("fixed").odometry_ramp_ref is None
-    with pytest.raises(ConfigError, match="--odometry-ramps must be one of fixed, scaled"):
+    # "yaw": only the yaw's ramp follows the sigma
+    assert cfg.with_odometry_ramps("yaw").odometry_ramp_ratio(
+        np.array([0.1, 0.1, 0.05])) == pytest.approx((1.0, r_yaw), rel=1e-12)
+    with pytest.raises(ConfigError, match="--odometry-ramps must be one of fixed, yaw, scaled"):
         cfg.with_odometry_ramps("auto")
     assert cfg.odometry_ramp_ratio(None) == (1.0, 1.0)
     assert cfg.odometry_ramp_ratio(np.array([np.nan, 1.0, 0.0])) == (1.0, 1.0)
@@ -80,14 +83,19 @@ def test_smooth_odometry_ramps_scaled_widens_only_the_covariances(tmp_path, caps
                   odometry=seq.odometry[:T - 1], odometry_sigma=3.0 * seq.odometry_sigma)
     save_sequence(seq, tmp_path / "loud.npz")
     res = {}
-    for choice in ("fixed", "scaled"):
+    for choice in ("fixed", "yaw", "scaled"):
         out = tmp_path / f"{choice}.npz"
         args = [str(tmp_path / "loud.npz"), "--out", str(out), "--quiet"]
         assert smooth_main(args + ([] if choice == "fixed" else
                                    ["--odometry-ramps", choice])) == 0
         res[choice] = load_result(out)
         assert str(res[choice].extras["odometry_ramps"]) == choice
-    fixed, scaled = res["fixed"], res["scaled"]
+    fixed, yaw, scaled = res["fixed"], res["yaw"], res["scaled"]
+    # "yaw": the yaw's ramp 3x as steep, the position's as fixed
+    np.testing.assert_array_equal(yaw.extras["drift_variance"], fixed.extras["drift_variance"])
+    np.testing.assert_array_equal(yaw.positions_cov, fixed.positions_cov)
+    np.testing.assert_allclose(yaw.extras["yaw_drift_variance"],
+                               9.0 * fixed.extras["yaw_drift_variance"], rtol=1e-9)
     # the same estimate; a ramp 3x as steep (the file states 3x the default wheel's sigma)
     np.testing.assert_array_equal(scaled.camera, fixed.camera)
     np.testing.assert_array_equal(scaled.positions, fixed.positions)
