@@ -31,22 +31,28 @@ def factors(seq) -> tuple[float, float]:
     return SmootherConfig().with_odometry_ramps("scaled").odometry_ramp_ratio(seq.odometry_sigma)
 
 
+def rescaled_ramps(pos_cov, cam_cov, drift_var, yaw_drift_var, f: float, g: float):
+    """Copies of ``pos_cov`` (T, N, 2, 2) and ``cam_cov`` (T, 3, 3) whose drift ramps
+    (``drift_var`` (T,) per axis on every position, ``yaw_drift_var`` (T,) on the yaw, what
+    they carry) are times ``f`` and ``g`` (stds): ``f^2 - 1`` and ``g^2 - 1`` of them added."""
+    pos_cov, cam_cov = pos_cov.copy(), cam_cov.copy()
+    add = (f * f - 1.0) * np.asarray(drift_var, dtype=np.float64)
+    pos_cov += add[:, None, None, None] * np.eye(2)
+    cam_cov[:, :2, :2] += add[:, None, None] * np.eye(2)
+    cam_cov[:, 2, 2] += (g * g - 1.0) * np.asarray(yaw_drift_var, dtype=np.float64)
+    return pos_cov, cam_cov
+
+
 def terms(seq, res, written: str, want: str):
     """Error terms of ``res`` with its ramps as ``want`` ("fixed" / "yaw" / "scaled"), written
     as ``written``."""
-    pcov, ccov = res.positions_cov.copy(), res.camera_cov.copy()
-    if want != written:
-        fs, gs = factors(seq)
-        # each choice's factors over fixed: (position, yaw)
-        over = {"fixed": (1.0, 1.0), "yaw": (1.0, gs), "scaled": (fs, gs)}
-        f = over[want][0] / over[written][0]
-        g = over[want][1] / over[written][1]
-        d = np.asarray(res.extras["drift_variance"], dtype=np.float64)
-        dy = np.asarray(res.extras["yaw_drift_variance"], dtype=np.float64)
-        add = (f ** 2 - 1.0) * d
-        pcov += add[:, None, None, None] * np.eye(2)
-        ccov[:, :2, :2] += add[:, None, None] * np.eye(2)
-        ccov[:, 2, 2] += (g ** 2 - 1.0) * dy
+    fs, gs = factors(seq)
+    # each choice's factors over fixed: (position, yaw)
+    over = {"fixed": (1.0, 1.0), "yaw": (1.0, gs), "scaled": (fs, gs)}
+    pcov, ccov = rescaled_ramps(res.positions_cov, res.camera_cov, res.extras["drift_variance"],
+                                res.extras["yaw_drift_variance"],
+                                over[want][0] / over[written][0],
+                                over[want][1] / over[written][1])
     return error_terms(seq, res.camera, res.positions, "rollout", pcov, ccov)
 
 

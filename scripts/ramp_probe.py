@@ -26,6 +26,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from absmotion_probe import val_sequences  # noqa: E402
+from ramp_heldout import rescaled_ramps  # noqa: E402
 
 from hybrid_vb.data.odometry import parse_params, with_odometry  # noqa: E402
 from hybrid_vb.hybrid import run_rollout  # noqa: E402
@@ -51,11 +52,7 @@ def _one(i):
 
 def _terms(seq, r, f: float, g: float):
     cam, pos, pcov, ccov, d, dy = r
-    pcov, ccov = pcov.copy(), ccov.copy()
-    add = (f * f - 1.0) * d  # (T,) per axis
-    pcov += add[:, None, None, None] * np.eye(2)
-    ccov[:, :2, :2] += add[:, None, None] * np.eye(2)
-    ccov[:, 2, 2] += (g * g - 1.0) * dy
+    pcov, ccov = rescaled_ramps(pcov, ccov, d, dy, f, g)
     return error_terms(seq, cam, pos, "rollout", pcov, ccov)
 
 

@@ -173,6 +173,10 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
                                                     True)
         v[f"hybrid, no odometry, huber 0.05/1.5/2 adapt {fl:g}, batch"] = (replace(
             base, batch_accel_huber=(0.05, 1.5, 2), batch_accel_huber_floor=fl), False)
+    # the odometry's drift ramps scaled by the sensor's stated sigma over the default wheel's
+    # (smooth --odometry-ramps scaled, SmootherConfig.odometry_ramp_ratio)
+    for b in ("", ", batch"):
+        v[f"default, ramp scaled{b}"] = (shipped.with_odometry_ramps("scaled"), True)
     # the batch's covariances from its graph with a walking drift (batch.walk_graph)
     walk = dict(batch_drift="walk", batch_drift_sigma=0.1, batch_drift_walk=0.05,
                 batch_drift_speed_scale=1000.0)
@@ -220,11 +224,6 @@ def main():
             res["odometry alone"].append(error_terms(
                 s, cam, place_on(r["camera"], r["positions"], cam), "rollout"))
     vs = variants(base, a.variants)
-    # the odometry's drift ramps scaled by the sensor's stated sigma over the default wheel's
-    # (smooth --odometry-ramps scaled, SmootherConfig.odometry_ramp_ratio)
-    for k in ("default, ramp scaled", "default, ramp scaled, batch"):
-        if a.variants is not None and k in a.variants:
-            vs[k] = (base.with_odometry_ramps("scaled"), True)
     if a.other:
         m2, t2, c2, _ = load_checkpoint(a.other)
         G["models"]["other"] = (m2, t2.smooth_states)
