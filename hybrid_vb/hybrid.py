@@ -26,15 +26,8 @@ from . import geometry as geo
 from .fallback import check_estimate as _check_estimate
 from .model.rollout import Engine, frame0_backprojection, one_step_predictions
 from .odometry import has_full_reading
-from .online import (
-    HEIGHT_BOUNDS,
-    HEIGHT_FLOOR_STD,
-    HEIGHT_PRIOR_STD,
-    MIN_FOOT_ROW,
-    OnlineCore,
-    TrackHeights,
-)
-from .online import prediction as _prediction  # noqa: F401  (re-exported)
+from .online import OnlineCore
+from .online_steps import prediction as _prediction  # noqa: F401  (re-exported)
 from .records import drift_variance
 from .records import is_spd as _is_spd
 from .records import sym as _sym
@@ -50,6 +43,13 @@ from .result import (
 from .result import record as _record
 from .sequence import Sequence
 from .smoother import Prediction, SmootherConfig, WindowSmoother
+from .track_heights import (
+    HEIGHT_BOUNDS,
+    HEIGHT_FLOOR_STD,
+    HEIGHT_PRIOR_STD,
+    MIN_FOOT_ROW,
+    TrackHeights,
+)
 
 __all__ = ["Run", "TrackHeights", "run_rollout", "run_one_step", "to_result", "tidy_result",
            "odometry_steps", "drift_variance", "add_drift_covariance", "Engine",

@@ -26,16 +26,22 @@ tracks appeared in, nor on how many slots exist.
 from __future__ import annotations
 
 import time
-from collections import deque
-from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 
 from . import geometry as geo
 from .fallback import check_estimate, fresh_window, hold, reanchored, restart
-from .model.rollout import State, cov_std
+from .model.rollout import State
 from .model.stream_engine import StreamEngine, grow_state
+from .online_steps import (  # noqa: F401 (re-exported)
+    batch_reads,
+    initial_step,
+    network_alone,
+    prediction,
+    state_from,
+    window_reads,
+)
 from .records import (
     DriftClock,
     FrameRecord,
@@ -44,96 +50,20 @@ from .records import (
     odometry_yaw_step,
     tick_record,
 )
-from .smoother import Prediction, SmootherConfig, SmootherFailure, WindowSmoother, clipped_bottom
+from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
+from .smoother_odometry import with_position_ramp_of
+from .track_heights import Camera, TrackHeights  # noqa: F401 (re-exported)
 from .track_slots import TrackSlots
-
-HEIGHT_BOUNDS = (1.2, 2.2)  # m, plausible pedestrian heights
-MIN_FOOT_ROW = 2.0  # px below the horizon for a usable height estimate
-HEIGHT_PRIOR_STD = 0.07  # m, spread of true heights around the assumed one (no box yet)
-HEIGHT_FLOOR_STD = 0.02  # m, what the boxes can never pin down better
-MAX_HEIGHT_SAMPLES = 500  # boxes per track the height median keeps (200 s of a 0.4 s step)
-
-
-@dataclass(frozen=True)
-class Camera:
-    """The camera of a run: ``intrinsics`` (3, 3) px, ``image_size`` ``[width, height]`` px,
-    ``camera_height`` and ``pedestrian_height`` (m); a :class:`~hybrid_vb.sequence.Sequence`
-    has the same attributes."""
-
-    intrinsics: np.ndarray
-    image_size: np.ndarray
-    camera_height: float
-    pedestrian_height: float
-
-
-class TrackHeights:
-    """Online per-track height (m) from box extents: ``h = camera_height * (v_max - v_min) /
-    (v_max - cy)`` (the feet are on the ground), median over the track's last
-    :data:`MAX_HEIGHT_SAMPLES` usable boxes (a foot below the horizon, a bottom edge not on the
-    image's border; all of them in any ETH/UCY-length sequence; the
-    cap bounds a live stream's memory), clamped; the assumed height until a usable box is
-    seen. ``camera``: a :class:`Camera` or a sequence."""
-
-    def __init__(self, camera):
-        self.cam_h = camera.camera_height
-        self.cy = camera.intrinsics[1, 2]
-        self.rows = float(camera.image_size[1])
-        self.default = camera.pedestrian_height
-        self.samples: dict[int, deque[float]] = {}
-
-    def observe(self, n: int, box: np.ndarray) -> None:
-        below = box[3] - self.cy
-        # a bottom edge on the image's border may be the border's (smoother.clipped_bottom)
-        if below > MIN_FOOT_ROW and not clipped_bottom(box, self.rows):
-            h = self.cam_h * (box[3] - box[1]) / below
-            s = self.samples.get(n)
-            if s is None:
-                s = self.samples[n] = deque(maxlen=MAX_HEIGHT_SAMPLES)
-            s.append(float(np.clip(h, *HEIGHT_BOUNDS)))
-
-    def half(self, n: int) -> float:
-        s = self.samples.get(n)
-        return 0.5 * (float(np.median(s)) if s else self.default)
-
-    def half_std(self, n: int) -> float:
-        """Standard deviation (m) of :meth:`half`: the spread of the track's height samples
-        over their square-root count (floored), the population spread before three samples."""
-        s = self.samples.get(n, [])
-        if len(s) < 3:
-            return 0.5 * HEIGHT_PRIOR_STD
-        return 0.5 * max(HEIGHT_FLOOR_STD, float(np.std(s)) / np.sqrt(len(s)))
-
-
-def prediction(out: dict, N: int) -> Prediction:
-    """The network's outputs of one frame (B = 1) as a numpy :class:`Prediction` over N
-    slots."""
-    g = {k: out[k][0].double().numpy() for k in ("ego", "ego_cov")}
-    t = {k: out[k][0, :N].double().numpy() for k in ("pos", "pos_cov", "vel", "vel_cov")}
-    return Prediction(active=out["active"][0, :N].numpy(), **g, **t)
-
-
-def initial_step(ego: np.ndarray, odometry) -> np.ndarray:
-    """The step that initialises camera t: the odometry's full reading, else the network's
-    ego-motion (its yaw replaced by a gyroscope's reading)."""
-    if odometry is None:
-        return ego
-    r = odometry[0]
-    if np.isfinite(r).all():
-        return r
-    if np.isfinite(r[2]):
-        return np.r_[ego[:2], r[2]]
-    return ego
 
 
 class OnlineCore:
     """The online estimator of one sequence, stepped one keyframe at a time.
 
     ``model``: a ViewBirdiformer; ``camera``: a :class:`Camera` (or a sequence); ``cfg``: the
-    smoother's config (with ``full_odometry``, :meth:`SmootherConfig.with_full_odometry` is
-    applied: the caller will give full odometry readings; with ``cfg.odometry_ramp_ref`` set
-    the odometry's drift ramps scale with the readings' stated sigma, the position's by the
-    first full reading's, the yaw's by each step's: :meth:`SmootherConfig.
-    odometry_ramp_ratio`). ``refine=False``: the network alone. ``smoothed``: which
+    smoother's config (with ``full_odometry`` the caller gives full odometry readings and
+    :meth:`SmootherConfig.with_full_odometry` is applied; with ``cfg.odometry_ramp_ref`` set
+    the odometry's drift ramps follow the readings' stated sigma: :meth:`_scale_ramp`).
+    ``refine=False``: the network alone. ``smoothed``: which
     fixed-lag reads each record carries — ``"off"``, ``"values"`` or ``"covariances"`` (one
     more marginal per frame) — or ``"batch"``: none, but every frame
     also goes into one graph of the whole sequence (:class:`hybrid_vb.batch.BatchGraph`),
@@ -154,9 +84,7 @@ class OnlineCore:
                              f"{smoothed!r}")
         self.camera = camera
         self.cfg = cfg.with_full_odometry() if full_odometry else cfg
-        # the odometry's position ramp (with_full_odometry's drift_sigma) waits for the first
-        # full reading's stated sigma to scale it (SmootherConfig.odometry_ramp_ratio; 1
-        # without odometry_ramp_ref)
+        # the odometry's position ramp waits for the first full reading's sigma (_scale_ramp)
         self._ramp_pending = (full_odometry and cfg.drift_mode in ("covariance", "network")
                               and cfg.odometry_drift_sigma is not None)
         self.refine = refine
@@ -232,16 +160,12 @@ class OnlineCore:
         return rec
 
     def _scale_ramp(self, sigma) -> None:
-        """Scale the odometry's position ramp (``drift_sigma`` = ``odometry_drift_sigma`` per
-        step) by the first full reading's stated ``sigma`` (3,) over the one it was chosen at
-        (:meth:`~hybrid_vb.smoother.SmootherConfig.odometry_ramp_ratio`); the window, made at
+        """Scale the odometry's position ramp by the first full reading's stated ``sigma``
+        (:func:`~hybrid_vb.smoother_odometry.with_position_ramp_of`); the window, made at
         frame 0, reads the same config. Frame 0's ramp is 0, so every frame gets the scaled
         one; later readings' sigmas do not change it (the yaw's ramp follows each step's)."""
         self._ramp_pending = False
-        r = self.cfg.odometry_ramp_ratio(sigma)[0]
-        if r == 1.0:
-            return
-        self.cfg = replace(self.cfg, drift_sigma=float(self.cfg.odometry_drift_sigma) * r)
+        self.cfg = with_position_ramp_of(self.cfg, sigma)
         if self.sm is not None:
             self.sm.cfg = self.cfg
 
@@ -250,17 +174,7 @@ class OnlineCore:
         with ``smoothed="batch"`` the batch solve's reads of every frame (none when it failed:
         :attr:`batch_failed` says why)."""
         if self.batch is not None:
-            try:
-                sol = self.batch.solve()
-            except Exception:
-                return []
-            slot = self.tracks.by_slot
-            # covariances of the graph that holds the drift: no ramp is added on top
-            cfg = replace(self.cfg, drift_sigma=None) if self.batch.drift_in_graph else self.cfg
-            return [SmoothedRead(t, e.cam, slot(e.pos), e.cam_cov, slot(e.pos_cov), cfg=cfg,
-                                 ego_std_sum=self.clock.get(t), rel_cov=slot(e.rel_cov),
-                                 yaw_std_sum=self.clock.yaw(t))
-                    for t, e in sol]
+            return batch_reads(self.batch, self.cfg, self.tracks, self.clock)
         return self._reads(self.sm, self.sm.frames()) if self.sm is not None else []
 
     @property
@@ -275,16 +189,9 @@ class OnlineCore:
         """The batch's :attr:`~hybrid_vb.batch.BatchGraph.unsettled` (None: settled, or none)."""
         return self.batch.unsettled if self.batch is not None else None
 
-    def _clock(self, rec: FrameRecord, ego_cov=None, odometry=None) -> None:
-        """Set ``rec.ego_std_sum`` and ``rec.yaw_std_sum`` (:class:`~hybrid_vb.records.
-        DriftClock`; ``ego_cov``: this step's network ego-motion covariance, None where there
-        is none; ``odometry``: its ``(reading, sigma)``: a step with a yaw reading counts
-        :func:`~hybrid_vb.records.odometry_yaw_step` on the yaw's clock)."""
-        tick_record(rec, self.clock, ego_cov, odometry_yaw_step(self.cfg, odometry))
-
     def _first(self, rec: FrameRecord, boxes: dict) -> None:
         """Frame 0 (``boxes`` by node): the back-projection, refined."""
-        self._clock(rec)
+        tick_record(rec, self.clock)
         st = self.net.initial_state()
         h = self.heights
         for m, b in boxes.items():
@@ -320,7 +227,7 @@ class OnlineCore:
             raw = self.net.update(t, st, out)
             pred = prediction(out, N)
         except Exception:  # the network failed: frame t holds the last estimate
-            self._clock(rec)
+            tick_record(rec, self.clock)
             rec.refine_failed = True
             rec.smoothed += self._reads(sm, sm.frames())
             self.sm = hold(rec, self.last, self._window, self.cfg)
@@ -328,7 +235,8 @@ class OnlineCore:
                 self.batch.fail(f"frame {t}: the network failed (no prediction)")
             return
         rec.network_ms = 1e3 * (time.perf_counter() - tn)
-        self._clock(rec, pred.ego_cov, odometry)
+        # a step with a yaw reading counts the odometry's yaw step on the yaw's clock
+        tick_record(rec, self.clock, pred.ego_cov, odometry_yaw_step(self.cfg, odometry))
         if self.on_prediction is not None:
             self.on_prediction(t, pred)
         t1 = time.perf_counter()
@@ -398,95 +306,3 @@ class OnlineCore:
             return []
         return window_reads(sm, frames, self.tracks, self.clock,
                             self.smoothed == "covariances")
-
-
-def network_alone(net: StreamEngine, st: State | None, rec: FrameRecord,
-                  last: FrameRecord | None, clock: DriftClock, on_prediction=None) -> State:
-    """Refine off, frame ``rec.t``: the network's own state ``st`` (of t - 1; None at frame 0)
-    fed back, the estimate recorded in ``rec`` with its drift clock ticked; on a network error
-    the last estimate ``last`` held (flagged). Returns the state for the next step."""
-    t = rec.t
-    t0 = time.perf_counter()
-    if t == 0:
-        tick_record(rec, clock)
-        st = net.initial_state()
-    else:
-        try:
-            out = net.predict(t, st)
-            new = net.update(t, st, out)
-        except Exception:  # the network failed: frame t holds the last estimate
-            tick_record(rec, clock)
-            rec.refine_failed = True
-            rec.record(last.camera, last.camera_cov, last.positions, last.positions_cov)
-            return st
-        pred = prediction(out, net.N)
-        tick_record(rec, clock, pred.ego_cov)
-        if on_prediction is not None:
-            on_prediction(t, pred)
-        st = new
-    est = (st.has_state[0] | net.frame(t)[1][0]).numpy()
-    pos = {int(n): st.pos[0, n].double().numpy() for n in np.flatnonzero(est)}
-    cov = {n: st.pos_cov[0, n].double().numpy() for n in pos}
-    rec.record(st.cam[0].double().numpy(), st.cam_cov[0].double().numpy(), pos, cov)
-    rec.network_ms = 1e3 * (time.perf_counter() - t0)
-    return st
-
-
-def window_reads(sm: WindowSmoother, frames, tracks: TrackSlots, clock: DriftClock,
-                 covariances: bool) -> list[SmoothedRead]:
-    """The window's current values of ``frames`` (slot-keyed through ``tracks``; with
-    ``covariances`` also their joint-marginal covariances, none where the marginal fails),
-    each with its drift clock from ``clock``; a frame whose values cannot be read is left
-    out."""
-    out = []
-    for f in frames:
-        try:
-            cam = sm.pose(f)
-            pos = {tracks.slot_of[m]: sm.point(f, m) for m in sm.tracks[f]}
-        except Exception:  # a window left broken by a failure: nothing to read
-            continue
-        read = SmoothedRead(f, cam, pos, cfg=sm.cfg, ego_std_sum=clock.get(f),
-                            yaw_std_sum=clock.yaw(f))
-        if covariances:
-            try:
-                est = sm.estimate(f)
-                read.camera_cov = est.cam_cov
-                read.positions_cov = tracks.by_slot(est.pos_cov)
-                read.rel_cov = tracks.by_slot(est.rel_cov)
-            except Exception:
-                pass
-        out.append(read)
-    return out
-
-
-def state_from(est, sm: WindowSmoother, t: int, raw: State, slot_of: dict) -> State:
-    """The network's next input state: the refined frame t (membership as the network's), or
-    with ``feedback="network"`` the network's own updated state ``raw``. ``est`` is by node,
-    the state by slot (``slot_of``: node -> slot)."""
-    if sm.cfg.feedback == "network":
-        return raw
-    pos = raw.pos.clone()
-    pos_cov = raw.pos_cov.clone()
-    vel = raw.vel.clone()
-    pos_std = raw.pos_std.clone()
-    # motions go back to the network in its own terms: plus the drift velocity that its
-    # predictions are modelled to carry (factors/drift.py), so that its frame stays consistent
-    V = sm.drift_velocity(t)
-    for m, p in est.pos.items():
-        n = slot_of[m]
-        pos[0, n] = torch.from_numpy(p)
-        pos_cov[0, n] = torch.from_numpy(est.pos_cov[m])
-        pos_std[0, n] = cov_std(torch.from_numpy(est.rel_cov[m]))
-        if sm.has_node(t - 1, m):
-            vel[0, n] = torch.from_numpy(p - sm.point(t - 1, m) + V)
-    cam = torch.from_numpy(est.cam)[None].to(raw.cam.dtype)
-    if (t - 1) in sm.tracks:
-        moved = np.r_[est.cam[:2] + V, est.cam[2]]
-        ego = torch.from_numpy(geo.pose_between(sm.pose(t - 1), moved))[None]
-    else:
-        ego = raw.prev_ego
-    return State(cam=cam, cam_cov=torch.from_numpy(est.cam_cov)[None].to(raw.cam.dtype),
-                 prev_ego=ego.to(raw.cam.dtype), has_prev_ego=raw.has_prev_ego | (t > 0),
-                 pos=pos, pos_cov=pos_cov, vel=vel, has_state=raw.has_state,
-                 has_vel=raw.has_vel, last_obs=raw.last_obs, pos_std=pos_std,
-                 vel_std=raw.vel_std, ego_std=raw.ego_std)

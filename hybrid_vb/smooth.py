@@ -33,7 +33,6 @@ import argparse
 import json
 import os
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +50,16 @@ from .estimator import (  # noqa: F401 (re-exported)
     default_checkpoint,
 )
 from .npzio import write_text_atomic
-from .sequence import load_result, load_sequence, save_result
+from .sequence import load_sequence, save_result
+from .smooth_jobs import (  # noqa: F401 (re-exported)
+    Job,
+    expand_inputs,
+    finished,
+    one_line,
+    output_path,
+    results_table,
+    validate,
+)
 from .smoother_config import BATCH_SOLVES, ODOMETRY_RAMPS, ROBUST_MOTIONS
 
 
@@ -126,64 +134,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def expand_inputs(paths: list[Path], errors: list[str] | None = None) -> list[Path]:
-    """Input files: each path as given, each folder's ``*.npz`` (results excluded, sorted);
-    duplicates once. A folder without any ``.npz`` file raises :class:`ConfigError`, or with
-    ``errors`` given adds its one-line message there."""
-    out, seen = [], set()
-    for p in paths:
-        if p.is_dir():
-            found = sorted(p.glob("*.npz"))
-            if not found:
-                msg = f"{p}: folder holds no .npz file"
-                if errors is None:
-                    raise ConfigError(msg)
-                errors.append(msg)
-            found = [f for f in found if not f.name.endswith(".result.npz")]
-        else:
-            found = [p]
-        for f in found:
-            key = os.path.abspath(f)
-            if key not in seen:
-                seen.add(key)
-                out.append(f)
-    return out
-
-
-def output_path(src: Path, out: Path | None, n_inputs: int) -> Path:
-    name = src.name[:-4] if src.name.endswith(".npz") else src.name
-    if out is None:
-        return Path.cwd() / f"{name}.result.npz"
-    if n_inputs == 1 and out.suffix == ".npz":
-        return out
-    return out / f"{name}.result.npz"
-
-
-def one_line(exc: BaseException, where: str | os.PathLike) -> str:
-    """``exc`` as one line that names ``where`` (a user-facing error says it already; anything
-    else gets its type), at most 300 characters."""
-    text = " ".join(str(exc).split()) or type(exc).__name__
-    if not isinstance(exc, HybridVBError):
-        text = f"{type(exc).__name__}: {text}"
-    if str(where) not in text:
-        text = f"{where}: {text}"
-    return text if len(text) <= 300 else text[:297] + "..."
-
-
-def _table(rows: dict[str, dict]) -> str:
-    cols = ("dx", "dx_rel", "dr", "dt", "in95", "ms_per_frame")
-    head = "| estimate | dx [m] | dx_rel [m] | dr [rad] | dt [m] | in95 | ms / frame |"
-    lines = [head, "|---|---:|---:|---:|---:|---:|---:|"]
-    for name, m in rows.items():
-        cells = []
-        for c in cols:
-            v = m.get(c, float("nan"))
-            cells.append("—" if not np.isfinite(v) else (f"{v:.1f}" if c == "ms_per_frame"
-                                                       else f"{v:.3f}"))
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     np.seterr(all="ignore")
@@ -198,41 +148,6 @@ def main(argv=None) -> int:
         return 130
 
 
-@dataclass
-class _Job:
-    """A validated input: where its result goes and what the summary needs (no arrays)."""
-
-    path: Path
-    out: Path
-    T: int
-    N: int
-    track_ids: np.ndarray
-    has_gt: bool
-    n_key: int
-    rate_note: str | None
-    dropped: str | None  # what the input rule drops, or None
-
-
-def _validate(path: Path, args, n_inputs: int) -> _Job:
-    """Load and check one input as the run will use it; raises a :class:`HybridVBError`."""
-    from .framerate import plan_keyframes
-    from .inputs import drop_unusable_boxes
-
-    seq = load_sequence(path)
-    if args.protocol == "one-step" and not seq.has_ground_truth:
-        raise ConfigError(f"{path}: --protocol one-step needs ground truth (gt_camera and "
-                          "gt_positions); this file has none — use --protocol rollout")
-    kf = plan_keyframes(seq.dt, seq.T, where=str(path))
-    _, dropped = drop_unusable_boxes(seq, where=str(path), centre=args.centre_rule)
-    note = None if kf.identity else (
-        f"{path.name}: dt {seq.dt:g} s -> {kf.index.size} keyframes {kf.step:g} s apart of "
-        f"{seq.T} frames; the other rows are interpolated")
-    return _Job(path=path, out=output_path(path, args.out, n_inputs), T=seq.T, N=seq.N,
-                track_ids=np.asarray(seq.track_ids), has_gt=seq.has_ground_truth,
-                n_key=int(kf.index.size), rate_note=note,
-                dropped=dropped.describe() if dropped.count else None)
-
-
 def _frame_progress(bar, last: int, batch: bool):
     """``progress(t)`` for keyframe t of a sequence's bar; with ``batch``, after the last one
     the bar says that the solve of the whole sequence runs (seconds on a long walk)."""
@@ -241,29 +156,6 @@ def _frame_progress(bar, last: int, batch: bool):
         if batch and t >= last:
             bar.set_postfix_str("solving the whole sequence in one graph")
     return progress
-
-
-def _finished(job: _Job, args):
-    """The result already written for ``job`` when it loads and matches the input and the
-    options (protocol, refine, estimate kind), else None."""
-    if not job.out.is_file():
-        return None
-    try:
-        res = load_result(job.out)
-    except HybridVBError:
-        return None
-    ex = res.extras
-    same = (res.T == job.T and res.N == job.N and np.array_equal(res.track_ids, job.track_ids)
-            and res.protocol == args.protocol
-            and str(ex.get("refine", np.array(""))) == args.refine
-            and str(ex.get("estimate_kind", np.array("online"))) == args.estimate
-            and str(ex.get("speed_prior", np.array("default"))) == args.speed_prior
-            and str(ex.get("batch_solve", np.array("gn"))) == (args.batch_solve
-                                                                or args.batch_solve_default)
-            and str(ex.get("robust_motion", np.array("default"))) == args.robust_motion
-            and str(ex.get("odometry_ramps", np.array("fixed"))) == args.odometry_ramps
-            and str(ex.get("checkpoint", np.array(""))) == args.checkpoint_id)
-    return res if same else None
 
 
 def _run_task(est: Estimator, task):
@@ -299,7 +191,7 @@ def _main(args) -> int:
     # rule the model's smoother needs (FORMAT.md, "Unusable boxes")
     args.centre_rule = centre_rule(Path(args.checkpoint or default_checkpoint(args.protocol)),
                                    args.protocol)
-    jobs: list[_Job] = []
+    jobs: list[Job] = []
     for msg in empty:
         print(f"error: {msg}", file=sys.stderr)
     failed = len(empty)
@@ -307,7 +199,7 @@ def _main(args) -> int:
     claimed: dict[str, Path] = {}
     for path in files:
         try:
-            job = _validate(path, args, len(files))
+            job = validate(path, args, len(files))
         except Exception as exc:  # garbage files raise all kinds; one line each
             print(f"error: {one_line(exc, path)}", file=sys.stderr)
             failed += 1
@@ -325,7 +217,7 @@ def _main(args) -> int:
         ck = Path(args.checkpoint or default_checkpoint(args.protocol))
         args.checkpoint_id = checkpoint_id(ck) if ck.is_file() else None
         args.batch_solve_default = calibrated_batch_solve(ck, args.protocol)
-        found = [(job, _finished(job, args)) for job in jobs]
+        found = [(job, finished(job, args)) for job in jobs]
         done = [(job, res) for job, res in found if res is not None]
         jobs = [job for job, res in found if res is None]
     refine = args.refine == "on"
@@ -473,7 +365,7 @@ def _main(args) -> int:
         n = len(terms["refine-off"])
         print(f"\n{args.protocol} protocol, {n} sequence{'s' if n > 1 else ''} with ground "
               f"truth{' (pooled)' if n > 1 else ''}:")
-        print(_table(rows))
+        print(results_table(rows))
         if args.estimate == "smoothed":
             print("refine-on: the fixed-lag smoothed estimate (each frame once the window has "
                   "moved past it)")

@@ -8,16 +8,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import smoother_odometry
+from .smoother_odometry import ODOMETRY_RAMP_REF, ODOMETRY_RAMPS  # noqa: F401 (re-exported)
+
 #: the batch's solves (``SmootherConfig.batch_solve``, ``smooth --batch-solve``)
 BATCH_SOLVES = ("gn", "best", "stop", "guarded")
 #: the choices of ``smooth --robust-motion`` (:func:`hybrid_vb.robust_cv.robust_motion_config`)
 ROBUST_MOTIONS = ("default", "on", "off")
-#: the stated odometry_sigma [m, rad] per 0.4 s step at which the odometry's drift ramps
-#: (odometry_drift_sigma, odometry_yaw_drift_sigma, gyro_yaw_drift_sigma) were chosen: the
-#: default simulated wheel's (data/odometry.py, ``OdometryConfig().stated_sigma()[[0, 2]]``)
-ODOMETRY_RAMP_REF = (0.020573040611440982, 0.01044030650891055)
-#: the choices of ``smooth --odometry-ramps`` (:meth:`SmootherConfig.with_odometry_ramps`)
-ODOMETRY_RAMPS = ("fixed", "yaw", "scaled")
 
 
 @dataclass
@@ -210,60 +207,19 @@ class SmootherConfig:
         return asdict(self)
 
     def with_full_odometry(self) -> SmootherConfig:
-        """The config for a sequence with full odometry readings (the ``odometry_*`` fields
-        applied)."""
-        from dataclasses import replace
-
-        kw = {"rel_scale": self.rel_scale * self.odometry_rel_mult,
-              "velocity_prior": self.velocity_prior and self.odometry_velocity_prior,
-              "rel_anchor": self.odometry_rel_anchor}
-        if self.odometry_accel_sigma is not None:
-            kw["accel_sigma"] = self.odometry_accel_sigma
-        if self.odometry_batch_stationary is not None:
-            kw["batch_stationary"] = tuple(self.odometry_batch_stationary)
-        if self.odometry_batch_accel_huber is not None:
-            kw["batch_accel_huber"] = tuple(self.odometry_batch_accel_huber)
-        if not self.odometry_network_ego:
-            kw["ego_scale"] = (1e8, 1e8, 1e8)  # the network's ego-motion factor: no weight
-        if self.drift_mode in ("covariance", "network"):  # the odometry's ramp: per step
-            kw["drift_sigma"], kw["drift_mode"] = self.odometry_drift_sigma, "covariance"
-        return replace(self, **kw)
+        """:func:`hybrid_vb.smoother_odometry.with_full_odometry`: the ``odometry_*`` fields
+        applied, for a sequence with full odometry readings."""
+        return smoother_odometry.with_full_odometry(self)
 
     def odometry_ramp_ratio(self, sigma) -> tuple[float, float]:
-        """``(position, yaw)`` factors on the odometry's drift ramps for a reading of stated
-        ``sigma`` (3,) ``[m, m, rad]`` per step. With ``r_xy = sigma[0] / ref[0]`` and
-        ``r_yaw = sigma[2] / ref[1]`` (``ref`` = :attr:`odometry_ramp_ref`; a ratio whose
-        sigma is not finite and positive counts 1), the yaw's factor is ``r_yaw`` and the
-        position's ``sqrt((r_xy^2 + r_yaw^2) / 2)``: a camera's position drifts by its
-        translation errors and by its heading's, in about equal parts on the wheel the ramps
-        were chosen on (val, scripts/ramp_probe.py); 1 with ``odometry_ramp_position``
-        False. (1, 1) without a reference."""
-        if self.odometry_ramp_ref is None or sigma is None:
-            return 1.0, 1.0
-        s = np.asarray(sigma, dtype=np.float64).reshape(-1)
-        r = []
-        for x, ref in ((s[0], self.odometry_ramp_ref[0]), (s[-1], self.odometry_ramp_ref[1])):
-            ok = np.isfinite(x) and x > 0 and np.isfinite(ref) and ref > 0
-            r.append(float(x) / float(ref) if ok else 1.0)
-        if not self.odometry_ramp_position:
-            return 1.0, r[1]
-        pos = r[0] if r[0] == r[1] else float(np.sqrt(0.5 * (r[0] ** 2 + r[1] ** 2)))
-        return pos, r[1]
+        """:func:`hybrid_vb.smoother_odometry.odometry_ramp_ratio`: ``(position, yaw)``
+        factors on the odometry's drift ramps for a reading of stated ``sigma`` (3,)."""
+        return smoother_odometry.odometry_ramp_ratio(self, sigma)
 
     def with_odometry_ramps(self, choice: str) -> SmootherConfig:
-        """``smooth --odometry-ramps``: "fixed" = the ramps as set (``odometry_ramp_ref``
-        None), "scaled" = scaled by each sequence's stated sigma over
-        :data:`ODOMETRY_RAMP_REF`, "yaw" = only the yaw's ramp scaled. Another choice is a
-        one-line :class:`ConfigError`."""
-        from dataclasses import replace
-
-        from .errors import ConfigError
-
-        if choice not in ODOMETRY_RAMPS:
-            raise ConfigError(f"--odometry-ramps must be one of {', '.join(ODOMETRY_RAMPS)}, "
-                              f"got {choice!r}")
-        return replace(self, odometry_ramp_ref=None if choice == "fixed" else ODOMETRY_RAMP_REF,
-                       odometry_ramp_position=choice != "yaw")
+        """:func:`hybrid_vb.smoother_odometry.with_odometry_ramps` (``smooth
+        --odometry-ramps``: "fixed", "yaw" or "scaled")."""
+        return smoother_odometry.with_odometry_ramps(self, choice)
 
     @classmethod
     def from_dict(cls, d: dict) -> SmootherConfig:

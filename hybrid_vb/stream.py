@@ -100,7 +100,7 @@ class OnlineEstimator:
     def __init__(self, intrinsics, image_size, camera_height, pedestrian_height=1.7,
                  checkpoint=None, refine: bool = True, window: int | None = None, *,
                  wheel_odometry: bool = False, estimator=None):
-        from .online import Camera
+        from .track_heights import Camera
 
         self.camera = Camera(*_camera_args(intrinsics, image_size, camera_height,
                                            pedestrian_height))

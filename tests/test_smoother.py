@@ -1000,7 +1000,7 @@ def test_a_box_cut_by_the_image_bottom_keeps_the_half_height_point():
 
 
 def test_track_heights_skip_boxes_that_end_on_the_image_bottom():
-    from hybrid_vb.online import TrackHeights
+    from hybrid_vb.track_heights import TrackHeights
 
     seq = next(R.render_scene("students", "intra", "val", R.RenderConfig(condition="ideal"),
                               seed=1))

@@ -1,0 +1,136 @@
+"""The inputs and outputs of ``python -m hybrid_vb.smooth`` (:mod:`hybrid_vb.smooth`): the
+input files a command line names, each one validated as the run will use it (:class:`Job`),
+where its result goes, whether a result already written matches it (``--skip-existing``),
+errors as one line, and the printed table."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConfigError, HybridVBError
+from .sequence import load_result, load_sequence
+
+
+def expand_inputs(paths: list[Path], errors: list[str] | None = None) -> list[Path]:
+    """Input files: each path as given, each folder's ``*.npz`` (results excluded, sorted);
+    duplicates once. A folder without any ``.npz`` file raises :class:`ConfigError`, or with
+    ``errors`` given adds its one-line message there."""
+    out, seen = [], set()
+    for p in paths:
+        if p.is_dir():
+            found = sorted(p.glob("*.npz"))
+            if not found:
+                msg = f"{p}: folder holds no .npz file"
+                if errors is None:
+                    raise ConfigError(msg)
+                errors.append(msg)
+            found = [f for f in found if not f.name.endswith(".result.npz")]
+        else:
+            found = [p]
+        for f in found:
+            key = os.path.abspath(f)
+            if key not in seen:
+                seen.add(key)
+                out.append(f)
+    return out
+
+
+def output_path(src: Path, out: Path | None, n_inputs: int) -> Path:
+    """Where the result of input ``src`` goes: ``NAME.result.npz`` in the working folder, or
+    in the folder ``out``, or ``out`` itself for a single input named ``*.npz``."""
+    name = src.name[:-4] if src.name.endswith(".npz") else src.name
+    if out is None:
+        return Path.cwd() / f"{name}.result.npz"
+    if n_inputs == 1 and out.suffix == ".npz":
+        return out
+    return out / f"{name}.result.npz"
+
+
+def one_line(exc: BaseException, where: str | os.PathLike) -> str:
+    """``exc`` as one line that names ``where`` (a user-facing error says it already; anything
+    else gets its type), at most 300 characters."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    if not isinstance(exc, HybridVBError):
+        text = f"{type(exc).__name__}: {text}"
+    if str(where) not in text:
+        text = f"{where}: {text}"
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
+def results_table(rows: dict[str, dict]) -> str:
+    """The printed table: one row per estimate (its :func:`~hybrid_vb.metrics.summarize`
+    metrics and ``ms_per_frame``), a dash where a metric is not finite."""
+    cols = ("dx", "dx_rel", "dr", "dt", "in95", "ms_per_frame")
+    head = "| estimate | dx [m] | dx_rel [m] | dr [rad] | dt [m] | in95 | ms / frame |"
+    lines = [head, "|---|---:|---:|---:|---:|---:|---:|"]
+    for name, m in rows.items():
+        cells = []
+        for c in cols:
+            v = m.get(c, float("nan"))
+            cells.append("—" if not np.isfinite(v) else (f"{v:.1f}" if c == "ms_per_frame"
+                                                       else f"{v:.3f}"))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+@dataclass
+class Job:
+    """A validated input: where its result goes and what the summary needs (no arrays)."""
+
+    path: Path
+    out: Path
+    T: int
+    N: int
+    track_ids: np.ndarray
+    has_gt: bool
+    n_key: int
+    rate_note: str | None
+    dropped: str | None  # what the input rule drops, or None
+
+
+def validate(path: Path, args, n_inputs: int) -> Job:
+    """Load and check one input as the run will use it (``args``: smooth's parsed arguments,
+    with ``centre_rule`` set); raises a :class:`HybridVBError`."""
+    from .framerate import plan_keyframes
+    from .inputs import drop_unusable_boxes
+
+    seq = load_sequence(path)
+    if args.protocol == "one-step" and not seq.has_ground_truth:
+        raise ConfigError(f"{path}: --protocol one-step needs ground truth (gt_camera and "
+                          "gt_positions); this file has none — use --protocol rollout")
+    kf = plan_keyframes(seq.dt, seq.T, where=str(path))
+    _, dropped = drop_unusable_boxes(seq, where=str(path), centre=args.centre_rule)
+    note = None if kf.identity else (
+        f"{path.name}: dt {seq.dt:g} s -> {kf.index.size} keyframes {kf.step:g} s apart of "
+        f"{seq.T} frames; the other rows are interpolated")
+    return Job(path=path, out=output_path(path, args.out, n_inputs), T=seq.T, N=seq.N,
+               track_ids=np.asarray(seq.track_ids), has_gt=seq.has_ground_truth,
+               n_key=int(kf.index.size), rate_note=note,
+               dropped=dropped.describe() if dropped.count else None)
+
+
+def finished(job: Job, args):
+    """The result already written for ``job`` when it loads and matches the input and the
+    options (protocol, refine, estimate kind, solve, priors, ramps, checkpoint), else None."""
+    if not job.out.is_file():
+        return None
+    try:
+        res = load_result(job.out)
+    except HybridVBError:
+        return None
+    ex = res.extras
+    same = (res.T == job.T and res.N == job.N and np.array_equal(res.track_ids, job.track_ids)
+            and res.protocol == args.protocol
+            and str(ex.get("refine", np.array(""))) == args.refine
+            and str(ex.get("estimate_kind", np.array("online"))) == args.estimate
+            and str(ex.get("speed_prior", np.array("default"))) == args.speed_prior
+            and str(ex.get("batch_solve", np.array("gn"))) == (args.batch_solve
+                                                                or args.batch_solve_default)
+            and str(ex.get("robust_motion", np.array("default"))) == args.robust_motion
+            and str(ex.get("odometry_ramps", np.array("fixed"))) == args.odometry_ramps
+            and str(ex.get("checkpoint", np.array(""))) == args.checkpoint_id)
+    return res if same else None
