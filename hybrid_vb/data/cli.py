@@ -8,6 +8,7 @@ stats     print the sequences / frames / visible-pedestrians table (markdown)
 upsample  render built sequences at a k-times higher frame rate (e.g. 2.5 Hz -> 25 fps)
 import-mot  turn a MOTChallenge track file (your own tracker's boxes) into a sequence.npz
 export-mot  write a sequence.npz's boxes as a MOTChallenge track file
+add-odometry  put a carrier's own odometry (a TUM pose log) into a sequence.npz
 """
 
 from __future__ import annotations
@@ -134,6 +135,37 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", type=Path, required=True, metavar="TRACKS.txt")
     e.add_argument("--frame-offset", type=int, default=0, metavar="K",
                    help="add K to every frame number (MOT frames start at 1)")
+
+    o = sub.add_parser(
+        "add-odometry", help="a carrier's odometry (TUM pose log) -> a sequence's odometry keys",
+        description="Read a TUM trajectory 'timestamp x y z qx qy qz qw' of the camera's "
+        "carrier in its ground frame (x forward, y left, z up: a robot's wheel odometry, "
+        "ROS base_link in odom; what 'python -m hybrid_vb.export --tum' writes), interpolate "
+        "its planar pose [x, y, yaw] at each frame's time (first-frame-time + t * dt on the "
+        "log's clock) and write the sequence with FORMAT.md's 'odometry' (the motion of "
+        "camera t in the frame of camera t-1, per frame step) and 'odometry_sigma'. Frames "
+        "outside the log's time span or across a gap get no reading (a row of NaN).")
+    o.add_argument("sequence", type=Path, metavar="SEQ.npz")
+    o.add_argument("--tum", type=Path, required=True, metavar="ODOMETRY.tum",
+                   help="the pose log (TUM format; '#' lines skipped)")
+    o.add_argument("--sigma", type=float, nargs=3, required=True, metavar=("SX", "SY", "SYAW"),
+                   help="the readings' per-step noise std [m, m, rad] over one frame step "
+                   "of the sequence, as your sensor states it (its slow errors folded in)")
+    o.add_argument("--kind", choices=("wheel", "gyro"), default="wheel",
+                   help="wheel: full readings [dx, dy, dyaw]; gyro: the turn alone (NaN in "
+                   "dx, dy), e.g. a phone's orientation log (default wheel)")
+    o.add_argument("--first-frame-time", type=float, default=None, metavar="S",
+                   help="the log's time (s) of the sequence's first frame (default: the "
+                   "log's first timestamp, a log started with the video)")
+    o.add_argument("--max-gap", type=float, default=1.0, metavar="S",
+                   help="no reading across two log samples further apart than S seconds "
+                   "(default 1)")
+    o.add_argument("--mount", type=float, nargs=3, default=None, metavar=("X", "Y", "YAW"),
+                   help="the camera's ground pose in the logged body's frame [m, m, rad] "
+                   "(x forward, y left), when the camera is not at the body's origin "
+                   "(default: at it)")
+    o.add_argument("--out", type=Path, required=True, metavar="OUT.npz",
+                   help="sequence.npz to write (may be the input: written atomically)")
     return p
 
 
@@ -277,12 +309,25 @@ def cmd_export_mot(args) -> int:
     return 0
 
 
+def cmd_add_odometry(args) -> int:
+    from .odometry_import import add_odometry
+
+    seq, log, missing = add_odometry(args.sequence, args.tum, args.out, args.sigma,
+                                     kind=args.kind, first_frame_time=args.first_frame_time,
+                                     max_gap=args.max_gap, mount=args.mount)
+    steps = seq.T - 1
+    print(f"{args.tum}: {log.t.size} poses over {log.t[-1] - log.t[0]:.2f} s (tilt "
+          f"{log.tilt_deg:.1f} deg); {steps - missing} of {steps} frame steps with a "
+          f"{args.kind} reading{f', {missing} without' if missing else ''}; wrote {args.out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     np.seterr(all="ignore")
     commands = {"build": cmd_build, "validate": cmd_validate, "stats": cmd_stats,
                 "upsample": cmd_upsample, "import-mot": cmd_import_mot,
-                "export-mot": cmd_export_mot}
+                "export-mot": cmd_export_mot, "add-odometry": cmd_add_odometry}
     return run_cli(commands[args.cmd], args)
 
 
