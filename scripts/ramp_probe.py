@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from absmotion_probe import val_sequences  # noqa: E402
+from absmotion_probe import TRAIN_SCENES, val_sequences  # noqa: E402
 from ramp_heldout import rescaled_ramps  # noqa: E402
 
 from hybrid_vb.data.odometry import parse_params, with_odometry  # noqa: E402
@@ -67,10 +67,19 @@ def main():
     p.add_argument("--estimate", default="batch", choices=("batch", "online"),
                    help="the batch (smooth's default) or the online estimate")
     p.add_argument("--checkpoint", default="hybrid_vb/checkpoints/vb_r_all_noisy.pt")
+    p.add_argument("--floors", default="0",
+                   help="comma-separated floors phi of the position's ramp (a share of the "
+                        "unscaled ramp that the sensor does not scale): F = sqrt(phi^2 + "
+                        "(1 - phi^2) F_rule^2), each scored pooled and per scene")
     a = p.parse_args()
+    floors = [float(x) for x in a.floors.split(",")]
     torch.set_num_threads(1)
     model, tcfg, calib, _ = load_checkpoint(a.checkpoint)
-    seqs, _, _ = val_sequences(a.cameras, a.seed)
+    seqs, scene_of = [], []
+    for scene in TRAIN_SCENES:  # as val_sequences(a.cameras, a.seed): scene by scene
+        part = val_sequences(a.cameras, a.seed, scenes=(scene,))[0]
+        seqs += part
+        scene_of += [scene] * len(part)
     ocfg = parse_params(a.odometry_params, a.kind)
     seqs = [with_odometry(s, ocfg, a.odometry_seed) for s in seqs]
     cfg = SmootherConfig.from_dict(calib["smoother"])
@@ -98,6 +107,19 @@ def main():
         m = summarize([_terms(s, r, f, g) for s, r in zip(seqs, runs)])
         print(f"| {name} (F {f:.3f}, G {g:.3f}) | {m['in95']:.3f} | {m['camera_in95']:.3f} | "
               f"{m['yaw_in95']:.3f} |")
+    print(f"\nthe rule with a floor phi (F = sqrt(phi^2 + (1 - phi^2) {rule[0]:.3f}^2), G = "
+          f"{rule[1]:.3f}): positions / camera / yaw in95, pooled and per scene")
+    names = list(dict.fromkeys(scene_of))
+    print("| phi | F | pooled | " + " | ".join(names) + " |")
+    print("|---:|---:|---|" + "---|" * len(names))
+    for phi in floors:
+        f = float(np.sqrt(phi ** 2 + (1 - phi ** 2) * rule[0] ** 2))
+        terms = [_terms(s, r, f, rule[1]) for s, r in zip(seqs, runs)]
+        cells = []
+        for sel in [None] + names:
+            m = summarize([t for t, sc in zip(terms, scene_of) if sel is None or sc == sel])
+            cells.append(f"{m['in95']:.3f} / {m['camera_in95']:.3f} / {m['yaw_in95']:.3f}")
+        print(f"| {phi:g} | {f:.3f} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
