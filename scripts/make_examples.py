@@ -3,7 +3,11 @@ rule). Run: python scripts/make_examples.py
 
 ``python scripts/make_examples.py wheel`` writes only ``examples/students_wheel.npz``: the
 Students example with simulated wheel odometry (``hybrid_vb.data.odometry``, its default
-parameters, seed 0; every parameter and the drawn scale and yaw bias are stored in the file)."""
+parameters, seed 0; every parameter and the drawn scale and yaw bias are stored in the file),
+and ``examples/students_wheel.tum``; ``wheel-log`` writes only the latter: the same wheel as a
+pose log (TUM, the carrier's ground frame), its readings dead-reckoned from the first frame,
+timestamps ``t * dt``: what ``python -m hybrid_vb.data add-odometry`` reads back into the
+readings."""
 
 import sys
 from pathlib import Path
@@ -31,10 +35,33 @@ def wheel_example():
     path = save_sequence(seq, OUT / "students_wheel.npz")
     print(f"{path}: scale {float(seq.extras['odometry_drawn_scale']):.4f}, yaw bias "
           f"{float(seq.extras['odometry_drawn_yaw_bias']):+.5f} rad per step")
+    wheel_log()
+
+
+def wheel_log():
+    import math
+
+    from hybrid_vb.npzio import write_text_atomic
+    from hybrid_vb.odometry import dead_reckoning
+    from hybrid_vb.sequence import load_sequence
+
+    seq = load_sequence(OUT / "students_wheel.npz")
+    poses = dead_reckoning(seq.odometry)
+    lines = ["# students_wheel.npz's simulated wheel odometry as a pose log: timestamp x y z qx "
+             "qy qz qw (ground frame: x forward, y left, z up)"]
+    for t, (x, y, yaw) in enumerate(poses):
+        v = (t * seq.dt, x, y, 0.0, 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+        lines.append(" ".join(repr(float(a)) for a in v))
+    path = OUT / "students_wheel.tum"
+    write_text_atomic(path, "\n".join(lines) + "\n")
+    print(f"{path}: {len(poses)} poses, stated sigma {seq.odometry_sigma.tolist()}")
 
 
 if sys.argv[1:] == ["wheel"]:
     wheel_example()
+    sys.exit(0)
+if sys.argv[1:] == ["wheel-log"]:
+    wheel_log()
     sys.exit(0)
 for scene, cond, min_t in PICKS:
     seqs = [s for s in render_scene(scene, "intra", "test", RenderConfig(condition=cond), seed=0)

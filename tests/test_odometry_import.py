@@ -175,3 +175,17 @@ def test_bad_arguments_are_one_line_errors_and_write_nothing(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and not out.exists()
     assert err.count("\n") == 0 and "--first-frame-time" in err
+
+
+def test_the_shipped_wheel_log_reads_back_the_shipped_readings(tmp_path):
+    """examples/students_wheel.tum (scripts/make_examples.py wheel-log: students_wheel.npz's
+    readings dead-reckoned) added to the plain example gives those readings back."""
+    wheel = load_sequence(EXAMPLE.parent / "students_wheel.npz")
+    out = tmp_path / "mine_odo.npz"
+    rc = data_main(["add-odometry", str(EXAMPLE), "--tum",
+                    str(EXAMPLE.parent / "students_wheel.tum"), "--sigma",
+                    *map(str, wheel.odometry_sigma), "--out", str(out)])
+    assert rc == 0
+    new = load_sequence(out)
+    np.testing.assert_allclose(new.odometry, wheel.odometry, atol=1e-9)
+    np.testing.assert_array_equal(new.odometry_sigma, wheel.odometry_sigma)
