@@ -25,5 +25,5 @@ def test_notebook_executes(tmp_path):
     assert "frames" in text and "in95" in text
     images = sum(1 for c in nb.cells if c.cell_type == "code" for o in c.outputs
                  if "image/png" in o.get("data", {}))
-    assert images == 4
-    assert "smoothed" in text
+    assert images == 5
+    assert "smoothed" in text and "odometry alone (dead reckoning) dt" in text
