@@ -13,13 +13,6 @@ With a yaw-bias variable ``b`` (a 1-vector, rad per step: the reading's yaw is t
 corrected reading: a full one ``e = Local(Pose2(dx, dy, dyaw - b), between(T0, T1))`` (3,),
 a yaw-only one ``e = wrap(theta1 - theta0 - dyaw + b)`` (1,). The bias is observable from the
 boxes (bearings show rotation), unlike a scale error (the common velocity).
-
-With a scale-and-bias variable ``c = [s, b]`` (a 2-vector: the reading's translation is the
-truth times ``1 + s``, its yaw the truth plus ``b`` per step: a wheel's slow errors), the
-``*_scaled`` factors use ``e = Local(Pose2(dx / (1 + s), dy / (1 + s), dyaw - b),
-between(T0, T1))`` (3,) for a full reading and ``e = wrap(theta1 - theta0 - dyaw + b)`` for a
-yaw-only one; the batch's odometry covariance graph (``SmootherConfig.odometry_cov``) holds
-``c`` so that its marginals carry the readings' slow drift.
 """
 
 from __future__ import annotations
@@ -31,9 +24,7 @@ import gtsam
 import numpy as np
 
 __all__ = ["biased_odometry_error_with_jacobians", "gyro_error", "make_biased_gyro_factor",
-           "make_biased_odometry_factor", "make_gyro_factor", "make_odometry_factor",
-           "make_scaled_gyro_factor", "make_scaled_odometry_factor",
-           "scaled_odometry_error_with_jacobians"]
+           "make_biased_odometry_factor", "make_gyro_factor", "make_odometry_factor"]
 
 
 def _sigmas(sigma, n: int) -> np.ndarray:
@@ -137,73 +128,3 @@ def make_biased_gyro_factor(k0: int, k1: int, kb: int, dyaw: float,
         raise ValueError(f"dyaw must be finite, got {dyaw!r}")
     return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(_sigmas([sigma], 1)),
                               [k0, k1, kb], functools.partial(_biased_gyro, float(dyaw)))
-
-
-def scaled_odometry_error_with_jacobians(reading: np.ndarray, T0: gtsam.Pose2,
-                                         T1: gtsam.Pose2, c: np.ndarray,
-                                         jacobians: bool = True):
-    """``e = Local(Pose2(dx / (1 + s), dy / (1 + s), dyaw - b), between(T0, T1))`` (3,) for
-    ``c = [s, b]`` and, if asked, ``[d e/d T0 (3, 3), d e/d T1 (3, 3), d e/d c (3, 2)]``."""
-    k = 1.0 / (1.0 + float(c[0]))
-    yaw = float(reading[2]) - float(c[1])
-    meas = gtsam.Pose2(float(reading[0]) * k, float(reading[1]) * k, yaw)
-    if not jacobians:
-        return np.asarray(meas.localCoordinates(T0.between(T1))).reshape(3), None
-    A0, A1 = np.zeros((3, 3), order="F"), np.zeros((3, 3), order="F")
-    hx = T0.between(T1, A0, A1)
-    H1, H2 = np.zeros((3, 3), order="F"), np.zeros((3, 3), order="F")
-    e = np.asarray(meas.localCoordinates(hx, H1, H2)).reshape(3)
-    # d meas / d c in meas's tangent: the translation's change d t / d s = -t k rotated into
-    # meas's frame (a Pose2's tangent translation is in its own axes), the yaw's -1 per b
-    ct, st = math.cos(yaw), math.sin(yaw)
-    dt = -k * np.array([float(reading[0]) * k, float(reading[1]) * k])
-    D = np.zeros((3, 2))
-    D[0, 0] = ct * dt[0] + st * dt[1]
-    D[1, 0] = -st * dt[0] + ct * dt[1]
-    D[2, 1] = -1.0
-    return e, [np.ascontiguousarray(H2 @ A0), np.ascontiguousarray(H2 @ A1),
-               np.ascontiguousarray(H1 @ D)]
-
-
-def _scaled_full(reading: np.ndarray, this, values, H):
-    k = this.keys()
-    T0, T1 = values.atPose2(k[0]), values.atPose2(k[1])
-    c = values.atVector(k[2])
-    if H is None:
-        return scaled_odometry_error_with_jacobians(reading, T0, T1, c, False)[0]
-    e, J = scaled_odometry_error_with_jacobians(reading, T0, T1, c, True)
-    H[0], H[1], H[2] = J
-    return e
-
-
-def make_scaled_odometry_factor(k0: int, k1: int, kc: int, reading,
-                                sigma) -> gtsam.CustomFactor:
-    """Full reading ``[dx, dy, dyaw]`` between ``Pose2`` keys ``k0``, ``k1``, corrected by the
-    2-vector scale-and-bias key ``kc`` (``[s, b]``); ``sigma`` (3,) m, m, rad per step."""
-    r = np.asarray(reading, dtype=np.float64).reshape(-1)
-    if r.shape != (3,) or not np.isfinite(r).all():
-        raise ValueError(f"reading must be 3 finite numbers, got {reading!r}")
-    return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(_sigmas(sigma, 3)),
-                              [k0, k1, kc], functools.partial(_scaled_full, r))
-
-
-_JC = np.array([[0.0, 1.0]])
-
-
-def _scaled_gyro(dyaw: float, this, values, H):
-    k = this.keys()
-    b = float(values.atVector(k[2])[1])
-    e = gyro_error(values.atPose2(k[0]).theta(), values.atPose2(k[1]).theta(), dyaw - b)
-    if H is not None:
-        H[0], H[1], H[2] = _J0, _J1, _JC
-    return np.array([e])
-
-
-def make_scaled_gyro_factor(k0: int, k1: int, kc: int, dyaw: float,
-                            sigma: float) -> gtsam.CustomFactor:
-    """Yaw-only reading ``dyaw`` (rad) from ``k0`` to ``k1``, corrected by the bias ``b`` of
-    the scale-and-bias key ``kc`` (``[s, b]``; the scale does not enter); ``sigma`` rad."""
-    if not math.isfinite(float(dyaw)):
-        raise ValueError(f"dyaw must be finite, got {dyaw!r}")
-    return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(_sigmas([sigma], 1)),
-                              [k0, k1, kc], functools.partial(_scaled_gyro, float(dyaw)))

@@ -150,14 +150,6 @@ class BatchGraph:
         self.cov = drift_graph(bcfg, intrinsics, camera_height, image_height)
         #: whether the last solve's covariances hold the drift (no ramp is to be added)
         self.drift_in_graph = False
-        # the odometry covariance graph (cfg.odometry_cov == "graph"): the same factors with
-        # the readings' slow errors held as one variable; its marginals, at the batch solution,
-        # are the reads' where the sequence has readings
-        self.ocov = odometry_graph(bcfg, intrinsics, camera_height, image_height)
-        self._readings: str | None = None  # "full" once a full reading came, "gyro" a yaw one
-        #: the odometry ramps the last solve's covariances hold in their graph: "full" (the
-        #: position's and the yaw's), "gyro" (the yaw's) or None (the ramps are to be added)
-        self.odometry_in_graph: str | None = None
         #: the steps the last solve's stationary pass held still (cfg.batch_stationary)
         self.stationary_steps = 0
         self._held = False
@@ -180,20 +172,9 @@ class BatchGraph:
         except Exception as exc:  # the online run goes on; the batch is not made
             self.fail(f"frame {t}: {type(exc).__name__}: {exc}")
             return
-        odo = kwargs.get("odometry")
-        if odo is not None:
-            r = np.asarray(odo[0], dtype=np.float64)
-            if np.isfinite(r).all():
-                self._readings = "full"
-            elif np.isfinite(r[2]) and self._readings is None:
-                self._readings = "gyro"
-        if self.cov is not None and odo is not None and np.isfinite(odo[0]).all():
+        if self.cov is not None and kwargs.get("odometry") is not None \
+                and np.isfinite(kwargs["odometry"][0]).all():
             self.cov = None  # full odometry readings: the ramp is the odometry's (config)
-        if self.ocov is not None:
-            try:
-                self.ocov.add_frame(t, *args, **kwargs)
-            except Exception:  # the covariances fall back to the ramps
-                self.ocov = None
         if self.cov is not None:
             try:
                 self.cov.add_frame(t, *args, **kwargs)
@@ -223,7 +204,6 @@ class BatchGraph:
         if self.failed is not None:
             raise RuntimeError(self.failed)
         self.drift_in_graph = False
-        self.odometry_in_graph = None
         try:
             self.sm.optimize()
             st = self.sm.cfg.batch_stationary
@@ -233,9 +213,8 @@ class BatchGraph:
                 self.stationary_steps = len(steps)
                 if steps:
                     hold_still(self.sm, steps, float(st[2]))
-                    for g in (self.cov, self.ocov):
-                        if g is not None:
-                            hold_still(g, steps, float(st[2]))
+                    if self.cov is not None:
+                        hold_still(self.cov, steps, float(st[2]))
                     self.sm.optimize()
             hub = self.sm.cfg.batch_accel_huber
             if hub is not None and not self._reweighted:  # Huber's kernel on the CV factors
@@ -249,19 +228,11 @@ class BatchGraph:
                             sigma = min(hub[0], max(floor, s_hat))
                     self.huber_sigma = sigma
                     self.huber_wide = reweight_cv(self.sm, self.sm.values, sigma, hub[1])
-                    for g in (self.cov, self.ocov):
-                        if g is not None:
-                            reweight_cv(g, self.sm.values, sigma, hub[1])
+                    if self.cov is not None:
+                        reweight_cv(self.cov, self.sm.values, sigma, hub[1])
                     self.sm.optimize()
             out = None
-            if self.ocov is not None and self._readings is not None:
-                try:
-                    self.ocov.set_values(self.sm.values)
-                    out = [(t, self.ocov.estimate(t)) for t in self.sm.frames()]
-                    self.odometry_in_graph = self._readings
-                except Exception:  # an indeterminate graph: the ramps' covariances
-                    self.ocov, out = None, None
-            if out is None and self.cov is not None:
+            if self.cov is not None:
                 try:
                     self.cov.set_values(self.sm.values)
                     out = [(t, self.cov.estimate(t)) for t in self.sm.frames()]
@@ -336,27 +307,6 @@ def drift_graph(bcfg: SmootherConfig, intrinsics, camera_height: float,
         cov.common_drift = (float(bcfg.drift_sigma),
                             "network" if bcfg.drift_mode == "network" else "steps",
                             bcfg.batch_drift_frame)
-    return cov
-
-
-def odometry_graph(bcfg: SmootherConfig, intrinsics, camera_height: float,
-                   image_height: float | None) -> BatchSmoother | None:
-    """The batch's odometry covariance graph (``bcfg.odometry_cov == "graph"``; else None): a
-    :class:`BatchSmoother` that builds the same factors as the batch graph, its odometry
-    factors holding the readings' slow errors as one variable ``[scale, yaw bias]``
-    (:attr:`~hybrid_vb.smoother.WindowSmoother.odometry_slow`, prior stds
-    ``bcfg.odometry_slow_prior``); never optimised."""
-    if bcfg.odometry_cov not in ("ramp", "graph"):
-        raise ValueError(f"SmootherConfig.odometry_cov must be 'ramp' or 'graph', got "
-                         f"{bcfg.odometry_cov!r}")
-    if bcfg.odometry_cov == "ramp":
-        return None
-    prior = tuple(float(x) for x in bcfg.odometry_slow_prior)
-    if len(prior) != 2 or not all(np.isfinite(x) and x > 0 for x in prior):
-        raise ValueError(f"SmootherConfig.odometry_slow_prior must be 2 numbers > 0, got "
-                         f"{bcfg.odometry_slow_prior!r}")
-    cov = BatchSmoother(bcfg, intrinsics, camera_height, image_height)
-    cov.odometry_slow = prior
     return cov
 
 

@@ -136,18 +136,13 @@ def batch_reads(batch, cfg, tracks: TrackSlots, clock: DriftClock) -> list[Smoot
     """The reads of every frame from the solve of ``batch`` (a :class:`~hybrid_vb.batch.
     BatchGraph`; slot-keyed through ``tracks``, each with its drift clock from ``clock`` and
     ``cfg``'s ramps), none when the solve fails. A graph that holds the drift itself
-    (``batch.drift_in_graph``) gets no ramp on top, one that holds the odometry's slow errors
-    (``batch.odometry_in_graph``) none of the odometry's ramps."""
+    (``batch.drift_in_graph``) gets no ramp on top."""
     try:
         sol = batch.solve()
     except Exception:
         return []
     slot = tracks.by_slot
     cfg = replace(cfg, drift_sigma=None) if batch.drift_in_graph else cfg
-    if batch.odometry_in_graph == "full":  # the odometry's ramps are in the graph's marginals
-        cfg = replace(cfg, drift_sigma=None, yaw_drift_sigma=None)
-    elif batch.odometry_in_graph == "gyro":  # ... the yaw's; the positions keep the network's
-        cfg = replace(cfg, yaw_drift_sigma=None)
     return [SmoothedRead(t, e.cam, slot(e.pos), e.cam_cov, slot(e.pos_cov), cfg=cfg,
                          ego_std_sum=clock.get(t), rel_cov=slot(e.rel_cov),
                          yaw_std_sum=clock.yaw(t))

@@ -146,10 +146,6 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
         #: carries some of the drift)
         self.walk_clock = "steps"
         self.walk_floor = 0.0
-        #: the odometry covariance graph's slow-error variable (hybrid_vb.batch,
-        #: SmootherConfig.odometry_cov "graph"): the prior stds ``(scale, yaw bias per step)``
-        #: of a sensor stating ODOMETRY_RAMP_REF, or None (the plain odometry factors)
-        self.odometry_slow: tuple[float, float] | None = None
         self._bt = None  # Bayes tree of the last elimination (reused for the covariances)
         self.iterations = 0
 

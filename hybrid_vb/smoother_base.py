@@ -47,12 +47,6 @@ def bkey() -> int:
     return gtsam.symbol("b", 0)
 
 
-def ckey() -> int:
-    """The odometry's slow errors ``[scale, yaw bias]`` (a 2-vector of the batch's odometry
-    covariance graph, :attr:`hybrid_vb.smoother.WindowSmoother.odometry_slow`)."""
-    return gtsam.symbol("c", 0)
-
-
 PERSISTENT = 1 << 40  # the "frame" of factors on persistent variables alone: never marginalised
 
 

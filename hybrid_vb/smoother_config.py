@@ -200,16 +200,6 @@ class SmootherConfig:
     # the CV residuals' median at the current solution, as a per-axis std), kept between this
     # floor and the pass's sigma, re-estimated before every pass; None: the pass's sigma as set
     batch_accel_huber_floor: float | None = None
-    # the batch's covariances with odometry readings (smooth --odometry-covariance; an option):
-    # "ramp" = its graph's marginals plus the odometry's drift ramps above; "graph" = the
-    # marginals, at the batch solution, of the same graph with the readings' slow errors held
-    # in it as one variable [scale, yaw bias per step] of the sequence (hybrid_vb.batch.
-    # odometry_graph; prior stds odometry_slow_prior, the simulated wheel's, times the
-    # sensor's stated sigma over ODOMETRY_RAMP_REF), and no odometry ramp added: what the crowd
-    # knows of them is then in every marginal (a gyroscope's file keeps the network's ramp on
-    # the positions: the common velocity stays unobserved)
-    odometry_cov: str = "ramp"
-    odometry_slow_prior: tuple[float, float] = (0.02, 0.003)
 
     def to_dict(self) -> dict:
         from dataclasses import asdict

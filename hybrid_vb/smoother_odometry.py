@@ -46,17 +46,6 @@ def with_full_odometry(cfg: SmootherConfig) -> SmootherConfig:
     return replace(cfg, **kw)
 
 
-def sensor_ratios(sigma) -> tuple[float, float]:
-    """``(r_xy, r_yaw)``: a reading's stated ``sigma`` (3,) ``[m, m, rad]`` per step over
-    :data:`ODOMETRY_RAMP_REF`, translation (``sigma[0]``) and yaw; a ratio whose sigma is not
-    finite and positive counts 1."""
-    s = np.asarray(sigma, dtype=np.float64).reshape(-1)
-    r = []
-    for x, ref in ((s[0], ODOMETRY_RAMP_REF[0]), (s[-1], ODOMETRY_RAMP_REF[1])):
-        r.append(float(x) / ref if np.isfinite(x) and x > 0 else 1.0)
-    return r[0], r[1]
-
-
 def odometry_ramp_ratio(cfg: SmootherConfig, sigma) -> tuple[float, float]:
     """``(position, yaw)`` factors on the odometry's drift ramps for a reading of stated
     ``sigma`` (3,) ``[m, m, rad]`` per step. With ``r_xy = sigma[0] / ref[0]`` and

@@ -13,14 +13,11 @@ from factors.odometry import (
     make_biased_odometry_factor,
     make_gyro_factor,
     make_odometry_factor,
-    make_scaled_gyro_factor,
-    make_scaled_odometry_factor,
 )
 
 from .records import ego_step_std
-from .smoother_base import PERSISTENT, bkey, ckey, vkey, wkey, xkey
+from .smoother_base import PERSISTENT, bkey, vkey, wkey, xkey
 from .smoother_config import Prediction
-from .smoother_odometry import sensor_ratios
 
 
 class VariablesMixin:
@@ -32,13 +29,6 @@ class VariablesMixin:
         r = np.asarray(reading, dtype=np.float64)
         s = np.asarray(sigma, dtype=np.float64)
         if not np.isfinite(r[2]):
-            return
-        if self.odometry_slow is not None:  # the covariance graph's slow-error variable
-            kc = self._slow_key(s)
-            f = (make_scaled_odometry_factor(xkey(t - 1), xkey(t), kc, r, s)
-                 if np.isfinite(r).all() else
-                 make_scaled_gyro_factor(xkey(t - 1), xkey(t), kc, float(r[2]), float(s[2])))
-            self._add(f, (t - 1, t))
             return
         kb = self._bias_key() if self.cfg.odometry_bias_sigma is not None else None
         if np.isfinite(r).all():
@@ -59,20 +49,6 @@ class VariablesMixin:
             nm = gtsam.noiseModel.Isotropic.Sigma(1, self.cfg.odometry_bias_sigma)
             self._add(gtsam.PriorFactorVector(kb, np.zeros(1), nm), (PERSISTENT,), live=False)
         return kb
-
-    def _slow_key(self, sigma) -> int:
-        """The odometry's slow-error variable ``c = [scale, yaw bias]`` (the whole sequence's),
-        created on first use with its prior: :attr:`odometry_slow`'s stds times the first
-        reading's stated ``sigma`` over the reference sensor's
-        (:func:`~hybrid_vb.smoother_odometry.sensor_ratios`)."""
-        kc = ckey()
-        if not self.values.exists(kc):
-            self.values.insert(kc, np.zeros(2))
-            r_xy, r_yaw = sensor_ratios(sigma)
-            stds = np.array([self.odometry_slow[0] * r_xy, self.odometry_slow[1] * r_yaw])
-            nm = gtsam.noiseModel.Diagonal.Sigmas(stds)
-            self._add(gtsam.PriorFactorVector(kc, np.zeros(2), nm), (PERSISTENT,), live=False)
-        return kc
 
     def odometry_bias(self) -> float:
         """The estimated yaw bias of the odometry (rad per step; 0 without the variable)."""

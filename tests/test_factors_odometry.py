@@ -72,11 +72,10 @@ def test_bad_sigmas_are_refused(bad):
 B = gtsam.symbol("b", 0)
 
 
-def _num_all(f, v, extra=None):
-    """Central differences of the unwhitened error over [T0 (3), T1 (3), b (1)] (``extra``:
-    another (key, dim) instead of the bias's)."""
+def _num_all(f, v):
+    """Central differences of the unwhitened error over [T0 (3), T1 (3), b (1)]."""
     cols = []
-    for key, dim in ((X0, 3), (X1, 3), extra or (B, 1)):
+    for key, dim in ((X0, 3), (X1, 3), (B, 1)):
         for i in range(dim):
             d = np.zeros(dim)
             d[i] = EPS
@@ -119,44 +118,3 @@ def test_a_bias_equal_to_the_readings_error_gives_zero_error():
     v.insert(B, np.array([0.004]))
     f = make_biased_odometry_factor(X0, X1, B, [0.5, 0.02, 0.104], [0.02, 0.02, 0.01])
     assert f.error(v) == pytest.approx(0.0, abs=1e-16)
-
-
-C = gtsam.symbol("c", 0)
-
-
-@pytest.mark.parametrize("kind", ["full", "gyro"])
-def test_scaled_factors_jacobians_match_central_differences(kind):
-    from factors.odometry import make_scaled_gyro_factor, make_scaled_odometry_factor
-
-    rng = np.random.default_rng(13)
-    for _ in range(20):
-        v = values(rpose(rng), rpose(rng))
-        v.insert(C, np.array([rng.normal(0, 0.05), rng.normal(0, 0.05)]))
-        if kind == "full":
-            f = make_scaled_odometry_factor(X0, X1, C, rng.normal(0, 0.8, 3), [0.02, 0.02, 0.01])
-            s = np.array([0.02, 0.02, 0.01])
-        else:
-            f = make_scaled_gyro_factor(X0, X1, C, float(rng.normal(0, 0.3)), 0.01)
-            s = np.array([0.01])
-        assert np.linalg.norm(f.unwhitenedError(v)) > 1e-3
-        A = f.linearize(v).jacobian()[0] * s[:, None]
-        np.testing.assert_allclose(A, _num_all(f, v, (C, 2)), atol=1e-6)
-
-
-def test_a_scale_and_bias_equal_to_the_readings_errors_give_zero_error():
-    """A reading of the true step with its translation x (1 + s) and its yaw + b: zero error
-    at c = [s, b], and the plain between's error at c = 0 (gtsam's BetweenFactorPose2)."""
-    from factors.odometry import make_scaled_odometry_factor
-
-    T0 = gtsam.Pose2(1.0, 2.0, 0.3)
-    step = gtsam.Pose2(0.5, 0.02, 0.1)
-    T1 = T0.compose(step)
-    s, b = 0.03, 0.004
-    reading = [0.5 * (1 + s), 0.02 * (1 + s), 0.1 + b]
-    f = make_scaled_odometry_factor(X0, X1, C, reading, [0.02, 0.02, 0.01])
-    v = values(T0, T1)
-    v.insert(C, np.array([s, b]))
-    assert f.error(v) == pytest.approx(0.0, abs=1e-16)
-    v.update(C, np.zeros(2))
-    g = make_odometry_factor(X0, X1, reading, [0.02, 0.02, 0.01])
-    assert f.error(v) == pytest.approx(g.error(v), rel=1e-12)
