@@ -89,6 +89,12 @@ def test_a_small_tilt_keeps_the_heading_and_a_large_one_is_refused(tmp_path):
     path, _, _ = _twist_log(tmp_path, roll=math.radians(90.0))  # a camera's optical frame
     with pytest.raises(FormatError, match=r"tilted 90 deg from level"):
         read_tum(path)
+    # a yaw-only log written w first (qw qx qy qz) reads as a large tilt: refused, not misread
+    t = 0.1 * np.arange(20)
+    rows = [f"{ti} {ti} 0 0 {math.cos(0.1 * ti)} 0 0 {math.sin(0.1 * ti)}" for ti in t]
+    (tmp_path / "wfirst.tum").write_text("\n".join(rows) + "\n")
+    with pytest.raises(FormatError, match=r"qx qy qz qw \(not w first\)"):
+        read_tum(tmp_path / "wfirst.tum")
 
 
 def test_steps_outside_the_log_or_across_a_gap_have_no_reading(tmp_path):

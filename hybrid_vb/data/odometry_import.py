@@ -105,7 +105,8 @@ def read_tum(path: str | os.PathLike) -> PoseLog:
         raise FormatError(
             f"{path}: the poses are tilted {tilt:.0f} deg from level (median): not a ground "
             "frame; give the carrier's odometry with x forward, y left, z up (a camera's "
-            "optical frame, z forward, is 90 deg off)")
+            "optical frame, z forward, is 90 deg off), the quaternion as TUM orders it, "
+            "qx qy qz qw (not w first)")
     pose = np.stack([a[:, 1], a[:, 2], np.arctan2(r10, r00)], axis=1)
     return PoseLog(t=a[:, 0].copy(), pose=pose, tilt_deg=tilt, source=str(path))
 
