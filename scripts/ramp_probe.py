@@ -67,6 +67,10 @@ def main():
     p.add_argument("--estimate", default="batch", choices=("batch", "online"),
                    help="the batch (smooth's default) or the online estimate")
     p.add_argument("--checkpoint", default="hybrid_vb/checkpoints/vb_r_all_noisy.pt")
+    p.add_argument("--camera-factors", default=None, metavar="K,...",
+                   help="also score the camera's position in95 with only its own ramp times "
+                        "each K (the positions' and the yaw's as configured), pooled and per "
+                        "scene")
     p.add_argument("--floors", default="0",
                    help="comma-separated floors phi of the position's ramp (a share of the "
                         "unscaled ramp that the sensor does not scale): F = sqrt(phi^2 + "
@@ -107,6 +111,23 @@ def main():
         m = summarize([_terms(s, r, f, g) for s, r in zip(seqs, runs)])
         print(f"| {name} (F {f:.3f}, G {g:.3f}) | {m['in95']:.3f} | {m['camera_in95']:.3f} | "
               f"{m['yaw_in95']:.3f} |")
+    if a.camera_factors is not None:
+        names = list(dict.fromkeys(scene_of))
+        print("\ncamera-only factor Fc on the camera's position ramp: camera in95, pooled and "
+              "per scene")
+        print("| Fc | pooled | " + " | ".join(names) + " |")
+        print("|---:|---:|" + "---:|" * len(names))
+        for fc in (float(x) for x in a.camera_factors.split(",")):
+            terms = []
+            for sq, r in zip(seqs, runs):
+                cam, pos, pcov, ccov, d, dy = r
+                ccov = rescaled_ramps(pcov, ccov, d, dy, fc, 1.0)[1]
+                terms.append(error_terms(sq, cam, pos, "rollout", pcov, ccov))
+            cells = []
+            for sel in [None] + names:
+                m = summarize([t for t, sc in zip(terms, scene_of) if sel is None or sc == sel])
+                cells.append(f"{m['camera_in95']:.3f}")
+            print(f"| {fc:g} | " + " | ".join(cells) + " |")
     print(f"\nthe rule with a floor phi (F = sqrt(phi^2 + (1 - phi^2) {rule[0]:.3f}^2), G = "
           f"{rule[1]:.3f}): positions / camera / yaw in95, pooled and per scene")
     names = list(dict.fromkeys(scene_of))
