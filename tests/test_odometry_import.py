@@ -122,6 +122,8 @@ def test_steps_outside_the_log_or_across_a_gap_have_no_reading(tmp_path):
     ("0 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 0\n", r"odo.tum:2: zero quaternion"),
     ("0 0 0 0 0 0 0 1\n0 1 0 0 0 0 0 1\n", r"odo.tum:2: timestamp 0.0 is not after"),
     ("0 0 0 0 0 0 0 1\n", r"needs at least 2 poses"),
+    ("1700000000000000000 0 0 0 0 0 0 1\n1700000000100000000 0 0 0 0 0 0 1\n",
+     r"divide nanoseconds by 1e9"),
 ])
 def test_malformed_logs_are_one_line_errors(tmp_path, text, match):
     p = tmp_path / "odo.tum"

@@ -33,6 +33,7 @@ from ..errors import ConfigError, FormatError
 from ..sequence import Sequence, load_sequence, save_sequence
 
 MAX_TILT_DEG = 30.0  # median tilt from level above which a log is not a ground frame
+MAX_MEDIAN_STEP_S = 600.0  # a median sample spacing above this is not seconds (e.g. ns)
 KINDS = ("wheel", "gyro")
 
 
@@ -62,8 +63,9 @@ def read_tum(path: str | os.PathLike) -> PoseLog:
     """Read a TUM trajectory: one ``timestamp x y z qx qy qz qw`` row per pose (whitespace or
     comma separated; blank lines and ``#`` lines skipped; the quaternion need not be unit).
     Returns its planar part; a malformed row, a non-finite number, a zero quaternion, a
-    timestamp not after the previous one, fewer than two poses or a tilted log
-    (:data:`MAX_TILT_DEG`) is a one-line :class:`FormatError` naming the file and line."""
+    timestamp not after the previous one, fewer than two poses, timestamps that are not
+    seconds (:data:`MAX_MEDIAN_STEP_S`) or a tilted log (:data:`MAX_TILT_DEG`) is a one-line
+    :class:`FormatError` naming the file (and the line, for a row)."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -94,6 +96,11 @@ def read_tum(path: str | os.PathLike) -> PoseLog:
     if len(rows) < 2:
         raise FormatError(f"{path}: needs at least 2 poses, found {len(rows)}")
     a = np.asarray(rows, dtype=np.float64)
+    step = float(np.median(np.diff(a[:, 0])))
+    if step > MAX_MEDIAN_STEP_S:
+        raise FormatError(f"{path}: the timestamps step by a median of {step:.4g}, not seconds "
+                          "apart as a pose log's are (TUM timestamps are seconds; divide "
+                          "nanoseconds by 1e9)")
     q = a[:, 4:] / np.linalg.norm(a[:, 4:], axis=1, keepdims=True)
     qx, qy, qz, qw = q.T
     # rotation matrix entries: the body's x axis in the world (r00, r10) and its z axis' height
