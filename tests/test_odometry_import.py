@@ -197,3 +197,12 @@ def test_the_shipped_wheel_log_reads_back_the_shipped_readings(tmp_path):
     new = load_sequence(out)
     np.testing.assert_allclose(new.odometry, wheel.odometry, atol=1e-9)
     np.testing.assert_array_equal(new.odometry_sigma, wheel.odometry_sigma)
+    # over the simulated file itself: the simulator's stored parameters go (they would be stale)
+    assert "odometry_seed" in wheel.extras
+    rc = data_main(["add-odometry", str(EXAMPLE.parent / "students_wheel.npz"), "--tum",
+                    str(EXAMPLE.parent / "students_wheel.tum"), "--sigma", "0.03", "0.03",
+                    "0.02", "--out", str(out)])
+    assert rc == 0
+    new = load_sequence(out)
+    assert not any(k.startswith("odometry_") for k in new.extras)
+    np.testing.assert_allclose(new.odometry, wheel.odometry, atol=1e-9)

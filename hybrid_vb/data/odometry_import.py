@@ -167,7 +167,8 @@ def with_log(seq: Sequence, log: PoseLog, sigma, kind: str = "wheel",
     """``seq`` with ``odometry`` = :func:`readings_at` of ``log`` at its frames' times
     (``first_frame_time + t * seq.dt``; None: the log's first timestamp; ``mount``: the
     camera's pose in the logged body's frame) and
-    ``odometry_sigma`` = ``sigma`` (3,) ``[m, m, rad]`` per step of ``seq.dt``. Returns the
+    ``odometry_sigma`` = ``sigma`` (3,) ``[m, m, rad]`` per step of ``seq.dt`` (a simulated
+    sensor's stored ``odometry_*`` parameters, now stale, left out). Returns the
     sequence and how many of its T - 1 steps have no reading; a log that covers no step is a
     one-line :class:`ConfigError`."""
     sig = np.asarray(sigma, dtype=np.float64).reshape(-1)
@@ -191,7 +192,10 @@ def with_log(seq: Sequence, log: PoseLog, sigma, kind: str = "wheel",
             f"[{log.t[0]:.3f}, {log.t[-1]:.3f}] s with samples at most {max_gap:g} s apart "
             f"(the sequence's frames run {times[0]:.3f} .. {times[-1]:.3f} s on the log's "
             "clock); set --first-frame-time to the log's time of the first frame")
-    return replace(seq, odometry=odo, odometry_sigma=sig), missing
+    # a simulated sensor's stored parameters (data build --odometry) describe readings no
+    # longer there
+    extras = {k: v for k, v in seq.extras.items() if not k.startswith("odometry_")}
+    return replace(seq, odometry=odo, odometry_sigma=sig, extras=extras), missing
 
 
 def add_odometry(seq_path: str | os.PathLike, tum_path: str | os.PathLike,
