@@ -49,8 +49,9 @@ def _one(args):
     if not use_odo:
         seq = replace(seq, odometry=None, odometry_sigma=None)
     batch = name.endswith(", batch")
+    # ", no speed": the batch without its absolute-motion prior (batch.BATCH_SPEED_PRIOR)
     run = run_rollout(model, seq, SmootherConfig.from_dict(cfgd), smooth, batch=batch,
-                      guide=guide)
+                      guide=guide, batch_speed_prior=", no speed" not in name)
     if batch:  # the batch solve of the whole sequence (smooth --estimate batch)
         return name, i, error_terms(seq, run.smoothed_camera, run.smoothed_positions,
                                     "rollout", run.smoothed_positions_cov,
@@ -159,6 +160,11 @@ def variants(base: SmootherConfig, names=None) -> dict[str, tuple[SmootherConfig
     # "huber SIGMA/K/PASSES"; the default with a wheel since session 20 is 0.05/1.5/2, and
     # "default, no huber, batch" is the batch before it
     v["default, no huber, batch"] = (replace(shipped, odometry_batch_accel_huber=None), True)
+    # ... without the batch's speed prior (with a wheel the odometry holds the speed), and
+    # without both
+    v["default, no speed, batch"] = (shipped, True)
+    v["default, no speed, no huber, batch"] = (replace(shipped, odometry_batch_accel_huber=None),
+                                               True)
     for hb in ((0.05, 1.5, 2), (0.1, 1.0, 2), (0.03, 2.0, 2), (0.05, 1.5, 1), (0.02, 1.5, 3),
                (0.025, 1.5, 2)):
         tag = "/".join(f"{x:g}" for x in hb)
