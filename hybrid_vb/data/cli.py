@@ -156,7 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "dx, dy), e.g. a phone's orientation log (default wheel)")
     o.add_argument("--first-frame-time", type=float, default=None, metavar="S",
                    help="the log's time (s) of the sequence's first frame (default: the "
-                   "log's first timestamp, a log started with the video)")
+                   "log's first timestamp, a log started with the video). For an import-mot "
+                   "file whose first frame number is n (frame_ids[0]) and a log stamped on the "
+                   "video's clock from S at its frame 1: S + (n - 1) / fps")
     o.add_argument("--max-gap", type=float, default=1.0, metavar="S",
                    help="no reading across two log samples further apart than S seconds "
                    "(default 1)")
