@@ -111,8 +111,8 @@ def main():
         m = summarize([_terms(s, r, f, g) for s, r in zip(seqs, runs)])
         print(f"| {name} (F {f:.3f}, G {g:.3f}) | {m['in95']:.3f} | {m['camera_in95']:.3f} | "
               f"{m['yaw_in95']:.3f} |")
+    names = list(dict.fromkeys(scene_of))
     if a.camera_factors is not None:
-        names = list(dict.fromkeys(scene_of))
         print("\ncamera-only factor Fc on the camera's position ramp: camera in95, pooled and "
               "per scene")
         print("| Fc | pooled | " + " | ".join(names) + " |")
@@ -130,7 +130,6 @@ def main():
             print(f"| {fc:g} | " + " | ".join(cells) + " |")
     print(f"\nthe rule with a floor phi (F = sqrt(phi^2 + (1 - phi^2) {rule[0]:.3f}^2), G = "
           f"{rule[1]:.3f}): positions / camera / yaw in95, pooled and per scene")
-    names = list(dict.fromkeys(scene_of))
     print("| phi | F | pooled | " + " | ".join(names) + " |")
     print("|---:|---:|---|" + "---|" * len(names))
     for phi in floors:

@@ -124,17 +124,15 @@ def poses_at(log: PoseLog, times: np.ndarray, max_gap: float) -> np.ndarray:
     or between two samples more than ``max_gap`` s apart."""
     times = np.asarray(times, dtype=np.float64)
     out = np.full((times.size, 3), np.nan)
-    i = np.searchsorted(log.t, times, side="right") - 1  # the sample at or before each time
-    for f, (tau, k) in enumerate(zip(times, i)):
-        if k < 0 or tau > log.t[-1]:
-            continue
-        if tau == log.t[k]:
-            out[f] = log.pose[k]
-            continue
-        if log.t[k + 1] - log.t[k] > max_gap:
-            continue
-        s = (tau - log.t[k]) / (log.t[k + 1] - log.t[k])
-        out[f] = geo.pose_interpolate(log.pose[k], log.pose[k + 1], s)
+    k = np.searchsorted(log.t, times, side="right") - 1  # the sample at or before each time
+    inside = (k >= 0) & (times <= log.t[-1])
+    exact = inside & (log.t[np.clip(k, 0, None)] == times)
+    out[exact] = log.pose[k[exact]]
+    a = np.clip(k, 0, log.t.size - 2)  # the interval [a, a + 1] around each time
+    gap = log.t[a + 1] - log.t[a]
+    between = inside & ~exact & (gap <= max_gap)
+    s = (times[between] - log.t[a[between]]) / gap[between]
+    out[between] = geo.pose_interpolate(log.pose[a[between]], log.pose[a[between] + 1], s)
     return out
 
 
