@@ -33,6 +33,8 @@ import numpy as np
 
 from . import geometry as geo
 from .data.render import CameraConfig
+from .errors import ConfigError
+from .npzio import check_writable, write_text_atomic
 from .sequence import Sequence
 
 
@@ -227,6 +229,11 @@ def main(argv=None) -> int:
     p.add_argument("--scaleout-repeats", type=int, default=3)
     p.add_argument("--out", type=Path, default=Path("results"))
     a = p.parse_args(argv)
+    try:  # before the minutes of measuring, not after them
+        check_writable(a.out, f"--out {a.out}")
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if a.only_scaleout:
         return _scaleout_main(a, argv)
     import torch
@@ -291,10 +298,9 @@ def main(argv=None) -> int:
     report.update(stream_latency=stream_rows, stream_memory=smem)
     text = "\n".join(text)
     print(text)
-    a.out.mkdir(parents=True, exist_ok=True)
     name = "bench_stream" if a.only_stream else "bench"
-    (a.out / f"{name}.md").write_text(text + "\n")
-    (a.out / f"{name}.json").write_text(json.dumps(report, indent=1))
+    write_text_atomic(a.out / f"{name}.md", text + "\n")
+    write_text_atomic(a.out / f"{name}.json", json.dumps(report, indent=1))
     return 0
 
 
@@ -307,10 +313,9 @@ def _scaleout_main(a, argv) -> int:
             f"`python -m hybrid_vb.bench {' '.join(argv if argv is not None else sys.argv[1:])}`"
             f"\n\n{markdown(r)}")
     print(text)
-    a.out.mkdir(parents=True, exist_ok=True)
-    (a.out / "bench_scaleout.md").write_text(text + "\n")
-    (a.out / "bench_scaleout.json").write_text(json.dumps({"machine": machine(), **r},
-                                                           indent=1))
+    write_text_atomic(a.out / "bench_scaleout.md", text + "\n")
+    write_text_atomic(a.out / "bench_scaleout.json",
+                      json.dumps({"machine": machine(), **r}, indent=1))
     return 0
 
 

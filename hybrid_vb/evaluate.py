@@ -25,6 +25,7 @@ from .data.eth_ucy import TRAIN_SCENES
 from .data.render import RenderConfig, render_scene
 from .errors import HybridVBError
 from .metrics import error_terms, summarize
+from .npzio import check_writable, write_text_atomic
 
 CK_DIR = Path(__file__).resolve().parent / "checkpoints"
 
@@ -256,6 +257,7 @@ def main(argv=None) -> int:
            "network": {}, "refine": {}}
     md = [f"Command: `{out['command']}`  \nMachine: {out['machine']}\n"]
     try:
+        check_writable(a.out, f"--out {a.out}")  # before the hour of work, not after it
         backend = parallel.from_args(a)
         for cond in a.conditions:
             for proto in a.protocols:
@@ -299,12 +301,17 @@ def main(argv=None) -> int:
         return 2
     text = "\n".join(md) + "\n"
     print(text)
-    a.out.mkdir(parents=True, exist_ok=True)
     name = {"network": "table_network", "refine": "table_refine", "both": "table"}[a.table]
     if a.odometry != "none":
         name += f"_{a.odometry}"
-    (a.out / f"{name}.md").write_text(text)
-    (a.out / f"{name}.json").write_text(json.dumps(out, indent=1, default=_json_default))
+    try:
+        write_text_atomic(a.out / f"{name}.md", text)
+        write_text_atomic(a.out / f"{name}.json",
+                          json.dumps(out, indent=1, default=_json_default))
+    except OSError as exc:  # the tables are printed above: nothing computed is lost
+        print(f"error: --out {a.out}: {exc.strerror or type(exc).__name__} (the tables are "
+              "printed above)", file=sys.stderr)
+        return 2
     print(f"wrote {a.out / (name + '.md')} and .json", file=sys.stderr)
     return 0
 

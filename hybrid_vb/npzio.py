@@ -32,6 +32,15 @@ def read_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
     try:
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
+    except OSError as exc:
+        raise FormatError(f"{path}: cannot be read ({_short(exc)})") from None
+    if not magic.startswith(b"PK") and not magic.startswith(b"\x93NUMPY"):
+        # numpy would call any other file "pickled (object) data", which misleads
+        what = "an empty file" if not magic else "not a zip archive"
+        raise FormatError(f"{path}: not a .npz archive ({what})")
+    try:
         npz = np.load(path, allow_pickle=False)
     except Exception as exc:  # numpy raises many kinds for garbage input
         raise FormatError(f"{path}: not a .npz archive ({_short(exc)})") from None
@@ -95,6 +104,28 @@ def write_atomic(path: str | os.PathLike, write, binary: bool = False) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def check_writable(folder: str | os.PathLike, what: str) -> None:
+    """Raise a one-line :class:`~hybrid_vb.errors.ConfigError` naming ``what`` (the argument
+    the folder came from) unless a file can be written in ``folder`` (created if missing):
+    checked before a long run, so that its results are not computed for nowhere."""
+    from .errors import ConfigError
+
+    folder = Path(folder)
+    up = folder
+    while not up.exists() and up != up.parent:
+        up = up.parent
+    if up.exists() and not up.is_dir():
+        raise ConfigError(f"{what}: {up} is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".hybrid_vb.", suffix=".tmp", dir=folder)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ConfigError(f"{what}: cannot write to the folder {folder} ({reason})") from None
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:

@@ -30,6 +30,7 @@ import numpy as np
 
 from .errors import HybridVBError
 from .metrics import error_terms, per_sequence, ratio_interval, summarize
+from .npzio import check_writable, write_text_atomic
 from .sequence import load_result, load_sequence
 
 RAW, BASE = "network alone (raw_*)", "baseline network alone (its raw_*)"
@@ -117,6 +118,8 @@ def main(argv=None) -> int:
         return 2
     np.seterr(all="ignore")
     try:
+        if a.json is not None:
+            check_writable(a.json.parent, f"--json {a.json}")
         out = score(a.sequences, a.results, a.baseline, a.common)
     except HybridVBError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -147,7 +150,7 @@ def main(argv=None) -> int:
                 f"{q['a_below']} of {q['n']}, x{q['ratio_without_worst']:.3f} without the "
                 "worst sequence" for k in r for q in [r[k]["per_sequence"]]))
     if a.json:
-        a.json.write_text(json.dumps(out, indent=1))
+        write_text_atomic(a.json, json.dumps(out, indent=1))
     return 0
 
 

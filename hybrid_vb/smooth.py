@@ -49,7 +49,7 @@ from .estimator import (  # noqa: F401 (re-exported)
     checkpoint_id,
     default_checkpoint,
 )
-from .npzio import write_text_atomic
+from .npzio import check_writable, write_text_atomic
 from .sequence import load_sequence, save_result
 from .smooth_jobs import (  # noqa: F401 (re-exported)
     Job,
@@ -220,6 +220,16 @@ def _main(args) -> int:
         found = [(job, finished(job, args)) for job in jobs]
         done = [(job, res) for job, res in found if res is not None]
         jobs = [job for job, res in found if res is None]
+    # every place a result, the plot or the table goes, checked before the work is done
+    where = {}
+    for job in jobs:
+        where.setdefault(job.out.parent, f"--out {args.out}" if args.out is not None
+                         else f"{job.path}: its result {job.out}")
+    for flag in ("plot", "json"):
+        if getattr(args, flag) is not None:
+            where.setdefault(getattr(args, flag).parent, f"--{flag} {getattr(args, flag)}")
+    for folder, what in where.items():
+        check_writable(folder, what)
     refine = args.refine == "on"
     terms = {"refine-off": [], "odometry alone": [], "refine-on, no odometry": [],
              "refine-on": []}
@@ -268,6 +278,10 @@ def _main(args) -> int:
         for i, job in enumerate(jobs):
             if job.rate_note and not args.quiet:
                 print(job.rate_note, file=sys.stderr)
+            if job.no_boxes:
+                bar.write(f"{job.path.name}: not one pedestrian box in any frame; nothing for "
+                          "the smoother to refine against (the camera is the network's guess "
+                          "alone)", file=sys.stderr)
             try:
                 seq = load_sequence(job.path)
             except Exception as exc:  # changed or removed since it was validated

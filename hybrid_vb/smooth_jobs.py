@@ -90,6 +90,7 @@ class Job:
     n_key: int
     rate_note: str | None
     dropped: str | None  # what the input rule drops, or None
+    no_boxes: bool = False  # not one box in any frame: nothing for the smoother to use
 
 
 def validate(path: Path, args, n_inputs: int) -> Job:
@@ -110,7 +111,8 @@ def validate(path: Path, args, n_inputs: int) -> Job:
     return Job(path=path, out=output_path(path, args.out, n_inputs), T=seq.T, N=seq.N,
                track_ids=np.asarray(seq.track_ids), has_gt=seq.has_ground_truth,
                n_key=int(kf.index.size), rate_note=note,
-               dropped=dropped.describe() if dropped.count else None)
+               dropped=dropped.describe() if dropped.count else None,
+               no_boxes=not bool(seq.observed.any()))
 
 
 def finished(job: Job, args):

@@ -49,6 +49,7 @@ from .model.config import ModelConfig, TrainConfig
 from .model.dataset import FrameDataset, map_batch, perturb_inputs, select_rows
 from .model.losses import Criterion
 from .model.rollout import one_step, rollout_sequences
+from .npzio import check_writable
 
 
 class NonFiniteLoss(HybridVBError):
@@ -452,6 +453,9 @@ def main(argv=None) -> int:
                                 "--bptt-refresh positive")
         if a.init and not Path(a.init).is_file():
             raise HybridVBError(f"--init {a.init}: no such file")
+        for flag, value in (("--out", a.out), ("--loss-log", a.loss_log)):
+            if value is not None:  # checked before the training, not after it
+                check_writable(Path(value).parent, f"{flag} {value}")
         if a.max_sequences is not None and a.max_sequences <= 0:
             raise HybridVBError("--max-sequences must be positive")
         if a.device == "cuda" and not torch.cuda.is_available():

@@ -162,8 +162,11 @@ def test_single_frame(tmp_path):
 def test_not_an_npz(tmp_path):
     p = tmp_path / "junk.npz"
     p.write_text("this is not a zip file\n")
-    with pytest.raises(FormatError, match="not a .npz"):
-        load_sequence(p)
+    with pytest.raises(FormatError, match=r"not a \.npz archive \(not a zip archive\)$"):
+        load_sequence(p)  # not numpy's "pickled (object) data", which misleads
+    (tmp_path / "zero.npz").write_bytes(b"")
+    with pytest.raises(FormatError, match=r"\(an empty file\)$"):
+        load_sequence(tmp_path / "zero.npz")
     p2 = tmp_path / "arr.npz"
     with open(p2, "wb") as fh:
         np.save(fh, np.ones(3))

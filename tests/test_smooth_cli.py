@@ -244,9 +244,26 @@ def test_a_sequence_where_nobody_is_ever_seen(tmp_path, capsys, protocol, refine
     out = tmp_path / "r.npz"
     rc = smooth_main([str(src), "--protocol", protocol, "--refine", refine, "--estimate",
                       estimate, "--out", str(out)])
-    assert rc == 0, capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert rc == 0, err
     res = load_result(out)
     assert res.positions.shape == (seq.T, 0, 2) and np.isfinite(res.camera).all()
+    assert "empty.npz: not one pedestrian box in any frame" in err
+
+
+def test_an_unwritable_output_is_refused_before_the_work(tmp_path, capsys):
+    src = short_copy(HOTEL, tmp_path / "hotel.npz")
+    blocker = tmp_path / "file"  # a file where a folder is needed: no folder can be made there
+    blocker.write_text("x")
+    for flag, value in (("--out", blocker / "r.npz"), ("--out", blocker / "res"),
+                        ("--plot", blocker / "p.png"), ("--json", blocker / "t.json")):
+        rc = smooth_main([str(src), flag, str(value), "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and err.count("\n") == 0, err
+        assert err.startswith(f"error: {flag} {value}: {blocker} is a file, not a folder"), err
+        assert "Traceback" not in err
+    assert not list(tmp_path.glob("*.result.npz"))  # nothing was run
+    assert not any(p.name.endswith(".tmp") for p in tmp_path.rglob("*"))
 
 
 def test_each_protocol_runs_its_own_shipped_model(tmp_path):

@@ -12,6 +12,7 @@ def main(argv=None) -> int:
 
     from .. import parallel
     from ..errors import HybridVBError
+    from ..npzio import check_writable
 
     p = argparse.ArgumentParser(prog="python -m hybrid_vb.calibration",
                                 description="Fit the smoother's noise on a checkpoint's val part "
@@ -46,6 +47,10 @@ def main(argv=None) -> int:
     if a.cameras < 0:
         p.error("--cameras must be >= 0")
     try:
+        for ck in a.checkpoints:  # each is rewritten in place: checked before the work
+            if not Path(ck).is_file():
+                raise HybridVBError(f"{ck}: no such checkpoint")
+            check_writable(Path(ck).parent, str(ck))
         backend = parallel.from_args(a)
         for ck in a.checkpoints:
             calibrate_checkpoint(ck, a.max_sequences, log=lambda m, ck=ck: print(f"{ck}: {m}"),

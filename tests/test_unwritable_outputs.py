@@ -1,0 +1,60 @@
+"""Every long command refuses an output it cannot write *before* its work, in one line: the
+results of an hour of evaluation or training are not computed for nowhere."""
+
+import time
+
+import pytest
+
+from hybrid_vb.bench import main as bench_main
+from hybrid_vb.evaluate import main as evaluate_main
+from hybrid_vb.npzio import check_writable
+from hybrid_vb.score import main as score_main
+from hybrid_vb.train import main as train_main
+
+
+@pytest.fixture
+def blocker(tmp_path):
+    p = tmp_path / "a_file"  # a file where a folder is needed
+    p.write_text("x")
+    return p
+
+
+@pytest.mark.parametrize("name,main,argv", [
+    ("evaluate", evaluate_main, ["--table", "network", "--max-sequences", "1",
+                                 "--protocols", "one-step", "--conditions", "ideal",
+                                 "--out", "{b}/res"]),
+    ("bench", bench_main, ["--only-stream", "--out", "{b}/res"]),
+    ("train", train_main, ["--scene", "hotel", "--split", "intra", "--minutes", "0.01",
+                           "--out", "{b}/model.pt"]),
+    ("train loss log", train_main, ["--scene", "hotel", "--split", "intra", "--minutes", "0.01",
+                                    "--out", "{t}/model.pt", "--loss-log", "{b}/log.jsonl"]),
+    ("score", score_main, ["{t}", "{t}", "--json", "{b}/score.json"]),
+])
+def test_refused_before_the_work(tmp_path, blocker, capsys, name, main, argv):
+    argv = [a.format(b=blocker, t=tmp_path) for a in argv]
+    t0 = time.perf_counter()
+    rc = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    assert err.count("\n") == 0 and "Traceback" not in err, err
+    assert f"{blocker} is a file, not a folder" in err and err.startswith("error: --"), err
+    assert time.perf_counter() - t0 < 30  # no rendering, no training, no measuring ran
+    assert not (tmp_path / "model.pt").exists()
+
+
+def test_check_writable(tmp_path):
+    check_writable(tmp_path / "new" / "deeper", "--out x")  # made, and writable
+    assert (tmp_path / "new" / "deeper").is_dir()
+    assert [p.name for p in (tmp_path / "new" / "deeper").iterdir()] == []  # no probe left
+    f = tmp_path / "f"
+    f.write_text("x")
+    with pytest.raises(Exception, match=r"^--out y: .*f is a file, not a folder$"):
+        check_writable(f / "sub", "--out y")
+
+
+def test_calibration_names_a_missing_checkpoint(tmp_path, capsys):
+    from hybrid_vb.calibration.cli import main as calibration_main
+
+    missing = tmp_path / "none.pt"
+    assert calibration_main([str(missing)]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {missing}: no such checkpoint"
