@@ -91,6 +91,7 @@ def write_atomic(path: str | os.PathLike, write, binary: bool = False) -> Path:
     put it in place with ``os.replace``: an interrupted run never leaves half a file (only a
     hidden ``.NAME.*.tmp`` after a hard kill). Returns the path."""
     path = Path(path)
+    _no_file_in_the_way(path.parent, str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -106,6 +107,18 @@ def write_atomic(path: str | os.PathLike, write, binary: bool = False) -> Path:
     return path
 
 
+def _no_file_in_the_way(folder: Path, what: str) -> None:
+    """Raise a one-line ConfigError when ``folder`` or the nearest of its parents that exists
+    is a file (mkdir would say only "File exists" or "Not a directory")."""
+    from .errors import ConfigError
+
+    up = Path(folder)
+    while not up.exists() and up != up.parent:
+        up = up.parent
+    if up.exists() and not up.is_dir():
+        raise ConfigError(f"{what}: {up} is a file, not a folder")
+
+
 def check_writable(folder: str | os.PathLike, what: str) -> None:
     """Raise a one-line :class:`~hybrid_vb.errors.ConfigError` naming ``what`` (the argument
     the folder came from) unless a file can be written in ``folder`` (created if missing):
@@ -113,11 +126,7 @@ def check_writable(folder: str | os.PathLike, what: str) -> None:
     from .errors import ConfigError
 
     folder = Path(folder)
-    up = folder
-    while not up.exists() and up != up.parent:
-        up = up.parent
-    if up.exists() and not up.is_dir():
-        raise ConfigError(f"{what}: {up} is a file, not a folder")
+    _no_file_in_the_way(folder, what)
     try:
         folder.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=".hybrid_vb.", suffix=".tmp", dir=folder)

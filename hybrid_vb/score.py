@@ -1,4 +1,5 @@
-"""``python -m hybrid_vb.score SEQ_DIR RES_DIR``: metrics from written files only.
+"""``python -m hybrid_vb.score SEQ_DIR RES_DIR``: metrics from written files only (or
+``score SEQ.npz RESULT.npz`` for one file).
 
 Pairs every ``<name>.npz`` of SEQ_DIR (with ground truth) with ``<name>.result.npz`` of RES_DIR
 and prints the pooled metrics of the refined estimate (``camera`` / ``positions`` /
@@ -55,12 +56,25 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
         terms[BASE] = []
     protocols = set()
     missing = missing_base = 0
-    for sp in sorted(seq_dir.glob("*.npz")):
-        rp = res_dir / f"{sp.name[:-4]}.result.npz"
+    for where, p in (("sequences", seq_dir), ("results", res_dir), ("--baseline", baseline_dir)):
+        if p is not None and not p.exists():
+            raise HybridVBError(f"{where} {p}: no such file or folder")
+    seqs = [seq_dir] if seq_dir.is_file() else sorted(
+        p for p in seq_dir.glob("*.npz") if not p.name.endswith(".result.npz"))
+    for where, p in (("results", res_dir), ("--baseline", baseline_dir)):
+        if p is not None and p.is_file() and not seq_dir.is_file():
+            raise HybridVBError(f"{where} {p}: a single result file scores a single sequence "
+                                f"file; {seq_dir} is a folder (give its results' folder)")
+
+    def result_of(folder: Path, sp: Path) -> Path:  # a file given as such, or by name
+        return folder if folder.is_file() else folder / f"{sp.name[:-4]}.result.npz"
+
+    for sp in seqs:
+        rp = result_of(res_dir, sp)
         if not rp.is_file():
             missing += 1
             continue
-        bp = None if baseline_dir is None else baseline_dir / rp.name
+        bp = None if baseline_dir is None else result_of(baseline_dir, sp)
         if bp is not None and not bp.is_file():
             if not common:
                 raise HybridVBError(f"--baseline: {bp} is missing (it must hold a result for "
@@ -103,8 +117,11 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m hybrid_vb.score", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("sequences", type=Path)
-    p.add_argument("results", type=Path)
+    p.add_argument("sequences", type=Path,
+                   help="a folder of sequence files with ground truth (results in it are "
+                   "skipped), or one sequence file")
+    p.add_argument("results", type=Path,
+                   help="the folder of their NAME.result.npz, or one result file")
     p.add_argument("--baseline", type=Path, default=None, metavar="BASE_DIR",
                    help="result files of another run of the same sequences: also score its "
                    "network alone, and the ratios of this run's refined estimate to it")
@@ -124,7 +141,8 @@ def main(argv=None) -> int:
     except HybridVBError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"{out['protocol']} protocol, {out['refined']['n_sequences']} sequences "
+    n = out["refined"]["n_sequences"]
+    print(f"{out['protocol']} protocol, {n} sequence{'s' if n != 1 else ''} "
           f"({out['unmatched_sequences']} without a result"
           + (f", {out['without_baseline']} left out without a baseline result"
              if out["without_baseline"] else "") + "):")
@@ -143,8 +161,11 @@ def main(argv=None) -> int:
         if key in out:
             r = out[key]
             print(f"refined / {name}: " + ", ".join(
-                f"{k} x{r[k]['ratio']:.3f} [{r[k]['low']:.3f}, {r[k]['high']:.3f}]" for k in r)
-                + " (95 % paired bootstrap over sequences)")
+                f"{k} x{r[k]['ratio']:.3f}" + (f" [{r[k]['low']:.3f}, {r[k]['high']:.3f}]"
+                                               if n > 1 else "") for k in r)
+                + (" (95 % paired bootstrap over sequences)" if n > 1 else ""))
+            if n < 2:  # one sequence: no interval, no sequence to leave out
+                continue
             print("  per sequence: " + "; ".join(
                 f"{k} median {q['median_a']:.3f} against {q['median_b']:.3f}, below on "
                 f"{q['a_below']} of {q['n']}, x{q['ratio_without_worst']:.3f} without the "

@@ -230,6 +230,21 @@ def test_score_reads_only_the_written_files(tmp_path, capsys):
     assert "1 left out without a baseline result" in capsys.readouterr().out
     assert score_main([str(d), str(tmp_path / "res"), "--common"]) == 2
     assert "--common needs --baseline" in capsys.readouterr().err
+    # one file and its result, as `smooth FILE` writes it; results beside the sequences skipped
+    single = score(d / "a.npz", tmp_path / "res" / "a.result.npz")
+    (d / "b.npz").rename(tmp_path / "b.npz")
+    for k in ("dx", "dt", "in95"):
+        assert single["refined"][k] == pytest.approx(one["refined"][k], rel=1e-12)
+    (tmp_path / "b.npz").rename(d / "b.npz")
+    (tmp_path / "res" / "a.result.npz").rename(d / "a.result.npz")
+    assert score(d, d)["refined"]["n_sequences"] == 1  # a.result.npz is no sequence
+    assert score_main([str(d / "a.npz"), str(d / "a.result.npz")]) == 0
+    printed = capsys.readouterr().out
+    assert "1 sequence (0 without" in printed and "per sequence" not in printed
+    assert score_main([str(d), str(d / "a.result.npz")]) == 2
+    assert "a single result file scores a single sequence file" in capsys.readouterr().err
+    assert score_main([str(tmp_path / "absent"), str(d)]) == 2
+    assert capsys.readouterr().err.strip().endswith("absent: no such file or folder")
 
 
 @pytest.mark.parametrize("protocol,refine,estimate", [

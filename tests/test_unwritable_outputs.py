@@ -6,6 +6,7 @@ import time
 import pytest
 
 from hybrid_vb.bench import main as bench_main
+from hybrid_vb.data.cli import main as data_main
 from hybrid_vb.evaluate import main as evaluate_main
 from hybrid_vb.npzio import check_writable
 from hybrid_vb.score import main as score_main
@@ -29,6 +30,10 @@ def blocker(tmp_path):
     ("train loss log", train_main, ["--scene", "hotel", "--split", "intra", "--minutes", "0.01",
                                     "--out", "{t}/model.pt", "--loss-log", "{b}/log.jsonl"]),
     ("score", score_main, ["{t}", "{t}", "--json", "{b}/score.json"]),
+    ("data build", data_main, ["build", "--scene", "hotel", "--condition", "ideal", "--split",
+                               "intra", "--part", "val", "--out", "{b}/seqs", "--quiet"]),
+    ("data build, every part", data_main, ["build", "--scene", "hotel", "--condition", "ideal",
+                                           "--split", "intra", "--out", "{b}", "--quiet"]),
 ])
 def test_refused_before_the_work(tmp_path, blocker, capsys, name, main, argv):
     argv = [a.format(b=blocker, t=tmp_path) for a in argv]
@@ -38,6 +43,7 @@ def test_refused_before_the_work(tmp_path, blocker, capsys, name, main, argv):
     assert rc == 2, err
     assert err.count("\n") == 0 and "Traceback" not in err, err
     assert f"{blocker} is a file, not a folder" in err and err.startswith("error: --"), err
+    assert err.split()[1] in argv  # names the flag it came from
     assert time.perf_counter() - t0 < 30  # no rendering, no training, no measuring ran
     assert not (tmp_path / "model.pt").exists()
 
@@ -58,3 +64,13 @@ def test_calibration_names_a_missing_checkpoint(tmp_path, capsys):
     missing = tmp_path / "none.pt"
     assert calibration_main([str(missing)]) == 2
     assert capsys.readouterr().err.strip() == f"error: {missing}: no such checkpoint"
+
+
+def test_a_file_in_the_way_of_a_written_file(tmp_path, blocker, capsys):
+    """Any output path (here export-mot's) under a file: the file named, not "File exists"."""
+    from pathlib import Path
+
+    seq = Path(__file__).resolve().parents[1] / "examples" / "hotel_ideal.npz"
+    assert data_main(["export-mot", str(seq), "--out", str(blocker / "m.txt")]) == 2
+    assert capsys.readouterr().err.strip() == (f"error: {blocker / 'm.txt'}: {blocker} is a "
+                                               "file, not a folder")

@@ -198,6 +198,10 @@ def cmd_build(args) -> int:
         ocfg = parse_params(args.odometry_params, args.odometry)
     elif args.odometry_params:
         raise HybridVBError("--odometry-params needs --odometry wheel or gyro")
+    from ..npzio import check_writable
+
+    for part in parts:  # before the rendering, not after it
+        check_writable(args.out if args.part else args.out / part, f"--out {args.out}")
     n_seq = n_frames = n_vis = 0
     for part in parts:
         out = args.out if args.part else args.out / part
