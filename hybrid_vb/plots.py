@@ -123,6 +123,9 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4):
     axes[0].set_title(f"{seq.scene or 'sequence'}: tracks (lines){over}; "
                       "2-sigma at each track's end", fontsize=10)
     axes[1].set_title("camera trajectory, 2-sigma ellipses", fontsize=10)
-    axes[1].legend(loc="best", fontsize=8)
+    # below the axes: a straight walk fills its flat panel, and a legend inside would hide it
+    # (the pad in font sizes, clear of the tick labels and the x label whatever the height)
+    axes[1].legend(loc="upper center", bbox_to_anchor=(0.5, 0.0), borderaxespad=4.5, ncol=2,
+                   fontsize=8, frameon=False)
     fig.tight_layout()
     return fig
