@@ -147,6 +147,11 @@ def test_smooth_uses_odometry_and_prints_the_baselines(tmp_path, capsys):
     np.testing.assert_allclose(np.c_[dr.get_xdata(), dr.get_ydata()],
                                res.extras["odometry_camera"][:, :2])
     assert "camera, refined with odometry" in lines
+    fig.canvas.draw()  # the legend: below the axes and their x label, inside the figure
+    ax = fig.axes[1]
+    leg = ax.get_legend().get_window_extent()
+    assert leg.y1 < ax.xaxis.label.get_window_extent().y0 and leg.y0 > 0
+    assert leg.y1 < ax.get_window_extent().y0
     fig2 = draw_result(seq, load_result(tmp_path / "r2.npz"))
     assert not any("odometry" in ln.get_label() for ln in fig2.axes[1].get_lines())
 
