@@ -60,6 +60,7 @@ from .smooth_jobs import (  # noqa: F401 (re-exported)
     results_table,
     validate,
 )
+from .smooth_report import Tally, result_warnings, warn
 from .smoother_config import BATCH_SOLVES, ODOMETRY_RAMPS, ROBUST_MOTIONS
 
 
@@ -164,17 +165,8 @@ def _run_task(est: Estimator, task):
     return est.run(seq, protocol, refine, progress=progress, estimate=estimate, where=where)
 
 
-def _main(args) -> int:
-    from tqdm import tqdm
-
-    from .metrics import error_terms, summarize
-
-    empty: list[str] = []
-    files = expand_inputs(args.inputs, empty)
-    if empty and not files:
-        raise ConfigError(empty[0] if len(empty) == 1 else "; ".join(empty))
-    if args.out is not None and len(files) > 1 and args.out.suffix == ".npz":
-        raise ConfigError(f"--out {args.out}: several inputs need an output folder")
+def _check_options(args) -> None:
+    """The options that only go together, and ``--estimate``'s default (set on ``args``)."""
     if args.estimate is None:  # offline by default where the graph runs over the sequence
         args.estimate = ("batch" if args.refine == "on" and args.protocol == "rollout"
                          else "online")
@@ -187,15 +179,26 @@ def _main(args) -> int:
     if args.robust_motion != "default" and args.estimate != "batch":
         raise ConfigError(f"--robust-motion {args.robust_motion} needs --estimate batch (got "
                           f"--estimate {args.estimate})")
-    # 1. every input validated first, every error listed (one line each), under the input
-    # rule the model's smoother needs (FORMAT.md, "Unusable boxes")
+
+
+def _collect(args):
+    """Every input validated first, every error printed (one line each), under the input rule
+    the model's smoother needs (FORMAT.md, "Unusable boxes"). Returns ``(jobs to run, done,
+    failed, n_inputs, n_files)``: ``done`` the ``(job, result)`` of inputs an earlier run
+    finished (``--skip-existing``), ``failed`` the inputs refused."""
+    empty: list[str] = []
+    files = expand_inputs(args.inputs, empty)
+    if empty and not files:
+        raise ConfigError(empty[0] if len(empty) == 1 else "; ".join(empty))
+    if args.out is not None and len(files) > 1 and args.out.suffix == ".npz":
+        raise ConfigError(f"--out {args.out}: several inputs need an output folder")
+    _check_options(args)
     args.centre_rule = centre_rule(Path(args.checkpoint or default_checkpoint(args.protocol)),
                                    args.protocol)
-    jobs: list[Job] = []
     for msg in empty:
         print(f"error: {msg}", file=sys.stderr)
     failed = len(empty)
-    n_inputs = len(files) + len(empty)
+    jobs: list[Job] = []
     claimed: dict[str, Path] = {}
     for path in files:
         try:
@@ -212,7 +215,7 @@ def _main(args) -> int:
             continue
         claimed[key] = path
         jobs.append(job)
-    done = []  # (job, result) of the inputs finished by an earlier run
+    done = []
     if args.skip_existing:  # a result counts as done only if the same model wrote it
         ck = Path(args.checkpoint or default_checkpoint(args.protocol))
         args.checkpoint_id = checkpoint_id(ck) if ck.is_file() else None
@@ -220,7 +223,11 @@ def _main(args) -> int:
         found = [(job, finished(job, args)) for job in jobs]
         done = [(job, res) for job, res in found if res is not None]
         jobs = [job for job, res in found if res is None]
-    # every place a result, the plot or the table goes, checked before the work is done
+    return jobs, done, failed, len(files) + len(empty), len(files)
+
+
+def _check_outputs(args, jobs: list[Job]) -> None:
+    """Every place a result, the plot or the table goes, checked before the work is done."""
     where = {}
     for job in jobs:
         where.setdefault(job.out.parent, f"--out {args.out}" if args.out is not None
@@ -230,47 +237,30 @@ def _main(args) -> int:
             where.setdefault(getattr(args, flag).parent, f"--{flag} {getattr(args, flag)}")
     for folder, what in where.items():
         check_writable(folder, what)
+
+
+def _main(args) -> int:
+    from tqdm import tqdm
+
+    jobs, done, failed, n_inputs, n_files = _collect(args)
+    _check_outputs(args, jobs)
     refine = args.refine == "on"
-    terms = {"refine-off": [], "odometry alone": [], "refine-on, no odometry": [],
-             "refine-on": []}
-    times = {"refine-off": [0.0, 0], "refine-on": [0.0, 0]}
-    failed_frames = total_frames = dropped_total = written = 0
-    first = None
-
-    def add_terms(seq, res):
-        if not seq.has_ground_truth:
-            return
-        off = error_terms(seq, res.raw_camera, res.raw_positions, args.protocol,
-                          res.extras.get("raw_positions_cov"))
-        on = (error_terms(seq, res.camera, res.positions, args.protocol, res.positions_cov)
-              if refine else None)
-        terms["refine-off"].append(off)
-        if on is not None:
-            terms["refine-on"].append(on)
-        ex = res.extras
-        if "odometry_camera" in ex and np.isfinite(ex["odometry_camera"]).all():
-            terms["odometry alone"].append(error_terms(seq, ex["odometry_camera"],
-                                                       ex["odometry_positions"], args.protocol))
-        if "no_odometry_camera" in ex:
-            terms["refine-on, no odometry"].append(error_terms(
-                seq, ex["no_odometry_camera"], ex["no_odometry_positions"], args.protocol,
-                ex["no_odometry_positions_cov"]))
-
+    tally = Tally(args.protocol, refine)
+    first = None  # (sequence, result) of the first input written: the plot's
     for job, res in done:  # finished earlier: in the table, not in the timings
         try:
-            add_terms(load_sequence(job.path), res)
+            tally.add_terms(load_sequence(job.path), res)
         except Exception as exc:
             print(f"error: {one_line(exc, job.path)}", file=sys.stderr)
             failed += 1
     if done and not args.quiet:
         print(f"skipped {len(done)} input{'s' if len(done) > 1 else ''} whose result is "
               "already there (--skip-existing)", file=sys.stderr)
-    # 2. each sequence on its own (here, in worker processes or on Ray): a failure is named
-    # in one line and the others go on; each result is written as soon as it comes back
+    # each sequence on its own (here, in worker processes or on Ray): a failure is named in
+    # one line and the others go on; each result is written as soon as it comes back
     backend = parallel.from_args(args)
     serial = backend.serial
     bars: dict[int, object] = {}
-
     pending: dict[int, object] = {}  # the sequences handed out, until their result is back
 
     def tasks():
@@ -326,74 +316,39 @@ def _main(args) -> int:
             bars.pop(i).close()
         bar.update(1)
         job = jobs[i]
-        path = job.path
         try:
             if isinstance(value, parallel.TaskFailure):
                 raise HybridVBError(value.message)
             res, t_raw, t_ref = value
             out = save_result(res, job.out)
-            key = res.extras["keyframe"]
-            n_failed = int(res.extras["refine_failed"][key].sum()) if refine else 0
-            n_dropped = int(res.extras["dropped_boxes"].sum())
-            add_terms(seq, res)
+            tally.add_terms(seq, res)
         except Exception as exc:  # KeyboardInterrupt is no Exception: it ends the run
-            bar.write(f"error: {one_line(exc, path)}", file=sys.stderr)
+            bar.write(f"error: {one_line(exc, job.path)}", file=sys.stderr)
             failed += 1
             continue
-        written += 1
-        total_frames += job.n_key
-        failed_frames += n_failed
-        dropped_total += n_dropped
-        if bool(res.extras.get("batch_failed", False)):
-            bar.write(f"{path.name}: the batch solve was not made (a frame without a network "
-                      "prediction, or the solve failed); the online estimate is written "
-                      "(batch_failed)", file=sys.stderr)
-        last = float(res.extras.get("batch_unsettled", np.nan))
-        if np.isfinite(last):
-            bar.write(f"{path.name}: the batch's Gauss-Newton did not settle (its last step "
-                      f"at the iteration cap moved a value by {last:.2g} m or rad); compare "
-                      "--batch-solve best or guarded, which solve it otherwise "
-                      "(batch_unsettled)", file=sys.stderr)
+        tally.add_run(res, job.n_key, t_raw, t_ref)
+        warn(result_warnings(job.path.name, res), bar.write)
+        n_dropped = int(res.extras["dropped_boxes"].sum())
         if n_dropped and not args.quiet:
-            bar.write(f"{path.name}: {job.dropped or f'{n_dropped} unusable boxes dropped'} "
+            bar.write(f"{job.path.name}: {job.dropped or f'{n_dropped} unusable boxes dropped'} "
                       "(dropped_boxes in the result)", file=sys.stderr)
-        for name, secs in (("refine-off", t_raw), ("refine-on", t_raw + t_ref)):
-            times[name][0] += secs
-            times[name][1] += job.n_key
         if first is None:
             first = (seq, res)
-        if not args.quiet and len(files) == 1:
+        if not args.quiet and n_files == 1:
             print(f"wrote {out}")
     bar.close()
-    if files and not args.quiet and len(files) > 1:
-        dest = args.out or Path.cwd()
-        print(f"wrote {written} result files to {dest}")
-    rows = {}
-    for name in terms:
-        if terms[name]:
-            m = summarize(terms[name])
-            t = times.get(name, (0.0, 0))
-            m["ms_per_frame"] = 1e3 * t[0] / t[1] if t[1] else float("nan")
-            rows[name] = m
-    if rows and not args.quiet:
-        n = len(terms["refine-off"])
-        print(f"\n{args.protocol} protocol, {n} sequence{'s' if n > 1 else ''} with ground "
-              f"truth{' (pooled)' if n > 1 else ''}:")
-        print(results_table(rows))
-        if args.estimate == "smoothed":
-            print("refine-on: the fixed-lag smoothed estimate (each frame once the window has "
-                  "moved past it)")
-        elif args.estimate == "batch":
-            print("refine-on: the batch estimate (the whole sequence in one graph)")
-    elif first is not None and not args.quiet:
-        print("no ground truth in the input: no accuracy printed")
-    if refine and not args.quiet and total_frames:
-        print(f"refinement fell back to the network on {failed_frames} of {total_frames} "
-              "frames")
-    if dropped_total and not args.quiet:
-        print(f"dropped {dropped_total} unusable box{'es' if dropped_total > 1 else ''} "
-              "(FORMAT.md, unusable boxes)")
-    if written and not est.calibrated and refine and not args.quiet:
+    return _finish(args, tally, est, first, failed, n_inputs, n_files)
+
+
+def _finish(args, tally: Tally, est, first, failed: int, n_inputs: int, n_files: int) -> int:
+    """After the run: the summary, the table as JSON, the plot of the first input; the exit
+    status (2 when any input failed)."""
+    if n_files > 1 and not args.quiet:
+        print(f"wrote {tally.written} result files to {args.out or Path.cwd()}")
+    rows = tally.rows()
+    if not args.quiet:
+        tally.print_summary(rows, args.estimate, first is not None)
+    if tally.written and not est.calibrated and tally.refine and not args.quiet:
         print(f"note: {est.path} carries no smoother calibration; "
               "default noise used", file=sys.stderr)
     if args.json is not None:
