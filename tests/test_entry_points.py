@@ -1,25 +1,42 @@
-"""The installed commands (``[project.scripts]``): each one loads and answers ``--help``, and
-every module with a command line has one."""
+"""The installed commands (``[project.scripts]``) and ``python -m hybrid_vb``: each one loads
+and answers ``--help``, none is missing, and the umbrella command runs each by name."""
 
 from importlib.metadata import entry_points
 
 import pytest
 
+from hybrid_vb.__main__ import COMMANDS
+from hybrid_vb.__main__ import main as umbrella
+
 SCRIPTS = {e.name: e for e in entry_points(group="console_scripts")
            if e.value.startswith("hybrid_vb.")}
-MODULES = ("hybrid_vb.smooth", "hybrid_vb.data.cli", "hybrid_vb.train", "hybrid_vb.evaluate",
-           "hybrid_vb.bench", "hybrid_vb.export", "hybrid_vb.score", "hybrid_vb.calibration.cli")
 
 
-def test_every_command_line_module_is_installed_as_a_command():
-    assert sorted(e.value for e in SCRIPTS.values()) == sorted(f"{m}:main" for m in MODULES)
-    assert all(name.startswith("hybrid-vb-") for name in SCRIPTS)
+def test_every_command_is_installed_and_listed():
+    expected = {f"hybrid-vb-{name}": target for name, (target, _) in COMMANDS.items()}
+    expected["hybrid-vb"] = "hybrid_vb.__main__:main"
+    assert {name: e.value for name, e in SCRIPTS.items()} == expected
 
 
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
 def test_each_command_answers_help(name, capsys):
     main = SCRIPTS[name].load()
-    with pytest.raises(SystemExit) as exc:
-        main(["--help"])
-    assert exc.value.code == 0
-    assert capsys.readouterr().out.startswith("usage: ")
+    try:
+        rc = main(["--help"])
+    except SystemExit as exc:  # argparse's --help
+        rc = exc.code
+    assert rc == 0
+    assert "usage: " in capsys.readouterr().out
+
+
+def test_the_umbrella_command(capsys, tmp_path):
+    assert umbrella([]) == 0
+    text = capsys.readouterr().out
+    assert all(f"  {name} " in text for name in COMMANDS)
+    assert umbrella(["--version"]) == 0
+    assert capsys.readouterr().out.startswith("hybrid_vb 0.1.0")
+    assert umbrella(["nope"]) == 2
+    assert "unknown command 'nope'" in capsys.readouterr().err
+    # a command by name gets the remaining arguments: score's own error for a missing folder
+    assert umbrella(["score", str(tmp_path / "absent"), str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip().endswith("absent: no such file or folder")
