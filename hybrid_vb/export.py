@@ -8,6 +8,10 @@
   ``evo_rpe``) reads. The pose is the camera's **ground frame** (x forward, y left, z up; a
   rotation by yaw about +z), not the optical frame (X right, Y down, Z forward): it is what
   evo's planar tools (``--project_to_plane xy``) expect. z is the camera height.
+- ``--truth-tum TRUTH.tum`` (with ``--sequence``): the sequence's true camera trajectory in the
+  same frame, timestamps and z, so that ``evo_ape tum TRUTH.tum CAMERA.tum`` (no ``-a``)
+  scores the estimate as ``smooth`` does: its mean over the frames after the first is ``dt``.
+  (Aligning with ``-a`` would hide the drift that ``dt`` measures, and a mirror error.)
 
 Every number is written at full precision (it parses back to the same float); the files are
 written atomically (a temporary file in the target folder, then ``os.replace``).
@@ -18,10 +22,12 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from . import geometry as geo
 from .errors import ConfigError, run_cli
 from .npzio import write_text_atomic
 from .sequence import Result, _Checker, load_result, load_sequence
@@ -157,6 +163,12 @@ def build_parser() -> argparse.ArgumentParser:
                    "the result's 'timestamps' key; else, when the result (or --sequence) has "
                    "dt: frame_ids * dt if its frame_ids are consecutive, t * dt otherwise; "
                    f"else t * {DEFAULT_DT:g} s (the ETH/UCY step)")
+    p.add_argument("--truth-tum", type=Path, default=None, metavar="TRUTH.tum",
+                   help="with --sequence (which has ground truth): also write its true camera "
+                   "trajectory, moved into the result's world frame (the first camera's "
+                   "ground frame) with the same timestamps and z, so that `evo_ape tum "
+                   "TRUTH.tum CAMERA.tum` compares them without any alignment (its mean over "
+                   "the frames after the first is the table's dt)")
     p.add_argument("--camera-height", type=float, default=None, metavar="M",
                    help="z of the TUM poses in metres (default: the result's camera_height "
                    "key, else --sequence's, else 0 with a note)")
@@ -173,8 +185,11 @@ def _check_camera_height(v: float) -> float:
 
 
 def run(args) -> int:
-    if args.csv is None and args.tum is None:
+    if args.csv is None and args.tum is None and args.truth_tum is None:
         raise ConfigError("nothing to write: pick --csv TRACKS.csv and/or --tum CAMERA.tum")
+    if args.truth_tum is not None and args.sequence is None:
+        raise ConfigError("--truth-tum needs --sequence SEQ.npz (the ground truth is in the "
+                          "sequence, not in the result)")
     if args.relative and args.csv is None:
         raise ConfigError("--relative applies to --csv TRACKS.csv, which was not given")
     where = str(args.result)
@@ -183,8 +198,12 @@ def run(args) -> int:
     cam_h = None if args.camera_height is None else _check_camera_height(args.camera_height)
     if cam_h is None:
         cam_h = result_camera_height(res, where)
+    seq = None
     if args.sequence is not None:
         seq = load_sequence(args.sequence)
+        if args.truth_tum is not None and seq.gt_camera is None:
+            raise ConfigError(f"--truth-tum: --sequence {args.sequence} has no ground truth "
+                              "(no 'gt_camera' key)")
         if seq.T != res.T or not np.array_equal(seq.track_ids, res.track_ids):
             raise ConfigError(f"--sequence {args.sequence}: T={seq.T} and {seq.N} track ids do "
                               f"not match the result's T={res.T} and {res.N} track ids")
@@ -196,15 +215,23 @@ def run(args) -> int:
         write_text_atomic(args.csv, text)
         kind = "positions relative to the camera" if args.relative else "positions"
         print(f"wrote {n} {kind} of {res.N} tracks over {res.T} frames to {args.csv}")
-    if args.tum is not None:
+    if args.tum is not None or args.truth_tum is not None:
         if cam_h is None:
             print("note: no camera height (--camera-height, a 'camera_height' key or "
                   "--sequence); the TUM poses have z = 0", file=sys.stderr)
             cam_h = 0.0
         ts, source = frame_timestamps(res, frame_ids, dt, where)
+    if args.tum is not None:
         text, n = camera_tum(res, ts, cam_h)
         write_text_atomic(args.tum, text)
         print(f"wrote {n} camera poses to {args.tum} (timestamps: {source}; z = {cam_h:g} m)")
+    if args.truth_tum is not None:
+        T0 = seq.gt_camera[0]  # the truth moved into the first camera's ground frame
+        truth = replace(res, camera=geo.pose_compose(geo.pose_inverse(T0)[None], seq.gt_camera))
+        text, n = camera_tum(truth, ts, cam_h)
+        write_text_atomic(args.truth_tum, text)
+        print(f"wrote {n} true camera poses to {args.truth_tum} (the first camera's ground "
+              "frame, as the result)")
     return 0
 
 

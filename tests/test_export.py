@@ -223,3 +223,41 @@ def test_csv_relative_writes_the_tracks_seen_from_the_camera(tmp_path, capsys):
     assert str(src2) in err
     assert main([str(src), "--tum", str(tmp_path / "c.tum"), "--relative"]) == 2
     assert "--relative applies to --csv" in capsys.readouterr().err
+
+
+def test_truth_tum_and_evo_ape_give_the_table_dt(tmp_path, capsys):
+    """evo's APE of the exported estimate against the exported truth, unaligned, is the
+    printed table's camera error: mean over t >= 1 of |c_est - c_gt| (FORMAT.md dt)."""
+    from evo.core import metrics, sync
+    from evo.tools.file_interface import read_tum_trajectory_file
+
+    from hybrid_vb.metrics import error_terms, summarize
+    from hybrid_vb.smooth import main as smooth_main
+
+    seq = load_sequence(EXAMPLES / "eth_noisy.npz")
+    seq.boxes, seq.frame_ids = seq.boxes[:8], seq.frame_ids[:8]
+    seq.gt_camera, seq.gt_positions = seq.gt_camera[:8], seq.gt_positions[:8]
+    seq_path = save_sequence(seq, tmp_path / "s.npz")
+    res_path = tmp_path / "r.npz"
+    assert smooth_main([str(seq_path), "--quiet", "--out", str(res_path)]) == 0
+    res = load_result(res_path)
+    est, gt = tmp_path / "c.tum", tmp_path / "gt.tum"
+    assert main([str(res_path), "--tum", str(est), "--truth-tum", str(gt),
+                 "--sequence", str(seq_path)]) == 0
+    assert "wrote 8 true camera poses" in capsys.readouterr().out
+    ref, e = sync.associate_trajectories(read_tum_trajectory_file(str(gt)),
+                                         read_tum_trajectory_file(str(est)))
+    ape = metrics.APE(metrics.PoseRelation.translation_part)
+    ape.process_data((ref, e))
+    dt = summarize([error_terms(seq, res.camera, res.positions, "rollout")])["dt"]
+    assert ape.error[0] == pytest.approx(0.0, abs=1e-12)  # both start at the first camera
+    assert ape.error[1:].mean() == pytest.approx(dt, rel=1e-9) and dt > 0.01
+    truth = np.loadtxt(gt)
+    np.testing.assert_allclose(truth[0, 1:], [0, 0, seq.camera_height, 0, 0, 0, 1], atol=1e-12)
+    np.testing.assert_array_equal(truth[:, 0], np.loadtxt(est)[:, 0])
+    # one line each: no sequence, a sequence without ground truth
+    assert main([str(res_path), "--truth-tum", str(gt)]) == 2
+    assert "--truth-tum needs --sequence" in capsys.readouterr().err
+    bare = save_sequence(seq.without_ground_truth(), tmp_path / "bare.npz")
+    assert main([str(res_path), "--truth-tum", str(gt), "--sequence", str(bare)]) == 2
+    assert capsys.readouterr().err.strip().endswith("has no ground truth (no 'gt_camera' key)")
