@@ -89,7 +89,10 @@ class OnlineEstimator:
     one); ``refine``: network + smoother (True) or the network alone; ``window``: frames in
     the smoother's window (default: the checkpoint's). ``wheel_odometry``: you will pass full
     ``[dx, dy, dyaw]`` odometry readings, so the smoother leans on them for scale as the file
-    path does for a file with them (a gyroscope's yaw alone, or none: False). ``estimator``: a
+    path does for a file with them (a gyroscope's yaw alone, or none: False). ``pitch``: the
+    camera's optical axis this many radians below the horizontal (negative: above; at most 30
+    deg): each frame's boxes are moved to the level camera first (:mod:`hybrid_vb.level`;
+    roll is not handled). ``estimator``: a
     loaded :class:`hybrid_vb.smooth.Estimator` to share (then no ``checkpoint`` or
     ``window``).
 
@@ -99,11 +102,16 @@ class OnlineEstimator:
 
     def __init__(self, intrinsics, image_size, camera_height, pedestrian_height=1.7,
                  checkpoint=None, refine: bool = True, window: int | None = None, *,
-                 wheel_odometry: bool = False, estimator=None):
+                 wheel_odometry: bool = False, pitch: float = 0.0, estimator=None):
+        from .level import check_pitch
         from .track_heights import Camera
 
         self.camera = Camera(*_camera_args(intrinsics, image_size, camera_height,
                                            pedestrian_height))
+        try:
+            self.pitch = check_pitch(pitch)
+        except ValueError as exc:
+            raise StreamInputError(str(exc)) from None
         if estimator is None:
             from .smooth import Estimator
 
@@ -177,6 +185,13 @@ class OnlineEstimator:
         """
         stamp = self._timestamp(timestamp)
         parsed = _parse_boxes(boxes)
+        if self.pitch and parsed:  # the level camera's boxes (FORMAT.md's camera)
+            from .level import level_boxes
+
+            ids = list(parsed)
+            moved = level_boxes(np.stack([parsed[i] for i in ids]), self.camera.intrinsics,
+                                self.pitch)
+            parsed = dict(zip(ids, moved))
         odo = _parse_odometry(odometry)
         # everything is checked: from here on the call changes the estimator
         dropped = _unusable(parsed, self.camera, self.estimator.centre_rule("rollout"))

@@ -117,7 +117,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="image width and height in pixels")
     m.add_argument("--camera-height", type=float, required=True, metavar="M",
                    help="optical centre height above the ground in metres (the camera is "
-                   "assumed level, its optical axis horizontal)")
+                   "assumed level, its optical axis horizontal, unless --pitch says otherwise)")
+    m.add_argument("--pitch", type=float, default=0.0, metavar="DEG",
+                   help="the camera's optical axis DEG degrees below the horizontal (negative: "
+                   "above; up to 30): the boxes are moved to the level camera the estimator "
+                   "needs, exactly for a box of a standing person (hybrid_vb.level). Without "
+                   "it, 3 deg of pitch at fy = 370 px moves the horizon by 19 px and puts every "
+                   "depth wrong. Roll is not handled (default 0)")
     m.add_argument("--pedestrian-height", type=float, default=1.7, metavar="M",
                    help="assumed pedestrian height in metres (default 1.7)")
     m.add_argument("--min-conf", type=float, default=None, metavar="C",
@@ -296,15 +302,16 @@ def cmd_import_mot(args) -> int:
     seq, table = import_mot(args.tracks, args.out, fps=args.fps, intrinsics=K,
                             image_size=tuple(args.image_size), camera_height=args.camera_height,
                             pedestrian_height=args.pedestrian_height, min_conf=args.min_conf,
-                            frame_step=args.frame_step)
+                            frame_step=args.frame_step, pitch_deg=args.pitch)
     step = frame_gcd(table)
     if args.frame_step == 1 and step > 1:
         print(f"note: the frame numbers step by {step}; --frame-step {step} would skip the "
               "empty frames in between", file=sys.stderr)
     dropped = f"conf < {args.min_conf:g}" if args.min_conf is not None else "no --min-conf"
+    levelled = f", boxes levelled from {args.pitch:g} deg of pitch" if args.pitch else ""
     print(f"imported {args.tracks}: {seq.T} frames ({seq.frame_ids[0]}..{seq.frame_ids[-1]}), "
           f"{seq.N} tracks, {int(seq.observed.sum())} boxes, {table.n_dropped} low-confidence "
-          f"rows dropped ({dropped}); wrote {args.out}")
+          f"rows dropped ({dropped}){levelled}; wrote {args.out}")
     return 0
 
 

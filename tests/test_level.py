@@ -1,0 +1,165 @@
+"""hybrid_vb.level: a pitched camera's boxes moved to the level camera FORMAT.md needs,
+against gtsam's own pinhole projection and a closed form, then through the whole estimator."""
+
+import math
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pytest
+
+from hybrid_vb import geometry as geo
+from hybrid_vb.level import check_pitch, level_boxes, level_pixels, level_rotation
+from hybrid_vb.sequence import load_sequence
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+K = np.array([[369.5, 0.0, 640.0], [0.0, 371.0, 360.0], [0.0, 0.0, 1.0]])
+
+
+def pitched_camera(pitch, intrinsics=K):
+    """gtsam's camera at the level camera's centre whose optical axis is ``pitch`` below the
+    horizontal, with ``intrinsics``: built from its axis, not from level_rotation."""
+    z = np.array([0.0, math.sin(pitch), math.cos(pitch)])  # optical frame: Y down
+    x = np.array([1.0, 0.0, 0.0])
+    R = np.column_stack([x, np.cross(z, x), z])
+    return gtsam.PinholeCameraCal3_S2(gtsam.Pose3(gtsam.Rot3(R), np.zeros(3)),
+                                      gtsam.Cal3_S2(intrinsics[0, 0], intrinsics[1, 1], 0.0,
+                                                    intrinsics[0, 2], intrinsics[1, 2]))
+
+
+def test_the_rotation_and_its_sign():
+    p = math.radians(7.0)
+    R = level_rotation(p)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-15)
+    np.testing.assert_allclose(R, gtsam.Rot3.Rx(-p).matrix(), atol=1e-15)
+    # a camera 1.6 m up, looking down at the ground point 5 m ahead, sees it at the centre
+    down = math.atan2(1.6, 5.0)
+    centre = level_pixels(K[:2, 2], K, down)
+    np.testing.assert_allclose(centre, geo.box_from_ground(np.array([5.0, 0.0]), 0.0, 0.0, 1.6,
+                                                           K)[2:], atol=1e-9)
+    assert check_pitch(0.1) == 0.1
+    for bad in (math.radians(31), float("nan"), "x"):
+        with pytest.raises(ValueError, match="pitch"):
+            check_pitch(bad)
+
+
+@pytest.mark.parametrize("deg", [-8.0, -2.0, 3.0, 12.0])
+def test_pixels_match_gtsams_projection(deg):
+    rng = np.random.default_rng(3)
+    cam = pitched_camera(math.radians(deg))
+    level = gtsam.PinholeCameraCal3_S2(gtsam.Pose3(), cam.calibration())
+    pts = np.c_[rng.uniform(-4, 4, 200), rng.uniform(-1, 1.6, 200), rng.uniform(2, 20, 200)]
+    seen = np.array([cam.project(p) for p in pts])
+    want = np.array([level.project(p) for p in pts])
+    np.testing.assert_allclose(level_pixels(seen, K, math.radians(deg)), want, atol=1e-8)
+
+
+def pitched_boxes(level, pitch, camera_height, intrinsics):
+    """The pitched camera's boxes of the segments whose level boxes are ``level [..., 4]``:
+    each segment rebuilt from its level box (depth from the feet row, width, height), its four
+    corners projected by gtsam's pitched camera, their bounding box."""
+    fx, fy, cx, cy = intrinsics[0, 0], intrinsics[1, 1], intrinsics[0, 2], intrinsics[1, 2]
+    Z = fy * camera_height / (level[..., 3] - cy)
+    X = (0.5 * (level[..., 0] + level[..., 2]) - cx) * Z / fx
+    half_w = 0.5 * (level[..., 2] - level[..., 0]) * Z / fx
+    top = (level[..., 1] - cy) * Z / fy  # Y of the head (down positive)
+    bottom = (level[..., 3] - cy) * Z / fy
+    cam = pitched_camera(pitch, intrinsics)
+    out = np.full(level.shape, np.nan)
+    for idx in zip(*np.nonzero(np.isfinite(level).all(-1))):
+        corners = np.array([cam.project(np.array([X[idx] + s * half_w[idx], y, Z[idx]]))
+                            for s in (-1, 1) for y in (top[idx], bottom[idx])])
+        out[idx] = [*corners.min(0), *corners.max(0)]
+    return out
+
+
+@pytest.mark.parametrize("deg", [-5.0, 4.0, 10.0])
+def test_boxes_of_segments_come_back_level(deg):
+    rng = np.random.default_rng(5)
+    ground = np.c_[rng.uniform(3, 15, 100), rng.uniform(-5, 5, 100)]
+    level = geo.box_from_ground(ground, rng.uniform(1.5, 1.9, 100), 0.5, 1.6, K)
+    back = level_boxes(pitched_boxes(level, math.radians(deg), 1.6, K), K, math.radians(deg))
+    # the pitched box's bottom middle is not the feet: moved as a point, it misses by pixels
+    raw = pitched_boxes(level, math.radians(deg), 1.6, K)
+    naive = level_pixels(np.c_[0.5 * (raw[:, 0] + raw[:, 2]), raw[:, 3]], K, math.radians(deg))
+    assert np.abs(naive[:, 0] - 0.5 * (level[:, 0] + level[:, 2])).max() > 1.0 + abs(deg)
+    np.testing.assert_allclose(back, level, atol=1e-8)  # exact for the segment model
+    assert np.isnan(level_boxes(np.full((2, 4), np.nan), K, 0.1)).all()
+    np.testing.assert_array_equal(level_boxes(level, K, 0.0), level)
+
+
+def test_the_estimator_on_levelled_boxes_is_the_level_estimate(tmp_path):
+    """The shipped example seen by a camera pitched 6 deg down: levelled, the smoother's
+    estimate is the level camera's; read as if level, metres off (16.8 m against 0.88)."""
+    from hybrid_vb.metrics import error_terms, summarize
+    from hybrid_vb.sequence import load_result, save_sequence
+    from hybrid_vb.smooth import main as smooth_main
+
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
+    T = 10
+    seq.boxes, seq.frame_ids = seq.boxes[:T], seq.frame_ids[:T]
+    seq.gt_camera, seq.gt_positions = seq.gt_camera[:T], seq.gt_positions[:T]
+    pitch = math.radians(6.0)
+    raw = pitched_boxes(seq.boxes, pitch, seq.camera_height, seq.intrinsics)
+    dx = {}
+    for name, boxes in (("level", seq.boxes), ("levelled", level_boxes(raw, seq.intrinsics,
+                                                                       pitch)),
+                        ("as if level", raw)):
+        seq.boxes = boxes
+        src = save_sequence(seq, tmp_path / f"{name}.npz")
+        assert smooth_main([str(src), "--quiet", "--out", str(tmp_path / "r.npz")]) == 0
+        res = load_result(tmp_path / "r.npz")
+        dx[name] = summarize([error_terms(seq, res.camera, res.positions, "rollout")])["dx"]
+    assert dx["levelled"] == pytest.approx(dx["level"], abs=1e-6), dx  # the same boxes
+
+    assert dx["as if level"] > dx["level"] + 0.2, dx
+
+
+def _short_pitched(deg, T=6):
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
+    seq.boxes, seq.frame_ids = seq.boxes[:T], seq.frame_ids[:T]
+    seq.gt_camera, seq.gt_positions = seq.gt_camera[:T], seq.gt_positions[:T]
+    return seq, pitched_boxes(seq.boxes, math.radians(deg), seq.camera_height, seq.intrinsics)
+
+
+def test_import_mot_levels_a_pitched_cameras_boxes(tmp_path, capsys):
+    from dataclasses import replace
+
+    from hybrid_vb.data.cli import main as data_main
+    from hybrid_vb.data.mot import write_mot
+
+    seq, raw = _short_pitched(5.0)
+    write_mot(replace(seq, boxes=raw), tmp_path / "t.txt")
+    fx, fy, cx, cy = (float(seq.intrinsics[i, j]) for i, j in ((0, 0), (1, 1), (0, 2), (1, 2)))
+    argv = ["import-mot", str(tmp_path / "t.txt"), "--fps", "25", "--intrinsics", repr(fx),
+            repr(fy), repr(cx), repr(cy), "--image-size", *map(str, seq.image_size),
+            "--camera-height", repr(float(seq.camera_height)), "--frame-step", "10",
+            "--out", str(tmp_path / "s.npz")]
+    assert data_main(argv + ["--pitch", "5"]) == 0
+    assert "boxes levelled from 5 deg of pitch" in capsys.readouterr().out
+    got = load_sequence(tmp_path / "s.npz")
+    keep = np.isfinite(seq.boxes).all(-1).any(0)  # MOT has no row for a track never seen
+    np.testing.assert_allclose(got.boxes, seq.boxes[:, keep], atol=1e-6, equal_nan=True)
+    assert float(got.extras["levelled_pitch_deg"]) == 5.0
+    assert data_main(argv + ["--pitch", "40"]) == 2
+    assert capsys.readouterr().err.strip() == ("error: --pitch must be finite and within "
+                                               "+-30 deg, got 40 deg")
+
+
+def test_the_stream_levels_each_frame():
+    from hybrid_vb import OnlineEstimator, StreamInputError
+
+    seq, raw = _short_pitched(-4.0)
+    args = (seq.intrinsics, tuple(seq.image_size), seq.camera_height)
+    level, pitched = OnlineEstimator(*args), OnlineEstimator(*args, pitch=math.radians(-4.0))
+    for t in range(seq.T):
+        seen = np.isfinite(seq.boxes[t]).all(-1)
+        a = level.update({int(i): b for i, b in zip(seq.track_ids[seen], seq.boxes[t, seen])},
+                         0.4 * t)
+        b = pitched.update({int(i): b for i, b in zip(seq.track_ids[seen], raw[t, seen])},
+                           0.4 * t)
+        np.testing.assert_allclose(b.camera, a.camera, atol=1e-6)
+        for i in a.positions:
+            np.testing.assert_allclose(b.positions[i], a.positions[i], atol=1e-6)
+    with pytest.raises(StreamInputError, match="pitch must be finite and within"):
+        OnlineEstimator(*args, pitch=1.0)
