@@ -107,3 +107,25 @@ def level_boxes(boxes: np.ndarray, intrinsics: np.ndarray, pitch: float) -> np.n
     rows = level_pixels(np.stack([np.full_like(boxes[..., 1], cx), boxes[..., 1]], -1), K, pitch)
     feet = level_pixels(np.stack([np.full_like(boxes[..., 3], cx), boxes[..., 3]], -1), K, pitch)
     return np.stack([cx + a_minus_b, rows[..., 1], cx + a_plus_b, feet[..., 1]], axis=-1)
+
+
+def pitch_boxes(boxes: np.ndarray, intrinsics: np.ndarray, pitch: float) -> np.ndarray:
+    """The inverse of :func:`level_boxes`: the boxes ``[..., 4]`` (px) that a camera pitched by
+    ``pitch`` (rad, positive = looking down) sees of the standing people whose level boxes are
+    ``boxes`` (each the trapezium's bounding box: its rows through ``K R^T K^-1``, its edges
+    ``cx + (a -+ b) r(v)`` on the top and bottom rows). To simulate a pitched camera, or what
+    a wrong ``--pitch`` does."""
+    boxes = np.asarray(boxes, dtype=np.float64)
+    if pitch == 0.0:
+        return boxes.copy()
+    K = np.asarray(intrinsics, dtype=np.float64)
+    cx = K[0, 2]
+    rows = [level_pixels(np.stack([np.full_like(boxes[..., k], cx), boxes[..., k]], -1), K,
+                         -pitch)[..., 1] for k in (1, 3)]
+    edges = []
+    for v in rows:
+        r = row_magnification(v, K, pitch)
+        edges.append(((boxes[..., 0] - cx) * r, (boxes[..., 2] - cx) * r))
+    left = np.minimum(edges[0][0], edges[1][0])
+    right = np.maximum(edges[0][1], edges[1][1])
+    return np.stack([cx + left, rows[0], cx + right, rows[1]], axis=-1)

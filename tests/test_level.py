@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from hybrid_vb import geometry as geo
-from hybrid_vb.level import check_pitch, level_boxes, level_pixels, level_rotation
+from hybrid_vb.level import (
+    check_pitch,
+    level_boxes,
+    level_pixels,
+    level_rotation,
+    pitch_boxes,
+)
 from hybrid_vb.sequence import load_sequence
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -84,6 +90,7 @@ def test_boxes_of_segments_come_back_level(deg):
     naive = level_pixels(np.c_[0.5 * (raw[:, 0] + raw[:, 2]), raw[:, 3]], K, math.radians(deg))
     assert np.abs(naive[:, 0] - 0.5 * (level[:, 0] + level[:, 2])).max() > 1.0 + abs(deg)
     np.testing.assert_allclose(back, level, atol=1e-8)  # exact for the segment model
+    np.testing.assert_allclose(pitch_boxes(level, K, math.radians(deg)), raw, atol=1e-8)
     assert np.isnan(level_boxes(np.full((2, 4), np.nan), K, 0.1)).all()
     np.testing.assert_array_equal(level_boxes(level, K, 0.0), level)
 
