@@ -80,6 +80,19 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="check files against FORMAT.md")
     v.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them")
 
+    c = sub.add_parser(
+        "check-camera", help="what the boxes say about the camera: its pitch, its height",
+        description="For a level camera a standing person's (feet row - cy) / box height is "
+        "camera height / person height at any depth; a camera pitched (or a wrong cy) makes it "
+        "drift with depth. Finds the pitch that makes it least spread and the ratio there, "
+        "with bootstrap stds over the tracks, pooled over the files (one camera: same "
+        "intrinsics and image size). A sequence of 12 s gives the pitch to about 0.3-0.9 deg; "
+        "many files of one camera do better.")
+    c.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them "
+                   "(one camera)")
+    c.add_argument("--bootstrap", type=int, default=100, metavar="B",
+                   help="bootstrap draws over the tracks for the stds (default 100, seed 0)")
+
     u = sub.add_parser("upsample", help="render built sequences at a k-times higher frame rate",
                        description="Render FACTOR - 1 frames between each pair of frames of "
                        "files written by 'build' (true camera pose interpolated on SE(2), "
@@ -278,6 +291,50 @@ def cmd_validate(args) -> int:
     return 2 if bad else 0
 
 
+def cmd_check_camera(args) -> int:
+    import math
+
+    from .camera_check import MIN_BOXES, MIN_TRACKS, check_camera
+
+    files = _expand(args.files)
+    if not files:
+        raise HybridVBError("no sequence files given")
+    if args.bootstrap < 1:
+        raise HybridVBError(f"--bootstrap must be >= 1, got {args.bootstrap}")
+    seqs = [load_sequence(f) for f in files]
+    for f, q in zip(files, seqs):
+        if not (np.allclose(q.intrinsics, seqs[0].intrinsics)
+                and np.array_equal(q.image_size, seqs[0].image_size)):
+            raise HybridVBError(f"{f}: another camera than {files[0]}'s (intrinsics or image "
+                                "size); check each camera on its own")
+    c = check_camera(seqs, bootstrap=args.bootstrap)
+    what = f"{len(files)} file{'s' if len(files) > 1 else ''}"
+    if c is None:
+        raise HybridVBError(f"{what}: fewer than {MIN_BOXES} boxes inside the image or "
+                            f"{MIN_TRACKS} tracks: nothing to tell the camera from")
+    q = seqs[0]
+    deg, sd = math.degrees(c.pitch), math.degrees(c.pitch_std)
+    said = q.camera_height / q.pedestrian_height
+    print(f"{what}, {c.n_boxes} boxes of {c.n_tracks} tracks inside the image:")
+    print(f"  horizon row {c.horizon_row:.1f} px (the file's cy {q.intrinsics[1, 2]:g}): the "
+          f"camera looks {abs(deg):.2f} +- {sd:.2f} deg {'up' if deg < -0.005 else 'down'} "
+          f"beyond what the file says, or its cy should be {c.horizon_row:.1f}")
+    print(f"  camera height / pedestrian height {c.ratio:.3f} +- {c.ratio_std:.3f} (the file: "
+          f"{q.camera_height:g} / {q.pedestrian_height:g} = {said:.3f}); with "
+          f"{q.pedestrian_height:g} m people the camera is at {c.ratio * q.pedestrian_height:.2f} "
+          f"m")
+    if abs(deg) > max(3 * sd, 0.5):
+        print(f"  -> not level: re-import with --pitch {deg:.1f} (data import-mot), or "
+              f"OnlineEstimator(pitch={c.pitch:.4f}) live")
+    else:
+        print("  -> consistent with a level camera")
+    if abs(c.ratio / said - 1) > max(3 * c.ratio_std / said, 0.05):
+        print(f"  -> the heights disagree: a camera at {c.ratio * q.pedestrian_height:.2f} m, "
+              f"or people {q.camera_height / c.ratio:.2f} m tall (--camera-height / "
+              "--pedestrian-height)")
+    return 0
+
+
 def cmd_stats(args) -> int:
     rows = ["| scene | split | part | condition | sequences | frames | visible peds / frame |",
             "|---|---|---|---|---:|---:|---:|"]
@@ -340,7 +397,8 @@ def main(argv: list[str] | None = None) -> int:
     np.seterr(all="ignore")
     commands = {"build": cmd_build, "validate": cmd_validate, "stats": cmd_stats,
                 "upsample": cmd_upsample, "import-mot": cmd_import_mot,
-                "export-mot": cmd_export_mot, "add-odometry": cmd_add_odometry}
+                "export-mot": cmd_export_mot, "add-odometry": cmd_add_odometry,
+                "check-camera": cmd_check_camera}
     return run_cli(commands[args.cmd], args)
 
 

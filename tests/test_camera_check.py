@@ -1,0 +1,78 @@
+"""data check-camera (hybrid_vb.data.camera_check): the pitch and the camera height the boxes
+show, on rendered val sequences of a known camera, level and pitched."""
+
+import math
+import re
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_vb.data.camera_check import check_camera
+from hybrid_vb.data.cli import main as data_main
+from hybrid_vb.data.render import CameraConfig, RenderConfig, render_scene
+from hybrid_vb.level import pitch_boxes
+from hybrid_vb.sequence import load_sequence, save_sequence
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+CAM = CameraConfig(image_width=960, image_height=540, hfov_deg=100.0, camera_height=1.3)
+
+
+@pytest.fixture(scope="module")
+def val_seqs():
+    """Students val, noisy boxes (heights N(1.7, 0.07) m), one camera not the default."""
+    return list(render_scene("students", "intra", "val",
+                             RenderConfig(condition="noisy", camera=CAM), seed=0))
+
+
+@pytest.mark.parametrize("deg", [0.0, 2.0, -3.0])
+def test_the_pitch_and_the_height_come_back(val_seqs, deg):
+    seqs = [replace(q, boxes=pitch_boxes(q.boxes, q.intrinsics, math.radians(deg)))
+            for q in val_seqs]
+    c = check_camera(seqs, bootstrap=20)
+    assert c.n_tracks > 300
+    assert abs(math.degrees(c.pitch) - deg) < max(4 * math.degrees(c.pitch_std), 0.05)
+    assert math.degrees(c.pitch_std) < 0.3
+    assert abs(c.ratio - 1.3 / 1.7) < max(4 * c.ratio_std, 0.01)
+    K = seqs[0].intrinsics
+    assert c.horizon_row == pytest.approx(K[1, 2] - K[1, 1] * math.tan(c.pitch))
+
+
+def test_exact_boxes_give_the_pitch_exactly():
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")  # equal heights, exact boxes
+    for deg in (0.0, 4.0):
+        c = check_camera(replace(seq, boxes=pitch_boxes(seq.boxes, seq.intrinsics,
+                                                        math.radians(deg))), bootstrap=5)
+        assert math.degrees(c.pitch) == pytest.approx(deg, abs=1e-3)
+        assert c.ratio == pytest.approx(seq.camera_height / seq.pedestrian_height, rel=1e-5)
+
+
+def test_the_command(tmp_path, capsys, val_seqs):
+    level, pitched = tmp_path / "level", tmp_path / "pitched"
+    for q in val_seqs[:25]:
+        save_sequence(q, level / f"{q.observer_id}.npz")
+        save_sequence(replace(q, boxes=pitch_boxes(q.boxes, q.intrinsics, math.radians(3))),
+                      pitched / f"{q.observer_id}.npz")
+    assert data_main(["check-camera", str(level), "--bootstrap", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "consistent with a level camera" in out and "the heights disagree" not in out
+    assert data_main(["check-camera", str(pitched), "--bootstrap", "10"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"not level: re-import with --pitch (2\.[7-9]|3\.[0-3]) ", out), out
+    # a stated camera height 30 % off is named
+    wrong = tmp_path / "wrong"
+    for q in val_seqs[:25]:
+        save_sequence(replace(q, camera_height=1.3 * 1.3), wrong / f"{q.observer_id}.npz")
+    assert data_main(["check-camera", str(wrong), "--bootstrap", "10"]) == 0
+    assert re.search(r"the heights disagree: a camera at 1\.(2[7-9]|3[0-3]) m",
+                     capsys.readouterr().out)
+    # errors: two cameras, no boxes
+    other = load_sequence(EXAMPLES / "hotel_ideal.npz")
+    save_sequence(other, level / "zz_other.npz")
+    assert data_main(["check-camera", str(level)]) == 2
+    assert "another camera than" in capsys.readouterr().err
+    empty = replace(other, boxes=np.full_like(other.boxes, np.nan))
+    save_sequence(empty, tmp_path / "empty.npz")
+    assert data_main(["check-camera", str(tmp_path / "empty.npz")]) == 2
+    assert "nothing to tell the camera from" in capsys.readouterr().err
