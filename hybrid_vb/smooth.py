@@ -268,6 +268,8 @@ def _main(args) -> int:
         for i, job in enumerate(jobs):
             if job.rate_note and not args.quiet:
                 print(job.rate_note, file=sys.stderr)
+            if job.pitch_note:
+                bar.write(job.pitch_note, file=sys.stderr)
             if job.no_boxes:
                 bar.write(f"{job.path.name}: not one pedestrian box in any frame; nothing for "
                           "the smoother to refine against (the camera is the network's guess "

@@ -91,6 +91,7 @@ class Job:
     rate_note: str | None
     dropped: str | None  # what the input rule drops, or None
     no_boxes: bool = False  # not one box in any frame: nothing for the smoother to use
+    pitch_note: str | None = None  # the boxes look like a camera far from level
 
 
 def validate(path: Path, args, n_inputs: int) -> Job:
@@ -109,10 +110,35 @@ def validate(path: Path, args, n_inputs: int) -> Job:
         f"{path.name}: dt {seq.dt:g} s -> {kf.index.size} keyframes {kf.step:g} s apart of "
         f"{seq.T} frames; the other rows are interpolated")
     return Job(path=path, out=output_path(path, args.out, n_inputs), T=seq.T, N=seq.N,
+               pitch_note=pitch_note(seq, path),
                track_ids=np.asarray(seq.track_ids), has_gt=seq.has_ground_truth,
                n_key=int(kf.index.size), rate_note=note,
                dropped=dropped.describe() if dropped.count else None,
                no_boxes=not bool(seq.observed.any()))
+
+
+#: a file whose boxes look pitched by more than this (deg) is named: a level camera's file
+#: reads beyond it 1 time in 700 (val, 1,368 sequences of 16 random cameras), and at 3 deg the
+#: estimate is metres off (README, "Bring your own data")
+PITCH_WARN_DEG = 3.0
+
+
+def pitch_note(seq, path: Path) -> str | None:
+    """A warning line when ``seq``'s boxes look like a camera pitched more than
+    :data:`PITCH_WARN_DEG` (:func:`hybrid_vb.data.camera_check.check_camera`, no bootstrap:
+    some 30 ms), else None."""
+    import math
+
+    from .data.camera_check import check_camera
+
+    c = check_camera(seq, bootstrap=0)
+    if c is None or abs(math.degrees(c.pitch)) <= PITCH_WARN_DEG:
+        return None
+    deg = math.degrees(c.pitch)
+    return (f"{path.name}: its boxes look like a camera pitched {abs(deg):.1f} deg "
+            f"{'down' if deg > 0 else 'up'} (or cy {seq.intrinsics[1, 2]:g} should be "
+            f"{c.horizon_row:.0f}): its depths would be wrong; see python -m hybrid_vb.data "
+            f"check-camera {path}")
 
 
 def finished(job: Job, args):

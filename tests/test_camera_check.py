@@ -76,3 +76,21 @@ def test_the_command(tmp_path, capsys, val_seqs):
     save_sequence(empty, tmp_path / "empty.npz")
     assert data_main(["check-camera", str(tmp_path / "empty.npz")]) == 2
     assert "nothing to tell the camera from" in capsys.readouterr().err
+
+
+def test_smooth_names_a_file_that_looks_pitched(tmp_path, capsys):
+    from hybrid_vb.smooth import main as smooth_main
+
+    seq = load_sequence(EXAMPLES / "students_noisy.npz")
+    seq.boxes, seq.frame_ids = seq.boxes[:10], seq.frame_ids[:10]
+    seq.gt_camera, seq.gt_positions = seq.gt_camera[:10], seq.gt_positions[:10]
+    for name, deg, warned in (("level", 0.0, False), ("pitched", 6.0, True)):
+        src = save_sequence(replace(seq, boxes=pitch_boxes(seq.boxes, seq.intrinsics,
+                                                           math.radians(deg))),
+                            tmp_path / f"{name}.npz")
+        assert smooth_main([str(src), "--quiet", "--refine", "off",
+                            "--out", str(tmp_path / "r.npz")]) == 0
+        err = capsys.readouterr().err
+        assert (f"{name}.npz: its boxes look like a camera pitched" in err) == warned, err
+        if warned:
+            assert re.search(r"pitched [5-7]\.\d deg down \(or cy 360 should be \d+\)", err), err
