@@ -91,8 +91,9 @@ class OnlineEstimator:
     ``[dx, dy, dyaw]`` odometry readings, so the smoother leans on them for scale as the file
     path does for a file with them (a gyroscope's yaw alone, or none: False). ``pitch``: the
     camera's optical axis this many radians below the horizontal (negative: above; at most 30
-    deg): each frame's boxes are moved to the level camera first (:mod:`hybrid_vb.level`;
-    roll is not handled). ``estimator``: a
+    deg), ``roll`` its rotation about that axis (positive: the image's right side lower):
+    each frame's boxes are moved to the level camera first (:mod:`hybrid_vb.level`); a frame's
+    own ``attitude`` (an IMU's) replaces them for that frame. ``estimator``: a
     loaded :class:`hybrid_vb.smooth.Estimator` to share (then no ``checkpoint`` or
     ``window``).
 
@@ -102,16 +103,13 @@ class OnlineEstimator:
 
     def __init__(self, intrinsics, image_size, camera_height, pedestrian_height=1.7,
                  checkpoint=None, refine: bool = True, window: int | None = None, *,
-                 wheel_odometry: bool = False, pitch: float = 0.0, estimator=None):
-        from .level import check_pitch
+                 wheel_odometry: bool = False, pitch: float = 0.0, roll: float = 0.0,
+                 estimator=None):
         from .track_heights import Camera
 
         self.camera = Camera(*_camera_args(intrinsics, image_size, camera_height,
                                            pedestrian_height))
-        try:
-            self.pitch = check_pitch(pitch)
-        except ValueError as exc:
-            raise StreamInputError(str(exc)) from None
+        self.attitude = _parse_attitude((pitch, roll), ("pitch", "roll"))
         if estimator is None:
             from .smooth import Estimator
 
@@ -153,7 +151,8 @@ class OnlineEstimator:
         self.last_record: FrameRecord | None = None  # the core's record of the last keyframe
 
     # ------------------------------------------------------------------ the call
-    def update(self, boxes: Mapping, timestamp: float, odometry=None) -> FrameEstimate:
+    def update(self, boxes: Mapping, timestamp: float, odometry=None,
+               attitude=None) -> FrameEstimate:
         """The estimate after the frame at ``timestamp`` (s).
 
         ``boxes``: track id (int) -> ``[u_min, v_min, u_max, v_max]`` (px) of each track seen
@@ -168,7 +167,8 @@ class OnlineEstimator:
         ``estimator=Estimator(odometry_ramps="scaled")`` (as ``smooth --odometry-ramps
         scaled``) the sigma also scales the covariances' odometry drift ramps (the
         position's by the first full reading's, the yaw's by each keyframe step's:
-        ``SmootherConfig.odometry_ramp_ratio``).
+        ``SmootherConfig.odometry_ramp_ratio``). ``attitude``: ``(pitch, roll)`` (rad) of the
+        camera at this frame, e.g. from an IMU, instead of the constructor's.
 
         Keyframes (:mod:`hybrid_vb.clock`): the first frame starts the clock, step k is due
         ``0.4 k`` s later; a frame within 0.02 s of the due time is the step's keyframe unless
@@ -185,12 +185,14 @@ class OnlineEstimator:
         """
         stamp = self._timestamp(timestamp)
         parsed = _parse_boxes(boxes)
-        if self.pitch and parsed:  # the level camera's boxes (FORMAT.md's camera)
+        pitch, roll = (self.attitude if attitude is None
+                       else _parse_attitude(attitude, ("attitude pitch", "attitude roll")))
+        if (pitch or roll) and parsed:  # the level camera's boxes (FORMAT.md's camera)
             from .level import level_boxes
 
             ids = list(parsed)
             moved = level_boxes(np.stack([parsed[i] for i in ids]), self.camera.intrinsics,
-                                self.pitch)
+                                pitch, roll)
             parsed = dict(zip(ids, moved))
         odo = _parse_odometry(odometry)
         # everything is checked: from here on the call changes the estimator
@@ -322,6 +324,21 @@ def _parse_boxes(boxes) -> dict[int, np.ndarray]:
             raise StreamInputError(f"track {i}: given twice")
         out[i] = b
     return out
+
+
+def _parse_attitude(attitude, names) -> tuple[float, float]:
+    """``(pitch, roll)`` in radians, each checked (finite, within 30 deg)."""
+    from .level import check_pitch
+
+    try:
+        pitch, roll = attitude
+    except (TypeError, ValueError):
+        raise StreamInputError(f"attitude must be (pitch, roll) in radians, got {attitude!r}"
+                               ) from None
+    try:
+        return check_pitch(pitch, names[0]), check_pitch(roll, names[1])
+    except ValueError as exc:
+        raise StreamInputError(str(exc)) from None
 
 
 def _parse_odometry(odometry):

@@ -22,11 +22,14 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 K = np.array([[369.5, 0.0, 640.0], [0.0, 371.0, 360.0], [0.0, 0.0, 1.0]])
 
 
-def pitched_camera(pitch, intrinsics=K):
+def pitched_camera(pitch, intrinsics=K, roll=0.0):
     """gtsam's camera at the level camera's centre whose optical axis is ``pitch`` below the
-    horizontal, with ``intrinsics``: built from its axis, not from level_rotation."""
+    horizontal, rolled by ``roll`` about it (its x axis ``roll`` below the horizontal), with
+    ``intrinsics``: built from its axes, not from level_rotation."""
     z = np.array([0.0, math.sin(pitch), math.cos(pitch)])  # optical frame: Y down
-    x = np.array([1.0, 0.0, 0.0])
+    x0 = np.array([1.0, 0.0, 0.0])
+    y0 = np.cross(z, x0)
+    x = math.cos(roll) * x0 + math.sin(roll) * y0
     R = np.column_stack([x, np.cross(z, x), z])
     return gtsam.PinholeCameraCal3_S2(gtsam.Pose3(gtsam.Rot3(R), np.zeros(3)),
                                       gtsam.Cal3_S2(intrinsics[0, 0], intrinsics[1, 1], 0.0,
@@ -60,7 +63,7 @@ def test_pixels_match_gtsams_projection(deg):
     np.testing.assert_allclose(level_pixels(seen, K, math.radians(deg)), want, atol=1e-8)
 
 
-def pitched_boxes(level, pitch, camera_height, intrinsics):
+def pitched_boxes(level, pitch, camera_height, intrinsics, roll=0.0):
     """The pitched camera's boxes of the segments whose level boxes are ``level [..., 4]``:
     each segment rebuilt from its level box (depth from the feet row, width, height), its four
     corners projected by gtsam's pitched camera, their bounding box."""
@@ -70,7 +73,7 @@ def pitched_boxes(level, pitch, camera_height, intrinsics):
     half_w = 0.5 * (level[..., 2] - level[..., 0]) * Z / fx
     top = (level[..., 1] - cy) * Z / fy  # Y of the head (down positive)
     bottom = (level[..., 3] - cy) * Z / fy
-    cam = pitched_camera(pitch, intrinsics)
+    cam = pitched_camera(pitch, intrinsics, roll)
     out = np.full(level.shape, np.nan)
     for idx in zip(*np.nonzero(np.isfinite(level).all(-1))):
         corners = np.array([cam.project(np.array([X[idx] + s * half_w[idx], y, Z[idx]]))
@@ -122,11 +125,12 @@ def test_the_estimator_on_levelled_boxes_is_the_level_estimate(tmp_path):
     assert dx["as if level"] > dx["level"] + 0.2, dx
 
 
-def _short_pitched(deg, T=6):
+def _short_pitched(deg, T=6, roll=0.0):
     seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
     seq.boxes, seq.frame_ids = seq.boxes[:T], seq.frame_ids[:T]
     seq.gt_camera, seq.gt_positions = seq.gt_camera[:T], seq.gt_positions[:T]
-    return seq, pitched_boxes(seq.boxes, math.radians(deg), seq.camera_height, seq.intrinsics)
+    return seq, pitched_boxes(seq.boxes, math.radians(deg), seq.camera_height, seq.intrinsics,
+                              roll=math.radians(roll))
 
 
 def test_import_mot_levels_a_pitched_cameras_boxes(tmp_path, capsys):
@@ -135,38 +139,88 @@ def test_import_mot_levels_a_pitched_cameras_boxes(tmp_path, capsys):
     from hybrid_vb.data.cli import main as data_main
     from hybrid_vb.data.mot import write_mot
 
-    seq, raw = _short_pitched(5.0)
+    seq, raw = _short_pitched(5.0, roll=-7.0)
     write_mot(replace(seq, boxes=raw), tmp_path / "t.txt")
     fx, fy, cx, cy = (float(seq.intrinsics[i, j]) for i, j in ((0, 0), (1, 1), (0, 2), (1, 2)))
     argv = ["import-mot", str(tmp_path / "t.txt"), "--fps", "25", "--intrinsics", repr(fx),
             repr(fy), repr(cx), repr(cy), "--image-size", *map(str, seq.image_size),
             "--camera-height", repr(float(seq.camera_height)), "--frame-step", "10",
             "--out", str(tmp_path / "s.npz")]
-    assert data_main(argv + ["--pitch", "5"]) == 0
-    assert "boxes levelled from 5 deg of pitch" in capsys.readouterr().out
+    assert data_main(argv + ["--pitch", "5", "--roll", "-7"]) == 0
+    assert "boxes levelled from 5 deg of pitch and -7 of roll" in capsys.readouterr().out
     got = load_sequence(tmp_path / "s.npz")
     keep = np.isfinite(seq.boxes).all(-1).any(0)  # MOT has no row for a track never seen
     np.testing.assert_allclose(got.boxes, seq.boxes[:, keep], atol=1e-6, equal_nan=True)
     assert float(got.extras["levelled_pitch_deg"]) == 5.0
+    assert float(got.extras["levelled_roll_deg"]) == -7.0
     assert data_main(argv + ["--pitch", "40"]) == 2
     assert capsys.readouterr().err.strip() == ("error: --pitch must be finite and within "
                                                "+-30 deg, got 40 deg")
 
 
 def test_the_stream_levels_each_frame():
+    """A fixed pitch and roll from the constructor, and an IMU's attitude varying per frame:
+    the estimates are the level camera's."""
     from hybrid_vb import OnlineEstimator, StreamInputError
 
-    seq, raw = _short_pitched(-4.0)
+    seq, _ = _short_pitched(0.0)
     args = (seq.intrinsics, tuple(seq.image_size), seq.camera_height)
-    level, pitched = OnlineEstimator(*args), OnlineEstimator(*args, pitch=math.radians(-4.0))
+    p, r = math.radians(-4.0), math.radians(3.0)
+    level = OnlineEstimator(*args)
+    fixed = OnlineEstimator(*args, pitch=p, roll=r)
+    moving = OnlineEstimator(*args, estimator=fixed.estimator)
     for t in range(seq.T):
         seen = np.isfinite(seq.boxes[t]).all(-1)
-        a = level.update({int(i): b for i, b in zip(seq.track_ids[seen], seq.boxes[t, seen])},
+        ids = [int(i) for i in seq.track_ids[seen]]
+        att = (p + 0.01 * t, r - 0.02 * t)  # the camera nods and sways
+        a = level.update(dict(zip(ids, seq.boxes[t, seen])), 0.4 * t)
+        b = fixed.update(dict(zip(ids, pitch_boxes(seq.boxes[t, seen], seq.intrinsics, p, r))),
                          0.4 * t)
-        b = pitched.update({int(i): b for i, b in zip(seq.track_ids[seen], raw[t, seen])},
-                           0.4 * t)
-        np.testing.assert_allclose(b.camera, a.camera, atol=1e-6)
-        for i in a.positions:
-            np.testing.assert_allclose(b.positions[i], a.positions[i], atol=1e-6)
+        c = moving.update(dict(zip(ids, pitch_boxes(seq.boxes[t, seen], seq.intrinsics, *att))),
+                          0.4 * t, attitude=att)
+        for e in (b, c):
+            np.testing.assert_allclose(e.camera, a.camera, atol=1e-6)
+            for i in a.positions:
+                np.testing.assert_allclose(e.positions[i], a.positions[i], atol=1e-6)
     with pytest.raises(StreamInputError, match="pitch must be finite and within"):
         OnlineEstimator(*args, pitch=1.0)
+    with pytest.raises(StreamInputError, match="roll must be finite and within"):
+        OnlineEstimator(*args, roll=float("nan"))
+    steps = moving._clock.last
+    with pytest.raises(StreamInputError, match="attitude must be"):
+        moving.update({}, 10.0, attitude=0.1)
+    with pytest.raises(StreamInputError, match="attitude roll must be finite"):
+        moving.update({}, 10.0, attitude=(0.0, 2.0))
+    assert moving._clock.last == steps  # refused: nothing changed
+
+
+def test_roll_its_sign_and_gtsams_projection():
+    p, r = math.radians(4.0), math.radians(9.0)
+    R = level_rotation(p, r)
+    np.testing.assert_allclose(R, (gtsam.Rot3.Rx(-p) * gtsam.Rot3.Rz(r)).matrix(), atol=1e-15)
+    assert R[1, 0] > 0  # the camera's x axis below the horizontal (Y down)
+    cam = pitched_camera(p, K, r)
+    level = gtsam.PinholeCameraCal3_S2(gtsam.Pose3(), cam.calibration())
+    rng = np.random.default_rng(8)
+    pts = np.c_[rng.uniform(-4, 4, 100), rng.uniform(-1, 1.6, 100), rng.uniform(2, 20, 100)]
+    seen = np.array([cam.project(q) for q in pts])
+    np.testing.assert_allclose(level_pixels(seen, K, p, r),
+                               np.array([level.project(q) for q in pts]), atol=1e-8)
+    # the horizon (far points at the camera's height) rises to the right of the rolled image
+    far = np.array([cam.project(np.array([x, 0.0, 1e4])) for x in (-100.0, 100.0)])
+    assert far[1, 1] < far[0, 1]
+
+
+@pytest.mark.parametrize("deg,roll", [(0.0, 6.0), (5.0, -10.0), (-3.0, 20.0)])
+def test_rolled_boxes_come_back_level(deg, roll):
+    rng = np.random.default_rng(6)
+    ground = np.c_[rng.uniform(3, 15, 100), rng.uniform(-5, 5, 100)]
+    level = geo.box_from_ground(ground, rng.uniform(1.5, 1.9, 100), 0.5, 1.6, K)
+    level[3] = np.nan
+    p, r = math.radians(deg), math.radians(roll)
+    raw = pitched_boxes(level, p, 1.6, K, roll=r)
+    np.testing.assert_allclose(pitch_boxes(level, K, p, r), raw, atol=1e-8, equal_nan=True)
+    np.testing.assert_allclose(level_boxes(raw, K, p, r), level, atol=1e-6, equal_nan=True)
+    # the pitch-only closed form is the same corner rule
+    np.testing.assert_allclose(pitch_boxes(level, K, p, 1e-300), pitch_boxes(level, K, p),
+                               atol=1e-8, equal_nan=True)

@@ -136,7 +136,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "above; up to 30): the boxes are moved to the level camera the estimator "
                    "needs, exactly for a box of a standing person (hybrid_vb.level). Without "
                    "it, 3 deg of pitch at fy = 370 px moves the horizon by 19 px and puts every "
-                   "depth wrong. Roll is not handled (default 0)")
+                   "depth wrong (default 0)")
+    m.add_argument("--roll", type=float, default=0.0, metavar="DEG",
+                   help="the camera rolled DEG degrees about its optical axis (positive: the "
+                   "image's right side lower; up to 30): undone with --pitch (default 0)")
     m.add_argument("--pedestrian-height", type=float, default=1.7, metavar="M",
                    help="assumed pedestrian height in metres (default 1.7)")
     m.add_argument("--min-conf", type=float, default=None, metavar="C",
@@ -359,13 +362,15 @@ def cmd_import_mot(args) -> int:
     seq, table = import_mot(args.tracks, args.out, fps=args.fps, intrinsics=K,
                             image_size=tuple(args.image_size), camera_height=args.camera_height,
                             pedestrian_height=args.pedestrian_height, min_conf=args.min_conf,
-                            frame_step=args.frame_step, pitch_deg=args.pitch)
+                            frame_step=args.frame_step, pitch_deg=args.pitch,
+                            roll_deg=args.roll)
     step = frame_gcd(table)
     if args.frame_step == 1 and step > 1:
         print(f"note: the frame numbers step by {step}; --frame-step {step} would skip the "
               "empty frames in between", file=sys.stderr)
     dropped = f"conf < {args.min_conf:g}" if args.min_conf is not None else "no --min-conf"
-    levelled = f", boxes levelled from {args.pitch:g} deg of pitch" if args.pitch else ""
+    levelled = (f", boxes levelled from {args.pitch:g} deg of pitch and {args.roll:g} of roll"
+                if args.pitch or args.roll else "")
     print(f"imported {args.tracks}: {seq.T} frames ({seq.frame_ids[0]}..{seq.frame_ids[-1]}), "
           f"{seq.N} tracks, {int(seq.observed.sum())} boxes, {table.n_dropped} low-confidence "
           f"rows dropped ({dropped}){levelled}; wrote {args.out}")

@@ -185,10 +185,10 @@ def _camera_args(fps, image_size, camera_height, pedestrian_height, frame_step):
             _positive("--pedestrian-height", pedestrian_height), int(frame_step))
 
 
-def _pitch(pitch_deg) -> float:
-    """``--pitch`` in degrees, checked, as radians."""
+def _pitch(pitch_deg, what: str = "--pitch") -> float:
+    """``--pitch`` (or ``--roll``) in degrees, checked, as radians."""
     try:
-        return check_pitch(math.radians(float(pitch_deg)), "--pitch")
+        return check_pitch(math.radians(float(pitch_deg)), what)
     except (TypeError, ValueError) as exc:
         raise ConfigError(str(exc).replace("a number of radians", "a number of degrees")) from None
 
@@ -196,7 +196,7 @@ def _pitch(pitch_deg) -> float:
 def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
                     image_size: tuple[int, int], camera_height: float,
                     pedestrian_height: float = 1.7, frame_step: int = 1,
-                    pitch_deg: float = 0.0) -> Sequence:
+                    pitch_deg: float = 0.0, roll_deg: float = 0.0) -> Sequence:
     """Lay the rows out as a :class:`Sequence` (FORMAT.md ``sequence.npz``).
 
     ``frame_ids`` = every ``frame_step``-th MOT frame number from the first to the last row,
@@ -206,12 +206,14 @@ def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
     (width, height) pixels, heights in metres. ``pitch_deg``: the camera's optical axis that
     many degrees below the horizontal (negative: above); the boxes are moved to the level
     camera FORMAT.md needs (:func:`hybrid_vb.level.level_boxes`) and the angle kept as
-    ``levelled_pitch_deg``. Raises :class:`ConfigError` for a bad argument,
-    :class:`FormatError` for a row off the ``frame_step`` grid or rows in a single frame.
+    ``levelled_pitch_deg``; ``roll_deg`` likewise, the camera rolled about its axis (positive:
+    the image's right side lower), kept as ``levelled_roll_deg``. Raises :class:`ConfigError`
+    for a bad argument, :class:`FormatError` for a row off the ``frame_step`` grid or rows in
+    a single frame.
     """
     fps, (w, h), camera_height, pedestrian_height, frame_step = _camera_args(
         fps, image_size, camera_height, pedestrian_height, frame_step)
-    pitch = _pitch(pitch_deg)
+    pitch, roll = _pitch(pitch_deg), _pitch(roll_deg, "--roll")
     src = table.source
     first, last = int(table.frames.min()), int(table.frames.max())
     off = (table.frames - first) % frame_step
@@ -231,9 +233,10 @@ def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
     boxes = np.full((T, N, 4), np.nan)
     boxes[(table.frames - first) // frame_step, col.reshape(-1)] = table.boxes
     extras = {}
-    if pitch:
-        boxes = level_boxes(boxes, intrinsics, pitch)
+    if pitch or roll:
+        boxes = level_boxes(boxes, intrinsics, pitch, roll)
         extras["levelled_pitch_deg"] = np.array(float(pitch_deg))
+        extras["levelled_roll_deg"] = np.array(float(roll_deg))
     extras |= {"source_file": np.array(src), "mot_fps": np.array(fps),
               "mot_frame_step": np.array(frame_step, np.int64),
               "mot_dropped_low_conf": np.array(table.n_dropped, np.int64)}
@@ -247,17 +250,18 @@ def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
 def import_mot(path: str | os.PathLike, out: str | os.PathLike, *, fps: float,
                intrinsics: np.ndarray, image_size: tuple[int, int], camera_height: float,
                pedestrian_height: float = 1.7, min_conf: float | None = None,
-               frame_step: int = 1, pitch_deg: float = 0.0) -> tuple[Sequence, MotTable]:
+               frame_step: int = 1, pitch_deg: float = 0.0,
+               roll_deg: float = 0.0) -> tuple[Sequence, MotTable]:
     """:func:`read_mot` + :func:`mot_to_sequence`, written to ``out`` with ``save_sequence``.
 
     The arguments are checked before the file is read. Returns the sequence and the table.
     """
     _camera_args(fps, image_size, camera_height, pedestrian_height, frame_step)
-    _pitch(pitch_deg)
+    _pitch(pitch_deg), _pitch(roll_deg, "--roll")
     table = read_mot(path, min_conf=min_conf)
     seq = mot_to_sequence(table, fps=fps, intrinsics=intrinsics, image_size=image_size,
                           camera_height=camera_height, pedestrian_height=pedestrian_height,
-                          frame_step=frame_step, pitch_deg=pitch_deg)
+                          frame_step=frame_step, pitch_deg=pitch_deg, roll_deg=roll_deg)
     save_sequence(seq, out)
     return seq, table
 
