@@ -402,7 +402,9 @@ def _unusable(boxes: dict[int, np.ndarray], camera, centre: bool = True) -> tupl
     if not boxes:
         return ()
     ids = list(boxes)
-    mask = unusable_box_masks(np.stack([boxes[i] for i in ids]), camera, centre).mask
+    stacked = np.stack([boxes[i] for i in ids])
+    mask = unusable_box_masks(stacked, camera, centre).mask
+    mask |= ~np.isfinite(stacked).all(-1)  # no level camera could see it (hybrid_vb.level)
     return tuple(sorted(i for i, bad in zip(ids, mask) if bad))
 
 

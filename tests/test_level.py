@@ -224,3 +224,19 @@ def test_rolled_boxes_come_back_level(deg, roll):
     # the pitch-only closed form is the same corner rule
     np.testing.assert_allclose(pitch_boxes(level, K, p, 1e-300), pitch_boxes(level, K, p),
                                atol=1e-8, equal_nan=True)
+
+
+def test_boxes_no_rotation_can_give():
+    """Levelling never raises: an absurd box comes back NaN (the stream drops it and says so),
+    one too narrow for its roll keeps its corners' levelled bounding box."""
+    from hybrid_vb import OnlineEstimator
+
+    boxes = np.array([[1e30, 300, 1e31, 420], [600, 300, 600 + 1e-7, 420], [600, 300, 640, 420],
+                      [np.inf, 1, 2, 3]])
+    out = level_boxes(boxes, K, 0.05, 0.1)
+    assert np.isnan(out[[0, 3]]).all() and np.isfinite(out[[1, 2]]).all()
+    np.testing.assert_allclose(pitch_boxes(out[2], K, 0.05, 0.1), boxes[2], atol=1e-6)
+    assert (out[1, 2] > out[1, 0]) and (out[1, 3] > out[1, 1])
+    est = OnlineEstimator(K, (1280, 720), 1.6, pitch=0.05, roll=0.1)
+    e = est.update({1: boxes[2], 8: boxes[0]}, 0.0)
+    assert e.dropped == (8,) and list(e.positions) == [1]
