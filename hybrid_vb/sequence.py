@@ -100,6 +100,22 @@ class Sequence:
         extras = {k: v for k, v in self.extras.items() if not k.startswith("gt_")}
         return replace(self, gt_camera=None, gt_positions=None, extras=extras)
 
+    def first_frames(self, T: int) -> Sequence:
+        """A copy of the first ``T`` frames (``2 <= T``; at most all of them): the per-frame
+        fields cut (boxes, ground truth, frame ids, the ``T - 1`` odometry rows); the extras
+        as they are (a file's render parameters and true heights are not per frame)."""
+        if int(T) != T or T < 2:
+            raise ValueError(f"first_frames: T must be an integer >= 2, got {T!r}")
+        T = min(int(T), self.T)
+
+        def cut(a, n):
+            return None if a is None else np.array(a[:n])
+
+        return replace(self, boxes=np.array(self.boxes[:T]), gt_camera=cut(self.gt_camera, T),
+                       gt_positions=cut(self.gt_positions, T),
+                       frame_ids=cut(self.frame_ids, T), odometry=cut(self.odometry, T - 1),
+                       extras=dict(self.extras))
+
     def to_arrays(self) -> dict[str, np.ndarray]:
         out = {
             "format": np.array(SEQUENCE_FORMAT),

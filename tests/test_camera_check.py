@@ -81,9 +81,7 @@ def test_the_command(tmp_path, capsys, val_seqs):
 def test_smooth_names_a_file_that_looks_pitched(tmp_path, capsys):
     from hybrid_vb.smooth import main as smooth_main
 
-    seq = load_sequence(EXAMPLES / "students_noisy.npz")
-    seq.boxes, seq.frame_ids = seq.boxes[:10], seq.frame_ids[:10]
-    seq.gt_camera, seq.gt_positions = seq.gt_camera[:10], seq.gt_positions[:10]
+    seq = load_sequence(EXAMPLES / "students_noisy.npz").first_frames(10)
     for name, deg, warned in (("level", 0.0, False), ("pitched", 6.0, True)):
         src = save_sequence(replace(seq, boxes=pitch_boxes(seq.boxes, seq.intrinsics,
                                                            math.radians(deg))),

@@ -139,8 +139,7 @@ def test_evo_reads_the_tum_file(tmp_path):
 def test_a_real_result_exports(tmp_path):
     from hybrid_vb.smooth import main as smooth_main
 
-    seq = load_sequence(EXAMPLES / "students_noisy.npz").without_ground_truth()
-    seq.boxes, seq.frame_ids = seq.boxes[:6], seq.frame_ids[:6]
+    seq = load_sequence(EXAMPLES / "students_noisy.npz").without_ground_truth().first_frames(6)
     seq_path = save_sequence(seq, tmp_path / "s.npz")
     res_path = tmp_path / "r.npz"
     assert smooth_main([str(seq_path), "--quiet", "--out", str(res_path)]) == 0
@@ -234,9 +233,7 @@ def test_truth_tum_and_evo_ape_give_the_table_dt(tmp_path, capsys):
     from hybrid_vb.metrics import error_terms, summarize
     from hybrid_vb.smooth import main as smooth_main
 
-    seq = load_sequence(EXAMPLES / "eth_noisy.npz")
-    seq.boxes, seq.frame_ids = seq.boxes[:8], seq.frame_ids[:8]
-    seq.gt_camera, seq.gt_positions = seq.gt_camera[:8], seq.gt_positions[:8]
+    seq = load_sequence(EXAMPLES / "eth_noisy.npz").first_frames(8)
     seq_path = save_sequence(seq, tmp_path / "s.npz")
     res_path = tmp_path / "r.npz"
     assert smooth_main([str(seq_path), "--quiet", "--out", str(res_path)]) == 0

@@ -105,10 +105,7 @@ def test_the_estimator_on_levelled_boxes_is_the_level_estimate(tmp_path):
     from hybrid_vb.sequence import load_result, save_sequence
     from hybrid_vb.smooth import main as smooth_main
 
-    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
-    T = 10
-    seq.boxes, seq.frame_ids = seq.boxes[:T], seq.frame_ids[:T]
-    seq.gt_camera, seq.gt_positions = seq.gt_camera[:T], seq.gt_positions[:T]
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz").first_frames(10)
     pitch = math.radians(6.0)
     raw = pitched_boxes(seq.boxes, pitch, seq.camera_height, seq.intrinsics)
     dx = {}
@@ -126,9 +123,7 @@ def test_the_estimator_on_levelled_boxes_is_the_level_estimate(tmp_path):
 
 
 def _short_pitched(deg, T=6, roll=0.0):
-    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
-    seq.boxes, seq.frame_ids = seq.boxes[:T], seq.frame_ids[:T]
-    seq.gt_camera, seq.gt_positions = seq.gt_camera[:T], seq.gt_positions[:T]
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz").first_frames(T)
     return seq, pitched_boxes(seq.boxes, math.radians(deg), seq.camera_height, seq.intrinsics,
                               roll=math.radians(roll))
 

@@ -1,6 +1,7 @@
 """sequence.npz / result.npz validation: each rule gives one line naming the key (and frame)."""
 
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -249,3 +250,22 @@ def test_result_round_trip_and_errors(tmp_path):
     bad = Result(**{**res.__dict__, "protocol": "oracle"})
     with pytest.raises(FormatError, match="protocol"):
         save_result(bad, tmp_path / "bad2.npz")
+
+
+EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_first_frames():
+    seq = load_sequence(EXAMPLES_DIR / "students_wheel.npz")
+    head = seq.first_frames(5)
+    assert head.T == 5 and head.N == seq.N and head.odometry.shape == (4, 3)
+    np.testing.assert_array_equal(head.boxes, seq.boxes[:5])
+    np.testing.assert_array_equal(head.gt_positions, seq.gt_positions[:5])
+    np.testing.assert_array_equal(head.frame_ids, seq.frame_ids[:5])
+    head.boxes[0] = 0.0  # a copy: the original is untouched
+    assert not (seq.boxes[0] == 0.0).all()
+    assert seq.first_frames(10_000).T == seq.T
+    bare = seq.without_ground_truth().first_frames(3)
+    assert bare.gt_camera is None and bare.T == 3
+    with pytest.raises(ValueError, match="T must be an integer >= 2"):
+        seq.first_frames(1)

@@ -16,11 +16,7 @@ HOTEL = EXAMPLES / "hotel_ideal.npz"
 
 
 def short_copy(src, dst, T=8, strip_gt=False):
-    seq = load_sequence(src)
-    seq.boxes = seq.boxes[:T]
-    seq.gt_camera = seq.gt_camera[:T]
-    seq.gt_positions = seq.gt_positions[:T]
-    seq.frame_ids = seq.frame_ids[:T]
+    seq = load_sequence(src).first_frames(T)
     if strip_gt:
         seq = seq.without_ground_truth()
     return save_sequence(seq, dst)
