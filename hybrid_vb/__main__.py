@@ -18,7 +18,7 @@ COMMANDS = {
     "score": ("hybrid_vb.score:main", "pooled metrics of written results against their "
               "sequences' ground truth"),
     "data": ("hybrid_vb.data.cli:main", "sequence files: build from ETH/UCY, import-mot, "
-             "export-mot, add-odometry, validate, upsample, stats"),
+             "export-mot, add-odometry, check-camera, validate, upsample, stats"),
     "train": ("hybrid_vb.train:main", "train a network (CPU; a GPU with --device cuda)"),
     "calibration": ("hybrid_vb.calibration.cli:main", "fit a checkpoint's smoother noise on "
                     "its val part"),
