@@ -235,3 +235,41 @@ def test_boxes_no_rotation_can_give():
     est = OnlineEstimator(K, (1280, 720), 1.6, pitch=0.05, roll=0.1)
     e = est.update({1: boxes[2], 8: boxes[0]}, 0.0)
     assert e.dropped == (8,) and list(e.positions) == [1]
+
+
+def test_import_mot_with_each_frames_attitude(tmp_path, capsys):
+    """An IMU's pitch and roll per frame (attitude file): the level boxes come back; a frame
+    with boxes and no row, a bad row, and --attitude with --pitch are one-line errors."""
+    from dataclasses import replace
+
+    from hybrid_vb.data.cli import main as data_main
+    from hybrid_vb.data.mot import write_mot
+
+    seq, _ = _short_pitched(0.0)
+    angles = np.c_[np.linspace(-3, 4, seq.T), np.linspace(5, -6, seq.T)]  # deg, per frame
+    raw = np.stack([pitch_boxes(seq.boxes[t], seq.intrinsics, *np.radians(angles[t]))
+                    for t in range(seq.T)])
+    write_mot(replace(seq, boxes=raw), tmp_path / "t.txt")
+    att = tmp_path / "att.csv"
+    att.write_text("frame,pitch_deg,roll_deg\n" + "".join(
+        f"{f},{float(a)!r},{float(b)!r}\n" for f, (a, b) in zip(seq.frame_ids, angles)))
+    fx, fy, cx, cy = (float(seq.intrinsics[i, j]) for i, j in ((0, 0), (1, 1), (0, 2), (1, 2)))
+    argv = ["import-mot", str(tmp_path / "t.txt"), "--fps", "25", "--intrinsics", repr(fx),
+            repr(fy), repr(cx), repr(cy), "--image-size", *map(str, seq.image_size),
+            "--camera-height", repr(float(seq.camera_height)), "--frame-step", "10",
+            "--out", str(tmp_path / "s.npz")]
+    assert data_main(argv + ["--attitude", str(att)]) == 0
+    assert "boxes levelled frame by frame" in capsys.readouterr().out
+    got = load_sequence(tmp_path / "s.npz")
+    keep = np.isfinite(seq.boxes).all(-1).any(0)
+    np.testing.assert_allclose(got.boxes, seq.boxes[:, keep], atol=1e-6, equal_nan=True)
+    np.testing.assert_allclose(got.extras["levelled_attitude_deg"], angles)
+    att.write_text("".join(f"{f},0,0\n" for f in seq.frame_ids[:-1]))
+    assert data_main(argv + ["--attitude", str(att)]) == 2
+    assert f"frame {seq.frame_ids[-1]} has boxes but no attitude row" in capsys.readouterr().err
+    att.write_text("1,0,0\n2,0,45\n")
+    assert data_main(argv + ["--attitude", str(att)]) == 2
+    assert capsys.readouterr().err.strip() == (f"error: {att}:2: roll 45 deg: must be finite "
+                                               "and within +-30 deg")
+    assert data_main(argv + ["--attitude", str(att), "--pitch", "2"]) == 2
+    assert "no --pitch / --roll with it" in capsys.readouterr().err

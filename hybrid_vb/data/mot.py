@@ -24,6 +24,7 @@ from ..errors import ConfigError, FormatError
 from ..export import write_text_atomic
 from ..level import check_pitch, level_boxes
 from ..sequence import Sequence, save_sequence
+from .attitude import level_by_frame, read_attitude
 
 COLUMNS = ("frame", "id", "bb_left", "bb_top", "bb_width", "bb_height", "conf", "x", "y", "z")
 MIN_COLUMNS, MAX_COLUMNS = 6, len(COLUMNS)
@@ -196,7 +197,8 @@ def _pitch(pitch_deg, what: str = "--pitch") -> float:
 def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
                     image_size: tuple[int, int], camera_height: float,
                     pedestrian_height: float = 1.7, frame_step: int = 1,
-                    pitch_deg: float = 0.0, roll_deg: float = 0.0) -> Sequence:
+                    pitch_deg: float = 0.0, roll_deg: float = 0.0,
+                    attitude: dict | None = None) -> Sequence:
     """Lay the rows out as a :class:`Sequence` (FORMAT.md ``sequence.npz``).
 
     ``frame_ids`` = every ``frame_step``-th MOT frame number from the first to the last row,
@@ -207,7 +209,9 @@ def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
     many degrees below the horizontal (negative: above); the boxes are moved to the level
     camera FORMAT.md needs (:func:`hybrid_vb.level.level_boxes`) and the angle kept as
     ``levelled_pitch_deg``; ``roll_deg`` likewise, the camera rolled about its axis (positive:
-    the image's right side lower), kept as ``levelled_roll_deg``. Raises :class:`ConfigError`
+    the image's right side lower), kept as ``levelled_roll_deg``. ``attitude``: instead, each
+    frame's own ``{frame: (pitch, roll)}`` (rad, :func:`hybrid_vb.data.attitude.read_attitude`),
+    kept as ``levelled_attitude_deg`` (T, 2). Raises :class:`ConfigError`
     for a bad argument, :class:`FormatError` for a row off the ``frame_step`` grid or rows in
     a single frame.
     """
@@ -233,7 +237,14 @@ def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
     boxes = np.full((T, N, 4), np.nan)
     boxes[(table.frames - first) // frame_step, col.reshape(-1)] = table.boxes
     extras = {}
-    if pitch or roll:
+    if attitude is not None:
+        if pitch or roll:
+            raise ConfigError("--attitude gives each frame's pitch and roll: no --pitch / --roll "
+                              "with it")
+        frame_ids = first + frame_step * np.arange(T, dtype=np.int64)
+        boxes, angles = level_by_frame(boxes, frame_ids, intrinsics, attitude, src)
+        extras["levelled_attitude_deg"] = angles
+    elif pitch or roll:
         boxes = level_boxes(boxes, intrinsics, pitch, roll)
         extras["levelled_pitch_deg"] = np.array(float(pitch_deg))
         extras["levelled_roll_deg"] = np.array(float(roll_deg))
@@ -251,17 +262,23 @@ def import_mot(path: str | os.PathLike, out: str | os.PathLike, *, fps: float,
                intrinsics: np.ndarray, image_size: tuple[int, int], camera_height: float,
                pedestrian_height: float = 1.7, min_conf: float | None = None,
                frame_step: int = 1, pitch_deg: float = 0.0,
-               roll_deg: float = 0.0) -> tuple[Sequence, MotTable]:
+               roll_deg: float = 0.0,
+               attitude: str | os.PathLike | None = None) -> tuple[Sequence, MotTable]:
     """:func:`read_mot` + :func:`mot_to_sequence`, written to ``out`` with ``save_sequence``.
 
     The arguments are checked before the file is read. Returns the sequence and the table.
     """
     _camera_args(fps, image_size, camera_height, pedestrian_height, frame_step)
-    _pitch(pitch_deg), _pitch(roll_deg, "--roll")
+    if _pitch(pitch_deg) or _pitch(roll_deg, "--roll"):
+        if attitude is not None:
+            raise ConfigError("--attitude gives each frame's pitch and roll: no --pitch / "
+                              "--roll with it")
+    angles = None if attitude is None else read_attitude(attitude)
     table = read_mot(path, min_conf=min_conf)
     seq = mot_to_sequence(table, fps=fps, intrinsics=intrinsics, image_size=image_size,
                           camera_height=camera_height, pedestrian_height=pedestrian_height,
-                          frame_step=frame_step, pitch_deg=pitch_deg, roll_deg=roll_deg)
+                          frame_step=frame_step, pitch_deg=pitch_deg, roll_deg=roll_deg,
+                          attitude=angles)
     save_sequence(seq, out)
     return seq, table
 

@@ -1,0 +1,79 @@
+"""A camera's attitude per frame (an IMU's pitch and roll), to level each frame's boxes.
+
+The file: one row ``frame,pitch_deg,roll_deg`` per frame (commas or spaces; ``#`` lines and
+blank lines skipped; a header line ``frame,pitch_deg,roll_deg`` allowed), ``frame`` the track
+file's frame number, the angles in degrees as :mod:`hybrid_vb.level` defines them (pitch:
+the optical axis below the horizontal; roll: the image's right side lower).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FormatError
+from ..level import MAX_PITCH_RAD, level_boxes
+
+
+def read_attitude(path: str | os.PathLike) -> dict[int, tuple[float, float]]:
+    """``{frame: (pitch, roll)}`` in radians from an attitude file (module docstring).
+    Raises :class:`FormatError` naming the file and line: not three numbers, a non-integer
+    frame, an angle not finite or beyond 30 deg, a frame given twice, no rows."""
+    path = Path(path)
+    out: dict[int, tuple[float, float]] = {}
+    try:
+        with open(path, encoding="utf-8-sig", errors="replace") as fh:
+            for lineno, raw in enumerate(fh, 1):
+                line = raw.strip()
+                if not line or line.startswith("#"):
+                    continue
+                where = f"{path}:{lineno}"
+                fields = [f.strip() for f in line.split(",")] if "," in line else line.split()
+                if lineno == 1 and fields[0].lower() == "frame":
+                    continue  # the header
+                try:
+                    frame, pitch, roll = (float(f) for f in fields)
+                except ValueError:
+                    raise FormatError(f"{where}: expected 'frame,pitch_deg,roll_deg', got "
+                                      f"{line[:60]!r}") from None
+                if not frame.is_integer():
+                    raise FormatError(f"{where}: frame {frame:g} is not an integer")
+                for name, v in (("pitch", pitch), ("roll", roll)):
+                    if not math.isfinite(v) or abs(math.radians(v)) > MAX_PITCH_RAD:
+                        raise FormatError(f"{where}: {name} {v:g} deg: must be finite and "
+                                          f"within +-{math.degrees(MAX_PITCH_RAD):g} deg")
+                if int(frame) in out:
+                    raise FormatError(f"{where}: frame {int(frame)} given twice")
+                out[int(frame)] = (math.radians(pitch), math.radians(roll))
+    except FileNotFoundError:
+        raise FormatError(f"{path}: no such file") from None
+    except (IsADirectoryError, UnicodeError, OSError) as exc:
+        raise FormatError(f"{path}: cannot be read ({type(exc).__name__})") from None
+    if not out:
+        raise FormatError(f"{path}: no attitude rows")
+    return out
+
+
+def level_by_frame(boxes: np.ndarray, frame_ids: np.ndarray, intrinsics: np.ndarray,
+                   attitude: dict[int, tuple[float, float]], where: str) -> tuple[np.ndarray,
+                                                                              np.ndarray]:
+    """``(boxes levelled, attitude (T, 2) deg)``: each frame's boxes ``(T, N, 4)`` moved to
+    the level camera with that frame's pitch and roll (:func:`hybrid_vb.level.level_boxes`).
+    A frame with boxes and no attitude row raises :class:`FormatError` naming ``where`` and
+    the frame; a frame without boxes needs none (NaN in the returned angles)."""
+    out = np.array(boxes, dtype=np.float64)
+    angles = np.full((len(frame_ids), 2), np.nan)
+    seen = np.isfinite(out).all(-1).any(-1)
+    for t, f in enumerate(np.asarray(frame_ids)):
+        a = attitude.get(int(f))
+        if a is None:
+            if seen[t]:
+                raise FormatError(f"{where}: frame {int(f)} has boxes but no attitude row")
+            continue
+        angles[t] = np.degrees(a)
+        if seen[t]:
+            out[t] = level_boxes(out[t], intrinsics, *a)
+    return out, angles
