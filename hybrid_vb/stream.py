@@ -93,7 +93,9 @@ class OnlineEstimator:
     camera's optical axis this many radians below the horizontal (negative: above; at most 30
     deg), ``roll`` its rotation about that axis (positive: the image's right side lower):
     each frame's boxes are moved to the level camera first (:mod:`hybrid_vb.level`); a frame's
-    own ``attitude`` (an IMU's) replaces them for that frame. ``estimator``: a
+    own ``attitude`` (an IMU's) replaces them for that frame. ``distortion``: the lens's
+    ``[k1, k2, p1, p2, k3]`` (OpenCV's model), undone before that (:mod:`hybrid_vb.undistort`,
+    about 1 ms a box). ``estimator``: a
     loaded :class:`hybrid_vb.smooth.Estimator` to share (then no ``checkpoint`` or
     ``window``).
 
@@ -104,12 +106,20 @@ class OnlineEstimator:
     def __init__(self, intrinsics, image_size, camera_height, pedestrian_height=1.7,
                  checkpoint=None, refine: bool = True, window: int | None = None, *,
                  wheel_odometry: bool = False, pitch: float = 0.0, roll: float = 0.0,
-                 estimator=None):
+                 distortion=None, estimator=None):
         from .track_heights import Camera
 
         self.camera = Camera(*_camera_args(intrinsics, image_size, camera_height,
                                            pedestrian_height))
         self.attitude = _parse_attitude((pitch, roll), ("pitch", "roll"))
+        self.distortion = None
+        if distortion is not None:
+            from .undistort import check_distortion
+
+            try:
+                self.distortion = check_distortion(distortion)
+            except ValueError as exc:
+                raise StreamInputError(str(exc)) from None
         if estimator is None:
             from .smooth import Estimator
 
@@ -187,13 +197,15 @@ class OnlineEstimator:
         parsed = _parse_boxes(boxes)
         pitch, roll = (self.attitude if attitude is None
                        else _parse_attitude(attitude, ("attitude pitch", "attitude roll")))
-        if (pitch or roll) and parsed:  # the level camera's boxes (FORMAT.md's camera)
+        if (pitch or roll or self.distortion is not None) and parsed:
             from .level import level_boxes
+            from .undistort import undistort_boxes
 
-            ids = list(parsed)
-            moved = level_boxes(np.stack([parsed[i] for i in ids]), self.camera.intrinsics,
-                                pitch, roll)
-            parsed = dict(zip(ids, moved))
+            ids = list(parsed)  # the level pinhole camera's boxes (FORMAT.md's camera)
+            moved = np.stack([parsed[i] for i in ids])
+            if self.distortion is not None:
+                moved = undistort_boxes(moved, self.camera.intrinsics, self.distortion)
+            parsed = dict(zip(ids, level_boxes(moved, self.camera.intrinsics, pitch, roll)))
         odo = _parse_odometry(odometry)
         # everything is checked: from here on the call changes the estimator
         dropped = _unusable(parsed, self.camera, self.estimator.centre_rule("rollout"))

@@ -140,6 +140,10 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--roll", type=float, default=0.0, metavar="DEG",
                    help="the camera rolled DEG degrees about its optical axis (positive: the "
                    "image's right side lower; up to 30): undone with --pitch (default 0)")
+    m.add_argument("--distortion", type=float, nargs="+", default=None,
+                   metavar="K", help="the lens's distortion k1 k2 p1 p2 [k3] (OpenCV's model, "
+                   "as a calibration gives it; same intrinsics before and after): the boxes "
+                   "are undistorted first (hybrid_vb.undistort), before --pitch / --roll")
     m.add_argument("--attitude", type=Path, default=None, metavar="ATTITUDE.csv",
                    help="instead of --pitch / --roll, each frame's own (an IMU's): rows "
                    "'frame,pitch_deg,roll_deg' with the track file's frame numbers; every "
@@ -367,7 +371,8 @@ def cmd_import_mot(args) -> int:
                             image_size=tuple(args.image_size), camera_height=args.camera_height,
                             pedestrian_height=args.pedestrian_height, min_conf=args.min_conf,
                             frame_step=args.frame_step, pitch_deg=args.pitch,
-                            roll_deg=args.roll, attitude=args.attitude)
+                            roll_deg=args.roll, attitude=args.attitude,
+                            distortion=args.distortion)
     step = frame_gcd(table)
     if args.frame_step == 1 and step > 1:
         print(f"note: the frame numbers step by {step}; --frame-step {step} would skip the "
@@ -377,6 +382,8 @@ def cmd_import_mot(args) -> int:
                 if args.pitch or args.roll else "")
     if args.attitude is not None:
         levelled = f", boxes levelled frame by frame ({args.attitude})"
+    if args.distortion is not None:
+        levelled = f", boxes undistorted{levelled}"
     print(f"imported {args.tracks}: {seq.T} frames ({seq.frame_ids[0]}..{seq.frame_ids[-1]}), "
           f"{seq.N} tracks, {int(seq.observed.sum())} boxes, {table.n_dropped} low-confidence "
           f"rows dropped ({dropped}){levelled}; wrote {args.out}")

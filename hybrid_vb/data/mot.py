@@ -24,6 +24,7 @@ from ..errors import ConfigError, FormatError
 from ..export import write_text_atomic
 from ..level import check_pitch, level_boxes
 from ..sequence import Sequence, save_sequence
+from ..undistort import check_distortion, undistort_boxes
 from .attitude import level_by_frame, read_attitude
 
 COLUMNS = ("frame", "id", "bb_left", "bb_top", "bb_width", "bb_height", "conf", "x", "y", "z")
@@ -194,11 +195,18 @@ def _pitch(pitch_deg, what: str = "--pitch") -> float:
         raise ConfigError(str(exc).replace("a number of radians", "a number of degrees")) from None
 
 
+def _distortion(coeffs) -> np.ndarray:
+    try:
+        return check_distortion(coeffs, "--distortion")
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
 def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
                     image_size: tuple[int, int], camera_height: float,
                     pedestrian_height: float = 1.7, frame_step: int = 1,
                     pitch_deg: float = 0.0, roll_deg: float = 0.0,
-                    attitude: dict | None = None) -> Sequence:
+                    attitude: dict | None = None, distortion=None) -> Sequence:
     """Lay the rows out as a :class:`Sequence` (FORMAT.md ``sequence.npz``).
 
     ``frame_ids`` = every ``frame_step``-th MOT frame number from the first to the last row,
@@ -211,7 +219,9 @@ def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
     ``levelled_pitch_deg``; ``roll_deg`` likewise, the camera rolled about its axis (positive:
     the image's right side lower), kept as ``levelled_roll_deg``. ``attitude``: instead, each
     frame's own ``{frame: (pitch, roll)}`` (rad, :func:`hybrid_vb.data.attitude.read_attitude`),
-    kept as ``levelled_attitude_deg`` (T, 2). Raises :class:`ConfigError`
+    kept as ``levelled_attitude_deg`` (T, 2). ``distortion``: the lens's ``[k1, k2, p1, p2,
+    k3]`` (OpenCV's model), undone first (:func:`hybrid_vb.undistort.undistort_boxes`; kept
+    as ``undistorted_coeffs``). Raises :class:`ConfigError`
     for a bad argument, :class:`FormatError` for a row off the ``frame_step`` grid or rows in
     a single frame.
     """
@@ -237,6 +247,10 @@ def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
     boxes = np.full((T, N, 4), np.nan)
     boxes[(table.frames - first) // frame_step, col.reshape(-1)] = table.boxes
     extras = {}
+    if distortion is not None:
+        d = _distortion(distortion)
+        boxes = undistort_boxes(boxes, intrinsics, d)
+        extras["undistorted_coeffs"] = d
     if attitude is not None:
         if pitch or roll:
             raise ConfigError("--attitude gives each frame's pitch and roll: no --pitch / --roll "
@@ -263,7 +277,8 @@ def import_mot(path: str | os.PathLike, out: str | os.PathLike, *, fps: float,
                pedestrian_height: float = 1.7, min_conf: float | None = None,
                frame_step: int = 1, pitch_deg: float = 0.0,
                roll_deg: float = 0.0,
-               attitude: str | os.PathLike | None = None) -> tuple[Sequence, MotTable]:
+               attitude: str | os.PathLike | None = None,
+               distortion=None) -> tuple[Sequence, MotTable]:
     """:func:`read_mot` + :func:`mot_to_sequence`, written to ``out`` with ``save_sequence``.
 
     The arguments are checked before the file is read. Returns the sequence and the table.
@@ -273,12 +288,14 @@ def import_mot(path: str | os.PathLike, out: str | os.PathLike, *, fps: float,
         if attitude is not None:
             raise ConfigError("--attitude gives each frame's pitch and roll: no --pitch / "
                               "--roll with it")
+    if distortion is not None:
+        _distortion(distortion)
     angles = None if attitude is None else read_attitude(attitude)
     table = read_mot(path, min_conf=min_conf)
     seq = mot_to_sequence(table, fps=fps, intrinsics=intrinsics, image_size=image_size,
                           camera_height=camera_height, pedestrian_height=pedestrian_height,
                           frame_step=frame_step, pitch_deg=pitch_deg, roll_deg=roll_deg,
-                          attitude=angles)
+                          attitude=angles, distortion=distortion)
     save_sequence(seq, out)
     return seq, table
 

@@ -1,0 +1,166 @@
+"""Boxes from a camera with lens distortion, moved to the pinhole camera FORMAT.md needs.
+
+The model is OpenCV's (and Kalibr's ``radtan``, ROS's ``plumb_bob``): five coefficients
+``[k1, k2, p1, p2, k3]`` acting on normalised coordinates ``x = (u - cx) / fx``, ``y = (v - cy)
+/ fy`` of the ideal pinhole image, ``r^2 = x^2 + y^2``::
+
+    x_d = x (1 + k1 r^2 + k2 r^4 + k3 r^6) + 2 p1 x y + p2 (r^2 + 2 x^2)
+    y_d = y (1 + k1 r^2 + k2 r^4 + k3 r^6) + p1 (r^2 + 2 y^2) + 2 p2 x y
+
+with the same ``K`` before and after (a detector on the raw frames; the estimator then runs on
+the undistorted pinhole camera of the same ``K``). A pixel is undistorted exactly (to 1e-9,
+Newton's method on the two equations, vectorised). A box is not a point: a standing person's
+outline, straight in the pinhole image, curves in the distorted one, and the box a detector
+draws bounds that curve: :func:`distort_boxes` is that bounding box, and
+:func:`undistort_boxes` solves for the pinhole box whose distorted outline it is.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: the coefficients' names, in OpenCV's order
+COEFFICIENTS = ("k1", "k2", "p1", "p2", "k3")
+
+
+def check_distortion(coeffs, what: str = "distortion") -> np.ndarray:
+    """``coeffs`` as a (5,) float array ``[k1, k2, p1, p2, k3]`` (fewer are padded with zeros,
+    as OpenCV reads 4); ``ValueError`` naming ``what`` unless 4 or 5 finite numbers."""
+    try:
+        d = np.asarray(coeffs, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be 4 or 5 numbers k1 k2 p1 p2 [k3], got {coeffs!r}"
+                         ) from None
+    if d.size not in (4, 5) or not np.isfinite(d).all():
+        raise ValueError(f"{what} must be 4 or 5 finite numbers k1 k2 p1 p2 [k3], got "
+                         f"{d.tolist()}")
+    return np.concatenate([d, np.zeros(5 - d.size)])
+
+
+def _distort_normalised(xy: np.ndarray, d: np.ndarray) -> np.ndarray:
+    k1, k2, p1, p2, k3 = d
+    x, y = xy[..., 0], xy[..., 1]
+    r2 = x * x + y * y
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    return np.stack([x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+                     y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y], -1)
+
+
+def distort_pixels(uv: np.ndarray, intrinsics: np.ndarray, coeffs) -> np.ndarray:
+    """Pinhole pixels ``[..., 2]`` as the distorted camera records them (the model above)."""
+    K = np.asarray(intrinsics, np.float64)
+    d = check_distortion(coeffs)
+    uv = np.asarray(uv, np.float64)
+    f, c = np.array([K[0, 0], K[1, 1]]), K[:2, 2]
+    return _distort_normalised((uv - c) / f, d) * f + c
+
+
+def undistort_pixels(uv: np.ndarray, intrinsics: np.ndarray, coeffs) -> np.ndarray:
+    """The inverse of :func:`distort_pixels`: recorded pixels ``[..., 2]`` where the pinhole
+    camera of the same ``K`` sees them; Newton's method (a central-difference Jacobian) from
+    the recorded point, to 1e-9 px; NaN where it does not converge or lands beyond the lens's
+    valid field (:func:`max_valid_radius`, where the model folds back and a pixel has two
+    pinhole points)."""
+    K = np.asarray(intrinsics, np.float64)
+    d = check_distortion(coeffs)
+    uv = np.asarray(uv, np.float64)
+    f, c = np.array([K[0, 0], K[1, 1]]), K[:2, 2]
+    target = (uv - c) / f
+    xy = target.copy()
+    h = 1e-7
+    with np.errstate(all="ignore"):
+        for _ in range(50):
+            r = _distort_normalised(xy, d) - target
+            if not (np.abs(r) * f > 1e-10).any():
+                break
+            J = np.empty(xy.shape + (2,))
+            for k in range(2):
+                e = np.zeros(2)
+                e[k] = h
+                J[..., k] = (_distort_normalised(xy + e, d)
+                             - _distort_normalised(xy - e, d)) / (2 * h)
+            det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
+            dx = (J[..., 1, 1] * r[..., 0] - J[..., 0, 1] * r[..., 1]) / det
+            dy = (J[..., 0, 0] * r[..., 1] - J[..., 1, 0] * r[..., 0]) / det
+            xy = xy - np.stack([dx, dy], -1)
+        bad = ~(np.abs(_distort_normalised(xy, d) - target) * f <= 1e-6).all(-1)
+        bad |= ~(np.hypot(xy[..., 0], xy[..., 1]) < max_valid_radius(d))  # a folded root
+    out = xy * f + c
+    out[bad] = np.nan
+    return out
+
+
+_SAMPLES = np.linspace(0.0, 1.0, 65)  # points per side of a box's outline
+
+
+def distort_boxes(boxes: np.ndarray, intrinsics: np.ndarray, coeffs) -> np.ndarray:
+    """Pinhole boxes ``[..., 4]`` (px) as the distorted camera's detector would draw them:
+    the bounding box of the distorted outline (each side sampled at 65 points: the extremes of
+    a smooth curve, to well below 0.01 px at any real lens). The forward model that
+    :func:`undistort_boxes` inverts, and a simulator."""
+    boxes = np.asarray(boxes, np.float64)
+    u0, v0, u1, v1 = (boxes[..., k, None] for k in range(4))
+    s = _SAMPLES
+    us, vs = u0 + s * (u1 - u0), v0 + s * (v1 - v0)
+    ones = np.ones_like(s)
+    outline = np.concatenate([np.stack([us, v0 * ones], -1), np.stack([us, v1 * ones], -1),
+                              np.stack([u0 * ones, vs], -1), np.stack([u1 * ones, vs], -1)],
+                             axis=-2)
+    d = distort_pixels(outline, intrinsics, coeffs)
+    return np.concatenate([d.min(-2), d.max(-2)], -1)
+
+
+def undistort_boxes(boxes: np.ndarray, intrinsics: np.ndarray, coeffs) -> np.ndarray:
+    """Boxes ``[..., 4]`` (px) of the distorted camera as the pinhole camera of the same ``K``
+    would draw them: the pinhole box whose distorted outline the given box bounds
+    (:func:`distort_boxes`), by Newton's method (a forward-difference Jacobian, vectorised),
+    from the box through its sides' points nearest the image centre undistorted. Exact for a
+    box that bounds a person's straight outline (to 1e-6 px); NaN for NaN boxes and where it
+    does not converge (beyond the lens's valid field)."""
+    boxes = np.asarray(boxes, np.float64)
+    K = np.asarray(intrinsics, np.float64)
+    d = check_distortion(coeffs)
+    cx, cy = K[0, 2], K[1, 2]
+    shape = boxes.shape
+    b = boxes.reshape(-1, 4)
+    u0, v0, u1, v1 = (b[:, k] for k in range(4))
+    with np.errstate(invalid="ignore"):
+        row, col = np.clip(cy, v0, v1), np.clip(cx, u0, u1)
+    pts = np.stack([np.stack(p, -1) for p in ((u0, row), (col, v0), (u1, row), (col, v1))], -2)
+    und = undistort_pixels(pts, K, d)
+    q = np.stack([und[:, 0, 0], und[:, 1, 1], und[:, 2, 0], und[:, 3, 1]], -1)
+    ok = np.isfinite(b).all(-1) & np.isfinite(q).all(-1)
+    active, eye, eps = ok.copy(), np.eye(4), 1e-4
+    with np.errstate(all="ignore"):
+        for _ in range(30):
+            f = distort_boxes(q, K, d) - b
+            active &= np.isfinite(f).all(-1) & ~(np.abs(f).max(-1) <= 1e-9)
+            if not active.any():
+                break
+            J = np.empty(q.shape + (4,))
+            for k in range(4):
+                dq = q.copy()
+                dq[:, k] += eps
+                J[:, :, k] = (distort_boxes(dq, K, d) - b - f) / eps
+            good = active & np.isfinite(J).all((-1, -2))
+            good &= np.abs(np.linalg.det(np.where(good[:, None, None], J, eye))) > 1e-12
+            q = q - np.linalg.solve(np.where(good[:, None, None], J, eye),
+                                    np.where(good[:, None], f, 0.0)[:, :, None])[:, :, 0]
+            active &= good
+        f = distort_boxes(q, K, d) - b
+        bad = ~(ok & (np.abs(f).max(-1) <= 1e-6) & (q[:, 2] > q[:, 0]) & (q[:, 3] > q[:, 1]))
+    q[bad] = np.nan
+    return q.reshape(shape)
+
+
+def max_valid_radius(coeffs, limit: float = 3.0) -> float:
+    """The normalised radius up to which the radial part ``r (1 + k1 r^2 + k2 r^4 + k3 r^6)``
+    still grows (past it the model folds back: two radii record the same pixel), searched up
+    to ``limit``; for the user's information."""
+    d = check_distortion(coeffs)
+    r = np.linspace(0.0, limit, 30001)
+    rd = r * (1 + d[0] * r**2 + d[1] * r**4 + d[4] * r**6)
+    falling = np.flatnonzero(np.diff(rd) <= 0)
+    return float(r[falling[0]]) if falling.size else math.inf

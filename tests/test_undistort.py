@@ -1,0 +1,117 @@
+"""hybrid_vb.undistort: OpenCV's lens model on pixels (a closed form, the round trip) and on
+boxes (the bounding box of a person's curved outline, undone), then through import-mot, the
+stream and the estimator."""
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_vb import geometry as geo
+from hybrid_vb.sequence import load_sequence
+from hybrid_vb.undistort import (
+    check_distortion,
+    distort_boxes,
+    distort_pixels,
+    undistort_boxes,
+    undistort_pixels,
+)
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+K = np.array([[369.5, 0.0, 640.0], [0.0, 371.0, 360.0], [0.0, 0.0, 1.0]])
+LENSES = ([-0.3, 0.1, 0.0, 0.0, 0.0], [-0.1, 0.01, 0.001, -0.001, 0.002], [0.05, 0.0, 0.0, 0.0])
+
+
+def test_the_model_in_closed_form():
+    # k1 alone: x_d = x (1 + k1 r^2); p1 alone: x_d = x + 2 p1 x y, y_d = y + p1 (r^2 + 2 y^2)
+    x, y = 0.4, -0.3
+    r2 = x * x + y * y
+    uv = np.array([640 + 369.5 * x, 360 + 371.0 * y])
+    got = distort_pixels(uv, K, [-0.2, 0, 0, 0])
+    np.testing.assert_allclose(got, [640 + 369.5 * x * (1 - 0.2 * r2),
+                                     360 + 371.0 * y * (1 - 0.2 * r2)], atol=1e-12)
+    got = distort_pixels(uv, K, [0, 0, 0.01, 0, 0])
+    np.testing.assert_allclose(got, [640 + 369.5 * (x + 0.02 * x * y),
+                                     360 + 371.0 * (y + 0.01 * (r2 + 2 * y * y))], atol=1e-12)
+    assert check_distortion([1, 2, 3, 4]).tolist() == [1, 2, 3, 4, 0]
+    for bad in ([1, 2, 3], [1, 2, 3, 4, 5, 6], [0, 0, np.nan, 0], "x"):
+        with pytest.raises(ValueError, match="distortion must be 4 or 5"):
+            check_distortion(bad)
+
+
+@pytest.mark.parametrize("d", LENSES)
+def test_pixels_round_trip(d):
+    rng = np.random.default_rng(2)
+    uv = np.c_[rng.uniform(0, 1280, 500), rng.uniform(0, 720, 500)]
+    np.testing.assert_allclose(undistort_pixels(distort_pixels(uv, K, d), K, d), uv, atol=1e-8)
+
+
+@pytest.mark.parametrize("d", LENSES)
+def test_boxes_of_people_come_back(d):
+    rng = np.random.default_rng(4)
+    ground = np.c_[rng.uniform(2, 15, 300), rng.uniform(-6, 6, 300)]
+    pinhole = geo.box_from_ground(ground, rng.uniform(1.5, 1.9, 300), 0.5, 1.6, K)
+    pinhole = pinhole[(pinhole[:, 0] > 0) & (pinhole[:, 2] < 1280) & (pinhole[:, 1] > 0)
+                      & (pinhole[:, 3] < 720)]
+    seen = distort_boxes(pinhole, K, d)
+    # the forward model against a dense outline (1,000 points a side)
+    s = np.linspace(0, 1, 1000)
+    b = pinhole[0]
+    across, down = b[0] + s * (b[2] - b[0]), b[1] + s * (b[3] - b[1])
+    outline = np.concatenate([np.c_[across, np.full_like(s, v)] for v in b[[1, 3]]]
+                             + [np.c_[np.full_like(s, u), down] for u in b[[0, 2]]])
+    dense = distort_pixels(outline, K, d)
+    np.testing.assert_allclose(seen[0], [*dense.min(0), *dense.max(0)], atol=0.01)
+    assert np.abs(seen - pinhole).max() > 10  # the lens moves boxes by pixels
+    np.testing.assert_allclose(undistort_boxes(seen, K, d), pinhole, atol=1e-6)
+    assert np.isnan(undistort_boxes(np.full((2, 4), np.nan), K, d)).all()
+
+
+def test_the_estimator_import_mot_and_the_stream(tmp_path, capsys):
+    """The example seen through a strong barrel lens: undistorted, the estimate is the pinhole
+    camera's; read as a pinhole, worse. import-mot --distortion and the stream the same."""
+    from hybrid_vb import OnlineEstimator
+    from hybrid_vb.data.cli import main as data_main
+    from hybrid_vb.data.mot import write_mot
+    from hybrid_vb.metrics import error_terms, summarize
+    from hybrid_vb.sequence import load_result, save_sequence
+    from hybrid_vb.smooth import main as smooth_main
+
+    d = [-0.3, 0.1, 0.0, 0.0, 0.0]
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz").first_frames(10)
+    raw = distort_boxes(seq.boxes, seq.intrinsics, d)
+    dx = {}
+    for name, boxes in (("pinhole", seq.boxes),
+                        ("undistorted", undistort_boxes(raw, seq.intrinsics, d)),
+                        ("as if pinhole", raw)):
+        src = save_sequence(replace(seq, boxes=boxes), tmp_path / f"{name}.npz")
+        assert smooth_main([str(src), "--quiet", "--out", str(tmp_path / "r.npz")]) == 0
+        res = load_result(tmp_path / "r.npz")
+        dx[name] = summarize([error_terms(seq, res.camera, res.positions, "rollout")])["dx"]
+    assert dx["undistorted"] == pytest.approx(dx["pinhole"], abs=1e-6), dx
+    assert dx["as if pinhole"] > dx["pinhole"] + 0.05, dx
+    # import-mot --distortion
+    write_mot(replace(seq, boxes=raw), tmp_path / "t.txt")
+    fx, fy, cx, cy = (float(seq.intrinsics[i, j]) for i, j in ((0, 0), (1, 1), (0, 2), (1, 2)))
+    argv = ["import-mot", str(tmp_path / "t.txt"), "--fps", "25", "--intrinsics", repr(fx),
+            repr(fy), repr(cx), repr(cy), "--image-size", *map(str, seq.image_size),
+            "--camera-height", repr(float(seq.camera_height)), "--frame-step", "10",
+            "--out", str(tmp_path / "s.npz")]
+    assert data_main(argv + ["--distortion", *map(str, d)]) == 0
+    assert "boxes undistorted" in capsys.readouterr().out
+    got = load_sequence(tmp_path / "s.npz")
+    keep = np.isfinite(seq.boxes).all(-1).any(0)
+    np.testing.assert_allclose(got.boxes, seq.boxes[:, keep], atol=1e-6, equal_nan=True)
+    np.testing.assert_allclose(got.extras["undistorted_coeffs"], d)
+    assert data_main(argv + ["--distortion", "0.1", "0.2"]) == 2
+    assert "--distortion must be 4 or 5" in capsys.readouterr().err
+    # the stream
+    args = (seq.intrinsics, tuple(seq.image_size), seq.camera_height)
+    plain, lens = OnlineEstimator(*args), OnlineEstimator(*args, distortion=d)
+    for t in range(4):
+        seen = np.isfinite(seq.boxes[t]).all(-1)
+        ids = [int(i) for i in seq.track_ids[seen]]
+        a = plain.update(dict(zip(ids, seq.boxes[t, seen])), 0.4 * t)
+        b = lens.update(dict(zip(ids, raw[t, seen])), 0.4 * t)
+        np.testing.assert_allclose(b.camera, a.camera, atol=1e-6)
