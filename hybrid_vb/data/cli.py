@@ -136,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "above; up to 30): the boxes are moved to the level camera the estimator "
                    "needs, exactly for a box of a standing person (hybrid_vb.level). Without "
                    "it, 3 deg of pitch at fy = 370 px moves the horizon by 19 px and puts every "
-                   "depth wrong (default 0)")
+                   "depth wrong; not sure, import level and run 'data check-camera' (default 0)")
     m.add_argument("--roll", type=float, default=0.0, metavar="DEG",
                    help="the camera rolled DEG degrees about its optical axis (positive: the "
                    "image's right side lower; up to 30): undone with --pitch (default 0)")
