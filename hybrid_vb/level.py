@@ -106,34 +106,16 @@ def _level_boxes_rolled(boxes: np.ndarray, K: np.ndarray, pitch: float,
     vectorised over the boxes), from the bounding box of the given box's corners levelled. A
     box no level box gives (narrower than a rolled person can look, or absurd) keeps that
     start."""
+    from .box_solve import invert_boxes
+
     R = level_rotation(pitch, roll)
     back = _homography(K, R.T)  # level pixels -> the real camera's
-    start = _corner_bbox(boxes, _homography(K, R))
     shape = boxes.shape
-    b, q = boxes.reshape(-1, 4), start.reshape(-1, 4).copy()
-    ok = np.isfinite(b).all(-1) & np.isfinite(q).all(-1)
-    active, eye, eps = ok.copy(), np.eye(4), 1e-4
-    with np.errstate(all="ignore"):
-        for _ in range(30):
-            f = _corner_bbox(q, back) - b
-            active &= np.isfinite(f).all(-1) & ~(np.abs(f).max(-1) <= 1e-9)
-            if not active.any():
-                break
-            J = np.empty(q.shape + (4,))
-            for k in range(4):
-                dq = q.copy()
-                dq[:, k] += eps
-                J[:, :, k] = (_corner_bbox(dq, back) - b - f) / eps
-            good = active & np.isfinite(J).all((-1, -2))
-            good &= np.abs(np.linalg.det(np.where(good[:, None, None], J, eye))) > 1e-12
-            step = np.linalg.solve(np.where(good[:, None, None], J, eye),
-                                   np.where(good[:, None], f, 0.0)[:, :, None])[:, :, 0]
-            q = q - step
-            active &= good
-        f = _corner_bbox(q, back) - b
-        bad = ok & ~((np.abs(f).max(-1) <= 1e-6) & (q[:, 2] > q[:, 0]) & (q[:, 3] > q[:, 1]))
-    q[bad] = start.reshape(-1, 4)[bad]
-    q[~ok] = np.nan
+    b = boxes.reshape(-1, 4)
+    start = _corner_bbox(b, _homography(K, R))
+    q, solved = invert_boxes(lambda x: _corner_bbox(x, back), b, start)
+    q[~solved] = start[~solved]
+    q[~np.isfinite(b).all(-1)] = np.nan
     return q.reshape(shape)
 
 

@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 
+from .box_solve import invert_boxes
+
 #: the coefficients' names, in OpenCV's order
 COEFFICIENTS = ("k1", "k2", "p1", "p2", "k3")
 
@@ -130,28 +132,9 @@ def undistort_boxes(boxes: np.ndarray, intrinsics: np.ndarray, coeffs) -> np.nda
         row, col = np.clip(cy, v0, v1), np.clip(cx, u0, u1)
     pts = np.stack([np.stack(p, -1) for p in ((u0, row), (col, v0), (u1, row), (col, v1))], -2)
     und = undistort_pixels(pts, K, d)
-    q = np.stack([und[:, 0, 0], und[:, 1, 1], und[:, 2, 0], und[:, 3, 1]], -1)
-    ok = np.isfinite(b).all(-1) & np.isfinite(q).all(-1)
-    active, eye, eps = ok.copy(), np.eye(4), 1e-4
-    with np.errstate(all="ignore"):
-        for _ in range(30):
-            f = distort_boxes(q, K, d) - b
-            active &= np.isfinite(f).all(-1) & ~(np.abs(f).max(-1) <= 1e-9)
-            if not active.any():
-                break
-            J = np.empty(q.shape + (4,))
-            for k in range(4):
-                dq = q.copy()
-                dq[:, k] += eps
-                J[:, :, k] = (distort_boxes(dq, K, d) - b - f) / eps
-            good = active & np.isfinite(J).all((-1, -2))
-            good &= np.abs(np.linalg.det(np.where(good[:, None, None], J, eye))) > 1e-12
-            q = q - np.linalg.solve(np.where(good[:, None, None], J, eye),
-                                    np.where(good[:, None], f, 0.0)[:, :, None])[:, :, 0]
-            active &= good
-        f = distort_boxes(q, K, d) - b
-        bad = ~(ok & (np.abs(f).max(-1) <= 1e-6) & (q[:, 2] > q[:, 0]) & (q[:, 3] > q[:, 1]))
-    q[bad] = np.nan
+    start = np.stack([und[:, 0, 0], und[:, 1, 1], und[:, 2, 0], und[:, 3, 1]], -1)
+    q, solved = invert_boxes(lambda x: distort_boxes(x, K, d), b, start)
+    q[~solved] = np.nan
     return q.reshape(shape)
 
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import FormatError
 from ..level import MAX_PITCH_RAD, level_boxes
+from .text_rows import text_rows
 
 
 def read_attitude(path: str | os.PathLike) -> dict[int, tuple[float, float]]:
@@ -24,34 +25,24 @@ def read_attitude(path: str | os.PathLike) -> dict[int, tuple[float, float]]:
     frame, an angle not finite or beyond 30 deg, a frame given twice, no rows."""
     path = Path(path)
     out: dict[int, tuple[float, float]] = {}
-    try:
-        with open(path, encoding="utf-8-sig", errors="replace") as fh:
-            for lineno, raw in enumerate(fh, 1):
-                line = raw.strip()
-                if not line or line.startswith("#"):
-                    continue
-                where = f"{path}:{lineno}"
-                fields = [f.strip() for f in line.split(",")] if "," in line else line.split()
-                if lineno == 1 and fields[0].lower() == "frame":
-                    continue  # the header
-                try:
-                    frame, pitch, roll = (float(f) for f in fields)
-                except ValueError:
-                    raise FormatError(f"{where}: expected 'frame,pitch_deg,roll_deg', got "
-                                      f"{line[:60]!r}") from None
-                if not frame.is_integer():
-                    raise FormatError(f"{where}: frame {frame:g} is not an integer")
-                for name, v in (("pitch", pitch), ("roll", roll)):
-                    if not math.isfinite(v) or abs(math.radians(v)) > MAX_PITCH_RAD:
-                        raise FormatError(f"{where}: {name} {v:g} deg: must be finite and "
-                                          f"within +-{math.degrees(MAX_PITCH_RAD):g} deg")
-                if int(frame) in out:
-                    raise FormatError(f"{where}: frame {int(frame)} given twice")
-                out[int(frame)] = (math.radians(pitch), math.radians(roll))
-    except FileNotFoundError:
-        raise FormatError(f"{path}: no such file") from None
-    except (IsADirectoryError, UnicodeError, OSError) as exc:
-        raise FormatError(f"{path}: cannot be read ({type(exc).__name__})") from None
+    for lineno, line, fields in text_rows(path, "an attitude file"):
+        where = f"{path}:{lineno}"
+        if not out and fields[0].lower() == "frame":
+            continue  # the header
+        try:
+            frame, pitch, roll = (float(f) for f in fields)
+        except ValueError:
+            raise FormatError(f"{where}: expected 'frame,pitch_deg,roll_deg', got "
+                              f"{line[:60]!r}") from None
+        if not frame.is_integer():
+            raise FormatError(f"{where}: frame {frame:g} is not an integer")
+        for name, v in (("pitch", pitch), ("roll", roll)):
+            if not math.isfinite(v) or abs(math.radians(v)) > MAX_PITCH_RAD:
+                raise FormatError(f"{where}: {name} {v:g} deg: must be finite and within "
+                                  f"+-{math.degrees(MAX_PITCH_RAD):g} deg")
+        if int(frame) in out:
+            raise FormatError(f"{where}: frame {int(frame)} given twice")
+        out[int(frame)] = (math.radians(pitch), math.radians(roll))
     if not out:
         raise FormatError(f"{path}: no attitude rows")
     return out

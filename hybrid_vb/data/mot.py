@@ -26,6 +26,7 @@ from ..level import check_pitch, level_boxes
 from ..sequence import Sequence, save_sequence
 from ..undistort import check_distortion, undistort_boxes
 from .attitude import level_by_frame, read_attitude
+from .text_rows import text_rows
 
 COLUMNS = ("frame", "id", "bb_left", "bb_top", "bb_width", "bb_height", "conf", "x", "y", "z")
 MIN_COLUMNS, MAX_COLUMNS = 6, len(COLUMNS)
@@ -115,31 +116,18 @@ def read_mot(path: str | os.PathLike, min_conf: float | None = None) -> MotTable
     rows: list[list[float]] = []
     lines: list[int] = []
     seen: dict[tuple[int, int], int] = {}
-    try:
-        with open(path, encoding="utf-8-sig", errors="replace") as fh:
-            for lineno, raw in enumerate(fh, 1):
-                line = raw.strip()
-                if not line or line.startswith("#"):
-                    continue
-                where = f"{path}: line {lineno}"
-                fields = ([f.strip() for f in line.split(",")] if "," in line
-                          else line.split())
-                vals = _parse_row(fields, where)
-                key = (int(vals[0]), int(vals[1]))
-                if key in seen:
-                    hint = (" (id -1: a detections file? import-mot needs tracks)"
-                            if key[1] == -1 else "")
-                    raise FormatError(f"{where}: frame {key[0]}, id {key[1]} already has a box "
-                                      f"on line {seen[key]}{hint}")
-                seen[key] = lineno
-                rows.append(vals)
-                lines.append(lineno)
-    except FileNotFoundError:
-        raise FormatError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise FormatError(f"{path}: is a folder, not a MOT track file") from None
-    except OSError as exc:
-        raise FormatError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    for lineno, _, fields in text_rows(path, "a MOT track file"):
+        where = f"{path}: line {lineno}"
+        vals = _parse_row(fields, where)
+        key = (int(vals[0]), int(vals[1]))
+        if key in seen:
+            hint = (" (id -1: a detections file? import-mot needs tracks)"
+                    if key[1] == -1 else "")
+            raise FormatError(f"{where}: frame {key[0]}, id {key[1]} already has a box "
+                              f"on line {seen[key]}{hint}")
+        seen[key] = lineno
+        rows.append(vals)
+        lines.append(lineno)
     if not rows:
         raise FormatError(f"{path}: no rows (the file is empty or holds only comments)")
     a = np.array(rows, dtype=np.float64).reshape(-1, MAX_COLUMNS)
