@@ -7,6 +7,7 @@ from pathlib import Path
 import gtsam
 import numpy as np
 import pytest
+from mot_inputs import import_mot_argv  # tests/mot_inputs.py
 
 from hybrid_vb import geometry as geo
 from hybrid_vb.level import (
@@ -136,11 +137,7 @@ def test_import_mot_levels_a_pitched_cameras_boxes(tmp_path, capsys):
 
     seq, raw = _short_pitched(5.0, roll=-7.0)
     write_mot(replace(seq, boxes=raw), tmp_path / "t.txt")
-    fx, fy, cx, cy = (float(seq.intrinsics[i, j]) for i, j in ((0, 0), (1, 1), (0, 2), (1, 2)))
-    argv = ["import-mot", str(tmp_path / "t.txt"), "--fps", "25", "--intrinsics", repr(fx),
-            repr(fy), repr(cx), repr(cy), "--image-size", *map(str, seq.image_size),
-            "--camera-height", repr(float(seq.camera_height)), "--frame-step", "10",
-            "--out", str(tmp_path / "s.npz")]
+    argv = import_mot_argv(seq, tmp_path / "t.txt", tmp_path / "s.npz")
     assert data_main(argv + ["--pitch", "5", "--roll", "-7"]) == 0
     assert "boxes levelled from 5 deg of pitch and -7 of roll" in capsys.readouterr().out
     got = load_sequence(tmp_path / "s.npz")
@@ -253,11 +250,7 @@ def test_import_mot_with_each_frames_attitude(tmp_path, capsys):
     att = tmp_path / "att.csv"
     att.write_text("frame,pitch_deg,roll_deg\n" + "".join(
         f"{f},{float(a)!r},{float(b)!r}\n" for f, (a, b) in zip(seq.frame_ids, angles)))
-    fx, fy, cx, cy = (float(seq.intrinsics[i, j]) for i, j in ((0, 0), (1, 1), (0, 2), (1, 2)))
-    argv = ["import-mot", str(tmp_path / "t.txt"), "--fps", "25", "--intrinsics", repr(fx),
-            repr(fy), repr(cx), repr(cy), "--image-size", *map(str, seq.image_size),
-            "--camera-height", repr(float(seq.camera_height)), "--frame-step", "10",
-            "--out", str(tmp_path / "s.npz")]
+    argv = import_mot_argv(seq, tmp_path / "t.txt", tmp_path / "s.npz")
     assert data_main(argv + ["--attitude", str(att)]) == 0
     assert "boxes levelled frame by frame" in capsys.readouterr().out
     got = load_sequence(tmp_path / "s.npz")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mot_inputs import import_mot_argv  # tests/mot_inputs.py
 
 from hybrid_vb import geometry as geo
 from hybrid_vb.sequence import load_sequence
@@ -93,11 +94,7 @@ def test_the_estimator_import_mot_and_the_stream(tmp_path, capsys):
     assert dx["as if pinhole"] > dx["pinhole"] + 0.05, dx
     # import-mot --distortion
     write_mot(replace(seq, boxes=raw), tmp_path / "t.txt")
-    fx, fy, cx, cy = (float(seq.intrinsics[i, j]) for i, j in ((0, 0), (1, 1), (0, 2), (1, 2)))
-    argv = ["import-mot", str(tmp_path / "t.txt"), "--fps", "25", "--intrinsics", repr(fx),
-            repr(fy), repr(cx), repr(cy), "--image-size", *map(str, seq.image_size),
-            "--camera-height", repr(float(seq.camera_height)), "--frame-step", "10",
-            "--out", str(tmp_path / "s.npz")]
+    argv = import_mot_argv(seq, tmp_path / "t.txt", tmp_path / "s.npz")
     assert data_main(argv + ["--distortion", *map(str, d)]) == 0
     assert "boxes undistorted" in capsys.readouterr().out
     got = load_sequence(tmp_path / "s.npz")
