@@ -1,14 +1,15 @@
 """Boxes from a camera with lens distortion, moved to the pinhole camera FORMAT.md needs.
 
-The model is OpenCV's (and Kalibr's ``radtan``, ROS's ``plumb_bob``): five coefficients
-``[k1, k2, p1, p2, k3]`` acting on normalised coordinates ``x = (u - cx) / fx``, ``y = (v - cy)
-/ fy`` of the ideal pinhole image, ``r^2 = x^2 + y^2``::
+Two models (:class:`Lens`). OpenCV's default (Kalibr's ``radtan``, ROS's ``plumb_bob``): five
+coefficients ``[k1, k2, p1, p2, k3]`` acting on normalised coordinates ``x = (u - cx) / fx``,
+``y = (v - cy) / fy`` of the ideal pinhole image, ``r^2 = x^2 + y^2``::
 
     x_d = x (1 + k1 r^2 + k2 r^4 + k3 r^6) + 2 p1 x y + p2 (r^2 + 2 x^2)
     y_d = y (1 + k1 r^2 + k2 r^4 + k3 r^6) + p1 (r^2 + 2 y^2) + 2 p2 x y
 
-with the same ``K`` before and after (a detector on the raw frames; the estimator then runs on
-the undistorted pinhole camera of the same ``K``). A pixel is undistorted exactly (to 1e-9,
+and OpenCV's fisheye model (Kalibr's ``equidistant``, :func:`fisheye`), both with the same
+``K`` before and after (a detector on the raw frames; the estimator then runs on the
+undistorted pinhole camera of the same ``K``). A pixel is undistorted exactly (to 1e-9,
 Newton's method on the two equations, vectorised). A box is not a point: a standing person's
 outline, straight in the pinhole image, curves in the distorted one, and the box a detector
 draws bounds that curve: :func:`distort_boxes` is that bounding box, and
@@ -18,6 +19,7 @@ draws bounds that curve: :func:`distort_boxes` is that bounding box, and
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -27,9 +29,48 @@ from .box_solve import invert_boxes
 COEFFICIENTS = ("k1", "k2", "p1", "p2", "k3")
 
 
-def check_distortion(coeffs, what: str = "distortion") -> np.ndarray:
-    """``coeffs`` as a (5,) float array ``[k1, k2, p1, p2, k3]`` (fewer are padded with zeros,
-    as OpenCV reads 4); ``ValueError`` naming ``what`` unless 4 or 5 finite numbers."""
+@dataclass(frozen=True)
+class Lens:
+    """A lens model: ``model`` ``"radtan"`` (OpenCV's ``cv2.undistort`` model, ``coeffs``
+    ``[k1, k2, p1, p2, k3]``) or ``"fisheye"`` (OpenCV's ``cv2.fisheye``, Kannala-Brandt's
+    equidistant model, ``coeffs`` ``[k1, k2, k3, k4]``: ``theta = atan(r)``, ``theta_d =
+    theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)``, ``x_d = x theta_d / r``)."""
+
+    model: str
+    coeffs: tuple
+
+    def distort_normalised(self, xy: np.ndarray) -> np.ndarray:
+        """Normalised pinhole coordinates ``[..., 2]`` as the lens records them."""
+        if self.model == "radtan":
+            return _distort_radtan(xy, np.asarray(self.coeffs))
+        k1, k2, k3, k4 = self.coeffs
+        r = np.hypot(xy[..., 0], xy[..., 1])
+        th = np.arctan(r)
+        t2 = th * th
+        thd = th * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scale = np.where(r > 1e-12, thd / r, 1.0)
+        return xy * scale[..., None]
+
+
+def fisheye(coeffs, what: str = "fisheye") -> Lens:
+    """A fisheye :class:`Lens` from ``[k1, k2, k3, k4]``; ``ValueError`` naming ``what`` unless
+    4 finite numbers."""
+    try:
+        k = np.asarray(coeffs, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be 4 numbers k1 k2 k3 k4, got {coeffs!r}") from None
+    if k.size != 4 or not np.isfinite(k).all():
+        raise ValueError(f"{what} must be 4 finite numbers k1 k2 k3 k4, got {k.tolist()}")
+    return Lens("fisheye", tuple(float(v) for v in k))
+
+
+def check_distortion(coeffs, what: str = "distortion") -> Lens:
+    """``coeffs`` as a :class:`Lens`: a Lens as it is, else OpenCV's radtan model from 4 or 5
+    numbers ``[k1, k2, p1, p2, k3]`` (4 padded with a zero ``k3``, as OpenCV reads them);
+    ``ValueError`` naming ``what`` unless 4 or 5 finite numbers."""
+    if isinstance(coeffs, Lens):
+        return coeffs
     try:
         d = np.asarray(coeffs, dtype=np.float64).reshape(-1)
     except (TypeError, ValueError):
@@ -38,10 +79,10 @@ def check_distortion(coeffs, what: str = "distortion") -> np.ndarray:
     if d.size not in (4, 5) or not np.isfinite(d).all():
         raise ValueError(f"{what} must be 4 or 5 finite numbers k1 k2 p1 p2 [k3], got "
                          f"{d.tolist()}")
-    return np.concatenate([d, np.zeros(5 - d.size)])
+    return Lens("radtan", tuple(float(v) for v in np.concatenate([d, np.zeros(5 - d.size)])))
 
 
-def _distort_normalised(xy: np.ndarray, d: np.ndarray) -> np.ndarray:
+def _distort_radtan(xy: np.ndarray, d: np.ndarray) -> np.ndarray:
     k1, k2, p1, p2, k3 = d
     x, y = xy[..., 0], xy[..., 1]
     r2 = x * x + y * y
@@ -56,7 +97,7 @@ def distort_pixels(uv: np.ndarray, intrinsics: np.ndarray, coeffs) -> np.ndarray
     d = check_distortion(coeffs)
     uv = np.asarray(uv, np.float64)
     f, c = np.array([K[0, 0], K[1, 1]]), K[:2, 2]
-    return _distort_normalised((uv - c) / f, d) * f + c
+    return d.distort_normalised((uv - c) / f) * f + c
 
 
 def undistort_pixels(uv: np.ndarray, intrinsics: np.ndarray, coeffs) -> np.ndarray:
@@ -74,20 +115,20 @@ def undistort_pixels(uv: np.ndarray, intrinsics: np.ndarray, coeffs) -> np.ndarr
     h = 1e-7
     with np.errstate(all="ignore"):
         for _ in range(50):
-            r = _distort_normalised(xy, d) - target
+            r = d.distort_normalised(xy) - target
             if not (np.abs(r) * f > 1e-10).any():
                 break
             J = np.empty(xy.shape + (2,))
             for k in range(2):
                 e = np.zeros(2)
                 e[k] = h
-                J[..., k] = (_distort_normalised(xy + e, d)
-                             - _distort_normalised(xy - e, d)) / (2 * h)
+                J[..., k] = (d.distort_normalised(xy + e)
+                             - d.distort_normalised(xy - e)) / (2 * h)
             det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
             dx = (J[..., 1, 1] * r[..., 0] - J[..., 0, 1] * r[..., 1]) / det
             dy = (J[..., 0, 0] * r[..., 1] - J[..., 1, 0] * r[..., 0]) / det
             xy = xy - np.stack([dx, dy], -1)
-        bad = ~(np.abs(_distort_normalised(xy, d) - target) * f <= 1e-6).all(-1)
+        bad = ~(np.abs(d.distort_normalised(xy) - target) * f <= 1e-6).all(-1)
         bad |= ~(np.hypot(xy[..., 0], xy[..., 1]) < max_valid_radius(d))  # a folded root
     out = xy * f + c
     out[bad] = np.nan
@@ -139,11 +180,11 @@ def undistort_boxes(boxes: np.ndarray, intrinsics: np.ndarray, coeffs) -> np.nda
 
 
 def max_valid_radius(coeffs, limit: float = 3.0) -> float:
-    """The normalised radius up to which the radial part ``r (1 + k1 r^2 + k2 r^4 + k3 r^6)``
-    still grows (past it the model folds back: two radii record the same pixel), searched up
-    to ``limit``; for the user's information."""
+    """The normalised pinhole radius up to which the recorded radius still grows along the
+    image's x axis (past it the model folds back: two radii record the same pixel), searched
+    up to ``limit`` (72 deg off the axis); inf where it grows all the way."""
     d = check_distortion(coeffs)
     r = np.linspace(0.0, limit, 30001)
-    rd = r * (1 + d[0] * r**2 + d[1] * r**4 + d[4] * r**6)
+    rd = np.hypot(*d.distort_normalised(np.stack([r, np.zeros_like(r)], -1)).T)
     falling = np.flatnonzero(np.diff(rd) <= 0)
     return float(r[falling[0]]) if falling.size else math.inf

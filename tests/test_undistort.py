@@ -2,6 +2,7 @@
 boxes (the bounding box of a person's curved outline, undone), then through import-mot, the
 stream and the estimator."""
 
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -35,7 +36,7 @@ def test_the_model_in_closed_form():
     got = distort_pixels(uv, K, [0, 0, 0.01, 0, 0])
     np.testing.assert_allclose(got, [640 + 369.5 * (x + 0.02 * x * y),
                                      360 + 371.0 * (y + 0.01 * (r2 + 2 * y * y))], atol=1e-12)
-    assert check_distortion([1, 2, 3, 4]).tolist() == [1, 2, 3, 4, 0]
+    assert check_distortion([1, 2, 3, 4]).coeffs == (1, 2, 3, 4, 0)
     for bad in ([1, 2, 3], [1, 2, 3, 4, 5, 6], [0, 0, np.nan, 0], "x"):
         with pytest.raises(ValueError, match="distortion must be 4 or 5"):
             check_distortion(bad)
@@ -112,3 +113,53 @@ def test_the_estimator_import_mot_and_the_stream(tmp_path, capsys):
         a = plain.update(dict(zip(ids, seq.boxes[t, seen])), 0.4 * t)
         b = lens.update(dict(zip(ids, raw[t, seen])), 0.4 * t)
         np.testing.assert_allclose(b.camera, a.camera, atol=1e-6)
+
+
+def test_the_fisheye_model():
+    """OpenCV's cv2.fisheye: with k = 0 the equidistant projection itself (a ray 45 deg off the
+    axis recorded at radius pi/4), the round trip, and boxes back."""
+    from hybrid_vb.undistort import fisheye, max_valid_radius
+
+    lens = fisheye([0.0, 0.0, 0.0, 0.0])
+    x = 1 / math.sqrt(2)
+    got = distort_pixels(np.array([640 + 369.5 * x, 360 + 371.0 * x]), K, lens)
+    np.testing.assert_allclose(got, [640 + 369.5 * x * math.pi / 4,
+                                     360 + 371.0 * x * math.pi / 4], atol=1e-9)
+    lens = fisheye([-0.01, 0.002, 0.0, 0.0])
+    th = math.atan(0.5)
+    thd = th * (1 - 0.01 * th**2 + 0.002 * th**4)
+    np.testing.assert_allclose(distort_pixels(np.array([640 + 369.5 * 0.5, 360.0]), K, lens),
+                               [640 + 369.5 * thd, 360.0], atol=1e-9)
+    assert max_valid_radius(lens) == math.inf
+    rng = np.random.default_rng(9)
+    uv = np.c_[rng.uniform(0, 1280, 300), rng.uniform(0, 720, 300)]
+    np.testing.assert_allclose(undistort_pixels(distort_pixels(uv, K, lens), K, lens), uv,
+                               atol=1e-8)
+    ground = np.c_[rng.uniform(2, 15, 100), rng.uniform(-5, 5, 100)]
+    pinhole = geo.box_from_ground(ground, 1.7, 0.5, 1.6, K)
+    seen = distort_boxes(pinhole, K, lens)
+    assert np.abs(seen - pinhole).max() > 50
+    np.testing.assert_allclose(undistort_boxes(seen, K, lens), pinhole, atol=1e-6)
+    for bad in ([1, 2, 3], [0, 0, 0, np.inf]):
+        with pytest.raises(ValueError, match="fisheye must be 4"):
+            fisheye(bad)
+
+
+def test_import_mot_fisheye(tmp_path, capsys):
+    from hybrid_vb.data.cli import main as data_main
+    from hybrid_vb.data.mot import write_mot
+    from hybrid_vb.undistort import fisheye
+
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz").first_frames(5)
+    k = [-0.01, 0.002, 0.0, 0.0]
+    write_mot(replace(seq, boxes=distort_boxes(seq.boxes, seq.intrinsics, fisheye(k))),
+              tmp_path / "t.txt")
+    argv = import_mot_argv(seq, tmp_path / "t.txt", tmp_path / "s.npz")
+    assert data_main(argv + ["--fisheye", *map(str, k)]) == 0
+    got = load_sequence(tmp_path / "s.npz")
+    keep = np.isfinite(seq.boxes).all(-1).any(0)
+    np.testing.assert_allclose(got.boxes, seq.boxes[:, keep], atol=1e-6, equal_nan=True)
+    assert str(got.extras["undistorted_model"]) == "fisheye"
+    capsys.readouterr()
+    assert data_main(argv + ["--fisheye", *map(str, k), "--distortion", "0", "0", "0", "0"]) == 2
+    assert "two lens models: give one" in capsys.readouterr().err

@@ -144,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="K", help="the lens's distortion k1 k2 p1 p2 [k3] (OpenCV's model, "
                    "as a calibration gives it; same intrinsics before and after): the boxes "
                    "are undistorted first (hybrid_vb.undistort), before --pitch / --roll")
+    m.add_argument("--fisheye", type=float, nargs="+", default=None, metavar="K",
+                   help="instead of --distortion, a fisheye lens's k1 k2 k3 k4 (OpenCV's "
+                   "cv2.fisheye model, Kalibr's equidistant)")
     m.add_argument("--attitude", type=Path, default=None, metavar="ATTITUDE.csv",
                    help="instead of --pitch / --roll, each frame's own (an IMU's): rows "
                    "'frame,pitch_deg,roll_deg' with the track file's frame numbers; every "
@@ -367,6 +370,15 @@ def cmd_stats(args) -> int:
 
 def cmd_import_mot(args) -> int:
     K = camera_intrinsics(*args.intrinsics)
+    if args.fisheye is not None:
+        from ..undistort import fisheye
+
+        if args.distortion is not None:
+            raise HybridVBError("--fisheye and --distortion are two lens models: give one")
+        try:
+            args.distortion = fisheye(args.fisheye, "--fisheye")
+        except ValueError as exc:
+            raise HybridVBError(str(exc)) from None
     seq, table = import_mot(args.tracks, args.out, fps=args.fps, intrinsics=K,
                             image_size=tuple(args.image_size), camera_height=args.camera_height,
                             pedestrian_height=args.pedestrian_height, min_conf=args.min_conf,

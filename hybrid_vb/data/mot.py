@@ -183,7 +183,8 @@ def _pitch(pitch_deg, what: str = "--pitch") -> float:
         raise ConfigError(str(exc).replace("a number of radians", "a number of degrees")) from None
 
 
-def _distortion(coeffs) -> np.ndarray:
+def _distortion(coeffs):
+    """A :class:`~hybrid_vb.undistort.Lens` as it is, or ``--distortion``'s numbers checked."""
     try:
         return check_distortion(coeffs, "--distortion")
     except ValueError as exc:
@@ -208,8 +209,9 @@ def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
     the image's right side lower), kept as ``levelled_roll_deg``. ``attitude``: instead, each
     frame's own ``{frame: (pitch, roll)}`` (rad, :func:`hybrid_vb.data.attitude.read_attitude`),
     kept as ``levelled_attitude_deg`` (T, 2). ``distortion``: the lens's ``[k1, k2, p1, p2,
-    k3]`` (OpenCV's model), undone first (:func:`hybrid_vb.undistort.undistort_boxes`; kept
-    as ``undistorted_coeffs``). Raises :class:`ConfigError`
+    k3]`` (OpenCV's model) or a :class:`hybrid_vb.undistort.Lens` (a fisheye's), undone first
+    (:func:`hybrid_vb.undistort.undistort_boxes`; kept as ``undistorted_model`` and
+    ``undistorted_coeffs``). Raises :class:`ConfigError`
     for a bad argument, :class:`FormatError` for a row off the ``frame_step`` grid or rows in
     a single frame.
     """
@@ -236,9 +238,10 @@ def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
     boxes[(table.frames - first) // frame_step, col.reshape(-1)] = table.boxes
     extras = {}
     if distortion is not None:
-        d = _distortion(distortion)
-        boxes = undistort_boxes(boxes, intrinsics, d)
-        extras["undistorted_coeffs"] = d
+        lens = _distortion(distortion)
+        boxes = undistort_boxes(boxes, intrinsics, lens)
+        extras["undistorted_model"] = np.array(lens.model)
+        extras["undistorted_coeffs"] = np.array(lens.coeffs)
     if attitude is not None:
         if pitch or roll:
             raise ConfigError("--attitude gives each frame's pitch and roll: no --pitch / --roll "
