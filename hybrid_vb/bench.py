@@ -11,6 +11,8 @@
   network step: network + smoother + covariances + bookkeeping) and between keyframes (a
   25 fps frame that is only propagated), and the memory of a 10,000-frame stream (RSS growth
   from frame 1,000 to the end: bounded, nothing grows with the stream);
+- ``--only-inputs``: levelling a pitched or rolled camera's boxes and undistorting a lens's,
+  ms per frame of N boxes (:mod:`hybrid_vb.bench_inputs`);
 - ``--only-scaleout``: ``smooth FOLDER`` serially, with ``--jobs 2`` and on Ray, sequences per
   second side by side (:mod:`hybrid_vb.bench_scaleout`).
 
@@ -225,6 +227,10 @@ def main(argv=None) -> int:
     p.add_argument("--only-scaleout", action="store_true",
                    help="only the scale-out rows: smooth FOLDER serially, with --jobs 2 and "
                    "on Ray, sequences per second side by side (hybrid_vb.bench_scaleout)")
+    p.add_argument("--only-inputs", action="store_true",
+                   help="only the input corrections' rows: levelling a pitched / rolled "
+                   "camera's boxes and undistorting a lens's, ms per frame (hybrid_vb."
+                   "bench_inputs)")
     p.add_argument("--scaleout-sequences", type=int, default=48)
     p.add_argument("--scaleout-repeats", type=int, default=3)
     p.add_argument("--out", type=Path, default=Path("results"))
@@ -236,6 +242,8 @@ def main(argv=None) -> int:
         return 2
     if a.only_scaleout:
         return _scaleout_main(a, argv)
+    if a.only_inputs:
+        return _inputs_main(a, argv)
     import torch
 
     from .smooth import Estimator
@@ -301,6 +309,19 @@ def main(argv=None) -> int:
     name = "bench_stream" if a.only_stream else "bench"
     write_text_atomic(a.out / f"{name}.md", text + "\n")
     write_text_atomic(a.out / f"{name}.json", json.dumps(report, indent=1))
+    return 0
+
+
+def _inputs_main(a, argv) -> int:
+    from .bench_inputs import input_corrections, markdown
+
+    rows = input_corrections()
+    text = (f"Machine: {machine()}  \nCommand: `python -m hybrid_vb.bench "
+            f"{' '.join(argv if argv is not None else sys.argv[1:])}`\n\n{markdown(rows)}")
+    print(text)
+    write_text_atomic(a.out / "bench_inputs.md", text + "\n")
+    write_text_atomic(a.out / "bench_inputs.json",
+                      json.dumps({"machine": machine(), "rows": rows}, indent=1))
     return 0
 
 

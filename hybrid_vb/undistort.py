@@ -18,6 +18,7 @@ draws bounds that curve: :func:`distort_boxes` is that bounding box, and
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -135,13 +136,13 @@ def undistort_pixels(uv: np.ndarray, intrinsics: np.ndarray, coeffs) -> np.ndarr
     return out
 
 
-_SAMPLES = np.linspace(0.0, 1.0, 65)  # points per side of a box's outline
+_SAMPLES = np.linspace(0.0, 1.0, 17)  # points per side of a box's outline
 
 
 def distort_boxes(boxes: np.ndarray, intrinsics: np.ndarray, coeffs) -> np.ndarray:
     """Pinhole boxes ``[..., 4]`` (px) as the distorted camera's detector would draw them:
-    the bounding box of the distorted outline (each side sampled at 65 points: the extremes of
-    a smooth curve, to well below 0.01 px at any real lens). The forward model that
+    the bounding box of the distorted outline (each side sampled at 17 points: the extremes of
+    a smooth curve, to below 0.01 px at any real lens). The forward model that
     :func:`undistort_boxes` inverts, and a simulator."""
     boxes = np.asarray(boxes, np.float64)
     u0, v0, u1, v1 = (boxes[..., k, None] for k in range(4))
@@ -183,7 +184,11 @@ def max_valid_radius(coeffs, limit: float = 3.0) -> float:
     """The normalised pinhole radius up to which the recorded radius still grows along the
     image's x axis (past it the model folds back: two radii record the same pixel), searched
     up to ``limit`` (72 deg off the axis); inf where it grows all the way."""
-    d = check_distortion(coeffs)
+    return _max_valid_radius(check_distortion(coeffs), float(limit))
+
+
+@functools.lru_cache(maxsize=64)
+def _max_valid_radius(d: Lens, limit: float) -> float:
     r = np.linspace(0.0, limit, 30001)
     rd = np.hypot(*d.distort_normalised(np.stack([r, np.zeros_like(r)], -1)).T)
     falling = np.flatnonzero(np.diff(rd) <= 0)
