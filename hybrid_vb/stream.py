@@ -95,7 +95,7 @@ class OnlineEstimator:
     each frame's boxes are moved to the level camera first (:mod:`hybrid_vb.level`); a frame's
     own ``attitude`` (an IMU's) replaces them for that frame. ``distortion``: the lens's
     ``[k1, k2, p1, p2, k3]`` (OpenCV's model), undone before that (:mod:`hybrid_vb.undistort`,
-    about 1 ms a box). ``estimator``: a
+    3.6-9 ms a frame of 5-30 boxes: bench --only-inputs). ``estimator``: a
     loaded :class:`hybrid_vb.smooth.Estimator` to share (then no ``checkpoint`` or
     ``window``).
 
