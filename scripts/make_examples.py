@@ -7,7 +7,9 @@ parameters, seed 0; every parameter and the drawn scale and yaw bias are stored 
 and ``examples/students_wheel.tum``; ``wheel-log`` writes only the latter: the same wheel as a
 pose log (TUM, the carrier's ground frame), its readings dead-reckoned from the first frame,
 timestamps ``t * dt``: what ``python -m hybrid_vb.data add-odometry`` reads back into the
-readings."""
+readings. ``pitched`` writes only ``examples/students_25fps_pitch4.mot.txt``: the MOT example's
+boxes as the same camera pitched 4 deg down would draw them (``hybrid_vb.level.pitch_boxes``),
+for ``data check-camera`` and ``import-mot --pitch`` to find and undo."""
 
 import sys
 from pathlib import Path
@@ -57,6 +59,32 @@ def wheel_log():
     print(f"{path}: {len(poses)} poses, stated sigma {seq.odometry_sigma.tolist()}")
 
 
+def pitched():
+    from hybrid_vb.data.mot import camera_intrinsics, mot_to_sequence, read_mot
+    from hybrid_vb.level import pitch_boxes
+    from hybrid_vb.npzio import write_text_atomic
+
+    src = OUT / "students_25fps.mot.txt"
+    K = camera_intrinsics(369.50, 369.50, 640, 360)  # the README's import-mot camera
+    seq = mot_to_sequence(read_mot(src), fps=25, intrinsics=K, image_size=(1280, 720),
+                          camera_height=1.6)
+    tilted = pitch_boxes(seq.boxes, K, np.radians(4.0))
+    rows = [f"{seq.frame_ids[t]},{seq.track_ids[n]},{b[0]:.3f},{b[1]:.3f},{b[2] - b[0]:.3f},"
+            f"{b[3] - b[1]:.3f},1,-1,-1,-1\n"  # to 0.001 px
+            for t, n in np.argwhere(np.isfinite(tilted).all(-1)) for b in [tilted[t, n]]]
+    text, n = "".join(rows), len(rows)
+    head = ("# MOTChallenge rows (frame, id, bb_left, bb_top, bb_width, bb_height, conf, x, y, "
+            "z) at 25 fps:\n# students_25fps.mot.txt's walk seen by the same camera pitched 4 deg "
+            "down\n# (scripts/make_examples.py pitched). Camera: --intrinsics 369.50 369.50 640 "
+            "360 --image-size 1280 720 --camera-height 1.6\n")
+    path = OUT / "students_25fps_pitch4.mot.txt"
+    write_text_atomic(path, head + text)
+    print(f"{path}: {n} boxes, 4 deg down")
+
+
+if sys.argv[1:] == ["pitched"]:
+    pitched()
+    sys.exit(0)
 if sys.argv[1:] == ["wheel"]:
     wheel_example()
     sys.exit(0)

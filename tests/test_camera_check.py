@@ -92,3 +92,31 @@ def test_smooth_names_a_file_that_looks_pitched(tmp_path, capsys):
         assert (f"{name}.npz: its boxes look like a camera pitched" in err) == warned, err
         if warned:
             assert re.search(r"pitched [5-7]\.\d deg down \(or cy 360 should be \d+\)", err), err
+
+
+def test_the_shipped_pitched_example(tmp_path, capsys):
+    """examples/students_25fps_pitch4.mot.txt (the MOT example seen 4 deg down): check-camera
+    finds the pitch, smooth names the file, and import-mot --pitch 4 gives the level example's
+    boxes back (to the file's 0.001 px)."""
+    from hybrid_vb.smooth import main as smooth_main
+
+    cam = ["--fps", "25", "--intrinsics", "369.50", "369.50", "640", "360", "--image-size",
+           "1280", "720", "--camera-height", "1.6"]
+    tilted, levelled, level = (tmp_path / f"{n}.npz" for n in ("tilted", "levelled", "level"))
+    assert data_main(["import-mot", str(EXAMPLES / "students_25fps_pitch4.mot.txt"), *cam,
+                      "--out", str(tilted)]) == 0
+    assert data_main(["import-mot", str(EXAMPLES / "students_25fps_pitch4.mot.txt"), *cam,
+                      "--pitch", "4", "--out", str(levelled)]) == 0
+    assert data_main(["import-mot", str(EXAMPLES / "students_25fps.mot.txt"), *cam,
+                      "--out", str(level)]) == 0
+    c = check_camera(load_sequence(tilted), bootstrap=20)
+    assert abs(math.degrees(c.pitch) - 4.0) < max(3 * math.degrees(c.pitch_std), 0.3)
+    np.testing.assert_allclose(load_sequence(levelled).boxes, load_sequence(level).boxes,
+                               atol=0.01, equal_nan=True)
+    capsys.readouterr()
+    assert data_main(["check-camera", str(tilted), "--bootstrap", "10"]) == 0
+    assert "not level: re-import with --pitch" in capsys.readouterr().out
+    short = save_sequence(load_sequence(tilted).first_frames(60), tmp_path / "short.npz")
+    assert smooth_main([str(short), "--quiet", "--refine", "off",
+                        "--out", str(tmp_path / "r.npz")]) == 0
+    assert "short.npz: its boxes look like a camera pitched" in capsys.readouterr().err
