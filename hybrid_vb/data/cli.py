@@ -92,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(one camera)")
     c.add_argument("--bootstrap", type=int, default=100, metavar="B",
                    help="bootstrap draws over the tracks for the stds (default 100, seed 0)")
+    c.add_argument("--per-file", action="store_true",
+                   help="also each file's own estimate (a file whose camera was mounted "
+                   "otherwise stands out), before the pooled one")
 
     u = sub.add_parser("upsample", help="render built sequences at a k-times higher frame rate",
                        description="Render FACTOR - 1 frames between each pair of frames of "
@@ -321,6 +324,18 @@ def cmd_check_camera(args) -> int:
                 and np.array_equal(q.image_size, seqs[0].image_size)):
             raise HybridVBError(f"{f}: another camera than {files[0]}'s (intrinsics or image "
                                 "size); check each camera on its own")
+        if (q.camera_height, q.pedestrian_height) != (seqs[0].camera_height,
+                                                      seqs[0].pedestrian_height):
+            raise HybridVBError(f"{f}: another camera or pedestrian height than {files[0]}'s; "
+                                "check each mounting on its own")
+    if args.per_file:
+        for f, q in zip(files, seqs):
+            one = check_camera(q, bootstrap=args.bootstrap)
+            print(f"{f}: " + ("too few boxes or tracks" if one is None else
+                              f"pitch {math.degrees(one.pitch):+.2f} +- "
+                              f"{math.degrees(one.pitch_std):.2f} deg (+ = down), camera / "
+                              f"pedestrian height {one.ratio:.3f} +- {one.ratio_std:.3f}, "
+                              f"{one.n_boxes} boxes"))
     c = check_camera(seqs, bootstrap=args.bootstrap)
     what = f"{len(files)} file{'s' if len(files) > 1 else ''}"
     if c is None:
