@@ -124,14 +124,14 @@ def test_the_shipped_pitched_example(tmp_path, capsys):
 
 def test_per_file_and_mixed_mountings(tmp_path, capsys, val_seqs):
     a, b = tmp_path / "a.npz", tmp_path / "b.npz"
-    save_sequence(val_seqs[0], a)
-    save_sequence(replace(val_seqs[1], boxes=pitch_boxes(val_seqs[1].boxes,
-                                                         val_seqs[1].intrinsics,
-                                                         math.radians(5))), b)
+    one, other = val_seqs[8], val_seqs[9]  # 662 and 631 boxes
+    save_sequence(one, a)
+    save_sequence(replace(other, boxes=pitch_boxes(other.boxes, other.intrinsics,
+                                                   math.radians(5))), b)
     assert data_main(["check-camera", str(a), str(b), "--per-file", "--bootstrap", "5"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith(f"{a}: pitch ") and lines[1].startswith(f"{b}: pitch +")
     assert lines[2].startswith("2 files, ")
-    save_sequence(replace(val_seqs[1], camera_height=2.0), b)
+    save_sequence(replace(other, camera_height=2.0), b)
     assert data_main(["check-camera", str(a), str(b)]) == 2
     assert "another camera or pedestrian height" in capsys.readouterr().err
