@@ -37,11 +37,8 @@ def _camera_args(p: argparse.ArgumentParser) -> None:
                    help="optical centre height above the ground in metres")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.data", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="cmd", required=True)
-
+def _build_parser(sub) -> None:
+    """``build``'s arguments (a scene's sequences rendered)."""
     b = sub.add_parser("build", help="render sequence.npz files for one scene",
                        description="Mount a virtual camera on each pedestrian of the scene in "
                        "turn and write one sequence.npz per observer track piece.")
@@ -77,43 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     _camera_args(b)
 
-    v = sub.add_parser("validate", help="check files against FORMAT.md")
-    v.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them")
 
-    c = sub.add_parser(
-        "check-camera", help="what the boxes say about the camera: its pitch, its height",
-        description="For a level camera a standing person's (feet row - cy) / box height is "
-        "camera height / person height at any depth; a camera pitched (or a wrong cy) makes it "
-        "drift with depth. Finds the pitch that makes it least spread and the ratio there, "
-        "with bootstrap stds over the tracks, pooled over the files (one camera: same "
-        "intrinsics and image size). A sequence of 12 s gives the pitch to about 0.3-0.9 deg; "
-        "many files of one camera do better.")
-    c.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them "
-                   "(one camera)")
-    c.add_argument("--bootstrap", type=int, default=100, metavar="B",
-                   help="bootstrap draws over the tracks for the stds (default 100, seed 0)")
-    c.add_argument("--per-file", action="store_true",
-                   help="also each file's own estimate (a file whose camera was mounted "
-                   "otherwise stands out), before the pooled one")
-
-    u = sub.add_parser("upsample", help="render built sequences at a k-times higher frame rate",
-                       description="Render FACTOR - 1 frames between each pair of frames of "
-                       "files written by 'build' (true camera pose interpolated on SE(2), "
-                       "positions linearly, boxes projected and, under noisy, noised with fresh "
-                       "seeded draws); the source frames keep their boxes exactly. --factor 10 "
-                       "turns ETH/UCY's 2.5 Hz into 25 fps.")
-    u.add_argument("inputs", nargs="+", type=Path, help="sequence.npz files or folders of them")
-    u.add_argument("--factor", type=int, required=True, help="frames per source frame (>= 2)")
-    u.add_argument("--out", required=True, type=Path, help="output folder")
-    u.add_argument("--seed", type=int, default=0, help="noise seed of the new frames")
-
-    s = sub.add_parser("stats", help="markdown table of sequences, frames, visible pedestrians")
-    s.add_argument("--scenes", nargs="+", default=list(TRAIN_SCENES), choices=list(SCENES))
-    s.add_argument("--split", default="intra", choices=SPLITS)
-    s.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS)
-    s.add_argument("--seed", type=int, default=0)
-    _camera_args(s)
-
+def _import_mot_parser(sub) -> None:
+    """``import-mot``'s arguments (a tracker's boxes, and the camera's pitch, roll, lens)."""
     m = sub.add_parser(
         "import-mot", help="a MOTChallenge track file -> sequence.npz",
         description="Read MOTChallenge rows 'frame, id, bb_left, bb_top, bb_width, bb_height, "
@@ -164,14 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--out", type=Path, required=True, metavar="SEQ.npz",
                    help="sequence.npz to write")
 
-    e = sub.add_parser("export-mot", help="a sequence.npz's boxes -> MOTChallenge track file",
-                       description="One row 'frame,id,left,top,width,height,1,-1,-1,-1' per "
-                       "observed box; frame = frame_ids (t + 1 without them) + --frame-offset.")
-    e.add_argument("sequence", type=Path, metavar="SEQ.npz")
-    e.add_argument("--out", type=Path, required=True, metavar="TRACKS.txt")
-    e.add_argument("--frame-offset", type=int, default=0, metavar="K",
-                   help="add K to every frame number (MOT frames start at 1)")
 
+def _add_odometry_parser(sub) -> None:
+    """``add-odometry``'s arguments (a carrier's pose log)."""
     o = sub.add_parser(
         "add-odometry", help="a carrier's odometry (TUM pose log) -> a sequence's odometry keys",
         description="Read a TUM trajectory 'timestamp x y z qx qy qz qw' of the camera's "
@@ -204,6 +162,63 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: at it)")
     o.add_argument("--out", type=Path, required=True, metavar="OUT.npz",
                    help="sequence.npz to write (may be the input: written atomically)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m hybrid_vb.data", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    _build_parser(sub)
+
+    v = sub.add_parser("validate", help="check files against FORMAT.md")
+    v.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them")
+
+    c = sub.add_parser(
+        "check-camera", help="what the boxes say about the camera: its pitch, its height",
+        description="For a level camera a standing person's (feet row - cy) / box height is "
+        "camera height / person height at any depth; a camera pitched (or a wrong cy) makes it "
+        "drift with depth. Finds the pitch that makes it least spread and the ratio there, "
+        "with bootstrap stds over the tracks, pooled over the files (one camera: same "
+        "intrinsics and image size). A sequence of 12 s gives the pitch to about 0.3-0.9 deg; "
+        "many files of one camera do better.")
+    c.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them "
+                   "(one camera)")
+    c.add_argument("--bootstrap", type=int, default=100, metavar="B",
+                   help="bootstrap draws over the tracks for the stds (default 100, seed 0)")
+    c.add_argument("--per-file", action="store_true",
+                   help="also each file's own estimate (a file whose camera was mounted "
+                   "otherwise stands out), before the pooled one")
+
+    u = sub.add_parser("upsample", help="render built sequences at a k-times higher frame rate",
+                       description="Render FACTOR - 1 frames between each pair of frames of "
+                       "files written by 'build' (true camera pose interpolated on SE(2), "
+                       "positions linearly, boxes projected and, under noisy, noised with fresh "
+                       "seeded draws); the source frames keep their boxes exactly. --factor 10 "
+                       "turns ETH/UCY's 2.5 Hz into 25 fps.")
+    u.add_argument("inputs", nargs="+", type=Path, help="sequence.npz files or folders of them")
+    u.add_argument("--factor", type=int, required=True, help="frames per source frame (>= 2)")
+    u.add_argument("--out", required=True, type=Path, help="output folder")
+    u.add_argument("--seed", type=int, default=0, help="noise seed of the new frames")
+
+    s = sub.add_parser("stats", help="markdown table of sequences, frames, visible pedestrians")
+    s.add_argument("--scenes", nargs="+", default=list(TRAIN_SCENES), choices=list(SCENES))
+    s.add_argument("--split", default="intra", choices=SPLITS)
+    s.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS)
+    s.add_argument("--seed", type=int, default=0)
+    _camera_args(s)
+
+    _import_mot_parser(sub)
+
+    e = sub.add_parser("export-mot", help="a sequence.npz's boxes -> MOTChallenge track file",
+                       description="One row 'frame,id,left,top,width,height,1,-1,-1,-1' per "
+                       "observed box; frame = frame_ids (t + 1 without them) + --frame-offset.")
+    e.add_argument("sequence", type=Path, metavar="SEQ.npz")
+    e.add_argument("--out", type=Path, required=True, metavar="TRACKS.txt")
+    e.add_argument("--frame-offset", type=int, default=0, metavar="K",
+                   help="add K to every frame number (MOT frames start at 1)")
+
+    _add_odometry_parser(sub)
     return p
 
 
