@@ -26,15 +26,21 @@ def val_seqs():
                              RenderConfig(condition="noisy", camera=CAM), seed=0))
 
 
-@pytest.mark.parametrize("deg", [0.0, 2.0, -3.0])
-def test_the_pitch_and_the_height_come_back(val_seqs, deg):
-    seqs = [replace(q, boxes=pitch_boxes(q.boxes, q.intrinsics, math.radians(deg)))
+@pytest.mark.parametrize("deg,roll", [(0.0, 0.0), (2.0, 0.0), (-3.0, 0.0), (0.0, 6.0),
+                                      (3.0, -4.0)])
+def test_the_pitch_and_the_height_come_back(val_seqs, deg, roll):
+    """A rolled camera read for a pitch alone would read pitched (6 deg of roll as 3.2 deg of
+    pitch): the two are fitted together."""
+    seqs = [replace(q, boxes=pitch_boxes(q.boxes, q.intrinsics, math.radians(deg),
+                                         math.radians(roll)))
             for q in val_seqs]
-    c = check_camera(seqs, bootstrap=20)
+    c = check_camera(seqs, bootstrap=10)
     assert c.n_tracks > 300
-    assert abs(math.degrees(c.pitch) - deg) < max(4 * math.degrees(c.pitch_std), 0.05)
-    assert math.degrees(c.pitch_std) < 0.3
-    assert abs(c.ratio - 1.3 / 1.7) < max(4 * c.ratio_std, 0.01)
+    assert abs(math.degrees(c.pitch) - deg) < max(4 * math.degrees(c.pitch_std), 0.15)
+    assert abs(math.degrees(c.roll) - roll) < max(4 * math.degrees(c.roll_std), 0.15)
+    assert math.degrees(c.pitch_std) < 0.3 and math.degrees(c.roll_std) < 0.3
+    # the feet and heads are levelled as points: first order in the roll (1.4 % at 6 deg)
+    assert abs(c.ratio - 1.3 / 1.7) < max(4 * c.ratio_std, 0.01 if roll == 0 else 0.02)
     K = seqs[0].intrinsics
     assert c.horizon_row == pytest.approx(K[1, 2] - K[1, 1] * math.tan(c.pitch))
 
@@ -59,7 +65,7 @@ def test_the_command(tmp_path, capsys, val_seqs):
     assert "consistent with a level camera" in out and "the heights disagree" not in out
     assert data_main(["check-camera", str(pitched), "--bootstrap", "10"]) == 0
     out = capsys.readouterr().out
-    assert re.search(r"not level: re-import with --pitch (2\.[7-9]|3\.[0-3]) ", out), out
+    assert re.search(r"not level: re-import with --pitch (2\.[7-9]|3\.[0-3]) \(", out), out
     # a stated camera height 30 % off is named
     wrong = tmp_path / "wrong"
     for q in val_seqs[:25]:

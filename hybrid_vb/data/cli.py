@@ -348,7 +348,9 @@ def cmd_check_camera(args) -> int:
             one = check_camera(q, bootstrap=args.bootstrap)
             print(f"{f}: " + ("too few boxes or tracks" if one is None else
                               f"pitch {math.degrees(one.pitch):+.2f} +- "
-                              f"{math.degrees(one.pitch_std):.2f} deg (+ = down), camera / "
+                              f"{math.degrees(one.pitch_std):.2f} deg (+ = down), roll "
+                              f"{math.degrees(one.roll):+.2f} +- "
+                              f"{math.degrees(one.roll_std):.2f} deg, camera / "
                               f"pedestrian height {one.ratio:.3f} +- {one.ratio_std:.3f}, "
                               f"{one.n_boxes} boxes"))
     c = check_camera(seqs, bootstrap=args.bootstrap)
@@ -367,9 +369,17 @@ def cmd_check_camera(args) -> int:
           f"{q.camera_height:g} / {q.pedestrian_height:g} = {said:.3f}); with "
           f"{q.pedestrian_height:g} m people the camera is at {c.ratio * q.pedestrian_height:.2f} "
           f"m")
-    if abs(deg) > max(3 * sd, 0.5):
-        print(f"  -> not level: re-import with --pitch {deg:.1f} (data import-mot), or "
-              f"OnlineEstimator(pitch={c.pitch:.4f}) live")
+    rdeg, rsd = math.degrees(c.roll), math.degrees(c.roll_std)
+    print(f"  roll {abs(rdeg):.2f} +- {rsd:.2f} deg, the image's "
+          f"{'right' if rdeg >= 0 else 'left'} side lower")
+    pitched, rolled = abs(deg) > max(3 * sd, 0.5), abs(rdeg) > max(3 * rsd, 0.5)
+    if pitched or rolled:
+        flags = " ".join(f for f, on in ((f"--pitch {deg:.1f}", pitched),
+                                         (f"--roll {rdeg:.1f}", rolled)) if on)
+        live = ", ".join(f for f, on in ((f"pitch={c.pitch:.4f}", pitched),
+                                         (f"roll={c.roll:.4f}", rolled)) if on)
+        print(f"  -> not level: re-import with {flags} (data import-mot), or "
+              f"OnlineEstimator({live}) live")
     else:
         print("  -> consistent with a level camera")
     if abs(c.ratio / said - 1) > max(3 * c.ratio_std / said, 0.05):
