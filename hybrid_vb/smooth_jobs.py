@@ -118,8 +118,8 @@ def validate(path: Path, args, n_inputs: int) -> Job:
 
 
 #: a file whose boxes look pitched by more than this (deg) is named: a level camera's file
-#: reads beyond it 1 time in 700 (val, 1,368 sequences of 16 random cameras), and at 3 deg the
-#: estimate is metres off (README, "Bring your own data")
+#: reads beyond it 5 times in 1,368 (val, 16 random cameras: scripts/check_camera_val.py), and
+#: at 3 deg the estimate is metres off (README, "Bring your own data")
 PITCH_WARN_DEG = 3.0
 
 

@@ -175,10 +175,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them")
 
     c = sub.add_parser(
-        "check-camera", help="what the boxes say about the camera: its pitch, its height",
+        "check-camera", help="what the boxes say about the camera: its pitch, roll, height",
         description="For a level camera a standing person's (feet row - cy) / box height is "
         "camera height / person height at any depth; a camera pitched (or a wrong cy) makes it "
-        "drift with depth. Finds the pitch that makes it least spread and the ratio there, "
+        "drift with depth, a rolled one across the image. Finds the pitch and the roll that "
+        "make it least spread and the ratio there, "
         "with bootstrap stds over the tracks, pooled over the files (one camera: same "
         "intrinsics and image size). A sequence of 12 s gives the pitch to about 0.3-0.9 deg; "
         "many files of one camera do better.")
