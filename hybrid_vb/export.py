@@ -226,8 +226,7 @@ def run(args) -> int:
         write_text_atomic(args.tum, text)
         print(f"wrote {n} camera poses to {args.tum} (timestamps: {source}; z = {cam_h:g} m)")
     if args.truth_tum is not None:
-        T0 = seq.gt_camera[0]  # the truth moved into the first camera's ground frame
-        truth = replace(res, camera=geo.pose_compose(geo.pose_inverse(T0)[None], seq.gt_camera))
+        truth = replace(res, camera=geo.poses_in_first_frame(seq.gt_camera))
         text, n = camera_tum(truth, ts, cam_h)
         write_text_atomic(args.truth_tum, text)
         print(f"wrote {n} true camera poses to {args.truth_tum} (the first camera's ground "

@@ -130,6 +130,14 @@ def pose_inverse(a):
     return o.stack([x, y, wrap_angle(-a[..., 2])])
 
 
+def poses_in_first_frame(poses):
+    """Poses ``[T, 3]`` moved into the frame of the first one (``poses[0]^-1 * poses[t]``;
+    row 0 becomes the identity): a sequence's true camera path as the estimator's world frame
+    holds it."""
+    poses = _num(poses)
+    return pose_compose(pose_inverse(poses[0])[None], poses)
+
+
 def pose_between(a, b):
     """``a^-1 * b`` for poses ``[..., 3]`` (gtsam ``Pose2.between``): ego-motion a -> b,
     expressed in the frame of ``a``."""

@@ -90,6 +90,12 @@ def row_magnification(v: np.ndarray, intrinsics: np.ndarray, pitch: float) -> np
     return math.cos(pitch) - math.sin(pitch) * (np.asarray(v, np.float64) - K[1, 2]) / K[1, 1]
 
 
+def _level_rows(v: np.ndarray, K: np.ndarray, pitch: float) -> np.ndarray:
+    """Pixel rows ``v`` of a camera pitched by ``pitch`` as rows of the level one (for pure
+    pitch a row maps to a row: any column gives it)."""
+    return level_pixels(np.stack([np.full_like(v, K[0, 2]), v], -1), K, pitch)[..., 1]
+
+
 def _corner_bbox(boxes: np.ndarray, H: np.ndarray) -> np.ndarray:
     """The bounding box ``[..., 4]`` of the four corners of ``boxes [..., 4]`` mapped by the
     homography ``H``."""
@@ -154,9 +160,8 @@ def level_boxes(boxes: np.ndarray, intrinsics: np.ndarray, pitch: float,
     mid, half = 0.5 * (left + right) / r_bot, 0.5 * (right - left) / r_bot
     a_minus_b = np.where(narrow, mid - half, a_minus_b)
     a_plus_b = np.where(narrow, mid + half, a_plus_b)
-    rows = level_pixels(np.stack([np.full_like(boxes[..., 1], cx), boxes[..., 1]], -1), K, pitch)
-    feet = level_pixels(np.stack([np.full_like(boxes[..., 3], cx), boxes[..., 3]], -1), K, pitch)
-    return np.stack([cx + a_minus_b, rows[..., 1], cx + a_plus_b, feet[..., 1]], axis=-1)
+    top, bottom = _level_rows(boxes[..., 1], K, pitch), _level_rows(boxes[..., 3], K, pitch)
+    return np.stack([cx + a_minus_b, top, cx + a_plus_b, bottom], axis=-1)
 
 
 def pitch_boxes(boxes: np.ndarray, intrinsics: np.ndarray, pitch: float,
@@ -174,8 +179,7 @@ def pitch_boxes(boxes: np.ndarray, intrinsics: np.ndarray, pitch: float,
     if pitch == 0.0:
         return boxes.copy()
     cx = K[0, 2]
-    rows = [level_pixels(np.stack([np.full_like(boxes[..., k], cx), boxes[..., k]], -1), K,
-                         -pitch)[..., 1] for k in (1, 3)]
+    rows = [_level_rows(boxes[..., k], K, -pitch) for k in (1, 3)]
     edges = []
     for v in rows:
         r = row_magnification(v, K, pitch)

@@ -57,9 +57,8 @@ def gt_in_first_camera(seq: Sequence) -> tuple[np.ndarray, np.ndarray]:
     """Ground truth ``(camera (T, 3), positions (T, N, 2))`` moved into the first camera frame."""
     if not seq.has_ground_truth:
         raise ValueError("the sequence has no gt_camera / gt_positions")
-    T0 = seq.gt_camera[0]
-    cam = geo.pose_compose(geo.pose_inverse(T0)[None], seq.gt_camera)
-    pos = geo.transform_to(T0, seq.gt_positions)
+    cam = geo.poses_in_first_frame(seq.gt_camera)
+    pos = geo.transform_to(seq.gt_camera[0], seq.gt_positions)
     return cam, pos
 
 

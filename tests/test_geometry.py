@@ -184,3 +184,15 @@ def test_relative_to_next_matches_gtsam_and_the_numerical_jacobian():
         J = np.column_stack([(T.transformTo(p + d) - T.transformTo(p - d)) / 2e-6
                              for d in 1e-6 * np.eye(2)])
         np.testing.assert_allclose(qc, J @ C @ J.T, rtol=1e-6, atol=1e-9)
+
+
+def test_poses_in_first_frame_against_gtsam():
+    rng = np.random.default_rng(12)
+    poses = np.c_[rng.normal(size=(6, 2)) * 3, rng.uniform(-3, 3, 6)]
+    got = geo.poses_in_first_frame(poses)
+    first = gtsam.Pose2(*poses[0])
+    for p, g in zip(poses, got):
+        q = first.between(gtsam.Pose2(*p))
+        np.testing.assert_allclose([g[0], g[1]], [q.x(), q.y()], atol=1e-12)
+        assert abs(geo.wrap_angle(g[2] - q.theta())) < 1e-12
+    np.testing.assert_allclose(got[0], 0.0, atol=1e-15)

@@ -77,7 +77,7 @@ class FrameDataset:
             o = seq.observed
             T0 = seq.gt_camera[0]
             p = geo.transform_to(T0, seq.gt_positions)
-            cams.append(geo.pose_compose(geo.pose_inverse(T0)[None], seq.gt_camera))
+            cams.append(geo.poses_in_first_frame(seq.gt_camera))
             g = np.isfinite(p[..., 0])
             boxes.append(np.nan_to_num(b, nan=0.0).reshape(-1, 4))
             obs.append(o.reshape(-1))
