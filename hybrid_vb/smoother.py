@@ -117,6 +117,9 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
         if not (np.isfinite(cfg.rel_seen_scale) and cfg.rel_seen_scale > 0.0):
             raise ValueError(f"SmootherConfig.rel_seen_scale must be > 0, "
                              f"got {cfg.rel_seen_scale!r}")
+        if not isinstance(cfg.rel_range_world, (bool, np.bool_)):
+            raise ValueError(f"SmootherConfig.rel_range_world must be True or False, "
+                             f"got {cfg.rel_range_world!r}")
         for name in ("accel_sigma", "odometry_accel_sigma"):
             v = getattr(cfg, name)
             if v is not None and not (np.isfinite(v) and v > 0.0):

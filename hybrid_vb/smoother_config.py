@@ -163,6 +163,10 @@ class SmootherConfig:
     # covariances only (not the world ones); no estimate changes, except with
     # feedback="refined" (as rel_range_px)
     rel_seen_scale: float = 1.0
+    # whether the range term (rel_range_px) also goes into the world covariances of the seen
+    # tracks (True) or into their relative ones only (False: the world covariances stay the
+    # graph's own marginals, and so does the prior a restart after a failed frame takes)
+    rel_range_world: bool = True
     batch_drift: str = "ramp"
     batch_drift_frame: str = "world"
     batch_drift_sigma: float | None = None

@@ -146,7 +146,8 @@ class SolveMixin:
                     add = range_variance(np.array([a, b]), self.K[1, 1], self.cam_h,
                                          self.cfg.rel_range_px)
                     est.rel_cov[n] = est.rel_cov[n] + add
-                    est.pos_cov[n] = est.pos_cov[n] + Rt.T @ add @ Rt
+                    if self.cfg.rel_range_world:
+                        est.pos_cov[n] = est.pos_cov[n] + Rt.T @ add @ Rt
         return est
 
     def drift_velocity(self, t: int) -> np.ndarray:

@@ -31,6 +31,21 @@ SCENES = ("zara1", "zara2", "zara3", "students001", "uni_examples")
 BANDS = ((0.0, 4.0), (4.0, 8.0), (8.0, np.inf))
 
 
+def world_without(world, seq, res, s_, add, scene, with_name, without_name):
+    """--undo's world table: the folder's world positions' error terms as written
+    (``with_name``) and with the range term ``add`` (camera axes, of the seen entries ``s_``)
+    rotated into world axes and taken off (``without_name``)."""
+    W = res.positions_cov.copy()
+    yaw = np.broadcast_to(res.camera[:, None, 2], s_.shape)[s_]
+    c, sn = np.cos(yaw), np.sin(yaw)
+    Rw = np.stack([np.stack([c, -sn], -1), np.stack([sn, c], -1)], -2)
+    W[s_] = W[s_] - Rw @ add @ np.swapaxes(Rw, -1, -2)
+    for w_r, cov in ((with_name, res.positions_cov), (without_name, W)):
+        t_ = error_terms(seq, res.camera, res.positions, res.protocol, cov)
+        for k in (scene, "pooled"):
+            world.setdefault(w_r, {}).setdefault(k, []).append(t_)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("sequences")
@@ -40,7 +55,13 @@ def main():
                    "and rel_range_px = PX taken off its seen tracks' covariances (exactly: "
                    "minus the range term of the written rel_positions, over M): the same run "
                    "as the code without them")
+    p.add_argument("--relative-only", action="store_true",
+                   help="with --undo: the first folder's run had rel_range_world = False (the "
+                   "term in the relative covariances only, the world ones the graph's): no "
+                   "world table")
     a = p.parse_args()
+    if a.relative_only and not a.undo:
+        p.error("--relative-only goes with --undo")
     src = {r: r for r in a.results}
     if a.undo:
         undone = f"{a.results[0]} without ({a.undo[0]:g} x, {a.undo[1]:g} px)"
@@ -66,16 +87,8 @@ def main():
                 add = range_variance(rel[s_], seq.intrinsics[1, 1], seq.camera_height,
                                      a.undo[1])
                 C[s_] = (C[s_] - add) / a.undo[0]
-                # the world covariances: the term rotated into world axes (no M), taken off
-                W = res.positions_cov.copy()
-                yaw = np.broadcast_to(res.camera[:, None, 2], s_.shape)[s_]
-                c, sn = np.cos(yaw), np.sin(yaw)
-                Rw = np.stack([np.stack([c, -sn], -1), np.stack([sn, c], -1)], -2)
-                W[s_] = W[s_] - Rw @ add @ np.swapaxes(Rw, -1, -2)
-                for w_r, cov in ((src[r], res.positions_cov), (r, W)):
-                    t_ = error_terms(seq, res.camera, res.positions, res.protocol, cov)
-                    for k in (scene, "pooled"):
-                        world.setdefault(w_r, {}).setdefault(k, []).append(t_)
+                if not a.relative_only:
+                    world_without(world, seq, res, s_, add, scene, src[r], r)
             ok = seq.observed & np.isfinite(true[..., 0]) & np.isfinite(C[..., 0, 0])
             e = rel[ok] - true[ok]
             q = np.einsum("ki,kij,kj->k", e, np.linalg.inv(C[ok]), e)

@@ -43,14 +43,14 @@ def _task(state, seq):
     """Rows (NEES, |e| m, std m, distance m, people in view, seen, the network alone's |e| m,
     frames to the track's nearest box, then the error e (2, m), the covariance C (4, m^2),
     the estimated relative position (2, m), fy (px) and the camera height (m): what
-    ``--range-grid`` needs) of every track with a relative covariance and a true position at
+    ``--range-grid`` needs; last, 1 where the batch was not made) of every track with a relative covariance and a true position at
     its frame."""
     r = run_rollout(state["model"], seq, state["cfg"], state["smooth"], batch=state["batch"])
     net = rollout_sequences(state["model"], [seq], state["smooth"])[0]
     C = r.rel_positions_cov
-    if state["batch"]:  # the batch solve's values and reads (smooth's default estimate)
-        if r.batch_failed is not None:
-            raise RuntimeError(f"batch not made: {r.batch_failed}")
+    failed = bool(state["batch"] and r.batch_failed is not None)
+    if state["batch"]:  # the batch solve's values and reads (smooth's default estimate; where
+        # the batch was not made, the online estimate, as smooth writes it)
         C = r.smoothed_rel_positions_cov
         r.camera, r.positions = r.smoothed_camera, r.smoothed_positions
     ok = np.isfinite(C[..., 0, 0]) & np.isfinite(seq.gt_positions[..., 0])
@@ -68,7 +68,7 @@ def _task(state, seq):
     return np.c_[q, np.linalg.norm(e, axis=-1), np.sqrt(np.trace(C[t, n], axis1=-2, axis2=-1) / 2),
                  dist, vis, seq.observed[t, n], np.linalg.norm(e_net, axis=-1), gap,
                  e, C[t, n].reshape(k, 4), rel, np.full(k, seq.intrinsics[1, 1]),
-                 np.full(k, seq.camera_height)]
+                 np.full(k, seq.camera_height), np.full(k, failed)]
 
 
 def range_term_nees(R: np.ndarray, a: float, m: float = 1.0) -> np.ndarray:
@@ -104,6 +104,10 @@ def main():
                    "--cameras / --seed / --estimate) instead of running the sequences")
     p.add_argument("--save", metavar="NPZ", help="also write the rows (and each row's camera "
                    "index) to this file")
+    p.add_argument("--odometry", choices=("wheel", "gyro"), default=None,
+                   help="simulate these readings on every sequence (data build's defaults, "
+                   "seed --odometry-seed), which the hybrid then fuses")
+    p.add_argument("--odometry-seed", type=int, default=11)
     a = p.parse_args()
     model, tcfg, cal, _ = load_checkpoint(a.checkpoint)
     cfg = SmootherConfig.from_dict(cal["smoother"])
@@ -113,6 +117,11 @@ def main():
             raise SystemExit(f"--set: unknown smoother field {k!r}")
         setattr(cfg, k, v if isinstance(getattr(cfg, k), str) else float(v))
     seqs, cam_of, cams = val_sequences(a.cameras, a.seed)
+    if a.odometry:
+        from hybrid_vb.data.odometry import parse_params, with_odometry
+
+        ocfg = parse_params(None, a.odometry)
+        seqs = [with_odometry(s, ocfg, a.odometry_seed) for s in seqs]
     if a.load:
         z = np.load(a.load, allow_pickle=False)
         R, cam = z["rows"], z["camera"]
@@ -129,8 +138,13 @@ def main():
     if a.save:
         np.savez(a.save, rows=R, camera=cam)
     inside = R[:, 0] <= CHI2_95[2]
+    if R.shape[1] > 18 and a.estimate == "batch" and (R[:, 18] > 0).any():
+        print(f"the batch was not made for {int((R[:, 18] > 0).sum())} of the {len(R)} rows "
+              "(their sequences' online estimate stands in, as smooth writes it)")
     print(f"{len(seqs)} val sequences, {a.cameras} cameras (seed {a.seed}), noisy, rollout, "
-          f"{a.estimate} hybrid of {a.checkpoint}{' with ' + ', '.join(a.set) if a.set else ''}")
+          f"{a.estimate} hybrid of {a.checkpoint}"
+          f"{f', {a.odometry} odometry (seed {a.odometry_seed})' if a.odometry else ''}"
+          f"{' with ' + ', '.join(a.set) if a.set else ''}")
     print("| group | positions | in95 | median error [m] | median std [m] | rms error [m] | "
           "network alone: median / rms error [m] |")
     print("|---|---:|---:|---:|---:|---:|---|")

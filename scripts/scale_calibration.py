@@ -91,6 +91,9 @@ def main():
                    help="also set the clock of the walking drift (batch_drift_walk_clock)")
     p.add_argument("--rel-anchor", choices=("previous", "current"), default=None,
                    help="also set the camera the relative-position priors are held against")
+    p.add_argument("--range-world", choices=("yes", "no"), default=None,
+                   help="also set whether the range term goes into the world covariances too "
+                   "(rel_range_world; no: the relative ones only)")
     p.add_argument("--why", required=True, help="the evidence, stored in the report")
     a = p.parse_args()
     try:
@@ -126,6 +129,10 @@ def main():
     if a.rel_anchor:
         entry["rel_anchor"] = {"before": sm.get("rel_anchor", "previous"), "after": a.rel_anchor}
         sm["rel_anchor"] = a.rel_anchor
+    if a.range_world:
+        entry["rel_range_world"] = {"before": sm.get("rel_range_world", True),
+                                    "after": a.range_world == "yes"}
+        sm["rel_range_world"] = a.range_world == "yes"
     report = dict(calib.get("report", {}))
     report.setdefault("after_calibration", []).append(entry)
     save_checkpoint(a.checkpoint, model, tcfg, calibration={**calib, "smoother": sm,

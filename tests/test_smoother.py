@@ -239,8 +239,8 @@ def test_range_term_widens_seen_tracks_along_the_ray_by_the_foot_row_jacobian(se
     relative covariance times m plus ``a^2 g g^T``, ``g`` the derivative of the foot's ground
     back-projection by its pixel row (central differences here, through
     geometry.project_point and backproject_at_height), and its world covariance ``a^2 g g^T``
-    rotated into world axes more (no m); a track without a box, the camera and every
-    estimate are untouched."""
+    rotated into world axes more (no m; none with ``rel_range_world=False``); a track
+    without a box, the camera and every estimate are untouched."""
     from hybrid_vb.smoother_solve import range_variance
 
     T = 10
@@ -276,6 +276,17 @@ def test_range_term_widens_seen_tracks_along_the_ray_by_the_foot_row_jacobian(se
                                    atol=1e-12)
         np.testing.assert_allclose(e1.pos_cov[n] - e0.pos_cov[n], Rw @ add @ Rw.T, rtol=1e-5,
                                    atol=1e-12)
+    # rel_range_world=False: the relative covariances as above, the world ones the graph's own
+    rel_only, _ = run_window(seq, replace(base, rel_range_px=a, rel_seen_scale=m,
+                                          rel_range_world=False), T=T, hide=(t, n_hid))
+    e2 = rel_only.estimate(t)
+    np.testing.assert_array_equal(e2.cam, e0.cam)
+    for n in e2.pos:
+        np.testing.assert_array_equal(e2.pos[n], e0.pos[n])
+        np.testing.assert_array_equal(e2.pos_cov[n], e0.pos_cov[n])
+        np.testing.assert_array_equal(e2.rel_cov[n], e1.rel_cov[n])
+    with pytest.raises(ValueError, match="rel_range_world"):
+        WindowSmoother(replace(base, rel_range_world="no"), seq.intrinsics, h)
     # the closed form: a foot row moved by one px moves the point x^2 / (fy h) in depth
     np.testing.assert_allclose(range_variance([[4.0, 3.0]], 500.0, 1.6, 2.0)[0],
                                (2.0 * 5.0 * 4.0 / 800.0) ** 2 * np.outer([0.8, 0.6], [0.8, 0.6]))
