@@ -140,9 +140,11 @@ class BatchGraph:
                  speed_prior: bool = True, image_height: float | None = None):
         if speed_prior and cfg.speed_prior is None:
             cfg = replace(cfg, speed_prior=BATCH_SPEED_PRIOR, speed_on=BATCH_SPEED_ON)
+        reads = {k: v for k, v in (("rel_seen_scale", cfg.batch_rel_seen_scale),
+                                   ("rel_range_px", cfg.batch_rel_range_px)) if v is not None}
         bcfg = replace(cfg, window=1 << 30, relin_frames=None,
                        max_iters=max(cfg.max_iters, BATCH_ITERS),
-                       step_tol=min(cfg.step_tol, BATCH_STEP_TOL))
+                       step_tol=min(cfg.step_tol, BATCH_STEP_TOL), **reads)
         self.sm = BatchSmoother(bcfg, intrinsics, camera_height, image_height)
         self.failed: str | None = None
         # the covariance graph (cfg.batch_drift == "graph"): the same factors with the common

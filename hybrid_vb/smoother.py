@@ -111,12 +111,16 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
             if getattr(cfg, name) not in allowed:
                 raise ValueError(f"SmootherConfig.{name} must be one of {allowed}, "
                                  f"got {getattr(cfg, name)!r}")
-        if not (np.isfinite(cfg.rel_range_px) and cfg.rel_range_px >= 0.0):
-            raise ValueError(f"SmootherConfig.rel_range_px must be >= 0 (px), "
-                             f"got {cfg.rel_range_px!r}")
-        if not (np.isfinite(cfg.rel_seen_scale) and cfg.rel_seen_scale > 0.0):
-            raise ValueError(f"SmootherConfig.rel_seen_scale must be > 0, "
-                             f"got {cfg.rel_seen_scale!r}")
+        for name in ("rel_range_px", "batch_rel_range_px"):
+            v = getattr(cfg, name)
+            if (v is not None or name == "rel_range_px") and not (
+                    isinstance(v, (int, float)) and np.isfinite(v) and v >= 0.0):
+                raise ValueError(f"SmootherConfig.{name} must be >= 0 (px), got {v!r}")
+        for name in ("rel_seen_scale", "batch_rel_seen_scale"):
+            v = getattr(cfg, name)
+            if (v is not None or name == "rel_seen_scale") and not (
+                    isinstance(v, (int, float)) and np.isfinite(v) and v > 0.0):
+                raise ValueError(f"SmootherConfig.{name} must be > 0, got {v!r}")
         if not isinstance(cfg.rel_range_world, (bool, np.bool_)):
             raise ValueError(f"SmootherConfig.rel_range_world must be True or False, "
                              f"got {cfg.rel_range_world!r}")

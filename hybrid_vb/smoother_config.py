@@ -167,6 +167,11 @@ class SmootherConfig:
     # tracks (True) or into their relative ones only (False: the world covariances stay the
     # graph's own marginals, and so does the prior a restart after a failed frame takes)
     rel_range_world: bool = True
+    # the batch's reads (smooth's default estimate) take these for rel_seen_scale and
+    # rel_range_px where set (None: the same as the online estimate's): the batch's seen tracks
+    # are surer than the online window's, of errors a quarter smaller, and too sure far away
+    batch_rel_seen_scale: float | None = None
+    batch_rel_range_px: float | None = None
     batch_drift: str = "ramp"
     batch_drift_frame: str = "world"
     batch_drift_sigma: float | None = None

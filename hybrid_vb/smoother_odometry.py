@@ -29,7 +29,7 @@ def with_full_odometry(cfg: SmootherConfig) -> SmootherConfig:
     fields applied (the network's ego-motion factor given no weight unless
     ``odometry_network_ego``, its relative-position factors widened by ``odometry_rel_mult``
     and held against the previous camera, the batch's passes and the drift ramp the
-    odometry's own)."""
+    odometry's own, the batch's seen tracks read out as the online window's)."""
     kw = {"rel_scale": cfg.rel_scale * cfg.odometry_rel_mult,
           "velocity_prior": cfg.velocity_prior and cfg.odometry_velocity_prior,
           "rel_anchor": cfg.odometry_rel_anchor}
@@ -39,6 +39,9 @@ def with_full_odometry(cfg: SmootherConfig) -> SmootherConfig:
         kw["batch_stationary"] = tuple(cfg.odometry_batch_stationary)
     if cfg.odometry_batch_accel_huber is not None:
         kw["batch_accel_huber"] = tuple(cfg.odometry_batch_accel_huber)
+    # the batch's read-out of the seen tracks: the online one's (val, wheel: in95 0.953
+    # without the batch's own seen scale and range term, 0.967 with those chosen without)
+    kw["batch_rel_seen_scale"] = kw["batch_rel_range_px"] = None
     if not cfg.odometry_network_ego:
         kw["ego_scale"] = (1e8, 1e8, 1e8)  # the network's ego-motion factor: no weight
     if cfg.drift_mode in ("covariance", "network"):  # the odometry's ramp: per step

@@ -43,8 +43,8 @@ def _task(state, seq):
     """Rows (NEES, |e| m, std m, distance m, people in view, seen, the network alone's |e| m,
     frames to the track's nearest box, then the error e (2, m), the covariance C (4, m^2),
     the estimated relative position (2, m), fy (px) and the camera height (m): what
-    ``--range-grid`` needs; last, 1 where the batch was not made) of every track with a relative covariance and a true position at
-    its frame."""
+    ``--range-grid`` needs; last, 1 where the batch was not made) of every track with a
+    relative covariance and a true position at its frame."""
     r = run_rollout(state["model"], seq, state["cfg"], state["smooth"], batch=state["batch"])
     net = rollout_sequences(state["model"], [seq], state["smooth"])[0]
     C = r.rel_positions_cov

@@ -345,6 +345,62 @@ def test_batch_tracks_out_of_view_widen_with_the_frames_to_their_nearest_box(loa
     assert n_unseen > 0
 
 
+def test_batch_reads_take_their_own_seen_scale_and_range_term(loaded):
+    """``batch_rel_seen_scale = m``, ``batch_rel_range_px = a`` with ``rel_range_world=False``:
+    the batch's reads of a track with a box at the frame have their relative covariance times
+    m plus the range term's closed form (smoother_solve.range_variance, of the read's own
+    relative position), everything else of the batch (estimates, world covariances, tracks
+    out of view) and the whole online estimate are untouched; with full odometry readings
+    the batch reads out as the online window does."""
+    from dataclasses import replace
+
+    from hybrid_vb.smoother_solve import range_variance
+
+    model, cfg = loaded
+    seq = _short(12)
+    m, a = 0.8, 0.7
+
+    def run(c):
+        core = OnlineCore(model, seq, c, smoothed="batch")
+        core.reserve(range(seq.N))
+        online = [core.step({int(n): seq.boxes[t, n] for n in np.flatnonzero(seq.observed[t])})
+                  for t in range(seq.T)]
+        return online, core.finish()
+
+    on0, plain = run(cfg)
+    on1, reads = run(replace(cfg, batch_rel_seen_scale=m, batch_rel_range_px=a,
+                             rel_range_world=False))
+    for r0, r1 in zip(on0, on1):  # the online estimate: the same to the bit
+        np.testing.assert_array_equal(r1.camera, r0.camera)
+        for n in r0.rel_cov:
+            np.testing.assert_array_equal(r1.rel_cov[n], r0.rel_cov[n])
+            np.testing.assert_array_equal(r1.positions_cov[n], r0.positions_cov[n])
+    seen = unseen = 0
+    for b, w in zip(plain, reads):
+        np.testing.assert_array_equal(w.camera, b.camera)
+        np.testing.assert_array_equal(w.camera_cov, b.camera_cov)
+        for n in b.positions:
+            np.testing.assert_array_equal(w.positions[n], b.positions[n])
+            np.testing.assert_array_equal(w.positions_cov[n], b.positions_cov[n])
+            if seq.observed[b.t, n]:  # slot n is column n (reserve above)
+                rel = geo.transform_to(b.camera, b.positions[n])
+                add = range_variance(rel[None], seq.intrinsics[1, 1], seq.camera_height, a)[0]
+                assert np.trace(add) > 1e-8
+                np.testing.assert_allclose(w.rel_cov[n], m * b.rel_cov[n] + add, rtol=1e-9,
+                                           atol=1e-15)
+                seen += 1
+            else:
+                np.testing.assert_array_equal(w.rel_cov[n], b.rel_cov[n])
+                unseen += 1
+    assert seen > 20 and unseen > 0
+    full = replace(cfg, batch_rel_seen_scale=m, batch_rel_range_px=a).with_full_odometry()
+    assert full.batch_rel_seen_scale is None and full.batch_rel_range_px is None  # wheel: none
+    with pytest.raises(ValueError, match="batch_rel_range_px"):
+        _core_run(model, replace(cfg, batch_rel_range_px=-1.0), seq)
+    with pytest.raises(ValueError, match="batch_rel_seen_scale"):
+        _core_run(model, replace(cfg, batch_rel_seen_scale=0.0), seq)
+
+
 def test_guarded_batch_solve_reaches_gtsams_levenberg_marquardt_optimum(loaded):
     """``batch_solve="guarded"`` (session 16): from values pushed off the solution, the solve
     never ends above its start and ends at the optimum gtsam's own Levenberg-Marquardt
