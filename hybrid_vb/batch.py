@@ -144,7 +144,8 @@ class BatchGraph:
                                    ("rel_range_px", cfg.batch_rel_range_px)) if v is not None}
         bcfg = replace(cfg, window=1 << 30, relin_frames=None,
                        max_iters=max(cfg.max_iters, BATCH_ITERS),
-                       step_tol=min(cfg.step_tol, BATCH_STEP_TOL), **reads)
+                       step_tol=min(cfg.step_tol, BATCH_STEP_TOL), rel_unseen_scale=1.0,
+                       **reads)  # its tracks out of view: widen_unseen
         self.sm = BatchSmoother(bcfg, intrinsics, camera_height, image_height)
         self.failed: str | None = None
         # the covariance graph (cfg.batch_drift == "graph"): the same factors with the common

@@ -113,12 +113,12 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
                                  f"got {getattr(cfg, name)!r}")
         for name in ("rel_range_px", "batch_rel_range_px"):
             v = getattr(cfg, name)
-            if (v is not None or name == "rel_range_px") and not (
+            if (v is not None or not name.startswith("batch_")) and not (
                     isinstance(v, (int, float)) and np.isfinite(v) and v >= 0.0):
                 raise ValueError(f"SmootherConfig.{name} must be >= 0 (px), got {v!r}")
-        for name in ("rel_seen_scale", "batch_rel_seen_scale"):
+        for name in ("rel_seen_scale", "batch_rel_seen_scale", "rel_unseen_scale"):
             v = getattr(cfg, name)
-            if (v is not None or name == "rel_seen_scale") and not (
+            if (v is not None or not name.startswith("batch_")) and not (
                     isinstance(v, (int, float)) and np.isfinite(v) and v > 0.0):
                 raise ValueError(f"SmootherConfig.{name} must be > 0, got {v!r}")
         if not isinstance(cfg.rel_range_world, (bool, np.bool_)):

@@ -172,6 +172,11 @@ class SmootherConfig:
     # are surer than the online window's, of errors a quarter smaller, and too sure far away
     batch_rel_seen_scale: float | None = None
     batch_rel_range_px: float | None = None
+    # the relative covariance of a track without a box at the frame is multiplied by this in
+    # the window's reads (online, fixed-lag; 1: none): its constant-velocity extrapolation is
+    # surer than its errors. Relative covariances only; not the batch's reads, which widen
+    # their own (batch_unseen_sigma); no estimate changes, except with feedback="refined"
+    rel_unseen_scale: float = 1.0
     batch_drift: str = "ramp"
     batch_drift_frame: str = "world"
     batch_drift_sigma: float | None = None

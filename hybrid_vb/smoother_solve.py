@@ -148,6 +148,8 @@ class SolveMixin:
                     est.rel_cov[n] = est.rel_cov[n] + add
                     if self.cfg.rel_range_world:
                         est.pos_cov[n] = est.pos_cov[n] + Rt.T @ add @ Rt
+            elif self.cfg.rel_unseen_scale != 1.0:
+                est.rel_cov[n] = self.cfg.rel_unseen_scale * est.rel_cov[n]
         return est
 
     def drift_velocity(self, t: int) -> np.ndarray:

@@ -59,12 +59,19 @@ def main():
                    help="with --undo: the first folder's run had rel_range_world = False (the "
                    "term in the relative covariances only, the world ones the graph's): no "
                    "world table")
+    p.add_argument("--undo-unseen", type=float, metavar="K", default=None,
+                   help="also score the first folder with SmootherConfig.rel_unseen_scale = K "
+                   "taken off its tracks out of view (their relative covariances over K)")
     a = p.parse_args()
     if a.relative_only and not a.undo:
         p.error("--relative-only goes with --undo")
+    if a.undo_unseen is not None and not (np.isfinite(a.undo_unseen) and a.undo_unseen > 0):
+        p.error(f"--undo-unseen: K must be > 0, got {a.undo_unseen}")
     src = {r: r for r in a.results}
-    if a.undo:
-        undone = f"{a.results[0]} without ({a.undo[0]:g} x, {a.undo[1]:g} px)"
+    if a.undo or a.undo_unseen:
+        parts = ([f"{a.undo[0]:g} x, {a.undo[1]:g} px"] if a.undo else []) + (
+            [f"out of view {a.undo_unseen:g} x"] if a.undo_unseen else [])
+        undone = f"{a.results[0]} without ({'; '.join(parts)})"
         src[undone] = a.results[0]
         a.results = a.results + [undone]
     rows: dict[str, dict[str, list]] = {r: {} for r in a.results + ["network alone"]}
@@ -81,7 +88,7 @@ def main():
             rel, C = res.extras.get("rel_positions"), res.extras.get("rel_positions_cov")
             if rel is None or C is None:
                 raise SystemExit(f"{r}: {name}: no rel_positions (an online refine-on result?)")
-            if src[r] != r:  # --undo
+            if src[r] != r and a.undo:  # --undo
                 C = C.copy()
                 s_ = seq.observed & np.isfinite(C[..., 0, 0])
                 add = range_variance(rel[s_], seq.intrinsics[1, 1], seq.camera_height,
@@ -89,6 +96,9 @@ def main():
                 C[s_] = (C[s_] - add) / a.undo[0]
                 if not a.relative_only:
                     world_without(world, seq, res, s_, add, scene, src[r], r)
+            if src[r] != r and a.undo_unseen:  # --undo-unseen
+                C = C.copy()
+                C[~seq.observed] = C[~seq.observed] / a.undo_unseen
             ok = seq.observed & np.isfinite(true[..., 0]) & np.isfinite(C[..., 0, 0])
             e = rel[ok] - true[ok]
             q = np.einsum("ki,kij,kj->k", e, np.linalg.inv(C[ok]), e)

@@ -46,7 +46,7 @@ from hybrid_vb.model.checkpoint import load_checkpoint, save_checkpoint
 from hybrid_vb.smoother import SmootherConfig
 
 SCALES = ("ego_scale", "rel_scale", "vel_scale", "unseen_scale", "pixel_sigma", "rel_seen_scale",
-          "accel_sigma")
+          "accel_sigma", "rel_unseen_scale")
 #: fields set to a value (``--set``) rather than multiplied: the yaw drift per step of a reading,
 #: the batch's widening of tracks out of view per frame from their nearest box, the batch's
 #: walking drift in its covariance graph (with ``--batch-drift walk``), the range term of a

@@ -350,7 +350,8 @@ def test_batch_reads_take_their_own_seen_scale_and_range_term(loaded):
     the batch's reads of a track with a box at the frame have their relative covariance times
     m plus the range term's closed form (smoother_solve.range_variance, of the read's own
     relative position), everything else of the batch (estimates, world covariances, tracks
-    out of view) and the whole online estimate are untouched; with full odometry readings
+    out of view, also under ``rel_unseen_scale``) and the online estimate but its tracks out
+    of view (times ``rel_unseen_scale``) are untouched; with full odometry readings
     the batch reads out as the online window does."""
     from dataclasses import replace
 
@@ -368,13 +369,18 @@ def test_batch_reads_take_their_own_seen_scale_and_range_term(loaded):
         return online, core.finish()
 
     on0, plain = run(cfg)
+    u = 2.5  # rel_unseen_scale: the online reads' tracks out of view; not the batch's
     on1, reads = run(replace(cfg, batch_rel_seen_scale=m, batch_rel_range_px=a,
-                             rel_range_world=False))
-    for r0, r1 in zip(on0, on1):  # the online estimate: the same to the bit
+                             rel_range_world=False, rel_unseen_scale=u))
+    online_unseen = 0
+    for t, (r0, r1) in enumerate(zip(on0, on1)):  # the online estimate: the same to the bit
         np.testing.assert_array_equal(r1.camera, r0.camera)
+        online_unseen += sum(not seq.observed[t, n] for n in r0.rel_cov)
         for n in r0.rel_cov:
-            np.testing.assert_array_equal(r1.rel_cov[n], r0.rel_cov[n])
+            np.testing.assert_array_equal(r1.rel_cov[n], r0.rel_cov[n] if seq.observed[t, n]
+                                          else u * r0.rel_cov[n])
             np.testing.assert_array_equal(r1.positions_cov[n], r0.positions_cov[n])
+    assert online_unseen > 0
     seen = unseen = 0
     for b, w in zip(plain, reads):
         np.testing.assert_array_equal(w.camera, b.camera)

@@ -285,6 +285,20 @@ def test_range_term_widens_seen_tracks_along_the_ray_by_the_foot_row_jacobian(se
         np.testing.assert_array_equal(e2.pos[n], e0.pos[n])
         np.testing.assert_array_equal(e2.pos_cov[n], e0.pos_cov[n])
         np.testing.assert_array_equal(e2.rel_cov[n], e1.rel_cov[n])
+    # rel_unseen_scale = k: the track without a box at t has its relative covariance times k,
+    # nothing else moves
+    k = 2.5
+    unseen, _ = run_window(seq, replace(base, rel_unseen_scale=k), T=T, hide=(t, n_hid))
+    e3 = unseen.estimate(t)
+    np.testing.assert_array_equal(e3.cam_cov, e0.cam_cov)
+    for n in e3.pos:
+        np.testing.assert_array_equal(e3.pos[n], e0.pos[n])
+        np.testing.assert_array_equal(e3.pos_cov[n], e0.pos_cov[n])
+        np.testing.assert_array_equal(e3.rel_cov[n], k * e0.rel_cov[n] if n == n_hid
+                                      else e0.rel_cov[n])
+    for bad in (0.0, float("nan")):
+        with pytest.raises(ValueError, match="rel_unseen_scale"):
+            WindowSmoother(replace(base, rel_unseen_scale=bad), seq.intrinsics, h)
     with pytest.raises(ValueError, match="rel_range_world"):
         WindowSmoother(replace(base, rel_range_world="no"), seq.intrinsics, h)
     # the closed form: a foot row moved by one px moves the point x^2 / (fy h) in depth
