@@ -42,6 +42,7 @@ def with_full_odometry(cfg: SmootherConfig) -> SmootherConfig:
     # the batch's read-out of the seen tracks: the online one's (val, wheel: in95 0.953
     # without the batch's own seen scale and range term, 0.967 with those chosen without)
     kw["batch_rel_seen_scale"] = kw["batch_rel_range_px"] = None
+    kw["rel_unseen_scale"] = 1.0  # and of those out of view (val, wheel: 0.997 without)
     if not cfg.odometry_network_ego:
         kw["ego_scale"] = (1e8, 1e8, 1e8)  # the network's ego-motion factor: no weight
     if cfg.drift_mode in ("covariance", "network"):  # the odometry's ramp: per step

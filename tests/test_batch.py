@@ -399,8 +399,10 @@ def test_batch_reads_take_their_own_seen_scale_and_range_term(loaded):
                 np.testing.assert_array_equal(w.rel_cov[n], b.rel_cov[n])
                 unseen += 1
     assert seen > 20 and unseen > 0
-    full = replace(cfg, batch_rel_seen_scale=m, batch_rel_range_px=a).with_full_odometry()
+    full = replace(cfg, batch_rel_seen_scale=m, batch_rel_range_px=a,
+                   rel_unseen_scale=u).with_full_odometry()
     assert full.batch_rel_seen_scale is None and full.batch_rel_range_px is None  # wheel: none
+    assert full.rel_unseen_scale == 1.0
     with pytest.raises(ValueError, match="batch_rel_range_px"):
         _core_run(model, replace(cfg, batch_rel_range_px=-1.0), seq)
     with pytest.raises(ValueError, match="batch_rel_seen_scale"):
