@@ -81,8 +81,11 @@ class BatchSmoother(WindowSmoother):
         rise of the error and keeps the iterate of lowest error; ``"stop"`` ends at the first
         step that raises it (or makes it non-finite) and keeps the best values so far;
         ``"guarded"`` there finishes with damped Levenberg-Marquardt steps from the best values
-        (:meth:`_damped`). Never ends above the starting error. Raises
-        :class:`~hybrid_vb.smoother.SmootherFailure` as :meth:`WindowSmoother.optimize`."""
+        (:meth:`_damped`). Never ends above the starting error. A linear system that turns
+        indeterminate after the first step (iterates run off, e.g. on a long walk without
+        boxes) ends the iterations as a non-finite error does, from the best values so far;
+        one indeterminate at the start raises :class:`~hybrid_vb.smoother.SmootherFailure`, as
+        :meth:`WindowSmoother.optimize` does."""
         g = self.graph()
         v = self.values
         self._bt = None
@@ -92,7 +95,14 @@ class BatchSmoother(WindowSmoother):
             ordering = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(
                 gfg, self.newest_keys())  # plain Gauss-Newton's ordering
             for it in range(self.cfg.max_iters):
-                delta = gfg.eliminateMultifrontal(ordering).optimize()
+                try:
+                    delta = self._gn_step(gfg, ordering)
+                except RuntimeError:  # gtsam's IndeterminantLinearSystem
+                    if it == 0:
+                        raise
+                    if mode == "guarded":
+                        best_v, best_err = self._damped(g, best_v, best_err)
+                    break
                 v = v.retract(delta)
                 err = g.error(v)
                 self.iterations = it + 1
@@ -113,6 +123,11 @@ class BatchSmoother(WindowSmoother):
             raise SmootherFailure("non-finite graph error")
         self.values = best_v
         return best_err
+
+    @staticmethod
+    def _gn_step(gfg, ordering) -> gtsam.VectorValues:
+        """One Gauss-Newton step of the linearised graph ``gfg`` (multifrontal, ``ordering``)."""
+        return gfg.eliminateMultifrontal(ordering).optimize()
 
     def set_values(self, values: gtsam.Values) -> None:
         """Take every value of ``values`` that this graph holds too (the batch solution into

@@ -111,7 +111,7 @@ def result_warnings(name: str, res) -> list[str]:
     if bool(res.extras.get("batch_failed", False)):
         out.append(f"{name}: the batch solve was not made (a frame without a network "
                    "prediction, or the solve failed); the online estimate is written "
-                   "(batch_failed)")
+                   "(batch_failed); where the solve failed, --batch-solve guarded may make it")
     last = float(res.extras.get("batch_unsettled", np.nan))
     if np.isfinite(last):
         out.append(f"{name}: the batch's Gauss-Newton did not settle (its last step at the "

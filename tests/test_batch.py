@@ -531,6 +531,49 @@ def test_best_batch_solve_keeps_plain_gauss_newtons_lowest_iterate(loaded):
     assert sm.optimize() >= err * (1 - 1e-12)
 
 
+def test_checked_batch_solves_keep_their_best_values_when_the_system_turns_indeterminate(
+        loaded, monkeypatch):
+    """A linear system that turns indeterminate after the first step (gtsam raising in the
+    elimination, injected here at the 5th step; on a val walk with 70 frames without a box it
+    comes at the 11th, the error grown 366 -> 7e8) ends ``best`` and ``stop`` at the lowest of
+    the plain iterates before it (by hand) and ``guarded`` lower still, by damped steps; one
+    at the first step is a failure, as with plain Gauss-Newton."""
+    from dataclasses import replace
+
+    from hybrid_vb.batch import BatchSmoother
+    from hybrid_vb.smoother import SmootherFailure
+
+    sm, g, start = _solved_like_gn_then_pushed_off(loaded, "best")
+    errs = _plain_errors(g, start, sm.cfg, to_first_rise=True)
+    assert len(errs) > 5  # the first rise comes after the injected failure
+    orig = BatchSmoother._gn_step
+    calls = {"n": 0, "at": 5}
+
+    def flaky(gfg, ordering):
+        calls["n"] += 1
+        if calls["n"] == calls["at"]:
+            raise RuntimeError("Indeterminant linear system detected (forced for the test)")
+        return orig(gfg, ordering)
+
+    monkeypatch.setattr(BatchSmoother, "_gn_step", staticmethod(flaky))
+    got = {}
+    for mode in ("best", "stop", "guarded"):
+        sm.cfg = replace(sm.cfg, batch_solve=mode)
+        sm.values, calls["n"] = start, 0
+        got[mode] = sm.optimize()
+        assert calls["n"] == 5 or mode == "guarded"
+        assert got[mode] == pytest.approx(g.error(sm.values))
+    assert got["best"] == pytest.approx(min(errs[:5]), rel=1e-7)  # (another ordering)
+    assert got["stop"] == pytest.approx(min(errs[:5]), rel=1e-7)
+    assert got["guarded"] < got["best"] - 1e-3
+    calls["at"] = 1
+    for mode in ("best", "guarded"):
+        sm.cfg = replace(sm.cfg, batch_solve=mode)
+        sm.values, calls["n"] = start, 0
+        with pytest.raises(SmootherFailure, match="Indeterminant"):
+            sm.optimize()
+
+
 def test_cli_batch_solve_option_reaches_the_batch_and_the_skip_check(tmp_path, capsys):
     """``--batch-solve``: recorded in the result, taken by the batch's solve (guarded goes on
     past plain Gauss-Newton's cap to the optimum: another estimate), part of what
