@@ -170,6 +170,7 @@ class SmootherConfig:
     # the batch's reads (smooth's default estimate) take these for rel_seen_scale and
     # rel_range_px where set (None: the same as the online estimate's): the batch's seen tracks
     # are surer than the online window's, of errors a quarter smaller, and too sure far away
+    # (options: fitted on val, they widened held-out bands past 0.98; docs/RESULTS.md, session 25)
     batch_rel_seen_scale: float | None = None
     batch_rel_range_px: float | None = None
     # the relative covariance of a track without a box at the frame is multiplied by this in

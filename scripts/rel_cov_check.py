@@ -100,6 +100,10 @@ def main():
     p.add_argument("--seen-scale", nargs="*", type=float, default=[1.0], metavar="M",
                    help="with --range-grid: also multiply the seen tracks' covariances by M "
                         "first (rel_seen_scale; one grid per M)")
+    p.add_argument("--unseen-grid", nargs="*", type=float, default=[], metavar="K",
+                   help="also print in95 of the tracks out of view with their covariances "
+                   "times K (rel_unseen_scale) after the fact, by frames to the nearest box "
+                   "and per camera")
     p.add_argument("--load", metavar="NPZ", help="read the rows a --save run wrote (same "
                    "--cameras / --seed / --estimate) instead of running the sequences")
     p.add_argument("--save", metavar="NPZ", help="also write the rows (and each row's camera "
@@ -186,6 +190,18 @@ def main():
         print(f"| {m:g} x, {px:g} | {ins.mean():.3f} | {ins[seen].mean():.3f} | {g[0]:.3f} | "
               f"{g[1]:.3f} | {g[2]:.3f} | {pc.min():.3f} / {np.median(pc):.3f} / {pc.max():.3f} | "
               f"{np.mean(np.abs(np.array(g) - 0.95)):.3f} |")
+
+    if a.unseen_grid:
+        print("\n| out of view x K | out of view | 1 / 2-3 / 4+ frames from a box | "
+              "per camera min - max |")
+        print("|---|---:|---|---|")
+    for k in a.unseen_grid:
+        ins = R[~seen, 0] / k <= CHI2_95[2]
+        gap, cu = R[~seen, 7], cam[~seen]
+        b = [ins[(gap >= lo) & (gap <= hi)].mean() for lo, hi in [(1, 1), (2, 3), (4, 10**6)]]
+        pc = [ins[cu == c].mean() for c in np.unique(cu)]
+        print(f"| {k:g} | {ins.mean():.3f} | {b[0]:.3f} / {b[1]:.3f} / {b[2]:.3f} | "
+              f"{min(pc):.3f} - {max(pc):.3f} |")
 
 
 if __name__ == "__main__":
