@@ -31,12 +31,12 @@ from hybrid_vb.model.rollout import rollout_sequences  # noqa: E402
 from hybrid_vb.smoother import SmootherConfig  # noqa: E402
 
 
-def _setup(model, cfgd, smooth, batch=False):
+def _setup(model, cfgd, smooth, kind="online"):
     import torch
 
     torch.set_num_threads(1)
     return {"model": model, "cfg": SmootherConfig.from_dict(cfgd), "smooth": smooth,
-            "batch": batch}
+            "kind": kind}
 
 
 def _task(state, seq):
@@ -45,12 +45,15 @@ def _task(state, seq):
     the estimated relative position (2, m), fy (px) and the camera height (m): what
     ``--range-grid`` needs; last, 1 where the batch was not made) of every track with a
     relative covariance and a true position at its frame."""
-    r = run_rollout(state["model"], seq, state["cfg"], state["smooth"], batch=state["batch"])
+    kind = state["kind"]  # "online", "smoothed" or "batch"
+    r = run_rollout(state["model"], seq, state["cfg"], state["smooth"], batch=kind == "batch",
+                    smoothed_cov=kind == "smoothed")
     net = rollout_sequences(state["model"], [seq], state["smooth"])[0]
     C = r.rel_positions_cov
-    failed = bool(state["batch"] and r.batch_failed is not None)
-    if state["batch"]:  # the batch solve's values and reads (smooth's default estimate; where
-        # the batch was not made, the online estimate, as smooth writes it)
+    failed = bool(kind == "batch" and r.batch_failed is not None)
+    if kind != "online":  # the batch solve's values and reads (smooth's default estimate; where
+        # the batch was not made, the online estimate, as smooth writes it) or the fixed-lag
+        # smoothed ones (each frame as it left the window)
         C = r.smoothed_rel_positions_cov
         r.camera, r.positions = r.smoothed_camera, r.smoothed_positions
     ok = np.isfinite(C[..., 0, 0]) & np.isfinite(seq.gt_positions[..., 0])
@@ -92,8 +95,9 @@ def main():
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
                    help="override smoother config fields (a float each), e.g. unseen_scale=4")
-    p.add_argument("--estimate", choices=("online", "batch"), default="online",
-                   help="the online hybrid (the live API's) or the batch (smooth's default)")
+    p.add_argument("--estimate", choices=("online", "smoothed", "batch"), default="online",
+                   help="the online hybrid (the live API's), the fixed-lag smoothed one or "
+                   "the batch (smooth's default)")
     p.add_argument("--range-grid", nargs="*", type=float, default=[], metavar="PX",
                    help="also print in95 of the seen tracks by distance and per camera with "
                         "the range term rel_range_px = PX added after the fact")
@@ -133,7 +137,7 @@ def main():
         rows = [None] * len(seqs)
         for i, v in parallel.run(_task, seqs, a.jobs, setup=_setup,
                                  setup_args=(model, cfg.to_dict(), tcfg.smooth_states,
-                                             a.estimate == "batch"), ordered=True):
+                                             a.estimate), ordered=True):
             if isinstance(v, parallel.TaskFailure):
                 raise SystemExit(f"sequence {i}: {v.message}")
             rows[i] = v
