@@ -116,9 +116,10 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
             if (v is not None or not name.startswith("batch_")) and not (
                     isinstance(v, (int, float)) and np.isfinite(v) and v >= 0.0):
                 raise ValueError(f"SmootherConfig.{name} must be >= 0 (px), got {v!r}")
-        for name in ("rel_seen_scale", "batch_rel_seen_scale", "rel_unseen_scale"):
+        for name in ("rel_seen_scale", "batch_rel_seen_scale", "rel_unseen_scale",
+                     "odometry_rel_seen_scale", "odometry_rel_unseen_scale"):
             v = getattr(cfg, name)
-            if (v is not None or not name.startswith("batch_")) and not (
+            if (v is not None or not name.startswith(("batch_", "odometry_"))) and not (
                     isinstance(v, (int, float)) and np.isfinite(v) and v > 0.0):
                 raise ValueError(f"SmootherConfig.{name} must be > 0, got {v!r}")
         if not isinstance(cfg.rel_range_world, (bool, np.bool_)):

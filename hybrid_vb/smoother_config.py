@@ -178,6 +178,12 @@ class SmootherConfig:
     # surer than its errors. Relative covariances only; not the batch's reads, which widen
     # their own (batch_unseen_sigma); no estimate changes, except with feedback="refined"
     rel_unseen_scale: float = 1.0
+    # ... with full odometry readings (with_full_odometry applies them; None: rel_seen_scale as
+    # it is and rel_unseen_scale 1): the window's reads (online, fixed-lag) of the seen tracks
+    # and of those out of view, whose relative covariances the wheel leaves wide (val, online:
+    # in view 0.978, out of view 0.997); the batch's reads keep the ones without odometry
+    odometry_rel_seen_scale: float | None = None
+    odometry_rel_unseen_scale: float | None = None
     batch_drift: str = "ramp"
     batch_drift_frame: str = "world"
     batch_drift_sigma: float | None = None

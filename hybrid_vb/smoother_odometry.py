@@ -29,7 +29,9 @@ def with_full_odometry(cfg: SmootherConfig) -> SmootherConfig:
     fields applied (the network's ego-motion factor given no weight unless
     ``odometry_network_ego``, its relative-position factors widened by ``odometry_rel_mult``
     and held against the previous camera, the batch's passes and the drift ramp the
-    odometry's own, the batch's seen tracks read out as the online window's)."""
+    odometry's own, the batch's seen tracks read out as the online window's without odometry,
+    the window's reads scaled by ``odometry_rel_seen_scale`` / ``odometry_rel_unseen_scale``
+    where set)."""
     kw = {"rel_scale": cfg.rel_scale * cfg.odometry_rel_mult,
           "velocity_prior": cfg.velocity_prior and cfg.odometry_velocity_prior,
           "rel_anchor": cfg.odometry_rel_anchor}
@@ -39,10 +41,15 @@ def with_full_odometry(cfg: SmootherConfig) -> SmootherConfig:
         kw["batch_stationary"] = tuple(cfg.odometry_batch_stationary)
     if cfg.odometry_batch_accel_huber is not None:
         kw["batch_accel_huber"] = tuple(cfg.odometry_batch_accel_huber)
-    # the batch's read-out of the seen tracks: the online one's (val, wheel: in95 0.953
-    # without the batch's own seen scale and range term, 0.967 with those chosen without)
+    # the batch's read-out of the seen tracks: the online one's without odometry (val, wheel:
+    # in95 0.953 without the batch's own seen scale and range term, 0.967 with those chosen
+    # without); the window's reads: odometry_rel_seen_scale / odometry_rel_unseen_scale
     kw["batch_rel_seen_scale"] = kw["batch_rel_range_px"] = None
-    kw["rel_unseen_scale"] = 1.0  # and of those out of view (val, wheel: 0.997 without)
+    if cfg.odometry_rel_seen_scale is not None:
+        kw["rel_seen_scale"] = cfg.odometry_rel_seen_scale
+        kw["batch_rel_seen_scale"] = cfg.rel_seen_scale
+    kw["rel_unseen_scale"] = (1.0 if cfg.odometry_rel_unseen_scale is None
+                              else cfg.odometry_rel_unseen_scale)
     if not cfg.odometry_network_ego:
         kw["ego_scale"] = (1e8, 1e8, 1e8)  # the network's ego-motion factor: no weight
     if cfg.drift_mode in ("covariance", "network"):  # the odometry's ramp: per step

@@ -51,11 +51,12 @@ SCALES = ("ego_scale", "rel_scale", "vel_scale", "unseen_scale", "pixel_sigma", 
 #: the batch's widening of tracks out of view per frame from their nearest box, the batch's
 #: walking drift in its covariance graph (with ``--batch-drift walk``), the range term of a
 #: seen track's covariances (px), the constant-velocity prior's std with full odometry, the
-#: batch's own seen scale and range term
+#: batch's own seen scale and range term, the window's read-out scales with full odometry
 SETTABLE = ("odometry_yaw_drift_sigma", "gyro_yaw_drift_sigma", "batch_unseen_sigma",
             "batch_drift_sigma", "batch_drift_walk", "batch_drift_speed_scale",
             "batch_drift_walk_floor", "rel_range_px", "odometry_accel_sigma",
-            "batch_accel_huber", "batch_rel_seen_scale", "batch_rel_range_px")
+            "batch_accel_huber", "batch_rel_seen_scale", "batch_rel_range_px",
+            "odometry_rel_seen_scale", "odometry_rel_unseen_scale")
 
 
 def parse_value(field: str, text: str):

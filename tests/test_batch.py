@@ -409,6 +409,59 @@ def test_batch_reads_take_their_own_seen_scale_and_range_term(loaded):
         _core_run(model, replace(cfg, batch_rel_seen_scale=0.0), seq)
 
 
+def test_full_odometry_window_reads_take_their_own_scales(loaded):
+    """``odometry_rel_seen_scale = m``, ``odometry_rel_unseen_scale = k`` on a walk with wheel
+    readings: the window's (online) reads have a seen track's relative covariance times m and
+    a track's out of view times k; the estimates, the world covariances and every batch read
+    are unchanged to the bit, the batch's seen tracks read out as without odometry."""
+    from dataclasses import replace
+
+    from hybrid_vb.hybrid import odometry_steps
+
+    model, cfg = loaded
+    seq = load_sequence(EXAMPLES / "students_wheel.npz")
+    T = 12
+    seq = replace(seq, boxes=seq.boxes[:T].copy(), gt_camera=seq.gt_camera[:T].copy(),
+                  gt_positions=seq.gt_positions[:T].copy(), odometry=seq.odometry[:T - 1].copy(),
+                  frame_ids=None)
+    odo = odometry_steps(seq)
+    m, k = 0.8, 0.2
+
+    def run(c):
+        core = OnlineCore(model, seq, c, smoothed="batch", full_odometry=True)
+        core.reserve(range(seq.N))
+        online = [core.step({int(n): seq.boxes[t, n] for n in np.flatnonzero(seq.observed[t])},
+                            None if t == 0 else odo[t]) for t in range(seq.T)]
+        return core, online, core.finish()
+
+    c0, on0, b0 = run(cfg)
+    c1, on1, b1 = run(replace(cfg, odometry_rel_seen_scale=m, odometry_rel_unseen_scale=k))
+    assert c1.cfg.rel_seen_scale == m and c1.cfg.batch_rel_seen_scale == cfg.rel_seen_scale
+    seen = unseen = 0
+    for t, (r0, r1) in enumerate(zip(on0, on1)):
+        np.testing.assert_array_equal(r1.camera, r0.camera)
+        np.testing.assert_array_equal(r1.camera_cov, r0.camera_cov)
+        for n in r0.rel_cov:
+            np.testing.assert_array_equal(r1.positions[n], r0.positions[n])
+            np.testing.assert_array_equal(r1.positions_cov[n], r0.positions_cov[n])
+            f = m if seq.observed[t, n] else k
+            np.testing.assert_allclose(r1.rel_cov[n], f * r0.rel_cov[n], rtol=1e-12, atol=0)
+            seen += bool(seq.observed[t, n])
+            unseen += not seq.observed[t, n]
+    assert seen > 20 and unseen > 0
+    for a, b in zip(b1, b0):  # the batch's reads: as without these fields
+        np.testing.assert_array_equal(a.camera, b.camera)
+        for n in b.positions:
+            np.testing.assert_array_equal(a.positions[n], b.positions[n])
+            np.testing.assert_array_equal(a.positions_cov[n], b.positions_cov[n])
+            np.testing.assert_array_equal(a.rel_cov[n], b.rel_cov[n])
+    plain = replace(cfg, odometry_rel_seen_scale=m, odometry_rel_unseen_scale=k)
+    assert plain.rel_seen_scale == cfg.rel_seen_scale  # without readings: not applied
+    for name in ("odometry_rel_seen_scale", "odometry_rel_unseen_scale"):
+        with pytest.raises(ValueError, match=name):
+            _core_run(model, replace(cfg, **{name: -1.0}), _short(3))
+
+
 def test_guarded_batch_solve_reaches_gtsams_levenberg_marquardt_optimum(loaded):
     """``batch_solve="guarded"`` (session 16): from values pushed off the solution, the solve
     never ends above its start and ends at the optimum gtsam's own Levenberg-Marquardt
