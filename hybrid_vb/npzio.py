@@ -92,19 +92,32 @@ def write_atomic(path: str | os.PathLike, write, binary: bool = False) -> Path:
     hidden ``.NAME.*.tmp`` after a hard kill). Returns the path."""
     path = Path(path)
     _no_file_in_the_way(path.parent, str(path))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:  # the folder: name the file asked for, not mkstemp's
+        raise _naming(exc, path, exc.filename) from None
     try:
         with (os.fdopen(fd, "wb") if binary else
               os.fdopen(fd, "w", encoding="utf-8", newline="\n")) as fh:
             write(fh)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise _naming(exc, path, tmp) from None
         raise
     return path
+
+
+def _naming(exc: OSError, path: Path, tmp: str | None) -> OSError:
+    """``exc`` naming the file the user asked for rather than the hidden temporary one (a
+    full disk, a folder that cannot be written); an error about another file is kept."""
+    if exc.filename not in (None, tmp, str(path.parent), path.parent):
+        return exc
+    return OSError(exc.errno, exc.strerror or type(exc).__name__, str(path))
 
 
 def _no_file_in_the_way(folder: Path, what: str) -> None:

@@ -3,8 +3,6 @@ covariance ellipses (matplotlib, headless)."""
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -29,20 +27,14 @@ def plot_result(seq: Sequence, res: Result, path: Path, camera_ellipses: int = 4
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .npzio import write_atomic
+
     fig = draw_result(seq, res, camera_ellipses)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
+        return write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=110),
+                            binary=True)
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
 
 
 def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4):

@@ -74,3 +74,32 @@ def test_a_file_in_the_way_of_a_written_file(tmp_path, blocker, capsys):
     assert data_main(["export-mot", str(seq), "--out", str(blocker / "m.txt")]) == 2
     assert capsys.readouterr().err.strip() == (f"error: {blocker / 'm.txt'}: {blocker} is a "
                                                "file, not a folder")
+
+
+def test_a_failed_write_names_the_file_asked_for(tmp_path, monkeypatch, capsys):
+    """A folder that refuses the temporary file, or a disk that fills while writing: the
+    one-line error names the output the user gave, not the hidden ``.NAME.*.tmp``, and no
+    temporary file is left behind."""
+    import errno
+    import tempfile
+
+    from hybrid_vb.errors import run_cli
+    from hybrid_vb.npzio import write_atomic, write_text_atomic
+
+    out = tmp_path / "tracks.csv"
+
+    def full(fh):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    assert run_cli(lambda a: write_atomic(out, full), None) == 2
+    assert capsys.readouterr().err.strip() == f"error: {out}: No space left on device"
+    assert list(tmp_path.iterdir()) == []
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(errno.EACCES, "Permission denied",
+                              str(tmp_path / ".tracks.csv.x.tmp"))
+
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    assert run_cli(lambda a: write_text_atomic(out, "x"), None) == 2
+    assert capsys.readouterr().err.strip() == f"error: {out}: Permission denied"
+    assert list(tmp_path.iterdir()) == []
