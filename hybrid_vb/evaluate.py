@@ -2,9 +2,12 @@
 
 ``network`` table: TransMotion-I/-C, ViewBirdiformer-I/-C and the two ablations (refine-off),
 on the intra / cross test parts, for each protocol and condition. ``refine`` table: refine-off
-vs refine-on (the hybrid smoother) on the intra test parts, with the shipped default model
-(ViewBirdiformer-I trained on the three scenes' intra train parts; ``--refine-model
-per-scene`` uses each scene's own). Every
+vs refine-on (the hybrid smoother: the online estimate and, for the rollout, the fixed-lag
+smoothed one; ``smooth``'s default for a file, the batch, is not a row: score ``smooth FOLDER``
+with ``python -m hybrid_vb.score``) on the intra test parts, with ViewBirdiformer-I trained on
+the three scenes' intra train parts (``vb_i_all_noisy.pt``, the paper's model; ``--refine-model
+shipped``: the model ``smooth`` uses, ``vb_r_all_noisy.pt``, that one fine-tuned on its own
+rollouts; ``per-scene``: each scene's own). Every
 number is computed here from rendered test data (never a held-out scene); markdown and JSON go
 to ``--out``, with the command that made them and the time per frame on this machine.
 """
@@ -192,7 +195,10 @@ def network_markdown(results: dict, protocol: str, condition: str) -> str:
 
 
 REFINE_DEFAULT = "vb_i_all_noisy.pt"
+#: --refine-model shipped: the model ``smooth`` uses (hybrid_vb.estimator.DEFAULT_CHECKPOINT)
+REFINE_SHIPPED = "vb_r_all_noisy.pt"
 REFINE_LABEL = {"default": "ViewBirdiformer-I (default, all scenes)",
+                "shipped": "ViewBirdiformer-I fine-tuned on its rollouts (shipped)",
                 "per-scene": "ViewBirdiformer-I"}
 
 
@@ -228,27 +234,48 @@ def refine_markdown(results: dict, protocol: str, condition: str,
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m hybrid_vb.evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--table", choices=("network", "refine", "both"), default="both")
+    p.add_argument("--table", choices=("network", "refine", "both"), default="both",
+                   help="network: Table I's rows, the networks alone; refine: refine-off vs "
+                   "refine-on; both (default)")
     p.add_argument("--protocols", nargs="+", default=["one-step", "rollout"],
-                   choices=("one-step", "rollout"))
+                   choices=("one-step", "rollout"),
+                   help="one-step: the network reads the true state of the frame before; "
+                   "rollout: its own estimates from frame 0 on, what a user gets (default: "
+                   "both)")
     p.add_argument("--conditions", nargs="+", default=["ideal", "noisy"],
-                   choices=("ideal", "noisy"))
-    p.add_argument("--checkpoints", type=Path, default=CK_DIR)
-    p.add_argument("--max-sequences", type=int, default=None,
-                   help="evenly spaced subset of each test part (quick looks)")
-    p.add_argument("--refine-model", choices=("default", "per-scene"), default="default",
-                   help="refine table: the shipped default checkpoint (trained on the three "
-                   "scenes' intra train parts, calibrated; what `smooth` uses) or each scene's "
+                   choices=("ideal", "noisy"),
+                   help="the test data's boxes: ideal (exact) or noisy (1 px per box edge); "
+                   "default: both")
+    p.add_argument("--checkpoints", type=Path, default=CK_DIR, metavar="FOLDER",
+                   help="the folder the checkpoints are read from, by their shipped names "
+                   "(default: the package's hybrid_vb/checkpoints; a missing one's row is left "
+                   "out)")
+    p.add_argument("--max-sequences", type=int, default=None, metavar="N",
+                   help="evenly spaced subset of each test part (quick looks); without --out "
+                   "the tables then go to results/max<N>, not over the shipped full tables")
+    p.add_argument("--refine-model", choices=("default", "shipped", "per-scene"),
+                   default="default",
+                   help="refine table's model: default = ViewBirdiformer-I trained on the "
+                   "three scenes' intra train parts (vb_i_all_noisy.pt, the paper's model; "
+                   "the shipped tables), shipped = the model `smooth` uses (vb_r_all_noisy.pt, "
+                   "that one fine-tuned on its own rollouts), per-scene = each scene's "
                    "ViewBirdiformer-I (vb_i_<scene>_noisy.pt)")
     p.add_argument("--odometry", choices=("none", "wheel", "gyro"), default="none",
                    help="refine table: add simulated odometry to the test sequences (as "
                    "'data build --odometry'); rows for dead reckoning and the hybrid without "
                    "odometry are added, and the tables are written as table_refine_<kind>")
-    p.add_argument("--odometry-seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("results"))
+    p.add_argument("--odometry-seed", type=int, default=0,
+                   help="with --odometry: the simulated readings' seed (default 0)")
+    p.add_argument("--out", type=Path, default=None, metavar="FOLDER",
+                   help="where the markdown and JSON tables go (default: results, the shipped "
+                   "tables, which a full run overwrites; with --max-sequences N results/max<N>)")
     parallel.add_arguments(p, "refine table's test sequences (one task per sequence; the "
                            "network table runs here)")
     a = p.parse_args(argv)
+    if a.max_sequences is not None and a.max_sequences < 1:
+        p.error(f"--max-sequences must be >= 1, got {a.max_sequences}")
+    if a.out is None:
+        a.out = Path("results" if a.max_sequences is None else f"results/max{a.max_sequences}")
     command = "python -m hybrid_vb.evaluate " + " ".join(argv if argv is not None
                                                         else sys.argv[1:])
     np.seterr(all="ignore")
@@ -280,8 +307,9 @@ def main(argv=None) -> int:
                 if a.table in ("refine", "both"):
                     res = {}
                     for scene in TRAIN_SCENES:
-                        ck = a.checkpoints / (REFINE_DEFAULT if a.refine_model == "default"
-                                              else f"vb_i_{scene}_noisy.pt")
+                        ck = a.checkpoints / {"default": REFINE_DEFAULT,
+                                              "shipped": REFINE_SHIPPED}.get(
+                            a.refine_model, f"vb_i_{scene}_noisy.pt")
                         if not ck.is_file():
                             continue
                         seqs = test_sequences(scene, "intra", cond, a.max_sequences)
