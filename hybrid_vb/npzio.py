@@ -43,7 +43,8 @@ def read_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
     try:
         npz = np.load(path, allow_pickle=False)
     except Exception as exc:  # numpy raises many kinds for garbage input
-        raise FormatError(f"{path}: not a .npz archive ({_short(exc)})") from None
+        raise FormatError(f"{path}: not a .npz archive (truncated or corrupt zip: "
+                          f"{_short(exc)})") from None
     if not isinstance(npz, np.lib.npyio.NpzFile):
         raise FormatError(f"{path}: not a .npz archive (a single .npy array)")
     out: dict[str, np.ndarray] = {}

@@ -128,7 +128,9 @@ def main(argv=None) -> int:
     p.add_argument("--common", action="store_true",
                    help="with --baseline: score only the sequences both runs have a result "
                    "for (else a missing baseline result is an error)")
-    p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--json", type=Path, default=None, metavar="FILE",
+                   help="also write the scores (every row, the ratios, the counts) to this JSON "
+                   "file")
     a = p.parse_args(argv)
     if a.common and a.baseline is None:
         print("error: --common needs --baseline", file=sys.stderr)

@@ -134,6 +134,22 @@ def test_min_conf_drops_rows_and_counts_them(tmp_path, capsys):
         read_mot(p, min_conf=0.99)
 
 
+def test_import_warns_of_a_rate_smooth_will_refuse(tmp_path, capsys):
+    """At 7 fps no frame lies near every 0.4 s network step: the import still writes the
+    file but warns, in one line, with the reason smooth will give; at 2.5 fps no warning."""
+    rows = "".join(f"{f},1,{10 + f},10,5,5\n" for f in range(1, 31))
+    p = write(tmp_path, rows)
+    base = ["import-mot", str(p), "--intrinsics", "500", "500", "320", "240", "--image-size",
+            "640", "480", "--camera-height", "1.5"]
+    assert data_main(base + ["--fps", "7", "--out", str(tmp_path / "a.npz")]) == 0
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("warning: smooth will refuse this file: ") and "\n" not in err, err
+    assert "key 'dt'" in err and "miss the network's steps" in err
+    assert (tmp_path / "a.npz").is_file()
+    assert data_main(base + ["--fps", "2.5", "--out", str(tmp_path / "b.npz")]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
 ROW = "1,1,10,10,5,5,1,-1,-1,-1"
 
 

@@ -9,6 +9,7 @@ upsample  render built sequences at a k-times higher frame rate (e.g. 2.5 Hz -> 
 import-mot  turn a MOTChallenge track file (your own tracker's boxes) into a sequence.npz
 export-mot  write a sequence.npz's boxes as a MOTChallenge track file
 add-odometry  put a carrier's own odometry (a TUM pose log) into a sequence.npz
+check-camera  what a file's boxes say about its camera: pitch, roll, height (is it level?)
 """
 
 from __future__ import annotations
@@ -426,6 +427,13 @@ def cmd_import_mot(args) -> int:
                             frame_step=args.frame_step, pitch_deg=args.pitch,
                             roll_deg=args.roll, attitude=args.attitude,
                             distortion=args.distortion)
+    from ..errors import ConfigError
+    from ..framerate import plan_keyframes
+
+    try:  # a rate smooth will refuse: say so now, not after the user moves on
+        plan_keyframes(float(seq.dt), seq.T, where=str(args.out))
+    except ConfigError as exc:
+        print(f"warning: smooth will refuse this file: {exc}", file=sys.stderr)
     step = frame_gcd(table)
     if args.frame_step == 1 and step > 1:
         print(f"note: the frame numbers step by {step}; --frame-step {step} would skip the "

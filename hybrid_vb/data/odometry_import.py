@@ -69,8 +69,15 @@ def read_tum(path: str | os.PathLike) -> PoseLog:
     path = Path(path)
     try:
         text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FormatError(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
+    except FileNotFoundError:
+        raise FormatError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise FormatError(f"{path}: is a folder, not a TUM trajectory") from None
+    except OSError as exc:
+        raise FormatError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise FormatError(f"{path}: not a text file (a TUM trajectory is text: "
+                          "'timestamp x y z qx qy qz qw' per line)") from None
     rows, lines = [], []
     for i, line in enumerate(text.splitlines(), start=1):
         s = line.strip()

@@ -73,8 +73,10 @@ def load_checkpoint(path, plain: bool = False) -> tuple[torch.nn.Module, TrainCo
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
-        raise ConfigError(f"--checkpoint {path}: not a readable checkpoint "
-                          f"({type(exc).__name__})") from None
+        said = (str(exc).strip().splitlines() or [""])[0][:100]
+        raise ConfigError(f"--checkpoint {path}: not a readable checkpoint (a file torch.save "
+                          f"wrote is expected; torch.load: {type(exc).__name__}"
+                          f"{': ' + said if said else ''})") from None
     if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
         raise ConfigError(f"--checkpoint {path}: not a hybrid_vb checkpoint")
     cfg = TrainConfig.from_dict(blob["config"])
