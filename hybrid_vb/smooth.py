@@ -250,6 +250,7 @@ def _main(args) -> int:
     for job, res in done:  # finished earlier: in the table, not in the timings
         try:
             tally.add_terms(load_sequence(job.path), res)
+            tally.add_counts(res)
         except Exception as exc:
             print(f"error: {one_line(exc, job.path)}", file=sys.stderr)
             failed += 1
@@ -346,7 +347,8 @@ def _finish(args, tally: Tally, est, first, failed: int, n_inputs: int, n_files:
     """After the run: the summary, the table as JSON, the plot of the first input; the exit
     status (2 when any input failed)."""
     if n_files > 1 and not args.quiet:
-        print(f"wrote {tally.written} result files to {args.out or Path.cwd()}")
+        print(f"wrote {tally.written} result file{'' if tally.written == 1 else 's'} to "
+              f"{args.out or Path.cwd()}")
     rows = tally.rows()
     if not args.quiet:
         tally.print_summary(rows, args.estimate, first is not None)

@@ -57,15 +57,27 @@ class Tally:
     def add_run(self, res, n_key: int, t_raw: float, t_ref: float) -> None:
         """Count one written result of ``n_key`` estimated frames: its fallbacks, its dropped
         boxes and its seconds (network alone ``t_raw``, the smoother's extra ``t_ref``)."""
-        key = res.extras["keyframe"]
         self.written += 1
-        self.total_frames += n_key
-        if self.refine:
-            self.failed_frames += int(res.extras["refine_failed"][key].sum())
-        self.dropped += int(res.extras["dropped_boxes"].sum())
+        self.add_counts(res, n_key)
         for name, secs in (("refine-off", t_raw), ("refine-on", t_raw + t_ref)):
             self.times[name][0] += secs
             self.times[name][1] += n_key
+
+    def add_counts(self, res, n_key: int | None = None) -> None:
+        """Count one result's estimated frames (``n_key``; None: its ``keyframe`` mask's),
+        the frames the smoother fell back on and its dropped boxes: a result written now
+        (:meth:`add_run`) or earlier (``--skip-existing``), so the counts cover the table's
+        sequences. A result without those extras adds nothing."""
+        ex = res.extras
+        key = ex.get("keyframe")
+        if key is None:
+            return
+        key = np.asarray(key, dtype=bool)
+        self.total_frames += int(key.sum()) if n_key is None else n_key
+        if self.refine and "refine_failed" in ex:
+            self.failed_frames += int(np.asarray(ex["refine_failed"])[key].sum())
+        if "dropped_boxes" in ex:
+            self.dropped += int(np.asarray(ex["dropped_boxes"]).sum())
 
     def rows(self) -> dict[str, dict]:
         """Each estimate's pooled metrics (:func:`~hybrid_vb.metrics.summarize`) and

@@ -385,6 +385,8 @@ def test_skip_existing_resumes_and_recomputes_a_broken_result(tmp_path, capsys, 
     cap = capsys.readouterr()
     assert seen == ["b.npz", "c.npz"] and "skipped 1 input" in cap.err
     assert "3 sequences with ground truth (pooled)" in cap.out
+    assert "fell back to the network on 0 of 15 frames" in cap.out  # the skipped one's too
+    assert "wrote 2 result files" in cap.out
     for name in ("a", "b", "c"):
         load_result(res_dir / f"{name}.result.npz")
     # other options: the result is not the one asked for, so it is computed again
