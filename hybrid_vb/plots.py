@@ -20,7 +20,8 @@ def ellipse_xy(mean: np.ndarray, cov: np.ndarray, k: float = 2.0, n: int = 48) -
     return mean + k * (circle * w) @ V.T
 
 
-def plot_result(seq: Sequence, res: Result, path: Path, camera_ellipses: int = 4) -> Path:
+def plot_result(seq: Sequence, res: Result, path: Path, camera_ellipses: int = 4,
+                name: str | None = None) -> Path:
     """Write a PNG (atomically) of :func:`draw_result`'s figure; returns ``path``."""
     import matplotlib
 
@@ -29,7 +30,7 @@ def plot_result(seq: Sequence, res: Result, path: Path, camera_ellipses: int = 4
 
     from .npzio import write_atomic
 
-    fig = draw_result(seq, res, camera_ellipses)
+    fig = draw_result(seq, res, camera_ellipses, name)
     try:
         return write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=110),
                             binary=True)
@@ -37,13 +38,14 @@ def plot_result(seq: Sequence, res: Result, path: Path, camera_ellipses: int = 4
         plt.close(fig)
 
 
-def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4):
+def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str | None = None):
     """A matplotlib figure: left, the whole scene (camera and tracks); right, the camera alone.
 
     Readable at a glance: on the left each track's 2-sigma ellipse at its last estimated frame
     only, the axes fitting the trajectories (not the ellipses); on the right the camera's at
     ``camera_ellipses`` evenly spaced estimated frames. With full odometry readings (the
-    result's ``odometry_camera``, dead reckoning) that trajectory is drawn too."""
+    result's ``odometry_camera``, dead reckoning) that trajectory is drawn too. The left
+    panel's title names ``seq.scene``, else ``name`` (smooth gives the file's)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -112,7 +114,7 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4):
         ax.set_ylabel("y [m]")
         ax.grid(alpha=0.3)
     over = " over the truth (grey dots)" if gt is not None else ""
-    axes[0].set_title(f"{seq.scene or 'sequence'}: tracks (lines){over}; "
+    axes[0].set_title(f"{seq.scene or name or 'sequence'}: tracks (lines){over}; "
                       "2-sigma at each track's end", fontsize=10)
     axes[1].set_title("camera trajectory, 2-sigma ellipses", fontsize=10)
     # below the axes: a straight walk fills its flat panel, and a legend inside would hide it

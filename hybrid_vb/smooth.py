@@ -246,7 +246,7 @@ def _main(args) -> int:
     _check_outputs(args, jobs)
     refine = args.refine == "on"
     tally = Tally(args.protocol, refine)
-    first = None  # (sequence, result) of the first input written: the plot's
+    first = None  # (sequence, result, file name) of the first input written: the plot's
     for job, res in done:  # finished earlier: in the table, not in the timings
         try:
             tally.add_terms(load_sequence(job.path), res)
@@ -336,7 +336,7 @@ def _main(args) -> int:
             bar.write(f"{job.path.name}: {job.dropped or f'{n_dropped} unusable boxes dropped'} "
                       "(dropped_boxes in the result)", file=sys.stderr)
         if first is None:
-            first = (seq, res)
+            first = (seq, res, job.path.stem)
         if not args.quiet and n_files == 1:
             print(f"wrote {out}")
     bar.close()
@@ -361,7 +361,7 @@ def _finish(args, tally: Tally, est, first, failed: int, n_inputs: int, n_files:
         from .plots import plot_result
 
         try:
-            plot_result(first[0], first[1], args.plot)
+            plot_result(first[0], first[1], args.plot, name=first[2])
         except Exception as exc:  # the results are written; the plot alone is lost
             print(f"error: {one_line(exc, args.plot)}", file=sys.stderr)
             return 2

@@ -154,6 +154,11 @@ def test_smooth_uses_odometry_and_prints_the_baselines(tmp_path, capsys):
     assert leg.y1 < ax.get_window_extent().y0
     fig2 = draw_result(seq, load_result(tmp_path / "r2.npz"))
     assert not any("odometry" in ln.get_label() for ln in fig2.axes[1].get_lines())
+    # an imported file has no scene: the title names the file smooth gives
+    from dataclasses import replace as with_
+
+    fig3 = draw_result(with_(seq, scene=""), load_result(tmp_path / "r2.npz"), name="my_walk")
+    assert fig3.axes[0].get_title().startswith("my_walk: tracks"), fig3.axes[0].get_title()
 
 
 def test_shipped_wheel_example_is_the_students_example_with_readings():
