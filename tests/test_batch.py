@@ -401,7 +401,10 @@ def test_batch_reads_take_their_own_seen_scale_and_range_term(loaded):
     assert seen > 20 and unseen > 0
     full = replace(cfg, batch_rel_seen_scale=m, batch_rel_range_px=a,
                    rel_unseen_scale=u).with_full_odometry()
-    assert full.batch_rel_seen_scale is None and full.batch_rel_range_px is None  # wheel: none
+    # with a wheel the batch reads its seen tracks as the online window does without odometry
+    assert full.batch_rel_range_px is None
+    assert (full.rel_seen_scale if full.batch_rel_seen_scale is None
+            else full.batch_rel_seen_scale) == cfg.rel_seen_scale
     assert full.rel_unseen_scale == 1.0
     with pytest.raises(ValueError, match="batch_rel_range_px"):
         _core_run(model, replace(cfg, batch_rel_range_px=-1.0), seq)
@@ -434,8 +437,10 @@ def test_full_odometry_window_reads_take_their_own_scales(loaded):
                             None if t == 0 else odo[t]) for t in range(seq.T)]
         return core, online, core.finish()
 
-    c0, on0, b0 = run(cfg)
+    plain_cfg = replace(cfg, odometry_rel_seen_scale=None, odometry_rel_unseen_scale=None)
+    c0, on0, b0 = run(plain_cfg)
     c1, on1, b1 = run(replace(cfg, odometry_rel_seen_scale=m, odometry_rel_unseen_scale=k))
+    assert c0.cfg.rel_seen_scale == cfg.rel_seen_scale and c0.cfg.batch_rel_seen_scale is None
     assert c1.cfg.rel_seen_scale == m and c1.cfg.batch_rel_seen_scale == cfg.rel_seen_scale
     seen = unseen = 0
     for t, (r0, r1) in enumerate(zip(on0, on1)):
