@@ -78,7 +78,8 @@ from .smoother_variables import VariablesMixin
 from .smoother_window import WindowMixin
 
 __all__ = ["Estimate", "Prediction", "SmootherConfig", "SmootherFailure", "WindowSmoother",
-           "bkey", "clipped_bottom", "correlation_inflation", "pkey", "vkey", "xkey"]
+           "bkey", "clipped_bottom", "correlation_inflation", "head_instead", "pkey", "vkey",
+           "xkey"]
 
 # reproject="foot": the row noise of a box's bottom edge over ``pixel_sigma`` (calibrated on
 # box centres, the mean of two edges: with independent edge noise the centre's is 1 / sqrt 2
@@ -89,6 +90,22 @@ FOOT_ROW_NOISE = float(np.sqrt(2.0))
 # through its half-height point instead. A bottom edge further below the border was not cut
 # (the box reaches past the image: a renderer's or a tracker's extrapolation) and is kept
 CLIPPED_BOTTOM_PX = 1.0
+
+
+#: the choices of SmootherConfig.clipped_head
+CLIPPED_HEAD = ("never", "above", "nearer")
+
+
+def head_instead(choice: str, box, half_height: float, camera_height: float) -> bool:
+    """Whether a box cut at the image's bottom border (:func:`clipped_bottom`) is reprojected
+    through the head (its top edge, height ``2 half_height``) rather than its centre through
+    the half-height point, by ``SmootherConfig.clipped_head`` ``choice``; never for a box
+    whose top is cut too (``v_min <=`` :data:`CLIPPED_BOTTOM_PX`). Heights in metres."""
+    if choice == "never" or float(box[1]) <= CLIPPED_BOTTOM_PX:
+        return False
+    if choice == "above":
+        return camera_height <= half_height
+    return camera_height < 1.5 * half_height  # "nearer": |2h - c| > |c - h|
 
 
 def clipped_bottom(box, image_height: float) -> bool:
@@ -105,6 +122,7 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
                  image_height: float | None = None):
         for name, allowed in (("feedback", ("refined", "network")),
                               ("reproject", ("centre", "foot")),
+                              ("clipped_head", CLIPPED_HEAD),
                               ("drift_mode", ("covariance", "network", "graph")),
                               ("rel_anchor", ("previous", "current")),
                               ("odometry_rel_anchor", ("previous", "current"))):
@@ -212,6 +230,15 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
                 # the bottom edge alone: sqrt(2) the centre's noise
                 uv, h = np.array([uv[0], box[3]]), 0.0
                 sigma_v = FOOT_ROW_NOISE * cfg.pixel_sigma
+            elif cut and head_instead(cfg.clipped_head, box, h, self.cam_h):
+                # the top edge alone, through the head at twice the half height
+                uv, h = np.array([uv[0], box[1]]), 2.0 * h
+                sigma_v = FOOT_ROW_NOISE * cfg.pixel_sigma
+                if half_height_std and n in pos_init:
+                    depth = max(0.5, float(geo.transform_to(np.asarray(cam_init, float),
+                                                            pos_init[n])[0]))
+                    sigma_v = float(np.hypot(sigma_v,
+                                             self.K[1, 1] * 2.0 * half_height_std[n] / depth))
             elif half_height_std and n in pos_init:
                 depth = max(0.5, float(geo.transform_to(np.asarray(cam_init, float),
                                                         pos_init[n])[0]))

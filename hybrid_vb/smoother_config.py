@@ -65,6 +65,17 @@ class SmootherConfig:
     # which point of a box the reprojection factor uses: "centre" (the half-height point at the
     # track's estimated height) or "foot" (the bottom centre, on the ground: needs no height)
     reproject: str = "centre"
+    # a box the image's bottom border may have cut (smoother.clipped_bottom), whose bottom is
+    # no foot: "never" = its centre through the half-height point (as before); "above" = its
+    # top edge through the head (the track's full height) where the half-height point is not
+    # below the camera (camera_height <= h: no depth puts that point's image at a cut box's
+    # centre, which lies below the horizon, and the factor pushes the track away; cameras
+    # lower than a person's half height); "nearer" = the same where the head's height is
+    # further from the camera's than the half-height's (camera_height < 1.5 h: its row moves
+    # more per metre of depth). A box cut at the top too keeps its centre. "above" is the
+    # default since session 26 (a degenerate factor: no val or README file has such a box;
+    # docs/RESULTS.md, "A cut box on a low camera")
+    clipped_head: str = "above"
     drift_walk: float = 0.01
     # what the network reads as the t-1 state at t: "refined" (the smoother's estimate of t-1,
     # the paper's loop) or "network" (its own rollout state: the smoother then refines beside
