@@ -31,6 +31,7 @@ import numpy as np
 from .. import geometry as geo
 from ..errors import ConfigError, FormatError
 from ..sequence import Sequence, load_sequence, save_sequence
+from .text_rows import text_rows
 
 MAX_TILT_DEG = 30.0  # median tilt from level above which a log is not a ground frame
 MAX_MEDIAN_STEP_S = 600.0  # a median sample spacing above this is not seconds (e.g. ns)
@@ -67,23 +68,9 @@ def read_tum(path: str | os.PathLike) -> PoseLog:
     seconds (:data:`MAX_MEDIAN_STEP_S`) or a tilted log (:data:`MAX_TILT_DEG`) is a one-line
     :class:`FormatError` naming the file (and the line, for a row)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise FormatError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise FormatError(f"{path}: is a folder, not a TUM trajectory") from None
-    except OSError as exc:
-        raise FormatError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-    except UnicodeDecodeError:
-        raise FormatError(f"{path}: not a text file (a TUM trajectory is text: "
-                          "'timestamp x y z qx qy qz qw' per line)") from None
     rows, lines = [], []
-    for i, line in enumerate(text.splitlines(), start=1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        fields = s.replace(",", " ").split()
+    for i, s, _ in text_rows(path, "a TUM trajectory"):
+        fields = s.replace(",", " ").split()  # commas and spaces alike, mixed too
         if len(fields) != 8:
             raise FormatError(f"{path}:{i}: expected 8 numbers 'timestamp x y z qx qy qz qw', "
                               f"got {len(fields)}: {s[:60]!r}")
