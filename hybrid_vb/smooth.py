@@ -92,7 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window", type=int, default=None,
                    help="frames in the smoother's window (default: the checkpoint's, 10)")
     p.add_argument("--out", type=Path, default=None,
-                   help="result file (one input) or folder (default: ./<input name>.result.npz)")
+                   help="result file (one input) or folder (default: ./<input name>.result.npz"
+                   "); missing folders are made, and each file is written whole or not at all")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
                    help="trajectories over the ground truth with 2-sigma ellipses (first input)")
     p.add_argument("--json", type=Path, default=None, help="also write the metrics table here")
