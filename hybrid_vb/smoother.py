@@ -10,7 +10,8 @@ the network predicts at t (observed, or in its state). Factors per frame t (``fa
   of the box's bottom centre through the track's ground point, which needs no height (row
   noise ``FOOT_ROW_NOISE`` times ``pixel_sigma``: one edge, not the mean of two), except
   for a box the image's bottom border may have cut (``image_height``), which keeps the
-  half-height point;
+  half-height point (its top edge through the head where that point is not below the camera:
+  ``clipped_head``, :func:`head_instead`);
 - the network's relative position of each track in camera t - 1 (``rel_scale``) and its
   velocity (``vel_scale``), widened by ``1 + corr (N - 1)`` for the within-frame correlation
   of their errors (``rel_corr`` / ``vel_corr``);
