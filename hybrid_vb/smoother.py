@@ -236,15 +236,11 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
                 uv, h = np.array([uv[0], box[1]]), 2.0 * h
                 sigma_v = FOOT_ROW_NOISE * cfg.pixel_sigma
                 if half_height_std and n in pos_init:
-                    depth = max(0.5, float(geo.transform_to(np.asarray(cam_init, float),
-                                                            pos_init[n])[0]))
-                    sigma_v = float(np.hypot(sigma_v,
-                                             self.K[1, 1] * 2.0 * half_height_std[n] / depth))
+                    sigma_v = self._height_row_sigma(sigma_v, 2.0 * half_height_std[n],
+                                                     cam_init, pos_init[n])
             elif half_height_std and n in pos_init:
-                depth = max(0.5, float(geo.transform_to(np.asarray(cam_init, float),
-                                                        pos_init[n])[0]))
-                sigma_v = float(np.hypot(cfg.pixel_sigma,
-                                         self.K[1, 1] * half_height_std[n] / depth))
+                sigma_v = self._height_row_sigma(cfg.pixel_sigma, half_height_std[n], cam_init,
+                                                 pos_init[n])
             f = make_reprojection_factor(X, pkey(t, n), uv, self.K, self.cam_h, h,
                                          cfg.pixel_sigma, cfg.huber_k, cfg.min_depth,
                                          sigma_v_px=sigma_v)
@@ -318,6 +314,12 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
         nm = gtsam.noiseModel.Gaussian.Covariance(np.asarray(cov, dtype=np.float64))
         self._add(gtsam.PriorFactorPoint2(pkey(t, n), np.asarray(mean, dtype=np.float64), nm),
                   (t,), live=False)
+
+    def _height_row_sigma(self, sigma_px: float, height_std: float, cam_init, p_init) -> float:
+        """A projected point's row noise (px): ``sigma_px`` and the row its height's
+        uncertainty ``height_std`` (m) moves at the initial depth (floored at 0.5 m)."""
+        depth = max(0.5, float(geo.transform_to(np.asarray(cam_init, float), p_init)[0]))
+        return float(np.hypot(sigma_px, self.K[1, 1] * height_std / depth))
 
     def _add(self, factor, frames, live: bool = True, cv=None) -> None:
         self.factors.append(_Factor(factor, tuple(frames), live, cv))
