@@ -103,3 +103,21 @@ def test_checkpoint_flag_wraps_on_load_and_saves_the_network(tmp_path):
     assert not isinstance(bare, MirrorAveraged)
     for k, v in net().state_dict().items():
         torch.testing.assert_close(bare.state_dict()[k], v)
+
+
+def test_one_pass_over_both_frames_equals_two_passes(inp):
+    """The wrapper runs the frames and their mirrors as one batch; each row is the two-pass
+    average up to float rounding, for a batch (rows of different masks: padded) and for one
+    frame alone (the frame and its mirror share a mask: the unobserved tokens are dropped, as
+    in a plain pass over one frame)."""
+    plain = net()
+    m = MirrorAveraged(plain)
+    for x in (inp, type(inp)(**{f: getattr(inp, f)[3:4] for f in inp.__dataclass_fields__})):
+        a = m(x)
+        p1, p2 = plain(x), mirror_outputs(plain(mirror_inputs(x)))
+        act = a["active"]
+        assert act.any()
+        torch.testing.assert_close(a["ego"][:, :2], 0.5 * (p1["ego"][:, :2] + p2["ego"][:, :2]))
+        for k in ("pos", "vel", "pos_cov", "vel_cov"):
+            torch.testing.assert_close(a[k][act], 0.5 * (p1[k][act] + p2[k][act]))
+        torch.testing.assert_close(a["ego_cov"], 0.5 * (p1["ego_cov"] + p2["ego_cov"]))

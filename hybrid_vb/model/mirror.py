@@ -8,6 +8,11 @@ one. The network was not trained to be symmetric, so its prediction of the mirro
 mirrored back, is a second opinion whose errors are only partly those of the first; their
 average is the prediction. Covariances are averaged (``(C1 + C2) / 2``); the calibration's
 scales then fit the averaged predictions as they fit a plain network's.
+
+The two opinions come from one pass of the network over a batch of twice the frames (the frames,
+then their mirrors), not from two passes: the network's rows are independent, so the results are
+the two passes' up to float rounding, and a frame costs one call's overhead instead of two
+(``python -m hybrid_vb.bench``: the network step at 30 people).
 """
 
 from __future__ import annotations
@@ -76,7 +81,13 @@ class MirrorAveraged(torch.nn.Module):
         self.predicts_camera = getattr(net, "predicts_camera", True)
 
     def forward(self, inp: FrameInputs) -> dict:
-        return average_outputs([self.net(inp), mirror_outputs(self.net(mirror_inputs(inp)))])
+        B = inp.obs.shape[0]
+        m = mirror_inputs(inp)
+        out = self.net(FrameInputs(**{f: torch.cat([getattr(inp, f), getattr(m, f)])
+                                      for f in inp.__dataclass_fields__}))
+        first = {k: v[:B] for k, v in out.items()}
+        second = {k: v[B:] for k, v in out.items()}
+        return average_outputs([first, mirror_outputs(second)])
 
 
 def average_outputs(outs: list[dict]) -> dict:

@@ -202,7 +202,10 @@ class ViewBirdiformer(nn.Module):
 
         # ---- encoder over the observed boxes (plus an always-present null token)
         tokens = self.enc_embed(enc_feats)
-        if B == 1:  # one frame (online use): keep only the observed tokens, no padding
+        if B == 1 or bool((inp.obs == inp.obs[:1]).all()):
+            # rows sharing one mask (one frame online, or a frame and its mirror): keep only
+            # the observed tokens, no padding (a padding mask would send the cross-attention
+            # down torch's slower path, whose first call also costs a lazy import of 0.6 s)
             tokens = tokens[:, inp.obs[0]]
             memory_pad = None
         else:
