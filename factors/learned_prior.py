@@ -46,6 +46,8 @@ def gaussian_noise(cov) -> gtsam.noiseModel.Base:
         Naming the problem: not square, not finite, not symmetric, not positive definite.
     """
     C = np.array(cov, dtype=np.float64)
+    if C.shape == (2, 2):  # the common case, checked in scalars (numpy's calls cost 5x)
+        return _gaussian_noise_2x2(C)
     if C.ndim != 2 or C.shape[0] != C.shape[1] or C.shape[0] == 0:
         raise ValueError(f"covariance must be a non-empty square matrix, got shape {C.shape}")
     if not np.isfinite(C).all():
@@ -61,7 +63,25 @@ def gaussian_noise(cov) -> gtsam.noiseModel.Base:
     return gtsam.noiseModel.Gaussian.Covariance(C)
 
 
+def _gaussian_noise_2x2(C: np.ndarray) -> gtsam.noiseModel.Base:
+    """:func:`gaussian_noise` of a 2 x 2 ``C``, the same checks and model: positive definite
+    is ``a > 0`` and ``a d - b^2 > 0`` (where Cholesky succeeds)."""
+    a, b, c, d = C.ravel().tolist()
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c) and math.isfinite(d)):
+        raise ValueError(f"covariance has non-finite entries: {C.tolist()}")
+    if abs(b - c) > 1e-9 * max(abs(a), abs(b), abs(c), abs(d)):
+        raise ValueError(f"covariance is not symmetric: {C.tolist()}")
+    b = 0.5 * (b + c)
+    if not (a > 0.0 and a * d - b * b > 0.0):
+        raise ValueError(f"covariance is not positive definite: {C.tolist()}")
+    return gtsam.noiseModel.Gaussian.Covariance(np.array([[a, b], [b, d]]))
+
+
 def _vec2(name: str, v) -> tuple[float, float]:
+    if isinstance(v, np.ndarray) and v.shape == (2,):  # the common case, in scalars
+        a, b = v.tolist()
+        if isinstance(a, float) and math.isfinite(a) and math.isfinite(b):
+            return a, b
     arr = np.asarray(v, dtype=np.float64).reshape(-1)
     if arr.shape != (2,) or not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be 2 finite numbers, got {v!r}")

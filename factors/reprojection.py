@@ -79,9 +79,9 @@ def reprojection_params(
     """
     K = np.asarray(intrinsics, dtype=np.float64)
     uv = np.asarray(measured_uv, dtype=np.float64).reshape(-1)
-    if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+    if K.shape != (3, 3) or not math.isfinite(float(K.sum())):  # a sum is NaN / inf if any is
         raise ValueError(f"intrinsics must be a finite 3x3 matrix, got shape {K.shape}")
-    if uv.shape != (2,) or not np.all(np.isfinite(uv)):
+    if uv.shape != (2,) or not math.isfinite(float(uv[0] + uv[1])):
         raise ValueError(f"measured_uv must be 2 finite pixels, got {measured_uv!r}")
     if not (math.isfinite(min_depth) and min_depth > 0.0):
         raise ValueError(f"min_depth must be positive, got {min_depth!r}")

@@ -266,7 +266,7 @@ def main(argv=None) -> int:
                 lines.append(f"| {n} | {w} | " + " | ".join(cells) + " |")
                 print(lines[-1], file=sys.stderr)
         # the one-step protocol runs its own model (smooth --protocol one-step); the rollout
-        # model, mirror-averaged, makes two passes per frame
+        # model, mirror-averaged, predicts each frame and its mirror (twice the rows per batch)
         from .estimator import default_checkpoint
 
         one = est if a.checkpoint else Estimator(default_checkpoint("one-step"))
@@ -274,7 +274,7 @@ def main(argv=None) -> int:
         fps_model = throughput(est) if one is not est else fps
         mem = memory(est, a.memory_frames)
         also = (f"; {fps_model:,.0f} frames/s with {est.path.name}, the rollout model"
-                + (" (mirror-averaged: two passes per frame)"
+                + (" (mirror-averaged: each frame and its mirror)"
                    if est.train_cfg.model.mirror_average else "")) if one is not est else ""
         text += [*lines, "",
                  f"Batched one-step network throughput: {fps:,.0f} frames/s with "

@@ -19,6 +19,7 @@ Conventions (FORMAT.md, binding):
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -322,7 +323,9 @@ def relative_to_next(ego, p, cov):
     frame: ``(transform_to(ego, p), R(dyaw)^T cov R(dyaw))`` (metres, metres^2; numpy). The
     ego-motion's own error is not added: the point is held against camera t as the network
     placed it there."""
-    ego = np.asarray(ego, dtype=np.float64)
-    q = np.asarray(transform_to(ego, np.asarray(p, dtype=np.float64)), dtype=np.float64)
-    R = np.asarray(rot2(ego[2]), dtype=np.float64)
-    return q, R.T @ np.asarray(cov, dtype=np.float64) @ R
+    x, y, yaw = np.asarray(ego, dtype=np.float64).reshape(3).tolist()
+    px, py = np.asarray(p, dtype=np.float64).reshape(2).tolist()
+    c, s = math.cos(yaw), math.sin(yaw)  # in scalars: it runs for every track of a frame
+    dx, dy = px - x, py - y
+    R = np.array([[c, -s], [s, c]])
+    return np.array([c * dx + s * dy, -s * dx + c * dy]), R.T @ np.asarray(cov, np.float64) @ R

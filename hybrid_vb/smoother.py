@@ -223,7 +223,8 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
             nm = gtsam.noiseModel.Gaussian.Covariance(body + np.eye(3) * cfg.gauge_sigma**2)
             self._add(gtsam.PriorFactorPose2(X, gtsam.Pose2(*cam_init), nm), (t,), live=False)
         for n, box in boxes.items():
-            uv = geo.box_centre(box)
+            u0, v0, u1, v1 = np.asarray(box, dtype=np.float64).reshape(4).tolist()
+            uv = np.array([0.5 * (u0 + u1), 0.5 * (v0 + v1)])  # geo.box_centre, in scalars
             h = half_heights[n]
             sigma_v = None
             cut = self.image_h is not None and clipped_bottom(box, self.image_h)
