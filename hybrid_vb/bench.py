@@ -84,7 +84,7 @@ def latency(est, n_peds: int, window: int, frames: int) -> dict:
     from .hybrid import run_rollout
     from .smoother import SmootherConfig
 
-    seq = synthetic_sequence(n_peds, frames + 1, seed=n_peds)
+    seq = synthetic_sequence(n_peds, frames + window + 1, seed=n_peds)  # frames timed
     cfg = SmootherConfig(**{**est.smoother_cfg.to_dict(), "window": window})
     run = run_rollout(est.model, seq, cfg, est.train_cfg.smooth_states)
     warm = slice(window + 1, None)  # after the window has filled
@@ -235,6 +235,13 @@ def main(argv=None) -> int:
     p.add_argument("--scaleout-repeats", type=int, default=3)
     p.add_argument("--out", type=Path, default=Path("results"))
     a = p.parse_args(argv)
+    for name in ("peds", "windows", "stream_peds"):
+        if min(getattr(a, name)) < 1:
+            p.error(f"--{name.replace('_', '-')} must be positive numbers")
+    for name in ("frames", "memory_frames", "stream_frames", "stream_memory_frames",
+                 "scaleout_sequences", "scaleout_repeats"):
+        if getattr(a, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be at least 1")
     try:  # before the minutes of measuring, not after them
         check_writable(a.out, f"--out {a.out}")
     except ConfigError as exc:

@@ -4,6 +4,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from hybrid_vb import geometry as geo
 from hybrid_vb.bench import main as bench_main
@@ -31,3 +32,14 @@ def test_the_command_writes_its_table(tmp_path, capsys):
     report = json.loads((tmp_path / "bench_inputs.json").read_text())
     assert len(report["rows"]) == 3 * len(CASES)
     assert (tmp_path / "bench_inputs.md").read_text().startswith("Machine: ")
+
+
+def test_counts_that_time_nothing_are_refused_in_one_line(tmp_path, capsys):
+    """--frames 0 (or fewer frames than the window used to be) once ended in an IndexError
+    from numpy's percentile; every count is checked before the minutes of measuring."""
+    for args in (["--frames", "0"], ["--windows", "0", "5"], ["--stream-frames", "0"]):
+        with pytest.raises(SystemExit) as exc:
+            bench_main([*args, "--out", str(tmp_path)])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()[-1]
+        assert args[0] in err and "Traceback" not in err
