@@ -50,6 +50,7 @@ from .records import (
     odometry_yaw_step,
     tick_record,
 )
+from .slot_retire import retire_dead, with_rows
 from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
 from .smoother_odometry import with_position_ramp_of
 from .track_heights import Camera, TrackHeights  # noqa: F401 (re-exported)
@@ -98,6 +99,7 @@ class OnlineCore:
                                 camera.pedestrian_height)
         self.heights = TrackHeights(camera)  # by node
         self.tracks = TrackSlots()
+        self._retired_rows: dict[int, np.ndarray] = {}  # key -> packed state (retire_dead)
         self.t = 0  # the next step's frame
         self.st: State | None = None  # the network's input state for the next step
         self.sm: WindowSmoother | None = None
@@ -108,7 +110,16 @@ class OnlineCore:
     # ------------------------------------------------------------------ slots and nodes
     def slot(self, key: int) -> int:
         """The slot of track ``key`` (an int), given out on first use."""
-        return self.tracks.slot(key)
+        n = self.tracks.slot(key)
+        for old, node in self.tracks.take_forgotten():  # its node now is another track's
+            self._retired_rows.pop(old, None)
+            self.heights.samples.pop(node, None)
+        return n
+
+    def retire_dead(self, min_dead: int | None = None) -> dict[int, int] | None:
+        """Give back the slots nothing reads any more (:func:`hybrid_vb.slot_retire.
+        retire_dead`); returns old slot -> new slot of those kept (None: nothing changed)."""
+        return retire_dead(self, min_dead)
 
     def reserve(self, keys) -> None:
         """Give slots to ``keys`` now, in this order (a file's columns: slot = column)."""
@@ -126,7 +137,10 @@ class OnlineCore:
             return
         self.net.grow(pending)
         if self.st is not None:
-            self.st = grow_state(self.st, self.net.blank(len(pending)))
+            blank = self.net.blank(len(pending))
+            back = [(i, self._retired_rows.pop(k)) for i, k in enumerate(pending)
+                    if k in self._retired_rows]
+            self.st = grow_state(self.st, with_rows(blank, back) if back else blank)
 
     # ------------------------------------------------------------------ steps
     def step(self, boxes: dict[int, np.ndarray], odometry=None,

@@ -13,9 +13,13 @@ Each call runs one step of the same online core that ``python -m hybrid_vb.smoot
 file (:mod:`hybrid_vb.online`; the file path feeds its frames through this class), so a
 sequence fed frame by frame gives the file's result. The frame-rate rule is the file's, made
 causal (:mod:`hybrid_vb.clock`): frames between the network's 0.4 s steps are not estimated
-but propagated (``FrameEstimate.keyframe`` says which). Memory does not grow with the
-stream's length: the window, the last two keyframes' estimates and, per track id ever seen, a
-few hundred bytes (its state entries and at most 500 height samples) are kept.
+but propagated (``FrameEstimate.keyframe`` says which). Neither the work per frame nor the
+memory grows with the stream's length: the window, the last two keyframes' estimates and,
+per track id ever seen, about 500 bytes (its packed state and its height samples, at most
+500) are kept; the slots of tracks nothing holds any more are given back
+(:mod:`hybrid_vb.slot_retire`), so a tracker that hands out new ids for hours costs what the
+tracks in view cost (and an id that comes back meets its old state). The estimates returned
+are copies: the caller may change them.
 """
 
 from __future__ import annotations
@@ -134,6 +138,7 @@ class OnlineEstimator:
         self.refine = bool(refine)
         self.wheel_odometry = bool(wheel_odometry)
         self._smoothed = "off"  # the file path's fixed-lag reads (feed.py)
+        self._retire = True  # give back the slots of tracks nothing holds (slot_retire)
         self.reset()
 
     @classmethod
@@ -143,6 +148,7 @@ class OnlineEstimator:
         est = cls(seq.intrinsics, seq.image_size, seq.camera_height, seq.pedestrian_height,
                   refine=refine, wheel_odometry=wheel_odometry, estimator=estimator)
         est._smoothed = smoothed
+        est._retire = False  # slot = column of the file (_columns): never renumbered
         est.reset()
         return est
 
@@ -212,6 +218,17 @@ class OnlineEstimator:
         usable = {i: b for i, b in parsed.items() if i not in dropped}
         first = self._clock.last is None
         tick = self._clock.decide(stamp)
+        core = self._core
+        slots = {}
+        if tick.keyframe:
+            if self._retire:  # slots of tracks nothing holds any more go back
+                remap = core.retire_dead()
+                if remap is not None:
+                    self._ids = {remap[n]: i for n, i in self._ids.items() if n in remap}
+            for i in sorted(usable):
+                n = core.slot(i)
+                self._ids[n] = i
+                slots[n] = usable[i]
         self._clock.commit(stamp, tick)
         if not first:
             self._odometry.append(odo)
@@ -220,17 +237,11 @@ class OnlineEstimator:
             return self._propagated(stamp, dropped)
         reading = _compose(self._odometry)
         self._odometry = []
-        core = self._core
-        slots = {}
-        for i in sorted(usable):
-            n = core.slot(i)
-            self._ids[n] = i
-            slots[n] = usable[i]
         rec = core.step(slots, reading)
         self.last_record = rec
         est = self._keyframe_estimate(rec, stamp, tick.offset, dropped)
         self._keys = (self._keys + [(stamp, est)])[-2:]
-        return est
+        return _copy(est)  # the caller's to change: propagation reads the kept one
 
     def _timestamp(self, timestamp) -> float:
         try:
@@ -443,3 +454,16 @@ def _relative(camera: np.ndarray, positions: dict, ids) -> dict:
     """id -> (2,): the positions of ``ids`` (those in ``positions``) in the ground frame of
     ``camera`` (3,) (FORMAT.md: x forward, y left)."""
     return {i: geo.transform_to(camera, positions[i]) for i in ids if i in positions}
+
+
+def _copy(e: FrameEstimate) -> FrameEstimate:
+    """``e`` with its arrays copied: what the caller gets may be changed in place without
+    touching the estimator's kept keyframes."""
+    from dataclasses import replace
+
+    def arrays(d: dict) -> dict:
+        return {i: v.copy() for i, v in d.items()}
+
+    return replace(e, camera=e.camera.copy(), camera_cov=e.camera_cov.copy(),
+                   positions=arrays(e.positions), positions_cov=arrays(e.positions_cov),
+                   relative=arrays(e.relative), relative_cov=arrays(e.relative_cov))

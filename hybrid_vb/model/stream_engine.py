@@ -57,6 +57,14 @@ class StreamEngine(Engine):
                                torch.cat([o, torch.zeros(1, k, dtype=torch.bool)], 1))
         return first
 
+    def keep_slots(self, keep: torch.Tensor) -> None:
+        """Only the slots ``keep`` [k] (int64, in that order) remain (the others retired:
+        :mod:`hybrid_vb.slot_retire`); the kept frames' boxes follow."""
+        self.keys = self.keys[keep]
+        self.N = int(keep.numel())
+        for t, (b, o) in list(self._frames.items()):
+            self._frames[t] = (b[:, keep], o[:, keep])
+
     def set_frame(self, t: int, boxes: dict[int, np.ndarray]) -> None:
         """Frame t's boxes: slot -> ``[u_min, v_min, u_max, v_max]`` (pixels, finite). Keeps
         frames t and t - 1 only."""
