@@ -29,7 +29,7 @@ import numpy as np
 
 from . import geometry as geo
 from .errors import ConfigError, run_cli
-from .npzio import write_text_atomic
+from .npzio import check_distinct, write_text_atomic
 from .sequence import Result, _Checker, load_result, load_sequence
 
 __all__ = ["CSV_HEADER", "camera_tum", "frame_timestamps", "main",
@@ -192,6 +192,8 @@ def run(args) -> int:
                           "sequence, not in the result)")
     if args.relative and args.csv is None:
         raise ConfigError("--relative applies to --csv TRACKS.csv, which was not given")
+    check_distinct([("--csv", args.csv), ("--tum", args.tum), ("--truth-tum", args.truth_tum)],
+                   [("the result read", args.result), ("--sequence", args.sequence)])
     where = str(args.result)
     res = load_result(args.result)
     frame_ids, dt = result_frame_ids(res, where), result_dt(res, where)

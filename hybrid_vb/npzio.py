@@ -151,6 +151,27 @@ def check_writable(folder: str | os.PathLike, what: str) -> None:
         raise ConfigError(f"{what}: cannot write to the folder {folder} ({reason})") from None
 
 
+def check_distinct(outputs, inputs=()) -> None:
+    """Raise a one-line :class:`~hybrid_vb.errors.ConfigError` when an output path names an
+    input's file or another output's (``outputs`` / ``inputs``: ``(argument, path)`` pairs;
+    None paths are skipped; paths compared resolved, links followed): a command must not
+    write over what it reads, nor one of its outputs over another."""
+    from .errors import ConfigError
+
+    seen: dict[Path, str] = {}
+    for what, p in inputs:
+        if p is not None:
+            seen.setdefault(Path(p).resolve(), what)
+    for what, p in outputs:
+        if p is None:
+            continue
+        key = Path(p).resolve()
+        if key in seen:
+            raise ConfigError(f"{what}: {p} is also {seen[key]}, which it would overwrite; "
+                              "give another path")
+        seen[key] = what
+
+
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` (UTF-8, ``\\n`` line ends) to ``path`` atomically (:func:`write_atomic`)."""
     return write_atomic(path, lambda fh: fh.write(text))

@@ -49,7 +49,7 @@ from .estimator import (  # noqa: F401 (re-exported)
     checkpoint_id,
     default_checkpoint,
 )
-from .npzio import check_writable, write_text_atomic
+from .npzio import check_distinct, check_writable, write_text_atomic
 from .sequence import load_sequence, save_result
 from .smooth_jobs import (  # noqa: F401 (re-exported)
     Job,
@@ -238,6 +238,10 @@ def _check_outputs(args, jobs: list[Job]) -> None:
             where.setdefault(getattr(args, flag).parent, f"--{flag} {getattr(args, flag)}")
     for folder, what in where.items():
         check_writable(folder, what)
+    # no result, plot or table over an input file or over another output
+    check_distinct([*((f"{job.path}: its result", job.out) for job in jobs),
+                    *((f"--{flag}", getattr(args, flag)) for flag in ("plot", "json"))],
+                   [(f"the input {job.path}", job.path) for job in jobs])
 
 
 def _main(args) -> int:

@@ -103,3 +103,39 @@ def test_a_failed_write_names_the_file_asked_for(tmp_path, monkeypatch, capsys):
     assert run_cli(lambda a: write_text_atomic(out, "x"), None) == 2
     assert capsys.readouterr().err.strip() == f"error: {out}: Permission denied"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_output_over_an_input_or_another_output_is_refused(tmp_path, capsys):
+    """smooth --out INPUT, --plot over the result, export --csv X --tum X, import-mot --out
+    TRACKS, export-mot --out INPUT: each refused in one line, the file untouched."""
+    import shutil
+    from pathlib import Path
+
+    from hybrid_vb.data.cli import main as data_main
+    from hybrid_vb.export import main as export_main
+    from hybrid_vb.smooth import main as smooth_main
+
+    root = Path(__file__).resolve().parents[1] / "examples"
+    seq = tmp_path / "s.npz"
+    shutil.copy(root / "students_noisy.npz", seq)
+    mot = tmp_path / "t.mot.txt"
+    shutil.copy(root / "students_25fps.mot.txt", mot)
+    before = {p: p.read_bytes() for p in (seq, mot)}
+    cam = ["--intrinsics", "1000", "1000", "640", "360", "--image-size", "1280", "720",
+           "--camera-height", "1.6"]
+    cases = [
+        (smooth_main, [str(seq), "--out", str(seq)]),
+        (smooth_main, [str(seq), "--out", str(tmp_path / "r.npz"), "--plot",
+                       str(tmp_path / "r.npz")]),
+        (export_main, [str(seq), "--csv", str(tmp_path / "x"), "--tum", str(tmp_path / "x")]),
+        (export_main, [str(seq), "--csv", str(seq)]),
+        (data_main, ["import-mot", str(mot), "--fps", "25", *cam, "--out", str(mot)]),
+        (data_main, ["export-mot", str(seq), "--out", str(seq)]),
+        (data_main, ["upsample", str(seq), "--factor", "2", "--out", str(tmp_path)]),
+    ]
+    for fn, argv in cases:
+        assert fn(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "which it would overwrite" in err[0], (argv, err)
+    assert {p: p.read_bytes() for p in before} == before
+    assert not (tmp_path / "x").exists() and not (tmp_path / "r.npz").exists()

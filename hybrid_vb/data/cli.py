@@ -296,6 +296,10 @@ def cmd_upsample(args) -> int:
     files = _expand(args.inputs)
     if not files:
         raise HybridVBError("no input files")
+    from ..npzio import check_distinct
+
+    check_distinct([(f"--out {args.out}: {f.name}", args.out / f.name) for f in files],
+                   [(f"the input {f}", f) for f in files])
     for f in files:
         seq = upsample_sequence(load_sequence(f), args.factor, args.seed, where=str(f))
         save_sequence(seq, args.out / f.name)
@@ -411,6 +415,10 @@ def cmd_stats(args) -> int:
 
 
 def cmd_import_mot(args) -> int:
+    from ..npzio import check_distinct
+
+    check_distinct([("--out", args.out)], [("the track file read", args.tracks),
+                                           ("--attitude", args.attitude)])
     K = camera_intrinsics(*args.intrinsics)
     if args.fisheye is not None:
         from ..undistort import fisheye
@@ -452,6 +460,9 @@ def cmd_import_mot(args) -> int:
 
 
 def cmd_export_mot(args) -> int:
+    from ..npzio import check_distinct
+
+    check_distinct([("--out", args.out)], [("the sequence read", args.sequence)])
     seq = load_sequence(args.sequence)
     n = write_mot(seq, args.out, frame_offset=args.frame_offset)
     print(f"wrote {n} boxes of {seq.N} tracks over {seq.T} frames to {args.out}")
