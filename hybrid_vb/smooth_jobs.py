@@ -162,3 +162,29 @@ def finished(job: Job, args):
             and str(ex.get("odometry_ramps", np.array("fixed"))) == args.odometry_ramps
             and str(ex.get("checkpoint", np.array(""))) == args.checkpoint_id)
     return res if same else None
+
+
+def smooth_verdict(seq, where: str, checkpoint: Path | None = None) -> tuple[str | None, list]:
+    """What ``smooth`` (rollout, ``checkpoint`` or the shipped model's input rule) will make of
+    ``seq`` before running it: ``(refusal, notes)``, the one-line reason it refuses the file
+    (a frame rate it cannot serve, a camera no image could come from, no usable box) or None,
+    and the notes it prints (boxes it drops, a camera that looks pitched). For ``data
+    import-mot`` and ``data validate``: said when the file is made, not at the first run."""
+    from .estimator import centre_rule, default_checkpoint
+    from .framerate import plan_keyframes
+    from .inputs import drop_unusable_boxes
+
+    try:
+        plan_keyframes(float(seq.dt), seq.T, where=where)
+        _, dropped = drop_unusable_boxes(seq, where=where, centre=centre_rule(
+            Path(checkpoint) if checkpoint else default_checkpoint("rollout"), "rollout"))
+    except HybridVBError as exc:
+        return str(exc), []
+    notes = []
+    if dropped.count:
+        notes.append(f"{where}: smooth drops {dropped.count} of {int(seq.observed.sum())} "
+                     f"boxes as unusable ({dropped.describe().split(' (', 1)[-1]}")
+    pitch = pitch_note(seq, Path(where))
+    if pitch:
+        notes.append(pitch)
+    return None, notes

@@ -137,7 +137,7 @@ def test_min_conf_drops_rows_and_counts_them(tmp_path, capsys):
 def test_import_warns_of_a_rate_smooth_will_refuse(tmp_path, capsys):
     """At 7 fps no frame lies near every 0.4 s network step: the import still writes the
     file but warns, in one line, with the reason smooth will give; at 2.5 fps no warning."""
-    rows = "".join(f"{f},1,{10 + f},10,5,5\n" for f in range(1, 31))
+    rows = "".join(f"{f},1,{100 + f},300,40,100\n" for f in range(1, 31))  # feet below cy
     p = write(tmp_path, rows)
     base = ["import-mot", str(p), "--intrinsics", "500", "500", "320", "240", "--image-size",
             "640", "480", "--camera-height", "1.5"]
@@ -253,3 +253,24 @@ def test_cli_export_then_import(tmp_path, capsys):
     assert data_main(["export-mot", str(src), "--out", str(txt)]) == 2
     assert "numbered from 1" in capsys.readouterr().err
     assert data_main(["export-mot", str(src), "--out", str(txt), "--frame-offset", "1"]) == 0
+
+
+def test_import_and_validate_say_what_smooth_will_do_with_the_boxes(tmp_path, capsys):
+    """Boxes above the horizon (cy 240: their feet at row 15) are all unusable: the import
+    warns that smooth will refuse the file and validate calls it UNUSABLE (exit 2); with half
+    of them below, both say how many smooth drops and validate passes."""
+    high = "".join(f"{f},1,{10 + f},10,5,5\n" for f in range(1, 31))
+    mixed = high + "".join(f"{f},2,{100 + f},300,40,100\n" for f in range(1, 31))
+    base = ["--fps", "2.5", "--intrinsics", "500", "500", "320", "240", "--image-size", "640",
+            "480", "--camera-height", "1.5"]
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    assert data_main(["import-mot", str(write(tmp_path, high)), *base, "--out", str(a)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: smooth will refuse this file: " in err and "none of the 30 boxes" in err
+    assert data_main(["import-mot", str(write(tmp_path, mixed)), *base, "--out", str(b)]) == 0
+    err = capsys.readouterr().err
+    assert "smooth drops 30 of 60 boxes as unusable (30 not below the horizon)" in err, err
+    assert data_main(["validate", str(a), str(b)]) == 2
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith(f"UNUSABLE {a}: key 'boxes': none of the 30 boxes is usable")
+    assert out[1].startswith(f"ok {b}") and "smooth drops 30 of 60" in out[2]

@@ -172,7 +172,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     _build_parser(sub)
 
-    v = sub.add_parser("validate", help="check files against FORMAT.md")
+    v = sub.add_parser(
+        "validate", help="check files against FORMAT.md, and that smooth can run them",
+        description="Check each sequence.npz against FORMAT.md (INVALID: what is wrong, by "
+        "key), then what smooth (rollout, the shipped model's input rule) will make of it: "
+        "UNUSABLE when it would refuse the file (a frame rate it cannot serve, a camera no "
+        "image could come from, no usable box), notes for the boxes it drops and a camera "
+        "that looks pitched. Exit status 2 when any file is invalid or unusable.")
     v.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them")
 
     c = sub.add_parser(
@@ -308,6 +314,8 @@ def cmd_upsample(args) -> int:
 
 
 def cmd_validate(args) -> int:
+    from ..smooth_jobs import smooth_verdict
+
     bad = 0
     files = _expand(args.files)
     if not files:
@@ -323,9 +331,16 @@ def cmd_validate(args) -> int:
             print(f"INVALID {f}: unreadable ({type(exc).__name__}: {exc})")
             bad += 1
         else:
+            refusal, notes = smooth_verdict(seq, str(f))
+            if refusal:  # well formed, but smooth cannot run it
+                print(f"UNUSABLE {refusal}")
+                bad += 1
+                continue
             print(f"ok {f}: T={seq.T}, N={seq.N}, {int(seq.observed.sum())} boxes")
+            for note in notes:
+                print(f"  note: {note}")
     if bad:
-        print(f"{bad} of {len(files)} files invalid", file=sys.stderr)
+        print(f"{bad} of {len(files)} files invalid or unusable", file=sys.stderr)
     return 2 if bad else 0
 
 
@@ -435,13 +450,14 @@ def cmd_import_mot(args) -> int:
                             frame_step=args.frame_step, pitch_deg=args.pitch,
                             roll_deg=args.roll, attitude=args.attitude,
                             distortion=args.distortion)
-    from ..errors import ConfigError
-    from ..framerate import plan_keyframes
+    from ..smooth_jobs import smooth_verdict
 
-    try:  # a rate smooth will refuse: say so now, not after the user moves on
-        plan_keyframes(float(seq.dt), seq.T, where=str(args.out))
-    except ConfigError as exc:
-        print(f"warning: smooth will refuse this file: {exc}", file=sys.stderr)
+    # a rate, a camera or boxes smooth will refuse or drop: say so now, not at the first run
+    refusal, notes = smooth_verdict(seq, str(args.out))
+    if refusal:
+        print(f"warning: smooth will refuse this file: {refusal}", file=sys.stderr)
+    for note in notes:
+        print(f"warning: {note}", file=sys.stderr)
     step = frame_gcd(table)
     if args.frame_step == 1 and step > 1:
         print(f"note: the frame numbers step by {step}; --frame-step {step} would skip the "
