@@ -29,13 +29,23 @@ def frames(lines, fps: float):
     """``(frame, timestamp, boxes)`` per frame of MOT ``lines`` (sorted by frame), as a live
     tracker would hand them over: frames between two listed ones come without boxes."""
     current, boxes = None, {}
-    for line in lines:
+    for number, line in enumerate(lines, 1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
         f = line.replace(",", " ").split()
-        frame, tid = int(float(f[0])), int(float(f[1]))
-        left, top, w, h = (float(v) for v in f[2:6])
+        try:
+            frame, tid = int(float(f[0])), int(float(f[1]))
+            left, top, w, h = (float(v) for v in f[2:6])
+        except (ValueError, IndexError):
+            raise ValueError(f"line {number}: not a MOT row (frame, id, left, top, width, "
+                             f"height, ...): {line[:60]!r}") from None
+        if current is not None and frame < current:
+            raise ValueError(f"line {number}: frame {frame} after frame {current}: a stream "
+                             "needs its rows in frame order (python -m hybrid_vb.data "
+                             "import-mot reads any order)")
+        if frame == current and tid in boxes:
+            raise ValueError(f"line {number}: track {tid} twice in frame {frame}")
         if current is not None and frame != current:
             yield current, (current - 1) / fps, boxes
             for gap in range(current + 1, frame):
@@ -61,16 +71,29 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     fx, fy, cx, cy = a.intrinsics
     K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
-    est = OnlineEstimator(K, a.image_size, a.camera_height, refine=a.refine == "on")
+    try:  # one line, as the library's commands do
+        est = OnlineEstimator(K, a.image_size, a.camera_height, refine=a.refine == "on")
+        fh = open(a.mot)
+    except OSError as exc:
+        print(f"error: {a.mot}: {exc.strerror}", file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print("frame        x        y      yaw  tracks  refine_failed  key")
-    with open(a.mot) as fh:  # read lazily: each frame is estimated before the next is read
-        for i, (frame, stamp, boxes) in enumerate(frames(fh, a.fps)):
-            if a.frames is not None and i >= a.frames:
-                break
-            e = est.update(boxes, stamp)
-            x, y, yaw = np.round(e.camera, 3) + 0.0  # no -0.000
-            print(f"{frame:5d} {x:8.3f} {y:8.3f} {yaw:8.3f} {len(e.positions):7d} "
-                  f"{int(e.refine_failed):14d} {'yes' if e.keyframe else 'no':>4}", flush=True)
+    with fh:  # read lazily: each frame is estimated before the next is read
+        try:
+            for i, (frame, stamp, boxes) in enumerate(frames(fh, a.fps)):
+                if a.frames is not None and i >= a.frames:
+                    break
+                e = est.update(boxes, stamp)
+                x, y, yaw = np.round(e.camera, 3) + 0.0  # no -0.000
+                print(f"{frame:5d} {x:8.3f} {y:8.3f} {yaw:8.3f} {len(e.positions):7d} "
+                      f"{int(e.refine_failed):14d} {'yes' if e.keyframe else 'no':>4}",
+                      flush=True)
+        except (ValueError, UnicodeDecodeError) as exc:  # a bad row or box: say where
+            print(f"error: {a.mot}: {exc}", file=sys.stderr)
+            return 2
     return 0
 
 

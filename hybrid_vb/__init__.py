@@ -17,9 +17,10 @@ import importlib
 __version__ = "0.1.0"
 
 _LAZY = {"OnlineEstimator": "stream", "FrameEstimate": "stream",
-         "StreamInputError": "stream"}
+         "StreamInputError": "stream", "StreamGapWarning": "stream"}
 
-__all__ = ["OnlineEstimator", "FrameEstimate", "StreamInputError", "__version__"]
+__all__ = ["OnlineEstimator", "FrameEstimate", "StreamInputError", "StreamGapWarning",
+           "__version__"]
 
 
 def __getattr__(name: str):

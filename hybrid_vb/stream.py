@@ -42,6 +42,16 @@ class StreamInputError(HybridVBError, ValueError):
     track id or the argument). A refused :meth:`OnlineEstimator.update` changes nothing."""
 
 
+class StreamGapWarning(UserWarning):
+    """A keyframe came :data:`GAP_WARN_S` or more after its step was due (frames missing
+    from the stream): the network takes the whole gap as one 0.4 s step, so the estimate
+    may jump. Silence it with ``warnings.simplefilter("ignore", StreamGapWarning)``."""
+
+
+#: a keyframe this late (s) after its step's due time is a gap worth a warning: half a step
+GAP_WARN_S = 0.2
+
+
 @dataclass(frozen=True)
 class FrameEstimate:
     """The estimate for one frame, in the first camera's frame (FORMAT.md, as ``result.npz``).
@@ -125,9 +135,21 @@ class OnlineEstimator:
             except ValueError as exc:
                 raise StreamInputError(str(exc)) from None
         if estimator is None:
+            from pathlib import Path
+
             from .smooth import Estimator
 
-            estimator = Estimator(checkpoint, window)
+            if window is not None and (isinstance(window, bool) or not isinstance(
+                    window, numbers.Integral) or window < 2):
+                raise StreamInputError(f"window must be a whole number of steps >= 2, got "
+                                       f"{window!r}")
+            if checkpoint is not None and not Path(checkpoint).is_file():
+                raise StreamInputError(f"checkpoint {checkpoint}: no such file")
+            try:
+                estimator = Estimator(checkpoint, None if window is None else int(window))
+            except HybridVBError as exc:  # an unreadable checkpoint: one line, a ValueError
+                raise StreamInputError(str(exc).replace("--checkpoint ", "checkpoint ")) \
+                    from None
         elif checkpoint is not None or window is not None:
             raise StreamInputError("give either a loaded estimator or checkpoint / window")
         if estimator.train_cfg.smooth_states:
@@ -230,6 +252,12 @@ class OnlineEstimator:
                 self._ids[n] = i
                 slots[n] = usable[i]
         self._clock.commit(stamp, tick)
+        if tick.keyframe and tick.offset >= GAP_WARN_S:
+            import warnings
+
+            warnings.warn(f"frame at {stamp:g} s comes {tick.offset:.2f} s after its 0.4 s "
+                          "step was due (frames missing?): the network takes the gap as one "
+                          "step, and the estimate may jump", StreamGapWarning, stacklevel=2)
         if not first:
             self._odometry.append(odo)
         if not tick.keyframe:
@@ -412,8 +440,8 @@ def _camera_args(intrinsics, image_size, camera_height, pedestrian_height):
                           pedestrian_height=ph)
     try:
         check_camera(cam, where="camera")
-    except HybridVBError as exc:
-        raise StreamInputError(str(exc)) from None
+    except HybridVBError as exc:  # the file's wording ("camera: key 'x'") as an argument's
+        raise StreamInputError(str(exc).replace("camera: key ", "argument ")) from None
     return K, cam.image_size, h, ph
 
 

@@ -110,3 +110,27 @@ def test_the_returned_estimate_is_the_callers_to_change(walk, est):
     np.testing.assert_array_equal(ea.camera, eb.camera)
     for i in eb.positions:
         np.testing.assert_array_equal(ea.positions[i], eb.positions[i])
+
+
+def test_a_gap_in_the_stream_warns_once_where_it_is(walk, est):
+    """Frames 10-14 missing (2 s): frame 15 is a late keyframe, the network takes the gap as
+    one step; the stream says so (StreamGapWarning), and a stream without a gap says nothing."""
+    import warnings
+
+    from hybrid_vb import StreamGapWarning
+
+    K, size, h, dt, ids, B = walk
+
+    def run(skip):
+        a = OnlineEstimator(K, size, h, estimator=est)
+        with warnings.catch_warnings(record=True) as got:
+            warnings.simplefilter("always")
+            for t in range(18):
+                if t not in skip:
+                    a.update({int(ids[j]): B[t, j] for j in range(len(ids))
+                              if np.isfinite(B[t, j]).all()}, t * dt)
+        return [w for w in got if issubclass(w.category, StreamGapWarning)]
+
+    assert run(set()) == []
+    gap = run(set(range(10, 15)))
+    assert len(gap) == 1 and "comes 2.00 s after its 0.4 s step was due" in str(gap[0].message)
