@@ -213,15 +213,24 @@ def machine() -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m hybrid_vb.bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--checkpoint", type=Path, default=None)
-    p.add_argument("--peds", nargs="+", type=int, default=[5, 15, 30, 60])
-    p.add_argument("--windows", nargs="+", type=int, default=[5, 10, 20])
-    p.add_argument("--frames", type=int, default=60, help="timed frames per configuration")
-    p.add_argument("--memory-frames", type=int, default=1000)
-    p.add_argument("--stream-peds", nargs="+", type=int, default=[5, 15, 30])
+    p.add_argument("--checkpoint", type=Path, default=None,
+                   help="the model timed (default: the shipped rollout model, and for the "
+                   "throughput row also the one-step model)")
+    p.add_argument("--peds", nargs="+", type=int, default=[5, 15, 30, 60],
+                   help="pedestrians kept in view, one row each (default: 5 15 30 60)")
+    p.add_argument("--windows", nargs="+", type=int, default=[5, 10, 20],
+                   help="smoother windows (keyframes), one row each (default: 5 10 20)")
+    p.add_argument("--frames", type=int, default=60,
+                   help="frames timed per row, after the window has filled (default: 60)")
+    p.add_argument("--memory-frames", type=int, default=1000,
+                   help="length of the 80-pedestrian rollout whose memory is sampled "
+                   "(default: 1000)")
+    p.add_argument("--stream-peds", nargs="+", type=int, default=[5, 15, 30],
+                   help="pedestrians of the streaming API's rows (default: 5 15 30)")
     p.add_argument("--stream-frames", type=int, default=60,
-                   help="timed keyframe updates per N (streaming API)")
-    p.add_argument("--stream-memory-frames", type=int, default=10_000)
+                   help="keyframe updates timed per row of the streaming API (default: 60)")
+    p.add_argument("--stream-memory-frames", type=int, default=10_000,
+                   help="length of the stream whose memory is sampled (default: 10000)")
     p.add_argument("--only-stream", action="store_true",
                    help="only the streaming API's rows (latency per update, stream memory)")
     p.add_argument("--only-scaleout", action="store_true",
@@ -231,9 +240,13 @@ def main(argv=None) -> int:
                    help="only the input corrections' rows: levelling a pitched / rolled "
                    "camera's boxes and undistorting a lens's, ms per frame (hybrid_vb."
                    "bench_inputs)")
-    p.add_argument("--scaleout-sequences", type=int, default=48)
-    p.add_argument("--scaleout-repeats", type=int, default=3)
-    p.add_argument("--out", type=Path, default=Path("results"))
+    p.add_argument("--scaleout-sequences", type=int, default=48,
+                   help="--only-scaleout: sequences smoothed per run (default: 48)")
+    p.add_argument("--scaleout-repeats", type=int, default=3,
+                   help="--only-scaleout: runs of each kind, the median reported (default: 3)")
+    p.add_argument("--out", type=Path, default=Path("results"),
+                   help="folder of the markdown and JSON tables (default: results, the "
+                   "shipped tables, which a run overwrites)")
     a = p.parse_args(argv)
     for name in ("peds", "windows", "stream_peds"):
         if min(getattr(a, name)) < 1:
