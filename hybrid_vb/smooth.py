@@ -130,7 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "odometry_sigma; scaled = times the file's stated sigma over that wheel's "
                    "(held out: a wheel twice as noisy, positions in95 0.96 against 0.87 "
                    "fixed; one half as noisy 0.90 against 0.97; docs/RESULTS.md, session 22); "
-                   "yaw = only the heading's ramp scaled, the positions' fixed")
+                   "yaw = only the heading's ramp scaled, the positions' fixed (default: "
+                   "fixed)")
     parallel.add_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
     return p
@@ -368,7 +369,7 @@ def _finish(args, tally: Tally, est, first, failed: int, n_inputs: int, n_files:
         try:
             plot_result(first[0], first[1], args.plot, name=first[2])
         except Exception as exc:  # the results are written; the plot alone is lost
-            print(f"error: {one_line(exc, args.plot)}", file=sys.stderr)
+            print(f"error: --plot {one_line(exc, args.plot)}", file=sys.stderr)
             return 2
         if not args.quiet:
             print(f"plot: {args.plot}")

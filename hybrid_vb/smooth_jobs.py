@@ -53,6 +53,8 @@ def output_path(src: Path, out: Path | None, n_inputs: int) -> Path:
 def one_line(exc: BaseException, where: str | os.PathLike) -> str:
     """``exc`` as one line that names ``where`` (a user-facing error says it already; anything
     else gets its type), at most 300 characters."""
+    if isinstance(exc, OSError) and exc.filename and exc.strerror:  # the file it is about
+        return f"{exc.filename}: {exc.strerror}"
     text = " ".join(str(exc).split()) or type(exc).__name__
     if not isinstance(exc, HybridVBError):
         text = f"{type(exc).__name__}: {text}"

@@ -1,15 +1,6 @@
-"""``python -m hybrid_vb.data``: build ego-view sequences from ETH/UCY, validate files, count.
-
-Commands
---------
-build     render one scene / split / part (or all parts) into sequence.npz files
-validate  check files against FORMAT.md; exit 0 when all are valid, 2 otherwise
-stats     print the sequences / frames / visible-pedestrians table (markdown)
-upsample  render built sequences at a k-times higher frame rate (e.g. 2.5 Hz -> 25 fps)
-import-mot  turn a MOTChallenge track file (your own tracker's boxes) into a sequence.npz
-export-mot  write a sequence.npz's boxes as a MOTChallenge track file
-add-odometry  put a carrier's own odometry (a TUM pose log) into a sequence.npz
-check-camera  what a file's boxes say about its camera: pitch, roll, height (is it level?)
+"""``python -m hybrid_vb.data``: build ego-view sequences from ETH/UCY, bring your own
+(a tracker's MOT file, a robot's TUM odometry), validate files, count. ``python -m
+hybrid_vb.data COMMAND --help`` explains each command.
 """
 
 from __future__ import annotations
@@ -56,10 +47,11 @@ def _build_parser(sub) -> None:
                    help="one part, written straight into --out (default: every part, each in "
                    "--out/<part>/)")
     b.add_argument("--out", required=True, type=Path, help="output folder")
-    b.add_argument("--seed", type=int, default=0, help="noise seed (noisy condition)")
+    b.add_argument("--seed", type=int, default=0, help="noise seed (noisy condition; default: 0)")
     b.add_argument("--observer", type=int, action="append",
                    help="only this observer's pedestrian id (repeatable)")
-    b.add_argument("--min-frames", type=int, default=8, help="shortest sequence written")
+    b.add_argument("--min-frames", type=int, default=8,
+                   help="shortest sequence written, frames (default: 8)")
     b.add_argument("--odometry", choices=("none", "wheel", "gyro"), default="none",
                    help="add simulated odometry from the true camera (FORMAT.md 'odometry'): "
                    "wheel = per-sequence scale error (2 %%) and yaw bias (0.003 rad/step), "
@@ -168,7 +160,7 @@ def _add_odometry_parser(sub) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m hybrid_vb.data", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="cmd", required=True)
+    sub = p.add_subparsers(dest="cmd", required=True, title="commands", metavar="COMMAND")
 
     _build_parser(sub)
 
@@ -207,13 +199,13 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("inputs", nargs="+", type=Path, help="sequence.npz files or folders of them")
     u.add_argument("--factor", type=int, required=True, help="frames per source frame (>= 2)")
     u.add_argument("--out", required=True, type=Path, help="output folder")
-    u.add_argument("--seed", type=int, default=0, help="noise seed of the new frames")
+    u.add_argument("--seed", type=int, default=0, help="noise seed of the new frames (default: 0)")
 
     s = sub.add_parser("stats", help="markdown table of sequences, frames, visible pedestrians")
     s.add_argument("--scenes", nargs="+", default=list(TRAIN_SCENES), choices=list(SCENES))
     s.add_argument("--split", default="intra", choices=SPLITS)
     s.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS)
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=int, default=0, help="noise seed (default: 0)")
     _camera_args(s)
 
     _import_mot_parser(sub)
@@ -224,7 +216,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("sequence", type=Path, metavar="SEQ.npz")
     e.add_argument("--out", type=Path, required=True, metavar="TRACKS.txt")
     e.add_argument("--frame-offset", type=int, default=0, metavar="K",
-                   help="add K to every frame number (MOT frames start at 1)")
+                   help="add K to every frame number (MOT frames start at 1; default: "
+                   "0)")
 
     _add_odometry_parser(sub)
     return p
@@ -468,7 +461,10 @@ def cmd_import_mot(args) -> int:
     if args.attitude is not None:
         levelled = f", boxes levelled frame by frame ({args.attitude})"
     if args.distortion is not None:
-        levelled = f", boxes undistorted{levelled}"
+        lost = len(table.frames) - int(seq.observed.sum())  # NaN: beyond the lens model
+        levelled = (f", boxes undistorted{levelled}" + (
+            f" ({lost} of {len(table.frames)} dropped: beyond where the lens model can be "
+            "undone; check the coefficients)" if lost > 0 else ""))
     print(f"imported {args.tracks}: {seq.T} frames ({seq.frame_ids[0]}..{seq.frame_ids[-1]}), "
           f"{seq.N} tracks, {int(seq.observed.sum())} boxes, {table.n_dropped} low-confidence "
           f"rows dropped ({dropped}){levelled}; wrote {args.out}")
@@ -488,6 +484,7 @@ def cmd_export_mot(args) -> int:
 def cmd_add_odometry(args) -> int:
     from .odometry_import import add_odometry
 
+    had = load_sequence(args.sequence).odometry is not None  # said below: it is replaced
     seq, log, missing = add_odometry(args.sequence, args.tum, args.out, args.sigma,
                                      kind=args.kind, first_frame_time=args.first_frame_time,
                                      max_gap=args.max_gap, mount=args.mount)
@@ -495,6 +492,9 @@ def cmd_add_odometry(args) -> int:
     print(f"{args.tum}: {log.t.size} poses over {log.t[-1] - log.t[0]:.2f} s (tilt "
           f"{log.tilt_deg:.1f} deg); {steps - missing} of {steps} frame steps with a "
           f"{args.kind} reading{f', {missing} without' if missing else ''}; wrote {args.out}")
+    if had:
+        print(f"note: {args.sequence} had odometry already; {args.out} holds the log's "
+              "readings instead (and no simulated odometry's parameters)", file=sys.stderr)
     return 0
 
 

@@ -84,7 +84,9 @@ def _parse_row(fields: list[str], where: str) -> list[float]:
         try:
             v = float(text)
         except ValueError:
-            fail(f"column '{name}' is not a number: {_show(text)}")
+            hint = (" (a header line? MOT files have none: remove it)"
+                    if name == "frame" and any(c.isalpha() for c in text) else "")
+            fail(f"column '{name}' is not a number: {_show(text)}{hint}")
         if not math.isfinite(v):
             fail(f"column '{name}' must be finite, got {_show(text)}")
         vals.append(v)

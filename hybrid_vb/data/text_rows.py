@@ -16,6 +16,11 @@ def text_rows(path: str | os.PathLike, what: str) -> list[tuple[int, str, list[s
     path = Path(path)
     out = []
     try:
+        with open(path, "rb") as fh:  # a binary file is not read as text (its bytes shown)
+            head = fh.read(4096)
+        if head.startswith(b"PK\x03\x04") or b"\x00" in head:
+            kind = "a .npz (zip) file" if head.startswith(b"PK") else "a binary file"
+            raise FormatError(f"{path}: {kind}, not {what} (text rows)")
         with open(path, encoding="utf-8-sig", errors="replace") as fh:
             for lineno, raw in enumerate(fh, 1):
                 line = raw.strip()
