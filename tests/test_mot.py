@@ -274,3 +274,16 @@ def test_import_and_validate_say_what_smooth_will_do_with_the_boxes(tmp_path, ca
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith(f"UNUSABLE {a}: key 'boxes': none of the 30 boxes is usable")
     assert out[1].startswith(f"ok {b}") and "smooth drops 30 of 60" in out[2]
+
+
+def test_import_notes_a_long_run_of_frames_without_a_box(tmp_path, capsys):
+    """A stray row at frame 200 of a 10-frame walk (25 fps): 189 empty frames, 7.6 s, noted."""
+    rows = "".join(f"{f},1,{100 + f},300,40,100\n" for f in range(1, 11)) + "200,1,100,300,40,100\n"
+    base = ["--fps", "25", "--intrinsics", "500", "500", "320", "240", "--image-size", "640",
+            "480", "--camera-height", "1.5"]
+    assert data_main(["import-mot", str(write(tmp_path, rows)), *base, "--out",
+                      str(tmp_path / "a.npz")]) == 0
+    assert "note: 189 frames in a row (11..199, 7.6 s) have no box" in capsys.readouterr().err
+    assert data_main(["import-mot", str(write(tmp_path, rows[:-22])), *base, "--out",
+                      str(tmp_path / "b.npz")]) == 0
+    assert "have no box" not in capsys.readouterr().err

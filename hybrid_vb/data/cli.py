@@ -451,6 +451,15 @@ def cmd_import_mot(args) -> int:
         print(f"warning: smooth will refuse this file: {refusal}", file=sys.stderr)
     for note in notes:
         print(f"warning: {note}", file=sys.stderr)
+    empty = ~seq.observed.any(1)  # the longest run of frames without a box: a stray row?
+    if empty.any():
+        edges = np.flatnonzero(np.diff(np.r_[0, empty.astype(np.int8), 0]))
+        a, b = max(zip(edges[::2], edges[1::2]), key=lambda r: r[1] - r[0])
+        if (b - a) * float(seq.dt) >= 2.0:
+            ids = np.arange(1, seq.T + 1) if seq.frame_ids is None else np.asarray(seq.frame_ids)
+            print(f"note: {b - a} frames in a row ({ids[a]}..{ids[b - 1]}, "
+                  f"{(b - a) * float(seq.dt):.1f} s) have no box (a stray row far from the "
+                  "others?)", file=sys.stderr)
     step = frame_gcd(table)
     if args.frame_step == 1 and step > 1:
         print(f"note: the frame numbers step by {step}; --frame-step {step} would skip the "
