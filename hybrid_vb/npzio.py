@@ -93,10 +93,12 @@ def write_atomic(path: str | os.PathLike, write, binary: bool = False) -> Path:
     hidden ``.NAME.*.tmp`` after a hard kill). Returns the path."""
     path = Path(path)
     _no_file_in_the_way(path.parent, str(path))
+    made = [d for d in (path.parent, *path.parent.parents) if not d.exists()]
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as exc:  # the folder: name the file asked for, not mkstemp's
+        _remove_empty(made)
         raise _naming(exc, path, exc.filename) from None
     try:
         with (os.fdopen(fd, "wb") if binary else
@@ -107,10 +109,20 @@ def write_atomic(path: str | os.PathLike, write, binary: bool = False) -> Path:
     except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        _remove_empty(made)  # a failed write leaves no folder it made either
         if isinstance(exc, OSError):
             raise _naming(exc, path, tmp) from None
         raise
     return path
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove ``folders`` (innermost first) where they exist and are empty."""
+    for d in folders:
+        try:
+            d.rmdir()
+        except OSError:
+            pass
 
 
 def _naming(exc: OSError, path: Path, tmp: str | None) -> OSError:

@@ -94,6 +94,10 @@ def test_a_failed_write_names_the_file_asked_for(tmp_path, monkeypatch, capsys):
     assert run_cli(lambda a: write_atomic(out, full), None) == 2
     assert capsys.readouterr().err.strip() == f"error: {out}: No space left on device"
     assert list(tmp_path.iterdir()) == []
+    deep = tmp_path / "made" / "for" / "it.csv"  # the folders a failed write made go too
+    assert run_cli(lambda a: write_atomic(deep, full), None) == 2
+    capsys.readouterr()
+    assert list(tmp_path.iterdir()) == []
 
     def refuse(*args, **kwargs):
         raise PermissionError(errno.EACCES, "Permission denied",
