@@ -358,9 +358,10 @@ def _finish(args, tally: Tally, est, first, failed: int, n_inputs: int, n_files:
     rows = tally.rows()
     if not args.quiet:
         tally.print_summary(rows, args.estimate, first is not None)
-    if tally.written and not est.calibrated and tally.refine and not args.quiet:
-        print(f"note: {est.path} carries no smoother calibration; "
-              "default noise used", file=sys.stderr)
+    if tally.written and not est.calibrated and tally.refine:  # said even with --quiet
+        print(f"warning: {est.path} carries no smoother calibration, so the refined estimate "
+              "used default noise and may be worse than the network alone; calibrate it: "
+              f"python -m hybrid_vb.calibration {est.path}", file=sys.stderr)
     if args.json is not None:
         write_text_atomic(args.json, json.dumps(rows, indent=2, default=float))
     if args.plot is not None and first is not None:

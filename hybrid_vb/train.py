@@ -1,9 +1,11 @@
 """``python -m hybrid_vb.train``: train one ViewBirdiformer (or TransMotion) model.
 
 Teacher forcing with the ground-truth t - 1 state makes every frame an independent sample, so
-training is batched over frames. Rollout robustness comes from perturbing that state and, after
-the warm-up, from scheduled sampling: a share of the batches takes its t - 1 state from the
-model's own rollout of the training sequences (regenerated every ``rollout_refresh`` steps).
+training is batched over frames. Rollout robustness comes from perturbing that state and, with
+``--rollout-mix`` (off by default) after the warm-up, from scheduled sampling: a share of the
+batches takes its t - 1 state from the model's own rollout of the training sequences
+(regenerated every ``rollout_refresh`` steps); ``--bptt`` trains on windows of the model's own
+rollout (how the shipped ``vb_r_all_noisy.pt`` was made, README "Train your own").
 The checkpoint kept is the one with the best validation score (one-step and rollout errors on
 the val part); it stores the weights and the whole config (``torch.load(weights_only=True)``).
 
@@ -49,7 +51,7 @@ from .model.config import ModelConfig, TrainConfig
 from .model.dataset import FrameDataset, map_batch, perturb_inputs, select_rows
 from .model.losses import Criterion
 from .model.rollout import one_step, rollout_sequences
-from .npzio import check_writable
+from .npzio import check_distinct, check_writable
 
 
 class NonFiniteLoss(HybridVBError):
@@ -359,17 +361,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", required=True, choices=TRAIN_SCENES + ("all",),
                    help="intra: the scene trained on (all: the union of the three); cross: the "
                    "test scene (train on the other two)")
-    p.add_argument("--split", required=True, choices=("intra", "cross"))
-    p.add_argument("--condition", default="noisy", choices=CONDITIONS)
+    p.add_argument("--split", required=True, choices=("intra", "cross"),
+                   help="intra: the scene's own train part; cross: the other training scenes "
+                   "(the paper's -I / -C)")
+    p.add_argument("--condition", default="noisy", choices=CONDITIONS,
+                   help="boxes to train on: ideal (exact) or noisy (default: noisy)")
     p.add_argument("--model", default="viewbirdiformer", choices=("viewbirdiformer",
                                                                   "transmotion"))
     p.add_argument("--out", required=True, type=Path, help="checkpoint file to write (.pt)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--minutes", type=float, default=10.0, help="wall-clock budget")
-    p.add_argument("--steps", type=int, default=6000)
-    p.add_argument("--batch", type=int, default=128, help="frames per batch")
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--eval-every", type=int, default=500)
+    p.add_argument("--seed", type=int, default=0, help="weights and batches (default: 0)")
+    p.add_argument("--minutes", type=float, default=10.0,
+                   help="wall-clock budget; training stops at --minutes or --steps, whichever "
+                   "comes first (default: 10)")
+    p.add_argument("--steps", type=int, default=6000, help="optimiser steps (default: 6000)")
+    p.add_argument("--batch", type=int, default=128, help="frames per batch (default: 128)")
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam's learning rate (default: 1e-3)")
+    p.add_argument("--eval-every", type=int, default=500,
+                   help="steps between validations (one-step and rollout dx on the val part, "
+                   "os_dx / ro_dx in the log; the best checkpoint is kept; default: 500)")
     p.add_argument("--no-rel-transform", action="store_true",
                    help="ablation: decoder queries in world coordinates")
     p.add_argument("--no-reproj-loss", action="store_true", help="ablation: lambda2 = 0")
@@ -378,7 +387,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-residual", action="store_true",
                    help="heads predict absolute values (no geometric bases)")
     p.add_argument("--rollout-mix", type=float, default=0.0,
-                   help="share of batches whose t-1 state is the model's own rollout")
+                   help="share of batches whose t-1 state is the model's own rollout, after "
+                   "the warm-up (default: 0, off)")
     p.add_argument("--smooth-states", action="store_true", help="Kalman-smoothed box centres")
     p.add_argument("--init", default="", metavar="CKPT",
                    help="start from this checkpoint's weights (same model flags)")
@@ -401,7 +411,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ema", type=float, default=0.0, metavar="DECAY",
                    help="validate and save an exponential moving average of the weights "
                    "(decay per step, e.g. 0.995; 0: off)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads per process")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads per process (default: 1)")
     p.add_argument("--max-sequences", type=int, default=None, metavar="K",
                    help="use at most K of the train and K of the val sequences, evenly spaced "
                    "(every k-th; quick runs and tests)")
@@ -411,7 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu",
                    help="where the model trains (cuda: one GPU per process, LOCAL_RANK under "
                    "torchrun, nccl); validation and checkpoints always on the CPU")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
 
 
@@ -448,6 +459,9 @@ def main(argv=None) -> int:
     try:
         if a.lr <= 0 or a.steps <= 0 or a.batch <= 0:
             raise HybridVBError("--lr, --steps and --batch must be positive")
+        if a.eval_every <= 0 or not a.minutes > 0:
+            raise HybridVBError(f"--eval-every and --minutes must be positive, got "
+                                f"{a.eval_every} and {a.minutes:g}")
         if a.bptt < 0 or a.bptt_batch <= 0 or a.bptt_refresh <= 0 or a.cameras < 0:
             raise HybridVBError("--bptt and --cameras must be >= 0, --bptt-batch and "
                                 "--bptt-refresh positive")
@@ -455,7 +469,11 @@ def main(argv=None) -> int:
             raise HybridVBError(f"--init {a.init}: no such file")
         for flag, value in (("--out", a.out), ("--loss-log", a.loss_log)):
             if value is not None:  # checked before the training, not after it
+                if Path(value).is_dir():
+                    raise HybridVBError(f"{flag} {value}: is a folder; give a file name")
                 check_writable(Path(value).parent, f"{flag} {value}")
+        check_distinct([("--out", a.out), ("--loss-log", a.loss_log)],
+                       [("--init", a.init or None)])
         if a.max_sequences is not None and a.max_sequences <= 0:
             raise HybridVBError("--max-sequences must be positive")
         if a.device == "cuda" and not torch.cuda.is_available():

@@ -26,9 +26,9 @@ SCENES = ("zara1", "zara2", "zara3", "students001", "uni_examples")
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("new")
-    p.add_argument("old")
-    p.add_argument("sequences")
+    p.add_argument("new", help="result folder of the run compared (NAME.result.npz)")
+    p.add_argument("old", help="result folder of the run it is compared with")
+    p.add_argument("sequences", help="folder of the sequence files, with ground truth")
     p.add_argument("--raw", action="store_true", help="compare the networks alone (raw_*)")
     a = p.parse_args()
     cam, pos = ("raw_camera", "raw_positions") if a.raw else ("camera", "positions")

@@ -17,11 +17,16 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m hybrid_vb.calibration",
                                 description="Fit the smoother's noise on a checkpoint's val part "
                                 "(pixel and acceleration noise, learned-prior scales) and store "
-                                "it in the checkpoint.")
-    p.add_argument("checkpoints", nargs="+", type=Path)
+                                "it in the checkpoint, which is rewritten in place (copy it "
+                                "first to keep the old calibration). A model fresh from "
+                                "`train` needs this before `smooth` refines well with it. "
+                                "Time grows with --max-sequences and --cameras: 77 s with "
+                                "--max-sequences 3 on a 2-core machine.")
+    p.add_argument("checkpoints", nargs="+", type=Path,
+                   help="checkpoints (.pt) to calibrate, each rewritten in place")
     p.add_argument("--max-sequences", type=int, default=40,
                    help="val sequences used per camera (evenly spaced), to bound the time; "
-                   "0: all of them")
+                   "0: all of them (default: 40)")
     parallel.add_arguments(p, "val-accuracy candidates (correlation, camera prior / "
                            "feedback; one task per candidate and val camera)")
     p.add_argument("--only", choices=("camera", "drift", "yaw-drift", "one-step"),
@@ -42,7 +47,7 @@ def main(argv=None) -> int:
                    help="render the val part with K random cameras beside the default one "
                    "(0: the two fixed calibration cameras)")
     p.add_argument("--camera-seed", type=int, default=CALIBRATION_CAMERA_SEED,
-                   help="the draw of --cameras")
+                   help=f"the draw of --cameras (default: {CALIBRATION_CAMERA_SEED})")
     a = p.parse_args(argv)
     if a.cameras < 0:
         p.error("--cameras must be >= 0")
