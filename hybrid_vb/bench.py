@@ -24,7 +24,6 @@ rows of one run, not across runs.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -36,7 +35,7 @@ import numpy as np
 from . import geometry as geo
 from .data.render import CameraConfig
 from .errors import ConfigError
-from .npzio import check_writable, write_text_atomic
+from .npzio import check_writable, json_text, write_text_atomic
 from .sequence import Sequence
 
 
@@ -328,7 +327,7 @@ def main(argv=None) -> int:
     print(text)
     name = "bench_stream" if a.only_stream else "bench"
     write_text_atomic(a.out / f"{name}.md", text + "\n")
-    write_text_atomic(a.out / f"{name}.json", json.dumps(report, indent=1))
+    write_text_atomic(a.out / f"{name}.json", json_text(report))
     return 0
 
 
@@ -341,7 +340,7 @@ def _inputs_main(a, argv) -> int:
     print(text)
     write_text_atomic(a.out / "bench_inputs.md", text + "\n")
     write_text_atomic(a.out / "bench_inputs.json",
-                      json.dumps({"machine": machine(), "rows": rows}, indent=1))
+                      json_text({"machine": machine(), "rows": rows}))
     return 0
 
 
@@ -356,7 +355,7 @@ def _scaleout_main(a, argv) -> int:
     print(text)
     write_text_atomic(a.out / "bench_scaleout.md", text + "\n")
     write_text_atomic(a.out / "bench_scaleout.json",
-                      json.dumps({"machine": machine(), **r}, indent=1))
+                      json_text({"machine": machine(), **r}))
     return 0
 
 

@@ -154,8 +154,15 @@ class Estimator:
 
     def run(self, seq: Sequence, protocol: str, refine: bool, progress=None,
             estimate: str = "online", where: str = "sequence"):
-        """Returns ``(Result, raw_seconds, refined_seconds)``; ``estimate`` as
-        :func:`hybrid_vb.hybrid.to_result` (``"smoothed"``, ``"batch"``: rollout, refine on).
+        """Estimate ``seq`` under ``protocol`` (``"rollout"``: from its own estimates, what a
+        user gets; ``"one-step"``: from the true state of the frame before, needs ground
+        truth), refined by the smoother or not (``refine``). Returns ``(Result,
+        raw_seconds, refined_seconds)``: the result (:class:`hybrid_vb.result.Result`; its
+        ``extras`` hold the keys beyond FORMAT.md's core, e.g. ``rel_positions``) and the
+        seconds the network alone and the refined estimate took. ``estimate`` as
+        :func:`hybrid_vb.hybrid.to_result`: ``"online"`` (the default here, the live API's),
+        ``"smoothed"`` (fixed-lag) or ``"batch"`` (the whole walk in one graph: what ``smooth``
+        gives a file by default; rollout, refine on).
 
         A sequence at another rate than the network's step is estimated on its keyframes and
         expanded to one row per input frame (:mod:`hybrid_vb.framerate`); a rate that cannot
@@ -172,6 +179,11 @@ class Estimator:
         from .odometry import dead_reckoning, place_on
         from .result import tidy_result
 
+        if protocol not in ("rollout", "one-step"):
+            raise ConfigError(f"protocol must be 'rollout' or 'one-step', got {protocol!r}")
+        if estimate not in ("online", "smoothed", "batch"):
+            raise ConfigError(f"estimate must be 'online', 'smoothed' or 'batch', got "
+                              f"{estimate!r}")
         has_odo = seq.odometry is not None and self.odometry
         if seq.odometry is not None and not self.odometry:
             seq = replace(seq, odometry=None, odometry_sigma=None)

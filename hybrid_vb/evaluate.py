@@ -15,7 +15,6 @@ to ``--out``, with the command that made them and the time per frame on this mac
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import sys
 import time
@@ -26,9 +25,9 @@ import numpy as np
 from . import parallel
 from .data.eth_ucy import TRAIN_SCENES
 from .data.render import RenderConfig, render_scene
-from .errors import HybridVBError
+from .errors import ConfigError, HybridVBError
 from .metrics import error_terms, summarize
-from .npzio import check_writable, write_text_atomic
+from .npzio import check_writable, json_text, write_text_atomic
 
 CK_DIR = Path(__file__).resolve().parent / "checkpoints"
 
@@ -231,6 +230,19 @@ def refine_markdown(results: dict, protocol: str, condition: str,
     return "\n".join(lines)
 
 
+def _checkpoint_names(a) -> set[str]:
+    """The file names ``a.table`` reads from ``--checkpoints``."""
+    names = set()
+    if a.table in ("network", "both"):
+        names |= {pattern.format(scene=scene) for pattern, _ in NETWORK_ROWS.values()
+                  for scene in TRAIN_SCENES}
+    if a.table in ("refine", "both"):
+        names |= ({f"vb_i_{scene}_noisy.pt" for scene in TRAIN_SCENES}
+                  if a.refine_model == "per-scene" else
+                  {{"default": REFINE_DEFAULT, "shipped": REFINE_SHIPPED}[a.refine_model]})
+    return names
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m hybrid_vb.evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -285,6 +297,12 @@ def main(argv=None) -> int:
     md = [f"Command: `{out['command']}`  \nMachine: {out['machine']}\n"]
     try:
         check_writable(a.out, f"--out {a.out}")  # before the hour of work, not after it
+        wanted = _checkpoint_names(a)
+        if not any((a.checkpoints / n).is_file() for n in wanted):
+            raise ConfigError(f"--checkpoints {a.checkpoints}: none of the models this table "
+                              f"reads by name is there ({', '.join(sorted(wanted)[:4])}, ...); "
+                              "evaluate reads the shipped names (rename yours, or score "
+                              "smooth --checkpoint's results with python -m hybrid_vb.score)")
         backend = parallel.from_args(a)
         for cond in a.conditions:
             for proto in a.protocols:
@@ -334,20 +352,13 @@ def main(argv=None) -> int:
         name += f"_{a.odometry}"
     try:
         write_text_atomic(a.out / f"{name}.md", text)
-        write_text_atomic(a.out / f"{name}.json",
-                          json.dumps(out, indent=1, default=_json_default))
+        write_text_atomic(a.out / f"{name}.json", json_text(out))
     except OSError as exc:  # the tables are printed above: nothing computed is lost
         print(f"error: --out {a.out}: {exc.strerror or type(exc).__name__} (the tables are "
               "printed above)", file=sys.stderr)
         return 2
     print(f"wrote {a.out / (name + '.md')} and .json", file=sys.stderr)
     return 0
-
-
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    return str(o)
 
 
 if __name__ == "__main__":

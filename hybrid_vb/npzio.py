@@ -184,6 +184,31 @@ def check_distinct(outputs, inputs=()) -> None:
         seen[key] = what
 
 
+def json_text(obj, indent: int = 1) -> str:
+    """``obj`` as strict JSON (RFC 8259, which every parser reads): a NaN or infinite number,
+    which Python's ``json`` would write as a bare ``NaN``, becomes ``null``; numpy scalars and
+    arrays become numbers and lists; anything else its ``str``."""
+    import json
+    import math
+
+    def clean(o):
+        if isinstance(o, dict):
+            return {str(k): clean(v) for k, v in o.items()}
+        if isinstance(o, (list, tuple)):
+            return [clean(v) for v in o]
+        if isinstance(o, np.ndarray):
+            return clean(o.tolist())
+        if isinstance(o, (np.floating, np.integer, np.bool_)):
+            o = o.item()
+        if isinstance(o, float):
+            return o if math.isfinite(o) else None
+        if o is None or isinstance(o, (bool, int, str)):
+            return o
+        return str(o)
+
+    return json.dumps(clean(obj), indent=indent, allow_nan=False)
+
+
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` (UTF-8, ``\\n`` line ends) to ``path`` atomically (:func:`write_atomic`)."""
     return write_atomic(path, lambda fh: fh.write(text))

@@ -23,7 +23,6 @@ some files.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -31,7 +30,7 @@ import numpy as np
 
 from .errors import HybridVBError
 from .metrics import error_terms, per_sequence, ratio_interval, summarize
-from .npzio import check_writable, write_text_atomic
+from .npzio import check_writable, json_text, write_text_atomic
 from .sequence import load_result, load_sequence
 
 RAW, BASE = "network alone (raw_*)", "baseline network alone (its raw_*)"
@@ -173,7 +172,7 @@ def main(argv=None) -> int:
                 f"{q['a_below']} of {q['n']}, x{q['ratio_without_worst']:.3f} without the "
                 "worst sequence" for k in r for q in [r[k]["per_sequence"]]))
     if a.json:
-        write_text_atomic(a.json, json.dumps(out, indent=1))
+        write_text_atomic(a.json, json_text(out))
     return 0
 
 

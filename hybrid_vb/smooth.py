@@ -30,7 +30,6 @@ files, and ``--skip-existing`` skips the inputs whose result is already there.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path
@@ -49,7 +48,7 @@ from .estimator import (  # noqa: F401 (re-exported)
     checkpoint_id,
     default_checkpoint,
 )
-from .npzio import check_distinct, check_writable, write_text_atomic
+from .npzio import check_distinct, check_writable, json_text, write_text_atomic
 from .sequence import load_sequence, save_result
 from .smooth_jobs import (  # noqa: F401 (re-exported)
     Job,
@@ -363,7 +362,7 @@ def _finish(args, tally: Tally, est, first, failed: int, n_inputs: int, n_files:
               "used default noise and may be worse than the network alone; calibrate it: "
               f"python -m hybrid_vb.calibration {est.path}", file=sys.stderr)
     if args.json is not None:
-        write_text_atomic(args.json, json.dumps(rows, indent=2, default=float))
+        write_text_atomic(args.json, json_text(rows, indent=2))
     if args.plot is not None and first is not None:
         from .plots import plot_result
 

@@ -143,3 +143,22 @@ def test_an_output_over_an_input_or_another_output_is_refused(tmp_path, capsys):
         assert len(err) == 1 and "which it would overwrite" in err[0], (argv, err)
     assert {p: p.read_bytes() for p in before} == before
     assert not (tmp_path / "x").exists() and not (tmp_path / "r.npz").exists()
+
+
+def test_json_outputs_are_strict_json():
+    """NaN and infinities are null (a strict parser rejects a bare NaN); numpy values plain."""
+    import json
+
+    import numpy as np
+
+    from hybrid_vb.npzio import json_text
+
+    text = json_text({"a": float("nan"), "b": [np.float32(1.5), np.inf, np.int64(3)],
+                      "c": np.array([[1.0, np.nan]]), "d": {1: True, "e": None}})
+
+    def refuse(name):
+        raise ValueError(name)
+
+    back = json.loads(text, parse_constant=refuse)
+    assert back == {"a": None, "b": [1.5, None, 3], "c": [[1.0, None]],
+                    "d": {"1": True, "e": None}}
