@@ -43,6 +43,9 @@ def usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .errors import quiet_pipe
+
+    quiet_pipe(argv)
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(usage())

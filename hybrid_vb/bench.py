@@ -210,6 +210,9 @@ def machine() -> str:
 
 
 def main(argv=None) -> int:
+    from .errors import quiet_pipe
+
+    quiet_pipe(argv)
     p = argparse.ArgumentParser(prog="python -m hybrid_vb.bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", type=Path, default=None,

@@ -25,15 +25,22 @@ def run_cli(command, args, interrupted: str = "interrupted") -> int:
     except HybridVBError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except BrokenPipeError:  # the reader went away (``score ... | head``): stop quietly
-        import os
-
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())  # no second error when Python flushes stdout
-        return 141
     except OSError as exc:
         print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(interrupted, file=sys.stderr)
         return 130
+
+
+def quiet_pipe(argv) -> None:
+    """For a command run from a shell (``argv is None``): a reader that goes away (``score ...
+    | head``) ends the command quietly, as for any Unix tool (the default SIGPIPE action),
+    instead of a BrokenPipeError traceback. Calls from Python (tests) are left alone."""
+    if argv is not None:
+        return
+    import signal
+    import threading
+
+    if hasattr(signal, "SIGPIPE") and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)

@@ -244,6 +244,9 @@ def _checkpoint_names(a) -> set[str]:
 
 
 def main(argv=None) -> int:
+    from .errors import quiet_pipe
+
+    quiet_pipe(argv)
     p = argparse.ArgumentParser(prog="python -m hybrid_vb.evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--table", choices=("network", "refine", "both"), default="both",

@@ -237,6 +237,9 @@ def run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .errors import quiet_pipe
+
+    quiet_pipe(argv)
     return run_cli(run, build_parser().parse_args(argv))
 
 

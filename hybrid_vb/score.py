@@ -114,6 +114,9 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
 
 
 def main(argv=None) -> int:
+    from .errors import quiet_pipe
+
+    quiet_pipe(argv)
     p = argparse.ArgumentParser(prog="python -m hybrid_vb.score", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("sequences", type=Path,

@@ -137,6 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from .errors import quiet_pipe
+
+    quiet_pipe(argv)
     args = build_parser().parse_args(argv)
     np.seterr(all="ignore")
     try:

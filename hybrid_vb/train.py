@@ -454,6 +454,9 @@ def _collective_failure(exc: BaseException, world: int) -> str | None:
 
 
 def main(argv=None) -> int:
+    from .errors import quiet_pipe
+
+    quiet_pipe(argv)
     a = build_parser().parse_args(argv)
     where, world = "", 1  # where: "[rank r/W] " in front of errors under torchrun
     try:

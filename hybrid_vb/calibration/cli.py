@@ -6,6 +6,9 @@ from .run import CALIBRATION_CAMERA_SEED, calibrate_checkpoint
 
 
 def main(argv=None) -> int:
+    from ..errors import quiet_pipe
+
+    quiet_pipe(argv)
     import argparse
     import sys
     from pathlib import Path

@@ -508,6 +508,9 @@ def cmd_add_odometry(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from ..errors import quiet_pipe
+
+    quiet_pipe(argv)
     args = build_parser().parse_args(argv)
     np.seterr(all="ignore")
     commands = {"build": cmd_build, "validate": cmd_validate, "stats": cmd_stats,
