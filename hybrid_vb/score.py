@@ -45,6 +45,19 @@ def _raw_terms(seq, res):
                        res.extras.get("raw_positions_cov"), res.extras.get("raw_camera_cov"))
 
 
+def _kind(res) -> str:
+    """What made a result: ``"refine on, batch estimate, MODEL:HASH"`` (the keys smooth
+    writes; "?" where a result from elsewhere has none)."""
+    def key(name):
+        v = res.extras.get(name)
+        return "?" if v is None else str(v)
+
+    refine = key("refine")
+    if refine == "off":
+        return f"refine off (the network alone), {key('checkpoint')}"
+    return f"refine {refine}, {key('estimate_kind')} estimate, {key('checkpoint')}"
+
+
 def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
           common: bool = False) -> dict:
     """Pooled metrics of ``res_dir``'s results against ``seq_dir``'s truth (see the module
@@ -54,6 +67,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
     if baseline_dir is not None:
         terms[BASE] = []
     protocols = set()
+    kinds: dict[str, int] = {}  # "refine on, batch, vb_r_all_noisy.pt:5d86..." -> results
     missing = missing_base = 0
     for where, p in (("sequences", seq_dir), ("results", res_dir), ("--baseline", baseline_dir)):
         if p is not None and not p.exists():
@@ -87,6 +101,8 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
         if res.camera.shape[0] != seq.T or res.positions.shape[1] != seq.N:
             raise HybridVBError(f"{rp}: shapes do not match {sp}")
         protocols.add(res.protocol)
+        kind = _kind(res)
+        kinds[kind] = kinds.get(kind, 0) + 1
         terms["refined"].append(error_terms(seq, res.camera, res.positions, res.protocol,
                                             res.positions_cov, res.camera_cov))
         terms[RAW].append(_raw_terms(seq, res))
@@ -108,6 +124,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
     if baseline_dir is not None:
         out["ratio_refined_over_baseline"] = ratios(BASE)
     out["protocol"] = ",".join(sorted(protocols))
+    out["kinds"] = kinds
     out["unmatched_sequences"] = missing
     out["without_baseline"] = missing_base
     return out
@@ -150,6 +167,15 @@ def main(argv=None) -> int:
           f"({out['unmatched_sequences']} without a result"
           + (f", {out['without_baseline']} left out without a baseline result"
              if out["without_baseline"] else "") + "):")
+    kinds = out["kinds"]
+    if len(kinds) == 1:
+        print(f"results: {next(iter(kinds))}")
+    else:  # pooled all the same, but the user should know
+        print("warning: the results were made differently and are pooled: " + "; ".join(
+            f"{k} ({v})" for k, v in sorted(kinds.items())), file=sys.stderr)
+    if any(k.startswith("refine off") for k in kinds):
+        print("note: refine-off results: 'refined' below is the network alone again",
+              file=sys.stderr)
     print("| estimate | dx [m] | dx_rel [m] | dr [rad] | dt [m] | in95 | NEES mean | "
           "camera in95 | yaw in95 |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")

@@ -308,3 +308,28 @@ def test_the_frame_bar_says_when_the_batch_solve_runs():
         progress(3)
         bar.close()
         assert bar.n == 3 and ("solving the whole sequence" in buf.getvalue()) == batch
+
+
+def test_score_says_what_made_the_results_and_warns_when_they_differ(tmp_path, capsys):
+    """score names the kind of result it pools (refine, estimate, model); refine-off results
+    get a note (their 'refined' row is the network again), a mixed folder a warning."""
+    from hybrid_vb.score import main as score_main
+
+    d = tmp_path / "seq"
+    short_copy(HOTEL, d / "a.npz")
+    short_copy(EXAMPLES / "eth_noisy.npz", d / "b.npz")
+    assert smooth_main([str(d), "--out", str(tmp_path / "off"), "--refine", "off",
+                        "--quiet"]) == 0
+    assert smooth_main([str(d / "a.npz"), "--out", str(tmp_path / "on" / "a.result.npz"),
+                        "--estimate", "online", "--quiet"]) == 0
+    capsys.readouterr()
+    assert score_main([str(d), str(tmp_path / "off")]) == 0
+    got = capsys.readouterr()
+    assert "results: refine off (the network alone), vb_r_all_noisy.pt:" in got.out
+    assert "note: refine-off results" in got.err and "warning" not in got.err
+    (tmp_path / "off" / "a.result.npz").replace(tmp_path / "a_off.npz")
+    (tmp_path / "on" / "a.result.npz").replace(tmp_path / "off" / "a.result.npz")
+    assert score_main([str(d), str(tmp_path / "off")]) == 0
+    err = capsys.readouterr().err
+    assert "warning: the results were made differently and are pooled" in err
+    assert "refine on, online estimate, vb_r_all_noisy.pt:" in err
