@@ -347,9 +347,12 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
     # store the training time in the checkpoint's meta
     model_b, _, calib, meta = load_checkpoint(out)
     meta.update(train_minutes=minutes, steps=step, train_frames=len(ds))
+    if train_seqs is not None:  # a subset (--max-sequences): say so in the checkpoint
+        meta.update(train_sequences=len(train_seqs), subset=True)
     save_checkpoint(out, model_b, cfg, calibration=calib, meta=meta)
+    took = f"{minutes:.1f} min" if minutes >= 1 else f"{60 * minutes:.0f} s"
     log(f"trained {cfg.model.kind} on {cfg.scene}/{cfg.split}/{cfg.condition}: {step} steps in "
-        f"{minutes:.1f} min; best val step {best.get('step')} score {best['score']:.4f} "
+        f"{took}; best val step {best.get('step')} score {best['score']:.4f} "
         f"-> {out}" + (f" ({world} processes)" if world > 1 else ""))
     distributed.barrier()
     return summary

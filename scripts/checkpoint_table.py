@@ -1,16 +1,23 @@
-"""Markdown table of the shipped checkpoints: what each is, its training time, steps, chosen
-validation step and calibration. Run: python scripts/checkpoint_table.py"""
+"""Markdown table of checkpoints: what each is, its training time, steps, chosen validation
+step and calibration. Run: python scripts/checkpoint_table.py [CKPT.pt or FOLDER ...] (default:
+the shipped ones, hybrid_vb/checkpoints/)."""
 
 import hashlib
+import sys
 from pathlib import Path
 
 import torch
 
 CK = Path(__file__).resolve().parents[1] / "hybrid_vb" / "checkpoints"
+given = [Path(a) for a in sys.argv[1:]] or [CK]
+paths = [q for g in given for q in (sorted(g.glob("*.pt")) if g.is_dir() else [g])]
+for q in paths:
+    if not q.is_file():
+        sys.exit(f"error: {q}: no such file")
 print("| checkpoint | model | trained on | steps (best val step) | train minutes | smoother "
       "calibration | sha256 (first 12) |")
 print("|---|---|---|---:|---:|---|---|")
-for p in sorted(CK.glob("*.pt")):
+for p in paths:
     b = torch.load(p, map_location="cpu", weights_only=True)
     c, m, cal = b["config"], b["meta"], b.get("calibration", {})
     mc = c["model"]
@@ -46,6 +53,8 @@ for p in sorted(CK.glob("*.pt")):
     if cal.get("smoother_one_step"):
         calib += f"; one-step: cov x{cal['smoother_one_step'].get('cov_scale', 1.0):.2f}"
     sha = hashlib.sha256(p.read_bytes()).hexdigest()[:12]
-    print(f"| `{p.name}` | {kind} | {c['scene']} / {c['split']} / {c['condition']} | "
+    subset = (f", a subset: {m['train_sequences']} sequences (--max-sequences)"
+              if m.get("subset") else "")
+    print(f"| `{p.name}` | {kind} | {c['scene']} / {c['split']} / {c['condition']}{subset} | "
           f"{m.get('steps', '?')} ({m.get('step', '?')}) | {m.get('train_minutes', 0):.1f} | "
           f"{calib} | `{sha}` |")

@@ -26,6 +26,7 @@ def test_short_training_writes_a_checkpoint(tmp_path, tiny):
     assert summary["steps"] == 30 and len(summary["history"]) == 2
     model, cfg2, _, meta = load_checkpoint(out)
     assert cfg2.max_steps == 30 and meta["steps"] == 30 and meta["train_minutes"] > 0
+    assert meta["subset"] and meta["train_sequences"] == 6  # given sequences: a subset, said
     assert math.isfinite(meta["val"]["os_dx"])
     blob = torch.load(out, weights_only=True)
     assert set(blob) >= {"state_dict", "config", "calibration", "meta", "format"}
@@ -52,6 +53,12 @@ def test_cli_bad_arguments(tmp_path, capsys):
     assert T.main(["--scene", "all", "--split", "cross", "--out", str(tmp_path / "x.pt"),
                    "--steps", "1"]) == 2
     assert "--scene all" in capsys.readouterr().err
+    for bad in (["--eval-every", "0"], ["--minutes", "-1"]):  # once a ZeroDivisionError / a run
+        assert T.main(["--scene", "hotel", "--split", "intra", "--out", str(tmp_path / "x.pt"),
+                       *bad]) == 2
+        assert "--eval-every and --minutes must be positive" in capsys.readouterr().err
+    assert T.main(["--scene", "hotel", "--split", "intra", "--out", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err  # before the training, not after it
 
 
 def test_a_batch_moves_to_a_device_whole(tiny):
