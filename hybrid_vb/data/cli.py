@@ -13,7 +13,7 @@ import numpy as np
 
 from ..errors import HybridVBError, run_cli
 from ..sequence import load_sequence, save_sequence
-from .eth_ucy import SCENES, TRAIN_SCENES
+from .eth_ucy import HELD_OUT_SCENES, SCENES, TRAIN_SCENES
 from .mot import camera_intrinsics, frame_gcd, import_mot, write_mot
 from .render import CONDITIONS, CameraConfig, RenderConfig, count_pieces, render_scene
 from .splits import SPLITS, available_parts
@@ -34,7 +34,11 @@ def _build_parser(sub) -> None:
     b = sub.add_parser("build", help="render sequence.npz files for one scene",
                        description="Mount a virtual camera on each pedestrian of the scene in "
                        "turn and write one sequence.npz per observer track piece.")
-    b.add_argument("--scene", required=True, choices=list(SCENES))
+    b.add_argument("--scene", required=True, choices=list(SCENES),
+                   help=f"training scenes {', '.join(TRAIN_SCENES)} (train / val / test "
+                   f"parts); held out {', '.join(HELD_OUT_SCENES)} (a test part only, never "
+                   "for training or tuning; students is UCY's students003, students001 "
+                   "another recording)")
     b.add_argument("--condition", required=True, choices=CONDITIONS,
                    help="ideal: exact boxes, equal heights; noisy: 1 px box edges, "
                    "heights N(1.7, 0.07) m, 5%% missed boxes; tracked: the noisy detections "

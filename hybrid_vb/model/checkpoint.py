@@ -73,7 +73,8 @@ def load_checkpoint(path, plain: bool = False) -> tuple[torch.nn.Module, TrainCo
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
-        said = (str(exc).strip().splitlines() or [""])[0][:100]
+        said = (str(exc).strip().splitlines() or [""])[0]
+        said = said.split(". ")[0][:100]  # torch's first sentence, not its advice
         raise ConfigError(f"--checkpoint {path}: not a readable checkpoint (a file torch.save "
                           f"wrote is expected; torch.load: {type(exc).__name__}"
                           f"{': ' + said if said else ''})") from None
