@@ -41,10 +41,11 @@ class Tally:
             return
         p = self.protocol
         self.terms["refine-off"].append(error_terms(seq, res.raw_camera, res.raw_positions, p,
-                                                    res.extras.get("raw_positions_cov")))
+                                                    res.extras.get("raw_positions_cov"),
+                                                    res.extras.get("raw_camera_cov")))
         if self.refine:
             self.terms["refine-on"].append(error_terms(seq, res.camera, res.positions, p,
-                                                       res.positions_cov))
+                                                       res.positions_cov, res.camera_cov))
         ex = res.extras
         if "odometry_camera" in ex and np.isfinite(ex["odometry_camera"]).all():
             self.terms["odometry alone"].append(error_terms(
@@ -52,7 +53,7 @@ class Tally:
         if "no_odometry_camera" in ex:
             self.terms["refine-on, no odometry"].append(error_terms(
                 seq, ex["no_odometry_camera"], ex["no_odometry_positions"], p,
-                ex["no_odometry_positions_cov"]))
+                ex["no_odometry_positions_cov"], ex.get("no_odometry_camera_cov")))
 
     def add_run(self, res, n_key: int, t_raw: float, t_ref: float) -> None:
         """Count one written result of ``n_key`` estimated frames: its fallbacks, its dropped
