@@ -5,6 +5,7 @@ errors as one line, and the printed table."""
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -172,14 +173,14 @@ def smooth_verdict(seq, where: str, checkpoint: Path | None = None) -> tuple[str
     (a frame rate it cannot serve, a camera no image could come from, no usable box) or None,
     and the notes it prints (boxes it drops, a camera that looks pitched). For ``data
     import-mot`` and ``data validate``: said when the file is made, not at the first run."""
-    from .estimator import centre_rule, default_checkpoint
+    from .estimator import default_checkpoint
     from .framerate import plan_keyframes
     from .inputs import drop_unusable_boxes
 
     try:
         plan_keyframes(float(seq.dt), seq.T, where=where)
-        _, dropped = drop_unusable_boxes(seq, where=where, centre=centre_rule(
-            Path(checkpoint) if checkpoint else default_checkpoint("rollout"), "rollout"))
+        _, dropped = drop_unusable_boxes(seq, where=where, centre=_centre_rule(
+            Path(checkpoint) if checkpoint else default_checkpoint("rollout")))
     except HybridVBError as exc:
         return str(exc), []
     notes = []
@@ -190,3 +191,12 @@ def smooth_verdict(seq, where: str, checkpoint: Path | None = None) -> tuple[str
     if pitch:
         notes.append(pitch)
     return None, notes
+
+
+@functools.lru_cache(maxsize=8)
+def _centre_rule(checkpoint: Path) -> bool:
+    """:func:`hybrid_vb.estimator.centre_rule` of a rollout run, read once per checkpoint (a
+    folder of files is validated against one model)."""
+    from .estimator import centre_rule
+
+    return centre_rule(checkpoint, "rollout")
