@@ -340,7 +340,9 @@ class Result:
     camera's ground frame), with covariances in world axes: ``camera_cov`` (T, 3, 3),
     ``positions_cov`` (T, N, 2, 2), NaN where not estimated. ``raw_*`` hold the network alone
     (refine-off) run over the same sequence with the same protocol. ``extras`` holds any other
-    key (``raw_camera_cov``, ``refine_failed``, timings, ...).
+    key (``raw_camera_cov``, ``refine_failed``, timings, ...); the documented ones are also
+    properties: :attr:`estimate_kind`, :attr:`rel_positions`, :attr:`rel_positions_cov`,
+    :attr:`raw_camera_cov`, :attr:`raw_positions_cov`.
     """
 
     track_ids: np.ndarray
@@ -360,6 +362,34 @@ class Result:
     @property
     def N(self) -> int:  # noqa: N802
         return int(self.positions.shape[1])
+
+    @property
+    def estimate_kind(self) -> str:
+        """Which estimate the main keys hold: ``"online"`` (frame t from the boxes up to t;
+        also when the key is absent, FORMAT.md), ``"smoothed"`` (fixed-lag) or ``"batch"``."""
+        return str(self.extras.get("estimate_kind", "online"))
+
+    @property
+    def rel_positions(self) -> np.ndarray | None:
+        """(T, N, 2) m: each track relative to its frame's camera (x forward, y left), of the
+        main estimate; None in a result without it (refine off, the one-step protocol)."""
+        return self.extras.get("rel_positions")
+
+    @property
+    def rel_positions_cov(self) -> np.ndarray | None:
+        """(T, N, 2, 2) m^2: the covariances of :attr:`rel_positions` (no drift term)."""
+        return self.extras.get("rel_positions_cov")
+
+    @property
+    def raw_camera_cov(self) -> np.ndarray | None:
+        """(T, 3, 3): the network alone's camera covariances (world axes), beside
+        :attr:`raw_camera`; None in a result without them."""
+        return self.extras.get("raw_camera_cov")
+
+    @property
+    def raw_positions_cov(self) -> np.ndarray | None:
+        """(T, N, 2, 2) m^2: the network alone's position covariances; None without them."""
+        return self.extras.get("raw_positions_cov")
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         out = {

@@ -269,3 +269,26 @@ def test_first_frames():
     assert bare.gt_camera is None and bare.T == 3
     with pytest.raises(ValueError, match="T must be an integer >= 2"):
         seq.first_frames(1)
+
+
+def test_result_properties_read_the_documented_extra_keys(tmp_path):
+    """Result.rel_positions / rel_positions_cov / raw_*_cov / estimate_kind are the result
+    file's keys (None or 'online' where a file has none, as FORMAT.md says)."""
+    from pathlib import Path
+
+    from hybrid_vb.sequence import load_result
+    from hybrid_vb.smooth import main as smooth_main
+
+    ex = Path(__file__).resolve().parents[1] / "examples" / "hotel_ideal.npz"
+    assert smooth_main([str(ex), "--out", str(tmp_path / "on.npz"), "--quiet"]) == 0
+    assert smooth_main([str(ex), "--out", str(tmp_path / "off.npz"), "--refine", "off",
+                        "--quiet"]) == 0
+    on, off = load_result(tmp_path / "on.npz"), load_result(tmp_path / "off.npz")
+    assert on.estimate_kind == "batch" and off.estimate_kind == str(off.extras["estimate_kind"])
+    assert on.rel_positions.shape == on.positions.shape
+    assert on.rel_positions_cov.shape == on.positions_cov.shape
+    np.testing.assert_array_equal(on.raw_positions_cov, on.extras["raw_positions_cov"])
+    np.testing.assert_array_equal(on.raw_camera_cov, on.extras["raw_camera_cov"])
+    assert off.rel_positions is None
+    off.extras.pop("estimate_kind")
+    assert off.estimate_kind == "online"
