@@ -172,6 +172,13 @@ def _fmt(v) -> str:
     return "—" if v is None or not np.isfinite(v) else f"{v:.3f}"
 
 
+#: what every table's columns are (FORMAT.md, Metrics), written under the command line
+LEGEND = ("Columns (FORMAT.md, Metrics): dx, dx_rel, dt in metres, dr in radians, over each "
+          "scene's test sequences; in95: the share of observed positions inside their 95 % "
+          "region (0.95 for consistent covariances); ms/frame: the whole per-frame cost on one "
+          "thread, averaged over the scenes.\n")
+
+
 def network_markdown(results: dict, protocol: str, condition: str) -> str:
     head = ["| model |"] + [f" {s} dx_rel | dx | dr | dt |" for s in TRAIN_SCENES]
     lines = ["".join(head) + " ms/frame |",
@@ -297,7 +304,7 @@ def main(argv=None) -> int:
     out = {"command": command.strip(), "machine": f"{platform.processor() or platform.machine()}"
            f", {platform.python_implementation()} {platform.python_version()}, 1 thread",
            "network": {}, "refine": {}}
-    md = [f"Command: `{out['command']}`  \nMachine: {out['machine']}\n"]
+    md = [f"Command: `{out['command']}`  \nMachine: {out['machine']}\n", LEGEND]
     try:
         check_writable(a.out, f"--out {a.out}")  # before the hour of work, not after it
         wanted = _checkpoint_names(a)
