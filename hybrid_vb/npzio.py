@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import errno
 import io
 import os
 import tempfile
@@ -160,6 +161,8 @@ def check_writable(folder: str | os.PathLike, what: str) -> None:
         os.unlink(tmp)
     except OSError as exc:
         reason = exc.strerror or type(exc).__name__
+        if folder.is_dir() and exc.errno == errno.ENOENT:  # e.g. /proc: there, but no files
+            reason = "the folder exists but takes no new files"
         raise ConfigError(f"{what}: cannot write to the folder {folder} ({reason})") from None
 
 

@@ -2,6 +2,7 @@
 results of an hour of evaluation or training are not computed for nowhere."""
 
 import time
+from pathlib import Path
 
 import pytest
 
@@ -162,3 +163,14 @@ def test_json_outputs_are_strict_json():
     back = json.loads(text, parse_constant=refuse)
     assert back == {"a": None, "b": [1.5, None, 3], "c": [[1.0, None]],
                     "d": {"1": True, "e": None}}
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+def test_a_folder_that_exists_but_takes_no_files_is_named_so(capsys):
+    """/proc refuses new files with ENOENT, which read as "No such file or directory"."""
+    from hybrid_vb.smooth import main as smooth_main
+
+    ex = Path(__file__).resolve().parents[1] / "examples" / "hotel_ideal.npz"
+    assert smooth_main([str(ex), "--out", "/proc/x.npz", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write to the folder /proc (the folder exists but takes no new files)" in err
