@@ -237,6 +237,12 @@ def refine_markdown(results: dict, protocol: str, condition: str,
     return "\n".join(lines)
 
 
+def _refine_checkpoint(refine_model: str, scene: str) -> str:
+    """The file name ``--refine-model`` reads for ``scene``'s refine row."""
+    return {"default": REFINE_DEFAULT, "shipped": REFINE_SHIPPED}.get(
+        refine_model, f"vb_i_{scene}_noisy.pt")
+
+
 def _checkpoint_names(a) -> set[str]:
     """The file names ``a.table`` reads from ``--checkpoints``."""
     names = set()
@@ -244,9 +250,7 @@ def _checkpoint_names(a) -> set[str]:
         names |= {pattern.format(scene=scene) for pattern, _ in NETWORK_ROWS.values()
                   for scene in TRAIN_SCENES}
     if a.table in ("refine", "both"):
-        names |= ({f"vb_i_{scene}_noisy.pt" for scene in TRAIN_SCENES}
-                  if a.refine_model == "per-scene" else
-                  {{"default": REFINE_DEFAULT, "shipped": REFINE_SHIPPED}[a.refine_model]})
+        names |= {_refine_checkpoint(a.refine_model, scene) for scene in TRAIN_SCENES}
     return names
 
 
@@ -335,9 +339,7 @@ def main(argv=None) -> int:
                 if a.table in ("refine", "both"):
                     res = {}
                     for scene in TRAIN_SCENES:
-                        ck = a.checkpoints / {"default": REFINE_DEFAULT,
-                                              "shipped": REFINE_SHIPPED}.get(
-                            a.refine_model, f"vb_i_{scene}_noisy.pt")
+                        ck = a.checkpoints / _refine_checkpoint(a.refine_model, scene)
                         if not ck.is_file():
                             continue
                         seqs = test_sequences(scene, "intra", cond, a.max_sequences)

@@ -93,10 +93,11 @@ def retire_dead(core, min_dead: int | None = None) -> dict[int, int] | None:
     Returns old slot -> new slot of the slots kept (None: nothing changed). Only between
     steps with no slot given out since the last one; never with a batch (a file's slots are
     its columns)."""
-    if core._want_batch or core.tracks.has_pending:
-        return None
+    min_dead = MIN_DEAD if min_dead is None else min_dead
+    if core._want_batch or core.tracks.has_pending or core.net.N < min_dead:
+        return None  # (fewer slots than min_dead: none to count, every keyframe of a usual run)
     dead = dead_slots(core)
-    if len(dead) < max(MIN_DEAD if min_dead is None else min_dead, core.net.N - len(dead)):
+    if len(dead) < max(min_dead, core.net.N - len(dead)):
         return None
     for n in dead:
         core._retired_rows[core.tracks.key[n]] = pack_row(core.st, n)
