@@ -33,7 +33,8 @@ import torch
 from . import geometry as geo
 from .fallback import check_estimate, fresh_window, hold, reanchored, restart
 from .model.rollout import State
-from .model.stream_engine import StreamEngine, grow_state
+from .model.stream_engine import StreamEngine
+from .online_slots import SlotsMixin
 from .online_steps import (  # noqa: F401 (re-exported)
     batch_reads,
     initial_step,
@@ -50,14 +51,13 @@ from .records import (
     odometry_yaw_step,
     tick_record,
 )
-from .slot_retire import retire_dead, with_rows
 from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
 from .smoother_odometry import with_position_ramp_of
 from .track_heights import Camera, TrackHeights  # noqa: F401 (re-exported)
 from .track_slots import TrackSlots
 
 
-class OnlineCore:
+class OnlineCore(SlotsMixin):
     """The online estimator of one sequence, stepped one keyframe at a time.
 
     ``model``: a ViewBirdiformer; ``camera``: a :class:`Camera` (or a sequence); ``cfg``: the
@@ -75,7 +75,7 @@ class OnlineCore:
     after each frame t (e.g. ``scripts/state_guides.py``: the camera's motion known).
 
     Tracks have keys, slots and nodes (:class:`~hybrid_vb.track_slots.TrackSlots`, held as
-    :attr:`tracks`)."""
+    :attr:`tracks`); the slot methods are :class:`~hybrid_vb.online_slots.SlotsMixin`'s."""
 
     def __init__(self, model, camera, cfg: SmootherConfig, refine: bool = True,
                  smoothed: str = "off", full_odometry: bool = False, on_prediction=None,
@@ -106,41 +106,6 @@ class OnlineCore:
         self.last: FrameRecord | None = None
         # the drift ramp's clock, kept for the frames a read can still ask for (all with a batch)
         self.clock = DriftClock(None if self._want_batch else 2 * self.cfg.window + 2)
-
-    # ------------------------------------------------------------------ slots and nodes
-    def slot(self, key: int) -> int:
-        """The slot of track ``key`` (an int), given out on first use."""
-        n = self.tracks.slot(key)
-        for old, node in self.tracks.take_forgotten():  # its node now is another track's
-            self._retired_rows.pop(old, None)
-            self.heights.samples.pop(node, None)
-        return n
-
-    def retire_dead(self, min_dead: int | None = None) -> dict[int, int] | None:
-        """Give back the slots nothing reads any more (:func:`hybrid_vb.slot_retire.
-        retire_dead`); returns old slot -> new slot of those kept (None: nothing changed)."""
-        return retire_dead(self, min_dead)
-
-    def reserve(self, keys) -> None:
-        """Give slots to ``keys`` now, in this order (a file's columns: slot = column)."""
-        for k in keys:
-            self.tracks.slot(int(k))
-
-    @property
-    def slot_of(self) -> dict[int, int]:
-        """Node -> slot."""
-        return self.tracks.slot_of
-
-    def _grow(self) -> None:
-        pending = self.tracks.take_pending()
-        if not pending:
-            return
-        self.net.grow(pending)
-        if self.st is not None:
-            blank = self.net.blank(len(pending))
-            back = [(i, self._retired_rows.pop(k)) for i, k in enumerate(pending)
-                    if k in self._retired_rows]
-            self.st = grow_state(self.st, with_rows(blank, back) if back else blank)
 
     # ------------------------------------------------------------------ steps
     def step(self, boxes: dict[int, np.ndarray], odometry=None,

@@ -33,7 +33,6 @@ import math
 import re
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -41,173 +40,29 @@ import torch
 
 from . import distributed
 from .data.eth_ucy import TRAIN_SCENES
-from .data.render import CONDITIONS, CameraConfig, RenderConfig, random_cameras, render_scene
-from .data.splits import cross_train_scenes
+from .data.render import CONDITIONS
 from .errors import HybridVBError
-from .metrics import error_terms, summarize
 from .model.bptt import RolloutWindows, window_loss
 from .model.checkpoint import build_model, load_checkpoint, save_checkpoint
 from .model.config import ModelConfig, TrainConfig
-from .model.dataset import FrameDataset, map_batch, perturb_inputs, select_rows
+from .model.dataset import FrameDataset, perturb_inputs, select_rows
 from .model.losses import Criterion
-from .model.rollout import one_step, rollout_sequences
 from .npzio import check_distinct, check_writable
+from .train_data import every_kth, part_sequences, refresh_rollout_states
+from .train_data import part_cameras as part_cameras  # re-exported: tests and scripts
+from .train_data import split_sequences as split_sequences
+from .train_steps import (
+    _global_terms,
+    _to_device,
+    initial_weights,
+    shard_masked_mean,
+    update_ema,
+    validation_metrics,
+)
 
 
 class NonFiniteLoss(HybridVBError):
     pass
-
-
-def split_sequences(scene: str, split: str, part: str, condition: str, seed: int = 0,
-                    render: RenderConfig | None = None,
-                    cameras: list[CameraConfig] | None = None) -> list:
-    """The sequences of one part: intra = the scene's own part; cross = the part of the two
-    other scenes (train / val) or all of ``scene`` (test). ``cameras``: the i-th sequence of
-    each scene is rendered with camera ``i % len(cameras)`` (same sequences, many cameras)."""
-    if cameras:
-        out = []
-        for c, cam in enumerate(cameras):
-            got = split_sequences(scene, split, part, condition, seed,
-                                  replace(render or RenderConfig(condition=condition),
-                                          camera=cam))
-            out.extend(q for i, q in enumerate(got) if i % len(cameras) == c)
-        return out
-    cfg = render or RenderConfig(condition=condition)
-    if scene == "all":  # the union of the three training scenes' parts (intra split only)
-        if split != "intra":
-            raise HybridVBError("--scene all needs --split intra")
-        scenes = list(TRAIN_SCENES)
-    elif split == "intra" or part == "test":
-        scenes = [scene]
-    else:
-        scenes = list(cross_train_scenes(scene))
-    out = []
-    for s in scenes:
-        out.extend(q for q in render_scene(s, split, part, cfg, seed=seed) if q.N > 0)
-    return out
-
-
-def part_cameras(cfg: TrainConfig, part: str) -> list[CameraConfig] | None:
-    """The random cameras a part is rendered with (``cfg.cameras`` of them; train and val
-    drawn apart), or None for the default camera."""
-    if not cfg.cameras:
-        return None
-    return random_cameras(cfg.cameras, cfg.camera_seed + (part != "train"))
-
-
-def part_sequences(cfg: TrainConfig, part: str) -> list:
-    """The train or val sequences ``cfg`` trains on (its scene, split, condition, cameras)."""
-    return split_sequences(cfg.scene, cfg.split, part, cfg.condition,
-                           cameras=part_cameras(cfg, part))
-
-
-def initial_weights(net, cfg: TrainConfig) -> None:
-    """Load ``cfg.init``'s weights into ``net`` (same architecture, or a one-line error)."""
-    if not cfg.init:
-        return
-    if not Path(cfg.init).is_file():
-        raise HybridVBError(f"--init {cfg.init}: no such file")
-    src, src_cfg, _, _ = load_checkpoint(cfg.init, plain=True)
-    from .model.ensemble import Ensemble
-
-    if isinstance(src, Ensemble):
-        raise HybridVBError(f"--init {cfg.init}: an ensemble of networks; start from one "
-                            "network's checkpoint")
-    a, b = src_cfg.model.architecture(), cfg.model.architecture()
-    if a != b:
-        diff = {k: v for k, v in a.items() if b[k] != v}
-        raise HybridVBError(f"--init {cfg.init}: its model differs from the one asked for "
-                            f"({diff}); pass the same --model / ablation flags")
-    net.load_state_dict(src.state_dict())
-
-
-def validation_metrics(model, val_seqs, smooth_states: bool, select: str = "score") -> dict:
-    model.eval()
-    with torch.inference_mode():
-        os_res = one_step(model, val_seqs, smooth_states)
-        ro_res = rollout_sequences(model, val_seqs, smooth_states) \
-            if getattr(model, "predicts_camera", True) else None
-    m = summarize([error_terms(s, r["camera"], r["positions"], "one-step")
-                   for s, r in zip(val_seqs, os_res)])
-    out = {"os_dx": m["dx"], "os_dt": m["dt"], "os_dr": m["dr"]}
-    if ro_res is not None:
-        r = summarize([error_terms(s, e["camera"], e["positions"], "rollout")
-                       for s, e in zip(val_seqs, ro_res)])
-        out.update(ro_dx=r["dx"], ro_dt=r["dt"], ro_dr=r["dr"])
-        out["score"] = (r["dx"] + r["dt"] if select == "rollout" else
-                        out["os_dx"] + 5 * out["os_dr"] + out["os_dt"] + 0.1 * (r["dx"] + r["dt"]))
-    else:
-        out["score"] = out["os_dx"]
-    model.train()
-    return out
-
-
-def refresh_rollout_states(model, ds: FrameDataset, smooth_states: bool):
-    """Run the model over the training sequences and hand its states to the dataset."""
-    model.eval()
-    with torch.no_grad():
-        res = rollout_sequences(model, ds.sequences, smooth_states)
-    model.train()
-    pos, vel, st, hv, cams, ps, vs, es = [], [], [], [], [], [], [], []
-    for r in res:
-        ins = r["in_state"]
-        prev = np.zeros_like(ins)
-        prev[1:] = ins[:-1]
-        pos.append(np.nan_to_num(r["positions"], nan=0.0).reshape(-1, 2))
-        vel.append(np.nan_to_num(r["velocities"], nan=0.0).reshape(-1, 2))
-        st.append(ins.reshape(-1))
-        hv.append((ins & prev).reshape(-1))
-        cams.append(r["camera"])
-        ps.append(r["pos_std"].reshape(-1))
-        vs.append(r["vel_std"].reshape(-1))
-        es.append(r["ego_std"])
-    ds.set_rollout_states(np.concatenate(pos), np.concatenate(vel), np.concatenate(st),
-                          np.concatenate(hv), np.concatenate(ps), np.concatenate(vs), cams, es)
-
-
-def every_kth(seqs: list, max_count: int | None) -> list:
-    """At most ``max_count`` of ``seqs``, evenly spaced (every k-th); all when None."""
-    if not max_count or len(seqs) <= max_count:
-        return list(seqs)
-    return list(seqs[::math.ceil(len(seqs) / max_count)])[:max_count]
-
-
-@torch.no_grad()
-def update_ema(ema: torch.nn.Module, net: torch.nn.Module, decay: float) -> None:
-    """``ema <- decay * ema + (1 - decay) * net``, parameter by parameter (buffers copied)."""
-    for pe, p in zip(ema.parameters(), net.parameters()):
-        pe.mul_(decay).add_(p.detach().to(pe.device), alpha=1.0 - decay)
-    for be, b in zip(ema.buffers(), net.buffers()):
-        be.copy_(b.to(be.device))
-
-
-def shard_masked_mean(world: int):
-    """Under DDP, the masked mean :class:`Criterion` takes: one rank's share of the global
-    batch's mean, ``world * sum_rank / count_global`` (the counts all-reduced), so that DDP's
-    average of the rank gradients is the gradient of the single-process loss of the global
-    batch. The per-frame ``.mean()`` terms need no correction: the shards are equally large.
-    None for one process (the plain mean)."""
-    if world == 1:
-        return None
-
-    def share_of_global_mean(x, mask):
-        m = mask.to(x.dtype)
-        n_global = distributed.all_reduce_sum(m.sum().detach())
-        return world * (x * m).sum() / n_global.clamp(min=1.0)
-
-    return share_of_global_mean
-
-
-def _global_terms(losses: dict) -> dict[str, float]:
-    """The loss terms averaged over the ranks (= the global batch's terms), as floats."""
-    names = list(losses)
-    vals = distributed.all_reduce_mean(torch.stack([losses[k].detach() for k in names]))
-    return {k: float(v) for k, v in zip(names, vals)}
-
-
-def _to_device(batch: dict, dev: torch.device) -> dict:
-    """Every tensor of a :meth:`FrameDataset.batch` (the inputs' too) on ``dev``."""
-    return map_batch(batch, lambda v: v.to(dev) if torch.is_tensor(v) else v)
 
 
 def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val_seqs=None,

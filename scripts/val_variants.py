@@ -22,7 +22,7 @@ from hybrid_vb.data.render import CameraConfig, RenderConfig
 from hybrid_vb.model.checkpoint import load_checkpoint
 from hybrid_vb.smooth import DEFAULT_CHECKPOINT
 from hybrid_vb.smoother import SmootherConfig
-from hybrid_vb.train import split_sequences
+from hybrid_vb.train_data import split_sequences
 
 
 def parse_value(cur, v: str):

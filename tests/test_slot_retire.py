@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import hybrid_vb.online as online
+import hybrid_vb.online_slots as online_slots
 import hybrid_vb.slot_retire as slot_retire
 import hybrid_vb.track_slots as track_slots
 from hybrid_vb import OnlineEstimator
@@ -46,13 +46,13 @@ def test_retired_ids_come_back_to_their_state_and_nothing_changes(walk, est, mon
     K, size, h = walk[:3]
     monkeypatch.setattr(slot_retire, "MIN_DEAD", 8)
     restored = []
-    spy = online.with_rows
+    spy = online_slots.with_rows
 
     def counting(blank, rows):
         restored.append(len(rows))
         return spy(blank, rows)
 
-    monkeypatch.setattr(online, "with_rows", counting)
+    monkeypatch.setattr(online_slots, "with_rows", counting)
     a = OnlineEstimator(K, size, h, estimator=est)
     b = OnlineEstimator(K, size, h, estimator=est)
     b._retire = False

@@ -123,7 +123,7 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
     ``cameras`` / ``camera_seed``: the other val cameras (:func:`calibration_cameras`)."""
     from ..data.render import RenderConfig
     from ..model.checkpoint import load_checkpoint, save_checkpoint
-    from ..train import split_sequences
+    from ..train_data import split_sequences
 
     model, tcfg, calib, meta = load_checkpoint(path)
     if not getattr(model, "predicts_camera", True):

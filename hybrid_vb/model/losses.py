@@ -36,7 +36,7 @@ class Criterion:
     def __init__(self, cfg: TrainConfig, masked_mean=None):
         """``masked_mean(x, mask) -> scalar``: how every masked mean is taken (default: over
         this batch; distributed training passes one rank's share of the global batch's mean,
-        :func:`hybrid_vb.train.shard_masked_mean`)."""
+        :func:`hybrid_vb.train_steps.shard_masked_mean`)."""
         self.cfg = cfg
         self.kind = cfg.model.kind
         self.masked_mean = masked_mean or _masked_mean
