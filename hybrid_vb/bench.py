@@ -257,21 +257,24 @@ def main(argv=None) -> int:
                  "scaleout_sequences", "scaleout_repeats"):
         if getattr(a, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be at least 1")
-    try:  # before the minutes of measuring, not after them
-        check_writable(a.out, f"--out {a.out}")
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    if a.only_scaleout:
-        return _scaleout_main(a, argv)
-    if a.only_inputs:
-        return _inputs_main(a, argv)
+    if a.checkpoint is not None and (a.only_scaleout or a.only_inputs):
+        p.error("--checkpoint times a model; --only-scaleout and --only-inputs time the "
+                "shipped one and the input corrections")
     import torch
 
     from .smooth import Estimator
 
-    torch.set_num_threads(1)
-    est = Estimator(a.checkpoint)
+    try:  # before the minutes of measuring, not after them
+        check_writable(a.out, f"--out {a.out}")
+        if a.only_scaleout:
+            return _scaleout_main(a, argv)
+        if a.only_inputs:
+            return _inputs_main(a, argv)
+        torch.set_num_threads(1)
+        est = Estimator(a.checkpoint)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     rows = []
     text = [f"Machine: {machine()}  \nCommand: `python -m hybrid_vb.bench "
             f"{' '.join(argv if argv is not None else sys.argv[1:])}`".rstrip(), ""]

@@ -66,12 +66,16 @@ def _calibrated_config(checkpoint: Path, protocol: str):
     """The :class:`~hybrid_vb.smoother.SmootherConfig` of ``checkpoint``'s calibration for
     ``protocol``, read without building the model; None for a file that is not a readable
     checkpoint with a calibration."""
+    import warnings
+
     import torch
 
     from .smoother import SmootherConfig
 
     try:
-        calib = torch.load(checkpoint, map_location="cpu", weights_only=True)["calibration"]
+        with warnings.catch_warnings():  # a bad file is named by the model's own load
+            warnings.simplefilter("ignore")
+            calib = torch.load(checkpoint, map_location="cpu", weights_only=True)["calibration"]
     except Exception:
         return None
     if not isinstance(calib, dict):

@@ -326,8 +326,8 @@ def main(argv=None) -> int:
         if a.bptt < 0 or a.bptt_batch <= 0 or a.bptt_refresh <= 0 or a.cameras < 0:
             raise HybridVBError("--bptt and --cameras must be >= 0, --bptt-batch and "
                                 "--bptt-refresh positive")
-        if a.init and not Path(a.init).is_file():
-            raise HybridVBError(f"--init {a.init}: no such file")
+        if a.init:  # a missing or unreadable file named before the data is rendered
+            load_checkpoint(a.init, plain=True, name="--init")
         for flag, value in (("--out", a.out), ("--loss-log", a.loss_log)):
             if value is not None:  # checked before the training, not after it
                 if Path(value).is_dir():

@@ -4,8 +4,6 @@ split over DistributedDataParallel ranks."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import torch
 
 from . import distributed
@@ -21,9 +19,7 @@ def initial_weights(net, cfg: TrainConfig) -> None:
     """Load ``cfg.init``'s weights into ``net`` (same architecture, or a one-line error)."""
     if not cfg.init:
         return
-    if not Path(cfg.init).is_file():
-        raise HybridVBError(f"--init {cfg.init}: no such file")
-    src, src_cfg, _, _ = load_checkpoint(cfg.init, plain=True)
+    src, src_cfg, _, _ = load_checkpoint(cfg.init, plain=True, name="--init")
     from .model.ensemble import Ensemble
 
     if isinstance(src, Ensemble):

@@ -64,7 +64,10 @@ def test_calibration_names_a_missing_checkpoint(tmp_path, capsys):
 
     missing = tmp_path / "none.pt"
     assert calibration_main([str(missing)]) == 2
-    assert capsys.readouterr().err.strip() == f"error: {missing}: no such checkpoint"
+    assert capsys.readouterr().err.strip() == f"error: {missing}: no such file"
+    assert calibration_main([str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip() == (f"error: {tmp_path}: is a folder, not a "
+                                               "checkpoint file")
 
 
 def test_a_file_in_the_way_of_a_written_file(tmp_path, blocker, capsys):
@@ -174,3 +177,45 @@ def test_a_folder_that_exists_but_takes_no_files_is_named_so(capsys):
     assert smooth_main([str(ex), "--out", "/proc/x.npz", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "cannot write to the folder /proc (the folder exists but takes no new files)" in err
+
+
+def test_bad_checkpoint_files_are_one_line_errors_naming_the_option(tmp_path, capsys):
+    """A folder, a text file, a truncated archive, a bare tensor, a dict without a config: each
+    one line naming the option it came from (smooth's --checkpoint, train's --init, bench's
+    --checkpoint), no torch warning or traceback."""
+    import torch
+
+    from hybrid_vb.bench import main as bench_main
+    from hybrid_vb.estimator import DEFAULT_CHECKPOINT
+    from hybrid_vb.smooth import main as smooth_main
+    from hybrid_vb.train import main as train_main
+
+    ex = Path(__file__).resolve().parents[1] / "examples" / "hotel_ideal.npz"
+    (tmp_path / "text.pt").write_text("hello\n")
+    data = DEFAULT_CHECKPOINT.read_bytes()
+    (tmp_path / "trunc.pt").write_bytes(data[: len(data) // 2])
+    torch.save(torch.zeros(3), tmp_path / "tensor.pt")
+    blob = torch.load(DEFAULT_CHECKPOINT, weights_only=True)
+    torch.save({k: v for k, v in blob.items() if k != "config"}, tmp_path / "noconfig.pt")
+    torch.save({k: v for k, v in blob.items() if k != "state_dict"}, tmp_path / "noweights.pt")
+    (tmp_path / "folder.pt").mkdir()
+    said = {"folder.pt": "is a folder, not a checkpoint file",
+            "text.pt": "not a readable checkpoint", "trunc.pt": "not a readable checkpoint",
+            "tensor.pt": "not a hybrid_vb checkpoint",
+            "noconfig.pt": "its training config is missing or malformed",
+            "noweights.pt": "holds no weights"}
+    for name, what in said.items():
+        ck = tmp_path / name
+        assert smooth_main([str(ex), "--checkpoint", str(ck), "--out", str(tmp_path / "o.npz"),
+                            "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"error: --checkpoint {ck}: {what}") and err.count("\n") == 1, err
+    bad = tmp_path / "text.pt"
+    assert train_main(["--scene", "hotel", "--split", "intra", "--out", str(tmp_path / "m.pt"),
+                       "--init", str(bad), "--steps", "1"]) == 2
+    assert capsys.readouterr().err.startswith(f"error: --init {bad}: not a readable checkpoint")
+    assert bench_main(["--checkpoint", str(bad), "--only-stream", "--out",
+                       str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: --checkpoint {bad}: not a readable") and "Traceback" not in err
+    assert not (tmp_path / "o.npz").exists() and not (tmp_path / "m.pt").exists()

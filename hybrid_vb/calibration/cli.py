@@ -55,9 +55,10 @@ def main(argv=None) -> int:
     if a.cameras < 0:
         p.error("--cameras must be >= 0")
     try:
+        from ..model.checkpoint import load_checkpoint
+
         for ck in a.checkpoints:  # each is rewritten in place: checked before the work
-            if not Path(ck).is_file():
-                raise HybridVBError(f"{ck}: no such checkpoint")
+            load_checkpoint(ck, name="")  # a one-line error for a missing or bad file
             check_writable(Path(ck).parent, str(ck))
         backend = parallel.from_args(a)
         for ck in a.checkpoints:

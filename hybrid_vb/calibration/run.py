@@ -125,7 +125,7 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
     from ..model.checkpoint import load_checkpoint, save_checkpoint
     from ..train_data import split_sequences
 
-    model, tcfg, calib, meta = load_checkpoint(path)
+    model, tcfg, calib, meta = load_checkpoint(path, name="")
     if not getattr(model, "predicts_camera", True):
         raise ValueError("only ViewBirdiformer checkpoints drive the smoother")
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import warnings
 from pathlib import Path
 
 import torch
@@ -59,31 +60,47 @@ def save_checkpoint(path, model, train_cfg: TrainConfig, calibration: dict | Non
     return path
 
 
-def load_checkpoint(path, plain: bool = False) -> tuple[torch.nn.Module, TrainConfig, dict,
-                                                         dict]:
+def load_checkpoint(path, plain: bool = False, name: str = "--checkpoint"
+                    ) -> tuple[torch.nn.Module, TrainConfig, dict, dict]:
     """``(model in eval mode, train config, calibration dict, meta dict)``; a bad file raises
     :class:`ConfigError` with one line. With ``config.model.mirror_average`` the model is the
     network wrapped in :class:`~hybrid_vb.model.mirror.MirrorAveraged` (inference), unless
     ``plain`` (the bare network, e.g. to train from). A checkpoint with ``members`` is an
     :class:`~hybrid_vb.model.ensemble.Ensemble` of them (each wrapped likewise; ``plain``: an
-    ensemble of bare networks)."""
+    ensemble of bare networks). ``name``: the option the path came from, first in every error
+    (``""``: the path alone, for a positional argument)."""
     path = Path(path)
+    label = f"{name} {path}" if name else str(path)
+    if path.is_dir():
+        raise ConfigError(f"{label}: is a folder, not a checkpoint file")
     if not path.is_file():
-        raise ConfigError(f"--checkpoint {path}: no such file")
+        raise ConfigError(f"{label}: no such file")
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch's warnings about the file: the error says it
+            warnings.simplefilter("ignore")
+            blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
         said = (str(exc).strip().splitlines() or [""])[0]
         said = said.split(". ")[0][:100]  # torch's first sentence, not its advice
-        raise ConfigError(f"--checkpoint {path}: not a readable checkpoint (a file torch.save "
+        if said.startswith("[enforce fail") or isinstance(exc, (KeyError, EOFError)):
+            # torch's internals ('KeyError: 101'), not words for the user
+            raise ConfigError(f"{label}: not a readable checkpoint (not a file torch.save "
+                              "wrote, or a damaged or truncated one)") from None
+        raise ConfigError(f"{label}: not a readable checkpoint (a file torch.save "
                           f"wrote is expected; torch.load: {type(exc).__name__}"
                           f"{': ' + said if said else ''})") from None
     if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
-        raise ConfigError(f"--checkpoint {path}: not a hybrid_vb checkpoint")
-    cfg = TrainConfig.from_dict(blob["config"])
+        raise ConfigError(f"{label}: not a hybrid_vb checkpoint")
+    try:
+        cfg = TrainConfig.from_dict(blob["config"])
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ConfigError(f"{label}: its training config is missing or malformed "
+                          f"({type(exc).__name__}: {str(exc)[:100]})") from None
+    if "state_dict" not in blob:
+        raise ConfigError(f"{label}: holds no weights ('state_dict')")
     members = blob.get("members", [])
     if not isinstance(members, list):
-        raise ConfigError(f"--checkpoint {path}: 'members' is not a list of weights")
+        raise ConfigError(f"{label}: 'members' is not a list of weights")
     nets = []
     for i, sd in enumerate([blob["state_dict"]] + members):
         net = build_model(cfg.model)
@@ -91,7 +108,7 @@ def load_checkpoint(path, plain: bool = False) -> tuple[torch.nn.Module, TrainCo
             net.load_state_dict(sd)
         except (RuntimeError, TypeError, AttributeError) as exc:
             what = "weights" if i == 0 else f"member {i}'s weights"
-            raise ConfigError(f"--checkpoint {path}: {what} do not fit the config "
+            raise ConfigError(f"{label}: {what} do not fit the config "
                               f"({str(exc).splitlines()[0]})") from None
         net.eval()
         if cfg.model.mirror_average and not plain:
