@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -69,6 +70,13 @@ def main(argv=None) -> int:
     p.add_argument("--refine", choices=("on", "off"), default="on")
     p.add_argument("--frames", type=int, default=None, help="stop after this many frames")
     a = p.parse_args(argv)
+    if not (np.isfinite(a.fps) and a.fps > 0):
+        p.error(f"--fps must be a positive number of frames per second, got {a.fps:g}")
+    if a.frames is not None and a.frames < 1:
+        p.error(f"--frames must be at least 1, got {a.frames}")
+    # the library's warnings (a gap in the stream, a rate that misses its steps) on one line
+    warnings.showwarning = lambda message, category, *_: print(
+        f"warning: {message} ({category.__name__})", file=sys.stderr)
     fx, fy, cx, cy = a.intrinsics
     K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
     try:  # one line, as the library's commands do

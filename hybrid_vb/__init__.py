@@ -17,10 +17,11 @@ import importlib
 __version__ = "0.1.0"
 
 _LAZY = {"OnlineEstimator": "stream", "FrameEstimate": "stream",
-         "StreamInputError": "stream", "StreamGapWarning": "stream"}
+         "StreamInputError": "stream", "StreamGapWarning": "stream",
+         "StreamRateWarning": "stream"}
 
 __all__ = ["OnlineEstimator", "FrameEstimate", "StreamInputError", "StreamGapWarning",
-           "__version__"]
+           "StreamRateWarning", "__version__"]
 
 
 def __getattr__(name: str):

@@ -52,6 +52,17 @@ class StreamGapWarning(UserWarning):
 GAP_WARN_S = 0.2
 
 
+class StreamRateWarning(UserWarning):
+    """The stream's frames miss the network's 0.4 s steps: :data:`RATE_WARN_STEPS` keyframes
+    in a row came past the 0.02 s tolerance, so each step the network takes is longer than
+    0.4 s and the speeds it sees are off by as much (a file at that rate is refused:
+    FORMAT.md's frame-rate rule). Given once per estimator (and again after ``reset``)."""
+
+
+#: late keyframes in a row (each past the tolerance) that say the rate misses the steps
+RATE_WARN_STEPS = 3
+
+
 @dataclass(frozen=True)
 class FrameEstimate:
     """The estimate for one frame, in the first camera's frame (FORMAT.md, as ``result.npz``).
@@ -184,6 +195,8 @@ class OnlineEstimator:
                                 batch_speed_prior=self.estimator.batch_speed_prior)
         self._ids: dict[int, int] = {}  # slot -> track id
         self._clock = KeyframeClock()
+        self._late_run: list[tuple[float, float]] = []  # (stamp, offset) of late keyframes
+        self._rate_warned = False
         self._odometry: list = []  # readings since the last keyframe
         self._keys: list[tuple[float, FrameEstimate]] = []  # the last two keyframes
         self.last_record: FrameRecord | None = None  # the core's record of the last keyframe
@@ -258,6 +271,9 @@ class OnlineEstimator:
             warnings.warn(f"frame at {stamp:g} s comes {tick.offset:.2f} s after its 0.4 s "
                           "step was due (frames missing?): the network takes the gap as one "
                           "step, and the estimate may jump", StreamGapWarning, stacklevel=2)
+            self._late_run = []  # a gap is a dropped frame, not the rate
+        elif tick.keyframe and not first:
+            self._watch_rate(stamp, tick)
         if not first:
             self._odometry.append(odo)
         if not tick.keyframe:
@@ -270,6 +286,28 @@ class OnlineEstimator:
         est = self._keyframe_estimate(rec, stamp, tick.offset, dropped)
         self._keys = (self._keys + [(stamp, est)])[-2:]
         return _copy(est)  # the caller's to change: propagation reads the kept one
+
+    def _watch_rate(self, stamp: float, tick) -> None:
+        """Warn once (:class:`StreamRateWarning`) when :data:`RATE_WARN_STEPS` keyframes in a
+        row came late, each past the tolerance but short of a gap: a rate that misses the
+        steps, not a dropped frame."""
+        if not tick.late:
+            self._late_run = []
+            return
+        self._late_run.append((stamp, tick.offset))
+        if self._rate_warned or len(self._late_run) < RATE_WARN_STEPS:
+            return
+        import warnings
+
+        self._rate_warned = True
+        run = self._late_run
+        mean = sum(o for _, o in run) / len(run)
+        warnings.warn(f"the frames miss the network's 0.4 s steps: the keyframes at "
+                      f"{', '.join(f'{t:g}' for t, _ in run)} s each came about {mean:.3f} s "
+                      f"late (past the {self._clock.tolerance:g} s tolerance), so every step "
+                      f"the network takes is {100 * mean / 0.4:.0f} % long and so are its "
+                      "speeds; give frames at 25 Hz or more, or at 2.5, 5 or 10 Hz (a file at "
+                      "this rate is refused)", StreamRateWarning, stacklevel=3)
 
     def _timestamp(self, timestamp) -> float:
         try:

@@ -351,3 +351,33 @@ def test_fallbacks_on_a_failing_frame_are_the_files_too(est, tmp_path, monkeypat
     assert es[3].refine_failed and not es[4].refine_failed
     np.testing.assert_array_equal(es[3].camera, es[2].camera)
     assert np.isfinite(es[-1].camera).all()
+
+
+def test_a_rate_that_misses_the_steps_warns_once_a_dropped_frame_does_not(est):
+    """At 7 fps every keyframe comes 0.029 s late (past the 0.02 s tolerance: a file at that
+    rate is refused): after three in a row the stream says so once (StreamRateWarning, naming
+    the share the steps are too long). 25 and 30 fps, a dropped keyframe frame at 25 fps, and
+    10 Hz say nothing."""
+    import warnings
+
+    from hybrid_vb import StreamGapWarning, StreamRateWarning
+
+    seq = mot25(T=71, odometry=False)
+
+    def run(fps, n=40, skip=()):
+        o = OnlineEstimator(seq.intrinsics, seq.image_size, seq.camera_height,
+                            seq.pedestrian_height, refine=False, estimator=est)
+        with warnings.catch_warnings(record=True) as got:
+            warnings.simplefilter("always")
+            for i in range(n):
+                if i not in skip:
+                    o.update(frame_boxes(seq, i), i / fps)
+        return [w for w in got if issubclass(w.category, (StreamRateWarning,
+                                                          StreamGapWarning))]
+
+    slow = run(7)
+    assert len(slow) == 1 and slow[0].category is StreamRateWarning
+    assert "keyframes at 0.428571, 0.857143, 1.28571 s" in str(slow[0].message)
+    assert "7 % long" in str(slow[0].message)
+    assert run(25) == [] and run(30) == [] and run(10) == []
+    assert run(25, skip={10}) == []  # one late keyframe (0.04 s): a dropped frame, no rate
