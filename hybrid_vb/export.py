@@ -14,7 +14,10 @@
   (Aligning with ``-a`` would hide the drift that ``dt`` measures, and a mirror error.)
 
 Every number is written at full precision (it parses back to the same float); the files are
-written atomically (a temporary file in the target folder, then ``os.replace``).
+written atomically (a temporary file in the target folder, then ``os.replace``), their folders
+made when missing. The CSV's ``frame`` is a frame number and the TUM file's first column
+seconds: to join the two, match ``frame`` to the result's ``frame_ids`` (docs/FORMAT.md,
+"Exports").
 """
 
 from __future__ import annotations

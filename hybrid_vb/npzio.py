@@ -30,6 +30,8 @@ def read_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
     holds an object (pickled) array in any key.
     """
     path = Path(path)
+    if path.is_dir():
+        raise FormatError(f"{path}: is a folder, not a .npz file")
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
     try:

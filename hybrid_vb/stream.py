@@ -146,7 +146,6 @@ class OnlineEstimator:
             except ValueError as exc:
                 raise StreamInputError(str(exc)) from None
         if estimator is None:
-            from pathlib import Path
 
             from .smooth import Estimator
 
@@ -154,8 +153,6 @@ class OnlineEstimator:
                     window, numbers.Integral) or window < 2):
                 raise StreamInputError(f"window must be a whole number of steps >= 2, got "
                                        f"{window!r}")
-            if checkpoint is not None and not Path(checkpoint).is_file():
-                raise StreamInputError(f"checkpoint {checkpoint}: no such file")
             try:
                 estimator = Estimator(checkpoint, None if window is None else int(window))
             except HybridVBError as exc:  # an unreadable checkpoint: one line, a ValueError

@@ -180,6 +180,9 @@ def test_not_an_npz(tmp_path):
         load_sequence(p3)
     with pytest.raises(FormatError, match="no such file"):
         load_sequence(tmp_path / "absent.npz")
+    (tmp_path / "folder.npz").mkdir()
+    with pytest.raises(FormatError, match="folder.npz: is a folder, not a .npz file$"):
+        load_result(tmp_path / "folder.npz")
 
 
 def test_other_value_rules(tmp_path):
