@@ -36,7 +36,7 @@ def usage() -> str:
              "hybrid-vb-COMMAND):"]
     for name, (_, what) in COMMANDS.items():
         lines += textwrap.wrap(what, 96, initial_indent=f"  {name:<12} ",
-                               subsequent_indent=" " * 15)
+                               subsequent_indent=" " * 15, break_on_hyphens=False)
     lines += ["", "live use from Python: from hybrid_vb import OnlineEstimator "
               "(README, 'Live use')"]
     return "\n".join(lines)

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from . import geometry as geo
+from .cli_text import plain
 from .data.render import CameraConfig
 from .errors import ConfigError
 from .npzio import check_writable, json_text, write_text_atomic
@@ -213,7 +214,7 @@ def main(argv=None) -> int:
     from .errors import quiet_pipe
 
     quiet_pipe(argv)
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.bench", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m hybrid_vb.bench", description=plain(__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", type=Path, default=None,
                    help="the model timed (default: the shipped rollout model, and for the "

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli_text import plain
 from .errors import HybridVBError
 from .metrics import error_terms, per_sequence, ratio_interval, summarize
 from .npzio import check_writable, json_text, write_text_atomic
@@ -134,7 +135,7 @@ def main(argv=None) -> int:
     from .errors import quiet_pipe
 
     quiet_pipe(argv)
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.score", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m hybrid_vb.score", description=plain(__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("sequences", type=Path,
                    help="a folder of sequence files with ground truth (results in it are "

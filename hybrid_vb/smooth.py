@@ -17,14 +17,14 @@ rollout feeds the file's frames one by one through the live API
 (:class:`hybrid_vb.stream.OnlineEstimator`, :mod:`hybrid_vb.feed`): a file's online result is
 what a stream of its frames gives.
 
-Physically meaningless boxes (foot, or for a half-height model centre, not below the horizon,
-wholly outside the image,
-absurd coordinates) are dropped and counted (``dropped_boxes``); a file with nothing usable is
-refused (:mod:`hybrid_vb.inputs`). With several inputs every one is validated first (each error
-on one line), then each sequence runs on its own: one that fails is named in one line and the
-others go on; the exit status is 0 when every sequence succeeded, else 2 (``N of M sequences
-failed``). Results are written atomically, so an interrupted run leaves only complete result
-files, and ``--skip-existing`` skips the inputs whose result is already there.
+Physically meaningless boxes (foot, or for a half-height model centre, not below the horizon;
+wholly outside the image; absurd coordinates) are dropped and counted (``dropped_boxes``); a
+file with nothing usable is refused (:mod:`hybrid_vb.inputs`). With several inputs every one
+is validated first (each error on one line), then each sequence runs on its own: one that fails
+is named in one line and the others go on; the exit status is 0 when every sequence
+succeeded, else 2 (``N of M sequences failed``). Results are written atomically, so an
+interrupted run leaves only complete result files, and ``--skip-existing`` skips the inputs
+whose result is already there.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from . import parallel
+from .cli_text import plain
 from .errors import ConfigError, HybridVBError
 from .estimator import (  # noqa: F401 (re-exported)
     DEFAULT_CHECKPOINT,
@@ -64,7 +65,7 @@ from .smoother_config import BATCH_SOLVES, ODOMETRY_RAMPS, ROBUST_MOTIONS
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.smooth", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m hybrid_vb.smooth", description=plain(__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("inputs", nargs="+", type=Path, metavar="SEQ",
                    help="sequence.npz files or folders of them")
@@ -121,14 +122,16 @@ def build_parser() -> argparse.ArgumentParser:
                    "default = the calibration's (off without odometry, on with a wheel's "
                    "full readings); on = also without them (pedestrians' error x0.94 on a "
                    "held-out draw, camera x0.97, its covariances a little wide on a dense "
-                   "scene: docs/RESULTS.md, session 21); off = nowhere")
+                   "scene: docs/RESULTS.md, 'Huber's kernel on the batch without odometry'); "
+                   "off = nowhere")
     p.add_argument("--odometry-ramps", choices=ODOMETRY_RAMPS, default="fixed",
                    help="with odometry, how fast the reported covariances widen for the "
                    "readings' slow errors (a scale error, a yaw bias): fixed = the ramps "
                    "chosen on the shipped example's simulated wheel, whatever the file's "
                    "odometry_sigma; scaled = times the file's stated sigma over that wheel's "
                    "(held out: a wheel twice as noisy, positions in95 0.96 against 0.87 "
-                   "fixed; one half as noisy 0.90 against 0.97; docs/RESULTS.md, session 22); "
+                   "fixed; one half as noisy 0.90 against 0.97; docs/RESULTS.md, 'The odometry's "
+                   "ramps and the sensor's stated sigma'); "
                    "yaw = only the heading's ramp scaled, the positions' fixed (default: "
                    "fixed)")
     parallel.add_arguments(p)

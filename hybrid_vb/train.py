@@ -4,8 +4,9 @@ Teacher forcing with the ground-truth t - 1 state makes every frame an independe
 training is batched over frames. Rollout robustness comes from perturbing that state and, with
 ``--rollout-mix`` (off by default) after the warm-up, from scheduled sampling: a share of the
 batches takes its t - 1 state from the model's own rollout of the training sequences
-(regenerated every ``rollout_refresh`` steps); ``--bptt`` trains on windows of the model's own
-rollout (how the shipped ``vb_r_all_noisy.pt`` was made, README "Train your own").
+(regenerated every 500 steps, ``TrainConfig.rollout_refresh``); ``--bptt`` trains on windows
+of the model's own rollout (how the shipped ``vb_r_all_noisy.pt`` was made, README "Train your
+own").
 The checkpoint kept is the one with the best validation score (one-step and rollout errors on
 the val part); it stores the weights and the whole config (``torch.load(weights_only=True)``).
 
@@ -39,6 +40,7 @@ import numpy as np
 import torch
 
 from . import distributed
+from .cli_text import plain
 from .data.eth_ucy import TRAIN_SCENES
 from .data.render import CONDITIONS
 from .errors import HybridVBError
@@ -214,7 +216,7 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.train", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m hybrid_vb.train", description=plain(__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scene", required=True, choices=TRAIN_SCENES + ("all",),
                    help="intra: the scene trained on (all: the union of the three); cross: the "
@@ -223,9 +225,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="intra: the scene's own train part; cross: the other training scenes "
                    "(the paper's -I / -C)")
     p.add_argument("--condition", default="noisy", choices=CONDITIONS,
-                   help="boxes to train on: ideal (exact) or noisy (default: noisy)")
+                   help="boxes to train on: ideal (exact), noisy (1 px per box edge, 5 %% "
+                   "missed) or tracked (noisy boxes and phantoms linked by a SORT tracker; "
+                   "default: noisy)")
     p.add_argument("--model", default="viewbirdiformer", choices=("viewbirdiformer",
-                                                                  "transmotion"))
+                                                                  "transmotion"),
+                   help="viewbirdiformer (camera and pedestrians; what smooth refines) or "
+                   "transmotion (the paper's on-ground motion baseline, no camera; default: "
+                   "viewbirdiformer)")
     p.add_argument("--out", required=True, type=Path, help="checkpoint file to write (.pt)")
     p.add_argument("--seed", type=int, default=0, help="weights and batches (default: 0)")
     p.add_argument("--minutes", type=float, default=10.0,
@@ -254,15 +261,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also train on the model's own rollouts: windows of K frames started "
                    "from its rollout state, rolled with gradients, scored on the camera's and "
                    "the pedestrians' motion since the window start (0: off)")
-    p.add_argument("--bptt-batch", type=int, default=16, help="windows per step")
-    p.add_argument("--bptt-weight", type=float, default=1.0, help="weight of the window loss")
+    p.add_argument("--bptt-batch", type=int, default=16,
+                   help="--bptt windows per step (default: 16)")
+    p.add_argument("--bptt-weight", type=float, default=1.0,
+                   help="weight of the --bptt window loss beside the per-frame loss "
+                   "(default: 1)")
     p.add_argument("--bptt-ped-weight", type=float, default=1.0,
-                   help="weight of the window loss's pedestrian term relative to the camera's")
+                   help="weight of the window loss's pedestrian term relative to the camera's "
+                   "(default: 1)")
     p.add_argument("--bptt-refresh", type=int, default=100,
-                   help="steps between re-rolling the sequences the windows start from")
+                   help="steps between re-rolling the sequences the --bptt windows start "
+                   "from (default: 100)")
     p.add_argument("--cameras", type=int, default=0, metavar="K",
                    help="render train and val with K random cameras (0: the default camera)")
-    p.add_argument("--camera-seed", type=int, default=1000, help="the draw of --cameras")
+    p.add_argument("--camera-seed", type=int, default=1000,
+                   help="the draw of --cameras (train: this seed, val: the next; default: "
+                   "1000)")
     p.add_argument("--select", choices=("score", "rollout"), default="score",
                    help="checkpoint choice on val: score (one-step + 0.1 rollout) or rollout "
                    "(rollout dx + dt)")

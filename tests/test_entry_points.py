@@ -26,7 +26,20 @@ def test_each_command_answers_help(name, capsys):
     except SystemExit as exc:  # argparse's --help
         rc = exc.code
     assert rc == 0
-    assert "usage: " in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "usage: " in out
+    for markup in (":class:`", ":func:`", ":mod:`", ":meth:`", "``"):  # reST of the API docs
+        assert markup not in out, f"{name} --help shows {markup!r}"
+
+
+def test_plain_help_text_drops_the_rest_markup():
+    from hybrid_vb.cli_text import plain
+
+    doc = ("Runs :class:`~hybrid_vb.stream.OnlineEstimator` and :func:`hybrid_vb.feed.x`\n"
+           "with ``--refine on``; see :mod:`hybrid_vb.inputs`::\n\n    code\n")
+    assert plain(doc) == ("Runs OnlineEstimator and hybrid_vb.feed.x\nwith --refine on; see "
+                          "hybrid_vb.inputs:\n\n    code\n")
+    assert plain(None) == ""
 
 
 def test_the_umbrella_command(capsys, tmp_path):

@@ -202,10 +202,19 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--out", required=True, type=Path, help="output folder")
     u.add_argument("--seed", type=int, default=0, help="noise seed of the new frames (default: 0)")
 
-    s = sub.add_parser("stats", help="markdown table of sequences, frames, visible pedestrians")
-    s.add_argument("--scenes", nargs="+", default=list(TRAIN_SCENES), choices=list(SCENES))
-    s.add_argument("--split", default="intra", choices=SPLITS)
-    s.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS)
+    s = sub.add_parser("stats", help="markdown table of sequences, frames, visible pedestrians",
+                       description="Render every part of each scene (as 'build' would, nothing "
+                       "written) and print one markdown row per scene, part and condition: "
+                       "sequences, frames, and mean visible pedestrians per frame (rows also "
+                       "on stderr as they come).")
+    s.add_argument("--scenes", nargs="+", default=list(TRAIN_SCENES), choices=list(SCENES),
+                   metavar="SCENE", help=f"scenes to count ({', '.join(SCENES)}; default: "
+                   f"{' '.join(TRAIN_SCENES)})")
+    s.add_argument("--split", default="intra", choices=SPLITS,
+                   help="intra or cross (DESIGN.md's data protocol; default: intra)")
+    s.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS,
+                   metavar="CONDITION", help=f"box conditions ({', '.join(CONDITIONS)}; "
+                   "default: all)")
     s.add_argument("--seed", type=int, default=0, help="noise seed (default: 0)")
     _camera_args(s)
 
@@ -214,8 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("export-mot", help="a sequence.npz's boxes -> MOTChallenge track file",
                        description="One row 'frame,id,left,top,width,height,1,-1,-1,-1' per "
                        "observed box; frame = frame_ids (t + 1 without them) + --frame-offset.")
-    e.add_argument("sequence", type=Path, metavar="SEQ.npz")
-    e.add_argument("--out", type=Path, required=True, metavar="TRACKS.txt")
+    e.add_argument("sequence", type=Path, metavar="SEQ.npz", help="the sequence.npz to export")
+    e.add_argument("--out", type=Path, required=True, metavar="TRACKS.txt",
+                   help="the MOT track file to write (atomically)")
     e.add_argument("--frame-offset", type=int, default=0, metavar="K",
                    help="add K to every frame number (MOT frames start at 1; default: "
                    "0)")
