@@ -311,13 +311,13 @@ def main(argv=None) -> int:
            "network": {}, "refine": {}}
     md = [f"Command: `{out['command']}`  \nMachine: {out['machine']}\n", LEGEND]
     try:
-        check_writable(a.out, f"--out {a.out}")  # before the hour of work, not after it
-        wanted = _checkpoint_names(a)
+        wanted = _checkpoint_names(a)  # first: a refused run makes no --out folder
         if not any((a.checkpoints / n).is_file() for n in wanted):
             raise ConfigError(f"--checkpoints {a.checkpoints}: none of the models this table "
                               f"reads by name is there ({', '.join(sorted(wanted)[:4])}, ...); "
                               "evaluate reads the shipped names (rename yours, or score "
                               "smooth --checkpoint's results with python -m hybrid_vb.score)")
+        check_writable(a.out, f"--out {a.out}")  # before the hour of work, not after it
         backend = parallel.from_args(a)
         for cond in a.conditions:
             for proto in a.protocols:

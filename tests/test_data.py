@@ -229,6 +229,12 @@ def test_cli_build_and_validate(tmp_path, capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     assert rc == 2 and len(lines) == 3
     assert lines[0].startswith("ok") and "not a .npz" in lines[1] and "pickled" in lines[2]
+    (tmp_path / "none").mkdir()  # an empty folder is said and fails the run, as smooth's does
+    assert data_main(["validate", str(tmp_path / "none"), str(files[0])]) == 2
+    captured = capsys.readouterr()
+    lines = captured.out.strip().splitlines()
+    assert lines[0] == f"EMPTY {tmp_path / 'none'}: folder holds no .npz file"
+    assert lines[1].startswith("ok") and "1 folder without .npz files" in captured.err
     assert data_main(["build", "--scene", "zara1", "--condition", "ideal", "--split", "intra",
                       "--part", "train", "--out", str(tmp_path / "z"), "--quiet"]) == 2
 

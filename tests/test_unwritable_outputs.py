@@ -219,3 +219,11 @@ def test_bad_checkpoint_files_are_one_line_errors_naming_the_option(tmp_path, ca
     err = capsys.readouterr().err
     assert err.startswith(f"error: --checkpoint {bad}: not a readable") and "Traceback" not in err
     assert not (tmp_path / "o.npz").exists() and not (tmp_path / "m.pt").exists()
+
+
+def test_evaluate_refused_for_its_checkpoints_makes_no_out_folder(tmp_path, capsys):
+    out = tmp_path / "res" / "max1"
+    assert evaluate_main(["--checkpoints", str(tmp_path / "none"), "--max-sequences", "1",
+                          "--out", str(out)]) == 2
+    assert capsys.readouterr().err.startswith(f"error: --checkpoints {tmp_path / 'none'}: ")
+    assert not (tmp_path / "res").exists()

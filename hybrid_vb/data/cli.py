@@ -75,10 +75,15 @@ def cmd_build(args) -> int:
     return 0
 
 
-def _expand(paths: list[Path]) -> list[Path]:
+def _expand(paths: list[Path], empty: list[Path] | None = None) -> list[Path]:
+    """The files of ``paths`` (a folder: its .npz files, sorted); folders holding none are
+    appended to ``empty`` when given."""
     out: list[Path] = []
     for p in paths:
-        out.extend(sorted(p.glob("*.npz")) if p.is_dir() else [p])
+        got = sorted(p.glob("*.npz")) if p.is_dir() else [p]
+        if p.is_dir() and not got and empty is not None:
+            empty.append(p)
+        out.extend(got)
     return out
 
 
@@ -105,7 +110,10 @@ def cmd_validate(args) -> int:
     from ..smooth_jobs import smooth_verdict
 
     bad = 0
-    files = _expand(args.files)
+    empty: list[Path] = []
+    files = _expand(args.files, empty)
+    for d in empty:  # said, not skipped silently (smooth refuses such a folder)
+        print(f"EMPTY {d}: folder holds no .npz file")
     if not files:
         print("error: no files to validate", file=sys.stderr)
         return 2
@@ -127,9 +135,11 @@ def cmd_validate(args) -> int:
             print(f"ok {f}: T={seq.T}, N={seq.N}, {int(seq.observed.sum())} boxes")
             for note in notes:
                 print(f"  note: {note}")
-    if bad:
-        print(f"{bad} of {len(files)} files invalid or unusable", file=sys.stderr)
-    return 2 if bad else 0
+    if bad or empty:
+        print(f"{bad} of {len(files)} files invalid or unusable"
+              + (f"; {len(empty)} folder{'s' * (len(empty) > 1)} without .npz files"
+                 if empty else ""), file=sys.stderr)
+    return 2 if bad or empty else 0
 
 
 def cmd_check_camera(args) -> int:

@@ -171,7 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
         "key), then what smooth (rollout, the shipped model's input rule) will make of it: "
         "UNUSABLE when it would refuse the file (a frame rate it cannot serve, a camera no "
         "image could come from, no usable box), notes for the boxes it drops and a camera "
-        "that looks pitched. Exit status 2 when any file is invalid or unusable.")
+        "that looks pitched. Exit status 2 when any file is invalid or unusable, or a "
+        "folder holds no .npz file (EMPTY).")
     v.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them")
 
     c = sub.add_parser(
