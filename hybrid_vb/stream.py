@@ -339,12 +339,17 @@ class OnlineEstimator:
             c = sym(c)
             if self._ids[n] in pos and is_spd(c):
                 rel_cov[self._ids[n]] = c
-        return FrameEstimate(camera=rec.camera.copy(), camera_cov=sym(rec.camera_cov),
+        cam = rec.camera.copy()
+        if rec.t == 0:  # the world origin by definition, as the file's result writes it
+            from .result import _exact_origin
+
+            cam = _exact_origin(cam[None])[0]
+        return FrameEstimate(camera=cam, camera_cov=sym(rec.camera_cov),
                              positions=pos, positions_cov=cov, refine_failed=rec.refine_failed,
                              keyframe=True, timestamp=stamp, step=rec.t, offset=float(offset),
                              dropped=dropped, drift_variance=float(rec.drift_var),
                              yaw_drift_variance=float(rec.yaw_drift_var),
-                             relative=_relative(rec.camera, pos, rel_cov),
+                             relative=_relative(cam, pos, rel_cov),
                              relative_cov=rel_cov)
 
     def _propagated(self, stamp: float, dropped: tuple) -> FrameEstimate:

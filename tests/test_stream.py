@@ -232,6 +232,7 @@ def test_frames_between_steps_are_propagated_and_reset_starts_over(est):
                         seq.pedestrian_height, estimator=est)
     es = [o.update(frame_boxes(seq, i), i / 25) for i in range(seq.T)]
     assert [i for i, e in enumerate(es) if e.keyframe] == [0, 10, 20, 30]
+    assert es[0].camera.tolist() == [0.0, 0.0, 0.0]  # the origin exactly, as a file's result
     assert [e.step for e in es[:12]] == [0] * 10 + [1, 1]
     np.testing.assert_array_equal(es[5].camera, es[0].camera)  # one keyframe: held
     # past keyframe 1 the camera goes on at the step 0 -> 1's velocity
