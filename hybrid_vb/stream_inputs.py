@@ -1,0 +1,155 @@
+"""The checks of what a caller hands :class:`~hybrid_vb.stream.OnlineEstimator`: track ids,
+boxes, the camera's attitude, odometry readings and the camera itself, each refused with a
+one-line :class:`StreamInputError` naming the argument; the boxes the estimator cannot use
+(:func:`_unusable`); a keyframe step's odometry composed from its frames' readings
+(:func:`_compose`)."""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Mapping
+
+import numpy as np
+
+from .errors import HybridVBError
+from .framerate import compose_odometry
+
+
+class StreamInputError(HybridVBError, ValueError):
+    """A refused argument of :class:`OnlineEstimator` (a ``ValueError``; one line naming the
+    track id or the argument). A refused :meth:`OnlineEstimator.update` changes nothing."""
+
+
+def _track_id(i) -> int:
+    if isinstance(i, (bool, np.bool_)) or not isinstance(i, numbers.Integral):
+        raise StreamInputError(f"track id {i!r}: ids must be integers")
+    if not -(2**63) <= int(i) < 2**63:
+        raise StreamInputError(f"track id {i}: ids must fit in 64 bits")
+    return int(i)
+
+
+def _parse_boxes(boxes) -> dict[int, np.ndarray]:
+    """``boxes`` checked: id -> (4,) float64."""
+    if not isinstance(boxes, Mapping):
+        raise StreamInputError("boxes must map track id -> [u_min, v_min, u_max, v_max], got "
+                               f"{type(boxes).__name__}")
+    out = {}
+    for key, box in boxes.items():
+        i = _track_id(key)
+        try:
+            b = np.asarray(box, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise StreamInputError(f"track {i}: box {box!r} is not 4 numbers") from None
+        if b.shape != (4,):
+            raise StreamInputError(f"track {i}: box must be [u_min, v_min, u_max, v_max], got "
+                                   f"shape {b.shape}")
+        if not np.isfinite(b).all():
+            raise StreamInputError(f"track {i}: box {b.tolist()} is not finite")
+        if b[2] <= b[0] or b[3] <= b[1]:
+            raise StreamInputError(f"track {i}: box {b.tolist()} has u_max <= u_min or "
+                                   "v_max <= v_min")
+        if i in out:
+            raise StreamInputError(f"track {i}: given twice")
+        out[i] = b
+    return out
+
+
+def _parse_attitude(attitude, names) -> tuple[float, float]:
+    """``(pitch, roll)`` in radians, each checked (finite, within 30 deg)."""
+    from .level import check_pitch
+
+    try:
+        pitch, roll = attitude
+    except (TypeError, ValueError):
+        raise StreamInputError(f"attitude must be (pitch, roll) in radians, got {attitude!r}"
+                               ) from None
+    try:
+        return check_pitch(pitch, names[0]), check_pitch(roll, names[1])
+    except ValueError as exc:
+        raise StreamInputError(str(exc)) from None
+
+
+def _parse_odometry(odometry):
+    """None or ``(reading (3,), sigma (3,))`` checked as FORMAT.md's odometry rows."""
+    if odometry is None:
+        return None
+    try:
+        reading, sigma = odometry
+        r = np.asarray(reading, dtype=np.float64)
+        s = np.asarray(sigma, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise StreamInputError("odometry must be (reading [dx, dy, dyaw], sigma [3]) or "
+                               "None") from None
+    if r.shape != (3,) or s.shape != (3,):
+        raise StreamInputError(f"odometry: reading and sigma must have 3 values, got shapes "
+                               f"{r.shape} and {s.shape}")
+    if not np.isfinite(s).all() or (s <= 0).any():
+        raise StreamInputError(f"odometry: sigma must be 3 finite numbers > 0, got "
+                               f"{s.tolist()}")
+    nan = np.isnan(r)
+    if np.isinf(r).any() or not (nan.all() or not nan.any() or (nan[:2].all() and not nan[2])):
+        raise StreamInputError(f"odometry: reading {r.tolist()} must be all finite, NaN in "
+                               "dx, dy only (yaw alone), or all NaN (none)")
+    return r, s
+
+
+def _camera_args(intrinsics, image_size, camera_height, pedestrian_height):
+    """Checked ``(intrinsics (3, 3), image_size (2,), camera_height, pedestrian_height)``."""
+    from types import SimpleNamespace
+
+    from .inputs import check_camera
+
+    try:
+        K = np.asarray(intrinsics, dtype=np.float64)
+        size = np.asarray(image_size, dtype=np.float64)
+        h, ph = float(camera_height), float(pedestrian_height)
+    except (TypeError, ValueError):
+        raise StreamInputError("intrinsics (3, 3), image_size (2,), camera_height and "
+                               "pedestrian_height must be numbers") from None
+    if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise StreamInputError("intrinsics must be a finite (3, 3) pinhole matrix with fx, fy "
+                               "> 0")
+    if size.shape != (2,) or not np.isfinite(size).all() or (size <= 0).any():
+        raise StreamInputError(f"image_size must be (width, height) > 0, got {size.tolist()}")
+    if not (np.isfinite(h) and h > 0):
+        raise StreamInputError(f"camera_height must be > 0 m, got {h}")
+    cam = SimpleNamespace(intrinsics=K, image_size=size.astype(np.int64), camera_height=h,
+                          pedestrian_height=ph)
+    try:
+        check_camera(cam, where="camera")
+    except HybridVBError as exc:  # the file's wording ("camera: key 'x'") as an argument's
+        raise StreamInputError(str(exc).replace("camera: key ", "argument ")) from None
+    return K, cam.image_size, h, ph
+
+
+def _unusable(boxes: dict[int, np.ndarray], camera, centre: bool = True) -> tuple:
+    """Ids whose boxes the FORMAT.md rule drops (sorted; ``centre``: with its centre
+    clause)."""
+    from .inputs import unusable_box_masks
+
+    if not boxes:
+        return ()
+    ids = list(boxes)
+    stacked = np.stack([boxes[i] for i in ids])
+    mask = unusable_box_masks(stacked, camera, centre).mask
+    mask |= ~np.isfinite(stacked).all(-1)  # no level camera could see it (hybrid_vb.level)
+    return tuple(sorted(i for i, bad in zip(ids, mask) if bad))
+
+
+def _compose(readings: list):
+    """The odometry of one keyframe step from the readings of its frames (None: none given):
+    one reading as it is, several composed (:func:`~hybrid_vb.framerate.compose_odometry`);
+    sigma ``s * sqrt(k)`` for one constant ``s`` over ``k`` frames, else the root sum of
+    squares."""
+    given = [r for r in readings if r is not None]
+    if not given:
+        return None
+    k = len(readings)
+    rows = np.array([np.full(3, np.nan) if r is None else r[0] for r in readings])
+    reading = rows[0] if k == 1 else compose_odometry(rows, np.array([0, k]))[0]
+    sigmas = [s for _, s in given]
+    if len(given) == k and all(np.array_equal(s, sigmas[0]) for s in sigmas):
+        sigma = sigmas[0] * np.sqrt(np.float64(k))
+    else:
+        sigma = np.sqrt(np.sum(np.square(sigmas), axis=0))
+    return reading, sigma
