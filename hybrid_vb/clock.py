@@ -28,6 +28,10 @@ from dataclasses import dataclass
 from .framerate import NETWORK_DT, TIME_TOLERANCE
 
 TOLERANCE = TIME_TOLERANCE * NETWORK_DT  # s (0.02 s), as plan_keyframes computes it
+#: a keyframe this late (s) after its step's due time is a gap worth a warning: half a step
+GAP_WARN_S = 0.2
+#: late keyframes in a row (each past the tolerance) that say the rate misses the steps
+RATE_WARN_STEPS = 3
 
 
 @dataclass(frozen=True)
@@ -85,3 +89,39 @@ class KeyframeClock:
         self.last = float(timestamp)
         if tick.keyframe:
             self.next_step = tick.step + 1
+
+
+class LateKeyframes:
+    """What a stream's late keyframes say (the warnings of
+    :class:`~hybrid_vb.stream.OnlineEstimator`): one :data:`GAP_WARN_S` or more late is a gap
+    (frames missing), every time; :data:`RATE_WARN_STEPS` in a row late past the tolerance,
+    each short of a gap, is a rate that misses the steps, said once (a file at that rate is
+    refused: :func:`~hybrid_vb.framerate.plan_keyframes`). A dropped frame at 25 fps makes one
+    late keyframe, which says nothing."""
+
+    def __init__(self, tolerance: float = TOLERANCE, step: float = NETWORK_DT):
+        self.tolerance, self.step = float(tolerance), float(step)
+        self.run: list[tuple[float, float]] = []  # (timestamp, offset) of the late run
+        self.rate_said = False
+
+    def see(self, timestamp: float, tick: Tick) -> tuple[str, str] | None:
+        """``("gap" | "rate", message)`` for a keyframe after the first, or None."""
+        if tick.offset >= GAP_WARN_S:
+            self.run = []  # a gap is a dropped frame, not the rate
+            return "gap", (f"frame at {timestamp:g} s comes {tick.offset:.2f} s after its "
+                           f"{self.step:g} s step was due (frames missing?): the network takes "
+                           "the gap as one step, and the estimate may jump")
+        if not tick.late:
+            self.run = []
+            return None
+        self.run.append((timestamp, tick.offset))
+        if self.rate_said or len(self.run) < RATE_WARN_STEPS:
+            return None
+        self.rate_said = True
+        mean = sum(o for _, o in self.run) / len(self.run)
+        return "rate", (f"the frames miss the network's {self.step:g} s steps: the keyframes at "
+                        f"{', '.join(f'{t:g}' for t, _ in self.run)} s each came about "
+                        f"{mean:.3f} s late (past the {self.tolerance:g} s tolerance), so every "
+                        f"step the network takes is {100 * mean / self.step:.0f} % long and so "
+                        "are its speeds; give frames at 25 Hz or more, or at 2.5, 5 or 10 Hz (a "
+                        "file at this rate is refused)")

@@ -31,7 +31,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import geometry as geo
-from .clock import KeyframeClock
+from .clock import GAP_WARN_S as GAP_WARN_S  # re-exported: the warnings' docs
+from .clock import RATE_WARN_STEPS as RATE_WARN_STEPS
+from .clock import KeyframeClock, LateKeyframes
 from .errors import HybridVBError
 from .records import FrameRecord, is_spd, sym
 from .stream_inputs import (  # noqa: F401 (StreamInputError, _compose: re-exported)
@@ -52,8 +54,6 @@ class StreamGapWarning(UserWarning):
     may jump. Silence it with ``warnings.simplefilter("ignore", StreamGapWarning)``."""
 
 
-#: a keyframe this late (s) after its step's due time is a gap worth a warning: half a step
-GAP_WARN_S = 0.2
 
 
 class StreamRateWarning(UserWarning):
@@ -62,9 +62,6 @@ class StreamRateWarning(UserWarning):
     0.4 s and the speeds it sees are off by as much (a file at that rate is refused:
     FORMAT.md's frame-rate rule). Given once per estimator (and again after ``reset``)."""
 
-
-#: late keyframes in a row (each past the tolerance) that say the rate misses the steps
-RATE_WARN_STEPS = 3
 
 
 @dataclass(frozen=True)
@@ -196,8 +193,7 @@ class OnlineEstimator:
                                 batch_speed_prior=self.estimator.batch_speed_prior)
         self._ids: dict[int, int] = {}  # slot -> track id
         self._clock = KeyframeClock()
-        self._late_run: list[tuple[float, float]] = []  # (stamp, offset) of late keyframes
-        self._rate_warned = False
+        self._late = LateKeyframes(self._clock.tolerance)  # what the warnings say
         self._odometry: list = []  # readings since the last keyframe
         self._keys: list[tuple[float, FrameEstimate]] = []  # the last two keyframes
         self.last_record: FrameRecord | None = None  # the core's record of the last keyframe
@@ -266,15 +262,13 @@ class OnlineEstimator:
                 self._ids[n] = i
                 slots[n] = usable[i]
         self._clock.commit(stamp, tick)
-        if tick.keyframe and tick.offset >= GAP_WARN_S:
+        said = self._late.see(stamp, tick) if tick.keyframe and not first else None
+        if said is not None:
             import warnings
 
-            warnings.warn(f"frame at {stamp:g} s comes {tick.offset:.2f} s after its 0.4 s "
-                          "step was due (frames missing?): the network takes the gap as one "
-                          "step, and the estimate may jump", StreamGapWarning, stacklevel=2)
-            self._late_run = []  # a gap is a dropped frame, not the rate
-        elif tick.keyframe and not first:
-            self._watch_rate(stamp, tick)
+            kind, message = said
+            warnings.warn(message, StreamGapWarning if kind == "gap" else StreamRateWarning,
+                          stacklevel=2)
         if not first:
             self._odometry.append(odo)
         if not tick.keyframe:
@@ -287,28 +281,6 @@ class OnlineEstimator:
         est = self._keyframe_estimate(rec, stamp, tick.offset, dropped)
         self._keys = (self._keys + [(stamp, est)])[-2:]
         return _copy(est)  # the caller's to change: propagation reads the kept one
-
-    def _watch_rate(self, stamp: float, tick) -> None:
-        """Warn once (:class:`StreamRateWarning`) when :data:`RATE_WARN_STEPS` keyframes in a
-        row came late, each past the tolerance but short of a gap: a rate that misses the
-        steps, not a dropped frame."""
-        if not tick.late:
-            self._late_run = []
-            return
-        self._late_run.append((stamp, tick.offset))
-        if self._rate_warned or len(self._late_run) < RATE_WARN_STEPS:
-            return
-        import warnings
-
-        self._rate_warned = True
-        run = self._late_run
-        mean = sum(o for _, o in run) / len(run)
-        warnings.warn(f"the frames miss the network's 0.4 s steps: the keyframes at "
-                      f"{', '.join(f'{t:g}' for t, _ in run)} s each came about {mean:.3f} s "
-                      f"late (past the {self._clock.tolerance:g} s tolerance), so every step "
-                      f"the network takes is {100 * mean / 0.4:.0f} % long and so are its "
-                      "speeds; give frames at 25 Hz or more, or at 2.5, 5 or 10 Hz (a file at "
-                      "this rate is refused)", StreamRateWarning, stacklevel=3)
 
     def _timestamp(self, timestamp) -> float:
         try:
