@@ -43,7 +43,6 @@ from .stream_inputs import (  # noqa: F401 (StreamInputError, _compose: re-expor
     _parse_attitude,
     _parse_boxes,
     _parse_odometry,
-    _track_id,
     _unusable,
 )
 

@@ -75,15 +75,10 @@ def cmd_build(args) -> int:
     return 0
 
 
-def _expand(paths: list[Path], empty: list[Path] | None = None) -> list[Path]:
-    """The files of ``paths`` (a folder: its .npz files, sorted); folders holding none are
-    appended to ``empty`` when given."""
+def _expand(paths: list[Path]) -> list[Path]:
     out: list[Path] = []
     for p in paths:
-        got = sorted(p.glob("*.npz")) if p.is_dir() else [p]
-        if p.is_dir() and not got and empty is not None:
-            empty.append(p)
-        out.extend(got)
+        out.extend(sorted(p.glob("*.npz")) if p.is_dir() else [p])
     return out
 
 
@@ -110,8 +105,8 @@ def cmd_validate(args) -> int:
     from ..smooth_jobs import smooth_verdict
 
     bad = 0
-    empty: list[Path] = []
-    files = _expand(args.files, empty)
+    files = _expand(args.files)
+    empty = [p for p in args.files if p.is_dir() and not any(p.glob("*.npz"))]
     for d in empty:  # said, not skipped silently (smooth refuses such a folder)
         print(f"EMPTY {d}: folder holds no .npz file")
     if not files:
