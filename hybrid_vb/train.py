@@ -233,7 +233,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="viewbirdiformer (camera and pedestrians; what smooth refines) or "
                    "transmotion (the paper's on-ground motion baseline, no camera; default: "
                    "viewbirdiformer)")
-    p.add_argument("--out", required=True, type=Path, help="checkpoint file to write (.pt)")
+    p.add_argument("--out", required=True, type=Path,
+                   help="checkpoint file to write (.pt); refused if it exists, unless "
+                   "--overwrite")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing --out (and --loss-log) instead of refusing: the "
+                   "first validation already writes --out, so a run started by mistake "
+                   "replaces a trained (and calibrated) model minutes in")
     p.add_argument("--seed", type=int, default=0, help="weights and batches (default: 0)")
     p.add_argument("--minutes", type=float, default=10.0,
                    help="wall-clock budget; training stops at --minutes or --steps, whichever "
@@ -346,6 +352,9 @@ def main(argv=None) -> int:
             if value is not None:  # checked before the training, not after it
                 if Path(value).is_dir():
                     raise HybridVBError(f"{flag} {value}: is a folder; give a file name")
+                if Path(value).exists() and not a.overwrite:
+                    raise HybridVBError(f"{flag} {value}: exists (an earlier run's?); pass "
+                                        "--overwrite to replace it, or give another path")
                 check_writable(Path(value).parent, f"{flag} {value}")
         check_distinct([("--out", a.out), ("--loss-log", a.loss_log)],
                        [("--init", a.init or None)])

@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 out=${1:-runs/gpu_train_check}
 mkdir -p "$out"
 args=(--scene hotel --split intra --steps 20 --batch 32 --eval-every 10 --max-sequences 12
-      --quiet)
+      --quiet --overwrite)
 export OMP_NUM_THREADS=1
 python -m hybrid_vb.train "${args[@]}" --out "$out/cpu.pt" --loss-log "$out/cpu.jsonl"
 python -m hybrid_vb.train "${args[@]}" --device cuda --out "$out/gpu.pt" \

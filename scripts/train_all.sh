@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Train every shipped model (the checkpoints in hybrid_vb/checkpoints/), two at a time, one
-# thread each, on this 2-core machine. Logs go to runs/logs/. Usage: scripts/train_all.sh [GROUP]
+# thread each, on this 2-core machine, replacing them (--overwrite). Logs go to runs/logs/.
+# Usage: scripts/train_all.sh [GROUP]
 # GROUP: main (ViewBirdiformer-I, noisy and ideal), default (all scenes), cross, transmotion,
 # ablation, all (default), rollout (the shipped rollout model: vb_i_all_noisy.pt fine-tuned on
 # its own rollouts; run after default)
@@ -44,4 +45,4 @@ if [[ $group == rollout ]]; then
 --eval-every 200 --out $CK/vb_r_all_noisy.pt"
 fi
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -I{} sh -c \
-  'name=$(echo "{}" | sed "s/.*--out [^ ]*\/\([^ ]*\)\.pt.*/\1/"); python -m hybrid_vb.train {} --quiet > runs/logs/$name.log 2>&1; echo "done $name: $(tail -1 runs/logs/$name.log)"'
+  'name=$(echo "{}" | sed "s/.*--out [^ ]*\/\([^ ]*\)\.pt.*/\1/"); python -m hybrid_vb.train {} --quiet --overwrite > runs/logs/$name.log 2>&1; echo "done $name: $(tail -1 runs/logs/$name.log)"'

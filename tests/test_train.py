@@ -61,6 +61,26 @@ def test_cli_bad_arguments(tmp_path, capsys):
     assert "is a folder" in capsys.readouterr().err  # before the training, not after it
 
 
+def test_an_existing_out_or_loss_log_is_refused_unless_overwrite(tmp_path, capsys):
+    # the first validation writes --out: a run started by mistake would replace a trained,
+    # calibrated model minutes in
+    for name in ("--out", "--loss-log"):
+        old = tmp_path / f"old{name}"
+        old.write_text("an earlier run's")
+        argv = ["--scene", "hotel", "--split", "intra", "--out", str(tmp_path / "x.pt"),
+                "--loss-log", str(tmp_path / "x.jsonl"), "--steps", "1"]
+        argv[argv.index(name) + 1] = str(old)
+        assert T.main(argv) == 2
+        err = capsys.readouterr().err
+        assert err == (f"error: {name} {old}: exists (an earlier run's?); pass --overwrite to "
+                       "replace it, or give another path\n")
+        assert old.read_text() == "an earlier run's"
+        # --overwrite passes that check: the next one (--max-sequences) answers instead
+        assert T.main(argv + ["--overwrite", "--max-sequences", "0"]) == 2
+        assert "--max-sequences must be positive" in capsys.readouterr().err
+        assert old.read_text() == "an earlier run's"
+
+
 def test_a_batch_moves_to_a_device_whole(tiny):
     from hybrid_vb.model.dataset import FrameDataset
 
