@@ -121,7 +121,22 @@ def test_the_shipped_pitched_example(tmp_path, capsys):
                                atol=0.01, equal_nan=True)
     capsys.readouterr()
     assert data_main(["check-camera", str(tilted), "--bootstrap", "10"]) == 0
-    assert "not level: re-import with --pitch" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    m = re.search(r"not level: re-import with --pitch (\d\.\d) \(data import-mot\), or "
+                  r"OnlineEstimator\(pitch=", said)
+    assert m, said
+    # levelled half way, the advice is the whole angle again (the residual added to the 2 deg
+    # applied), not the residual: re-importing with it would have gone round in circles
+    half = tmp_path / "half.npz"
+    assert data_main(["import-mot", str(EXAMPLES / "students_25fps_pitch4.mot.txt"), *cam,
+                      "--pitch", "2", "--out", str(half)]) == 0
+    capsys.readouterr()
+    assert data_main(["check-camera", str(half), "--bootstrap", "10"]) == 0
+    said = capsys.readouterr().out
+    m2 = re.search(r"re-import with --pitch (\d\.\d) \(data import-mot; the whole angles, "
+                   r"the file was levelled by --pitch 2 already\)", said)
+    assert m2, said
+    assert abs(float(m2.group(1)) - float(m.group(1))) <= 0.2
     short = save_sequence(load_sequence(tilted).first_frames(60), tmp_path / "short.npz")
     assert smooth_main([str(short), "--quiet", "--refine", "off",
                         "--out", str(tmp_path / "r.npz")]) == 0

@@ -259,7 +259,19 @@ def test_import_mot_with_each_frames_attitude(tmp_path, capsys):
     np.testing.assert_allclose(got.extras["levelled_attitude_deg"], angles)
     att.write_text("".join(f"{f},0,0\n" for f in seq.frame_ids[:-1]))
     assert data_main(argv + ["--attitude", str(att)]) == 2
-    assert f"frame {seq.frame_ids[-1]} has boxes but no attitude row" in capsys.readouterr().err
+    assert (f"frame {seq.frame_ids[-1]} has boxes but no attitude row (--attitude: 1 frame "
+            f"with boxes missing, its rows are frames {seq.frame_ids[0]}..{seq.frame_ids[-2]})"
+            ) in capsys.readouterr().err
+    # an attitude file numbered from 0 against MOT frames from 1: said so
+    from hybrid_vb.data.attitude import level_by_frame
+    from hybrid_vb.errors import FormatError
+
+    box = np.array([[[600.0, 300.0, 640.0, 420.0]]] * 3)
+    with pytest.raises(FormatError, match=r"frame 3 has boxes but no attitude row \(--attitude: "
+                       r"1 frame with boxes missing, its rows are frames 0\.\.2\) \(numbered "
+                       r"from 0\? MOT frames count from 1\)"):
+        level_by_frame(box, np.array([1, 2, 3]), seq.intrinsics, {0: (0, 0), 1: (0, 0),
+                                                                  2: (0, 0)}, "t.txt")
     att.write_text("1,0,0\n2,0,45\n")
     assert data_main(argv + ["--attitude", str(att)]) == 2
     assert capsys.readouterr().err.strip() == (f"error: {att}:2: roll 45 deg: must be finite "

@@ -206,3 +206,67 @@ def test_the_shipped_wheel_log_reads_back_the_shipped_readings(tmp_path):
     new = load_sequence(out)
     assert not any(k.startswith("odometry_") for k in new.extras)
     np.testing.assert_allclose(new.odometry, wheel.odometry, atol=1e-9)
+
+
+MOT = EXAMPLE.parent / "students_25fps.mot.txt"
+CAMERA = ["--fps", "25", "--intrinsics", "369.50", "369.50", "640", "360", "--image-size",
+          "1280", "720", "--camera-height", "1.6"]
+
+
+def _walk(t):
+    """A smooth planar walk [x, y, yaw] at times t (s): no two steps alike."""
+    t = np.asarray(t, dtype=np.float64)
+    return np.stack([1.2 * t + 0.1 * t**2, 0.3 * np.sin(t), 0.2 * t + 0.05 * np.sin(3 * t)], 1)
+
+
+def test_a_log_started_with_the_video_lines_up_with_mot_frame_one(tmp_path, capsys):
+    # the tracker's first box is in MOT frame 26: that frame is 1 s into the video, and so
+    # 1 s into a log started with the video (it used to be put at the log's first pose)
+    rows = [r for r in MOT.read_text().splitlines()
+            if r and not r.startswith("#") and int(r.split(",")[0]) > 25]
+    (tmp_path / "late.txt").write_text("\n".join(rows) + "\n")
+    seq_path = tmp_path / "late.npz"
+    assert data_main(["import-mot", str(tmp_path / "late.txt"), *CAMERA, "--out",
+                      str(seq_path)]) == 0
+    seq = load_sequence(seq_path)
+    assert int(seq.frame_ids[0]) == 26
+    t_log = 7.0 + np.arange(int(seq.frame_ids[-1])) / 25.0  # MOT frames 1.. from 7.0 s
+    _write_tum(tmp_path / "odo.tum", t_log, _walk(t_log))
+    capsys.readouterr()
+    out = tmp_path / "late_odo.npz"
+    assert data_main(["add-odometry", str(seq_path), "--tum", str(tmp_path / "odo.tum"),
+                      "--sigma", "0.02", "0.02", "0.01", "--out", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert ("the first frame is at the log's 8.000 s: MOT frame 26, 1.000 s after the log's "
+            "first pose") in said
+    P = _walk(7.0 + (seq.frame_ids - 1) / 25.0)
+    np.testing.assert_allclose(load_sequence(out).odometry, geo.pose_between(P[:-1], P[1:]),
+                               atol=1e-9)
+    # --first-frame-time still decides where it is given (here: the old reading)
+    assert data_main(["add-odometry", str(seq_path), "--tum", str(tmp_path / "odo.tum"),
+                      "--sigma", "0.02", "0.02", "0.01", "--first-frame-time", "7.0",
+                      "--out", str(out)]) == 0
+    P = _walk(7.0 + (seq.frame_ids - 26) / 25.0)
+    np.testing.assert_allclose(load_sequence(out).odometry, geo.pose_between(P[:-1], P[1:]),
+                               atol=1e-9)
+    assert "the first frame is at" not in capsys.readouterr().out
+
+
+def test_out_over_the_log_is_refused_and_bad_stamps_get_a_hint(tmp_path, capsys):
+    t = 10.0 + 0.1 * np.arange(50)
+    log = _write_tum(tmp_path / "odo.tum", t, _walk(t - 10.0))
+    before = log.read_text()
+    rc = data_main(["add-odometry", str(EXAMPLE), "--tum", str(log), "--sigma", "0.02", "0.02",
+                    "0.01", "--out", str(log)])
+    assert rc == 2 and log.read_text() == before
+    assert capsys.readouterr().err == (f"error: --out: {log} is also --tum, which it would "
+                                       "overwrite; give another path\n")
+    ms = 1e3 * np.arange(200) / 25.0  # 25 Hz, stamped in milliseconds (8 s of them)
+    ms = np.r_[ms, ms[-1] + 40.0 * np.arange(1, 100_000, 1000)]
+    with pytest.raises(FormatError, match=r"divide milliseconds by 1000"):
+        read_tum(_write_tum(tmp_path / "ms.tum", ms, _walk(ms / 1e3)))
+    hdr = tmp_path / "hdr.tum"
+    hdr.write_text("timestamp tx ty tz qx qy qz qw\n" + "".join(before.splitlines(True)[1:]))
+    with pytest.raises(FormatError, match=r"hdr.tum:1: not a number .*\(a header line\? start "
+                                          r"it with '#'\)"):
+        read_tum(hdr)

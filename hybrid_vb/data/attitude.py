@@ -58,11 +58,19 @@ def level_by_frame(boxes: np.ndarray, frame_ids: np.ndarray, intrinsics: np.ndar
     out = np.array(boxes, dtype=np.float64)
     angles = np.full((len(frame_ids), 2), np.nan)
     seen = np.isfinite(out).all(-1).any(-1)
+    missing = [int(f) for t, f in enumerate(np.asarray(frame_ids))
+               if seen[t] and int(f) not in attitude]
+    if missing:
+        rows = (f"its rows are frames {min(attitude)}..{max(attitude)}" if attitude
+                else "it has no rows")
+        hint = (" (numbered from 0? MOT frames count from 1)"
+                if attitude and min(attitude) == 0 and int(frame_ids[0]) >= 1 else "")
+        raise FormatError(f"{where}: frame {missing[0]} has boxes but no attitude row "
+                          f"(--attitude: {len(missing)} frame{'s' if len(missing) > 1 else ''} "
+                          f"with boxes missing, {rows}){hint}")
     for t, f in enumerate(np.asarray(frame_ids)):
         a = attitude.get(int(f))
         if a is None:
-            if seen[t]:
-                raise FormatError(f"{where}: frame {int(f)} has boxes but no attitude row")
             continue
         angles[t] = np.degrees(a)
         if seen[t]:

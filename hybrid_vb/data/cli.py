@@ -188,12 +188,7 @@ def cmd_check_camera(args) -> int:
           f"{'right' if rdeg >= 0 else 'left'} side lower")
     pitched, rolled = abs(deg) > max(3 * sd, 0.5), abs(rdeg) > max(3 * rsd, 0.5)
     if pitched or rolled:
-        flags = " ".join(f for f, on in ((f"--pitch {deg:.1f}", pitched),
-                                         (f"--roll {rdeg:.1f}", rolled)) if on)
-        live = ", ".join(f for f, on in ((f"pitch={c.pitch:.4f}", pitched),
-                                         (f"roll={c.roll:.4f}", rolled)) if on)
-        print(f"  -> not level: re-import with {flags} (data import-mot), or "
-              f"OnlineEstimator({live}) live")
+        print(f"  -> not level: {_relevel_advice(seqs, deg, rdeg, pitched, rolled)}")
     else:
         print("  -> consistent with a level camera")
     if abs(c.ratio / said - 1) > max(3 * c.ratio_std / said, 0.05):
@@ -201,6 +196,32 @@ def cmd_check_camera(args) -> int:
               f"or people {q.camera_height / c.ratio:.2f} m tall (--camera-height / "
               "--pedestrian-height)")
     return 0
+
+
+def _relevel_advice(seqs, deg: float, rdeg: float, pitched: bool, rolled: bool) -> str:
+    """What to re-import with, for a residual pitch ``deg`` / roll ``rdeg`` (degrees, + =
+    down / right side lower) found on files that import-mot may have levelled already: the
+    angles to give are the ones applied plus the residual (about one axis each, they add)."""
+    if any("levelled_attitude_deg" in q.extras for q in seqs):
+        parts = [f for f, on in ((f"{deg:+.1f} deg to its pitch", pitched),
+                                 (f"{rdeg:+.1f} deg to its roll", rolled)) if on]
+        return (f"the --attitude file it was levelled by is off: add {' and '.join(parts)} "
+                "column and re-import (data import-mot)")
+    done = {(float(q.extras.get("levelled_pitch_deg", 0.0)),
+             float(q.extras.get("levelled_roll_deg", 0.0))) for q in seqs}
+    if len(done) > 1:
+        return ("the files were levelled by different --pitch / --roll: re-import each with "
+                f"its own plus {deg:+.1f} deg pitch, {rdeg:+.1f} deg roll (data import-mot)")
+    import math
+
+    (p0, r0), = done
+    axes = [("pitch", p0, p0 + deg, pitched or p0 != 0.0),
+            ("roll", r0, r0 + rdeg, rolled or r0 != 0.0)]
+    flags = " ".join(f"--{a} {total:.1f}" for a, _, total, on in axes if on)
+    live = ", ".join(f"{a}={math.radians(total):.4f}" for a, _, total, on in axes if on)
+    was = " and ".join(f"--{a} {v:g}" for a, v, _, _ in axes if v)
+    told = f"; the whole angles, the file was levelled by {was} already" if was else ""
+    return f"re-import with {flags} (data import-mot{told}), or OnlineEstimator({live}) live"
 
 
 def cmd_stats(args) -> int:
@@ -291,9 +312,12 @@ def cmd_export_mot(args) -> int:
 
 
 def cmd_add_odometry(args) -> int:
-    from .odometry_import import add_odometry
+    from ..npzio import check_distinct
+    from .odometry_import import add_odometry, video_offset
 
-    had = load_sequence(args.sequence).odometry is not None  # said below: it is replaced
+    check_distinct([("--out", args.out)], [("--tum", args.tum)])
+    before = load_sequence(args.sequence)
+    had = before.odometry is not None  # said below: it is replaced
     seq, log, missing = add_odometry(args.sequence, args.tum, args.out, args.sigma,
                                      kind=args.kind, first_frame_time=args.first_frame_time,
                                      max_gap=args.max_gap, mount=args.mount)
@@ -301,6 +325,12 @@ def cmd_add_odometry(args) -> int:
     print(f"{args.tum}: {log.t.size} poses over {log.t[-1] - log.t[0]:.2f} s (tilt "
           f"{log.tilt_deg:.1f} deg); {steps - missing} of {steps} frame steps with a "
           f"{args.kind} reading{f', {missing} without' if missing else ''}; wrote {args.out}")
+    if args.first_frame_time is None:
+        off = video_offset(before)
+        at = (f"MOT frame {int(before.frame_ids[0])}, {off:.3f} s after the log's first pose "
+              "(taken as the video's frame 1)" if off else "the log's first pose")
+        print(f"the first frame is at the log's {log.t[0] + off:.3f} s: {at}; "
+              "--first-frame-time S sets it")
     if had:
         print(f"note: {args.sequence} had odometry already; {args.out} holds the log's "
               "readings instead (and no simulated odometry's parameters)", file=sys.stderr)

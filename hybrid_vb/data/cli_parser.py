@@ -143,10 +143,10 @@ def _add_odometry_parser(sub) -> None:
                    help="wheel: full readings [dx, dy, dyaw]; gyro: the turn alone (NaN in "
                    "dx, dy), e.g. a phone's orientation log (default wheel)")
     o.add_argument("--first-frame-time", type=float, default=None, metavar="S",
-                   help="the log's time (s) of the sequence's first frame (default: the "
-                   "log's first timestamp, a log started with the video). For an import-mot "
-                   "file whose first frame number is n (frame_ids[0]) and a log stamped on the "
-                   "video's clock from S at its frame 1: S + (n - 1) / fps")
+                   help="the log's time (s) of the sequence's first frame (default: a log "
+                   "started with the video: its first timestamp, plus (n - 1) / fps for an "
+                   "import-mot file whose first box is in MOT frame n, frame_ids[0]). For a "
+                   "log started earlier, stamped S at the video's frame 1: S + (n - 1) / fps")
     o.add_argument("--max-gap", type=float, default=1.0, metavar="S",
                    help="no reading across two log samples further apart than S seconds "
                    "(default 1)")

@@ -90,9 +90,12 @@ def _parse_row(fields: list[str], where: str) -> list[float]:
         if not math.isfinite(v):
             fail(f"column '{name}' must be finite, got {_show(text)}")
         vals.append(v)
-    for name, v in zip(COLUMNS[:2], vals):
-        if v != int(v) or abs(v) >= _MAX_INT:
-            fail(f"column '{name}' must be an integer, got {v!r}")
+    for name, text, v in zip(COLUMNS[:2], fields, vals):
+        if abs(v) >= _MAX_INT:
+            fail(f"column '{name}' is {_show(text)}: at most {_MAX_INT - 1} in size (the "
+                 "largest integer a float holds exactly)")
+        if v != int(v):
+            fail(f"column '{name}' must be an integer, got {_show(text)}")
     if vals[0] < 1:
         fail(f"frame must be >= 1 (MOT frames are numbered from 1), got {int(vals[0])}")
     left, top, w, h = vals[2:6]

@@ -11,7 +11,9 @@ SE(2) geodesic between the two samples around it) and differences them into read
 add-odometry``). A frame outside the log's time span, or between two samples further apart
 than ``max_gap``, has no pose: its steps get a row of NaN (no reading). ``kind="gyro"`` keeps
 the turn alone (NaN in ``dx, dy``: a gyroscope's orientation log). Frame t of the sequence is
-at ``first_frame_time + t * dt`` on the log's clock; a camera mounted off the logged body's
+at ``first_frame_time + t * dt`` on the log's clock (by default the log starts with the
+video: an ``import-mot`` file whose first box is in MOT frame n starts (n - 1) / fps after the
+log's first pose, :func:`video_offset`); a camera mounted off the logged body's
 origin (``mount``: its ground pose in the body's frame) moves by more than the body in a turn,
 and its readings are the camera's.
 
@@ -35,6 +37,10 @@ from .text_rows import text_rows
 
 MAX_TILT_DEG = 30.0  # median tilt from level above which a log is not a ground frame
 MAX_MEDIAN_STEP_S = 600.0  # a median sample spacing above this is not seconds (e.g. ns)
+# a median spacing of 5-100 (a 10-200 Hz log in milliseconds) over more than an hour reads as
+# milliseconds: a pose logged every 5-100 s for an hour is no odometry a video is aligned with
+MS_STEP_RANGE = (5.0, 100.0)
+MS_SPAN_S = 3600.0
 KINDS = ("wheel", "gyro")
 
 
@@ -77,7 +83,9 @@ def read_tum(path: str | os.PathLike) -> PoseLog:
         try:
             v = [float(f) for f in fields]
         except ValueError:
-            raise FormatError(f"{path}:{i}: not a number in {s[:60]!r}") from None
+            hint = (" (a header line? start it with '#')"
+                    if not rows and any(c.isalpha() for c in fields[0]) else "")
+            raise FormatError(f"{path}:{i}: not a number in {s[:60]!r}{hint}") from None
         if not all(math.isfinite(x) for x in v):
             raise FormatError(f"{path}:{i}: non-finite value in {s[:60]!r}")
         if math.hypot(*v[4:]) < 1e-9:
@@ -95,6 +103,11 @@ def read_tum(path: str | os.PathLike) -> PoseLog:
         raise FormatError(f"{path}: the timestamps step by a median of {step:.4g}, not seconds "
                           "apart as a pose log's are (TUM timestamps are seconds; divide "
                           "nanoseconds by 1e9)")
+    if MS_STEP_RANGE[0] <= step <= MS_STEP_RANGE[1] and a[-1, 0] - a[0, 0] > MS_SPAN_S:
+        raise FormatError(f"{path}: the timestamps step by a median of {step:.4g}, "
+                          f"{1e3 / step:.2g} poses a second if seconds, as a log in "
+                          "milliseconds would (TUM timestamps are seconds; divide "
+                          "milliseconds by 1000)")
     q = a[:, 4:] / np.linalg.norm(a[:, 4:], axis=1, keepdims=True)
     qx, qy, qz, qw = q.T
     # rotation matrix entries: the body's x axis in the world (r00, r10) and its z axis' height
@@ -153,12 +166,24 @@ def readings_at(log: PoseLog, times: np.ndarray, kind: str = "wheel",
     return odo
 
 
+def video_offset(seq: Sequence) -> float:
+    """Seconds from the video's first frame to the sequence's first frame: for an
+    ``import-mot`` file (``frame_ids`` and the ``mot_fps`` extra), ``(frame_ids[0] - 1) /
+    mot_fps`` (MOT frames count from 1, and a tracker's first frames may hold no box); 0 for
+    any other file (its first frame is its video's)."""
+    fps = seq.extras.get("mot_fps")
+    if seq.frame_ids is None or fps is None:
+        return 0.0
+    return (int(seq.frame_ids[0]) - 1) / float(fps)
+
+
 def with_log(seq: Sequence, log: PoseLog, sigma, kind: str = "wheel",
              first_frame_time: float | None = None, max_gap: float = 1.0,
              mount=None) -> tuple[Sequence, int]:
     """``seq`` with ``odometry`` = :func:`readings_at` of ``log`` at its frames' times
-    (``first_frame_time + t * seq.dt``; None: the log's first timestamp; ``mount``: the
-    camera's pose in the logged body's frame) and
+    (``first_frame_time + t * seq.dt``; None: the log started with the video, the log's
+    first timestamp plus :func:`video_offset`; ``mount``: the camera's pose in the logged
+    body's frame) and
     ``odometry_sigma`` = ``sigma`` (3,) ``[m, m, rad]`` per step of ``seq.dt`` (a simulated
     sensor's stored ``odometry_*`` parameters, now stale, left out). Returns the
     sequence and how many of its T - 1 steps have no reading; a log that covers no step is a
@@ -172,7 +197,8 @@ def with_log(seq: Sequence, log: PoseLog, sigma, kind: str = "wheel",
                           f"{np.asarray(mount).tolist()}")
     if not (math.isfinite(max_gap) and max_gap > 0):
         raise ConfigError(f"--max-gap must be a positive number of seconds, got {max_gap!r}")
-    t0 = float(log.t[0]) if first_frame_time is None else float(first_frame_time)
+    t0 = (float(log.t[0]) + video_offset(seq) if first_frame_time is None
+          else float(first_frame_time))
     if not math.isfinite(t0):
         raise ConfigError(f"--first-frame-time must be finite, got {first_frame_time!r}")
     times = t0 + np.arange(seq.T, dtype=np.float64) * float(seq.dt)
@@ -183,7 +209,8 @@ def with_log(seq: Sequence, log: PoseLog, sigma, kind: str = "wheel",
             f"{log.source}: no frame step lies inside the log's time span "
             f"[{log.t[0]:.3f}, {log.t[-1]:.3f}] s with samples at most {max_gap:g} s apart "
             f"(the sequence's frames run {times[0]:.3f} .. {times[-1]:.3f} s on the log's "
-            "clock); set --first-frame-time to the log's time of the first frame")
+            "clock); set --first-frame-time to the log's time of the first frame (TUM "
+            "timestamps are seconds)")
     # a simulated sensor's stored parameters (data build --odometry) describe readings no
     # longer there
     extras = {k: v for k, v in seq.extras.items() if not k.startswith("odometry_")}
