@@ -9,7 +9,11 @@ box) and still describe something no camera can see. The rule (FORMAT.md, "Unusa
   - ``absurd``: a coordinate's magnitude exceeds :data:`MAX_ABS_PX` (1e6 px, a thousand images
     away: an overflow or uninitialised memory, not a detection);
   - ``outside``: the box lies wholly outside the image ``[0, width] x [0, height]`` (no pixel
-    of it was seen; a box partly outside, a person cut by the border, is kept);
+    of it was seen; a box partly outside, a person cut by the border, is kept). Judged on the
+    boxes as the camera drew them: where ``import-mot`` (or the live API) undistorted or
+    levelled them (:func:`boxes_moved`), it applied this clause to the raw boxes first, and
+    the moved ones are not held to ``[0, width] x [0, height]`` (the pinhole image of a lens,
+    or the level image of a pitched camera, reaches beyond it);
   - ``horizon``: its ground point has no positive depth: the foot (bottom edge ``v_max``) is
     not at least :data:`FOOT_MARGIN_PX` below the horizon row ``cy`` (feet stand on the ground,
     below a horizontal camera; a foot 1 px from the horizon is ``fy * camera_height`` metres
@@ -45,6 +49,9 @@ MAX_CAMERA_HEIGHT = 100.0  # m
 PEDESTRIAN_HEIGHT_RANGE = (0.3, 3.0)  # m: the assumed pedestrian height
 
 REASONS = ("absurd", "outside", "horizon")
+#: extras ``import-mot`` writes when it moved the boxes off the camera's own image
+MOVED_KEYS = ("undistorted_model", "levelled_pitch_deg", "levelled_roll_deg",
+              "levelled_attitude_deg")
 _WORDS = {"absurd": "with absurd coordinates", "outside": "wholly outside the image",
           "horizon": "not below the horizon"}
 
@@ -104,23 +111,32 @@ def check_camera(seq: Sequence, where: str = "sequence") -> None:
                           f"not a person's height (expected {lo:g} to {hi:g} m)")
 
 
+def boxes_moved(seq: Sequence) -> bool:
+    """Whether ``import-mot`` undistorted or levelled the boxes of ``seq`` (its extras
+    :data:`MOVED_KEYS`): they are then not in the camera's own image, and the outside clause
+    was applied before they were moved."""
+    return any(k in seq.extras for k in MOVED_KEYS)
+
+
 def unusable_boxes(seq: Sequence, centre: bool = True) -> Unusable:
     """The boxes of ``seq`` the rule drops (module docstring), by reason."""
-    return unusable_box_masks(seq.boxes, seq, centre)
+    return unusable_box_masks(seq.boxes, seq, centre, outside=not boxes_moved(seq))
 
 
-def unusable_box_masks(boxes: np.ndarray, camera, centre: bool = True) -> Unusable:
+def unusable_box_masks(boxes: np.ndarray, camera, centre: bool = True,
+                       outside: bool = True) -> Unusable:
     """The rule on boxes ``(..., 4)`` (NaN rows: not observed) of a camera with
     ``image_size``, ``intrinsics``, ``camera_height`` and ``pedestrian_height`` (a sequence,
     or one frame's boxes of a live stream). ``centre=False`` leaves out the centre clause
-    (for an estimator that reprojects the feet, not the half-height point)."""
+    (for an estimator that reprojects the feet, not the half-height point); ``outside=False``
+    the outside clause (boxes moved off the camera's own image, judged before they were)."""
     b = np.asarray(boxes, dtype=np.float64)
     obs = np.isfinite(b[..., 0])
     with np.errstate(invalid="ignore", over="ignore"):
         absurd = obs & (np.abs(b) > MAX_ABS_PX).any(-1)
         W, H = (float(v) for v in camera.image_size)
-        outside = obs & ~absurd & ((b[..., 2] <= 0) | (b[..., 0] >= W) | (b[..., 3] <= 0)
-                                   | (b[..., 1] >= H))
+        off = (b[..., 2] <= 0) | (b[..., 0] >= W) | (b[..., 3] <= 0) | (b[..., 1] >= H)
+        outside = obs & ~absurd & off & outside
         cy = float(camera.intrinsics[1, 2])
         bad_row = b[..., 3] <= cy + FOOT_MARGIN_PX
         if centre and camera.camera_height > 0.5 * camera.pedestrian_height:

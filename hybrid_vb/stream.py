@@ -40,6 +40,7 @@ from .stream_inputs import (  # noqa: F401 (StreamInputError, _compose: re-expor
     StreamInputError,
     _camera_args,
     _compose,
+    _outside,
     _parse_attitude,
     _parse_boxes,
     _parse_odometry,
@@ -234,18 +235,21 @@ class OnlineEstimator:
         parsed = _parse_boxes(boxes)
         pitch, roll = (self.attitude if attitude is None
                        else _parse_attitude(attitude, ("attitude pitch", "attitude roll")))
-        if (pitch or roll or self.distortion is not None) and parsed:
+        moved = (pitch or roll or self.distortion is not None) and bool(parsed)
+        outside = _outside(parsed, self.camera) if moved else set()
+        if moved:
             from .level import level_boxes
             from .undistort import undistort_boxes
 
             ids = list(parsed)  # the level pinhole camera's boxes (FORMAT.md's camera)
-            moved = np.stack([parsed[i] for i in ids])
+            raw = np.stack([parsed[i] for i in ids])
             if self.distortion is not None:
-                moved = undistort_boxes(moved, self.camera.intrinsics, self.distortion)
-            parsed = dict(zip(ids, level_boxes(moved, self.camera.intrinsics, pitch, roll)))
+                raw = undistort_boxes(raw, self.camera.intrinsics, self.distortion)
+            parsed = dict(zip(ids, level_boxes(raw, self.camera.intrinsics, pitch, roll)))
         odo = _parse_odometry(odometry)
         # everything is checked: from here on the call changes the estimator
-        dropped = _unusable(parsed, self.camera, self.estimator.centre_rule("rollout"))
+        dropped = tuple(sorted(outside | set(_unusable(
+            parsed, self.camera, self.estimator.centre_rule("rollout"), outside=not moved))))
         usable = {i: b for i, b in parsed.items() if i not in dropped}
         first = self._clock.last is None
         tick = self._clock.decide(stamp)

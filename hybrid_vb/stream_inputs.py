@@ -122,18 +122,32 @@ def _camera_args(intrinsics, image_size, camera_height, pedestrian_height):
     return K, cam.image_size, h, ph
 
 
-def _unusable(boxes: dict[int, np.ndarray], camera, centre: bool = True) -> tuple:
+def _unusable(boxes: dict[int, np.ndarray], camera, centre: bool = True,
+              outside: bool = True) -> tuple:
     """Ids whose boxes the FORMAT.md rule drops (sorted; ``centre``: with its centre
-    clause)."""
+    clause; ``outside``: with its outside clause, off for boxes already moved off the
+    camera's own image, which :func:`_outside` judged before)."""
     from .inputs import unusable_box_masks
 
     if not boxes:
         return ()
     ids = list(boxes)
     stacked = np.stack([boxes[i] for i in ids])
-    mask = unusable_box_masks(stacked, camera, centre).mask
+    mask = unusable_box_masks(stacked, camera, centre, outside).mask
     mask |= ~np.isfinite(stacked).all(-1)  # no level camera could see it (hybrid_vb.level)
     return tuple(sorted(i for i, bad in zip(ids, mask) if bad))
+
+
+def _outside(boxes: dict[int, np.ndarray], camera) -> set:
+    """Ids whose boxes, as the camera drew them, lie wholly outside its image (FORMAT.md's
+    outside clause, judged before undistorting or levelling)."""
+    from .inputs import unusable_box_masks
+
+    if not boxes:
+        return set()
+    ids = list(boxes)
+    out = unusable_box_masks(np.stack([boxes[i] for i in ids]), camera, False).outside
+    return {i for i, bad in zip(ids, out) if bad}
 
 
 def _compose(readings: list):

@@ -163,3 +163,44 @@ def test_import_mot_fisheye(tmp_path, capsys):
     capsys.readouterr()
     assert data_main(argv + ["--fisheye", *map(str, k), "--distortion", "0", "0", "0", "0"]) == 2
     assert "two lens models: give one" in capsys.readouterr().err
+
+
+def test_edge_boxes_of_a_lens_are_kept_and_boxes_outside_its_image_left_out(tmp_path, capsys):
+    """The outside clause is the camera's own image's: a box inside the 1280 x 720 frame near
+    its edge undistorts beyond u = 1280 and is kept (it used to be dropped as "wholly outside
+    the image"); a box the lens drew wholly outside the frame is left out, by import-mot and by
+    the stream alike."""
+    from hybrid_vb import OnlineEstimator
+    from hybrid_vb.data.cli import main as data_main
+    from hybrid_vb.inputs import unusable_boxes
+
+    d = [-0.1, 0.01, 0.0, 0.0]
+    edge = np.array([1230.0, 300.0, 1270.0, 420.0])  # drawn inside the frame, by its edge
+    gone = np.array([1300.0, 300.0, 1340.0, 420.0])  # drawn beyond u = 1280
+    assert undistort_boxes(edge, K, d)[0] > 1280  # the pinhole image reaches beyond the frame
+    rows = []
+    for f in range(1, 6):
+        rows += [f"{f},1,{edge[0] - 5 * f},{edge[1]},40,120,1,-1,-1,-1",
+                 f"{f},2,{gone[0]},{gone[1]},40,120,1,-1,-1,-1",
+                 f"{f},3,{600 + 5 * f},{300},40,120,1,-1,-1,-1"]
+    (tmp_path / "t.txt").write_text("\n".join(rows) + "\n")
+    cam = ["--fps", "2.5", "--intrinsics", "369.5", "371", "640", "360", "--image-size", "1280",
+           "720", "--camera-height", "1.6"]
+    out = tmp_path / "s.npz"
+    assert data_main(["import-mot", str(tmp_path / "t.txt"), *cam, "--distortion",
+                      *map(str, d), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "5 boxes wholly outside the 1280 x 720 image left out" in err
+    assert "smooth drops" not in err
+    seq = load_sequence(out)
+    assert int(seq.extras["mot_dropped_outside"]) == 5
+    assert np.isfinite(seq.boxes[:, 0]).all() and np.isnan(seq.boxes[:, 1]).all()
+    assert (seq.boxes[:, 0, 0] > 1280).any() and unusable_boxes(seq, False).count == 0
+    # without the lens the file is judged in its image, as before
+    assert data_main(["import-mot", str(tmp_path / "t.txt"), *cam, "--out", str(out)]) == 0
+    assert "smooth drops 5 of 15 boxes as unusable (5 wholly outside the image)" in \
+        capsys.readouterr().err
+    # the stream: the same two boxes through OnlineEstimator(distortion=)
+    est = OnlineEstimator(K, (1280, 720), 1.6, distortion=d)
+    e = est.update({1: edge, 2: gone, 3: np.array([600.0, 300.0, 640.0, 420.0])}, 0.0)
+    assert e.dropped == (2,) and set(e.positions) == {1, 3}

@@ -268,6 +268,10 @@ def cmd_import_mot(args) -> int:
 
     # a rate, a camera or boxes smooth will refuse or drop: say so now, not at the first run
     refusal, notes = smooth_verdict(seq, str(args.out))
+    outside = int(seq.extras.get("mot_dropped_outside", 0))
+    if outside:  # judged before the boxes were undistorted / levelled (FORMAT.md)
+        notes.insert(0, f"{args.tracks}: {outside} box{'es' if outside > 1 else ''} wholly "
+                     f"outside the {args.image_size[0]} x {args.image_size[1]} image left out")
     if refusal:
         print(f"warning: smooth will refuse this file: {refusal}", file=sys.stderr)
     for note in notes:

@@ -242,6 +242,15 @@ def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
     boxes = np.full((T, N, 4), np.nan)
     boxes[(table.frames - first) // frame_step, col.reshape(-1)] = table.boxes
     extras = {}
+    if distortion is not None or attitude is not None or pitch or roll:
+        # FORMAT.md's outside clause, judged here on the boxes the camera drew: the moved
+        # boxes of a lens or a pitched camera reach beyond [0, W] x [0, H]
+        # (hybrid_vb.inputs.boxes_moved)
+        with np.errstate(invalid="ignore"):
+            off = ((boxes[..., 2] <= 0) | (boxes[..., 0] >= w) | (boxes[..., 3] <= 0)
+                   | (boxes[..., 1] >= h))
+        boxes[off] = np.nan
+        extras["mot_dropped_outside"] = np.array(int(off.sum()), np.int64)
     if distortion is not None:
         lens = _distortion(distortion)
         boxes = undistort_boxes(boxes, intrinsics, lens)
