@@ -123,5 +123,5 @@ class LateKeyframes:
                         f"{', '.join(f'{t:g}' for t, _ in self.run)} s each came about "
                         f"{mean:.3f} s late (past the {self.tolerance:g} s tolerance), so every "
                         f"step the network takes is {100 * mean / self.step:.0f} % long and so "
-                        "are its speeds; give frames at 25 Hz or more, or at 2.5, 5 or 10 Hz (a "
-                        "file at this rate is refused)")
+                        "are its speeds; give frames at 25 Hz or more, or at a multiple of "
+                        "2.5 Hz (a file at this rate is refused)")

@@ -9,10 +9,12 @@ rows after the last keyframe are extrapolated at the last step's velocity, with 
 keyframe's covariance), and ``keyframe`` (T,) marks the estimated rows.
 
 A rate is served when every step time has an input frame within :data:`TIME_TOLERANCE` of a step
-(0.02 s) — any rate of 25 Hz and above, and slower ones whose frames hit every 0.4 s step (5 Hz,
-10 Hz, 2.5 Hz itself). Otherwise :func:`plan_keyframes` refuses in one line: frames further apart
-than one step (``dt`` > 0.42 s) cannot be served, nor rates whose frames fall between the steps
-(0.3 s, 0.39 s).
+(0.02 s) — any rate of 25 Hz and above, every multiple of 2.5 Hz (2.5 Hz itself, 5, 7.5, 10,
+12.5, 15, 20 Hz: frames on every step), and a few others whose frames come close enough (24 Hz:
+within 0.017 s). Otherwise :func:`plan_keyframes` refuses in one line: frames further apart than
+one step (``dt`` > 0.42 s) cannot be served, nor rates whose frames fall between the steps
+(0.3 s, 0.39 s, 7 Hz, and 23.976 Hz video over more than a few seconds: 0.021 s off); where a
+served rate is within :data:`NEAR_RATE` of the file's (23.976 -> 24 Hz), the refusal names it.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from .sequence import Result, Sequence
 
 NETWORK_DT = 0.4  # s, the step of every training sequence (ETH/UCY annotations)
 TIME_TOLERANCE = 0.05  # share of a step a keyframe may lie off its step time (0.02 s)
+NEAR_RATE = 0.005  # a served rate this close (relative) to a refused one is named in the refusal
 
 
 @dataclass(frozen=True)
@@ -79,8 +82,27 @@ def plan_keyframes(dt: float, T: int, step: float = NETWORK_DT, where: str = "se
         k = int(np.argmax(off))
         raise ConfigError(f"{where}: key 'dt': frames {dt:g} s apart miss the network's steps "
                           f"(step {k} at {target[k]:g} s: the nearest frame is {off[k]:.3g} s "
-                          f"off); {advice}")
+                          f"off); {advice}{_near_rate(dt, T, step, tolerance)}")
     return Keyframes(index, T, float(dt), float(step))
+
+
+def _near_rate(dt: float, T: int, step: float, tolerance: float) -> str:
+    """The refusal's last words where a served rate lies within :data:`NEAR_RATE` of ``1 /
+    dt`` (NTSC's 23.976 Hz and 24 Hz): reading the frames at it only scales time."""
+    rate = 1.0 / dt
+    candidates = [2.5 * k for k in range(1, 10)] + [24.0, 25.0]
+    for near in sorted(candidates, key=lambda r: abs(r - rate)):
+        if abs(near / rate - 1) > NEAR_RATE:
+            break
+        try:
+            plan_keyframes(1.0 / near, T, step, tolerance=tolerance)
+        except ConfigError:
+            continue
+        return (f". {near:g} Hz is served and {100 * abs(near / rate - 1):.1f} % off: read at "
+                f"it (import-mot --fps {near:g}, or dt {1 / near:g}), the video's clock runs "
+                f"{100 * abs(near / rate - 1):.1f} % {'fast' if near > rate else 'slow'}, and "
+                "so do the speeds")
+    return ""
 
 
 def keyframe_sequence(seq: Sequence, kf: Keyframes) -> Sequence:

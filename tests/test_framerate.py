@@ -40,6 +40,24 @@ def test_rates_that_cannot_be_served_are_refused_in_one_line(dt, T, words):
     assert words in msg and "f.npz" in msg and "'dt'" in msg and "\n" not in msg
 
 
+@pytest.mark.parametrize("hz", [2.5, 5, 7.5, 10, 12.5, 15, 17.5, 20, 22.5, 24, 25, 29.97, 60])
+def test_the_rates_formats_md_lists_are_served(hz):
+    plan_keyframes(1 / hz, int(60 * hz))  # a minute of frames
+
+
+def test_ntsc_film_rate_is_refused_naming_24_hz():
+    # 23.976 fps frames drift off the 0.4 s steps by up to 0.021 s (> 0.02): refused, and the
+    # refusal names the served rate 0.1 % away; 7 fps has none that close
+    with pytest.raises(ConfigError) as e:
+        plan_keyframes(1001 / 24000, 1500, where="f.npz")
+    msg = str(e.value)
+    assert msg.endswith(". 24 Hz is served and 0.1 % off: read at it (import-mot --fps 24, or "
+                        "dt 0.0416667), the video's clock runs 0.1 % fast, and so do the speeds")
+    with pytest.raises(ConfigError) as e:
+        plan_keyframes(1 / 7, 100, where="f.npz")
+    assert "is served" not in str(e.value)
+
+
 def _toy_result(K, N=2):
     rng = np.random.default_rng(3)
     cam = np.cumsum(np.column_stack([np.full(K, 0.5), rng.normal(0, 0.05, K),
