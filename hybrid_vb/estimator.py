@@ -211,6 +211,7 @@ class Estimator:
                 for k in ("camera", "positions", "camera_cov", "positions_cov"):
                     res.extras[f"no_odometry_{k}"] = getattr(other, k)
         res.extras["dropped_boxes"] = dropped.mask
+        res.extras["observed"] = usable.observed  # the usable boxes (export's CSV 'source')
         # what exports need without the input file: the clock, frame numbers, camera height
         res.extras["timestamps"] = np.arange(seq.T) * float(seq.dt)
         res.extras["camera_height"] = np.array(float(seq.camera_height))

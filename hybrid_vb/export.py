@@ -1,8 +1,12 @@
 """``python -m hybrid_vb.export RESULT.npz``: a ``result.npz`` as plain text for other tools.
 
 - ``--csv TRACKS.csv``: one row per estimated pedestrian position (finite ``positions[t, n]``),
-  header ``frame,track_id,x,y,cov_xx,cov_xy,cov_yy``, in the estimator's world frame (the
-  first camera's ground frame, as in result.npz), metres and square metres.
+  header ``frame,track_id,x,y,cov_xx,cov_xy,cov_yy,source``, in the estimator's world frame
+  (the first camera's ground frame, as in result.npz), metres and square metres; ``source``
+  says what the row rests on: ``box`` (an estimated frame where the track has a box),
+  ``predicted`` (an estimated frame without one: out of view, or its box dropped) or
+  ``interpolated`` (a row between the network's keyframes, or after the last; empty in a
+  result written before the ``observed`` key).
 - ``--tum CAMERA.tum``: the camera trajectory in the TUM RGB-D format
   ``timestamp x y z qx qy qz qw`` that evo (``evo_traj tum CAMERA.tum``, ``evo_ape``,
   ``evo_rpe``) reads. The pose is the camera's **ground frame** (x forward, y left, z up; a
@@ -40,7 +44,7 @@ __all__ = ["CSV_HEADER", "camera_tum", "frame_timestamps", "main",
            "result_camera_height", "result_dt", "result_frame_ids", "tracks_csv",
            "write_text_atomic"]
 
-CSV_HEADER = "frame,track_id,x,y,cov_xx,cov_xy,cov_yy"
+CSV_HEADER = "frame,track_id,x,y,cov_xx,cov_xy,cov_yy,source"
 DEFAULT_DT = 0.4  # ETH/UCY annotation interval, the timestamp step when nothing says otherwise
 
 
@@ -107,9 +111,11 @@ def tracks_csv(res: Result, frame_ids: np.ndarray | None = None,
                relative: bool = False, where: str = "result") -> tuple[str, int]:
     """The pedestrian positions as CSV text and its number of data rows.
 
-    One row ``frame,track_id,x,y,cov_xx,cov_xy,cov_yy`` per finite ``positions[t, n]``
+    One row ``frame,track_id,x,y,cov_xx,cov_xy,cov_yy,source`` per finite ``positions[t, n]``
     (world frame of result.npz, metres; covariance in m^2 from ``positions_cov``, ``nan``
-    where the estimator gave none), ordered by frame then by column of ``track_ids``.
+    where the estimator gave none), ordered by frame then by column of ``track_ids``;
+    ``source`` from the result's ``keyframe`` (T,) and ``observed`` (T, N) keys: ``box``,
+    ``predicted`` or ``interpolated`` (module docstring; empty without ``observed``).
     ``frame`` is ``frame_ids[t]`` when given ((T,) int), else ``t``. ``relative``: instead
     each track relative to its frame's camera (``rel_positions`` / ``rel_positions_cov``, the
     camera's ground frame: x forward, y left); :class:`ConfigError` when the result has none.
@@ -123,11 +129,15 @@ def tracks_csv(res: Result, frame_ids: np.ndarray | None = None,
                               "rollout result has them; re-run smooth)")
         P = np.asarray(res.extras["rel_positions"], dtype=np.float64)
         C = np.asarray(res.extras["rel_positions_cov"], dtype=np.float64)
+    key = np.asarray(res.extras.get("keyframe", np.ones(res.T, bool)), dtype=bool)
+    seen = res.extras.get("observed")
     for t, n in np.argwhere(np.isfinite(P).all(-1)):
         cov = C[t, n]
+        source = ("interpolated" if not key[t] else "" if seen is None
+                  else "box" if seen[t, n] else "predicted")
         lines.append(",".join([str(int(frames[t])), str(int(res.track_ids[n])),
                                _num(P[t, n, 0]), _num(P[t, n, 1]),
-                               _num(cov[0, 0]), _num(cov[0, 1]), _num(cov[1, 1])]))
+                               _num(cov[0, 0]), _num(cov[0, 1]), _num(cov[1, 1]), source]))
     return "\n".join(lines) + "\n", len(lines) - 1
 
 

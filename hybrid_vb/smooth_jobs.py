@@ -108,10 +108,15 @@ def validate(path: Path, args, n_inputs: int) -> Job:
         raise ConfigError(f"{path}: --protocol one-step needs ground truth (gt_camera and "
                           "gt_positions); this file has none — use --protocol rollout")
     kf = plan_keyframes(seq.dt, seq.T, where=str(path))
-    _, dropped = drop_unusable_boxes(seq, where=str(path), centre=args.centre_rule)
-    note = None if kf.identity else (
-        f"{path.name}: dt {seq.dt:g} s -> {kf.index.size} keyframes {kf.step:g} s apart of "
-        f"{seq.T} frames; the other rows are interpolated")
+    usable, dropped = drop_unusable_boxes(seq, where=str(path), centre=args.centre_rule)
+    note = None
+    if not kf.identity:
+        seen = usable.observed
+        lost = int((seen.any(0) & ~seen[kf.index].any(0)).sum())  # boxes between keyframes only
+        note = (f"{path.name}: dt {seq.dt:g} s -> {kf.index.size} keyframes {kf.step:g} s apart "
+                f"of {seq.T} frames; the other rows are interpolated" + (
+                    f"; {lost} track{'s' if lost > 1 else ''} with boxes only between "
+                    f"keyframes {'get' if lost > 1 else 'gets'} no estimate" if lost else ""))
     return Job(path=path, out=output_path(path, args.out, n_inputs), T=seq.T, N=seq.N,
                pitch_note=pitch_note(seq, path),
                track_ids=np.asarray(seq.track_ids), has_gt=seq.has_ground_truth,

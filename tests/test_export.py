@@ -34,7 +34,7 @@ def known_result(T=5, N=3, seed=0, **extras):
 def read_csv(path):
     with open(path, newline="") as fh:
         rows = list(csv.reader(fh))
-    return rows[0], np.array(rows[1:], dtype=np.float64).reshape(-1, 7)
+    return rows[0], np.array([r[:7] for r in rows[1:]], dtype=np.float64).reshape(-1, 7)
 
 
 def yaw_of(q):
@@ -258,3 +258,40 @@ def test_truth_tum_and_evo_ape_give_the_table_dt(tmp_path, capsys):
     bare = save_sequence(seq.without_ground_truth(), tmp_path / "bare.npz")
     assert main([str(res_path), "--truth-tum", str(gt), "--sequence", str(bare)]) == 2
     assert capsys.readouterr().err.strip().endswith("has no ground truth (no 'gt_camera' key)")
+
+
+def test_csv_source_says_what_each_row_rests_on(tmp_path, capsys):
+    """A 25 fps import: rows between the 0.4 s keyframes are 'interpolated', keyframe rows
+    'box' where the input has a box there and 'predicted' where not; a track whose only box
+    falls between keyframes gets no row and smooth says so."""
+    from hybrid_vb.data.cli import main as data_main
+    from hybrid_vb.sequence import load_result
+    from hybrid_vb.smooth import main as smooth_main
+
+    mot = Path(__file__).resolve().parents[1] / "examples" / "students_25fps.mot.txt"
+    rows = mot.read_text().splitlines() + ["12,7777,600,300,30,90,1,-1,-1,-1"]  # not a keyframe
+    (tmp_path / "t.txt").write_text("\n".join(rows) + "\n")
+    seq_path, res_path, out = tmp_path / "s.npz", tmp_path / "s.result.npz", tmp_path / "t.csv"
+    assert data_main(["import-mot", str(tmp_path / "t.txt"), "--fps", "25", "--intrinsics",
+                      "369.50", "369.50", "640", "360", "--image-size", "1280", "720",
+                      "--camera-height", "1.6", "--out", str(seq_path)]) == 0
+    capsys.readouterr()
+    assert smooth_main([str(seq_path), "--out", str(res_path)]) == 0
+    assert ("1 track with boxes only between keyframes gets no estimate"
+            in capsys.readouterr().err)
+    assert main([str(res_path), "--csv", str(out)]) == 0
+    res, seq = load_result(res_path), load_sequence(seq_path)
+    with open(out, newline="") as fh:
+        table = list(csv.reader(fh))[1:]
+    key = res.extras["keyframe"]
+    col = {int(i): n for n, i in enumerate(res.track_ids)}
+    frame = {int(f): t for t, f in enumerate(res.extras["frame_ids"])}
+    got = {}
+    for r in table:
+        t, n = frame[int(r[0])], col[int(r[1])]
+        want = ("interpolated" if not key[t] else
+                "box" if np.isfinite(seq.boxes[t, n]).all() else "predicted")
+        assert r[7] == want, (r, want)
+        got[want] = got.get(want, 0) + 1
+    assert set(got) == {"box", "predicted", "interpolated"}, got
+    assert 7777 not in {int(r[1]) for r in table}
