@@ -288,3 +288,25 @@ def test_import_notes_a_long_run_of_frames_without_a_box(tmp_path, capsys):
     assert data_main(["import-mot", str(write(tmp_path, rows[:-22])), *base, "--out",
                       str(tmp_path / "b.npz")]) == 0
     assert "have no box" not in capsys.readouterr().err
+
+
+def test_a_file_numbered_from_0_is_refused_with_a_hint_and_read_with_frame_offset(tmp_path,
+                                                                                   capsys):
+    rows = "".join(f"{f},1,{100 + 3 * f},300,40,100\n{f},2,{300 - 2 * f},310,40,100\n"
+                   for f in range(0, 12))
+    base = ["--fps", "2.5", "--intrinsics", "500", "500", "320", "240", "--image-size", "640",
+            "480", "--camera-height", "1.5"]
+    src, out = write(tmp_path, rows), tmp_path / "s.npz"
+    assert data_main(["import-mot", str(src), *base, "--out", str(out)]) == 2
+    assert capsys.readouterr().err == (
+        f"error: {src}: line 1: frame must be >= 1 (MOT frames are numbered from 1), got 0 "
+        "(a file numbered from 0? --frame-offset 1)\n")
+    assert not out.exists()
+    assert data_main(["import-mot", str(src), *base, "--frame-offset", "1", "--out",
+                      str(out)]) == 0
+    seq = load_sequence(out)
+    np.testing.assert_array_equal(seq.frame_ids, np.arange(1, 13))
+    np.testing.assert_array_equal(seq.boxes[0, :, 0], [100.0, 300.0])
+    assert data_main(["import-mot", str(src), *base, "--frame-offset", "-1", "--out",
+                      str(out)]) == 2
+    assert "got -1 with --frame-offset -1" in capsys.readouterr().err

@@ -263,7 +263,7 @@ def cmd_import_mot(args) -> int:
                             pedestrian_height=args.pedestrian_height, min_conf=args.min_conf,
                             frame_step=args.frame_step, pitch_deg=args.pitch,
                             roll_deg=args.roll, attitude=args.attitude,
-                            distortion=args.distortion)
+                            distortion=args.distortion, frame_offset=args.frame_offset)
     from ..smooth_jobs import smooth_verdict
 
     # a rate, a camera or boxes smooth will refuse or drop: say so now, not at the first run

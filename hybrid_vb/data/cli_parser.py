@@ -118,6 +118,9 @@ def _import_mot_parser(sub) -> None:
     m.add_argument("--frame-step", type=int, default=1, metavar="K",
                    help="the frame numbers advance by K per sequence frame, e.g. 10 for "
                    "ETH/UCY annotations of 25 fps video (default 1; dt = K / F)")
+    m.add_argument("--frame-offset", type=int, default=0, metavar="K",
+                   help="added to every frame number first: 1 for a file numbered from 0 "
+                   "(MOT frames count from 1; default 0)")
     m.add_argument("--out", type=Path, required=True, metavar="SEQ.npz",
                    help="sequence.npz to write")
 

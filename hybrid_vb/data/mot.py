@@ -68,8 +68,9 @@ def _show(text: str, limit: int = 40) -> str:
     return r if len(r) <= limit else r[: limit - 4] + "...'"
 
 
-def _parse_row(fields: list[str], where: str) -> list[float]:
-    """The 6 to 10 numbers of one row; ``where`` = ``"FILE: line K"`` for the errors."""
+def _parse_row(fields: list[str], where: str, frame_offset: int = 0) -> list[float]:
+    """The 6 to 10 numbers of one row (``frame_offset`` added to its frame); ``where`` =
+    ``"FILE: line K"`` for the errors."""
 
     def fail(msg: str):
         raise FormatError(f"{where}: {msg}")
@@ -96,8 +97,12 @@ def _parse_row(fields: list[str], where: str) -> list[float]:
                  "largest integer a float holds exactly)")
         if v != int(v):
             fail(f"column '{name}' must be an integer, got {_show(text)}")
+    vals[0] += frame_offset
     if vals[0] < 1:
-        fail(f"frame must be >= 1 (MOT frames are numbered from 1), got {int(vals[0])}")
+        hint = (" (a file numbered from 0? --frame-offset 1)" if vals[0] == 0 and not frame_offset
+                else "")
+        fail(f"frame must be >= 1 (MOT frames are numbered from 1), got {int(vals[0])}"
+             f"{f' with --frame-offset {frame_offset}' if frame_offset else ''}{hint}")
     left, top, w, h = vals[2:6]
     if w <= 0 or h <= 0:
         fail(f"bb_width and bb_height must be > 0, got {w!r} x {h!r}")
@@ -106,11 +111,14 @@ def _parse_row(fields: list[str], where: str) -> list[float]:
     return vals + [1.0, -1.0, -1.0, -1.0][len(vals) - MIN_COLUMNS:]  # conf 1, x y z -1
 
 
-def read_mot(path: str | os.PathLike, min_conf: float | None = None) -> MotTable:
+def read_mot(path: str | os.PathLike, min_conf: float | None = None,
+             frame_offset: int = 0) -> MotTable:
     """Read and check a MOTChallenge track file.
 
-    Rows with ``conf < min_conf`` are dropped (and counted). Raises :class:`FormatError` with
-    one line naming the file and the line number: non-numeric or non-finite fields, fewer than
+    Rows with ``conf < min_conf`` are dropped (and counted); ``frame_offset`` is added to
+    every frame number (1 for a file numbered from 0, as some trackers write). Raises
+    :class:`FormatError` with one line naming the file and the line number: non-numeric or
+    non-finite fields, fewer than
     6 or more than 10 columns, a frame < 1, a non-integer frame or id, ``bb_width`` or
     ``bb_height`` <= 0, the same (frame, id) twice, no rows at all or none left by
     ``min_conf``.
@@ -123,7 +131,7 @@ def read_mot(path: str | os.PathLike, min_conf: float | None = None) -> MotTable
     seen: dict[tuple[int, int], int] = {}
     for lineno, _, fields in text_rows(path, "a MOT track file"):
         where = f"{path}: line {lineno}"
-        vals = _parse_row(fields, where)
+        vals = _parse_row(fields, where, frame_offset)
         key = (int(vals[0]), int(vals[1]))
         if key in seen:
             hint = (" (id -1: a detections file? import-mot needs tracks)"
@@ -283,7 +291,7 @@ def import_mot(path: str | os.PathLike, out: str | os.PathLike, *, fps: float,
                frame_step: int = 1, pitch_deg: float = 0.0,
                roll_deg: float = 0.0,
                attitude: str | os.PathLike | None = None,
-               distortion=None) -> tuple[Sequence, MotTable]:
+               distortion=None, frame_offset: int = 0) -> tuple[Sequence, MotTable]:
     """:func:`read_mot` + :func:`mot_to_sequence`, written to ``out`` with ``save_sequence``.
 
     The arguments are checked before the file is read. Returns the sequence and the table.
@@ -296,7 +304,9 @@ def import_mot(path: str | os.PathLike, out: str | os.PathLike, *, fps: float,
     if distortion is not None:
         _distortion(distortion)
     angles = None if attitude is None else read_attitude(attitude)
-    table = read_mot(path, min_conf=min_conf)
+    if int(frame_offset) != frame_offset:
+        raise ConfigError(f"--frame-offset must be an integer, got {frame_offset}")
+    table = read_mot(path, min_conf=min_conf, frame_offset=int(frame_offset))
     seq = mot_to_sequence(table, fps=fps, intrinsics=intrinsics, image_size=image_size,
                           camera_height=camera_height, pedestrian_height=pedestrian_height,
                           frame_step=frame_step, pitch_deg=pitch_deg, roll_deg=roll_deg,
