@@ -128,8 +128,10 @@ def result_warnings(name: str, res) -> list[str]:
     last = float(res.extras.get("batch_unsettled", np.nan))
     if np.isfinite(last):
         out.append(f"{name}: the batch's Gauss-Newton did not settle (its last step at the "
-                   f"iteration cap moved a value by {last:.2g} m or rad); compare "
-                   "--batch-solve best or guarded, which solve it otherwise (batch_unsettled)")
+                   f"iteration cap moved a value by {last:.2g} m or rad; batch_unsettled): "
+                   "try --batch-solve guarded, which converges; on 7 of 8 such val files it "
+                   "held the people's relative geometry better, the world errors went either "
+                   "way (docs/RESULTS.md, 'The batch's Gauss-Newton on a long standing walk')")
     return out
 
 

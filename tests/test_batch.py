@@ -716,7 +716,7 @@ def test_unsettled_batch_is_flagged_only_for_plain_gauss_newton_stopped_by_its_c
 def test_cli_says_when_the_batch_did_not_settle(tmp_path, capsys, monkeypatch):
     """The warning and ``batch_unsettled`` through the whole main job: with the bound lowered
     below the example's last step at its cap (0.25), the result holds that step and ``smooth``
-    names the file and the options; the estimate itself is unchanged."""
+    names the file and the solve to try; the estimate itself is unchanged."""
     import hybrid_vb.batch as batch
 
     src = EXAMPLES / "hotel_ideal.npz"
@@ -730,7 +730,7 @@ def test_cli_says_when_the_batch_did_not_settle(tmp_path, capsys, monkeypatch):
     assert smooth_main([str(src), "--out", str(out2), "--quiet"]) == 0
     err = capsys.readouterr().err
     assert "hotel_ideal.npz: the batch's Gauss-Newton did not settle" in err
-    assert "--batch-solve best or guarded" in err
+    assert "try --batch-solve guarded, which converges" in err
     res = load_result(out2)
     assert 1e-9 < float(res.extras["batch_unsettled"]) < 1.0  # (0.25: under the real bound)
     np.testing.assert_array_equal(res.camera, settled.camera)
