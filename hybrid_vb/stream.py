@@ -170,6 +170,7 @@ class OnlineEstimator:
         self.wheel_odometry = bool(wheel_odometry)
         self._smoothed = "off"  # the file path's fixed-lag reads (feed.py)
         self._retire = True  # give back the slots of tracks nothing holds (slot_retire)
+        self._moved = False  # a file whose boxes import-mot moved (_for_file)
         self.reset()
 
     @classmethod
@@ -180,6 +181,11 @@ class OnlineEstimator:
                   refine=refine, wheel_odometry=wheel_odometry, estimator=estimator)
         est._smoothed = smoothed
         est._retire = False  # slot = column of the file (_columns): never renumbered
+        # boxes import-mot undistorted or levelled: the outside clause was judged on the raw
+        # ones (hybrid_vb.inputs.boxes_moved); the moved ones may lie beyond the frame
+        from .inputs import boxes_moved
+
+        est._moved = boxes_moved(seq)
         est.reset()
         return est
 
@@ -249,7 +255,8 @@ class OnlineEstimator:
         odo = _parse_odometry(odometry)
         # everything is checked: from here on the call changes the estimator
         dropped = tuple(sorted(outside | set(_unusable(
-            parsed, self.camera, self.estimator.centre_rule("rollout"), outside=not moved))))
+            parsed, self.camera, self.estimator.centre_rule("rollout"),
+            outside=not (moved or self._moved)))))
         usable = {i: b for i, b in parsed.items() if i not in dropped}
         first = self._clock.last is None
         tick = self._clock.decide(stamp)

@@ -196,6 +196,14 @@ def test_edge_boxes_of_a_lens_are_kept_and_boxes_outside_its_image_left_out(tmp_
     assert int(seq.extras["mot_dropped_outside"]) == 5
     assert np.isfinite(seq.boxes[:, 0]).all() and np.isnan(seq.boxes[:, 1]).all()
     assert (seq.boxes[:, 0, 0] > 1280).any() and unusable_boxes(seq, False).count == 0
+    # ... and smooth estimates that track (its file path feeds the stream, which once dropped
+    # it again, silently, judging the moved boxes by the frame)
+    from hybrid_vb.sequence import load_result
+    from hybrid_vb.smooth import main as smooth_main
+
+    assert smooth_main([str(out), "--quiet", "--out", str(tmp_path / "r.npz")]) == 0
+    res = load_result(tmp_path / "r.npz")
+    assert np.isfinite(res.positions[:, 0]).all() and not res.extras["dropped_boxes"].any()
     # without the lens the file is judged in its image, as before
     assert data_main(["import-mot", str(tmp_path / "t.txt"), *cam, "--out", str(out)]) == 0
     assert "smooth drops 5 of 15 boxes as unusable (5 wholly outside the image)" in \
