@@ -10,9 +10,7 @@ are only imported by the modules that need them, and the names below load on fir
 - ``python -m hybrid_vb.smooth``: whole files (:mod:`hybrid_vb.smooth`).
 """
 
-from __future__ import annotations
-
-import importlib
+import importlib as _importlib
 
 __version__ = "0.1.0"
 
@@ -28,10 +26,10 @@ def __getattr__(name: str):
     mod = _LAZY.get(name)
     if mod is None:
         raise AttributeError(f"module 'hybrid_vb' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{mod}", __name__), name)
+    value = getattr(_importlib.import_module(f".{mod}", __name__), name)
     globals()[name] = value
     return value
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+    return sorted(__all__)  # the public names (not the module's own plumbing)

@@ -30,6 +30,7 @@ from .framerate import NETWORK_DT, TIME_TOLERANCE
 TOLERANCE = TIME_TOLERANCE * NETWORK_DT  # s (0.02 s), as plan_keyframes computes it
 #: a keyframe this late (s) after its step's due time is a gap worth a warning: half a step
 GAP_WARN_S = 0.2
+RESET_HINT_S = 10.0  # a gap this long (s) also suggests reset(): the crowd in view is another
 #: late keyframes in a row (each past the tolerance) that say the rate misses the steps
 RATE_WARN_STEPS = 3
 
@@ -110,7 +111,9 @@ class LateKeyframes:
             self.run = []  # a gap is a dropped frame, not the rate
             return "gap", (f"frame at {timestamp:g} s comes {tick.offset:.2f} s after its "
                            f"{self.step:g} s step was due (frames missing?): the network takes "
-                           "the gap as one step, and the estimate may jump")
+                           "the gap as one step, and the estimate may jump" + (
+                               "; after a stop this long, reset() starts afresh"
+                               if tick.offset >= RESET_HINT_S else ""))
         if not tick.late:
             self.run = []
             return None

@@ -34,6 +34,14 @@ from .metrics import error_terms, per_sequence, ratio_interval, summarize
 from .npzio import check_writable, json_text, write_text_atomic
 from .sequence import load_result, load_sequence
 
+#: the legend printed under the table (FORMAT.md, "Metrics")
+COLUMNS = ("columns (FORMAT.md, Metrics): dx, the pedestrians' mean world position error; "
+           "dx_rel, the same seen from the previous frame's camera (each side in its own "
+           "camera: the drift taken out); dr, the mean error of each step's turn; dt, the "
+           "camera's mean position error; in95, the share of positions inside their 95 % "
+           "ellipse (0.95 when the covariances are honest); NEES mean, their mean squared "
+           "Mahalanobis error (2 when honest); camera / yaw in95, the same share for the "
+           "camera's position and yaw")
 RAW, BASE = "network alone (raw_*)", "baseline network alone (its raw_*)"
 
 
@@ -187,6 +195,7 @@ def main(argv=None) -> int:
         print(f"| {k} | {m['dx']:.3f} | {m['dx_rel']:.3f} | {m['dr']:.4f} | {m['dt']:.3f} | "
               f"{m['in95']:.3f} | {m['nees_mean']:.2f} | {_cell(m['camera_in95'])} | "
               f"{_cell(m['yaw_in95'])} |")
+    print(COLUMNS)
     for key, name in (("ratio_refined_over_raw", "network alone"),
                       ("ratio_refined_over_baseline", "baseline network alone")):
         if key in out:

@@ -66,11 +66,16 @@ def one_line(exc: BaseException, where: str | os.PathLike) -> str:
 
 def results_table(rows: dict[str, dict]) -> str:
     """The printed table: one row per estimate (its :func:`~hybrid_vb.metrics.summarize`
-    metrics and ``ms_per_frame``), a dash where a metric is not finite."""
+    metrics and ``ms_per_frame``), a dash where a metric is not finite; a row whose
+    ``sequences`` count is below the largest says over how many it is pooled."""
     cols = ("dx", "dx_rel", "dr", "dt", "in95", "ms_per_frame")
     head = "| estimate | dx [m] | dx_rel [m] | dr [rad] | dt [m] | in95 | ms / frame |"
     lines = [head, "|---|---:|---:|---:|---:|---:|---:|"]
+    n_all = max((m.get("sequences", 0) for m in rows.values()), default=0)
     for name, m in rows.items():
+        k = m.get("sequences", n_all)
+        if k < n_all:  # a row over a subset of the files (odometry rows): said in the row
+            name = f"{name} ({k} of {n_all} sequences)"
         cells = []
         for c in cols:
             v = m.get(c, float("nan"))

@@ -91,6 +91,7 @@ class Tally:
                 m = summarize(self.terms[name])
                 secs, frames = self.times.get(name, (0.0, 0))
                 m["ms_per_frame"] = 1e3 * secs / frames if frames else float("nan")
+                m["sequences"] = len(self.terms[name])
                 out[name] = m
         return out
 
@@ -102,6 +103,13 @@ class Tally:
             print(f"\n{self.protocol} protocol, {n} sequence{'s' if n > 1 else ''} with ground "
                   f"truth{' (pooled)' if n > 1 else ''}:")
             print(results_table(rows))
+            if any(m.get("sequences", n) < n for m in rows.values()):
+                print("a row over fewer sequences holds only the files with what it needs "
+                      "(odometry: the files with readings); compare it with the others on "
+                      "those files alone")
+            if self.written < len(self.terms["refine-off"]) and self.written:
+                print(f"ms / frame: the {self.written} sequence{'s' if self.written > 1 else ''}"
+                      " run now (the others' results were reused: --skip-existing)")
             if estimate == "smoothed":
                 print("refine-on: the fixed-lag smoothed estimate (each frame once the window "
                       "has moved past it)")

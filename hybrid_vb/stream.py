@@ -159,6 +159,13 @@ class OnlineEstimator:
             except HybridVBError as exc:  # an unreadable checkpoint: one line, a ValueError
                 raise StreamInputError(str(exc).replace("--checkpoint ", "checkpoint ")) \
                     from None
+            if refine and not estimator.calibrated:  # as smooth says it
+                import warnings
+
+                warnings.warn(f"{estimator.path} carries no smoother calibration, so the "
+                              "refined estimate uses default noise and may be worse than the "
+                              "network alone; calibrate it: python -m hybrid_vb.calibration "
+                              f"{estimator.path}", UserWarning, stacklevel=2)
         elif checkpoint is not None or window is not None:
             raise StreamInputError("give either a loaded estimator or checkpoint / window")
         if estimator.train_cfg.smooth_states:

@@ -90,8 +90,15 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
     gen = torch.Generator().manual_seed(cfg.seed)
     t_start = time.time()
     if train_seqs is None:
+        if not quiet:  # a minute of rendering before the first step: say what is happening
+            log(f"rendering {cfg.scene}/{cfg.split}/{cfg.condition} (train and val parts) from "
+                "the bundled trajectories ...")
         train_seqs, val_seqs = part_sequences(cfg, "train"), part_sequences(cfg, "val")
     ds = FrameDataset(train_seqs, cfg.model.keep_frames, cfg.smooth_states)
+    if not quiet:
+        log(f"training on {len(train_seqs)} sequences ({len(ds)} frames), validating on "
+            f"{len(val_seqs)} every {cfg.eval_every} steps; until step {cfg.max_steps} or "
+            f"{cfg.max_minutes:g} min")
     if len(ds) == 0:
         raise HybridVBError("no training frames")
     n_batch = min(cfg.batch_frames, len(ds))
@@ -367,6 +374,9 @@ def main(argv=None) -> int:
         cfg = config_from_args(a)
         train_seqs = val_seqs = None
         if a.max_sequences:
+            if not a.quiet and rank == 0:
+                print(f"rendering {cfg.scene}/{cfg.split}/{cfg.condition} (train and val "
+                      "parts) from the bundled trajectories ...")
             train_seqs, val_seqs = (
                 every_kth(part_sequences(cfg, part), a.max_sequences)
                 for part in ("train", "val"))

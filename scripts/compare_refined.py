@@ -17,26 +17,42 @@ from __future__ import annotations
 import argparse
 import glob
 import os
+import sys
 
+from hybrid_vb.errors import ConfigError, run_cli
 from hybrid_vb.metrics import error_terms, per_sequence, ratio_interval
 from hybrid_vb.sequence import load_result, load_sequence
 
 SCENES = ("zara1", "zara2", "zara3", "students001", "uni_examples")
 
 
-def main():
+def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("new", help="result folder of the run compared (NAME.result.npz)")
     p.add_argument("old", help="result folder of the run it is compared with")
     p.add_argument("sequences", help="folder of the sequence files, with ground truth")
     p.add_argument("--raw", action="store_true", help="compare the networks alone (raw_*)")
-    a = p.parse_args()
+    return run_cli(_compare, p.parse_args(argv))
+
+
+def _compare(a) -> int:
     cam, pos = ("raw_camera", "raw_positions") if a.raw else ("camera", "positions")
+    for what, d in (("NEW_RESULTS", a.new), ("OLD_RESULTS", a.old), ("SEQUENCES", a.sequences)):
+        if not os.path.isdir(d):
+            raise ConfigError(f"{what} {d}: not a folder")
+    files = [f for f in sorted(glob.glob(os.path.join(a.sequences, "*.npz")))
+             if not f.endswith(".result.npz")]
+    if not files:
+        raise ConfigError(f"SEQUENCES {a.sequences}: no sequence files (*.npz); the arguments "
+                          "are NEW_RESULTS OLD_RESULTS SEQUENCES, in that order")
     terms: dict[str, tuple[list, list]] = {}
-    for f in sorted(glob.glob(os.path.join(a.sequences, "*.npz"))):
+    for f in files:
         name = os.path.basename(f)
         res = name[:-len(".npz")] + ".result.npz"
         seq = load_sequence(f)
+        if not seq.has_ground_truth:
+            raise ConfigError(f"{f}: no ground truth to score against (is SEQUENCES the third "
+                              "argument?)")
         new, old = (load_result(os.path.join(d, res)) for d in (a.new, a.old))
         scene = next((s for s in SCENES if name.startswith(s + "_")), "other")
         for k in (scene, "pooled"):
@@ -53,7 +69,8 @@ def main():
         cells.append("; ".join(f"{x['a_below']} of {x['n']}" for x in q))
         cells.append("; ".join(f"x{x['ratio_without_worst']:.3f}" for x in q))
         print(f"| {k} ({len(n)}) | " + " | ".join(cells) + " |")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

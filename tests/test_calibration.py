@@ -237,6 +237,15 @@ def test_calibration_on_random_cameras(tmp_path, capsys):
                                 f"{cam.hfov_deg:.3g} deg {cam.camera_height:.3g} m"]
     assert load_checkpoint(path)[2]["cameras"] == calib["cameras"]
     assert "smoother" in load_checkpoint(path)[2]
+    capsys.readouterr()
+    # the command says what it chose and that it rewrote the file
+    assert main([str(path), "--max-sequences", "1", "--only", "yaw-drift"]) == 0
+    last = capsys.readouterr().out.splitlines()[-1]
+    c = load_checkpoint(path)[2]["smoother"]
+    assert last.startswith(f"{path}: chosen pixel {c['pixel_sigma']:.3g} px, feedback "
+                           f"{c['feedback']}, camera prior ")
+    assert last.endswith("; the calibration's yaw-drift part replaced in the checkpoint (in "
+                         f"place; all of it: python scripts/checkpoint_table.py {path})")
     with pytest.raises(SystemExit):
         main([str(path), "--cameras", "-1"])
     assert "--cameras must be >= 0" in capsys.readouterr().err

@@ -382,3 +382,45 @@ def test_a_rate_that_misses_the_steps_warns_once_a_dropped_frame_does_not(est):
     assert "7 % long" in str(slow[0].message)
     assert run(25) == [] and run(30) == [] and run(10) == []
     assert run(25, skip={10}) == []  # one late keyframe (0.04 s): a dropped frame, no rate
+
+
+def test_a_long_stop_suggests_reset(est):
+    from hybrid_vb import StreamGapWarning
+
+    seq = mot25(T=71, odometry=False)
+    o = OnlineEstimator(seq.intrinsics, seq.image_size, seq.camera_height,
+                        seq.pedestrian_height, refine=False, estimator=est)
+    for i in range(3):
+        o.update(frame_boxes(seq, 10 * i), 0.4 * i)
+    with pytest.warns(StreamGapWarning) as got:
+        o.update(frame_boxes(seq, 30), 2.0)  # 1.2 s late: a gap, no more
+        o.update(frame_boxes(seq, 40), 100.0)  # 97.6 s: another scene, maybe
+    said = [str(w.message) for w in got]
+    assert len(said) == 2 and "reset()" not in said[0]
+    assert said[1].endswith("the estimate may jump; after a stop this long, reset() starts "
+                            "afresh")
+
+
+def test_an_uncalibrated_checkpoint_is_warned_of_as_smooth_does(tmp_path, capsys):
+    import warnings
+
+    ck = Path(__file__).resolve().parents[1] / "hybrid_vb" / "checkpoints" / "vb_c_eth_noisy.pt"
+    with pytest.warns(UserWarning, match=r"vb_c_eth_noisy.pt carries no smoother calibration"):
+        OnlineEstimator(np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]), (640, 480), 1.5,
+                        checkpoint=ck)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # refine off, or the shipped (calibrated) model: silent
+        OnlineEstimator(np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]), (640, 480), 1.5,
+                        checkpoint=ck, refine=False)
+        OnlineEstimator(np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]), (640, 480), 1.5)
+    ex = Path(__file__).resolve().parents[1] / "examples" / "hotel_ideal.npz"
+    assert smooth_main([str(ex), "--checkpoint", str(ck), "--quiet", "--estimate", "online",
+                        "--out", str(tmp_path / "r.npz")]) == 0
+    assert "vb_c_eth_noisy.pt carries no smoother calibration" in capsys.readouterr().err
+
+
+def test_the_package_lists_its_public_names_only():
+    import hybrid_vb
+
+    assert dir(hybrid_vb) == sorted(hybrid_vb.__all__)  # no 'annotations', no 'importlib'
+    assert all(getattr(hybrid_vb, name) is not None for name in hybrid_vb.__all__)

@@ -5,6 +5,22 @@ from __future__ import annotations
 from .run import CALIBRATION_CAMERA_SEED, calibrate_checkpoint
 
 
+def chosen_line(path, calib: dict, only: str | None, had: bool) -> str:
+    """What a calibration run chose and where it went, in one line (the whole record:
+    ``python scripts/checkpoint_table.py PATH``)."""
+    c = calib.get("smoother", {})
+    accel = c.get("cam_accel_sigma")
+    parts = [f"pixel {c.get('pixel_sigma', float('nan')):.3g} px",
+             f"feedback {c.get('feedback', '?')}",
+             "camera prior " + ("off" if accel is None else
+                                "[" + ", ".join(f"{v:.3g}" for v in accel) + "]"),
+             f"drift {c.get('drift_mode', '?')} {c.get('drift_sigma', float('nan')):.3g}"]
+    what = "calibration" if only is None else f"calibration's {only} part"
+    told = "replaced in" if had else "written into"
+    return (f"{path}: chosen {', '.join(parts)}; the {what} {told} the checkpoint (in place; "
+            f"all of it: python scripts/checkpoint_table.py {path})")
+
+
 def main(argv=None) -> int:
     from ..errors import quiet_pipe
 
@@ -57,14 +73,18 @@ def main(argv=None) -> int:
     try:
         from ..model.checkpoint import load_checkpoint
 
+        had = {}
         for ck in a.checkpoints:  # each is rewritten in place: checked before the work
-            load_checkpoint(ck, name="")  # a one-line error for a missing or bad file
+            calib = load_checkpoint(ck, name="")[2]  # a one-line error for a bad file
+            had[ck] = isinstance(calib, dict) and "smoother" in calib
             check_writable(Path(ck).parent, str(ck))
         backend = parallel.from_args(a)
         for ck in a.checkpoints:
-            calibrate_checkpoint(ck, a.max_sequences, log=lambda m, ck=ck: print(f"{ck}: {m}"),
-                                 only=a.only, jobs=backend, cameras=a.cameras,
-                                 camera_seed=a.camera_seed, drift_mode=a.drift_mode)
+            calib = calibrate_checkpoint(ck, a.max_sequences,
+                                         log=lambda m, ck=ck: print(f"{ck}: {m}"),
+                                         only=a.only, jobs=backend, cameras=a.cameras,
+                                         camera_seed=a.camera_seed, drift_mode=a.drift_mode)
+            print(chosen_line(ck, calib, a.only, had[ck]))
     except (HybridVBError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
