@@ -333,3 +333,23 @@ def test_score_says_what_made_the_results_and_warns_when_they_differ(tmp_path, c
     err = capsys.readouterr().err
     assert "warning: the results were made differently and are pooled" in err
     assert "refine on, online estimate, vb_r_all_noisy.pt:" in err
+
+
+def test_a_row_over_fewer_files_says_so(tmp_path, capsys):
+    # odometry rows hold only the files with readings: pooled beside rows over all the files,
+    # unlabelled, they read as if the hybrid were three times worse than dead reckoning
+    files = [str(EXAMPLES / "students_noisy.npz"), str(EXAMPLES / "students_wheel.npz")]
+    out_dir = tmp_path / "r"
+    assert smooth_main(files + ["--estimate", "online", "--out", str(out_dir)]) == 0
+    out = capsys.readouterr().out
+    assert "| odometry alone (1 of 2 sequences) |" in out
+    assert "| refine-on, no odometry (1 of 2 sequences) |" in out
+    assert "| refine-on |" in out and "a row over fewer sequences holds only the files" in out
+    assert "ms / frame: the" not in out
+    # one result reused: the timing is the other file's alone, and the table says so
+    (out_dir / "students_wheel.result.npz").unlink()
+    assert smooth_main(files + ["--estimate", "online", "--out", str(out_dir),
+                                "--skip-existing"]) == 0
+    out = capsys.readouterr().out
+    assert ("ms / frame: the 1 sequence run now (the others' results were reused: "
+            "--skip-existing)") in out
