@@ -80,7 +80,8 @@ def test_sequences(scene: str, split: str, condition: str, max_sequences: int | 
 
 
 def evaluate_network(ck: Path, seqs, protocol: str) -> dict:
-    """Refine-off metrics of one checkpoint on ``seqs`` (pooled), with ms per frame."""
+    """Refine-off metrics of one checkpoint on ``seqs`` (pooled), with ms per frame (timed
+    after an untimed warm-up call on the first sequence)."""
     import torch
 
     from .model.checkpoint import load_checkpoint
@@ -90,10 +91,12 @@ def evaluate_network(ck: Path, seqs, protocol: str) -> dict:
     model, tcfg, _, meta = load_checkpoint(ck)
     if protocol == "rollout" and not getattr(model, "predicts_camera", True):
         return {"note": "n/a: TransMotion never sees the boxes, so it cannot run online"}
+    run = one_step if protocol == "one-step" else rollout_sequences
+    with torch.inference_mode():  # untimed: the first call's lazy imports (torch's padded
+        run(model, seqs[:1], tcfg.smooth_states)  # attention path: 0.5 s) and allocations
     t0 = time.perf_counter()
     with torch.inference_mode():
-        res = (one_step(model, seqs, tcfg.smooth_states) if protocol == "one-step"
-               else rollout_sequences(model, seqs, tcfg.smooth_states))
+        res = run(model, seqs, tcfg.smooth_states)
     el = time.perf_counter() - t0
     m = summarize([error_terms(s, r["camera"], r["positions"], protocol, r["positions_cov"])
                    for s, r in zip(seqs, res)])
