@@ -40,11 +40,11 @@ from .stream_inputs import (  # noqa: F401 (StreamInputError, _compose: re-expor
     StreamInputError,
     _camera_args,
     _compose,
-    _outside,
+    _level_pinhole,
     _parse_attitude,
     _parse_boxes,
     _parse_odometry,
-    _unusable,
+    _warn_uncalibrated,
 )
 
 
@@ -159,13 +159,8 @@ class OnlineEstimator:
             except HybridVBError as exc:  # an unreadable checkpoint: one line, a ValueError
                 raise StreamInputError(str(exc).replace("--checkpoint ", "checkpoint ")) \
                     from None
-            if refine and not estimator.calibrated:  # as smooth says it
-                import warnings
-
-                warnings.warn(f"{estimator.path} carries no smoother calibration, so the "
-                              "refined estimate uses default noise and may be worse than the "
-                              "network alone; calibrate it: python -m hybrid_vb.calibration "
-                              f"{estimator.path}", UserWarning, stacklevel=2)
+            if refine:
+                _warn_uncalibrated(estimator)
         elif checkpoint is not None or window is not None:
             raise StreamInputError("give either a loaded estimator or checkpoint / window")
         if estimator.train_cfg.smooth_states:
@@ -248,22 +243,10 @@ class OnlineEstimator:
         parsed = _parse_boxes(boxes)
         pitch, roll = (self.attitude if attitude is None
                        else _parse_attitude(attitude, ("attitude pitch", "attitude roll")))
-        moved = (pitch or roll or self.distortion is not None) and bool(parsed)
-        outside = _outside(parsed, self.camera) if moved else set()
-        if moved:
-            from .level import level_boxes
-            from .undistort import undistort_boxes
-
-            ids = list(parsed)  # the level pinhole camera's boxes (FORMAT.md's camera)
-            raw = np.stack([parsed[i] for i in ids])
-            if self.distortion is not None:
-                raw = undistort_boxes(raw, self.camera.intrinsics, self.distortion)
-            parsed = dict(zip(ids, level_boxes(raw, self.camera.intrinsics, pitch, roll)))
+        parsed, dropped = _level_pinhole(parsed, self.camera, pitch, roll, self.distortion,
+                                         self.estimator.centre_rule("rollout"), self._moved)
         odo = _parse_odometry(odometry)
         # everything is checked: from here on the call changes the estimator
-        dropped = tuple(sorted(outside | set(_unusable(
-            parsed, self.camera, self.estimator.centre_rule("rollout"),
-            outside=not (moved or self._moved)))))
         usable = {i: b for i, b in parsed.items() if i not in dropped}
         first = self._clock.last is None
         tick = self._clock.decide(stamp)

@@ -150,6 +150,39 @@ def _outside(boxes: dict[int, np.ndarray], camera) -> set:
     return {i for i, bad in zip(ids, out) if bad}
 
 
+def _level_pinhole(boxes: dict[int, np.ndarray], camera, pitch: float, roll: float,
+                   distortion, centre: bool, file_moved: bool = False) -> tuple[dict, tuple]:
+    """One frame's boxes on the level pinhole camera FORMAT.md needs (undistorted with
+    ``distortion``, a :class:`~hybrid_vb.undistort.Lens` or None, then levelled by ``pitch`` /
+    ``roll``, rad) and the ids the unusable-box rule drops, sorted: the outside clause on the
+    boxes as the camera drew them, the others on the moved ones (``file_moved``: a file's
+    boxes import-mot moved already, whose outside clause it judged)."""
+    moved = bool(boxes) and bool(pitch or roll or distortion is not None)
+    outside = _outside(boxes, camera) if moved else set()
+    if moved:
+        from .level import level_boxes
+        from .undistort import undistort_boxes
+
+        ids = list(boxes)
+        pinhole = np.stack([boxes[i] for i in ids])
+        if distortion is not None:
+            pinhole = undistort_boxes(pinhole, camera.intrinsics, distortion)
+        boxes = dict(zip(ids, level_boxes(pinhole, camera.intrinsics, pitch, roll)))
+    rest = _unusable(boxes, camera, centre, outside=not (moved or file_moved))
+    return boxes, tuple(sorted(outside | set(rest)))
+
+
+def _warn_uncalibrated(estimator) -> None:
+    """The warning ``smooth`` gives for a checkpoint without a smoother calibration."""
+    if not estimator.calibrated:
+        import warnings
+
+        warnings.warn(f"{estimator.path} carries no smoother calibration, so the refined "
+                      "estimate uses default noise and may be worse than the network alone; "
+                      f"calibrate it: python -m hybrid_vb.calibration {estimator.path}",
+                      UserWarning, stacklevel=3)
+
+
 def _compose(readings: list):
     """The odometry of one keyframe step from the readings of its frames (None: none given):
     one reading as it is, several composed (:func:`~hybrid_vb.framerate.compose_odometry`);
