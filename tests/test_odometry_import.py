@@ -219,9 +219,12 @@ def _walk(t):
     return np.stack([1.2 * t + 0.1 * t**2, 0.3 * np.sin(t), 0.2 * t + 0.05 * np.sin(3 * t)], 1)
 
 
-def test_a_log_started_with_the_video_lines_up_with_mot_frame_one(tmp_path, capsys):
-    # the tracker's first box is in MOT frame 26: that frame is 1 s into the video, and so
-    # 1 s into a log started with the video (it used to be put at the log's first pose)
+def test_a_sequence_starting_after_the_video_is_said_and_first_frame_time_lines_it_up(
+        tmp_path, capsys):
+    # the tracker's first box is in MOT frame 26, 1 s into the video: by default that frame
+    # sits at the log's first pose (as for the TUM files export writes, which start at the
+    # first frame), and the command says so (it used to say nothing) with the time to give
+    # for a log that started with the video
     rows = [r for r in MOT.read_text().splitlines()
             if r and not r.startswith("#") and int(r.split(",")[0]) > 25]
     (tmp_path / "late.txt").write_text("\n".join(rows) + "\n")
@@ -236,20 +239,21 @@ def test_a_log_started_with_the_video_lines_up_with_mot_frame_one(tmp_path, caps
     out = tmp_path / "late_odo.npz"
     assert data_main(["add-odometry", str(seq_path), "--tum", str(tmp_path / "odo.tum"),
                       "--sigma", "0.02", "0.02", "0.01", "--out", str(out)]) == 0
-    said = capsys.readouterr().out
-    assert ("the first frame is at the log's 8.000 s: MOT frame 26, 1.000 s after the log's "
-            "first pose") in said
-    P = _walk(7.0 + (seq.frame_ids - 1) / 25.0)
-    np.testing.assert_allclose(load_sequence(out).odometry, geo.pose_between(P[:-1], P[1:]),
-                               atol=1e-9)
-    # --first-frame-time still decides where it is given (here: the old reading)
-    assert data_main(["add-odometry", str(seq_path), "--tum", str(tmp_path / "odo.tum"),
-                      "--sigma", "0.02", "0.02", "0.01", "--first-frame-time", "7.0",
-                      "--out", str(out)]) == 0
+    assert capsys.readouterr().err == (
+        "note: the first box is in MOT frame 26, 1.000 s into the video, and that frame was put "
+        "at the log's first pose (7.000 s); if the log started with the video, pass "
+        "--first-frame-time 8.000\n")
     P = _walk(7.0 + (seq.frame_ids - 26) / 25.0)
     np.testing.assert_allclose(load_sequence(out).odometry, geo.pose_between(P[:-1], P[1:]),
                                atol=1e-9)
-    assert "the first frame is at" not in capsys.readouterr().out
+    # as the note says: the readings of MOT frames 26.. of a log that started with the video
+    assert data_main(["add-odometry", str(seq_path), "--tum", str(tmp_path / "odo.tum"),
+                      "--sigma", "0.02", "0.02", "0.01", "--first-frame-time", "8.000",
+                      "--out", str(out)]) == 0
+    assert capsys.readouterr().err == ""
+    P = _walk(7.0 + (seq.frame_ids - 1) / 25.0)
+    np.testing.assert_allclose(load_sequence(out).odometry, geo.pose_between(P[:-1], P[1:]),
+                               atol=1e-9)
 
 
 def test_out_over_the_log_is_refused_and_bad_stamps_get_a_hint(tmp_path, capsys):

@@ -329,12 +329,12 @@ def cmd_add_odometry(args) -> int:
     print(f"{args.tum}: {log.t.size} poses over {log.t[-1] - log.t[0]:.2f} s (tilt "
           f"{log.tilt_deg:.1f} deg); {steps - missing} of {steps} frame steps with a "
           f"{args.kind} reading{f', {missing} without' if missing else ''}; wrote {args.out}")
-    if args.first_frame_time is None:
-        off = video_offset(before)
-        at = (f"MOT frame {int(before.frame_ids[0])}, {off:.3f} s after the log's first pose "
-              "(taken as the video's frame 1)" if off else "the log's first pose")
-        print(f"the first frame is at the log's {log.t[0] + off:.3f} s: {at}; "
-              "--first-frame-time S sets it")
+    off = video_offset(before)
+    if args.first_frame_time is None and off:  # the sequence starts after the video does
+        print(f"note: the first box is in MOT frame {int(before.frame_ids[0])}, {off:.3f} s "
+              f"into the video, and that frame was put at the log's first pose "
+              f"({log.t[0]:.3f} s); if the log started with the video, pass "
+              f"--first-frame-time {log.t[0] + off:.3f}", file=sys.stderr)
     if had:
         print(f"note: {args.sequence} had odometry already; {args.out} holds the log's "
               "readings instead (and no simulated odometry's parameters)", file=sys.stderr)

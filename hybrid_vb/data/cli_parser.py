@@ -146,10 +146,11 @@ def _add_odometry_parser(sub) -> None:
                    help="wheel: full readings [dx, dy, dyaw]; gyro: the turn alone (NaN in "
                    "dx, dy), e.g. a phone's orientation log (default wheel)")
     o.add_argument("--first-frame-time", type=float, default=None, metavar="S",
-                   help="the log's time (s) of the sequence's first frame (default: a log "
-                   "started with the video: its first timestamp, plus (n - 1) / fps for an "
-                   "import-mot file whose first box is in MOT frame n, frame_ids[0]). For a "
-                   "log started earlier, stamped S at the video's frame 1: S + (n - 1) / fps")
+                   help="the log's time (s) of the sequence's first frame (default: the "
+                   "log's first timestamp, as for the TUM files export writes). An "
+                   "import-mot file starts at its first box, MOT frame n (frame_ids[0]): for a "
+                   "log stamped S at the video's frame 1, give S + (n - 1) / fps (the command "
+                   "says so when n > 1)")
     o.add_argument("--max-gap", type=float, default=1.0, metavar="S",
                    help="no reading across two log samples further apart than S seconds "
                    "(default 1)")

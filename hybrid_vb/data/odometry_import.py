@@ -11,9 +11,10 @@ SE(2) geodesic between the two samples around it) and differences them into read
 add-odometry``). A frame outside the log's time span, or between two samples further apart
 than ``max_gap``, has no pose: its steps get a row of NaN (no reading). ``kind="gyro"`` keeps
 the turn alone (NaN in ``dx, dy``: a gyroscope's orientation log). Frame t of the sequence is
-at ``first_frame_time + t * dt`` on the log's clock (by default the log starts with the
-video: an ``import-mot`` file whose first box is in MOT frame n starts (n - 1) / fps after the
-log's first pose, :func:`video_offset`); a camera mounted off the logged body's
+at ``first_frame_time + t * dt`` on the log's clock (by default the log's first pose is the
+sequence's first frame, as for the TUM files ``export`` writes; an ``import-mot`` file's first
+frame is its first box's, :func:`video_offset` seconds into the video); a camera mounted off
+the logged body's
 origin (``mount``: its ground pose in the body's frame) moves by more than the body in a turn,
 and its readings are the camera's.
 
@@ -170,7 +171,8 @@ def video_offset(seq: Sequence) -> float:
     """Seconds from the video's first frame to the sequence's first frame: for an
     ``import-mot`` file (``frame_ids`` and the ``mot_fps`` extra), ``(frame_ids[0] - 1) /
     mot_fps`` (MOT frames count from 1, and a tracker's first frames may hold no box); 0 for
-    any other file (its first frame is its video's)."""
+    any other file. ``add-odometry`` names it: a log that started with the video needs
+    ``--first-frame-time`` = its first timestamp plus this."""
     fps = seq.extras.get("mot_fps")
     if seq.frame_ids is None or fps is None:
         return 0.0
@@ -181,9 +183,8 @@ def with_log(seq: Sequence, log: PoseLog, sigma, kind: str = "wheel",
              first_frame_time: float | None = None, max_gap: float = 1.0,
              mount=None) -> tuple[Sequence, int]:
     """``seq`` with ``odometry`` = :func:`readings_at` of ``log`` at its frames' times
-    (``first_frame_time + t * seq.dt``; None: the log started with the video, the log's
-    first timestamp plus :func:`video_offset`; ``mount``: the camera's pose in the logged
-    body's frame) and
+    (``first_frame_time + t * seq.dt``; None: the log's first timestamp; ``mount``: the
+    camera's pose in the logged body's frame) and
     ``odometry_sigma`` = ``sigma`` (3,) ``[m, m, rad]`` per step of ``seq.dt`` (a simulated
     sensor's stored ``odometry_*`` parameters, now stale, left out). Returns the
     sequence and how many of its T - 1 steps have no reading; a log that covers no step is a
@@ -197,8 +198,7 @@ def with_log(seq: Sequence, log: PoseLog, sigma, kind: str = "wheel",
                           f"{np.asarray(mount).tolist()}")
     if not (math.isfinite(max_gap) and max_gap > 0):
         raise ConfigError(f"--max-gap must be a positive number of seconds, got {max_gap!r}")
-    t0 = (float(log.t[0]) + video_offset(seq) if first_frame_time is None
-          else float(first_frame_time))
+    t0 = float(log.t[0]) if first_frame_time is None else float(first_frame_time)
     if not math.isfinite(t0):
         raise ConfigError(f"--first-frame-time must be finite, got {first_frame_time!r}")
     times = t0 + np.arange(seq.T, dtype=np.float64) * float(seq.dt)
