@@ -31,6 +31,18 @@ def full_odometry(seq: Sequence, kf: Keyframes) -> bool:
                             else compose_odometry(seq.odometry, kf.index))
 
 
+def _bottom_cut(seq: Sequence):
+    """``cut(i)``: the track ids of input frame ``i`` whose box the image's bottom border cut,
+    as ``import-mot`` judged them before undistorting or levelling the boxes (its
+    ``bottom_cut`` extra); None for a file without it (each box is then judged against the
+    image height)."""
+    mask = seq.extras.get("bottom_cut")
+    if mask is None:
+        return lambda i: None
+    mask = np.asarray(mask, dtype=bool)
+    return lambda i: {int(seq.track_ids[n]) for n in np.flatnonzero(mask[i])}
+
+
 def frame_boxes(seq: Sequence, i: int) -> dict[int, np.ndarray]:
     """Track id -> box of every track observed on input frame ``i``."""
     return {int(seq.track_ids[n]): seq.boxes[i, n] for n in np.flatnonzero(seq.observed[i])}
@@ -53,6 +65,7 @@ def run_file(estimator, seq: Sequence, kf: Keyframes, refine: bool, estimate: st
     ref_est = (OnlineEstimator._for_file(estimator, seq, True, reads, full) if refine
                else None)
     stamps = np.arange(seq.T) * float(seq.dt)
+    cut = _bottom_cut(seq)
     keys, raw_recs, ref_recs = [], [], []
     t_raw = t_ref = 0.0
     for i in range(seq.T):
@@ -60,14 +73,14 @@ def run_file(estimator, seq: Sequence, kf: Keyframes, refine: bool, estimate: st
         odo = None if seq.odometry is None or i == 0 else (seq.odometry[i - 1],
                                                            seq.odometry_sigma)
         t0 = time.perf_counter()
-        e = raw_est.update(boxes, stamps[i], odo)
+        e = raw_est.update(boxes, stamps[i], odo, _cut=cut(i))
         t_raw += time.perf_counter() - t0
         if e.keyframe:
             keys.append(i)
             raw_recs.append(raw_est.last_record)
         if ref_est is not None:
             t0 = time.perf_counter()
-            r = ref_est.update(boxes, stamps[i], odo)
+            r = ref_est.update(boxes, stamps[i], odo, _cut=cut(i))
             t_ref += time.perf_counter() - t0
             if r.keyframe:
                 ref_recs.append(ref_est.last_record)

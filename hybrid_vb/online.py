@@ -99,6 +99,7 @@ class OnlineCore(SlotsMixin):
                                 camera.pedestrian_height)
         self.heights = TrackHeights(camera)  # by node
         self.tracks = TrackSlots()
+        self._cut: set[int] | None = None  # this step's cut boxes by node (step's cut)
         self._retired_rows: dict[int, np.ndarray] = {}  # key -> packed state (retire_dead)
         self.t = 0  # the next step's frame
         self.st: State | None = None  # the network's input state for the next step
@@ -109,12 +110,15 @@ class OnlineCore(SlotsMixin):
 
     # ------------------------------------------------------------------ steps
     def step(self, boxes: dict[int, np.ndarray], odometry=None,
-             net_boxes: dict[int, np.ndarray] | None = None) -> FrameRecord:
+             net_boxes: dict[int, np.ndarray] | None = None,
+             cut: set[int] | None = None) -> FrameRecord:
         """Estimate the next keyframe from its boxes (slot -> ``[u_min, v_min, u_max,
         v_max]``, finite, pixels) and ``odometry = (reading (3,), sigma (3,))`` of the step
         since the last keyframe (or None). ``net_boxes``: other boxes for the network (a
-        model trained on smoothed box tracks), by default ``boxes``. Returns the frame's
-        record (slot-keyed; also kept as :attr:`last`)."""
+        model trained on smoothed box tracks), by default ``boxes``. ``cut``: the slots whose
+        box the image's bottom border cut, judged before the boxes were undistorted or
+        levelled (None: each box against the image height). Returns the frame's record
+        (slot-keyed; also kept as :attr:`last`)."""
         t = self.t
         rec = FrameRecord(t)
         if (self._ramp_pending and odometry is not None
@@ -128,10 +132,12 @@ class OnlineCore(SlotsMixin):
             if not self.refine:
                 self.st = network_alone(self.net, self.st, rec, self.last, self.clock,
                                         self.on_prediction)
-            elif t == 0:
-                self._first(rec, self.tracks.by_node(boxes))
             else:
-                self._next(rec, self.tracks.by_node(boxes), odometry)
+                self._cut = None if cut is None else {self.tracks.node[n] for n in cut}
+                if t == 0:
+                    self._first(rec, self.tracks.by_node(boxes))
+                else:
+                    self._next(rec, self.tracks.by_node(boxes), odometry)
             if self.guide is not None and self.refine and self.st is not None:
                 self.st = self.guide(t, self.st)
         self.t += 1
@@ -172,16 +178,16 @@ class OnlineCore(SlotsMixin):
         """Frame 0 (``boxes`` by node): the back-projection, refined."""
         tick_record(rec, self.clock)
         st = self.net.initial_state()
-        h = self.heights
+        h, cut = self.heights, self._cut
         for m, b in boxes.items():
-            h.observe(m, b)
+            h.observe(m, b, None if cut is None else m in cut)
         sm = WindowSmoother(self.cfg, self.camera.intrinsics, self.camera.camera_height,
                             self.camera.image_size[1])
         pos0 = {m: st.pos[0, self.slot_of[m]].double().numpy() for m in boxes}
         t0 = time.perf_counter()
         args = (0, np.zeros(3), pos0, boxes, {m: h.half(m) for m in boxes}, None)
         kw = dict(cam_prior_cov=np.zeros((3, 3)),
-                  half_height_std={m: h.half_std(m) for m in boxes})
+                  half_height_std={m: h.half_std(m) for m in boxes}, cut=cut)
         if self._want_batch:
             from .batch import BatchGraph
 
@@ -219,9 +225,9 @@ class OnlineCore(SlotsMixin):
         if self.on_prediction is not None:
             self.on_prediction(t, pred)
         t1 = time.perf_counter()
-        h = self.heights
+        h, cut = self.heights, self._cut
         for m, b in boxes.items():
-            h.observe(m, b)
+            h.observe(m, b, None if cut is None else m in cut)
         active = [int(n) for n in np.flatnonzero(pred.active)]
         cam_prev = sm.pose(t - 1)
         cam_init = geo.pose_compose(cam_prev, initial_step(pred.ego, odometry))
@@ -233,7 +239,8 @@ class OnlineCore(SlotsMixin):
                 raise SmootherFailure("non-finite network prediction")
             args = (t, cam_init, pos_init, boxes, {m: h.half(m) for m in boxes},
                     self.tracks.node_prediction(pred, active))
-            kw = dict(half_height_std={m: h.half_std(m) for m in boxes}, odometry=odometry)
+            kw = dict(half_height_std={m: h.half_std(m) for m in boxes}, odometry=odometry,
+                      cut=cut)
             if self.batch is not None:
                 self.batch.add_frame(*args, **kw)
             sm.add_frame(*args, **kw)

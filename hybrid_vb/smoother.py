@@ -196,7 +196,8 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
                   boxes: dict[int, np.ndarray], half_heights: dict[int, float],
                   pred: Prediction | None, cam_prior_cov=None,
                   half_height_std: dict[int, float] | None = None,
-                  odometry: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+                  odometry: tuple[np.ndarray, np.ndarray] | None = None,
+                  cut: set[int] | None = None) -> None:
         """Add frame t: its nodes (initial values), factors, and the first-frame gauge prior.
 
         ``pos_init`` holds one initial world position per track to create; ``boxes`` the
@@ -207,6 +208,9 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
         prior on ``x_t`` at ``cam_init`` (the first frame, or a restart after a failure).
         ``odometry = (reading (3,), sigma (3,))`` adds the step t - 1 -> t's odometry factor
         (NaN ``dx, dy``: yaw only; all NaN: none) when frame t - 1 is in the window.
+        ``cut``: the tracks whose box the image's bottom border cut, where that was judged on
+        the boxes as the camera drew them (undistorted or levelled since); None: each box by
+        :func:`clipped_bottom` against the image height.
         """
         cfg = self.cfg
         X = xkey(t)
@@ -227,12 +231,13 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
             uv = np.array([0.5 * (u0 + u1), 0.5 * (v0 + v1)])  # geo.box_centre, in scalars
             h = half_heights[n]
             sigma_v = None
-            cut = self.image_h is not None and clipped_bottom(box, self.image_h)
-            if cfg.reproject == "foot" and not cut:
+            cut_box = ((n in cut) if cut is not None
+                       else self.image_h is not None and clipped_bottom(box, self.image_h))
+            if cfg.reproject == "foot" and not cut_box:
                 # the bottom edge alone: sqrt(2) the centre's noise
                 uv, h = np.array([uv[0], box[3]]), 0.0
                 sigma_v = FOOT_ROW_NOISE * cfg.pixel_sigma
-            elif cut and head_instead(cfg.clipped_head, box, h, self.cam_h):
+            elif cut_box and head_instead(cfg.clipped_head, box, h, self.cam_h):
                 # the top edge alone, through the head at twice the half height
                 uv, h = np.array([uv[0], box[1]]), 2.0 * h
                 sigma_v = FOOT_ROW_NOISE * cfg.pixel_sigma

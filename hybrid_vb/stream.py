@@ -44,6 +44,7 @@ from .stream_inputs import (  # noqa: F401 (StreamInputError, _compose: re-expor
     _parse_attitude,
     _parse_boxes,
     _parse_odometry,
+    _timestamp,
     _warn_uncalibrated,
 )
 
@@ -208,7 +209,7 @@ class OnlineEstimator:
 
     # ------------------------------------------------------------------ the call
     def update(self, boxes: Mapping, timestamp: float, odometry=None,
-               attitude=None) -> FrameEstimate:
+               attitude=None, *, _cut=None) -> FrameEstimate:
         """The estimate after the frame at ``timestamp`` (s).
 
         ``boxes``: track id (int) -> ``[u_min, v_min, u_max, v_max]`` (px) of each track seen
@@ -239,12 +240,15 @@ class OnlineEstimator:
         the estimator is then left exactly as it was. Boxes no camera could see (FORMAT.md,
         unusable boxes) are not an error: they are dropped (``FrameEstimate.dropped``).
         """
-        stamp = self._timestamp(timestamp)
+        stamp = _timestamp(timestamp, self._clock.last)
         parsed = _parse_boxes(boxes)
         pitch, roll = (self.attitude if attitude is None
                        else _parse_attitude(attitude, ("attitude pitch", "attitude roll")))
-        parsed, dropped = _level_pinhole(parsed, self.camera, pitch, roll, self.distortion,
-                                         self.estimator.centre_rule("rollout"), self._moved)
+        parsed, dropped, cut = _level_pinhole(parsed, self.camera, pitch, roll,
+                                              self.distortion,
+                                              self.estimator.centre_rule("rollout"),
+                                              self._moved)
+        cut = cut if _cut is None else _cut  # the file path's, judged at its import
         odo = _parse_odometry(odometry)
         # everything is checked: from here on the call changes the estimator
         usable = {i: b for i, b in parsed.items() if i not in dropped}
@@ -261,6 +265,8 @@ class OnlineEstimator:
                 n = core.slot(i)
                 self._ids[n] = i
                 slots[n] = usable[i]
+            cut = None if cut is None else {n for n, i in self._ids.items()
+                                            if n in slots and i in cut}
         self._clock.commit(stamp, tick)
         said = self._late.see(stamp, tick) if tick.keyframe and not first else None
         if said is not None:
@@ -276,25 +282,11 @@ class OnlineEstimator:
             return self._propagated(stamp, dropped)
         reading = _compose(self._odometry)
         self._odometry = []
-        rec = core.step(slots, reading)
+        rec = core.step(slots, reading, cut=cut)
         self.last_record = rec
         est = self._keyframe_estimate(rec, stamp, tick.offset, dropped)
         self._keys = (self._keys + [(stamp, est)])[-2:]
         return _copy(est)  # the caller's to change: propagation reads the kept one
-
-    def _timestamp(self, timestamp) -> float:
-        try:
-            stamp = float(timestamp)
-        except (TypeError, ValueError):
-            raise StreamInputError(f"timestamp must be a number of seconds, got "
-                                   f"{timestamp!r}") from None
-        if not np.isfinite(stamp):
-            raise StreamInputError(f"timestamp must be finite, got {stamp}")
-        last = self._clock.last
-        if last is not None and stamp <= last:
-            raise StreamInputError(f"timestamp {stamp:g} s is not after the previous frame's "
-                                   f"{last:g} s (timestamps must increase)")
-        return stamp
 
     def _keyframe_estimate(self, rec: FrameRecord, stamp: float, offset: float,
                            dropped: tuple) -> FrameEstimate:

@@ -151,15 +151,22 @@ def _outside(boxes: dict[int, np.ndarray], camera) -> set:
 
 
 def _level_pinhole(boxes: dict[int, np.ndarray], camera, pitch: float, roll: float,
-                   distortion, centre: bool, file_moved: bool = False) -> tuple[dict, tuple]:
+                   distortion, centre: bool,
+                   file_moved: bool = False) -> tuple[dict, tuple, set | None]:
     """One frame's boxes on the level pinhole camera FORMAT.md needs (undistorted with
     ``distortion``, a :class:`~hybrid_vb.undistort.Lens` or None, then levelled by ``pitch`` /
-    ``roll``, rad) and the ids the unusable-box rule drops, sorted: the outside clause on the
-    boxes as the camera drew them, the others on the moved ones (``file_moved``: a file's
-    boxes import-mot moved already, whose outside clause it judged)."""
+    ``roll``, rad), the ids the unusable-box rule drops, sorted (the outside clause on the
+    boxes as the camera drew them, the others on the moved ones; ``file_moved``: a file's
+    boxes import-mot moved already, whose outside clause it judged), and, where this call
+    moved them, the ids whose box the image's bottom border cut, judged before (else None:
+    the estimator judges each box against the image height)."""
+    from .smoother import clipped_bottom
+
     moved = bool(boxes) and bool(pitch or roll or distortion is not None)
     outside = _outside(boxes, camera) if moved else set()
+    cut = None
     if moved:
+        cut = {i for i, b in boxes.items() if clipped_bottom(b, camera.image_size[1])}
         from .level import level_boxes
         from .undistort import undistort_boxes
 
@@ -169,7 +176,23 @@ def _level_pinhole(boxes: dict[int, np.ndarray], camera, pitch: float, roll: flo
             pinhole = undistort_boxes(pinhole, camera.intrinsics, distortion)
         boxes = dict(zip(ids, level_boxes(pinhole, camera.intrinsics, pitch, roll)))
     rest = _unusable(boxes, camera, centre, outside=not (moved or file_moved))
-    return boxes, tuple(sorted(outside | set(rest)))
+    return boxes, tuple(sorted(outside | set(rest))), cut
+
+
+def _timestamp(timestamp, last: float | None) -> float:
+    """``timestamp`` as seconds after ``last`` (the previous frame's; None at the first), or
+    a :class:`StreamInputError` naming it."""
+    try:
+        stamp = float(timestamp)
+    except (TypeError, ValueError):
+        raise StreamInputError(f"timestamp must be a number of seconds, got "
+                               f"{timestamp!r}") from None
+    if not np.isfinite(stamp):
+        raise StreamInputError(f"timestamp must be finite, got {stamp}")
+    if last is not None and stamp <= last:
+        raise StreamInputError(f"timestamp {stamp:g} s is not after the previous frame's "
+                               f"{last:g} s (timestamps must increase)")
+    return stamp
 
 
 def _warn_uncalibrated(estimator) -> None:

@@ -44,10 +44,14 @@ class TrackHeights:
         self.default = camera.pedestrian_height
         self.samples: dict[int, deque[float]] = {}
 
-    def observe(self, n: int, box: np.ndarray) -> None:
+    def observe(self, n: int, box: np.ndarray, cut: bool | None = None) -> None:
+        """One box of track n; ``cut``: whether the image's bottom border cut it, where that
+        was judged on the box as the camera drew it (None: by :func:`clipped_bottom`)."""
         below = box[3] - self.cy
         # a bottom edge on the image's border may be the border's (smoother.clipped_bottom)
-        if below > MIN_FOOT_ROW and not clipped_bottom(box, self.rows):
+        if cut is None:
+            cut = clipped_bottom(box, self.rows)
+        if below > MIN_FOOT_ROW and not cut:
             h = self.cam_h * (box[3] - box[1]) / below
             s = self.samples.get(n)
             if s is None:

@@ -212,3 +212,45 @@ def test_edge_boxes_of_a_lens_are_kept_and_boxes_outside_its_image_left_out(tmp_
     est = OnlineEstimator(K, (1280, 720), 1.6, distortion=d)
     e = est.update({1: edge, 2: gone, 3: np.array([600.0, 300.0, 640.0, 420.0])}, 0.0)
     assert e.dropped == (2,) and set(e.positions) == {1, 3}
+
+
+def test_a_box_the_bottom_border_cut_stays_cut_once_levelled(tmp_path, monkeypatch):
+    """A camera pitched 4 deg down: a box whose bottom is on the frame's bottom row (a person
+    cut by the border) is levelled to a bottom near row 774, where the estimator would read it
+    as feet. Judged before levelling, it stays a cut box: no height sample from it, live and
+    through import-mot + smooth (``bottom_cut``)."""
+    from hybrid_vb import OnlineEstimator
+    from hybrid_vb.data.cli import main as data_main
+    from hybrid_vb.level import level_boxes
+    from hybrid_vb.smooth import main as smooth_main
+    from hybrid_vb.track_heights import TrackHeights
+
+    pitch = math.radians(4.0)
+    cut_box = np.array([600.0, 420.0, 660.0, 720.0])
+    whole = np.array([300.0, 330.0, 330.0, 420.0])
+    assert abs(level_boxes(cut_box[None], K, pitch, 0.0)[0, 3] - 720) > 20  # off the border
+    seen = []
+    real = TrackHeights.observe
+
+    def spy(self, n, box, cut=None):
+        seen.append((float(box[3]), cut))
+        return real(self, n, box, cut)
+
+    monkeypatch.setattr(TrackHeights, "observe", spy)
+    est = OnlineEstimator(K, (1280, 720), 1.6, pitch=pitch)
+    est.update({1: cut_box, 2: whole}, 0.0)
+    assert sorted(c for _, c in seen) == [False, True]
+    assert len(est._core.heights.samples) == 1  # the whole box's height only
+    # the file path: import-mot --pitch 4 records the cut, smooth hands it on
+    rows = [f"{f},1,{600 + 2 * f},420,60,300,1,-1,-1,-1\n{f},2,{300 - 2 * f},330,30,90,1,-1,-1,-1"
+            for f in range(1, 6)]
+    (tmp_path / "t.txt").write_text("\n".join(rows) + "\n")
+    out = tmp_path / "s.npz"
+    assert data_main(["import-mot", str(tmp_path / "t.txt"), "--fps", "2.5", "--intrinsics",
+                      "369.5", "371", "640", "360", "--image-size", "1280", "720",
+                      "--camera-height", "1.6", "--pitch", "4", "--out", str(out)]) == 0
+    seq = load_sequence(out)
+    np.testing.assert_array_equal(seq.extras["bottom_cut"], np.tile([True, False], (5, 1)))
+    seen.clear()
+    assert smooth_main([str(out), "--quiet", "--out", str(tmp_path / "r.npz")]) == 0
+    assert seen and all(c is (v > 600) for v, c in seen)  # the cut one flagged each time

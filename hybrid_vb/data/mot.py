@@ -259,6 +259,12 @@ def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
                    | (boxes[..., 1] >= h))
         boxes[off] = np.nan
         extras["mot_dropped_outside"] = np.array(int(off.sum()), np.int64)
+        # and which boxes the frame's bottom border cut: moved, their bottom is off the
+        # image height, where the estimator would look for it (smoother.clipped_bottom)
+        from ..smoother import CLIPPED_BOTTOM_PX
+
+        with np.errstate(invalid="ignore"):
+            extras["bottom_cut"] = np.abs(boxes[..., 3] - h) <= CLIPPED_BOTTOM_PX
     if distortion is not None:
         lens = _distortion(distortion)
         boxes = undistort_boxes(boxes, intrinsics, lens)
