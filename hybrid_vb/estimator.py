@@ -144,6 +144,11 @@ class Estimator:
         self.one_step_cfg = self.one_step_cfg.with_odometry_ramps(odometry_ramps)
         self.odometry_ramps = odometry_ramps
         self.calibrated = "smoother" in calib
+        #: what smooth and the live API warn with when the checkpoint is not calibrated
+        self.uncalibrated_note = (
+            f"{path} carries no smoother calibration, so the refined estimate uses default "
+            "noise and may be worse than the network alone; calibrate it: python -m "
+            f"hybrid_vb.calibration {path}")
         self.path = path
         self.checkpoint_id = checkpoint_id(path)
         self.odometry = odometry  # use a sequence's odometry readings (FORMAT.md) when it has

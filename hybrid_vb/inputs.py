@@ -111,6 +111,15 @@ def check_camera(seq: Sequence, where: str = "sequence") -> None:
                           f"not a person's height (expected {lo:g} to {hi:g} m)")
 
 
+def outside_image(boxes: np.ndarray, width: float, height: float) -> np.ndarray:
+    """(...) bool: boxes ``(..., 4)`` px lying wholly outside the image ``[0, width] x [0,
+    height]`` (the outside clause; False for NaN rows)."""
+    b = np.asarray(boxes, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return ((b[..., 2] <= 0) | (b[..., 0] >= float(width)) | (b[..., 3] <= 0)
+                | (b[..., 1] >= float(height)))
+
+
 def boxes_moved(seq: Sequence) -> bool:
     """Whether ``import-mot`` undistorted or levelled the boxes of ``seq`` (its extras
     :data:`MOVED_KEYS`): they are then not in the camera's own image, and the outside clause
@@ -134,9 +143,7 @@ def unusable_box_masks(boxes: np.ndarray, camera, centre: bool = True,
     obs = np.isfinite(b[..., 0])
     with np.errstate(invalid="ignore", over="ignore"):
         absurd = obs & (np.abs(b) > MAX_ABS_PX).any(-1)
-        W, H = (float(v) for v in camera.image_size)
-        off = (b[..., 2] <= 0) | (b[..., 0] >= W) | (b[..., 3] <= 0) | (b[..., 1] >= H)
-        outside = obs & ~absurd & off & outside
+        outside = obs & ~absurd & outside_image(b, *camera.image_size) & outside
         cy = float(camera.intrinsics[1, 2])
         bad_row = b[..., 3] <= cy + FOOT_MARGIN_PX
         if centre and camera.camera_height > 0.5 * camera.pedestrian_height:

@@ -99,7 +99,6 @@ class OnlineCore(SlotsMixin):
                                 camera.pedestrian_height)
         self.heights = TrackHeights(camera)  # by node
         self.tracks = TrackSlots()
-        self._cut: set[int] | None = None  # this step's cut boxes by node (step's cut)
         self._retired_rows: dict[int, np.ndarray] = {}  # key -> packed state (retire_dead)
         self.t = 0  # the next step's frame
         self.st: State | None = None  # the network's input state for the next step
@@ -133,11 +132,11 @@ class OnlineCore(SlotsMixin):
                 self.st = network_alone(self.net, self.st, rec, self.last, self.clock,
                                         self.on_prediction)
             else:
-                self._cut = None if cut is None else {self.tracks.node[n] for n in cut}
+                cut = None if cut is None else {self.tracks.node[n] for n in cut}
                 if t == 0:
-                    self._first(rec, self.tracks.by_node(boxes))
+                    self._first(rec, self.tracks.by_node(boxes), cut)
                 else:
-                    self._next(rec, self.tracks.by_node(boxes), odometry)
+                    self._next(rec, self.tracks.by_node(boxes), odometry, cut)
             if self.guide is not None and self.refine and self.st is not None:
                 self.st = self.guide(t, self.st)
         self.t += 1
@@ -174,11 +173,12 @@ class OnlineCore(SlotsMixin):
         """The batch's :attr:`~hybrid_vb.batch.BatchGraph.unsettled` (None: settled, or none)."""
         return self.batch.unsettled if self.batch is not None else None
 
-    def _first(self, rec: FrameRecord, boxes: dict) -> None:
-        """Frame 0 (``boxes`` by node): the back-projection, refined."""
+    def _first(self, rec: FrameRecord, boxes: dict, cut: set | None) -> None:
+        """Frame 0 (``boxes`` and ``cut``, as :meth:`step`'s, by node): the back-projection,
+        refined."""
         tick_record(rec, self.clock)
         st = self.net.initial_state()
-        h, cut = self.heights, self._cut
+        h = self.heights
         for m, b in boxes.items():
             h.observe(m, b, None if cut is None else m in cut)
         sm = WindowSmoother(self.cfg, self.camera.intrinsics, self.camera.camera_height,
@@ -203,8 +203,8 @@ class OnlineCore(SlotsMixin):
             sm, st = self._restart(rec, sm, st)
         self.sm, self.st = sm, st
 
-    def _next(self, rec: FrameRecord, boxes: dict, odometry) -> None:
-        """Frame t >= 1 (``boxes`` by node)."""
+    def _next(self, rec: FrameRecord, boxes: dict, odometry, cut: set | None) -> None:
+        """Frame t >= 1 (``boxes`` and ``cut``, as :meth:`step`'s, by node)."""
         t, sm, st, N = rec.t, self.sm, self.st, self.net.N
         tn = time.perf_counter()
         try:
@@ -225,7 +225,7 @@ class OnlineCore(SlotsMixin):
         if self.on_prediction is not None:
             self.on_prediction(t, pred)
         t1 = time.perf_counter()
-        h, cut = self.heights, self._cut
+        h = self.heights
         for m, b in boxes.items():
             h.observe(m, b, None if cut is None else m in cut)
         active = [int(n) for n in np.flatnonzero(pred.active)]

@@ -364,9 +364,7 @@ def _finish(args, tally: Tally, est, first, failed: int, n_inputs: int, n_files:
     if not args.quiet:
         tally.print_summary(rows, args.estimate, first is not None)
     if tally.written and not est.calibrated and tally.refine:  # said even with --quiet
-        print(f"warning: {est.path} carries no smoother calibration, so the refined estimate "
-              "used default noise and may be worse than the network alone; calibrate it: "
-              f"python -m hybrid_vb.calibration {est.path}", file=sys.stderr)
+        print(f"warning: {est.uncalibrated_note}", file=sys.stderr)
     if args.json is not None:
         write_text_atomic(args.json, json_text(rows, indent=2))
     if args.plot is not None and first is not None:

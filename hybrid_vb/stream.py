@@ -255,7 +255,7 @@ class OnlineEstimator:
         first = self._clock.last is None
         tick = self._clock.decide(stamp)
         core = self._core
-        slots = {}
+        slots, cut_slots = {}, None if cut is None else set()
         if tick.keyframe:
             if self._retire:  # slots of tracks nothing holds any more go back
                 remap = core.retire_dead()
@@ -265,8 +265,8 @@ class OnlineEstimator:
                 n = core.slot(i)
                 self._ids[n] = i
                 slots[n] = usable[i]
-            cut = None if cut is None else {n for n, i in self._ids.items()
-                                            if n in slots and i in cut}
+                if cut is not None and i in cut:
+                    cut_slots.add(n)
         self._clock.commit(stamp, tick)
         said = self._late.see(stamp, tick) if tick.keyframe and not first else None
         if said is not None:
@@ -282,7 +282,7 @@ class OnlineEstimator:
             return self._propagated(stamp, dropped)
         reading = _compose(self._odometry)
         self._odometry = []
-        rec = core.step(slots, reading, cut=cut)
+        rec = core.step(slots, reading, cut=cut_slots)
         self.last_record = rec
         est = self._keyframe_estimate(rec, stamp, tick.offset, dropped)
         self._keys = (self._keys + [(stamp, est)])[-2:]

@@ -141,13 +141,9 @@ def _unusable(boxes: dict[int, np.ndarray], camera, centre: bool = True,
 def _outside(boxes: dict[int, np.ndarray], camera) -> set:
     """Ids whose boxes, as the camera drew them, lie wholly outside its image (FORMAT.md's
     outside clause, judged before undistorting or levelling)."""
-    from .inputs import unusable_box_masks
+    from .inputs import outside_image
 
-    if not boxes:
-        return set()
-    ids = list(boxes)
-    out = unusable_box_masks(np.stack([boxes[i] for i in ids]), camera, False).outside
-    return {i for i, bad in zip(ids, out) if bad}
+    return {i for i, b in boxes.items() if outside_image(b, *camera.image_size)}
 
 
 def _level_pinhole(boxes: dict[int, np.ndarray], camera, pitch: float, roll: float,
@@ -160,15 +156,15 @@ def _level_pinhole(boxes: dict[int, np.ndarray], camera, pitch: float, roll: flo
     boxes import-mot moved already, whose outside clause it judged), and, where this call
     moved them, the ids whose box the image's bottom border cut, judged before (else None:
     the estimator judges each box against the image height)."""
-    from .smoother import clipped_bottom
-
     moved = bool(boxes) and bool(pitch or roll or distortion is not None)
     outside = _outside(boxes, camera) if moved else set()
     cut = None
     if moved:
-        cut = {i for i, b in boxes.items() if clipped_bottom(b, camera.image_size[1])}
         from .level import level_boxes
+        from .smoother import clipped_bottom
         from .undistort import undistort_boxes
+
+        cut = {i for i, b in boxes.items() if clipped_bottom(b, camera.image_size[1])}
 
         ids = list(boxes)
         pinhole = np.stack([boxes[i] for i in ids])
@@ -200,10 +196,7 @@ def _warn_uncalibrated(estimator) -> None:
     if not estimator.calibrated:
         import warnings
 
-        warnings.warn(f"{estimator.path} carries no smoother calibration, so the refined "
-                      "estimate uses default noise and may be worse than the network alone; "
-                      f"calibrate it: python -m hybrid_vb.calibration {estimator.path}",
-                      UserWarning, stacklevel=3)
+        warnings.warn(estimator.uncalibrated_note, UserWarning, stacklevel=3)
 
 
 def _compose(readings: list):

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import ConfigError, FormatError
 from ..export import write_text_atomic
+from ..inputs import outside_image
 from ..level import check_pitch, level_boxes
 from ..sequence import Sequence, save_sequence
 from ..undistort import check_distortion, undistort_boxes
@@ -254,9 +255,7 @@ def mot_to_sequence(table: MotTable, *, fps: float, intrinsics: np.ndarray,
         # FORMAT.md's outside clause, judged here on the boxes the camera drew: the moved
         # boxes of a lens or a pitched camera reach beyond [0, W] x [0, H]
         # (hybrid_vb.inputs.boxes_moved)
-        with np.errstate(invalid="ignore"):
-            off = ((boxes[..., 2] <= 0) | (boxes[..., 0] >= w) | (boxes[..., 3] <= 0)
-                   | (boxes[..., 1] >= h))
+        off = outside_image(boxes, w, h)
         boxes[off] = np.nan
         extras["mot_dropped_outside"] = np.array(int(off.sum()), np.int64)
         # and which boxes the frame's bottom border cut: moved, their bottom is off the
