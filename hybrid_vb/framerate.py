@@ -108,15 +108,18 @@ def _near_rate(dt: float, T: int, step: float, tolerance: float) -> str:
 def keyframe_sequence(seq: Sequence, kf: Keyframes) -> Sequence:
     """The keyframes of ``seq`` as a sequence at the network's step (boxes, ground truth and
     frame ids of those frames; tracks never seen on a keyframe keep their all-NaN column, so
-    the track order stays the input's). Extra keys are not carried: the estimator reads none."""
+    the track order stays the input's). Of the extra keys only ``bottom_cut`` is carried (of
+    those frames), the one the estimator reads."""
     if kf.identity:
         return seq
     pick = kf.index
+    extras = {} if "bottom_cut" not in seq.extras else {
+        "bottom_cut": np.asarray(seq.extras["bottom_cut"], dtype=bool)[pick]}
     return replace(
         seq, dt=kf.step, boxes=seq.boxes[pick],
         gt_camera=None if seq.gt_camera is None else seq.gt_camera[pick],
         gt_positions=None if seq.gt_positions is None else seq.gt_positions[pick],
-        frame_ids=None if seq.frame_ids is None else seq.frame_ids[pick], extras={},
+        frame_ids=None if seq.frame_ids is None else seq.frame_ids[pick], extras=extras,
         odometry=None if seq.odometry is None else compose_odometry(seq.odometry, pick),
         odometry_sigma=None if seq.odometry_sigma is None else
         seq.odometry_sigma * np.sqrt(np.diff(pick).mean()))

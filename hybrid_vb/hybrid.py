@@ -61,6 +61,16 @@ def _boxes(seq: Sequence, t: int) -> dict[int, np.ndarray]:
     return {int(n): seq.boxes[t, n] for n in np.flatnonzero(seq.observed[t])}
 
 
+def _cut_columns(seq: Sequence) -> list[set[int] | None]:
+    """Per frame, the columns whose box the image's bottom border cut as ``import-mot``
+    judged them before moving the boxes (its ``bottom_cut`` extra); None on every frame of a
+    file without it (each box is then judged against the image height)."""
+    mask = seq.extras.get("bottom_cut")
+    if mask is None:
+        return [None] * seq.T
+    return [{int(n) for n in np.flatnonzero(row)} for row in np.asarray(mask, dtype=bool)]
+
+
 def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool = False,
                 progress=None, on_prediction=None, smoothed_cov: bool = False,
                 batch: bool = False, batch_speed_prior: bool = True, guide=None) -> Run:
@@ -93,9 +103,10 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
         nb = _smoothed_boxes(seq.boxes)
         net = [{int(n): nb[t, n] for n in np.flatnonzero(np.isfinite(nb[t, :, 0]))}
                for t in range(seq.T)]
+    cut = _cut_columns(seq)
     for t in range(seq.T):
         rec = core.step(_boxes(seq, t), None if odo is None or t == 0 else odo[t],
-                        None if net is None else net[t])
+                        None if net is None else net[t], cut=cut[t])
         add_record(run, rec, recorder=_record)
         if progress is not None and t > 0:
             progress(t)
@@ -130,15 +141,20 @@ def run_one_step(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool 
     _record(run, 0, np.zeros(3), np.zeros((3, 3)), {int(n): pos0[n] for n in o0},
             {int(n): cov0[n] for n in o0})
     heights = TrackHeights(seq)
+    cut = _cut_columns(seq)
+
+    def is_cut(t, n):
+        return None if cut[t] is None else n in cut[t]
+
     for n, b in _boxes(seq, 0).items():
-        heights.observe(n, b)
+        heights.observe(n, b, is_cut(0, n))
     member = track_membership(seq.observed, model.cfg.keep_frames) & np.isfinite(pos_gt[..., 0])
     tight = 1e-8
     for t in range(1, seq.T):
         t1 = time.perf_counter()
         boxes = _boxes(seq, t)
         for n, b in boxes.items():
-            heights.observe(n, b)
+            heights.observe(n, b, is_cut(t, n))
         pred = Prediction(ego=p["ego"][t], ego_cov=p["ego_cov"][t], pos=p["pos"][t],
                           pos_cov=p["pos_cov"][t], vel=p["vel"][t], vel_cov=p["vel_cov"][t],
                           active=p["active"][t])
@@ -155,7 +171,8 @@ def run_one_step(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool 
             cam_init = geo.pose_compose(cam_gt[t - 1], pred.ego)
             pos_init = {n: geo.transform_from(cam_gt[t - 1], pred.pos[n]) for n in active}
             sm.add_frame(t, cam_init, pos_init, boxes, {n: heights.half(n) for n in boxes},
-                         pred, half_height_std={n: heights.half_std(n) for n in boxes})
+                         pred, half_height_std={n: heights.half_std(n) for n in boxes},
+                         cut=cut[t])
             sm.optimize()
             t_cov = time.perf_counter()
             est = sm.estimate(t)

@@ -102,8 +102,9 @@ class Sequence:
 
     def first_frames(self, T: int) -> Sequence:
         """A copy of the first ``T`` frames (``2 <= T``; at most all of them): the per-frame
-        fields cut (boxes, ground truth, frame ids, the ``T - 1`` odometry rows); the extras
-        as they are (a file's render parameters and true heights are not per frame)."""
+        fields cut (boxes, ground truth, frame ids, the ``T - 1`` odometry rows, the
+        ``bottom_cut`` extra); the other extras as they are (a file's render parameters and
+        true heights are not per frame)."""
         if int(T) != T or T < 2:
             raise ValueError(f"first_frames: T must be an integer >= 2, got {T!r}")
         T = min(int(T), self.T)
@@ -111,10 +112,13 @@ class Sequence:
         def cut(a, n):
             return None if a is None else np.array(a[:n])
 
+        extras = dict(self.extras)
+        if "bottom_cut" in extras:
+            extras["bottom_cut"] = cut(extras["bottom_cut"], T)
         return replace(self, boxes=np.array(self.boxes[:T]), gt_camera=cut(self.gt_camera, T),
                        gt_positions=cut(self.gt_positions, T),
                        frame_ids=cut(self.frame_ids, T), odometry=cut(self.odometry, T - 1),
-                       extras=dict(self.extras))
+                       extras=extras)
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         out = {
@@ -291,7 +295,21 @@ def validate_sequence_arrays(arrays: dict[str, np.ndarray], where: str = "sequen
         seq.odometry, seq.odometry_sigma = _check_odometry(c, T)
     known = set(_SEQ_REQUIRED) | set(_SEQ_OPTIONAL)
     seq.extras = {k: v for k, v in arrays.items() if k not in known}
+    if "bottom_cut" in arrays:
+        seq.extras["bottom_cut"] = _check_bottom_cut(c, seq.boxes.shape[:2])
     return seq
+
+
+def _check_bottom_cut(c: _Checker, shape: tuple[int, int]) -> np.ndarray:
+    """``bottom_cut`` (T, N) bool, which ``import-mot`` writes when it moves the boxes: the
+    boxes the frame's bottom border cut, judged on the boxes as the camera drew them."""
+    v = c.a["bottom_cut"]
+    if v.dtype.kind != "b":
+        c.fail("bottom_cut", f"expected a bool dtype, got {v.dtype}")
+    if v.shape != shape:
+        c.fail("bottom_cut", f"expected shape {_fmt_shape(shape)} (T, N) as 'boxes', got "
+               f"{_fmt_shape(v.shape)}")
+    return v
 
 
 def _check_odometry(c: _Checker, T: int) -> tuple[np.ndarray, np.ndarray]:
