@@ -184,6 +184,8 @@ class Estimator:
         from dataclasses import replace
 
         from .framerate import expand_result, plan_keyframes
+        from .input_digest import KEY as DIGEST_KEY
+        from .input_digest import input_digest
         from .inputs import drop_unusable_boxes
         from .odometry import dead_reckoning, place_on
         from .result import tidy_result
@@ -196,6 +198,7 @@ class Estimator:
         has_odo = seq.odometry is not None and self.odometry
         if seq.odometry is not None and not self.odometry:
             seq = replace(seq, odometry=None, odometry_sigma=None)
+        digest = input_digest(seq)  # of the inputs the run reads (odometry off: without it)
         usable, dropped = drop_unusable_boxes(seq, where=where,
                                               centre=self.centre_rule(protocol))
         kf = plan_keyframes(seq.dt, seq.T, where=where)
@@ -225,6 +228,7 @@ class Estimator:
         res.extras["robust_motion"] = np.array(self.robust_motion)
         res.extras["odometry_ramps"] = np.array(self.odometry_ramps)
         res.extras["checkpoint"] = np.array(self.checkpoint_id)
+        res.extras[DIGEST_KEY] = np.array(digest)
         if seq.frame_ids is not None:
             res.extras["frame_ids"] = np.asarray(seq.frame_ids, dtype=np.int64)
         return res, t_raw, t_ref

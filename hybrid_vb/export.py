@@ -216,6 +216,8 @@ def run(args) -> int:
         cam_h = result_camera_height(res, where)
     seq = None
     if args.sequence is not None:
+        from .input_digest import check_made_from
+
         seq = load_sequence(args.sequence)
         if args.truth_tum is not None and seq.gt_camera is None:
             raise ConfigError(f"--truth-tum: --sequence {args.sequence} has no ground truth "
@@ -223,6 +225,7 @@ def run(args) -> int:
         if seq.T != res.T or not np.array_equal(seq.track_ids, res.track_ids):
             raise ConfigError(f"--sequence {args.sequence}: T={seq.T} and {seq.N} track ids do "
                               f"not match the result's T={res.T} and {res.N} track ids")
+        check_made_from(res, seq, where, f"--sequence {args.sequence}")
         frame_ids = seq.frame_ids if frame_ids is None else frame_ids
         dt = seq.dt if dt is None else dt
         cam_h = seq.camera_height if cam_h is None else cam_h

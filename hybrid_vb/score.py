@@ -30,6 +30,7 @@ import numpy as np
 
 from .cli_text import plain
 from .errors import HybridVBError
+from .input_digest import check_made_from
 from .metrics import error_terms, per_sequence, ratio_interval, summarize
 from .npzio import check_writable, json_text, write_text_atomic
 from .sequence import load_result, load_sequence
@@ -78,6 +79,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
     protocols = set()
     kinds: dict[str, int] = {}  # "refine on, batch, vb_r_all_noisy.pt:5d86..." -> results
     missing = missing_base = 0
+    unmatched: list[str] = []  # the first few sequences without a result, by name
     for where, p in (("sequences", seq_dir), ("results", res_dir), ("--baseline", baseline_dir)):
         if p is not None and not p.exists():
             raise HybridVBError(f"{where} {p}: no such file or folder")
@@ -95,6 +97,8 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
         rp = result_of(res_dir, sp)
         if not rp.is_file():
             missing += 1
+            if len(unmatched) < 5:
+                unmatched.append(sp.name)
             continue
         bp = None if baseline_dir is None else result_of(baseline_dir, sp)
         if bp is not None and not bp.is_file():
@@ -109,6 +113,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
             raise HybridVBError(f"{sp}: no ground truth to score against")
         if res.camera.shape[0] != seq.T or res.positions.shape[1] != seq.N:
             raise HybridVBError(f"{rp}: shapes do not match {sp}")
+        check_made_from(res, seq, str(rp), str(sp))
         protocols.add(res.protocol)
         kind = _kind(res)
         kinds[kind] = kinds.get(kind, 0) + 1
@@ -119,6 +124,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
             base = load_result(bp)
             if base.camera.shape[0] != seq.T or base.positions.shape[1] != seq.N:
                 raise HybridVBError(f"{bp}: shapes do not match {sp}")
+            check_made_from(base, seq, str(bp), str(sp))
             terms[BASE].append(_raw_terms(seq, base))
     if not terms["refined"]:
         raise HybridVBError(f"no result files in {res_dir} match the sequences of {seq_dir}")
@@ -135,6 +141,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
     out["protocol"] = ",".join(sorted(protocols))
     out["kinds"] = kinds
     out["unmatched_sequences"] = missing
+    out["unmatched_names"] = unmatched
     out["without_baseline"] = missing_base
     return out
 
@@ -174,6 +181,9 @@ def main(argv=None) -> int:
     n = out["refined"]["n_sequences"]
     print(f"{out['protocol']} protocol, {n} sequence{'s' if n != 1 else ''} "
           f"({out['unmatched_sequences']} without a result"
+          + (": " + ", ".join(out["unmatched_names"])
+             + (", ..." if out["unmatched_sequences"] > len(out["unmatched_names"]) else "")
+             if out["unmatched_names"] else "")
           + (f", {out['without_baseline']} left out without a baseline result"
              if out["without_baseline"] else "") + "):")
     kinds = out["kinds"]

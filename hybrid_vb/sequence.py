@@ -164,6 +164,15 @@ class _Checker:
     def fail(self, key: str, msg: str):
         raise FormatError(f"{self.where}: key '{key}': {msg}")
 
+    def other_format(self, fmt: str, what: str) -> None:
+        """Name the mix-up when the file's ``format`` tag is ``fmt``, the other file kind's
+        (before any missing key is reported: a result has no ``dt``, a sequence no
+        ``camera``)."""
+        v = self.a.get("format")
+        if v is not None and v.shape == () and v.dtype.kind in "US" and self.string(
+                "format") == fmt:
+            raise FormatError(f"{self.where}: this is {what}")
+
     def require(self, keys):
         for k in keys:
             if k not in self.a:
@@ -233,6 +242,8 @@ def validate_sequence_arrays(arrays: dict[str, np.ndarray], where: str = "sequen
     Raises :class:`FormatError` (one line naming ``where``, the key, frame and track).
     """
     c = _Checker(where, arrays)
+    c.other_format(RESULT_FORMAT, "a result file (what smooth writes), not a sequence: give "
+                   "the sequence.npz it was made from")
     c.require(_SEQ_REQUIRED)
     fmt = c.string("format")
     if fmt != SEQUENCE_FORMAT:
@@ -433,6 +444,8 @@ _RES_REQUIRED = ("format", "track_ids", "camera", "positions", "camera_cov", "po
 def validate_result_arrays(arrays: dict[str, np.ndarray], where: str = "result") -> Result:
     """Check raw arrays against FORMAT.md ``result.npz`` and build a :class:`Result`."""
     c = _Checker(where, arrays)
+    c.other_format(SEQUENCE_FORMAT, "a sequence file, not a result: give the .result.npz "
+                   "that smooth wrote for it")
     c.require(_RES_REQUIRED)
     fmt = c.string("format")
     if fmt != RESULT_FORMAT:

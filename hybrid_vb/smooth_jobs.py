@@ -7,29 +7,33 @@ from __future__ import annotations
 
 import functools
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from .errors import ConfigError, HybridVBError
+from .input_digest import KEY as DIGEST_KEY
+from .input_digest import input_digest
 from .sequence import load_result, load_sequence
 
 
 def expand_inputs(paths: list[Path], errors: list[str] | None = None) -> list[Path]:
     """Input files: each path as given, each folder's ``*.npz`` (results excluded, sorted);
-    duplicates once. A folder without any ``.npz`` file raises :class:`ConfigError`, or with
-    ``errors`` given adds its one-line message there."""
+    duplicates once. A folder without any sequence ``.npz`` file (none, or result files only)
+    raises :class:`ConfigError`, or with ``errors`` given adds its one-line message there."""
     out, seen = [], set()
     for p in paths:
         if p.is_dir():
-            found = sorted(p.glob("*.npz"))
+            every = sorted(p.glob("*.npz"))
+            found = [f for f in every if not f.name.endswith(".result.npz")]
             if not found:
-                msg = f"{p}: folder holds no .npz file"
+                msg = (f"{p}: folder holds no .npz file" if not every else
+                       f"{p}: folder holds only result files ({len(every)} *.result.npz), no "
+                       "sequence to estimate")
                 if errors is None:
                     raise ConfigError(msg)
                 errors.append(msg)
-            found = [f for f in found if not f.name.endswith(".result.npz")]
         else:
             found = [p]
         for f in found:
@@ -100,6 +104,7 @@ class Job:
     dropped: str | None  # what the input rule drops, or None
     no_boxes: bool = False  # not one box in any frame: nothing for the smoother to use
     pitch_note: str | None = None  # the boxes look like a camera far from level
+    digest: str = ""  # input_digest of what the run reads (a result of other inputs is redone)
 
 
 def validate(path: Path, args, n_inputs: int) -> Job:
@@ -109,6 +114,7 @@ def validate(path: Path, args, n_inputs: int) -> Job:
     from .inputs import drop_unusable_boxes
 
     seq = load_sequence(path)
+    ran = seq if args.odometry == "on" else replace(seq, odometry=None, odometry_sigma=None)
     if args.protocol == "one-step" and not seq.has_ground_truth:
         raise ConfigError(f"{path}: --protocol one-step needs ground truth (gt_camera and "
                           "gt_positions); this file has none — use --protocol rollout")
@@ -127,7 +133,7 @@ def validate(path: Path, args, n_inputs: int) -> Job:
                track_ids=np.asarray(seq.track_ids), has_gt=seq.has_ground_truth,
                n_key=int(kf.index.size), rate_note=note,
                dropped=dropped.describe() if dropped.count else None,
-               no_boxes=not bool(seq.observed.any()))
+               no_boxes=not bool(seq.observed.any()), digest=input_digest(ran))
 
 
 #: a file whose boxes look pitched by more than this (deg) is named: a level camera's file
@@ -155,8 +161,10 @@ def pitch_note(seq, path: Path) -> str | None:
 
 
 def finished(job: Job, args):
-    """The result already written for ``job`` when it loads and matches the input and the
-    options (protocol, refine, estimate kind, solve, priors, ramps, checkpoint), else None."""
+    """The result already written for ``job`` when it loads and matches the input (its
+    ``input_digest``: the same boxes, camera and odometry; a result written before the key is
+    made again) and the options (protocol, refine, estimate kind, solve, priors, ramps,
+    checkpoint), else None."""
     if not job.out.is_file():
         return None
     try:
@@ -173,7 +181,8 @@ def finished(job: Job, args):
                                                                 or args.batch_solve_default)
             and str(ex.get("robust_motion", np.array("default"))) == args.robust_motion
             and str(ex.get("odometry_ramps", np.array("fixed"))) == args.odometry_ramps
-            and str(ex.get("checkpoint", np.array(""))) == args.checkpoint_id)
+            and str(ex.get("checkpoint", np.array(""))) == args.checkpoint_id
+            and str(ex.get(DIGEST_KEY, np.array(""))) == job.digest)
     return res if same else None
 
 
