@@ -241,8 +241,24 @@ def _processes(fn, tasks, jobs, setup, setup_args):
                     yield i, value
                 if broken and not inflight:
                     break
+        except BaseException:  # Ctrl-C, or the caller stopped reading: stop the work in flight
+            _terminate_workers(ex)
+            raise
         finally:
             ex.shutdown(wait=not broken, cancel_futures=True)
+
+
+def _terminate_workers(ex) -> None:
+    """Stop ``ex``'s worker processes now. ``shutdown(cancel_futures=True)`` cancels only the
+    tasks not yet handed to a worker; without this, a Ctrl-C waited for the tasks already
+    running and queued (a whole sequence each, tens of seconds) whose results nobody reads.
+    The executor has no public call for it before Python 3.14 (``terminate_workers``)."""
+    stop = getattr(ex, "terminate_workers", None)
+    if stop is not None:
+        stop()
+        return
+    for p in list((getattr(ex, "_processes", None) or {}).values()):
+        p.terminate()
 
 
 # ---- Ray ----------------------------------------------------------------------------------

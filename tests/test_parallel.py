@@ -69,6 +69,25 @@ def test_a_dying_worker_fails_its_task_only():
     assert all(got[i] == i for i in range(8) if i != 3)
 
 
+def pid_then_sleep(state, x):
+    if x > 0:
+        time.sleep(120)  # a whole long sequence
+    return os.getpid()
+
+
+def test_stopping_the_run_stops_the_tasks_in_flight():
+    """Ctrl-C (or a caller that stops reading) ends the run at once: the workers' running and
+    queued tasks are not waited for, and the workers are gone. Before, the pool's shutdown
+    waited for them (a sequence each)."""
+    it = parallel.run(pid_then_sleep, range(6), 2)
+    _, pid = next(it)
+    t0 = time.monotonic()
+    it.close()  # what a KeyboardInterrupt inside the loop does to the generator
+    assert time.monotonic() - t0 < 60
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
+
+
 def test_a_failing_setup_fails_every_task_with_its_message():
     got = dict(parallel.run(square, [1, 2], 2, setup=int, setup_args=("x",)))
     assert all(isinstance(v, parallel.TaskFailure) and "invalid literal" in v.message
