@@ -1,7 +1,9 @@
 """Renderer, splits, image states and the data CLI."""
 
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import gtsam
 import numpy as np
@@ -14,7 +16,9 @@ from hybrid_vb.data.eth_ucy import load_scene
 from hybrid_vb.data.splits import part_interval
 from hybrid_vb.data.states import KalmanConfig, image_states
 from hybrid_vb.errors import ConfigError
-from hybrid_vb.sequence import load_sequence, save_sequence
+from hybrid_vb.sequence import load_result, load_sequence, save_sequence
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 def first_sequences(scene="hotel", condition="ideal", part="test", n=5, **cam):
@@ -237,6 +241,31 @@ def test_cli_build_and_validate(tmp_path, capsys):
     assert lines[1].startswith("ok") and "1 folder without .npz files" in captured.err
     assert data_main(["build", "--scene", "zara1", "--condition", "ideal", "--split", "intra",
                       "--part", "train", "--out", str(tmp_path / "z"), "--quiet"]) == 2
+
+
+def test_folder_commands_leave_out_the_result_files_smooth_wrote_there(tmp_path, capsys):
+    """A folder holding X.npz and the X.result.npz smooth wrote: validate, check-camera and
+    upsample read the sequence only, as smooth and score do; a result named is refused."""
+    from hybrid_vb.smooth import main as smooth_main
+
+    d = tmp_path / "d"
+    d.mkdir()
+    shutil.copy(EXAMPLES / "hotel_ideal.npz", d / "hotel_ideal.npz")
+    assert smooth_main([str(d / "hotel_ideal.npz"), "--out", str(d / "hotel_ideal.result.npz"),
+                        "--quiet"]) == 0
+    load_result(d / "hotel_ideal.result.npz")  # a real result, beside its sequence
+    capsys.readouterr()
+    assert data_main(["validate", str(d)]) == 0
+    assert capsys.readouterr().out.strip().splitlines() == [
+        f"ok {d / 'hotel_ideal.npz'}: T=30, N=18, 168 boxes"]
+    assert data_main(["check-camera", str(d), "--bootstrap", "3"]) == 0
+    assert capsys.readouterr().out.startswith("1 file, ")
+    assert data_main(["upsample", str(d), "--factor", "2", "--out", str(tmp_path / "up")]) == 0
+    assert "at 2x the frame rate" in capsys.readouterr().out
+    assert sorted(p.name for p in (tmp_path / "up").iterdir()) == ["hotel_ideal.npz"]
+    # named as a file, a result is still no sequence
+    assert data_main(["validate", str(d / "hotel_ideal.result.npz")]) == 2
+    assert "missing required key 'dt'" in capsys.readouterr().out
 
 
 def test_cli_module_entry_point_has_help():

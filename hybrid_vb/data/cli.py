@@ -6,7 +6,6 @@ hybrid_vb.data COMMAND --help`` explains each command.
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -75,19 +74,13 @@ def cmd_build(args) -> int:
     return 0
 
 
-def _expand(paths: list[Path]) -> list[Path]:
-    out: list[Path] = []
-    for p in paths:
-        out.extend(sorted(p.glob("*.npz")) if p.is_dir() else [p])
-    return out
-
-
 def cmd_upsample(args) -> int:
+    from ..smooth_jobs import expand_inputs
     from .upsample import upsample_sequence
 
     if args.factor < 2:
         raise HybridVBError(f"--factor must be >= 2, got {args.factor}")
-    files = _expand(args.inputs)
+    files = expand_inputs(args.inputs)  # a folder's *.result.npz left out, as smooth does
     if not files:
         raise HybridVBError("no input files")
     from ..npzio import check_distinct
@@ -102,13 +95,13 @@ def cmd_upsample(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from ..smooth_jobs import smooth_verdict
+    from ..smooth_jobs import expand_inputs, smooth_verdict
 
     bad = 0
-    files = _expand(args.files)
-    empty = [p for p in args.files if p.is_dir() and not any(p.glob("*.npz"))]
-    for d in empty:  # said, not skipped silently (smooth refuses such a folder)
-        print(f"EMPTY {d}: folder holds no .npz file")
+    empty: list[str] = []  # a folder's *.result.npz left out, as smooth does
+    files = expand_inputs(args.files, errors=empty)
+    for msg in empty:  # said, not skipped silently (smooth refuses such a folder)
+        print(f"EMPTY {msg}")
     if not files:
         print("error: no files to validate", file=sys.stderr)
         return 2
@@ -140,9 +133,10 @@ def cmd_validate(args) -> int:
 def cmd_check_camera(args) -> int:
     import math
 
+    from ..smooth_jobs import expand_inputs
     from .camera_check import MIN_BOXES, MIN_TRACKS, check_camera
 
-    files = _expand(args.files)
+    files = expand_inputs(args.files)  # a folder's *.result.npz left out, as smooth does
     if not files:
         raise HybridVBError("no sequence files given")
     if args.bootstrap < 1:

@@ -177,7 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
         "image could come from, no usable box), notes for the boxes it drops and a camera "
         "that looks pitched. Exit status 2 when any file is invalid or unusable, or a "
         "folder holds no .npz file (EMPTY).")
-    v.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them")
+    v.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them "
+                   "(a folder's *.result.npz files are left out, as smooth leaves them)")
 
     c = sub.add_parser(
         "check-camera", help="what the boxes say about the camera: its pitch, roll, height",
@@ -189,7 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
         "intrinsics and image size). A sequence of 12 s gives the pitch to about 0.3-0.9 deg; "
         "many files of one camera do better.")
     c.add_argument("files", nargs="+", type=Path, help="sequence.npz files or folders of them "
-                   "(one camera)")
+                   "(one camera; a folder's *.result.npz files are left out)")
     c.add_argument("--bootstrap", type=int, default=100, metavar="B",
                    help="bootstrap draws over the tracks for the stds (default 100, seed 0)")
     c.add_argument("--per-file", action="store_true",
@@ -202,7 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "positions linearly, boxes projected and, under noisy, noised with fresh "
                        "seeded draws); the source frames keep their boxes exactly. --factor 10 "
                        "turns ETH/UCY's 2.5 Hz into 25 fps.")
-    u.add_argument("inputs", nargs="+", type=Path, help="sequence.npz files or folders of them")
+    u.add_argument("inputs", nargs="+", type=Path, help="sequence.npz files or folders of them "
+                   "(a folder's *.result.npz files are left out)")
     u.add_argument("--factor", type=int, required=True, help="frames per source frame (>= 2)")
     u.add_argument("--out", required=True, type=Path, help="output folder")
     u.add_argument("--seed", type=int, default=0, help="noise seed of the new frames (default: 0)")
