@@ -268,6 +268,27 @@ def test_folder_commands_leave_out_the_result_files_smooth_wrote_there(tmp_path,
     assert "missing required key 'dt'" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("extra, said", [
+    (["--part", "val", "--observer", "100"],
+     "--observer 100: never rendered in hotel intra val (100 is in the train part, not this "
+     "one)"),
+    (["--observer", "99999"],
+     "--observer 99999: never rendered in hotel intra train, val, test (99999 is no pedestrian "
+     "of hotel)"),
+    (["--part", "val", "--observer", "288", "--observer", "99999", "--observer", "292",
+      "--min-frames", "15"],
+     "--observer 288, 292, 99999: never rendered in hotel intra val (288 has only 12 frames in "
+     "val, fewer than --min-frames 15, but is in the train part; 292 has only 12 frames in val, "
+     "fewer than --min-frames 15; 99999 is no pedestrian of hotel)"),
+])
+def test_build_refuses_an_observer_it_would_never_render(tmp_path, capsys, extra, said):
+    out = tmp_path / "o"
+    assert data_main(["build", "--scene", "hotel", "--condition", "ideal", "--split", "intra",
+                      "--out", str(out), "--quiet", *extra]) == 2
+    assert capsys.readouterr().err == f"error: {said}\n"
+    assert not out.exists()  # refused before any folder was made
+
+
 def test_cli_module_entry_point_has_help():
     r = subprocess.run([sys.executable, "-m", "hybrid_vb.data", "build", "--help"],
                        capture_output=True, text=True)

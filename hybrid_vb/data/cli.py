@@ -13,7 +13,7 @@ from ..errors import HybridVBError, run_cli
 from ..sequence import load_sequence, save_sequence
 from .cli_parser import build_parser
 from .mot import camera_intrinsics, frame_gcd, import_mot, write_mot
-from .render import CameraConfig, RenderConfig, count_pieces, render_scene
+from .render import CameraConfig, RenderConfig, count_pieces, observer_lengths, render_scene
 from .splits import available_parts
 
 
@@ -30,6 +30,35 @@ def _file_name(seq) -> str:
             f"{seq.extras['render_condition']}_obs{seq.observer_id}_f{seq.frame_ids[0]}.npz")
 
 
+def _check_observers(args, parts: list[str], min_frames: int) -> None:
+    """Refuse (one line) a ``--observer`` id that no part built would render, saying where it
+    is instead: before anything is rendered or a folder made."""
+    here = {part: observer_lengths(args.scene, args.split, part) for part in parts}
+    missing = sorted({o for o in args.observer
+                      if not any(n.get(o, 0) >= min_frames for n in here.values())})
+    if not missing:
+        return
+    every = {part: observer_lengths(args.scene, args.split, part)
+             for part in available_parts(args.scene)}
+    why = []
+    for o in missing:
+        short = {p: here[p][o] for p in parts if o in here[p]}
+        elsewhere = [p for p in every if p not in parts and every[p].get(o, 0) >= min_frames]
+        if short:
+            also = f", but is in the {'/'.join(elsewhere)} part" if elsewhere else ""
+            why.append(f"{o} has only {max(short.values())} frames in "
+                       f"{'/'.join(short)}, fewer than --min-frames {min_frames}{also}")
+        elif elsewhere:
+            why.append(f"{o} is in the {'/'.join(elsewhere)} part, not this one")
+        elif o in set().union(*every.values()):
+            why.append(f"{o} has fewer than --min-frames {min_frames} frames in every part")
+        else:
+            why.append(f"{o} is no pedestrian of {args.scene}")
+    ids = ", ".join(map(str, missing))
+    raise HybridVBError(f"--observer {ids}: never rendered in {args.scene} {args.split} "
+                        f"{', '.join(parts)} ({'; '.join(why)})")
+
+
 def cmd_build(args) -> int:
     from tqdm import tqdm
 
@@ -44,6 +73,8 @@ def cmd_build(args) -> int:
         ocfg = parse_params(args.odometry_params, args.odometry)
     elif args.odometry_params:
         raise HybridVBError("--odometry-params needs --odometry wheel or gyro")
+    if args.observer:
+        _check_observers(args, parts, cfg.min_frames)
     from ..npzio import check_writable
 
     for part in parts:  # before the rendering, not after it

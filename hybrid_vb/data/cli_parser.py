@@ -50,7 +50,8 @@ def _build_parser(sub) -> None:
     b.add_argument("--out", required=True, type=Path, help="output folder")
     b.add_argument("--seed", type=int, default=0, help="noise seed (noisy condition; default: 0)")
     b.add_argument("--observer", type=int, action="append",
-                   help="only this observer's pedestrian id (repeatable)")
+                   help="only this observer's pedestrian id (repeatable); an id that no "
+                   "part built renders is an error, before anything is rendered")
     b.add_argument("--min-frames", type=int, default=8,
                    help="shortest sequence written, frames (default: 8)")
     b.add_argument("--odometry", choices=("none", "wheel", "gyro"), default="none",

@@ -456,3 +456,15 @@ def count_pieces(scene: str, split: str, part: str, min_frames: int = 8) -> int:
     traj = load_scene(scene)
     lo, hi = part_interval(scene, split, part, traj.positions.shape[0])
     return sum(1 for _, a, b in observer_pieces(traj, lo, hi) if b - a >= min_frames)
+
+
+def observer_lengths(scene: str, split: str, part: str) -> dict[int, int]:
+    """Each observer's pedestrian id in ``part`` -> its longest piece there (frames): it is
+    rendered (by :func:`render_scene`) when that is at least ``min_frames``."""
+    traj = load_scene(scene)
+    lo, hi = part_interval(scene, split, part, traj.positions.shape[0])
+    out: dict[int, int] = {}
+    for col, a, b in observer_pieces(traj, lo, hi):
+        pid = int(traj.ped_ids[col])
+        out[pid] = max(out.get(pid, 0), b - a)
+    return out
