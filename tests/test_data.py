@@ -261,7 +261,7 @@ def test_folder_commands_leave_out_the_result_files_smooth_wrote_there(tmp_path,
     assert data_main(["check-camera", str(d), "--bootstrap", "3"]) == 0
     assert capsys.readouterr().out.startswith("1 file, ")
     assert data_main(["upsample", str(d), "--factor", "2", "--out", str(tmp_path / "up")]) == 0
-    assert "at 2x the frame rate" in capsys.readouterr().out
+    assert "wrote 1 sequence at 2x the frame rate" in capsys.readouterr().out
     assert sorted(p.name for p in (tmp_path / "up").iterdir()) == ["hotel_ideal.npz"]
     # named as a file, a result is still no sequence
     assert data_main(["validate", str(d / "hotel_ideal.result.npz")]) == 2
@@ -287,6 +287,21 @@ def test_build_refuses_an_observer_it_would_never_render(tmp_path, capsys, extra
                       "--out", str(out), "--quiet", *extra]) == 2
     assert capsys.readouterr().err == f"error: {said}\n"
     assert not out.exists()  # refused before any folder was made
+
+
+def test_build_says_the_folders_it_wrote_to_and_one_sequence_in_the_singular(tmp_path, capsys):
+    z = tmp_path / "z"  # zara1 is held out: its one part, test, goes to z/test
+    assert data_main(["build", "--scene", "zara1", "--condition", "ideal", "--split", "intra",
+                      "--out", str(z), "--quiet", "--observer", "1"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("wrote 1 sequence, 28 frames, ") and out.endswith(f" to {z / 'test'}\n")
+    assert [p.name for p in z.iterdir()] == ["test"]
+    h = tmp_path / "h"
+    assert data_main(["build", "--scene", "hotel", "--condition", "ideal", "--split", "intra",
+                      "--out", str(h), "--quiet", "--observer", "288"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("wrote 2 sequences, ")
+    assert out.endswith(f" to {h / 'train'}, {h / 'val'}, {h / 'test'}\n")
 
 
 def test_cli_module_entry_point_has_help():

@@ -6,6 +6,7 @@ hybrid_vb.data COMMAND --help`` explains each command.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -80,8 +81,10 @@ def cmd_build(args) -> int:
     for part in parts:  # before the rendering, not after it
         check_writable(args.out if args.part else args.out / part, f"--out {args.out}")
     n_seq = n_frames = n_vis = 0
+    written: dict[Path, set[str]] = {}  # folder -> the file names this build wrote there
     for part in parts:
         out = args.out if args.part else args.out / part
+        names = written.setdefault(out, set())
         total = count_pieces(args.scene, args.split, part, cfg.min_frames)
         bar = tqdm(total=total, desc=f"{args.scene}/{part}", unit="seq",
                    disable=args.quiet or None, file=sys.stderr)
@@ -94,14 +97,16 @@ def cmd_build(args) -> int:
                                     args.seed if args.odometry_seed is None
                                     else args.odometry_seed)
             save_sequence(seq, out / _file_name(seq))
+            names.add(_file_name(seq))
             n_seq += 1
             n_frames += seq.T
             n_vis += int(seq.observed.sum())
         bar.close()
     mean_vis = n_vis / n_frames if n_frames else 0.0
-    where = args.out if args.part else f"{args.out}/{{{','.join(parts)}}}"
-    print(f"wrote {n_seq} sequences, {n_frames} frames, {mean_vis:.2f} visible pedestrians per "
-          f"frame ({args.scene}, {args.split}, {args.condition}) to {where}")
+    where = ", ".join(map(str, written))
+    print(f"wrote {n_seq} sequence{'s' * (n_seq != 1)}, {n_frames} frames, {mean_vis:.2f} "
+          f"visible pedestrians per frame ({args.scene}, {args.split}, {args.condition}) to "
+          f"{where}")
     return 0
 
 
@@ -121,7 +126,8 @@ def cmd_upsample(args) -> int:
     for f in files:
         seq = upsample_sequence(load_sequence(f), args.factor, args.seed, where=str(f))
         save_sequence(seq, args.out / f.name)
-    print(f"wrote {len(files)} sequences at {args.factor}x the frame rate to {args.out}")
+    print(f"wrote {len(files)} sequence{'s' * (len(files) != 1)} at {args.factor}x the frame "
+          f"rate to {args.out}")
     return 0
 
 
