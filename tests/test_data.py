@@ -304,6 +304,25 @@ def test_build_says_the_folders_it_wrote_to_and_one_sequence_in_the_singular(tmp
     assert out.endswith(f" to {h / 'train'}, {h / 'val'}, {h / 'test'}\n")
 
 
+def test_build_into_a_folder_of_another_build_warns_of_the_mix(tmp_path, capsys):
+    """The audit's case: seed 0, then seed 1 with --min-frames 15 into the same folder leaves
+    16 of seed 0's shorter files beside seed 1's: one warning line, not a refusal."""
+    out = tmp_path / "v"
+    base = ["build", "--scene", "hotel", "--condition", "noisy", "--split", "intra", "--part",
+            "val", "--out", str(out), "--quiet"]
+    assert data_main([*base, "--seed", "0"]) == 0
+    assert capsys.readouterr().err == ""
+    (out / "x.result.npz").write_bytes(b"")  # smooth's results there are no sequence files
+    assert data_main([*base, "--seed", "0"]) == 0  # a rerun overwrites the same names
+    assert capsys.readouterr().err == ""
+    assert data_main([*base, "--seed", "1", "--min-frames", "15"]) == 0
+    err = capsys.readouterr().err
+    assert err == (f"warning: a folder of mixed builds: {out} holds 16 .npz files this build "
+                   "did not write; build into an empty folder to keep builds apart\n")
+    short = [f for f in out.glob("*_obs*.npz") if load_sequence(f).T < 15]
+    assert len(short) == 16 and len(list(out.glob("*.npz"))) == 35 + 1
+
+
 def test_cli_module_entry_point_has_help():
     r = subprocess.run([sys.executable, "-m", "hybrid_vb.data", "build", "--help"],
                        capture_output=True, text=True)

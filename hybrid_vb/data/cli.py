@@ -107,7 +107,25 @@ def cmd_build(args) -> int:
     print(f"wrote {n_seq} sequence{'s' * (n_seq != 1)}, {n_frames} frames, {mean_vis:.2f} "
           f"visible pedestrians per frame ({args.scene}, {args.split}, {args.condition}) to "
           f"{where}")
+    _warn_mixed(written)
     return 0
+
+
+def _warn_mixed(written: dict[Path, set[str]]) -> None:
+    """One stderr line when a folder built into holds sequence files this build did not
+    write (an earlier build's, another seed or --min-frames): not refused, since a rerun
+    into the same folder overwrites the same names."""
+    other = {d: sum(1 for f in d.glob("*.npz")
+                    if f.name not in names and not f.name.endswith(".result.npz"))
+             for d, names in written.items()}
+    other = {d: n for d, n in other.items() if n}
+    if other:
+        n = sum(other.values())
+        held = ", ".join(f"{d} holds {k}" if i == 0 else f"{d} {k}"
+                         for i, (d, k) in enumerate(other.items()))
+        print(f"warning: a folder of mixed builds: {held} .npz file{'s' * (n != 1)} this "
+              "build did not write; build into an empty folder to keep builds apart",
+              file=sys.stderr)
 
 
 def cmd_upsample(args) -> int:

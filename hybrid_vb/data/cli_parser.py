@@ -47,7 +47,9 @@ def _build_parser(sub) -> None:
     b.add_argument("--part", choices=("train", "val", "test"),
                    help="one part, written straight into --out (default: every part, each in "
                    "--out/<part>/)")
-    b.add_argument("--out", required=True, type=Path, help="output folder")
+    b.add_argument("--out", required=True, type=Path,
+                   help="output folder; files of the same name are overwritten, and other "
+                   "sequence files left there (an earlier build's) are warned of")
     b.add_argument("--seed", type=int, default=0, help="noise seed (noisy condition; default: 0)")
     b.add_argument("--observer", type=int, action="append",
                    help="only this observer's pedestrian id (repeatable); an id that no "
