@@ -48,7 +48,7 @@ def _twist_log(tmp_path: Path, rate: float = 10.0, t0: float = 1000.0, span: flo
 
 def test_constant_twist_readings_are_exact_and_match_gtsam(tmp_path):
     rng = np.random.default_rng(3)
-    path, xi, p0 = _twist_log(tmp_path, scale=2.5, z=0.4)  # non-unit quaternions, any z
+    path, xi, p0 = _twist_log(tmp_path, z=0.4)  # any z
     log = read_tum(path)
     # frame times between samples (0.4 s apart, from an offset no sample sits on)
     times = 1000.0 + 0.137 + 0.4 * np.arange(15)
@@ -121,6 +121,9 @@ def test_steps_outside_the_log_or_across_a_gap_have_no_reading(tmp_path):
     ("0 0 0 0 0 0 0 1\n1 nan 0 0 0 0 0 1\n", r"odo.tum:2: non-finite"),
     ("0 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 0\n", r"odo.tum:2: zero quaternion"),
     ("0 0 0 0 0 0 0 1\n0 1 0 0 0 0 0 1\n", r"odo.tum:2: timestamp 0.0 is not after"),
+    ("0 0 0 0 0 0 0 1\n# c\n1 0 0 0 0 0 0.0998 5\n",
+     r"odo.tum:3: the quaternion qx qy qz qw has norm 5.001, not 1 \(to 0.001\)"),
+    ("0 0 0 0 0 0 0 1.0011\n1 0 0 0 0 0 0 1\n", r"odo.tum:1: .* has norm 1.0011, not 1"),
     ("0 0 0 0 0 0 0 1\n", r"needs at least 2 poses"),
     ("1700000000000000000 0 0 0 0 0 0 1\n1700000000100000000 0 0 0 0 0 0 1\n",
      r"divide nanoseconds by 1e9"),
@@ -183,6 +186,34 @@ def test_bad_arguments_are_one_line_errors_and_write_nothing(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and not out.exists()
     assert err.count("\n") == 0 and "--first-frame-time" in err
+
+
+def test_a_quaternion_off_unit_is_refused_by_line_and_rounding_is_not(tmp_path, capsys):
+    """The audit's log: qw = 5 in one row read a fifth of the turn there, exit 0. Now the CLI
+    names the line; quaternions rounded to 3 decimals (norm within 1e-3) still read."""
+    t = 10.0 + 0.1 * np.arange(50)
+    poses = _walk(t)
+    path = _write_tum(tmp_path / "odo.tum", t, poses)
+    lines = path.read_text().splitlines()
+    f = lines[7].split()  # the 7th pose, line 8 of the file (after the '#' header)
+    f[-1] = "5"
+    lines[7] = " ".join(f)
+    path.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out.npz"
+    rc = data_main(["add-odometry", str(EXAMPLE), "--tum", str(path), "--sigma", "0.02",
+                    "0.02", "0.01", "--first-frame-time", "10", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and not out.exists()
+    assert err.startswith(f"error: {path}:8: the quaternion qx qy qz qw has norm 5.")
+    assert err.endswith(" not 1 (to 0.001): no rotation as TUM writes one; check the columns\n")
+    # rounding: 3 decimals leave every norm within 1e-3 of 1 (here at most 8e-4), read as is
+    rounded = ["# t x y z qx qy qz qw"]
+    for ti, (x, y, yaw) in zip(t, poses):
+        q = np.round(_quat(yaw, 0.0), 3)
+        rounded.append(" ".join(repr(float(v)) for v in (ti, x, y, 0.0, *q)))
+    path.write_text("\n".join(rounded) + "\n")
+    log = read_tum(path)
+    np.testing.assert_allclose(log.pose[:, 2], geo.wrap_angle(poses[:, 2]), atol=2e-3)
 
 
 def test_the_shipped_wheel_log_reads_back_the_shipped_readings(tmp_path):

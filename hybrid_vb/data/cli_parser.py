@@ -138,7 +138,9 @@ def _add_odometry_parser(sub) -> None:
         "its planar pose [x, y, yaw] at each frame's time (first-frame-time + t * dt on the "
         "log's clock) and write the sequence with FORMAT.md's 'odometry' (the motion of "
         "camera t in the frame of camera t-1, per frame step) and 'odometry_sigma'. Frames "
-        "outside the log's time span or across a gap get no reading (a row of NaN).")
+        "outside the log's time span or across a gap get no reading (a row of NaN). A "
+        "quaternion whose norm is off 1 by more than 1e-3 (a wrong column, not rounding) is "
+        "refused, naming its line.")
     o.add_argument("sequence", type=Path, metavar="SEQ.npz")
     o.add_argument("--tum", type=Path, required=True, metavar="ODOMETRY.tum",
                    help="the pose log (TUM format; '#' lines skipped)")

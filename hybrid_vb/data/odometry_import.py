@@ -37,6 +37,12 @@ from ..sequence import Sequence, load_sequence, save_sequence
 from .text_rows import text_rows
 
 MAX_TILT_DEG = 30.0  # median tilt from level above which a log is not a ground frame
+# |norm - 1| above which a row's quaternion is refused. Rounding each component to d decimals
+# moves the norm by at most 0.5e-d times the sum of |q_i| (<= 2): 1e-6 at 6 decimals, 1e-4 at
+# 4, 1e-3 at 3; float32 quaternions are within 1e-7. A larger error is no rounding but a wrong
+# column (qw = 5 kept its row's qz and read back a fifth of the turn once normalised), which
+# normalising would hide as a wrong yaw.
+QUAT_NORM_TOL = 1e-3
 MAX_MEDIAN_STEP_S = 600.0  # a median sample spacing above this is not seconds (e.g. ns)
 # a median spacing of 5-100 (a 10-200 Hz log in milliseconds) over more than an hour reads as
 # milliseconds: a pose logged every 5-100 s for an hour is no odometry a video is aligned with
@@ -69,11 +75,12 @@ class PoseLog:
 
 def read_tum(path: str | os.PathLike) -> PoseLog:
     """Read a TUM trajectory: one ``timestamp x y z qx qy qz qw`` row per pose (whitespace or
-    comma separated; blank lines and ``#`` lines skipped; the quaternion need not be unit).
-    Returns its planar part; a malformed row, a non-finite number, a zero quaternion, a
-    timestamp not after the previous one, fewer than two poses, timestamps that are not
-    seconds (:data:`MAX_MEDIAN_STEP_S`) or a tilted log (:data:`MAX_TILT_DEG`) is a one-line
-    :class:`FormatError` naming the file (and the line, for a row)."""
+    comma separated; blank lines and ``#`` lines skipped; the quaternion unit to
+    :data:`QUAT_NORM_TOL`, then normalised). Returns its planar part; a malformed row, a
+    non-finite number, a zero or non-unit quaternion, a timestamp not after the previous one,
+    fewer than two poses, timestamps that are not seconds (:data:`MAX_MEDIAN_STEP_S`) or a
+    tilted log (:data:`MAX_TILT_DEG`) is a one-line :class:`FormatError` naming the file (and
+    the line, for a row)."""
     path = Path(path)
     rows, lines = [], []
     for i, s, _ in text_rows(path, "a TUM trajectory"):
@@ -91,6 +98,11 @@ def read_tum(path: str | os.PathLike) -> PoseLog:
             raise FormatError(f"{path}:{i}: non-finite value in {s[:60]!r}")
         if math.hypot(*v[4:]) < 1e-9:
             raise FormatError(f"{path}:{i}: zero quaternion (qx qy qz qw all 0)")
+        norm = math.sqrt(sum(x * x for x in v[4:]))
+        if abs(norm - 1.0) > QUAT_NORM_TOL:
+            raise FormatError(f"{path}:{i}: the quaternion qx qy qz qw has norm {norm:.6g}, "
+                              f"not 1 (to {QUAT_NORM_TOL:g}): no rotation as TUM writes one; "
+                              "check the columns")
         if rows and v[0] <= rows[-1][0]:
             raise FormatError(f"{path}:{i}: timestamp {v[0]!r} is not after the previous "
                               f"{rows[-1][0]!r} (poses must be in time order, one per time)")
