@@ -265,7 +265,7 @@ def test_folder_commands_leave_out_the_result_files_smooth_wrote_there(tmp_path,
     assert sorted(p.name for p in (tmp_path / "up").iterdir()) == ["hotel_ideal.npz"]
     # named as a file, a result is still no sequence
     assert data_main(["validate", str(d / "hotel_ideal.result.npz")]) == 2
-    assert "missing required key 'dt'" in capsys.readouterr().out
+    assert "this is a result file" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("extra, said", [
