@@ -303,11 +303,14 @@ def _main(args) -> int:
             yield i, (seq, str(job.path), progress)
 
     opts = (args.protocol, refine, args.estimate)
-    bar = tqdm(total=len(jobs), desc="sequences", unit="seq",
-               disable=args.quiet or len(jobs) < 2 or None, file=sys.stderr)
-    if jobs and not serial and not args.quiet:
+    if jobs and not serial and not args.quiet:  # before the bar, not glued to its line
         print(f"{len(jobs)} sequence{'s' if len(jobs) > 1 else ''} on {backend.describe()}",
               file=sys.stderr)
+    bar = tqdm(total=len(jobs), desc="sequences", unit="seq",
+               disable=args.quiet or len(jobs) < 2 or None, file=sys.stderr)
+    # no terminal (a log file, nohup, a cluster job): tqdm is off, so one line per result
+    lines = not args.quiet and len(jobs) > 1 and bool(bar.disable)
+    n_back = 0
     # one engine, built (and its checkpoint and options checked) here; workers get it as it
     # is (forked, or through Ray's object store: the nodes need no checkpoint file)
     est = (Estimator(args.checkpoint or default_checkpoint(args.protocol), args.window,
@@ -330,6 +333,9 @@ def _main(args) -> int:
             bars.pop(i).close()
         bar.update(1)
         job = jobs[i]
+        n_back += 1
+        if lines:
+            print(f"[{n_back}/{len(jobs)}] {job.path.name}", file=sys.stderr, flush=True)
         try:
             if isinstance(value, parallel.TaskFailure):
                 raise HybridVBError(value.message)

@@ -103,8 +103,11 @@ def test_one_step_refine_off_and_folder_input(tmp_path, capsys):
     short_copy(EXAMPLES / "students_noisy.npz", d / "b.npz")
     assert smooth_main([str(d), "--protocol", "one-step", "--refine", "off", "--out",
                         str(tmp_path / "res")]) == 0
-    text = capsys.readouterr().out
+    out = capsys.readouterr()
+    text = out.out
     assert "pooled" in text and "refine-on |" not in text
+    # stderr is no terminal here (tqdm is off): one line per sequence as its result comes back
+    assert "[1/2] a.npz" in out.err and "[2/2] b.npz" in out.err
     for name in ("a", "b"):
         r = load_result(tmp_path / "res" / f"{name}.result.npz")
         assert r.protocol == "one-step"
