@@ -206,8 +206,11 @@ def machine() -> str:
                     break
     except OSError:
         pass
+    load = ""
+    if hasattr(os, "getloadavg"):  # a shared machine's other work slows every figure
+        load = f", load average {os.getloadavg()[0]:.2f} (1 min) when written"
     return (f"{cpu}, {os.cpu_count()} cores (benchmark on 1 thread), Python "
-            f"{platform.python_version()}")
+            f"{platform.python_version()}{load}")
 
 
 def main(argv=None) -> int:
