@@ -113,8 +113,8 @@ def scaleout(n_sequences: int = 48, repeats: int = 3, log=print) -> dict:
 
 def markdown(r: dict) -> str:
     lines = [f"`smooth FOLDER` on {r['sequences']} sequences ({r['frames']} frames, Students "
-             f"intra test part, noisy, refine on, `--estimate online`), median of {r['repeats']} interleaved rounds, "
-             "each a fresh process:", "",
+             f"intra test part, noisy, refine on, `--estimate online`), median of "
+             f"{r['repeats']} interleaved rounds, each a fresh process:", "",
              "| backend | seconds (median) | sequences / s | x serial | max diff vs serial |",
              "|---|---:|---:|---:|---:|"]
     for name, v in r["rows"].items():
