@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from . import geometry as geo
+from .cut_boxes import TrackAspects
 from .fallback import check_estimate, fresh_window, hold, reanchored, restart
 from .model.rollout import State
 from .model.stream_engine import StreamEngine
@@ -51,7 +52,7 @@ from .records import (
     odometry_yaw_step,
     tick_record,
 )
-from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
+from .smoother import SmootherConfig, SmootherFailure, WindowSmoother, clipped_bottom
 from .smoother_odometry import with_position_ramp_of
 from .track_heights import Camera, TrackHeights  # noqa: F401 (re-exported)
 from .track_slots import TrackSlots
@@ -98,6 +99,7 @@ class OnlineCore(SlotsMixin):
         self.net = StreamEngine(model, camera.intrinsics, camera.camera_height,
                                 camera.pedestrian_height)
         self.heights = TrackHeights(camera)  # by node
+        self.aspects = TrackAspects(camera)  # by node: the shape of a box cut at the bottom
         self.tracks = TrackSlots()
         self._retired_rows: dict[int, np.ndarray] = {}  # key -> packed state (retire_dead)
         self.t = 0  # the next step's frame
@@ -116,8 +118,10 @@ class OnlineCore(SlotsMixin):
         since the last keyframe (or None). ``net_boxes``: other boxes for the network (a
         model trained on smoothed box tracks), by default ``boxes``. ``cut``: the slots whose
         box the image's bottom border cut, judged before the boxes were undistorted or
-        levelled (None: each box against the image height). Returns the frame's record
-        (slot-keyed; also kept as :attr:`last`)."""
+        levelled (None: each box against the image height); with ``cfg.extend_cut`` such a
+        box is made whole (:meth:`~hybrid_vb.cut_boxes.TrackAspects.whole`) for the network
+        and the factors. Returns the frame's record (slot-keyed; also kept as
+        :attr:`last`)."""
         t = self.t
         rec = FrameRecord(t)
         if (self._ramp_pending and odometry is not None
@@ -127,6 +131,8 @@ class OnlineCore(SlotsMixin):
         # edited in place by the fallbacks, so there only the network's forward is
         with torch.inference_mode(not self.refine):
             self._grow()
+            if self.cfg.extend_cut:
+                boxes, cut = self._whole(boxes, cut)
             self.net.set_frame(t, boxes if net_boxes is None else net_boxes)
             if not self.refine:
                 self.st = network_alone(self.net, self.st, rec, self.last, self.clock,
@@ -142,6 +148,22 @@ class OnlineCore(SlotsMixin):
         self.t += 1
         self.last = rec
         return rec
+
+    def _whole(self, boxes: dict, cut: set | None) -> tuple[dict, set]:
+        """``boxes`` (by slot) with each cut one made whole by its track's box shape, which
+        the others update; and the cut slots (``cut``, or by the image height)."""
+        if cut is None:
+            rows = self.camera.image_size[1]
+            cut = {n for n, b in boxes.items() if clipped_bottom(b, rows)}
+        out = {}
+        for n, b in boxes.items():
+            node = self.tracks.node[n]
+            if n in cut:
+                out[n] = self.aspects.whole(node, b)
+            else:
+                self.aspects.observe(node, b)
+                out[n] = b
+        return out, cut
 
     def _scale_ramp(self, sigma) -> None:
         """Scale the odometry's position ramp by the first full reading's stated ``sigma``

@@ -24,6 +24,7 @@ class SlotsMixin:
         for old, node in self.tracks.take_forgotten():  # its node now is another track's
             self._retired_rows.pop(old, None)
             self.heights.samples.pop(node, None)
+            self.aspects.forget(node)
         return n
 
     def retire_dead(self, min_dead: int | None = None) -> dict[int, int] | None:

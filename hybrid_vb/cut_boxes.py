@@ -1,0 +1,66 @@
+"""A box the image's bottom border cut, made whole again: what the network and the
+reprojection factors read of a person standing close to the camera.
+
+A detector or tracker reports a person whose feet are below the frame with a box cut at the
+bottom row; the renderer the network was trained on draws the whole box, past the border
+(12 % of val boxes on 16 random cameras reach past the bottom). Fed the cut box, the network
+reads a short person far away: on val (16 random cameras, noisy, rollout, the batch) boxes
+clipped to the image raise the camera's error from 1.19 to 1.38 m. :class:`TrackAspects` keeps
+each track's box shape (height over width) from its boxes that no border cut, and
+:meth:`TrackAspects.whole` extends a cut box's bottom to ``v_min + aspect * width``; the box
+stays flagged as cut, so it gives no height sample and its bottom is read as no foot
+(``smoother.clipped_bottom``). Back to 1.21 m on that val (docs/RESULTS.md, "A box the
+bottom border cut, made whole").
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+#: the box width (m) the renderer draws every person with (``data.render.RenderConfig``): the
+#: assumed shape of a track before one of its boxes is seen whole
+PEDESTRIAN_WIDTH = 0.5
+#: px: a box edge this close to the image's left, right or top border may be cut there
+BORDER_PX = 1.0
+MAX_ASPECT_SAMPLES = 500  # boxes per track the shape median keeps (as TrackHeights' heights)
+
+
+class TrackAspects:
+    """Per-track box shape ``(v_max - v_min) / (u_max - u_min)`` (px / px), the median over
+    the track's last :data:`MAX_ASPECT_SAMPLES` boxes that touch no border (for a person of
+    height ``h`` and width ``w`` it is ``fy h / (fx w)`` at every depth); before one, the
+    assumed person's, ``fy pedestrian_height / (fx PEDESTRIAN_WIDTH)``. ``camera``: a
+    :class:`~hybrid_vb.track_heights.Camera` or a sequence."""
+
+    def __init__(self, camera):
+        K = np.asarray(camera.intrinsics, dtype=np.float64)
+        self.default = float(K[1, 1] / K[0, 0] * camera.pedestrian_height / PEDESTRIAN_WIDTH)
+        self.width = float(camera.image_size[0])
+        self.samples: dict[int, deque[float]] = {}
+
+    def observe(self, n: int, box) -> None:
+        """A box of track ``n`` that the bottom border did not cut (pixels); kept where it
+        touches no other border either."""
+        u0, v0, u1, v1 = (float(x) for x in box)
+        if u1 - u0 <= 0 or u0 <= BORDER_PX or u1 >= self.width - BORDER_PX or v0 <= BORDER_PX:
+            return
+        s = self.samples.get(n)
+        if s is None:
+            s = self.samples[n] = deque(maxlen=MAX_ASPECT_SAMPLES)
+        s.append((v1 - v0) / (u1 - u0))
+
+    def aspect(self, n: int) -> float:
+        s = self.samples.get(n)
+        return float(np.median(s)) if s else self.default
+
+    def whole(self, n: int, box) -> np.ndarray:
+        """Track ``n``'s cut ``box`` with its bottom where the whole person's would be:
+        ``max(v_max, v_min + aspect * (u_max - u_min))`` (never above the cut)."""
+        out = np.array(box, dtype=np.float64)
+        out[3] = max(out[3], out[1] + self.aspect(n) * (out[2] - out[0]))
+        return out
+
+    def forget(self, n: int) -> None:
+        self.samples.pop(n, None)

@@ -1,0 +1,109 @@
+"""A box the image's bottom border cut is made whole for the network and the factors
+(``cut_boxes.TrackAspects``, ``SmootherConfig.extend_cut``): exact for a person the renderer's
+model draws, from the track's own whole boxes; the assumed shape before one; nothing moves on a
+file without a cut box."""
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_vb import OnlineEstimator
+from hybrid_vb import geometry as geo
+from hybrid_vb.cut_boxes import PEDESTRIAN_WIDTH, TrackAspects
+from hybrid_vb.model.stream_engine import StreamEngine
+from hybrid_vb.sequence import load_sequence
+from hybrid_vb.track_heights import Camera
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+K = np.array([[700.0, 0, 640], [0, 720.0, 360], [0, 0, 1]])
+W, H = 1280, 720
+CAM = Camera(K, np.array([W, H]), 1.4, 1.7)
+
+
+def person_box(depth, lateral=0.3, height=1.83, width=0.61):
+    return np.asarray(geo.box_from_ground(np.array([depth, lateral]), height, width, 1.4, K))
+
+
+def test_a_cut_box_is_made_whole_by_the_tracks_own_shape_exactly():
+    """Boxes of one person (1.83 m x 0.61 m, not the assumed shape) walking closer; the
+    nearest reaches past the bottom border and a detector cuts it at row 720: made whole, it
+    is the box the person's whole image has, to rounding."""
+    a = TrackAspects(CAM)
+    for depth in (9.0, 7.0, 5.0, 4.0):
+        box = person_box(depth)
+        assert box[3] < H and box[0] > 1 and box[2] < W - 1
+        a.observe(7, box)
+    assert a.aspect(7) == pytest.approx(720 * 1.83 / (700 * 0.61), rel=1e-12)
+    near = person_box(1.6)
+    assert near[3] > H + 50
+    cut = near.copy()
+    cut[3] = H
+    np.testing.assert_allclose(a.whole(7, cut), near, rtol=0, atol=1e-9)
+    # never above the cut: a box that only grazes the border keeps its bottom
+    graze = person_box(4.0)
+    graze[3] = graze[3] + 30
+    assert a.whole(7, graze)[3] == graze[3]
+
+
+def test_before_a_whole_box_the_assumed_shape_and_no_border_box_counts():
+    a = TrackAspects(CAM)
+    assert a.aspect(1) == pytest.approx(720 / 700 * 1.7 / PEDESTRIAN_WIDTH)
+    for box in ([0.0, 100, 60, 400], [1250, 100, W, 400], [600, 0.5, 660, 300], [5, 5, 5, 9]):
+        a.observe(1, np.array(box))  # cut by the left, right or top border, or no width
+    assert 1 not in a.samples
+    a.observe(1, np.array([600.0, 100, 700, 400]))
+    a.forget(1)
+    assert a.aspect(1) == a.default
+
+
+def _network_boxes(monkeypatch):
+    seen = []
+    real = StreamEngine.set_frame
+
+    def spy(self, t, boxes):
+        seen.append({n: np.array(b) for n, b in boxes.items()})
+        return real(self, t, boxes)
+
+    monkeypatch.setattr(StreamEngine, "set_frame", spy)
+    return seen
+
+
+@pytest.fixture(scope="module")
+def estimator():
+    from hybrid_vb.smooth import Estimator
+
+    return Estimator()
+
+
+@pytest.mark.parametrize("extend", [True, False])
+def test_the_live_api_hands_the_network_the_whole_box(monkeypatch, estimator, extend):
+    """A track seen whole at 5 m, then cut by the border at 1.6 m: with ``extend_cut`` the
+    network reads its whole box, without it the cut one; either way the cut box gives no
+    height sample (the track keeps the one of its whole box)."""
+    seen = _network_boxes(monkeypatch)
+    monkeypatch.setattr(estimator, "smoother_cfg",
+                        replace(estimator.smoother_cfg, extend_cut=extend))
+    est = OnlineEstimator(K, (W, H), 1.4, pedestrian_height=1.7, estimator=estimator)
+    far, near = person_box(5.0), person_box(1.6)
+    cut = near.copy()
+    cut[3] = H
+    est.update({3: far}, 0.0)
+    est.update({3: cut}, 0.4)
+    assert len(seen) == 2 and list(seen[-1]) == [0]  # track 3 in slot 0
+    if extend:
+        np.testing.assert_allclose(seen[-1][0], near, atol=1e-9)
+    else:
+        np.testing.assert_array_equal(seen[-1][0], cut)
+    assert [len(s) for s in est._core.heights.samples.values()] == [1]
+
+
+def test_a_file_without_a_cut_box_gives_the_same_estimate_either_way(monkeypatch, estimator):
+    seq = load_sequence(EXAMPLES / "students_noisy.npz").first_frames(8)
+    on, _, _ = estimator.run(seq, "rollout", True, estimate="batch")
+    monkeypatch.setattr(estimator, "smoother_cfg",
+                        replace(estimator.smoother_cfg, extend_cut=False))
+    off, _, _ = estimator.run(seq, "rollout", True, estimate="batch")
+    for key in ("camera", "positions", "raw_camera", "raw_positions"):
+        np.testing.assert_array_equal(getattr(on, key), getattr(off, key))
