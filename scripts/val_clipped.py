@@ -74,6 +74,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--limit", type=int, default=0, help="the first N files only (a smoke run)")
+    ap.add_argument("--files", type=Path, nargs="+", help="sequence files (or folders of them) "
+                    "with ground truth to run instead of rendered val (a held-out check)")
+    ap.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
     ap.add_argument("--save", type=Path, help="also write every file's error terms here "
                     "(.npz), for --pooled")
     ap.add_argument("--pooled", type=Path, nargs="+", help="only print the tables of these "
@@ -88,14 +91,21 @@ def main() -> None:
               f"{len(next(iter(res.values())))} files")
         tables(res)
         return
-    seqs, _, _ = val_sequences(a.cameras, a.seed)
+    if a.files:
+        from hybrid_vb.sequence import load_sequence
+        from hybrid_vb.smooth_jobs import expand_inputs
+
+        seqs = [load_sequence(p) for p in expand_inputs(a.files)]
+        what = f"{len(seqs)} files of {', '.join(str(p) for p in a.files)}"
+    else:
+        seqs, _, _ = val_sequences(a.cameras, a.seed)
+        what = f"{len(seqs)} val files ({a.cameras} random cameras, seed {a.seed})"
     if a.limit:
         seqs = seqs[:a.limit]
     past = sum(int((s.boxes[s.observed][:, 3] > s.image_size[1] + 1).sum()) for s in seqs)
     total = sum(int(s.observed.sum()) for s in seqs)
-    print(f"{len(seqs)} val files ({a.cameras} random cameras, seed {a.seed}; noisy, rollout), "
-          f"{total} boxes, {past} reaching past the bottom border")
-    tasks = [(name, i) for name in VARIANTS for i in range(len(seqs))]
+    print(f"{what}; rollout; {total} boxes, {past} reaching past the bottom border")
+    tasks = [(name, i) for name in a.variants for i in range(len(seqs))]
     res: dict[str, list] = {}
     done = 0
     for j, out in parallel.run(_task, tasks, a.jobs, setup=_setup, setup_args=(seqs,)):
@@ -135,7 +145,8 @@ def load_terms(path: Path) -> dict:
 def tables(res: dict) -> None:
     print("| boxes, cut box: estimate | dx | dt | in95 | camera in95 |")
     print("|---|---:|---:|---:|---:|")
-    for name in VARIANTS:
+    names = [n for n in VARIANTS if f"{n}: hybrid" in res]
+    for name in names:
         for kind in ("network alone", "hybrid"):
             m = summarize(res[f"{name}: {kind}"])
             print(f"| {name}: {kind} | {m['dx']:.3f} | {m['dt']:.3f} | {m['in95']:.3f} | "
@@ -143,6 +154,8 @@ def tables(res: dict) -> None:
     print("\n| ratio (paired bootstrap over files) | dx | dt |\n|---|---|---|")
     for kind in ("network alone", "hybrid"):
         for num, den in RATIOS:
+            if num not in names or den not in names:
+                continue
             cells = []
             for key in ("dx", "dt"):
                 r, lo, hi = ratio_interval(res[f"{num}: {kind}"], res[f"{den}: {kind}"], key)
