@@ -4,13 +4,14 @@ reprojection factors read of a person standing close to the camera.
 A detector or tracker reports a person whose feet are below the frame with a box cut at the
 bottom row; the renderer the network was trained on draws the whole box, past the border
 (12 % of val boxes on 16 random cameras reach past the bottom). Fed the cut box, the network
-reads a short person far away: on val (16 random cameras, noisy, rollout, the batch) boxes
-clipped to the image raise the camera's error from 1.19 to 1.38 m. :class:`TrackAspects` keeps
+reads a short person far away: on val (272 files of 32 random cameras, noisy, rollout, the
+batch) boxes clipped to the image raise the camera's error from 1.18 to 1.32 m.
+:class:`TrackAspects` keeps
 each track's box shape (height over width) from its boxes that no border cut, and
 :meth:`TrackAspects.whole` extends a cut box's bottom to ``v_min + aspect * width``; the box
 stays flagged as cut, so it gives no height sample and its bottom is read as no foot
-(``smoother.clipped_bottom``). Back to 1.21 m on that val (docs/RESULTS.md, "A box the
-bottom border cut, made whole").
+(``smoother.clipped_bottom``). Back to 1.20 m on that val, and on a held-out draw (250 files)
+2.14 -> 1.76 m (docs/RESULTS.md, "A box the bottom border cut, made whole").
 """
 
 from __future__ import annotations

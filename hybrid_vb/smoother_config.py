@@ -77,9 +77,10 @@ class SmootherConfig:
     # docs/RESULTS.md, "A cut box on a low camera")
     clipped_head: str = "above"
     # such a box made whole for the network and the factors (cut_boxes.TrackAspects: its
-    # bottom where the track's box shape puts it; still no foot, no height sample). On val
-    # with boxes clipped to the image as a detector's, the camera's error 1.38 -> 1.21 m
-    # (docs/RESULTS.md, "A box the bottom border cut, made whole"); False: the cut box as is
+    # bottom where the track's box shape puts it; still no foot, no height sample). With boxes
+    # clipped to the image as a detector's, the camera's error 1.32 -> 1.20 m on val, 2.14 ->
+    # 1.76 m held out (docs/RESULTS.md, "A box the bottom border cut, made whole"); False: the
+    # cut box as is
     extend_cut: bool = True
     drift_walk: float = 0.01
     # what the network reads as the t-1 state at t: "refined" (the smoother's estimate of t-1,
