@@ -65,3 +65,23 @@ class TrackAspects:
 
     def forget(self, n: int) -> None:
         self.samples.pop(n, None)
+
+
+def whole_boxes(aspects: TrackAspects, node: dict[int, int], boxes: dict, cut: set | None,
+                image_height: float) -> tuple[dict, set]:
+    """One frame's ``boxes`` (by slot; ``node``: slot -> the track's node, which ``aspects``
+    is keyed by) with each cut one made whole by its track's shape, which the others update;
+    and the cut slots (``cut``, or those :func:`~hybrid_vb.smoother.clipped_bottom` says
+    against ``image_height``)."""
+    from .smoother import clipped_bottom
+
+    if cut is None:
+        cut = {n for n, b in boxes.items() if clipped_bottom(b, image_height)}
+    out = {}
+    for n, b in boxes.items():
+        if n in cut:
+            out[n] = aspects.whole(node[n], b)
+        else:
+            aspects.observe(node[n], b)
+            out[n] = b
+    return out, cut

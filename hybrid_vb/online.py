@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from . import geometry as geo
-from .cut_boxes import TrackAspects
+from .cut_boxes import TrackAspects, whole_boxes
 from .fallback import check_estimate, fresh_window, hold, reanchored, restart
 from .model.rollout import State
 from .model.stream_engine import StreamEngine
@@ -52,7 +52,7 @@ from .records import (
     odometry_yaw_step,
     tick_record,
 )
-from .smoother import SmootherConfig, SmootherFailure, WindowSmoother, clipped_bottom
+from .smoother import SmootherConfig, SmootherFailure, WindowSmoother
 from .smoother_odometry import with_position_ramp_of
 from .track_heights import Camera, TrackHeights  # noqa: F401 (re-exported)
 from .track_slots import TrackSlots
@@ -132,7 +132,8 @@ class OnlineCore(SlotsMixin):
         with torch.inference_mode(not self.refine):
             self._grow()
             if self.cfg.extend_cut:
-                boxes, cut = self._whole(boxes, cut)
+                boxes, cut = whole_boxes(self.aspects, self.tracks.node, boxes, cut,
+                                         self.camera.image_size[1])
             self.net.set_frame(t, boxes if net_boxes is None else net_boxes)
             if not self.refine:
                 self.st = network_alone(self.net, self.st, rec, self.last, self.clock,
@@ -148,22 +149,6 @@ class OnlineCore(SlotsMixin):
         self.t += 1
         self.last = rec
         return rec
-
-    def _whole(self, boxes: dict, cut: set | None) -> tuple[dict, set]:
-        """``boxes`` (by slot) with each cut one made whole by its track's box shape, which
-        the others update; and the cut slots (``cut``, or by the image height)."""
-        if cut is None:
-            rows = self.camera.image_size[1]
-            cut = {n for n, b in boxes.items() if clipped_bottom(b, rows)}
-        out = {}
-        for n, b in boxes.items():
-            node = self.tracks.node[n]
-            if n in cut:
-                out[n] = self.aspects.whole(node, b)
-            else:
-                self.aspects.observe(node, b)
-                out[n] = b
-        return out, cut
 
     def _scale_ramp(self, sigma) -> None:
         """Scale the odometry's position ramp by the first full reading's stated ``sigma``
