@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from absmotion_probe import val_sequences  # noqa: E402
 
 from hybrid_vb import parallel  # noqa: E402
+from hybrid_vb.data.render import clip_to_image  # noqa: E402
 from hybrid_vb.metrics import ErrorTerms, error_terms, ratio_interval, summarize  # noqa: E402
 from hybrid_vb.smooth import Estimator  # noqa: E402
 
@@ -39,12 +40,10 @@ RATIOS = [("rendered", "rendered, as is"), ("clipped, as is", "rendered"),
 
 
 def clip_boxes(seq):
-    """``seq`` with every box clipped to the image, as a detector reports it."""
+    """``seq`` with every box clipped to the image, as a detector reports it (what ``data
+    build --clip-boxes`` renders)."""
     W, H = (float(v) for v in seq.image_size)
-    b = np.array(seq.boxes)
-    b[..., 0::2] = np.clip(b[..., 0::2], 0.0, W)
-    b[..., 1::2] = np.clip(b[..., 1::2], 0.0, H)
-    return replace(seq, boxes=b)
+    return replace(seq, boxes=clip_to_image(seq.boxes, W, H))
 
 
 def _setup(seqs):

@@ -432,3 +432,27 @@ def test_cli_build_tracked(tmp_path, capsys):
     files = sorted(out.glob("*.npz"))
     assert files and all("_tracked_" in f.name for f in files)
     assert data_main(["validate", str(out)]) == 0
+
+
+def test_build_clip_boxes_cuts_each_box_at_the_border_as_a_detector_does(tmp_path):
+    """``--clip-boxes``: the same files, every box clipped to the image (a near person's box
+    cut at the bottom row), the option recorded; without it boxes reach past the border and
+    the file has no such key (files made before the option are unchanged)."""
+    from hybrid_vb.data.render import clip_to_image
+
+    args = ["build", "--scene", "hotel", "--condition", "noisy", "--split", "intra",
+            "--part", "val", "--camera-height", "1.2", "--quiet"]
+    assert data_main(args + ["--out", str(tmp_path / "whole")]) == 0
+    assert data_main(args + ["--out", str(tmp_path / "clip"), "--clip-boxes"]) == 0
+    names = sorted(p.name for p in (tmp_path / "whole").glob("*.npz"))
+    assert names == sorted(p.name for p in (tmp_path / "clip").glob("*.npz"))
+    past = 0
+    for name in names:
+        whole = load_sequence(tmp_path / "whole" / name)
+        cut = load_sequence(tmp_path / "clip" / name)
+        W, H = whole.image_size
+        np.testing.assert_array_equal(cut.boxes, clip_to_image(whole.boxes, W, H))
+        past += int((whole.boxes[whole.observed][:, 3] > H).sum())
+        assert bool(cut.extras["render_clip_to_image"])
+        assert "render_clip_to_image" not in whole.extras
+    assert past > 50  # a 1.2 m camera sees many people's feet below the frame

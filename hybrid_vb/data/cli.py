@@ -23,7 +23,8 @@ def _render_config(args, condition: str) -> RenderConfig:
                        hfov_deg=args.fov, camera_height=args.camera_height)
     cam.intrinsics()  # validates the camera
     return RenderConfig(camera=cam, condition=condition,
-                        min_frames=getattr(args, "min_frames", 8))
+                        min_frames=getattr(args, "min_frames", 8),
+                        clip_to_image=getattr(args, "clip_boxes", False))
 
 
 def _file_name(seq) -> str:

@@ -56,6 +56,12 @@ def _build_parser(sub) -> None:
                    "part built renders is an error, before anything is rendered")
     b.add_argument("--min-frames", type=int, default=8,
                    help="shortest sequence written, frames (default: 8)")
+    b.add_argument("--clip-boxes", action="store_true",
+                   help="clip every box to the image as a detector reports it (a near "
+                   "person's box cut at the border; render_clip_to_image in the file). By "
+                   "default a box reaches past the border whole, as the shipped models were "
+                   "trained on; smooth makes a cut box whole again (docs/RESULTS.md, 'A box "
+                   "the bottom border cut, made whole')")
     b.add_argument("--odometry", choices=("none", "wheel", "gyro"), default="none",
                    help="add simulated odometry from the true camera (FORMAT.md 'odometry'): "
                    "wheel = per-sequence scale error (2 %%) and yaw bias (0.003 rad/step), "

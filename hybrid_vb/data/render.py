@@ -114,6 +114,9 @@ class RenderConfig:
     standing_speed: float = 0.2  # m/s; below it the observer stands and keeps its heading
     max_yaw_rate: float = 2.0  # rad/s; the camera turns towards the walking direction no faster
     min_frames: int = 8  # shorter sequences are not written
+    # every box clipped to the image as a detector reports it (a near person's box is cut at
+    # the border); by default a box reaches past it whole (what the shipped models learnt)
+    clip_to_image: bool = False
 
     def __post_init__(self):
         if self.condition not in CONDITIONS:
@@ -140,6 +143,8 @@ class RenderConfig:
         flat = asdict(self)
         cam = flat.pop("camera")
         flat.pop("tracker")
+        if not flat["clip_to_image"]:  # files rendered before the option stay as they were
+            del flat["clip_to_image"]
         out = {f"render_{k}": np.array(v) for k, v in flat.items()}
         out.update({f"render_{k}": np.array(v) for k, v in cam.items()})
         out["render_seed"] = np.array(int(seed))
@@ -252,15 +257,28 @@ def render_piece(traj: Trajectories, observer: int, start: int, stop: int, cfg: 
             video, world, traj.ped_ids[others], cfg.video_factor, cfg.tracker, rng_tr)
         extras["gt_identity"] = ident
         extras["gt_box_heights"] = box_h
+        if cfg.clip_to_image:
+            tboxes = clip_to_image(tboxes, W, H)
         return Sequence(track_ids=ids, boxes=tboxes, gt_positions=gt_pos, extras=extras,
                         **common)
     keep = visible.any(axis=0)
     cols = others[keep]
     boxes = np.where(visible[..., None], boxes, np.nan)[:, keep]
+    if cfg.clip_to_image:
+        boxes = clip_to_image(boxes, W, H)
     gt_pos = world[:, keep]
     extras["gt_heights"] = heights[cols].astype(np.float64)
     return Sequence(track_ids=traj.ped_ids[cols], boxes=boxes, gt_positions=gt_pos,
                     extras=extras, **common)
+
+
+def clip_to_image(boxes: np.ndarray, width: float, height: float) -> np.ndarray:
+    """``boxes [..., 4]`` (px) clipped to ``[0, width] x [0, height]``, as a detector reports
+    a person the border cuts (NaN stays NaN)."""
+    out = np.array(boxes, dtype=np.float64)
+    out[..., 0::2] = np.clip(out[..., 0::2], 0.0, width)
+    out[..., 1::2] = np.clip(out[..., 1::2], 0.0, height)
+    return out
 
 
 Detections = tuple[np.ndarray, np.ndarray, np.ndarray]  # boxes (D, 4), source (D,), heights (D,)
