@@ -85,3 +85,13 @@ def whole_boxes(aspects: TrackAspects, node: dict[int, int], boxes: dict, cut: s
             aspects.observe(node[n], b)
             out[n] = b
     return out, cut
+
+
+def cut_columns(seq) -> list[set[int] | None]:
+    """Per frame of ``seq``, the columns whose box the image's bottom border cut as
+    ``import-mot`` judged them before moving the boxes (its ``bottom_cut`` extra); None on
+    every frame of a file without it (each box is then judged against the image height)."""
+    mask = seq.extras.get("bottom_cut")
+    if mask is None:
+        return [None] * seq.T
+    return [{int(n) for n in np.flatnonzero(row)} for row in np.asarray(mask, dtype=bool)]

@@ -36,11 +36,10 @@ def _bottom_cut(seq: Sequence):
     as ``import-mot`` judged them before undistorting or levelling the boxes (its
     ``bottom_cut`` extra); None for a file without it (each box is then judged against the
     image height)."""
-    mask = seq.extras.get("bottom_cut")
-    if mask is None:
-        return lambda i: None
-    mask = np.asarray(mask, dtype=bool)
-    return lambda i: {int(seq.track_ids[n]) for n in np.flatnonzero(mask[i])}
+    from .cut_boxes import cut_columns
+
+    cols = cut_columns(seq)
+    return lambda i: None if cols[i] is None else {int(seq.track_ids[n]) for n in cols[i]}
 
 
 def frame_boxes(seq: Sequence, i: int) -> dict[int, np.ndarray]:

@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from . import geometry as geo
+from .cut_boxes import cut_columns
 from .fallback import check_estimate as _check_estimate
 from .model.rollout import Engine, frame0_backprojection, one_step_predictions
 from .odometry import has_full_reading
@@ -61,16 +62,6 @@ def _boxes(seq: Sequence, t: int) -> dict[int, np.ndarray]:
     return {int(n): seq.boxes[t, n] for n in np.flatnonzero(seq.observed[t])}
 
 
-def _cut_columns(seq: Sequence) -> list[set[int] | None]:
-    """Per frame, the columns whose box the image's bottom border cut as ``import-mot``
-    judged them before moving the boxes (its ``bottom_cut`` extra); None on every frame of a
-    file without it (each box is then judged against the image height)."""
-    mask = seq.extras.get("bottom_cut")
-    if mask is None:
-        return [None] * seq.T
-    return [{int(n) for n in np.flatnonzero(row)} for row in np.asarray(mask, dtype=bool)]
-
-
 def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool = False,
                 progress=None, on_prediction=None, smoothed_cov: bool = False,
                 batch: bool = False, batch_speed_prior: bool = True, guide=None) -> Run:
@@ -103,7 +94,7 @@ def run_rollout(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool =
         nb = _smoothed_boxes(seq.boxes)
         net = [{int(n): nb[t, n] for n in np.flatnonzero(np.isfinite(nb[t, :, 0]))}
                for t in range(seq.T)]
-    cut = _cut_columns(seq)
+    cut = cut_columns(seq)
     for t in range(seq.T):
         rec = core.step(_boxes(seq, t), None if odo is None or t == 0 else odo[t],
                         None if net is None else net[t], cut=cut[t])
@@ -141,7 +132,7 @@ def run_one_step(model, seq: Sequence, cfg: SmootherConfig, smooth_states: bool 
     _record(run, 0, np.zeros(3), np.zeros((3, 3)), {int(n): pos0[n] for n in o0},
             {int(n): cov0[n] for n in o0})
     heights = TrackHeights(seq)
-    cut = _cut_columns(seq)
+    cut = cut_columns(seq)
 
     def is_cut(t, n):
         return None if cut[t] is None else n in cut[t]

@@ -40,7 +40,7 @@ def _check_observers(args, parts: list[str], min_frames: int) -> None:
                       if not any(n.get(o, 0) >= min_frames for n in here.values())})
     if not missing:
         return
-    every = {part: observer_lengths(args.scene, args.split, part)
+    every = {part: here[part] if part in here else observer_lengths(args.scene, args.split, part)
              for part in available_parts(args.scene)}
     why = []
     for o in missing:

@@ -96,9 +96,9 @@ def read_tum(path: str | os.PathLike) -> PoseLog:
             raise FormatError(f"{path}:{i}: not a number in {s[:60]!r}{hint}") from None
         if not all(math.isfinite(x) for x in v):
             raise FormatError(f"{path}:{i}: non-finite value in {s[:60]!r}")
-        if math.hypot(*v[4:]) < 1e-9:
+        norm = math.hypot(*v[4:])
+        if norm < 1e-9:
             raise FormatError(f"{path}:{i}: zero quaternion (qx qy qz qw all 0)")
-        norm = math.sqrt(sum(x * x for x in v[4:]))
         if abs(norm - 1.0) > QUAT_NORM_TOL:
             raise FormatError(f"{path}:{i}: the quaternion qx qy qz qw has norm {norm:.6g}, "
                               f"not 1 (to {QUAT_NORM_TOL:g}): no rotation as TUM writes one; "
