@@ -95,3 +95,31 @@ def cut_columns(seq) -> list[set[int] | None]:
     if mask is None:
         return [None] * seq.T
     return [{int(n) for n in np.flatnonzero(row)} for row in np.asarray(mask, dtype=bool)]
+
+
+def whole_sequence(seq):
+    """``seq`` (a :class:`~hybrid_vb.sequence.Sequence`) with every box the bottom border cut
+    made whole as the stream makes it (:func:`whole_boxes` frame by frame in time order, each
+    track's shape from its own earlier uncut boxes), for the paths that read a sequence as a
+    whole: the one-step protocol and the network-alone batched rollouts
+    (:func:`hybrid_vb.model.rollout.rollout_sequences`). The cut is kept in the
+    ``bottom_cut`` extra ``(T, N)`` bool, so that such a box still gives no foot and no
+    height sample. ``seq`` itself (the same object) where no box is cut; boxes in px."""
+    from dataclasses import replace
+
+    cols = cut_columns(seq)
+    aspects = TrackAspects(seq)
+    height = float(seq.image_size[1])
+    boxes = np.array(seq.boxes, dtype=np.float64)
+    mask = np.zeros(boxes.shape[:2], dtype=bool)
+    ident = range(seq.N)
+    for t in range(seq.T):
+        obs = np.flatnonzero(seq.observed[t])
+        out, cut = whole_boxes(aspects, ident, {int(n): boxes[t, n] for n in obs}, cols[t],
+                               height)
+        for n in cut:
+            boxes[t, n] = out[n]
+            mask[t, n] = True
+    if not mask.any() and "bottom_cut" not in seq.extras:
+        return seq
+    return replace(seq, boxes=boxes, extras={**seq.extras, "bottom_cut": mask})

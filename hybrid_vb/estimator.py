@@ -252,10 +252,14 @@ class Estimator:
         return res, kf, t_raw, t_ref
 
     def _run(self, seq: Sequence, protocol: str, refine: bool, progress, estimate: str):
+        from .cut_boxes import whole_sequence
         from .hybrid import run_one_step, run_rollout, to_result
         from .model.rollout import one_step, one_step_predictions, rollout_sequences
 
         smooth = self.train_cfg.smooth_states
+        cfg = self.one_step_cfg if protocol == "one-step" else self.smoother_cfg
+        if cfg.extend_cut:  # as the stream: boxes the bottom border cut made whole
+            seq = whole_sequence(seq)
         t0 = time.perf_counter()
         if protocol == "one-step":
             preds = one_step_predictions(self.model, [seq], smooth)[0]

@@ -11,6 +11,10 @@ whole").
     python scripts/val_clipped.py --cameras 16 --seed 7 --jobs 2 --save runs/clipped7.npz
     python scripts/val_clipped.py --cameras 16 --seed 8 --jobs 2 --save runs/clipped8.npz
     python scripts/val_clipped.py --pooled runs/clipped7.npz runs/clipped8.npz
+
+``--protocol one-step``: the paper's protocol instead (frame t from the true state of t - 1;
+the hybrid is its per-frame graph), which reads a sequence as a whole
+(``cut_boxes.whole_sequence``).
 """
 
 from __future__ import annotations
@@ -46,9 +50,9 @@ def clip_boxes(seq):
     return replace(seq, boxes=clip_to_image(seq.boxes, W, H))
 
 
-def _setup(seqs):
+def _setup(seqs, protocol="rollout"):
     torch.set_num_threads(1)
-    return {"seqs": seqs, "est": Estimator()}
+    return {"seqs": seqs, "est": Estimator(), "protocol": protocol}
 
 
 def _task(state, task):
@@ -56,14 +60,18 @@ def _task(state, task):
     boxes, extend = VARIANTS[name]
     truth = state["seqs"][i]
     seq = clip_boxes(truth) if boxes == "clipped" else truth
-    est = state["est"]
-    est.smoother_cfg = replace(est.smoother_cfg, extend_cut=extend)
-    res, _, _ = est.run(seq.without_ground_truth(), "rollout", True, estimate="batch")
+    est, protocol = state["est"], state["protocol"]
+    if protocol == "one-step":  # it reads the true state of t - 1
+        est.one_step_cfg = replace(est.one_step_cfg, extend_cut=extend)
+        res, _, _ = est.run(seq, "one-step", True)
+    else:
+        est.smoother_cfg = replace(est.smoother_cfg, extend_cut=extend)
+        res, _, _ = est.run(seq.without_ground_truth(), "rollout", True, estimate="batch")
     ex = res.extras
     return name, i, {
-        "hybrid": error_terms(truth, res.camera, res.positions, "rollout", res.positions_cov,
+        "hybrid": error_terms(truth, res.camera, res.positions, protocol, res.positions_cov,
                               res.camera_cov),
-        "network alone": error_terms(truth, res.raw_camera, res.raw_positions, "rollout",
+        "network alone": error_terms(truth, res.raw_camera, res.raw_positions, protocol,
                                      ex.get("raw_positions_cov"), ex.get("raw_camera_cov"))}
 
 
@@ -75,6 +83,7 @@ def main() -> None:
     ap.add_argument("--limit", type=int, default=0, help="the first N files only (a smoke run)")
     ap.add_argument("--files", type=Path, nargs="+", help="sequence files (or folders of them) "
                     "with ground truth to run instead of rendered val (a held-out check)")
+    ap.add_argument("--protocol", choices=("rollout", "one-step"), default="rollout")
     ap.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
     ap.add_argument("--save", type=Path, help="also write every file's error terms here "
                     "(.npz), for --pooled")
@@ -103,11 +112,12 @@ def main() -> None:
         seqs = seqs[:a.limit]
     past = sum(int((s.boxes[s.observed][:, 3] > s.image_size[1] + 1).sum()) for s in seqs)
     total = sum(int(s.observed.sum()) for s in seqs)
-    print(f"{what}; rollout; {total} boxes, {past} reaching past the bottom border")
+    print(f"{what}; {a.protocol}; {total} boxes, {past} reaching past the bottom border")
     tasks = [(name, i) for name in a.variants for i in range(len(seqs))]
     res: dict[str, list] = {}
     done = 0
-    for j, out in parallel.run(_task, tasks, a.jobs, setup=_setup, setup_args=(seqs,)):
+    for j, out in parallel.run(_task, tasks, a.jobs, setup=_setup,
+                                 setup_args=(seqs, a.protocol)):
         if isinstance(out, parallel.TaskFailure):
             raise SystemExit(f"task {tasks[j]}: {out.message}")
         name, i, rows = out

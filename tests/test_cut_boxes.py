@@ -11,7 +11,7 @@ import pytest
 
 from hybrid_vb import OnlineEstimator
 from hybrid_vb import geometry as geo
-from hybrid_vb.cut_boxes import PEDESTRIAN_WIDTH, TrackAspects
+from hybrid_vb.cut_boxes import PEDESTRIAN_WIDTH, TrackAspects, whole_sequence
 from hybrid_vb.model.stream_engine import StreamEngine
 from hybrid_vb.sequence import load_sequence
 from hybrid_vb.track_heights import Camera
@@ -107,3 +107,59 @@ def test_a_file_without_a_cut_box_gives_the_same_estimate_either_way(monkeypatch
     off, _, _ = estimator.run(seq, "rollout", True, estimate="batch")
     for key in ("camera", "positions", "raw_camera", "raw_positions"):
         np.testing.assert_array_equal(getattr(on, key), getattr(off, key))
+
+
+def _clipped(seq):
+    boxes = seq.boxes.copy()
+    boxes[..., 3] = np.minimum(boxes[..., 3], seq.image_size[1])
+    return replace(seq, boxes=boxes)
+
+
+def test_a_whole_sequence_restores_an_ideal_render_exactly():
+    """hotel_ideal's boxes (exact renders: one shape per person) clipped to the image: the
+    8 that reached past the bottom come back as drawn, each flagged cut, the others are
+    untouched; a file with no cut box is returned as it is."""
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
+    H = seq.image_size[1]
+    past = (seq.boxes[..., 3] > H) & seq.observed
+    assert past.sum() == 8
+    clipped = _clipped(seq)
+    whole = whole_sequence(clipped)
+    obs = seq.observed
+    np.testing.assert_allclose(whole.boxes[obs], seq.boxes[obs], rtol=0, atol=1e-9)
+    assert not np.allclose(clipped.boxes[obs], seq.boxes[obs])
+    cut = whole.extras["bottom_cut"]
+    assert cut.shape == (seq.T, seq.N) and (cut >= past).all() and not (cut & ~obs).any()
+    short = seq.first_frames(5)  # no box within 1 px of the bottom row
+    assert whole_sequence(short) is short
+
+
+def test_a_whole_sequence_gives_the_boxes_the_stream_hands_the_network(monkeypatch, estimator):
+    """eth_noisy clipped (21 boxes cut): frame by frame, the boxes the file's network alone
+    reads through the stream are those of :func:`whole_sequence`."""
+    seq = _clipped(load_sequence(EXAMPLES / "eth_noisy.npz").without_ground_truth())
+    whole = whole_sequence(seq)
+    assert whole.extras["bottom_cut"].sum() >= 21
+    seen = _network_boxes(monkeypatch)
+    estimator.run(seq, "rollout", False)
+    assert len(seen) == seq.T
+    for t, boxes in enumerate(seen):
+        got = np.array(sorted(map(tuple, boxes.values())))
+        want = np.array(sorted(map(tuple, whole.boxes[t][seq.observed[t]])))
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("extend", [True, False])
+def test_the_one_step_protocol_reads_the_whole_box(monkeypatch, estimator, extend):
+    """The one-step protocol's network reads a sequence as a whole: with ``extend_cut`` its
+    estimate of hotel_ideal clipped to the image is, bit for bit, its estimate of the file as
+    drawn; without, another one."""
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
+    monkeypatch.setattr(estimator, "one_step_cfg",
+                        replace(estimator.one_step_cfg, extend_cut=extend))
+    drawn, _, _ = estimator.run(seq, "one-step", True)
+    clipped, _, _ = estimator.run(_clipped(seq), "one-step", True)
+    same = [np.array_equal(getattr(drawn, k), getattr(clipped, k), equal_nan=True)
+            for k in ("raw_camera", "raw_positions")]
+    assert same == [extend, extend]
+    assert np.isfinite(clipped.camera).all()
