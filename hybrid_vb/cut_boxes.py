@@ -63,8 +63,37 @@ class TrackAspects:
         out[3] = max(out[3], out[1] + self.aspect(n) * (out[2] - out[0]))
         return out
 
+    def border_cuts(self, box) -> tuple[bool, bool, bool]:
+        """Whether the image's left, right or top border may have cut ``box`` (px): that edge
+        within :data:`BORDER_PX` of it (a box reaching past a border was drawn whole)."""
+        u0, v0, u1, _ = (float(x) for x in box)
+        return (abs(u0) <= BORDER_PX, abs(u1 - self.width) <= BORDER_PX, abs(v0) <= BORDER_PX)
+
+    def mend_sides(self, n: int, box) -> np.ndarray:
+        """Track ``n``'s ``box`` (not cut at the bottom) made whole where one border cut it: a
+        top cut (and neither side) moves its top to ``v_max - aspect * width``; a left or right
+        cut (not both, and not the top) widens it on that side to ``height / aspect``; never
+        smaller than ``box``; any other box as it is."""
+        out = np.array(box, dtype=np.float64)
+        left, right, top = self.border_cuts(out)
+        a = self.aspect(n)
+        if top and not (left or right):
+            out[1] = min(out[1], out[3] - a * (out[2] - out[0]))
+        elif left != right and not top:
+            w = (out[3] - out[1]) / a
+            if left:
+                out[0] = min(out[0], out[2] - w)
+            else:
+                out[2] = max(out[2], out[0] + w)
+        return out
+
     def forget(self, n: int) -> None:
         self.samples.pop(n, None)
+
+
+#: probe (session 31): also make whole a box the left, right or top border cut
+#: (:meth:`TrackAspects.mend_sides`); off
+MEND_SIDES = False
 
 
 def whole_boxes(aspects: TrackAspects, node: dict[int, int], boxes: dict, cut: set | None,
@@ -83,7 +112,7 @@ def whole_boxes(aspects: TrackAspects, node: dict[int, int], boxes: dict, cut: s
             out[n] = aspects.whole(node[n], b)
         else:
             aspects.observe(node[n], b)
-            out[n] = b
+            out[n] = aspects.mend_sides(node[n], b) if MEND_SIDES else b
     return out, cut
 
 
@@ -117,9 +146,10 @@ def whole_sequence(seq):
         obs = np.flatnonzero(seq.observed[t])
         out, cut = whole_boxes(aspects, ident, {int(n): boxes[t, n] for n in obs}, cols[t],
                                height)
-        for n in cut:
-            boxes[t, n] = out[n]
-            mask[t, n] = True
-    if not mask.any() and "bottom_cut" not in seq.extras:
+        for n in obs:
+            boxes[t, n] = out[int(n)]
+        mask[t, list(cut)] = True
+    if (not mask.any() and "bottom_cut" not in seq.extras
+            and np.array_equal(boxes, seq.boxes, equal_nan=True)):
         return seq
     return replace(seq, boxes=boxes, extras={**seq.extras, "bottom_cut": mask})

@@ -12,6 +12,9 @@ whole").
     python scripts/val_clipped.py --cameras 16 --seed 8 --jobs 2 --save runs/clipped8.npz
     python scripts/val_clipped.py --pooled runs/clipped7.npz runs/clipped8.npz
 
+"clipped, all borders whole" also mends boxes cut at a side or the top
+(``cut_boxes.MEND_SIDES``, a probe; not adopted).
+
 ``--protocol one-step``: the paper's protocol instead (frame t from the true state of t - 1;
 the hybrid is its per-frame graph), which reads a sequence as a whole
 (``cut_boxes.whole_sequence``).
@@ -30,17 +33,20 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from absmotion_probe import val_sequences  # noqa: E402
 
-from hybrid_vb import parallel  # noqa: E402
+from hybrid_vb import cut_boxes, parallel  # noqa: E402
 from hybrid_vb.data.render import clip_to_image  # noqa: E402
 from hybrid_vb.metrics import ErrorTerms, error_terms, ratio_interval, summarize  # noqa: E402
 from hybrid_vb.smooth import Estimator  # noqa: E402
 
-#: name -> (boxes, extend_cut)
-VARIANTS = {"rendered": ("rendered", True), "rendered, as is": ("rendered", False),
-            "clipped, as is": ("clipped", False), "clipped, made whole": ("clipped", True)}
+#: name -> (boxes, extend_cut, cut_boxes.MEND_SIDES)
+VARIANTS = {"rendered": ("rendered", True, False), "rendered, as is": ("rendered", False, False),
+            "clipped, as is": ("clipped", False, False),
+            "clipped, made whole": ("clipped", True, False),
+            "clipped, all borders whole": ("clipped", True, True)}
 #: rows -> the row each is divided by
 RATIOS = [("rendered", "rendered, as is"), ("clipped, as is", "rendered"),
-          ("clipped, made whole", "rendered"), ("clipped, made whole", "clipped, as is")]
+          ("clipped, made whole", "rendered"), ("clipped, made whole", "clipped, as is"),
+          ("clipped, all borders whole", "clipped, made whole")]
 
 
 def clip_boxes(seq):
@@ -57,7 +63,8 @@ def _setup(seqs, protocol="rollout"):
 
 def _task(state, task):
     name, i = task
-    boxes, extend = VARIANTS[name]
+    boxes, extend, sides = VARIANTS[name]
+    cut_boxes.MEND_SIDES = sides
     truth = state["seqs"][i]
     seq = clip_boxes(truth) if boxes == "clipped" else truth
     est, protocol = state["est"], state["protocol"]

@@ -163,3 +163,32 @@ def test_the_one_step_protocol_reads_the_whole_box(monkeypatch, estimator, exten
             for k in ("raw_camera", "raw_positions")]
     assert same == [extend, extend]
     assert np.isfinite(clipped.camera).all()
+
+
+def test_a_box_cut_at_a_side_or_the_top_is_made_whole_by_the_tracks_shape():
+    """The person of the first test seen whole, then cut by the left, the right or the top
+    border: each comes back as the whole person's box; two cut sides, or a side and the top,
+    are left as they are (neither the width nor the height is whole)."""
+    a = TrackAspects(CAM)
+    for depth in (9.0, 7.0, 5.0):
+        a.observe(7, person_box(depth))
+    for lateral, edge, border in ((2.6, 0, 0.0), (-2.6, 2, W)):
+        whole = person_box(3.0, lateral)
+        assert (whole[0] < 0) if edge == 0 else (whole[2] > W)
+        cut = whole.copy()
+        cut[edge] = border
+        np.testing.assert_allclose(a.mend_sides(7, cut), whole, rtol=0, atol=1e-9)
+    low = Camera(K, np.array([W, H]), 0.3, 1.7)
+    tall = np.asarray(geo.box_from_ground(np.array([2.0, 0.3]), 1.83, 0.61, 0.3, K))
+    assert tall[1] < 0 < tall[3] < H
+    b = TrackAspects(low)
+    for depth in (9.0, 7.0):
+        b.observe(1, np.asarray(geo.box_from_ground(np.array([depth, 0.3]), 1.83, 0.61, 0.3, K)))
+    cut = tall.copy()
+    cut[1] = 0.0
+    np.testing.assert_allclose(b.mend_sides(1, cut), tall, rtol=0, atol=1e-9)
+    both = np.array([0.0, 100.0, W, 400.0])
+    corner = np.array([0.0, 0.0, 80.0, 400.0])
+    inside = person_box(5.0)
+    for box in (both, corner, inside):
+        np.testing.assert_array_equal(a.mend_sides(7, box), box)
