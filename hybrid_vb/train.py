@@ -89,6 +89,7 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     t_start = time.time()
+    subset = train_seqs is not None  # sequences given (--max-sequences): a subset, said below
     if train_seqs is None:
         if not quiet:  # a minute of rendering before the first step: say what is happening
             log(f"rendering {cfg.scene}/{cfg.split}/{cfg.condition} (train and val parts) from "
@@ -211,8 +212,7 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
     # store the training time in the checkpoint's meta
     model_b, _, calib, meta = load_checkpoint(out)
     meta.update(train_minutes=minutes, steps=step, train_frames=len(ds))
-    if train_seqs is not None:  # a subset (--max-sequences): say so in the checkpoint
-        meta.update(train_sequences=len(train_seqs), subset=True)
+    meta.update(train_sequences=len(train_seqs), subset=subset)  # subset: --max-sequences
     save_checkpoint(out, model_b, cfg, calibration=calib, meta=meta)
     took = f"{minutes:.1f} min" if minutes >= 1 else f"{60 * minutes:.0f} s"
     log(f"trained {cfg.model.kind} on {cfg.scene}/{cfg.split}/{cfg.condition}: {step} steps in "

@@ -99,3 +99,20 @@ def test_cuda_without_a_gpu_is_a_one_line_error(tmp_path, capsys):
                  "--device", "cuda", "--steps", "1"])
     assert rc == 2 and "--device cuda: this torch build sees no CUDA device" in \
         capsys.readouterr().err
+
+
+ARGV = ["--scene", "hotel", "--split", "intra", "--steps", "2", "--batch", "8", "--quiet"]
+
+
+@pytest.mark.parametrize("max_sequences", [None, 2])
+def test_subset_is_said_only_with_max_sequences(tmp_path, tiny, monkeypatch, max_sequences):
+    # every run once recorded subset=True: the sequences train() renders itself were counted
+    # as given ones
+    monkeypatch.setattr(T, "part_sequences", lambda cfg, part: list(
+        tiny[0] if part == "train" else tiny[1]))
+    out = tmp_path / "m.pt"
+    extra = [] if max_sequences is None else ["--max-sequences", str(max_sequences)]
+    assert T.main(ARGV + ["--out", str(out), *extra]) == 0
+    meta = load_checkpoint(out)[3]
+    assert meta["subset"] is (max_sequences is not None)
+    assert meta["train_sequences"] == (len(tiny[0]) if max_sequences is None else 2)
