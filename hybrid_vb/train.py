@@ -56,6 +56,7 @@ from .train_data import split_sequences as split_sequences
 from .train_steps import (
     _global_terms,
     _to_device,
+    check_init,
     initial_weights,
     shard_masked_mean,
     update_ema,
@@ -89,6 +90,13 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     t_start = time.time()
+    if not 0.0 <= cfg.ema < 1.0:  # the config's own checks: before the data is rendered
+        raise HybridVBError(f"--ema must lie in [0, 1), got {cfg.ema:g}")
+    use_bptt = cfg.bptt_frames > 0
+    if use_bptt and (world > 1 or device != "cpu"):
+        raise HybridVBError("--bptt trains in one CPU process (no torchrun, no --device cuda)")
+    if use_bptt and cfg.model.kind == "transmotion":
+        raise HybridVBError("--bptt needs a model that predicts the camera (viewbirdiformer)")
     subset = train_seqs is not None  # sequences given (--max-sequences): a subset, said below
     if train_seqs is None:
         if not quiet:  # a minute of rendering before the first step: say what is happening
@@ -114,15 +122,7 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
     initial_weights(net, cfg)
     net = net.to(dev)
     net.train()
-    use_bptt = cfg.bptt_frames > 0
-    if use_bptt and (world > 1 or dev.type != "cpu"):
-        raise HybridVBError("--bptt trains in one CPU process (no torchrun, no --device cuda)")
-    if use_bptt and not getattr(net, "predicts_camera", True):
-        raise HybridVBError("--bptt needs a model that predicts the camera (viewbirdiformer)")
     windows = None
-
-    if not 0.0 <= cfg.ema < 1.0:
-        raise HybridVBError(f"--ema must lie in [0, 1), got {cfg.ema}")
     ema = copy.deepcopy(net).eval() if cfg.ema > 0 else None
 
     def on_cpu(m=None):  # the weights as the CPU code paths (rollouts, checkpoints) need them
@@ -265,8 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-residual", action="store_true",
                    help="heads predict absolute values (no geometric bases)")
     p.add_argument("--rollout-mix", type=float, default=0.0,
-                   help="share of batches whose t-1 state is the model's own rollout, after "
-                   "the warm-up (default: 0, off)")
+                   help="share of batches (0 to 1) whose t-1 state is the model's own rollout, "
+                   "after the warm-up (default: 0, off)")
     p.add_argument("--smooth-states", action="store_true", help="Kalman-smoothed box centres")
     p.add_argument("--init", default="", metavar="CKPT",
                    help="start from this checkpoint's weights (same model flags)")
@@ -292,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "1000)")
     p.add_argument("--select", choices=("score", "rollout"), default="score",
                    help="checkpoint choice on val: score (one-step + 0.1 rollout) or rollout "
-                   "(rollout dx + dt)")
+                   "(rollout dx + dt); default: score")
     p.add_argument("--ema", type=float, default=0.0, metavar="DECAY",
                    help="validate and save an exponential moving average of the weights "
                    "(decay per step, e.g. 0.995; 0: off)")
@@ -326,6 +326,46 @@ def config_from_args(a) -> TrainConfig:
                        init=a.init, ema=a.ema, model=mcfg)
 
 
+def check_arguments(a) -> None:
+    """Refuse a bad option value in one line naming the option and the value (a
+    :class:`HybridVBError`), before anything is rendered or trained."""
+    def refuse(flag, value, what):
+        raise HybridVBError(f"{flag} must be {what}, got {value:g}" if isinstance(value, float)
+                            else f"{flag} must be {what}, got {value}")
+
+    for flag, value in (("--steps", a.steps), ("--batch", a.batch),
+                        ("--eval-every", a.eval_every), ("--bptt-batch", a.bptt_batch),
+                        ("--bptt-refresh", a.bptt_refresh), ("--threads", a.threads)):
+        if value <= 0:
+            refuse(flag, value, "a positive integer")
+    for flag, value in (("--bptt", a.bptt), ("--cameras", a.cameras),
+                        ("--camera-seed", a.camera_seed)):
+        if value < 0:
+            refuse(flag, value, ">= 0")
+    if not 0 <= a.seed < 2 ** 64:  # torch's and numpy's seeds
+        refuse("--seed", a.seed, "in [0, 2^64)")
+    if a.max_sequences is not None and a.max_sequences <= 0:
+        refuse("--max-sequences", a.max_sequences, "positive (leave it out for all)")
+    if not (math.isfinite(a.lr) and a.lr > 0):
+        refuse("--lr", a.lr, "a positive finite number")
+    if not a.minutes > 0:  # inf: no time limit
+        refuse("--minutes", a.minutes, "positive")
+    if not 0.0 <= a.rollout_mix <= 1.0:
+        refuse("--rollout-mix", a.rollout_mix, "a share in [0, 1]")
+    if not 0.0 <= a.ema < 1.0:
+        refuse("--ema", a.ema, "in [0, 1) (0: off)")
+    for flag, value in (("--bptt-weight", a.bptt_weight),
+                        ("--bptt-ped-weight", a.bptt_ped_weight)):
+        if not (math.isfinite(value) and value >= 0):
+            refuse(flag, value, "a finite number >= 0")
+    if a.scene == "all" and a.split != "intra":
+        raise HybridVBError("--scene all needs --split intra")
+    if a.bptt and a.model != "viewbirdiformer":
+        raise HybridVBError("--bptt needs a model that predicts the camera (viewbirdiformer)")
+    if a.bptt and a.device != "cpu":
+        raise HybridVBError("--bptt trains in one CPU process (no torchrun, no --device cuda)")
+
+
 def _collective_failure(exc: BaseException, world: int) -> str | None:
     """One line for an error of a collective (a peer died, a timeout) under torchrun; None for
     any other error. gloo reports them as RuntimeError("[.../gloo/...] message")."""
@@ -345,14 +385,7 @@ def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     where, world = "", 1  # where: "[rank r/W] " in front of errors under torchrun
     try:
-        if a.lr <= 0 or a.steps <= 0 or a.batch <= 0:
-            raise HybridVBError("--lr, --steps and --batch must be positive")
-        if a.eval_every <= 0 or not a.minutes > 0:
-            raise HybridVBError(f"--eval-every and --minutes must be positive, got "
-                                f"{a.eval_every} and {a.minutes:g}")
-        if a.bptt < 0 or a.bptt_batch <= 0 or a.bptt_refresh <= 0 or a.cameras < 0:
-            raise HybridVBError("--bptt and --cameras must be >= 0, --bptt-batch and "
-                                "--bptt-refresh positive")
+        check_arguments(a)  # every option's value, before any data is rendered
         if a.init:  # a missing or unreadable file named before the data is rendered
             load_checkpoint(a.init, plain=True, name="--init")
         for flag, value in (("--out", a.out), ("--loss-log", a.loss_log)):
@@ -365,13 +398,12 @@ def main(argv=None) -> int:
                 check_writable(Path(value).parent, f"{flag} {value}")
         check_distinct([("--out", a.out), ("--loss-log", a.loss_log)],
                        [("--init", a.init or None)])
-        if a.max_sequences is not None and a.max_sequences <= 0:
-            raise HybridVBError("--max-sequences must be positive")
         if a.device == "cuda" and not torch.cuda.is_available():
             raise HybridVBError("--device cuda: this torch build sees no CUDA device")
         rank, world = distributed.init_from_env(a.device)
         where = f"[rank {rank}/{world}] " if world > 1 else ""
         cfg = config_from_args(a)
+        check_init(cfg)  # --init's model against the flags', before the data is rendered
         train_seqs = val_seqs = None
         if a.max_sequences:
             if not a.quiet and rank == 0:

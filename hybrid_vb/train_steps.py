@@ -15,10 +15,12 @@ from .model.dataset import map_batch
 from .model.rollout import one_step, rollout_sequences
 
 
-def initial_weights(net, cfg: TrainConfig) -> None:
-    """Load ``cfg.init``'s weights into ``net`` (same architecture, or a one-line error)."""
+def check_init(cfg: TrainConfig):
+    """``cfg.init``'s network, checked against the model ``cfg`` asks for (one network, the
+    same architecture; else a one-line error); None without ``--init``. Needs no model built:
+    the CLI calls it before the data is rendered."""
     if not cfg.init:
-        return
+        return None
     src, src_cfg, _, _ = load_checkpoint(cfg.init, plain=True, name="--init")
     from .model.ensemble import Ensemble
 
@@ -30,7 +32,14 @@ def initial_weights(net, cfg: TrainConfig) -> None:
         diff = {k: v for k, v in a.items() if b[k] != v}
         raise HybridVBError(f"--init {cfg.init}: its model differs from the one asked for "
                             f"({diff}); pass the same --model / ablation flags")
-    net.load_state_dict(src.state_dict())
+    return src
+
+
+def initial_weights(net, cfg: TrainConfig) -> None:
+    """Load ``cfg.init``'s weights into ``net`` (same architecture, or a one-line error)."""
+    src = check_init(cfg)
+    if src is not None:
+        net.load_state_dict(src.state_dict())
 
 
 def validation_metrics(model, val_seqs, smooth_states: bool, select: str = "score") -> dict:

@@ -53,10 +53,12 @@ def test_cli_bad_arguments(tmp_path, capsys):
     assert T.main(["--scene", "all", "--split", "cross", "--out", str(tmp_path / "x.pt"),
                    "--steps", "1"]) == 2
     assert "--scene all" in capsys.readouterr().err
-    for bad in (["--eval-every", "0"], ["--minutes", "-1"]):  # once a ZeroDivisionError / a run
+    for bad, said in ((["--eval-every", "0"], "--eval-every must be a positive integer, got 0"),
+                      (["--minutes", "-1"], "--minutes must be positive, got -1")):
+        # once a ZeroDivisionError / a run
         assert T.main(["--scene", "hotel", "--split", "intra", "--out", str(tmp_path / "x.pt"),
                        *bad]) == 2
-        assert "--eval-every and --minutes must be positive" in capsys.readouterr().err
+        assert said in capsys.readouterr().err
     assert T.main(["--scene", "hotel", "--split", "intra", "--out", str(tmp_path)]) == 2
     assert "is a folder" in capsys.readouterr().err  # before the training, not after it
 
@@ -104,6 +106,60 @@ def test_cuda_without_a_gpu_is_a_one_line_error(tmp_path, capsys):
 ARGV = ["--scene", "hotel", "--split", "intra", "--steps", "2", "--batch", "8", "--quiet"]
 
 
+@pytest.fixture
+def no_render(monkeypatch):
+    """Rendering fails the test: every refusal below comes before any data is rendered."""
+    def render(cfg, part):
+        raise AssertionError("data rendered before the arguments were checked")
+
+    monkeypatch.setattr(T, "part_sequences", render)
+
+
+@pytest.mark.parametrize("bad,said", [
+    (["--threads", "0"], "--threads must be a positive integer, got 0"),
+    (["--threads", "-1"], "--threads must be a positive integer, got -1"),
+    (["--steps", "0"], "--steps must be a positive integer, got 0"),
+    (["--batch", "0"], "--batch must be a positive integer, got 0"),
+    (["--bptt-batch", "0"], "--bptt-batch must be a positive integer, got 0"),
+    (["--bptt-refresh", "-2"], "--bptt-refresh must be a positive integer, got -2"),
+    (["--lr", "-1"], "--lr must be a positive finite number, got -1"),
+    (["--lr", "nan"], "--lr must be a positive finite number, got nan"),
+    (["--lr", "inf"], "--lr must be a positive finite number, got inf"),
+    (["--seed", "-1"], "--seed must be in [0, 2^64), got -1"),
+    (["--seed", str(2 ** 64)], f"--seed must be in [0, 2^64), got {2 ** 64}"),
+    (["--camera-seed", "-1", "--cameras", "1"], "--camera-seed must be >= 0, got -1"),
+    (["--cameras", "-1"], "--cameras must be >= 0, got -1"),
+    (["--bptt", "-1"], "--bptt must be >= 0, got -1"),
+    (["--rollout-mix", "2"], "--rollout-mix must be a share in [0, 1], got 2"),
+    (["--rollout-mix", "-1"], "--rollout-mix must be a share in [0, 1], got -1"),
+    (["--rollout-mix", "nan"], "--rollout-mix must be a share in [0, 1], got nan"),
+    (["--bptt-weight", "-1"], "--bptt-weight must be a finite number >= 0, got -1"),
+    (["--bptt-ped-weight", "-0.5"], "--bptt-ped-weight must be a finite number >= 0, got -0.5"),
+    (["--ema", "1"], "--ema must be in [0, 1) (0: off), got 1"),
+    (["--ema", "nan"], "--ema must be in [0, 1) (0: off), got nan"),
+    (["--minutes", "nan"], "--minutes must be positive, got nan"),
+    (["--max-sequences", "-1"], "--max-sequences must be positive (leave it out for all), got -1"),
+    (["--bptt", "3", "--model", "transmotion"],
+     "--bptt needs a model that predicts the camera (viewbirdiformer)"),
+])
+def test_each_bad_value_is_named_before_any_rendering(tmp_path, capsys, no_render, bad, said):
+    out = tmp_path / "m.pt"
+    assert T.main(ARGV + ["--out", str(out), *bad]) == 2
+    assert capsys.readouterr().err == f"error: {said}\n"
+    assert not out.exists()
+
+
+def test_an_init_of_another_model_is_refused_before_any_rendering(tmp_path, capsys, no_render):
+    from hybrid_vb.model.checkpoint import build_model, save_checkpoint
+
+    init = tmp_path / "small.pt"
+    small = ModelConfig(d_model=16)
+    save_checkpoint(init, build_model(small), TrainConfig(model=small))
+    assert T.main(ARGV + ["--out", str(tmp_path / "m.pt"), "--init", str(init)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: --init {init}: its model differs") and err.count("\n") == 1
+
+
 @pytest.mark.parametrize("max_sequences", [None, 2])
 def test_subset_is_said_only_with_max_sequences(tmp_path, tiny, monkeypatch, max_sequences):
     # every run once recorded subset=True: the sequences train() renders itself were counted
@@ -116,3 +172,4 @@ def test_subset_is_said_only_with_max_sequences(tmp_path, tiny, monkeypatch, max
     meta = load_checkpoint(out)[3]
     assert meta["subset"] is (max_sequences is not None)
     assert meta["train_sequences"] == (len(tiny[0]) if max_sequences is None else 2)
+
