@@ -68,6 +68,15 @@ class NonFiniteLoss(HybridVBError):
     pass
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`train`'s steps: ``best_step`` is the step of the checkpoint
+    written to ``out`` so far (None: none written yet, or a rank other than 0)."""
+
+    def __init__(self, best_step: int | None):
+        super().__init__()
+        self.best_step = best_step
+
+
 def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val_seqs=None,
           log=print, loss_log: Path | None = None, device: str = "cpu") -> dict:
     """Train one model; write the best checkpoint to ``out``. Returns a summary dict.
@@ -140,80 +149,86 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
                f"{cfg.condition}", disable=quiet or None, file=sys.stderr, unit="step")
     use_rollout_mix = cfg.rollout_mix > 0 and getattr(net, "predicts_camera", True)
     step = 0
-    for step in range(1, cfg.max_steps + 1):
-        frac = step / cfg.max_steps
-        # every rank refreshes its own copy (identical weights); agree() makes the branches
-        # and the loop exit rank 0's on all ranks
-        if use_rollout_mix and frac >= cfg.proj_warmup and distributed.agree(
-                ds.rollout is None or step % cfg.rollout_refresh == 0):
-            refresh_rollout_states(on_cpu(), ds, cfg.smooth_states)
-        frames = rng.choice(len(ds), size=n_batch, replace=False)
-        from_rollout = distributed.agree(
-            ds.rollout is not None and rng.random() < cfg.rollout_mix)
-        batch = ds.batch(frames, use_rollout=from_rollout)
-        if not from_rollout:
-            batch["inputs"] = perturb_inputs(batch["inputs"], cfg, gen)
-        if world > 1:  # the global batch, perturbed as by one process; this rank's share
-            batch = select_rows(batch, slice(rank, None, world))
-        if dev.type != "cpu":
-            batch = _to_device(batch, dev)
-        losses = crit(model(batch["inputs"]), batch, frac)
-        if use_bptt:  # windows rolled on the model's own states, with gradients
-            if windows is None or (step - 1) % cfg.bptt_refresh == 0:
-                pick = rng.choice(len(train_seqs), size=min(cfg.bptt_sequences,
-                                                             len(train_seqs)), replace=False)
-                windows = RolloutWindows([train_seqs[i] for i in pick], cfg.bptt_frames)
-                windows.refresh(net)
-            if len(windows):
-                wl = window_loss(net, *windows.sample(rng, cfg.bptt_batch), cfg.ego_yaw_weight)
-                losses["bptt_cam"], losses["bptt_ped"] = wl["cam"], wl["ped"]
-                losses["total"] = losses["total"] + cfg.bptt_weight * (
-                    wl["cam"] + cfg.bptt_ped_weight * wl["ped"])
-        terms = _global_terms(losses)  # the same on every rank
-        if not math.isfinite(terms["total"]):
-            bad = {k: round(v, 4) for k, v in terms.items()}
-            raise NonFiniteLoss(f"non-finite loss at step {step}: {bad}; stopping (lower --lr "
-                                "or check the data)")
-        opt.zero_grad(set_to_none=True)
-        losses["total"].backward()  # DDP: averages the gradients over the ranks
-        torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
-        opt.step()
-        if ema is not None:
-            update_ema(ema, net, cfg.ema)
-        bar.update(1)
+    try:
+        for step in range(1, cfg.max_steps + 1):
+            frac = step / cfg.max_steps
+            # every rank refreshes its own copy (identical weights); agree() makes the branches
+            # and the loop exit rank 0's on all ranks
+            if use_rollout_mix and frac >= cfg.proj_warmup and distributed.agree(
+                    ds.rollout is None or step % cfg.rollout_refresh == 0):
+                refresh_rollout_states(on_cpu(), ds, cfg.smooth_states)
+            frames = rng.choice(len(ds), size=n_batch, replace=False)
+            from_rollout = distributed.agree(
+                ds.rollout is not None and rng.random() < cfg.rollout_mix)
+            batch = ds.batch(frames, use_rollout=from_rollout)
+            if not from_rollout:
+                batch["inputs"] = perturb_inputs(batch["inputs"], cfg, gen)
+            if world > 1:  # the global batch, perturbed as by one process; this rank's share
+                batch = select_rows(batch, slice(rank, None, world))
+            if dev.type != "cpu":
+                batch = _to_device(batch, dev)
+            losses = crit(model(batch["inputs"]), batch, frac)
+            if use_bptt:  # windows rolled on the model's own states, with gradients
+                if windows is None or (step - 1) % cfg.bptt_refresh == 0:
+                    pick = rng.choice(len(train_seqs), size=min(cfg.bptt_sequences,
+                                                                 len(train_seqs)), replace=False)
+                    windows = RolloutWindows([train_seqs[i] for i in pick], cfg.bptt_frames)
+                    windows.refresh(net)
+                if len(windows):
+                    wl = window_loss(net, *windows.sample(rng, cfg.bptt_batch), cfg.ego_yaw_weight)
+                    losses["bptt_cam"], losses["bptt_ped"] = wl["cam"], wl["ped"]
+                    losses["total"] = losses["total"] + cfg.bptt_weight * (
+                        wl["cam"] + cfg.bptt_ped_weight * wl["ped"])
+            terms = _global_terms(losses)  # the same on every rank
+            if not math.isfinite(terms["total"]):
+                bad = {k: round(v, 4) for k, v in terms.items()}
+                raise NonFiniteLoss(f"non-finite loss at step {step}: {bad}; stopping (lower --lr "
+                                    "or check the data)")
+            opt.zero_grad(set_to_none=True)
+            losses["total"].backward()  # DDP: averages the gradients over the ranks
+            torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
+            opt.step()
+            if ema is not None:
+                update_ema(ema, net, cfg.ema)
+            bar.update(1)
+            if log_file is not None:
+                log_file.write(json.dumps({"step": step, **terms}) + "\n")
+                log_file.flush()
+            if step % 10 == 0:
+                bar.set_postfix({k: f"{v:.3f}" for k, v in terms.items()})
+            last = distributed.agree(step == cfg.max_steps or time.time() > deadline)
+            if main_rank and (step % cfg.eval_every == 0 or last):
+                cpu_net = on_cpu(ema)  # with --ema the averaged weights are validated and saved
+                vm = validation_metrics(cpu_net, val_seqs, cfg.smooth_states, cfg.select)
+                vm["step"] = step
+                history.append(vm)
+                if vm["score"] < best["score"]:
+                    save_checkpoint(out, cpu_net, cfg, meta={"val": vm, "step": step})
+                    best = dict(vm)  # once written: what an interrupted run says it kept
+                if not quiet:
+                    bar.write(" ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}"
+                                       for k, v in vm.items()))
+            if last:
+                break
+    except KeyboardInterrupt:  # what was written so far, for the CLI's last line
+        raise Interrupted(best.get("step") if main_rank else None) from None
+    finally:
+        bar.close()
         if log_file is not None:
-            log_file.write(json.dumps({"step": step, **terms}) + "\n")
-            log_file.flush()
-        if step % 10 == 0:
-            bar.set_postfix({k: f"{v:.3f}" for k, v in terms.items()})
-        last = distributed.agree(step == cfg.max_steps or time.time() > deadline)
-        if main_rank and (step % cfg.eval_every == 0 or last):
-            cpu_net = on_cpu(ema)  # with --ema the averaged weights are validated and saved
-            vm = validation_metrics(cpu_net, val_seqs, cfg.smooth_states, cfg.select)
-            vm["step"] = step
-            history.append(vm)
-            if vm["score"] < best["score"]:
-                best = dict(vm)
-                save_checkpoint(out, cpu_net, cfg, meta={"val": vm, "step": step})
-            if not quiet:
-                bar.write(" ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}"
-                                   for k, v in vm.items()))
-        if last:
-            break
-    bar.close()
-    if log_file is not None:
-        log_file.close()
+            log_file.close()
     minutes = (time.time() - t_start) / 60.0
     summary = {"best": best, "steps": step, "minutes": minutes, "history": history,
                "train_frames": len(ds), "val_sequences": len(val_seqs)}
     if not main_rank:  # rank 0 rewrites the meta alone; the others wait for it to finish
         distributed.barrier()
         return summary
-    # store the training time in the checkpoint's meta
-    model_b, _, calib, meta = load_checkpoint(out)
-    meta.update(train_minutes=minutes, steps=step, train_frames=len(ds))
-    meta.update(train_sequences=len(train_seqs), subset=subset)  # subset: --max-sequences
-    save_checkpoint(out, model_b, cfg, calibration=calib, meta=meta)
+    try:  # store the training time in the checkpoint's meta (atomic: Ctrl-C keeps the best)
+        model_b, _, calib, meta = load_checkpoint(out)
+        meta.update(train_minutes=minutes, steps=step, train_frames=len(ds))
+        meta.update(train_sequences=len(train_seqs), subset=subset)  # subset: --max-sequences
+        save_checkpoint(out, model_b, cfg, calibration=calib, meta=meta)
+    except KeyboardInterrupt:
+        raise Interrupted(best.get("step")) from None
     took = f"{minutes:.1f} min" if minutes >= 1 else f"{60 * minutes:.0f} s"
     log(f"trained {cfg.model.kind} on {cfg.scene}/{cfg.split}/{cfg.condition}: {step} steps in "
         f"{took}; best val step {best.get('step')} score {best['score']:.4f} "
@@ -366,6 +381,18 @@ def check_arguments(a) -> None:
         raise HybridVBError("--bptt trains in one CPU process (no torchrun, no --device cuda)")
 
 
+def interrupted_line(out: Path, exc: BaseException, existed: bool, rank: int = 0) -> str:
+    """The last line of a run stopped by Ctrl-C: the checkpoint kept (its file and step), or
+    that none was written yet (an --overwrite run's old --out left as it was)."""
+    step = getattr(exc, "best_step", None)
+    if rank != 0:
+        return "interrupted (rank 0 writes the checkpoint)"
+    if step is not None:
+        return f"interrupted; the best checkpoint so far is kept: {out} (step {step})"
+    return ("interrupted before the first validation; no checkpoint was written yet"
+            + (f" (the existing {out} is left as it was)" if existed else ""))
+
+
 def _collective_failure(exc: BaseException, world: int) -> str | None:
     """One line for an error of a collective (a peer died, a timeout) under torchrun; None for
     any other error. gloo reports them as RuntimeError("[.../gloo/...] message")."""
@@ -383,7 +410,8 @@ def main(argv=None) -> int:
 
     quiet_pipe(argv)
     a = build_parser().parse_args(argv)
-    where, world = "", 1  # where: "[rank r/W] " in front of errors under torchrun
+    where, rank, world = "", 0, 1  # where: "[rank r/W] " in front of errors under torchrun
+    existed = a.out.exists()  # an --overwrite run's old --out: kept until the first validation
     try:
         check_arguments(a)  # every option's value, before any data is rendered
         if a.init:  # a missing or unreadable file named before the data is rendered
@@ -427,8 +455,8 @@ def main(argv=None) -> int:
         print(f"{where}error: distributed training failed (another rank failed or timed out): "
               f"{msg}", file=sys.stderr)
         return 4
-    except KeyboardInterrupt:
-        print(f"{where}interrupted; the best checkpoint so far is kept", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print(f"{where}{interrupted_line(a.out, exc, existed, rank)}", file=sys.stderr)
         return 130
     finally:
         distributed.cleanup()

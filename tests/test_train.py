@@ -173,3 +173,38 @@ def test_subset_is_said_only_with_max_sequences(tmp_path, tiny, monkeypatch, max
     assert meta["subset"] is (max_sequences is not None)
     assert meta["train_sequences"] == (len(tiny[0]) if max_sequences is None else 2)
 
+
+def _interrupt_at(monkeypatch, at_step):
+    calls = []
+    orig = T.Criterion.__call__
+
+    def call(self, out, batch, frac=1.0):
+        calls.append(1)
+        if len(calls) == at_step:
+            raise KeyboardInterrupt
+        return orig(self, out, batch, frac)
+
+    monkeypatch.setattr(T.Criterion, "__call__", call)
+
+
+def test_ctrl_c_says_what_was_kept(tmp_path, tiny, monkeypatch, capsys):
+    monkeypatch.setattr(T, "part_sequences", lambda cfg, part: list(
+        tiny[0] if part == "train" else tiny[1]))
+    out = tmp_path / "m.pt"
+    argv = ARGV + ["--out", str(out), "--steps", "5", "--eval-every", "2"]
+    _interrupt_at(monkeypatch, 1)  # before the first validation: nothing written
+    assert T.main(argv) == 130
+    assert capsys.readouterr().err == ("interrupted before the first validation; no "
+                                       "checkpoint was written yet\n")
+    assert not out.exists()
+    _interrupt_at(monkeypatch, 4)  # after the validation of step 2
+    assert T.main(argv) == 130
+    assert capsys.readouterr().err == (f"interrupted; the best checkpoint so far is kept: "
+                                       f"{out} (step 2)\n")
+    assert load_checkpoint(out)[3]["step"] == 2
+    _interrupt_at(monkeypatch, 1)  # --overwrite: the earlier file stays until a validation
+    assert T.main(argv + ["--overwrite"]) == 130
+    assert capsys.readouterr().err == ("interrupted before the first validation; no "
+                                       f"checkpoint was written yet (the existing {out} is "
+                                       "left as it was)\n")
+    assert load_checkpoint(out)[3]["step"] == 2
