@@ -166,6 +166,11 @@ _WORKER: dict = {}  # a worker process's own state
 
 
 def _init_worker(setup, setup_args):
+    import signal
+
+    # Ctrl-C reaches the whole process group: the caller stops the workers (terminate), a
+    # worker that stopped itself would break the pool under the caller mid-shutdown
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _one_thread()
     _WORKER.clear()
     try:
@@ -252,7 +257,17 @@ def _terminate_workers(ex) -> None:
     """Stop ``ex``'s worker processes now. ``shutdown(cancel_futures=True)`` cancels only the
     tasks not yet handed to a worker; without this, a Ctrl-C waited for the tasks already
     running and queued (a whole sequence each, tens of seconds) whose results nobody reads.
-    The executor has no public call for it before Python 3.14 (``terminate_workers``)."""
+    The executor has no public call for it before Python 3.14 (``terminate_workers``).
+
+    The executor's threads may still write to the pipes of the stopped workers: SIGPIPE is
+    ignored from here on (those writes fail quietly), else a CLI's ``quiet_pipe`` (SIGPIPE's
+    default action, meant for a reader of stdout that went away) killed the process before
+    or after its last line."""
+    import signal
+    import threading
+
+    if hasattr(signal, "SIGPIPE") and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGPIPE, signal.SIG_IGN)
     stop = getattr(ex, "terminate_workers", None)
     if stop is not None:
         stop()

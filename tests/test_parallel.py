@@ -88,6 +88,30 @@ def test_stopping_the_run_stops_the_tasks_in_flight():
         os.kill(pid, 0)
 
 
+def sigint_ignored(state, x):
+    import signal
+
+    return signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+
+
+def test_ctrl_c_is_left_to_the_caller_and_its_pipes_cannot_kill_it():
+    """Ctrl-C reaches every process of the group: a worker that stopped itself broke the
+    pool under the caller, and a CLI (SIGPIPE at its default action, errors.quiet_pipe)
+    then died of SIGPIPE writing to the dead workers' pipes, before its one line."""
+    import signal
+
+    got = dict(parallel.run(sigint_ignored, range(4), 2))
+    assert got == {i: True for i in range(4)}  # the workers leave Ctrl-C to the caller
+    old = signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # as quiet_pipe leaves it
+    try:
+        it = parallel.run(pid_then_sleep, range(4), 2)
+        next(it)
+        it.close()  # the caller stops the run (Ctrl-C): the workers are terminated
+        assert signal.getsignal(signal.SIGPIPE) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGPIPE, old)
+
+
 def test_a_failing_setup_fails_every_task_with_its_message():
     got = dict(parallel.run(square, [1, 2], 2, setup=int, setup_args=("x",)))
     assert all(isinstance(v, parallel.TaskFailure) and "invalid literal" in v.message
