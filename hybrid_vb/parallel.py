@@ -23,6 +23,7 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -185,6 +186,30 @@ def _worker_call(fn, task):
     return _call(fn, _WORKER.get("state"), task)
 
 
+@contextmanager
+def _held_interrupt():
+    """Ctrl-C held until the block is done, then raised: CPython drops a KeyboardInterrupt
+    raised in fork's after-fork callbacks ('Exception ignored in: _releaseLock'), and a
+    Ctrl-C that came while the workers were forked was lost (the run went on to the end).
+    Outside the main thread (no signal handler can be set there) the block runs as it is."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got = []
+    old = signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if got and callable(old):
+        old(signal.SIGINT, None)  # Python's own handler raises KeyboardInterrupt
+    elif got and old == signal.SIG_DFL:
+        os.kill(os.getpid(), signal.SIGINT)
+
+
 def _mp_context():
     import multiprocessing
 
@@ -223,7 +248,8 @@ def _processes(fn, tasks, jobs, setup, setup_args):
                             break
                         (i, task), alone = nxt, False
                     try:
-                        inflight[ex.submit(_worker_call, fn, task)] = (i, task, alone)
+                        with _held_interrupt():  # the first submit forks the workers
+                            inflight[ex.submit(_worker_call, fn, task)] = (i, task, alone)
                     except BrokenProcessPool:
                         suspects.insert(0, (i, task))
                         broken = True

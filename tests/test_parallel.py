@@ -112,6 +112,20 @@ def test_ctrl_c_is_left_to_the_caller_and_its_pipes_cannot_kill_it():
         signal.signal(signal.SIGPIPE, old)
 
 
+def test_a_ctrl_c_while_the_workers_are_forked_is_raised_after_it():
+    # CPython drops a KeyboardInterrupt raised in fork's after-fork callbacks: one that came
+    # while the pool forked its workers was lost and the run went on to its end
+    import signal
+
+    reached = []
+    with pytest.raises(KeyboardInterrupt):
+        with parallel._held_interrupt():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+            reached.append(True)
+    assert reached == [True] and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
 def test_a_failing_setup_fails_every_task_with_its_message():
     got = dict(parallel.run(square, [1, 2], 2, setup=int, setup_args=("x",)))
     assert all(isinstance(v, parallel.TaskFailure) and "invalid literal" in v.message
