@@ -249,3 +249,45 @@ def test_calibration_on_random_cameras(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main([str(path), "--cameras", "-1"])
     assert "--cameras must be >= 0" in capsys.readouterr().err
+
+
+def test_cli_refuses_bad_values_in_one_line(tmp_path, capsys):
+    from hybrid_vb.calibration import main
+
+    ck = tmp_path / "m.pt"  # never read: the values are refused first
+    for bad, said in ((["--max-sequences", "-1"],
+                       "--max-sequences must be >= 0 (0: all of them), got -1"),
+                      (["--camera-seed", "-1", "--cameras", "1"],
+                       "--camera-seed must be >= 0, got -1")):
+        with pytest.raises(SystemExit) as stop:
+            main([str(ck), *bad])
+        assert stop.value.code == 2
+        err = capsys.readouterr().err
+        assert err.endswith(f"error: {said}\n") and "Traceback" not in err, err
+
+
+def test_every_checkpoint_is_checked_before_any_is_rewritten(tmp_path, capsys):
+    # a TransMotion file (or one with no calibration to keep, for --only) was refused only
+    # when its turn came, after the files before it were rewritten, and without its name
+    import shutil
+
+    from hybrid_vb.calibration import main
+    from hybrid_vb.estimator import DEFAULT_CHECKPOINT
+    from hybrid_vb.model import ModelConfig, TrainConfig
+    from hybrid_vb.model.checkpoint import build_model, save_checkpoint
+
+    good = shutil.copy(DEFAULT_CHECKPOINT, tmp_path / "vb.pt")
+    before = good.read_bytes()
+    tm_cfg = ModelConfig(kind="transmotion")
+    tm = save_checkpoint(tmp_path / "tm.pt", build_model(tm_cfg), TrainConfig(model=tm_cfg))
+    bare = save_checkpoint(tmp_path / "bare.pt", build_model(ModelConfig()), TrainConfig())
+    for argv, said in (([good, tm, "--max-sequences", "1", "--only", "yaw-drift"],
+                        f"{tm}: a TransMotion checkpoint, which estimates no camera; only "
+                        "ViewBirdiformer checkpoints drive the smoother"),
+                       ([good, bare, "--max-sequences", "1", "--only", "drift"],
+                        f"{bare}: no calibration to keep (--only drift); calibrate it fully "
+                        "first")):
+        assert main([str(x) for x in argv]) == 2
+        captured = capsys.readouterr()
+        assert captured.err == f"error: {said}\n" and not captured.out
+        assert good.read_bytes() == before

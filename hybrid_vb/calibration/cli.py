@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .run import CALIBRATION_CAMERA_SEED, calibrate_checkpoint
+from .run import CALIBRATION_CAMERA_SEED, NOT_A_SMOOTHER_MODEL, calibrate_checkpoint
 
 
 def chosen_line(path, calib: dict, only: str | None, had: bool) -> str:
@@ -19,6 +19,16 @@ def chosen_line(path, calib: dict, only: str | None, had: bool) -> str:
     told = "replaced in" if had else "written into"
     return (f"{path}: chosen {', '.join(parts)}; the {what} {told} the checkpoint (in place; "
             f"all of it: python scripts/checkpoint_table.py {path})")
+
+
+def interrupted_line(checkpoints, done) -> str:
+    """The last line of a run stopped by Ctrl-C: each checkpoint is rewritten atomically once
+    its calibration is done, so the one in progress and those after it are as they were."""
+    left = [str(ck) for ck in checkpoints if ck not in done]
+    said = f"{', '.join(left)} left as {'it was' if len(left) == 1 else 'they were'}"
+    if done:
+        said += f" (calibrated and rewritten before: {', '.join(map(str, done))})"
+    return f"interrupted; {said}"
 
 
 def main(argv=None) -> int:
@@ -61,7 +71,7 @@ def main(argv=None) -> int:
                    "network's ego-motion std summed over the steps, times a factor fitted "
                    "for val in95 0.95 over all val cameras pooled) or covariance (a fixed "
                    "std per step, fitted for in95 0.93 on the worst val camera; the ramp "
-                   "before 2026-12-15)")
+                   "before 2026-12-15); default: network")
     p.add_argument("--cameras", type=int, default=0, metavar="K",
                    help="render the val part with K random cameras beside the default one "
                    "(0: the two fixed calibration cameras)")
@@ -70,13 +80,23 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if a.cameras < 0:
         p.error("--cameras must be >= 0")
+    if a.max_sequences < 0:  # seqs[::1][:-1] dropped the last val sequence
+        p.error(f"--max-sequences must be >= 0 (0: all of them), got {a.max_sequences}")
+    if a.camera_seed < 0:
+        p.error(f"--camera-seed must be >= 0, got {a.camera_seed}")
+    done = []  # the checkpoints calibrated and rewritten
     try:
         from ..model.checkpoint import load_checkpoint
 
         had = {}
-        for ck in a.checkpoints:  # each is rewritten in place: checked before the work
-            calib = load_checkpoint(ck, name="")[2]  # a one-line error for a bad file
+        for ck in a.checkpoints:  # each is rewritten in place: all checked before the work
+            model, _, calib, _ = load_checkpoint(ck, name="")  # a one-line error for a bad file
             had[ck] = isinstance(calib, dict) and "smoother" in calib
+            if not getattr(model, "predicts_camera", True):
+                raise HybridVBError(f"{ck}: {NOT_A_SMOOTHER_MODEL}")
+            if a.only is not None and not had[ck]:
+                raise HybridVBError(f"{ck}: no calibration to keep (--only {a.only}); "
+                                    "calibrate it fully first")
             check_writable(Path(ck).parent, str(ck))
         backend = parallel.from_args(a)
         for ck in a.checkpoints:
@@ -84,8 +104,12 @@ def main(argv=None) -> int:
                                          log=lambda m, ck=ck: print(f"{ck}: {m}"),
                                          only=a.only, jobs=backend, cameras=a.cameras,
                                          camera_seed=a.camera_seed, drift_mode=a.drift_mode)
+            done.append(ck)
             print(chosen_line(ck, calib, a.only, had[ck]))
     except (HybridVBError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(interrupted_line(a.checkpoints, done), file=sys.stderr)
+        return 130
     return 0

@@ -38,6 +38,9 @@ ONE_STEP_PER_CAMERA = 40
 #: the draw of ``--cameras K`` (data.render.random_cameras): apart from every other draw (val
 #: checks 7 and 8, training 1000 and 1001, held-out checks 2026 and 2027)
 CALIBRATION_CAMERA_SEED = 3000
+#: why a TransMotion checkpoint is refused (it estimates no camera)
+NOT_A_SMOOTHER_MODEL = ("a TransMotion checkpoint, which estimates no camera; only "
+                        "ViewBirdiformer checkpoints drive the smoother")
 
 
 def calibration_cameras(cameras: int = 0, seed: int = CALIBRATION_CAMERA_SEED) -> list:
@@ -127,7 +130,7 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
 
     model, tcfg, calib, meta = load_checkpoint(path, name="")
     if not getattr(model, "predicts_camera", True):
-        raise ValueError("only ViewBirdiformer checkpoints drive the smoother")
+        raise ValueError(f"{path}: {NOT_A_SMOOTHER_MODEL}")
 
     def subset(seqs, k):
         return seqs[::max(1, len(seqs) // k)][:k] if k else seqs
