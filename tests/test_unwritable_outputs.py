@@ -227,3 +227,20 @@ def test_evaluate_refused_for_its_checkpoints_makes_no_out_folder(tmp_path, caps
                           "--out", str(out)]) == 2
     assert capsys.readouterr().err.startswith(f"error: --checkpoints {tmp_path / 'none'}: ")
     assert not (tmp_path / "res").exists()
+
+
+def test_a_truncated_checkpoint_reads_as_damaged_or_truncated_wherever_it_is_cut(tmp_path):
+    # cut inside the zip's members torch.load said 'OSError: [Errno 22] Invalid argument', cut
+    # elsewhere 'RuntimeError: PytorchStreamReader failed ...': the same words for each now
+    from hybrid_vb.errors import ConfigError
+    from hybrid_vb.estimator import DEFAULT_CHECKPOINT
+    from hybrid_vb.model.checkpoint import load_checkpoint
+
+    data = DEFAULT_CHECKPOINT.read_bytes()
+    ck = tmp_path / "cut.pt"
+    for n in (0, 10, 100, 5000, 20000, len(data) // 2, len(data) - 1):
+        ck.write_bytes(data[:n])
+        with pytest.raises(ConfigError) as err:
+            load_checkpoint(ck, name="--init")
+        assert str(err.value) == (f"--init {ck}: not a readable checkpoint (not a file "
+                                  "torch.save wrote, or a damaged or truncated one)"), n

@@ -82,8 +82,12 @@ def load_checkpoint(path, plain: bool = False, name: str = "--checkpoint"
     except Exception as exc:
         said = (str(exc).strip().splitlines() or [""])[0]
         said = said.split(". ")[0][:100]  # torch's first sentence, not its advice
-        if said.startswith("[enforce fail") or isinstance(exc, (KeyError, EOFError)):
-            # torch's internals ('KeyError: 101'), not words for the user
+        if isinstance(exc, PermissionError):
+            raise ConfigError(f"{label}: cannot be read ({exc.strerror})") from None
+        if said.startswith("[enforce fail") or isinstance(
+                exc, (KeyError, EOFError, OSError, RuntimeError)):
+            # torch's internals ('KeyError: 101'; a cut zip: 'OSError: [Errno 22] Invalid
+            # argument', 'RuntimeError: PytorchStreamReader failed ...'), not words for the user
             raise ConfigError(f"{label}: not a readable checkpoint (not a file torch.save "
                               "wrote, or a damaged or truncated one)") from None
         raise ConfigError(f"{label}: not a readable checkpoint (a file torch.save "
