@@ -41,6 +41,20 @@ def checkpoint_id(path: Path) -> str:
     return f"{Path(path).name}:{h}"
 
 
+def is_calibrated(calib: dict) -> bool:
+    """Whether a checkpoint's calibration dict holds the smoother's (``calibration`` wrote
+    it); without it the refined estimate runs on default noise."""
+    return isinstance(calib, dict) and "smoother" in calib
+
+
+def uncalibrated_note(path) -> str:
+    """What ``smooth``, ``evaluate`` and the live API warn with for a checkpoint that is not
+    calibrated (:func:`is_calibrated`)."""
+    return (f"{path} carries no smoother calibration, so the refined estimate uses default "
+            "noise and may be worse than the network alone; calibrate it: python -m "
+            f"hybrid_vb.calibration {path}")
+
+
 def centre_rule(checkpoint: Path, protocol: str) -> bool:
     """Whether the input rule's centre clause (FORMAT.md, "Unusable boxes") applies to a run of
     ``checkpoint`` under ``protocol``: yes unless the smoother calibration that protocol uses
@@ -97,7 +111,9 @@ class Estimator:
     def __init__(self, checkpoint: Path | None = None, window: int | None = None,
                  odometry: bool = True, compare_odometry: bool = False,
                  speed_prior: str = "default", batch_solve: str | None = None,
-                 robust_motion: str = "default", odometry_ramps: str = "fixed"):
+                 robust_motion: str = "default", odometry_ramps: str = "fixed",
+                 name: str = "--checkpoint"):
+        """``name``: the option the checkpoint came from, first in its errors."""
         import torch
 
         from .model.checkpoint import load_checkpoint
@@ -105,9 +121,9 @@ class Estimator:
 
         torch.set_num_threads(1)
         path = checkpoint or DEFAULT_CHECKPOINT
-        self.model, self.train_cfg, calib, self.meta = load_checkpoint(path)
+        self.model, self.train_cfg, calib, self.meta = load_checkpoint(path, name=name)
         if not getattr(self.model, "predicts_camera", True):
-            raise ConfigError(f"--checkpoint {path}: a TransMotion model estimates no camera; "
+            raise ConfigError(f"{name} {path}: a TransMotion model estimates no camera; "
                               "use a ViewBirdiformer checkpoint")
         self.smoother_cfg = SmootherConfig.from_dict(smoother_calibration(calib, "rollout"))
         self.one_step_cfg = SmootherConfig.from_dict(smoother_calibration(calib, "one-step"))
@@ -143,12 +159,9 @@ class Estimator:
         self.smoother_cfg = self.smoother_cfg.with_odometry_ramps(odometry_ramps)
         self.one_step_cfg = self.one_step_cfg.with_odometry_ramps(odometry_ramps)
         self.odometry_ramps = odometry_ramps
-        self.calibrated = "smoother" in calib
+        self.calibrated = is_calibrated(calib)
         #: what smooth and the live API warn with when the checkpoint is not calibrated
-        self.uncalibrated_note = (
-            f"{path} carries no smoother calibration, so the refined estimate uses default "
-            "noise and may be worse than the network alone; calibrate it: python -m "
-            f"hybrid_vb.calibration {path}")
+        self.uncalibrated_note = uncalibrated_note(path)
         self.path = path
         self.checkpoint_id = checkpoint_id(path)
         self.odometry = odometry  # use a sequence's odometry readings (FORMAT.md) when it has

@@ -88,7 +88,7 @@ def evaluate_network(ck: Path, seqs, protocol: str) -> dict:
     from .model.rollout import one_step, rollout_sequences
 
     torch.set_num_threads(1)
-    model, tcfg, _, meta = load_checkpoint(ck)
+    model, tcfg, _, meta = load_checkpoint(ck, name="--checkpoints")
     if protocol == "rollout" and not getattr(model, "predicts_camera", True):
         return {"note": "n/a: TransMotion never sees the boxes, so it cannot run online"}
     run = one_step if protocol == "one-step" else rollout_sequences
@@ -147,7 +147,8 @@ def evaluate_refine(ck: Path, seqs, protocol: str, backend=None) -> dict:
     from . import parallel
     from .smooth import Estimator
 
-    est = Estimator(ck, compare_odometry=True)  # workers get this one (forked or via Ray)
+    # workers get this one (forked or via Ray); a bad file is one of --checkpoints'
+    est = Estimator(ck, compare_odometry=True, name="--checkpoints")
     terms = {"refine-off": [], "refine-on": [], SMOOTHED_ROW: [], ODOMETRY_ROWS[0]: [],
              ODOMETRY_ROWS[1]: []}
     secs = dict.fromkeys(terms, 0.0)
@@ -293,7 +294,8 @@ def main(argv=None) -> int:
     p.add_argument("--odometry", choices=("none", "wheel", "gyro"), default="none",
                    help="refine table: add simulated odometry to the test sequences (as "
                    "'data build --odometry'); rows for dead reckoning and the hybrid without "
-                   "odometry are added, and the tables are written as table_refine_<kind>")
+                   "odometry are added, and the tables are written as table_refine_<kind> "
+                   "(default: none)")
     p.add_argument("--odometry-seed", type=int, default=0,
                    help="with --odometry: the simulated readings' seed (default 0)")
     p.add_argument("--out", type=Path, default=None, metavar="FOLDER",
@@ -306,6 +308,70 @@ def main(argv=None) -> int:
         p.error(f"--max-sequences must be >= 1, got {a.max_sequences}")
     if a.out is None:
         a.out = Path("results" if a.max_sequences is None else f"results/max{a.max_sequences}")
+    made = _missing_part(a.out)  # what of --out this run creates: removed if left empty
+    try:
+        rc = _run(a, argv)
+    except KeyboardInterrupt:
+        print("interrupted; no table written (evaluate writes its tables once all are "
+              "computed)", file=sys.stderr)
+        rc = 130
+    if rc != 0:
+        _remove_if_empty(a.out, made)
+    return rc
+
+
+def _missing_part(folder: Path) -> Path | None:
+    """The outermost of ``folder`` and its parents that does not exist yet (None: it does)."""
+    top = None
+    for q in (folder, *folder.parents):
+        if q.exists():
+            break
+        top = q
+    return top
+
+
+def _remove_if_empty(folder: Path, top: Path | None) -> None:
+    """Remove the empty folders from ``folder`` up to ``top`` (what :func:`_missing_part` said
+    this run made): a run that wrote nothing leaves no folder behind."""
+    if top is None:
+        return
+    for q in (folder, *folder.parents):
+        try:
+            q.rmdir()  # only an empty folder
+        except OSError:
+            return
+        if q == top:
+            return
+
+
+def _check_checkpoints(a) -> None:
+    """``--checkpoints`` is a folder holding a model the table reads (a one-line
+    :class:`ConfigError` if not); a warning, as ``smooth`` gives, for each refine-table model
+    without a smoother calibration."""
+    from .estimator import is_calibrated, uncalibrated_note
+    from .model.checkpoint import load_checkpoint
+
+    if not a.checkpoints.exists():
+        raise ConfigError(f"--checkpoints {a.checkpoints}: no such folder")
+    if not a.checkpoints.is_dir():
+        raise ConfigError(f"--checkpoints {a.checkpoints}: not a folder; evaluate reads a folder "
+                          "of checkpoints by their shipped names (score the results of smooth "
+                          "--checkpoint FILE with python -m hybrid_vb.score)")
+    wanted = _checkpoint_names(a)
+    if not any((a.checkpoints / n).is_file() for n in wanted):
+        raise ConfigError(f"--checkpoints {a.checkpoints}: none of the models this table "
+                          f"reads by name is there ({', '.join(sorted(wanted)[:4])}, ...); "
+                          "evaluate reads the shipped names (rename yours, or score "
+                          "smooth --checkpoint's results with python -m hybrid_vb.score)")
+    if a.table in ("refine", "both"):
+        for name in sorted({_refine_checkpoint(a.refine_model, s) for s in TRAIN_SCENES}):
+            ck = a.checkpoints / name
+            if ck.is_file() and not is_calibrated(load_checkpoint(ck, name="--checkpoints")[2]):
+                print(f"warning: {uncalibrated_note(ck)}", file=sys.stderr)
+
+
+def _run(a, argv) -> int:
+    """The tables of parsed arguments ``a``: computed, printed and written to ``--out``."""
     command = "python -m hybrid_vb.evaluate " + " ".join(argv if argv is not None
                                                         else sys.argv[1:])
     np.seterr(all="ignore")
@@ -314,12 +380,7 @@ def main(argv=None) -> int:
            "network": {}, "refine": {}}
     md = [f"Command: `{out['command']}`  \nMachine: {out['machine']}\n", LEGEND]
     try:
-        wanted = _checkpoint_names(a)  # first: a refused run makes no --out folder
-        if not any((a.checkpoints / n).is_file() for n in wanted):
-            raise ConfigError(f"--checkpoints {a.checkpoints}: none of the models this table "
-                              f"reads by name is there ({', '.join(sorted(wanted)[:4])}, ...); "
-                              "evaluate reads the shipped names (rename yours, or score "
-                              "smooth --checkpoint's results with python -m hybrid_vb.score)")
+        _check_checkpoints(a)  # first: a refused run makes no --out folder
         check_writable(a.out, f"--out {a.out}")  # before the hour of work, not after it
         backend = parallel.from_args(a)
         for cond in a.conditions:

@@ -11,6 +11,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -35,6 +37,13 @@ def _interrupt_when(cmd, ready, tmp_path, after=0.0):
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=60)
     return proc.returncode, err.read_text()
+
+
+def _has_children(pid) -> bool:
+    children = Path(f"/proc/{pid}/task/{pid}/children")
+    if not children.exists():
+        pytest.skip("no /proc/PID/task/PID/children here to see the worker processes")
+    return children.read_text().strip() != ""
 
 
 def _last_line(err):
@@ -68,3 +77,19 @@ def test_calibration_interrupted_leaves_the_checkpoint_as_it_was(tmp_path):
     assert _last_line(err) == f"interrupted; {ck} left as it was"
     assert ck.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir() if p.suffix == ".tmp"] == []
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_evaluate_interrupted_writes_nothing_and_leaves_no_folder(tmp_path, jobs):
+    res = tmp_path / "res" / "quick"
+    cmd = [sys.executable, "-m", "hybrid_vb.evaluate", "--table", "refine", "--max-sequences",
+           "1", "--protocols", "one-step", "--conditions", "ideal", "--out", str(res),
+           "--jobs", jobs]
+    # serial: as soon as --out is made (the work starts); --jobs 2: while its workers run
+    ready = ((lambda pid, o, e: res.is_dir()) if jobs == "1" else
+             (lambda pid, o, e: _has_children(pid)))
+    rc, err = _interrupt_when(cmd, ready, tmp_path)
+    assert rc == 130
+    assert _last_line(err) == ("interrupted; no table written (evaluate writes its tables "
+                               "once all are computed)")
+    assert not (tmp_path / "res").exists()  # the folders it made, empty, are gone

@@ -1,0 +1,67 @@
+"""evaluate's command line: --checkpoints is a folder (said in one line when it is not), a bad
+model in it is named as one of --checkpoints (evaluate has no --checkpoint), and a refine
+model without a smoother calibration is warned about as smooth warns. All answered before
+any data is rendered."""
+
+import re
+import shutil
+
+import pytest
+import torch
+
+from hybrid_vb import evaluate as E
+from hybrid_vb.errors import ConfigError
+from hybrid_vb.estimator import DEFAULT_CHECKPOINT, uncalibrated_note
+
+QUICK = ["--table", "refine", "--max-sequences", "1", "--protocols", "one-step",
+         "--conditions", "ideal"]
+
+
+def test_checkpoints_must_be_a_folder(tmp_path, capsys):
+    out = tmp_path / "res"
+    for given, said in ((DEFAULT_CHECKPOINT, "not a folder; evaluate reads a folder of "
+                         "checkpoints by their shipped names (score the results of smooth "
+                         "--checkpoint FILE with python -m hybrid_vb.score)"),
+                        (tmp_path / "none", "no such folder")):
+        assert E.main(QUICK + ["--checkpoints", str(given), "--out", str(out)]) == 2
+        assert capsys.readouterr().err == f"error: --checkpoints {given}: {said}\n"
+        assert not out.exists()
+
+
+def test_a_damaged_model_is_named_as_one_of_checkpoints(tmp_path, capsys):
+    folder = tmp_path / "cks"
+    folder.mkdir()
+    ck = folder / E.REFINE_DEFAULT
+    ck.write_bytes(DEFAULT_CHECKPOINT.read_bytes()[:5000])
+    out = tmp_path / "res"
+    assert E.main(QUICK + ["--checkpoints", str(folder), "--out", str(out)]) == 2
+    assert capsys.readouterr().err == (f"error: --checkpoints {ck}: not a readable checkpoint "
+                                       "(not a file torch.save wrote, or a damaged or "
+                                       "truncated one)\n")
+    assert not out.exists()
+    # the network table's own load, and the refine table's Estimator, say the same
+    with pytest.raises(ConfigError, match="^" + re.escape(f"--checkpoints {ck}: not a readable")):
+        E.evaluate_network(ck, [], "one-step")
+    with pytest.raises(ConfigError, match="^" + re.escape(f"--checkpoints {ck}: not a readable")):
+        E.evaluate_refine(ck, [], "one-step")
+
+
+def test_an_uncalibrated_refine_model_is_warned_about_as_smooth_does(tmp_path, capsys):
+    folder = tmp_path / "cks"
+    folder.mkdir()
+    ck = folder / E.REFINE_DEFAULT
+    blob = torch.load(DEFAULT_CHECKPOINT, weights_only=True)
+    torch.save({**blob, "calibration": {}}, ck)
+    blocker = tmp_path / "a_file"  # --out refused next: the warning comes before the work
+    blocker.write_text("x")
+    assert E.main(QUICK + ["--checkpoints", str(folder), "--out", str(blocker / "res")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == f"warning: {uncalibrated_note(ck)}"
+    assert err[0] == ("warning: " + f"{ck} carries no smoother calibration, so the refined "
+                      "estimate uses default noise and may be worse than the network alone; "
+                      f"calibrate it: python -m hybrid_vb.calibration {ck}")
+    assert len(err) == 2 and err[1].startswith(f"error: --out {blocker / 'res'}: ")
+    # a calibrated one: no warning
+    shutil.copy(DEFAULT_CHECKPOINT, ck)
+    assert E.main(QUICK + ["--checkpoints", str(folder), "--out", str(blocker / "res")]) == 2
+    assert capsys.readouterr().err.startswith("error: --out ")
