@@ -7,18 +7,27 @@ plan_keyframes`, within :data:`TOLERANCE` = 0.02 s). A stream cannot look ahead,
 
 1. The first frame (after construction or :meth:`KeyframeClock.reset`) is keyframe 0 and
    starts the clock: step k is due at ``t_0 + k * 0.4 s``.
-2. A frame earlier than the due time minus the tolerance is no keyframe.
+2. A frame earlier than the due time minus the tolerance is no keyframe — unless the stream
+   is sparse (this frame at least half a step after the last) and the frame is at most
+   :data:`EARLY_S` early while the next one, one spacing later, would come later by more
+   than this one is early (plus the tolerance): then it is the keyframe, and the clock keeps
+   its due times (a 2.5 Hz stream with jitter loses no step; before, a frame 30 ms early was
+   dropped and the step taken 0.4 s late).
 3. A frame within the tolerance of the due time is the keyframe — unless the next frame, one
    spacing later (the spacing of this frame and the last), would lie nearer to the due time:
    then it waits for that frame (at 60 fps the frame 1/60 s before a step is skipped for
    the one on it). For a stream at a constant rate this is the file's "nearest frame".
 4. A frame later than the due time plus the tolerance (the step's frame was dropped or came
-   late) is taken as that step's keyframe, and the clock starts again from it: the following
-   steps are due 0.4 s after it. The network then sees one step longer than 0.4 s; the
-   estimate states how far off (``offset``).
+   late) is taken as that step's keyframe; more than :data:`EARLY_S` late, the clock starts
+   again from it: the following steps are due 0.4 s after it (less late, it keeps its due
+   times, as for an early frame: jitter does not move the grid). The network then sees one
+   step longer than 0.4 s; the estimate states how far off (``offset``).
 
 For the rates a file serves (any rate whose frames lie within 0.02 s of every step: 25 and
-30 fps, 2.5 Hz itself, 5 and 10 Hz) rules 1-3 pick exactly the file's keyframes.
+30 fps, 2.5 Hz itself, 5 and 10 Hz) rules 1-3 pick exactly the file's keyframes (a served
+rate's next frame lies within the tolerance, so rule 2's exception never fires). The
+comparisons allow :data:`EPS` for timestamps computed in floating point (1.18 is 0.02 s
+before the step due at 3 * 0.4 = 1.2000000000000002).
 """
 
 from __future__ import annotations
@@ -33,6 +42,11 @@ GAP_WARN_S = 0.2
 RESET_HINT_S = 10.0  # a gap this long (s) also suggests reset(): the crowd in view is another
 #: late keyframes in a row (each past the tolerance) that say the rate misses the steps
 RATE_WARN_STEPS = 3
+#: s: the most a sparse stream's frame may come before its step's due time and still be its
+#: keyframe (rule 2), and the most a late keyframe may come after it and keep the due times
+#: (rule 4)
+EARLY_S = 0.08
+EPS = 1e-9  # s: floating-point slack of the time comparisons
 
 
 @dataclass(frozen=True)
@@ -73,11 +87,13 @@ class KeyframeClock:
         if self.last is None:
             return Tick(True, 0, 0.0)
         off = timestamp - self.due(k)
-        tol = self.tolerance
+        tol = self.tolerance + EPS
+        spacing = timestamp - self.last
         if off < -tol:
-            return Tick(False, k, off)
+            early = (spacing >= 0.5 * self.step - EPS and off >= -EARLY_S - EPS
+                     and abs(off + spacing) > abs(off) + tol)
+            return Tick(early, k, off)
         if off <= tol:
-            spacing = timestamp - self.last
             return Tick(not abs(off + spacing) < abs(off), k, off)
         return Tick(True, k, off, late=True)
 
@@ -85,7 +101,7 @@ class KeyframeClock:
         """Apply ``tick`` (from :meth:`decide` with the same ``timestamp``)."""
         if self.last is None:
             self._anchor = (float(timestamp), 0)
-        elif tick.late:
+        elif tick.late and tick.offset > EARLY_S + EPS:
             self._anchor = (float(timestamp), tick.step)
         self.last = float(timestamp)
         if tick.keyframe:
@@ -121,10 +137,13 @@ class LateKeyframes:
         if self.rate_said or len(self.run) < RATE_WARN_STEPS:
             return None
         self.rate_said = True
-        mean = sum(o for _, o in self.run) / len(self.run)
+        stamps = [t for t, _ in self.run]
+        spacing = (stamps[-1] - stamps[0]) / (len(stamps) - 1)
+        lo, hi = min(o for _, o in self.run), max(o for _, o in self.run)
+        late = f"about {lo:.3f} s" if hi - lo < 5e-4 else f"{lo:.3f}-{hi:.3f} s"
         return "rate", (f"the frames miss the network's {self.step:g} s steps: the keyframes at "
-                        f"{', '.join(f'{t:g}' for t, _ in self.run)} s each came about "
-                        f"{mean:.3f} s late (past the {self.tolerance:g} s tolerance), so every "
-                        f"step the network takes is {100 * mean / self.step:.0f} % long and so "
+                        f"{', '.join(f'{t:g}' for t in stamps)} s came {late} late (past the "
+                        f"{self.tolerance:g} s tolerance), so every step the network takes is "
+                        f"{100 * (spacing / self.step - 1):.0f} % long and so "
                         "are its speeds; give frames at 25 Hz or more, or at a multiple of "
                         "2.5 Hz (a file at this rate is refused)")

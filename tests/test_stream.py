@@ -286,13 +286,49 @@ def test_the_stream_clock_survives_jitter_and_dropped_frames():
         tick = c.decide(s)
         c.commit(s, tick)
         picks.append((tick.keyframe, tick.step, tick.late))
-    # 0.385 and 0.79 lie within 0.02 s of their steps (0.4, 0.8); 1.17 is early for 1.2;
-    # 1.186 is within, but the next frame (one spacing later, 1.202) would be nearer: it waits
-    # and 1.203 is taken; the frame of the step at 1.6 is missing, 1.65 is late: taken, and
-    # the clock starts again from it
-    assert picks == [(True, 0, False), (True, 1, False), (True, 2, False), (False, 3, False),
-                     (False, 3, False), (True, 3, False), (False, 4, False), (True, 4, True)]
-    assert c.due(5) == pytest.approx(2.05)
+    # 0.385 and 0.79 lie within 0.02 s of their steps (0.4, 0.8); 1.17 is 0.03 s early for
+    # 1.2, but 0.38 s after the last frame, whose spacing puts the next at 1.55: it is taken
+    # (rule 2); 1.186, 1.203 and 1.5 (0.1 s early) are no keyframe of the step at 1.6, whose
+    # frame is missing; 1.65 is late (0.05 s): taken, and the due times stay; 2.2 is 0.2 s
+    # late for 2.0: taken, and the clock starts again from it
+    for s in (2.2,):
+        tick = c.decide(s)
+        c.commit(s, tick)
+        picks.append((tick.keyframe, tick.step, tick.late))
+    assert picks == [(True, 0, False), (True, 1, False), (True, 2, False), (True, 3, False),
+                     (False, 4, False), (False, 4, False), (False, 4, False), (True, 4, True),
+                     (True, 5, True)]
+    assert c.due(6) == pytest.approx(2.6)
+    # a dense stream never takes a frame early: 1.14 and 1.17 (after 1.1) wait for 1.203
+    d = KeyframeClock()
+    keys = []
+    for s in (0.0, 0.4, 0.8, 1.1, 1.14, 1.17, 1.203):
+        tick = d.decide(s)
+        d.commit(s, tick)
+        keys.append(tick.keyframe)
+    assert keys == [True, True, True, False, False, False, True] and d.next_step == 4
+
+
+def test_a_sparse_stream_with_jitter_loses_no_step():
+    """2.5 Hz with up to 50 ms of jitter (seeded): every frame is its step's keyframe, none
+    late, the due times stay on the first frame's grid; a frame exactly 0.02 s early (1.18
+    against 3 * 0.4 in floating point) is within the tolerance."""
+    rng = np.random.default_rng(3)
+    stamps = 0.4 * np.arange(16) + np.r_[0.0, rng.uniform(-0.05, 0.05, 15)]
+    c = KeyframeClock()
+    ticks = []
+    for s in stamps:
+        ticks.append(c.decide(float(s)))
+        c.commit(float(s), ticks[-1])
+    assert [(t.keyframe, t.step) for t in ticks] == [(True, k) for k in range(16)]
+    assert min(t.offset for t in ticks) < -0.02  # some came past the tolerance early
+    assert max(t.offset for t in ticks) > 0.02  # and some late
+    assert c.due(16) == pytest.approx(6.4)
+    e = KeyframeClock()
+    for s in (0.0, 0.4, 0.8, 1.18):
+        tick = e.decide(s)
+        e.commit(s, tick)
+    assert tick.keyframe and tick.step == 3 and abs(tick.offset + 0.02) < 1e-12
 
 
 def test_importing_the_package_stays_cheap():
@@ -379,6 +415,7 @@ def test_a_rate_that_misses_the_steps_warns_once_a_dropped_frame_does_not(est):
     slow = run(7)
     assert len(slow) == 1 and slow[0].category is StreamRateWarning
     assert "keyframes at 0.428571, 0.857143, 1.28571 s" in str(slow[0].message)
+    assert "came 0.029-0.086 s late" in str(slow[0].message)
     assert "7 % long" in str(slow[0].message)
     assert run(25) == [] and run(30) == [] and run(10) == []
     assert run(25, skip={10}) == []  # one late keyframe (0.04 s): a dropped frame, no rate
