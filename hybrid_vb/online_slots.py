@@ -21,11 +21,16 @@ class SlotsMixin:
     def slot(self, key: int) -> int:
         """The slot of track ``key`` (an int), given out on first use."""
         n = self.tracks.slot(key)
-        for old, node in self.tracks.take_forgotten():  # its node now is another track's
+        self.drop_forgotten()
+        return n
+
+    def drop_forgotten(self) -> None:
+        """Drop what is kept of the retired keys the slots forgot (their nodes may be another
+        track's now)."""
+        for old, node in self.tracks.take_forgotten():
             self._retired_rows.pop(old, None)
             self.heights.samples.pop(node, None)
             self.aspects.forget(node)
-        return n
 
     def retire_dead(self, min_dead: int | None = None) -> dict[int, int] | None:
         """Give back the slots nothing reads any more (:func:`hybrid_vb.slot_retire.

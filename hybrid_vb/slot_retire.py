@@ -102,6 +102,7 @@ def retire_dead(core, min_dead: int | None = None) -> dict[int, int] | None:
     for n in dead:
         core._retired_rows[core.tracks.key[n]] = pack_row(core.st, n)
     remap = core.tracks.retire(dead)
+    core.drop_forgotten()  # beyond track_slots.MAX_RETIRED
     keep = torch.tensor(sorted(remap, key=remap.get), dtype=torch.int64)
     core.net.keep_slots(keep)
     core.st = select_state(core.st, keep)

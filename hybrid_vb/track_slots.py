@@ -10,12 +10,18 @@ A live stream's tracker hands out new ids for as long as it runs. :meth:`TrackSl
 takes the slots of tracks nothing holds any more (the caller says which) out of the layout, so
 the slots, and with them the network's per-step work, stay as many as the tracks still held;
 a retired key keeps its node (reserved) until it comes back or, when the nodes run out
-(``SLOT`` of them), the oldest retired key is forgotten (:meth:`take_forgotten`).
+(``SLOT`` of them) or more than :data:`MAX_RETIRED` keys are retired, the oldest retired key
+is forgotten (:meth:`take_forgotten`): what is kept of a track (about 4 kB: its height and
+box-shape samples, its packed network row) stays bounded on a stream that runs for days.
 """
 
 from __future__ import annotations
 
 from .smoother import SLOT, Prediction
+
+#: retired keys kept (oldest forgotten beyond): a key that comes back after this many others
+#: were retired starts afresh
+MAX_RETIRED = 10_000
 
 
 class TrackSlots:
@@ -63,6 +69,8 @@ class TrackSlots:
             self.retired[key] = node
             self._reserved.add(node)
             del self.slots[key]
+        while len(self.retired) > MAX_RETIRED:
+            self._forget_oldest()
         self.node = [self.node[n] for n in keep]
         self.key = [self.key[n] for n in keep]
         self.slots = {k: i for i, k in enumerate(self.key)}
@@ -92,7 +100,11 @@ class TrackSlots:
             return self._spare
         if not self.retired:
             raise ValueError(f"more than {SLOT} tracks held at once")
-        key = next(iter(self.retired))  # the oldest retired key is forgotten
+        return self._forget_oldest()
+
+    def _forget_oldest(self) -> int:
+        """Forget the oldest retired key (:meth:`take_forgotten` reports it); its node."""
+        key = next(iter(self.retired))
         node = self.retired.pop(key)
         self._reserved.discard(node)
         self._forgotten.append((key, node))

@@ -36,3 +36,23 @@ def test_too_many_tracks_is_a_clear_error():
     with pytest.raises(ValueError, match="more than"):
         ts.slot(-3)
     assert -3 not in ts.slots  # the failed key left nothing behind
+
+
+def test_retired_keys_beyond_the_cap_are_forgotten_oldest_first(monkeypatch):
+    """More than MAX_RETIRED retired keys: the oldest are forgotten (take_forgotten reports
+    them, their nodes free again) and come back afresh; the newer ones get their nodes back."""
+    from hybrid_vb import track_slots
+
+    monkeypatch.setattr(track_slots, "MAX_RETIRED", 3)
+    ts = TrackSlots()
+    for k in (-1, -2, -3, -4, -5):
+        ts.slot(k)
+    ts.take_pending()
+    nodes = dict(zip(ts.key, ts.node))
+    ts.retire([0, 1])  # -1, -2
+    assert ts.take_forgotten() == []
+    ts.retire([0, 1, 2])  # -3, -4, -5: five retired, two over the cap
+    assert ts.take_forgotten() == [(-1, nodes[-1]), (-2, nodes[-2])]
+    assert list(ts.retired) == [-3, -4, -5]
+    assert ts.slot(-4) == 0 and ts.node[0] == nodes[-4]  # kept: its node back
+    assert ts.slot(-1) == 1 and ts.node[1] != nodes[-1] or nodes[-1] not in ts._reserved
