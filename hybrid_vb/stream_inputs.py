@@ -93,24 +93,44 @@ def _parse_odometry(odometry):
     return r, s
 
 
+def _numbers(value, name: str, what: str) -> np.ndarray:
+    """``value`` as float64 when it is a real number or an array of them (no strings, no
+    bools), else a :class:`StreamInputError` naming ``name``, which must be ``what``."""
+    try:
+        a = np.asarray(value)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.dtype.kind not in "fiu":
+        raise StreamInputError(f"{name} must be {what}, got {value!r}")
+    return a.astype(np.float64)
+
+
+def _metres(value, name: str) -> float:
+    """``value`` as one float (m), else a :class:`StreamInputError` naming ``name``."""
+    a = _numbers(value, name, "a number of metres")
+    if a.shape != ():
+        raise StreamInputError(f"{name} must be one number of metres, got {value!r}")
+    return float(a)
+
+
 def _camera_args(intrinsics, image_size, camera_height, pedestrian_height):
     """Checked ``(intrinsics (3, 3), image_size (2,), camera_height, pedestrian_height)``."""
     from types import SimpleNamespace
 
     from .inputs import check_camera
 
-    try:
-        K = np.asarray(intrinsics, dtype=np.float64)
-        size = np.asarray(image_size, dtype=np.float64)
-        h, ph = float(camera_height), float(pedestrian_height)
-    except (TypeError, ValueError):
-        raise StreamInputError("intrinsics (3, 3), image_size (2,), camera_height and "
-                               "pedestrian_height must be numbers") from None
+    K = _numbers(intrinsics, "intrinsics", "a (3, 3) pinhole matrix of numbers (px)")
+    size = _numbers(image_size, "image_size", "(width, height), whole numbers of pixels")
+    h, ph = _metres(camera_height, "camera_height"), _metres(pedestrian_height,
+                                                             "pedestrian_height")
     if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
         raise StreamInputError("intrinsics must be a finite (3, 3) pinhole matrix with fx, fy "
                                "> 0")
     if size.shape != (2,) or not np.isfinite(size).all() or (size <= 0).any():
         raise StreamInputError(f"image_size must be (width, height) > 0, got {size.tolist()}")
+    if (size != np.round(size)).any():
+        raise StreamInputError(f"image_size must be whole numbers of pixels, got "
+                               f"{size.tolist()}")
     if not (np.isfinite(h) and h > 0):
         raise StreamInputError(f"camera_height must be > 0 m, got {h}")
     cam = SimpleNamespace(intrinsics=K, image_size=size.astype(np.int64), camera_height=h,

@@ -1,0 +1,42 @@
+"""The streaming API's checks beyond a malformed argument (hybrid_vb.stream_checks): the
+constructor refuses non-numbers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybrid_vb import OnlineEstimator, StreamInputError
+from hybrid_vb.data.mot import camera_intrinsics
+from hybrid_vb.smooth import Estimator
+
+K = camera_intrinsics(369.5, 369.5, 640, 360)
+
+
+@pytest.fixture(scope="module")
+def est():
+    return Estimator()
+
+
+@pytest.mark.parametrize("kw, words", [
+    (dict(image_size=(1280.5, 720)), r"^image_size must be whole numbers of pixels, got "
+                                     r"\[1280\.5, 720\.0\]$"),
+    (dict(image_size=("1280", "720")), r"^image_size must be \(width, height\)"),
+    (dict(camera_height="1.6"), r"^camera_height must be a number of metres, got '1\.6'$"),
+    (dict(camera_height=[1.6]), r"^camera_height must be one number of metres"),
+    (dict(pedestrian_height="1.7"), r"^pedestrian_height must be a number of metres"),
+    (dict(pedestrian_height=True), r"^pedestrian_height must be a number of metres"),
+    (dict(intrinsics=K.astype(str)), r"^intrinsics must be a \(3, 3\) pinhole matrix of "
+                                     r"numbers"),
+])
+def test_the_constructor_refuses_what_is_not_a_number(est, kw, words):
+    args = dict(intrinsics=K, image_size=(1280, 720), camera_height=1.6, estimator=est) | kw
+    with pytest.raises(StreamInputError, match=words):
+        OnlineEstimator(**args)
+
+
+def test_the_constructor_takes_numpy_numbers_and_whole_floats(est):
+    o = OnlineEstimator(K, np.array([1280.0, 720.0]), np.float32(1.6),
+                        pedestrian_height=np.float64(1.7), estimator=est)
+    assert o.camera.image_size.tolist() == [1280, 720] and o.camera.camera_height == \
+        pytest.approx(1.6)
