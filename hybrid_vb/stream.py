@@ -25,6 +25,7 @@ are copies: the caller may change them.
 from __future__ import annotations
 
 import numbers
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -55,6 +56,8 @@ class StreamGapWarning(UserWarning):
     may jump. Silence it with ``warnings.simplefilter("ignore", StreamGapWarning)``."""
 
 
+#: what the gap warning adds: every keyframe of a stream stamped in milliseconds is a gap
+SECONDS_NOTE = " (timestamps are in seconds: stamps in milliseconds make every step a gap)"
 
 
 class StreamRateWarning(UserWarning):
@@ -269,12 +272,7 @@ class OnlineEstimator:
                     cut_slots.add(n)
         self._clock.commit(stamp, tick)
         said = self._late.see(stamp, tick) if tick.keyframe and not first else None
-        if said is not None:
-            import warnings
-
-            kind, message = said
-            warnings.warn(message, StreamGapWarning if kind == "gap" else StreamRateWarning,
-                          stacklevel=2)
+        _say(_late_notes(said))
         if not first:
             self._odometry.append(odo)
         if not tick.keyframe:
@@ -351,6 +349,24 @@ class OnlineEstimator:
 
 
 # ---------------------------------------------------------------------- argument checks
+def _late_notes(said) -> list[tuple[type, str]]:
+    """The clock's ``(kind, message)`` of a late keyframe (:class:`~hybrid_vb.clock.
+    LateKeyframes`; None: none) as ``[(warning class, message)]``."""
+    if said is None:
+        return []
+    kind, message = said
+    if kind == "gap":
+        return [(StreamGapWarning, message + SECONDS_NOTE)]
+    return [(StreamRateWarning, message)]
+
+
+def _say(notes) -> None:
+    """Warn each ``(warning class, message)`` of ``notes``, at the line that called
+    :meth:`OnlineEstimator.update`."""
+    for kind, message in notes:
+        warnings.warn(message, kind, stacklevel=3)
+
+
 def _relative(camera: np.ndarray, positions: dict, ids) -> dict:
     """id -> (2,): the positions of ``ids`` (those in ``positions``) in the ground frame of
     ``camera`` (3,) (FORMAT.md: x forward, y left)."""

@@ -435,7 +435,8 @@ def test_a_long_stop_suggests_reset(est):
     said = [str(w.message) for w in got]
     assert len(said) == 2 and "reset()" not in said[0]
     assert said[1].endswith("the estimate may jump; after a stop this long, reset() starts "
-                            "afresh")
+                            "afresh (timestamps are in seconds: stamps in milliseconds make "
+                            "every step a gap)")
 
 
 def test_an_uncalibrated_checkpoint_is_warned_of_as_smooth_does(tmp_path, capsys):

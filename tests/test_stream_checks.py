@@ -1,16 +1,17 @@
 """The streaming API's checks beyond a malformed argument (hybrid_vb.stream_checks): the
-constructor refuses non-numbers."""
+constructor refuses non-numbers, the gap warning says the stamps are seconds."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from hybrid_vb import OnlineEstimator, StreamInputError
+from hybrid_vb import OnlineEstimator, StreamGapWarning, StreamInputError
 from hybrid_vb.data.mot import camera_intrinsics
 from hybrid_vb.smooth import Estimator
 
 K = camera_intrinsics(369.5, 369.5, 640, 360)
+GOOD = {1: [600.0, 400.0, 640.0, 500.0]}  # feet below the horizon row 360: usable
 
 
 @pytest.fixture(scope="module")
@@ -40,3 +41,11 @@ def test_the_constructor_takes_numpy_numbers_and_whole_floats(est):
                         pedestrian_height=np.float64(1.7), estimator=est)
     assert o.camera.image_size.tolist() == [1280, 720] and o.camera.camera_height == \
         pytest.approx(1.6)
+
+
+def test_the_gap_warning_says_stamps_are_seconds(est):
+    o = OnlineEstimator(K, (1280, 720), 1.6, refine=False, estimator=est)
+    o.update(GOOD, 0)
+    with pytest.warns(StreamGapWarning, match=r"frame at 40 s comes 39\.60 s .*\(timestamps "
+                      r"are in seconds: stamps in milliseconds make every step a gap\)$"):
+        o.update(GOOD, 40)  # 40 ms meant
