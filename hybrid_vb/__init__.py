@@ -16,10 +16,10 @@ __version__ = "0.1.0"
 
 _LAZY = {"OnlineEstimator": "stream", "FrameEstimate": "stream",
          "StreamInputError": "stream", "StreamGapWarning": "stream",
-         "StreamRateWarning": "stream"}
+         "StreamRateWarning": "stream", "StreamCopyError": "stream"}
 
 __all__ = ["OnlineEstimator", "FrameEstimate", "StreamInputError", "StreamGapWarning",
-           "StreamRateWarning", "__version__"]
+           "StreamRateWarning", "StreamCopyError", "__version__"]
 
 
 def __getattr__(name: str):

@@ -37,6 +37,8 @@ from .clock import RATE_WARN_STEPS as RATE_WARN_STEPS
 from .clock import KeyframeClock, LateKeyframes
 from .errors import HybridVBError
 from .records import FrameRecord, is_spd, sym
+from .stream_checks import StreamCopyError as StreamCopyError  # re-exported
+from .stream_checks import refuse_copy
 from .stream_inputs import (  # noqa: F401 (StreamInputError, _compose: re-exported)
     StreamInputError,
     _camera_args,
@@ -130,8 +132,11 @@ class OnlineEstimator:
     ``window``).
 
     Loading a checkpoint sets torch to one thread (``torch.set_num_threads(1)``), as the file
-    path does: the network is small and the timings are those of one core.
+    path does: the network is small and the timings are those of one core. It cannot be
+    pickled or copied (:class:`StreamCopyError`).
     """
+
+    __reduce__ = refuse_copy  # its GTSAM graph holds Python callbacks
 
     def __init__(self, intrinsics, image_size, camera_height, pedestrian_height=1.7,
                  checkpoint=None, refine: bool = True, window: int | None = None, *,

@@ -1,12 +1,16 @@
 """The streaming API's checks beyond a malformed argument (hybrid_vb.stream_checks): the
-constructor refuses non-numbers, the gap warning says the stamps are seconds."""
+constructor refuses non-numbers, an estimator cannot be pickled or copied, the gap warning
+says the stamps are seconds."""
 
 from __future__ import annotations
+
+import copy
+import pickle
 
 import numpy as np
 import pytest
 
-from hybrid_vb import OnlineEstimator, StreamGapWarning, StreamInputError
+from hybrid_vb import OnlineEstimator, StreamCopyError, StreamGapWarning, StreamInputError
 from hybrid_vb.data.mot import camera_intrinsics
 from hybrid_vb.smooth import Estimator
 
@@ -41,6 +45,18 @@ def test_the_constructor_takes_numpy_numbers_and_whole_floats(est):
                         pedestrian_height=np.float64(1.7), estimator=est)
     assert o.camera.image_size.tolist() == [1280, 720] and o.camera.camera_height == \
         pytest.approx(1.6)
+
+
+def test_an_estimator_cannot_be_pickled_or_copied(est):
+    o = OnlineEstimator(K, (1280, 720), 1.6, refine=False, estimator=est)
+    o.update(GOOD, 0.0)
+    for how in (pickle.dumps, copy.deepcopy, copy.copy):
+        with pytest.raises(StreamCopyError, match=r"^an OnlineEstimator cannot be pickled or "
+                           r"copied \(its GTSAM graph holds Python callbacks\); to start over "
+                           r"call reset\(\), or build a new estimator") as got:
+            how(o)
+        assert isinstance(got.value, TypeError) and "\n" not in str(got.value)
+    assert o.update(GOOD, 0.4).keyframe  # still the same estimator, going on
 
 
 def test_the_gap_warning_says_stamps_are_seconds(est):
