@@ -16,10 +16,11 @@ __version__ = "0.1.0"
 
 _LAZY = {"OnlineEstimator": "stream", "FrameEstimate": "stream",
          "StreamInputError": "stream", "StreamGapWarning": "stream",
-         "StreamRateWarning": "stream", "StreamCopyError": "stream"}
+         "StreamRateWarning": "stream", "StreamOdometryWarning": "stream",
+         "StreamCopyError": "stream"}
 
 __all__ = ["OnlineEstimator", "FrameEstimate", "StreamInputError", "StreamGapWarning",
-           "StreamRateWarning", "StreamCopyError", "__version__"]
+           "StreamRateWarning", "StreamOdometryWarning", "StreamCopyError", "__version__"]
 
 
 def __getattr__(name: str):

@@ -191,7 +191,9 @@ class Estimator:
         be served raises :class:`ConfigError` naming ``where``. Unusable boxes are dropped
         first (:func:`hybrid_vb.inputs.drop_unusable_boxes`, the centre clause as
         :meth:`centre_rule`; ``dropped_boxes`` (T, N) bool in
-        the result's extras), a file with none usable refused (:class:`FormatError`); an
+        the result's extras), a file with none usable refused (:class:`FormatError`);
+        implausible odometry rows are not used, with a warning
+        (:func:`hybrid_vb.stream_checks.gate_file_odometry`); an
         estimate that is not finite raises :class:`EstimationError`. ``progress(t)`` counts
         keyframes."""
         from dataclasses import replace
@@ -202,6 +204,7 @@ class Estimator:
         from .inputs import drop_unusable_boxes
         from .odometry import dead_reckoning, place_on
         from .result import tidy_result
+        from .stream_checks import gate_file_odometry
 
         if protocol not in ("rollout", "one-step"):
             raise ConfigError(f"protocol must be 'rollout' or 'one-step', got {protocol!r}")
@@ -212,6 +215,7 @@ class Estimator:
         if seq.odometry is not None and not self.odometry:
             seq = replace(seq, odometry=None, odometry_sigma=None)
         digest = input_digest(seq)  # of the inputs the run reads (odometry off: without it)
+        seq = gate_file_odometry(seq, where)  # implausible readings: none, with a warning
         usable, dropped = drop_unusable_boxes(seq, where=where,
                                               centre=self.centre_rule(protocol))
         kf = plan_keyframes(seq.dt, seq.T, where=where)

@@ -37,8 +37,11 @@ from .clock import RATE_WARN_STEPS as RATE_WARN_STEPS
 from .clock import KeyframeClock, LateKeyframes
 from .errors import HybridVBError
 from .records import FrameRecord, is_spd, sym
-from .stream_checks import StreamCopyError as StreamCopyError  # re-exported
-from .stream_checks import refuse_copy
+from .stream_checks import MAX_ODOMETRY_SPEED as MAX_ODOMETRY_SPEED  # re-exported: the docs
+from .stream_checks import MAX_YAW_RATE as MAX_YAW_RATE
+from .stream_checks import StreamCopyError as StreamCopyError
+from .stream_checks import StreamOdometryWarning as StreamOdometryWarning
+from .stream_checks import gate_reading, refuse_copy
 from .stream_inputs import (  # noqa: F401 (StreamInputError, _compose: re-exported)
     StreamInputError,
     _camera_args,
@@ -228,7 +231,9 @@ class OnlineEstimator:
         of the frames between two keyframes are composed on SE(2) (only the yaws, summed,
         where a frame of the span reads no translation; none where a frame has no yaw) and
         their sigmas added in quadrature (``sigma * sqrt(frames)`` for a constant one), as the
-        file path does. The reading given with the first frame is ignored. Given an
+        file path does. The reading given with the first frame is ignored; one implausibly fast
+        (:data:`MAX_ODOMETRY_SPEED`, :data:`MAX_YAW_RATE`) is taken as all NaN and warned of
+        (:class:`StreamOdometryWarning`). Given an
         ``estimator=Estimator(odometry_ramps="scaled")`` (as ``smooth --odometry-ramps
         scaled``) the sigma also scales the covariances' odometry drift ramps (the
         position's by the first full reading's, the yaw's by each keyframe step's:
@@ -257,7 +262,7 @@ class OnlineEstimator:
                                               self.estimator.centre_rule("rollout"),
                                               self._moved)
         cut = cut if _cut is None else _cut  # the file path's, judged at its import
-        odo = _parse_odometry(odometry)
+        odo, odo_notes = gate_reading(_parse_odometry(odometry), stamp, self._clock.last)
         # everything is checked: from here on the call changes the estimator
         usable = {i: b for i, b in parsed.items() if i not in dropped}
         first = self._clock.last is None
@@ -277,7 +282,7 @@ class OnlineEstimator:
                     cut_slots.add(n)
         self._clock.commit(stamp, tick)
         said = self._late.see(stamp, tick) if tick.keyframe and not first else None
-        _say(_late_notes(said))
+        _say(_late_notes(said) + odo_notes)
         if not first:
             self._odometry.append(odo)
         if not tick.keyframe:

@@ -1,19 +1,36 @@
-"""The streaming API's checks beyond a malformed argument (hybrid_vb.stream_checks): the
-constructor refuses non-numbers, an estimator cannot be pickled or copied, the gap warning
-says the stamps are seconds."""
+"""The streaming API's checks beyond a malformed argument (hybrid_vb.stream_checks): an
+implausible odometry reading is not used and named, the constructor refuses non-numbers, an
+estimator cannot be pickled or copied, the gap warning says the stamps are seconds."""
 
 from __future__ import annotations
 
 import copy
 import pickle
+import warnings
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from hybrid_vb import OnlineEstimator, StreamCopyError, StreamGapWarning, StreamInputError
+from hybrid_vb import (
+    OnlineEstimator,
+    StreamCopyError,
+    StreamGapWarning,
+    StreamInputError,
+    StreamOdometryWarning,
+)
 from hybrid_vb.data.mot import camera_intrinsics
+from hybrid_vb.feed import frame_boxes
+from hybrid_vb.sequence import load_sequence
 from hybrid_vb.smooth import Estimator
+from hybrid_vb.stream_checks import (
+    MAX_ODOMETRY_SPEED,
+    gate_file_odometry,
+    gate_reading,
+)
 
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 K = camera_intrinsics(369.5, 369.5, 640, 360)
 GOOD = {1: [600.0, 400.0, 640.0, 500.0]}  # feet below the horizon row 360: usable
 
@@ -21,6 +38,96 @@ GOOD = {1: [600.0, 400.0, 640.0, 500.0]}  # feet below the horizon row 360: usab
 @pytest.fixture(scope="module")
 def est():
     return Estimator()
+
+
+@pytest.fixture(scope="module")
+def wheel():
+    return load_sequence(EXAMPLES / "students_wheel.npz").first_frames(14)
+
+
+def feed(est, seq, odometry, refine=True, wheel_odometry=True, intrinsics=None):
+    """The estimates of ``seq`` fed frame by frame (as feed.run_file) with ``odometry`` rows,
+    and the warnings of the library's odometry class."""
+    o = OnlineEstimator(seq.intrinsics if intrinsics is None else intrinsics, seq.image_size,
+                        seq.camera_height, seq.pedestrian_height, refine=refine, estimator=est,
+                        wheel_odometry=wheel_odometry)
+    with warnings.catch_warnings(record=True) as got:
+        warnings.simplefilter("always")
+        out = [o.update(frame_boxes(seq, i), i * float(seq.dt),
+                        None if odometry is None or i == 0 else (odometry[i - 1],
+                                                                 seq.odometry_sigma))
+               for i in range(seq.T)]
+    said = [w for w in got if issubclass(w.category, StreamOdometryWarning)]
+    return out, said
+
+
+def same(a, b) -> bool:
+    """Two runs' estimates equal bit for bit."""
+    for x, y in zip(a, b, strict=True):
+        if not (np.array_equal(x.camera, y.camera) and np.array_equal(x.camera_cov,
+                                                                        y.camera_cov)
+                and x.positions.keys() == y.positions.keys()
+                and all(np.array_equal(x.positions[i], y.positions[i])
+                        and np.array_equal(x.positions_cov[i], y.positions_cov[i])
+                        for i in x.positions)):
+            return False
+    return True
+
+
+def test_an_implausible_odometry_reading_is_not_used_and_named(est, wheel):
+    base, said = feed(est, wheel, wheel.odometry)
+    assert said == []  # the shipped readings are all plausible
+    jump, nan, small = (wheel.odometry.copy() for _ in range(3))
+    jump[10, 0] += 50.0  # 50 m in 0.4 s: the reading of frame 11, at 4.4 s
+    nan[10] = np.nan
+    small[10, 0] += 1.0  # 2.5 m/s more: plausible, used
+    got, said = feed(est, wheel, jump)
+    assert len(said) == 1 and said[0].category is StreamOdometryWarning
+    msg = str(said[0].message)
+    assert msg.startswith(f"frame at 4.4 s: odometry reading [{jump[10, 0]:.6g}, ")
+    assert f"MAX_ODOMETRY_SPEED {MAX_ODOMETRY_SPEED:g} m/s" in msg and "not used" in msg
+    ref, said_nan = feed(est, wheel, nan)
+    assert said_nan == [] and same(got, ref)  # the jump is as no reading, bit for bit
+    assert not same(got, base)
+    used, said_small = feed(est, wheel, small)
+    assert said_small == [] and not same(used, ref) and not same(used, base)
+    assert abs(used[11].camera[0] - base[11].camera[0]) < 1.5  # no 50 m
+
+
+def test_the_gate_reads_each_reading_over_its_own_frame_spacing():
+    sigma = np.array([0.01, 0.01, 0.004])
+    # at 25 fps a reading is one frame's motion: 0.3 m in 0.04 s is 7.5 m/s, 0.5 m 12.5 m/s
+    ok = (np.array([0.3, 0.0, 0.0]), sigma)
+    assert gate_reading(ok, 1.04, 1.0) == (ok, [])
+    for r in ([0.5, 0.0, 0.0], [0.0, 0.0, 0.5], [np.nan, np.nan, 0.5]):  # also a gyro's yaw
+        (reading, s), notes = gate_reading((np.array(r), sigma), 1.04, 1.0)
+        assert np.isnan(reading).all() and s is sigma and len(notes) == 1
+        assert notes[0][0] is StreamOdometryWarning and "frame at 1.04 s" in notes[0][1]
+    assert "rad/s" in notes[0][1] and "m/s" not in notes[0][1]
+    assert gate_reading((np.array([50.0, 0, 0]), sigma), 0.0, None)[1] == []  # 1st: ignored
+
+
+def test_a_files_implausible_row_is_not_used_and_named(est, wheel):
+    assert gate_file_odometry(wheel, "w.npz") is wheel  # plausible rows: the file as it is
+    jump, nan = wheel.odometry.copy(), wheel.odometry.copy()
+    jump[10, 0] += 50.0
+    nan[10] = np.nan
+    with pytest.warns(StreamOdometryWarning, match=r"^w\.npz: key 'odometry': step 10 \(frame "
+                      r"10 -> 11\): odometry reading \[50\.\d+, .*not used") as got:
+        res = est.run(replace(wheel, odometry=jump), "rollout", True, where="w.npz")[0]
+    assert len([w for w in got if w.category is StreamOdometryWarning]) == 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", StreamOdometryWarning)
+        ref = est.run(replace(wheel, odometry=nan), "rollout", True, where="w.npz")[0]
+    for k in ("camera", "positions", "camera_cov", "positions_cov", "raw_camera",
+              "raw_positions", "odometry_camera"):
+        a = getattr(res, k) if hasattr(res, k) else res.extras[k]
+        b = getattr(ref, k) if hasattr(ref, k) else ref.extras[k]
+        assert np.array_equal(a, b, equal_nan=True), k
+    two = jump.copy()
+    two[3, 1] = 9.0
+    with pytest.warns(StreamOdometryWarning, match=r"2 rows not used, the first: step 3 "):
+        gate_file_odometry(replace(wheel, odometry=two), "w.npz")
 
 
 @pytest.mark.parametrize("kw, words", [
