@@ -39,9 +39,10 @@ from .errors import HybridVBError
 from .records import FrameRecord, is_spd, sym
 from .stream_checks import MAX_ODOMETRY_SPEED as MAX_ODOMETRY_SPEED  # re-exported: the docs
 from .stream_checks import MAX_YAW_RATE as MAX_YAW_RATE
+from .stream_checks import NO_FULL_READING_STEPS as NO_FULL_READING_STEPS
 from .stream_checks import StreamCopyError as StreamCopyError
 from .stream_checks import StreamOdometryWarning as StreamOdometryWarning
-from .stream_checks import gate_reading, refuse_copy
+from .stream_checks import StreamWatch, gate_reading, refuse_copy
 from .stream_inputs import (  # noqa: F401 (StreamInputError, _compose: re-exported)
     StreamInputError,
     _camera_args,
@@ -136,9 +137,10 @@ class OnlineEstimator:
 
     Loading a checkpoint sets torch to one thread (``torch.set_num_threads(1)``), as the file
     path does: the network is small and the timings are those of one core. It cannot be
-    pickled or copied (:class:`StreamCopyError`).
+    pickled or copied (:class:`StreamCopyError`); its warnings: :mod:`hybrid_vb.stream_checks`.
     """
 
+    _file = False  # a file's feed (_FileFeed): the file's own rules judged its inputs
     __reduce__ = refuse_copy  # its GTSAM graph holds Python callbacks
 
     def __init__(self, intrinsics, image_size, camera_height, pedestrian_height=1.7,
@@ -191,8 +193,9 @@ class OnlineEstimator:
     def _for_file(cls, estimator, seq, refine: bool, smoothed: str, wheel_odometry: bool):
         """The file path's estimator for ``seq`` (its camera; the fixed-lag reads ``smoothed``
         = "values" / "covariances" kept in the records)."""
-        est = cls(seq.intrinsics, seq.image_size, seq.camera_height, seq.pedestrian_height,
-                  refine=refine, wheel_odometry=wheel_odometry, estimator=estimator)
+        est = _FileFeed(seq.intrinsics, seq.image_size, seq.camera_height,
+                        seq.pedestrian_height, refine=refine, wheel_odometry=wheel_odometry,
+                        estimator=estimator)
         est._smoothed = smoothed
         est._retire = False  # slot = column of the file (_columns): never renumbered
         # boxes import-mot undistorted or levelled: the outside clause was judged on the raw
@@ -215,6 +218,7 @@ class OnlineEstimator:
         self._clock = KeyframeClock()
         self._late = LateKeyframes(self._clock.tolerance)  # what the warnings say
         self._odometry: list = []  # readings since the last keyframe
+        self._watch = StreamWatch(self.wheel_odometry, enabled=not self._file)
         self._keys: list[tuple[float, FrameEstimate]] = []  # the last two keyframes
         self.last_record: FrameRecord | None = None  # the core's record of the last keyframe
 
@@ -291,6 +295,7 @@ class OnlineEstimator:
         reading = _compose(self._odometry)
         self._odometry = []
         rec = core.step(slots, reading, cut=cut_slots)
+        _say(self._watch.keyframe(stamp, reading, first))
         self.last_record = rec
         est = self._keyframe_estimate(rec, stamp, tick.offset, dropped)
         self._keys = (self._keys + [(stamp, est)])[-2:]
@@ -356,6 +361,13 @@ class OnlineEstimator:
         """Slot -> column of ``track_ids`` (a file's) for every track given a slot."""
         col = {int(i): c for c, i in enumerate(track_ids)}
         return {n: col[i] for n, i in self._ids.items()}
+
+
+class _FileFeed(OnlineEstimator):
+    """The file path's estimator (:meth:`OnlineEstimator._for_file`): the file decided its
+    ``wheel_odometry`` from all its readings, so the stream's warning of it is off."""
+
+    _file = True
 
 
 # ---------------------------------------------------------------------- argument checks

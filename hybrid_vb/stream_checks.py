@@ -6,7 +6,13 @@ argument:
   reading is the motion between two input frames: at 25 fps over 0.04 s) is not used: it is
   taken as no reading (all NaN, its sigma kept) and named in a
   :class:`StreamOdometryWarning`; a file's such rows likewise (:func:`gate_file_odometry`);
+- ``wheel_odometry=True`` with no full ``[dx, dy, dyaw]`` reading in the first
+  :data:`NO_FULL_READING_STEPS` keyframe steps: the covariances assume full readings
+  (:class:`StreamOdometryWarning`, once);
 - an estimator pickled or copied, refused (:class:`StreamCopyError`, :func:`refuse_copy`).
+
+A file's feed (:func:`hybrid_vb.feed.run_file`) decides ``wheel_odometry`` from the whole file
+(:func:`hybrid_vb.feed.full_odometry`): the second is the live stream's alone.
 """
 
 from __future__ import annotations
@@ -19,11 +25,15 @@ from .errors import HybridVBError
 
 MAX_ODOMETRY_SPEED = 10.0  # m/s: a reading's translation over its frame spacing beyond this
 MAX_YAW_RATE = 10.0  # rad/s: a reading's yaw over its frame spacing beyond this
+#: keyframe steps without a full reading after which wheel_odometry=True is warned of
+NO_FULL_READING_STEPS = 5
 
 
 class StreamOdometryWarning(UserWarning):
     """An odometry reading implausible for a camera carried by a person or a robot (faster than
-    :data:`MAX_ODOMETRY_SPEED` or turning faster than :data:`MAX_YAW_RATE`) was not used."""
+    :data:`MAX_ODOMETRY_SPEED` or turning faster than :data:`MAX_YAW_RATE`) was not used, or
+    ``wheel_odometry=True`` had no full reading in its first :data:`NO_FULL_READING_STEPS`
+    keyframe steps (given once per estimator, and again after ``reset``)."""
 
 
 class StreamCopyError(HybridVBError, TypeError):
@@ -98,3 +108,32 @@ def gate_file_odometry(seq, where: str = "sequence"):
     odo = seq.odometry.copy()
     odo[bad] = np.nan
     return replace(seq, odometry=odo)
+
+
+# ---------------------------------------------------------------------- the run
+class StreamWatch:
+    """The checks an estimator makes keyframe by keyframe (module docstring): what it warns
+    of, and when; ``enabled=False`` (a file's feed): nothing."""
+
+    def __init__(self, wheel_odometry: bool, enabled: bool = True):
+        self.wheel = bool(wheel_odometry) and enabled
+        self.steps = 0  # keyframe steps so far without a full reading (while none came)
+        self.full_seen = False
+
+    def keyframe(self, stamp: float, reading, first: bool) -> list[tuple[type, str]]:
+        """``[(warning class, message)]`` after the keyframe at ``stamp`` with its step's
+        composed odometry ``reading`` (``(reading, sigma)`` or None)."""
+        out = []
+        if self.wheel and not self.full_seen:
+            if reading is not None and np.isfinite(reading[0]).all():
+                self.full_seen = True
+            elif not first:
+                self.steps += 1
+                if self.steps == NO_FULL_READING_STEPS:
+                    out.append((StreamOdometryWarning, (
+                        f"wheel_odometry=True, but no full [dx, dy, dyaw] reading came in the "
+                        f"first {self.steps} keyframe steps (to {stamp:g} s; none given, or a "
+                        "gyroscope's yaw alone): the covariances assume full readings and are "
+                        "too small without them; without a wheel's readings, construct with "
+                        "wheel_odometry=False")))
+        return out

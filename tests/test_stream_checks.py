@@ -1,6 +1,7 @@
 """The streaming API's checks beyond a malformed argument (hybrid_vb.stream_checks): an
-implausible odometry reading is not used and named, the constructor refuses non-numbers, an
-estimator cannot be pickled or copied, the gap warning says the stamps are seconds."""
+implausible odometry reading is not used and named, wheel_odometry=True without a full
+reading is warned of, the constructor refuses non-numbers, an estimator cannot be pickled or
+copied, the gap warning says the stamps are seconds."""
 
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ from hybrid_vb.sequence import load_sequence
 from hybrid_vb.smooth import Estimator
 from hybrid_vb.stream_checks import (
     MAX_ODOMETRY_SPEED,
+    NO_FULL_READING_STEPS,
     gate_file_odometry,
     gate_reading,
 )
@@ -128,6 +130,23 @@ def test_a_files_implausible_row_is_not_used_and_named(est, wheel):
     two[3, 1] = 9.0
     with pytest.warns(StreamOdometryWarning, match=r"2 rows not used, the first: step 3 "):
         gate_file_odometry(replace(wheel, odometry=two), "w.npz")
+
+
+def test_wheel_odometry_without_a_full_reading_is_warned_of_once(est, wheel):
+    gyro = wheel.odometry.copy()
+    gyro[:, :2] = np.nan
+    for odometry in (None, gyro):
+        _, said = feed(est, wheel, odometry, refine=False)
+        assert len(said) == 1 and said[0].category is StreamOdometryWarning
+        msg = str(said[0].message)
+        assert (f"first {NO_FULL_READING_STEPS} keyframe steps (to 2 s" in msg
+                and "covariances assume full readings" in msg
+                and "wheel_odometry=False" in msg)
+    assert feed(est, wheel, wheel.odometry, refine=False)[1] == []
+    assert feed(est, wheel, None, refine=False, wheel_odometry=False)[1] == []
+    late = gyro.copy()
+    late[3] = wheel.odometry[3]  # one full reading, at step 4: enough
+    assert feed(est, wheel, late, refine=False)[1] == []
 
 
 @pytest.mark.parametrize("kw, words", [
