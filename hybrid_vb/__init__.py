@@ -17,10 +17,11 @@ __version__ = "0.1.0"
 _LAZY = {"OnlineEstimator": "stream", "FrameEstimate": "stream",
          "StreamInputError": "stream", "StreamGapWarning": "stream",
          "StreamRateWarning": "stream", "StreamOdometryWarning": "stream",
-         "StreamCopyError": "stream"}
+         "StreamCameraWarning": "stream", "StreamCopyError": "stream"}
 
 __all__ = ["OnlineEstimator", "FrameEstimate", "StreamInputError", "StreamGapWarning",
-           "StreamRateWarning", "StreamOdometryWarning", "StreamCopyError", "__version__"]
+           "StreamRateWarning", "StreamOdometryWarning", "StreamCameraWarning",
+           "StreamCopyError", "__version__"]
 
 
 def __getattr__(name: str):

@@ -40,9 +40,11 @@ from .records import FrameRecord, is_spd, sym
 from .stream_checks import MAX_ODOMETRY_SPEED as MAX_ODOMETRY_SPEED  # re-exported: the docs
 from .stream_checks import MAX_YAW_RATE as MAX_YAW_RATE
 from .stream_checks import NO_FULL_READING_STEPS as NO_FULL_READING_STEPS
+from .stream_checks import UNUSABLE_KEYFRAMES as UNUSABLE_KEYFRAMES
+from .stream_checks import StreamCameraWarning as StreamCameraWarning
 from .stream_checks import StreamCopyError as StreamCopyError
 from .stream_checks import StreamOdometryWarning as StreamOdometryWarning
-from .stream_checks import StreamWatch, gate_reading, refuse_copy
+from .stream_checks import StreamWatch, gate_reading, refuse_copy, warn_principal_point
 from .stream_inputs import (  # noqa: F401 (StreamInputError, _compose: re-exported)
     StreamInputError,
     _camera_args,
@@ -151,6 +153,7 @@ class OnlineEstimator:
 
         self.camera = Camera(*_camera_args(intrinsics, image_size, camera_height,
                                            pedestrian_height))
+        warn_principal_point(self.camera, quiet=self._file)
         self.attitude = _parse_attitude((pitch, roll), ("pitch", "roll"))
         self.distortion = None
         if distortion is not None:
@@ -218,7 +221,7 @@ class OnlineEstimator:
         self._clock = KeyframeClock()
         self._late = LateKeyframes(self._clock.tolerance)  # what the warnings say
         self._odometry: list = []  # readings since the last keyframe
-        self._watch = StreamWatch(self.wheel_odometry, enabled=not self._file)
+        self._watch = StreamWatch(self.camera, self.wheel_odometry, enabled=not self._file)
         self._keys: list[tuple[float, FrameEstimate]] = []  # the last two keyframes
         self.last_record: FrameRecord | None = None  # the core's record of the last keyframe
 
@@ -295,7 +298,7 @@ class OnlineEstimator:
         reading = _compose(self._odometry)
         self._odometry = []
         rec = core.step(slots, reading, cut=cut_slots)
-        _say(self._watch.keyframe(stamp, reading, first))
+        _say(self._watch.keyframe(stamp, len(parsed), len(usable), reading, first))
         self.last_record = rec
         est = self._keyframe_estimate(rec, stamp, tick.offset, dropped)
         self._keys = (self._keys + [(stamp, est)])[-2:]
@@ -365,7 +368,8 @@ class OnlineEstimator:
 
 class _FileFeed(OnlineEstimator):
     """The file path's estimator (:meth:`OnlineEstimator._for_file`): the file decided its
-    ``wheel_odometry`` from all its readings, so the stream's warning of it is off."""
+    ``wheel_odometry`` from all its readings and its rules judged its camera and boxes
+    (:mod:`hybrid_vb.inputs`), so the stream's warnings of them are off."""
 
     _file = True
 

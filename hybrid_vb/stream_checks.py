@@ -1,5 +1,6 @@
 """What :class:`~hybrid_vb.stream.OnlineEstimator` refuses or warns of beyond a malformed
-argument:
+argument: input that is well formed but physically implausible, or a run that looks
+miscalibrated.
 
 - an odometry reading whose translation implies a speed above :data:`MAX_ODOMETRY_SPEED`, or
   whose yaw a rate above :data:`MAX_YAW_RATE`, over the time since the previous frame (each
@@ -9,10 +10,14 @@ argument:
 - ``wheel_odometry=True`` with no full ``[dx, dy, dyaw]`` reading in the first
   :data:`NO_FULL_READING_STEPS` keyframe steps: the covariances assume full readings
   (:class:`StreamOdometryWarning`, once);
-- an estimator pickled or copied, refused (:class:`StreamCopyError`, :func:`refuse_copy`).
+- :data:`UNUSABLE_KEYFRAMES` keyframes in a row whose every box was dropped as unusable (a wrong
+  calibration), once until a usable box comes again, and a principal point outside the image
+  at construction (:class:`StreamCameraWarning`);
+- and an estimator pickled or copied, refused (:class:`StreamCopyError`, :func:`refuse_copy`).
 
 A file's feed (:func:`hybrid_vb.feed.run_file`) decides ``wheel_odometry`` from the whole file
-(:func:`hybrid_vb.feed.full_odometry`): the second is the live stream's alone.
+(:func:`hybrid_vb.feed.full_odometry`) and keeps the file's own rules for its camera and boxes
+(:mod:`hybrid_vb.inputs`): the second and third are the live stream's alone.
 """
 
 from __future__ import annotations
@@ -27,6 +32,8 @@ MAX_ODOMETRY_SPEED = 10.0  # m/s: a reading's translation over its frame spacing
 MAX_YAW_RATE = 10.0  # rad/s: a reading's yaw over its frame spacing beyond this
 #: keyframe steps without a full reading after which wheel_odometry=True is warned of
 NO_FULL_READING_STEPS = 5
+#: keyframes in a row with boxes, none usable, after which the camera is warned of
+UNUSABLE_KEYFRAMES = 3
 
 
 class StreamOdometryWarning(UserWarning):
@@ -34,6 +41,12 @@ class StreamOdometryWarning(UserWarning):
     :data:`MAX_ODOMETRY_SPEED` or turning faster than :data:`MAX_YAW_RATE`) was not used, or
     ``wheel_odometry=True`` had no full reading in its first :data:`NO_FULL_READING_STEPS`
     keyframe steps (given once per estimator, and again after ``reset``)."""
+
+
+class StreamCameraWarning(UserWarning):
+    """The camera as given looks wrong: its principal point lies outside the image, or
+    :data:`UNUSABLE_KEYFRAMES` keyframes in a row had boxes and every one was dropped as
+    unusable (said once until a usable box comes again)."""
 
 
 class StreamCopyError(HybridVBError, TypeError):
@@ -115,14 +128,20 @@ class StreamWatch:
     """The checks an estimator makes keyframe by keyframe (module docstring): what it warns
     of, and when; ``enabled=False`` (a file's feed): nothing."""
 
-    def __init__(self, wheel_odometry: bool, enabled: bool = True):
+    def __init__(self, camera, wheel_odometry: bool, enabled: bool = True):
+        self.camera = camera
         self.wheel = bool(wheel_odometry) and enabled
+        self.enabled = enabled
         self.steps = 0  # keyframe steps so far without a full reading (while none came)
         self.full_seen = False
+        self.bad: list[tuple[float, int]] = []  # (stamp, boxes) of the keyframes in a row
+        self.bad_said = False
 
-    def keyframe(self, stamp: float, reading, first: bool) -> list[tuple[type, str]]:
-        """``[(warning class, message)]`` after the keyframe at ``stamp`` with its step's
-        composed odometry ``reading`` (``(reading, sigma)`` or None)."""
+    def keyframe(self, stamp: float, n_boxes: int, n_usable: int, reading,
+                 first: bool) -> list[tuple[type, str]]:
+        """``[(warning class, message)]`` after the keyframe at ``stamp`` with ``n_boxes``
+        boxes, ``n_usable`` of them usable, and its step's composed odometry ``reading``
+        (``(reading, sigma)`` or None)."""
         out = []
         if self.wheel and not self.full_seen:
             if reading is not None and np.isfinite(reading[0]).all():
@@ -136,4 +155,40 @@ class StreamWatch:
                         "gyroscope's yaw alone): the covariances assume full readings and are "
                         "too small without them; without a wheel's readings, construct with "
                         "wheel_odometry=False")))
+        if self.enabled and n_boxes:
+            if n_usable:
+                self.bad, self.bad_said = [], False
+            elif not self.bad_said:
+                self.bad.append((stamp, n_boxes))
+                if len(self.bad) == UNUSABLE_KEYFRAMES:
+                    self.bad_said = True
+                    out.append((StreamCameraWarning, self._unusable_text()))
+                    self.bad = []
         return out
+
+    def _unusable_text(self) -> str:
+        c = self.camera
+        K, (w, h) = c.intrinsics, c.image_size
+        n = sum(k for _, k in self.bad)
+        return (f"the keyframes at {', '.join(f'{t:g}' for t, _ in self.bad)} s had {n} boxes "
+                "and every one was dropped as unusable (FrameEstimate.dropped; FORMAT.md, "
+                "unusable boxes): the camera moves on the network's guess alone; check "
+                f"intrinsics (cx={K[0, 2]:g}, cy={K[1, 2]:g} px: swapped? feet must lie below "
+                f"row cy), image_size ({int(w)}, {int(h)}) and camera_height "
+                f"({c.camera_height:g} m), or a camera pitched up (pitch)")
+
+
+def warn_principal_point(camera, quiet: bool = False) -> None:
+    """A :class:`StreamCameraWarning` naming ``intrinsics`` when the principal point lies
+    outside the image (a file with it is not refused, :func:`hybrid_vb.inputs.check_camera`:
+    ``quiet`` for a file's feed)."""
+    K, (w, h) = camera.intrinsics, camera.image_size
+    cx, cy = float(K[0, 2]), float(K[1, 2])
+    if quiet or (0 <= cx <= w and 0 <= cy <= h):
+        return
+    import warnings
+
+    warnings.warn(f"intrinsics: principal point cx={cx:g}, cy={cy:g} px lies outside the "
+                  f"{int(w)} x {int(h)} image (cx and cy swapped, or another camera's "
+                  "image_size?): boxes are judged against it, those with feet above row cy "
+                  "are dropped", StreamCameraWarning, stacklevel=3)

@@ -1,7 +1,8 @@
 """The streaming API's checks beyond a malformed argument (hybrid_vb.stream_checks): an
 implausible odometry reading is not used and named, wheel_odometry=True without a full
-reading is warned of, the constructor refuses non-numbers, an estimator cannot be pickled or
-copied, the gap warning says the stamps are seconds."""
+reading is warned of, a calibration that drops every box is warned of, a principal point
+outside the image is warned of, the constructor refuses non-numbers, an estimator cannot be
+pickled or copied, the gap warning says the stamps are seconds."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import pytest
 
 from hybrid_vb import (
     OnlineEstimator,
+    StreamCameraWarning,
     StreamCopyError,
     StreamGapWarning,
     StreamInputError,
@@ -28,6 +30,7 @@ from hybrid_vb.smooth import Estimator
 from hybrid_vb.stream_checks import (
     MAX_ODOMETRY_SPEED,
     NO_FULL_READING_STEPS,
+    UNUSABLE_KEYFRAMES,
     gate_file_odometry,
     gate_reading,
 )
@@ -35,6 +38,7 @@ from hybrid_vb.stream_checks import (
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 K = camera_intrinsics(369.5, 369.5, 640, 360)
 GOOD = {1: [600.0, 400.0, 640.0, 500.0]}  # feet below the horizon row 360: usable
+BAD = {1: [600.0, 100.0, 640.0, 200.0], 2: [700.0, 150.0, 730.0, 210.0]}  # above it
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +53,7 @@ def wheel():
 
 def feed(est, seq, odometry, refine=True, wheel_odometry=True, intrinsics=None):
     """The estimates of ``seq`` fed frame by frame (as feed.run_file) with ``odometry`` rows,
-    and the warnings of the library's odometry class."""
+    and the warnings of the library's odometry and camera classes."""
     o = OnlineEstimator(seq.intrinsics if intrinsics is None else intrinsics, seq.image_size,
                         seq.camera_height, seq.pedestrian_height, refine=refine, estimator=est,
                         wheel_odometry=wheel_odometry)
@@ -59,7 +63,8 @@ def feed(est, seq, odometry, refine=True, wheel_odometry=True, intrinsics=None):
                         None if odometry is None or i == 0 else (odometry[i - 1],
                                                                  seq.odometry_sigma))
                for i in range(seq.T)]
-    said = [w for w in got if issubclass(w.category, StreamOdometryWarning)]
+    said = [w for w in got if issubclass(w.category, (StreamOdometryWarning,
+                                                       StreamCameraWarning))]
     return out, said
 
 
@@ -147,6 +152,44 @@ def test_wheel_odometry_without_a_full_reading_is_warned_of_once(est, wheel):
     late = gyro.copy()
     late[3] = wheel.odometry[3]  # one full reading, at step 4: enough
     assert feed(est, wheel, late, refine=False)[1] == []
+
+
+def test_a_calibration_that_drops_every_box_is_warned_of(est, wheel):
+    Kb = wheel.intrinsics.copy()
+    Kb[0, 2], Kb[1, 2] = wheel.intrinsics[1, 2], wheel.intrinsics[0, 2]  # cx, cy swapped
+    out, said = feed(est, wheel, None, refine=False, wheel_odometry=False, intrinsics=Kb)
+    assert len(said) == 1 and said[0].category is StreamCameraWarning
+    msg = str(said[0].message)
+    assert "every one was dropped as unusable" in msg and "cx=360, cy=640" in msg
+    assert "image_size (1280, 720)" in msg and "camera_height (1.6 m)" in msg
+    assert all(e.dropped for e in out[2:])
+    assert feed(est, wheel, None, refine=False, wheel_odometry=False)[1] == []
+
+
+def test_the_dropped_boxes_warning_counts_keyframes_in_a_row_and_rearms():
+    o = OnlineEstimator(K, (1280, 720), 1.6, refine=False)
+    frames = [BAD, {}, BAD, GOOD, BAD, BAD, BAD, BAD, BAD, GOOD, BAD, BAD, BAD]
+    with warnings.catch_warnings(record=True) as got:
+        warnings.simplefilter("always")
+        for i, boxes in enumerate(frames):
+            o.update(boxes, 0.4 * i)
+    said = [str(w.message) for w in got if w.category is StreamCameraWarning]
+    assert UNUSABLE_KEYFRAMES == 3 and len(said) == 2  # frames 4-6, then 10-12: once a run
+    assert said[0].startswith("the keyframes at 1.6, 2, 2.4 s had 6 boxes and every one")
+    assert said[1].startswith("the keyframes at 4, 4.4, 4.8 s had 6 boxes")
+
+
+def test_a_principal_point_outside_the_image_is_warned_of(est, wheel):
+    Kc = K.copy()
+    Kc[1, 2] = 2000.0
+    with pytest.warns(StreamCameraWarning, match=r"^intrinsics: principal point cx=640, "
+                      r"cy=2000 px lies outside the 1280 x 720 image"):
+        OnlineEstimator(Kc, (1280, 720), 1.6, estimator=est)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        OnlineEstimator(K, (1280, 720), 1.6, estimator=est)  # inside: silent
+        # a file with it is valid (sequence.py, inputs.check_camera): its feed stays silent
+        OnlineEstimator._for_file(est, replace(wheel, intrinsics=Kc), False, "off", False)
 
 
 @pytest.mark.parametrize("kw, words", [
