@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -145,6 +146,8 @@ def main(argv=None) -> int:
     quiet_pipe(argv)
     args = build_parser().parse_args(argv)
     np.seterr(all="ignore")
+    format_before = warnings.formatwarning
+    warnings.formatwarning = _one_line_warning  # the library's warnings, as the CLI's own
     try:
         return _main(args)
     except HybridVBError as exc:
@@ -154,6 +157,13 @@ def main(argv=None) -> int:
         print("interrupted; results already written are kept (rerun with --skip-existing to "
               "go on)", file=sys.stderr)
         return 130
+    finally:
+        warnings.formatwarning = format_before
+
+
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    """A warning as the command prints its own: ``warning: MESSAGE`` (no source line)."""
+    return f"warning: {message}\n"
 
 
 def _frame_progress(bar, last: int, batch: bool):

@@ -234,3 +234,29 @@ def test_the_gap_warning_says_stamps_are_seconds(est):
     with pytest.warns(StreamGapWarning, match=r"frame at 40 s comes 39\.60 s .*\(timestamps "
                       r"are in seconds: stamps in milliseconds make every step a gap\)$"):
         o.update(GOOD, 40)  # 40 ms meant
+
+
+def test_smooth_prints_a_files_implausible_row_as_one_warning_line(wheel, tmp_path, capsys):
+    """Through ``smooth`` the row's warning is one ``warning:`` line, as the command's own
+    (not Python's two-line format with the source line), and Python's format is back after."""
+    from hybrid_vb.sequence import save_sequence
+    from hybrid_vb.smooth import main
+
+    jump = wheel.odometry.copy()
+    jump[10, 0] += 50.0
+    save_sequence(replace(wheel, odometry=jump), tmp_path / "jump.npz")
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, "-m", "hybrid_vb.smooth", str(tmp_path / "jump.npz"),
+                          "--out", str(tmp_path / "res")], capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr
+    err = run.stderr.splitlines()
+    hits = [i for i, line in enumerate(err) if "key 'odometry'" in line]
+    assert len(hits) == 1 and err[hits[0]].startswith("warning: ")
+    assert "not used" in err[hits[0]] and "warnings.warn" not in run.stderr
+    before = warnings.formatwarning  # in-process: Python's format is back after main
+    assert main([str(tmp_path / "nothing.npz")]) == 2
+    capsys.readouterr()
+    assert warnings.formatwarning is before
