@@ -306,6 +306,8 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if a.max_sequences is not None and a.max_sequences < 1:
         p.error(f"--max-sequences must be >= 1, got {a.max_sequences}")
+    if a.odometry_seed < 0:
+        p.error(f"--odometry-seed must be >= 0, got {a.odometry_seed}")
     if a.out is None:
         a.out = Path("results" if a.max_sequences is None else f"results/max{a.max_sequences}")
     made = _missing_part(a.out)  # what of --out this run creates: removed if left empty

@@ -65,3 +65,12 @@ def test_an_uncalibrated_refine_model_is_warned_about_as_smooth_does(tmp_path, c
     shutil.copy(DEFAULT_CHECKPOINT, ck)
     assert E.main(QUICK + ["--checkpoints", str(folder), "--out", str(blocker / "res")]) == 2
     assert capsys.readouterr().err.startswith("error: --out ")
+
+
+def test_a_negative_odometry_seed_is_refused(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        E.main(QUICK + ["--odometry", "wheel", "--odometry-seed", "-1", "--out",
+                        str(tmp_path / "res")])
+    assert exit_.value.code == 2
+    assert "--odometry-seed must be >= 0, got -1" in capsys.readouterr().err
+    assert not (tmp_path / "res").exists()
