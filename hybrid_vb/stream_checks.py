@@ -65,18 +65,24 @@ def refuse_copy(est):
 # ---------------------------------------------------------------------- odometry
 def implausible(readings, dt: float) -> np.ndarray:
     """bool (...): readings ``(..., 3)`` ``[dx, dy, dyaw]`` over ``dt`` s faster than
-    :data:`MAX_ODOMETRY_SPEED` or turning faster than :data:`MAX_YAW_RATE` (NaN: never)."""
+    :data:`MAX_ODOMETRY_SPEED` or turning faster than :data:`MAX_YAW_RATE` (the yaw wrapped to
+    ``[-pi, pi]`` first, so over 0.4 s no turn is too fast; NaN: never)."""
     r = np.asarray(readings, dtype=np.float64)
     with np.errstate(invalid="ignore", over="ignore"):
         fast = np.hypot(r[..., 0], r[..., 1]) > MAX_ODOMETRY_SPEED * dt
-        spun = np.abs(r[..., 2]) > MAX_YAW_RATE * dt
+        spun = np.abs(_wrapped(r[..., 2])) > MAX_YAW_RATE * dt
     return fast | spun
+
+
+def _wrapped(yaw):
+    """Yaw (rad) in ``[-pi, pi]``: a reading of ``2 pi - 0.08`` is the turn of ``-0.08``."""
+    return np.arctan2(np.sin(yaw), np.cos(yaw))
 
 
 def _why(reading: np.ndarray, dt: float) -> str:
     """What is implausible in ``reading`` over ``dt`` s, and what becomes of it."""
     parts = []
-    speed, rate = np.hypot(reading[0], reading[1]) / dt, abs(reading[2]) / dt
+    speed, rate = np.hypot(reading[0], reading[1]) / dt, abs(float(_wrapped(reading[2]))) / dt
     if speed > MAX_ODOMETRY_SPEED:
         parts.append(f"{speed:.3g} m/s (MAX_ODOMETRY_SPEED {MAX_ODOMETRY_SPEED:g} m/s)")
     if rate > MAX_YAW_RATE:

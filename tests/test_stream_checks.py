@@ -112,6 +112,9 @@ def test_the_gate_reads_each_reading_over_its_own_frame_spacing():
         assert notes[0][0] is StreamOdometryWarning and "frame at 1.04 s" in notes[0][1]
     assert "rad/s" in notes[0][1] and "m/s" not in notes[0][1]
     assert gate_reading((np.array([50.0, 0, 0]), sigma), 0.0, None)[1] == []  # 1st: ignored
+    # a yaw given unwrapped is the turn it is: 2 pi - 0.01 over 0.04 s is -0.25 rad/s
+    turn = (np.array([0.0, 0.0, 2 * np.pi - 0.01]), sigma)
+    assert gate_reading(turn, 1.04, 1.0) == (turn, [])
 
 
 def test_a_files_implausible_row_is_not_used_and_named(est, wheel):
