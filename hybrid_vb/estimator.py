@@ -206,11 +206,23 @@ class Estimator:
         from .result import tidy_result
         from .stream_checks import gate_file_odometry
 
+        if not isinstance(seq, Sequence):
+            raise ConfigError(f"seq must be a Sequence (hybrid_vb.sequence.load_sequence(path) "
+                              f"reads a file), got {type(seq).__name__}")
         if protocol not in ("rollout", "one-step"):
             raise ConfigError(f"protocol must be 'rollout' or 'one-step', got {protocol!r}")
+        if not isinstance(refine, (bool, np.bool_)):
+            raise ConfigError(f"refine must be True or False, got {refine!r}")
         if estimate not in ("online", "smoothed", "batch"):
             raise ConfigError(f"estimate must be 'online', 'smoothed' or 'batch', got "
                               f"{estimate!r}")
+        if estimate != "online" and (protocol != "rollout" or not refine):
+            raise ConfigError(f"estimate {estimate!r} needs protocol 'rollout' and refine "
+                              f"True, got {protocol!r} and {bool(refine)}")
+        if protocol == "one-step" and not seq.has_ground_truth:
+            raise ConfigError(f"{where}: the one-step protocol reads the true state of the "
+                              "frame before: the sequence has no ground truth (gt_camera, "
+                              "gt_positions)")
         has_odo = seq.odometry is not None and self.odometry
         if seq.odometry is not None and not self.odometry:
             seq = replace(seq, odometry=None, odometry_sigma=None)

@@ -22,7 +22,12 @@ def ellipse_xy(mean: np.ndarray, cov: np.ndarray, k: float = 2.0, n: int = 48) -
 
 def plot_result(seq: Sequence, res: Result, path: Path, camera_ellipses: int = 4,
                 name: str | None = None) -> Path:
-    """Write a PNG (atomically) of :func:`draw_result`'s figure; returns ``path``."""
+    """Write a PNG (atomically) of :func:`draw_result`'s figure; returns ``path``. A result
+    made from other inputs than ``seq`` (its ``input_digest``) is refused
+    (:class:`~hybrid_vb.errors.ConfigError`, one line)."""
+    from .input_digest import check_made_from
+
+    check_made_from(res, seq, "result", name or "the sequence")
     import matplotlib
 
     matplotlib.use("Agg")
