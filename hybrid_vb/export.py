@@ -121,6 +121,9 @@ def tracks_csv(res: Result, frame_ids: np.ndarray | None = None,
     camera's ground frame: x forward, y left); :class:`ConfigError` when the result has none.
     """
     frames = np.arange(res.T) if frame_ids is None else np.asarray(frame_ids)
+    if frames.shape != (res.T,):
+        raise ConfigError(f"{where}: frame_ids: expected shape ({res.T},), one per row of the "
+                          f"result, got {frames.shape}")
     lines = [CSV_HEADER]
     P, C = res.positions, res.positions_cov
     if relative:
@@ -150,6 +153,12 @@ def camera_tum(res: Result, timestamps: np.ndarray, camera_height: float = 0.0) 
     qw = cos(yaw/2)``). The pose is the camera's ground frame (x forward, y left, z up), not
     its optical frame. ``timestamps`` (T,) in seconds.
     """
+    stamps = np.asarray(timestamps, dtype=np.float64) if timestamps is not None else None
+    if stamps is None or stamps.shape != (res.T,):
+        raise ConfigError(f"timestamps: expected shape ({res.T},) in seconds, one per row of "
+                          f"the result (frame_timestamps makes them), got "
+                          f"{None if stamps is None else stamps.shape}")
+    timestamps = stamps
     lines = ["# timestamp x y z qx qy qz qw (camera ground frame: x forward, y left, z up)"]
     for t in np.flatnonzero(np.isfinite(res.camera).all(-1)):
         x, y, yaw = (float(v) for v in res.camera[t])

@@ -64,3 +64,17 @@ def test_load_result_checks_the_extras_export_and_plots_read(est, hotel, tmp_pat
     np.savez(tmp_path / "bad.result.npz", **arrays)
     with pytest.raises(FormatError, match=rf"key '{key}': expected shape .*got "):
         load_result(tmp_path / "bad.result.npz")
+
+
+def test_the_export_helpers_refuse_rows_of_another_length(est, hotel):
+    from hybrid_vb.export import camera_tum, tracks_csv
+
+    res, _, _ = est.run(hotel, "rollout", True)
+    with pytest.raises(ConfigError, match=r"result: frame_ids: expected shape \(6,\)"):
+        tracks_csv(res, frame_ids=np.arange(3))
+    for bad in (None, np.arange(4) * 0.4):
+        with pytest.raises(ConfigError, match=r"timestamps: expected shape \(6,\)"):
+            camera_tum(res, bad)
+    text, n = camera_tum(res, np.arange(6) * 0.4)
+    assert n == 6 and text.count("\n") == 7
+    assert tracks_csv(res, frame_ids=np.arange(6) + 100)[1] > 0
