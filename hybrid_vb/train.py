@@ -414,8 +414,8 @@ def main(argv=None) -> int:
     existed = a.out.exists()  # an --overwrite run's old --out: kept until the first validation
     try:
         check_arguments(a)  # every option's value, before any data is rendered
-        if a.init:  # a missing or unreadable file named before the data is rendered
-            load_checkpoint(a.init, plain=True, name="--init")
+        if a.init:  # a missing or unreadable file, or another model, before the data is made
+            check_init(config_from_args(a))
         for flag, value in (("--out", a.out), ("--loss-log", a.loss_log)):
             if value is not None:  # checked before the training, not after it
                 if Path(value).is_dir():
@@ -431,7 +431,6 @@ def main(argv=None) -> int:
         rank, world = distributed.init_from_env(a.device)
         where = f"[rank {rank}/{world}] " if world > 1 else ""
         cfg = config_from_args(a)
-        check_init(cfg)  # --init's model against the flags', before the data is rendered
         train_seqs = val_seqs = None
         if a.max_sequences:
             if not a.quiet and rank == 0:

@@ -86,12 +86,13 @@ def main(argv=None) -> int:
         p.error(f"--camera-seed must be >= 0, got {a.camera_seed}")
     done = []  # the checkpoints calibrated and rewritten
     try:
+        from ..estimator import is_calibrated
         from ..model.checkpoint import load_checkpoint
 
         had = {}
         for ck in a.checkpoints:  # each is rewritten in place: all checked before the work
             model, _, calib, _ = load_checkpoint(ck, name="")  # a one-line error for a bad file
-            had[ck] = isinstance(calib, dict) and "smoother" in calib
+            had[ck] = is_calibrated(calib)
             if not getattr(model, "predicts_camera", True):
                 raise HybridVBError(f"{ck}: {NOT_A_SMOOTHER_MODEL}")
             if a.only is not None and not had[ck]:
