@@ -15,6 +15,8 @@ COMMANDS = {
     "smooth": ("hybrid_vb.smooth:main", "the main job: sequence files in, result files "
                "(camera and tracks on the ground, with covariances) out"),
     "export": ("hybrid_vb.export:main", "a result as CSV tracks and a TUM camera trajectory"),
+    "animate": ("hybrid_vb.animate:main", "a result frame by frame as an animated GIF: the "
+                "camera's boxes beside the bird's-eye view, with 2-sigma ellipses"),
     "score": ("hybrid_vb.score:main", "pooled metrics of written results against their "
               "sequences' ground truth"),
     "data": ("hybrid_vb.data.cli:main", "sequence files: build from ETH/UCY, import-mot, "

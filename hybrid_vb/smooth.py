@@ -97,6 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "); missing folders are made, and each file is written whole or not at all")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
                    help="trajectories over the ground truth with 2-sigma ellipses (first input)")
+    p.add_argument("--animate", type=Path, default=None, metavar="FILE.gif",
+                   help="the estimate frame by frame as an animated GIF (first input): the "
+                   "camera's boxes beside the bird's-eye view with 2-sigma ellipses "
+                   "(python -m hybrid_vb.animate for its options)")
     p.add_argument("--json", type=Path, default=None, help="also write the metrics table here")
     p.add_argument("--skip-existing", action="store_true",
                    help="skip an input whose result file is already there and loads as a "
@@ -249,14 +253,18 @@ def _check_outputs(args, jobs: list[Job]) -> None:
     for job in jobs:
         where.setdefault(job.out.parent, f"--out {args.out}" if args.out is not None
                          else f"{job.path}: its result {job.out}")
-    for flag in ("plot", "json"):
+    if args.animate is not None and args.animate.suffix.lower() != ".gif":
+        raise ConfigError(f"--animate {args.animate}: an animation is written as a GIF; give "
+                          "a name ending in .gif")
+    for flag in ("plot", "animate", "json"):
         if getattr(args, flag) is not None:
             where.setdefault(getattr(args, flag).parent, f"--{flag} {getattr(args, flag)}")
     for folder, what in where.items():
         check_writable(folder, what)
     # no result, plot or table over an input file or over another output
     check_distinct([*((f"{job.path}: its result", job.out) for job in jobs),
-                    *((f"--{flag}", getattr(args, flag)) for flag in ("plot", "json"))],
+                    *((f"--{flag}", getattr(args, flag))
+                      for flag in ("plot", "animate", "json"))],
                    [(f"the input {job.path}", job.path) for job in jobs])
 
 
@@ -393,6 +401,17 @@ def _finish(args, tally: Tally, est, first, failed: int, n_inputs: int, n_files:
             return 2
         if not args.quiet:
             print(f"plot: {args.plot}")
+    if args.animate is not None and first is not None:
+        from .animate import animate_result
+
+        try:
+            _, n, ms = animate_result(first[0], first[1], args.animate, name=first[2],
+                                      progress=not args.quiet)
+        except Exception as exc:  # the results are written; the animation alone is lost
+            print(f"error: --animate {one_line(exc, args.animate)}", file=sys.stderr)
+            return 2
+        if not args.quiet:
+            print(f"animation: {args.animate} ({n} frames, {ms} ms each)")
     if failed and n_inputs > 1:
         print(f"{failed} of {n_inputs} sequences failed", file=sys.stderr)
     return 2 if failed else 0
