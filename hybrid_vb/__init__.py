@@ -7,7 +7,11 @@ are only imported by the modules that need them, and the names below load on fir
 
 - :class:`OnlineEstimator`, :class:`FrameEstimate`: live use, one frame of boxes in, one
   estimate out (:mod:`hybrid_vb.stream`);
-- ``python -m hybrid_vb.smooth``: whole files (:mod:`hybrid_vb.smooth`).
+- :class:`Estimator` (``Estimator().run(seq, "rollout", refine=True, estimate="batch")``:
+  what ``python -m hybrid_vb.smooth`` does for one file), :func:`load_sequence`,
+  :func:`save_sequence`, :func:`load_result`, :func:`save_result`, :class:`Sequence`,
+  :class:`Result`: whole files (:mod:`hybrid_vb.estimator`, :mod:`hybrid_vb.sequence`);
+- :func:`plot_result`, :func:`animate_result`: a result as a PNG or an animated GIF.
 """
 
 import importlib as _importlib
@@ -17,11 +21,16 @@ __version__ = "0.1.0"
 _LAZY = {"OnlineEstimator": "stream", "FrameEstimate": "stream",
          "StreamInputError": "stream", "StreamGapWarning": "stream",
          "StreamRateWarning": "stream", "StreamOdometryWarning": "stream",
-         "StreamCameraWarning": "stream", "StreamCopyError": "stream"}
+         "StreamCameraWarning": "stream", "StreamCopyError": "stream",
+         "Estimator": "estimator", "Sequence": "sequence", "Result": "sequence",
+         "load_sequence": "sequence", "save_sequence": "sequence", "load_result": "sequence",
+         "save_result": "sequence", "plot_result": "plots", "animate_result": "animate"}
 
 __all__ = ["OnlineEstimator", "FrameEstimate", "StreamInputError", "StreamGapWarning",
            "StreamRateWarning", "StreamOdometryWarning", "StreamCameraWarning",
-           "StreamCopyError", "__version__"]
+           "StreamCopyError", "Estimator", "Sequence", "Result", "load_sequence",
+           "save_sequence", "load_result", "save_result", "plot_result", "animate_result",
+           "__version__"]
 
 
 def __getattr__(name: str):

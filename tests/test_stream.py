@@ -462,3 +462,24 @@ def test_the_package_lists_its_public_names_only():
 
     assert dir(hybrid_vb) == sorted(hybrid_vb.__all__)  # no 'annotations', no 'importlib'
     assert all(getattr(hybrid_vb, name) is not None for name in hybrid_vb.__all__)
+
+
+def test_the_file_api_is_importable_from_the_package():
+    import subprocess
+    import sys
+
+    import hybrid_vb
+    from hybrid_vb import animate, estimator, plots, sequence
+
+    assert hybrid_vb.Estimator is estimator.Estimator
+    assert hybrid_vb.load_sequence is sequence.load_sequence
+    assert hybrid_vb.save_result is sequence.save_result
+    assert hybrid_vb.Result is sequence.Result
+    assert hybrid_vb.plot_result is plots.plot_result
+    assert hybrid_vb.animate_result is animate.animate_result
+    # importing the package stays cheap: neither torch nor gtsam until a name is used
+    code = ("import sys, hybrid_vb; print('torch' in sys.modules, 'gtsam' in sys.modules); "
+            "hybrid_vb.load_sequence; print('torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["False", "False", "False"]
