@@ -86,18 +86,23 @@ def add_record(run: Run, rec: FrameRecord, row: int | None = None, columns=None,
                recorder=record) -> None:
     """Put a core's record into ``run`` at ``row`` (default ``rec.t``): the estimate (slot
     ``n`` into column ``columns[n]``, default ``n``), the refine flag, the timings and its
-    fixed-lag reads (:func:`apply_smoothed`)."""
+    fixed-lag reads (:func:`apply_smoothed`). ``columns`` may also be a function of the
+    record's step giving that mapping; a slot it does not map is left out."""
     t = rec.t if row is None else row
-    col = (lambda n: n) if columns is None else columns.__getitem__
-    recorder(run, t, rec.camera, rec.camera_cov, {col(n): p for n, p in rec.positions.items()},
-             {col(n): c for n, c in rec.positions_cov.items()})
+    cols = _columns_of(columns, rec.t)
+    col = (lambda n: n) if cols is None else cols.__getitem__
+    keep = (lambda n: True) if cols is None else cols.__contains__
+    recorder(run, t, rec.camera, rec.camera_cov,
+             {col(n): p for n, p in rec.positions.items() if keep(n)},
+             {col(n): c for n, c in rec.positions_cov.items() if keep(n)})
     run.refine_failed[t] = rec.refine_failed
     run.ego_std_sum[t] = rec.ego_std_sum
     run.drift_var[t] = rec.drift_var
     run.yaw_std_sum[t] = rec.yaw_std_sum
     run.yaw_drift_var[t] = rec.yaw_drift_var
     for n, c in rec.rel_cov.items():
-        run.rel_positions_cov[t, col(n)] = c
+        if keep(n):
+            run.rel_positions_cov[t, col(n)] = c
     run.timing["network_ms"][t] = rec.network_ms
     run.timing["smoother_ms"][t] = rec.smoother_ms
     run.timing["covariance_ms"][t] = rec.covariance_ms
@@ -107,21 +112,32 @@ def add_record(run: Run, rec: FrameRecord, row: int | None = None, columns=None,
 
 def apply_smoothed(run: Run, read: SmoothedRead, columns=None) -> None:
     """Write a fixed-lag read into the smoothed arrays of its frame (its covariances, plus
-    the drift term of that frame, when it carries an estimate and the run keeps them)."""
+    the drift term of that frame, when it carries an estimate and the run keeps them);
+    ``columns`` as :func:`add_record`'s, at the read's frame."""
     f = read.t
-    col = (lambda n: n) if columns is None else columns.__getitem__
+    cols = _columns_of(columns, f)
+    col = (lambda n: n) if cols is None else cols.__getitem__
+    keep = (lambda n: True) if cols is None else cols.__contains__
     run.smoothed_camera[f] = read.camera
     for n, p in read.positions.items():
-        run.smoothed_positions[f, col(n)] = p
+        if keep(n):
+            run.smoothed_positions[f, col(n)] = p
     if not run.has_smoothed_cov or read.camera_cov is None:
         return
     run.smoothed_camera_cov[f] = read.camera_cov
     for n, c in read.positions_cov.items():
-        run.smoothed_positions_cov[f, col(n)] = c
+        if keep(n):
+            run.smoothed_positions_cov[f, col(n)] = c
     for n, c in (read.rel_cov or {}).items():
-        run.smoothed_rel_positions_cov[f, col(n)] = c
+        if keep(n):
+            run.smoothed_rel_positions_cov[f, col(n)] = c
     add_drift_covariance(run, f, read.cfg, smoothed=True, ego_std_sum=read.ego_std_sum,
                          yaw_std_sum=read.yaw_std_sum)
+
+
+def _columns_of(columns, t: int):
+    """``columns`` at step ``t``: a mapping as it is, a function called."""
+    return columns(t) if callable(columns) else columns
 
 
 def fill_smoothed(run: Run) -> None:

@@ -45,6 +45,7 @@ from .stream_checks import StreamCameraWarning as StreamCameraWarning
 from .stream_checks import StreamCopyError as StreamCopyError
 from .stream_checks import StreamOdometryWarning as StreamOdometryWarning
 from .stream_checks import StreamWatch, gate_reading, refuse_copy, warn_principal_point
+from .stream_ids import JumpedIds
 from .stream_inputs import (  # noqa: F401 (StreamInputError, _compose: re-exported)
     StreamInputError,
     _camera_args,
@@ -218,6 +219,7 @@ class OnlineEstimator:
                                 full_odometry=self.wheel_odometry,
                                 batch_speed_prior=self.estimator.batch_speed_prior)
         self._ids: dict[int, int] = {}  # slot -> track id
+        self._jumps = JumpedIds(self.camera)  # ids a tracker gave to someone else
         self._clock = KeyframeClock()
         self._late = LateKeyframes(self._clock.tolerance)  # what the warnings say
         self._odometry: list = []  # readings since the last keyframe
@@ -281,8 +283,10 @@ class OnlineEstimator:
                 remap = core.retire_dead()
                 if remap is not None:
                     self._ids = {remap[n]: i for n, i in self._ids.items() if n in remap}
+                    self._jumps.renumber(remap)
+            self._jumps.judge(stamp, usable, cut, core.tracks.slots, core.t)
             for i in sorted(usable):
-                n = core.slot(i)
+                n = core.slot(self._jumps.key(i))
                 self._ids[n] = i
                 slots[n] = usable[i]
                 if cut is not None and i in cut:
@@ -308,7 +312,7 @@ class OnlineEstimator:
                            dropped: tuple) -> FrameEstimate:
         """The record as the file's result has it (FORMAT.md covariance rule)."""
         pos, cov = {}, {}
-        slots = sorted(rec.positions, key=lambda n: self._ids[n])
+        slots = sorted(filter(self._jumps.live, rec.positions), key=lambda n: self._ids[n])
         if slots:
             P = np.array([rec.positions[n] for n in slots])
             C = sym(np.array([rec.positions_cov[n] for n in slots]))
@@ -321,7 +325,7 @@ class OnlineEstimator:
         rel_cov = {}
         for n, c in rec.rel_cov.items():
             c = sym(c)
-            if self._ids[n] in pos and is_spd(c):
+            if self._jumps.live(n) and self._ids[n] in pos and is_spd(c):
                 rel_cov[self._ids[n]] = c
         cam = rec.camera.copy()
         if rec.t == 0:  # the world origin by definition, as the file's result writes it
@@ -360,10 +364,11 @@ class OnlineEstimator:
         """The window's fixed-lag reads of the frames still in it (the end of a file)."""
         return self._core.finish()
 
-    def _columns(self, track_ids) -> dict[int, int]:
-        """Slot -> column of ``track_ids`` (a file's) for every track given a slot."""
+    def _columns(self, track_ids):
+        """``columns(t)``: slot -> column of ``track_ids`` (a file's) at step ``t`` for every
+        track given a slot, less the slots no one's by then (a track id that jumped)."""
         col = {int(i): c for c, i in enumerate(track_ids)}
-        return {n: col[i] for n, i in self._ids.items()}
+        return self._jumps.columns({n: col[i] for n, i in self._ids.items()})
 
 
 class _FileFeed(OnlineEstimator):

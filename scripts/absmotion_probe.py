@@ -30,12 +30,13 @@ from hybrid_vb.model.checkpoint import load_checkpoint
 from hybrid_vb.model.rollout import rollout_sequences
 
 
-def val_sequences(k: int, seed: int, part: str = "val", scenes=TRAIN_SCENES):
+def val_sequences(k: int, seed: int, part: str = "val", scenes=TRAIN_SCENES,
+                  condition: str = "noisy"):
     cams = random_cameras(k, seed)
     seqs, cam_of = [], []
     for scene in scenes:
         for c, cam in enumerate(cams):
-            cfg = RenderConfig(camera=cam, condition="noisy")
+            cfg = RenderConfig(camera=cam, condition=condition)
             for i, s in enumerate(render_scene(scene, "intra", part, cfg, seed=seed)):
                 if i % k == c:
                     seqs.append(s)
