@@ -12,9 +12,11 @@ dropped); a track unseen for longer than ``--trail`` seconds is no longer drawn.
 positions at that frame are grey crosses. The colours are :mod:`hybrid_vb.plots`'s.
 
 The axes stay fixed over the whole walk; the GIF plays in real time (``--speed``), every
-input frame or every ``--every``-th. It is written atomically (a temporary file, then
-``os.replace``). ``python -m hybrid_vb.smooth FILE --animate walk.gif`` writes the same for
-its first input with the defaults.
+input frame up to 10 a second of walk (a 25 fps file: every 3rd) or every ``--every``-th.
+A frame takes about 0.3 s and 0.4 MB of memory to draw at the default ``--dpi``, so at most
+2000 are drawn. The GIF is written atomically (a temporary file, then ``os.replace``).
+``python -m hybrid_vb.smooth FILE --animate walk.gif`` writes the same for its first input
+with the defaults.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -32,30 +35,102 @@ from .metrics import gt_in_first_camera
 from .plots import ellipse_xy
 from .sequence import Result, Sequence
 
-__all__ = ["MIN_FRAME_MS", "animate_result", "draw_frame", "frame_context", "frame_plan", "main"]
+__all__ = ["GIF_MAX_MS", "MAX_FRAMES", "MAX_WALK_FPS", "MIN_FRAME_MS", "animate_result",
+           "describe", "draw_frame", "frame_context", "frame_plan", "main"]
 
 #: the shortest frame a GIF viewer honours (browsers show shorter ones at 100 ms): frames
 #: closer in time than this are thinned
 MIN_FRAME_MS = 20
+#: the longest frame a GIF holds: its delays are 16-bit counts of 10 ms
+GIF_MAX_MS = 655350
+#: by default (no ``every``) at most this many frames are drawn per second of the walk
+MAX_WALK_FPS = 10
+#: the most frames one animation draws (each takes about SECONDS_PER_FRAME and 0.4 MB)
+MAX_FRAMES = 2000
+#: rough drawing time of one frame at 80 dpi, seconds (the plan said before a long run)
+SECONDS_PER_FRAME = 0.3
 
 
-def frame_plan(T: int, dt: float, every: int = 1, speed: float = 1.0) -> tuple[np.ndarray, int]:
-    """``(rows, ms)``: the frames to draw and each one's duration in milliseconds.
+def _rows(T: int, every: int, step_ms: float) -> np.ndarray:
+    """Every ``every``-th of ``T`` frames and the last one: appended, or in place of the one
+    before it where the two would be closer than :data:`MIN_FRAME_MS`."""
+    rows = np.arange(0, T, every)
+    if rows[-1] != T - 1:
+        if (T - 1 - rows[-1]) * step_ms < MIN_FRAME_MS:
+            rows[-1] = T - 1
+        else:
+            rows = np.append(rows, T - 1)
+    return rows
 
-    Every ``every``-th of the ``T`` input frames (the last one always), each shown for
-    ``every * dt / speed`` seconds; where that is under :data:`MIN_FRAME_MS` the step is
-    raised until it is not (a 25 fps file at ``speed`` 2: every second frame, 80 ms)."""
-    if every < 1:
+
+def _count(T: int, every: int) -> int:
+    """How many frames :func:`_rows` gives at most."""
+    return (T - 1) // every + 1 + int((T - 1) % every != 0)
+
+
+def frame_plan(T: int, dt: float, every: int | None = None,
+               speed: float = 1.0) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(rows, ms, every)``: the input frames to draw (``rows`` (F,) int, ascending, the last
+    one T - 1 always), how long each is shown (``ms`` (F,) int milliseconds) and the step.
+
+    Frame ``rows[i]`` stands for the walk from ``rows[i] * dt`` until ``rows[i + 1] * dt``
+    seconds (the last one for ``every * dt``), played ``speed`` times as fast. A GIF stores
+    delays in units of 10 ms, so ``ms`` are multiples of 10 whose running sum is each frame's
+    true end rounded to 10 ms: the playing time never drifts more than 5 ms (a 30 fps file
+    plays 30, 40, 30, ... ms, not 30 ms flat, 11 % fast).
+
+    ``every`` None (the default): every frame up to :data:`MAX_WALK_FPS` a second of walk (a
+    25 fps file: every 3rd) and at most :data:`MAX_FRAMES` frames; either way the step is
+    raised until no frame would last under :data:`MIN_FRAME_MS` (25 fps at ``speed`` 4: every
+    2nd). Refused (:class:`~hybrid_vb.errors.ConfigError`, one line): ``every`` < 1, ``speed``
+    not finite and > 0, a frame over :data:`GIF_MAX_MS`, a given ``every`` that draws over
+    :data:`MAX_FRAMES` frames."""
+    if every is not None and every < 1:
         raise ConfigError(f"--every must be an integer >= 1, got {every}")
     if not (math.isfinite(speed) and speed > 0):
         raise ConfigError(f"--speed must be a finite number > 0, got {speed}")
-    step_ms = 1000.0 * dt / speed
-    while every * step_ms < MIN_FRAME_MS:
-        every += 1
-    rows = np.arange(0, T, every)
-    if rows[-1] != T - 1:
-        rows = np.append(rows, T - 1)
-    return rows, int(round(every * step_ms))
+    step_ms = 1000.0 * float(dt) / speed  # one input frame, played
+    if every is None:
+        walk = math.ceil(1.0 / (MAX_WALK_FPS * float(dt)) - 1e-9)
+        k = max(1, walk, -(-(T - 1) // (MAX_FRAMES - 2)) if T > MAX_FRAMES else 1)
+    else:
+        k = int(every)
+    if step_ms * k < MIN_FRAME_MS:
+        if not step_ms > MIN_FRAME_MS / 1e12:
+            raise ConfigError(f"--speed {speed:g}: a frame of the walk would play for "
+                              f"{step_ms:.3g} ms; give a speed nearer 1")
+        k = max(k, math.ceil(MIN_FRAME_MS / step_ms - 1e-9))
+    if k * step_ms > GIF_MAX_MS:
+        raise ConfigError(f"--speed {speed:g} with --every {k}: a frame would play for "
+                          f"{k * step_ms / 1000:.4g} s, over a GIF's longest "
+                          f"({GIF_MAX_MS / 1000:g} s); give a larger --speed or a smaller "
+                          "--every")
+    if every is not None and _count(T, k) > MAX_FRAMES:
+        need = k
+        while _count(T, need) > MAX_FRAMES:
+            need = max(need + 1, -(-(T - 1) // (MAX_FRAMES - 2)))
+        raise ConfigError(f"--every {every}: {_count(T, k)} frames to draw, over the "
+                          f"{MAX_FRAMES} an animation draws (about {SECONDS_PER_FRAME:g} s and "
+                          f"0.4 MB each); give --every {need} or more")
+    rows = _rows(T, k, step_ms)
+    ends = np.append(rows[1:] - rows[0], rows[-1] - rows[0] + k) * step_ms
+    stored = 10 * np.floor(ends / 10 + 0.5).astype(np.int64)
+    return rows, np.diff(stored, prepend=0), k
+
+
+def _ordinal(k: int) -> str:
+    tail = "th" if 10 <= k % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(k % 10, "th")
+    return f"{k}{tail}"
+
+
+def describe(ms: np.ndarray, every: int) -> str:
+    """The plan in words: ``every 3rd input frame, 120 ms each`` (``ms``: :func:`frame_plan`'s
+    durations, milliseconds)."""
+    step = "every input frame" if every == 1 else f"every {_ordinal(every)} input frame"
+    ms = np.asarray(ms)
+    each = (f"{int(ms[0])} ms each" if (ms == ms[0]).all()
+            else f"{ms.mean():.1f} ms each on average")
+    return f"{step}, {each}"
 
 
 def _extent(seq: Sequence, res: Result, gt) -> tuple[np.ndarray, np.ndarray]:
@@ -247,16 +322,32 @@ def frame_context(seq: Sequence, res: Result, trail_s: float = 4.0, relative: bo
             "name": seq.scene or name or "sequence"}
 
 
-def animate_result(seq: Sequence, res: Result, path, every: int = 1, speed: float = 1.0,
-                   trail_s: float = 4.0, dpi: int = 80, name: str | None = None,
-                   progress: bool = False, relative: bool = False) -> tuple[Path, int, int]:
-    """Write an animated GIF of ``res`` (the estimate of ``seq``) to ``path``; returns
-    ``(path, frames drawn, ms per frame)``.
+def _palette(fig):
+    """The figure drawn, as a palette ("P") image; the RGBA buffer is not kept."""
+    from PIL import Image
 
-    ``every``, ``speed``: :func:`frame_plan`; ``trail_s``: seconds of each track's past drawn
+    fig.canvas.draw()
+    buf = fig.canvas.buffer_rgba()
+    h, w = buf.shape[:2]
+    rgb = Image.frombuffer("RGBA", (w, h), buf, "raw", "RGBA", 0, 1).convert("RGB")
+    del buf
+    return rgb.convert("P", palette=Image.Palette.ADAPTIVE)
+
+
+def animate_result(seq: Sequence, res: Result, path, every: int | None = None,
+                   speed: float = 1.0, trail_s: float = 4.0, dpi: int = 80,
+                   name: str | None = None, progress: bool = False,
+                   relative: bool = False) -> tuple[Path, int, np.ndarray, int]:
+    """Write an animated GIF of ``res`` (the estimate of ``seq``) to ``path``; returns
+    ``(path, frames drawn, ms (F,) int: each frame's duration, the step: every how many input
+    frames one was drawn)``.
+
+    ``every``, ``speed``: :func:`frame_plan` (``every`` None: up to 10 frames a second of
+    walk); ``trail_s``: seconds of each track's past drawn
     (and how long a track unseen stays drawn); ``dpi``: 80 gives about 1100 x 420 pixels;
     ``relative``: the right panel in each frame's camera frame (``rel_positions`` with their
-    covariances, which hold no drift term) instead of the world frame.
+    covariances, which hold no drift term) instead of the world frame; ``progress``: a
+    progress bar, and the plan on stderr before a long drawing.
     A result made from other inputs than ``seq`` (its ``input_digest``), a ``path`` not ending
     in ``.gif`` and bad numbers are refused (:class:`~hybrid_vb.errors.ConfigError`, one line)
     before any drawing."""
@@ -277,36 +368,44 @@ def animate_result(seq: Sequence, res: Result, path, every: int = 1, speed: floa
     if relative and ("rel_positions" not in res.extras or "rel_positions_cov" not in res.extras):
         raise ConfigError(f"{name or 'the result'}: the camera-frame view needs the result's "
                           "rel_positions (a refine-on result smooth wrote)")
-    rows, ms = frame_plan(seq.T, float(seq.dt), every, speed)
+    rows, ms, step = frame_plan(seq.T, float(seq.dt), every, speed)
 
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from PIL import Image
     from tqdm import tqdm
 
     from .npzio import write_atomic
 
+    secs = len(rows) * SECONDS_PER_FRAME * max(1.0, dpi / 80)
+    if progress and secs > 20:
+        about = f"{secs / 60:.0f} min" if secs > 90 else f"{secs:.0f} s"
+        print(f"drawing {len(rows)} of {seq.T} frames ({describe(ms, step)}), about {about}",
+              file=sys.stderr)
     ctx = frame_context(seq, res, trail_s, relative, name)
     W, H = (float(v) for v in seq.image_size)
     fig, axes = plt.subplots(1, 2, figsize=(14, 5.2), dpi=dpi,
                              gridspec_kw={"width_ratios": [max(W / H, 1.0), 1.3]})
-    frames = []
+    frames = deque()
     try:
         for t in tqdm(rows, desc="frames", unit="frame", disable=not progress, leave=False):
             draw_frame(fig, axes, seq, res, int(t), ctx)
             if t == rows[0]:
                 fig.tight_layout()
-            fig.canvas.draw()
-            rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
-            frames.append(Image.fromarray(rgb).convert("P", palette=Image.Palette.ADAPTIVE))
+            frames.append(_palette(fig))
     finally:
         plt.close(fig)
-    write_atomic(path, lambda fh: frames[0].save(fh, format="GIF", save_all=True,
-                                                 append_images=frames[1:], duration=ms,
-                                                 loop=0), binary=True)
-    return path, len(frames), ms
+    first = frames.popleft()
+
+    def rest():  # each frame let go once PIL has its copy: one copy in memory, not two
+        while frames:
+            yield frames.popleft()
+
+    write_atomic(path, lambda fh: first.save(fh, format="GIF", save_all=True,
+                                             append_images=rest(), duration=ms.tolist(),
+                                             loop=0), binary=True)
+    return path, len(rows), ms, step
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -319,9 +418,12 @@ def build_parser() -> argparse.ArgumentParser:
                    "and, when it has them, the truth)")
     p.add_argument("--out", type=Path, required=True, metavar="WALK.gif",
                    help="the animated GIF to write (missing folders are made)")
-    p.add_argument("--every", type=int, default=1, metavar="K",
-                   help="draw every K-th input frame (default 1; raised where frames would "
-                   f"last under {MIN_FRAME_MS} ms, which GIF viewers do not honour)")
+    p.add_argument("--every", type=int, default=None, metavar="K",
+                   help=f"draw every K-th input frame (default: every frame up to "
+                   f"{MAX_WALK_FPS} a second of walk, a 25 fps file every 3rd; at most "
+                   f"{MAX_FRAMES} frames, each about {SECONDS_PER_FRAME:g} s and 0.4 MB "
+                   f"to draw at --dpi 80; raised where frames would last under "
+                   f"{MIN_FRAME_MS} ms, which GIF viewers do not honour)")
     p.add_argument("--speed", type=float, default=1.0, metavar="X",
                    help="playback speed, 1 = real time (default), 2 = twice as fast")
     p.add_argument("--trail", type=float, default=4.0, metavar="SECONDS",
@@ -354,10 +456,11 @@ def run(args) -> int:
     from .input_digest import check_made_from
 
     check_made_from(res, seq, str(args.result), f"--sequence {args.sequence}")
-    path, n, ms = animate_result(seq, res, args.out, every=args.every, speed=args.speed,
-                                 trail_s=args.trail, dpi=args.dpi, name=args.sequence.stem,
-                                 progress=not args.quiet, relative=args.frame == "camera")
-    print(f"wrote {n} frames ({ms} ms each) to {path}")
+    path, n, ms, every = animate_result(seq, res, args.out, every=args.every, speed=args.speed,
+                                        trail_s=args.trail, dpi=args.dpi,
+                                        name=args.sequence.stem, progress=not args.quiet,
+                                        relative=args.frame == "camera")
+    print(f"wrote {n} frames ({describe(ms, every)}) to {path}")
     return 0
 
 

@@ -402,16 +402,16 @@ def _finish(args, tally: Tally, est, first, failed: int, n_inputs: int, n_files:
         if not args.quiet:
             print(f"plot: {args.plot}")
     if args.animate is not None and first is not None:
-        from .animate import animate_result
+        from .animate import animate_result, describe
 
         try:
-            _, n, ms = animate_result(first[0], first[1], args.animate, name=first[2],
-                                      progress=not args.quiet)
+            _, n, ms, every = animate_result(first[0], first[1], args.animate,
+                                             name=first[2], progress=not args.quiet)
         except Exception as exc:  # the results are written; the animation alone is lost
             print(f"error: --animate {one_line(exc, args.animate)}", file=sys.stderr)
             return 2
         if not args.quiet:
-            print(f"animation: {args.animate} ({n} frames, {ms} ms each)")
+            print(f"animation: {args.animate} ({n} frames, {describe(ms, every)})")
     if failed and n_inputs > 1:
         print(f"{failed} of {n_inputs} sequences failed", file=sys.stderr)
     return 2 if failed else 0

@@ -1,5 +1,6 @@
 """python -m hybrid_vb.animate and smooth --animate: a GIF of every frame, its panels drawn in
-the right frames (checked against gtsam.Pose2), and bad arguments refused in one line."""
+the right frames (checked against gtsam.Pose2), frame durations that keep real time in GIF's
+10 ms units, and bad arguments refused in one line."""
 
 from pathlib import Path
 
@@ -9,9 +10,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from hybrid_vb import animate
 from hybrid_vb.animate import (
+    GIF_MAX_MS,
+    MAX_FRAMES,
     MIN_FRAME_MS,
     animate_result,
+    describe,
     draw_frame,
     frame_context,
     frame_plan,
@@ -39,31 +44,68 @@ def walk(tmp_path_factory):
     return seq, src, load_result(out), out, gif
 
 
+def gif_frames(path):
+    """``(frames (F, H, W, 3), durations (F,) ms)`` of a GIF."""
+    im = Image.open(path)
+    frames, ms = [], []
+    for i in range(im.n_frames):
+        im.seek(i)
+        frames.append(np.asarray(im.convert("RGB")))
+        ms.append(im.info["duration"])
+    return np.array(frames), np.array(ms)
+
+
 def test_frame_plan_real_time_and_thinning():
-    rows, ms = frame_plan(30, 0.4)
+    rows, ms, every = frame_plan(30, 0.4)
     np.testing.assert_array_equal(rows, np.arange(30))
-    assert ms == 400
-    rows, ms = frame_plan(10, 0.4, every=4)  # the last frame is always drawn
+    assert every == 1 and (ms == 400).all()
+    # every 4th and the last frame; each shown until the next one drawn, the last for a step
+    rows, ms, every = frame_plan(10, 0.4, every=4)
     np.testing.assert_array_equal(rows, [0, 4, 8, 9])
-    assert ms == 1600
-    rows, ms = frame_plan(100, 0.04, speed=2.0)  # 20 ms a frame: kept
-    assert ms == 20 and rows.size == 100
-    rows, ms = frame_plan(100, 0.04, speed=4.0)  # 10 ms: every second frame
-    assert ms == 20 and rows[1] == 2 and ms >= MIN_FRAME_MS
-    for bad in ({"every": 0}, {"speed": 0.0}, {"speed": float("nan")}):
-        with pytest.raises(ConfigError):
+    np.testing.assert_array_equal(ms, [1600, 1600, 400, 1600])
+    # 25 fps by default: at most 10 frames a second of walk, every 3rd
+    rows, ms, every = frame_plan(150, 0.04)
+    assert every == 3 and rows[1] == 3 and rows[-1] == 149 and (ms[:-2] == 120).all()
+    rows, ms, every = frame_plan(150, 0.04, every=1)  # asked for: every frame, 40 ms
+    assert every == 1 and rows.size == 150 and (ms == 40).all()
+    rows, ms, every = frame_plan(100, 0.04, every=1, speed=4.0)  # 10 ms: every second frame
+    assert every == 2 and rows[1] == 2 and (ms[:-2] == 20).all()
+    # the last frame (99) 10 ms after the 98th would be too short: in its place
+    assert rows[-2:].tolist() == [96, 99] and ms[-2:].tolist() == [30, 20]
+    # 30 fps: GIF's 10 ms units, 30 and 40 ms so that the total time is right
+    rows, ms, every = frame_plan(90, 1 / 30, every=1)
+    assert set(ms.tolist()) == {30, 40} and ms.sum() == 3000
+    assert describe(ms, every) == "every input frame, 33.3 ms each on average"
+    # a long file: at most MAX_FRAMES frames by default
+    rows, ms, every = frame_plan(5000, 0.4)
+    assert rows.size <= MAX_FRAMES and every == 3 and rows[-1] == 4999
+    # any plan: multiples of 10 ms, none under MIN_FRAME_MS, the running time within 5 ms
+    for T_, dt, k, speed in [(97, 0.04, None, 1.0), (97, 0.04, 1, 3.0), (50, 1 / 30, 1, 1.7),
+                             (41, 0.4, 7, 0.9), (12, 0.1, 5, 13.0), (3, 0.04, 1, 100.0)]:
+        rows, ms, every = frame_plan(T_, dt, k, speed)
+        assert rows[-1] == T_ - 1 and (np.diff(rows) > 0).all()
+        assert (ms % 10 == 0).all() and (ms >= MIN_FRAME_MS).all()
+        true_end = np.append(rows[1:] - rows[0], rows[-1] - rows[0] + every) * 1000 * dt / speed
+        assert np.abs(np.cumsum(ms) - true_end).max() <= 5 + 1e-9, (T_, dt, k, speed)
+    assert describe([120, 120], 3) == "every 3rd input frame, 120 ms each"
+    for bad, said in [({"every": 0}, "--every"), ({"speed": 0.0}, "--speed"),
+                      ({"speed": float("nan")}, "--speed"), ({"speed": 1e-9}, "--speed"),
+                      ({"every": 10**9}, "--every")]:
+        with pytest.raises(ConfigError, match=said):
             frame_plan(10, 0.4, **bad)
+    with pytest.raises(ConfigError, match="GIF"):  # over 655.35 s a frame
+        frame_plan(10, 0.4, every=2000, speed=1.0)
+    assert frame_plan(10, 0.4, every=1638)[1].max() <= GIF_MAX_MS
+    with pytest.raises(ConfigError, match=r"5000 frames.*--every 3 or more"):
+        frame_plan(5000, 0.4, every=1)
 
 
 def test_smooth_writes_a_gif_of_every_frame(walk):
     _, _, _, _, gif = walk
-    im = Image.open(gif)
-    assert im.format == "GIF" and im.n_frames == T
-    assert im.info["duration"] == 400 and im.info["loop"] == 0
-    first = np.asarray(im.convert("RGB"))
-    im.seek(T - 1)
-    last = np.asarray(im.convert("RGB"))
-    assert first.shape == last.shape and (first != last).any()  # it moves
+    frames, ms = gif_frames(gif)
+    assert Image.open(gif).format == "GIF" and Image.open(gif).info["loop"] == 0
+    assert len(frames) == T and (ms == 400).all()
+    assert (frames[0] != frames[-1]).any()  # it moves
     assert not [p for p in gif.parent.iterdir() if p.name.endswith(".tmp")]
 
 
@@ -132,14 +174,22 @@ def test_camera_panel_draws_relative_positions(walk):
     plt.close(fig)
 
 
-def test_cli_writes_both_frames(walk, tmp_path, capsys):
+def test_cli_writes_both_frames(walk, tmp_path, capsys, monkeypatch):
     _, src, _, out, _ = walk
-    for frame in ("world", "camera"):
-        gif = tmp_path / f"{frame}.gif"
-        assert main([str(out), "--sequence", str(src), "--out", str(gif), "--quiet",
-                     "--frame", frame, "--every", "4"]) == 0
-        assert f"wrote 3 frames (1600 ms each) to {gif}" in capsys.readouterr().out
-        assert Image.open(gif).n_frames == 3
+    monkeypatch.setattr(animate, "SECONDS_PER_FRAME", 10.0)  # a "long" plan: said first
+    got = {}
+    for frame, trail in (("world", "4"), ("camera", "4"), ("world", "0.4")):
+        gif = tmp_path / f"{frame}{trail}.gif"
+        assert main([str(out), "--sequence", str(src), "--out", str(gif), "--frame", frame,
+                     "--every", "3", "--trail", trail]) == 0
+        std = capsys.readouterr()
+        assert (f"wrote 4 frames (every 3rd input frame, 1100.0 ms each on average) to {gif}"
+                in std.out)
+        assert "drawing 4 of 9 frames (every 3rd input frame" in std.err
+        got[frame, trail], ms = gif_frames(gif)
+        np.testing.assert_array_equal(ms, [1200, 1200, 800, 1200])  # rows 0, 3, 6, 8
+    assert (got["world", "4"] != got["camera", "4"]).any()
+    assert (got["world", "4"] != got["world", "0.4"]).any()
 
 
 def test_bad_arguments_are_one_line_errors(walk, tmp_path, capsys):
@@ -153,6 +203,9 @@ def test_bad_arguments_are_one_line_errors(walk, tmp_path, capsys):
         ([str(out), "--sequence", str(other), "--out", str(keep)], "do not match"),
         ([str(out), "--sequence", str(src), "--out", str(keep), "--every", "0"], "--every"),
         ([str(out), "--sequence", str(src), "--out", str(keep), "--speed", "-1"], "--speed"),
+        ([str(out), "--sequence", str(src), "--out", str(keep), "--speed", "1e-9"], "--speed"),
+        ([str(out), "--sequence", str(src), "--out", str(keep), "--every", "1000000000"],
+         "--every"),
         ([str(out), "--sequence", str(src), "--out", str(keep), "--trail", "nan"], "--trail"),
         ([str(out), "--sequence", str(src), "--out", str(src)], "--sequence"),
     ]
