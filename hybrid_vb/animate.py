@@ -2,14 +2,15 @@
 frame by frame, as an animated GIF.
 
 Each frame shows, on the left, what the camera saw at that frame (the input's boxes in the
-image, one colour per track, the horizon where a level camera has it: the principal point's
-row) and, on the right, the bird's-eye view the estimator made of it (the first camera's
-ground frame, metres): the camera's path so far (refined solid, network alone dashed, truth
-grey when the sequence has it), its pose now with the field of view and its 2-sigma ellipse,
-and each track's recent path with its 2-sigma ellipse: a filled dot where the track has a box
-at that frame, a hollow one where it is only predicted (out of view, occluded, its box
-dropped); a track unseen for longer than ``--trail`` seconds is no longer drawn. The truth's
-positions at that frame are grey crosses. The colours are :mod:`hybrid_vb.plots`'s.
+image, one colour per track and labelled with its id, the horizon where a level camera has
+it: the principal point's row) and, on the right, the
+bird's-eye view the estimator made of it (the first camera's ground frame, metres): the
+camera's path so far (refined solid, network alone dashed, truth grey when the sequence has
+it), its pose now with the field of view and its 2-sigma ellipse, and each track's recent path
+with its id and 2-sigma ellipse: a filled dot where the track has a box at that frame, a hollow
+one where it is only predicted (out of view, occluded, its box dropped); a track unseen for
+longer than ``--trail`` seconds is no longer drawn. The truth's positions at that frame are
+grey crosses. The colours are :mod:`hybrid_vb.plots`'s.
 
 The axes stay fixed over the whole walk; the GIF plays in real time (``--speed``), every
 input frame up to 10 a second of walk (a 25 fps file: every 3rd) or every ``--every``-th.
@@ -29,10 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .animate_draw import draw_frame, frame_context, new_figure
 from .cli_text import plain
 from .errors import ConfigError, run_cli
-from .metrics import gt_in_first_camera
-from .plots import ellipse_xy
 from .sequence import Result, Sequence
 
 __all__ = ["GIF_MAX_MS", "MAX_FRAMES", "MAX_WALK_FPS", "MIN_FRAME_MS", "animate_result",
@@ -133,195 +133,6 @@ def describe(ms: np.ndarray, every: int) -> str:
     return f"{step}, {each}"
 
 
-def _extent(seq: Sequence, res: Result, gt) -> tuple[np.ndarray, np.ndarray]:
-    """Fixed axis limits ``(lo, hi)`` of the bird's-eye panel: every camera path and every
-    position drawn, padded."""
-    obs = np.asarray(res.extras.get("observed", seq.observed), bool)
-    pts = [res.camera[:, :2], res.raw_camera[:, :2], res.positions[obs]]
-    if gt is not None:
-        pts += [gt[0][:, :2], gt[1][obs]]
-    xy = np.concatenate([np.asarray(p, float).reshape(-1, 2) for p in pts])
-    xy = xy[np.isfinite(xy).all(1)]
-    if not xy.size:
-        return np.array([-5.0, -5.0]), np.array([5.0, 5.0])
-    lo, hi = xy.min(0), xy.max(0)
-    pad = 0.08 * max(float((hi - lo).max()), 2.0)
-    return lo - pad, hi + pad
-
-
-def _draw_view(ax, seq: Sequence, t: int, obs_t: np.ndarray, cmap) -> None:
-    """The camera image at frame t: its boxes (dropped ones dashed grey), the horizon."""
-    W, H = (int(v) for v in seq.image_size)
-    ax.set_xlim(0, W)
-    ax.set_ylim(H, 0)
-    ax.set_aspect("equal", "box")
-    ax.set_facecolor("0.97")
-    ax.axhline(float(seq.intrinsics[1, 2]), color="0.6", lw=0.8, ls=":")
-    for n in np.flatnonzero(np.isfinite(seq.boxes[t, :, 0])):
-        u0, v0, u1, v1 = seq.boxes[t, n]
-        kept = bool(obs_t[n])
-        col = cmap(n % 20) if kept else "0.5"
-        ax.add_patch(_rect(u0, v0, u1 - u0, v1 - v0, col, "-" if kept else "--"))
-        ax.text(u0, v0, str(int(seq.track_ids[n])), color=col, fontsize=7, va="bottom",
-                clip_on=True)
-    ax.set_xticks([])
-    ax.set_yticks([])
-
-
-def _rect(x, y, w, h, col, ls):
-    from matplotlib.patches import Rectangle
-
-    return Rectangle((x, y), w, h, fill=False, edgecolor=col, lw=1.2, ls=ls)
-
-
-def _draw_birdseye(ax, seq: Sequence, res: Result, t: int, gt, obs: np.ndarray,
-                   last_seen: np.ndarray, trail: int, lims, cmap) -> None:
-    """The bird's-eye view at frame t (see the module's docstring)."""
-    ax.set_xlim(lims[0][0], lims[1][0])
-    ax.set_ylim(lims[0][1], lims[1][1])
-    ax.set_aspect("equal", "box")
-    ax.grid(alpha=0.3)
-    ax.set_xlabel("x [m] (first camera frame)")
-    ax.set_ylabel("y [m]")
-    # the tracks drawn: a box within the trail and a position at t
-    drawn = (last_seen >= 0) & (t - last_seen <= trail) & np.isfinite(res.positions[t]).all(1)
-    if gt is not None:
-        ax.plot(gt[0][: t + 1, 0], gt[0][: t + 1, 1], "k-", lw=2, alpha=0.35,
-                label="camera, truth")
-        g = gt[1][t][drawn]
-        g = g[np.isfinite(g).all(1)]
-        if g.size:
-            ax.plot(g[:, 0], g[:, 1], "x", color="0.45", ms=4, label="pedestrians, truth")
-    ax.plot(res.raw_camera[: t + 1, 0], res.raw_camera[: t + 1, 1], "--", color="tab:orange",
-            lw=1, label="camera, network alone")
-    refined = str(res.extras.get("refine", "on")) == "on"
-    ax.plot(res.camera[: t + 1, 0], res.camera[: t + 1, 1], "-", color="tab:blue", lw=2,
-            label=f"camera, {'refined' if refined else 'estimate'}")
-    x, y, yaw = (float(v) for v in res.camera[t])
-    if np.isfinite([x, y, yaw]).all():
-        _camera_marker(ax, seq, x, y, yaw, lims)
-        C = res.camera_cov[t, :2, :2]
-        if np.isfinite(C).all() and np.any(C):
-            e = ellipse_xy(res.camera[t, :2], C)
-            ax.plot(e[:, 0], e[:, 1], color="tab:blue", lw=0.8, label="2 sigma")
-    for n in np.flatnonzero(drawn):
-        col = cmap(n % 20)
-        lo = max(0, t - trail)
-        path = res.positions[lo: t + 1, n]
-        ax.plot(path[:, 0], path[:, 1], "-", color=col, lw=0.9, alpha=0.8)
-        p = res.positions[t, n]
-        ax.plot([p[0]], [p[1]], "o", ms=5, color=col, mfc=col if obs[t, n] else "none")
-        C = res.positions_cov[t, n]
-        if np.isfinite(C).all():
-            e = ellipse_xy(p, C)
-            ax.plot(e[:, 0], e[:, 1], color=col, lw=0.5, alpha=0.35)
-
-
-def _relative_extent(seq: Sequence, res: Result, gt_rel) -> tuple[np.ndarray, np.ndarray]:
-    """Fixed axis limits of the camera-frame panel: the camera and every relative position
-    drawn (estimate and truth), padded."""
-    obs = np.asarray(res.extras.get("observed", seq.observed), bool)
-    pts = [np.zeros((1, 2)), np.asarray(res.extras["rel_positions"], float)[obs]]
-    if gt_rel is not None:
-        pts.append(gt_rel[obs])
-    xy = np.concatenate(pts)
-    xy = xy[np.isfinite(xy).all(1)]
-    lo, hi = xy.min(0), xy.max(0)
-    pad = 0.08 * max(float((hi - lo).max()), 2.0)
-    return lo - pad, hi + pad
-
-
-def _draw_relative(ax, seq: Sequence, res: Result, t: int, ctx: dict) -> None:
-    """The camera-frame view at frame t: the camera at the origin looking along +x, each
-    track drawn at ``rel_positions`` with ``rel_positions_cov`` (no drift term), its path
-    behind it as the world estimate seen from this frame's camera."""
-    from . import geometry as geo
-
-    lims, trail, cmap, obs = ctx["lims"], ctx["trail"], ctx["cmap"], ctx["obs"]
-    last_seen = ctx["last_seen"][t]
-    rel = np.asarray(res.extras["rel_positions"], float)
-    rel_cov = np.asarray(res.extras["rel_positions_cov"], float)
-    ax.set_xlim(lims[0][0], lims[1][0])
-    ax.set_ylim(lims[0][1], lims[1][1])
-    ax.set_aspect("equal", "box")
-    ax.grid(alpha=0.3)
-    ax.set_xlabel("x [m] forward (this frame's camera)")
-    ax.set_ylabel("y [m] left")
-    _camera_marker(ax, seq, 0.0, 0.0, 0.0, lims)
-    drawn = (last_seen >= 0) & (t - last_seen <= trail) & np.isfinite(rel[t]).all(1)
-    if ctx["gt_rel"] is not None:
-        g = ctx["gt_rel"][t][drawn]
-        g = g[np.isfinite(g).all(1)]
-        if g.size:
-            ax.plot(g[:, 0], g[:, 1], "x", color="0.45", ms=4, label="pedestrians, truth")
-    lo = max(0, t - trail)
-    for n in np.flatnonzero(drawn):
-        col = cmap(n % 20)
-        if np.isfinite(res.camera[t]).all():
-            path = np.asarray(geo.transform_to(res.camera[t], res.positions[lo: t + 1, n]))
-            ax.plot(path[:, 0], path[:, 1], "-", color=col, lw=0.9, alpha=0.8)
-        p = rel[t, n]
-        ax.plot([p[0]], [p[1]], "o", ms=5, color=col, mfc=col if obs[t, n] else "none")
-        C = rel_cov[t, n]
-        if np.isfinite(C).all():
-            e = ellipse_xy(p, C)
-            ax.plot(e[:, 0], e[:, 1], color=col, lw=0.7, alpha=0.6,
-                    label="2 sigma (relative)" if n == np.flatnonzero(drawn)[0] else None)
-
-
-def _camera_marker(ax, seq: Sequence, x: float, y: float, yaw: float, lims) -> None:
-    """The camera at ``(x, y)`` heading ``yaw``: a triangle and its field of view."""
-    span = float(np.max(np.asarray(lims[1]) - np.asarray(lims[0])))
-    reach = min(10.0, 0.25 * span)  # the wedge is a direction, not a range
-    half = math.atan2(0.5 * float(seq.image_size[0]), float(seq.intrinsics[0, 0]))
-    a = yaw + np.linspace(-half, half, 16)
-    wedge = np.r_[[[x, y]], np.c_[x + reach * np.cos(a), y + reach * np.sin(a)]]
-    ax.fill(wedge[:, 0], wedge[:, 1], color="tab:blue", alpha=0.07, lw=0)
-    ax.plot([x], [y], marker=(3, 0, math.degrees(yaw) - 90), color="tab:blue", ms=10)
-
-
-def draw_frame(fig, axes, seq: Sequence, res: Result, t: int, ctx: dict) -> None:
-    """Draw frame t on ``axes`` (the figure's two, cleared first)."""
-    for ax in axes:
-        ax.cla()
-    _draw_view(axes[0], seq, t, ctx["obs"][t], ctx["cmap"])
-    if ctx["relative"]:
-        _draw_relative(axes[1], seq, res, t, ctx)
-    else:
-        _draw_birdseye(axes[1], seq, res, t, ctx["gt"], ctx["obs"], ctx["last_seen"][t],
-                       ctx["trail"], ctx["lims"], ctx["cmap"])
-    fid = "" if seq.frame_ids is None else f", frame id {int(seq.frame_ids[t])}"
-    n_box = int(ctx["obs"][t].sum())
-    axes[0].set_title(f"camera view: t = {t * seq.dt:.1f} s (frame {t}{fid}), "
-                      f"{n_box} box{'' if n_box == 1 else 'es'}", fontsize=9)
-    where = "from the camera" if ctx["relative"] else "bird's-eye view"
-    axes[1].set_title(f"{ctx['name']}: {where} (filled: seen now, hollow: predicted)",
-                      fontsize=9)
-    axes[1].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
-
-
-def frame_context(seq: Sequence, res: Result, trail_s: float = 4.0, relative: bool = False,
-                  name: str | None = None) -> dict:
-    """What :func:`draw_frame` needs besides the frame: each track's last frame with a box
-    (``last_seen`` (T, N), -1 before its first), the truth in the first camera's frame (``gt``)
-    and seen from each true camera (``gt_rel`` (T, N, 2)), the fixed axis limits, the trail
-    in frames, the colours."""
-    import matplotlib.pyplot as plt
-
-    from . import geometry as geo
-
-    obs = np.asarray(res.extras.get("observed", seq.observed), bool)
-    idx = np.where(obs, np.arange(seq.T)[:, None], -1)
-    last_seen = np.maximum.accumulate(idx, axis=0) if seq.N else idx
-    gt = gt_in_first_camera(seq) if seq.has_ground_truth else None
-    gt_rel = None if gt is None else np.asarray(geo.transform_to(gt[0][:, None], gt[1]))
-    return {"obs": obs, "last_seen": last_seen, "gt": gt, "gt_rel": gt_rel,
-            "relative": relative,
-            "lims": _relative_extent(seq, res, gt_rel) if relative else _extent(seq, res, gt),
-            "trail": int(math.ceil(trail_s / float(seq.dt))), "cmap": plt.get_cmap("tab20"),
-            "name": seq.scene or name or "sequence"}
-
-
 def _palette(fig):
     """The figure drawn, as a palette ("P") image; the RGBA buffer is not kept."""
     from PIL import Image
@@ -384,15 +195,11 @@ def animate_result(seq: Sequence, res: Result, path, every: int | None = None,
         print(f"drawing {len(rows)} of {seq.T} frames ({describe(ms, step)}), about {about}",
               file=sys.stderr)
     ctx = frame_context(seq, res, trail_s, relative, name)
-    W, H = (float(v) for v in seq.image_size)
-    fig, axes = plt.subplots(1, 2, figsize=(14, 5.2), dpi=dpi,
-                             gridspec_kw={"width_ratios": [max(W / H, 1.0), 1.3]})
+    fig, axes = new_figure(seq, dpi)
     frames = deque()
     try:
         for t in tqdm(rows, desc="frames", unit="frame", disable=not progress, leave=False):
             draw_frame(fig, axes, seq, res, int(t), ctx)
-            if t == rows[0]:
-                fig.tight_layout()
             frames.append(_palette(fig))
     finally:
         plt.close(fig)

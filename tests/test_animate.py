@@ -1,13 +1,18 @@
 """python -m hybrid_vb.animate and smooth --animate: a GIF of every frame, its panels drawn in
-the right frames (checked against gtsam.Pose2), frame durations that keep real time in GIF's
-10 ms units, and bad arguments refused in one line."""
+the right frames per track (checked against gtsam.Pose2), a fixed layout, frame durations
+that keep real time in GIF's 10 ms units, and bad arguments refused in one line."""
 
+import math
+import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import gtsam
 import matplotlib
 import numpy as np
 import pytest
+from matplotlib.colors import to_rgba
+from matplotlib.markers import MarkerStyle
 from PIL import Image
 
 from hybrid_vb import animate
@@ -22,6 +27,7 @@ from hybrid_vb.animate import (
     frame_plan,
     main,
 )
+from hybrid_vb.animate_draw import MIN_SPAN_M, new_figure
 from hybrid_vb.errors import ConfigError
 from hybrid_vb.sequence import load_result, load_sequence, save_sequence
 from hybrid_vb.smooth import main as smooth
@@ -109,12 +115,11 @@ def test_smooth_writes_a_gif_of_every_frame(walk):
     assert not [p for p in gif.parent.iterdir() if p.name.endswith(".tmp")]
 
 
-def markers(ax):
-    """The ``o`` markers of a panel: ``(xy (k, 2), filled (k,))``."""
-    lines = [ln for ln in ax.lines if ln.get_marker() == "o"]
-    xy = np.array([ln.get_xydata()[0] for ln in lines]).reshape(-1, 2)
-    filled = np.array([ln.get_markerfacecolor() != "none" for ln in lines])
-    return xy, filled
+def by_gid(ax, kind):
+    """``{track id: artist}`` of the artists of a panel whose gid is ``kind ID``."""
+    arts = [*ax.lines, *ax.texts, *ax.patches]
+    return {int(a.get_gid().split()[-1]): a for a in arts
+            if (a.get_gid() or "").startswith(kind + " ")}
 
 
 def crosses(ax):
@@ -122,12 +127,64 @@ def crosses(ax):
     return np.concatenate(xs) if xs else np.zeros((0, 2))
 
 
-def panels(seq, res, t, relative):
+def panels(seq, res, t, relative, trail_s=4.0):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2)
-    draw_frame(fig, axes, seq, res, t, frame_context(seq, res, relative=relative))
+    draw_frame(fig, axes, seq, res, t, frame_context(seq, res, trail_s, relative=relative))
     return fig, axes
+
+
+def expected_tracks(res, t, trail, where):
+    """The track indices drawn at t: a box within ``trail`` frames, a position ``where``."""
+    obs = res.extras["observed"]
+    seen = [s for s in range(t + 1) if t - s <= trail]
+    return [n for n in range(res.N) if obs[seen, n].any() and np.isfinite(where[t, n]).all()]
+
+
+def assert_two_sigma(line, mean, C):
+    """The points of ``line`` lie on the 2-sigma ellipse of ``C`` around ``mean``."""
+    d = line.get_xydata() - mean
+    np.testing.assert_allclose(np.einsum("ki,ij,kj->k", d, np.linalg.inv(C), d), 4.0,
+                               rtol=1e-6)
+
+
+def check_image_panel(ax, seq, t):
+    W, H = (int(v) for v in seq.image_size)
+    assert ax.get_xlim() == (0, W) and ax.get_ylim() == (H, 0)  # x right, y down
+    assert not ax.xaxis_inverted() and ax.yaxis_inverted()
+    boxes = by_gid(ax, "box")
+    assert sorted(boxes) == sorted(seq.track_ids[np.isfinite(seq.boxes[t, :, 0])].tolist())
+    for n, tid in enumerate(seq.track_ids):
+        if tid in boxes:
+            u0, v0, u1, v1 = seq.boxes[t, n]
+            r = boxes[tid]
+            np.testing.assert_allclose([r.get_x(), r.get_y(), r.get_width(), r.get_height()],
+                                       [u0, v0, u1 - u0, v1 - v0], atol=1e-9)
+    return boxes
+
+
+def check_tracks(axes, seq, res, t, ctx_trail, where, cov, relative):
+    """The dots, ids, ellipses and colours of the panel, per track."""
+    obs = res.extras["observed"]
+    boxes = check_image_panel(axes[0], seq, t)
+    dots, ids = by_gid(axes[1], "track"), by_gid(axes[1], "id")
+    ells = by_gid(axes[1], "ellipse")
+    want = expected_tracks(res, t, ctx_trail, where)
+    assert sorted(dots) == sorted(ids) == sorted(int(seq.track_ids[n]) for n in want)
+    filled = []
+    for n in want:
+        tid = int(seq.track_ids[n])
+        np.testing.assert_allclose(dots[tid].get_xydata()[0], where[t, n], atol=1e-12)
+        np.testing.assert_allclose(ids[tid].xy, where[t, n], atol=1e-12)
+        assert ids[tid].get_text() == str(tid)
+        filled.append(dots[tid].get_markerfacecolor() != "none")
+        assert filled[-1] == bool(obs[t, n])  # filled: a box now; hollow: predicted
+        if obs[t, n]:  # the dot in its box's colour
+            assert to_rgba(dots[tid].get_color()) == to_rgba(boxes[tid].get_edgecolor())
+        assert_two_sigma(ells[tid], where[t, n], cov[t, n])
+    assert any(filled) and not all(filled)  # both kinds checked
+    assert len({to_rgba(d.get_color()) for d in dots.values()}) > 1
 
 
 @pytest.mark.parametrize("t", [3, T - 1])
@@ -136,23 +193,20 @@ def test_world_panel_draws_the_estimate_and_the_truth(walk, t):
 
     seq, _, res, _, _ = walk
     fig, axes = panels(seq, res, t, relative=False)
-    xy, filled = markers(axes[1])
-    obs = res.extras["observed"]
-    seen = np.flatnonzero(obs[: t + 1].any(0) & np.isfinite(res.positions[t]).all(1))
-    assert len(xy) == len(seen) > 0
-    np.testing.assert_allclose(np.sort(xy, 0), np.sort(res.positions[t, seen], 0), atol=1e-12)
-    # a filled dot where the track has a box now, hollow where it is predicted
-    assert filled.sum() == int(obs[t, seen].sum())
-    # the truth: each true position moved into the first camera's frame by gtsam
+    check_tracks(axes, seq, res, t, 10, res.positions, res.positions_cov, relative=False)
+    trails = by_gid(axes[1], "trail")
+    for n in expected_tracks(res, t, 10, res.positions):
+        np.testing.assert_allclose(trails[int(seq.track_ids[n])].get_xydata(),
+                                   res.positions[: t + 1, n], atol=1e-12)
+    # the truth: each true position moved into the first camera's frame by gtsam, track by
+    # track, drawn over the dots
     p0 = gtsam.Pose2(*seq.gt_camera[0])
-    truth = np.array([p0.transformTo(seq.gt_positions[t, n]) for n in seen
+    truth = np.array([p0.transformTo(seq.gt_positions[t, n])
+                      for n in expected_tracks(res, t, 10, res.positions)
                       if np.isfinite(seq.gt_positions[t, n]).all()])
-    np.testing.assert_allclose(np.sort(crosses(axes[1]), 0), np.sort(truth, 0), atol=1e-9)
-    # the camera's boxes: one rectangle per box of the frame, at the input's pixels
-    rects = [(p.get_x(), p.get_y(), p.get_width(), p.get_height()) for p in axes[0].patches]
-    boxes = seq.boxes[t][np.isfinite(seq.boxes[t, :, 0])]
-    want = np.c_[boxes[:, :2], boxes[:, 2:] - boxes[:, :2]]
-    np.testing.assert_allclose(np.sort(np.array(rects), 0), np.sort(want, 0), atol=1e-9)
+    np.testing.assert_allclose(crosses(axes[1]), truth, atol=1e-9)
+    x_line = [ln for ln in axes[1].lines if ln.get_marker() == "x"][0]
+    assert x_line.get_zorder() > max(d.get_zorder() for d in by_gid(axes[1], "track").values())
     plt.close(fig)
 
 
@@ -161,17 +215,160 @@ def test_camera_panel_draws_relative_positions(walk):
 
     seq, _, res, _, _ = walk
     t = T - 1
+    rel, rel_cov = res.extras["rel_positions"], res.extras["rel_positions_cov"]
+    # the relative covariances are not the world ones (else the check below could not tell)
+    assert not np.allclose(rel_cov[t][np.isfinite(rel_cov[t]).all((1, 2))],
+                           res.positions_cov[t][np.isfinite(rel_cov[t]).all((1, 2))])
     fig, axes = panels(seq, res, t, relative=True)
-    xy, _ = markers(axes[1])
-    rel = res.extras["rel_positions"][t]
-    seen = np.flatnonzero(res.extras["observed"][: t + 1].any(0) & np.isfinite(rel).all(1))
-    np.testing.assert_allclose(np.sort(xy, 0), np.sort(rel[seen], 0), atol=1e-12)
+    check_tracks(axes, seq, res, t, 10, rel, rel_cov, relative=True)
+    # each path: the world estimate seen from this frame's estimated camera (transformTo)
+    cam = gtsam.Pose2(*res.camera[t])
+    trails = by_gid(axes[1], "trail")
+    for n in expected_tracks(res, t, 10, rel):
+        want = [cam.transformTo(res.positions[s, n]) for s in range(t + 1)]
+        np.testing.assert_allclose(trails[int(seq.track_ids[n])].get_xydata(), want,
+                                   atol=1e-9)
     # the truth seen from the true camera of that frame (gtsam's transformTo)
     pose = gtsam.Pose2(*seq.gt_camera[t])
-    truth = np.array([pose.transformTo(seq.gt_positions[t, n]) for n in seen
+    truth = np.array([pose.transformTo(seq.gt_positions[t, n])
+                      for n in expected_tracks(res, t, 10, rel)
                       if np.isfinite(seq.gt_positions[t, n]).all()])
-    np.testing.assert_allclose(np.sort(crosses(axes[1]), 0), np.sort(truth, 0), atol=1e-9)
+    np.testing.assert_allclose(crosses(axes[1]), truth, atol=1e-9)
     plt.close(fig)
+
+
+def test_trail_drops_old_tracks_and_cuts_paths(walk):
+    import matplotlib.pyplot as plt
+
+    seq, _, res, _, _ = walk
+    t, trail = T - 1, 2  # 0.8 s at dt 0.4
+    assert trail < T - 1
+    short = expected_tracks(res, t, trail, res.positions)
+    assert len(short) < len(expected_tracks(res, t, T, res.positions))  # some drop out
+    fig, axes = panels(seq, res, t, relative=False, trail_s=0.8)
+    assert sorted(by_gid(axes[1], "track")) == sorted(int(seq.track_ids[n]) for n in short)
+    trails = by_gid(axes[1], "trail")
+    for n in short:
+        np.testing.assert_allclose(trails[int(seq.track_ids[n])].get_xydata(),
+                                   res.positions[t - trail: t + 1, n], atol=1e-12)
+    plt.close(fig)
+
+
+def heading_vertex(line):
+    """The directions (rad) of the vertices of a line's marker, as drawn."""
+    m = MarkerStyle(line.get_marker())
+    v = m.get_path().transformed(m.get_transform()).vertices
+    v = v[np.linalg.norm(v, axis=1) > 1e-9]
+    return np.arctan2(v[:, 1], v[:, 0])
+
+
+def wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+@pytest.mark.parametrize("relative", [False, True])
+def test_camera_marker_and_field_of_view_follow_the_yaw(walk, relative):
+    """A camera turned 1 rad to the left and a principal point off centre: the triangle has
+    a vertex along the heading, the wedge spans atan2(cx, fx) to the left (+y) and
+    atan2(W - cx, fx) to the right."""
+    import matplotlib.pyplot as plt
+
+    seq, _, res, _, _ = walk
+    t = 4
+    K = seq.intrinsics.copy()
+    K[0, 2] = 400.0
+    seq2 = replace(seq, intrinsics=K)
+    cam = res.camera.copy()
+    cam[t, 2] = 1.0
+    res2 = replace(res, camera=cam)
+    fig, axes = panels(seq2, res2, t, relative=relative)
+    x, y, yaw = (0.0, 0.0, 0.0) if relative else cam[t]
+    marker = [ln for ln in axes[1].lines if ln.get_gid() == "camera"][0]
+    np.testing.assert_allclose(marker.get_xydata()[0], [x, y], atol=1e-12)
+    assert np.abs(wrap(heading_vertex(marker) - yaw)).min() < 1e-6
+    wedge = [p for p in axes[1].patches if p.get_gid() == "field of view"][0].get_xy()
+    np.testing.assert_allclose(wedge[0], [x, y], atol=1e-12)
+    ang = wrap(np.arctan2(wedge[1:, 1] - y, wedge[1:, 0] - x) - yaw)
+    fx, W = K[0, 0], seq.image_size[0]
+    assert ang.max() == pytest.approx(math.atan2(400.0, fx), abs=1e-6)  # left: +y
+    assert ang.min() == pytest.approx(-math.atan2(W - 400.0, fx), abs=1e-6)
+    plt.close(fig)
+
+
+def hand_made(seq, res, tracks: bool, finite: bool):
+    """A result of ``seq`` without its input_digest: ``tracks`` False: no track at all;
+    ``finite`` False: every estimate NaN."""
+    extras = {k: v for k, v in res.extras.items() if k != "input_digest"}
+    if not tracks:
+        cut = slice(0, 0)
+        seq = replace(seq, track_ids=seq.track_ids[cut], boxes=seq.boxes[:, cut],
+                      gt_positions=seq.gt_positions[:, cut])
+        per_track = ("observed", "rel_positions", "rel_positions_cov")
+        extras = {**extras, **{k: extras[k][:, cut] for k in per_track}}
+        res = replace(res, track_ids=res.track_ids[cut], positions=res.positions[:, cut],
+                      positions_cov=res.positions_cov[:, cut],
+                      raw_positions=res.raw_positions[:, cut])
+    if not finite:
+        nan = {f: np.full_like(getattr(res, f), np.nan)
+               for f in ("camera", "positions", "camera_cov", "positions_cov", "raw_camera",
+                         "raw_positions")}
+        extras = {**extras, "rel_positions": np.full_like(extras["rel_positions"], np.nan),
+                  "rel_positions_cov": np.full_like(extras["rel_positions_cov"], np.nan)}
+        res = replace(res, **nan)
+    return seq, replace(res, extras=extras)
+
+
+def legend_texts(ax):
+    return [tx.get_text() for tx in ax.get_legend().get_texts()]
+
+
+@pytest.mark.parametrize("relative", [False, True])
+def test_layout_is_fixed_and_quiet_on_any_frame(walk, relative):
+    """The same axes and legend on every frame, the legend inside the figure, no warning:
+    frames with and without boxes, no tracks at all, an estimate all NaN."""
+    import matplotlib.pyplot as plt
+
+    seq, _, res, _, _ = walk
+    empty_seq = replace(seq, boxes=seq.boxes.copy())
+    empty_seq.boxes[0] = np.nan
+    obs = res.extras["observed"].copy()
+    obs[0] = False
+    cases = [(empty_seq, replace(res, extras={**res.extras, "observed": obs})),
+             hand_made(seq, res, tracks=False, finite=True),
+             hand_made(seq, res, tracks=False, finite=False),
+             hand_made(seq, res, tracks=True, finite=False)]
+    for s, r in cases:
+        fig, axes = new_figure(s, 40)
+        ctx = frame_context(s, r, relative=relative)
+        lo, hi = ctx["lims"]
+        assert np.isfinite([lo, hi]).all() and (hi - lo >= MIN_SPAN_M).all()
+        seen = []
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            for t in (0, T - 1):
+                draw_frame(fig, axes, s, r, t, ctx)
+                fig.canvas.draw()
+                box = axes[1].get_legend().get_window_extent()
+                seen.append((tuple(axes[0].get_position().bounds),
+                             tuple(axes[1].get_position().bounds), tuple(box.bounds),
+                             legend_texts(axes[1])))
+                assert box.x1 <= fig.bbox.x1 and box.y0 >= 0 and box.y1 <= fig.bbox.y1
+        assert seen[0] == seen[1]
+        plt.close(fig)
+    # the legend: the network alone only beside a refined camera; one grey 2-sigma entry
+    # for the camera, one for the tracks
+    fig, axes = panels(seq, res, 3, relative=False)
+    texts = legend_texts(axes[1])
+    assert "camera, network alone" in texts and "camera, refined" in texts
+    grey = [h for h in axes[1].get_legend().legend_handles if "2 sigma" in h.get_label()]
+    assert [h.get_label() for h in grey] == ["2 sigma, camera", "2 sigma, tracks"]
+    assert all(to_rgba(h.get_color())[:3] == to_rgba("0.5")[:3] for h in grey)
+    off = replace(res, extras={**res.extras, "refine": np.array("off")})
+    fig2, axes2 = panels(seq, off, 3, relative=False)
+    texts = legend_texts(axes2[1])
+    assert "camera, estimate" in texts and "camera, network alone" not in texts
+    plt.close(fig)
+    plt.close(fig2)
 
 
 def test_cli_writes_both_frames(walk, tmp_path, capsys, monkeypatch):
