@@ -133,6 +133,50 @@ def describe(ms: np.ndarray, every: int) -> str:
     return f"{step}, {each}"
 
 
+def _check_name(path: Path, what: str) -> None:
+    """A GIF's name, and no folder in its place."""
+    if path.suffix.lower() != ".gif":
+        raise ConfigError(f"{what}: an animation is written as a GIF; give a name ending in "
+                          ".gif")
+    if path.is_dir():
+        raise ConfigError(f"{what}: is a folder; give a file name ending in .gif")
+
+
+def _check_numbers(every, speed: float, trail_s: float, dpi: int) -> None:
+    if every is not None and every < 1:
+        raise ConfigError(f"--every must be an integer >= 1, got {every}")
+    if not (math.isfinite(speed) and speed > 0):
+        raise ConfigError(f"--speed must be a finite number > 0, got {speed}")
+    if not (math.isfinite(trail_s) and trail_s >= 0):
+        raise ConfigError(f"--trail must be a finite number of seconds >= 0, got {trail_s}")
+    if not 20 <= dpi <= 300:
+        raise ConfigError(f"--dpi must be between 20 and 300, got {dpi}")
+
+
+def _check_folder(path: Path, what: str) -> None:
+    """That ``path``'s folder, or the nearest of its parents that exists, takes files; no
+    folder is made (write_atomic makes them when it writes)."""
+    from .npzio import check_writable
+
+    up = path.parent
+    while not up.exists() and up != up.parent:
+        up = up.parent
+    check_writable(up, what)
+
+
+def _check_pair(seq: Sequence, res: Result, relative: bool, seq_name: str,
+                res_name: str) -> None:
+    from .input_digest import check_made_from
+
+    if seq.T != res.T or not np.array_equal(seq.track_ids, res.track_ids):
+        raise ConfigError(f"{seq_name}: T={seq.T} and {seq.N} track ids do not match "
+                          f"{res_name}'s T={res.T} and {res.N} track ids")
+    check_made_from(res, seq, res_name, seq_name)
+    if relative and ("rel_positions" not in res.extras or "rel_positions_cov" not in res.extras):
+        raise ConfigError(f"{res_name}: the camera-frame view needs the result's "
+                          "rel_positions (a refine-on result smooth wrote)")
+
+
 def _palette(fig):
     """The figure drawn, as a palette ("P") image; the RGBA buffer is not kept."""
     from PIL import Image
@@ -154,32 +198,21 @@ def animate_result(seq: Sequence, res: Result, path, every: int | None = None,
     frames one was drawn)``.
 
     ``every``, ``speed``: :func:`frame_plan` (``every`` None: up to 10 frames a second of
-    walk); ``trail_s``: seconds of each track's past drawn
-    (and how long a track unseen stays drawn); ``dpi``: 80 gives about 1100 x 420 pixels;
-    ``relative``: the right panel in each frame's camera frame (``rel_positions`` with their
-    covariances, which hold no drift term) instead of the world frame; ``progress``: a
-    progress bar, and the plan on stderr before a long drawing.
+    walk); ``trail_s``: seconds of each track's past drawn (and how long a track unseen stays
+    drawn); ``dpi``: 20 to 300, 80 gives about 1100 x 420 pixels; ``relative``: the right panel
+    in each frame's camera frame (``rel_positions`` with their covariances, which hold no drift
+    term) instead of the world frame; ``progress``: a progress bar, and the plan on stderr
+    before a long drawing.
     A result made from other inputs than ``seq`` (its ``input_digest``), a ``path`` not ending
-    in ``.gif`` and bad numbers are refused (:class:`~hybrid_vb.errors.ConfigError`, one line)
-    before any drawing."""
-    from .input_digest import check_made_from
-
+    in ``.gif`` or that is a folder, a folder that takes no files and bad numbers are refused
+    (:class:`~hybrid_vb.errors.ConfigError`, one line) before any drawing."""
     path = Path(path)
-    if path.suffix.lower() != ".gif":
-        raise ConfigError(f"{path}: an animation is written as a GIF; give a name ending in "
-                          ".gif")
-    if not (math.isfinite(trail_s) and trail_s >= 0):
-        raise ConfigError(f"--trail must be a finite number of seconds >= 0, got {trail_s}")
-    if not 20 <= dpi <= 300:
-        raise ConfigError(f"--dpi must be between 20 and 300, got {dpi}")
-    if seq.T != res.T or not np.array_equal(seq.track_ids, res.track_ids):
-        raise ConfigError(f"{name or 'the sequence'}: T={seq.T} and {seq.N} track ids do not "
-                          f"match the result's T={res.T} and {res.N} track ids")
-    check_made_from(res, seq, "result", name or "the sequence")
-    if relative and ("rel_positions" not in res.extras or "rel_positions_cov" not in res.extras):
-        raise ConfigError(f"{name or 'the result'}: the camera-frame view needs the result's "
-                          "rel_positions (a refine-on result smooth wrote)")
+    what = name or "the sequence"
+    _check_name(path, str(path))
+    _check_numbers(every, speed, trail_s, dpi)
+    _check_pair(seq, res, relative, what, "the result")
     rows, ms, step = frame_plan(seq.T, float(seq.dt), every, speed)
+    _check_folder(path, str(path))
 
     import matplotlib
 
@@ -222,7 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a result.npz that smooth wrote")
     p.add_argument("--sequence", type=Path, required=True, metavar="SEQ.npz",
                    help="the sequence.npz the result was estimated from (its boxes, camera "
-                   "and, when it has them, the truth)")
+                   "and, when it has them, the truth; a MOT track file is made one with "
+                   "python -m hybrid_vb.data import-mot)")
     p.add_argument("--out", type=Path, required=True, metavar="WALK.gif",
                    help="the animated GIF to write (missing folders are made)")
     p.add_argument("--every", type=int, default=None, metavar="K",
@@ -249,24 +283,30 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from .npzio import check_distinct, check_writable
+    from .errors import FormatError
+    from .npzio import check_distinct
     from .sequence import load_result, load_sequence
 
     check_distinct([("--out", args.out)],
                    [("the result read", args.result), ("--sequence", args.sequence)])
-    check_writable(args.out.parent, f"--out {args.out}")
+    _check_name(args.out, f"--out {args.out}")
+    _check_numbers(args.every, args.speed, args.trail, args.dpi)
     res = load_result(args.result)
-    seq = load_sequence(args.sequence)
-    if seq.T != res.T or not np.array_equal(seq.track_ids, res.track_ids):
-        raise ConfigError(f"--sequence {args.sequence}: T={seq.T} and {seq.N} track ids do "
-                          f"not match {args.result}'s T={res.T} and {res.N} track ids")
-    from .input_digest import check_made_from
-
-    check_made_from(res, seq, str(args.result), f"--sequence {args.sequence}")
+    try:
+        seq = load_sequence(args.sequence)
+    except FormatError as exc:
+        if args.sequence.suffix.lower() == ".npz" or not args.sequence.is_file():
+            raise
+        raise ConfigError(f"--sequence {exc}; a MOT track file becomes a sequence.npz with "
+                          "python -m hybrid_vb.data import-mot first") from None
+    relative = args.frame == "camera"
+    _check_pair(seq, res, relative, f"--sequence {args.sequence}", str(args.result))
+    frame_plan(seq.T, float(seq.dt), args.every, args.speed)
+    _check_folder(args.out, f"--out {args.out}")
     path, n, ms, every = animate_result(seq, res, args.out, every=args.every, speed=args.speed,
                                         trail_s=args.trail, dpi=args.dpi,
                                         name=args.sequence.stem, progress=not args.quiet,
-                                        relative=args.frame == "camera")
+                                        relative=relative)
     print(f"wrote {n} frames ({describe(ms, every)}) to {path}")
     return 0
 

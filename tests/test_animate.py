@@ -395,27 +395,38 @@ def test_bad_arguments_are_one_line_errors(walk, tmp_path, capsys):
                           tmp_path / "hotel.npz")
     keep = tmp_path / "keep.gif"
     keep.write_bytes(b"old")
+    (tmp_path / "a.gif").mkdir()
+    new = tmp_path / "new" / "sub" / "w.gif"
+    mot = EXAMPLES / "students_25fps.mot.txt"
+    base = [str(out), "--sequence", str(src), "--out"]
     cases = [
-        ([str(out), "--sequence", str(src), "--out", str(tmp_path / "w.mp4")], "ending in .gif"),
+        (base + [str(tmp_path / "w.mp4")], "ending in .gif"),
         ([str(out), "--sequence", str(other), "--out", str(keep)], "do not match"),
-        ([str(out), "--sequence", str(src), "--out", str(keep), "--every", "0"], "--every"),
-        ([str(out), "--sequence", str(src), "--out", str(keep), "--speed", "-1"], "--speed"),
-        ([str(out), "--sequence", str(src), "--out", str(keep), "--speed", "1e-9"], "--speed"),
-        ([str(out), "--sequence", str(src), "--out", str(keep), "--every", "1000000000"],
-         "--every"),
-        ([str(out), "--sequence", str(src), "--out", str(keep), "--trail", "nan"], "--trail"),
-        ([str(out), "--sequence", str(src), "--out", str(src)], "--sequence"),
+        (base + [str(keep), "--every", "0"], "--every"),
+        (base + [str(keep), "--speed", "-1"], "--speed"),
+        (base + [str(keep), "--speed", "1e-9"], "--speed"),
+        (base + [str(keep), "--every", "1000000000"], "--every"),
+        (base + [str(keep), "--trail", "nan"], "--trail"),
+        (base + [str(keep), "--dpi", "10"], "--dpi"),
+        (base + [str(src)], "--sequence"),
+        (base + [str(tmp_path / "a.gif")], "is a folder"),
+        ([str(out), "--sequence", str(mot), "--out", str(keep)], "import-mot"),
+        (base + [str(new), "--every", "0"], "--every"),
+        ([str(out), "--sequence", str(other), "--out", str(new)], "do not match"),
     ]
     for argv, said in cases:
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("error: ") and "\n" not in err and said in err, (argv, err)
     assert keep.read_bytes() == b"old"  # refused before any drawing: the old file stands
+    assert not (tmp_path / "new").exists()  # a refused run makes no folder
     # a result of other boxes (same shape): its input_digest says so
     moved = seq.first_frames(T)
     moved.boxes = moved.boxes + 3.0
     with pytest.raises(ConfigError, match="was not made from"):
         animate_result(moved, res, tmp_path / "x.gif")
+    with pytest.raises(ConfigError, match="is a folder"):
+        animate_result(seq, res, tmp_path / "a.gif")
     # the camera-frame view of a refine-off result: no rel_positions
     off = tmp_path / "off.result.npz"
     assert smooth([str(src), "--out", str(off), "--refine", "off", "--quiet"]) == 0
@@ -427,7 +438,9 @@ def test_bad_arguments_are_one_line_errors(walk, tmp_path, capsys):
 def test_smooth_refuses_a_bad_animate_name_before_the_work(walk, tmp_path, capsys):
     _, src, _, _, _ = walk
     res = tmp_path / "r.result.npz"
-    assert smooth([str(src), "--out", str(res), "--animate", str(tmp_path / "a.png")]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("error: --animate") and "\n" not in err
-    assert not res.exists()
+    (tmp_path / "a.gif").mkdir()
+    for bad, said in ((tmp_path / "a.png", "ending in .gif"), (tmp_path / "a.gif", "folder")):
+        assert smooth([str(src), "--out", str(res), "--animate", str(bad)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("error: --animate") and "\n" not in err and said in err
+        assert not res.exists()
