@@ -2,8 +2,8 @@
 frame by frame, as an animated GIF.
 
 Each frame shows, on the left, what the camera saw at that frame (the input's boxes in the
-image, one colour per track and labelled with its id, the horizon where a level camera has
-it: the principal point's row) and, on the right, the
+image, one colour per track and labelled with its id, boxes the estimator dropped dashed grey,
+the horizon where a level camera has it: the principal point's row) and, on the right, the
 bird's-eye view the estimator made of it (the first camera's ground frame, metres): the
 camera's path so far (refined solid, network alone dashed, truth grey when the sequence has
 it), its pose now with the field of view and its 2-sigma ellipse, and each track's recent path
@@ -275,10 +275,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "the walk as a whole, each covariance with the drift in it (default); "
                    "camera = each frame's own camera at the origin looking along +x, the "
                    "tracks at rel_positions with their covariances (no drift: what a robot "
-                   "steers by)")
-    p.add_argument("--dpi", type=int, default=80,
-                   help="resolution: 80 (default) gives about 1100 x 420 pixels")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+                   "steers by); camera needs a refine-on result (refine off writes no "
+                   "rel_positions)")
+    p.add_argument("--dpi", type=int, default=80, metavar="N",
+                   help="resolution, 20 to 300: 80 (default) gives about 1100 x 420 pixels; "
+                   "memory per frame grows as N squared")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar, no plan before a long drawing")
     return p
 
 

@@ -444,3 +444,11 @@ def test_smooth_refuses_a_bad_animate_name_before_the_work(walk, tmp_path, capsy
         err = capsys.readouterr().err.strip()
         assert err.startswith("error: --animate") and "\n" not in err and said in err
         assert not res.exists()
+
+
+def test_help_states_the_limits(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "resolution, 20 to 300" in out and "camera needs a refine-on result" in out
+    assert "dropped dashed grey" in out and f"at most {MAX_FRAMES} frames" in out
