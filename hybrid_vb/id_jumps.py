@@ -50,9 +50,10 @@ HORIZON_PX = 4.0
 
 
 def _in_bearing_frame(v, p):
-    """``v`` (2,) in the frame whose x axis points along ``p`` (2,)."""
-    c, s = p / max(float(np.hypot(*p)), 1e-9)
-    return np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1]])
+    """``v`` (..., m, 2) in the frames whose x axes point along ``p`` (m, 2)."""
+    u = p / np.maximum(np.hypot(*p.T), 1e-9)[:, None]
+    c, s = u[:, 0], u[:, 1]
+    return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], -1)
 
 
 class JumpGate:
@@ -87,34 +88,44 @@ class JumpGate:
 
     def ratios(self, stamp: float, feet: dict) -> dict[int, float]:
         """Track id -> median ratio (the module's docstring) of each track in ``feet`` (this
-        keyframe's, :meth:`feet`) seen at a remembered keyframe; nothing is remembered."""
-        out = {}
-        for i, q_b in feet.items():
-            past = next(((s, f) for s, f in reversed(self._frames) if i in f), None)
-            if past is None or stamp - past[0] > MAX_GAP_S + 1e-9:
+        keyframe's, :meth:`feet`) seen at a remembered keyframe; nothing is remembered.
+        Vectorised over the tracks last seen at the same keyframe and their others."""
+        out: dict[int, float] = {}
+        left = set(feet)
+        for s_a, f_a in reversed(self._frames):  # each track against its latest keyframe
+            if stamp - s_a > MAX_GAP_S + 1e-9 or not left:
+                break
+            ids = [i for i in feet if i in left and i in f_a]
+            if not ids:
                 continue
-            s_a, f_a = past
-            q_a = f_a[i]
-            gap = stamp - s_a
-            # the camera as one of the others: its distance to the track
-            sig = np.hypot(self._sigma(q_a), self._sigma(q_b))
-            r = [abs(np.hypot(*q_b) - np.hypot(*q_a)) / (SPEED * gap + SLACK + NOISE * sig)]
-            for j, p_b in feet.items():
-                if j == i or j not in f_a:
-                    continue
-                p_a = f_a[j]
-                sig = np.sqrt(self._sigma(q_a) ** 2 + self._sigma(q_b) ** 2
-                              + self._sigma(p_a) ** 2 + self._sigma(p_b) ** 2)
-                # k as seen from j, x along the camera's bearing of j: no camera turn in it,
-                # and a person left of j cannot pass for one right of it
-                v_a = _in_bearing_frame(q_a - p_a, p_a)
-                v_b = _in_bearing_frame(q_b - p_b, p_b)
-                # the camera's own step turns that bearing: at most CAMERA_SPEED * gap / |p|
-                turn = np.hypot(*(q_b - p_b)) * CAMERA_SPEED * gap / max(np.hypot(*p_b), 1.0)
-                r.append(float(np.hypot(*(v_b - v_a)))
-                         / (2 * SPEED * gap + SLACK + turn + NOISE * sig))
-            out[i] = float(np.median(r))
+            left.difference_update(ids)
+            others = [j for j in feet if j in f_a]
+            out.update(zip(ids, self._medians(stamp - s_a, ids, others, f_a, feet)))
         return out
+
+    def _medians(self, gap: float, ids, others, f_a: dict, feet: dict) -> list[float]:
+        """The median ratios of tracks ``ids`` (seen at a keyframe ``gap`` s ago, ``f_a``, and
+        now, ``feet``) against ``others`` (seen at both) and the camera."""
+        qa = np.array([f_a[i] for i in ids])  # (n, 2)
+        qb = np.array([feet[i] for i in ids])
+        pa = np.array([f_a[j] for j in others]).reshape(-1, 2)  # (m, 2)
+        pb = np.array([feet[j] for j in others]).reshape(-1, 2)
+        sig_q = np.hypot(self._sigma(qa), self._sigma(qb))  # (n,)
+        sig_p = np.hypot(self._sigma(pa), self._sigma(pb))  # (m,)
+        cam = (np.abs(np.hypot(*qb.T) - np.hypot(*qa.T))
+               / (SPEED * gap + SLACK + NOISE * sig_q))
+        da, db = qa[:, None] - pa[None], qb[:, None] - pb[None]  # (n, m, 2)
+        # k as seen from j, x along the camera's bearing of j: no camera turn in it, and a
+        # person left of j cannot pass for one right of it
+        va, vb = _in_bearing_frame(da, pa), _in_bearing_frame(db, pb)
+        # the camera's own step turns that bearing: at most CAMERA_SPEED * gap / |p|
+        turn = np.hypot(*np.moveaxis(db, -1, 0)) * CAMERA_SPEED * gap / np.maximum(
+            np.hypot(*pb.T), 1.0)[None]
+        sig = np.hypot(sig_q[:, None], sig_p[None])
+        r = (np.hypot(*np.moveaxis(vb - va, -1, 0))
+             / (2 * SPEED * gap + SLACK + turn + NOISE * sig))
+        r[np.array(ids)[:, None] == np.array(others)[None]] = np.nan  # not against itself
+        return np.nanmedian(np.concatenate([cam[:, None], r], 1), axis=1).tolist()
 
     def judge(self, stamp: float, boxes: dict, cut=None) -> set[int]:
         """The ids of ``boxes`` (id -> ``[u_min, v_min, u_max, v_max]`` of this keyframe, at

@@ -206,3 +206,42 @@ def test_jumped_ids_keys_orphans_and_columns():
         id_jumps.ENABLED = True
     off.judge(2.0, boxes_of(now, cam[5], range(6)), None, slots, 5)
     assert off.gate is None and off.alias == {} and off.key(2) == 2
+
+
+def reference_ratio(q_a, q_b, others, gap, sigma):
+    """The module docstring's median ratio of one track, term by term (``others``: [(p_a,
+    p_b)] of the tracks seen at both frames; ``sigma``: the feet's depth noise)."""
+    allow = id_jumps.SPEED * gap + id_jumps.SLACK
+    r = [abs(np.hypot(*q_b) - np.hypot(*q_a))
+         / (allow + id_jumps.NOISE * np.hypot(sigma(q_a), sigma(q_b)))]
+    for p_a, p_b in others:
+        def seen_from_j(q, p):
+            ang = np.arctan2(p[1], p[0])  # the bearing of j: its frame's x axis
+            return np.asarray(geo.transform_to(np.r_[p, ang], q))
+        d = np.hypot(*(seen_from_j(q_b, p_b) - seen_from_j(q_a, p_a)))
+        turn = np.hypot(*(q_b - p_b)) * id_jumps.CAMERA_SPEED * gap / max(np.hypot(*p_b), 1.0)
+        sig = np.sqrt(sigma(q_a) ** 2 + sigma(q_b) ** 2 + sigma(p_a) ** 2 + sigma(p_b) ** 2)
+        r.append(d / (id_jumps.SPEED * gap + allow + turn + id_jumps.NOISE * sig))
+    return float(np.median(r))
+
+
+def test_the_ratios_are_the_docstrings_term_by_term():
+    rng = np.random.default_rng(5)
+    gate = JumpGate(K, 720, H_CAM)
+    sigma = lambda q: q[0] ** 2 * id_jumps.PIXEL_SIGMA / (K[1, 1] * H_CAM)  # noqa: E731
+    frames = []
+    for t in range(4):  # tracks come and go: each judged against its latest keyframe
+        ids = [i for i in range(12) if rng.random() < 0.7]
+        feet = {i: np.array([rng.uniform(2, 20), rng.uniform(-6, 6)]) for i in ids}
+        got = gate.ratios(0.4 * t, feet)
+        for i, q_b in feet.items():
+            past = next(((s, f) for s, f in reversed(frames) if i in f), None)
+            if past is None:
+                assert i not in got
+                continue
+            s_a, f_a = past
+            others = [(f_a[j], feet[j]) for j in feet if j != i and j in f_a]
+            want = reference_ratio(f_a[i], q_b, others, 0.4 * t - s_a, sigma)
+            assert got[i] == pytest.approx(want, rel=1e-12), (t, i)
+        gate._frames.append((0.4 * t, feet))
+        frames.append((0.4 * t, feet))
