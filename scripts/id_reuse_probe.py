@@ -27,6 +27,7 @@ from absmotion_probe import val_sequences  # noqa: E402
 from val_clipped import load_terms, save_terms  # noqa: E402
 
 from hybrid_vb import id_jumps, parallel  # noqa: E402
+from hybrid_vb.data.eth_ucy import HELD_OUT_SCENES, TRAIN_SCENES  # noqa: E402
 from hybrid_vb.metrics import error_terms, ratio_interval, summarize  # noqa: E402
 from hybrid_vb.smooth import Estimator  # noqa: E402
 
@@ -142,6 +143,11 @@ def main() -> None:
                     "and its id's next owner's first (default 5: 2 s at 2.5 Hz)")
     ap.add_argument("--threshold", type=float, default=None, help="the gate's threshold "
                     "(default: hybrid_vb.id_jumps.THRESHOLD)")
+    ap.add_argument("--part", choices=("val", "test"), default="val",
+                    help="test: the held-out scenes' test parts (a held-out check, once)")
+    ap.add_argument("--scenes", nargs="+", default=None, help="default: the training scenes "
+                    "for val, the held-out ones for test")
+    ap.add_argument("--every", type=int, default=1, help="every K-th file only")
     ap.add_argument("--condition", choices=("noisy", "tracked"), default="noisy",
                     help="tracked: the noisy boxes with false positives, re-linked by SORT "
                     "(its own ID switches; RESULTS 'Tracker output')")
@@ -162,12 +168,16 @@ def main() -> None:
               f"{len(next(iter(res.values())))} files")
         tables(res)
         return
-    seqs, _, _ = val_sequences(a.cameras, a.seed, condition=a.condition)
+    scenes = a.scenes or (list(TRAIN_SCENES) if a.part == "val" else list(HELD_OUT_SCENES))
+    seqs, _, _ = val_sequences(a.cameras, a.seed, part=a.part, scenes=scenes,
+                               condition=a.condition)
+    seqs = seqs[::a.every]
     if a.limit:
         seqs = seqs[:a.limit]
     merges = [reuse_ids(s, a.max_gap, a.image_gate)[1] for s in seqs]
     ids = sum(s.N for s in seqs)
-    print(f"{len(seqs)} val files ({a.condition}, {a.cameras} random cameras, seed {a.seed}); "
+    print(f"{len(seqs)} {a.part} files ({', '.join(scenes)}; {a.condition}, {a.cameras} random "
+          f"cameras, seed {a.seed}); "
           f"{sum(merges)} "
           f"of {ids} track ids reused (max gap {a.max_gap} frames), in "
           f"{sum(m > 0 for m in merges)} files")
