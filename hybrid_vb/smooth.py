@@ -256,9 +256,10 @@ def _check_outputs(args, jobs: list[Job]) -> None:
     if args.animate is not None and args.animate.suffix.lower() != ".gif":
         raise ConfigError(f"--animate {args.animate}: an animation is written as a GIF; give "
                           "a name ending in .gif")
-    if args.animate is not None and args.animate.is_dir():
-        raise ConfigError(f"--animate {args.animate}: is a folder; give a file name ending "
-                          "in .gif")
+    for flag, kind in (("plot", "FILE.png"), ("animate", "FILE.gif"), ("json", "FILE.json")):
+        path = getattr(args, flag)
+        if path is not None and path.is_dir():  # found only after the work otherwise
+            raise ConfigError(f"--{flag} {path}: is a folder; give a file name ({kind})")
     for flag in ("plot", "animate", "json"):
         if getattr(args, flag) is not None:
             where.setdefault(getattr(args, flag).parent, f"--{flag} {getattr(args, flag)}")

@@ -278,6 +278,14 @@ def test_an_unwritable_output_is_refused_before_the_work(tmp_path, capsys):
         assert "Traceback" not in err
     assert not list(tmp_path.glob("*.result.npz"))  # nothing was run
     assert not any(p.name.endswith(".tmp") for p in tmp_path.rglob("*"))
+    # a folder where the plot, the animation or the table goes: said before the work too
+    for flag, name in (("--plot", "p.png"), ("--animate", "a.gif"), ("--json", "t.json")):
+        (tmp_path / name).mkdir()
+        rc = smooth_main([str(src), flag, str(tmp_path / name), "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and err == f"error: {flag} {tmp_path / name}: is a folder; give a file " \
+            f"name (FILE.{name.split('.')[1]})", err
+    assert not list(tmp_path.glob("*.result.npz"))
 
 
 def test_each_protocol_runs_its_own_shipped_model(tmp_path):
