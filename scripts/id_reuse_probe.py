@@ -24,7 +24,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from absmotion_probe import val_sequences  # noqa: E402
-from val_clipped import load_terms, save_terms  # noqa: E402
+from val_clipped import pooled_terms, save_terms  # noqa: E402
 
 from hybrid_vb import id_jumps, parallel  # noqa: E402
 from hybrid_vb.data.eth_ucy import HELD_OUT_SCENES, TRAIN_SCENES  # noqa: E402
@@ -160,13 +160,7 @@ def main() -> None:
                     "--save files together")
     a = ap.parse_args()
     if a.pooled:
-        res: dict[str, list] = {}
-        for p in a.pooled:
-            for k, v in load_terms(p).items():
-                res.setdefault(k, []).extend(v)
-        print(f"pooled: {', '.join(str(p) for p in a.pooled)}, "
-              f"{len(next(iter(res.values())))} files")
-        tables(res)
+        tables(pooled_terms(a.pooled))
         return
     scenes = a.scenes or (list(TRAIN_SCENES) if a.part == "val" else list(HELD_OUT_SCENES))
     seqs, _, _ = val_sequences(a.cameras, a.seed, part=a.part, scenes=scenes,

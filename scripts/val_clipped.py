@@ -98,13 +98,7 @@ def main() -> None:
                     "--save files together (their files pooled)")
     a = ap.parse_args()
     if a.pooled:
-        res: dict[str, list] = {}
-        for p in a.pooled:
-            for k, v in load_terms(p).items():
-                res.setdefault(k, []).extend(v)
-        print(f"pooled: {', '.join(str(p) for p in a.pooled)}, "
-              f"{len(next(iter(res.values())))} files")
-        tables(res)
+        tables(pooled_terms(a.pooled))
         return
     if a.files:
         from hybrid_vb.sequence import load_sequence
@@ -146,6 +140,18 @@ def save_terms(res: dict, path: Path) -> None:
             for f in fields(t):
                 arrays[f"{row}|{i}|{f.name}"] = np.asarray(getattr(t, f.name))
     np.savez(path, **arrays)
+
+
+def pooled_terms(paths) -> dict:
+    """The rows of several :func:`save_terms` files, their files one after another (a row
+    in only some of them holds those files alone); prints what was pooled."""
+    res: dict[str, list] = {}
+    for p in paths:
+        for k, v in load_terms(p).items():
+            res.setdefault(k, []).extend(v)
+    print(f"pooled: {', '.join(str(p) for p in paths)}, "
+          f"{max(len(v) for v in res.values())} files")
+    return res
 
 
 def load_terms(path: Path) -> dict:
