@@ -112,8 +112,10 @@ class Estimator:
                  odometry: bool = True, compare_odometry: bool = False,
                  speed_prior: str = "default", batch_solve: str | None = None,
                  robust_motion: str = "default", odometry_ramps: str = "fixed",
-                 name: str = "--checkpoint"):
-        """``name``: the option the checkpoint came from, first in its errors."""
+                 jump_gate: bool = False, name: str = "--checkpoint"):
+        """``name``: the option the checkpoint came from, first in its errors. ``jump_gate``:
+        a track id whose feet jump where no walk takes them is estimated as a new track
+        (:mod:`hybrid_vb.id_jumps`; ``smooth --jump-gate on``)."""
         import torch
 
         from .model.checkpoint import load_checkpoint
@@ -159,6 +161,9 @@ class Estimator:
         self.smoother_cfg = self.smoother_cfg.with_odometry_ramps(odometry_ramps)
         self.one_step_cfg = self.one_step_cfg.with_odometry_ramps(odometry_ramps)
         self.odometry_ramps = odometry_ramps
+        if not isinstance(jump_gate, (bool, np.bool_)):
+            raise ConfigError(f"jump_gate must be True or False, got {jump_gate!r}")
+        self.jump_gate = bool(jump_gate)
         self.calibrated = is_calibrated(calib)
         #: what smooth and the live API warn with when the checkpoint is not calibrated
         self.uncalibrated_note = uncalibrated_note(path)
@@ -255,6 +260,7 @@ class Estimator:
         res.extras["speed_prior"] = np.array(self.speed_prior)
         res.extras["batch_solve"] = np.array(self.smoother_cfg.batch_solve)
         res.extras["robust_motion"] = np.array(self.robust_motion)
+        res.extras["jump_gate"] = np.array("on" if self.jump_gate else "off")
         res.extras["odometry_ramps"] = np.array(self.odometry_ramps)
         res.extras["checkpoint"] = np.array(self.checkpoint_id)
         res.extras[DIGEST_KEY] = np.array(digest)

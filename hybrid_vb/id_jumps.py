@@ -31,8 +31,6 @@ import numpy as np
 
 from . import geometry as geo
 
-#: the stream (and with it the file path) judges ids (a switch for measuring it off)
-ENABLED = True
 #: a track not seen for longer than this (s) is not judged when it comes back
 MAX_GAP_S = 3.2
 #: the terms of the ratio's allowance: m/s of each person's walk and of the camera's over the

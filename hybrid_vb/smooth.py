@@ -129,6 +129,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "held-out draw, camera x0.97, its covariances a little wide on a dense "
                    "scene: docs/RESULTS.md, 'Huber's kernel on the batch without odometry'); "
                    "off = nowhere")
+    p.add_argument("--jump-gate", choices=("on", "off"), default="off",
+                   help="on: a track id whose feet jump where no walk takes them (a tracker "
+                   "that hands a lost id to someone elsewhere) is estimated as a new track "
+                   "from then on (hybrid_vb/id_jumps.py). Off by default: on val it brought "
+                   "the pedestrians' error of ids handed on at random to x0.77 and left drawn "
+                   "ids as they were, but on the held-out check its gain (x0.79) was not "
+                   "clear of 1 (docs/RESULTS.md, 'A tracker that hands a lost id')")
     p.add_argument("--odometry-ramps", choices=ODOMETRY_RAMPS, default="fixed",
                    help="with odometry, how fast the reported covariances widen for the "
                    "readings' slow errors (a scale error, a yaw bias): fixed = the ramps "
@@ -338,7 +345,8 @@ def _main(args) -> int:
     est = (Estimator(args.checkpoint or default_checkpoint(args.protocol), args.window,
                      odometry=args.odometry == "on", compare_odometry=refine,
                      speed_prior=args.speed_prior, batch_solve=args.batch_solve,
-                     robust_motion=args.robust_motion, odometry_ramps=args.odometry_ramps)
+                     robust_motion=args.robust_motion, odometry_ramps=args.odometry_ramps,
+                     jump_gate=args.jump_gate == "on")
            if jobs else None)
     order: list[int] = []  # task number -> job index (load failures take no task)
 

@@ -181,6 +181,7 @@ def finished(job: Job, args):
                                                                 or args.batch_solve_default)
             and str(ex.get("robust_motion", np.array("default"))) == args.robust_motion
             and str(ex.get("odometry_ramps", np.array("fixed"))) == args.odometry_ramps
+            and str(ex.get("jump_gate", np.array("off"))) == args.jump_gate
             and str(ex.get("checkpoint", np.array(""))) == args.checkpoint_id
             and str(ex.get(DIGEST_KEY, np.array(""))) == job.digest)
     return res if same else None

@@ -119,6 +119,12 @@ class FrameEstimate:
     relative_cov: dict = field(default_factory=dict)
 
 
+def _flag(v, name: str) -> bool:
+    if not isinstance(v, (bool, np.bool_)):
+        raise StreamInputError(f"{name} must be True or False, got {v!r}")
+    return bool(v)
+
+
 class OnlineEstimator:
     """The online hybrid estimator for a live stream of boxes.
 
@@ -136,7 +142,8 @@ class OnlineEstimator:
     ``[k1, k2, p1, p2, k3]`` (OpenCV's model), undone before that (:mod:`hybrid_vb.undistort`,
     3.6-9 ms a frame of 5-30 boxes: bench --only-inputs). ``estimator``: a
     loaded :class:`hybrid_vb.smooth.Estimator` to share (then no ``checkpoint`` or
-    ``window``).
+    ``window``). ``jump_gate``: a track id whose feet jump where no walk takes them is a new
+    track from then on (:mod:`hybrid_vb.id_jumps`; default: the estimator's, off).
 
     Loading a checkpoint sets torch to one thread (``torch.set_num_threads(1)``), as the file
     path does: the network is small and the timings are those of one core. It cannot be
@@ -149,7 +156,7 @@ class OnlineEstimator:
     def __init__(self, intrinsics, image_size, camera_height, pedestrian_height=1.7,
                  checkpoint=None, refine: bool = True, window: int | None = None, *,
                  wheel_odometry: bool = False, pitch: float = 0.0, roll: float = 0.0,
-                 distortion=None, estimator=None):
+                 distortion=None, estimator=None, jump_gate: bool | None = None):
         from .track_heights import Camera
 
         self.camera = Camera(*_camera_args(intrinsics, image_size, camera_height,
@@ -165,7 +172,6 @@ class OnlineEstimator:
             except ValueError as exc:
                 raise StreamInputError(str(exc)) from None
         if estimator is None:
-
             from .smooth import Estimator
 
             if window is not None and (isinstance(window, bool) or not isinstance(
@@ -188,6 +194,8 @@ class OnlineEstimator:
         self.estimator = estimator
         self.refine = bool(refine)
         self.wheel_odometry = bool(wheel_odometry)
+        self.jump_gate = estimator.jump_gate if jump_gate is None else _flag(jump_gate,
+                                                                             "jump_gate")
         self._smoothed = "off"  # the file path's fixed-lag reads (feed.py)
         self._retire = True  # give back the slots of tracks nothing holds (slot_retire)
         self._moved = False  # a file whose boxes import-mot moved (_for_file)
@@ -219,7 +227,7 @@ class OnlineEstimator:
                                 full_odometry=self.wheel_odometry,
                                 batch_speed_prior=self.estimator.batch_speed_prior)
         self._ids: dict[int, int] = {}  # slot -> track id
-        self._jumps = JumpedIds(self.camera)  # ids a tracker gave to someone else
+        self._jumps = JumpedIds(self.camera, self.jump_gate)  # ids given to someone else
         self._clock = KeyframeClock()
         self._late = LateKeyframes(self._clock.tolerance)  # what the warnings say
         self._odometry: list = []  # readings since the last keyframe
@@ -365,8 +373,7 @@ class OnlineEstimator:
         return self._core.finish()
 
     def _columns(self, track_ids):
-        """``columns(t)``: slot -> column of ``track_ids`` (a file's) at step ``t`` for every
-        track given a slot, less the slots no one's by then (a track id that jumped)."""
+        """``columns(t)``: slot -> column of a file's ``track_ids`` (:meth:`JumpedIds.columns`)."""
         col = {int(i): c for c, i in enumerate(track_ids)}
         return self._jumps.columns({n: col[i] for n, i in self._ids.items()})
 

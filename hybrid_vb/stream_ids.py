@@ -4,7 +4,7 @@ and the slots their earlier tracks held, kept out of the estimates from the jump
 
 from __future__ import annotations
 
-from . import id_jumps
+from .id_jumps import JumpGate
 
 #: the first key given to a track id that jumped (counting down: below any id a tracker gives)
 FRESH_KEY = -(2 ** 62)
@@ -12,12 +12,13 @@ FRESH_KEY = -(2 ** 62)
 
 class JumpedIds:
     """Id -> key of a stream's tracks and the slots no one's (``camera``: the stream's level
-    camera, ``intrinsics``, ``image_size``, ``camera_height``). With
-    :data:`hybrid_vb.id_jumps.ENABLED` off, every id is its own key and nothing is judged."""
+    camera, ``intrinsics``, ``image_size``, ``camera_height``). Not ``enabled`` (the default:
+    ``OnlineEstimator(jump_gate=...)``, ``smooth --jump-gate``), every id is its own key and
+    nothing is judged."""
 
-    def __init__(self, camera):
-        self.gate = (id_jumps.JumpGate(camera.intrinsics, camera.image_size[1],
-                                       camera.camera_height) if id_jumps.ENABLED else None)
+    def __init__(self, camera, enabled: bool = False):
+        self.gate = (JumpGate(camera.intrinsics, camera.image_size[1], camera.camera_height)
+                     if enabled else None)
         self.alias: dict[int, int] = {}  # id -> its key since it last jumped
         self.orphans: dict[int, int] = {}  # slot -> the step from which it is no one's
         self._fresh = 0

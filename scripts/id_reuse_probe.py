@@ -100,7 +100,7 @@ def _task(state, task):
     truth = state["seqs"][i]
     if name.startswith("ids reused"):
         truth, _ = reuse_ids(truth, state["max_gap"], state["image_gate"])
-    id_jumps.ENABLED = name.endswith(", gated")  # the stream's gate (hybrid_vb/id_jumps.py)
+    state["est"].jump_gate = name.endswith(", gated")  # the stream's (hybrid_vb/id_jumps.py)
     id_jumps.THRESHOLD = state["threshold"]
     res, _, _ = state["est"].run(truth.without_ground_truth(), "rollout", True, estimate="batch")
     ex = res.extras

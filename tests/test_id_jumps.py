@@ -96,7 +96,7 @@ def test_boxes_not_judged():
 
 @pytest.fixture(scope="module")
 def est():
-    return Estimator()
+    return Estimator(jump_gate=True)
 
 
 def merged_and_split():
@@ -138,16 +138,17 @@ def test_a_jumped_id_is_estimated_as_the_file_split_there(est, monkeypatch):
         g, w = got.extras[key], want.extras[key]
         np.testing.assert_allclose(g[:t, a], w[:t, a], rtol=0, atol=1e-9, err_msg=key)
         np.testing.assert_allclose(g[t:, a], w[t:, b], rtol=0, atol=1e-9, err_msg=key)
-    # without the gate the two people are one track: another estimate
-    monkeypatch.setattr(id_jumps, "ENABLED", False)
+    # without the gate (the default) the two people are one track: another estimate
+    monkeypatch.setattr(est, "jump_gate", False)
     off, _, _ = est.run(merged, "rollout", True, estimate="batch")
+    assert str(off.extras["jump_gate"]) == "off" and str(got.extras["jump_gate"]) == "on"
     assert np.abs(off.camera - got.camera).max() > 1e-3
 
 
 def test_a_file_without_a_jump_is_as_without_the_gate(est, monkeypatch):
     seq = load_sequence(EXAMPLES / "students_noisy.npz").first_frames(12)
     on, _, _ = est.run(seq, "rollout", True, estimate="batch")
-    monkeypatch.setattr(id_jumps, "ENABLED", False)
+    monkeypatch.setattr(est, "jump_gate", False)
     off, _, _ = est.run(seq, "rollout", True, estimate="batch")
     np.testing.assert_array_equal(on.camera, off.camera)
     np.testing.assert_array_equal(on.positions, off.positions)
@@ -156,7 +157,12 @@ def test_a_file_without_a_jump_is_as_without_the_gate(est, monkeypatch):
 def test_the_live_stream_splits_a_jumped_id_and_retires_its_old_track(est):
     merged, _, a, _, t = merged_and_split()
     live = OnlineEstimator(merged.intrinsics, merged.image_size, merged.camera_height,
-                           estimator=est)
+                           estimator=Estimator(), jump_gate=True)
+    assert not OnlineEstimator(merged.intrinsics, merged.image_size, merged.camera_height,
+                               estimator=Estimator()).jump_gate  # off by default
+    with pytest.raises(ValueError, match="jump_gate must be True or False"):
+        OnlineEstimator(merged.intrinsics, merged.image_size, merged.camera_height,
+                        estimator=est, jump_gate="on")
     i = int(merged.track_ids[a])
     seen = []
     for f in range(merged.T):
@@ -181,7 +187,7 @@ def test_jumped_ids_keys_orphans_and_columns():
 
     people, cam = walk(seed=0)
     ids = JumpedIds(SimpleNamespace(intrinsics=K, image_size=np.array([1280, 720]),
-                                    camera_height=H_CAM))
+                                    camera_height=H_CAM), enabled=True)
     slots = {k: k for k in range(6)}  # key -> slot
     for t in range(5):
         ids.judge(0.4 * t, boxes_of(people[t], cam[t], range(6)), None, slots, t)
@@ -197,13 +203,9 @@ def test_jumped_ids_keys_orphans_and_columns():
     assert 2 not in cols(5) and cols(5)[6] == 2 and cols(9)[6] == 2
     ids.renumber({0: 0, 2: 1, 6: 2})  # slots given back and renumbered (a live stream)
     assert ids.orphans == {1: 5}
-    # the gate off: ids are keys, nothing judged
-    id_jumps.ENABLED = False
-    try:
-        off = JumpedIds(SimpleNamespace(intrinsics=K, image_size=np.array([1280, 720]),
-                                        camera_height=H_CAM))
-    finally:
-        id_jumps.ENABLED = True
+    # the gate off (the default): ids are keys, nothing judged
+    off = JumpedIds(SimpleNamespace(intrinsics=K, image_size=np.array([1280, 720]),
+                                    camera_height=H_CAM))
     off.judge(2.0, boxes_of(now, cam[5], range(6)), None, slots, 5)
     assert off.gate is None and off.alias == {} and off.key(2) == 2
 
@@ -245,3 +247,23 @@ def test_the_ratios_are_the_docstrings_term_by_term():
             assert got[i] == pytest.approx(want, rel=1e-12), (t, i)
         gate._frames.append((0.4 * t, feet))
         frames.append((0.4 * t, feet))
+
+
+def test_smooth_jump_gate_option(tmp_path, capsys):
+    from hybrid_vb.sequence import load_result, save_sequence
+    from hybrid_vb.smooth import main as smooth_main
+
+    merged, _, a, _, t = merged_and_split()
+    src = save_sequence(merged, tmp_path / "merged.npz")
+    outs = {}
+    for gate in ("off", "on"):
+        out = tmp_path / f"{gate}.result.npz"
+        assert smooth_main([str(src), "--out", str(out), "--quiet", "--jump-gate", gate]) == 0
+        outs[gate] = load_result(out)
+        assert str(outs[gate].extras["jump_gate"]) == gate
+    assert np.abs(outs["on"].camera - outs["off"].camera).max() > 1e-3
+    # --skip-existing does not take a result of the other setting for this one
+    out = tmp_path / "off.result.npz"
+    assert smooth_main([str(src), "--out", str(out), "--quiet", "--jump-gate", "on",
+                        "--skip-existing"]) == 0
+    assert str(load_result(out).extras["jump_gate"]) == "on"
