@@ -192,7 +192,9 @@ def _palette(fig):
 def animate_result(seq: Sequence, res: Result, path, every: int | None = None,
                    speed: float = 1.0, trail_s: float = 4.0, dpi: int = 80,
                    name: str | None = None, progress: bool = False,
-                   relative: bool = False) -> tuple[Path, int, np.ndarray, int]:
+                   relative: bool = False, *,
+                   _names: tuple[str, str, str] | None = None
+                   ) -> tuple[Path, int, np.ndarray, int]:
     """Write an animated GIF of ``res`` (the estimate of ``seq``) to ``path``; returns
     ``(path, frames drawn, ms (F,) int: each frame's duration, the step: every how many input
     frames one was drawn)``.
@@ -205,14 +207,15 @@ def animate_result(seq: Sequence, res: Result, path, every: int | None = None,
     before a long drawing.
     A result made from other inputs than ``seq`` (its ``input_digest``), a ``path`` not ending
     in ``.gif`` or that is a folder, a folder that takes no files and bad numbers are refused
-    (:class:`~hybrid_vb.errors.ConfigError`, one line) before any drawing."""
+    (:class:`~hybrid_vb.errors.ConfigError`, one line) before any drawing; ``_names``: how
+    the errors name the GIF, the sequence and the result (the command line's options)."""
     path = Path(path)
-    what = name or "the sequence"
-    _check_name(path, str(path))
+    out_name, seq_name, res_name = _names or (str(path), name or "the sequence", "the result")
+    _check_name(path, out_name)
     _check_numbers(every, speed, trail_s, dpi)
-    _check_pair(seq, res, relative, what, "the result")
+    _check_pair(seq, res, relative, seq_name, res_name)
     rows, ms, step = frame_plan(seq.T, float(seq.dt), every, speed)
-    _check_folder(path, str(path))
+    _check_folder(path, out_name)
 
     import matplotlib
 
@@ -302,14 +305,11 @@ def run(args) -> int:
             raise
         raise ConfigError(f"--sequence {exc}; a MOT track file becomes a sequence.npz with "
                           "python -m hybrid_vb.data import-mot first") from None
-    relative = args.frame == "camera"
-    _check_pair(seq, res, relative, f"--sequence {args.sequence}", str(args.result))
-    frame_plan(seq.T, float(seq.dt), args.every, args.speed)
-    _check_folder(args.out, f"--out {args.out}")
-    path, n, ms, every = animate_result(seq, res, args.out, every=args.every, speed=args.speed,
-                                        trail_s=args.trail, dpi=args.dpi,
-                                        name=args.sequence.stem, progress=not args.quiet,
-                                        relative=relative)
+    path, n, ms, every = animate_result(
+        seq, res, args.out, every=args.every, speed=args.speed, trail_s=args.trail,
+        dpi=args.dpi, name=args.sequence.stem, progress=not args.quiet,
+        relative=args.frame == "camera",
+        _names=(f"--out {args.out}", f"--sequence {args.sequence}", str(args.result)))
     print(f"wrote {n} frames ({describe(ms, every)}) to {path}")
     return 0
 
