@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .animate_draw import draw_frame, frame_context, new_figure
-from .cli_text import plain
+from .cli_text import ArgumentParser, plain
 from .errors import ConfigError, run_cli
 from .sequence import Result, Sequence
 
@@ -252,7 +252,7 @@ def animate_result(seq: Sequence, res: Result, path, every: int | None = None,
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.animate", description=plain(__doc__),
+    p = ArgumentParser(prog="python -m hybrid_vb.animate", description=plain(__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("result", type=Path, metavar="RESULT.npz",
                    help="a result.npz that smooth wrote")

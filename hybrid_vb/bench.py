@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from . import geometry as geo
-from .cli_text import plain
+from .cli_text import ArgumentParser, plain
 from .data.render import CameraConfig
 from .errors import ConfigError
 from .npzio import check_writable, json_text, write_text_atomic
@@ -217,7 +217,7 @@ def main(argv=None) -> int:
     from .errors import quiet_pipe
 
     quiet_pipe(argv)
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.bench", description=plain(__doc__),
+    p = ArgumentParser(prog="python -m hybrid_vb.bench", description=plain(__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", type=Path, default=None,
                    help="the model timed (default: the shipped rollout model, and for the "

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from . import parallel
-from .cli_text import plain
+from .cli_text import ArgumentParser, plain
 from .data.eth_ucy import TRAIN_SCENES
 from .data.render import RenderConfig, render_scene
 from .errors import ConfigError, HybridVBError
@@ -263,7 +263,7 @@ def main(argv=None) -> int:
     from .errors import quiet_pipe
 
     quiet_pipe(argv)
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.evaluate", description=plain(__doc__),
+    p = ArgumentParser(prog="python -m hybrid_vb.evaluate", description=plain(__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--table", choices=("network", "refine", "both"), default="both",
                    help="network: Table I's rows, the networks alone; refine: refine-off vs "

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from . import geometry as geo
-from .cli_text import plain
+from .cli_text import ArgumentParser, plain
 from .errors import ConfigError, run_cli
 from .npzio import check_distinct, write_text_atomic
 from .sequence import Result, _Checker, load_result, load_sequence
@@ -171,7 +171,7 @@ def camera_tum(res: Result, timestamps: np.ndarray, camera_height: float = 0.0) 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.export", description=plain(__doc__),
+    p = ArgumentParser(prog="python -m hybrid_vb.export", description=plain(__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("result", type=Path, metavar="RESULT.npz", help="a result.npz (FORMAT.md)")
     p.add_argument("--csv", type=Path, default=None, metavar="TRACKS.csv",

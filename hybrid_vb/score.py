@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli_text import plain
+from .cli_text import ArgumentParser, plain
 from .errors import HybridVBError
 from .input_digest import check_made_from
 from .metrics import error_terms, per_sequence, ratio_interval, summarize
@@ -150,7 +150,7 @@ def main(argv=None) -> int:
     from .errors import quiet_pipe
 
     quiet_pipe(argv)
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.score", description=plain(__doc__),
+    p = ArgumentParser(prog="python -m hybrid_vb.score", description=plain(__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("sequences", type=Path,
                    help="a folder of sequence files with ground truth (results in it are "

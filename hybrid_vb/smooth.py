@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from . import parallel
-from .cli_text import plain
+from .cli_text import ArgumentParser, plain
 from .errors import ConfigError, HybridVBError
 from .estimator import (  # noqa: F401 (re-exported)
     DEFAULT_CHECKPOINT,
@@ -66,7 +66,7 @@ from .smoother_config import BATCH_SOLVES, ODOMETRY_RAMPS, ROBUST_MOTIONS
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.smooth", description=plain(__doc__),
+    p = ArgumentParser(prog="python -m hybrid_vb.smooth", description=plain(__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("inputs", nargs="+", type=Path, metavar="SEQ",
                    help="sequence.npz files or folders of them")

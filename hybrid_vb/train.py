@@ -40,7 +40,7 @@ import numpy as np
 import torch
 
 from . import distributed
-from .cli_text import plain
+from .cli_text import ArgumentParser, plain
 from .data.eth_ucy import TRAIN_SCENES
 from .data.render import CONDITIONS
 from .errors import HybridVBError
@@ -238,7 +238,7 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.train", description=plain(__doc__),
+    p = ArgumentParser(prog="python -m hybrid_vb.train", description=plain(__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scene", required=True, choices=TRAIN_SCENES + ("all",),
                    help="intra: the scene trained on (all: the union of the three); cross: the "

@@ -263,7 +263,7 @@ def test_cli_refuses_bad_values_in_one_line(tmp_path, capsys):
             main([str(ck), *bad])
         assert stop.value.code == 2
         err = capsys.readouterr().err
-        assert err.endswith(f"error: {said}\n") and "Traceback" not in err, err
+        assert err == f"error: {said} (python -m hybrid_vb.calibration --help)\n", err
 
 
 def test_every_checkpoint_is_checked_before_any_is_rewritten(tmp_path, capsys):

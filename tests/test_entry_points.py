@@ -53,3 +53,36 @@ def test_the_umbrella_command(capsys, tmp_path):
     # a command by name gets the remaining arguments: score's own error for a missing folder
     assert umbrella(["score", str(tmp_path / "absent"), str(tmp_path)]) == 2
     assert capsys.readouterr().err.strip().endswith("absent: no such file or folder")
+
+
+@pytest.mark.parametrize("name", sorted(SCRIPTS))
+def test_each_command_refuses_a_bad_option_in_one_line(name, capsys):
+    """argparse's own errors (an unknown option, or first a missing argument or a bad
+    sub-command) are one ``error:`` line naming the command's --help, as the commands' own
+    errors, not a usage block."""
+    main = SCRIPTS[name].load()
+    try:
+        rc = main(["--no-such-option"] if name == "hybrid-vb" else ["--no-such-option", "x"])
+    except SystemExit as exc:
+        rc = exc.code
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: "), err
+    assert "usage:" not in err
+    if name != "hybrid-vb":  # the umbrella has its own message for an unknown command
+        assert err.endswith(" --help)\n") and "python -m hybrid_vb." in err, err
+
+
+@pytest.mark.parametrize("argv, said", [
+    (["build", "--scene", "nope"], "error: argument --scene: invalid choice: 'nope' "),
+    (["build"], "error: the following arguments are required: "),
+])
+def test_a_sub_commands_usage_error_names_the_sub_command(argv, said, capsys):
+    from hybrid_vb.data.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith(said) and err.endswith("(python -m hybrid_vb.data build --help)\n"), err
+    assert err.count("\n") == 1

@@ -35,15 +35,15 @@ def main(argv=None) -> int:
     from ..errors import quiet_pipe
 
     quiet_pipe(argv)
-    import argparse
     import sys
     from pathlib import Path
 
     from .. import parallel
+    from ..cli_text import ArgumentParser
     from ..errors import HybridVBError
     from ..npzio import check_writable
 
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.calibration",
+    p = ArgumentParser(prog="python -m hybrid_vb.calibration",
                                 description="Fit the smoother's noise on a checkpoint's val part "
                                 "(pixel and acceleration noise, learned-prior scales) and store "
                                 "it in the checkpoint, which is rewritten in place (copy it "

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..cli_text import ArgumentParser
 from .eth_ucy import HELD_OUT_SCENES, SCENES, TRAIN_SCENES
 from .render import CONDITIONS
 from .splits import SPLITS
@@ -174,7 +175,7 @@ def _add_odometry_parser(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m hybrid_vb.data", description=DESCRIPTION,
+    p = ArgumentParser(prog="python -m hybrid_vb.data", description=DESCRIPTION,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True, title="commands", metavar="COMMAND")
 
