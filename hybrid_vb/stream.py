@@ -27,16 +27,14 @@ from __future__ import annotations
 import numbers
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import geometry as geo
 from .clock import GAP_WARN_S as GAP_WARN_S  # re-exported: the warnings' docs
 from .clock import RATE_WARN_STEPS as RATE_WARN_STEPS
 from .clock import KeyframeClock, LateKeyframes
 from .errors import HybridVBError
-from .records import FrameRecord, is_spd, sym
+from .records import FrameRecord
 from .stream_checks import MAX_ODOMETRY_SPEED as MAX_ODOMETRY_SPEED  # re-exported: the docs
 from .stream_checks import MAX_YAW_RATE as MAX_YAW_RATE
 from .stream_checks import NO_FULL_READING_STEPS as NO_FULL_READING_STEPS
@@ -45,6 +43,8 @@ from .stream_checks import StreamCameraWarning as StreamCameraWarning
 from .stream_checks import StreamCopyError as StreamCopyError
 from .stream_checks import StreamOdometryWarning as StreamOdometryWarning
 from .stream_checks import StreamWatch, gate_reading, refuse_copy, warn_principal_point
+from .stream_estimates import FrameEstimate as FrameEstimate  # re-exported: the public name
+from .stream_estimates import copy_estimate, keyframe_estimate, propagated
 from .stream_ids import JumpedIds
 from .stream_inputs import (  # noqa: F401 (StreamInputError, _compose: re-exported)
     StreamInputError,
@@ -75,48 +75,6 @@ class StreamRateWarning(UserWarning):
     0.4 s and the speeds it sees are off by as much (a file at that rate is refused:
     FORMAT.md's frame-rate rule). Given once per estimator (and again after ``reset``)."""
 
-
-
-@dataclass(frozen=True)
-class FrameEstimate:
-    """The estimate for one frame, in the first camera's frame (FORMAT.md, as ``result.npz``).
-
-    ``camera`` (3,) ``[x, y, yaw]`` (m, m, rad) with ``camera_cov`` (3, 3) in world axes;
-    ``positions``: track id -> (2,) ground position (m) of each track seen at the keyframe or
-    still in the estimator's state (seen within the last few steps), with ``positions_cov``
-    (id -> (2, 2), symmetric positive definite); ``refine_failed``: the smoother failed on the
-    keyframe and the network's estimate stands in (FORMAT.md, failures on one frame).
-
-    ``keyframe``: this frame was estimated (one of the network's 0.4 s steps); otherwise the
-    estimate is the last keyframe's propagated to ``timestamp`` at the last step's velocity
-    (camera on SE(2), positions linearly; covariances held; a track seen only at the last
-    keyframe held). ``step``: the network step the estimate comes from; ``offset`` (s): how far
-    that keyframe lay from its step's due time; ``dropped``: ids whose boxes on this frame
-    were dropped as unusable (FORMAT.md, unusable boxes: absurd, wholly outside the image, or
-    not below the horizon). ``drift_variance`` (m^2): the common drift term inside every
-    position covariance of this frame (camera x, y and each track, times I; 0 refine-off):
-    ``positions_cov[i] - drift_variance * I`` is the graph's own marginal of track i;
-    ``yaw_drift_variance`` (rad^2) the same for the camera's yaw variance ``camera_cov[2, 2]``.
-    ``relative``: id -> (2,) each track's position relative to this frame's camera (its ground
-    frame, x forward, y left: where a robot sees it), with ``relative_cov`` (id -> (2, 2)) from
-    the window's joint marginal of camera and track (the drift term does not enter it; empty
-    where the frame was not refined: refine off, a fallback)."""
-
-    camera: np.ndarray
-    camera_cov: np.ndarray
-    positions: dict
-    positions_cov: dict
-    refine_failed: bool
-    keyframe: bool
-    timestamp: float
-    step: int
-    offset: float = 0.0
-    dropped: tuple = field(default_factory=tuple)
-    drift_variance: float = 0.0
-    # the yaw drift term (rad^2) inside ``camera_cov[2, 2]`` (records.yaw_drift_variance)
-    yaw_drift_variance: float = 0.0
-    relative: dict = field(default_factory=dict)
-    relative_cov: dict = field(default_factory=dict)
 
 
 def _flag(v, name: str) -> bool:
@@ -306,67 +264,15 @@ class OnlineEstimator:
             self._odometry.append(odo)
         if not tick.keyframe:
             self.last_record = None
-            return self._propagated(stamp, dropped)
+            return propagated(self._keys, stamp, dropped)
         reading = _compose(self._odometry)
         self._odometry = []
         rec = core.step(slots, reading, cut=cut_slots)
         _say(self._watch.keyframe(stamp, len(parsed), len(usable), reading, first))
         self.last_record = rec
-        est = self._keyframe_estimate(rec, stamp, tick.offset, dropped)
+        est = keyframe_estimate(rec, self._ids, self._jumps.live, stamp, tick.offset, dropped)
         self._keys = (self._keys + [(stamp, est)])[-2:]
-        return _copy(est)  # the caller's to change: propagation reads the kept one
-
-    def _keyframe_estimate(self, rec: FrameRecord, stamp: float, offset: float,
-                           dropped: tuple) -> FrameEstimate:
-        """The record as the file's result has it (FORMAT.md covariance rule)."""
-        pos, cov = {}, {}
-        slots = sorted(filter(self._jumps.live, rec.positions), key=lambda n: self._ids[n])
-        if slots:
-            P = np.array([rec.positions[n] for n in slots])
-            C = sym(np.array([rec.positions_cov[n] for n in slots]))
-            ok = np.isfinite(P).all(-1) & np.isfinite(C).all((-1, -2))
-            if ok.any():
-                ok[ok] = np.linalg.eigvalsh(C[ok]).min(-1) > 0
-            for n, p, c, good in zip(slots, P, C, ok):
-                if good:
-                    pos[self._ids[n]], cov[self._ids[n]] = p, c
-        rel_cov = {}
-        for n, c in rec.rel_cov.items():
-            c = sym(c)
-            if self._jumps.live(n) and self._ids[n] in pos and is_spd(c):
-                rel_cov[self._ids[n]] = c
-        cam = rec.camera.copy()
-        if rec.t == 0:  # the world origin by definition, as the file's result writes it
-            from .result import _exact_origin
-
-            cam = _exact_origin(cam[None])[0]
-        return FrameEstimate(camera=cam, camera_cov=sym(rec.camera_cov),
-                             positions=pos, positions_cov=cov, refine_failed=rec.refine_failed,
-                             keyframe=True, timestamp=stamp, step=rec.t, offset=float(offset),
-                             dropped=dropped, drift_variance=float(rec.drift_var),
-                             yaw_drift_variance=float(rec.yaw_drift_var),
-                             relative=_relative(cam, pos, rel_cov),
-                             relative_cov=rel_cov)
-
-    def _propagated(self, stamp: float, dropped: tuple) -> FrameEstimate:
-        """The last keyframe's estimate at ``stamp``, at the last step's velocity."""
-        t2, e2 = self._keys[-1]
-        cam, pos = e2.camera.copy(), {i: p.copy() for i, p in e2.positions.items()}
-        if len(self._keys) == 2:
-            t1, e1 = self._keys[0]
-            s = (stamp - t1) / (t2 - t1)
-            cam = geo.pose_interpolate(e1.camera, e2.camera, s)
-            for i, p in e2.positions.items():
-                if i in e1.positions:
-                    pos[i] = (1.0 - s) * e1.positions[i] + s * p
-        return FrameEstimate(camera=cam, camera_cov=e2.camera_cov.copy(), positions=pos,
-                             positions_cov={i: c.copy() for i, c in e2.positions_cov.items()},
-                             refine_failed=e2.refine_failed, keyframe=False, timestamp=stamp,
-                             step=e2.step, offset=e2.offset, dropped=dropped,
-                             drift_variance=e2.drift_variance,
-                             yaw_drift_variance=e2.yaw_drift_variance,
-                             relative=_relative(cam, pos, e2.relative_cov),
-                             relative_cov={i: c.copy() for i, c in e2.relative_cov.items()})
+        return copy_estimate(est)  # the caller's to change: propagation reads the kept one
 
     def _finish(self):
         """The window's fixed-lag reads of the frames still in it (the end of a file)."""
@@ -403,22 +309,3 @@ def _say(notes) -> None:
     :meth:`OnlineEstimator.update`."""
     for kind, message in notes:
         warnings.warn(message, kind, stacklevel=3)
-
-
-def _relative(camera: np.ndarray, positions: dict, ids) -> dict:
-    """id -> (2,): the positions of ``ids`` (those in ``positions``) in the ground frame of
-    ``camera`` (3,) (FORMAT.md: x forward, y left)."""
-    return {i: geo.transform_to(camera, positions[i]) for i in ids if i in positions}
-
-
-def _copy(e: FrameEstimate) -> FrameEstimate:
-    """``e`` with its arrays copied: what the caller gets may be changed in place without
-    touching the estimator's kept keyframes."""
-    from dataclasses import replace
-
-    def arrays(d: dict) -> dict:
-        return {i: v.copy() for i, v in d.items()}
-
-    return replace(e, camera=e.camera.copy(), camera_cov=e.camera_cov.copy(),
-                   positions=arrays(e.positions), positions_cov=arrays(e.positions_cov),
-                   relative=arrays(e.relative), relative_cov=arrays(e.relative_cov))
