@@ -256,7 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "transmotion (the paper's on-ground motion baseline, no camera; default: "
                    "viewbirdiformer)")
     p.add_argument("--out", required=True, type=Path,
-                   help="checkpoint file to write (.pt); refused if it exists, unless "
+                   help="checkpoint file to write (.pt or .pth); refused if it exists, unless "
                    "--overwrite")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing --out (and --loss-log) instead of refusing: the "
@@ -424,6 +424,9 @@ def main(argv=None) -> int:
                     raise HybridVBError(f"{flag} {value}: exists (an earlier run's?); pass "
                                         "--overwrite to replace it, or give another path")
                 check_writable(Path(value).parent, f"{flag} {value}")
+        if a.out.suffix.lower() not in (".pt", ".pth"):  # a typo'd --out npz / jsonl
+            raise HybridVBError(f"--out {a.out}: a checkpoint's name ends in .pt (or .pth); "
+                                f"e.g. --out {a.out.with_suffix('.pt')}")
         check_distinct([("--out", a.out), ("--loss-log", a.loss_log)],
                        [("--init", a.init or None)])
         if a.device == "cuda" and not torch.cuda.is_available():

@@ -61,6 +61,12 @@ def test_cli_bad_arguments(tmp_path, capsys):
         assert said in capsys.readouterr().err
     assert T.main(["--scene", "hotel", "--split", "intra", "--out", str(tmp_path)]) == 2
     assert "is a folder" in capsys.readouterr().err  # before the training, not after it
+    for name in ("x.npz", "x"):  # a checkpoint that no --checkpoint user would look for
+        assert T.main(["--scene", "hotel", "--split", "intra", "--out", str(tmp_path / name)]) == 2
+        assert capsys.readouterr().err == (
+            f"error: --out {tmp_path / name}: a checkpoint's name ends in .pt (or .pth); e.g. "
+            f"--out {tmp_path / 'x.pt'}\n")
+        assert not (tmp_path / name).exists()
 
 
 def test_an_existing_out_or_loss_log_is_refused_unless_overwrite(tmp_path, capsys):
