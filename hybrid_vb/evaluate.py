@@ -184,6 +184,27 @@ LEGEND = ("Columns (FORMAT.md, Metrics): dx, dx_rel, dt in metres, dr in radians
           "thread, averaged over the scenes.\n")
 
 
+def _counts_line(rows: dict) -> str:
+    """The sequences each scene's cells pool (``summarize``'s ``n_sequences``), for under a
+    table: ``rows`` row -> scene -> metrics; a row that pooled fewer (dead reckoning leaves
+    out a file without full readings) is named with its own counts."""
+    def counts(by_scene: dict) -> dict:
+        return {s: by_scene[s]["n_sequences"] for s in TRAIN_SCENES
+                if "n_sequences" in by_scene.get(s, {})}
+
+    per_row = {row: counts(by_scene) for row, by_scene in rows.items()}
+    full: dict = {}
+    for c in per_row.values():
+        for s, n in c.items():
+            full[s] = max(full.get(s, 0), n)
+    if not full:
+        return ""
+    text = "Test sequences per scene: " + ", ".join(f"{s} {n}" for s, n in full.items())
+    fewer = [f"{row}: " + ", ".join(f"{s} {n}" for s, n in c.items())
+             for row, c in per_row.items() if c and c != full]
+    return "\n\n" + text + (f" ({'; '.join(fewer)})" if fewer else "") + "."
+
+
 def network_markdown(results: dict, protocol: str, condition: str) -> str:
     head = ["| model |"] + [f" {s} dx_rel | dx | dr | dt |" for s in TRAIN_SCENES]
     lines = ["".join(head) + " ms/frame |",
@@ -202,7 +223,7 @@ def network_markdown(results: dict, protocol: str, condition: str) -> str:
         if protocol == "one-step" and condition == "ideal" and row in PAPER:
             p = [_fmt(x) for scene in TRAIN_SCENES for x in PAPER[row][scene]]
             lines.append(f"| *paper: {row}* | " + " | ".join(p) + " | |")
-    return "\n".join(lines)
+    return "\n".join(lines) + _counts_line(results)
 
 
 REFINE_DEFAULT = "vb_i_all_noisy.pt"
@@ -239,7 +260,9 @@ def refine_markdown(results: dict, protocol: str, condition: str,
             for scene in TRAIN_SCENES:
                 p += [_fmt(x) for x in PAPER[row][scene]] + ["—"]
             lines.append(f"| *paper: {row}* | " + " | ".join(p) + " | |")
-    return "\n".join(lines)
+    rows = {f"{label}, {kind}": {s: results[s][kind] for s in TRAIN_SCENES
+                                 if kind in results.get(s, {})} for kind in kinds}
+    return "\n".join(lines) + _counts_line(rows)
 
 
 def _refine_checkpoint(refine_model: str, scene: str) -> str:

@@ -3,6 +3,7 @@ model in it is named as one of --checkpoints (evaluate has no --checkpoint), and
 model without a smoother calibration is warned about as smooth warns. All answered before
 any data is rendered."""
 
+import json
 import re
 import shutil
 
@@ -74,3 +75,24 @@ def test_a_negative_odometry_seed_is_refused(tmp_path, capsys):
     assert exit_.value.code == 2
     assert "--odometry-seed must be >= 0, got -1" in capsys.readouterr().err
     assert not (tmp_path / "res").exists()
+
+
+def test_each_table_says_how_many_sequences_it_pooled(tmp_path, capsys):
+    out = tmp_path / "res"
+    assert E.main(QUICK + ["--max-sequences", "2", "--out", str(out)]) == 0
+    md = (out / "table_refine.md").read_text()
+    assert md.rstrip().endswith("Test sequences per scene: hotel 2, eth 2, students 2.")
+    assert capsys.readouterr().out == md + "\n"  # printed as written
+    data = json.loads((out / "table_refine.json").read_text())
+    cells = data["refine"]["one-step/ideal"]
+    assert {s: cells[s]["refine-on"]["n_sequences"] for s in cells} == dict.fromkeys(
+        ("hotel", "eth", "students"), 2)
+
+
+def test_a_row_that_pooled_fewer_sequences_is_named():
+    rows = {"hybrid": {"hotel": {"n_sequences": 3}, "eth": {"n_sequences": 2}},
+            "odometry alone": {"hotel": {"n_sequences": 1}, "eth": {"n_sequences": 2}},
+            "note only": {"hotel": {"note": "n/a"}}}
+    assert E._counts_line(rows) == ("\n\nTest sequences per scene: hotel 3, eth 2 (odometry "
+                                    "alone: hotel 1, eth 2).")
+    assert E._counts_line({"x": {"hotel": {"note": "n/a"}}}) == ""
