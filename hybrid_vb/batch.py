@@ -281,14 +281,18 @@ def unseen_gap(t: int, seen: list[int]) -> int:
 def widen_unseen(est, t: int, seen: dict[int, list[int]], sigma: float | None) -> None:
     """Add ``(sigma k)^2 I`` to the world and relative covariances of every track of ``est``
     (frame t's :class:`~hybrid_vb.smoother.Estimate`, by node) without a box at t, ``k`` its
-    :func:`unseen_gap` (``seen``: node -> frames with a box); nothing where ``sigma`` is None."""
+    :func:`unseen_gap` (``seen``: node -> frames with a box), and note ``(sigma k)^2`` (m^2)
+    in ``est.unseen_var`` (the result's ``unseen_variance``); nothing where ``sigma`` is
+    None."""
     if sigma is None:
         return
     for n in est.pos_cov:
         k = unseen_gap(t, seen.get(n, []))
         if k <= 0:
             continue
-        add = (float(sigma) * k) ** 2 * np.eye(2)
+        var = (float(sigma) * k) ** 2
+        add = var * np.eye(2)
+        est.unseen_var[n] = var
         est.pos_cov[n] = est.pos_cov[n] + add
         if n in est.rel_cov:
             est.rel_cov[n] = est.rel_cov[n] + add

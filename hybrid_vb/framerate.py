@@ -193,7 +193,7 @@ def expand_result(res: Result, kf: Keyframes) -> Result:
             out = v[np.where(at_key >= 0, at_key, a)]
         elif key.endswith("camera") and v.shape[1:] == (3,):
             out = geo.pose_interpolate(v[a], v[b], s)
-        elif key.endswith("_cov") or key.endswith("drift_variance"):
+        elif key.endswith(("_cov", "drift_variance", "unseen_variance")):
             out = _lerp(v, a, b, np.minimum(s, 1.0))  # past the last keyframe: held
         else:
             out = _lerp(v, a, b, s)

@@ -145,5 +145,5 @@ def batch_reads(batch, cfg, tracks: TrackSlots, clock: DriftClock) -> list[Smoot
     cfg = replace(cfg, drift_sigma=None) if batch.drift_in_graph else cfg
     return [SmoothedRead(t, e.cam, slot(e.pos), e.cam_cov, slot(e.pos_cov), cfg=cfg,
                          ego_std_sum=clock.get(t), rel_cov=slot(e.rel_cov),
-                         yaw_std_sum=clock.yaw(t))
+                         yaw_std_sum=clock.yaw(t), unseen_var=slot(e.unseen_var))
             for t, e in sol]

@@ -40,6 +40,10 @@ class SmoothedRead:
     # the network's yaw std summed up to this frame (rad; the yaw drift term's clock,
     # :func:`yaw_drift_variance`); None: not known
     yaw_std_sum: float | None = None
+    # with the covariances: slot -> what the read added to ``positions_cov`` and ``rel_cov``
+    # beyond the graph's marginal, times I (m^2; the batch's tracks out of view,
+    # :func:`hybrid_vb.batch.widen_unseen`); None or absent: nothing
+    unseen_var: dict[int, float] | None = None
 
 
 @dataclass

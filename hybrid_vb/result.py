@@ -64,6 +64,9 @@ class Run:
         self.smoothed_positions_cov = np.full((T, N, 2, 2), np.nan)
         # and their covariances relative to the frame's camera (as rel_positions_cov)
         self.smoothed_rel_positions_cov = np.full((T, N, 2, 2), np.nan)
+        # what the reads added to those two beyond the graph's marginals, times I (m^2; the
+        # batch's tracks out of view: SmoothedRead.unseen_var); 0: nothing
+        self.smoothed_unseen_var = np.zeros((T, N))
         self.has_smoothed_cov = False
         # with a batch run (smoothed="batch"): the smoothed arrays hold the batch solve, and
         # this says why it was not made (None: made)
@@ -131,6 +134,9 @@ def apply_smoothed(run: Run, read: SmoothedRead, columns=None) -> None:
     for n, c in (read.rel_cov or {}).items():
         if keep(n):
             run.smoothed_rel_positions_cov[f, col(n)] = c
+    for n, v in (read.unseen_var or {}).items():
+        if keep(n):
+            run.smoothed_unseen_var[f, col(n)] = v
     add_drift_covariance(run, f, read.cfg, smoothed=True, ego_std_sum=read.ego_std_sum,
                          yaw_std_sum=read.yaw_std_sum)
 
@@ -156,6 +162,7 @@ def fill_smoothed(run: Run) -> None:
     run.smoothed_yaw_drift_var[no_cov] = run.yaw_drift_var[no_cov]
     no_cov = ~np.isfinite(run.smoothed_positions_cov).all((-1, -2))
     run.smoothed_positions_cov[no_cov] = run.positions_cov[no_cov]
+    run.smoothed_unseen_var[no_cov] = 0.0  # the online covariance: nothing added to it
     # a track whose value is the online one (lost above) is seen from the camera as online
     online = lost & ~np.isfinite(run.smoothed_rel_positions_cov).all((-1, -2))
     online &= np.isfinite(run.rel_positions_cov).all((-1, -2))
@@ -199,7 +206,10 @@ def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
     ``batch_failed`` (bool, scalar): the batch solve was not made and the main keys hold the
     online estimate (:mod:`hybrid_vb.batch`); ``batch_unsettled`` (float, scalar): NaN, or the
     last step's largest entry (m or rad) of a plain Gauss-Newton solve that ended at its cap
-    without settling (:attr:`hybrid_vb.batch.BatchGraph.unsettled`)."""
+    without settling (:attr:`hybrid_vb.batch.BatchGraph.unsettled`); ``unseen_variance``
+    (T, N) m^2: what the batch's read added, times I, to ``positions_cov`` and
+    ``rel_positions_cov`` of a track without a box at the frame
+    (:func:`hybrid_vb.batch.widen_unseen`; 0: nothing, NaN: no estimate)."""
     if estimate not in ("online", "smoothed", "batch"):
         raise ValueError(f"unknown estimate kind '{estimate}'")
     main = refined if refined is not None else None
@@ -236,6 +246,7 @@ def to_result(seq: Sequence, refined: Run | None, raw: dict, protocol: str,
                                        else main.smoothed_rel_positions_cov)
     if estimate == "batch":
         extras["batch_failed"] = np.array(main.batch_failed is not None)
+        extras["unseen_variance"] = main.smoothed_unseen_var
         last = main.batch_unsettled
         extras["batch_unsettled"] = np.array(np.nan if last is None else float(last))
     extras["refine_failed"] = main.refine_failed
@@ -267,6 +278,9 @@ def tidy_result(res: Result) -> Result:
     if "raw_positions_cov" in ex:
         res.raw_positions, ex["raw_positions_cov"] = _tidy_positions(res.raw_positions,
                                                                      ex["raw_positions_cov"])
+    if "unseen_variance" in ex:  # NaN where the main keys have no position, as their cov
+        ex["unseen_variance"] = np.where(np.isfinite(res.positions).all(-1),
+                                         np.asarray(ex["unseen_variance"], float), np.nan)
     if "rel_positions_cov" in ex:  # the main keys' tracks, seen from their frame's camera
         _, rel_cov = _tidy_positions(res.positions, ex["rel_positions_cov"])
         ok = np.isfinite(rel_cov).all((-1, -2))

@@ -472,7 +472,8 @@ def validate_result_arrays(arrays: dict[str, np.ndarray], where: str = "result")
         if np.isinf(v).any():
             c.fail(k, "infinite value")
     for k, s in (("rel_positions", (T, N, 2)), ("rel_positions_cov", (T, N, 2, 2)),
-                 ("keyframe", (T,)), ("observed", (T, N))):  # the extras export and plots read
+                 ("keyframe", (T,)), ("observed", (T, N)),
+                 ("unseen_variance", (T, N))):  # the extras export and plots read
         if k in arrays and arrays[k].shape != s:
             c.fail(k, f"expected shape {_fmt_shape(s)}, got {_fmt_shape(arrays[k].shape)}")
     extras = {k: v for k, v in arrays.items() if k not in _RES_REQUIRED}

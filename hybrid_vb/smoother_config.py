@@ -293,3 +293,6 @@ class Estimate:
     pos: dict[int, np.ndarray] = field(default_factory=dict)  # track -> (2,)
     pos_cov: dict[int, np.ndarray] = field(default_factory=dict)  # track -> (2, 2)
     rel_cov: dict[int, np.ndarray] = field(default_factory=dict)  # w.r.t. the camera, its axes
+    # track -> what the batch's read added to its pos_cov and rel_cov, times I (m^2; a track
+    # without a box at the frame: hybrid_vb.batch.widen_unseen); absent: nothing added
+    unseen_var: dict[int, float] = field(default_factory=dict)

@@ -734,3 +734,40 @@ def test_cli_says_when_the_batch_did_not_settle(tmp_path, capsys, monkeypatch):
     res = load_result(out2)
     assert 1e-9 < float(res.extras["batch_unsettled"]) < 1.0  # (0.25: under the real bound)
     np.testing.assert_array_equal(res.camera, settled.camera)
+
+
+def test_the_result_says_what_the_widening_added(tmp_path):
+    """``unseen_variance`` (T, N) of a batch result: the positions and relative covariances
+    minus it (times I) are those of the same run without the widening (the graph's own read),
+    it is ``(sigma k)^2`` with ``k`` the frames to the track's nearest box (0 at a box), NaN
+    where there is no estimate; it survives save / load; an online result has no such key."""
+    from dataclasses import replace
+
+    from hybrid_vb import Estimator
+    from hybrid_vb.sequence import save_result
+
+    seq = _short(14)
+    est = Estimator()
+    sig = est.smoother_cfg.batch_unseen_sigma
+    assert sig and sig > 0
+    wide = est.run(seq, "rollout", refine=True, estimate="batch")[0]
+    est.smoother_cfg = replace(est.smoother_cfg, batch_unseen_sigma=None)
+    plain = est.run(seq, "rollout", refine=True, estimate="batch")[0]
+    save_result(wide, tmp_path / "r.npz")
+    u = load_result(tmp_path / "r.npz").extras["unseen_variance"]
+    np.testing.assert_array_equal(u, wide.extras["unseen_variance"])
+    assert u.shape == (seq.T, seq.N)
+    np.testing.assert_array_equal(wide.positions, plain.positions)
+    has = np.isfinite(wide.positions).all(-1)
+    assert np.array_equal(np.isfinite(u), has) and (u[has] > 0).sum() > 5
+    for t, n in zip(*np.nonzero(has)):
+        k = int(np.abs(np.flatnonzero(seq.observed[:, n]) - t).min())
+        assert u[t, n] == pytest.approx((sig * k) ** 2, rel=1e-12, abs=0.0)
+        add = u[t, n] * np.eye(2)
+        np.testing.assert_allclose(wide.positions_cov[t, n] - add, plain.positions_cov[t, n],
+                                   rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(wide.rel_positions_cov[t, n] - add,
+                                   plain.rel_positions_cov[t, n], rtol=1e-12, atol=1e-15)
+    assert np.nanmax(plain.extras["unseen_variance"]) == 0.0
+    online = est.run(seq, "rollout", refine=True, estimate="online")[0]
+    assert "unseen_variance" not in online.extras
