@@ -298,7 +298,8 @@ def main(argv=None) -> int:
                    "both)")
     p.add_argument("--conditions", nargs="+", default=["ideal", "noisy"],
                    choices=("ideal", "noisy"),
-                   help="the test data's boxes: ideal (exact) or noisy (1 px per box edge); "
+                   help="the test data's boxes: ideal (exact) or noisy (1 px std per box edge, "
+                   "5 %% missed, true heights N(1.7, 0.07) m while the file states 1.7); "
                    "default: both")
     p.add_argument("--checkpoints", type=Path, default=CK_DIR, metavar="FOLDER",
                    help="the folder the checkpoints are read from, by their shipped names "

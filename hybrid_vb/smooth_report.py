@@ -7,6 +7,7 @@ carries (:func:`result_warnings`)."""
 from __future__ import annotations
 
 import sys
+import textwrap
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -103,6 +104,8 @@ class Tally:
             print(f"\n{self.protocol} protocol, {n} sequence{'s' if n > 1 else ''} with ground "
                   f"truth{' (pooled)' if n > 1 else ''}:")
             print(results_table(rows))
+            print(textwrap.fill(SMOOTH_COLUMNS.format(protocol=PROTOCOL_NOTE[self.protocol]),
+                                96, break_on_hyphens=False))
             if any(m.get("sequences", n) < n for m in rows.values()):
                 print("a row over fewer sequences holds only the files with what it needs "
                       "(odometry: the files with readings); compare it with the others on "
@@ -123,6 +126,17 @@ class Tally:
         if self.dropped:
             print(f"dropped {self.dropped} unusable box{'es' if self.dropped > 1 else ''} "
                   "(FORMAT.md, unusable boxes)")
+
+
+#: the legend under smooth's table (FORMAT.md, "Metrics"; score prints the longer one)
+SMOOTH_COLUMNS = ("columns (m, rad): dx, the pedestrians' mean world position error; dx_rel, "
+                  "the same seen from the previous frame's camera; dr, each step's turn error; "
+                  "dt, the camera's position error; in95, the share of positions inside their "
+                  "95 % ellipse (0.95 when honest); {protocol}")
+PROTOCOL_NOTE = {"rollout": "rollout: each frame from the estimator's own previous estimate, "
+                            "what a user gets",
+                 "one-step": "one-step: each frame from the true previous state (the paper's "
+                             "Table I)"}
 
 
 def result_warnings(name: str, res) -> list[str]:

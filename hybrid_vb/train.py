@@ -10,7 +10,7 @@ own").
 The checkpoint kept is the one with the best validation score (one-step and rollout errors on
 the val part); it stores the weights and the whole config (``torch.load(weights_only=True)``).
 
-Several processes (DistributedDataParallel; gloo, the model stays on the CPU)::
+Several processes (DistributedDataParallel: gloo on the CPU, nccl with ``--device cuda``)::
 
     OMP_NUM_THREADS=1 torchrun --standalone --nproc_per_node 4 -m hybrid_vb.train <options>
 
@@ -247,8 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="intra: the scene's own train part; cross: the other training scenes "
                    "(the paper's -I / -C)")
     p.add_argument("--condition", default="noisy", choices=CONDITIONS,
-                   help="boxes to train on: ideal (exact), noisy (1 px per box edge, 5 %% "
-                   "missed) or tracked (noisy boxes and phantoms linked by a SORT tracker; "
+                   help="boxes to train on: ideal (exact), noisy (1 px std per box edge, 5 %% "
+                   "missed, true heights N(1.7, 0.07) m) or tracked (noisy boxes and "
+                   "phantoms linked by a SORT tracker; "
                    "default: noisy)")
     p.add_argument("--model", default="viewbirdiformer", choices=("viewbirdiformer",
                                                                   "transmotion"),

@@ -80,6 +80,10 @@ def test_the_default_estimate_is_the_batch_where_the_graph_runs(tmp_path, capsys
         res = load_result(out)
         assert str(res.extras["estimate_kind"]) == kind
         assert ("refine-on: the batch estimate" in printed) == (kind == "batch")
+        flat = " ".join(printed.split())  # the table's legend, wrapped, names its protocol
+        assert "columns (m, rad): dx, the pedestrians' mean world position error;" in flat
+        assert ("one-step: each frame from the true previous state" in flat) == (
+            "one-step" in extra)
     res = load_result(tmp_path / "r_batch_0.npz")
     assert "online_camera" in res.extras and not np.array_equal(res.camera,
                                                                 res.extras["online_camera"])
