@@ -199,6 +199,11 @@ class _Checker:
             self.fail(key, f"expected an integer dtype, got {v.dtype}")
         if shape is not None and v.shape != shape:
             self.fail(key, f"expected shape {_fmt_shape(shape)}, got {_fmt_shape(v.shape)}")
+        big = v > np.iinfo(np.int64).max if v.dtype == np.uint64 else np.zeros(v.shape, bool)
+        if big.any():  # astype would wrap them round to negative numbers
+            idx = np.argwhere(big)[0]
+            self.fail(key, f"value {v[tuple(idx)]} (index {', '.join(map(str, idx))}) is "
+                      "beyond the int64 range (at most 2^63 - 1)")
         return v.astype(np.int64, copy=False)
 
     def finite_scalar(self, key: str, positive: bool = True) -> float:
@@ -476,6 +481,9 @@ def validate_result_arrays(arrays: dict[str, np.ndarray], where: str = "result")
                  ("unseen_variance", (T, N))):  # the extras export and plots read
         if k in arrays and arrays[k].shape != s:
             c.fail(k, f"expected shape {_fmt_shape(s)}, got {_fmt_shape(arrays[k].shape)}")
+    for k in ("keyframe", "observed"):  # FORMAT.md: bool (a float NaN would read as True)
+        if k in arrays and arrays[k].dtype.kind != "b":
+            c.fail(k, f"expected a bool dtype, got {arrays[k].dtype}")
     extras = {k: v for k, v in arrays.items() if k not in _RES_REQUIRED}
     return Result(track_ids=ids.copy(), camera=cam.copy(), positions=vals["positions"].copy(),
                   camera_cov=vals["camera_cov"].copy(),

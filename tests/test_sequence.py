@@ -255,6 +255,45 @@ def test_result_round_trip_and_errors(tmp_path):
         save_result(bad, tmp_path / "bad2.npz")
 
 
+def test_ids_beyond_int64_are_refused_not_wrapped(tmp_path):
+    """uint64 ids >= 2^63 would become negative ids through astype(int64): one line instead."""
+    a = valid_arrays()
+    a["track_ids"] = np.array([1, 2**63, 3], dtype=np.uint64)
+    _expect(tmp_path, a, "'track_ids'", "9223372036854775808 (index 1)", "int64 range")
+    a["track_ids"] = np.array([1, 2**63 - 1, 3], dtype=np.uint64)  # the largest int64: kept
+    assert load_sequence(write_raw(tmp_path, a)).track_ids[1] == 2**63 - 1
+    res = dict(read_npz(save_result(_tiny_result(), tmp_path / "r.npz")))
+    res["track_ids"] = np.array([2**64 - 1, 0], dtype=np.uint64)
+    np.savez(tmp_path / "r.npz", **res)
+    with pytest.raises(FormatError, match="key 'track_ids': value 18446744073709551615"):
+        load_result(tmp_path / "r.npz")
+
+
+@pytest.mark.parametrize("key, value", [
+    ("observed", np.full((5, 2), np.nan)),  # a float NaN reads as True under astype(bool)
+    ("observed", np.ones((5, 2), np.int64)),
+    ("keyframe", np.full(5, "yes")),
+])
+def test_result_observed_and_keyframe_must_be_bool(tmp_path, key, value):
+    arrays = _tiny_result().to_arrays()
+    arrays[key] = value
+    np.savez(tmp_path / "r.npz", **arrays)
+    with pytest.raises(FormatError) as err:
+        load_result(tmp_path / "r.npz")
+    assert str(err.value) == (f"{tmp_path / 'r.npz'}: key '{key}': expected a bool dtype, got "
+                              f"{value.dtype}")
+    arrays[key] = np.ones(value.shape, bool)
+    np.savez(tmp_path / "r.npz", **arrays)
+    assert load_result(tmp_path / "r.npz").extras[key].all()
+
+
+def _tiny_result(T=5, N=2):
+    return Result(track_ids=np.arange(N), camera=np.zeros((T, 3)),
+                  positions=np.zeros((T, N, 2)), camera_cov=np.tile(np.eye(3), (T, 1, 1)),
+                  positions_cov=np.tile(np.eye(2), (T, N, 1, 1)), raw_camera=np.zeros((T, 3)),
+                  raw_positions=np.zeros((T, N, 2)), protocol="rollout")
+
+
 EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples"
 
 
