@@ -29,10 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from .cli_text import ArgumentParser, plain
-from .errors import HybridVBError
+from .errors import ConfigError, HybridVBError, run_cli
 from .input_digest import check_made_from
 from .metrics import error_terms, per_sequence, ratio_interval, summarize
-from .npzio import check_writable, json_text, write_text_atomic
+from .npzio import check_distinct, check_output_file, json_text, write_text_atomic
 from .sequence import load_result, load_sequence
 
 #: the legend printed under the table (FORMAT.md, "Metrics")
@@ -46,8 +46,9 @@ COLUMNS = ("columns (FORMAT.md, Metrics): dx, the pedestrians' mean world positi
 RAW, BASE = "network alone (raw_*)", "baseline network alone (its raw_*)"
 
 
-def _cell(v: float) -> str:
-    return "-" if not np.isfinite(v) else f"{v:.3f}"
+def _cell(v: float, fmt: str = ".3f") -> str:
+    """A number of the table, "-" where there is none (NaN: no covariance, no truth)."""
+    return "-" if not np.isfinite(v) else f"{v:{fmt}}"
 
 
 def _raw_terms(seq, res):
@@ -68,6 +69,16 @@ def _kind(res) -> str:
     return f"refine {refine}, {key('estimate_kind')} estimate, {key('checkpoint')}"
 
 
+def _one_protocol(seen: dict[str, Path], protocol: str, path: Path) -> None:
+    """Record ``path``'s protocol in ``seen``; a second one is refused: one-step errors (from
+    the true previous state) and rollout errors (the estimate's own) do not pool."""
+    other = next((p for k, p in seen.items() if k != protocol), None)
+    if other is not None:
+        raise HybridVBError(f"{path}: a {protocol} result, but {other} is a "
+                            f"{next(iter(seen))} one: score each protocol on its own")
+    seen.setdefault(protocol, path)
+
+
 def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
           common: bool = False) -> dict:
     """Pooled metrics of ``res_dir``'s results against ``seq_dir``'s truth (see the module
@@ -76,7 +87,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
     terms = {"refined": [], RAW: []}
     if baseline_dir is not None:
         terms[BASE] = []
-    protocols = set()
+    protocols: dict[str, Path] = {}  # protocol -> the first result file of it
     kinds: dict[str, int] = {}  # "refine on, batch, vb_r_all_noisy.pt:5d86..." -> results
     missing = missing_base = 0
     unmatched: list[str] = []  # the first few sequences without a result, by name
@@ -114,7 +125,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
         if res.camera.shape[0] != seq.T or res.positions.shape[1] != seq.N:
             raise HybridVBError(f"{rp}: shapes do not match {sp}")
         check_made_from(res, seq, str(rp), str(sp))
-        protocols.add(res.protocol)
+        _one_protocol(protocols, res.protocol, rp)
         kind = _kind(res)
         kinds[kind] = kinds.get(kind, 0) + 1
         terms["refined"].append(error_terms(seq, res.camera, res.positions, res.protocol,
@@ -125,6 +136,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
             if base.camera.shape[0] != seq.T or base.positions.shape[1] != seq.N:
                 raise HybridVBError(f"{bp}: shapes do not match {sp}")
             check_made_from(base, seq, str(bp), str(sp))
+            _one_protocol(protocols, base.protocol, bp)
             terms[BASE].append(_raw_terms(seq, base))
     if not terms["refined"]:
         raise HybridVBError(f"no result files in {res_dir} match the sequences of {seq_dir}")
@@ -138,7 +150,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
     out["ratio_refined_over_raw"] = ratios(RAW)
     if baseline_dir is not None:
         out["ratio_refined_over_baseline"] = ratios(BASE)
-    out["protocol"] = ",".join(sorted(protocols))
+    out["protocol"] = next(iter(protocols))
     out["kinds"] = kinds
     out["unmatched_sequences"] = missing
     out["unmatched_names"] = unmatched
@@ -146,12 +158,9 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
     return out
 
 
-def main(argv=None) -> int:
-    from .errors import quiet_pipe
-
-    quiet_pipe(argv)
+def build_parser() -> argparse.ArgumentParser:
     p = ArgumentParser(prog="python -m hybrid_vb.score", description=plain(__doc__),
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("sequences", type=Path,
                    help="a folder of sequence files with ground truth (results in it are "
                    "skipped), or one sequence file")
@@ -165,19 +174,39 @@ def main(argv=None) -> int:
                    "for (else a missing baseline result is an error)")
     p.add_argument("--json", type=Path, default=None, metavar="FILE",
                    help="also write the scores (every row, the ratios, the counts) to this JSON "
-                   "file")
-    a = p.parse_args(argv)
+                   "file (never one the command reads)")
+    return p
+
+
+def _read(a):
+    """``(what, path)`` of everything score reads: the arguments, and a folder's files."""
+    for what, p in (("the sequences read", a.sequences), ("the results read", a.results),
+                    ("--baseline", a.baseline)):
+        if p is not None:
+            yield what, p
+            if p.is_dir():
+                yield from ((f"a file of {what} {p}", f) for f in p.glob("*.npz"))
+
+
+def _ratio(v: float) -> str:
+    return "-" if not np.isfinite(v) else f"x{v:.3f}"
+
+
+def run(a) -> int:
     if a.common and a.baseline is None:
-        print("error: --common needs --baseline", file=sys.stderr)
-        return 2
+        raise ConfigError("--common needs --baseline")
+    if a.json is not None:  # before the work, and never over an input
+        check_distinct([("--json", a.json)], list(_read(a)))
+        check_output_file(a.json, f"--json {a.json}", "FILE.json")
     np.seterr(all="ignore")
-    try:
-        if a.json is not None:
-            check_writable(a.json.parent, f"--json {a.json}")
-        out = score(a.sequences, a.results, a.baseline, a.common)
-    except HybridVBError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    out = score(a.sequences, a.results, a.baseline, a.common)
+    _print(out)
+    if a.json:
+        write_text_atomic(a.json, json_text(out))
+    return 0
+
+
+def _print(out: dict) -> None:
     n = out["refined"]["n_sequences"]
     print(f"{out['protocol']} protocol, {n} sequence{'s' if n != 1 else ''} "
           f"({out['unmatched_sequences']} without a result"
@@ -202,27 +231,31 @@ def main(argv=None) -> int:
         if k not in out:
             continue
         m = out[k]
-        print(f"| {k} | {m['dx']:.3f} | {m['dx_rel']:.3f} | {m['dr']:.4f} | {m['dt']:.3f} | "
-              f"{m['in95']:.3f} | {m['nees_mean']:.2f} | {_cell(m['camera_in95'])} | "
-              f"{_cell(m['yaw_in95'])} |")
+        print(f"| {k} | " + " | ".join(_cell(m[c], f) for c, f in (
+            ("dx", ".3f"), ("dx_rel", ".3f"), ("dr", ".4f"), ("dt", ".3f"), ("in95", ".3f"),
+            ("nees_mean", ".2f"), ("camera_in95", ".3f"), ("yaw_in95", ".3f"))) + " |")
     print(COLUMNS)
     for key, name in (("ratio_refined_over_raw", "network alone"),
                       ("ratio_refined_over_baseline", "baseline network alone")):
         if key in out:
             r = out[key]
             print(f"refined / {name}: " + ", ".join(
-                f"{k} x{r[k]['ratio']:.3f}" + (f" [{r[k]['low']:.3f}, {r[k]['high']:.3f}]"
-                                               if n > 1 else "") for k in r)
-                + (" (95 % paired bootstrap over sequences)" if n > 1 else ""))
+                f"{k} {_ratio(r[k]['ratio'])}"
+                + (f" [{_cell(r[k]['low'])}, {_cell(r[k]['high'])}]" if n > 1 else "")
+                for k in r) + (" (95 % paired bootstrap over sequences)" if n > 1 else ""))
             if n < 2:  # one sequence: no interval, no sequence to leave out
                 continue
             print("  per sequence: " + "; ".join(
-                f"{k} median {q['median_a']:.3f} against {q['median_b']:.3f}, below on "
-                f"{q['a_below']} of {q['n']}, x{q['ratio_without_worst']:.3f} without the "
+                f"{k} median {_cell(q['median_a'])} against {_cell(q['median_b'])}, below on "
+                f"{q['a_below']} of {q['n']}, {_ratio(q['ratio_without_worst'])} without the "
                 "worst sequence" for k in r for q in [r[k]["per_sequence"]]))
-    if a.json:
-        write_text_atomic(a.json, json_text(out))
-    return 0
+
+
+def main(argv=None) -> int:
+    from .errors import quiet_pipe
+
+    quiet_pipe(argv)
+    return run_cli(run, build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":

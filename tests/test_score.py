@@ -1,0 +1,98 @@
+"""python -m hybrid_vb.score on hand-made results: what it refuses (one line, exit 2, before
+anything is written) and how it prints what it cannot compute ("-", never "nan")."""
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_vb.metrics import gt_in_first_camera
+from hybrid_vb.score import main
+from hybrid_vb.sequence import Result, load_sequence, save_result, save_sequence
+
+HOTEL = Path(__file__).resolve().parents[1] / "examples" / "hotel_ideal.npz"
+
+
+def near_truth(seq, protocol="rollout", covariances=True):
+    """A result 0.1 m off the truth in x, with unit covariances (or none: all NaN)."""
+    cam, pos = gt_in_first_camera(seq)
+    pos = pos + [0.1, 0.0]
+    cov = np.tile(np.eye(2), (seq.T, seq.N, 1, 1)) * (1.0 if covariances else np.nan)
+    ccov = np.tile(np.eye(3), (seq.T, 1, 1)) * (1.0 if covariances else np.nan)
+    extras = {"raw_positions_cov": cov.copy()} if covariances else {}
+    return Result(track_ids=seq.track_ids, camera=cam, positions=pos, camera_cov=ccov,
+                  positions_cov=cov, raw_camera=cam.copy(), raw_positions=pos.copy(),
+                  protocol=protocol, extras=extras)
+
+
+@pytest.fixture
+def run(tmp_path):
+    """A sequence folder of two copies of hotel_ideal and their rollout results."""
+    seqs, res = tmp_path / "seqs", tmp_path / "res"
+    seqs.mkdir()
+    for name in ("a", "b"):
+        shutil.copy(HOTEL, seqs / f"{name}.npz")
+        save_result(near_truth(load_sequence(HOTEL)), res / f"{name}.result.npz")
+    return seqs, res
+
+
+def one_error(capsys) -> str:
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+def test_json_never_overwrites_what_score_reads(run, capsys):
+    seqs, res = run
+    for target in (res / "a.result.npz", seqs / "a.npz"):
+        before = target.read_bytes()
+        assert main([str(seqs / "a.npz"), str(res / "a.result.npz"), "--json", str(target)]) == 2
+        assert "would overwrite" in one_error(capsys)
+        assert target.read_bytes() == before
+    # a file of a folder read, too
+    assert main([str(seqs), str(res), "--json", str(res / "b.result.npz")]) == 2
+    assert f"a file of the results read {res}" in one_error(capsys)
+    assert capsys.readouterr().out == ""  # refused before the table
+
+
+def test_json_a_folder_is_one_line(run, tmp_path, capsys):
+    seqs, res = run
+    (tmp_path / "out").mkdir()
+    assert main([str(seqs), str(res), "--json", str(tmp_path / "out")]) == 2
+    assert one_error(capsys) == (f"error: --json {tmp_path / 'out'}: is a folder; give a file "
+                                 "name (FILE.json)\n")
+    assert main([str(seqs), str(res), "--json", str(tmp_path / "s.json")]) == 0
+    assert (tmp_path / "s.json").is_file()
+
+
+def test_one_step_and_rollout_results_do_not_pool(run, capsys):
+    seqs, res = run
+    save_result(near_truth(load_sequence(HOTEL), "one-step"), res / "b.result.npz")
+    assert main([str(seqs), str(res)]) == 2
+    assert one_error(capsys) == (f"error: {res / 'b.result.npz'}: a one-step result, but "
+                                 f"{res / 'a.result.npz'} is a rollout one: score each protocol "
+                                 "on its own\n")
+    # a baseline of the other protocol would be compared across protocols as well
+    base = res.parent / "base"
+    shutil.copytree(res, base)
+    save_result(near_truth(load_sequence(HOTEL)), res / "b.result.npz")
+    assert main([str(seqs), str(res), "--baseline", str(base)]) == 2
+    assert "a one-step result, but" in one_error(capsys)
+
+
+def test_what_cannot_be_computed_is_a_dash(run, tmp_path, capsys):
+    seqs, res = run
+    seq = load_sequence(HOTEL)
+    save_result(near_truth(seq, covariances=False), tmp_path / "nocov.npz")
+    assert main([str(HOTEL), str(tmp_path / "nocov.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "nan" not in out
+    assert "| refined | 0.100 | " in out and out.count("| - | - | - | - |") == 2
+    # no true position at all: dx and dx_rel have nothing to average, nor their ratio
+    blind = seq.gt_positions.copy()
+    blind[:] = np.nan
+    save_sequence(type(seq)(**{**seq.__dict__, "gt_positions": blind}), tmp_path / "blind.npz")
+    assert main([str(tmp_path / "blind.npz"), str(res / "a.result.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "nan" not in out and "| refined | - | - | " in out and "dx -, dt " in out
