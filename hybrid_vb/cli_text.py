@@ -9,12 +9,13 @@ import re
 
 _ROLE = re.compile(r":(?:class|func|meth|mod|attr|data|exc):`(~?)([^`]+)`")
 _LITERAL = re.compile(r"``([^`]+)``")
+_STRONG = re.compile(r"\*\*([^*\n]+)\*\*")
 
 
 def plain(doc: str | None) -> str:
     """``doc`` with reST roles as their target's name (``~`` keeps the last dotted part, as
-    Sphinx shows it) and ``literal`` as plain text; "::" closing a paragraph becomes ":".
-    Line breaks are kept (the parsers print their descriptions raw)."""
+    Sphinx shows it), ``literal`` and ``**strong**`` as plain text; "::" closing a paragraph
+    becomes ":". Line breaks are kept (the parsers print their descriptions raw)."""
     if not doc:
         return ""
 
@@ -23,6 +24,7 @@ def plain(doc: str | None) -> str:
 
     text = _ROLE.sub(role, doc)
     text = _LITERAL.sub(r"\1", text)
+    text = _STRONG.sub(r"\1", text)
     return re.sub(r"::\n", ":\n", text)
 
 

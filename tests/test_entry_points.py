@@ -28,7 +28,7 @@ def test_each_command_answers_help(name, capsys):
     assert rc == 0
     out = capsys.readouterr().out
     assert "usage: " in out
-    for markup in (":class:`", ":func:`", ":mod:`", ":meth:`", "``"):  # reST of the API docs
+    for markup in (":class:`", ":func:`", ":mod:`", ":meth:`", "``", "**"):  # reST of the API docs
         assert markup not in out, f"{name} --help shows {markup!r}"
 
 
@@ -39,6 +39,7 @@ def test_plain_help_text_drops_the_rest_markup():
            "with ``--refine on``; see :mod:`hybrid_vb.inputs`::\n\n    code\n")
     assert plain(doc) == ("Runs OnlineEstimator and hybrid_vb.feed.x\nwith --refine on; see "
                           "hybrid_vb.inputs:\n\n    code\n")
+    assert plain("the **ground frame**, t * dt, a ** b") == "the ground frame, t * dt, a ** b"
     assert plain(None) == ""
 
 
