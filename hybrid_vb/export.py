@@ -19,9 +19,10 @@
 
 Every number is written at full precision (it parses back to the same float); the files are
 written atomically (a temporary file in the target folder, then ``os.replace``), their folders
-made when missing. The CSV's ``frame`` is a frame number and the TUM file's first column
-seconds: to join the two, match ``frame`` to the result's ``frame_ids`` (docs/FORMAT.md,
-"Exports").
+made when missing, and only once every output has been checked and made. One output may be
+``-``, stdout (the lines saying what was written then go to stderr). The CSV's ``frame`` is a
+frame number and the TUM file's first column seconds: to join the two, match ``frame`` to the
+result's ``frame_ids`` (docs/FORMAT.md, "Exports").
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ import numpy as np
 from . import geometry as geo
 from .cli_text import ArgumentParser, plain
 from .errors import ConfigError, run_cli
-from .npzio import check_distinct, write_text_atomic
+from .npzio import check_distinct, check_output_file, write_text_atomic
 from .sequence import Result, _Checker, load_result, load_sequence
 
 __all__ = ["CSV_HEADER", "camera_tum", "frame_timestamps", "main",
@@ -207,6 +208,41 @@ def _check_camera_height(v: float) -> float:
     return v
 
 
+#: each output's option (its attribute) and the file name its help shows
+OUTPUTS = (("csv", "TRACKS.csv"), ("tum", "CAMERA.tum"), ("truth_tum", "TRUTH.tum"))
+STDOUT = Path("-")  # an output named "-" goes to stdout
+
+
+def _output_files(args) -> list[tuple[str, Path, str]]:
+    """``(option, path, the name its help shows)`` of the outputs written to files, once it
+    is checked that none names an input or another output and at most one is stdout."""
+    given = [(f"--{flag.replace('_', '-')}", getattr(args, flag), kind)
+             for flag, kind in OUTPUTS if getattr(args, flag) is not None]
+    dashes = [what for what, path, _ in given if path == STDOUT]
+    if len(dashes) > 1:
+        raise ConfigError(f"{' and '.join(dashes)}: only one output can go to stdout ('-')")
+    files = [(what, path, kind) for what, path, kind in given if path != STDOUT]
+    check_distinct([(what, path) for what, path, _ in files],
+                   [("the result read", args.result), ("--sequence", args.sequence)])
+    return files
+
+
+def _check_files(files) -> None:
+    """No folder where a file goes, each folder takes files (made when missing); where one
+    does not, the folders the checks before it made are removed again."""
+    made = {d for _, p, _ in files for d in (p.parent, *p.parent.parents) if not d.exists()}
+    try:
+        for what, path, kind in files:
+            check_output_file(path, f"{what} {path}", kind)
+    except ConfigError:
+        for d in sorted(made, key=lambda d: -len(d.parts)):  # innermost first
+            try:
+                d.rmdir()
+            except OSError:
+                pass
+        raise
+
+
 def run(args) -> int:
     if args.csv is None and args.tum is None and args.truth_tum is None:
         raise ConfigError("nothing to write: pick --csv TRACKS.csv and/or --tum CAMERA.tum")
@@ -215,8 +251,7 @@ def run(args) -> int:
                           "sequence, not in the result)")
     if args.relative and args.csv is None:
         raise ConfigError("--relative applies to --csv TRACKS.csv, which was not given")
-    check_distinct([("--csv", args.csv), ("--tum", args.tum), ("--truth-tum", args.truth_tum)],
-                   [("the result read", args.result), ("--sequence", args.sequence)])
+    files = _output_files(args)
     where = str(args.result)
     res = load_result(args.result)
     frame_ids, dt = result_frame_ids(res, where), result_dt(res, where)
@@ -238,27 +273,40 @@ def run(args) -> int:
         frame_ids = seq.frame_ids if frame_ids is None else frame_ids
         dt = seq.dt if dt is None else dt
         cam_h = seq.camera_height if cam_h is None else cam_h
+    out = []  # (path, text, summary line): every text made before the first is written
+    note = None
     if args.csv is not None:
         text, n = tracks_csv(res, frame_ids, relative=args.relative, where=where)
-        write_text_atomic(args.csv, text)
         kind = "positions relative to the camera" if args.relative else "positions"
-        print(f"wrote {n} {kind} of {res.N} tracks over {res.T} frames to {args.csv}")
+        out.append((args.csv, text, f"wrote {n} {kind} of {res.N} tracks over {res.T} frames "
+                    f"to {args.csv}"))
     if args.tum is not None or args.truth_tum is not None:
         if cam_h is None:
-            print("note: no camera height (--camera-height, a 'camera_height' key or "
-                  "--sequence); the TUM poses have z = 0", file=sys.stderr)
+            note = ("note: no camera height (--camera-height, a 'camera_height' key or "
+                    "--sequence); the TUM poses have z = 0")
             cam_h = 0.0
         ts, source = frame_timestamps(res, frame_ids, dt, where)
     if args.tum is not None:
         text, n = camera_tum(res, ts, cam_h)
-        write_text_atomic(args.tum, text)
-        print(f"wrote {n} camera poses to {args.tum} (timestamps: {source}; z = {cam_h:g} m)")
+        out.append((args.tum, text, f"wrote {n} camera poses to {args.tum} (timestamps: "
+                    f"{source}; z = {cam_h:g} m)"))
     if args.truth_tum is not None:
         truth = replace(res, camera=geo.poses_in_first_frame(seq.gt_camera))
         text, n = camera_tum(truth, ts, cam_h)
-        write_text_atomic(args.truth_tum, text)
-        print(f"wrote {n} true camera poses to {args.truth_tum} (the first camera's ground "
-              "frame, as the result)")
+        out.append((args.truth_tum, text, f"wrote {n} true camera poses to {args.truth_tum} "
+                    "(the first camera's ground frame, as the result)"))
+    _check_files(files)
+    if note:
+        print(note, file=sys.stderr)
+    said = sys.stderr if any(path == STDOUT for path, _, _ in out) else sys.stdout
+    for path, text, line in out:
+        if path == STDOUT:
+            sys.stdout.write(text)
+            sys.stdout.flush()
+            line = line.replace(" to -", " to stdout", 1)
+        else:
+            write_text_atomic(path, text)
+        print(line, file=said)
     return 0
 
 

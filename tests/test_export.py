@@ -295,3 +295,44 @@ def test_csv_source_says_what_each_row_rests_on(tmp_path, capsys):
         got[want] = got.get(want, 0) + 1
     assert set(got) == {"box", "predicted", "interpolated"}, got
     assert 7777 not in {int(r[1]) for r in table}
+
+
+def test_nothing_is_written_before_every_output_is_checked_and_made(tmp_path, capsys):
+    """A later output that cannot be written, or a result whose timestamps cannot be, left the
+    CSV written before the error; now no file is written at all."""
+    src = save_result(known_result(), tmp_path / "r.npz")
+    csv_path = tmp_path / "out" / "ok.csv"
+    assert main([str(src), "--csv", str(csv_path), "--tum", "/proc/x.tum"]) == 2
+    err = capsys.readouterr().err
+    assert err == ("error: --tum /proc/x.tum: cannot write to the folder /proc (the folder "
+                   "exists but takes no new files)\n")
+    assert not csv_path.exists()
+    stamps = np.arange(5.0)
+    stamps[3] = np.nan
+    bad = save_result(known_result(timestamps=stamps), tmp_path / "nan.npz")
+    assert main([str(bad), "--csv", str(csv_path), "--tum", str(tmp_path / "out" / "c.tum")]) == 2
+    assert "key 'timestamps': non-finite value nan at frame 3" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_folder_as_an_output_is_named_as_such(tmp_path, capsys):
+    src = save_result(known_result(), tmp_path / "r.npz")
+    (tmp_path / "d").mkdir()
+    for flag, kind in (("--csv", "TRACKS.csv"), ("--tum", "CAMERA.tum")):
+        assert main([str(src), flag, str(tmp_path / "d")]) == 2
+        assert capsys.readouterr().err == (f"error: {flag} {tmp_path / 'd'}: is a folder; give a "
+                                           f"file name ({kind})\n")
+
+
+def test_dash_writes_to_stdout(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    src = save_result(known_result(), tmp_path / "r.npz")
+    assert main([str(src), "--csv", "-", "--tum", "c.tum"]) == 0
+    out, err = capsys.readouterr()
+    assert out.splitlines()[0] == CSV_HEADER and len(out.splitlines()) == 14
+    assert "wrote 13 positions of 3 tracks over 5 frames to stdout" in err
+    assert "wrote 4 camera poses to c.tum" in err  # stdout holds the CSV alone
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.tum", "r.npz"]  # no file "-"
+    assert main([str(src), "--csv", "-", "--tum", "-"]) == 2
+    assert capsys.readouterr().err == ("error: --csv and --tum: only one output can go to "
+                                       "stdout ('-')\n")
