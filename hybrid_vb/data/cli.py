@@ -130,18 +130,27 @@ def _warn_mixed(written: dict[Path, set[str]]) -> None:
 
 
 def cmd_upsample(args) -> int:
+    from ..npzio import check_distinct, check_writable
     from ..smooth_jobs import expand_inputs
-    from .upsample import upsample_sequence
+    from .upsample import check_upsample, upsample_sequence
 
     if args.factor < 2:
         raise HybridVBError(f"--factor must be >= 2, got {args.factor}")
     files = expand_inputs(args.inputs)  # a folder's *.result.npz left out, as smooth does
     if not files:
         raise HybridVBError("no input files")
-    from ..npzio import check_distinct
-
+    named: dict[str, Path] = {}
+    for f in files:  # each is written to --out under its own name
+        if f.name in named:
+            raise HybridVBError(f"the inputs {named[f.name]} and {f} share the name {f.name}: "
+                                f"both would be written to {args.out / f.name}; upsample "
+                                "them into different --out folders")
+        named[f.name] = f
     check_distinct([(f"--out {args.out}: {f.name}", args.out / f.name) for f in files],
                    [(f"the input {f}", f) for f in files])
+    for f in files:  # every input read and checked before the first file is written
+        check_upsample(load_sequence(f), args.factor, where=str(f))
+    check_writable(args.out, f"--out {args.out}")
     for f in files:
         seq = upsample_sequence(load_sequence(f), args.factor, args.seed, where=str(f))
         save_sequence(seq, args.out / f.name)

@@ -7,6 +7,9 @@ ends), then boxes by the same projection, visibility rule and noise model as the
 ``render_*`` keys (1 px edge noise and 5 % misses under ``noisy``, fresh seeded draws). The
 source frames keep their boxes exactly, so frame ``k * factor`` of the output *is* frame ``k`` of
 the input: a 25 fps run and the 2.5 Hz run of the same trajectories see the same keyframes.
+A file's odometry is split in the same way (:func:`split_odometry`): each reading becomes
+``factor`` equal sub-steps that compose to it; its ``odometry_*`` simulator keys stay as they
+were, about the source's steps (``source_dt``).
 """
 
 from __future__ import annotations
@@ -22,13 +25,28 @@ from ..sequence import Sequence
 _NEEDED = ("gt_heights", "render_pedestrian_width", "render_min_depth", "render_condition")
 
 
-def upsample_sequence(seq: Sequence, factor: int, seed: int = 0,
-                      where: str = "sequence") -> Sequence:
-    """``seq`` (T frames, ``dt``) -> ``(T - 1) * factor + 1`` frames ``dt / factor`` apart.
+def split_odometry(odometry: np.ndarray, sigma: np.ndarray, factor: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """FORMAT.md's readings (T-1, 3) of steps ``dt`` -> ((T-1) * factor, 3) of steps ``dt /
+    factor``, and their per-step sigma. Each reading becomes ``factor`` equal sub-steps
+    whose SE(2) composition is the reading: the constant twist ``Exp(Log(step) / factor)``
+    (the motion at a steady speed and turn rate, as the true camera is interpolated); a
+    gyroscope's row (NaN dx, dy) its wrapped yaw / factor with NaN translation; a row without
+    a reading stays NaN. The sigma is ``sigma / sqrt(factor)``: the sub-steps' noises summed
+    in quadrature over a source step give the stated one."""
+    odo = np.asarray(odometry, dtype=np.float64)
+    full = np.isfinite(odo).all(1)
+    gyro = ~full & np.isfinite(odo[:, 2])
+    sub = np.full_like(odo, np.nan)
+    sub[full] = geo.pose_exp(geo.pose_log(odo[full]) / factor)
+    sub[gyro, 2] = geo.wrap_angle(odo[gyro, 2]) / factor
+    return (np.repeat(sub, factor, axis=0),
+            np.asarray(sigma, dtype=np.float64) / np.sqrt(factor))
 
-    Needs the ground truth and the render keys of a file written by ``data build`` (true
-    heights ``gt_heights`` (N,), ``render_*``); ``frame_ids`` become the output frame numbers
-    ``0 .. T' - 1`` and the source ones are kept as ``source_frame_ids``."""
+
+def check_upsample(seq: Sequence, factor: int, where: str = "sequence") -> None:
+    """Raise a one-line :class:`ConfigError` unless :func:`upsample_sequence` can render
+    ``seq``: before any file is written."""
     if factor < 1:
         raise ConfigError(f"--factor must be >= 1, got {factor}")
     if not seq.has_ground_truth:
@@ -41,6 +59,18 @@ def upsample_sequence(seq: Sequence, factor: int, seed: int = 0,
     cond = str(seq.extras["render_condition"])
     if cond not in ("ideal", "noisy"):
         raise ConfigError(f"{where}: condition '{cond}' cannot be upsampled (ideal or noisy)")
+
+
+def upsample_sequence(seq: Sequence, factor: int, seed: int = 0,
+                      where: str = "sequence") -> Sequence:
+    """``seq`` (T frames, ``dt``) -> ``(T - 1) * factor + 1`` frames ``dt / factor`` apart.
+
+    Needs the ground truth and the render keys of a file written by ``data build`` (true
+    heights ``gt_heights`` (N,), ``render_*``; :func:`check_upsample`); ``frame_ids`` become
+    the output frame numbers ``0 .. T' - 1`` and the source ones are kept as
+    ``source_frame_ids``; ``odometry`` is split (:func:`split_odometry`)."""
+    check_upsample(seq, factor, where)
+    cond = str(seq.extras["render_condition"])
     T = seq.T
     T2 = (T - 1) * factor + 1
     a = np.minimum(np.arange(T2) // factor, T - 2)
@@ -79,9 +109,12 @@ def upsample_sequence(seq: Sequence, factor: int, seed: int = 0,
     extras["source_dt"] = np.array(float(seq.dt))
     if seq.frame_ids is not None:
         extras["source_frame_ids"] = np.asarray(seq.frame_ids, dtype=np.int64)
+    odo = sigma = None
+    if seq.odometry is not None:
+        odo, sigma = split_odometry(seq.odometry, seq.odometry_sigma, factor)
     return Sequence(dt=seq.dt / factor, intrinsics=K.copy(), image_size=seq.image_size.copy(),
                     camera_height=seq.camera_height, pedestrian_height=seq.pedestrian_height,
                     track_ids=seq.track_ids.copy(), boxes=boxes, gt_camera=cam,
                     gt_positions=np.where(present[..., None], pos, np.nan),
                     frame_ids=np.arange(T2), scene=seq.scene, observer_id=seq.observer_id,
-                    extras=extras)
+                    extras=extras, odometry=odo, odometry_sigma=sigma)
