@@ -208,6 +208,16 @@ def test_edge_boxes_of_a_lens_are_kept_and_boxes_outside_its_image_left_out(tmp_
     assert data_main(["import-mot", str(tmp_path / "t.txt"), *cam, "--out", str(out)]) == 0
     assert "smooth drops 5 of 15 boxes as unusable (5 wholly outside the image)" in \
         capsys.readouterr().err
+    # the lens step's own count leaves out the boxes already left out as outside
+    assert data_main(["import-mot", str(tmp_path / "t.txt"), *cam, "--distortion", "0", "0",
+                      "0", "0", "--out", str(out)]) == 0
+    said = capsys.readouterr()
+    assert "5 boxes wholly outside" in said.err and "dropped: beyond" not in said.out
+    assert data_main(["import-mot", str(tmp_path / "t.txt"), *cam, "--distortion", "-2", "0",
+                      "0", "0", "--out", str(out)]) == 0
+    lost = load_sequence(out)
+    assert int(lost.observed.sum()) == 5  # of the 10 drawn inside the frame
+    assert "(5 of 10 dropped: beyond where the lens model" in capsys.readouterr().out
     # the stream: the same two boxes through OnlineEstimator(distortion=)
     est = OnlineEstimator(K, (1280, 720), 1.6, distortion=d)
     e = est.update({1: edge, 2: gone, 3: np.array([600.0, 300.0, 640.0, 420.0])}, 0.0)

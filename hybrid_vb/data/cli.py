@@ -354,10 +354,11 @@ def cmd_import_mot(args) -> int:
     if args.attitude is not None:
         levelled = f", boxes levelled frame by frame ({args.attitude})"
     if args.distortion is not None:
-        lost = len(table.frames) - int(seq.observed.sum())  # NaN: beyond the lens model
+        # NaN: beyond the lens model (the boxes left out as outside the image already were)
+        lost = len(table.frames) - outside - int(seq.observed.sum())
         levelled = (f", boxes undistorted{levelled}" + (
-            f" ({lost} of {len(table.frames)} dropped: beyond where the lens model can be "
-            "undone; check the coefficients)" if lost > 0 else ""))
+            f" ({lost} of {len(table.frames) - outside} dropped: beyond where the lens model "
+            "can be undone; check the coefficients)" if lost > 0 else ""))
     print(f"imported {args.tracks}: {seq.T} frames ({seq.frame_ids[0]}..{seq.frame_ids[-1]}), "
           f"{seq.N} tracks, {int(seq.observed.sum())} boxes, {table.n_dropped} low-confidence "
           f"rows dropped ({dropped}){levelled}; wrote {args.out}")
