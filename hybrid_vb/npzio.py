@@ -168,17 +168,20 @@ def check_writable(folder: str | os.PathLike, what: str) -> None:
         raise ConfigError(f"{what}: cannot write to the folder {folder} ({reason})") from None
 
 
-def check_output_file(path: str | os.PathLike, what: str, kind: str) -> None:
+def check_output_file(path: str | os.PathLike, what: str, kind: str,
+                      make_folder: bool = True) -> None:
     """Raise a one-line :class:`~hybrid_vb.errors.ConfigError` naming ``what`` (the argument,
     e.g. ``"--csv out/"``) when the output file ``path`` is a folder (the write would say only
     "Is a directory") or its folder takes no files (:func:`check_writable`, which makes it
-    when missing); ``kind`` is the file name the help shows (``"TRACKS.csv"``)."""
+    when missing; with ``make_folder=False`` a missing folder is left to the write, which
+    makes it); ``kind`` is the file name the help shows (``"TRACKS.csv"``)."""
     from .errors import ConfigError
 
     path = Path(path)
     if path.is_dir():
         raise ConfigError(f"{what}: is a folder; give a file name ({kind})")
-    check_writable(path.parent, what)
+    if make_folder or path.parent.is_dir():
+        check_writable(path.parent, what)
 
 
 def check_distinct(outputs, inputs=()) -> None:

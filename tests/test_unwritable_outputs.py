@@ -244,3 +244,22 @@ def test_a_truncated_checkpoint_reads_as_damaged_or_truncated_wherever_it_is_cut
             load_checkpoint(ck, name="--init")
         assert str(err.value) == (f"--init {ck}: not a readable checkpoint (not a file "
                                   "torch.save wrote, or a damaged or truncated one)"), n
+
+
+@pytest.mark.parametrize("command, kind", [("import-mot", "SEQ.npz"), ("export-mot", "TRACKS.txt"),
+                                           ("add-odometry", "OUT.npz")])
+def test_a_folder_given_as_a_data_commands_out_file(tmp_path, capsys, command, kind):
+    """It said only "error: DIR: Is a directory"; now the option, and that a file is wanted."""
+    ex = Path(__file__).resolve().parents[1] / "examples"
+    argv = {"import-mot": [str(ex / "students_25fps.mot.txt"), "--fps", "25", "--intrinsics",
+                           "369.5", "369.5", "640", "360", "--image-size", "1280", "720",
+                           "--camera-height", "1.6"],
+            "export-mot": [str(ex / "hotel_ideal.npz")],
+            "add-odometry": [str(ex / "students_wheel.npz"), "--tum",
+                             str(ex / "students_wheel.tum"), "--sigma", "0.1", "0.1", "0.1"]}
+    assert data_main([command, *argv[command], "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err == (f"error: --out {tmp_path}: is a folder; give a file name "
+                                       f"({kind})\n")
+    if Path("/proc/self").is_dir():  # and a folder that takes no files, before the work
+        assert data_main([command, *argv[command], "--out", "/proc/x.out"]) == 2
+        assert "cannot write to the folder /proc" in capsys.readouterr().err

@@ -302,11 +302,20 @@ def cmd_stats(args) -> int:
     return 0
 
 
+def _check_out(args, kind: str) -> None:
+    """``--out FILE``: no folder in its place, and its folder (where it is there) takes
+    files; a missing one is made by the write."""
+    from ..npzio import check_output_file
+
+    check_output_file(args.out, f"--out {args.out}", kind, make_folder=False)
+
+
 def cmd_import_mot(args) -> int:
     from ..npzio import check_distinct
 
     check_distinct([("--out", args.out)], [("the track file read", args.tracks),
                                            ("--attitude", args.attitude)])
+    _check_out(args, "SEQ.npz")
     K = camera_intrinsics(*args.intrinsics)
     if args.fisheye is not None:
         from ..undistort import fisheye
@@ -369,6 +378,7 @@ def cmd_export_mot(args) -> int:
     from ..npzio import check_distinct
 
     check_distinct([("--out", args.out)], [("the sequence read", args.sequence)])
+    _check_out(args, "TRACKS.txt")
     seq = load_sequence(args.sequence)
     n = write_mot(seq, args.out, frame_offset=args.frame_offset)
     print(f"wrote {n} boxes of {seq.N} tracks over {seq.T} frames to {args.out}")
@@ -380,6 +390,7 @@ def cmd_add_odometry(args) -> int:
     from .odometry_import import add_odometry, video_offset
 
     check_distinct([("--out", args.out)], [("--tum", args.tum)])
+    _check_out(args, "OUT.npz")
     before = load_sequence(args.sequence)
     had = before.odometry is not None  # said below: it is replaced
     seq, log, missing = add_odometry(args.sequence, args.tum, args.out, args.sigma,
