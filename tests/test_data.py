@@ -456,3 +456,18 @@ def test_build_clip_boxes_cuts_each_box_at_the_border_as_a_detector_does(tmp_pat
         assert bool(cut.extras["render_clip_to_image"])
         assert "render_clip_to_image" not in whole.extras
     assert past > 50  # a 1.2 m camera sees many people's feet below the frame
+
+
+@pytest.mark.parametrize("option, said", [
+    (["--min-frames", "0"], "--min-frames must be >= 2 (a sequence has 2 frames at least), got 0"),
+    (["--camera-height", "-1"], "--camera-height must be a finite number > 0 m, got -1"),
+    (["--image-size", "0", "0"], "--image-size must be a width and height > 0 px, got 0 0"),
+    (["--min-frames", "1000000"], "--min-frames 1000000: no observer of hotel intra val walks "
+     "that long (the longest piece has 51 frames); nothing to write"),
+])
+def test_build_names_the_option_at_fault_and_writes_nothing(tmp_path, capsys, option, said):
+    out = tmp_path / "o"
+    assert data_main(["build", "--scene", "hotel", "--condition", "ideal", "--split", "intra",
+                      "--part", "val", "--out", str(out), "--quiet", *option]) == 2
+    assert capsys.readouterr().err == f"error: {said}\n"
+    assert not out.exists()  # not "wrote 0 sequences" into an empty folder

@@ -19,6 +19,17 @@ from .splits import available_parts
 
 
 def _render_config(args, condition: str) -> RenderConfig:
+    import math
+
+    w, h = args.image_size  # named by the options (the configs name their fields)
+    if w <= 0 or h <= 0:
+        raise HybridVBError(f"--image-size must be a width and height > 0 px, got {w} {h}")
+    if not (math.isfinite(args.camera_height) and args.camera_height > 0):
+        raise HybridVBError(f"--camera-height must be a finite number > 0 m, got "
+                            f"{args.camera_height:g}")
+    if getattr(args, "min_frames", 8) < 2:
+        raise HybridVBError(f"--min-frames must be >= 2 (a sequence has 2 frames at least), "
+                            f"got {args.min_frames}")
     cam = CameraConfig(image_width=args.image_size[0], image_height=args.image_size[1],
                        hfov_deg=args.fov, camera_height=args.camera_height)
     cam.intrinsics()  # validates the camera
@@ -77,6 +88,14 @@ def cmd_build(args) -> int:
         raise HybridVBError("--odometry-params needs --odometry wheel or gyro")
     if args.observer:
         _check_observers(args, parts, cfg.min_frames)
+    totals = {part: count_pieces(args.scene, args.split, part, cfg.min_frames) for part in parts}
+    if not any(totals.values()):  # refused, not "wrote 0 sequences" into an empty folder
+        longest = max((n for part in parts
+                       for n in observer_lengths(args.scene, args.split, part).values()),
+                      default=0)
+        raise HybridVBError(f"--min-frames {cfg.min_frames}: no observer of {args.scene} "
+                            f"{args.split} {', '.join(parts)} walks that long (the longest "
+                            f"piece has {longest} frames); nothing to write")
     from ..npzio import check_writable
 
     for part in parts:  # before the rendering, not after it
@@ -86,8 +105,7 @@ def cmd_build(args) -> int:
     for part in parts:
         out = args.out if args.part else args.out / part
         names = written.setdefault(out, set())
-        total = count_pieces(args.scene, args.split, part, cfg.min_frames)
-        bar = tqdm(total=total, desc=f"{args.scene}/{part}", unit="seq",
+        bar = tqdm(total=totals[part], desc=f"{args.scene}/{part}", unit="seq",
                    disable=args.quiet or None, file=sys.stderr)
         for seq in render_scene(args.scene, args.split, part, cfg, seed=args.seed):
             bar.update(1)
