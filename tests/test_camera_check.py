@@ -156,3 +156,17 @@ def test_per_file_and_mixed_mountings(tmp_path, capsys, val_seqs):
     save_sequence(replace(other, camera_height=2.0), b)
     assert data_main(["check-camera", str(a), str(b)]) == 2
     assert "another camera or pedestrian height" in capsys.readouterr().err
+
+
+def test_progress_is_told_each_bootstrap_draw(tmp_path, capsys):
+    """About 0.1 s a draw, 10 s a file at the default 100: check-camera shows a bar over the
+    draws (stderr, off without a terminal or with --quiet), fed by check_camera's progress."""
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
+    ticks = []
+    quiet = check_camera(seq, bootstrap=4)
+    told = check_camera(seq, bootstrap=4, progress=lambda: ticks.append(1))
+    assert len(ticks) == 4 and told == quiet  # the same estimate
+    assert data_main(["check-camera", str(EXAMPLES / "hotel_ideal.npz"), "--bootstrap", "2",
+                      "--per-file", "--quiet"]) == 0
+    out, err = capsys.readouterr()
+    assert out.startswith(f"{EXAMPLES / 'hotel_ideal.npz'}: pitch ") and err == ""

@@ -111,12 +111,14 @@ def _fit(boxes: np.ndarray, K: np.ndarray, around=None) -> tuple[float, float, f
     return pitch, roll, float(np.exp(np.median(_log_ratios(boxes, K, pitch, roll))))
 
 
-def check_camera(seqs, bootstrap: int = 100, seed: int = 0) -> CameraCheck | None:
+def check_camera(seqs, bootstrap: int = 100, seed: int = 0,
+                 progress=None) -> CameraCheck | None:
     """The camera as the boxes of ``seqs`` see it (module docstring), pooled: one
     :class:`~hybrid_vb.sequence.Sequence` or several of the same camera (intrinsics and image
     size; ``ValueError`` otherwise), their tracks bootstrapped together. None with fewer than
     :data:`MIN_BOXES` usable boxes or :data:`MIN_TRACKS` tracks. The boxes are taken as given:
-    a file's are level, so a pitch found here is what its camera had beyond what it says."""
+    a file's are level, so a pitch found here is what its camera had beyond what it says.
+    ``progress``: called with no argument after each bootstrap draw (a progress bar's)."""
     seqs = [seqs] if hasattr(seqs, "boxes") else list(seqs)
     K = np.asarray(seqs[0].intrinsics, np.float64)
     size = np.asarray(seqs[0].image_size)
@@ -137,6 +139,8 @@ def check_camera(seqs, bootstrap: int = 100, seed: int = 0) -> CameraCheck | Non
         pick = rng.integers(0, len(per_track), len(per_track))
         draws.append(_fit(np.concatenate([per_track[i] for i in pick]), K,
                           around=(pitch, roll)))
+        if progress is not None:
+            progress()
     draws = np.array(draws) if draws else np.full((1, 3), np.nan)
     return CameraCheck(pitch=pitch, pitch_std=float(np.std(draws[:, 0])),
                        horizon_row=float(K[1, 2] - K[1, 1] * math.tan(pitch)), ratio=ratio,

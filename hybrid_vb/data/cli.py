@@ -216,6 +216,8 @@ def cmd_validate(args) -> int:
 def cmd_check_camera(args) -> int:
     import math
 
+    from tqdm import tqdm
+
     from ..smooth_jobs import expand_inputs
     from .camera_check import MIN_BOXES, MIN_TRACKS, check_camera
 
@@ -234,17 +236,21 @@ def cmd_check_camera(args) -> int:
                                                       seqs[0].pedestrian_height):
             raise HybridVBError(f"{f}: another camera or pedestrian height than {files[0]}'s; "
                                 "check each mounting on its own")
+    # the bootstrap's draws take about 0.1 s each: a bar over them (stderr; --quiet: none)
+    bar = tqdm(total=args.bootstrap * (1 + len(files) * args.per_file), desc="check-camera",
+               unit="draw", leave=False, disable=args.quiet or None, file=sys.stderr)
     if args.per_file:
         for f, q in zip(files, seqs):
-            one = check_camera(q, bootstrap=args.bootstrap)
-            print(f"{f}: " + ("too few boxes or tracks" if one is None else
+            one = check_camera(q, bootstrap=args.bootstrap, progress=bar.update)
+            bar.write(f"{f}: " + ("too few boxes or tracks" if one is None else
                               f"pitch {math.degrees(one.pitch):+.2f} +- "
                               f"{math.degrees(one.pitch_std):.2f} deg (+ = down), roll "
                               f"{math.degrees(one.roll):+.2f} +- "
                               f"{math.degrees(one.roll_std):.2f} deg, camera / "
                               f"pedestrian height {one.ratio:.3f} +- {one.ratio_std:.3f}, "
                               f"{one.n_boxes} boxes"))
-    c = check_camera(seqs, bootstrap=args.bootstrap)
+    c = check_camera(seqs, bootstrap=args.bootstrap, progress=bar.update)
+    bar.close()
     what = f"{len(files)} file{'s' if len(files) > 1 else ''}"
     if c is None:
         raise HybridVBError(f"{what}: fewer than {MIN_BOXES} boxes inside the image or "

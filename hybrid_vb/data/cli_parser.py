@@ -208,6 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--per-file", action="store_true",
                    help="also each file's own estimate (a file whose camera was mounted "
                    "otherwise stands out), before the pooled one")
+    c.add_argument("--quiet", action="store_true",
+                   help="no progress bar (stderr, over the bootstrap draws, about 0.1 s each)")
 
     u = sub.add_parser("upsample", help="render built sequences at a k-times higher frame rate",
                        description="Render FACTOR - 1 frames between each pair of frames of "
