@@ -321,7 +321,7 @@ def cmd_stats(args) -> int:
                     v += int(seq.observed.sum())
                 rows.append(f"| {scene} | {args.split} | {part} | {cond} | {n} | {f} | "
                             f"{(v / f if f else 0):.2f} |")
-                print(rows[-1] if len(rows) == 3 else rows[-1], file=sys.stderr)
+                print(rows[-1], file=sys.stderr)  # each row as it comes
     print("\n".join(rows))
     return 0
 
