@@ -215,8 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Render FACTOR - 1 frames between each pair of frames of "
                        "files written by 'build' (true camera pose interpolated on SE(2), "
                        "positions linearly, boxes projected and, under noisy, noised with fresh "
-                       "seeded draws); the source frames keep their boxes exactly. --factor 10 "
-                       "turns ETH/UCY's 2.5 Hz into 25 fps.")
+                       "seeded draws); the source frames keep their boxes exactly, and each "
+                       "odometry reading is split into FACTOR equal sub-steps that compose to "
+                       "it (sigma / sqrt(FACTOR) each). --factor 10 turns ETH/UCY's 2.5 Hz "
+                       "into 25 fps.")
     u.add_argument("inputs", nargs="+", type=Path, help="sequence.npz files or folders of them "
                    "(a folder's *.result.npz files are left out)")
     u.add_argument("--factor", type=int, required=True, help="frames per source frame (>= 2)")
