@@ -12,6 +12,8 @@ medians of the sequences' own means, on how many sequences the refined estimate 
 the ratio once the sequence with the largest summed error is left out (a long walk that
 diverged can decide a pooled mean). It reads nothing but the
 two files, so it scores results from any estimator that writes FORMAT.md's ``result.npz``.
+One-step and rollout results (a baseline's included) are not pooled: a mix is refused, naming
+a file of each; score each protocol on its own.
 
 ``--baseline BASE_DIR``: also the network alone of another run's result files of the same
 sequences (e.g. an older checkpoint's ``--refine off``), and the ratios of this run's refined
