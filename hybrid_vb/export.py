@@ -38,8 +38,9 @@ import numpy as np
 from . import geometry as geo
 from .cli_text import ArgumentParser, plain
 from .errors import ConfigError, run_cli
+from .npz_checks import _Checker
 from .npzio import check_distinct, check_output_file, write_text_atomic
-from .sequence import Result, _Checker, load_result, load_sequence
+from .sequence import Result, load_result, load_sequence
 
 __all__ = ["CSV_HEADER", "camera_tum", "frame_timestamps", "main",
            "result_camera_height", "result_dt", "result_frame_ids", "tracks_csv",
