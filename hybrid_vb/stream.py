@@ -227,6 +227,14 @@ class OnlineEstimator:
         argument for a timestamp that is not after the previous one or a malformed odometry;
         the estimator is then left exactly as it was. Boxes no camera could see (FORMAT.md,
         unusable boxes) are not an error: they are dropped (``FrameEstimate.dropped``).
+
+        Its warnings (:class:`StreamGapWarning`, :class:`StreamRateWarning`,
+        :mod:`hybrid_vb.stream_checks`) are given after the frame is taken in full: one turned
+        into an error (``warnings.simplefilter("error", ...)``, ``pytest -W error``) raises
+        from a complete update, so the estimator goes on as if the warning had been ignored
+        (the frame is taken, and giving it again is refused as not after itself); only this
+        frame's estimate is lost to the caller (``last_record`` holds the core's record of a
+        keyframe).
         """
         stamp = _timestamp(timestamp, self._clock.last)
         parsed = _parse_boxes(boxes)
@@ -259,20 +267,26 @@ class OnlineEstimator:
                     cut_slots.add(n)
         self._clock.commit(stamp, tick)
         said = self._late.see(stamp, tick) if tick.keyframe and not first else None
-        _say(_late_notes(said) + odo_notes)
+        notes = _late_notes(said) + odo_notes
         if not first:
             self._odometry.append(odo)
         if not tick.keyframe:
             self.last_record = None
-            return propagated(self._keys, stamp, dropped)
-        reading = _compose(self._odometry)
-        self._odometry = []
-        rec = core.step(slots, reading, cut=cut_slots)
-        _say(self._watch.keyframe(stamp, len(parsed), len(usable), reading, first))
-        self.last_record = rec
-        est = keyframe_estimate(rec, self._ids, self._jumps.live, stamp, tick.offset, dropped)
-        self._keys = (self._keys + [(stamp, est)])[-2:]
-        return copy_estimate(est)  # the caller's to change: propagation reads the kept one
+            out = propagated(self._keys, stamp, dropped)
+        else:
+            reading = _compose(self._odometry)
+            self._odometry = []
+            rec = core.step(slots, reading, cut=cut_slots)
+            notes += self._watch.keyframe(stamp, len(parsed), len(usable), reading, first)
+            self.last_record = rec
+            est = keyframe_estimate(rec, self._ids, self._jumps.live, stamp, tick.offset,
+                                    dropped)
+            self._keys = (self._keys + [(stamp, est)])[-2:]
+            out = copy_estimate(est)  # the caller's to change: propagation reads the kept one
+        # warned last, the update complete: a warning raised as an error loses the caller
+        # this frame's estimate, not the estimator its state
+        _say(notes)
+        return out
 
     def _finish(self):
         """The window's fixed-lag reads of the frames still in it (the end of a file)."""

@@ -263,3 +263,38 @@ def test_smooth_prints_a_files_implausible_row_as_one_warning_line(wheel, tmp_pa
     assert main([str(tmp_path / "nothing.npz")]) == 2
     capsys.readouterr()
     assert warnings.formatwarning is before
+
+
+def test_a_warning_raised_as_an_error_leaves_a_complete_update(est, wheel):
+    """With the warnings made errors, the frames that warn (a gap at frame 5, wheel_odometry
+    with no full reading by frame 7, an implausible reading at frame 10) raise from a complete
+    update: every later estimate, and the state at the end, are those of a run that ignores
+    them (before, the clock moved on and the network did not: a step was lost)."""
+    sigma = wheel.odometry_sigma
+
+    def run(action):
+        o = OnlineEstimator(wheel.intrinsics, wheel.image_size, wheel.camera_height,
+                            wheel.pedestrian_height, refine=True, estimator=est,
+                            wheel_odometry=True)
+        out, raised = {}, []
+        with warnings.catch_warnings():
+            warnings.simplefilter(action)
+            for i in (0, 1, 2, *range(5, wheel.T)):  # frames 3 and 4 missing: a gap
+                reading = wheel.odometry[i - 1] + (50.0 if i == 10 else 0.0)
+                try:
+                    out[i] = o.update(frame_boxes(wheel, i), 0.4 * i,
+                                      (reading, sigma) if i >= 8 else None)
+                except (StreamGapWarning, StreamOdometryWarning) as w:
+                    raised.append((i, type(w)))
+        return o, out, raised
+
+    calm, want, _ = run("ignore")
+    strict, got, raised = run("error")
+    assert raised == [(5, StreamGapWarning), (7, StreamOdometryWarning),
+                      (10, StreamOdometryWarning)]
+    assert same([want[i] for i in got], list(got.values()))
+    assert (strict._core.t, strict._clock.next_step, strict._clock.last) == \
+        (calm._core.t, calm._clock.next_step, calm._clock.last) == (12, 12, 5.2)
+    with pytest.raises(StreamInputError, match="not after"):  # frame 13 was taken
+        strict.update(frame_boxes(wheel, 13), 5.2)
+
