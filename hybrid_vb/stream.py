@@ -88,8 +88,9 @@ class OnlineEstimator:
 
     ``intrinsics`` (3, 3) pinhole matrix (px), ``image_size`` ``(width, height)`` (px),
     ``camera_height`` (m, the optical centre above the ground; the optical axis level),
-    ``pedestrian_height`` (m, assumed); ``checkpoint``: a trained model (default: the shipped
-    one); ``refine``: network + smoother (True) or the network alone; ``window``: frames in
+    ``pedestrian_height`` (m, assumed); ``checkpoint``: a trained model's path (a ``str`` or
+    ``pathlib.Path``; default: the shipped one); ``refine``: network + smoother (True) or the
+    network alone (False); ``window``: frames in
     the smoother's window (default: the checkpoint's). ``wheel_odometry``: you will pass full
     ``[dx, dy, dyaw]`` odometry readings, so the smoother leans on them for scale as the file
     path does for a file with them (a gyroscope's yaw alone, or none: False). ``pitch``: the
@@ -101,7 +102,9 @@ class OnlineEstimator:
     3.6-9 ms a frame of 5-30 boxes: bench --only-inputs). ``estimator``: a
     loaded :class:`hybrid_vb.smooth.Estimator` to share (then no ``checkpoint`` or
     ``window``). ``jump_gate``: a track id whose feet jump where no walk takes them is a new
-    track from then on (:mod:`hybrid_vb.id_jumps`; default: the estimator's, off).
+    track from then on (:mod:`hybrid_vb.id_jumps`; default: the estimator's, off). The flags
+    (``refine``, ``wheel_odometry``, ``jump_gate``) must be True or False; a bad flag,
+    ``checkpoint`` or ``estimator`` is refused with a :class:`StreamInputError` naming it.
 
     Loading a checkpoint sets torch to one thread (``torch.set_num_threads(1)``), as the file
     path does: the network is small and the timings are those of one core. It cannot be
@@ -115,8 +118,19 @@ class OnlineEstimator:
                  checkpoint=None, refine: bool = True, window: int | None = None, *,
                  wheel_odometry: bool = False, pitch: float = 0.0, roll: float = 0.0,
                  distortion=None, estimator=None, jump_gate: bool | None = None):
+        import os
+
+        from .estimator import Estimator
         from .track_heights import Camera
 
+        refine = _flag(refine, "refine")
+        wheel_odometry = _flag(wheel_odometry, "wheel_odometry")
+        if checkpoint is not None and not isinstance(checkpoint, (str, os.PathLike)):
+            raise StreamInputError(f"checkpoint must be a path (str or pathlib.Path) or None, "
+                                   f"got {type(checkpoint).__name__}")
+        if estimator is not None and not isinstance(estimator, Estimator):
+            raise StreamInputError(f"estimator must be a loaded hybrid_vb.Estimator or None, "
+                                   f"got {type(estimator).__name__}")
         self.camera = Camera(*_camera_args(intrinsics, image_size, camera_height,
                                            pedestrian_height))
         warn_principal_point(self.camera, quiet=self._file)
@@ -130,8 +144,6 @@ class OnlineEstimator:
             except ValueError as exc:
                 raise StreamInputError(str(exc)) from None
         if estimator is None:
-            from .smooth import Estimator
-
             if window is not None and (isinstance(window, bool) or not isinstance(
                     window, numbers.Integral) or window < 2):
                 raise StreamInputError(f"window must be a whole number of steps >= 2, got "
@@ -150,8 +162,8 @@ class OnlineEstimator:
                                    "tracks, which need the whole sequence; a stream needs a "
                                    "model trained on raw boxes")
         self.estimator = estimator
-        self.refine = bool(refine)
-        self.wheel_odometry = bool(wheel_odometry)
+        self.refine = refine
+        self.wheel_odometry = wheel_odometry
         self.jump_gate = estimator.jump_gate if jump_gate is None else _flag(jump_gate,
                                                                              "jump_gate")
         self._smoothed = "off"  # the file path's fixed-lag reads (feed.py)

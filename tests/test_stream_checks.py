@@ -298,3 +298,22 @@ def test_a_warning_raised_as_an_error_leaves_a_complete_update(est, wheel):
     with pytest.raises(StreamInputError, match="not after"):  # frame 13 was taken
         strict.update(frame_boxes(wheel, 13), 5.2)
 
+
+@pytest.mark.parametrize("kw, words", [
+    (dict(refine=None), r"^refine must be True or False, got None$"),
+    (dict(refine="no"), r"^refine must be True or False, got 'no'$"),
+    (dict(refine=np.array([1, 0])), r"^refine must be True or False, got array"),
+    (dict(wheel_odometry="no"), r"^wheel_odometry must be True or False, got 'no'$"),
+    (dict(wheel_odometry=1), r"^wheel_odometry must be True or False, got 1$"),
+    (dict(checkpoint=5, estimator=None), r"^checkpoint must be a path \(str or pathlib\.Path\) "
+                                         r"or None, got int$"),
+    (dict(estimator="x"), r"^estimator must be a loaded hybrid_vb\.Estimator or None, got "
+                          r"str$"),
+])
+def test_the_constructor_refuses_what_is_not_a_flag_a_path_or_an_estimator(est, kw, words):
+    args = dict(intrinsics=K, image_size=(1280, 720), camera_height=1.6, estimator=est) | kw
+    with pytest.raises(StreamInputError, match=words):
+        OnlineEstimator(**args)
+    o = OnlineEstimator(K, (1280, 720), 1.6, estimator=est, refine=np.bool_(False),
+                        wheel_odometry=np.True_)  # numpy's bools are bools
+    assert o.refine is False and o.wheel_odometry is True
