@@ -93,7 +93,8 @@ class OnlineEstimator:
     network alone (False); ``window``: frames in
     the smoother's window (default: the checkpoint's). ``wheel_odometry``: you will pass full
     ``[dx, dy, dyaw]`` odometry readings, so the smoother leans on them for scale as the file
-    path does for a file with them (a gyroscope's yaw alone, or none: False). ``pitch``: the
+    path does for a file with them (a gyroscope's yaw alone, or none: False; full readings given
+    with False are warned of once, :class:`StreamOdometryWarning`). ``pitch``: the
     camera's optical axis this many radians below the horizontal (negative: above; at most 30
     deg), ``roll`` its rotation about that axis (positive: the image's right side lower):
     each frame's boxes are moved to the level camera first (:mod:`hybrid_vb.level`); a frame's

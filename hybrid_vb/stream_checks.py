@@ -9,6 +9,8 @@ miscalibrated.
   :class:`StreamOdometryWarning`; a file's such rows likewise (:func:`gate_file_odometry`);
 - ``wheel_odometry=True`` with no full ``[dx, dy, dyaw]`` reading in the first
   :data:`NO_FULL_READING_STEPS` keyframe steps: the covariances assume full readings
+  (:class:`StreamOdometryWarning`, once); and ``wheel_odometry=False`` with a full reading
+  over a keyframe step, where the file path, deciding from the readings, would lean on them
   (:class:`StreamOdometryWarning`, once);
 - :data:`UNUSABLE_KEYFRAMES` keyframes in a row whose every box was dropped as unusable (a wrong
   calibration), once until a usable box comes again, and a principal point outside the image
@@ -40,7 +42,8 @@ class StreamOdometryWarning(UserWarning):
     """An odometry reading implausible for a camera carried by a person or a robot (faster than
     :data:`MAX_ODOMETRY_SPEED` or turning faster than :data:`MAX_YAW_RATE`) was not used, or
     ``wheel_odometry=True`` had no full reading in its first :data:`NO_FULL_READING_STEPS`
-    keyframe steps (given once per estimator, and again after ``reset``)."""
+    keyframe steps (given once per estimator, and again after ``reset``), or
+    ``wheel_odometry=False`` got a full reading (once likewise)."""
 
 
 class StreamCameraWarning(UserWarning):
@@ -137,6 +140,7 @@ class StreamWatch:
     def __init__(self, camera, wheel_odometry: bool, enabled: bool = True):
         self.camera = camera
         self.wheel = bool(wheel_odometry) and enabled
+        self.no_wheel = not wheel_odometry and enabled  # full readings then warned of, once
         self.enabled = enabled
         self.steps = 0  # keyframe steps so far without a full reading (while none came)
         self.full_seen = False
@@ -149,8 +153,16 @@ class StreamWatch:
         boxes, ``n_usable`` of them usable, and its step's composed odometry ``reading``
         (``(reading, sigma)`` or None)."""
         out = []
+        full = reading is not None and bool(np.isfinite(reading[0]).all())
+        if self.no_wheel and full:
+            self.no_wheel = False
+            out.append((StreamOdometryWarning, (
+                f"wheel_odometry=False, but the step to {stamp:g} s has a full [dx, dy, dyaw] "
+                "odometry reading: the smoother does not lean on full readings for scale (a "
+                "file with them does); with a wheel's readings, construct with "
+                "wheel_odometry=True")))
         if self.wheel and not self.full_seen:
-            if reading is not None and np.isfinite(reading[0]).all():
+            if full:
                 self.full_seen = True
             elif not first:
                 self.steps += 1

@@ -317,3 +317,27 @@ def test_the_constructor_refuses_what_is_not_a_flag_a_path_or_an_estimator(est, 
     o = OnlineEstimator(K, (1280, 720), 1.6, estimator=est, refine=np.bool_(False),
                         wheel_odometry=np.True_)  # numpy's bools are bools
     assert o.refine is False and o.wheel_odometry is True
+
+
+def test_full_readings_without_wheel_odometry_are_warned_of_once(est, wheel):
+    """wheel_odometry=False with full [dx, dy, dyaw] readings: the smoother does not lean on
+    them as the file path (which decides from its readings) does; said once, again after
+    reset; a gyroscope's yaw alone says nothing, nor does a file's feed."""
+    _, said = feed(est, wheel, wheel.odometry, refine=False, wheel_odometry=False)
+    assert len(said) == 1 and said[0].category is StreamOdometryWarning
+    assert str(said[0].message).startswith("wheel_odometry=False, but the step to 0.4 s has "
+                                           "a full [dx, dy, dyaw] odometry reading")
+    assert "construct with wheel_odometry=True" in str(said[0].message)
+    gyro = wheel.odometry.copy()
+    gyro[:, :2] = np.nan
+    assert feed(est, wheel, gyro, refine=False, wheel_odometry=False)[1] == []
+    for o in (OnlineEstimator(K, (1280, 720), 1.6, estimator=est, refine=False),
+              OnlineEstimator._for_file(est, wheel, False, "off", False)):
+        with warnings.catch_warnings(record=True) as got:
+            warnings.simplefilter("always")
+            for _ in range(2):
+                for i in range(4):
+                    o.update(GOOD, 0.4 * i, ([0.1, 0.0, 0.0], [0.01, 0.01, 0.01]))
+                o.reset()
+        n = len([w for w in got if w.category is StreamOdometryWarning])
+        assert n == (0 if o._file else 2)  # once per estimator and reset; the file: none
