@@ -220,8 +220,8 @@ class OnlineEstimator:
         where a frame of the span reads no translation; none where a frame has no yaw) and
         their sigmas added in quadrature (``sigma * sqrt(frames)`` for a constant one), as the
         file path does. The reading given with the first frame is ignored; one implausibly fast
-        (:data:`MAX_ODOMETRY_SPEED`, :data:`MAX_YAW_RATE`) is taken as all NaN and warned of
-        (:class:`StreamOdometryWarning`). Given an
+        (:data:`MAX_ODOMETRY_SPEED`, :data:`MAX_YAW_RATE`) is taken as all NaN, the first
+        such warned of (:class:`StreamOdometryWarning`, once per estimator). Given an
         ``estimator=Estimator(odometry_ramps="scaled")`` (as ``smooth --odometry-ramps
         scaled``) the sigma also scales the covariances' odometry drift ramps (the
         position's by the first full reading's, the yaw's by each keyframe step's:
@@ -280,7 +280,7 @@ class OnlineEstimator:
                     cut_slots.add(n)
         self._clock.commit(stamp, tick)
         said = self._late.see(stamp, tick) if tick.keyframe and not first else None
-        notes = _late_notes(said) + odo_notes
+        notes = _late_notes(said) + self._watch.readings(odo_notes)
         if not first:
             self._odometry.append(odo)
         if not tick.keyframe:

@@ -5,8 +5,10 @@ miscalibrated.
 - an odometry reading whose translation implies a speed above :data:`MAX_ODOMETRY_SPEED`, or
   whose yaw a rate above :data:`MAX_YAW_RATE`, over the time since the previous frame (each
   reading is the motion between two input frames: at 25 fps over 0.04 s) is not used: it is
-  taken as no reading (all NaN, its sigma kept) and named in a
-  :class:`StreamOdometryWarning`; a file's such rows likewise (:func:`gate_file_odometry`);
+  taken as no reading (all NaN, its sigma kept); the first is named in a
+  :class:`StreamOdometryWarning`, the later ones are not used either, without a warning (a
+  stream in millimetres would warn every frame); a file's such rows likewise, one warning per
+  file (:func:`gate_file_odometry`);
 - ``wheel_odometry=True`` with no full ``[dx, dy, dyaw]`` reading in the first
   :data:`NO_FULL_READING_STEPS` keyframe steps: the covariances assume full readings
   (:class:`StreamOdometryWarning`, once); and ``wheel_odometry=False`` with a full reading
@@ -40,10 +42,11 @@ UNUSABLE_KEYFRAMES = 3
 
 class StreamOdometryWarning(UserWarning):
     """An odometry reading implausible for a camera carried by a person or a robot (faster than
-    :data:`MAX_ODOMETRY_SPEED` or turning faster than :data:`MAX_YAW_RATE`) was not used, or
+    :data:`MAX_ODOMETRY_SPEED` or turning faster than :data:`MAX_YAW_RATE`) was not used (the
+    first one is named; the later ones are not used either, without a warning),
     ``wheel_odometry=True`` had no full reading in its first :data:`NO_FULL_READING_STEPS`
-    keyframe steps (given once per estimator, and again after ``reset``), or
-    ``wheel_odometry=False`` got a full reading (once likewise)."""
+    keyframe steps, or ``wheel_odometry=False`` got a full reading. Each of the three is given
+    once per estimator, and again after ``reset``."""
 
 
 class StreamCameraWarning(UserWarning):
@@ -142,6 +145,7 @@ class StreamWatch:
         self.wheel = bool(wheel_odometry) and enabled
         self.no_wheel = not wheel_odometry and enabled  # full readings then warned of, once
         self.enabled = enabled
+        self.ignored = 0  # implausible readings not used (the first is warned of)
         self.steps = 0  # keyframe steps so far without a full reading (while none came)
         self.full_seen = False
         self.bad: list[tuple[float, int]] = []  # (stamp, boxes) of the keyframes in a row
@@ -183,6 +187,17 @@ class StreamWatch:
                     out.append((StreamCameraWarning, self._unusable_text()))
                     self.bad = []
         return out
+
+    def readings(self, notes: list) -> list[tuple[type, str]]:
+        """The notes of :func:`gate_reading` for a frame taken: the first implausible reading's
+        alone (once per estimator, so a stream in millimetres does not warn every frame)."""
+        if not notes:
+            return []
+        self.ignored += 1
+        if self.ignored > 1:
+            return []
+        return [(kind, message + "; later implausible readings are not used either, without "
+                 "a warning") for kind, message in notes]
 
     def _unusable_text(self) -> str:
         c = self.camera

@@ -341,3 +341,23 @@ def test_full_readings_without_wheel_odometry_are_warned_of_once(est, wheel):
                 o.reset()
         n = len([w for w in got if w.category is StreamOdometryWarning])
         assert n == (0 if o._file else 2)  # once per estimator and reset; the file: none
+
+
+def test_implausible_readings_are_warned_of_once_per_estimator(est):
+    """Odometry in millimetres ([40, 0, 0] a frame at 25 fps: 1000 m/s) on every frame: the
+    first reading is named, with word that the later ones go unsaid; once more after
+    reset()."""
+    o = OnlineEstimator(K, (1280, 720), 1.6, refine=False, estimator=est)
+    mm = ([40.0, 0.0, 0.0], [0.01, 0.01, 0.004])
+    with warnings.catch_warnings(record=True) as got:
+        warnings.simplefilter("always")
+        for _ in range(2):
+            for i in range(50):
+                o.update(GOOD, i / 25, mm)
+            o.reset()
+    said = [str(w.message) for w in got if w.category is StreamOdometryWarning]
+    assert len(said) == 2 and said[0] == said[1]
+    assert said[0].startswith("frame at 0.04 s: odometry reading [40, 0, 0] over 0.04 s "
+                              "implies 1e+03 m/s")
+    assert said[0].endswith("not used (taken as no reading); later implausible readings are "
+                            "not used either, without a warning")
