@@ -47,6 +47,13 @@ RATE_WARN_STEPS = 3
 #: (rule 4)
 EARLY_S = 0.08
 EPS = 1e-9  # s: floating-point slack of the time comparisons
+#: s: a gap, or a steady rate, whose frames come this far apart adds :data:`SECONDS_NOTE`:
+#: stamps in milliseconds put the frames of a camera up to 250 fps at least this far apart,
+#: while a stream stamped in seconds is not this sparse unless it stopped (a 1 Hz stream's
+#: gaps go without the note)
+MS_HINT_S = 4.0
+#: what a warning adds for frames :data:`MS_HINT_S` or more apart
+SECONDS_NOTE = " (timestamps are in seconds: stamps in milliseconds make every step a gap)"
 
 
 @dataclass(frozen=True)
@@ -110,40 +117,90 @@ class KeyframeClock:
 
 class LateKeyframes:
     """What a stream's late keyframes say (the warnings of
-    :class:`~hybrid_vb.stream.OnlineEstimator`): one :data:`GAP_WARN_S` or more late is a gap
-    (frames missing), every time; :data:`RATE_WARN_STEPS` in a row late past the tolerance,
-    each short of a gap, is a rate that misses the steps, said once (a file at that rate is
-    refused: :func:`~hybrid_vb.framerate.plan_keyframes`). A dropped frame at 25 fps makes one
-    late keyframe, which says nothing."""
+    :class:`~hybrid_vb.stream.OnlineEstimator`), fed every frame after the first (:meth:`see`):
+
+    - a keyframe :data:`GAP_WARN_S` or more late is a gap (frames missing), said each time,
+      except one that goes on a steady run of gaps (the keyframe before was a gap too, and
+      this one is as far from its keyframe before, within the tolerance): a stream slower
+      than the steps, or stamped in milliseconds, is said once as a rate, not as a gap a step;
+    - :data:`RATE_WARN_STEPS` keyframes in a row late past the tolerance (or the gaps of a
+      steady run) are a rate that misses the steps, said once (a file at that rate is refused:
+      :func:`~hybrid_vb.framerate.plan_keyframes`);
+    - a gap or a steady rate whose frames came :data:`MS_HINT_S` or more after the frame
+      before adds that timestamps are seconds (:data:`SECONDS_NOTE`).
+
+    A dropped frame at 25 fps makes one late keyframe, which says nothing."""
 
     def __init__(self, tolerance: float = TOLERANCE, step: float = NETWORK_DT):
         self.tolerance, self.step = float(tolerance), float(step)
-        self.run: list[tuple[float, float]] = []  # (timestamp, offset) of the late run
+        #: (timestamp, offset, s from the keyframe before, a gap) of the late keyframes in a row
+        self.run: list[tuple[float, float, float, bool]] = []
+        self.spread = _NONE  # (min, max) frame spacing of the run's frames
         self.rate_said = False
+        self.last_key: float | None = None  # timestamp of the last keyframe
+        self._step = _NONE  # (min, max) frame spacing since it
 
-    def see(self, timestamp: float, tick: Tick) -> tuple[str, str] | None:
-        """``("gap" | "rate", message)`` for a keyframe after the first, or None."""
-        if tick.offset >= GAP_WARN_S:
-            self.run = []  # a gap is a dropped frame, not the rate
-            return "gap", (f"frame at {timestamp:g} s comes {tick.offset:.2f} s after its "
-                           f"{self.step:g} s step was due (frames missing?): the network takes "
-                           "the gap as one step, and the estimate may jump" + (
-                               "; after a stop this long, reset() starts afresh"
-                               if tick.offset >= RESET_HINT_S else ""))
+    def see(self, timestamp: float, tick: Tick, spacing: float) -> tuple[str, str] | None:
+        """``("gap" | "rate", message)`` for the frame at ``timestamp`` (s; any frame after
+        the first; ``spacing``: s since the frame before, and ``tick`` the clock's decision),
+        or None."""
+        if self.last_key is None:  # the frame before is the first: keyframe 0
+            self.last_key = timestamp - spacing
+        lo, hi = self._step
+        self._step = (min(lo, spacing), max(hi, spacing))
+        if not tick.keyframe:
+            return None
+        (lo, hi), self._step = self._step, _NONE
+        apart, self.last_key = timestamp - self.last_key, timestamp
         if not tick.late:
             self.run = []
             return None
-        self.run.append((timestamp, tick.offset))
+        gap = tick.offset >= GAP_WARN_S
+        after_gap = bool(self.run) and self.run[-1][3]
+        if gap and not (after_gap and abs(apart - self.run[-1][2]) <= self.tolerance + EPS):
+            self.run, self.spread = [(timestamp, tick.offset, apart, True)], (lo, hi)
+            return "gap", self._gap_text(timestamp, tick.offset, spacing)
+        if after_gap and not gap:  # late after a gap: a run of its own
+            self.run = []
+        self.spread = (lo, hi) if not self.run else (min(lo, self.spread[0]),
+                                                     max(hi, self.spread[1]))
+        self.run.append((timestamp, tick.offset, apart, gap))
         if self.rate_said or len(self.run) < RATE_WARN_STEPS:
             return None
         self.rate_said = True
-        stamps = [t for t, _ in self.run]
-        spacing = (stamps[-1] - stamps[0]) / (len(stamps) - 1)
-        lo, hi = min(o for _, o in self.run), max(o for _, o in self.run)
-        late = f"about {lo:.3f} s" if hi - lo < 5e-4 else f"{lo:.3f}-{hi:.3f} s"
-        return "rate", (f"the frames miss the network's {self.step:g} s steps: the keyframes at "
-                        f"{', '.join(f'{t:g}' for t in stamps)} s came {late} late (past the "
-                        f"{self.tolerance:g} s tolerance), so every step the network takes is "
-                        f"{100 * (spacing / self.step - 1):.0f} % long and so "
-                        "are its speeds; give frames at 25 Hz or more, or at a multiple of "
-                        "2.5 Hz (a file at this rate is refused)")
+        return "rate", self._rate_text()
+
+    def _gap_text(self, timestamp: float, offset: float, spacing: float) -> str:
+        return (f"frame at {timestamp:g} s comes {_fixed(offset, 2)} s after its "
+                f"{self.step:g} s step was due (frames missing?): the network takes the gap "
+                "as one step, and the estimate may jump"
+                + ("; after a stop this long, reset() starts afresh"
+                   if offset >= RESET_HINT_S else "")
+                + (SECONDS_NOTE if spacing >= MS_HINT_S else ""))
+
+    def _rate_text(self) -> str:
+        stamps = [t for t, *_ in self.run]
+        offs = [o for _, o, *_ in self.run]
+        apart = [a for *_, a, _ in self.run]
+        lo, hi = min(offs), max(offs)
+        late = (f"about {_fixed(lo, 3)} s" if hi - lo < 5e-4
+                else f"{_fixed(lo, 3)}-{_fixed(hi, 3)} s")
+        head = (f"the frames miss the network's {self.step:g} s steps: the keyframes at "
+                f"{', '.join(f'{t:g}' for t in stamps)} s came {late} late (past the "
+                f"{self.tolerance:g} s tolerance)")
+        s_hi = self.spread[1]
+        mean = sum(apart) / len(apart)
+        return (head + f", their frames {s_hi:.3g} s apart ({1 / s_hi:.3g} Hz), so every "
+                f"step the network takes is {_fixed(100 * (mean / self.step - 1), 0)} % long "
+                "and so are its speeds; give frames at 25 Hz or more, or at a multiple of "
+                "2.5 Hz (a file at this rate is refused)"
+                + (SECONDS_NOTE if s_hi >= MS_HINT_S else ""))
+
+
+_NONE = (float("inf"), float("-inf"))  # the (min, max) of no spacings
+
+
+def _fixed(x: float, places: int) -> str:
+    """``x`` with ``places`` decimals below 10^4, else 3 significant digits (a stamp of 1e308
+    makes no 300-digit offset)."""
+    return f"{x:.{places}f}" if abs(x) < 1e4 else f"{x:.3g}"

@@ -31,7 +31,9 @@ from collections.abc import Mapping
 import numpy as np
 
 from .clock import GAP_WARN_S as GAP_WARN_S  # re-exported: the warnings' docs
+from .clock import MS_HINT_S as MS_HINT_S
 from .clock import RATE_WARN_STEPS as RATE_WARN_STEPS
+from .clock import SECONDS_NOTE as SECONDS_NOTE
 from .clock import KeyframeClock, LateKeyframes
 from .errors import HybridVBError
 from .records import FrameRecord
@@ -62,18 +64,19 @@ from .stream_inputs import (  # noqa: F401 (StreamInputError, _compose: re-expor
 class StreamGapWarning(UserWarning):
     """A keyframe came :data:`GAP_WARN_S` or more after its step was due (frames missing
     from the stream): the network takes the whole gap as one 0.4 s step, so the estimate
-    may jump. Silence it with ``warnings.simplefilter("ignore", StreamGapWarning)``."""
-
-
-#: what the gap warning adds: every keyframe of a stream stamped in milliseconds is a gap
-SECONDS_NOTE = " (timestamps are in seconds: stamps in milliseconds make every step a gap)"
+    may jump. Given for each gap, but not for gaps that go on at a steady spacing (a stream
+    slower than 2.5 Hz, or stamped in milliseconds): those are one :class:`StreamRateWarning`.
+    A gap after :data:`MS_HINT_S` or more without a frame adds :data:`SECONDS_NOTE`. Silence
+    it with ``warnings.simplefilter("ignore", StreamGapWarning)``."""
 
 
 class StreamRateWarning(UserWarning):
     """The stream's frames miss the network's 0.4 s steps: :data:`RATE_WARN_STEPS` keyframes
-    in a row came past the 0.02 s tolerance, so each step the network takes is longer than
-    0.4 s and the speeds it sees are off by as much (a file at that rate is refused:
-    FORMAT.md's frame-rate rule). Given once per estimator (and again after ``reset``)."""
+    in a row came past the 0.02 s tolerance (gaps at a steady spacing among them), so each
+    step the network takes is longer than 0.4 s and the speeds it sees are off by as much (a
+    file at that rate is refused: FORMAT.md's frame-rate rule); frames :data:`MS_HINT_S` or
+    more apart add :data:`SECONDS_NOTE`. Given once per estimator (and again after
+    ``reset``); :class:`~hybrid_vb.clock.LateKeyframes` has the rules."""
 
 
 
@@ -261,7 +264,8 @@ class OnlineEstimator:
         odo, odo_notes = gate_reading(_parse_odometry(odometry), stamp, self._clock.last)
         # everything is checked: from here on the call changes the estimator
         usable = {i: b for i, b in parsed.items() if i not in dropped}
-        first = self._clock.last is None
+        last = self._clock.last
+        first = last is None
         tick = self._clock.decide(stamp)
         core = self._core
         slots, cut_slots = {}, None if cut is None else set()
@@ -279,7 +283,7 @@ class OnlineEstimator:
                 if cut is not None and i in cut:
                     cut_slots.add(n)
         self._clock.commit(stamp, tick)
-        said = self._late.see(stamp, tick) if tick.keyframe and not first else None
+        said = None if first else self._late.see(stamp, tick, stamp - last)
         notes = _late_notes(said) + self._watch.readings(odo_notes)
         if not first:
             self._odometry.append(odo)
@@ -326,9 +330,7 @@ def _late_notes(said) -> list[tuple[type, str]]:
     if said is None:
         return []
     kind, message = said
-    if kind == "gap":
-        return [(StreamGapWarning, message + SECONDS_NOTE)]
-    return [(StreamRateWarning, message)]
+    return [(StreamGapWarning if kind == "gap" else StreamRateWarning, message)]
 
 
 def _say(notes) -> None:

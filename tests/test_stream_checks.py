@@ -361,3 +361,45 @@ def test_implausible_readings_are_warned_of_once_per_estimator(est):
                               "implies 1e+03 m/s")
     assert said[0].endswith("not used (taken as no reading); later implausible readings are "
                             "not used either, without a warning")
+
+
+def _late_warnings(est, stamps):
+    """``[(class, message)]`` of the gap and rate warnings of a stream of ``GOOD`` frames."""
+    from hybrid_vb import StreamRateWarning
+
+    o = OnlineEstimator(K, (1280, 720), 1.6, refine=False, estimator=est)
+    with warnings.catch_warnings(record=True) as got:
+        warnings.simplefilter("always")
+        for s in stamps:
+            o.update(GOOD, s)
+    return [(w.category, str(w.message)) for w in got
+            if w.category in (StreamGapWarning, StreamRateWarning)]
+
+
+def test_gaps_at_a_steady_spacing_are_one_rate_warning(est):
+    """A 1 Hz stream (every keyframe 0.6 s late) and a 25 fps one stamped in milliseconds
+    (every frame 39.6 s late): the first gap is said, the next ones at the same spacing are
+    the one rate warning, not a gap a step (before: 29 and 99 gap warnings); the
+    milliseconds note only for the frames 40 s apart."""
+    from hybrid_vb import StreamRateWarning
+    from hybrid_vb.stream import SECONDS_NOTE
+
+    said = _late_warnings(est, [float(k) for k in range(30)])
+    assert [c for c, _ in said] == [StreamGapWarning, StreamRateWarning]
+    assert said[0][1] == ("frame at 1 s comes 0.60 s after its 0.4 s step was due (frames "
+                          "missing?): the network takes the gap as one step, and the estimate "
+                          "may jump")
+    assert said[1][1].startswith("the frames miss the network's 0.4 s steps: the keyframes at "
+                                 "1, 2, 3 s came about 0.600 s late (past the 0.02 s "
+                                 "tolerance), their frames 1 s apart (1 Hz), so every step the "
+                                 "network takes is 150 % long")
+    assert SECONDS_NOTE not in said[1][1]
+    ms = _late_warnings(est, [40.0 * k for k in range(100)])
+    assert [c for c, _ in ms] == [StreamGapWarning, StreamRateWarning]
+    assert all(m.endswith(SECONDS_NOTE) for _, m in ms) and "40 s apart" in ms[1][1]
+
+
+def test_the_late_warnings_print_absurd_numbers_short(est):
+    said = _late_warnings(est, [0.0, 0.4, 1e308])
+    assert len(said) == 1 and said[0][1].startswith("frame at 1e+308 s comes 1e+308 s after")
+    assert len(said[0][1]) < 300  # before: the offset in 309 digits
