@@ -125,7 +125,11 @@ class LateKeyframes:
       than the steps, or stamped in milliseconds, is said once as a rate, not as a gap a step;
     - :data:`RATE_WARN_STEPS` keyframes in a row late past the tolerance (or the gaps of a
       steady run) are a rate that misses the steps, said once (a file at that rate is refused:
-      :func:`~hybrid_vb.framerate.plan_keyframes`);
+      :func:`~hybrid_vb.framerate.plan_keyframes`). Its advice follows the spacings of the
+      run's frames: all within the tolerance of each other, the rate itself misses the steps;
+      further apart, the timestamps jitter by more than the tolerance (a 10 Hz stream with
+      +-30 ms of jitter, which keeps nearly every step, is told to steady its stamps, not to
+      change its rate);
     - a gap or a steady rate whose frames came :data:`MS_HINT_S` or more after the frame
       before adds that timestamps are seconds (:data:`SECONDS_NOTE`).
 
@@ -135,10 +139,10 @@ class LateKeyframes:
         self.tolerance, self.step = float(tolerance), float(step)
         #: (timestamp, offset, s from the keyframe before, a gap) of the late keyframes in a row
         self.run: list[tuple[float, float, float, bool]] = []
-        self.spread = _NONE  # (min, max) frame spacing of the run's frames
+        self.spread = _NONE  # (min, max, sum, count) of the frame spacings of the run
         self.rate_said = False
         self.last_key: float | None = None  # timestamp of the last keyframe
-        self._step = _NONE  # (min, max) frame spacing since it
+        self._step = _NONE  # (min, max, sum, count) of the frame spacings since it
 
     def see(self, timestamp: float, tick: Tick, spacing: float) -> tuple[str, str] | None:
         """``("gap" | "rate", message)`` for the frame at ``timestamp`` (s; any frame after
@@ -146,11 +150,10 @@ class LateKeyframes:
         or None."""
         if self.last_key is None:  # the frame before is the first: keyframe 0
             self.last_key = timestamp - spacing
-        lo, hi = self._step
-        self._step = (min(lo, spacing), max(hi, spacing))
+        self._step = _joined(self._step, (spacing, spacing, spacing, 1))
         if not tick.keyframe:
             return None
-        (lo, hi), self._step = self._step, _NONE
+        step, self._step = self._step, _NONE
         apart, self.last_key = timestamp - self.last_key, timestamp
         if not tick.late:
             self.run = []
@@ -158,12 +161,11 @@ class LateKeyframes:
         gap = tick.offset >= GAP_WARN_S
         after_gap = bool(self.run) and self.run[-1][3]
         if gap and not (after_gap and abs(apart - self.run[-1][2]) <= self.tolerance + EPS):
-            self.run, self.spread = [(timestamp, tick.offset, apart, True)], (lo, hi)
+            self.run, self.spread = [(timestamp, tick.offset, apart, True)], step
             return "gap", self._gap_text(timestamp, tick.offset, spacing)
         if after_gap and not gap:  # late after a gap: a run of its own
             self.run = []
-        self.spread = (lo, hi) if not self.run else (min(lo, self.spread[0]),
-                                                     max(hi, self.spread[1]))
+        self.spread = _joined(self.spread, step) if self.run else step
         self.run.append((timestamp, tick.offset, apart, gap))
         if self.rate_said or len(self.run) < RATE_WARN_STEPS:
             return None
@@ -188,16 +190,28 @@ class LateKeyframes:
         head = (f"the frames miss the network's {self.step:g} s steps: the keyframes at "
                 f"{', '.join(f'{t:g}' for t in stamps)} s came {late} late (past the "
                 f"{self.tolerance:g} s tolerance)")
-        s_hi = self.spread[1]
-        mean = sum(apart) / len(apart)
-        return (head + f", their frames {s_hi:.3g} s apart ({1 / s_hi:.3g} Hz), so every "
+        s_lo, s_hi, total, n = self.spread
+        if s_hi - s_lo > self.tolerance + EPS:  # the timestamps jitter
+            return (head + f", their frames {s_lo:.3g} to {s_hi:.3g} s apart: timestamps "
+                    "that jitter by more than the tolerance put keyframes off their steps, so "
+                    "some steps the network takes are up to "
+                    f"{_fixed(100 * (max(apart) / self.step - 1), 0)} % long and so are its "
+                    "speeds; stamp each frame when it is captured (not when it arrives), at a "
+                    "steady 25 Hz or more or a multiple of 2.5 Hz")
+        mean, frames = sum(apart) / len(apart), total / n
+        return (head + f", their frames {frames:.3g} s apart ({1 / frames:.3g} Hz), so every "
                 f"step the network takes is {_fixed(100 * (mean / self.step - 1), 0)} % long "
                 "and so are its speeds; give frames at 25 Hz or more, or at a multiple of "
                 "2.5 Hz (a file at this rate is refused)"
-                + (SECONDS_NOTE if s_hi >= MS_HINT_S else ""))
+                + (SECONDS_NOTE if frames >= MS_HINT_S else ""))
 
 
-_NONE = (float("inf"), float("-inf"))  # the (min, max) of no spacings
+_NONE = (float("inf"), float("-inf"), 0.0, 0)  # the (min, max, sum, count) of no spacings
+
+
+def _joined(a: tuple, b: tuple) -> tuple:
+    """The ``(min, max, sum, count)`` of two sets of spacings."""
+    return min(a[0], b[0]), max(a[1], b[1]), a[2] + b[2], a[3] + b[3]
 
 
 def _fixed(x: float, places: int) -> str:

@@ -74,8 +74,10 @@ class StreamRateWarning(UserWarning):
     """The stream's frames miss the network's 0.4 s steps: :data:`RATE_WARN_STEPS` keyframes
     in a row came past the 0.02 s tolerance (gaps at a steady spacing among them), so each
     step the network takes is longer than 0.4 s and the speeds it sees are off by as much (a
-    file at that rate is refused: FORMAT.md's frame-rate rule); frames :data:`MS_HINT_S` or
-    more apart add :data:`SECONDS_NOTE`. Given once per estimator (and again after
+    file at that rate is refused: FORMAT.md's frame-rate rule), or the timestamps jitter by
+    more than the tolerance (frame spacings further apart than it: the advice is then to
+    stamp frames at capture); frames :data:`MS_HINT_S` or more apart add
+    :data:`SECONDS_NOTE`. Given once per estimator (and again after
     ``reset``); :class:`~hybrid_vb.clock.LateKeyframes` has the rules."""
 
 

@@ -403,3 +403,26 @@ def test_the_late_warnings_print_absurd_numbers_short(est):
     said = _late_warnings(est, [0.0, 0.4, 1e308])
     assert len(said) == 1 and said[0][1].startswith("frame at 1e+308 s comes 1e+308 s after")
     assert len(said[0][1]) < 300  # before: the offset in 309 digits
+
+
+def test_the_rate_warning_tells_jitter_from_a_rate_that_misses_the_steps(est):
+    """10 Hz with +-30 ms of jitter (seeded) keeps nearly every step, but some keyframes come
+    past the tolerance: the one rate warning says the stamps jitter (their spacings) and asks
+    for steadier stamps, not another rate; 7 fps (steady) is told its rate misses the steps."""
+    from hybrid_vb import StreamRateWarning
+
+    rng = np.random.default_rng(0)
+    stamps = np.sort(np.arange(150) / 10 + rng.uniform(-0.03, 0.03, 150))
+    stamps[0] = 0.0
+    said = _late_warnings(est, [float(s) for s in stamps])
+    assert [c for c, _ in said] == [StreamRateWarning]
+    msg = said[0][1]
+    assert "s apart: timestamps that jitter by more than the tolerance put keyframes off " \
+           "their steps, so some steps the network takes are up to" in msg
+    assert msg.endswith("stamp each frame when it is captured (not when it arrives), at a "
+                        "steady 25 Hz or more or a multiple of 2.5 Hz")
+    assert "every step" not in msg and "a file at this rate is refused" not in msg
+    steady = _late_warnings(est, [k / 7 for k in range(40)])
+    assert [c for c, _ in steady] == [StreamRateWarning]
+    assert "their frames 0.143 s apart (7 Hz), so every step the network takes is 7 % long" \
+        in steady[0][1]
