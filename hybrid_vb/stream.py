@@ -233,12 +233,16 @@ class OnlineEstimator:
         ``SmootherConfig.odometry_ramp_ratio``). ``attitude``: ``(pitch, roll)`` (rad) of the
         camera at this frame, e.g. from an IMU, instead of the constructor's.
 
-        Keyframes (:mod:`hybrid_vb.clock`): the first frame starts the clock, step k is due
-        ``0.4 k`` s later; a frame within 0.02 s of the due time is the step's keyframe unless
-        the next frame, one frame spacing later, would be nearer (then that one is); a frame
-        past the tolerance (the step's frame was dropped) is taken late and the clock starts
-        again from it. Other frames are not estimated: their estimate is the last keyframe's
-        propagated (``keyframe=False``).
+        Keyframes (:mod:`hybrid_vb.clock` has the rules in full): the first frame starts the
+        clock, step k is due ``0.4 k`` s later; a frame within 0.02 s of the due time is the
+        step's keyframe unless the next frame, one frame spacing later, would be nearer (then
+        that one is); an earlier frame is none, unless the stream is sparse (this frame 0.2 s
+        or more after the last), it is at most 0.08 s early and the next frame would be
+        further off; a frame past the tolerance (the step's frame was dropped) is taken late,
+        and the clock starts again from it only where it is more than 0.08 s late (less, the
+        due times stay: at 25 fps without frame 10 the keyframes are 0.44 s, then 0.8 s).
+        Other frames are not estimated: their estimate is the last keyframe's propagated
+        (``keyframe=False``).
 
         Raises :class:`StreamInputError` (a ``ValueError``) naming the track id for a box that
         is not 4 finite numbers with ``u_max > u_min`` and ``v_max > v_min``, and naming the

@@ -309,6 +309,21 @@ def test_the_stream_clock_survives_jitter_and_dropped_frames():
     assert keys == [True, True, True, False, False, False, True] and d.next_step == 4
 
 
+def test_a_dropped_keyframe_frame_keeps_the_due_times():
+    """update()'s docstring's example: at 25 fps without frame 10 the keyframe of step 1 is
+    0.44 s (0.04 s late: within 0.08 s, the clock keeps its due times), and step 2's 0.8 s."""
+    c = KeyframeClock()
+    keys = []
+    for i in [*range(10), *range(11, 31)]:
+        tick = c.decide(i / 25)
+        c.commit(i / 25, tick)
+        if tick.keyframe:
+            keys.append(round(i / 25, 6))
+    assert keys == [0.0, 0.44, 0.8, 1.2]
+    assert "at 25 fps without frame 10 the keyframes are 0.44 s, then 0.8 s" in " ".join(
+        OnlineEstimator.update.__doc__.split())
+
+
 def test_a_sparse_stream_with_jitter_loses_no_step():
     """2.5 Hz with up to 50 ms of jitter (seeded): every frame is its step's keyframe, none
     late, the due times stay on the first frame's grid; a frame exactly 0.02 s early (1.18
