@@ -15,11 +15,13 @@ sequence fed frame by frame gives the file's result. The frame-rate rule is the 
 causal (:mod:`hybrid_vb.clock`): frames between the network's 0.4 s steps are not estimated
 but propagated (``FrameEstimate.keyframe`` says which). Neither the work per frame nor the
 memory grows with the stream's length: the window, the last two keyframes' estimates and,
-per track id ever seen, a few hundred bytes (its packed state and its height samples, at most
-500) are kept; the slots of tracks nothing holds any more are given back
-(:mod:`hybrid_vb.slot_retire`), so a tracker that hands out new ids for hours costs what the
-tracks in view cost (and an id that comes back meets its old state). The estimates returned
-are copies: the caller may change them.
+per track id seen (for at most the last 10,000 ids retired, ``track_slots.MAX_RETIRED``),
+about 3.5 kB for a track seen up to 30 frames (its packed row and its height and box-shape
+samples, at most 500 each for a track seen longer; ``python scripts/stream_memory.py
+--keyframes 600``: 3.49 kB per new id) are kept; the slots of tracks nothing holds any more
+are given back (:mod:`hybrid_vb.slot_retire`), so a tracker that hands out new ids for hours
+costs what the tracks in view cost (and an id that comes back meets its old state). The
+estimates returned are copies: the caller may change them.
 """
 
 from __future__ import annotations

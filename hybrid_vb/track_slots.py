@@ -11,8 +11,10 @@ takes the slots of tracks nothing holds any more (the caller says which) out of 
 the slots, and with them the network's per-step work, stay as many as the tracks still held;
 a retired key keeps its node (reserved) until it comes back or, when the nodes run out
 (``SLOT`` of them) or more than :data:`MAX_RETIRED` keys are retired, the oldest retired key
-is forgotten (:meth:`take_forgotten`): what is kept of a track (about 4 kB: its height and
-box-shape samples, its packed network row) stays bounded on a stream that runs for days.
+is forgotten (:meth:`take_forgotten`): what is kept of a track (about 3.5 kB for one seen up
+to 30 frames: its height and box-shape samples, at most 500 each, and its packed network row;
+``python scripts/stream_memory.py --keyframes 600``: 3.49 kB per new id) stays bounded on a
+stream that runs for days.
 """
 
 from __future__ import annotations

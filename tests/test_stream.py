@@ -472,6 +472,17 @@ def test_an_uncalibrated_checkpoint_is_warned_of_as_smooth_does(tmp_path, capsys
     assert "vb_c_eth_noisy.pt carries no smoother calibration" in capsys.readouterr().err
 
 
+def test_the_memory_per_id_is_one_measured_figure_everywhere():
+    """stream.py, track_slots.py and README state the same figure and its command."""
+    from hybrid_vb import stream, track_slots
+
+    readme = (ROOT / "README.md").read_text()
+    for text in (stream.__doc__, track_slots.__doc__, readme):
+        flat = " ".join(text.split())
+        assert "about 3.5 kB" in flat and "3.49 kB" in flat
+        assert "scripts/stream_memory.py --keyframes 600" in flat
+
+
 def test_the_package_lists_its_public_names_only():
     import hybrid_vb
 
