@@ -246,10 +246,12 @@ class OnlineEstimator:
         Other frames are not estimated: their estimate is the last keyframe's propagated
         (``keyframe=False``).
 
-        Raises :class:`StreamInputError` (a ``ValueError``) naming the track id for a box that
-        is not 4 finite numbers with ``u_max > u_min`` and ``v_max > v_min``, and naming the
-        argument for a timestamp that is not after the previous one or a malformed odometry;
-        the estimator is then left exactly as it was. Boxes no camera could see (FORMAT.md,
+        Raises :class:`StreamInputError` (a ``ValueError``) naming the track id for an id that
+        is no signed 64-bit integer or a box that is not 4 finite numbers with ``u_max >
+        u_min`` and ``v_max > v_min``, and naming the argument for a timestamp that is not a
+        number after the previous one, a malformed odometry or attitude (strings and bools are
+        no numbers: ``"1.0"``, ``True`` are refused, though numpy would convert them); the
+        estimator is then left exactly as it was. Boxes no camera could see (FORMAT.md,
         unusable boxes) are not an error: they are dropped (``FrameEstimate.dropped``).
 
         Its warnings (:class:`StreamGapWarning`, :class:`StreamRateWarning`,

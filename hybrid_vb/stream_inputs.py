@@ -1,12 +1,14 @@
 """The checks of what a caller hands :class:`~hybrid_vb.stream.OnlineEstimator`: track ids,
 boxes, the camera's attitude, odometry readings and the camera itself, each refused with a
-one-line :class:`StreamInputError` naming the argument; the boxes the estimator cannot use
+one-line :class:`StreamInputError` naming the argument (strings and bools are no numbers, though
+numpy would convert them); the boxes the estimator cannot use
 (:func:`_unusable`); a keyframe step's odometry composed from its frames' readings
 (:func:`_compose`)."""
 
 from __future__ import annotations
 
 import numbers
+import reprlib
 from collections.abc import Mapping
 
 import numpy as np
@@ -24,8 +26,22 @@ def _track_id(i) -> int:
     if isinstance(i, (bool, np.bool_)) or not isinstance(i, numbers.Integral):
         raise StreamInputError(f"track id {i!r}: ids must be integers")
     if not -(2**63) <= int(i) < 2**63:
-        raise StreamInputError(f"track id {i}: ids must fit in 64 bits")
+        raise StreamInputError(f"track id {i}: ids must be signed 64-bit integers (-2**63 to "
+                               "2**63 - 1)")
     return int(i)
+
+
+def _reals(value) -> np.ndarray:
+    """``value`` as float64, or a ``ValueError`` (``TypeError``) for strings, bools or complex
+    numbers, which numpy would convert (``"1"`` to 1.0, True to 1.0, ``1j`` to 0.0), and for
+    what is no array of numbers."""
+    a = np.asarray(value)
+    items = (a.ravel() if a.dtype.kind == "O" else value if isinstance(value, (list, tuple))
+             else ())
+    if a.dtype.kind in "bcUSVMm" or any(isinstance(v, (str, bytes, bool, np.bool_))
+                                        for v in items):
+        raise ValueError("not numbers")
+    return np.asarray(a, dtype=np.float64)
 
 
 def _parse_boxes(boxes) -> dict[int, np.ndarray]:
@@ -37,7 +53,7 @@ def _parse_boxes(boxes) -> dict[int, np.ndarray]:
     for key, box in boxes.items():
         i = _track_id(key)
         try:
-            b = np.asarray(box, dtype=np.float64)
+            b = _reals(box)
         except (TypeError, ValueError):
             raise StreamInputError(f"track {i}: box {box!r} is not 4 numbers") from None
         if b.shape != (4,):
@@ -63,6 +79,9 @@ def _parse_attitude(attitude, names) -> tuple[float, float]:
     except (TypeError, ValueError):
         raise StreamInputError(f"attitude must be (pitch, roll) in radians, got {attitude!r}"
                                ) from None
+    for v, name in ((pitch, names[0]), (roll, names[1])):
+        if isinstance(v, (str, bytes, bool, np.bool_)):  # float() would take "0.1", True
+            raise StreamInputError(f"{name} must be a number of radians, got {v!r}")
     try:
         return check_pitch(pitch, names[0]), check_pitch(roll, names[1])
     except ValueError as exc:
@@ -75,11 +94,17 @@ def _parse_odometry(odometry):
         return None
     try:
         reading, sigma = odometry
-        r = np.asarray(reading, dtype=np.float64)
-        s = np.asarray(sigma, dtype=np.float64)
     except (TypeError, ValueError):
         raise StreamInputError("odometry must be (reading [dx, dy, dyaw], sigma [3]) or "
                                "None") from None
+    arrays = []
+    for name, v in (("reading", reading), ("sigma", sigma)):
+        try:
+            arrays.append(_reals(v))
+        except (TypeError, ValueError):
+            raise StreamInputError(f"odometry: {name} must be 3 numbers, got "
+                                   f"{reprlib.repr(v)}") from None
+    r, s = arrays
     if r.shape != (3,) or s.shape != (3,):
         raise StreamInputError(f"odometry: reading and sigma must have 3 values, got shapes "
                                f"{r.shape} and {s.shape}")
@@ -198,11 +223,16 @@ def _level_pinhole(boxes: dict[int, np.ndarray], camera, pitch: float, roll: flo
 def _timestamp(timestamp, last: float | None) -> float:
     """``timestamp`` as seconds after ``last`` (the previous frame's; None at the first), or
     a :class:`StreamInputError` naming it."""
+    real = isinstance(timestamp, numbers.Real) or (
+        isinstance(timestamp, np.ndarray) and timestamp.shape == () and
+        timestamp.dtype.kind in "fiu")
+    if not real or isinstance(timestamp, (bool, np.bool_)):
+        raise StreamInputError(f"timestamp must be a number of seconds, got "
+                               f"{timestamp!r}")
     try:
         stamp = float(timestamp)
-    except (TypeError, ValueError):
-        raise StreamInputError(f"timestamp must be a number of seconds, got "
-                               f"{timestamp!r}") from None
+    except OverflowError:  # a Python int past 1e308
+        raise StreamInputError("timestamp must be finite, got an integer past 1e308") from None
     if not np.isfinite(stamp):
         raise StreamInputError(f"timestamp must be finite, got {stamp}")
     if last is not None and stamp <= last:

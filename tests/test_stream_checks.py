@@ -426,3 +426,30 @@ def test_the_rate_warning_tells_jitter_from_a_rate_that_misses_the_steps(est):
     assert [c for c, _ in steady] == [StreamRateWarning]
     assert "their frames 0.143 s apart (7 Hz), so every step the network takes is 7 % long" \
         in steady[0][1]
+
+
+@pytest.mark.parametrize("args, words", [
+    (({}, "1.0"), r"^timestamp must be a number of seconds, got '1\.0'$"),
+    (({}, True), r"^timestamp must be a number of seconds, got True$"),
+    (({}, 10**400), r"^timestamp must be finite, got an integer past 1e308$"),
+    (({1: ["600", "400", "640", "500"]}, 0.4),
+     r"^track 1: box \['600', '400', '640', '500'\] is not 4 numbers$"),
+    (({1: [True, 400.0, 640.0, 500.0]}, 0.4), r"^track 1: box \[True, .* is not 4 numbers$"),
+    (({}, 0.4, ([0.1, 0.0, 0.0], [True] * 3)),
+     r"^odometry: sigma must be 3 numbers, got \[True, True, True\]$"),
+    (({}, 0.4, (["0.1", 0.0, 0.0], [0.1] * 3)), r"^odometry: reading must be 3 numbers"),
+    (({np.uint64(2**63): GOOD[1]}, 0.4),
+     r"^track id 9223372036854775808: ids must be signed 64-bit integers \(-2\*\*63 to "
+     r"2\*\*63 - 1\)$"),
+    (({}, 0.4, None, ("0.1", 0.0)), r"^attitude pitch must be a number of radians, got "
+                                    r"'0\.1'$"),
+])
+def test_update_refuses_strings_and_bools_and_changes_nothing(est, args, words):
+    """numpy would take "1.0" and True as numbers: refused in one line naming the argument or
+    the track id, the estimator as it was."""
+    o = OnlineEstimator(K, (1280, 720), 1.6, refine=False, estimator=est)
+    o.update(GOOD, 0.0)
+    with pytest.raises(StreamInputError, match=words):
+        o.update(*args)
+    assert o._clock.last == 0.0 and o._core.t == 1
+    assert o.update(GOOD, np.array(0.4)).keyframe  # a 0-d array is a number
