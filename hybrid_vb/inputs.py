@@ -88,11 +88,17 @@ class Unusable:
 
 def check_camera(seq: Sequence, where: str = "sequence") -> None:
     """Refuse (one-line :class:`FormatError` naming ``where`` and the key) a camera no image
-    could come from: image sides above :data:`MAX_IMAGE_PX`, focal lengths above
-    :data:`MAX_FOCAL_PX`, a principal point beyond :data:`MAX_ABS_PX`, a camera higher than
-    :data:`MAX_CAMERA_HEIGHT` or a pedestrian height outside :data:`PEDESTRIAN_HEIGHT_RANGE`."""
+    could come from: intrinsics not of FORMAT.md's pinhole form ``[[fx, 0, cx], [0, fy, cy],
+    [0, 0, 1]]`` (as :func:`~hybrid_vb.sequence.validate_sequence_arrays` refuses in a file;
+    here for a :class:`Sequence` built in memory and the live camera), image sides above
+    :data:`MAX_IMAGE_PX`, focal lengths above :data:`MAX_FOCAL_PX`, a principal point beyond
+    :data:`MAX_ABS_PX`, a camera higher than :data:`MAX_CAMERA_HEIGHT` or a pedestrian height
+    outside :data:`PEDESTRIAN_HEIGHT_RANGE`."""
     K = seq.intrinsics
     size = np.asarray(seq.image_size)
+    if K[0, 1] != 0 or K[1, 0] != 0 or not np.array_equal(K[2], [0.0, 0.0, 1.0]):
+        raise FormatError(f"{where}: key 'intrinsics': expected [[fx, 0, cx], [0, fy, cy], "
+                          f"[0, 0, 1]] (zero skew, last row 0 0 1), got {K.tolist()}")
     if (size > MAX_IMAGE_PX).any():
         raise FormatError(f"{where}: key 'image_size': {size.tolist()} px is absurd (at most "
                           f"{MAX_IMAGE_PX} px a side)")

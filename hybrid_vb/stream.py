@@ -93,7 +93,8 @@ def _flag(v, name: str) -> bool:
 class OnlineEstimator:
     """The online hybrid estimator for a live stream of boxes.
 
-    ``intrinsics`` (3, 3) pinhole matrix (px), ``image_size`` ``(width, height)`` (px),
+    ``intrinsics`` (3, 3) pinhole matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` (px;
+    FORMAT.md; another form is refused), ``image_size`` ``(width, height)`` (px),
     ``camera_height`` (m, the optical centre above the ground; the optical axis level),
     ``pedestrian_height`` (m, assumed); ``checkpoint``: a trained model's path (a ``str`` or
     ``pathlib.Path``; default: the shipped one); ``refine``: network + smoother (True) or the

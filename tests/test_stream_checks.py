@@ -453,3 +453,24 @@ def test_update_refuses_strings_and_bools_and_changes_nothing(est, args, words):
         o.update(*args)
     assert o._clock.last == 0.0 and o._core.t == 1
     assert o.update(GOOD, np.array(0.4)).keyframe  # a 0-d array is a number
+
+
+def test_intrinsics_not_of_the_pinhole_form_are_refused(est, wheel):
+    """FORMAT.md's intrinsics are [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]: a skew or a last row
+    other than 0 0 1 is refused in one line by the stream's constructor and, as the file's
+    validator does, for a Sequence built in memory; the shipped examples pass."""
+    from hybrid_vb.errors import FormatError
+
+    skew, scaled = K.copy(), K.copy()
+    skew[0, 1], scaled[2, 2] = 5.0, 2.0
+    for bad in (skew, scaled):
+        with pytest.raises(StreamInputError, match=r"^argument 'intrinsics': expected \[\[fx, "
+                           r"0, cx\], \[0, fy, cy\], \[0, 0, 1\]\] \(zero skew, last row 0 0 "
+                           r"1\), got \[\["):
+            OnlineEstimator(bad, (1280, 720), 1.6, estimator=est)
+    with pytest.raises(FormatError, match=r"^sequence: key 'intrinsics': expected .*zero skew"):
+        est.run(replace(wheel, intrinsics=skew), "rollout", False)
+    for path in sorted(EXAMPLES.glob("*.npz")):
+        seq = load_sequence(path)
+        OnlineEstimator(seq.intrinsics, seq.image_size, seq.camera_height,
+                        seq.pedestrian_height, estimator=est)
