@@ -27,9 +27,10 @@ HERE = Path(__file__).resolve().parent
 
 
 def frames(lines, fps: float):
-    """``(frame, timestamp, boxes)`` per frame of MOT ``lines`` (sorted by frame), as a live
-    tracker would hand them over: frames between two listed ones come without boxes."""
-    current, boxes = None, {}
+    """``(frame, timestamp, boxes, rows)`` per frame of MOT ``lines`` (sorted by frame), as a
+    live tracker would hand them over: frames between two listed ones come without boxes;
+    ``rows``: the line numbers of the frame's rows (empty for those)."""
+    current, boxes, rows = None, {}, []
     for number, line in enumerate(lines, 1):
         line = line.strip()
         if not line or line.startswith("#"):
@@ -48,14 +49,23 @@ def frames(lines, fps: float):
         if frame == current and tid in boxes:
             raise ValueError(f"line {number}: track {tid} twice in frame {frame}")
         if current is not None and frame != current:
-            yield current, (current - 1) / fps, boxes
+            yield current, (current - 1) / fps, boxes, rows
             for gap in range(current + 1, frame):
-                yield gap, (gap - 1) / fps, {}
-            boxes = {}
+                yield gap, (gap - 1) / fps, {}, []
+            boxes, rows = {}, []
         current = frame
         boxes[tid] = [left, top, left + w, top + h]
+        rows.append(number)
     if current is not None:
-        yield current, (current - 1) / fps, boxes
+        yield current, (current - 1) / fps, boxes, rows
+
+
+def where(frame: int, rows: list) -> str:
+    """``frame 7 (line 12)`` or ``frame 7 (lines 12-15)``: a frame and its rows."""
+    if not rows:
+        return f"frame {frame}"
+    lines = f"line {rows[0]}" if len(rows) == 1 else f"lines {rows[0]}-{rows[-1]}"
+    return f"frame {frame} ({lines})"
 
 
 def main(argv=None) -> int:
@@ -91,10 +101,13 @@ def main(argv=None) -> int:
     print("frame        x        y      yaw  tracks  refine_failed  key")
     with fh:  # read lazily: each frame is estimated before the next is read
         try:
-            for i, (frame, stamp, boxes) in enumerate(frames(fh, a.fps)):
+            for i, (frame, stamp, boxes, rows) in enumerate(frames(fh, a.fps)):
                 if a.frames is not None and i >= a.frames:
                     break
-                e = est.update(boxes, stamp)
+                try:
+                    e = est.update(boxes, stamp)
+                except ValueError as exc:  # a bad box: the library names the track
+                    raise ValueError(f"{where(frame, rows)}: {exc}") from None
                 x, y, yaw = np.round(e.camera, 3) + 0.0  # no -0.000
                 print(f"{frame:5d} {x:8.3f} {y:8.3f} {yaw:8.3f} {len(e.positions):7d} "
                       f"{int(e.refine_failed):14d} {'yes' if e.keyframe else 'no':>4}",

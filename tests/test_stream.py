@@ -366,6 +366,19 @@ def test_the_streaming_example_runs():
     assert all(np.isfinite([float(v) for v in r[1:4]]).all() for r in rows)
 
 
+def test_the_streaming_example_says_where_a_bad_box_is(tmp_path):
+    """A box the library refuses (width -5) is named with its frame and the lines of its
+    rows, not the library's message alone."""
+    bad = tmp_path / "bad.txt"
+    bad.write_text("1,1,600,400,40,100\n2,1,600,400,40,100\n2,2,1,10,-5,5\n"
+                   "2,3,700,400,40,100\n")
+    p = subprocess.run([sys.executable, str(EXAMPLES / "stream.py"), str(bad)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert p.returncode == 2
+    assert p.stderr.splitlines() == [f"error: {bad}: frame 2 (lines 2-4): track 2: box [1.0, "
+                                     "10.0, -4.0, 15.0] has u_max <= u_min or v_max <= v_min"]
+
+
 def test_fallbacks_on_a_failing_frame_are_the_files_too(est, tmp_path, monkeypatch):
     """A smoother failure (refine on) and a network failure (refine off) on frame 3: the
     stream flags and bridges them exactly as the file path does."""
