@@ -60,7 +60,8 @@ SECONDS_NOTE = " (timestamps are in seconds: stamps in milliseconds make every s
 class Tick:
     """The clock's decision for one frame: ``keyframe``; ``step`` (the network step it is the
     keyframe of, or the next one due); ``offset`` (s, timestamp minus that step's due time);
-    ``late`` (rule 4: the clock starts again at this frame)."""
+    ``late`` (rule 4: past the tolerance; more than :data:`EARLY_S` late, the clock starts
+    again at this frame)."""
 
     keyframe: bool
     step: int
