@@ -4,8 +4,7 @@ the config."""
 
 from __future__ import annotations
 
-import os
-import tempfile
+import errno
 import warnings
 from pathlib import Path
 
@@ -31,10 +30,13 @@ def build_model(cfg: ModelConfig) -> torch.nn.Module:
 
 def save_checkpoint(path, model, train_cfg: TrainConfig, calibration: dict | None = None,
                     meta: dict | None = None) -> Path:
-    """Write atomically (temporary file + rename). A :class:`~hybrid_vb.model.mirror.
-    MirrorAveraged` model is saved as its network (the config says whether to wrap it); an
-    :class:`~hybrid_vb.model.ensemble.Ensemble` as its first member's weights
-    (``state_dict``) and the others' (``members``)."""
+    """Write atomically (temporary file + rename; a failed write, a full disk say, raises an
+    ``OSError`` naming ``path`` and leaves an existing file as it was). The same arguments give
+    the same bytes, whatever the path (what ``checkpoint_id``'s sha256 relies on). A
+    :class:`~hybrid_vb.model.mirror.MirrorAveraged` model is saved as its network (the config
+    says whether to wrap it); an :class:`~hybrid_vb.model.ensemble.Ensemble` as its first
+    member's weights (``state_dict``) and the others' (``members``)."""
+    from ..npzio import write_atomic
     from .ensemble import bare
 
     def weights(net):
@@ -42,21 +44,23 @@ def save_checkpoint(path, model, train_cfg: TrainConfig, calibration: dict | Non
 
     nets = bare(model)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     blob = {"format": CHECKPOINT_FORMAT, "state_dict": weights(nets[0]),
             "config": train_cfg.to_dict(), "calibration": dict(calibration or {}),
             "meta": dict(meta or {})}
     if len(nets) > 1:
         blob["members"] = [weights(n) for n in nets[1:]]
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(blob, tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+
+    def write(fh):  # through the handle: torch names the zip's folder 'archive/', not tmp's
+        try:
+            torch.save(blob, fh)
+        except RuntimeError as exc:  # torch's zip writer wraps the failed write (ENOSPC, EFBIG)
+            if isinstance(exc.__context__, OSError):
+                raise exc.__context__ from None
+            if "inline_container" in str(exc) or "PytorchStreamWriter" in str(exc):
+                raise OSError(errno.EIO, "torch.save could not write it (a full disk?)") from None
+            raise
+
+    write_atomic(path, write, binary=True)  # a temporary file, then os.replace
     return path
 
 
