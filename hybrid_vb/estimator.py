@@ -94,7 +94,10 @@ def _calibrated_config(checkpoint: Path, protocol: str):
         return None
     if not isinstance(calib, dict):
         return None
-    return SmootherConfig.from_dict(smoother_calibration(calib, protocol))
+    try:  # a malformed calibration: None here, one line from the model's own load
+        return SmootherConfig.from_dict(smoother_calibration(calib, protocol))
+    except (AttributeError, TypeError, ValueError):
+        return None
 
 
 def smoother_calibration(calib: dict, protocol: str) -> dict:

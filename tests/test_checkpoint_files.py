@@ -72,3 +72,148 @@ except OSError as exc:
     assert r.stdout.strip() == f"OSError {out} File too large", (r.stdout, r.stderr)
     assert out.read_bytes() == b"the old one"
     assert [p.name for p in tmp_path.iterdir()] == ["m.pt"]
+
+
+def _tiny_blob(tmp_path):
+    cfg = TrainConfig(model=ModelConfig(d_model=16))
+    save_checkpoint(tmp_path / "good.pt", build_model(cfg.model), cfg,
+                    calibration={"smoother": {"pixel_sigma": 2.0}}, meta={"step": 1})
+    return torch.load(tmp_path / "good.pt", weights_only=True)
+
+
+def _with(blob, key, **changes):
+    """``blob`` with ``changes`` in its ``key`` ('config', 'config.model'), or ``key``
+    replaced by ``changes['value']``."""
+    import copy
+
+    b = copy.deepcopy(blob)
+    if "value" in changes:
+        b[key] = changes["value"]
+        return b
+    d = b
+    for k in key.split("."):
+        d = d[k]
+    d.update(changes)
+    return b
+
+
+def test_checkpoint_defects_are_one_line_errors_naming_the_file(tmp_path):
+    """Each escaped load_checkpoint as a traceback (through train --init, calibration, bench,
+    evaluate, smooth) or said a line without the file or the tensor."""
+    import pytest
+
+    from hybrid_vb.errors import ConfigError
+
+    blob = _tiny_blob(tmp_path)
+    wrong = {k: torch.zeros(3) if v.ndim == 1 else v for k, v in blob["state_dict"].items()}
+    cases = {
+        "calib_str": (_with(blob, "calibration", value="x"),
+                      "its 'calibration' is a str, not a dict"),
+        "meta_list": (_with(blob, "meta", value=[1]), "its 'meta' is a list, not a dict"),
+        "heads5": (_with(blob, "config.model", n_heads=5),
+                   "its model config builds no network (embed_dim must be divisible by "
+                   "num_heads)"),
+        "dmodel_str": (_with(blob, "config.model", d_model="32"),
+                       "its training config is malformed: model.d_model='32' (not int)"),
+        "lr_bool": (_with(blob, "config", lr=True, max_steps=2.5),
+                    "its training config is malformed: lr=True (not float), max_steps=2.5 "
+                    "(not int)"),
+        "model_str": (_with(blob, "config", model="x"),
+                      "its training config is missing or malformed (TypeError: its 'model' "
+                      "is a str, not a dict)"),
+        "smoother_str": (_with(blob, "calibration", value={"smoother": "x"}),
+                         "its calibration's 'smoother' is a str, not a dict"),
+        "kind_foo": (_with(blob, "config.model", kind="foo"),
+                     "unknown model kind 'foo' in its config (viewbirdiformer or transmotion "
+                     "expected)"),
+        "sizes": (_with(blob, "state_dict", value=wrong), "weights do not fit the config ("),
+    }
+    for name, (b, said) in cases.items():
+        ck = tmp_path / f"{name}.pt"
+        torch.save(b, ck)
+        with pytest.raises(ConfigError) as err:
+            load_checkpoint(ck, name="--checkpoint")
+        msg = str(err.value)
+        assert msg.startswith(f"--checkpoint {ck}: {said}") and "\n" not in msg, (name, msg)
+    # a size mismatch names the first tensor and both shapes, not only torch's first line
+    ck = tmp_path / "sizes.pt"
+    with pytest.raises(ConfigError, match=r"weights do not fit the config \(\S+: shape \[3\] in "
+                       r"the file, \[\d+\] in the model its config builds; and \d+ more "
+                       r"problems\)$"):
+        load_checkpoint(ck)
+
+
+def test_unknown_fields_warn_and_a_missing_required_field_is_an_error(tmp_path, capsys):
+    import pytest
+
+    from hybrid_vb.errors import ConfigError
+
+    blob = _tiny_blob(tmp_path)
+    ck = tmp_path / "newer.pt"
+    b = _with(blob, "config", new_field=1)
+    b["config"]["model"]["wider"] = 2
+    b["calibration"]["smoother"]["later"] = 3
+    torch.save(b, ck)
+    load_checkpoint(ck)
+    load_checkpoint(ck)  # once per file, however often a command loads it
+    assert capsys.readouterr().err == (
+        f"warning: --checkpoint {ck}: holds fields this version of hybrid_vb does not know, "
+        "ignored: new_field, model.wider, calibration.smoother.later (written by another "
+        "version?)\n")
+    old = tmp_path / "old.pt"  # an older checkpoint's missing fields take their defaults ...
+    b = copy_without(blob, "scene", "ema")
+    torch.save(b, old)
+    assert load_checkpoint(old)[1].scene == "hotel"
+    assert capsys.readouterr().err == ""
+    with pytest.raises(ConfigError, match=r"^" + f"{old}: its training config has no scene"):
+        load_checkpoint(old, name="", require=("scene", "split"))  # ... unless required
+
+
+def copy_without(blob, *keys):
+    import copy
+
+    b = copy.deepcopy(blob)
+    for k in keys:
+        del b["config"][k]
+    return b
+
+
+def test_the_commands_say_a_defect_in_one_line(tmp_path, capsys):
+    from hybrid_vb.bench import main as bench_main
+    from hybrid_vb.calibration.cli import main as calibration_main
+    from hybrid_vb.train import main as train_main
+
+    blob = _tiny_blob(tmp_path)
+    heads = tmp_path / "heads5.pt"
+    torch.save(_with(blob, "config.model", n_heads=5), heads)
+    assert train_main(["--scene", "hotel", "--split", "intra", "--out", str(tmp_path / "m.pt"),
+                       "--init", str(heads), "--steps", "1"]) == 2
+    assert capsys.readouterr().err == (f"error: --init {heads}: its model config builds no "
+                                       "network (embed_dim must be divisible by num_heads)\n")
+    cal = tmp_path / "cal.pt"
+    torch.save(_with(blob, "calibration", value={"smoother": "x"}), cal)
+    assert calibration_main([str(cal), "--only", "drift"]) == 2
+    assert capsys.readouterr().err == (f"error: {cal}: its calibration's 'smoother' is a str, "
+                                       "not a dict (recalibrate it: python -m "
+                                       "hybrid_vb.calibration)\n")
+    noscene = tmp_path / "noscene.pt"  # calibration once rendered hotel's val part for it
+    torch.save(copy_without(blob, "scene"), noscene)
+    assert calibration_main([str(noscene)]) == 2
+    assert capsys.readouterr().err.startswith(f"error: {noscene}: its training config has no "
+                                              "scene")
+    meta = tmp_path / "meta.pt"
+    torch.save(_with(blob, "meta", value=[1]), meta)
+    assert bench_main(["--checkpoint", str(meta), "--only-stream", "--out",
+                       str(tmp_path / "b")]) == 2
+    assert capsys.readouterr().err == (f"error: --checkpoint {meta}: its 'meta' is a list, not "
+                                       "a dict\n")
+    # smooth --skip-existing reads the calibration before the model's load: it raised
+    # AttributeError: 'str' object has no attribute 'items'
+    from hybrid_vb.smooth import main as smooth_main
+
+    ex = ROOT / "examples" / "hotel_ideal.npz"
+    assert smooth_main([str(ex), "--checkpoint", str(cal), "--out", str(tmp_path / "o.npz"),
+                        "--skip-existing", "--quiet"]) == 2
+    assert capsys.readouterr().err == (f"error: --checkpoint {cal}: its calibration's "
+                                       "'smoother' is a str, not a dict (recalibrate it: "
+                                       "python -m hybrid_vb.calibration)\n")

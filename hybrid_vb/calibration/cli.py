@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
-from .run import CALIBRATION_CAMERA_SEED, NOT_A_SMOOTHER_MODEL, calibrate_checkpoint
+from .run import (
+    CALIBRATION_CAMERA_SEED,
+    NOT_A_SMOOTHER_MODEL,
+    RENDERS_FROM,
+    calibrate_checkpoint,
+)
 
 
 def chosen_line(path, calib: dict, only: str | None, had: bool) -> str:
@@ -91,7 +96,8 @@ def main(argv=None) -> int:
 
         had = {}
         for ck in a.checkpoints:  # each is rewritten in place: all checked before the work
-            model, _, calib, _ = load_checkpoint(ck, name="")  # a one-line error for a bad file
+            # a one-line error for a bad file, or one without the data it was trained on
+            model, _, calib, _ = load_checkpoint(ck, name="", require=RENDERS_FROM)
             had[ck] = is_calibrated(calib)
             if not getattr(model, "predicts_camera", True):
                 raise HybridVBError(f"{ck}: {NOT_A_SMOOTHER_MODEL}")

@@ -38,6 +38,9 @@ ONE_STEP_PER_CAMERA = 40
 #: the draw of ``--cameras K`` (data.render.random_cameras): apart from every other draw (val
 #: checks 7 and 8, training 1000 and 1001, held-out checks 2026 and 2027)
 CALIBRATION_CAMERA_SEED = 3000
+#: the config fields the val part is rendered from: a checkpoint without them is refused (a
+#: default, hotel/intra/noisy, would calibrate it on another scene's data without a word)
+RENDERS_FROM = ("scene", "split", "condition")
 #: why a TransMotion checkpoint is refused (it estimates no camera)
 NOT_A_SMOOTHER_MODEL = ("a TransMotion checkpoint, which estimates no camera; only "
                         "ViewBirdiformer checkpoints drive the smoother")
@@ -128,7 +131,7 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
     from ..model.checkpoint import load_checkpoint, save_checkpoint
     from ..train_data import split_sequences
 
-    model, tcfg, calib, meta = load_checkpoint(path, name="")
+    model, tcfg, calib, meta = load_checkpoint(path, name="", require=RENDERS_FROM)
     if not getattr(model, "predicts_camera", True):
         raise ValueError(f"{path}: {NOT_A_SMOOTHER_MODEL}")
 

@@ -5,15 +5,18 @@ the config."""
 from __future__ import annotations
 
 import errno
+import re
 import warnings
 from pathlib import Path
 
 import torch
 
 from ..errors import ConfigError
-from .config import ModelConfig, TrainConfig
+from .config import ModelConfig, TrainConfig, type_problems, unknown_fields
 
 CHECKPOINT_FORMAT = "hybrid_vb.checkpoint/1"
+#: the networks a checkpoint's ``config.model.kind`` names (:func:`build_model`)
+MODEL_KINDS = ("viewbirdiformer", "transmotion")
 
 
 def build_model(cfg: ModelConfig) -> torch.nn.Module:
@@ -64,7 +67,7 @@ def save_checkpoint(path, model, train_cfg: TrainConfig, calibration: dict | Non
     return path
 
 
-def load_checkpoint(path, plain: bool = False, name: str = "--checkpoint"
+def load_checkpoint(path, plain: bool = False, name: str = "--checkpoint", require=()
                     ) -> tuple[torch.nn.Module, TrainConfig, dict, dict]:
     """``(model in eval mode, train config, calibration dict, meta dict)``; a bad file raises
     :class:`ConfigError` with one line. With ``config.model.mirror_average`` the model is the
@@ -72,7 +75,10 @@ def load_checkpoint(path, plain: bool = False, name: str = "--checkpoint"
     ``plain`` (the bare network, e.g. to train from). A checkpoint with ``members`` is an
     :class:`~hybrid_vb.model.ensemble.Ensemble` of them (each wrapped likewise; ``plain``: an
     ensemble of bare networks). ``name``: the option the path came from, first in every error
-    (``""``: the path alone, for a positional argument)."""
+    (``""``: the path alone, for a positional argument). ``require``: config fields the caller
+    cannot take a default for (calibration: the scene, split and condition its val data is
+    rendered from); an older checkpoint's other missing fields take their defaults. Fields the
+    config does not know (a newer version's) are dropped with a one-line warning on stderr."""
     path = Path(path)
     label = f"{name} {path}" if name else str(path)
     if path.is_dir():
@@ -99,11 +105,32 @@ def load_checkpoint(path, plain: bool = False, name: str = "--checkpoint"
                           f"{': ' + said if said else ''})") from None
     if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
         raise ConfigError(f"{label}: not a hybrid_vb checkpoint")
+    raw = blob.get("config")
     try:
-        cfg = TrainConfig.from_dict(blob["config"])
+        if not isinstance(raw, dict):
+            raise TypeError(f"a {type(raw).__name__}, not a dict")
+        if not isinstance(raw.get("model", {}), dict):
+            raise TypeError(f"its 'model' is a {type(raw['model']).__name__}, not a dict")
+        cfg = TrainConfig.from_dict(raw)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError(f"{label}: its training config is missing or malformed "
                           f"({type(exc).__name__}: {str(exc)[:100]})") from None
+    bad = type_problems(cfg)
+    if bad:
+        raise ConfigError(f"{label}: its training config is malformed: {', '.join(bad[:3])}"
+                          + (f" and {len(bad) - 3} more" if len(bad) > 3 else ""))
+    if cfg.model.kind not in MODEL_KINDS:
+        raise ConfigError(f"{label}: unknown model kind '{cfg.model.kind}' in its config "
+                          f"({' or '.join(MODEL_KINDS)} expected)")
+    lacking = [k for k in require if k not in raw]
+    if lacking:
+        raise ConfigError(f"{label}: its training config has no {', '.join(lacking)} (no "
+                          "default would be right: the data the model was trained on)")
+    calib, meta = blob.get("calibration", {}), blob.get("meta", {})
+    for key, value in (("calibration", calib), ("meta", meta)):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{label}: its '{key}' is a {type(value).__name__}, not a dict")
+    unknown = unknown_fields(raw) + _check_calibration(calib, label)
     if "state_dict" not in blob:
         raise ConfigError(f"{label}: holds no weights ('state_dict')")
     members = blob.get("members", [])
@@ -111,23 +138,88 @@ def load_checkpoint(path, plain: bool = False, name: str = "--checkpoint"
         raise ConfigError(f"{label}: 'members' is not a list of weights")
     nets = []
     for i, sd in enumerate([blob["state_dict"]] + members):
-        net = build_model(cfg.model)
+        try:
+            net = build_model(cfg.model)
+        except (AssertionError, TypeError, ValueError, RuntimeError, ZeroDivisionError) as exc:
+            said = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:100]
+            raise ConfigError(f"{label}: its model config builds no network ({said})") from None
         try:
             net.load_state_dict(sd)
         except (RuntimeError, TypeError, AttributeError) as exc:
             what = "weights" if i == 0 else f"member {i}'s weights"
             raise ConfigError(f"{label}: {what} do not fit the config "
-                              f"({str(exc).splitlines()[0]})") from None
+                              f"({_first_problem(exc)})") from None
         net.eval()
         if cfg.model.mirror_average and not plain:
             from .mirror import MirrorAveraged
 
             net = MirrorAveraged(net).eval()
         nets.append(net)
+    if unknown:
+        _warn_once(path, f"{label}: holds fields this version of hybrid_vb does not know, "
+                   f"ignored: {', '.join(unknown[:8])}" + (" ..." if len(unknown) > 8 else "")
+                   + " (written by another version?)")
     if len(nets) == 1:
         model = nets[0]
     else:
         from .ensemble import Ensemble
 
         model = Ensemble(nets).eval()
-    return model, cfg, dict(blob.get("calibration", {})), dict(blob.get("meta", {}))
+    return model, cfg, dict(calib), dict(meta)
+
+
+def _check_calibration(calib: dict, label: str) -> list[str]:
+    """A one-line :class:`ConfigError` unless each smoother calibration ``calib`` holds is a
+    dict that makes a :class:`~hybrid_vb.smoother.SmootherConfig`; returns the names of its
+    fields that config does not know (``smoother.NAME``), which ``from_dict`` drops."""
+    from dataclasses import fields
+
+    from ..smoother_config import SmootherConfig
+
+    names = {f.name for f in fields(SmootherConfig)}
+    unknown = []
+    for key in ("smoother", "smoother_one_step"):
+        if key not in calib:
+            continue
+        c = calib[key]
+        if not isinstance(c, dict):
+            raise ConfigError(f"{label}: its calibration's '{key}' is a {type(c).__name__}, "
+                              "not a dict (recalibrate it: python -m hybrid_vb.calibration)")
+        try:
+            SmootherConfig.from_dict(c)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{label}: its calibration's '{key}' is malformed "
+                              f"({str(exc)[:100]})") from None
+        unknown += [f"calibration.{key}.{k}" for k in c if k not in names]
+    return unknown
+
+
+def _first_problem(exc: BaseException) -> str:
+    """The first of the problems torch's ``load_state_dict`` error lists (its first line says
+    only "Error(s) in loading state_dict for ViewBirdiformer:"), with how many more."""
+    lines = [ln.strip() for ln in str(exc).strip().splitlines() if ln.strip()]
+    if not lines:
+        return type(exc).__name__
+    details = lines[1:] or lines[:1]
+    first = details[0]
+    m = re.match(r"size mismatch for (\S+): copying a param with shape torch\.Size\((\[.*?\])\) "
+                 r"from checkpoint, the shape in current model is torch\.Size\((\[.*?\])\)", first)
+    if m:
+        first = f"{m[1]}: shape {m[2]} in the file, {m[3]} in the model its config builds"
+    elif len(first) > 140:
+        first = first[:137] + "..."
+    more = len(details) - 1
+    return first + (f"; and {more} more problem{'s' if more > 1 else ''}" if more else "")
+
+
+_WARNED: set = set()
+
+
+def _warn_once(path: Path, text: str) -> None:
+    """``warning: TEXT`` on stderr, once per file (a command may load a checkpoint twice)."""
+    import sys
+
+    key = (str(Path(path).resolve()), text)
+    if key not in _WARNED:
+        _WARNED.add(key)
+        print(f"warning: {text}", file=sys.stderr)

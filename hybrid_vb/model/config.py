@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import MISSING, asdict, dataclass, field, fields, is_dataclass
 
 
 @dataclass
@@ -94,3 +94,46 @@ class TrainConfig:
         names = {f.name for f in fields(cls)}
         kw = {k: v for k, v in d.items() if k in names and k != "model"}
         return cls(model=ModelConfig.from_dict(d.get("model", {})), **kw)
+
+
+def unknown_fields(d: dict) -> list[str]:
+    """The keys of a saved :meth:`TrainConfig.to_dict` (its ``model`` too, as ``model.KEY``)
+    that :meth:`TrainConfig.from_dict` drops: written by a newer or another version."""
+    names = {f.name for f in fields(TrainConfig)}
+    out = [str(k) for k in d if k not in names]
+    model = d.get("model", {})
+    if isinstance(model, dict):
+        m_names = {f.name for f in fields(ModelConfig)}
+        out += [f"model.{k}" for k in model if k not in m_names]
+    return out
+
+
+def missing_fields(d: dict) -> list[str]:
+    """The fields of :class:`TrainConfig` a saved config lacks (``from_dict`` defaults them;
+    an older checkpoint's expected)."""
+    return [f.name for f in fields(TrainConfig) if f.name not in d]
+
+
+def type_problems(cfg) -> list[str]:
+    """``name=value (not TYPE)`` for each field of a config dataclass (nested ones as
+    ``model.name``) whose value is not of its default's type (an int field takes no float,
+    nor a bool; a float field takes an int): what a damaged checkpoint's config holds."""
+    out = []
+    for f in fields(cfg):
+        v = getattr(cfg, f.name)
+        if f.default is MISSING:  # the nested ModelConfig
+            if is_dataclass(v):
+                out += [f"{f.name}.{p}" for p in type_problems(v)]
+            else:
+                out.append(f"{f.name}={v!r:.40} (not a dict)")
+            continue
+        want = type(f.default)
+        if want is float:
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+        elif want is int:
+            ok = isinstance(v, int) and not isinstance(v, bool)
+        else:
+            ok = isinstance(v, want)
+        if not ok:
+            out.append(f"{f.name}={v!r:.40} (not {want.__name__})")
+    return out
