@@ -28,7 +28,7 @@ from .data.eth_ucy import TRAIN_SCENES
 from .data.render import RenderConfig, render_scene
 from .errors import ConfigError, HybridVBError
 from .metrics import error_terms, summarize
-from .npzio import check_writable, json_text, write_text_atomic
+from .npzio import check_writable, json_text, missing_part, remove_if_empty, write_text_atomic
 
 CK_DIR = Path(__file__).resolve().parent / "checkpoints"
 
@@ -334,7 +334,7 @@ def main(argv=None) -> int:
         p.error(f"--odometry-seed must be >= 0, got {a.odometry_seed}")
     if a.out is None:
         a.out = Path("results" if a.max_sequences is None else f"results/max{a.max_sequences}")
-    made = _missing_part(a.out)  # what of --out this run creates: removed if left empty
+    made = missing_part(a.out)  # what of --out this run creates: removed if left empty
     try:
         rc = _run(a, argv)
     except KeyboardInterrupt:
@@ -342,32 +342,8 @@ def main(argv=None) -> int:
               "computed)", file=sys.stderr)
         rc = 130
     if rc != 0:
-        _remove_if_empty(a.out, made)
+        remove_if_empty(a.out, made)
     return rc
-
-
-def _missing_part(folder: Path) -> Path | None:
-    """The outermost of ``folder`` and its parents that does not exist yet (None: it does)."""
-    top = None
-    for q in (folder, *folder.parents):
-        if q.exists():
-            break
-        top = q
-    return top
-
-
-def _remove_if_empty(folder: Path, top: Path | None) -> None:
-    """Remove the empty folders from ``folder`` up to ``top`` (what :func:`_missing_part` said
-    this run made): a run that wrote nothing leaves no folder behind."""
-    if top is None:
-        return
-    for q in (folder, *folder.parents):
-        try:
-            q.rmdir()  # only an empty folder
-        except OSError:
-            return
-        if q == top:
-            return
 
 
 def _check_checkpoints(a) -> None:

@@ -168,6 +168,30 @@ def check_writable(folder: str | os.PathLike, what: str) -> None:
         raise ConfigError(f"{what}: cannot write to the folder {folder} ({reason})") from None
 
 
+def missing_part(folder: Path) -> Path | None:
+    """The outermost of ``folder`` and its parents that does not exist yet (None: it does)."""
+    top = None
+    for q in (folder, *folder.parents):
+        if q.exists():
+            break
+        top = q
+    return top
+
+
+def remove_if_empty(folder: Path, top: Path | None) -> None:
+    """Remove the empty folders from ``folder`` up to ``top`` (what :func:`missing_part` said
+    this run made): a run that wrote nothing leaves no folder behind."""
+    if top is None:
+        return
+    for q in (folder, *folder.parents):
+        try:
+            q.rmdir()  # only an empty folder
+        except OSError:
+            return
+        if q == top:
+            return
+
+
 def check_output_file(path: str | os.PathLike, what: str, kind: str,
                       make_folder: bool = True) -> None:
     """Raise a one-line :class:`~hybrid_vb.errors.ConfigError` naming ``what`` (the argument,

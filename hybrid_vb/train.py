@@ -8,7 +8,12 @@ batches takes its t - 1 state from the model's own rollout of the training seque
 of the model's own rollout (how the shipped ``vb_r_all_noisy.pt`` was made, README "Train your
 own").
 The checkpoint kept is the one with the best validation score (one-step and rollout errors on
-the val part); it stores the weights and the whole config (``torch.load(weights_only=True)``).
+the val part); it stores the weights and the whole config (``torch.load(weights_only=True)``)
+and, in its meta, the run so far (steps, minutes, the sequences; at the end ``stopped_by``:
+steps or minutes). A run none of whose validation scores is finite (a diverged model) writes
+no checkpoint and exits 3. The reprojection loss (lambda2) and ``--rollout-mix`` switch on
+after a warm-up counted in steps (the first 0.3 of ``--steps``): a run that ``--minutes``
+stops before then never trained with them, which it warns about at the end.
 
 Several processes (DistributedDataParallel: gloo on the CPU, nccl with ``--device cuda``)::
 
@@ -31,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import sys
 import time
@@ -45,11 +51,11 @@ from .data.eth_ucy import TRAIN_SCENES
 from .data.render import CONDITIONS
 from .errors import HybridVBError
 from .model.bptt import RolloutWindows, window_loss
-from .model.checkpoint import build_model, load_checkpoint, save_checkpoint
+from .model.checkpoint import build_model, save_checkpoint
 from .model.config import ModelConfig, TrainConfig
 from .model.dataset import FrameDataset, perturb_inputs, select_rows
 from .model.losses import Criterion
-from .npzio import check_distinct, check_writable
+from .npzio import check_distinct, check_writable, missing_part, remove_if_empty
 from .train_data import every_kth, part_sequences, refresh_rollout_states
 from .train_data import part_cameras as part_cameras  # re-exported: tests and scripts
 from .train_data import split_sequences as split_sequences
@@ -66,6 +72,61 @@ from .train_steps import (
 
 class NonFiniteLoss(HybridVBError):
     pass
+
+
+class NoFiniteScore(NonFiniteLoss):
+    """No validation reached a finite score: nothing was written (an old ``--out`` is left as
+    it was)."""
+
+
+def warmup_step(cfg: TrainConfig) -> int:
+    """The first step whose ``step / max_steps`` reaches ``proj_warmup``: where the
+    reprojection loss (lambda2) and the rollout mix switch on (:class:`Criterion`)."""
+    w = max(1, math.ceil(cfg.proj_warmup * cfg.max_steps))
+    while w > 1 and (w - 1) / cfg.max_steps >= cfg.proj_warmup:  # float rounding of the ceil
+        w -= 1
+    while w <= cfg.max_steps and w / cfg.max_steps < cfg.proj_warmup:
+        w += 1
+    return w
+
+
+def warmup_cut_short(cfg: TrainConfig, step: int, stopped_by: str) -> str | None:
+    """The warning for a run that ``--minutes`` stopped at ``step`` before the warm-up ended
+    (so it never trained with what switches on there); None for any other run."""
+    uses = [what for what, on in (("the reprojection loss (lambda2)", cfg.reproj_loss and
+                                   cfg.model.kind == "viewbirdiformer"),
+                                  ("the rollout mix", cfg.rollout_mix > 0 and
+                                   cfg.model.kind == "viewbirdiformer")) if on]
+    w = warmup_step(cfg)
+    if stopped_by != "minutes" or step >= w or not uses:
+        return None
+    return (f"stopped by --minutes {cfg.max_minutes:g} at step {step} of {cfg.max_steps}, "
+            f"before the warm-up ended at step {w} (--steps x {cfg.proj_warmup:g}): it "
+            f"trained without {' and '.join(uses)}; give fewer --steps or more --minutes")
+
+
+def _kept(out: Path, best: dict) -> str:
+    """What a run that fails now leaves at ``out``: the checkpoint it wrote, or nothing."""
+    if best.get("step") is not None:
+        return f"the best checkpoint so far is kept: {out} (step {best['step']})"
+    return "no checkpoint was written"
+
+
+def _open_loss_log(path: Path):
+    """``(file, temporary)``: an existing regular ``path`` (an --overwrite run) is replaced
+    only once the run writes its first checkpoint: until then the lines go to a temporary
+    file beside it (``temporary``; else None), so a run that ends before leaves the old log
+    as it was."""
+    import tempfile
+
+    try:
+        if path.is_file():
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            return os.fdopen(fd, "w"), Path(tmp)
+        return open(path, "w"), None
+    except OSError as exc:
+        raise HybridVBError(f"--loss-log {path}: cannot be written "
+                            f"({exc.strerror or type(exc).__name__})") from None
 
 
 class Interrupted(KeyboardInterrupt):
@@ -141,14 +202,40 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
     model = distributed.wrap_model(net)  # DDP under torchrun, else net itself
     crit = Criterion(cfg, masked_mean=shard_masked_mean(world))
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
-    log_file = open(loss_log, "w") if (loss_log and main_rank) else None
+    log_file, log_tmp = _open_loss_log(loss_log) if (loss_log and main_rank) else (None, None)
+    # what an --overwrite run leaves as it was while it has written no checkpoint
+    old_files = [p for p in (out, log_tmp and loss_log) if p and Path(p).is_file()]
     best = {"score": math.inf}
+    best_net = None  # a copy of the weights written to out: the final rewrite's, none other
     history = []
     deadline = t_start + 60.0 * cfg.max_minutes
     bar = tqdm(total=cfg.max_steps, desc=f"train {cfg.model.kind} {cfg.scene}/{cfg.split}/"
                f"{cfg.condition}", disable=quiet or None, file=sys.stderr, unit="step")
     use_rollout_mix = cfg.rollout_mix > 0 and getattr(net, "predicts_camera", True)
     step = 0
+
+    def meta_now(vm, step, stopped_by=None):  # every write holds the run's record so far
+        return {"val": vm, "step": vm["step"], "train_minutes": (time.time() - t_start) / 60.0,
+                "steps": step, "stopped_by": stopped_by, "warmup_step": warmup_step(cfg),
+                "train_frames": len(ds), "train_sequences": len(train_seqs), "subset": subset}
+
+    def write_log(line):
+        try:
+            log_file.write(line)
+            log_file.flush()
+        except OSError as exc:  # a full disk: the checkpoint written so far is kept
+            why = exc.strerror or type(exc).__name__
+            raise HybridVBError(f"--loss-log {loss_log}: cannot be written ({why}); "
+                                f"{_kept(out, best)}") from None
+
+    def write_checkpoint(net_cpu, meta):
+        try:
+            save_checkpoint(out, net_cpu, cfg, meta=meta)
+        except OSError as exc:  # atomic: the file written before is still whole
+            why = exc.strerror or type(exc).__name__
+            raise HybridVBError(f"--out {out}: cannot be written ({why}); "
+                                f"{_kept(out, best)}") from None
+
     try:
         for step in range(1, cfg.max_steps + 1):
             frac = step / cfg.max_steps
@@ -192,19 +279,25 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
                 update_ema(ema, net, cfg.ema)
             bar.update(1)
             if log_file is not None:
-                log_file.write(json.dumps({"step": step, **terms}) + "\n")
-                log_file.flush()
+                write_log(json.dumps({"step": step, **terms}) + "\n")
             if step % 10 == 0:
                 bar.set_postfix({k: f"{v:.3f}" for k, v in terms.items()})
             last = distributed.agree(step == cfg.max_steps or time.time() > deadline)
             if main_rank and (step % cfg.eval_every == 0 or last):
                 cpu_net = on_cpu(ema)  # with --ema the averaged weights are validated and saved
-                vm = validation_metrics(cpu_net, val_seqs, cfg.smooth_states, cfg.select)
+                try:
+                    vm = validation_metrics(cpu_net, val_seqs, cfg.smooth_states, cfg.select)
+                except torch.linalg.LinAlgError:  # a diverged model's rollout: no score
+                    vm = {"score": math.nan, "failed": "LinAlgError (a singular solve)"}
+                    cpu_net.train()
                 vm["step"] = step
                 history.append(vm)
-                if vm["score"] < best["score"]:
-                    save_checkpoint(out, cpu_net, cfg, meta={"val": vm, "step": step})
-                    best = dict(vm)  # once written: what an interrupted run says it kept
+                if math.isfinite(vm["score"]) and vm["score"] < best["score"]:
+                    write_checkpoint(cpu_net, meta_now(vm, step))
+                    best, best_net = dict(vm), copy.deepcopy(cpu_net)  # what was written
+                    if log_tmp is not None:  # the run has a checkpoint: its log replaces
+                        os.replace(log_tmp, loss_log)  # the old one
+                        log_tmp = None
                 if not quiet:
                     bar.write(" ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}"
                                        for k, v in vm.items()))
@@ -215,24 +308,41 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
     finally:
         bar.close()
         if log_file is not None:
-            log_file.close()
+            try:
+                log_file.close()
+            except OSError:
+                pass
+        if log_tmp is not None:  # no checkpoint written: the old --loss-log stays
+            log_tmp.unlink(missing_ok=True)
     minutes = (time.time() - t_start) / 60.0
+    stopped_by = "steps" if step == cfg.max_steps else "minutes"
     summary = {"best": best, "steps": step, "minutes": minutes, "history": history,
-               "train_frames": len(ds), "val_sequences": len(val_seqs)}
+               "train_frames": len(ds), "val_sequences": len(val_seqs), "stopped_by": stopped_by}
     if not main_rank:  # rank 0 rewrites the meta alone; the others wait for it to finish
         distributed.barrier()
         return summary
-    try:  # store the training time in the checkpoint's meta (atomic: Ctrl-C keeps the best)
-        model_b, _, calib, meta = load_checkpoint(out)
-        meta.update(train_minutes=minutes, steps=step, train_frames=len(ds))
-        meta.update(train_sequences=len(train_seqs), subset=subset)  # subset: --max-sequences
-        save_checkpoint(out, model_b, cfg, calibration=calib, meta=meta)
+    if best_net is None:  # every validation's score was NaN or infinite: nothing written
+        distributed.barrier()
+        last = history[-1]["score"] if history else float("nan")
+        kept = " and ".join(map(str, old_files))
+        raise NoFiniteScore(f"no validation score was finite ({len(history)} validation"
+                            f"{'s' if len(history) != 1 else ''}, the last at step {step}: "
+                            f"score {last:g}); no checkpoint written"
+                            + (f" (the existing {kept} left as "
+                               f"{'it was' if len(old_files) == 1 else 'they were'})"
+                               if old_files else "") + "; lower --lr or check the data")
+    note = warmup_cut_short(cfg, step, stopped_by)
+    try:  # the run's totals in the meta of the checkpoint it wrote (atomic: Ctrl-C keeps it)
+        write_checkpoint(best_net, {**meta_now(best, step, stopped_by), "train_minutes": minutes,
+                                    "warmup_cut_short": note is not None})
     except KeyboardInterrupt:
         raise Interrupted(best.get("step")) from None
     took = f"{minutes:.1f} min" if minutes >= 1 else f"{60 * minutes:.0f} s"
     log(f"trained {cfg.model.kind} on {cfg.scene}/{cfg.split}/{cfg.condition}: {step} steps in "
         f"{took}; best val step {best.get('step')} score {best['score']:.4f} "
         f"-> {out}" + (f" ({world} processes)" if world > 1 else ""))
+    if note is not None:
+        print(f"warning: {note}", file=sys.stderr)
     distributed.barrier()
     return summary
 
@@ -260,13 +370,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="checkpoint file to write (.pt or .pth); refused if it exists, unless "
                    "--overwrite")
     p.add_argument("--overwrite", action="store_true",
-                   help="replace an existing --out (and --loss-log) instead of refusing: the "
-                   "first validation already writes --out, so a run started by mistake "
-                   "replaces a trained (and calibrated) model minutes in")
+                   help="replace an existing --out (and --loss-log) instead of refusing: both "
+                   "are replaced at the run's first checkpoint (the first validation with a "
+                   "finite score; until then they are left as they were), so a run started by "
+                   "mistake replaces a trained (and calibrated) model minutes in")
     p.add_argument("--seed", type=int, default=0, help="weights and batches (default: 0)")
     p.add_argument("--minutes", type=float, default=10.0,
                    help="wall-clock budget; training stops at --minutes or --steps, whichever "
-                   "comes first (default: 10)")
+                   "comes first. The warm-up is counted in steps (the first 0.3 of --steps, "
+                   "without the reprojection loss and --rollout-mix): a run --minutes stops "
+                   "before it ends never trains with them; it warns so, and the checkpoint's "
+                   "meta says stopped_by and steps (give fewer --steps or more --minutes; "
+                   "default: 10)")
     p.add_argument("--steps", type=int, default=6000, help="optimiser steps (default: 6000)")
     p.add_argument("--batch", type=int, default=128, help="frames per batch (default: 128)")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam's learning rate (default: 1e-3)")
@@ -282,7 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="heads predict absolute values (no geometric bases)")
     p.add_argument("--rollout-mix", type=float, default=0.0,
                    help="share of batches (0 to 1) whose t-1 state is the model's own rollout, "
-                   "after the warm-up (default: 0, off)")
+                   "after the warm-up (viewbirdiformer only; default: 0, off)")
     p.add_argument("--smooth-states", action="store_true", help="Kalman-smoothed box centres")
     p.add_argument("--init", default="", metavar="CKPT",
                    help="start from this checkpoint's weights (same model flags)")
@@ -307,8 +422,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the draw of --cameras (train: this seed, val: the next; default: "
                    "1000)")
     p.add_argument("--select", choices=("score", "rollout"), default="score",
-                   help="checkpoint choice on val: score (one-step + 0.1 rollout) or rollout "
-                   "(rollout dx + dt); default: score")
+                   help="checkpoint choice on val: score (os_dx + 5 os_dr + os_dt + 0.1 (ro_dx + "
+                   "ro_dt): one-step dx, dr, dt and a tenth of the rollout's dx + dt) or "
+                   "rollout (ro_dx + ro_dt; viewbirdiformer only: TransMotion is chosen on "
+                   "os_dx); default: score")
     p.add_argument("--ema", type=float, default=0.0, metavar="DECAY",
                    help="validate and save an exponential moving average of the weights "
                    "(decay per step, e.g. 0.995; 0: off)")
@@ -319,7 +436,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(every k-th; quick runs and tests)")
     p.add_argument("--loss-log", type=Path, default=None, metavar="FILE",
                    help="write one JSON line per step: step and the global loss terms "
-                   "(rank 0 under torchrun)")
+                   "(rank 0 under torchrun); an existing one (--overwrite) is replaced at "
+                   "the run's first checkpoint")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu",
                    help="where the model trains (cuda: one GPU per process, LOCAL_RANK under "
                    "torchrun, nccl); validation and checkpoints always on the CPU")
@@ -380,18 +498,29 @@ def check_arguments(a) -> None:
         raise HybridVBError("--bptt needs a model that predicts the camera (viewbirdiformer)")
     if a.bptt and a.device != "cpu":
         raise HybridVBError("--bptt trains in one CPU process (no torchrun, no --device cuda)")
+    if a.model == "transmotion":  # it estimates no camera: no rollout to score or to mix in
+        if a.select == "rollout":
+            raise HybridVBError("--select rollout needs a model that rolls out the camera "
+                                "(viewbirdiformer); TransMotion is chosen on one-step dx")
+        if a.rollout_mix > 0:
+            raise HybridVBError("--rollout-mix needs a model that rolls out the camera "
+                                "(viewbirdiformer); TransMotion trains on the true states")
 
 
-def interrupted_line(out: Path, exc: BaseException, existed: bool, rank: int = 0) -> str:
+def interrupted_line(out: Path, exc: BaseException, existed, rank: int = 0) -> str:
     """The last line of a run stopped by Ctrl-C: the checkpoint kept (its file and step), or
-    that none was written yet (an --overwrite run's old --out left as it was)."""
+    that none was written yet (an --overwrite run's old --out and --loss-log, ``existed``,
+    left as they were: train replaces them at its first checkpoint)."""
     step = getattr(exc, "best_step", None)
     if rank != 0:
         return "interrupted (rank 0 writes the checkpoint)"
     if step is not None:
         return f"interrupted; the best checkpoint so far is kept: {out} (step {step})"
-    return ("interrupted before the first validation; no checkpoint was written yet"
-            + (f" (the existing {out} is left as it was)" if existed else ""))
+    existed = [str(p) for p in existed]
+    return ("interrupted; no checkpoint was written yet"
+            + (f" (the existing {' and '.join(existed)} "
+               f"{'is' if len(existed) == 1 else 'are'} left as "
+               f"{'it was' if len(existed) == 1 else 'they were'})" if existed else ""))
 
 
 def _collective_failure(exc: BaseException, world: int) -> str | None:
@@ -412,26 +541,33 @@ def main(argv=None) -> int:
     quiet_pipe(argv)
     a = build_parser().parse_args(argv)
     where, rank, world = "", 0, 1  # where: "[rank r/W] " in front of errors under torchrun
-    existed = a.out.exists()  # an --overwrite run's old --out: kept until the first validation
+    # an --overwrite run's old --out and --loss-log: kept until it writes its first checkpoint
+    existed = [p for p in (a.out, a.loss_log) if p is not None and p.is_file()]
+    outputs = [(flag, Path(v)) for flag, v in (("--out", a.out), ("--loss-log", a.loss_log))
+               if v is not None]
+    made = []  # the folders of the outputs this run creates: removed again if left empty
+    rc = 0
     try:
         check_arguments(a)  # every option's value, before any data is rendered
-        if a.init:  # a missing or unreadable file, or another model, before the data is made
-            check_init(config_from_args(a))
-        for flag, value in (("--out", a.out), ("--loss-log", a.loss_log)):
-            if value is not None:  # checked before the training, not after it
-                if Path(value).is_dir():
-                    raise HybridVBError(f"{flag} {value}: is a folder; give a file name")
-                if Path(value).exists() and not a.overwrite:
-                    raise HybridVBError(f"{flag} {value}: exists (an earlier run's?); pass "
-                                        "--overwrite to replace it, or give another path")
-                check_writable(Path(value).parent, f"{flag} {value}")
+        # what needs no file first: a refused run makes no folder
+        for flag, value in outputs:
+            if value.is_dir():
+                raise HybridVBError(f"{flag} {value}: is a folder; give a file name")
         if a.out.suffix.lower() not in (".pt", ".pth"):  # a typo'd --out npz / jsonl
             raise HybridVBError(f"--out {a.out}: a checkpoint's name ends in .pt (or .pth); "
                                 f"e.g. --out {a.out.with_suffix('.pt')}")
-        check_distinct([("--out", a.out), ("--loss-log", a.loss_log)],
-                       [("--init", a.init or None)])
+        check_distinct(outputs, [("--init", a.init or None)])  # before --overwrite is asked for
         if a.device == "cuda" and not torch.cuda.is_available():
             raise HybridVBError("--device cuda: this torch build sees no CUDA device")
+        if a.init:  # a missing or unreadable file, or another model, before the data is made
+            check_init(config_from_args(a))
+        for flag, value in outputs:  # checked before the training, not after it
+            if value.exists() and not a.overwrite:
+                raise HybridVBError(f"{flag} {value}: exists (an earlier run's?); pass "
+                                    "--overwrite to replace it, or give another path")
+        for flag, value in outputs:
+            made.append((value.parent, missing_part(value.parent)))
+            check_writable(value.parent, f"{flag} {value}")
         rank, world = distributed.init_from_env(a.device)
         where = f"[rank {rank}/{world}] " if world > 1 else ""
         cfg = config_from_args(a)
@@ -447,23 +583,29 @@ def main(argv=None) -> int:
               loss_log=a.loss_log, device=a.device)
     except NonFiniteLoss as exc:
         print(f"{where}error: {exc}", file=sys.stderr)
-        return 3
+        rc = 3
     except HybridVBError as exc:
         print(f"{where}error: {exc}", file=sys.stderr)
-        return 2
+        rc = 2
+    except OSError as exc:  # a write train() does not name itself
+        print(f"{where}error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        rc = 2
     except (torch.distributed.DistError, RuntimeError) as exc:
         msg = _collective_failure(exc, world)
         if msg is None:
             raise
         print(f"{where}error: distributed training failed (another rank failed or timed out): "
               f"{msg}", file=sys.stderr)
-        return 4
+        rc = 4
     except KeyboardInterrupt as exc:
         print(f"{where}{interrupted_line(a.out, exc, existed, rank)}", file=sys.stderr)
-        return 130
+        rc = 130
     finally:
         distributed.cleanup()
-    return 0
+    if rc != 0:
+        for folder, top in made:
+            remove_if_empty(folder, top)
+    return rc
 
 
 if __name__ == "__main__":

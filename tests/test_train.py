@@ -1,7 +1,11 @@
 """Training: a short run writes a loadable checkpoint with its config and time; a non-finite
 loss stops with a clear message; the CLI refuses bad arguments in one line."""
 
+import json
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -73,7 +77,7 @@ def test_an_existing_out_or_loss_log_is_refused_unless_overwrite(tmp_path, capsy
     # the first validation writes --out: a run started by mistake would replace a trained,
     # calibrated model minutes in
     for name in ("--out", "--loss-log"):
-        old = tmp_path / f"old{name}"
+        old = tmp_path / f"old{name}.pt"
         old.write_text("an earlier run's")
         argv = ["--scene", "hotel", "--split", "intra", "--out", str(tmp_path / "x.pt"),
                 "--loss-log", str(tmp_path / "x.jsonl"), "--steps", "1"]
@@ -147,6 +151,13 @@ def no_render(monkeypatch):
     (["--max-sequences", "-1"], "--max-sequences must be positive (leave it out for all), got -1"),
     (["--bptt", "3", "--model", "transmotion"],
      "--bptt needs a model that predicts the camera (viewbirdiformer)"),
+    # TransMotion has no rollout: both were ignored without a word
+    (["--model", "transmotion", "--select", "rollout"],
+     "--select rollout needs a model that rolls out the camera (viewbirdiformer); "
+     "TransMotion is chosen on one-step dx"),
+    (["--model", "transmotion", "--rollout-mix", "0.5"],
+     "--rollout-mix needs a model that rolls out the camera (viewbirdiformer); TransMotion "
+     "trains on the true states"),
 ])
 def test_each_bad_value_is_named_before_any_rendering(tmp_path, capsys, no_render, bad, said):
     out = tmp_path / "m.pt"
@@ -200,8 +211,7 @@ def test_ctrl_c_says_what_was_kept(tmp_path, tiny, monkeypatch, capsys):
     argv = ARGV + ["--out", str(out), "--steps", "5", "--eval-every", "2"]
     _interrupt_at(monkeypatch, 1)  # before the first validation: nothing written
     assert T.main(argv) == 130
-    assert capsys.readouterr().err == ("interrupted before the first validation; no "
-                                       "checkpoint was written yet\n")
+    assert capsys.readouterr().err == "interrupted; no checkpoint was written yet\n"
     assert not out.exists()
     _interrupt_at(monkeypatch, 4)  # after the validation of step 2
     assert T.main(argv) == 130
@@ -210,7 +220,139 @@ def test_ctrl_c_says_what_was_kept(tmp_path, tiny, monkeypatch, capsys):
     assert load_checkpoint(out)[3]["step"] == 2
     _interrupt_at(monkeypatch, 1)  # --overwrite: the earlier file stays until a validation
     assert T.main(argv + ["--overwrite"]) == 130
-    assert capsys.readouterr().err == ("interrupted before the first validation; no "
-                                       f"checkpoint was written yet (the existing {out} is "
-                                       "left as it was)\n")
+    assert capsys.readouterr().err == ("interrupted; no checkpoint was written yet (the "
+                                       f"existing {out} is left as it was)\n")
     assert load_checkpoint(out)[3]["step"] == 2
+    # ... and so does its --loss-log (it was truncated at the start, the message said it was
+    # left as it was)
+    old_log = tmp_path / "m.jsonl"
+    old_log.write_text("the earlier run's log\n")
+    _interrupt_at(monkeypatch, 1)
+    assert T.main(argv + ["--overwrite", "--loss-log", str(old_log)]) == 130
+    assert capsys.readouterr().err == ("interrupted; no checkpoint was written yet (the "
+                                       f"existing {out} and {old_log} are left as they were)\n")
+    assert old_log.read_text() == "the earlier run's log\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.jsonl", "m.pt"]  # no temp left
+    _interrupt_at(monkeypatch, 4)  # past the first checkpoint: the new log replaces the old
+    assert T.main(argv + ["--overwrite", "--loss-log", str(old_log)]) == 130
+    capsys.readouterr()
+    lines = old_log.read_text().splitlines()
+    assert [json.loads(x)["step"] for x in lines] == [1, 2, 3]
+
+
+@pytest.fixture
+def tiny_parts(monkeypatch, tiny):
+    monkeypatch.setattr(T, "part_sequences", lambda cfg, part: list(
+        tiny[0] if part == "train" else tiny[1]))
+
+
+DIVERGE = ARGV + ["--lr", "1e30", "--steps", "1", "--no-reproj-loss"]  # val score NaN
+
+
+def test_no_finite_validation_score_writes_nothing(tmp_path, tiny_parts, capsys):
+    # with --overwrite the final meta rewrite reloaded the OLD --out and saved its weights
+    # under the new config, exit 0; without it: "--checkpoint fresh.pt: no such file"
+    fresh = tmp_path / "new" / "fresh.pt"
+    assert T.main(DIVERGE + ["--out", str(fresh)]) == 3
+    assert capsys.readouterr().err == ("error: no validation score was finite (1 validation, "
+                                       "the last at step 1: score nan); no checkpoint written; "
+                                       "lower --lr or check the data\n")
+    assert not (tmp_path / "new").exists()  # nor the folder made for it
+    old, log = tmp_path / "old.pt", tmp_path / "old.jsonl"
+    assert T.main(ARGV + ["--out", str(old)]) == 0
+    capsys.readouterr()
+    before = old.read_bytes()
+    log.write_text("old log\n")
+    assert T.main(DIVERGE + ["--out", str(old), "--loss-log", str(log), "--overwrite"]) == 3
+    assert capsys.readouterr().err == (
+        "error: no validation score was finite (1 validation, the last at step 1: score nan); "
+        f"no checkpoint written (the existing {old} and {log} left as they were); lower --lr "
+        "or check the data\n")
+    assert old.read_bytes() == before and log.read_text() == "old log\n"
+
+
+def test_every_save_holds_the_runs_record(tmp_path, tiny_parts, monkeypatch, capsys):
+    # subset / steps / train_minutes reached the meta only in the final rewrite: an
+    # interrupted run's checkpoint had none of them
+    out = tmp_path / "m.pt"
+    _interrupt_at(monkeypatch, 4)
+    assert T.main(ARGV + ["--out", str(out), "--steps", "5", "--eval-every", "2",
+                          "--max-sequences", "2"]) == 130
+    capsys.readouterr()
+    meta = load_checkpoint(out)[3]
+    assert meta["step"] == 2 and meta["steps"] == 2 and meta["stopped_by"] is None
+    assert meta["subset"] is True and meta["train_sequences"] == 2
+    assert meta["train_minutes"] > 0 and meta["train_frames"] > 0
+
+
+def test_a_budget_stop_before_the_warm_up_is_said_and_recorded(tmp_path, tiny_parts, capsys):
+    out = tmp_path / "m.pt"  # --minutes ends the run after its first step
+    assert T.main(ARGV + ["--out", str(out), "--steps", "100", "--minutes", "1e-9"]) == 0
+    err = capsys.readouterr().err
+    assert err == ("warning: stopped by --minutes 1e-09 at step 1 of 100, before the warm-up "
+                   "ended at step 30 (--steps x 0.3): it trained without the reprojection loss "
+                   "(lambda2); give fewer --steps or more --minutes\n")
+    meta = load_checkpoint(out)[3]
+    assert (meta["stopped_by"], meta["steps"], meta["warmup_step"],
+            meta["warmup_cut_short"]) == ("minutes", 1, 30, True)
+    assert T.main(ARGV + ["--out", str(out), "--overwrite"]) == 0  # stopped by --steps
+    assert capsys.readouterr().err == ""
+    meta = load_checkpoint(out)[3]
+    assert (meta["stopped_by"], meta["warmup_cut_short"]) == ("steps", False)
+    # nothing switches on at the warm-up's end of such a run: no warning
+    assert T.main(ARGV + ["--out", str(out), "--overwrite", "--steps", "100", "--minutes",
+                          "1e-9", "--no-reproj-loss"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_warmup_step_is_the_first_step_of_lambda2():
+    from hybrid_vb.model.losses import Criterion
+
+    for n in (1, 3, 7, 10, 6000, 6001):
+        cfg = TrainConfig(max_steps=n)
+        w = T.warmup_step(cfg)
+        crit = Criterion(cfg)
+        assert crit.weights(w / n)["proj"] > 0
+        assert w == 1 or crit.weights((w - 1) / n)["proj"] == 0
+
+
+def test_an_unwritable_loss_log_is_one_line(tmp_path, tiny_parts, capsys):
+    if not Path("/dev/full").exists():
+        pytest.skip("needs /dev/full")
+    out = tmp_path / "m.pt"
+    assert T.main(ARGV + ["--out", str(out), "--loss-log", "/dev/full", "--overwrite"]) == 2
+    assert capsys.readouterr().err == ("error: --loss-log /dev/full: cannot be written (No "
+                                       "space left on device); no checkpoint was written\n")
+    assert not out.exists()
+
+
+def test_a_checkpoint_that_cannot_be_written_is_one_line(tmp_path):
+    # a file-size limit fails the real write as a full disk does; it was a RuntimeError
+    # traceback from torch's inline_container
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "m.pt"
+    code = ("import resource, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (60000, 60000)); "
+            "from hybrid_vb.train import main; sys.exit(main(sys.argv[1:]))")
+    r = subprocess.run([sys.executable, "-c", code, *ARGV, "--out", str(out),
+                        "--max-sequences", "1"], capture_output=True, text=True, cwd=root,
+                       env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin",
+                            "PYTHONDONTWRITEBYTECODE": "1"}, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr == (f"error: --out {out}: cannot be written (File too large); no "
+                        "checkpoint was written\n")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_refused_runs_make_no_folder_and_ask_for_the_right_fix(tmp_path, capsys, no_render):
+    # the suffix was checked after --out's folders were made
+    out = tmp_path / "nofolder" / "sub" / "o.txt"
+    assert T.main(ARGV + ["--out", str(out)]) == 2
+    assert capsys.readouterr().err.startswith(f"error: --out {out}: a checkpoint's name ends")
+    assert not (tmp_path / "nofolder").exists()
+    # --out over --init asked for --overwrite, which check_distinct then refused
+    init = tmp_path / "init.pt"
+    init.write_text("x")
+    assert T.main(ARGV + ["--out", str(init), "--init", str(init)]) == 2
+    assert capsys.readouterr().err == (f"error: --out: {init} is also --init, which it would "
+                                       "overwrite; give another path\n")

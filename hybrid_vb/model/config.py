@@ -77,7 +77,9 @@ class TrainConfig:
     bptt_sequences: int = 160  # sequences re-rolled at each refresh (windows come from them)
     cameras: int = 0  # render train / val with this many random cameras (0: the default one)
     camera_seed: int = 1000  # their draw (data.render.random_cameras)
-    select: str = "score"  # checkpoint choice: "score" (one-step + 0.1 rollout) or "rollout"
+    # checkpoint choice: "score" (os_dx + 5 os_dr + os_dt + 0.1 (ro_dx + ro_dt)) or "rollout"
+    # (ro_dx + ro_dt); train_steps.validation_metrics
+    select: str = "score"
     init: str = ""  # checkpoint whose weights training starts from ("" : random init)
     # exponential moving average of the weights, decay per step (0: off); validation and the
     # checkpoint then use the averaged weights, training goes on with the live ones
