@@ -210,6 +210,11 @@ def _held_interrupt():
         os.kill(os.getpid(), signal.SIGINT)
 
 
+#: the same, for the callers outside this module (train: a checkpoint written and the step it
+#: says it kept)
+held_interrupt = _held_interrupt
+
+
 def _mp_context():
     import multiprocessing
 

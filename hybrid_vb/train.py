@@ -56,6 +56,7 @@ from .model.config import ModelConfig, TrainConfig
 from .model.dataset import FrameDataset, perturb_inputs, select_rows
 from .model.losses import Criterion
 from .npzio import check_distinct, check_writable, missing_part, remove_if_empty
+from .parallel import held_interrupt
 from .train_data import every_kth, part_sequences, refresh_rollout_states
 from .train_data import part_cameras as part_cameras  # re-exported: tests and scripts
 from .train_data import split_sequences as split_sequences
@@ -293,11 +294,13 @@ def train(cfg: TrainConfig, out: Path, quiet: bool = False, train_seqs=None, val
                 vm["step"] = step
                 history.append(vm)
                 if math.isfinite(vm["score"]) and vm["score"] < best["score"]:
-                    write_checkpoint(cpu_net, meta_now(vm, step))
-                    best, best_net = dict(vm), copy.deepcopy(cpu_net)  # what was written
-                    if log_tmp is not None:  # the run has a checkpoint: its log replaces
-                        os.replace(log_tmp, loss_log)  # the old one
-                        log_tmp = None
+                    # Ctrl-C held: the file written and what the run says it kept agree
+                    with held_interrupt():
+                        write_checkpoint(cpu_net, meta_now(vm, step))
+                        best, best_net = dict(vm), copy.deepcopy(cpu_net)  # what was written
+                        if log_tmp is not None:  # the run has a checkpoint: its log replaces
+                            os.replace(log_tmp, loss_log)  # the old one
+                            log_tmp = None
                 if not quiet:
                     bar.write(" ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}"
                                        for k, v in vm.items()))
