@@ -291,3 +291,52 @@ def test_every_checkpoint_is_checked_before_any_is_rewritten(tmp_path, capsys):
         captured = capsys.readouterr()
         assert captured.err == f"error: {said}\n" and not captured.out
         assert good.read_bytes() == before
+
+
+def test_a_calibration_that_cannot_be_written_prints_what_it_fitted(tmp_path):
+    """A full disk (here a file-size limit, which fails the real write the same way) once gave
+    a RuntimeError traceback from torch after the work, the fitted values lost."""
+    import json
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from hybrid_vb.estimator import DEFAULT_CHECKPOINT
+
+    root = Path(__file__).resolve().parents[1]
+    ck = tmp_path / "m.pt"
+    shutil.copy(DEFAULT_CHECKPOINT, ck)
+    before = ck.read_bytes()
+    code = ("import resource, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (60000, 60000)); "
+            "from hybrid_vb.calibration.cli import main; sys.exit(main(sys.argv[1:]))")
+    r = subprocess.run([sys.executable, "-c", code, str(ck), "--only", "yaw-drift",
+                        "--max-sequences", "1"], capture_output=True, text=True, cwd=root,
+                       env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin",
+                            "PYTHONDONTWRITEBYTECODE": "1"}, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr == (f"error: {ck}: cannot be written (File too large); the checkpoint is "
+                        "unchanged (the calibration fitted is printed above)\n")
+    assert ck.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["m.pt"]
+    last = r.stdout.strip().splitlines()[-1]
+    assert last.startswith(f"{ck}: fitted, not saved: ")
+    fitted = json.loads(last.split(": fitted, not saved: ", 1)[1])
+    assert fitted["smoother"]["yaw_drift_sigma"] > 0 and "smoother_one_step" in fitted
+
+
+def test_a_check_deep_in_the_work_names_the_checkpoint(tmp_path, capsys):
+    # calibration's catch-all printed a bare ValueError ("dictionary update sequence element
+    # #0 ...") without the file
+    import torch
+
+    from hybrid_vb.calibration.cli import main
+    from hybrid_vb.estimator import DEFAULT_CHECKPOINT
+
+    ck = tmp_path / "m.pt"
+    blob = torch.load(DEFAULT_CHECKPOINT, weights_only=True)
+    blob["calibration"]["smoother"]["window"] = -3  # a value the config takes, the work not
+    torch.save(blob, ck)
+    rc = main([str(ck), "--only", "yaw-drift", "--max-sequences", "1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith(f"error: {ck}: ") and err.count("\n") == 1, err

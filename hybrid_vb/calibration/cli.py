@@ -6,6 +6,7 @@ from .run import (
     CALIBRATION_CAMERA_SEED,
     NOT_A_SMOOTHER_MODEL,
     RENDERS_FROM,
+    NotSaved,
     calibrate_checkpoint,
 )
 
@@ -24,6 +25,15 @@ def chosen_line(path, calib: dict, only: str | None, had: bool) -> str:
     told = "replaced in" if had else "written into"
     return (f"{path}: chosen {', '.join(parts)}; the {what} {told} the checkpoint (in place; "
             f"all of it: python scripts/checkpoint_table.py {path})")
+
+
+def fitted_line(path, calib: dict) -> str:
+    """The smoother settings a calibration fitted, as one line of strict JSON, for a run that
+    could not write them into ``path`` (a full disk): nothing computed is lost."""
+    from ..npzio import json_text
+
+    keep = {k: calib[k] for k in ("smoother", "smoother_one_step") if k in calib}
+    return f"{path}: fitted, not saved: {json_text(keep, indent=None)}"
 
 
 def interrupted_line(checkpoints, done) -> str:
@@ -107,14 +117,28 @@ def main(argv=None) -> int:
             check_writable(Path(ck).parent, str(ck))
         backend = parallel.from_args(a)
         for ck in a.checkpoints:
-            calib = calibrate_checkpoint(ck, a.max_sequences,
-                                         log=lambda m, ck=ck: print(f"{ck}: {m}"),
-                                         only=a.only, jobs=backend, cameras=a.cameras,
-                                         camera_seed=a.camera_seed, drift_mode=a.drift_mode)
+            try:
+                calib = calibrate_checkpoint(ck, a.max_sequences,
+                                             log=lambda m, ck=ck: print(f"{ck}: {m}"),
+                                             only=a.only, jobs=backend, cameras=a.cameras,
+                                             camera_seed=a.camera_seed,
+                                             drift_mode=a.drift_mode)
+            except NotSaved as exc:  # the work is done: what it fitted, before the error
+                print(fitted_line(ck, exc.calibration))
+                raise HybridVBError(f"{exc} (the calibration fitted is printed above)"
+                                    + (f"; calibrated and rewritten before: "
+                                       f"{', '.join(map(str, done))}" if done else "")) from None
+            except (HybridVBError, ValueError) as exc:  # deep in the work: said with the file
+                said = str(exc)
+                raise HybridVBError(said if said.startswith(str(ck)) else
+                                    f"{ck}: {said}") from None
             done.append(ck)
             print(chosen_line(ck, calib, a.only, had[ck]))
-    except (HybridVBError, ValueError) as exc:
+    except HybridVBError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a read or write the steps above do not name themselves
+        print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(interrupted_line(a.checkpoints, done), file=sys.stderr)

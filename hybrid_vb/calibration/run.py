@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import HybridVBError
 from ..sequence import Sequence
 from ..smoother import SmootherConfig
 from .candidates import (
@@ -202,5 +203,17 @@ def calibrate_checkpoint(path, max_sequences: int | None = None, log=print,
         report[f"{only}_fitted_on"] = where  # data is recorded beside it
         where = {}
     calib = {**calib, "smoother": cfg.to_dict(), "report": report, **where}
-    save_checkpoint(path, model, tcfg, calibration=calib, meta=meta)
+    try:
+        save_checkpoint(path, model, tcfg, calibration=calib, meta=meta)
+    except OSError as exc:  # a full disk: atomic, the file is as it was; the work is not lost
+        raise NotSaved(path, calib, exc.strerror or type(exc).__name__) from None
     return calib
+
+
+class NotSaved(HybridVBError):
+    """The calibration of ``path`` was fitted but could not be written into it (the file is
+    as it was): ``calibration`` holds what was fitted, for the caller to print."""
+
+    def __init__(self, path, calibration: dict, why: str):
+        super().__init__(f"{path}: cannot be written ({why}); the checkpoint is unchanged")
+        self.path, self.calibration = path, calibration
