@@ -17,7 +17,10 @@
   second side by side (:mod:`hybrid_vb.bench_scaleout`).
 
 The crowd is synthetic (N pedestrians kept in view of a camera walking through them), the
-network and the smoother are the real ones. Timings on a shared machine are noisy: compare
+network and the smoother are the real ones. A row on which the refine failed on some frames
+(the smoother fell back to the network: a damaged or diverged checkpoint) says so in its last
+cell and under its table, and is warned about; so is a checkpoint without a smoother
+calibration, as smooth warns. Timings on a shared machine are noisy: compare
 rows of one run, not across runs.
 """
 
@@ -35,8 +38,8 @@ import numpy as np
 from . import geometry as geo
 from .cli_text import ArgumentParser, plain
 from .data.render import CameraConfig
-from .errors import ConfigError
-from .npzio import check_writable, json_text, write_text_atomic
+from .errors import HybridVBError
+from .npzio import check_writable, json_text, missing_part, remove_if_empty, write_text_atomic
 from .sequence import Sequence
 
 
@@ -95,12 +98,14 @@ def latency(est, n_peds: int, window: int, frames: int) -> dict:
     tot = run.timing["smoother_ms"][warm] + run.timing["covariance_ms"][warm]
     out["update_plus_cov_ms"] = (float(np.median(tot)), float(np.percentile(tot, 95)))
     out["failed"] = int(run.refine_failed.sum())
+    out["frames"] = int(len(run.refine_failed))  # the smoother's frames, the failed among them
     return out
 
 
 def throughput(est, repeats: int = 3) -> float:
     """Frames per second of the batched one-step network evaluation (the model's forward over
-    all frames of the Students intra test part, sorted into batches by track count)."""
+    all frames of the Students intra test part, sorted into batches by track count); NaN when
+    the network fails on them (a NaN-weight mirror-averaged model's Cholesky)."""
     import torch
 
     from .data.render import RenderConfig, render_scene
@@ -114,10 +119,17 @@ def throughput(est, repeats: int = 3) -> float:
     with torch.inference_mode():
         for _ in range(repeats):
             t0 = time.perf_counter()
-            for inp in batches:
-                est.model(inp)
+            try:
+                for inp in batches:
+                    est.model(inp)
+            except torch.linalg.LinAlgError:
+                return float("nan")
             best = max(best, len(ds) / (time.perf_counter() - t0))
     return best
+
+
+def _fps(v: float) -> str:
+    return f"{v:,.0f}" if np.isfinite(v) else "n/a (the network fails on those frames)"
 
 
 def memory(est, T: int = 1000, n_peds: int = 80) -> dict:
@@ -172,7 +184,8 @@ def stream_latency(est, n_peds: int, frames: int, between: int = 9) -> dict:
     def stats(v):
         return (float(np.median(v)), float(np.percentile(v, 95)))
 
-    return {"keyframe_ms": stats(key), "between_ms": stats(mid), "failed": int(failed)}
+    return {"keyframe_ms": stats(key), "between_ms": stats(mid), "failed": int(failed),
+            "frames": int(seq.T)}
 
 
 def stream_memory(est, frames: int = 10_000, n_peds: int = 5) -> dict:
@@ -264,21 +277,57 @@ def main(argv=None) -> int:
     if a.checkpoint is not None and (a.only_scaleout or a.only_inputs):
         p.error("--checkpoint times a model; --only-scaleout and --only-inputs time the "
                 "shipped one and the input corrections")
+    made = missing_part(a.out)  # what of --out this run creates: removed if left empty
+    try:
+        rc = _main(a, argv)
+    except HybridVBError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        rc = 2
+    if rc != 0:
+        remove_if_empty(a.out, made)
+    return rc
+
+
+class TablesNotWritten(HybridVBError):
+    """A table could not be written to ``--out`` (a full disk); it is printed already."""
+
+
+def _write_tables(a, files: dict) -> None:
+    """``{name: text}`` into ``--out``, each atomically; a failed write is one line (the
+    tables are printed before: nothing measured is lost)."""
+    for name, text in files.items():
+        try:
+            write_text_atomic(a.out / name, text)
+        except OSError as exc:
+            raise TablesNotWritten(f"--out {a.out}: cannot write {name} ("
+                                   f"{exc.strerror or type(exc).__name__}); the tables are "
+                                   "printed above") from None
+
+
+def _failed_note(what: str, failed: int, frames: int) -> str:
+    """The line under a table whose refine failed on some frames (the smoother fell back to
+    the network: its timings are not those of a working smoother); "" when none failed."""
+    if not failed:
+        return ""
+    return (f"the refine failed on {failed} of {frames} frames of {what} (the smoother fell "
+            "back to the network there: those timings are not a working smoother's; a "
+            "damaged or diverged checkpoint?)")
+
+
+def _main(a, argv) -> int:
     import torch
 
     from .smooth import Estimator
 
-    try:  # before the minutes of measuring, not after them
-        check_writable(a.out, f"--out {a.out}")
-        if a.only_scaleout:
-            return _scaleout_main(a, argv)
-        if a.only_inputs:
-            return _inputs_main(a, argv)
-        torch.set_num_threads(1)
-        est = Estimator(a.checkpoint)
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    check_writable(a.out, f"--out {a.out}")  # before the minutes of measuring, not after
+    if a.only_scaleout:
+        return _scaleout_main(a, argv)
+    if a.only_inputs:
+        return _inputs_main(a, argv)
+    torch.set_num_threads(1)
+    est = Estimator(a.checkpoint)
+    if not est.calibrated:  # as smooth warns: default noise, other work per update
+        print(f"warning: {est.uncalibrated_note}", file=sys.stderr)
     rows = []
     text = [f"Machine: {machine()}  \nCommand: `python -m hybrid_vb.bench "
             f"{' '.join(argv if argv is not None else sys.argv[1:])}`".rstrip(), ""]
@@ -292,8 +341,15 @@ def main(argv=None) -> int:
                 rows.append({"n": n, "window": w, **r})
                 cells = [f"{r[k][0]:.1f} / {r[k][1]:.1f}" for k in
                          ("network_ms", "smoother_ms", "covariance_ms", "update_plus_cov_ms")]
+                if r["failed"]:
+                    cells[-1] += f" (refine failed on {r['failed']} of {r['frames']} frames)"
                 lines.append(f"| {n} | {w} | " + " | ".join(cells) + " |")
                 print(lines[-1], file=sys.stderr)
+        failed = _failed_note("the latency rows", sum(r["failed"] for r in rows),
+                              sum(r["frames"] for r in rows))
+        if failed:
+            lines += ["", f"**Warning: {failed}.**"]
+            print(f"warning: {failed}", file=sys.stderr)
         # the one-step protocol runs its own model (smooth --protocol one-step); the rollout
         # model, mirror-averaged, predicts each frame and its mirror (twice the rows per batch)
         from .estimator import default_checkpoint
@@ -301,12 +357,15 @@ def main(argv=None) -> int:
         one = est if a.checkpoint else Estimator(default_checkpoint("one-step"))
         fps = throughput(one)
         fps_model = throughput(est) if one is not est else fps
+        if not (np.isfinite(fps) and np.isfinite(fps_model)):
+            print("warning: the network fails on the throughput row's frames (a linear "
+                  "algebra error; a damaged or diverged checkpoint?)", file=sys.stderr)
         mem = memory(est, a.memory_frames)
-        also = (f"; {fps_model:,.0f} frames/s with {est.path.name}, the rollout model"
+        also = (f"; {_fps(fps_model)} frames/s with {est.path.name}, the rollout model"
                 + (" (mirror-averaged: each frame and its mirror)"
                    if est.train_cfg.model.mirror_average else "")) if one is not est else ""
         text += [*lines, "",
-                 f"Batched one-step network throughput: {fps:,.0f} frames/s with "
+                 f"Batched one-step network throughput: {_fps(fps)} frames/s with "
                  f"{one.path.name} (all frames of the Students intra test part, batches of "
                  f"1,024 sorted by track count, best of 3, 1 thread){also}.", "",
                  f"Memory, {a.memory_frames}-frame 80-pedestrian sequence, refine-on "
@@ -324,8 +383,15 @@ def main(argv=None) -> int:
         r = stream_latency(est, n, a.stream_frames)
         stream_rows.append({"n": n, **r})
         lines.append(f"| {n} | {r['keyframe_ms'][0]:.1f} / {r['keyframe_ms'][1]:.1f} | "
-                     f"{r['between_ms'][0]:.2f} / {r['between_ms'][1]:.2f} |")
+                     f"{r['between_ms'][0]:.2f} / {r['between_ms'][1]:.2f}"
+                     + (f" (refine failed on {r['failed']} of {r['frames']} keyframes)"
+                        if r["failed"] else "") + " |")
         print(lines[-1], file=sys.stderr)
+    failed = _failed_note("the streaming rows", sum(r["failed"] for r in stream_rows),
+                          sum(r["frames"] for r in stream_rows))
+    if failed:
+        lines += ["", f"**Warning: {failed}.**"]
+        print(f"warning: {failed}", file=sys.stderr)
     smem = stream_memory(est, a.stream_memory_frames)
     text += [*lines, "",
              f"Memory of a {smem['frames']:,}-frame stream ({smem['n_peds']} pedestrians, "
@@ -336,8 +402,7 @@ def main(argv=None) -> int:
     text = "\n".join(text)
     print(text)
     name = "bench_stream" if a.only_stream else "bench"
-    write_text_atomic(a.out / f"{name}.md", text + "\n")
-    write_text_atomic(a.out / f"{name}.json", json_text(report))
+    _write_tables(a, {f"{name}.md": text + "\n", f"{name}.json": json_text(report)})
     return 0
 
 
@@ -348,9 +413,8 @@ def _inputs_main(a, argv) -> int:
     text = (f"Machine: {machine()}  \nCommand: `python -m hybrid_vb.bench "
             f"{' '.join(argv if argv is not None else sys.argv[1:])}`\n\n{markdown(rows)}")
     print(text)
-    write_text_atomic(a.out / "bench_inputs.md", text + "\n")
-    write_text_atomic(a.out / "bench_inputs.json",
-                      json_text({"machine": machine(), "rows": rows}))
+    _write_tables(a, {"bench_inputs.md": text + "\n",
+                      "bench_inputs.json": json_text({"machine": machine(), "rows": rows})})
     return 0
 
 
@@ -363,9 +427,8 @@ def _scaleout_main(a, argv) -> int:
             f"`python -m hybrid_vb.bench {' '.join(argv if argv is not None else sys.argv[1:])}`"
             f"\n\n{markdown(r)}")
     print(text)
-    write_text_atomic(a.out / "bench_scaleout.md", text + "\n")
-    write_text_atomic(a.out / "bench_scaleout.json",
-                      json_text({"machine": machine(), **r}))
+    _write_tables(a, {"bench_scaleout.md": text + "\n",
+                      "bench_scaleout.json": json_text({"machine": machine(), **r})})
     return 0
 
 
