@@ -318,7 +318,9 @@ def main(argv=None) -> int:
     p.add_argument("--odometry", choices=("none", "wheel", "gyro"), default="none",
                    help="refine table: add simulated odometry to the test sequences (as "
                    "'data build --odometry'); rows for dead reckoning and the hybrid without "
-                   "odometry are added, and the tables are written as table_refine_<kind> "
+                   "odometry are added, and the tables are written as <table>_<kind>.md and "
+                   ".json: table_refine_<kind> with --table refine, table_network_<kind> "
+                   "with --table network, table_<kind> with --table both, the default "
                    "(default: none)")
     p.add_argument("--odometry-seed", type=int, default=0,
                    help="with --odometry: the simulated readings' seed (default 0)")
@@ -348,8 +350,10 @@ def main(argv=None) -> int:
 
 def _check_checkpoints(a) -> None:
     """``--checkpoints`` is a folder holding a model the table reads (a one-line
-    :class:`ConfigError` if not); a warning, as ``smooth`` gives, for each refine-table model
-    without a smoother calibration."""
+    :class:`ConfigError` if not), every model it reads loads (a damaged one failed when its
+    row was reached, the rows computed before it lost) and each refine-table model drives the
+    smoother; a warning, as ``smooth`` gives, for each refine-table model without a smoother
+    calibration."""
     from .estimator import is_calibrated, uncalibrated_note
     from .model.checkpoint import load_checkpoint
 
@@ -365,11 +369,21 @@ def _check_checkpoints(a) -> None:
                           f"reads by name is there ({', '.join(sorted(wanted)[:4])}, ...); "
                           "evaluate reads the shipped names (rename yours, or score "
                           "smooth --checkpoint's results with python -m hybrid_vb.score)")
-    if a.table in ("refine", "both"):
-        for name in sorted({_refine_checkpoint(a.refine_model, s) for s in TRAIN_SCENES}):
-            ck = a.checkpoints / name
-            if ck.is_file() and not is_calibrated(load_checkpoint(ck, name="--checkpoints")[2]):
-                print(f"warning: {uncalibrated_note(ck)}", file=sys.stderr)
+    refine = ({_refine_checkpoint(a.refine_model, s) for s in TRAIN_SCENES}
+              if a.table in ("refine", "both") else set())
+    uncalibrated = []
+    for name in sorted(wanted):  # each loaded once, a fraction of a second each
+        ck = a.checkpoints / name
+        if not ck.is_file():
+            continue
+        model, _, calib, _ = load_checkpoint(ck, name="--checkpoints")
+        if name in refine and not getattr(model, "predicts_camera", True):
+            raise ConfigError(f"--checkpoints {ck}: a TransMotion model estimates no camera; "
+                              "the refine table needs a ViewBirdiformer checkpoint")
+        if name in refine and not is_calibrated(calib):
+            uncalibrated.append(ck)
+    for ck in uncalibrated:
+        print(f"warning: {uncalibrated_note(ck)}", file=sys.stderr)
 
 
 def _run(a, argv) -> int:
@@ -384,7 +398,8 @@ def _run(a, argv) -> int:
     try:
         _check_checkpoints(a)  # first: a refused run makes no --out folder
         check_writable(a.out, f"--out {a.out}")  # before the hour of work, not after it
-        backend = parallel.from_args(a)
+        # a bad --ray address: now, not at the refine table's first row
+        backend = parallel.from_args(a, check=a.table in ("refine", "both"))
         for cond in a.conditions:
             for proto in a.protocols:
                 key = f"{proto}/{cond}"

@@ -54,6 +54,18 @@ class Backend:
     def serial(self) -> bool:
         return self.ray is None and self.jobs == 1
 
+    def check(self) -> None:
+        """What can be checked of ``--ray`` without starting the work, as a one-line
+        :class:`ConfigError`: Ray is installed and a ``HOST:PORT`` (``ray://HOST:PORT``)
+        address is well formed and accepts a connection. ``auto`` (the running cluster) and
+        ``local`` (started here) are left to the first run: only ``ray.init`` can tell, and it
+        starts or joins a cluster, which is not cheap."""
+        if self.ray is None:
+            return
+        _import_ray()
+        if self.ray not in ("auto", "local"):
+            _check_reachable(self.ray)
+
     def describe(self) -> str:
         if self.ray is not None:
             n = f"{self.jobs} workers" if self.jobs > 1 else "one worker per CPU"
@@ -81,9 +93,14 @@ def add_arguments(p, what: str = "sequences") -> None:
                    "(pip install -e '.[ray]') on every node")
 
 
-def from_args(a) -> Backend:
-    """The backend of parsed ``--jobs`` / ``--ray`` arguments (:class:`ConfigError` if bad)."""
-    return Backend(jobs=a.jobs, ray=a.ray)
+def from_args(a, check: bool = False) -> Backend:
+    """The backend of parsed ``--jobs`` / ``--ray`` arguments (:class:`ConfigError` if bad;
+    with ``check`` also :meth:`Backend.check`, for a command that works long before its first
+    task is handed out)."""
+    backend = Backend(jobs=a.jobs, ray=a.ray)
+    if check:
+        backend.check()
+    return backend
 
 
 @dataclass(frozen=True)

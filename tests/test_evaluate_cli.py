@@ -96,3 +96,70 @@ def test_a_row_that_pooled_fewer_sequences_is_named():
     assert E._counts_line(rows) == ("\n\nTest sequences per scene: hotel 3, eth 2 (odometry "
                                     "alone: hotel 1, eth 2).")
     assert E._counts_line({"x": {"hotel": {"note": "n/a"}}}) == ""
+
+
+def test_every_checkpoint_the_table_reads_is_checked_before_the_work(tmp_path, capsys,
+                                                                      monkeypatch):
+    # a damaged network-table model failed when its row was reached, the rows computed
+    # before it discarded
+    folder = tmp_path / "cks"
+    folder.mkdir()
+    shutil.copy(E.CK_DIR / "tm_i_hotel_noisy.pt", folder / "tm_i_hotel_noisy.pt")
+    bad = folder / "abl_noreproj_hotel_noisy.pt"  # a later row than TransMotion-I's
+    bad.write_bytes(DEFAULT_CHECKPOINT.read_bytes()[:5000])
+
+    def render(*args):
+        raise AssertionError("test data rendered before the checkpoints were checked")
+
+    monkeypatch.setattr(E, "test_sequences", render)
+    out = tmp_path / "res"
+    argv = ["--table", "network", "--max-sequences", "1", "--protocols", "one-step",
+            "--conditions", "ideal", "--checkpoints", str(folder), "--out", str(out)]
+    assert E.main(argv) == 2
+    assert capsys.readouterr().err == (f"error: --checkpoints {bad}: not a readable checkpoint "
+                                       "(not a file torch.save wrote, or a damaged or "
+                                       "truncated one)\n")
+    assert not out.exists()
+    # a TransMotion model under a refine-table name: refused now, not at its row
+    tm = tmp_path / "tm"
+    tm.mkdir()
+    shutil.copy(E.CK_DIR / "tm_i_hotel_noisy.pt", tm / E.REFINE_DEFAULT)
+    assert E.main(QUICK + ["--checkpoints", str(tm), "--out", str(out)]) == 2
+    assert capsys.readouterr().err == (f"error: --checkpoints {tm / E.REFINE_DEFAULT}: a "
+                                       "TransMotion model estimates no camera; the refine table "
+                                       "needs a ViewBirdiformer checkpoint\n")
+
+
+def test_a_ray_address_that_takes_no_connection_is_refused_before_the_work(tmp_path, capsys,
+                                                                           monkeypatch):
+    import socket
+
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+
+    def render(*args):
+        raise AssertionError("test data rendered before --ray was checked")
+
+    monkeypatch.setattr(E, "test_sequences", render)
+    out = tmp_path / "res"
+    assert E.main(QUICK + ["--ray", f"127.0.0.1:{port}", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: --ray 127.0.0.1:{port}: cannot reach 127.0.0.1:{port} (")
+    assert err.count("\n") == 1 and not out.exists()
+    from hybrid_vb.calibration.cli import main as calibration_main
+
+    ck = tmp_path / "m.pt"
+    shutil.copy(DEFAULT_CHECKPOINT, ck)
+    assert calibration_main([str(ck), "--ray", f"127.0.0.1:{port}"]) == 2
+    got = capsys.readouterr()
+    assert got.out == "" and got.err.startswith(f"error: --ray 127.0.0.1:{port}: cannot reach")
+
+
+def test_the_odometry_help_names_the_files_written(capsys):
+    with pytest.raises(SystemExit):
+        E.main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    # with the default --table both the tables are table_<kind>.md / .json
+    assert "table_<kind> with --table both, the default" in text
+    assert "table_refine_<kind> with --table refine" in text

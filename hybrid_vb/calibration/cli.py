@@ -101,6 +101,9 @@ def main(argv=None) -> int:
         p.error(f"--camera-seed must be >= 0, got {a.camera_seed}")
     done = []  # the checkpoints calibrated and rewritten
     try:
+        # a bad --ray address or no Ray at all: before the minutes of work, not at the
+        # first candidate
+        backend = parallel.from_args(a, check=True)
         from ..estimator import is_calibrated
         from ..model.checkpoint import load_checkpoint
 
@@ -115,7 +118,6 @@ def main(argv=None) -> int:
                 raise HybridVBError(f"{ck}: no calibration to keep (--only {a.only}); "
                                     "calibrate it fully first")
             check_writable(Path(ck).parent, str(ck))
-        backend = parallel.from_args(a)
         for ck in a.checkpoints:
             try:
                 calib = calibrate_checkpoint(ck, a.max_sequences,
