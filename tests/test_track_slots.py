@@ -55,4 +55,9 @@ def test_retired_keys_beyond_the_cap_are_forgotten_oldest_first(monkeypatch):
     assert ts.take_forgotten() == [(-1, nodes[-1]), (-2, nodes[-2])]
     assert list(ts.retired) == [-3, -4, -5]
     assert ts.slot(-4) == 0 and ts.node[0] == nodes[-4]  # kept: its node back
-    assert ts.slot(-1) == 1 and ts.node[1] != nodes[-1] or nodes[-1] not in ts._reserved
+    # forgotten: -1 comes back afresh, a new slot and a free node (not one of the nodes still
+    # reserved for -3 and -5, nor -4's), and its old node is no longer reserved
+    assert ts.slot(-1) == 1
+    assert -1 not in ts.retired and ts._reserved == {nodes[-3], nodes[-5]}
+    assert ts.node[1] not in {nodes[-3], nodes[-4], nodes[-5]}
+    assert len(set(ts.node)) == len(ts.node) == 2
