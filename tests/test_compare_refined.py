@@ -2,9 +2,12 @@
 the same files, and one-line errors (not tracebacks) for the folders a user mixes up."""
 
 import importlib.util
+import re
 import shutil
 from pathlib import Path
 
+import gtsam
+import numpy as np
 import pytest
 
 from hybrid_vb.smooth import main as smooth_main
@@ -33,6 +36,44 @@ def test_a_table_of_two_runs(runs, capsys):
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith("| scene (sequences) | dx new / old |")
     assert out[-1].startswith("| pooled (1) | x")
+
+
+def _mean_errors(result, seq):
+    """dx and dt of one result file, straight from FORMAT.md's definitions: the ground truth
+    moved into the first camera's frame with gtsam.Pose2, then mean distances over the observed
+    entries (positions) and over t >= 1 (camera)."""
+    first = gtsam.Pose2(*seq["gt_camera"][0])
+    obs = np.isfinite(seq["boxes"][..., 0])
+    dx = []
+    for t, n in zip(*np.nonzero(obs)):
+        p, g = result["positions"][t, n], seq["gt_positions"][t, n]
+        if np.all(np.isfinite(p)) and np.all(np.isfinite(g)):
+            dx.append(np.linalg.norm(p - first.transformTo(g)))
+    dt = []
+    for t in range(1, len(result["camera"])):
+        c = first.between(gtsam.Pose2(*seq["gt_camera"][t]))
+        if np.isfinite(result["camera"][t, 0]):
+            dt.append(np.hypot(*(result["camera"][t, :2] - [c.x(), c.y()])))
+    return np.mean(dx), np.mean(dt)
+
+
+def test_the_table_numbers_against_the_result_files(runs, capsys):
+    """The pooled row's ratios, recomputed from the two result files and the sequence (one
+    sequence: the bootstrap interval is the point itself; no sequence to leave out)."""
+    assert compare.main([str(runs / "on"), str(runs / "off"), str(runs / "seq")]) == 0
+    row = capsys.readouterr().out.splitlines()[-1]
+    seq = np.load(runs / "seq" / "hotel_ideal.npz")
+    new = _mean_errors(np.load(runs / "on" / "hotel_ideal.result.npz"), seq)
+    old = _mean_errors(np.load(runs / "off" / "hotel_ideal.result.npz"), seq)
+    ratio = [a / b for a, b in zip(new, old)]
+    assert abs(ratio[0] - 1) > 0.01 and abs(ratio[1] - 1) > 0.01  # the two runs differ
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[0] == "pooled (1)"
+    for cell, r in zip(cells[1:3], ratio):
+        got = [float(x) for x in re.findall(r"-?\d+\.\d+", cell)]
+        assert got == pytest.approx([r, r, r], abs=6e-4), cell
+    below = ["1 of 1" if a < b else "0 of 1" for a, b in zip(new, old)]
+    assert cells[3] == "; ".join(below) and cells[4] == "xnan; xnan"
 
 
 @pytest.mark.parametrize("args, said", [
