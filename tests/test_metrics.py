@@ -6,10 +6,10 @@ import pytest
 from hybrid_vb import geometry as geo
 from hybrid_vb.data import render as R
 from hybrid_vb.metrics import (
-    CHI2_95_2DOF,
     ErrorTerms,
     error_terms,
     gt_in_first_camera,
+    position_nees,
     ratio_interval,
     summarize,
 )
@@ -91,13 +91,34 @@ def test_nees_closed_form(seq):
     cov2 = cov.copy()
     cov2[..., 1, 1] = 0.001  # NEES = 0.25 + 90 > 5.991
     assert summarize(error_terms(seq, cam, pos + e, "rollout", positions_cov=cov2))["in95"] == 0
+
+
+def test_nees_and_in95_with_a_correlated_covariance(seq):
+    """A correlated per-entry covariance C = L L^T: errors e = L w, so e^T C^-1 e = |w|^2
+    exactly (the known NEES); w ~ N(0, I) makes e ~ N(0, C), and in95 must be 0.95 within a
+    binomial tolerance (4 standard deviations over the pooled entries)."""
+    cam, pos = gt_in_first_camera(seq)
     rng = np.random.default_rng(5)
+    use = seq.observed & np.isfinite(pos[..., 0])
+    # a hand-made error: whitened (1, -2), NEES 5, for a covariance with a cross term
     L = np.array([[0.3, 0.0], [0.2, 0.1]])
     C = L @ L.T
-    z = rng.standard_normal((20000, 2))
-    nees = np.sum((np.linalg.inv(L) @ (z @ L.T).T).T ** 2, axis=1)
-    assert np.mean(nees <= CHI2_95_2DOF) == pytest.approx(0.95, abs=0.01)
-    assert C.shape == (2, 2)
+    np.testing.assert_allclose(position_nees((L @ [1.0, -2.0])[None], C[None], np.ones(1, bool)),
+                               [5.0], rtol=1e-12)
+    draws, total = [], 0
+    for _ in range(200):
+        Ls = np.linalg.cholesky(np.broadcast_to(C, pos.shape + (2,)) * rng.uniform(
+            0.5, 2.0, pos.shape[:2])[..., None, None])  # a different scale per entry
+        w = rng.standard_normal(pos.shape)
+        e = (Ls @ w[..., None])[..., 0]
+        terms = error_terms(seq, cam, pos + e, "rollout", positions_cov=Ls @ Ls.swapaxes(-1, -2))
+        np.testing.assert_allclose(terms.nees, np.sum(w * w, axis=-1)[use], rtol=1e-9)
+        draws.append(terms)
+        total += int(use.sum())
+    m = summarize(draws)
+    tol = 4 * np.sqrt(0.95 * 0.05 / total)
+    assert total > 5000 and m["in95"] == pytest.approx(0.95, abs=tol)
+    assert m["nees_mean"] == pytest.approx(2.0, abs=4 * 2 / np.sqrt(total))  # chi2(2): var 4
 
 
 def test_pooling_is_over_entries(seq):
