@@ -7,11 +7,9 @@ import torch
 
 from hybrid_vb import geometry as geo
 
-RNG = np.random.default_rng(20261212)
 
-
-def random_poses(n):
-    return np.column_stack([RNG.uniform(-20, 20, (n, 2)), RNG.uniform(-np.pi, np.pi, n)])
+def random_poses(rng, n):
+    return np.column_stack([rng.uniform(-20, 20, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
 
 
 def as_pose2(p):
@@ -23,7 +21,8 @@ def pose_vec(P):
 
 
 def test_compose_between_inverse_match_gtsam():
-    a, b = random_poses(50), random_poses(50)
+    rng = np.random.default_rng(1)
+    a, b = random_poses(rng, 50), random_poses(rng, 50)
     comp, betw, inv = geo.pose_compose(a, b), geo.pose_between(a, b), geo.pose_inverse(a)
     for i in range(50):
         A, B = as_pose2(a[i]), as_pose2(b[i])
@@ -33,7 +32,8 @@ def test_compose_between_inverse_match_gtsam():
 
 
 def test_transform_to_from_match_gtsam():
-    poses, pts = random_poses(50), RNG.uniform(-30, 30, (50, 2))
+    rng = np.random.default_rng(2)
+    poses, pts = random_poses(rng, 50), rng.uniform(-30, 30, (50, 2))
     to, fr = geo.transform_to(poses, pts), geo.transform_from(poses, pts)
     for i in range(50):
         P = as_pose2(poses[i])
@@ -43,23 +43,26 @@ def test_transform_to_from_match_gtsam():
 
 
 def test_broadcast_pose_over_points():
-    poses, pts = random_poses(4), RNG.uniform(-5, 5, (4, 7, 2))
+    rng = np.random.default_rng(3)
+    poses, pts = random_poses(rng, 4), rng.uniform(-5, 5, (4, 7, 2))
     out = geo.transform_to(poses[:, None, :], pts)
     assert out.shape == (4, 7, 2)
     np.testing.assert_allclose(out[2, 3], as_pose2(poses[2]).transformTo(pts[2, 3]), atol=1e-12)
 
 
 def test_wrap_angle_range():
-    a = RNG.uniform(-50, 50, 1000)
+    rng = np.random.default_rng(4)
+    a = rng.uniform(-50, 50, 1000)
     w = geo.wrap_angle(a)
     assert np.all(w >= -np.pi) and np.all(w < np.pi)
     np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
 
 
 def test_rotate_cov_world_matches_explicit_jacobian():
+    rng = np.random.default_rng(5)
     # Body-frame perturbation xi maps to world (x, y, yaw) perturbation blkdiag(R, 1) xi.
-    pose = random_poses(1)[0]
-    A = RNG.standard_normal((3, 3))
+    pose = random_poses(rng, 1)[0]
+    A = rng.standard_normal((3, 3))
     cov = A @ A.T
     B = np.eye(3)
     B[:2, :2] = geo.rot2(pose[2])
@@ -72,9 +75,10 @@ def test_rotate_cov_world_matches_explicit_jacobian():
 
 
 def test_projection_matches_pinhole_definition():
+    rng = np.random.default_rng(6)
     K = np.array([[400.0, 0, 320], [0, 410.0, 240], [0, 0, 1]])
-    p = np.column_stack([RNG.uniform(1, 20, 30), RNG.uniform(-10, 10, 30)])
-    h, cam_h = RNG.uniform(1.5, 1.9, 30), 1.6
+    p = np.column_stack([rng.uniform(1, 20, 30), rng.uniform(-10, 10, 30)])
+    h, cam_h = rng.uniform(1.5, 1.9, 30), 1.6
     uv = geo.project_half_height(p, h, cam_h, K)
     X, Y, Z = -p[:, 1], cam_h - h / 2, p[:, 0]
     np.testing.assert_allclose(uv[:, 0], 400 * X / Z + 320, atol=1e-12)
@@ -85,18 +89,20 @@ def test_projection_matches_pinhole_definition():
 
 
 def test_backprojection_round_trips():
+    rng = np.random.default_rng(7)
     K = np.array([[369.5, 0, 640], [0, 369.5, 360], [0, 0, 1]])
-    p = np.column_stack([RNG.uniform(0.6, 25, 40), RNG.uniform(-15, 15, 40)])
+    p = np.column_stack([rng.uniform(0.6, 25, 40), rng.uniform(-15, 15, 40)])
     h = 1.7
     uv = geo.project_half_height(p, h, 1.6, K)
     np.testing.assert_allclose(geo.backproject_box_centre(uv, h, 1.6, K), p, rtol=1e-10)
-    box = geo.box_from_ground(p, RNG.uniform(1.5, 1.9, 40), 0.5, 1.6, K)
+    box = geo.box_from_ground(p, rng.uniform(1.5, 1.9, 40), 0.5, 1.6, K)
     np.testing.assert_allclose(geo.backproject_foot(box, 1.6, K), p, rtol=1e-10)
 
 
 @pytest.mark.parametrize("name", ["pose_compose", "pose_between"])
 def test_numpy_equals_torch_pose_ops(name):
-    a, b = random_poses(20), random_poses(20)
+    rng = np.random.default_rng(8)
+    a, b = random_poses(rng, 20), random_poses(rng, 20)
     f = getattr(geo, name)
     out_t = f(torch.tensor(a), torch.tensor(b))
     assert isinstance(out_t, torch.Tensor)
@@ -104,7 +110,8 @@ def test_numpy_equals_torch_pose_ops(name):
 
 
 def test_numpy_equals_torch_point_ops_and_grad():
-    poses, pts = random_poses(10), RNG.uniform(-10, 10, (10, 2))
+    rng = np.random.default_rng(9)
+    poses, pts = random_poses(rng, 10), rng.uniform(-10, 10, (10, 2))
     K = np.array([[369.5, 0, 640], [0, 369.5, 360], [0, 0, 1]])
     tp = torch.tensor(poses, requires_grad=True)
     tq = torch.tensor(pts)
@@ -129,31 +136,42 @@ def test_numpy_equals_torch_point_ops_and_grad():
     lo[:, 2] -= eps
     fd = (geo.transform_to(hi, pts).sum(-1) - geo.transform_to(lo, pts).sum(-1)) / (2 * eps)
     np.testing.assert_allclose(tp.grad[:, 2].numpy(), fd, rtol=1e-7, atol=1e-7)
-    ang = torch.tensor(RNG.uniform(-10, 10, 5))
+    ang = torch.tensor(rng.uniform(-10, 10, 5))
     np.testing.assert_allclose(geo.wrap_angle(ang).numpy(), geo.wrap_angle(ang.numpy()),
                                atol=1e-12)
     np.testing.assert_allclose(geo.rot2(ang).numpy(), geo.rot2(ang.numpy()), atol=1e-12)
 
 
 def test_ego_covariance_to_pose2_tangent_first_order():
-    """Perturbing the vector [dx, dy, dyaw] by d moves Logmap(ego^-1 (ego + d)) by M d."""
-    ego = np.array([0.5, -0.1, 0.4])
-    E = gtsam.Pose2(*ego)
-    eps = 1e-6
-    J = np.column_stack([(E.localCoordinates(gtsam.Pose2(*(ego + eps * e))) -
-                          E.localCoordinates(gtsam.Pose2(*(ego - eps * e)))) / (2 * eps)
-                         for e in np.eye(3)])
-    A = RNG.standard_normal((3, 3))
-    C = A @ A.T
-    np.testing.assert_allclose(geo.ego_cov_to_tangent(ego, C), J @ C @ J.T, atol=1e-8)
-    np.testing.assert_allclose(geo.ego_cov_to_tangent(torch.tensor(ego), torch.tensor(C)).numpy(),
-                               geo.ego_cov_to_tangent(ego, C), atol=1e-12)
+    """Perturbing the vector [dx, dy, dyaw] by d moves Logmap(ego^-1 (ego + d)) by M d: the
+    central-difference Jacobian J of gtsam's localCoordinates, at seeded random ego-motions
+    (either sign of yaw, up to +-pi), gives J C J^T; batched == one by one; torch == numpy."""
+    rng = np.random.default_rng(10)
+    egos = np.column_stack([rng.uniform(-2, 2, (20, 2)), rng.uniform(-np.pi, np.pi, 20)])
+    covs = []
+    for ego in egos:
+        E = gtsam.Pose2(*ego)
+        eps = 1e-6
+        J = np.column_stack([(E.localCoordinates(gtsam.Pose2(*(ego + eps * e))) -
+                              E.localCoordinates(gtsam.Pose2(*(ego - eps * e)))) / (2 * eps)
+                             for e in np.eye(3)])
+        A = rng.standard_normal((3, 3))
+        C = A @ A.T
+        covs.append(C)
+        np.testing.assert_allclose(geo.ego_cov_to_tangent(ego, C), J @ C @ J.T, atol=1e-8)
+    covs = np.array(covs)
+    batched = geo.ego_cov_to_tangent(egos, covs)
+    np.testing.assert_allclose(batched, [geo.ego_cov_to_tangent(e, c) for e, c in zip(egos, covs)],
+                               atol=1e-12)
+    np.testing.assert_allclose(geo.ego_cov_to_tangent(torch.tensor(egos), torch.tensor(covs))
+                               .numpy(), batched, atol=1e-12)
 
 
 def test_pose_log_exp_interpolate_match_gtsam():
-    a, b = random_poses(40), random_poses(40)
+    rng = np.random.default_rng(11)
+    a, b = random_poses(rng, 40), random_poses(rng, 40)
     a[:5, 2] = 0.0  # the small-angle branch
-    s = RNG.uniform(-0.5, 1.5, 40)
+    s = rng.uniform(-0.5, 1.5, 40)
     log, interp = geo.pose_log(a), geo.pose_interpolate(a, b, s)
     for i in range(40):
         A, B = as_pose2(a[i]), as_pose2(b[i])
@@ -170,13 +188,14 @@ def test_pose_log_exp_interpolate_match_gtsam():
 
 
 def test_relative_to_next_matches_gtsam_and_the_numerical_jacobian():
+    rng = np.random.default_rng(13)
     # a point and its covariance in camera t - 1's frame, into camera t's (= ego in t - 1's):
     # the point by gtsam's transformTo, the covariance J C J^T with J the central-difference
     # Jacobian of that map
     for _ in range(20):
-        ego = np.concatenate([RNG.uniform(-1, 1, 2), RNG.uniform(-np.pi, np.pi, 1)])
-        p = RNG.uniform(-10, 10, 2)
-        A = RNG.normal(size=(2, 2))
+        ego = np.concatenate([rng.uniform(-1, 1, 2), rng.uniform(-np.pi, np.pi, 1)])
+        p = rng.uniform(-10, 10, 2)
+        A = rng.normal(size=(2, 2))
         C = A @ A.T + 0.01 * np.eye(2)
         q, qc = geo.relative_to_next(ego, p, C)
         T = as_pose2(ego)
