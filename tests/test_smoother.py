@@ -322,6 +322,53 @@ def test_frozen_factors_stay_close_to_full_relinearisation(seq):
         assert np.linalg.norm(exact.point(t, n) - fast.point(t, n)) < 0.1
 
 
+def _transform_to_jacobian(pose: gtsam.Pose2, point) -> np.ndarray:
+    """(2, 5): gtsam's own Jacobians of ``pose.transformTo(point)`` w.r.t. the pose's tangent
+    and the point, side by side."""
+    H1, H2 = np.zeros((2, 3), order="F"), np.zeros((2, 2), order="F")
+    pose.transformTo(np.asarray(point, dtype=np.float64), H1, H2)
+    return np.hstack([H1, H2])
+
+
+def test_one_frame_window_covariances_against_closed_forms():
+    """A window of one frame: a camera prior (world axes) at a seeded random pose and a point
+    prior. The prior's body-frame noise must be J_w C J_w^T, J_w the central-difference
+    Jacobian of gtsam's localCoordinates w.r.t. a world (x, y, yaw) perturbation; the joint
+    marginal is then block diagonal, so est.cam_cov = C (+ gauge), est.pos_cov = the point's,
+    and est.rel_cov = H J H^T with H from finite differences of transformTo (and gtsam's
+    Jacobians agree with it)."""
+    rng = np.random.default_rng(31)
+    g = 1e-6
+    for _ in range(10):
+        pose = np.r_[rng.uniform(-10, 10, 2), rng.uniform(-np.pi, np.pi)]
+        point = pose[:2] + rng.uniform(-8, 8, 2)
+        A, B = rng.normal(size=(3, 3)), rng.normal(size=(2, 2))
+        C, Cp = 0.1 * A @ A.T + 0.01 * np.eye(3), 0.2 * B @ B.T + 0.01 * np.eye(2)
+        sm = WindowSmoother(SmootherConfig(gauge_sigma=g), np.eye(3), 1.6)
+        sm.add_frame(0, pose, {0: point}, {}, {}, None, cam_prior_cov=C)
+        sm.add_point_prior(0, 0, point, Cp)
+        P, eps = gtsam.Pose2(*pose), 1e-6
+        Jw = np.column_stack([(P.localCoordinates(gtsam.Pose2(*(pose + eps * e)))
+                               - P.localCoordinates(gtsam.Pose2(*(pose - eps * e)))) / (2 * eps)
+                              for e in np.eye(3)])
+        (prior,) = [f.factor for f in sm.factors if isinstance(f.factor, gtsam.PriorFactorPose2)]
+        body = Jw @ C @ Jw.T + g**2 * np.eye(3)
+        np.testing.assert_allclose(prior.noiseModel().covariance(), body, rtol=1e-7, atol=1e-12)
+        sm.optimize()
+        est = sm.estimate(0)
+        np.testing.assert_allclose(est.cam_cov, C + g**2 * np.eye(3), rtol=1e-7, atol=1e-12)
+        np.testing.assert_allclose(est.pos_cov[0], Cp, rtol=1e-7, atol=1e-12)
+
+        def rel(d):  # transformTo at the pose retracted by d[:3] (tangent), the point + d[3:]
+            return P.retract(d[:3]).transformTo(point + d[3:])
+
+        H = np.column_stack([(rel(eps * e) - rel(-eps * e)) / (2 * eps) for e in np.eye(5)])
+        np.testing.assert_allclose(_transform_to_jacobian(P, point), H, atol=1e-7)
+        J = np.zeros((5, 5))
+        J[:3, :3], J[3:, 3:] = body, Cp
+        np.testing.assert_allclose(est.rel_cov[0], H @ J @ H.T, rtol=1e-6, atol=1e-12)
+
+
 def test_covariances_match_gtsam_marginals_in_world_axes(seq):
     # a looser gauge keeps the information matrix well conditioned for Marginals' Cholesky
     sm, _ = run_window(seq, SmootherConfig(window=6, relin_frames=None, pixel_sigma=1.0,
@@ -339,9 +386,7 @@ def test_covariances_match_gtsam_marginals_in_world_axes(seq):
         # relative covariance by first-order propagation of the joint marginal
         keys = gtsam.KeyVector([xkey(t), pkey(t, n)])
         J = marg.jointMarginalCovariance(keys).fullMatrix()
-        a, b = geo.transform_to(sm.pose(t), sm.point(t, n))
-        c, s = np.cos(sm.pose(t)[2]), np.sin(sm.pose(t)[2])
-        H = np.hstack([[[-1, 0, b], [0, -1, -a]], [[c, s], [-s, c]]])
+        H = _transform_to_jacobian(sm.values.atPose2(xkey(t)), sm.values.atPoint2(pkey(t, n)))
         np.testing.assert_allclose(est.rel_cov[n], H @ J @ H.T, rtol=1e-5, atol=1e-12)
     # the root-clique read-out of the smoother's own elimination gives the same (it is made at
     # the last Gauss-Newton linearisation point, hence the looser tolerance)
@@ -843,9 +888,7 @@ def test_relative_covariances_are_the_windows_and_carry_no_drift(model, seq, mon
     for n, c in e.rel_cov.items():
         np.testing.assert_allclose(rcb[t, n], c, rtol=1e-12)
         J = marg.jointMarginalCovariance(gtsam.KeyVector([xkey(t), pkey(t, n)])).fullMatrix()
-        a, b = geo.transform_to(bsm.pose(t), bsm.point(t, n))
-        cc, ss = np.cos(bsm.pose(t)[2]), np.sin(bsm.pose(t)[2])
-        H = np.hstack([[[-1, 0, b], [0, -1, -a]], [[cc, ss], [-ss, cc]]])
+        H = _transform_to_jacobian(bsm.values.atPose2(xkey(t)), bsm.values.atPoint2(pkey(t, n)))
         np.testing.assert_allclose(c, H @ J @ H.T, rtol=1e-6, atol=1e-12)
         np.testing.assert_allclose(rb.extras["rel_positions"][t, n],
                                    geo.transform_to(rb.camera[t], rb.positions[t, n]))
