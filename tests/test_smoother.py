@@ -899,6 +899,51 @@ def test_relative_covariances_are_the_windows_and_carry_no_drift(model, seq, mon
     assert not np.allclose(rs[ok], rc[ok])  # the smoothed reads' own, not the online ones
 
 
+def _rel_cov_by_marginals(sm, f, n):
+    """Track n's covariance relative to camera f from gtsam.Marginals of the window's graph at
+    its values: H J H^T, J the joint marginal of (x_f, p_f,n) and H gtsam's own Jacobians of
+    Pose2.transformTo."""
+    marg = gtsam.Marginals(sm.graph(), sm.values)
+    J = marg.jointMarginalCovariance(gtsam.KeyVector([xkey(f), pkey(f, n)])).fullMatrix()
+    H = _transform_to_jacobian(sm.values.atPose2(xkey(f)), sm.values.atPoint2(pkey(f, n)))
+    return H @ J @ H.T
+
+
+def test_smoothed_relative_covariances_match_gtsam_marginals_at_read_time(model, seq,
+                                                                         monkeypatch):
+    """rel_positions_cov of the fixed-lag smoothed estimate: each frame's, as it leaves the
+    window, equals gtsam.Marginals of the window's graph at that moment (H J H^T with gtsam's
+    transformTo Jacobians), in the result file's columns."""
+    from hybrid_vb import online
+
+    s = short(seq)
+    want = {}
+    real = online.window_reads
+
+    def spy(sm, frames, tracks, clock, covariances):
+        if covariances:
+            for f in frames:
+                for m in sm.tracks[f]:
+                    want[(f, tracks.slot_of[m])] = _rel_cov_by_marginals(sm, f, m)
+        return real(sm, frames, tracks, clock, covariances)
+
+    monkeypatch.setattr(online, "window_reads", spy)
+    cfg = SmootherConfig(pixel_sigma=1.0, drift_sigma=0.8, drift_mode="network", window=4,
+                         gauge_sigma=1e-3)
+    run = hybrid.run_rollout(model, s, cfg, smoothed_cov=True)
+    assert not run.refine_failed.any()
+    raw = {"camera": run.camera, "positions": run.positions, "camera_cov": run.camera_cov,
+           "positions_cov": run.positions_cov}
+    res = hybrid.to_result(s, run, raw, "rollout", "smoothed")
+    rs, online_rc = res.extras["rel_positions_cov"], run.rel_positions_cov
+    assert len(want) > 20 and {f for f, _ in want} == set(range(s.T))
+    assert set(want) == set(zip(*np.nonzero(np.isfinite(rs[..., 0, 0]))))
+    for (f, n), c in want.items():
+        np.testing.assert_allclose(rs[f, n], c, rtol=1e-6, atol=1e-12, err_msg=f"{(f, n)}")
+    # the last frame is read in the same window as its online estimate; the older ones later
+    assert not np.allclose(rs[:-1][np.isfinite(rs[:-1])], online_rc[:-1][np.isfinite(rs[:-1])])
+
+
 def test_unseen_scale_widens_only_the_priors_of_tracks_out_of_view():
     # two tracks seen at frame 0; at frame 1 track 0 has a box, track 1 only the network's
     # prediction: its relative-position and velocity priors are widened by unseen_scale
