@@ -369,6 +369,41 @@ def test_one_frame_window_covariances_against_closed_forms():
         np.testing.assert_allclose(est.rel_cov[0], H @ J @ H.T, rtol=1e-6, atol=1e-12)
 
 
+def test_height_row_sigma_against_the_numerical_derivative_of_the_projected_row():
+    """The row noise a height's uncertainty adds: std times |dv/dh|, dv/dh by central
+    differences of the projected row (geometry.project_point of the point transformTo the
+    camera) at seeded random poses and points; at depths under 0.5 m the derivative at 0.5 m;
+    and add_frame puts hypot(pixel_sigma, that) on the row of the box's reprojection factor."""
+    rng = np.random.default_rng(41)
+    K = np.array([[480.0, 0.0, 320.0], [0.0, 510.0, 240.0], [0.0, 0.0, 1.0]])
+    sm = WindowSmoother(SmootherConfig(huber_k=None, pixel_sigma=1.5), K, 1.6)
+
+    def row(cam, p, h):
+        return geo.project_point(geo.transform_to(cam, p), h, 1.6, K)[1]
+
+    for i in range(12):
+        cam = np.r_[rng.uniform(-5, 5, 2), rng.uniform(-np.pi, np.pi)]
+        rel = np.r_[rng.uniform(0.1, 0.45) if i < 3 else rng.uniform(0.6, 15), rng.uniform(-3, 3)]
+        p = geo.transform_from(cam, rel)
+        h, std, e = rng.uniform(0.7, 1.0), rng.uniform(0.02, 0.2), 1e-5
+        at = p if rel[0] >= 0.5 else geo.transform_from(cam, [0.5, rel[1]])  # the floor
+        dvdh = (row(cam, at, h + e) - row(cam, at, h - e)) / (2 * e)
+        want = np.hypot(1.5, std * dvdh)
+        assert sm._height_row_sigma(1.5, std, cam, p) == pytest.approx(want, rel=1e-7)
+    box = np.array([300.0, 150.0, 340.0, 330.0])
+    for t, (cam, p) in enumerate([(np.zeros(3), np.array([4.0, 0.3])),
+                                  (np.array([1.0, 2.0, 0.8]), np.array([2.0, 5.0]))]):
+        rel = geo.transform_to(cam, p)
+        win = WindowSmoother(SmootherConfig(huber_k=None, pixel_sigma=1.5), K, 1.6)
+        win.add_frame(t, cam, {0: p}, {0: box}, {0: 0.85}, None, cam_prior_cov=np.zeros((3, 3)),
+                      half_height_std={0: 0.1})
+        (f,) = [f.factor for f in win.factors if len(f.factor.keys()) == 2]
+        dvdh = (row(cam, p, 0.85 + 1e-5) - row(cam, p, 0.85 - 1e-5)) / 2e-5
+        np.testing.assert_allclose(f.noiseModel().sigmas(), [1.5, np.hypot(1.5, 0.1 * dvdh)],
+                                   rtol=1e-7)
+        assert rel[0] > 0.5
+
+
 def test_covariances_match_gtsam_marginals_in_world_axes(seq):
     # a looser gauge keeps the information matrix well conditioned for Marginals' Cholesky
     sm, _ = run_window(seq, SmootherConfig(window=6, relin_frames=None, pixel_sigma=1.0,
