@@ -2,6 +2,7 @@
 Marginals, cheirality, frames without boxes, failures that fall back."""
 
 from dataclasses import replace
+from pathlib import Path
 
 import gtsam
 import numpy as np
@@ -977,6 +978,62 @@ def test_smoothed_relative_covariances_match_gtsam_marginals_at_read_time(model,
         np.testing.assert_allclose(rs[f, n], c, rtol=1e-6, atol=1e-12, err_msg=f"{(f, n)}")
     # the last frame is read in the same window as its online estimate; the older ones later
     assert not np.allclose(rs[:-1][np.isfinite(rs[:-1])], online_rc[:-1][np.isfinite(rs[:-1])])
+
+
+def test_odometry_window_covariances_match_gtsam_marginals(model, monkeypatch):
+    """A window with odometry factors (examples/students_wheel.npz, 7 frames; two steps
+    yaw-only: gyro rows) and the yaw-bias variable: at every frame, the reported camera,
+    track and relative covariances against gtsam.Marginals of the window's own graph at its
+    values (the root-clique read-out of the last elimination, and a dedicated elimination at
+    the final values)."""
+    from hybrid_vb.sequence import load_sequence
+    from hybrid_vb.smoother import bkey
+
+    seq = load_sequence(Path(__file__).resolve().parents[1] / "examples" / "students_wheel.npz")
+    seq = seq.first_frames(7)
+    seq.odometry[[2, 4], :2] = np.nan  # the steps 2 -> 3 and 4 -> 5: a gyroscope's reading
+    seen = {}
+    real = WindowSmoother.estimate
+
+    def spy(self, t):  # records only: the run catches what is raised in here
+        est = real(self, t)
+        if t == max(self.tracks):
+            bt, self._bt = self._bt, None
+            fresh = real(self, t)  # a dedicated elimination at the current values
+            self._bt = bt
+            marg = gtsam.Marginals(self.graph(), self.values)
+            X = self.values.atPose2(xkey(t))
+            want = {"cam": geo.rotate_cov_world(marg.marginalCovariance(xkey(t)), X.theta())}
+            for n in self.tracks[t]:
+                J = marg.jointMarginalCovariance(gtsam.KeyVector([xkey(t), pkey(t, n)]))
+                J = J.fullMatrix()
+                H = _transform_to_jacobian(X, self.values.atPoint2(pkey(t, n)))
+                k = self.cfg.rel_seen_scale if n in self._seen[t] else self.cfg.rel_unseen_scale
+                want[n] = (J[3:, 3:], k * H @ J @ H.T)
+            dims = sorted(f.factor.dim() for f in self.factors if bkey() in f.factor.keys()
+                          and isinstance(f.factor, gtsam.CustomFactor))
+            seen[t] = (est, fresh, want, dims, self.cfg.rel_range_px, bt is not None)
+        return est
+
+    monkeypatch.setattr(WindowSmoother, "estimate", spy)
+    # Gauss-Newton to convergence: the last linearisation point is then the final values
+    cfg = SmootherConfig(pixel_sigma=1.0, window=4, gauge_sigma=1e-3, odometry_bias_sigma=0.01,
+                         max_iters=20, step_tol=1e-6)
+    run = hybrid.run_rollout(model, seq, cfg)
+    assert not run.refine_failed.any()
+    assert sorted(seen) == list(range(seq.T))
+    # the odometry factors on the bias of the last window: full readings (3 rows), gyro (1)
+    assert seen[seq.T - 1][3] == [1, 3, 3] and seen[5][3] == [1, 1, 3]
+    for est, fresh, want, _, range_px, root in seen.values():
+        assert range_px == 0.0 and len(want) > 1 and root  # est: from the root clique
+        for e, tol in ((fresh, 1e-6), (est, 1e-5)):
+            def close(a, b):
+                np.testing.assert_allclose(a, b, rtol=tol, atol=tol * np.abs(b).max())
+
+            close(e.cam_cov, want["cam"])
+            for n in e.pos:
+                close(e.pos_cov[n], want[n][0])
+                close(e.rel_cov[n], want[n][1])
 
 
 def test_unseen_scale_widens_only_the_priors_of_tracks_out_of_view():
