@@ -56,12 +56,24 @@ def test_point_factor_jacobians_in_both_modes():
     assert modes == {"walk", "stand"}
 
 
-def test_camera_factor_jacobians():
+def test_camera_factor_jacobians_in_both_modes():
+    """Central differences on the Pose2 tangents at seeded random poses, for walking steps
+    (0.1 - 0.9 m) and standing ones (under 0.03 m, any direction; the error is v / sigma,
+    non-zero), both modes seen."""
     rng = np.random.default_rng(3)
-    for _ in range(30):
+    modes = []
+    for i in range(40):
         T0 = gtsam.Pose2(*rng.uniform(-5, 5, 2).tolist(), float(rng.uniform(-math.pi, math.pi)))
-        T1 = T0.compose(gtsam.Pose2(float(rng.uniform(0.1, 0.9)), float(rng.normal(0, 0.1)),
-                                    float(rng.normal(0, 0.2))))
+        if i % 2:
+            step = [float(rng.uniform(0.1, 0.9)), float(rng.normal(0, 0.1))]
+        else:
+            a = rng.uniform(-math.pi, math.pi)
+            step = (rng.uniform(0.003, 0.03) * np.array([math.cos(a), math.sin(a)])).tolist()
+        T1 = T0.compose(gtsam.Pose2(*step, float(rng.normal(0, 0.3))))
+        d = T0.between(T1)
+        e, _, mode = speed_error(np.array([d.x(), d.y()]), PRIOR)
+        assert np.linalg.norm(e) > 1e-2  # not at a zero of the error
+        modes.append(mode)
         v = gtsam.Values()
         v.insert(X0, T0)
         v.insert(X1, T1)
@@ -71,7 +83,8 @@ def test_camera_factor_jacobians():
             vals.update(key, vals.atPose2(key).retract(d))
         A = f.linearize(v).jacobian()[0]
         num = np.hstack([_num(f, v, X0, 3, up), _num(f, v, X1, 3, up)])
-        np.testing.assert_allclose(A, num, atol=1e-5)
+        np.testing.assert_allclose(A, num, atol=1e-5 * max(1.0, np.abs(num).max()))
+    assert modes.count("stand") == 20 and modes.count("walk") >= 18
 
 
 def test_modes_and_whitening():
