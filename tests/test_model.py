@@ -13,7 +13,11 @@ from hybrid_vb.model.features import FrameInputs, ego_least_squares, relative_st
 from hybrid_vb.model.losses import Criterion
 from hybrid_vb.model.rollout import Engine, one_step, rollout_sequences
 
-torch.manual_seed(0)
+
+@pytest.fixture(autouse=True)
+def _seeded_torch():
+    """Each test starts from the same torch seed, whatever ran before it (no seed at import)."""
+    torch.manual_seed(0)
 
 
 @pytest.fixture(scope="module")
