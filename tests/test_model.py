@@ -153,6 +153,45 @@ def test_ego_least_squares_recovers_exact_motion():
     assert torch.isfinite(cov).all()
 
 
+def _ego_residuals(x, q, m, w, prior_mean, prior_prec):
+    """The whitened residuals of ego_least_squares' problem, stacked: sqrt(w_i) (R(x) q_i +
+    t - m_i) per slot and sqrt(prec) (x - prior_mean) (one batch entry)."""
+    c, s = torch.cos(x[2]), torch.sin(x[2])
+    R = torch.stack([torch.stack([c, -s]), torch.stack([s, c])])
+    r = (q @ R.T + x[:2] - m) * w.sqrt()[:, None]
+    return torch.cat([r.reshape(-1), prior_prec.sqrt() * (x - prior_mean)])
+
+
+def test_ego_least_squares_normal_matrix_against_autograd_jacobians():
+    """At noisy data (seeded) with uneven weights and unused slots: the returned covariance is
+    the inverse of J^T J at the last linearisation point (one iteration: the prior mean), J the
+    autograd Jacobian of the stacked whitened residuals; after enough iterations the estimate
+    zeroes the autograd gradient of the cost and the covariance is (J^T J)^-1 at it."""
+    g = torch.Generator().manual_seed(7)
+    B, N = 4, 7
+    f64 = dict(dtype=torch.float64)
+    q = torch.rand(B, N, 2, generator=g, **f64) * 8 + torch.tensor([1.0, -4.0], **f64)
+    d = torch.cat([torch.rand(B, 2, generator=g, **f64) - 0.5,
+                   torch.rand(B, 1, generator=g, **f64) - 0.5], 1)
+    m = geo.transform_from(d[:, None], q) + 0.3 * torch.randn(B, N, 2, generator=g, **f64)
+    w = torch.rand(B, N, generator=g, **f64) * 4 + 0.5
+    w[:, -2:] = 0.0  # unused slots
+    prior_mean = 0.2 * torch.randn(B, 3, generator=g, **f64)
+    prior_prec = torch.rand(B, 3, generator=g, **f64) * 2 + 0.1
+    for iters in (1, 12):
+        est, cov = ego_least_squares(q, m, w, prior_mean, prior_prec, iters=iters)
+        for b in range(B):
+            args = (q[b], m[b], w[b], prior_mean[b], prior_prec[b])
+            at = prior_mean[b] if iters == 1 else est[b]
+            J = torch.autograd.functional.jacobian(lambda x: _ego_residuals(x, *args), at)
+            r = _ego_residuals(at, *args)
+            assert float(r.norm()) > 0.3  # not at a zero of the residuals
+            torch.testing.assert_close(cov[b], torch.linalg.inv(J.T @ J), rtol=1e-6, atol=1e-12)
+            if iters > 1:
+                grad = J.T @ r  # of 0.5 |r|^2
+                assert float(grad.abs().max()) < 1e-8
+
+
 def test_overfit_tiny_batch(batch):
     ds, _ = batch
     b = ds.batch(np.arange(8))
