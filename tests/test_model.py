@@ -192,6 +192,25 @@ def test_ego_least_squares_normal_matrix_against_autograd_jacobians():
                 assert float(grad.abs().max()) < 1e-8
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_gaussian_nll_against_torch_multivariate_normal(dim):
+    """gaussian_nll = -log N(r; 0, L L^T) - (D / 2) log(2 pi), the density from
+    torch.distributions.MultivariateNormal(scale_tril=L), at seeded random residuals and
+    lower factors (batched)."""
+    from hybrid_vb.model.losses import gaussian_nll
+
+    g = torch.Generator().manual_seed(10 + dim)
+    f64 = dict(dtype=torch.float64)
+    L = torch.tril(torch.randn(6, 5, dim, dim, generator=g, **f64), -1)
+    L = L + torch.diag_embed(torch.rand(6, 5, dim, generator=g, **f64) * 2 + 0.05)
+    r = 2 * torch.randn(6, 5, dim, generator=g, **f64)
+    want = -torch.distributions.MultivariateNormal(torch.zeros(dim, **f64), scale_tril=L) \
+        .log_prob(r) - 0.5 * dim * np.log(2 * np.pi)
+    got = gaussian_nll(r, L)
+    assert got.shape == (6, 5)
+    torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-10)
+
+
 def test_overfit_tiny_batch(batch):
     ds, _ = batch
     b = ds.batch(np.arange(8))
