@@ -271,6 +271,8 @@ def test_every_checkpoint_is_checked_before_any_is_rewritten(tmp_path, capsys):
     # when its turn came, after the files before it were rewritten, and without its name
     import shutil
 
+    import torch
+
     from hybrid_vb.calibration import main
     from hybrid_vb.estimator import DEFAULT_CHECKPOINT
     from hybrid_vb.model import ModelConfig, TrainConfig
@@ -279,6 +281,7 @@ def test_every_checkpoint_is_checked_before_any_is_rewritten(tmp_path, capsys):
     good = shutil.copy(DEFAULT_CHECKPOINT, tmp_path / "vb.pt")
     before = good.read_bytes()
     tm_cfg = ModelConfig(kind="transmotion")
+    torch.manual_seed(0)  # the two models' weights: seeded
     tm = save_checkpoint(tmp_path / "tm.pt", build_model(tm_cfg), TrainConfig(model=tm_cfg))
     bare = save_checkpoint(tmp_path / "bare.pt", build_model(ModelConfig()), TrainConfig())
     for argv, said in (([good, tm, "--max-sequences", "1", "--only", "yaw-drift"],

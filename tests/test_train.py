@@ -171,6 +171,7 @@ def test_an_init_of_another_model_is_refused_before_any_rendering(tmp_path, caps
 
     init = tmp_path / "small.pt"
     small = ModelConfig(d_model=16)
+    torch.manual_seed(0)  # its weights: seeded
     save_checkpoint(init, build_model(small), TrainConfig(model=small))
     assert T.main(ARGV + ["--out", str(tmp_path / "m.pt"), "--init", str(init)]) == 2
     err = capsys.readouterr().err
