@@ -11,6 +11,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import gtsam
 import numpy as np
 import pytest
 
@@ -223,7 +224,83 @@ def test_centres_above_the_horizon_count_only_for_a_model_that_reprojects_them(t
 # --------------------------------------------------------------------------- per-frame errors
 
 
+def _moved_by(A: gtsam.Pose2, cam, cam_cov, pos, pos_cov):
+    """The world moved rigidly by ``A`` (x -> A x), from gtsam: the camera and points mapped,
+    their world-axes covariances J C J^T with J central differences of the maps."""
+    def cam_map(x):
+        m = A.compose(gtsam.Pose2(*x))
+        return np.array([m.x(), m.y(), m.theta()])
+
+    eps = 1e-6
+    Jc = np.column_stack([_pose_diff(cam_map(cam + eps * e), cam_map(cam - eps * e)) / (2 * eps)
+                          for e in np.eye(3)])
+    Jp = np.column_stack([(A.transformFrom(pos + eps * e) - A.transformFrom(pos - eps * e))
+                          / (2 * eps) for e in np.eye(2)])
+    return cam_map(cam), Jc @ cam_cov @ Jc.T, A.transformFrom(pos), Jp @ pos_cov @ Jp.T
+
+
+def _pose_diff(a, b):
+    """a - b for [x, y, yaw], the yaw difference wrapped."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
+    return d
+
+
+def test_reanchored_moves_the_network_estimate_rigidly():
+    """reanchored against gtsam: the world moved by A = last_cam * prev_cam^-1 (the network's
+    camera of t - 1 onto the recorded one); the camera at last_cam * step; covariances
+    J C J^T with J the numerical Jacobians of the rigid maps; at seeded random values."""
+    import torch
+
+    from hybrid_vb.fallback import reanchored
+    from hybrid_vb.model.rollout import State
+
+    rng = np.random.default_rng(17)
+    N = 3
+    for _ in range(6):
+        def state(cam):
+            A = rng.normal(size=(3, 3))
+            P = rng.normal(size=(N, 2, 2))
+            return State(cam=torch.tensor(cam)[None], cam_cov=torch.tensor(A @ A.T)[None],
+                         prev_ego=torch.zeros(1, 3, dtype=torch.float64),
+                         has_prev_ego=torch.ones(1, dtype=torch.bool),
+                         pos=torch.tensor(rng.uniform(-9, 9, (1, N, 2))),
+                         pos_cov=torch.tensor(P @ P.swapaxes(-1, -2) + 0.1 * np.eye(2))[None],
+                         vel=torch.tensor(rng.normal(size=(1, N, 2))),
+                         has_state=torch.ones(1, N, dtype=torch.bool),
+                         has_vel=torch.ones(1, N, dtype=torch.bool),
+                         last_obs=torch.zeros(1, N, dtype=torch.long),
+                         pos_std=torch.zeros(1, N), vel_std=torch.zeros(1, N),
+                         ego_std=torch.zeros(1, 3))
+
+        def pose():
+            return np.r_[rng.uniform(-5, 5, 2), rng.uniform(-np.pi, np.pi)]
+
+        prev, raw = state(pose()), state(pose())
+        last, step = pose(), np.r_[rng.uniform(-1, 1, 2), rng.uniform(-0.5, 0.5)]
+        out = reanchored(raw, prev, last, step)
+        A = gtsam.Pose2(*last).compose(gtsam.Pose2(*prev.cam[0].numpy()).inverse())
+        want_cam = gtsam.Pose2(*last).compose(gtsam.Pose2(*step))
+        np.testing.assert_allclose(_pose_diff(out.cam[0].numpy(), [want_cam.x(), want_cam.y(),
+                                                                 want_cam.theta()]), 0,
+                                   atol=1e-12)
+        c = raw.cam[0].numpy()
+        _, cam_cov, _, _ = _moved_by(A, c, raw.cam_cov[0].numpy(), np.zeros(2), np.eye(2))
+        np.testing.assert_allclose(out.cam_cov[0].numpy(), cam_cov, rtol=1e-7, atol=1e-9)
+        for n in range(N):
+            _, _, p, pc = _moved_by(A, c, np.eye(3), raw.pos[0, n].numpy(),
+                                    raw.pos_cov[0, n].numpy())
+            np.testing.assert_allclose(out.pos[0, n].numpy(), p, atol=1e-9)
+            np.testing.assert_allclose(out.pos_cov[0, n].numpy(), pc, rtol=1e-7, atol=1e-9)
+            np.testing.assert_allclose(out.vel[0, n].numpy(), A.rotation().rotate(
+                raw.vel[0, n].numpy()), atol=1e-12)
+
+
 def test_any_smoother_error_on_a_frame_falls_back_to_the_network(est, monkeypatch):
+    """The failed frame keeps the network's estimate moved rigidly onto the estimate of
+    t - 1 (checked against gtsam, :func:`_moved_by`), plus the frame's drift terms."""
+    from hybrid_vb import online
+
     seq = short(T=10)
     real = hybrid.WindowSmoother.optimize
     calls = {"n": 0}
@@ -234,11 +311,41 @@ def test_any_smoother_error_on_a_frame_falls_back_to_the_network(est, monkeypatc
             raise ZeroDivisionError("a bug deep inside")
         return real(self)
 
+    moves = []
+    real_re = online.reanchored
+
+    def spy(raw, prev, last_cam, step):
+        moves.append((raw, prev.cam[0].double().numpy(), np.array(last_cam), np.array(step)))
+        return real_re(raw, prev, last_cam, step)
+
     monkeypatch.setattr(hybrid.WindowSmoother, "optimize", flaky)
+    monkeypatch.setattr(online, "reanchored", spy)
     run = hybrid.run_rollout(est.model, seq, est.smoother_cfg, smoothed_cov=True)
     assert run.refine_failed.sum() >= 1 and np.isfinite(run.camera).all()
     f = np.flatnonzero(run.refine_failed)
     assert np.isfinite(run.positions[f][seq.observed[f]]).all()
+    assert len(moves) == len(f) == 1
+    (t,), (raw, prev_cam, last_cam, step) = f, moves[0]
+    np.testing.assert_array_equal(last_cam, run.camera[t - 1])
+    A = gtsam.Pose2(*last_cam).compose(gtsam.Pose2(*prev_cam).inverse())
+    d, dy = run.drift_var[t], run.yaw_drift_var[t]
+    assert d > 0
+    cam = gtsam.Pose2(*last_cam).compose(gtsam.Pose2(*step))
+    # (the network's state is float32)
+    np.testing.assert_allclose(_pose_diff(run.camera[t], [cam.x(), cam.y(), cam.theta()]), 0,
+                               atol=1e-6)
+    c = raw.cam[0].double().numpy()
+    _, cam_cov, _, _ = _moved_by(A, c, raw.cam_cov[0].double().numpy(), np.zeros(2), np.eye(2))
+    np.testing.assert_allclose(run.camera_cov[t], cam_cov + np.diag([d, d, dy]), rtol=1e-5,
+                               atol=1e-12)
+    held = np.flatnonzero(np.isfinite(run.positions[t, :, 0]))
+    assert len(held) >= 3
+    for n in held:
+        _, _, p, pc = _moved_by(A, c, np.eye(3), raw.pos[0, n].double().numpy(),
+                                raw.pos_cov[0, n].double().numpy())
+        np.testing.assert_allclose(run.positions[t, n], p, atol=1e-6)
+        np.testing.assert_allclose(run.positions_cov[t, n], pc + d * np.eye(2), rtol=1e-5,
+                                   atol=1e-12)
     res = hybrid.to_result(seq, run, {"camera": run.camera, "camera_cov": run.camera_cov,
                                       "positions": run.positions,
                                       "positions_cov": run.positions_cov}, "rollout")
