@@ -3,6 +3,7 @@ motion-change RMS."""
 
 import numpy as np
 import pytest
+from capped_writes import run_capped  # tests/capped_writes.py
 
 from hybrid_vb import calibration as C
 from hybrid_vb import geometry as geo
@@ -301,23 +302,13 @@ def test_a_calibration_that_cannot_be_written_prints_what_it_fitted(tmp_path):
     a RuntimeError traceback from torch after the work, the fitted values lost."""
     import json
     import shutil
-    import subprocess
-    import sys
-    from pathlib import Path
 
     from hybrid_vb.estimator import DEFAULT_CHECKPOINT
 
-    root = Path(__file__).resolve().parents[1]
     ck = tmp_path / "m.pt"
     shutil.copy(DEFAULT_CHECKPOINT, ck)
     before = ck.read_bytes()
-    code = ("import resource, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
-            "resource.setrlimit(resource.RLIMIT_FSIZE, (60000, 60000)); "
-            "from hybrid_vb.calibration.cli import main; sys.exit(main(sys.argv[1:]))")
-    r = subprocess.run([sys.executable, "-c", code, str(ck), "--only", "yaw-drift",
-                        "--max-sequences", "1"], capture_output=True, text=True, cwd=root,
-                       env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin",
-                            "PYTHONDONTWRITEBYTECODE": "1"}, timeout=300)
+    r = run_capped("hybrid_vb.calibration.cli", [ck, "--only", "yaw-drift", "--max-sequences", "1"])
     assert r.returncode == 2, r.stderr
     assert r.stderr == (f"error: {ck}: cannot be written (File too large); the checkpoint is "
                         "unchanged (the calibration fitted is printed above)\n")

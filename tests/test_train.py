@@ -3,12 +3,11 @@ loss stops with a clear message; the CLI refuses bad arguments in one line."""
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from capped_writes import run_capped  # tests/capped_writes.py
 
 from hybrid_vb import train as T
 from hybrid_vb.data.render import RenderConfig, render_scene
@@ -330,15 +329,8 @@ def test_an_unwritable_loss_log_is_one_line(tmp_path, tiny_parts, capsys):
 def test_a_checkpoint_that_cannot_be_written_is_one_line(tmp_path):
     # a file-size limit fails the real write as a full disk does; it was a RuntimeError
     # traceback from torch's inline_container
-    root = Path(__file__).resolve().parents[1]
     out = tmp_path / "m.pt"
-    code = ("import resource, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
-            "resource.setrlimit(resource.RLIMIT_FSIZE, (60000, 60000)); "
-            "from hybrid_vb.train import main; sys.exit(main(sys.argv[1:]))")
-    r = subprocess.run([sys.executable, "-c", code, *ARGV, "--out", str(out),
-                        "--max-sequences", "1"], capture_output=True, text=True, cwd=root,
-                       env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin",
-                            "PYTHONDONTWRITEBYTECODE": "1"}, timeout=300)
+    r = run_capped("hybrid_vb.train", [*ARGV, "--out", out, "--max-sequences", "1"])
     assert r.returncode == 2, r.stderr
     assert r.stderr == (f"error: --out {out}: cannot be written (File too large); no "
                         "checkpoint was written\n")
