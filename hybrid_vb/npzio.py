@@ -12,6 +12,7 @@ from __future__ import annotations
 import errno
 import io
 import os
+import stat
 import tempfile
 import zipfile
 from pathlib import Path
@@ -93,8 +94,12 @@ def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray],
 def write_atomic(path: str | os.PathLike, write, binary: bool = False) -> Path:
     """Call ``write(fh)`` on a temporary file in ``path``'s folder (created if missing), then
     put it in place with ``os.replace``: an interrupted run never leaves half a file (only a
-    hidden ``.NAME.*.tmp`` after a hard kill). Returns the path."""
+    hidden ``.NAME.*.tmp`` after a hard kill). A file already there keeps its permission bits
+    and a symbolic link stays a link (its target is rewritten); a new file gets the usual
+    ``0o666`` less the umask. Returns the path."""
     path = Path(path)
+    if path.is_symlink():
+        path = Path(os.path.realpath(path))
     _no_file_in_the_way(path.parent, str(path))
     made = [d for d in (path.parent, *path.parent.parents) if not d.exists()]
     try:
@@ -107,7 +112,7 @@ def write_atomic(path: str | os.PathLike, write, binary: bool = False) -> Path:
         with (os.fdopen(fd, "wb") if binary else
               os.fdopen(fd, "w", encoding="utf-8", newline="\n")) as fh:
             write(fh)
-        os.chmod(tmp, 0o644)
+        os.chmod(tmp, _mode_for(path))
         os.replace(tmp, path)
     except BaseException as exc:
         if os.path.exists(tmp):
@@ -117,6 +122,16 @@ def write_atomic(path: str | os.PathLike, write, binary: bool = False) -> Path:
             raise _naming(exc, path, tmp) from None
         raise
     return path
+
+
+def _mode_for(path: Path) -> int:
+    """The permission bits a rewrite of ``path`` keeps, or a new file's (0o666 less the umask)."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
 
 
 def _remove_empty(folders: list[Path]) -> None:
