@@ -22,11 +22,16 @@ def ellipse_xy(mean: np.ndarray, cov: np.ndarray, k: float = 2.0, n: int = 48) -
 
 def plot_result(seq: Sequence, res: Result, path: Path, camera_ellipses: int = 4,
                 name: str | None = None) -> Path:
-    """Write a PNG (atomically) of :func:`draw_result`'s figure; returns ``path``. A result
-    made from other inputs than ``seq`` (its ``input_digest``) is refused
-    (:class:`~hybrid_vb.errors.ConfigError`, one line)."""
+    """Write a PNG (atomically) of :func:`draw_result`'s figure; returns ``path``. A ``path``
+    not ending in ``.png`` (any case) and a result made from other inputs than ``seq`` (its
+    ``input_digest``) are refused (:class:`~hybrid_vb.errors.ConfigError`, one line) before
+    any drawing."""
+    from .errors import ConfigError
     from .input_digest import check_made_from
 
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise ConfigError(f"{path}: a plot is written as a PNG; give a name ending in .png")
     check_made_from(res, seq, "result", name or "the sequence")
     import matplotlib
 

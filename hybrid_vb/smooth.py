@@ -263,6 +263,9 @@ def _check_outputs(args, jobs: list[Job]) -> None:
     if args.animate is not None and args.animate.suffix.lower() != ".gif":
         raise ConfigError(f"--animate {args.animate}: an animation is written as a GIF; give "
                           "a name ending in .gif")
+    if args.plot is not None and args.plot.suffix.lower() != ".png":
+        raise ConfigError(f"--plot {args.plot}: a plot is written as a PNG; give a name "
+                          "ending in .png")
     for flag, kind in (("plot", "FILE.png"), ("animate", "FILE.gif"), ("json", "FILE.json")):
         path = getattr(args, flag)
         if path is not None and path.is_dir():  # found only after the work otherwise

@@ -1,12 +1,13 @@
 """The Python file API answers a user's slips in one line: ``Estimator.run`` given a path, a
 ``refine`` string, an ``estimate`` its protocol cannot give, the one-step protocol without
-ground truth; ``plot_result`` over another file's sequence; ``load_result`` with a
-documented extra of the wrong shape."""
+ground truth; ``plot_result`` over another file's sequence or to a name not ending in .png;
+``load_result`` with a documented extra of the wrong shape."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from hybrid_vb.errors import ConfigError, FormatError
 from hybrid_vb.sequence import load_result, load_sequence, save_result
@@ -50,6 +51,14 @@ def test_plot_result_refuses_another_files_result(est, hotel, tmp_path):
         plot_result(other, res, tmp_path / "p.png", name="students")
     assert not (tmp_path / "p.png").exists()
     assert plot_result(hotel, res, tmp_path / "p.png").is_file()
+    # a PNG is all it writes: another suffix or none is refused, nothing written
+    for bad in ("api.jpg", "api.pdf", "api"):
+        with pytest.raises(ConfigError) as err:
+            plot_result(hotel, res, tmp_path / bad)
+        assert str(err.value) == (f"{tmp_path / bad}: a plot is written as a PNG; give a name "
+                                  "ending in .png")
+        assert not (tmp_path / bad).exists()
+    assert Image.open(plot_result(hotel, res, tmp_path / "p.PNG")).format == "PNG"
 
 
 @pytest.mark.parametrize("key, shape", [("rel_positions", (5, 3, 2)), ("keyframe", (3,)),

@@ -292,6 +292,18 @@ def test_an_unwritable_output_is_refused_before_the_work(tmp_path, capsys):
     assert not list(tmp_path.glob("*.result.npz"))
 
 
+def test_a_plot_not_named_png_is_refused_before_the_work(tmp_path, capsys):
+    src = short_copy(HOTEL, tmp_path / "hotel.npz")
+    for name in ("p.pdf", "p.jpg", "p"):
+        plot = tmp_path / name
+        rc = smooth_main([str(src), "--out", str(tmp_path / "r.npz"), "--plot", str(plot),
+                          "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and err == (f"error: --plot {plot}: a plot is written as a PNG; give a "
+                                   "name ending in .png"), err
+        assert not plot.exists() and not (tmp_path / "r.npz").exists()  # nothing was run
+
+
 def test_each_protocol_runs_its_own_shipped_model(tmp_path):
     """The rollout runs the model trained on its own rollouts, the one-step protocol the
     teacher-forced one; each result names the checkpoint that wrote it."""

@@ -114,7 +114,7 @@ def test_a_failed_write_names_the_file_asked_for(tmp_path, monkeypatch, capsys):
 
 
 def test_an_output_over_an_input_or_another_output_is_refused(tmp_path, capsys):
-    """smooth --out INPUT, --plot over the result, export --csv X --tum X, import-mot --out
+    """smooth --out INPUT, --plot over the table, export --csv X --tum X, import-mot --out
     TRACKS, export-mot --out INPUT: each refused in one line, the file untouched."""
     import shutil
     from pathlib import Path
@@ -134,7 +134,7 @@ def test_an_output_over_an_input_or_another_output_is_refused(tmp_path, capsys):
     cases = [
         (smooth_main, [str(seq), "--out", str(seq)]),
         (smooth_main, [str(seq), "--out", str(tmp_path / "r.npz"), "--plot",
-                       str(tmp_path / "r.npz")]),
+                       str(tmp_path / "x.png"), "--json", str(tmp_path / "x.png")]),
         (export_main, [str(seq), "--csv", str(tmp_path / "x"), "--tum", str(tmp_path / "x")]),
         (export_main, [str(seq), "--csv", str(seq)]),
         (data_main, ["import-mot", str(mot), "--fps", "25", *cam, "--out", str(mot)]),
@@ -146,7 +146,7 @@ def test_an_output_over_an_input_or_another_output_is_refused(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "which it would overwrite" in err[0], (argv, err)
     assert {p: p.read_bytes() for p in before} == before
-    assert not (tmp_path / "x").exists() and not (tmp_path / "r.npz").exists()
+    assert not any((tmp_path / x).exists() for x in ("x", "r.npz", "x.png"))
 
 
 def test_json_outputs_are_strict_json():
