@@ -53,7 +53,8 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str 
 
     Readable at a glance: on the left each track's 2-sigma ellipse at its last estimated frame
     only, the axes fitting the trajectories (not the ellipses); on the right the camera's at
-    ``camera_ellipses`` evenly spaced estimated frames. With full odometry readings (the
+    ``camera_ellipses`` evenly spaced estimated frames. The network alone's camera is drawn
+    beside a refined one only (refine off, it is the estimate). With full odometry readings (the
     result's ``odometry_camera``, dead reckoning) that trajectory is drawn too. The left
     panel's title names ``seq.scene``, else ``name`` (smooth gives the file's)."""
     import matplotlib
@@ -71,7 +72,7 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str 
     odo = res.extras.get("odometry_camera")  # smooth's dead reckoning, with full readings
     odo = np.asarray(odo, float) if odo is not None and np.isfinite(odo).all() else None
     for ax, show_peds in zip(axes, (True, False)):
-        pts = [res.camera[:, :2], res.raw_camera[:, :2]]
+        pts = [res.camera[:, :2]] + ([res.raw_camera[:, :2]] if refined else [])
         if gt is not None:
             ax.plot(gt[0][:, 0], gt[0][:, 1], "k-", lw=2, alpha=0.5, label="camera, truth")
             pts.append(gt[0][:, :2])
@@ -80,8 +81,9 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str 
                     m = obs[:, n]
                     ax.plot(gt[1][m, n, 0], gt[1][m, n, 1], ".", color="0.6", ms=3,
                             label="pedestrians, truth" if n == 0 else None)
-        ax.plot(res.raw_camera[:, 0], res.raw_camera[:, 1], "--", color="tab:orange",
-                label="camera, network alone")
+        if refined:  # refine off: the network alone is the estimate, drawn below
+            ax.plot(res.raw_camera[:, 0], res.raw_camera[:, 1], "--", color="tab:orange",
+                    label="camera, network alone")
         if odo is not None:
             ax.plot(odo[:, 0], odo[:, 1], ":", color="tab:green", lw=2,
                     label="camera, odometry alone (dead reckoning)")

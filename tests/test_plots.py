@@ -1,0 +1,47 @@
+"""hybrid_vb.plots.draw_result (smooth's --plot): what its legend and titles say for each kind
+of result, and a layout that keeps the legend inside the figure."""
+
+from pathlib import Path
+
+import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+
+from hybrid_vb.plots import draw_result
+from hybrid_vb.sequence import load_sequence
+from hybrid_vb.smooth import Estimator
+
+matplotlib.use("Agg")
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+@pytest.fixture(scope="module")
+def est():
+    return Estimator()
+
+
+@pytest.fixture(scope="module")
+def hotel():
+    return load_sequence(EXAMPLES / "hotel_ideal.npz").first_frames(6)
+
+
+def labels(fig, panel):
+    """The labels of a panel's lines (those not starting with '_')."""
+    return [ln.get_label() for ln in fig.axes[panel].get_lines()
+            if not ln.get_label().startswith("_")]
+
+
+def test_refine_off_draws_no_network_alone_under_the_estimate(est, hotel):
+    res = est.run(hotel, "rollout", False)[0]
+    np.testing.assert_array_equal(res.raw_camera, res.camera)  # the same trajectory
+    fig = draw_result(hotel, res)
+    for panel in (0, 1):
+        assert "camera, estimate" in labels(fig, panel)
+        assert not any("network alone" in la for la in labels(fig, panel)), labels(fig, panel)
+    plt.close(fig)
+    on = est.run(hotel, "rollout", True)[0]
+    fig = draw_result(hotel, on)
+    assert {"camera, network alone", "camera, refined"} <= set(labels(fig, 1))
+    plt.close(fig)
