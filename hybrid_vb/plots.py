@@ -48,6 +48,21 @@ def plot_result(seq: Sequence, res: Result, path: Path, camera_ellipses: int = 4
         plt.close(fig)
 
 
+def _read_odometry(seq: Sequence, res: Result) -> bool:
+    """Whether the run that made ``res`` read odometry readings: it wrote its dead reckoning
+    (``odometry_camera``, all NaN for a gyroscope's turns alone) and, where ``seq`` holds the
+    readings, at least one of them has a finite value the run kept (implausible rows are
+    dropped, :func:`~hybrid_vb.stream_checks.gate_file_odometry`)."""
+    if "odometry_camera" not in res.extras:
+        return False
+    if seq.odometry is None:
+        return True
+    from .stream_checks import implausible
+
+    odo = np.asarray(seq.odometry, float)
+    return bool(np.isfinite(odo[~implausible(odo, float(seq.dt))]).any())
+
+
 def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str | None = None):
     """A matplotlib figure: left, the whole scene (camera and tracks); right, the camera alone.
 
@@ -55,8 +70,10 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str 
     only, the axes fitting the trajectories (not the ellipses); on the right the camera's at
     ``camera_ellipses`` evenly spaced estimated frames. The network alone's camera is drawn
     beside a refined one only (refine off, it is the estimate). With full odometry readings (the
-    result's ``odometry_camera``, dead reckoning) that trajectory is drawn too. The left
-    panel's title names ``seq.scene``, else ``name`` (smooth gives the file's)."""
+    result's ``odometry_camera``, dead reckoning) that trajectory is drawn too; the refined
+    camera is labelled "with odometry" whenever the run read any (:func:`_read_odometry`: a
+    gyroscope's turns alone too, which have no dead reckoning). The left panel's title names
+    ``seq.scene``, else ``name`` (smooth gives the file's)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -69,6 +86,7 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str 
     cam_rows = est_rows[np.unique(np.linspace(0, est_rows.size - 1, camera_ellipses + 1)
                                   .round().astype(int))[1:]]
     refined = str(res.extras.get("refine", "on")) == "on"
+    with_odo = refined and _read_odometry(seq, res)  # the label: what the graph had
     odo = res.extras.get("odometry_camera")  # smooth's dead reckoning, with full readings
     odo = np.asarray(odo, float) if odo is not None and np.isfinite(odo).all() else None
     for ax, show_peds in zip(axes, (True, False)):
@@ -90,7 +108,7 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str 
             pts.append(odo[:, :2])
         ax.plot(res.camera[:, 0], res.camera[:, 1], "-", color="tab:blue", lw=2,
                 label=f"camera, {'refined' if refined else 'estimate'}"
-                      f"{' with odometry' if odo is not None and refined else ''}")
+                      f"{' with odometry' if with_odo else ''}")
         for t in cam_rows if not show_peds else ():
             C = res.camera_cov[t, :2, :2]
             if np.isfinite(C).all() and np.any(C):

@@ -45,3 +45,29 @@ def test_refine_off_draws_no_network_alone_under_the_estimate(est, hotel):
     fig = draw_result(hotel, on)
     assert {"camera, network alone", "camera, refined"} <= set(labels(fig, 1))
     plt.close(fig)
+
+
+@pytest.mark.parametrize("kind", ["gyro", "wheel"])
+def test_refined_label_says_odometry_whenever_the_run_read_it(est, hotel, kind):
+    """A gyroscope's turns alone: the graph has them, the label says so, but there is no dead
+    reckoning to draw; wheel odometry: both. Readings all implausible (dropped by the run):
+    the label says none."""
+    from dataclasses import replace
+
+    from hybrid_vb.data.odometry import OdometryConfig, with_odometry
+
+    seq = with_odometry(hotel, OdometryConfig(kind=kind), seed=1)
+    assert np.isnan(seq.odometry[:, :2]).all() == (kind == "gyro")
+    res = est.run(seq, "rollout", True, None, "batch")[0]
+    fig = draw_result(seq, res)
+    got = labels(fig, 1)
+    assert "camera, refined with odometry" in got, got
+    assert ("camera, odometry alone (dead reckoning)" in got) == (kind == "wheel"), got
+    plt.close(fig)
+    if kind == "wheel":  # 100 m a step: every reading dropped, none in the graph
+        wild = replace(seq, odometry=np.tile([100.0, 0.0, 0.0], (seq.T - 1, 1)))
+        with pytest.warns(Warning, match="odometry"):
+            res = est.run(wild, "rollout", True, None, "batch")[0]
+        fig = draw_result(wild, res)
+        assert "camera, refined" in labels(fig, 1), labels(fig, 1)
+        plt.close(fig)
