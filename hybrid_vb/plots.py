@@ -63,6 +63,16 @@ def _read_odometry(seq: Sequence, res: Result) -> bool:
     return bool(np.isfinite(odo[~implausible(odo, float(seq.dt))]).any())
 
 
+def _estimate_words(res: Result, refined: bool) -> str:
+    """Which estimate the result holds, in words: ``network alone`` (refine off), else its
+    ``estimate_kind``'s: ``batch estimate``, ``online estimate``, ``fixed-lag smoothed
+    estimate``; ``, one-step`` added for the one-step protocol's."""
+    kind = res.estimate_kind
+    words = ("network alone" if not refined
+             else f"{'fixed-lag smoothed' if kind == 'smoothed' else kind} estimate")
+    return words + (", one-step" if res.protocol == "one-step" else "")
+
+
 def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str | None = None):
     """A matplotlib figure: left, the whole scene (camera and tracks); right, the camera alone.
 
@@ -73,7 +83,9 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str 
     result's ``odometry_camera``, dead reckoning) that trajectory is drawn too; the refined
     camera is labelled "with odometry" whenever the run read any (:func:`_read_odometry`: a
     gyroscope's turns alone too, which have no dead reckoning). The left panel's title names
-    ``seq.scene``, else ``name`` (smooth gives the file's)."""
+    ``seq.scene``, else ``name`` (smooth gives the file's), and which estimate is drawn
+    (:func:`_estimate_words`); it speaks of tracks and of the truth's dots only where they are
+    drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -89,6 +101,7 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str 
     with_odo = refined and _read_odometry(seq, res)  # the label: what the graph had
     odo = res.extras.get("odometry_camera")  # smooth's dead reckoning, with full readings
     odo = np.asarray(odo, float) if odo is not None and np.isfinite(odo).all() else None
+    tracks = 0  # tracks drawn
     for ax, show_peds in zip(axes, (True, False)):
         pts = [res.camera[:, :2]] + ([res.raw_camera[:, :2]] if refined else [])
         if gt is not None:
@@ -123,6 +136,7 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str 
                 m = obs[:, n] & np.isfinite(res.positions[:, n, 0])
                 if not m.any():
                     continue
+                tracks += 1
                 col = cmap(n % 20)
                 ax.plot(res.positions[m, n, 0], res.positions[m, n, 1], ".-", color=col, ms=3,
                         lw=0.8)
@@ -143,9 +157,14 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str 
         ax.set_xlabel("x [m] (first camera frame)")
         ax.set_ylabel("y [m]")
         ax.grid(alpha=0.3)
-    over = " over the truth (grey dots)" if gt is not None else ""
-    axes[0].set_title(f"{seq.scene or name or 'sequence'}: tracks (lines){over}; "
-                      "2-sigma at each track's end", fontsize=10)
+    dots = gt is not None and bool(obs.any())  # the truth's pedestrians drawn
+    if tracks:
+        over = " over the truth (grey dots)" if dots else ""
+        what = f"tracks (lines){over}, 2-sigma at their ends"
+    else:
+        what = f"no pedestrian track{' (grey dots: the truth)' if dots else ''}"
+    axes[0].set_title(f"{seq.scene or name or 'sequence'}, {_estimate_words(res, refined)}: "
+                      f"{what}", fontsize=10)
     axes[1].set_title("camera trajectory, 2-sigma ellipses", fontsize=10)
     # below the axes: a straight walk fills its flat panel, and a legend inside would hide it
     # (the pad in font sizes, clear of the tick labels and the x label whatever the height)

@@ -158,7 +158,8 @@ def test_smooth_uses_odometry_and_prints_the_baselines(tmp_path, capsys):
     from dataclasses import replace as with_
 
     fig3 = draw_result(with_(seq, scene=""), load_result(tmp_path / "r2.npz"), name="my_walk")
-    assert fig3.axes[0].get_title().startswith("my_walk: tracks"), fig3.axes[0].get_title()
+    title = fig3.axes[0].get_title()
+    assert title.startswith("my_walk, batch estimate: tracks"), title
 
 
 def test_shipped_wheel_example_is_the_students_example_with_readings():

@@ -71,3 +71,31 @@ def test_refined_label_says_odometry_whenever_the_run_read_it(est, hotel, kind):
         fig = draw_result(wild, res)
         assert "camera, refined" in labels(fig, 1), labels(fig, 1)
         plt.close(fig)
+
+
+@pytest.mark.parametrize("protocol, refine, estimate, said", [
+    ("rollout", True, "batch", "batch estimate"), ("rollout", True, "online", "online estimate"),
+    ("rollout", True, "smoothed", "fixed-lag smoothed estimate"),
+    ("rollout", False, "online", "network alone"),
+    ("one-step", True, "online", "online estimate, one-step")])
+def test_title_names_the_estimate_drawn(est, hotel, protocol, refine, estimate, said):
+    res = est.run(hotel, protocol, refine, None, estimate)[0]
+    fig = draw_result(hotel, res)
+    assert fig.axes[0].get_title() == (f"hotel, {said}: tracks (lines) over the truth (grey "
+                                       "dots), 2-sigma at their ends")
+    plt.close(fig)
+
+
+def test_no_pedestrians_no_words_about_tracks_or_their_truth(est, hotel):
+    from dataclasses import replace
+
+    seq = replace(hotel, boxes=hotel.boxes[:, :0], gt_positions=hotel.gt_positions[:, :0],
+                  track_ids=hotel.track_ids[:0])
+    res = est.run(seq, "rollout", True, None, "batch")[0]
+    fig = draw_result(seq, res)
+    assert fig.axes[0].get_title() == "hotel, batch estimate: no pedestrian track"
+    plt.close(fig)
+    bare = replace(seq.without_ground_truth(), scene="")  # nor without the truth
+    fig = draw_result(bare, res, name="walk")
+    assert fig.axes[0].get_title() == "walk, batch estimate: no pedestrian track"
+    plt.close(fig)
