@@ -168,7 +168,24 @@ def draw_result(seq: Sequence, res: Result, camera_ellipses: int = 4, name: str 
     axes[1].set_title("camera trajectory, 2-sigma ellipses", fontsize=10)
     # below the axes: a straight walk fills its flat panel, and a legend inside would hide it
     # (the pad in font sizes, clear of the tick labels and the x label whatever the height)
-    axes[1].legend(loc="upper center", bbox_to_anchor=(0.5, 0.0), borderaxespad=4.5, ncol=2,
-                   fontsize=8, frameon=False)
+    leg = axes[1].legend(loc="upper center", bbox_to_anchor=(0.5, 0.0), borderaxespad=4.5,
+                         ncol=2, fontsize=8, frameon=False)
     fig.tight_layout()
+    _keep_in(fig, leg)
     return fig
+
+
+def _keep_in(fig, leg, pad_px: float = 4.0) -> None:
+    """Raise the panels' lower edge (``tight_layout``'s ``rect``) until the legend ``leg``
+    ends at least ``pad_px`` above the figure's: ``tight_layout`` places the axes before their
+    equal aspect shrinks them, so under a near-square panel (a short walk, a camera barely
+    moving) the legend would end below the figure. A figure whose legend fits is left as
+    it is."""
+    bottom = 0.0
+    for _ in range(4):
+        fig.draw_without_rendering()  # the axes shrunk to their aspect, the legend placed
+        short = pad_px - leg.get_window_extent().y0
+        if short <= 0 or bottom >= 0.5:
+            return
+        bottom = min(bottom + short / fig.bbox.height, 0.5)
+        fig.tight_layout(rect=(0.0, bottom, 1.0, 1.0))

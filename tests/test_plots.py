@@ -99,3 +99,21 @@ def test_no_pedestrians_no_words_about_tracks_or_their_truth(est, hotel):
     fig = draw_result(bare, res, name="walk")
     assert fig.axes[0].get_title() == "walk, batch estimate: no pedestrian track"
     plt.close(fig)
+
+
+@pytest.mark.parametrize("frames", [2, 30])
+def test_legend_inside_the_figure_under_a_near_square_camera_panel(est, frames):
+    """Two frames: the camera barely moves, its panel is near square and fills the height;
+    the whole walk (30 frames): a flat panel, the legend right under it."""
+    seq = load_sequence(EXAMPLES / "students_noisy.npz").first_frames(frames)
+    fig = draw_result(seq, est.run(seq, "rollout", True, None, "batch")[0])
+    fig.canvas.draw()
+    ax = fig.axes[1]
+    box = ax.get_legend().get_window_extent()
+    assert (fig.bbox.x0 <= box.x0 and box.x1 <= fig.bbox.x1 and fig.bbox.y0 < box.y0
+            and box.y1 <= fig.bbox.y1), (box, fig.bbox)
+    # below the axes and their x label still
+    assert box.y1 < ax.xaxis.label.get_window_extent().y0
+    w, h = ax.get_window_extent().size
+    assert (h > 0.8 * w) == (frames == 2), (w, h)  # the case each stands for
+    plt.close(fig)
