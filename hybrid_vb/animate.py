@@ -74,7 +74,8 @@ def frame_plan(T: int, dt: float, every: int | None = None,
     one T - 1 always), how long each is shown (``ms`` (F,) int milliseconds) and the step.
 
     Frame ``rows[i]`` stands for the walk from ``rows[i] * dt`` until ``rows[i + 1] * dt``
-    seconds (the last one for ``every * dt``), played ``speed`` times as fast. A GIF stores
+    seconds (the last one, T - 1, until the walk's end, ``T * dt``: one frame's ``dt``, held at
+    least :data:`MIN_FRAME_MS`), played ``speed`` times as fast. A GIF stores
     delays in units of 10 ms, so ``ms`` are multiples of 10 whose running sum is each frame's
     true end rounded to 10 ms: the playing time never drifts more than 5 ms (a 30 fps file
     plays 30, 40, 30, ... ms, not 30 ms flat, 11 % fast).
@@ -83,8 +84,9 @@ def frame_plan(T: int, dt: float, every: int | None = None,
     25 fps file: every 3rd) and at most :data:`MAX_FRAMES` frames; either way the step is
     raised until no frame would last under :data:`MIN_FRAME_MS` (25 fps at ``speed`` 4: every
     2nd). Refused (:class:`~hybrid_vb.errors.ConfigError`, one line): ``every`` < 1, ``speed``
-    not finite and > 0, a frame over :data:`GIF_MAX_MS`, a given ``every`` that draws over
-    :data:`MAX_FRAMES` frames."""
+    not finite and > 0, a frame over :data:`GIF_MAX_MS` (the longest gap between two frames
+    drawn, ``min(every, T - 1) * dt``, or the last one's ``dt``), a given ``every`` that draws
+    over :data:`MAX_FRAMES` frames."""
     if every is not None and every < 1:
         raise ConfigError(f"--every must be an integer >= 1, got {every}")
     if not (math.isfinite(speed) and speed > 0):
@@ -100,9 +102,10 @@ def frame_plan(T: int, dt: float, every: int | None = None,
             raise ConfigError(f"--speed {speed:g}: a frame of the walk would play for "
                               f"{step_ms:.3g} ms; give a speed nearer 1")
         k = max(k, math.ceil(MIN_FRAME_MS / step_ms - 1e-9))
-    if k * step_ms > GIF_MAX_MS:
+    longest = max(min(k, T - 1), 1) * step_ms  # a step between frames drawn, or the last's
+    if longest > GIF_MAX_MS:
         raise ConfigError(f"--speed {speed:g} with --every {k}: a frame would play for "
-                          f"{k * step_ms / 1000:.4g} s, over a GIF's longest "
+                          f"{longest / 1000:.4g} s, over a GIF's longest "
                           f"({GIF_MAX_MS / 1000:g} s); give a larger --speed or a smaller "
                           "--every")
     if every is not None and _count(T, k) > MAX_FRAMES:
@@ -113,7 +116,8 @@ def frame_plan(T: int, dt: float, every: int | None = None,
                           f"{MAX_FRAMES} an animation draws (about {SECONDS_PER_FRAME:g} s and "
                           f"0.4 MB each); give --every {need} or more")
     rows = _rows(T, k, step_ms)
-    ends = np.append(rows[1:] - rows[0], rows[-1] - rows[0] + k) * step_ms
+    ends = np.append((rows[1:] - rows[0]) * step_ms,
+                     (rows[-1] - rows[0]) * step_ms + max(step_ms, MIN_FRAME_MS))
     stored = 10 * np.floor(ends / 10 + 0.5).astype(np.int64)
     return rows, np.diff(stored, prepend=0), k
 

@@ -65,10 +65,13 @@ def test_frame_plan_real_time_and_thinning():
     rows, ms, every = frame_plan(30, 0.4)
     np.testing.assert_array_equal(rows, np.arange(30))
     assert every == 1 and (ms == 400).all()
-    # every 4th and the last frame; each shown until the next one drawn, the last for a step
+    # every 4th and the last frame; each shown until the next one drawn, the last until the
+    # walk's end (one frame): 4 s for a 4 s walk
     rows, ms, every = frame_plan(10, 0.4, every=4)
     np.testing.assert_array_equal(rows, [0, 4, 8, 9])
-    np.testing.assert_array_equal(ms, [1600, 1600, 400, 1600])
+    np.testing.assert_array_equal(ms, [1600, 1600, 400, 400])
+    rows, ms, every = frame_plan(30, 0.4, 100)  # a step past the walk: the 12 s it lasts
+    assert rows.tolist() == [0, 29] and ms.tolist() == [11600, 400] and every == 100
     # 25 fps by default: at most 10 frames a second of walk, every 3rd
     rows, ms, every = frame_plan(150, 0.04)
     assert every == 3 and rows[1] == 3 and rows[-1] == 149 and (ms[:-2] == 120).all()
@@ -91,17 +94,22 @@ def test_frame_plan_real_time_and_thinning():
         rows, ms, every = frame_plan(T_, dt, k, speed)
         assert rows[-1] == T_ - 1 and (np.diff(rows) > 0).all()
         assert (ms % 10 == 0).all() and (ms >= MIN_FRAME_MS).all()
-        true_end = np.append(rows[1:] - rows[0], rows[-1] - rows[0] + every) * 1000 * dt / speed
+        step = 1000 * dt / speed  # the last frame: the walk's last dt, MIN_FRAME_MS at least
+        true_end = np.append((rows[1:] - rows[0]) * step,
+                             (rows[-1] - rows[0]) * step + max(step, MIN_FRAME_MS))
         assert np.abs(np.cumsum(ms) - true_end).max() <= 5 + 1e-9, (T_, dt, k, speed)
     assert describe([120, 120], 3) == "every 3rd input frame, 120 ms each"
     for bad, said in [({"every": 0}, "--every"), ({"speed": 0.0}, "--speed"),
                       ({"speed": float("nan")}, "--speed"), ({"speed": 1e-9}, "--speed"),
-                      ({"every": 10**9}, "--every")]:
+                      ({"every": 10**9, "speed": 1e-3}, "--every")]:
         with pytest.raises(ConfigError, match=said):
             frame_plan(10, 0.4, **bad)
-    with pytest.raises(ConfigError, match="GIF"):  # over 655.35 s a frame
-        frame_plan(10, 0.4, every=2000, speed=1.0)
-    assert frame_plan(10, 0.4, every=1638)[1].max() <= GIF_MAX_MS
+    with pytest.raises(ConfigError, match="a frame would play for 800 s, over a GIF's"):
+        frame_plan(2001, 0.4, every=2000, speed=1.0)  # over 655.35 s a frame
+    assert frame_plan(1700, 0.4, every=1638)[1].max() <= GIF_MAX_MS
+    # a step past a short walk: each frame drawn for the time it stands for, none refused
+    assert frame_plan(2, 0.4, every=5000)[1].tolist() == [400, 400]
+    assert frame_plan(10, 0.4, every=2000)[1].tolist() == [3600, 400]
     with pytest.raises(ConfigError, match=r"5000 frames.*--every 3 or more"):
         frame_plan(5000, 0.4, every=1)
 
@@ -380,11 +388,11 @@ def test_cli_writes_both_frames(walk, tmp_path, capsys, monkeypatch):
         assert main([str(out), "--sequence", str(src), "--out", str(gif), "--frame", frame,
                      "--every", "3", "--trail", trail]) == 0
         std = capsys.readouterr()
-        assert (f"wrote 4 frames (every 3rd input frame, 1100.0 ms each on average) to {gif}"
+        assert (f"wrote 4 frames (every 3rd input frame, 900.0 ms each on average) to {gif}"
                 in std.out)
         assert "drawing 4 of 9 frames (every 3rd input frame" in std.err
         got[frame, trail], ms = gif_frames(gif)
-        np.testing.assert_array_equal(ms, [1200, 1200, 800, 1200])  # rows 0, 3, 6, 8
+        np.testing.assert_array_equal(ms, [1200, 1200, 800, 400])  # rows 0, 3, 6, 8
     assert (got["world", "4"] != got["camera", "4"]).any()
     assert (got["world", "4"] != got["world", "0.4"]).any()
 
@@ -405,7 +413,7 @@ def test_bad_arguments_are_one_line_errors(walk, tmp_path, capsys):
         (base + [str(keep), "--every", "0"], "--every"),
         (base + [str(keep), "--speed", "-1"], "--speed"),
         (base + [str(keep), "--speed", "1e-9"], "--speed"),
-        (base + [str(keep), "--every", "1000000000"], "--every"),
+        (base + [str(keep), "--every", "1000000000", "--speed", "0.001"], "--every"),
         (base + [str(keep), "--trail", "nan"], "--trail"),
         (base + [str(keep), "--dpi", "10"], "--dpi"),
         (base + [str(src)], "--sequence"),
