@@ -168,16 +168,19 @@ def _camera_marker(ax, seq: Sequence, x: float, y: float, yaw: float, lims) -> N
 
 
 def _legend(ax, ctx: dict) -> None:
-    """The legend of the bird's-eye panel: proxies, the same on every frame."""
+    """The legend of the bird's-eye panel: proxies, the same on every frame, in the colours
+    drawn (the camera's ellipse blue, the tracks' in their own colours: grey here); the
+    truth's crosses and the tracks' ellipses only where some track is drawn on some frame."""
     from matplotlib.lines import Line2D
 
     def line(label, **kw):
         return Line2D([], [], label=label, **kw)
 
+    tracks = ctx["tracks"]
     truth = [line("pedestrians, truth", ls="", marker="x", color="0.45", ms=4)]
     if ctx["relative"]:
-        handles = (truth if ctx["gt_rel"] is not None else []) + [
-            line("2 sigma, tracks (relative)", color="0.5", lw=0.7)]
+        handles = (truth if ctx["gt_rel"] is not None and tracks else []) + (
+            [line("2 sigma, tracks (relative)", color="0.5", lw=0.7)] if tracks else [])
     else:
         handles = ([line("camera, truth", color="k", lw=2, alpha=0.35)]
                    if ctx["gt"] is not None else [])
@@ -185,9 +188,9 @@ def _legend(ax, ctx: dict) -> None:
             handles.append(line("camera, network alone", ls="--", color="tab:orange", lw=1))
         handles.append(line(f"camera, {'refined' if ctx['refined'] else 'estimate'}",
                             color="tab:blue", lw=2))
-        handles += (truth if ctx["gt"] is not None else []) + [
-            line("2 sigma, camera", color="0.5", lw=0.8),
-            line("2 sigma, tracks", color="0.5", lw=0.5)]
+        handles += ((truth if ctx["gt"] is not None and tracks else [])
+                    + [line("2 sigma, camera", color="tab:blue", lw=0.8)]
+                    + ([line("2 sigma, tracks", color="0.5", lw=0.5)] if tracks else []))
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7,
               frameon=False)
 
@@ -205,8 +208,8 @@ def draw_frame(fig, axes, seq: Sequence, res: Result, t: int, ctx: dict) -> None
     axes[0].set_title(f"camera view: t = {t * seq.dt:.1f} s (frame {t}{fid}), "
                       f"{n_box} box{'' if n_box == 1 else 'es'}", fontsize=9)
     where = "from the camera" if ctx["relative"] else "bird's-eye view"
-    axes[1].set_title(f"{ctx['name']}: {where} (filled: seen now, hollow: predicted)",
-                      fontsize=9)
+    key = " (filled: seen now, hollow: predicted)" if ctx["tracks"] else ", no pedestrian track"
+    axes[1].set_title(f"{ctx['name']}: {where}{key}", fontsize=9)
     _legend(axes[1], ctx)
 
 
@@ -216,8 +219,8 @@ def frame_context(seq: Sequence, res: Result, trail_s: float = 4.0, relative: bo
     bool), each track's last frame with a box (``last_seen`` (T, N), -1 before its first),
     the tracks drawn (``drawn`` (T, N) bool: a box within the trail and a position there),
     the truth in the first camera's frame (``gt``: (T, 3), (T, N, 2)) and seen from each
-    true camera (``gt_rel`` (T, N, 2)), the fixed axis limits (m), the trail in frames,
-    each track's colour."""
+    true camera (``gt_rel`` (T, N, 2)), whether any track is drawn on any frame (``tracks``),
+    the fixed axis limits (m), the trail in frames, each track's colour."""
     import matplotlib.pyplot as plt
 
     from . import geometry as geo
@@ -239,6 +242,7 @@ def frame_context(seq: Sequence, res: Result, trail_s: float = 4.0, relative: bo
         pts += [gt[0][:, :2], gt[1][drawn]] if gt is not None else []
     cmap = plt.get_cmap("tab20")
     return {"obs": obs, "last_seen": last_seen, "drawn": drawn, "gt": gt, "gt_rel": gt_rel,
-            "relative": relative, "refined": refined, "lims": _limits(pts), "trail": trail,
+            "relative": relative, "refined": refined, "tracks": bool(drawn.any()),
+            "lims": _limits(pts), "trail": trail,
             "colours": [cmap(n % 20) for n in range(seq.N)],
             "name": seq.scene or name or "sequence"}

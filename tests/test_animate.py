@@ -362,15 +362,23 @@ def test_layout_is_fixed_and_quiet_on_any_frame(walk, relative):
                              legend_texts(axes[1])))
                 assert box.x1 <= fig.bbox.x1 and box.y0 >= 0 and box.y1 <= fig.bbox.y1
         assert seen[0] == seen[1]
+        if not ctx["drawn"].any():  # no track (none, or all NaN): no word of them
+            assert not any("tracks" in x or "pedestrians" in x for x in seen[0][3]), seen[0]
+            assert axes[1].get_title().endswith(", no pedestrian track"), axes[1].get_title()
+        else:
+            assert "2 sigma, tracks" in " ".join(seen[0][3]), seen[0]
         plt.close(fig)
-    # the legend: the network alone only beside a refined camera; one grey 2-sigma entry
-    # for the camera, one for the tracks
+    # the legend: the network alone only beside a refined camera; the 2-sigma entries in the
+    # colours drawn: the camera's blue, the tracks' (each its own colour) grey
     fig, axes = panels(seq, res, 3, relative=False)
     texts = legend_texts(axes[1])
     assert "camera, network alone" in texts and "camera, refined" in texts
-    grey = [h for h in axes[1].get_legend().legend_handles if "2 sigma" in h.get_label()]
-    assert [h.get_label() for h in grey] == ["2 sigma, camera", "2 sigma, tracks"]
-    assert all(to_rgba(h.get_color())[:3] == to_rgba("0.5")[:3] for h in grey)
+    sigma = {h.get_label(): to_rgba(h.get_color())[:3]
+             for h in axes[1].get_legend().legend_handles if "2 sigma" in h.get_label()}
+    assert list(sigma) == ["2 sigma, camera", "2 sigma, tracks"]
+    drawn = [ln for ln in axes[1].get_lines() if ln.get_gid() == "camera ellipse"]
+    assert drawn and sigma["2 sigma, camera"] == to_rgba(drawn[0].get_color())[:3]
+    assert sigma["2 sigma, tracks"] == to_rgba("0.5")[:3]
     off = replace(res, extras={**res.extras, "refine": np.array("off")})
     fig2, axes2 = panels(seq, off, 3, relative=False)
     texts = legend_texts(axes2[1])
