@@ -231,6 +231,22 @@ def test_overfit_tiny_batch(batch):
     assert last["nll"] < first["nll"]
 
 
+def test_the_likelihood_loss_reaches_only_the_covariance_heads(batch):
+    """The NLL trains the variances only: no gradient of it reaches a parameter that sets a
+    mean (the ego covariance head read the hint's variances attached, so the NLL moved
+    hint_log_std, prior_log_std and first_prior_*, which also set the ego mean)."""
+    ds, _ = batch
+    b = ds.batch(np.arange(8))
+    m = model().train()
+    assert m.cfg.ego_hint and m.cfg.rel_transform  # the hint, and its variances, are computed
+    losses = Criterion(TrainConfig())(m(b["inputs"]), b, 1.0)
+    losses["nll"].backward()
+    reached = [n for n, p in m.named_parameters()
+               if "_cov_head." not in n and p.grad is not None and bool(p.grad.abs().sum() > 0)]
+    assert reached == []
+    assert m.ego_cov_head[-1].weight.grad.abs().sum() > 0  # the NLL does train the heads
+
+
 def test_perturbation_changes_state_only(batch):
     _, b = batch
     cfg = TrainConfig(perturb_prob=1.0)

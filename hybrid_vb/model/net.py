@@ -105,8 +105,9 @@ class ViewBirdiformer(nn.Module):
         self.decoder = Block(d, cfg.n_heads, cfg.ffn_hidden, cfg.dropout, cross=True)
         self.ego_head = mlp(d, d, 3)
         self.ped_head = mlp(d, d, 2 + 2)
-        # covariance heads read the decoder output detached: the likelihood loss shapes the
-        # variances only and never pulls the features away from the means
+        # covariance heads read the decoder output (and the ego hint's variances) detached:
+        # the likelihood loss shapes the variances only and never pulls the features, nor the
+        # hint's noise parameters below, away from the means
         self.ego_cov_head = mlp(d + 3, d, 6)
         self.ped_cov_head = mlp(d + 4, d, 3 + 3)
         # learned noise of the least-squares ego hint (log std): per-point floor, per metre of
@@ -243,8 +244,10 @@ class ViewBirdiformer(nn.Module):
         ego = base_ego + e * ego_scale
         ego = torch.cat([ego[:, :2], geo.wrap_angle(ego[:, 2:])], -1)
         feat = out.detach()
+        # the hint's variances detached too: they depend on hint_log_std, prior_log_std and
+        # first_prior_*, which also set the ego mean (the camera query reads them attached)
         L_ego = chol_from_params(self.ego_cov_head(torch.cat(
-            [feat[:, 0], 0.1 * torch.log(hint_diag)], -1)), 3, 0.1)
+            [feat[:, 0], 0.1 * torch.log(hint_diag).detach()], -1)), 3, 0.1)
 
         o = self.ped_head(out[:, 1:])
         oc = self.ped_cov_head(torch.cat([feat[:, 1:], inp.obs[..., None].to(foot.dtype),
