@@ -99,6 +99,21 @@ def test_padding_invariance_single_sequence_vs_batch(seqs):
 
 
 @pytest.mark.parametrize("kind", ["viewbirdiformer", "transmotion"])
+def test_float64_inputs_are_cast_to_the_weights_dtype(batch, kind):
+    """Double inputs (a caller's numpy arrays) give the float32 network's outputs, in float32
+    (they raised 'mat1 and mat2 must have the same dtype'); the masks stay bool."""
+    _, b = batch
+    inp = b["inputs"]
+    m = model(kind)
+    a = m(inp)
+    d = m(inp.map(lambda x: x.double() if x.is_floating_point() else x))
+    assert a.keys() == d.keys()
+    for k, v in a.items():
+        assert d[k].dtype == v.dtype, k
+        torch.testing.assert_close(d[k], v, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("kind", ["viewbirdiformer", "transmotion"])
 def test_permutation_equivariance(batch, kind):
     _, b = batch
     inp = b["inputs"]

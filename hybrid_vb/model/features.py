@@ -42,6 +42,10 @@ class FrameInputs:
     pos_std, vel_std : [B x N] the estimator's own standard deviation (m, m per step) of each
         track's t - 1 position / velocity relative to its camera; 0 for a ground-truth state
     ego_std : [B x 3] standard deviation of ``prev_ego`` (0 for ground truth)
+
+    The float tensors may be of any floating dtype: the networks cast them to their
+    parameters' dtype (float32 for every shipped checkpoint; :func:`as_dtype`) and their
+    outputs are in that dtype.
     """
 
     boxes: torch.Tensor
@@ -72,6 +76,15 @@ class FrameInputs:
 
     def index(self, idx) -> FrameInputs:
         return self.map(lambda x: x[idx])
+
+
+def as_dtype(inp: FrameInputs, dtype: torch.dtype) -> FrameInputs:
+    """``inp`` with its float tensors cast to ``dtype`` (masks untouched; ``inp`` itself when
+    they already are ``dtype``): float64 inputs to a float32 network, say."""
+    if all(not x.is_floating_point() or x.dtype == dtype
+           for x in (getattr(inp, f.name) for f in fields(inp))):
+        return inp
+    return inp.map(lambda x: x.to(dtype) if x.is_floating_point() else x)
 
 
 def image_features(boxes: torch.Tensor, obs: torch.Tensor, intrinsics: torch.Tensor,

@@ -30,7 +30,7 @@ from torch import nn
 
 from .. import geometry as geo
 from .config import ModelConfig
-from .features import FrameInputs, ego_least_squares, image_features, relative_state
+from .features import FrameInputs, as_dtype, ego_least_squares, image_features, relative_state
 
 ENC_IN = 10
 CAM_IN = 15
@@ -160,11 +160,12 @@ class ViewBirdiformer(nn.Module):
 
     # ------------------------------------------------------------------ forward
     def forward(self, inp: FrameInputs) -> dict[str, torch.Tensor]:
-        """Predict frame t from ``inp``.
+        """Predict frame t from ``inp`` (float tensors of any floating dtype: cast to the
+        parameters' dtype first).
 
         Returns
         -------
-        dict with
+        dict (float tensors in the parameters' dtype) with
             ``ego`` [B x 3]: ego-motion t - 1 -> t ``[dx, dy, dyaw]`` (m, m, rad), camera frame
             of t - 1; ``ego_cov`` [B x 3 x 3];
             ``pos`` [B x N x 2]: track positions at t in the camera frame of t - 1 (m);
@@ -176,6 +177,7 @@ class ViewBirdiformer(nn.Module):
         """
         cfg = self.cfg
         s = cfg.position_scale
+        inp = as_dtype(inp, self.null_token.dtype)
         B, N = inp.obs.shape
         cur = image_features(inp.boxes, inp.obs, inp.intrinsics, inp.camera_height,
                              inp.pedestrian_height)

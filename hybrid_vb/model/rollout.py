@@ -37,7 +37,9 @@ class State:
 
     cam [B x 3], cam_cov [B x 3 x 3] (world axes), prev_ego [B x 3] (ego-motion into this
     frame), has_prev_ego [B]; pos [B x N x 2], pos_cov [B x N x 2 x 2], vel [B x N x 2]
-    (m per step, world axes), has_state / has_vel [B x N], last_obs [B x N] (frame index).
+    (m per step, world axes), has_state / has_vel [B x N], last_obs [B x N] (frame index);
+    pos_std / vel_std [B x N] (m, m per step) and ego_std [B x 3] (m, m, rad): the standard
+    deviations the network is told its next inputs have (FrameInputs).
     """
 
     cam: torch.Tensor

@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 from .config import ModelConfig
-from .features import FrameInputs
+from .features import FrameInputs, as_dtype
 from .net import Block, chol_from_params, mlp
 
 
@@ -34,8 +34,10 @@ class TransMotion(nn.Module):
     def forward(self, inp: FrameInputs) -> dict[str, torch.Tensor]:
         """Returns ``pos_world`` / ``vel_world`` [B x N x 2] (m, m per step, world frame) with
         ``pos_cov`` / ``vel_cov`` [B x N x 2 x 2] (world axes) and ``active`` [B x N] (the
-        tracks with a t - 1 state)."""
+        tracks with a t - 1 state); float inputs of any dtype are cast to the parameters'
+        dtype first, and the outputs are in it."""
         s = self.cfg.position_scale
+        inp = as_dtype(inp, self.head[0].weight.dtype)
         act = inp.has_state
         hv = (inp.has_vel & act)[..., None]
         p = torch.where(act[..., None], inp.state_pos, torch.zeros_like(inp.state_pos))
