@@ -56,6 +56,28 @@ def test_the_average_of_two_networks(inp):
     torch.testing.assert_close(L @ L.transpose(-1, -2), e["pos_cov"][act])
 
 
+def test_an_ensemble_of_two_transmotions_is_their_average(inp):
+    """average_outputs read the ego's yaw, which a TransMotion does not predict: an ensemble
+    of two (scripts/make_ensemble.py writes one) failed with KeyError 'ego'."""
+    def tm(seed):
+        torch.manual_seed(seed)
+        m = build_model(ModelConfig(kind="transmotion"))
+        for p in m.parameters():
+            torch.nn.init.normal_(p, std=0.1) if p.dim() > 1 else None
+        return m.eval()
+
+    a, b = tm(0), tm(1)
+    e = Ensemble([a, b])(inp)
+    oa, ob = a(inp), b(inp)
+    act = e["active"]
+    assert "ego" not in e and act.any()
+    assert (oa["pos_world"][act] - ob["pos_world"][act]).abs().max() > 1e-3
+    for k in ("pos_world", "vel_world", "pos_cov", "vel_cov"):
+        torch.testing.assert_close(e[k][act], 0.5 * (oa[k][act] + ob[k][act]))
+    L = e["vel_chol"][act]
+    torch.testing.assert_close(L @ L.transpose(-1, -2), e["vel_cov"][act])
+
+
 def test_one_network_twice_is_that_network(seqs):
     m = MirrorAveraged(net(0))
     alone = rollout_sequences(m, seqs)

@@ -11,7 +11,7 @@ from hybrid_vb.model import ModelConfig, TrainConfig, build_model, load_checkpoi
 from hybrid_vb.model.dataset import FrameDataset
 from hybrid_vb.model.features import image_features
 from hybrid_vb.model.mirror import MirrorAveraged, mirror_inputs, mirror_outputs
-from hybrid_vb.model.rollout import rollout_sequences
+from hybrid_vb.model.rollout import one_step, rollout_sequences
 
 
 @pytest.fixture(scope="module")
@@ -32,6 +32,39 @@ def net():
     for p in m.parameters():  # non-zero heads so that every input matters
         torch.nn.init.normal_(p, std=0.1) if p.dim() > 1 else None
     return m.eval()
+
+
+def transmotion():
+    torch.manual_seed(0)
+    m = build_model(ModelConfig(kind="transmotion"))
+    for p in m.parameters():  # non-zero heads so that every input matters
+        torch.nn.init.normal_(p, std=0.1) if p.dim() > 1 else None
+    return m.eval()
+
+
+def test_a_mirror_averaged_transmotion_is_symmetric_and_runs_the_protocol(inp, seqs,
+                                                                          tmp_path):
+    """average_outputs read the ego's yaw of every prediction: a TransMotion (no ego) that
+    is mirror-averaged (scripts/mirror_average.py writes one) failed with KeyError 'ego'."""
+    m, plain = MirrorAveraged(transmotion()), transmotion()
+    a = m(inp)
+    b = mirror_outputs(m(mirror_inputs(inp)))
+    act = a["active"]
+    assert "ego" not in a and act.any()
+    p1, p2 = plain(inp), mirror_outputs(plain(mirror_inputs(inp)))
+    assert (p1["pos_world"][act] - p2["pos_world"][act]).abs().max() > 1e-3  # not symmetric
+    for k in ("pos_world", "vel_world", "pos_cov", "vel_cov"):
+        assert torch.isfinite(a[k][act]).all(), k
+        torch.testing.assert_close(a[k][act], b[k][act])
+        torch.testing.assert_close(a[k][act], 0.5 * (p1[k][act] + p2[k][act]))
+    L = a["pos_chol"][act]
+    torch.testing.assert_close(L @ L.transpose(-1, -2), a["pos_cov"][act])
+    cfg = TrainConfig(model=ModelConfig(kind="transmotion", mirror_average=True))
+    loaded = load_checkpoint(save_checkpoint(tmp_path / "tm.pt", m, cfg))[0]
+    assert isinstance(loaded, MirrorAveraged)
+    for r, s in zip(one_step(loaded, seqs[:2]), seqs[:2]):
+        assert np.isfinite(r["positions"][0][s.observed[0]]).all()
+        assert np.isfinite(r["positions"][1:]).any()
 
 
 def test_mirrored_image_is_the_mirrored_ground_frame():

@@ -70,9 +70,9 @@ def mirror_outputs(out: dict) -> dict:
 
 
 class MirrorAveraged(torch.nn.Module):
-    """``net`` (a ViewBirdiformer) whose every prediction is the average of its prediction of
-    the frame and of the mirrored frame (mirrored back). Same inputs and outputs as ``net``;
-    inference only (the weights are ``net``'s)."""
+    """``net`` (a ViewBirdiformer or a TransMotion) whose every prediction is the average of
+    its prediction of the frame and of the mirrored frame (mirrored back). Same inputs and
+    outputs as ``net``; inference only (the weights are ``net``'s)."""
 
     def __init__(self, net: torch.nn.Module):
         super().__init__()
@@ -92,14 +92,16 @@ class MirrorAveraged(torch.nn.Module):
 
 def average_outputs(outs: list[dict]) -> dict:
     """The average of several predictions of one frame (same keys): floats averaged (masks
-    such as ``active`` taken from the first), the ego yaw on the circle around the first's,
-    covariances averaged (``mean C_k``) and the Cholesky factors remade from them."""
+    such as ``active`` taken from the first), the ego yaw (where there is an ``ego``: a
+    TransMotion predicts none) on the circle around the first's, covariances averaged
+    (``mean C_k``) and the Cholesky factors remade from them."""
     a, k = outs[0], len(outs)
     out = {key: sum(o[key] for o in outs) / k if v.is_floating_point() else v
            for key, v in a.items() if not key.endswith("_chol")}
-    yaw = a["ego"][..., 2]
-    out["ego"][..., 2] = geo.wrap_angle(
-        yaw + sum(geo.wrap_angle(o["ego"][..., 2] - yaw) for o in outs[1:]) / k)
+    if "ego" in a:
+        yaw = a["ego"][..., 2]
+        out["ego"][..., 2] = geo.wrap_angle(
+            yaw + sum(geo.wrap_angle(o["ego"][..., 2] - yaw) for o in outs[1:]) / k)
     for key in [key for key in a if key.endswith("_chol")]:
         out[key] = torch.linalg.cholesky(out[key[:-len("_chol")] + "_cov"])
     return out
