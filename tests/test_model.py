@@ -88,6 +88,45 @@ def test_padding_invariance(batch, kind):
         torch.testing.assert_close(p["ego"], a["ego"], atol=1e-5, rtol=1e-5)
 
 
+def _behind_masks(inp: FrameInputs, fill: float) -> FrameInputs:
+    """``inp`` with ``fill`` wherever a float field's mask is False (FrameInputs' docstring)."""
+    masks = {"boxes": inp.obs, "boxes_prev": inp.obs_prev, "state_pos": inp.has_state,
+             "state_vel": inp.has_vel & inp.has_state, "pos_std": inp.has_state,
+             "vel_std": inp.has_state, "prev_ego": inp.has_prev_ego[:, None],
+             "ego_std": inp.has_prev_ego[:, None]}
+    kw = dict(inp.__dict__)
+    for name, m in masks.items():
+        x = kw[name]
+        m = m[..., None] if m.dim() < x.dim() else m
+        kw[name] = torch.where(m, x, torch.full_like(x, fill))
+    return FrameInputs(**kw)
+
+
+@pytest.mark.parametrize("kind", ["viewbirdiformer", "transmotion"])
+@pytest.mark.parametrize("mirrored", [False, True])
+def test_non_finite_values_behind_false_masks_change_no_output(batch, kind, mirrored):
+    """NaN or inf where a mask is False (an inactive slot's stds, a frame's prev_ego without
+    has_prev_ego) gave NaN for that row's ego and every active slot (0 * NaN), and a raw
+    LinAlgError through the mirror; now they read as 0: the outputs are bitwise those of 0s."""
+    from hybrid_vb.model.mirror import MirrorAveraged
+
+    _, b = batch
+    inp = b["inputs"]
+    assert (~inp.active).any() and (~inp.has_prev_ego).any() and (inp.obs & ~inp.has_state).any()
+    m = MirrorAveraged(model(kind)) if mirrored else model(kind)
+    with torch.inference_mode():
+        want = m(_behind_masks(inp, 0.0))
+        act = want["active"]
+        for fill in (float("nan"), float("inf"), -float("inf")):
+            got = m(_behind_masks(inp, fill))
+            assert torch.equal(got["active"], act)
+            for k, v in want.items():
+                if k in ("ego", "ego_cov", "ego_chol"):
+                    assert torch.equal(got[k], v), (fill, k)
+                elif k != "active":
+                    assert torch.equal(got[k][act], v[act]), (fill, k)
+
+
 def test_padding_invariance_single_sequence_vs_batch(seqs):
     """A sequence rolled out alone equals the same sequence inside a padded batch."""
     m = model()

@@ -13,7 +13,8 @@ The raw row coordinate, which would tie the network to one camera height, is not
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+import math
+from dataclasses import dataclass, fields, replace
 
 import torch
 
@@ -42,6 +43,14 @@ class FrameInputs:
     pos_std, vel_std : [B x N] the estimator's own standard deviation (m, m per step) of each
         track's t - 1 position / velocity relative to its camera; 0 for a ground-truth state
     ego_std : [B x 3] standard deviation of ``prev_ego`` (0 for ground truth)
+
+    Where its mask is False a field may hold anything, NaN and inf included (padding, a
+    caller's fill): ``boxes`` / ``boxes_prev`` where ``obs`` / ``obs_prev``, ``state_pos``,
+    ``pos_std`` and ``vel_std`` where ``has_state``, ``state_vel`` where ``has_vel &
+    has_state``, ``prev_ego`` and ``ego_std`` where ``has_prev_ego`` is False. The networks
+    read a non-finite value there as 0 (:func:`finite_where_masked`) and a finite one as it is
+    (the std inputs of a track without a state and ``ego_std`` of a frame without a previous
+    ego-motion still reach its outputs).
 
     The float tensors may be of any floating dtype: the networks cast them to their
     parameters' dtype (float32 for every shipped checkpoint; :func:`as_dtype`) and their
@@ -85,6 +94,31 @@ def as_dtype(inp: FrameInputs, dtype: torch.dtype) -> FrameInputs:
            for x in (getattr(inp, f.name) for f in fields(inp))):
         return inp
     return inp.map(lambda x: x.to(dtype) if x.is_floating_point() else x)
+
+
+def _masks(inp: FrameInputs) -> dict[str, torch.Tensor]:
+    """Each masked float field of ``inp`` -> where its values mean something (FrameInputs)."""
+    return {"boxes": inp.obs, "boxes_prev": inp.obs_prev, "state_pos": inp.has_state,
+            "state_vel": inp.has_vel & inp.has_state, "pos_std": inp.has_state,
+            "vel_std": inp.has_state, "prev_ego": inp.has_prev_ego, "ego_std": inp.has_prev_ego}
+
+
+def finite_where_masked(inp: FrameInputs) -> FrameInputs:
+    """``inp`` with every non-finite value where its field's mask is False (FrameInputs) set to
+    0, so that NaN or inf behind a False mask cannot reach a real output through a ``0 * x``;
+    every other value is kept bitwise (``inp`` itself when nothing needs replacing)."""
+    masks = None
+    kw = {}
+    for name in ("boxes", "boxes_prev", "state_pos", "state_vel", "pos_std", "vel_std",
+                 "prev_ego", "ego_std"):
+        x = getattr(inp, name)
+        if math.isfinite(float(x.sum())):  # the usual case, in one reduction
+            continue
+        masks = masks or _masks(inp)
+        m = masks[name]
+        m = m.reshape(m.shape + (1,) * (x.dim() - m.dim()))
+        kw[name] = torch.where(m | torch.isfinite(x), x, torch.zeros_like(x))
+    return replace(inp, **kw) if kw else inp
 
 
 def image_features(boxes: torch.Tensor, obs: torch.Tensor, intrinsics: torch.Tensor,

@@ -30,7 +30,14 @@ from torch import nn
 
 from .. import geometry as geo
 from .config import ModelConfig
-from .features import FrameInputs, as_dtype, ego_least_squares, image_features, relative_state
+from .features import (
+    FrameInputs,
+    as_dtype,
+    ego_least_squares,
+    finite_where_masked,
+    image_features,
+    relative_state,
+)
 
 ENC_IN = 10
 CAM_IN = 15
@@ -161,7 +168,8 @@ class ViewBirdiformer(nn.Module):
     # ------------------------------------------------------------------ forward
     def forward(self, inp: FrameInputs) -> dict[str, torch.Tensor]:
         """Predict frame t from ``inp`` (float tensors of any floating dtype: cast to the
-        parameters' dtype first).
+        parameters' dtype first; non-finite values behind a False mask read as 0, see
+        :class:`FrameInputs`).
 
         Returns
         -------
@@ -177,7 +185,7 @@ class ViewBirdiformer(nn.Module):
         """
         cfg = self.cfg
         s = cfg.position_scale
-        inp = as_dtype(inp, self.null_token.dtype)
+        inp = finite_where_masked(as_dtype(inp, self.null_token.dtype))
         B, N = inp.obs.shape
         cur = image_features(inp.boxes, inp.obs, inp.intrinsics, inp.camera_height,
                              inp.pedestrian_height)
