@@ -106,7 +106,21 @@ def test_checkpoint_defects_are_one_line_errors_naming_the_file(tmp_path):
 
     blob = _tiny_blob(tmp_path)
     wrong = {k: torch.zeros(3) if v.ndim == 1 else v for k, v in blob["state_dict"].items()}
+    nan = {k: v.clone() for k, v in blob["state_dict"].items()}
+    nan["ego_head.0.weight"][2, 1] = float("nan")  # loaded silently; smooth then said the
+    n_w = nan["ego_head.0.weight"].numel()  # input file's estimate diverged
     cases = {
+        "nan_weight": (_with(blob, "state_dict", value=nan),
+                       f"weights hold non-finite values (ego_head.0.weight: 1 of {n_w} entries "
+                       "NaN or inf; a damaged file?)"),
+        "scale0": (_with(blob, "config.model", position_scale=0.0),
+                   "its training config is malformed: model.position_scale=0.0 (must be a "
+                   "finite number > 0)"),
+        "keep0": (_with(blob, "config.model", keep_frames=0),
+                  "its training config is malformed: model.keep_frames=0 (must be >= 1)"),
+        "keep-3_dropout": (_with(blob, "config.model", keep_frames=-3, dropout=1.5),
+                           "its training config is malformed: model.keep_frames=-3 (must be >= "
+                           "1), model.dropout=1.5 (must be >= 0 and < 1)"),
         "calib_str": (_with(blob, "calibration", value="x"),
                       "its 'calibration' is a str, not a dict"),
         "meta_list": (_with(blob, "meta", value=[1]), "its 'meta' is a list, not a dict"),
@@ -217,3 +231,15 @@ def test_the_commands_say_a_defect_in_one_line(tmp_path, capsys):
     assert capsys.readouterr().err == (f"error: --checkpoint {cal}: its calibration's "
                                        "'smoother' is a str, not a dict (recalibrate it: "
                                        "python -m hybrid_vb.calibration)\n")
+    # NaN weights loaded, and smooth blamed the input: "examples/...: the estimate diverged
+    # (camera not finite from frame 1); nothing written"
+    nan = tmp_path / "nan.pt"
+    b = _with(blob, "state_dict", value={k: v.clone() for k, v in blob["state_dict"].items()})
+    b["state_dict"]["ped_head.2.bias"][1] = float("nan")
+    torch.save(b, nan)
+    assert smooth_main([str(ex), "--checkpoint", str(nan), "--refine", "off", "--out",
+                        str(tmp_path / "n.npz"), "--quiet"]) == 2
+    assert capsys.readouterr().err == (f"error: --checkpoint {nan}: weights hold non-finite "
+                                       "values (ped_head.2.bias: 1 of 4 entries NaN or inf; a "
+                                       "damaged file?)\n")
+    assert not (tmp_path / "n.npz").exists()

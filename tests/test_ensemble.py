@@ -114,6 +114,12 @@ def test_members_that_do_not_fit_are_one_line_errors(tmp_path):
     with pytest.raises(ConfigError, match="member 1's weights do not fit") as e:
         load_checkpoint(p)
     assert "\n" not in str(e.value)
+    blob["members"][0] = {k: v.clone() for k, v in blob["state_dict"].items()}
+    blob["members"][0]["null_token"][0, 0, 3] = float("inf")
+    torch.save(blob, p)
+    with pytest.raises(ConfigError, match=r"member 1's weights hold non-finite values "
+                       r"\(null_token: 1 of \d+ entries NaN or inf; a damaged file\?\)$"):
+        load_checkpoint(p)
     blob["members"] = "not a list"
     torch.save(blob, p)
     with pytest.raises(ConfigError, match="'members' is not a list"):

@@ -12,7 +12,7 @@ from pathlib import Path
 import torch
 
 from ..errors import ConfigError
-from .config import ModelConfig, TrainConfig, type_problems, unknown_fields
+from .config import ModelConfig, TrainConfig, range_problems, type_problems, unknown_fields
 
 CHECKPOINT_FORMAT = "hybrid_vb.checkpoint/1"
 #: the networks a checkpoint's ``config.model.kind`` names (:func:`build_model`)
@@ -72,7 +72,9 @@ def load_checkpoint(path, plain: bool = False, name: str = "--checkpoint", requi
     """``(model in eval mode, train config, calibration dict, meta dict)``; a bad file raises
     :class:`ConfigError` with one line. With ``config.model.mirror_average`` the model is the
     network wrapped in :class:`~hybrid_vb.model.mirror.MirrorAveraged` (inference), unless
-    ``plain`` (the bare network, e.g. to train from). A checkpoint with ``members`` is an
+    ``plain`` (the bare network, e.g. to train from). Non-finite weights, and model settings
+    out of range (``position_scale`` <= 0, ``keep_frames`` < 1, ``dropout`` outside [0, 1)),
+    are refused. A checkpoint with ``members`` is an
     :class:`~hybrid_vb.model.ensemble.Ensemble` of them (each wrapped likewise; ``plain``: an
     ensemble of bare networks). ``name``: the option the path came from, first in every error
     (``""``: the path alone, for a positional argument). ``require``: config fields the caller
@@ -115,7 +117,7 @@ def load_checkpoint(path, plain: bool = False, name: str = "--checkpoint", requi
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError(f"{label}: its training config is missing or malformed "
                           f"({type(exc).__name__}: {str(exc)[:100]})") from None
-    bad = type_problems(cfg)
+    bad = type_problems(cfg) or range_problems(cfg.model)
     if bad:
         raise ConfigError(f"{label}: its training config is malformed: {', '.join(bad[:3])}"
                           + (f" and {len(bad) - 3} more" if len(bad) > 3 else ""))
@@ -149,6 +151,12 @@ def load_checkpoint(path, plain: bool = False, name: str = "--checkpoint", requi
             what = "weights" if i == 0 else f"member {i}'s weights"
             raise ConfigError(f"{label}: {what} do not fit the config "
                               f"({_first_problem(exc)})") from None
+        for key, value in net.state_dict().items():  # NaN weights load, then every output NaN
+            if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+                what = "weights" if i == 0 else f"member {i}'s weights"
+                n = int((~torch.isfinite(value)).sum())
+                raise ConfigError(f"{label}: {what} hold non-finite values ({key}: {n} of "
+                                  f"{value.numel()} entries NaN or inf; a damaged file?)")
         net.eval()
         if cfg.model.mirror_average and not plain:
             from .mirror import MirrorAveraged

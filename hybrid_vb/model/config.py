@@ -116,6 +116,21 @@ def missing_fields(d: dict) -> list[str]:
     return [f.name for f in fields(TrainConfig) if f.name not in d]
 
 
+def range_problems(cfg: ModelConfig) -> list[str]:
+    """``model.name=value (must be ...)`` for each field of a :class:`ModelConfig` of the right
+    type but out of its range (a network with them builds and loads but cannot predict)."""
+    import math
+
+    out = []
+    if not (math.isfinite(cfg.position_scale) and cfg.position_scale > 0):
+        out.append(f"model.position_scale={cfg.position_scale!r} (must be a finite number > 0)")
+    if cfg.keep_frames < 1:
+        out.append(f"model.keep_frames={cfg.keep_frames!r} (must be >= 1)")
+    if not 0 <= cfg.dropout < 1:
+        out.append(f"model.dropout={cfg.dropout!r} (must be >= 0 and < 1)")
+    return out
+
+
 def type_problems(cfg) -> list[str]:
     """``name=value (not TYPE)`` for each field of a config dataclass (nested ones as
     ``model.name``) whose value is not of its default's type (an int field takes no float,
