@@ -1,6 +1,8 @@
 """ViewBirdiformer / TransMotion: shapes, padding invariance, permutation equivariance,
 overfitting a tiny batch, checkpoints, rollout without ground truth, the relative transform."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -12,6 +14,8 @@ from hybrid_vb.model.dataset import FrameDataset, perturb_inputs
 from hybrid_vb.model.features import FrameInputs, ego_least_squares, relative_state
 from hybrid_vb.model.losses import Criterion
 from hybrid_vb.model.rollout import Engine, one_step, rollout_sequences
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(autouse=True)
@@ -191,6 +195,61 @@ def test_relative_transform_matches_geometry(batch):
     gt_rel_next = b["pos_gt"].numpy()
     ok = (b["has_pos_gt"] & inp.has_state & inp.has_vel).numpy()
     assert np.median(np.linalg.norm((p + v).numpy()[ok] - gt_rel_next[ok], axis=-1)) < 0.2
+
+
+def test_without_the_relative_transform_the_state_bases_are_zero(batch):
+    """rel_transform=False feeds the t - 1 state in world coordinates; the residual bases of a
+    track only in the state (p + v) and of the velocity (v) were those world values, read as
+    the camera frame of t - 1 the heads predict in: off by the camera's motion since frame 0."""
+    from dataclasses import replace
+
+    _, b = batch
+    inp = b["inputs"]
+    moved = inp.prev_pose.abs().sum(-1) > 0.5  # prev_pose far from the identity
+    so = inp.has_state & ~inp.obs & moved[:, None]
+    hv = inp.has_state & inp.has_vel & moved[:, None]
+    assert so.any() and hv.any()
+    new = build_model(ModelConfig(rel_transform=False, ego_hint=False)).eval()  # zero heads
+    assert new.cfg.norel_zero_base
+    world = inp.state_pos + torch.where(inp.has_vel[..., None], inp.state_vel, 0.0)
+    out = new(inp)
+    assert (out["pos"][so] - world[so]).norm(dim=-1).min() > 0.5
+    assert torch.equal(out["pos"][so], torch.zeros_like(out["pos"][so]))
+    assert torch.equal(out["vel"][hv], torch.zeros_like(out["vel"][hv]))
+    old = build_model(replace(new.cfg, norel_zero_base=False)).eval()  # the shipped ablation's
+    old.load_state_dict(new.state_dict())
+    legacy = old(inp)
+    torch.testing.assert_close(legacy["pos"][so], world[so])
+    torch.testing.assert_close(legacy["vel"][hv], inp.state_vel[hv])
+
+
+def test_a_saved_config_without_norel_zero_base_keeps_the_world_bases():
+    """The shipped "w/o RelTransform" checkpoints were trained with the world-frame bases:
+    their config (no such field) loads as norel_zero_base False, every other as True."""
+    assert ModelConfig.from_dict({"rel_transform": False}).norel_zero_base is False
+    assert ModelConfig.from_dict({"rel_transform": True}).norel_zero_base is True
+    assert ModelConfig.from_dict({}).norel_zero_base is True
+    assert ModelConfig.from_dict(ModelConfig(rel_transform=False).to_dict()).norel_zero_base
+    ck = ROOT / "hybrid_vb" / "checkpoints"
+    assert "norel_zero_base" not in torch.load(ck / "abl_norel_eth_noisy.pt",
+                                               weights_only=True)["config"]["model"]
+    net, tcfg, _, _ = load_checkpoint(ck / "abl_norel_eth_noisy.pt")
+    assert not tcfg.model.rel_transform and tcfg.model.norel_zero_base is False
+    assert load_checkpoint(ck / "vb_i_all_noisy.pt")[1].model.norel_zero_base is True
+    # and the flag is what its network runs with: the zero bases would move its tracks
+    from dataclasses import replace
+
+    from hybrid_vb.sequence import load_sequence
+
+    seq = load_sequence(ROOT / "examples" / "eth_noisy.npz")
+    inp = FrameDataset([seq], 5).batch(np.arange(seq.T - 1))["inputs"]
+    zero = build_model(replace(tcfg.model, norel_zero_base=True)).eval()
+    zero.load_state_dict(net.state_dict())
+    so = inp.has_state & ~inp.obs
+    assert so.any()
+    with torch.inference_mode():
+        d = (net(inp)["pos"][so] - zero(inp)["pos"][so]).norm(dim=-1)
+    assert d.median() > 0.5
 
 
 def test_ego_least_squares_recovers_exact_motion():

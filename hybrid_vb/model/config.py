@@ -18,6 +18,11 @@ class ModelConfig:
     rel_transform: bool = True  # paper's relative position transformation (ablation: False)
     ego_hint: bool = True  # differentiable least-squares ego-motion from the boxes as base
     residual_heads: bool = True  # heads predict corrections to geometric / motion bases
+    # with rel_transform False (whose t - 1 state is in world coordinates), the bases of a
+    # track only in the state and of every velocity are 0, not the world-frame p + v and v
+    # the heads' camera-frame outputs were added to before; a saved config without this field
+    # and with rel_transform False (the shipped abl_norel_*.pt) loads as False (from_dict)
+    norel_zero_base: bool = True
     position_scale: float = 10.0  # metres per unit of the position inputs
     keep_frames: int = 5  # a track unseen for this many frames leaves the state
     # inference only: each prediction averaged with that of the mirrored frame, mirrored back
@@ -26,8 +31,14 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> ModelConfig:
+        """The config a saved :meth:`to_dict` holds; a field it lacks takes its default, except
+        ``norel_zero_base``: False where ``rel_transform`` is False (a network trained before
+        the field existed, with the world-frame bases, keeps them)."""
         names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in names})
+        kw = {k: v for k, v in d.items() if k in names}
+        if "norel_zero_base" not in kw and kw.get("rel_transform", True) is False:
+            kw["norel_zero_base"] = False
+        return cls(**kw)
 
     def to_dict(self) -> dict:
         return asdict(self)

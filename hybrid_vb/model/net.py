@@ -16,7 +16,9 @@ Departures from the paper, each a switch in :class:`ModelConfig`:
   camera query and the base its head corrects;
 - ``residual_heads``: the position head corrects ``ego * foot`` (the box back-projected onto the
   ground and moved by the predicted ego-motion) for observed tracks and ``p + v`` for tracks
-  only in the state; the velocity head corrects the previous velocity;
+  only in the state; the velocity head corrects the previous velocity (without the relative
+  transform, whose ``p`` and ``v`` are world coordinates, those two bases are 0 unless
+  ``norel_zero_base`` is False: the shipped "w/o RelTransform" checkpoints);
 - the inputs are normalised by the intrinsics and back-projected with the file's camera height
   (:func:`~hybrid_vb.model.features.image_features`), so one network serves any camera.
 """
@@ -267,8 +269,12 @@ class ViewBirdiformer(nn.Module):
         if cfg.residual_heads:
             moved = geo.transform_from(ego[:, None, :], foot)
             hv = (inp.has_vel & inp.has_state)[..., None]
-            base_pos = torch.where(inp.obs[..., None], moved, pred)
-            base_vel = torch.where(hv, v_in, torch.zeros_like(v_in))
+            if cfg.rel_transform or not cfg.norel_zero_base:
+                state_pos, state_vel = pred, v_in
+            else:  # p_in, v_in are world coordinates; the heads predict in the camera frame
+                state_pos, state_vel = torch.zeros_like(pred), torch.zeros_like(v_in)
+            base_pos = torch.where(inp.obs[..., None], moved, state_pos)
+            base_vel = torch.where(hv, state_vel, torch.zeros_like(v_in))
         else:
             base_pos = torch.zeros_like(foot)
             base_vel = torch.zeros_like(foot)
