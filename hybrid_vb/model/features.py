@@ -107,17 +107,21 @@ def finite_where_masked(inp: FrameInputs) -> FrameInputs:
     """``inp`` with every non-finite value where its field's mask is False (FrameInputs) set to
     0, so that NaN or inf behind a False mask cannot reach a real output through a ``0 * x``;
     every other value is kept bitwise (``inp`` itself when nothing needs replacing)."""
-    masks = None
+    xs = {name: getattr(inp, name) for name in ("boxes", "boxes_prev", "state_pos",
+                                                 "state_vel", "pos_std", "vel_std",
+                                                 "prev_ego", "ego_std")}
+    # the usual case, every value finite, with one read-back (a GPU waits once): a NaN or an
+    # inf anywhere makes the sum of the sums non-finite (an overflow only takes the long way)
+    if math.isfinite(float(torch.stack([x.sum() for x in xs.values()]).sum())):
+        return inp
+    masks = _masks(inp)
     kw = {}
-    for name in ("boxes", "boxes_prev", "state_pos", "state_vel", "pos_std", "vel_std",
-                 "prev_ego", "ego_std"):
-        x = getattr(inp, name)
-        if math.isfinite(float(x.sum())):  # the usual case, in one reduction
-            continue
-        masks = masks or _masks(inp)
+    for name, x in xs.items():
         m = masks[name]
         m = m.reshape(m.shape + (1,) * (x.dim() - m.dim()))
-        kw[name] = torch.where(m | torch.isfinite(x), x, torch.zeros_like(x))
+        bad = ~(m | torch.isfinite(x))
+        if bool(bad.any()):
+            kw[name] = torch.where(bad, torch.zeros_like(x), x)
     return replace(inp, **kw) if kw else inp
 
 
