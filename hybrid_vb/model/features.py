@@ -47,10 +47,11 @@ class FrameInputs:
     Where its mask is False a field may hold anything, NaN and inf included (padding, a
     caller's fill): ``boxes`` / ``boxes_prev`` where ``obs`` / ``obs_prev``, ``state_pos``,
     ``pos_std`` and ``vel_std`` where ``has_state``, ``state_vel`` where ``has_vel &
-    has_state``, ``prev_ego`` and ``ego_std`` where ``has_prev_ego`` is False. The networks
-    read a non-finite value there as 0 (:func:`finite_where_masked`) and a finite one as it is
-    (the std inputs of a track without a state and ``ego_std`` of a frame without a previous
-    ego-motion still reach its outputs).
+    has_state``, ``prev_ego`` and ``ego_std`` where ``has_prev_ego`` is False. The
+    ViewBirdiformer reads a non-finite value there as 0 (:func:`finite_where_masked`) and a
+    finite one as it is (the std inputs of a track without a state and ``ego_std`` of a frame
+    without a previous ego-motion still reach its outputs); TransMotion reads only
+    ``state_pos`` / ``state_vel``, and only where their masks are True.
 
     The float tensors may be of any floating dtype: the networks cast them to their
     parameters' dtype (float32 for every shipped checkpoint; :func:`as_dtype`) and their
