@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Issue "Odometry fusion" acceptance check: held-out test parts, noisy, each scene rendered with
-# its own random camera (drawn from a seed never used for choosing: height 0.8-2.2 m, HFOV
-# 60-130 deg, one of four image sizes), odometry simulated with a seed never used for choosing
-# (val used 11). The main job prints network alone / odometry alone / refine-on without and
+# its own random camera (height 0.8-2.2 m, HFOV 60-130 deg, one of four image sizes), odometry
+# simulated with a seed val never used (val used 11). The default draw (cameras [2026, i],
+# readings 777) has since decided settings (docs/RESULTS.md, "What the held-out scenes
+# decided"): for a check that chooses nothing pass fresh CAMERA_SEED and ODOMETRY_SEED. The main job prints network alone / odometry alone / refine-on without and
 # with odometry; --json keeps them.
 # Usage: scripts/odometry_check.sh KIND [OUT_DIR] [EVERY] [SCENES...]   (KIND: wheel | gyro)
 # CHECKPOINT=CKPT runs smooth with that model instead of its default; ESTIMATE=online (or
