@@ -76,6 +76,17 @@ def calibrated_batch_solve(checkpoint: Path, protocol: str) -> str:
     return SmootherConfig.batch_solve if cfg is None else cfg.batch_solve
 
 
+def calibrated_window(checkpoint: Path) -> int:
+    """The smoother's window (keyframes) a rollout of ``checkpoint`` takes without ``smooth
+    --window`` (``SmootherConfig.window`` of its calibration): what ``smooth --skip-existing``
+    compares a result's recorded ``window`` with. Reads only the calibration; a file that is
+    not a readable checkpoint gives the config's default."""
+    from .smoother import SmootherConfig
+
+    cfg = _calibrated_config(checkpoint, "rollout")
+    return SmootherConfig.window if cfg is None else int(cfg.window)
+
+
 def _calibrated_config(checkpoint: Path, protocol: str):
     """The :class:`~hybrid_vb.smoother.SmootherConfig` of ``checkpoint``'s calibration for
     ``protocol``, read without building the model; None for a file that is not a readable
@@ -265,6 +276,8 @@ class Estimator:
         res.extras["robust_motion"] = np.array(self.robust_motion)
         res.extras["jump_gate"] = np.array("on" if self.jump_gate else "off")
         res.extras["odometry_ramps"] = np.array(self.odometry_ramps)
+        if refine and protocol == "rollout":  # the one-step graph holds three frames, no window
+            res.extras["window"] = np.array(int(self.smoother_cfg.window))
         res.extras["checkpoint"] = np.array(self.checkpoint_id)
         res.extras[DIGEST_KEY] = np.array(digest)
         if seq.frame_ids is not None:

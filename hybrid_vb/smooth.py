@@ -46,6 +46,7 @@ from .estimator import (  # noqa: F401 (re-exported)
     EstimationError,
     Estimator,
     calibrated_batch_solve,
+    calibrated_window,
     centre_rule,
     checkpoint_id,
     default_checkpoint,
@@ -248,6 +249,7 @@ def _collect(args):
         ck = Path(args.checkpoint or default_checkpoint(args.protocol))
         args.checkpoint_id = checkpoint_id(ck) if ck.is_file() else None
         args.batch_solve_default = calibrated_batch_solve(ck, args.protocol)
+        args.window_default = calibrated_window(ck)
         found = [(job, finished(job, args)) for job in jobs]
         done = [(job, res) for job, res in found if res is not None]
         jobs = [job for job, res in found if res is None]

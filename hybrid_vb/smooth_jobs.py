@@ -163,7 +163,8 @@ def pitch_note(seq, path: Path) -> str | None:
 def finished(job: Job, args):
     """The result already written for ``job`` when it loads and matches the input (its
     ``input_digest``: the same boxes, camera and odometry; a result written before the key is
-    made again) and the options (protocol, refine, estimate kind, solve, priors, ramps,
+    made again) and the options (protocol, refine, estimate kind, solve, priors, ramps, jump
+    gate, the smoother's window where one ran (a result without the key is made again),
     checkpoint), else None."""
     if not job.out.is_file():
         return None
@@ -182,6 +183,8 @@ def finished(job: Job, args):
             and str(ex.get("robust_motion", np.array("default"))) == args.robust_motion
             and str(ex.get("odometry_ramps", np.array("fixed"))) == args.odometry_ramps
             and str(ex.get("jump_gate", np.array("off"))) == args.jump_gate
+            and (args.refine == "off" or args.protocol == "one-step"
+                 or int(ex.get("window", np.array(-1))) == (args.window or args.window_default))
             and str(ex.get("checkpoint", np.array(""))) == args.checkpoint_id
             and str(ex.get(DIGEST_KEY, np.array(""))) == job.digest)
     return res if same else None
