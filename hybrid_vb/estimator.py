@@ -214,7 +214,9 @@ class Estimator:
         implausible odometry rows are not used, with a warning
         (:func:`hybrid_vb.stream_checks.gate_file_odometry`); an
         estimate that is not finite raises :class:`EstimationError`. ``progress(t)`` counts
-        keyframes."""
+        keyframes. The one-step protocol refuses (:class:`ConfigError`) an estimator built
+        with ``jump_gate``, ``speed_prior="on"`` or ``odometry_ramps`` other than
+        ``"fixed"``, which it has nothing to apply to."""
         from dataclasses import replace
 
         from .framerate import expand_result, plan_keyframes
@@ -238,6 +240,12 @@ class Estimator:
         if estimate != "online" and (protocol != "rollout" or not refine):
             raise ConfigError(f"estimate {estimate!r} needs protocol 'rollout' and refine "
                               f"True, got {protocol!r} and {bool(refine)}")
+        if protocol == "one-step" and (self.jump_gate or self.speed_prior == "on"
+                                       or self.odometry_ramps != "fixed"):
+            raise ConfigError("jump_gate, speed_prior 'on' and odometry_ramps other than "
+                              "'fixed' need protocol 'rollout' (the one-step protocol's "
+                              "graph of three frames has no stream, window speed prior or "
+                              "odometry factors); the result would record them as used")
         if protocol == "one-step" and not seq.has_ground_truth:
             raise ConfigError(f"{where}: the one-step protocol reads the true state of the "
                               "frame before: the sequence has no ground truth (gt_camera, "

@@ -92,7 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
                    f"image's; with --protocol one-step "
                    f"{ONE_STEP_CHECKPOINT.name}, trained on the true t-1 state)")
     p.add_argument("--window", type=int, default=None,
-                   help="frames in the smoother's window (default: the checkpoint's, 10)")
+                   help="frames in the smoother's window (default: the checkpoint's, 10); "
+                   "needs --refine on and the rollout")
     p.add_argument("--out", type=Path, default=None,
                    help="result file (one input) or folder (default: ./<input name>.result.npz"
                    "); missing folders are made, and each file is written whole or not at all")
@@ -110,10 +111,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="on: use a file's odometry readings (FORMAT.md 'odometry') as factors "
                    "(default); off: ignore them. With odometry and ground truth the table "
                    "also shows dead reckoning and the hybrid without odometry (one more run)")
-    p.add_argument("--speed-prior", choices=("default", "on", "off"), default="default",
+    p.add_argument("--speed-prior", choices=("default", "on", "off"), default=None,
                    help="the absolute-motion prior (how fast people walk, factors/"
                    "speed_prior.py): default = in the batch graph only (--estimate batch; "
-                   "chosen on val), on = in the online window too, off = nowhere")
+                   "chosen on val), on = in the online window too, off = nowhere; needs "
+                   "--refine on and the rollout")
     p.add_argument("--batch-solve", choices=BATCH_SOLVES, default=None,
                    help="how --estimate batch solves its graph: gn = Gauss-Newton to its "
                    "iteration cap (the default, what the README's numbers use); best = the "
@@ -122,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "optimum. On a long walk whose camera stands still gn can oscillate and "
                    "end far above its best iterate; best, stop and guarded cannot "
                    "(docs/RESULTS.md, 'The batch's Gauss-Newton on a long standing walk')")
-    p.add_argument("--robust-motion", choices=ROBUST_MOTIONS, default="default",
+    p.add_argument("--robust-motion", choices=ROBUST_MOTIONS, default=None,
                    help="Huber's kernel on the pedestrians' constant-velocity factors in "
                    "--estimate batch (people mostly walk straight, sometimes turn or stop): "
                    "default = the calibration's (off without odometry, on with a wheel's "
@@ -130,14 +132,15 @@ def build_parser() -> argparse.ArgumentParser:
                    "held-out draw, camera x0.97, its covariances a little wide on a dense "
                    "scene: docs/RESULTS.md, 'Huber's kernel on the batch without odometry'); "
                    "off = nowhere")
-    p.add_argument("--jump-gate", choices=("on", "off"), default="off",
+    p.add_argument("--jump-gate", choices=("on", "off"), default=None,
                    help="on: a track id whose feet jump where no walk takes them (a tracker "
                    "that hands a lost id to someone elsewhere) is estimated as a new track "
                    "from then on (hybrid_vb/id_jumps.py). Off by default: on val it brought "
                    "the pedestrians' error of ids handed on at random to x0.77 and left drawn "
                    "ids as they were, but on the held-out check its gain (x0.79) was not "
-                   "clear of 1 (docs/RESULTS.md, 'A tracker that hands a lost id')")
-    p.add_argument("--odometry-ramps", choices=ODOMETRY_RAMPS, default="fixed",
+                   "clear of 1 (docs/RESULTS.md, 'A tracker that hands a lost id'). Needs the "
+                   "rollout (with --refine off too: the network's tracks are split alike)")
+    p.add_argument("--odometry-ramps", choices=ODOMETRY_RAMPS, default=None,
                    help="with odometry, how fast the reported covariances widen for the "
                    "readings' slow errors (a scale error, a yaw bias): fixed = the ramps "
                    "chosen on the shipped example's simulated wheel, whatever the file's "
@@ -146,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "fixed; one half as noisy 0.90 against 0.97; docs/RESULTS.md, 'The odometry's "
                    "ramps and the sensor's stated sigma'); "
                    "yaw = only the heading's ramp scaled, the positions' fixed (default: "
-                   "fixed)")
+                   "fixed); needs --refine on and the rollout")
     parallel.add_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
     return p
@@ -194,20 +197,44 @@ def _run_task(est: Estimator, task):
     return est.run(seq, protocol, refine, progress=progress, estimate=estimate, where=where)
 
 
+#: the options only the rollout's smoother reads (None: not given)
+SMOOTHER_OPTIONS = ("window", "speed_prior", "odometry_ramps", "batch_solve", "robust_motion")
+#: what the options left out are (set on ``args`` once they are checked)
+OPTION_DEFAULTS = {"speed_prior": "default", "odometry_ramps": "fixed",
+                   "robust_motion": "default", "jump_gate": "off"}
+
+
 def _check_options(args) -> None:
-    """The options that only go together, and ``--estimate``'s default (set on ``args``)."""
+    """The options that only go together, and the defaults (set on ``args``): an option the
+    run would not use is refused, not recorded in the result as if it had been used."""
     if args.estimate is None:  # offline by default where the graph runs over the sequence
         args.estimate = ("batch" if args.refine == "on" and args.protocol == "rollout"
                          else "online")
     if args.estimate != "online" and (args.refine == "off" or args.protocol == "one-step"):
         raise ConfigError(f"--estimate {args.estimate} needs --refine on and --protocol "
                           "rollout (the smoother's graph over the sequence)")
+    given = [(name.replace("_", "-"), getattr(args, name)) for name in SMOOTHER_OPTIONS
+             if getattr(args, name) is not None]
+    if args.refine == "off" and given:
+        flag, value = given[0]
+        raise ConfigError(f"--{flag} {value} needs --refine on (with --refine off only the "
+                          "network runs, no smoother)")
+    if args.protocol == "one-step" and args.jump_gate is not None:
+        given.append(("jump-gate", args.jump_gate))
+    if args.protocol == "one-step" and given:
+        flag, value = given[0]
+        raise ConfigError(f"--{flag} {value} needs --protocol rollout (one-step refines each "
+                          "frame in a graph of three, the two before it true: no window, "
+                          "odometry factors, speed prior, batch or jump gate)")
     if args.batch_solve is not None and args.estimate != "batch":
         raise ConfigError(f"--batch-solve {args.batch_solve} needs --estimate batch (got "
                           f"--estimate {args.estimate})")
-    if args.robust_motion != "default" and args.estimate != "batch":
+    if args.robust_motion is not None and args.estimate != "batch":
         raise ConfigError(f"--robust-motion {args.robust_motion} needs --estimate batch (got "
                           f"--estimate {args.estimate})")
+    for name, value in OPTION_DEFAULTS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, value)
 
 
 def _collect(args):
