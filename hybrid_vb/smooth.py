@@ -256,9 +256,10 @@ def _collect(args):
     failed = len(empty)
     jobs: list[Job] = []
     claimed: dict[str, Path] = {}
-    for path in files:
+    for index, path in enumerate(files):
         try:
             job = validate(path, args, len(files))
+            job.index = index
         except Exception as exc:  # garbage files raise all kinds; one line each
             print(f"error: {one_line(exc, path)}", file=sys.stderr)
             failed += 1
@@ -318,11 +319,13 @@ def _main(args) -> int:
     _check_outputs(args, jobs)
     refine = args.refine == "on"
     tally = Tally(args.protocol, refine)
-    first = None  # (sequence, result, file name) of the first input written: the plot's
+    first = None  # (index, sequence, result, file name): the plot's, the first input's result
     for job, res in done:  # finished earlier: in the table, not in the timings
         try:
-            tally.add_terms(load_sequence(job.path), res)
+            seq = load_sequence(job.path)
+            tally.add_terms(seq, res)
             tally.add_counts(res)
+            first = _earlier(first, job, seq, res)
         except Exception as exc:
             print(f"error: {one_line(exc, job.path)}", file=sys.stderr)
             failed += 1
@@ -414,17 +417,26 @@ def _main(args) -> int:
         if n_dropped and not args.quiet:
             bar.write(f"{job.path.name}: {job.dropped or f'{n_dropped} unusable boxes dropped'} "
                       "(dropped_boxes in the result)", file=sys.stderr)
-        if first is None:
-            first = (seq, res, job.path.stem)
+        first = _earlier(first, job, seq, res)
         if not args.quiet and n_files == 1:
             print(f"wrote {out}")
     bar.close()
     return _finish(args, tally, est, first, failed, n_inputs, n_files)
 
 
+def _earlier(first, job: Job, seq, res):
+    """The plot's input: ``first`` (``(index, sequence, result, name)`` or None) or ``job``
+    with its ``seq`` and ``res``, whichever comes first among the inputs (not the first
+    result back: with --jobs the order the results come in is the workers')."""
+    if first is not None and first[0] < job.index:
+        return first
+    return job.index, seq, res, job.path.stem
+
+
 def _finish(args, tally: Tally, est, first, failed: int, n_inputs: int, n_files: int) -> int:
-    """After the run: the summary, the table as JSON, the plot of the first input; the exit
-    status (2 when any input failed)."""
+    """After the run: the summary, the table as JSON, the plot and animation of the first
+    input with a result (written now or by an earlier run); the exit status (2 when any
+    input failed)."""
     if n_files > 1 and not args.quiet:
         print(f"wrote {tally.written} result file{'' if tally.written == 1 else 's'} to "
               f"{args.out or Path.cwd()}")
@@ -435,11 +447,18 @@ def _finish(args, tally: Tally, est, first, failed: int, n_inputs: int, n_files:
         print(f"warning: {est.uncalibrated_note}", file=sys.stderr)
     if args.json is not None:
         write_text_atomic(args.json, json_text(rows, indent=2))
+    if first is None:  # every sequence failed (each said why)
+        for flag in ("plot", "animate"):
+            if getattr(args, flag) is not None:
+                print(f"--{flag} {getattr(args, flag)}: not written, no sequence has a result",
+                      file=sys.stderr)
+    else:
+        _, seq, res, name = first
     if args.plot is not None and first is not None:
         from .plots import plot_result
 
         try:
-            plot_result(first[0], first[1], args.plot, name=first[2])
+            plot_result(seq, res, args.plot, name=name)
         except Exception as exc:  # the results are written; the plot alone is lost
             print(f"error: --plot {one_line(exc, args.plot)}", file=sys.stderr)
             return 2
@@ -449,8 +468,8 @@ def _finish(args, tally: Tally, est, first, failed: int, n_inputs: int, n_files:
         from .animate import animate_result, describe
 
         try:
-            _, n, ms, every = animate_result(first[0], first[1], args.animate,
-                                             name=first[2], progress=not args.quiet)
+            _, n, ms, every = animate_result(seq, res, args.animate, name=name,
+                                             progress=not args.quiet)
         except Exception as exc:  # the results are written; the animation alone is lost
             print(f"error: --animate {one_line(exc, args.animate)}", file=sys.stderr)
             return 2

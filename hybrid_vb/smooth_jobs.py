@@ -105,6 +105,7 @@ class Job:
     no_boxes: bool = False  # not one box in any frame: nothing for the smoother to use
     pitch_note: str | None = None  # the boxes look like a camera far from level
     digest: str = ""  # input_digest of what the run reads (a result of other inputs is redone)
+    index: int = 0  # its place among the inputs (the plot's is the first one with a result)
 
 
 def validate(path: Path, args, n_inputs: int) -> Job:

@@ -1,0 +1,63 @@
+"""What smooth writes besides the results, and where: the plot and animation of the first
+input, an --out folder whatever its name, no folder left behind by a run that wrote nothing,
+the table's legend."""
+
+import time
+from pathlib import Path
+
+from hybrid_vb import smooth
+from hybrid_vb.sequence import load_sequence, save_sequence
+from hybrid_vb.smooth import main as smooth_main
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+HOTEL = EXAMPLES / "hotel_ideal.npz"
+_run_task = smooth._run_task
+
+
+def short_copy(src, dst, T=8):
+    return save_sequence(load_sequence(src).first_frames(T), dst)
+
+
+def test_a_rerun_that_skips_every_input_still_draws_the_plot(tmp_path, capsys):
+    src = short_copy(HOTEL, tmp_path / "h.npz")
+    base = [str(src), "--out", str(tmp_path / "h.result.npz"), "--quiet"]
+    assert smooth_main(base) == 0
+    plot, gif = tmp_path / "p.png", tmp_path / "a.gif"
+    assert smooth_main(base + ["--skip-existing", "--plot", str(plot), "--animate",
+                               str(gif)]) == 0
+    assert capsys.readouterr().err == ""
+    assert plot.stat().st_size > 10_000 and gif.read_bytes()[:6] == b"GIF89a"
+
+
+def _long_one_last(est, task):
+    """smooth's task, the first input held back so that the second one's result comes first."""
+    if "a_long" in task[0][1]:
+        time.sleep(3)
+    return _run_task(est, task)
+
+
+def test_with_jobs_the_plot_is_of_the_first_input_not_the_first_result_back(tmp_path,
+                                                                             monkeypatch):
+    import hybrid_vb.plots
+
+    d = tmp_path / "seqs"
+    short_copy(HOTEL, d / "a_long.npz", T=12)
+    short_copy(EXAMPLES / "eth_noisy.npz", d / "b_short.npz", T=6)
+    drawn = []
+    monkeypatch.setattr(hybrid_vb.plots, "plot_result",
+                        lambda seq, res, path, name=None: drawn.append((name, seq.T, res.T)))
+    monkeypatch.setattr(smooth, "_run_task", _long_one_last)
+    assert smooth_main([str(d), "--out", str(tmp_path / "r"), "--jobs", "2", "--quiet",
+                        "--plot", str(tmp_path / "p.png")]) == 0
+    assert drawn == [("a_long", 12, 12)]
+
+
+def test_a_plot_with_no_result_to_draw_says_so(tmp_path, capsys):
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not an npz")
+    rc = smooth_main([str(bad), "--out", str(tmp_path / "r.npz"), "--plot",
+                      str(tmp_path / "p.png"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and f"--plot {tmp_path / 'p.png'}: not written, no sequence has a result" in err
+    assert not (tmp_path / "p.png").exists()
+
