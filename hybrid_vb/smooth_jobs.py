@@ -130,7 +130,7 @@ def validate(path: Path, args, n_inputs: int) -> Job:
                     f"; {lost} track{'s' if lost > 1 else ''} with boxes only between "
                     f"keyframes {'get' if lost > 1 else 'gets'} no estimate" if lost else ""))
     return Job(path=path, out=output_path(path, args.out, n_inputs), T=seq.T, N=seq.N,
-               pitch_note=pitch_note(seq, path),
+               pitch_note=pitch_note(usable, path),
                track_ids=np.asarray(seq.track_ids), has_gt=seq.has_ground_truth,
                n_key=int(kf.index.size), rate_note=note,
                dropped=dropped.describe() if dropped.count else None,
@@ -144,7 +144,8 @@ PITCH_WARN_DEG = 3.0
 
 
 def pitch_note(seq, path: Path) -> str | None:
-    """A warning line when ``seq``'s boxes look like a camera pitched more than
+    """A warning line when ``seq``'s boxes (the usable ones: what smooth keeps of the file's,
+    :func:`hybrid_vb.inputs.drop_unusable_boxes`) look like a camera pitched more than
     :data:`PITCH_WARN_DEG` (:func:`hybrid_vb.data.camera_check.check_camera`, no bootstrap:
     some 30 ms), else None."""
     import math
@@ -203,7 +204,7 @@ def smooth_verdict(seq, where: str, checkpoint: Path | None = None) -> tuple[str
 
     try:
         plan_keyframes(float(seq.dt), seq.T, where=where)
-        _, dropped = drop_unusable_boxes(seq, where=where, centre=_centre_rule(
+        usable, dropped = drop_unusable_boxes(seq, where=where, centre=_centre_rule(
             Path(checkpoint) if checkpoint else default_checkpoint("rollout")))
     except HybridVBError as exc:
         return str(exc), []
@@ -211,7 +212,7 @@ def smooth_verdict(seq, where: str, checkpoint: Path | None = None) -> tuple[str
     if dropped.count:
         notes.append(f"{where}: smooth drops {dropped.count} of {int(seq.observed.sum())} "
                      f"boxes as unusable ({dropped.describe().split(' (', 1)[-1]}")
-    pitch = pitch_note(seq, Path(where))
+    pitch = pitch_note(usable, Path(where))  # the boxes smooth keeps, as it reads them
     if pitch:
         notes.append(pitch)
     return None, notes

@@ -170,3 +170,48 @@ def test_progress_is_told_each_bootstrap_draw(tmp_path, capsys):
                       "--per-file", "--quiet"]) == 0
     out, err = capsys.readouterr()
     assert out.startswith(f"{EXAMPLES / 'hotel_ideal.npz'}: pitch ") and err == ""
+
+
+def _with_a_box_above_the_horizon():
+    """hotel_ideal (level, exact boxes) with one box a false detection whose foot lies above
+    the horizon row (cy 360): a box smooth drops as unusable."""
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
+    t, n = map(int, np.argwhere(seq.observed)[len(np.argwhere(seq.observed)) // 2])
+    boxes = seq.boxes.copy()
+    boxes[t, n] = [100.0, 100.0, 150.0, 300.0]
+    assert boxes[t, n, 3] < seq.intrinsics[1, 2]
+    return replace(seq, boxes=boxes), (t, n)
+
+
+def test_one_foot_above_the_horizon_does_not_read_as_a_pitch(tmp_path, capsys, monkeypatch):
+    """The box is left out of the fit (its log ratio has no value), not fitted by moving the
+    horizon below its foot (9.2 deg down); smooth, reading the boxes it keeps, says nothing."""
+    from types import SimpleNamespace
+
+    import hybrid_vb.data.camera_check as camera_check
+    from hybrid_vb.smooth import main as smooth_main
+    from hybrid_vb.smooth_jobs import pitch_note, smooth_verdict, validate
+
+    seq, (t, n) = _with_a_box_above_the_horizon()
+    c = check_camera(seq, bootstrap=0)
+    level = check_camera(load_sequence(EXAMPLES / "hotel_ideal.npz"), bootstrap=0)
+    assert abs(math.degrees(c.pitch)) < 1e-3 and c.n_boxes == level.n_boxes - 1
+    assert pitch_note(seq, Path("f.npz")) is None
+    assert smooth_verdict(seq, "f.npz")[1] == [
+        "f.npz: smooth drops 1 of 168 boxes as unusable (1 not below the horizon)"]
+    src = save_sequence(seq, tmp_path / "f.npz")
+    assert smooth_main([str(src), "--quiet", "--refine", "off",
+                        "--out", str(tmp_path / "r.npz")]) == 0
+    assert "pitched" not in capsys.readouterr().err
+    # smooth's note reads the boxes it keeps, not the file's
+    seen = []
+    real = camera_check.check_camera
+
+    def spy(q, **kw):
+        seen.append(q.boxes)
+        return real(q, **kw)
+
+    monkeypatch.setattr(camera_check, "check_camera", spy)
+    args = SimpleNamespace(odometry="on", protocol="rollout", centre_rule=False, out=None)
+    assert validate(src, args, 1).pitch_note is None
+    assert len(seen) == 1 and np.isnan(seen[0][t, n]).all()

@@ -10,7 +10,11 @@ the roll whose levelled feet and heads (:func:`hybrid_vb.level.level_pixels`) ma
 - cy) / h)`` least spread (a trimmed variance: the central 90 % of the boxes, so a sitting
 person or a false detection does not decide; line searches in turn), and the ratio's median
 there; their spread by a bootstrap over the tracks (a person's boxes share a height),
-seeded. Boxes touching the image border are left out (their edges are not the person's).
+seeded. Boxes touching the image border are left out (their edges are not the person's), and
+so are those whose feet are not below the stated horizon row ``cy`` (what ``smooth`` drops as
+unusable, :data:`hybrid_vb.inputs.FOOT_MARGIN_PX`): the log ratio has no value there, and one
+such box (a false detection) would otherwise decide the pitch, which the fit would then move
+until that one foot lies below the horizon.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..inputs import FOOT_MARGIN_PX
 from ..level import MAX_PITCH_RAD, level_pixels
 
 #: fewer usable boxes than this, or fewer tracks, and nothing is estimated
@@ -45,12 +50,14 @@ class CameraCheck:
     roll_std: float = 0.0
 
 
-def _usable(boxes: np.ndarray, image_size) -> np.ndarray:
-    """Mask ``(T, N)`` of boxes wholly inside the image (1 px margin), below nothing else."""
+def _usable(boxes: np.ndarray, image_size, cy: float) -> np.ndarray:
+    """Mask ``(T, N)`` of boxes wholly inside the image (1 px margin) whose feet lie below the
+    horizon row ``cy`` (by :data:`~hybrid_vb.inputs.FOOT_MARGIN_PX`, as ``smooth``'s rule)."""
     W, H = float(image_size[0]), float(image_size[1])
     with np.errstate(invalid="ignore"):
         return (np.isfinite(boxes).all(-1) & (boxes[..., 0] > 1) & (boxes[..., 2] < W - 1)
-                & (boxes[..., 1] > 1) & (boxes[..., 3] < H - 1))
+                & (boxes[..., 1] > 1) & (boxes[..., 3] < H - 1)
+                & (boxes[..., 3] > cy + FOOT_MARGIN_PX))
 
 
 def _log_ratios(boxes: np.ndarray, K: np.ndarray, pitch: float, roll: float) -> np.ndarray:
@@ -127,7 +134,7 @@ def check_camera(seqs, bootstrap: int = 100, seed: int = 0,
         if not (np.allclose(q.intrinsics, K) and np.array_equal(np.asarray(q.image_size), size)):
             raise ValueError("the sequences have different cameras (intrinsics or image size); "
                              "check each camera on its own")
-        mask = _usable(np.asarray(q.boxes, np.float64), size)
+        mask = _usable(np.asarray(q.boxes, np.float64), size, K[1, 2])
         per_track += [q.boxes[mask[:, n], n] for n in np.flatnonzero(mask.any(0))]
     n_boxes = sum(len(b) for b in per_track)
     if n_boxes < MIN_BOXES or len(per_track) < MIN_TRACKS:
