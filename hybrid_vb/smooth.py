@@ -96,7 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "needs --refine on and the rollout")
     p.add_argument("--out", type=Path, default=None,
                    help="result file (one input) or folder (default: ./<input name>.result.npz"
-                   "); missing folders are made, and each file is written whole or not at all")
+                   "); a name ending in .npz is a file unless such a folder exists; missing "
+                   "folders are made, and each file is written whole or not at all")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
                    help="trajectories over the ground truth with 2-sigma ellipses (first input)")
     p.add_argument("--animate", type=Path, default=None, metavar="FILE.gif",
@@ -246,7 +247,8 @@ def _collect(args):
     files = expand_inputs(args.inputs, empty)
     if empty and not files:
         raise ConfigError(empty[0] if len(empty) == 1 else "; ".join(empty))
-    if args.out is not None and len(files) > 1 and args.out.suffix == ".npz":
+    if (args.out is not None and len(files) > 1 and args.out.suffix == ".npz"
+            and not args.out.is_dir()):
         raise ConfigError(f"--out {args.out}: several inputs need an output folder")
     _check_options(args)
     args.centre_rule = centre_rule(Path(args.checkpoint or default_checkpoint(args.protocol)),
@@ -265,6 +267,11 @@ def _collect(args):
             failed += 1
             continue
         key = os.path.abspath(job.out)
+        if job.out.is_dir():  # the write would fail after the work
+            print(f"error: {path}: its result {job.out} is a folder; move it away or give "
+                  "another --out", file=sys.stderr)
+            failed += 1
+            continue
         if key in claimed:
             print(f"error: {path}: its result {job.out} would overwrite that of "
                   f"{claimed[key]} (same name); run them separately", file=sys.stderr)

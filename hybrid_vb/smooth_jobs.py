@@ -46,11 +46,12 @@ def expand_inputs(paths: list[Path], errors: list[str] | None = None) -> list[Pa
 
 def output_path(src: Path, out: Path | None, n_inputs: int) -> Path:
     """Where the result of input ``src`` goes: ``NAME.result.npz`` in the working folder, or
-    in the folder ``out``, or ``out`` itself for a single input named ``*.npz``."""
+    in the folder ``out``, or ``out`` itself for a single input named ``*.npz`` that is not an
+    existing folder (a folder is a folder whatever its name)."""
     name = src.name[:-4] if src.name.endswith(".npz") else src.name
     if out is None:
         return Path.cwd() / f"{name}.result.npz"
-    if n_inputs == 1 and out.suffix == ".npz":
+    if n_inputs == 1 and out.suffix == ".npz" and not out.is_dir():
         return out
     return out / f"{name}.result.npz"
 

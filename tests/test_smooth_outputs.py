@@ -61,3 +61,21 @@ def test_a_plot_with_no_result_to_draw_says_so(tmp_path, capsys):
     assert rc == 2 and f"--plot {tmp_path / 'p.png'}: not written, no sequence has a result" in err
     assert not (tmp_path / "p.png").exists()
 
+
+
+def test_an_existing_folder_named_npz_is_an_output_folder(tmp_path, capsys):
+    src = short_copy(HOTEL, tmp_path / "h.npz")
+    other = short_copy(EXAMPLES / "eth_noisy.npz", tmp_path / "e.npz", T=6)
+    folder = tmp_path / "resdir.npz"
+    folder.mkdir()
+    assert smooth_main([str(src), "--out", str(folder), "--quiet", "--refine", "off"]) == 0
+    assert smooth_main([str(src), str(other), "--out", str(folder), "--quiet",
+                        "--refine", "off"]) == 0
+    assert sorted(p.name for p in folder.iterdir()) == ["e.result.npz", "h.result.npz"]
+    # a folder where a result file goes: one line before the work, not "Is a directory" after
+    (folder / "h.result.npz").unlink()
+    (folder / "h.result.npz").mkdir()
+    rc = smooth_main([str(src), "--out", str(folder), "--refine", "off"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err == (f"error: {src}: its result {folder / 'h.result.npz'} is a "
+                               "folder; move it away or give another --out")
