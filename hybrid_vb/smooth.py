@@ -51,7 +51,14 @@ from .estimator import (  # noqa: F401 (re-exported)
     checkpoint_id,
     default_checkpoint,
 )
-from .npzio import check_distinct, check_writable, json_text, write_text_atomic
+from .npzio import (
+    check_distinct,
+    check_writable,
+    json_text,
+    missing_part,
+    remove_if_empty,
+    write_text_atomic,
+)
 from .sequence import load_sequence, save_result
 from .smooth_jobs import (  # noqa: F401 (re-exported)
     Job,
@@ -97,7 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None,
                    help="result file (one input) or folder (default: ./<input name>.result.npz"
                    "); a name ending in .npz is a file unless such a folder exists; missing "
-                   "folders are made, and each file is written whole or not at all")
+                   "folders are made (and removed again when the run writes nothing there), "
+                   "and each file is written whole or not at all")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
                    help="trajectories over the ground truth with 2-sigma ellipses (first input)")
     p.add_argument("--animate", type=Path, default=None, metavar="FILE.gif",
@@ -320,10 +328,23 @@ def _check_outputs(args, jobs: list[Job]) -> None:
 
 
 def _main(args) -> int:
+    jobs, done, failed, n_inputs, n_files = _collect(args)
+    # the output folders this run makes (check_writable makes them before the work)
+    folders = {job.out.parent for job in jobs} | {getattr(args, flag).parent for flag in (
+        "plot", "animate", "json") if getattr(args, flag) is not None}
+    made = [(folder, missing_part(folder)) for folder in folders]
+    try:
+        _check_outputs(args, jobs)
+        return _run(args, jobs, done, failed, n_inputs, n_files)
+    finally:  # a run that wrote nothing (refused, failed, interrupted) leaves no folder behind
+        for folder, top in made:
+            remove_if_empty(folder, top)
+
+
+def _run(args, jobs: list[Job], done, failed: int, n_inputs: int, n_files: int) -> int:
+    """The sequences run, their results written, the summary; the exit status."""
     from tqdm import tqdm
 
-    jobs, done, failed, n_inputs, n_files = _collect(args)
-    _check_outputs(args, jobs)
     refine = args.refine == "on"
     tally = Tally(args.protocol, refine)
     first = None  # (index, sequence, result, file name): the plot's, the first input's result

@@ -79,3 +79,29 @@ def test_an_existing_folder_named_npz_is_an_output_folder(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and err == (f"error: {src}: its result {folder / 'h.result.npz'} is a "
                                "folder; move it away or give another --out")
+
+
+def _fails(est, task):
+    from hybrid_vb.estimator import EstimationError
+
+    raise EstimationError(f"{task[0][1]}: the estimate diverged (made to, in this test)")
+
+
+def test_a_run_that_writes_nothing_leaves_no_folder_behind(tmp_path, capsys, monkeypatch):
+    src = short_copy(HOTEL, tmp_path / "h.npz")
+    monkeypatch.setattr(smooth, "_run_task", _fails)
+    rc = smooth_main([str(src), "--out", str(tmp_path / "new" / "res"), "--plot",
+                      str(tmp_path / "plots" / "p.png"), "--quiet"])
+    assert rc == 2 and "the estimate diverged (made to" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["h.npz"]
+    # refused after a first folder was made (the second cannot be): none left either
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    rc = smooth_main([str(src), "--out", str(tmp_path / "new" / "res"), "--json",
+                      str(blocker / "t.json"), "--quiet"])
+    assert rc == 2 and f"error: --json {blocker / 't.json'}" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "h.npz"]
+    # a folder that was there is kept, empty or not
+    (tmp_path / "kept").mkdir()
+    assert smooth_main([str(src), "--out", str(tmp_path / "kept"), "--quiet"]) == 2
+    assert (tmp_path / "kept").is_dir()
