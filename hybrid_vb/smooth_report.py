@@ -83,7 +83,8 @@ class Tally:
 
     def rows(self) -> dict[str, dict]:
         """Each estimate's pooled metrics (:func:`~hybrid_vb.metrics.summarize`) and
-        ``ms_per_frame`` (NaN where not timed), for the estimates with any sequence."""
+        ``ms_per_frame`` (per estimated frame, the keyframes of a resampled file; NaN where
+        not timed), for the estimates with any sequence."""
         from .metrics import summarize
 
         out = {}
@@ -132,7 +133,8 @@ class Tally:
 SMOOTH_COLUMNS = ("columns (m, rad): dx, the pedestrians' mean world position error; dx_rel, "
                   "the same seen from the previous frame's camera; dr, each step's turn error; "
                   "dt, the camera's position error; in95, the share of positions inside their "
-                  "95 % ellipse (0.95 when honest); {protocol}")
+                  "95 % ellipse (0.95 when honest); ms / frame, the time per estimated 0.4 s "
+                  "frame (a keyframe: of a 25 fps file, one frame in 10); {protocol}")
 PROTOCOL_NOTE = {"rollout": "rollout: each frame from the estimator's own previous estimate, "
                             "what a user gets",
                  "one-step": "one-step: each frame from the true previous state (the paper's "

@@ -105,3 +105,23 @@ def test_a_run_that_writes_nothing_leaves_no_folder_behind(tmp_path, capsys, mon
     (tmp_path / "kept").mkdir()
     assert smooth_main([str(src), "--out", str(tmp_path / "kept"), "--quiet"]) == 2
     assert (tmp_path / "kept").is_dir()
+
+
+def test_the_legend_says_what_ms_per_frame_counts(tmp_path, capsys):
+    """ms / frame is per estimated 0.4 s frame (the keyframes: a 25 fps file's per input frame
+    is ten times less), and the legend under the table says so."""
+    from hybrid_vb.smooth_report import Tally
+
+    src = short_copy(HOTEL, tmp_path / "h.npz")
+    assert smooth_main([str(src), "--out", str(tmp_path / "r.npz"), "--refine", "off"]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert ("ms / frame, the time per estimated 0.4 s frame (a keyframe: of a 25 fps file, one "
+            "frame in 10)") in out
+    # what the column divides by: the keyframes a result was estimated on
+    from hybrid_vb.sequence import load_result
+
+    res = load_result(tmp_path / "r.npz")
+    tally = Tally("rollout", refine=False)
+    tally.add_terms(load_sequence(src), res)
+    tally.add_run(res, n_key=4, t_raw=0.2, t_ref=0.0)
+    assert tally.rows()["refine-off"]["ms_per_frame"] == 50.0
