@@ -170,3 +170,29 @@ def test_rows_past_the_last_keyframe_hold_a_track_first_seen_there():
     out = expand_result(res, kf)
     np.testing.assert_allclose(out.positions[-1, 1], [1.0, 2.0])
     np.testing.assert_allclose(out.positions_cov[-1, 1], np.eye(2) * 0.3)
+
+
+def test_unseen_variance_of_a_resampled_result_is_0_at_a_keyframes_box_only(tmp_path):
+    """FORMAT.md's rule for a batch result's ``unseen_variance``: 0 where an estimated frame
+    (a keyframe) has the track's box; a row between keyframes holds the linear interpolation
+    of the two keyframes around it, so there a box may carry part of a neighbour's widening."""
+    src = load_sequence(EXAMPLES / "students_noisy.npz").first_frames(10)
+    save_sequence(upsample_sequence(src, 10, seed=1), tmp_path / "fast.npz")
+    assert smooth_main([str(tmp_path / "fast.npz"), "--quiet", "--out",
+                        str(tmp_path / "r.npz")]) == 0
+    res = load_result(tmp_path / "r.npz")
+    u, key, obs = (res.extras[k] for k in ("unseen_variance", "keyframe", "observed"))
+    at_key_box = obs & key[:, None]
+    assert at_key_box.sum() > 100 and (u[at_key_box] == 0).all()
+    between = obs & ~key[:, None] & np.isfinite(u)
+    assert (u[between] > 0).any()  # "0 at a box" is not the rule there
+    k = np.flatnonzero(key)
+    for a, b in zip(k[:-1], k[1:]):
+        s = (np.arange(a + 1, b) - a) / (b - a)
+        both = np.isfinite(u[a]) & np.isfinite(u[b])
+        lerp = u[a][both] + s[:, None] * (u[b][both] - u[a][both])
+        np.testing.assert_allclose(u[a + 1:b][:, both], lerp, rtol=1e-12, atol=1e-15)
+    doc = " ".join((Path(__file__).resolve().parents[1] / "docs" / "FORMAT.md").read_text()
+                   .split())
+    assert "0 at a keyframe's box (between keyframes interpolated" in doc
+    assert "0 at a box," not in doc
