@@ -334,3 +334,20 @@ def test_result_properties_read_the_documented_extra_keys(tmp_path):
     assert off.rel_positions is None
     off.extras.pop("estimate_kind")
     assert off.estimate_kind == "online"
+
+
+def test_another_key_is_kept_and_an_object_array_in_one_refuses_the_file(tmp_path):
+    """FORMAT.md: a key the format does not name is kept and not used, unless it holds a
+    pickled object array, which refuses the whole file in one line naming the key."""
+    a = valid_arrays()
+    a["note"] = np.array("taken on a Tuesday")
+    seq = load_sequence(write_raw(tmp_path, a))
+    assert str(seq.extras["note"]) == "taken on a Tuesday"
+    a["obj"] = np.array([{"evil": 1}], dtype=object)
+    msg = _expect(tmp_path, a, "key 'obj' holds a pickled object array")
+    assert msg.endswith("(refused: files are read with allow_pickle=False)")
+    doc = " ".join((Path(__file__).resolve().parents[1] / "docs" / "FORMAT.md").read_text()
+                   .split())
+    assert "Any other key is ignored" not in doc
+    assert ("a key holding a pickled object array refuses the whole file, in one line naming "
+            "the key") in doc
