@@ -32,7 +32,43 @@ def test_licence_file_is_the_declared_licence():
     assert "hybrid_vb developers" in text
 
 
-def test_citation_file_cites_the_paper():
+def _cff() -> dict:
+    """CITATION.cff as a mapping: PyYAML where it is installed (ray and evo bring it), else
+    the top-level ``key: value`` lines, enough for the fields checked here."""
+    text = (ROOT / "CITATION.cff").read_text()
+    try:
+        import yaml
+    except ImportError:
+        return {m.group(1): m.group(2).strip().strip('"')
+                for m in re.finditer(r"^([A-Za-z-]+):[ \t]*(.*)$", text, flags=re.M)}
+    return yaml.safe_load(text)
+
+
+def _readme_software_entry() -> str:
+    m = re.search(r"@software\{hybrid_vb,(.*?)\n\}", (ROOT / "README.md").read_text(), flags=re.S)
+    assert m, "README.md has no @software{hybrid_vb, ...} entry"
+    return m.group(1)
+
+
+def test_citation_file_cites_the_software_and_references_the_paper():
     text = (ROOT / "CITATION.cff").read_text()
     assert text.startswith("cff-version: 1.2.0")
-    assert "preferred-citation:" in text and "ViewBirdiformer" in text
+    # GitHub's "Cite this repository" shows preferred-citation when there is one: the software
+    # itself (the README's @software entry) is what it should show, the papers are references
+    assert "preferred-citation:" not in text
+    cff = _cff()
+    assert cff["type"] == "software"
+    if isinstance(cff.get("references"), list):
+        assert any("ViewBirdiformer" in r["title"] for r in cff["references"])
+    else:
+        assert "references:" in text and "ViewBirdiformer" in text
+
+
+def test_citation_file_matches_the_readme_and_pyproject():
+    cff = _cff()
+    entry = _readme_software_entry()
+    version = re.search(r"version\s*=\s*\{([^}]*)\}", entry).group(1)
+    year = re.search(r"year\s*=\s*\{([^}]*)\}", entry).group(1)
+    assert str(cff["version"]) == version == _field("pyproject.toml", "version", "=")
+    assert str(cff["date-released"])[:4] == year
+    assert re.fullmatch(r"\d{4}-\d{2}-\d{2}", str(cff["date-released"]))
