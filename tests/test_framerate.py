@@ -58,6 +58,17 @@ def test_ntsc_film_rate_is_refused_naming_24_hz():
     assert "is served" not in str(e.value)
 
 
+def test_ntsc_film_rate_is_refused_only_past_about_4_4_s():
+    # FORMAT.md: 23.976 Hz frames drift 0.021 s off the step at 4.4 s; a clip that ends before
+    # that step (106 frames, 4.38 s from first to last) is served, a longer one refused
+    dt = 1001 / 24000
+    assert plan_keyframes(dt, 30).index.size == 4  # 1.2 s: steps 0, 0.4, 0.8, 1.2 s
+    assert plan_keyframes(dt, 106).index.size == 11
+    for T in (107, 300):
+        with pytest.raises(ConfigError, match="24 Hz is served"):
+            plan_keyframes(dt, T)
+
+
 def _toy_result(K, N=2):
     rng = np.random.default_rng(3)
     cam = np.cumsum(np.column_stack([np.full(K, 0.5), rng.normal(0, 0.05, K),
