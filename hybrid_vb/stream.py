@@ -108,7 +108,8 @@ class OnlineEstimator:
     each frame's boxes are moved to the level camera first (:mod:`hybrid_vb.level`); a frame's
     own ``attitude`` (an IMU's) replaces them for that frame. ``distortion``: the lens's
     ``[k1, k2, p1, p2, k3]`` (OpenCV's model), undone before that (:mod:`hybrid_vb.undistort`,
-    3.6-9 ms a frame of 5-30 boxes: bench --only-inputs). ``estimator``: a
+    4.8-11.7 ms a frame of 5-30 boxes, median, one thread: results/bench_inputs.md, written
+    by ``python -m hybrid_vb.bench --only-inputs --out results``). ``estimator``: a
     loaded :class:`hybrid_vb.smooth.Estimator` to share (then no ``checkpoint`` or
     ``window``). ``jump_gate``: a track id whose feet jump where no walk takes them is a new
     track from then on (:mod:`hybrid_vb.id_jumps`; default: the estimator's, off). The flags
