@@ -2,8 +2,8 @@
 # Issue "Absolute motion" acceptance check: held-out test parts (Zara 1/2/3, Students 001,
 # uni_examples), noisy, rollout, each scene rendered with its own random camera drawn from a
 # seed never used for anything else ([2027, i]: height 0.8-2.2 m, HFOV 60-130 deg, one of four
-# image sizes). The main job runs twice on the same files, the default (online) estimate and
-# --estimate batch; `python -m hybrid_vb.score` scores the written files per scene and pooled
+# image sizes). The main job runs twice on the same files, --estimate online (the live API's)
+# and --estimate batch (smooth's default for a file); `python -m hybrid_vb.score` scores the written files per scene and pooled
 # (refined against the network alone of the same run, with 95 % paired bootstrap intervals) and,
 # with BASELINE=CKPT, also against that checkpoint's network alone on the same files (`smooth
 # --refine off --checkpoint CKPT`, `score --baseline`): the issue's "today's refine-off" when
