@@ -12,6 +12,9 @@ medians of the sequences' own means, on how many sequences the refined estimate 
 the ratio once the sequence with the largest summed error is left out (a long walk that
 diverged can decide a pooled mean). It reads nothing but the
 two files, so it scores results from any estimator that writes FORMAT.md's ``result.npz``.
+Under the table: how many observed entries (with ground truth) each row has no estimate for;
+they are left out of its dx, dx_rel and in95, so a row that lacks any is warned about on
+stderr (its numbers and ratios are over other entries than a complete estimate's).
 One-step and rollout results (a baseline's included) are not pooled: a mix is refused, naming
 a file of each; score each protocol on its own.
 
@@ -237,6 +240,7 @@ def _print(out: dict) -> None:
             ("dx", ".3f"), ("dx_rel", ".3f"), ("dr", ".4f"), ("dt", ".3f"), ("in95", ".3f"),
             ("nees_mean", ".2f"), ("camera_in95", ".3f"), ("yaw_in95", ".3f"))) + " |")
     print(COLUMNS)
+    _print_counts(out)
     for key, name in (("ratio_refined_over_raw", "network alone"),
                       ("ratio_refined_over_baseline", "baseline network alone")):
         if key in out:
@@ -251,6 +255,25 @@ def _print(out: dict) -> None:
                 f"{k} median {_cell(q['median_a'])} against {_cell(q['median_b'])}, below on "
                 f"{q['a_below']} of {q['n']}, {_ratio(q['ratio_without_worst'])} without the "
                 "worst sequence" for k in r for q in [r[k]["per_sequence"]]))
+
+
+def _print_counts(out: dict) -> None:
+    """The entries behind the table: the observed ones each row has no estimate for (left out
+    of dx, dx_rel and in95), with a warning on stderr for each row that has any."""
+    rows = [k for k in (BASE, RAW, "refined") if k in out]
+    m = out["refined"]
+    n_truth = m["n_observed"] - m["n_no_truth"]
+    print(f"observed entries with ground truth: {n_truth}"
+          + (f" ({m['n_no_truth']} more without: false tracks, not scored)"
+             if m["n_no_truth"] else "")
+          + "; without an estimate: " + ", ".join(f"{k} {out[k]['n_missing']}" for k in rows))
+    for k in rows:
+        miss = out[k]["n_missing"]
+        if miss:
+            print(f"warning: {k}: {miss} of {n_truth} observed entries have no estimate: its "
+                  f"dx, dx_rel and in95 are over the other {n_truth - miss} only, and a ratio "
+                  "to or from it compares other entries than a complete estimate's",
+                  file=sys.stderr)
 
 
 def main(argv=None) -> int:

@@ -96,3 +96,29 @@ def test_what_cannot_be_computed_is_a_dash(run, tmp_path, capsys):
     assert main([str(tmp_path / "blind.npz"), str(res / "a.result.npz")]) == 0
     out = capsys.readouterr().out
     assert "nan" not in out and "| refined | - | - | " in out and "dx -, dt " in out
+
+
+def test_observed_entries_without_an_estimate_are_counted(run, tmp_path, capsys):
+    """A result that leaves its worst entries unestimated gets a lower dx; score says how
+    many observed entries each row leaves out, and warns for the row that does."""
+    seq = load_sequence(HOTEL)
+    res = near_truth(seq)
+    _, pos = gt_in_first_camera(seq)
+    scored = seq.observed & np.isfinite(pos[..., 0])
+    gone = np.argwhere(scored)[::4]
+    res.positions[tuple(gone.T)] = np.nan
+    res.positions_cov[tuple(gone.T)] = np.nan
+    save_result(res, tmp_path / "gaps.npz")
+    assert main([str(HOTEL), str(tmp_path / "gaps.npz")]) == 0
+    out, err = capsys.readouterr()
+    n, k = int(scored.sum()), len(gone)
+    assert (f"observed entries with ground truth: {n}; without an estimate: network alone "
+            f"(raw_*) 0, refined {k}\n") in out
+    assert err.count("\n") == 1 and err.startswith(
+        f"warning: refined: {k} of {n} observed entries have no estimate: its dx, dx_rel and "
+        f"in95 are over the other {n - k} only")
+    # a complete result: the count is there, 0, and no warning
+    assert main([str(HOTEL), str(run[1] / "a.result.npz")]) == 0
+    out, err = capsys.readouterr()
+    assert "without an estimate: network alone (raw_*) 0, refined 0\n" in out and err == ""
+
