@@ -12,7 +12,11 @@ evaluated where a box was observed:
 - ``nees``: ``e^T Sigma^-1 e`` per observed position; ``in95`` = share with NEES <= 5.991
   (chi-square, 2 dof, 95 %). The camera gets the same for its position over t >= 1
   (``camera_in95``, 2 dof, the position block of its covariance) and its yaw (``yaw_in95``,
-  1 dof: ``e^2 / var <= 3.841``), not part of FORMAT.md's metrics.
+  1 dof: ``e^2 / var <= 3.841``), not part of FORMAT.md's metrics. An estimated entry whose
+  covariance is not finite and positive definite has no 95 % region to be inside: its NEES is
+  ``inf`` (outside; counted in ``n_bad_cov`` / ``n_bad_camera_cov``, left out of
+  ``nees_mean``), never dropped. A covariance array that is NaN throughout is no covariance
+  at all (an estimator without them): no NEES, as when none is given.
 
 An observed entry whose ``gt_positions`` is NaN (a tracker's false track: a box with no person
 behind it, FORMAT.md) has no truth to compare with: it is left out of every pedestrian metric
@@ -51,6 +55,8 @@ class ErrorTerms:
     n_observed: int = 0  # observed (t, n) entries
     n_missing: int = 0  # observed entries with ground truth but without an estimate (not in dx)
     n_no_truth: int = 0  # observed entries without ground truth (false tracks; not in dx)
+    n_bad_cov: int = 0  # scored positions whose covariance is not finite PD (NEES inf)
+    n_bad_camera_cov: int = 0  # camera frames (t >= 1) of which a block is not (NEES inf)
 
 
 def gt_in_first_camera(seq: Sequence) -> tuple[np.ndarray, np.ndarray]:
@@ -95,37 +101,46 @@ def error_terms(seq: Sequence, camera: np.ndarray, positions: np.ndarray, protoc
     terms = ErrorTerms(dx=dx, dx_rel=dx_rel, dt=dt, dr=dr, n_observed=int(obs.sum()),
                        n_missing=int((obs & gt_ok & ~est_ok).sum()),
                        n_no_truth=int((obs & ~gt_ok).sum()))
-    if positions_cov is not None:
+    if _given(positions_cov):
         terms.nees = position_nees(positions - pos_gt, positions_cov, use)
-    if camera_cov is not None:
+        terms.n_bad_cov = int(np.isinf(terms.nees).sum())
+    if _given(camera_cov):
         e = camera[1:] - cam_gt[1:]
         e[:, 2] = geo.wrap_angle(e[:, 2])
         terms.camera_nees = _nees(e[:, :2], camera_cov[1:, :2, :2], cam_ok)
         terms.yaw_nees = _nees(e[:, 2:], camera_cov[1:, 2:, 2:], cam_ok)
+        terms.n_bad_camera_cov = int((np.isinf(terms.camera_nees)
+                                      | np.isinf(terms.yaw_nees)).sum())
     return terms
+
+
+def _given(cov: np.ndarray | None) -> bool:
+    """Whether ``cov`` holds covariances: not None, and not NaN throughout (what an
+    estimator without covariances writes)."""
+    return cov is not None and not np.isnan(cov).all()
 
 
 def position_nees(err: np.ndarray, cov: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """NEES ``e^T Sigma^-1 e`` of ``err [..., 2]`` with ``cov [..., 2, 2]`` where ``mask``
-    (and the covariance is finite and positive definite)."""
+    (and ``err`` is finite); ``inf`` where the covariance is not finite and positive definite
+    (no 95 % region: outside it)."""
     return _nees(err, cov, mask)
 
 
 def _nees(err: np.ndarray, cov: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    ok = mask & np.isfinite(cov).all(axis=(-1, -2)) & np.isfinite(err).all(axis=-1)
-    e, C = err[ok], cov[ok]
-    if e.shape[0] == 0:
-        return np.zeros(0)
+    sel = mask & np.isfinite(err).all(axis=-1)
+    e, C = err[sel], cov[sel]
+    out = np.full(e.shape[0], np.inf)
+    good = np.isfinite(C).all(axis=(-1, -2))
     try:
-        L = np.linalg.cholesky(C)
+        L = np.linalg.cholesky(C[good])
     except np.linalg.LinAlgError:
-        good = np.array([_is_pd(c) for c in C])
-        e, C = e[good], C[good]
-        if e.shape[0] == 0:
-            return np.zeros(0)
-        L = np.linalg.cholesky(C)
-    z = np.linalg.solve(L, e[..., None])[..., 0]
-    return np.sum(z * z, axis=-1)
+        good[good] = [_is_pd(c) for c in C[good]]
+        L = np.linalg.cholesky(C[good])
+    if L.shape[0]:
+        z = np.linalg.solve(L, e[good][..., None])[..., 0]
+        out[good] = np.sum(z * z, axis=-1)
+    return out
 
 
 def _is_pd(c: np.ndarray) -> bool:
@@ -151,7 +166,8 @@ def summarize(terms: list[ErrorTerms] | ErrorTerms) -> dict[str, float]:
         out[k] = float(v.mean()) if v.size else float("nan")
     nees = pooled("nees")
     out["in95"] = float((nees <= CHI2_95_2DOF).mean()) if nees.size else float("nan")
-    out["nees_mean"] = float(nees.mean()) if nees.size else float("nan")
+    fin = nees[np.isfinite(nees)]  # NEES inf (no PD covariance): in in95, not in the mean
+    out["nees_mean"] = float(fin.mean()) if fin.size else float("nan")
     cn = pooled("camera_nees")
     out["camera_in95"] = float((cn <= CHI2_95_2DOF).mean()) if cn.size else float("nan")
     yn = pooled("yaw_nees")
@@ -159,6 +175,8 @@ def summarize(terms: list[ErrorTerms] | ErrorTerms) -> dict[str, float]:
     out["n_observed"] = int(sum(t.n_observed for t in terms))
     out["n_missing"] = int(sum(t.n_missing for t in terms))
     out["n_no_truth"] = int(sum(t.n_no_truth for t in terms))
+    out["n_bad_cov"] = int(sum(t.n_bad_cov for t in terms))
+    out["n_bad_camera_cov"] = int(sum(t.n_bad_camera_cov for t in terms))
     out["n_sequences"] = len(terms)
     return out
 

@@ -14,7 +14,10 @@ diverged can decide a pooled mean). It reads nothing but the
 two files, so it scores results from any estimator that writes FORMAT.md's ``result.npz``.
 Under the table: how many observed entries (with ground truth) each row has no estimate for;
 they are left out of its dx, dx_rel and in95, so a row that lacks any is warned about on
-stderr (its numbers and ratios are over other entries than a complete estimate's).
+stderr (its numbers and ratios are over other entries than a complete estimate's), and how
+many it estimated with a covariance that is not finite positive definite: no 95 % region, so
+in95 counts them outside it (camera / yaw in95 likewise; a covariance key that is NaN
+throughout is none: "-").
 One-step and rollout results (a baseline's included) are not pooled: a mix is refused, naming
 a file of each; score each protocol on its own.
 
@@ -259,7 +262,8 @@ def _print(out: dict) -> None:
 
 def _print_counts(out: dict) -> None:
     """The entries behind the table: the observed ones each row has no estimate for (left out
-    of dx, dx_rel and in95), with a warning on stderr for each row that has any."""
+    of dx, dx_rel and in95) and the estimated ones without a usable covariance (outside their
+    95 % region in in95), with a warning on stderr for each row that has any."""
     rows = [k for k in (BASE, RAW, "refined") if k in out]
     m = out["refined"]
     n_truth = m["n_observed"] - m["n_no_truth"]
@@ -267,12 +271,22 @@ def _print_counts(out: dict) -> None:
           + (f" ({m['n_no_truth']} more without: false tracks, not scored)"
              if m["n_no_truth"] else "")
           + "; without an estimate: " + ", ".join(f"{k} {out[k]['n_missing']}" for k in rows))
+    print("estimated with a covariance that is not finite positive definite (outside its 95 % "
+          "region in in95): " + ", ".join(f"{k} {out[k]['n_bad_cov']}" for k in rows))
     for k in rows:
-        miss = out[k]["n_missing"]
+        miss, bad, badc = (out[k][c] for c in ("n_missing", "n_bad_cov", "n_bad_camera_cov"))
         if miss:
             print(f"warning: {k}: {miss} of {n_truth} observed entries have no estimate: its "
                   f"dx, dx_rel and in95 are over the other {n_truth - miss} only, and a ratio "
                   "to or from it compares other entries than a complete estimate's",
+                  file=sys.stderr)
+        if bad:
+            print(f"warning: {k}: {bad} of {n_truth - miss} estimated positions have a "
+                  "covariance that is not finite positive definite: in95 counts them outside "
+                  "their 95 % region (NEES mean leaves them out)", file=sys.stderr)
+        if badc:
+            print(f"warning: {k}: {badc} camera poses (t >= 1) have a covariance block that "
+                  "is not finite positive definite: camera / yaw in95 count them outside",
                   file=sys.stderr)
 
 

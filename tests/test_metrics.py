@@ -138,6 +138,34 @@ def test_missing_estimates_are_counted(seq):
     assert m["n_missing"] == 1 and m["dx"] == 0
 
 
+def test_a_covariance_that_is_not_positive_definite_is_outside_its_region(seq):
+    """An estimated position whose covariance is NaN, zero or negative definite has no 95 %
+    region: NEES inf, counted outside in in95 (and in n_bad_cov), not dropped (dropping them
+    let a result make in95 1.0 by spoiling the covariances of its worst entries); the camera
+    likewise. A covariance that is NaN throughout is none at all: no NEES."""
+    cam, pos = gt_in_first_camera(seq)
+    use = seq.observed & np.isfinite(pos[..., 0])
+    cov = np.tile(np.eye(2), pos.shape[:2] + (1, 1))
+    bad = np.argwhere(use)[::3]  # a third of the scored entries, each one way of being unusable
+    for i, (t, n) in enumerate(bad):
+        cov[t, n] = (np.nan * np.eye(2), np.zeros((2, 2)), -1e-4 * np.eye(2))[i % 3]
+    ccov = np.tile(np.eye(3), (seq.T, 1, 1))
+    ccov[2] = -np.eye(3)
+    ccov[4, 2, 2] = np.nan  # the yaw block only
+    terms = error_terms(seq, cam, pos, "rollout", cov, ccov)  # exact: NEES 0 where PD
+    assert terms.nees.size == use.sum() and terms.n_bad_cov == len(bad)
+    assert np.isinf(terms.nees).sum() == len(bad)
+    m = summarize(terms)
+    assert m["in95"] == pytest.approx(1 - len(bad) / use.sum())
+    assert m["nees_mean"] == 0 and m["n_bad_cov"] == len(bad)
+    assert m["n_bad_camera_cov"] == 2
+    assert m["camera_in95"] == pytest.approx(1 - 1 / (seq.T - 1))
+    assert m["yaw_in95"] == pytest.approx(1 - 2 / (seq.T - 1))
+    none = summarize(error_terms(seq, cam, pos, "rollout", np.full_like(cov, np.nan),
+                                 np.full_like(ccov, np.nan)))
+    assert np.isnan(none["in95"]) and np.isnan(none["camera_in95"]) and none["n_bad_cov"] == 0
+
+
 def _with_false_track(seq, frames):
     """``seq`` plus one column observed at ``frames`` with no ground truth (a false track)."""
     from dataclasses import replace

@@ -122,3 +122,24 @@ def test_observed_entries_without_an_estimate_are_counted(run, tmp_path, capsys)
     out, err = capsys.readouterr()
     assert "without an estimate: network alone (raw_*) 0, refined 0\n" in out and err == ""
 
+
+def test_a_covariance_that_is_not_positive_definite_counts_outside(run, tmp_path, capsys):
+    """Covariances made unusable (negative definite) where the estimate is off: in95 counts
+    those entries outside their 95 % region (it left them out, and printed 1.000)."""
+    seq = load_sequence(HOTEL)
+    res = near_truth(seq)  # 0.1 m off, unit covariances: every NEES 0.01, inside
+    _, pos = gt_in_first_camera(seq)
+    scored = seq.observed & np.isfinite(pos[..., 0])
+    bad = np.argwhere(scored)[::2]
+    res.positions_cov[tuple(bad.T)] = -1e-4 * np.eye(2)
+    save_result(res, tmp_path / "nonpd.npz")
+    assert main([str(HOTEL), str(tmp_path / "nonpd.npz")]) == 0
+    out, err = capsys.readouterr()
+    n, k = int(scored.sum()), len(bad)
+    assert f"| refined | 0.100 | 0.100 | 0.0000 | 0.000 | {1 - k / n:.3f} | 0.01 |" in out
+    assert (f"estimated with a covariance that is not finite positive definite (outside its "
+            f"95 % region in in95): network alone (raw_*) 0, refined {k}\n") in out
+    assert err == (f"warning: refined: {k} of {n} estimated positions have a covariance that "
+                   "is not finite positive definite: in95 counts them outside their 95 % "
+                   "region (NEES mean leaves them out)\n")
+
