@@ -19,7 +19,9 @@ many it estimated with a covariance that is not finite positive definite: no 95 
 in95 counts them outside it (camera / yaw in95 likewise; a covariance key that is NaN
 throughout is none: "-").
 One-step and rollout results (a baseline's included) are not pooled: a mix is refused, naming
-a file of each; score each protocol on its own.
+a file of each; score each protocol on its own. A result not in the first camera's frame
+(``camera[0]`` or ``raw_camera[0]`` more than 1e-6 from [0, 0, 0], FORMAT.md) is refused in
+one line naming the key: the truth is moved into that frame to be compared.
 
 ``--baseline BASE_DIR``: also the network alone of another run's result files of the same
 sequences (e.g. an older checkpoint's ``--refine off``), and the ratios of this run's refined
@@ -37,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from .cli_text import ArgumentParser, plain
-from .errors import ConfigError, HybridVBError, run_cli
+from .errors import ConfigError, FormatError, HybridVBError, run_cli
 from .input_digest import check_made_from
 from .metrics import error_terms, per_sequence, ratio_interval, summarize
 from .npzio import check_distinct, check_output_file, json_text, write_text_atomic
@@ -52,6 +54,8 @@ COLUMNS = ("columns (FORMAT.md, Metrics): dx, the pedestrians' mean world positi
            "Mahalanobis error (2 when honest); camera / yaw in95, the same share for the "
            "camera's position and yaw")
 RAW, BASE = "network alone (raw_*)", "baseline network alone (its raw_*)"
+#: how far from [0, 0, 0] a result's camera[0] may be (FORMAT.md: the first camera's frame)
+FIRST_CAMERA_TOL = 1e-6
 
 
 def _cell(v: float, fmt: str = ".3f") -> str:
@@ -75,6 +79,20 @@ def _kind(res) -> str:
     if refine == "off":
         return f"refine off (the network alone), {key('checkpoint')}"
     return f"refine {refine}, {key('estimate_kind')} estimate, {key('checkpoint')}"
+
+
+def _check_first_camera(res, where: str) -> None:
+    """Refuse (one line naming the key) a result whose ``camera[0]`` or ``raw_camera[0]`` is
+    not the identity: FORMAT.md's result is in the first camera's frame, where the truth is
+    moved to be compared; one in another frame (the dataset's world) would be scored off by
+    that frame's offset."""
+    for key in ("camera", "raw_camera"):
+        c0 = np.asarray(getattr(res, key)[0], dtype=float)
+        if not (np.abs(c0) <= FIRST_CAMERA_TOL).all():  # NaN too
+            raise FormatError(f"{where}: key '{key}': {key}[0] is "
+                              f"[{', '.join(f'{v:.6g}' for v in c0)}], not the identity "
+                              "[0, 0, 0]: a result is in the first camera's frame (FORMAT.md; "
+                              "move it there with T[0]^-1)")
 
 
 def _one_protocol(seen: dict[str, Path], protocol: str, path: Path) -> None:
@@ -133,6 +151,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
         if res.camera.shape[0] != seq.T or res.positions.shape[1] != seq.N:
             raise HybridVBError(f"{rp}: shapes do not match {sp}")
         check_made_from(res, seq, str(rp), str(sp))
+        _check_first_camera(res, str(rp))
         _one_protocol(protocols, res.protocol, rp)
         kind = _kind(res)
         kinds[kind] = kinds.get(kind, 0) + 1
@@ -144,6 +163,7 @@ def score(seq_dir: Path, res_dir: Path, baseline_dir: Path | None = None,
             if base.camera.shape[0] != seq.T or base.positions.shape[1] != seq.N:
                 raise HybridVBError(f"{bp}: shapes do not match {sp}")
             check_made_from(base, seq, str(bp), str(sp))
+            _check_first_camera(base, str(bp))
             _one_protocol(protocols, base.protocol, bp)
             terms[BASE].append(_raw_terms(seq, base))
     if not terms["refined"]:

@@ -143,3 +143,32 @@ def test_a_covariance_that_is_not_positive_definite_counts_outside(run, tmp_path
                    "is not finite positive definite: in95 counts them outside their 95 % "
                    "region (NEES mean leaves them out)\n")
 
+
+@pytest.mark.parametrize("key", ["camera", "raw_camera"])
+def test_a_result_not_in_the_first_cameras_frame_is_refused(run, tmp_path, capsys, key):
+    """FORMAT.md: camera[0] is the identity. A result left in the dataset's world frame was
+    scored metres off with no word; it is refused in one line naming the key."""
+    seq = load_sequence(HOTEL)
+    res = near_truth(seq)
+    assert np.abs(seq.gt_camera[0]).max() > 1
+    setattr(res, key, seq.gt_camera.copy())  # the dataset's world frame
+    if key == "camera":
+        res.positions = seq.gt_positions.copy()
+    save_result(res, tmp_path / "world.npz")
+    assert main([str(HOTEL), str(tmp_path / "world.npz")]) == 2
+    err = one_error(capsys)
+    assert err.startswith(f"error: {tmp_path / 'world.npz'}: key '{key}': {key}[0] is [")
+    assert err.endswith("not the identity [0, 0, 0]: a result is in the first camera's frame "
+                        "(FORMAT.md; move it there with T[0]^-1)\n")
+    assert capsys.readouterr().out == ""
+    # a baseline in another frame is refused as well, naming it
+    seqs, good = run
+    shutil.copy(tmp_path / "world.npz", tmp_path / "a.result.npz")
+    assert main([str(seqs / "a.npz"), str(good / "a.result.npz"), "--baseline",
+                 str(tmp_path / "a.result.npz")]) == 2
+    assert one_error(capsys).startswith(f"error: {tmp_path / 'a.result.npz'}: key '{key}'")
+    # within 1e-6 of the identity is the identity
+    res = near_truth(seq)
+    res.camera[0] = [1e-7, -1e-7, 1e-7]
+    save_result(res, tmp_path / "near.npz")
+    assert main([str(HOTEL), str(tmp_path / "near.npz")]) == 0
