@@ -212,7 +212,8 @@ class Estimator:
         :meth:`centre_rule`; ``dropped_boxes`` (T, N) bool in
         the result's extras), a file with none usable refused (:class:`FormatError`);
         implausible odometry rows are not used, with a warning
-        (:func:`hybrid_vb.stream_checks.gate_file_odometry`); an
+        (:func:`hybrid_vb.stream_checks.gate_file_odometry`); the one-step protocol reads no
+        odometry (its result has no ``odometry_*`` / ``no_odometry_*`` keys); an
         estimate that is not finite raises :class:`EstimationError`. ``progress(t)`` counts
         keyframes. The one-step protocol refuses (:class:`ConfigError`) an estimator built
         with ``jump_gate``, ``speed_prior="on"`` or ``odometry_ramps`` other than
@@ -254,6 +255,12 @@ class Estimator:
         if seq.odometry is not None and not self.odometry:
             seq = replace(seq, odometry=None, odometry_sigma=None)
         digest = input_digest(seq)  # of the inputs the run reads (odometry off: without it)
+        if protocol == "one-step" and has_odo:
+            # each frame starts from the true pose of the frame before: no reading enters the
+            # estimate, so no dead-reckoning or without-odometry baseline either (a rollout
+            # one scored one-step, and a second run equal to the first)
+            has_odo = False
+            seq = replace(seq, odometry=None, odometry_sigma=None)
         seq = gate_file_odometry(seq, where)  # implausible readings: none, with a warning
         usable, dropped = drop_unusable_boxes(seq, where=where,
                                               centre=self.centre_rule(protocol))

@@ -141,7 +141,8 @@ def evaluate_refine(ck: Path, seqs, protocol: str, backend=None) -> dict:
     """Refine-off and refine-on metrics (pooled) with ms per frame, through the CLI's path;
     for the rollout also the fixed-lag smoothed estimate (``smooth --estimate smoothed``, a
     run of its own so that each row's ms per frame is its own). Sequences with odometry add
-    the rows of :data:`ODOMETRY_ROWS` (dead reckoning; the hybrid without the readings).
+    the rows of :data:`ODOMETRY_ROWS` (dead reckoning; the hybrid without the readings) under
+    the rollout; the one-step protocol reads no odometry, and has no such rows.
     ``backend``: where the sequences run (:mod:`hybrid_vb.parallel`; None: this process);
     the metrics are the same whatever it is."""
     from . import parallel
@@ -318,7 +319,8 @@ def main(argv=None) -> int:
     p.add_argument("--odometry", choices=("none", "wheel", "gyro"), default="none",
                    help="refine table: add simulated odometry to the test sequences (as "
                    "'data build --odometry'); rows for dead reckoning and the hybrid without "
-                   "odometry are added, and the tables are written as <table>_<kind>.md and "
+                   "odometry are added (the rollout: one-step reads no odometry, and its "
+                   "table says so), and the tables are written as <table>_<kind>.md and "
                    ".json: table_refine_<kind> with --table refine, table_network_<kind> "
                    "with --table network, table_<kind> with --table both, the default "
                    "(default: none)")
@@ -436,6 +438,10 @@ def _run(a, argv) -> int:
                     out["refine"][key] = res
                     md += [f"\n### Refine-off vs refine-on, {proto} protocol, {cond} test data\n",
                            refine_markdown(res, proto, cond, REFINE_LABEL[a.refine_model])]
+                    if a.odometry != "none" and proto == "one-step":
+                        md.append(f"\nOne-step: the simulated {a.odometry} readings are not "
+                                  "used (each frame starts from the true pose of the frame "
+                                  "before): no odometry rows.\n")
     except HybridVBError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -119,7 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--odometry", choices=("on", "off"), default="on",
                    help="on: use a file's odometry readings (FORMAT.md 'odometry') as factors "
                    "(default); off: ignore them. With odometry and ground truth the table "
-                   "also shows dead reckoning and the hybrid without odometry (one more run)")
+                   "also shows dead reckoning and the hybrid without odometry (one more run). "
+                   "--protocol one-step reads no odometry (each frame starts from the true "
+                   "previous pose; the table says so)")
     p.add_argument("--speed-prior", choices=("default", "on", "off"), default=None,
                    help="the absolute-motion prior (how fast people walk, factors/"
                    "speed_prior.py): default = in the batch graph only (--estimate batch; "

@@ -32,6 +32,7 @@ class Tally:
     total_frames: int = 0
     failed_frames: int = 0
     dropped: int = 0
+    unread_odometry: int = 0  # one-step sequences whose file has readings (none are used)
 
     def add_terms(self, seq, res) -> None:
         """Add one sequence's error terms (:func:`~hybrid_vb.metrics.error_terms`) of every
@@ -48,6 +49,9 @@ class Tally:
             self.terms["refine-on"].append(error_terms(seq, res.camera, res.positions, p,
                                                        res.positions_cov, res.camera_cov))
         ex = res.extras
+        if p == "one-step":  # no reading enters (a result written before said otherwise)
+            self.unread_odometry += seq.odometry is not None
+            return
         if "odometry_camera" in ex and np.isfinite(ex["odometry_camera"]).all():
             self.terms["odometry alone"].append(error_terms(
                 seq, ex["odometry_camera"], ex["odometry_positions"], p))
@@ -119,6 +123,9 @@ class Tally:
                       "has moved past it)")
             elif estimate == "batch":
                 print("refine-on: the batch estimate (the whole sequence in one graph)")
+            if self.unread_odometry:
+                print(ONE_STEP_ODOMETRY.format(n=self.unread_odometry,
+                                               s="s" if self.unread_odometry > 1 else ""))
         elif any_result:
             print("no ground truth in the input: no accuracy printed")
         if self.refine and self.total_frames:
@@ -128,6 +135,10 @@ class Tally:
             print(f"dropped {self.dropped} unusable box{'es' if self.dropped > 1 else ''} "
                   "(FORMAT.md, unusable boxes)")
 
+
+#: under a one-step table whose files have odometry (evaluate's refine table says the same)
+ONE_STEP_ODOMETRY = ("one-step: the odometry readings of {n} file{s} are not used (each frame "
+                     "starts from the true pose of the frame before): no odometry rows")
 
 #: the legend under smooth's table (FORMAT.md, "Metrics"; score prints the longer one)
 SMOOTH_COLUMNS = ("columns (m, rad): dx, the pedestrians' mean world position error; dx_rel, "

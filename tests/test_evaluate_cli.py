@@ -89,6 +89,19 @@ def test_each_table_says_how_many_sequences_it_pooled(tmp_path, capsys):
         ("hotel", "eth", "students"), 2)
 
 
+def test_a_one_step_refine_table_with_odometry_has_no_odometry_rows(tmp_path, capsys):
+    """One-step reads no odometry: its rows were dead reckoning scored one-step and a 'no
+    odometry' run equal to refine-on; now none, and the table says why."""
+    out = tmp_path / "res"
+    assert E.main(QUICK + ["--odometry", "wheel", "--out", str(out)]) == 0
+    md = (out / "table_refine_wheel.md").read_text()
+    assert ("One-step: the simulated wheel readings are not used (each frame starts from the "
+            "true pose of the frame before): no odometry rows.") in md
+    assert ", odometry alone |" not in md and ", refine-on, no odometry |" not in md
+    cells = json.loads((out / "table_refine_wheel.json").read_text())["refine"]["one-step/ideal"]
+    assert cells and all(set(c) & set(E.ODOMETRY_ROWS) == set() for c in cells.values())
+
+
 def test_a_row_that_pooled_fewer_sequences_is_named():
     rows = {"hybrid": {"hotel": {"n_sequences": 3}, "eth": {"n_sequences": 2}},
             "odometry alone": {"hotel": {"n_sequences": 1}, "eth": {"n_sequences": 2}},

@@ -162,6 +162,40 @@ def test_smooth_uses_odometry_and_prints_the_baselines(tmp_path, capsys):
     assert title.startswith("my_walk, batch estimate: tracks"), title
 
 
+def test_one_step_reads_no_odometry_and_shows_no_odometry_rows(tmp_path, capsys):
+    """The one-step protocol starts each frame from the true previous pose: no reading enters.
+    Its table had a dead-reckoning row (a rollout estimate scored one-step) and a 'no
+    odometry' row equal to refine-on; now neither, a line saying why, and a result that
+    claims no odometry (no odometry_* keys, no 'with odometry' in the plot)."""
+    from hybrid_vb.plots import draw_result
+    from hybrid_vb.sequence import load_result, save_sequence
+    from hybrid_vb.smooth import main as smooth_main
+
+    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
+    T = 8
+    seq = replace(seq, boxes=seq.boxes[:T], gt_camera=seq.gt_camera[:T],
+                  gt_positions=seq.gt_positions[:T], frame_ids=seq.frame_ids[:T])
+    odo = with_odometry(seq, OdometryConfig(kind="wheel"), seed=1)
+    save_sequence(odo, tmp_path / "odo.npz")
+    assert smooth_main([str(tmp_path / "odo.npz"), "--protocol", "one-step", "--out",
+                        str(tmp_path / "r.npz")]) == 0
+    text = capsys.readouterr().out
+    assert "| refine-on |" in text
+    assert "| odometry alone |" not in text and "| refine-on, no odometry |" not in text
+    assert ("one-step: the odometry readings of 1 file are not used (each frame starts from "
+            "the true pose of the frame before): no odometry rows\n") in text
+    res = load_result(tmp_path / "r.npz")
+    assert not [k for k in res.extras if "odometry_" in k and k != "odometry_ramps"]
+    fig = draw_result(odo, res)
+    assert not any("odometry" in ln.get_label() for ln in fig.axes[1].get_lines())
+    # the readings changed nothing: the same estimate as with --odometry off
+    assert smooth_main([str(tmp_path / "odo.npz"), "--protocol", "one-step", "--odometry",
+                        "off", "--out", str(tmp_path / "r2.npz")]) == 0
+    off = load_result(tmp_path / "r2.npz")
+    np.testing.assert_array_equal(res.camera, off.camera)
+    np.testing.assert_array_equal(res.positions, off.positions)
+
+
 def test_shipped_wheel_example_is_the_students_example_with_readings():
     plain = load_sequence(EXAMPLES / "students_noisy.npz")
     wheel = load_sequence(EXAMPLES / "students_wheel.npz")
