@@ -138,7 +138,9 @@ class BatchSmoother(WindowSmoother):
 
     def _joint_cov(self, keys: list[int]) -> np.ndarray:
         """Joint marginal covariance of ``keys`` (in order, tangent spaces as
-        :meth:`WindowSmoother._joint_cov`)."""
+        :meth:`WindowSmoother._joint_cov`): ``gtsam.Marginals`` at the current values, always
+        (:attr:`cov_read` "final")."""
+        self.cov_read = "final"
         if self._marginals is None:
             self._marginals = gtsam.Marginals(self.graph(), self.values)
         jm = self._marginals.jointMarginalCovariance(gtsam.KeyVector(keys))

@@ -141,9 +141,10 @@ class WindowSmoother(SolveMixin, WindowMixin, VariablesMixin):
             if (v is not None or not name.startswith(("batch_", "odometry_"))) and not (
                     isinstance(v, (int, float)) and np.isfinite(v) and v > 0.0):
                 raise ValueError(f"SmootherConfig.{name} must be > 0, got {v!r}")
-        if not isinstance(cfg.rel_range_world, (bool, np.bool_)):
-            raise ValueError(f"SmootherConfig.rel_range_world must be True or False, "
-                             f"got {cfg.rel_range_world!r}")
+        for name in ("rel_range_world", "cov_at_final"):
+            if not isinstance(getattr(cfg, name), (bool, np.bool_)):
+                raise ValueError(f"SmootherConfig.{name} must be True or False, "
+                                 f"got {getattr(cfg, name)!r}")
         for name in ("accel_sigma", "odometry_accel_sigma"):
             v = getattr(cfg, name)
             if v is not None and not (np.isfinite(v) and v > 0.0):

@@ -50,6 +50,15 @@ class SmootherConfig:
     unseen_scale: float = 1.0
     max_iters: int = 2  # Gauss-Newton iterations per frame (the start is the network's)
     step_tol: float = 1e-3  # stop when no step entry exceeds this (m, rad)
+    # where the newest frame's joint marginal (its reported covariances) is read. False (the
+    # shipped reads, which the calibrated read-out scales were fitted on): from the root
+    # clique of the last Gauss-Newton elimination when one root clique holds all of frame t's
+    # nodes, i.e. the linearisation point before the last step; otherwise (and after damped
+    # steps) the graph linearised at the final values. True: always at the final values, the
+    # values the estimate reports (gtsam.Marginals of the window there; a few ms more a frame
+    # where the root clique would have served). An option: adopting it needs a recalibration
+    # (smoother_solve.SolveMixin._joint_cov, its cov_read says which point served)
+    cov_at_final: bool = False
     relin_frames: int | None = 2  # freeze factors older than this many frames (None: never)
     gauge_sigma: float = 1e-6  # prior on the first camera (m, rad)
     min_depth: float = 0.1  # cheirality guard of the reprojection factor, m

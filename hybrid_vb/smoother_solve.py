@@ -1,8 +1,10 @@
 """The solve and the read-out of the window smoother (:class:`SolveMixin`, a base of
 :class:`~hybrid_vb.smoother.WindowSmoother`): Gauss-Newton over the window with the
-Levenberg-Marquardt fallback, the joint marginal covariance of the newest frame's nodes (from
-the root clique of the last elimination), and the estimates, poses and points read from the
-current values."""
+Levenberg-Marquardt fallback, the joint marginal covariance of the newest frame's nodes, and
+the estimates, poses and points read from the current values. By default that marginal comes
+from the root clique of the last elimination where one root clique holds all of the newest
+frame's nodes (the linearisation point before the last step), else from the graph linearised
+at the final values; ``SmootherConfig.cov_at_final`` always takes the final values."""
 
 from __future__ import annotations
 
@@ -17,10 +19,16 @@ from .smoother_config import Estimate
 class SolveMixin:
     """Optimisation and read-out of a :class:`~hybrid_vb.smoother.WindowSmoother`: it reads
     ``cfg``, ``values``, ``tracks``, ``drift`` and ``graph()`` and keeps the Bayes tree of the
-    last elimination in ``_bt`` / ``_bt_keys`` (None when the window has changed since)."""
+    last elimination in ``_bt`` / ``_bt_keys`` (None when the window has changed since), its
+    linearisation point in ``_bt_at``.
+    ``cov_read`` says where the last :meth:`_joint_cov` read its marginal: ``"root"`` (the
+    root clique of that elimination, at its linearisation point) or ``"final"`` (the graph
+    linearised at the current values)."""
 
     #: the largest entry of the last Gauss-Newton step of the last solve (m or rad)
     last_step: float = 0.0
+    #: where the last joint marginal was read: "root" or "final" ("" before any read)
+    cov_read: str = ""
 
     # ------------------------------------------------------------------ optimisation
     def newest_keys(self) -> list[int]:
@@ -31,11 +39,15 @@ class SolveMixin:
         """Gauss-Newton; returns the final graph error.
 
         Each iteration eliminates the linearised graph once, with the newest frame's nodes
-        ordered last (COLAMD otherwise, the ordering computed once per call): the same Bayes
-        tree gives the step and, in its root clique, the joint marginal of those nodes. The
-        iterations stop when the largest step entry is below ``step_tol``; as in ISAM2 no
-        error is evaluated in between, only before and after: if the error has grown, damped
-        (Levenberg-Marquardt) steps from the start replace the Gauss-Newton ones.
+        ordered last (COLAMD otherwise, the ordering computed once per call). The Bayes tree
+        of the last elimination is kept: where one root clique holds all of those nodes,
+        :meth:`_joint_cov` reads their joint marginal there, i.e. at the linearisation point
+        before the last step, not at the values the call returns (unless
+        ``cfg.cov_at_final``; where the nodes are split over cliques, it linearises at the
+        final values). The iterations stop when the largest step entry is below
+        ``step_tol``; as in ISAM2 no error is evaluated in between, only before and after: if
+        the error has grown, damped (Levenberg-Marquardt) steps from the start replace the
+        Gauss-Newton ones (no Bayes tree is then kept).
         Raises :class:`SmootherFailure` on an indeterminate system or non-finite values; the
         window then keeps the values of before the call.
         """
@@ -49,7 +61,7 @@ class SolveMixin:
             ordering = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(gfg, keys)
             for it in range(self.cfg.max_iters):
                 bt = gfg.eliminateMultifrontal(ordering)
-                self._bt, self._bt_keys = bt, keys
+                self._bt, self._bt_keys, self._bt_at = bt, keys, v  # v: its linearisation point
                 delta = bt.optimize()
                 v = v.retract(delta)
                 self.iterations = it + 1
@@ -93,11 +105,17 @@ class SolveMixin:
 
     # ------------------------------------------------------------------ read-out
     def _joint_cov(self, keys: list[int]) -> np.ndarray:
-        """Joint marginal covariance of ``keys`` (in order): from the root clique of the last
-        elimination when it holds these keys (a root clique's conditional is the joint density
-        of its variables, so their covariance is a block of its inverse information), else by
-        a dedicated elimination."""
-        bt = self._bt if getattr(self, "_bt_keys", None) == keys else None
+        """Joint marginal covariance of ``keys`` (in order). By default from the root clique
+        of the last elimination when these are the newest frame's keys and one root clique
+        holds them all (a root clique's conditional is the joint density of its variables, so
+        their covariance is a block of its inverse information): the marginal at that
+        elimination's linearisation point, the values before the last Gauss-Newton step.
+        Otherwise (the newest frame's nodes split over cliques, no kept Bayes tree, another
+        frame's keys, or ``cfg.cov_at_final``) by a dedicated elimination of the graph
+        linearised at the current (final) values, as ``gtsam.Marginals`` there. Sets
+        :attr:`cov_read` to ``"root"`` or ``"final"``."""
+        bt = (self._bt if getattr(self, "_bt_keys", None) == keys and not self.cfg.cov_at_final
+              else None)
         if bt is not None:
             for clique in bt.roots():
                 cond = clique.conditional()
@@ -106,7 +124,9 @@ class SolveMixin:
                     R = _whitened_R(cond)
                     info = R.T @ R
                     idx = _reorder(ck, keys)
+                    self.cov_read = "root"
                     return np.linalg.inv(info)[np.ix_(idx, idx)]
+        self.cov_read = "final"
         gfg = self.graph().linearize(self.values)
         bn = gfg.marginalMultifrontalBayesNet(gtsam.Ordering(keys))
         R, _ = bn.matrix()

@@ -184,8 +184,10 @@ def gt_predictions(seq, rng):
     return preds
 
 
-def run_window(seq, cfg, T=12, seed=0, hide=None):
-    """``hide = (t, n)``: track n keeps its node at frame t but loses its box there."""
+def run_window(seq, cfg, T=12, seed=0, hide=None, after=None):
+    """``hide = (t, n)``: track n keeps its node at frame t but loses its box there;
+    ``after(sm, t)`` is called right after each frame's solve (where the online run reads
+    frame t's estimate)."""
     rng = np.random.default_rng(seed)
     preds = gt_predictions(seq, rng)
     cam0 = seq.gt_camera[0]
@@ -213,6 +215,8 @@ def run_window(seq, cfg, T=12, seed=0, hide=None):
                 else:
                     inits.insert(k, sm.values.atPoint2(k))
         sm.optimize()
+        if after is not None:
+            after(sm, t)
         sm.freeze(t)
         sm.marginalize_before(t - cfg.window + 1)
     del cam0
@@ -433,6 +437,97 @@ def test_covariances_match_gtsam_marginals_in_world_axes(seq):
     np.testing.assert_allclose(est2.cam_cov, est.cam_cov, rtol=2e-2, atol=1e-8)
     for n in sm.tracks[t]:
         np.testing.assert_allclose(est2.pos_cov[n], est.pos_cov[n], rtol=2e-2, atol=1e-8)
+
+
+def _reads_at(sm, t, values):
+    """Frame t's covariances as ``gtsam.Marginals`` of the window's graph linearised at
+    ``values`` give them, rotated and propagated at the values the window reports: camera
+    (world axes), each track's world position, and its position relative to the camera,
+    ``H J H^T`` with J the joint marginal of ``[x_t, p_tn]`` and H transformTo's Jacobian."""
+    marg = gtsam.Marginals(sm.graph(), values)
+    pose = sm.values.atPose2(xkey(t))
+    cam = geo.rotate_cov_world(marg.marginalCovariance(xkey(t)), pose.theta())
+    pos, rel = {}, {}
+    for n in sm.tracks[t]:
+        J = marg.jointMarginalCovariance(gtsam.KeyVector([xkey(t), pkey(t, n)])).fullMatrix()
+        H = _transform_to_jacobian(pose, sm.values.atPoint2(pkey(t, n)))
+        pos[n], rel[n] = J[3:, 3:], H @ J @ H.T
+    return cam, pos, rel
+
+
+def _max_rel_diff(est, reads) -> float:
+    """The largest entry difference between ``est``'s covariances and ``reads``
+    (:func:`_reads_at`), each over its matrix's largest entry."""
+    cam, pos, rel = reads
+    pairs = [(est.cam_cov, cam)] + [(est.pos_cov[n], pos[n]) for n in pos] + [
+        (est.rel_cov[n], rel[n]) for n in rel]
+    return max(float(np.abs(a - b).max() / np.abs(b).max()) for a, b in pairs)
+
+
+def test_cov_at_final_reads_every_frame_at_the_values_it_reports(seq):
+    """``cov_at_final=True``, with Huber's kernel and two Gauss-Newton iterations from the
+    noisy start of the network-like predictions (the shipped solve: the last step is not
+    small): on every frame the camera, position and relative covariances of ``estimate(t)``
+    are those of ``gtsam.Marginals`` of the window at the values the estimate reports, to
+    1e-8 of each matrix's scale (the default reads some frames before the last step:
+    :func:`test_default_reads_the_root_clique_before_the_last_step_else_the_final_values`)."""
+    cfg = SmootherConfig(cov_at_final=True)
+    assert cfg.huber_k is not None and cfg.max_iters == 2
+    steps = []
+
+    def check(sm, t):
+        est = sm.estimate(t)
+        d = _max_rel_diff(est, _reads_at(sm, t, sm.values))
+        assert d < 1e-8, (t, d)
+        assert sm.cov_read == "final"
+        steps.append(sm.last_step)
+
+    run_window(seq, cfg, after=check)
+    assert len(steps) == 12 and max(steps) > 0.02
+
+
+def test_default_reads_the_root_clique_before_the_last_step_else_the_final_values(seq):
+    """The default read (``cov_at_final=False``, the shipped one): where one root clique of
+    the last elimination holds all of frame t's nodes (``cov_read == "root"``) the
+    covariances are ``gtsam.Marginals`` at that elimination's linearisation point, the values
+    before the last Gauss-Newton step (rotated and propagated at the reported values), else
+    (``"final"``) at the reported values, each to 1e-8. Both happen in this run, and on a
+    root-clique frame the two points' reads differ by more than 1e-2."""
+    paths, gaps = {}, []
+
+    def check(sm, t):
+        est = sm.estimate(t)
+        paths[t] = sm.cov_read
+        at = sm._bt_at if sm.cov_read == "root" else sm.values
+        d = _max_rel_diff(est, _reads_at(sm, t, at))
+        assert d < 1e-8, (t, sm.cov_read, d)
+        if sm.cov_read == "root":
+            gaps.append(_max_rel_diff(est, _reads_at(sm, t, sm.values)))
+
+    run_window(seq, SmootherConfig(), after=check)
+    assert set(paths.values()) == {"root", "final"}, paths
+    assert max(gaps) > 1e-2
+
+
+def test_cov_at_final_is_off_by_default_and_in_checkpoints_without_it():
+    """``cov_at_final`` is saved with the config (``to_dict``), False by default and where a
+    checkpoint's calibration predates the field (the shipped one's), and must be a bool."""
+    from hybrid_vb.estimator import smoother_calibration
+    from hybrid_vb.model.checkpoint import load_checkpoint
+    from hybrid_vb.smooth import DEFAULT_CHECKPOINT
+
+    d = SmootherConfig().to_dict()
+    assert d["cov_at_final"] is False
+    assert SmootherConfig.from_dict({**d, "cov_at_final": True}).cov_at_final is True
+    del d["cov_at_final"]
+    assert SmootherConfig.from_dict(d).cov_at_final is False
+    calib = load_checkpoint(DEFAULT_CHECKPOINT)[2]
+    for protocol in ("rollout", "one-step"):
+        stored = smoother_calibration(calib, protocol)
+        assert "cov_at_final" not in stored
+        assert SmootherConfig.from_dict(stored).cov_at_final is False
+    with pytest.raises(ValueError, match="cov_at_final"):
+        WindowSmoother(SmootherConfig(cov_at_final="yes"), np.eye(3), 1.6)
 
 
 def test_point_behind_the_camera_stays_finite(seq):
