@@ -2,8 +2,10 @@
 
 A reading ``[dx, dy, dyaw]`` is the motion of camera t in the frame of camera t - 1 (metres,
 radians; x forward, y left), with per-step standard deviations ``sigma`` as the user states
-them. A full reading (wheel odometry, visual-inertial odometry) is gtsam's own
-``BetweenFactorPose2`` with ``Diagonal.Sigmas(sigma)`` on the tangent of ``between(T0, T1)``.
+them: the noise of that plain vector, ``dx, dy`` in camera t - 1's axes. A full reading (wheel
+odometry, visual-inertial odometry) is gtsam's own ``BetweenFactorPose2``, its noise on the
+tangent at the reading (:func:`odometry_noise`): ``diag(sigma^2)`` rotated into it, which is
+``Diagonal.Sigmas(sigma)`` where ``sigma_x == sigma_y``.
 A rotation-only reading (a gyroscope: NaN in ``dx, dy``) constrains the yaw increment alone:
 ``e = wrap(theta1 - theta0 - dyaw)`` (1,), whose Jacobians in gtsam's body tangent
 ``[v_x, v_y, omega]`` are ``[0, 0, -1]`` and ``[0, 0, 1]``.
@@ -24,7 +26,8 @@ import gtsam
 import numpy as np
 
 __all__ = ["biased_odometry_error_with_jacobians", "gyro_error", "make_biased_gyro_factor",
-           "make_biased_odometry_factor", "make_gyro_factor", "make_odometry_factor"]
+           "make_biased_odometry_factor", "make_gyro_factor", "make_odometry_factor",
+           "odometry_noise"]
 
 
 def _sigmas(sigma, n: int) -> np.ndarray:
@@ -34,14 +37,30 @@ def _sigmas(sigma, n: int) -> np.ndarray:
     return s
 
 
+def odometry_noise(reading: np.ndarray, sigma) -> gtsam.noiseModel.Base:
+    """The noise model of a full reading ``[dx, dy, dyaw]`` (3,) whose stated ``sigma`` (3,)
+    are the standard deviations of that plain vector (``dx, dy`` in camera t - 1's axes,
+    FORMAT.md), on gtsam's ``Pose2`` tangent at the reading, where ``BetweenFactorPose2``'s
+    error lives: ``M diag(sigma^2) M^T`` with ``M = blkdiag(R(dyaw)^T, 1)``, exact to first
+    order (the conversion ``hybrid_vb.geometry.ego_cov_to_tangent`` makes of the network's
+    ego-motion covariance; inlined here, the factors import nothing of ``hybrid_vb``). Where
+    ``sigma_x == sigma_y`` the rotation leaves it as it is: ``Diagonal.Sigmas(sigma)``."""
+    s = _sigmas(sigma, 3)
+    if s[0] == s[1]:
+        return gtsam.noiseModel.Diagonal.Sigmas(s)
+    c, sn = math.cos(float(reading[2])), math.sin(float(reading[2]))
+    M = np.array([[c, sn, 0.0], [-sn, c, 0.0], [0.0, 0.0, 1.0]])
+    return gtsam.noiseModel.Gaussian.Covariance(M @ np.diag(s ** 2) @ M.T)
+
+
 def make_odometry_factor(k0: int, k1: int, reading, sigma) -> gtsam.BetweenFactorPose2:
     """Full odometry reading ``[dx, dy, dyaw]`` (3,) between the ``Pose2`` keys ``k0`` (t - 1)
-    and ``k1`` (t); ``sigma`` (3,) metres, metres, radians per step."""
+    and ``k1`` (t); ``sigma`` (3,) metres, metres, radians per step, the stds of the reading
+    vector (:func:`odometry_noise`)."""
     r = np.asarray(reading, dtype=np.float64).reshape(-1)
     if r.shape != (3,) or not np.isfinite(r).all():
         raise ValueError(f"reading must be 3 finite numbers, got {reading!r}")
-    return gtsam.BetweenFactorPose2(k0, k1, gtsam.Pose2(*r),
-                                    gtsam.noiseModel.Diagonal.Sigmas(_sigmas(sigma, 3)))
+    return gtsam.BetweenFactorPose2(k0, k1, gtsam.Pose2(*r), odometry_noise(r, sigma))
 
 
 def gyro_error(theta0: float, theta1: float, dyaw: float) -> float:
@@ -100,12 +119,14 @@ def _biased_full(reading: np.ndarray, this, values, H):
 
 def make_biased_odometry_factor(k0: int, k1: int, kb: int, reading, sigma) -> gtsam.CustomFactor:
     """Full reading ``[dx, dy, dyaw]`` between ``Pose2`` keys ``k0``, ``k1``, its yaw corrected
-    by the 1-vector bias key ``kb``; ``sigma`` (3,) m, m, rad per step."""
+    by the 1-vector bias key ``kb``; ``sigma`` (3,) m, m, rad per step, the stds of the reading
+    vector (:func:`odometry_noise`, at the uncorrected reading: the bias's own turn of the
+    tangent, a few mrad, is left out of the noise)."""
     r = np.asarray(reading, dtype=np.float64).reshape(-1)
     if r.shape != (3,) or not np.isfinite(r).all():
         raise ValueError(f"reading must be 3 finite numbers, got {reading!r}")
-    return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(_sigmas(sigma, 3)),
-                              [k0, k1, kb], functools.partial(_biased_full, r))
+    return gtsam.CustomFactor(odometry_noise(r, sigma), [k0, k1, kb],
+                              functools.partial(_biased_full, r))
 
 
 _JB = np.array([[1.0]])

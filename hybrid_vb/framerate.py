@@ -129,7 +129,9 @@ def compose_odometry(odometry: np.ndarray, pick: np.ndarray) -> np.ndarray:
     """Per-frame readings (T-1, 3) -> readings between the frames ``pick`` (K,) (K-1, 3): the
     readings of each span composed on SE(2) (yaw increments summed where only the yaw is
     read); NaN where any reading of the span is missing. The stated sigma grows with the
-    square root of the span (:func:`keyframe_sequence`)."""
+    square root of the span (:func:`keyframe_sequence`), per axis of the span's first camera:
+    an approximation that leaves out how the span's turns mix the steps' ``dx, dy`` axes
+    (nothing where ``sigma_x == sigma_y``) and the yaw noise's part in the translation."""
     out = np.full((pick.size - 1, 3), np.nan)
     for j, (a, b) in enumerate(zip(pick[:-1], pick[1:])):
         span = odometry[a:b]

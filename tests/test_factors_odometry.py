@@ -118,3 +118,65 @@ def test_a_bias_equal_to_the_readings_error_gives_zero_error():
     v.insert(B, np.array([0.004]))
     f = make_biased_odometry_factor(X0, X1, B, [0.5, 0.02, 0.104], [0.02, 0.02, 0.01])
     assert f.error(v) == pytest.approx(0.0, abs=1e-16)
+
+
+def _whitened_error_cov_of_reading_noise(make, reading, sigma, v):
+    """``W diag(sigma^2) W^T``: the covariance of the factor's whitened error at ``v`` under
+    noise ``diag(sigma^2)`` on the reading vector ``[dx, dy, dyaw]``, to first order, with W
+    the central-difference Jacobian of that error w.r.t. the reading (the noise model the
+    factor of ``reading`` has, held fixed)."""
+    nm = make(reading).noiseModel()
+    cols = []
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = EPS
+        ep, em = make(reading + d).unwhitenedError(v), make(reading - d).unwhitenedError(v)
+        cols.append((nm.whiten(ep) - nm.whiten(em)) / (2 * EPS))
+    W = np.column_stack(cols)
+    return W @ np.diag(np.asarray(sigma) ** 2) @ W.T
+
+
+@pytest.mark.parametrize("biased", [False, True])
+def test_full_reading_noise_is_the_stated_sigma_of_the_reading_vector(biased):
+    """FORMAT.md: ``odometry_sigma`` is the std of ``[dx, dy, dyaw]``, ``dx, dy`` in camera
+    t - 1's axes. With ``sigma_x != sigma_y`` and a turn (dyaw = 0.3), noise of that
+    covariance on the reading whitens to the identity in the factor's error (plain and
+    biased factors, at poses the reading fits, camera t - 1 turned anywhere); a
+    ``Diagonal.Sigmas(sigma)`` on the tangent (the factor before) gives cross terms of 0.75."""
+    from factors.odometry import make_biased_odometry_factor
+
+    rng = np.random.default_rng(17)
+    reading, sigma = np.array([0.4, 0.05, 0.3]), np.array([0.03, 0.01, 0.02])
+    for _ in range(5):
+        T0 = rpose(rng)
+        v = values(T0, T0.compose(gtsam.Pose2(*reading)))
+        if biased:
+            v.insert(B, np.zeros(1))
+
+            def make(r):
+                return make_biased_odometry_factor(X0, X1, B, r, sigma)
+        else:
+            def make(r):
+                return make_odometry_factor(X0, X1, r, sigma)
+        assert np.linalg.norm(make(reading).unwhitenedError(v)) < 1e-12
+        np.testing.assert_allclose(_whitened_error_cov_of_reading_noise(make, reading, sigma, v),
+                                   np.eye(3), atol=1e-6)
+
+
+def test_the_noise_is_ego_cov_to_tangent_and_diagonal_where_sigma_x_equals_sigma_y():
+    """:func:`factors.odometry.odometry_noise` is the network's ego-motion conversion
+    (``geometry.ego_cov_to_tangent``) of ``diag(sigma^2)``; with ``sigma_x == sigma_y`` the
+    rotation changes nothing and the model is ``Diagonal.Sigmas(sigma)`` itself, the stated
+    sigmas bit for bit (the factor every shipped file had before)."""
+    from factors.odometry import odometry_noise
+    from hybrid_vb import geometry as geo
+
+    reading = np.array([0.4, 0.05, 0.3])
+    for sigma in ([0.03, 0.01, 0.02], [0.01, 0.05, 0.004]):
+        nm = odometry_noise(reading, sigma)
+        np.testing.assert_allclose(nm.covariance(), geo.ego_cov_to_tangent(
+            reading, np.diag(np.square(sigma))), rtol=1e-12, atol=1e-18)
+    sigma = np.array([0.020573040611440982, 0.020573040611440982, 0.01044030650891055])
+    nm = odometry_noise(reading, sigma)
+    assert type(nm) is gtsam.noiseModel.Diagonal
+    np.testing.assert_array_equal(nm.sigmas(), sigma)

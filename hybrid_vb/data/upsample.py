@@ -33,7 +33,8 @@ def split_odometry(odometry: np.ndarray, sigma: np.ndarray, factor: int
     (the motion at a steady speed and turn rate, as the true camera is interpolated); a
     gyroscope's row (NaN dx, dy) its wrapped yaw / factor with NaN translation; a row without
     a reading stays NaN. The sigma is ``sigma / sqrt(factor)``: the sub-steps' noises summed
-    in quadrature over a source step give the stated one."""
+    in quadrature over a source step give the stated one (per axis, leaving out the turn of
+    the sub-steps' axes within the step, nothing where ``sigma_x == sigma_y``)."""
     odo = np.asarray(odometry, dtype=np.float64)
     full = np.isfinite(odo).all(1)
     gyro = ~full & np.isfinite(odo[:, 2])
