@@ -140,7 +140,16 @@ def fresh_window(cfg: SmootherConfig, camera, t: int, cam, cam_cov, pos: dict,
                  cov: dict) -> tuple[WindowSmoother, dict]:
     """A new window whose first frame t is anchored by priors on ``cam`` (3,) and ``pos``
     (track -> (2,)) with their covariances; where that cannot be built, one holding the pose
-    alone. Returns the window and the tracks it holds."""
+    alone. Returns the window and the tracks it holds.
+
+    The priors are independent: one on the pose (world axes) and one per track, so whatever
+    correlation the estimate anchored on held between the camera and the tracks (in a running
+    window, most of a track's world uncertainty is the camera's) is dropped. The world
+    covariances of frame t stay those given, but the tracks' covariances relative to the
+    camera come out wider than the old window's: conservative, and the widening carries into
+    the next frames' reads and, with ``feedback="refined"``, into the network's input state
+    (``python scripts/restart_rel_cov.py`` on students_noisy at frame 9: 5.7x the relative
+    std, median over 27 tracks, 16.2x at most)."""
     try:
         sm = WindowSmoother(cfg, camera.intrinsics, camera.camera_height, camera.image_size[1])
         sm.add_frame(t, cam, pos, {}, {}, None, cam_prior_cov=cam_cov + 1e-6 * np.eye(3))
