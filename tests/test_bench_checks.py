@@ -26,10 +26,12 @@ def _variant(tmp_path, name, **changes):
 
 
 def test_a_refine_that_fails_is_said_in_the_tables_and_warned(tmp_path, capsys):
+    # finite weights so huge that the network's outputs overflow (NaN weights are refused at
+    # load, tests/test_checkpoint_files.py): the checkpoint loads, every refine fails
     blob = torch.load(DEFAULT_CHECKPOINT, weights_only=True)
-    nan = {k: torch.full_like(v, float("nan")) if v.is_floating_point() else v
-           for k, v in blob["state_dict"].items()}
-    ck = _variant(tmp_path, "nan.pt", state_dict=nan)
+    huge = {k: torch.full_like(v, 1e30) if v.is_floating_point() else v
+            for k, v in blob["state_dict"].items()}
+    ck = _variant(tmp_path, "huge.pt", state_dict=huge)
     out = tmp_path / "b"
     assert bench_main(["--checkpoint", str(ck), *TINY, "--out", str(out)]) == 0
     err = capsys.readouterr().err
