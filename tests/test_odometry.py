@@ -112,18 +112,26 @@ def test_composed_readings_over_keyframe_spans():
     assert np.isnan(out[2]).all()
 
 
-def test_smooth_uses_odometry_and_prints_the_baselines(tmp_path, capsys):
-    from dataclasses import replace
-
-    from hybrid_vb.sequence import load_result, save_sequence
-    from hybrid_vb.smooth import main as smooth_main
+def _short_wheel_file(path):
+    """The hotel example's first 8 frames with simulated wheel readings (seed 1), saved to
+    ``path``; returns (the sequence without readings, with them)."""
+    from hybrid_vb.sequence import save_sequence
 
     seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
     T = 8
     seq = replace(seq, boxes=seq.boxes[:T], gt_camera=seq.gt_camera[:T],
                   gt_positions=seq.gt_positions[:T], frame_ids=seq.frame_ids[:T])
     odo = with_odometry(seq, OdometryConfig(kind="wheel"), seed=1)
-    save_sequence(odo, tmp_path / "odo.npz")
+    save_sequence(odo, path)
+    return seq, odo
+
+
+def test_smooth_uses_odometry_and_prints_the_baselines(tmp_path, capsys):
+
+    from hybrid_vb.sequence import load_result
+    from hybrid_vb.smooth import main as smooth_main
+
+    seq, odo = _short_wheel_file(tmp_path / "odo.npz")
     assert smooth_main([str(tmp_path / "odo.npz"), "--out", str(tmp_path / "r.npz")]) == 0
     text = capsys.readouterr().out
     assert "odometry alone" in text and "refine-on, no odometry" in text
@@ -168,15 +176,10 @@ def test_one_step_reads_no_odometry_and_shows_no_odometry_rows(tmp_path, capsys)
     odometry' row equal to refine-on; now neither, a line saying why, and a result that
     claims no odometry (no odometry_* keys, no 'with odometry' in the plot)."""
     from hybrid_vb.plots import draw_result
-    from hybrid_vb.sequence import load_result, save_sequence
+    from hybrid_vb.sequence import load_result
     from hybrid_vb.smooth import main as smooth_main
 
-    seq = load_sequence(EXAMPLES / "hotel_ideal.npz")
-    T = 8
-    seq = replace(seq, boxes=seq.boxes[:T], gt_camera=seq.gt_camera[:T],
-                  gt_positions=seq.gt_positions[:T], frame_ids=seq.frame_ids[:T])
-    odo = with_odometry(seq, OdometryConfig(kind="wheel"), seed=1)
-    save_sequence(odo, tmp_path / "odo.npz")
+    seq, odo = _short_wheel_file(tmp_path / "odo.npz")
     assert smooth_main([str(tmp_path / "odo.npz"), "--protocol", "one-step", "--out",
                         str(tmp_path / "r.npz")]) == 0
     text = capsys.readouterr().out
