@@ -113,7 +113,7 @@ def finite_where_masked(inp: FrameInputs) -> FrameInputs:
                                                  "prev_ego", "ego_std")}
     # the usual case, every value finite, with one read-back (a GPU waits once): a NaN or an
     # inf anywhere makes the sum of the sums non-finite (an overflow only takes the long way)
-    if math.isfinite(float(torch.stack([x.sum() for x in xs.values()]).sum())):
+    if math.isfinite(float(torch.stack([x.detach().sum() for x in xs.values()]).sum())):
         return inp
     masks = _masks(inp)
     kw = {}
