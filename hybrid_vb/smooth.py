@@ -107,11 +107,12 @@ def build_parser() -> argparse.ArgumentParser:
                    "folders are made (and removed again when the run writes nothing there), "
                    "and each file is written whole or not at all")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
-                   help="trajectories over the ground truth with 2-sigma ellipses (first input)")
+                   help="trajectories over the ground truth with 2-sigma ellipses (the first "
+                   "input, in input order, that has a result; a PNG)")
     p.add_argument("--animate", type=Path, default=None, metavar="FILE.gif",
-                   help="the estimate frame by frame as an animated GIF (first input): the "
-                   "camera's boxes beside the bird's-eye view with 2-sigma ellipses "
-                   "(python -m hybrid_vb.animate for its options)")
+                   help="the estimate frame by frame as an animated GIF (the first input that "
+                   "has a result): the camera's boxes beside the bird's-eye view with 2-sigma "
+                   "ellipses (python -m hybrid_vb.animate for its options)")
     p.add_argument("--json", type=Path, default=None, help="also write the metrics table here")
     p.add_argument("--skip-existing", action="store_true",
                    help="skip an input whose result file is already there and loads as a "
