@@ -94,7 +94,8 @@ def main():
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
-                   help="override smoother config fields (a float each), e.g. unseen_scale=4")
+                   help="override smoother config fields (a float each, true / false for a "
+                   "switch), e.g. unseen_scale=4, cov_at_final=true")
     p.add_argument("--estimate", choices=("online", "smoothed", "batch"), default="online",
                    help="the online hybrid (the live API's), the fixed-lag smoothed one or "
                    "the batch (smooth's default)")
@@ -123,7 +124,13 @@ def main():
         k, v = kv.split("=", 1)
         if not hasattr(cfg, k):
             raise SystemExit(f"--set: unknown smoother field {k!r}")
-        setattr(cfg, k, v if isinstance(getattr(cfg, k), str) else float(v))
+        old = getattr(cfg, k)
+        if isinstance(old, bool):  # e.g. cov_at_final=true
+            if v.lower() not in ("true", "false", "1", "0"):
+                raise SystemExit(f"--set {k}: true or false, not {v!r}")
+            setattr(cfg, k, v.lower() in ("true", "1"))
+        else:
+            setattr(cfg, k, v if isinstance(old, str) else float(v))
     seqs, cam_of, cams = val_sequences(a.cameras, a.seed)
     if a.odometry:
         from hybrid_vb.data.odometry import parse_params, with_odometry
