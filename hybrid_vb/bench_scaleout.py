@@ -66,7 +66,8 @@ def scaleout(n_sequences: int = 48, repeats: int = 3, log=print) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         folder = _folder(root, n_sequences)
-        frames = sum(int(np.load(f)["boxes"].shape[0]) for f in folder.glob("*.npz"))
+        frames = sum(int(np.load(f, allow_pickle=False)["boxes"].shape[0])
+                     for f in folder.glob("*.npz"))
         ray_started = False
         try:
             if any("auto" in v for v in CONFIGS.values()):

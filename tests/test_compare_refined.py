@@ -62,9 +62,9 @@ def test_the_table_numbers_against_the_result_files(runs, capsys):
     sequence: the bootstrap interval is the point itself; no sequence to leave out)."""
     assert compare.main([str(runs / "on"), str(runs / "off"), str(runs / "seq")]) == 0
     row = capsys.readouterr().out.splitlines()[-1]
-    seq = np.load(runs / "seq" / "hotel_ideal.npz")
-    new = _mean_errors(np.load(runs / "on" / "hotel_ideal.result.npz"), seq)
-    old = _mean_errors(np.load(runs / "off" / "hotel_ideal.result.npz"), seq)
+    seq = np.load(runs / "seq" / "hotel_ideal.npz", allow_pickle=False)
+    new = _mean_errors(np.load(runs / "on" / "hotel_ideal.result.npz", allow_pickle=False), seq)
+    old = _mean_errors(np.load(runs / "off" / "hotel_ideal.result.npz", allow_pickle=False), seq)
     ratio = [a / b for a, b in zip(new, old)]
     assert abs(ratio[0] - 1) > 0.01 and abs(ratio[1] - 1) > 0.01  # the two runs differ
     cells = [c.strip() for c in row.strip("|").split("|")]

@@ -231,8 +231,8 @@ def test_a_saved_config_without_norel_zero_base_keeps_the_world_bases():
     assert ModelConfig.from_dict({}).norel_zero_base is True
     assert ModelConfig.from_dict(ModelConfig(rel_transform=False).to_dict()).norel_zero_base
     ck = ROOT / "hybrid_vb" / "checkpoints"
-    assert "norel_zero_base" not in torch.load(ck / "abl_norel_eth_noisy.pt",
-                                               weights_only=True)["config"]["model"]
+    saved = torch.load(ck / "abl_norel_eth_noisy.pt", weights_only=True)
+    assert "norel_zero_base" not in saved["config"]["model"]
     net, tcfg, _, _ = load_checkpoint(ck / "abl_norel_eth_noisy.pt")
     assert not tcfg.model.rel_transform and tcfg.model.norel_zero_base is False
     assert load_checkpoint(ck / "vb_i_all_noisy.pt")[1].model.norel_zero_base is True

@@ -223,8 +223,8 @@ def test_jobs_2_a_failing_and_a_dying_sequence_leave_the_others(folder, serial_r
     assert any("s3.npz" in ln and "worker process died" in ln for ln in lines)
     assert sorted(p.name for p in out.iterdir()) == [f"s{i}.result.npz" for i in (0, 2, 4)]
     for i in (0, 2, 4):
-        a = np.load(out / f"s{i}.result.npz")["camera"]
-        b = np.load(serial_results / f"s{i}.result.npz")["camera"]
+        a = np.load(out / f"s{i}.result.npz", allow_pickle=False)["camera"]
+        b = np.load(serial_results / f"s{i}.result.npz", allow_pickle=False)["camera"]
         assert np.array_equal(a, b)
 
 

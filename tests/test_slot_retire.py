@@ -20,7 +20,7 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "students_noisy.npz
 
 @pytest.fixture(scope="module")
 def walk():
-    d = np.load(EXAMPLE)
+    d = np.load(EXAMPLE, allow_pickle=False)
     return (d["intrinsics"], tuple(int(v) for v in d["image_size"]), float(d["camera_height"]),
             float(d["dt"]), d["track_ids"], d["boxes"])
 
